@@ -1,0 +1,352 @@
+"""The ``ilpo`` command line. Flags are generated from the config models (``ilpo.config``).
+
+Nested config fields become dotted flags: ``--latent.epochs 50``, ``--remap.steps 1000``.
+``--config FILE`` (JSON or TOML, same field names, nested tables) gives base values that
+flags override. Bad input ends with a one-line message and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tomllib
+import typing
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, get_args, get_origin
+
+from pydantic import BaseModel, ValidationError
+
+from ilpo.config import DatasetConfig, ExpertTrainConfig, RunConfig
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed as one line, exit code 2."""
+
+
+# ---------------------------------------------------------------- config <-> argparse
+
+
+def _nested_model(annotation: Any) -> type[BaseModel] | None:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    return None
+
+
+def _choices(annotation: Any) -> list[str] | None:
+    """Literal choices of a field, if it is a pure Literal."""
+    if get_origin(annotation) is typing.Literal:
+        return [str(a) for a in get_args(annotation)]
+    return None
+
+
+def _flag(path: str) -> str:
+    return "--" + path.replace("_", "-")
+
+
+def add_config_arguments(
+    parser: argparse.ArgumentParser,
+    model: type[BaseModel],
+    prefix: str = "",
+    skip: Sequence[str] = (),
+) -> None:
+    """Adds one flag per (nested) field; values stay strings until pydantic validates them."""
+    for name, field in model.model_fields.items():
+        if name in skip:
+            continue
+        path = f"{prefix}{name}"
+        nested = _nested_model(field.annotation)
+        if nested is not None:
+            add_config_arguments(parser, nested, prefix=f"{path}.")
+            continue
+        default = field.default
+        help_text = (field.description or "").replace("%", "%%").replace("\n", " ")
+        help_text += f" (default: {default})" if default is not None else ""
+        choices = _choices(field.annotation)
+        parser.add_argument(
+            _flag(path),
+            dest=f"cfg:{path}",
+            default=None,
+            choices=choices,
+            metavar=None if choices else name.upper(),
+            help=help_text,
+        )
+
+
+def _set_path(target: dict[str, Any], path: str, value: Any) -> None:
+    keys = path.split(".")
+    for key in keys[:-1]:
+        target = target.setdefault(key, {})
+    target[keys[-1]] = value
+
+
+def read_config_file(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"config file {path} does not exist")
+    try:
+        if path.suffix.lower() == ".toml":
+            return tomllib.loads(path.read_text())
+        return json.loads(path.read_text())
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise UsageError(f"config file {path} is not valid {path.suffix[1:] or 'JSON'}: {exc}") from exc
+
+
+def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def format_validation_error(error: ValidationError) -> str:
+    """'--latent.epochs: Input should be greater than or equal to 0'-style lines."""
+    parts = []
+    for err in error.errors():
+        loc = ".".join(str(p) for p in err["loc"])
+        message = str(err["msg"]).removeprefix("Value error, ")
+        parts.append(f"{_flag(loc) if loc else 'config'}: {message}")
+    return "; ".join(parts)
+
+
+M = typing.TypeVar("M", bound=BaseModel)
+
+
+def config_from_args(model: type[M], args: argparse.Namespace) -> M:
+    """Config file values, overridden by flags, validated by the model."""
+    values: dict[str, Any] = {}
+    if getattr(args, "config", None):
+        values = read_config_file(args.config)
+    flags: dict[str, Any] = {}
+    for dest, value in vars(args).items():
+        if dest.startswith("cfg:") and value is not None:
+            _set_path(flags, dest[4:], value)
+    try:
+        return model.model_validate(_merge(values, flags))
+    except ValidationError as exc:
+        raise UsageError(format_validation_error(exc)) from None
+
+
+# ---------------------------------------------------------------- progress
+
+
+class TqdmCallback:
+    """One progress bar per phase, events printed above the bars."""
+
+    def __init__(self) -> None:
+        from tqdm import tqdm
+
+        self._tqdm = tqdm
+        self._bar: Any = None
+        self._last = 0
+
+    def on_phase_start(self, phase: str, total: int) -> None:
+        self._bar = self._tqdm(total=total or None, desc=phase, unit="step", leave=True)
+        self._last = 0
+
+    def on_step(self, phase: str, step: int, total: int) -> bool:
+        if self._bar is not None:
+            self._bar.update(step - self._last)
+            self._last = step
+        return True
+
+    def on_phase_end(self, phase: str) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+    def on_event(self, kind: str, message: str) -> None:
+        self._tqdm.write(f"[{kind}] {message}")
+
+
+# ---------------------------------------------------------------- commands
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from ilpo.callbacks import Callback
+    from ilpo.pipeline import format_summary, run_pipeline
+
+    config = config_from_args(RunConfig, args)
+    out = Path(args.out)
+    callback: Any = Callback() if args.quiet else TqdmCallback()
+    summary = run_pipeline(config, out, callback=callback)
+    print(format_summary(summary))
+    print(f"wrote {out / 'summary.json'} and {out / 'metrics.jsonl'}")
+    return 0 if summary["status"] == "succeeded" else 1
+
+
+def cmd_expert_train(args: argparse.Namespace) -> int:
+    from ilpo.experts import ASSET_DIR, train_expert
+
+    config = config_from_args(ExpertTrainConfig, args)
+    directory = Path(args.out) if args.out else ASSET_DIR
+    meta = train_expert(config, directory=directory)
+    print(json.dumps(meta.get("deterministic_return"), indent=None))
+    return 0
+
+
+def cmd_expert_eval(args: argparse.Namespace) -> int:
+    from ilpo.envs import check_env_id
+    from ilpo.experts import evaluate_expert
+
+    check_env_id(args.env)
+    for kind in ("deterministic", "noisy"):
+        mean, std = evaluate_expert(args.env, episodes=args.episodes, kind=kind, noise=args.noise)
+        label = kind if kind == "deterministic" else f"noisy ({args.noise:g})"
+        print(f"{args.env} {label}: {mean:.1f} +- {std:.1f} over {args.episodes} episodes")
+    return 0
+
+
+def cmd_expert_list(args: argparse.Namespace) -> int:
+    from ilpo.experts import shipped_experts
+
+    for meta in shipped_experts():
+        ret = meta.get("deterministic_return", {})
+        print(f"{meta['env_id']:<28} PPO {meta['timesteps']:>9} steps  return {ret.get('mean')}")
+    return 0
+
+
+def cmd_dataset_record(args: argparse.Namespace) -> int:
+    from ilpo.data import record_dataset, save_dataset
+
+    config = config_from_args(DatasetConfig, args)
+    dataset = record_dataset(config)
+    path = save_dataset(dataset, Path(args.out))
+    meta = dataset.metadata
+    print(
+        f"wrote {path}: {meta.size} transitions in {meta.n_episodes} episodes, "
+        f"mean episode return {meta.episode_return_mean}"
+    )
+    return 0
+
+
+def cmd_dataset_list(args: argparse.Namespace) -> int:
+    from ilpo.data import dataset_cache_dir, list_cached
+
+    rows = list_cached()
+    if not rows:
+        print(f"no cached datasets in {dataset_cache_dir()}")
+    for meta in rows:
+        if "error" in meta:
+            print(f"{meta['path']}: unreadable ({meta['error']})")
+            continue
+        print(
+            f"{meta.get('env_id')!s:<28} {meta.get('expert')!s:<13} n={meta.get('size'):<7} "
+            f"seed={meta.get('seed')} return={meta.get('episode_return_mean')}  {meta['path']}"
+        )
+    return 0
+
+
+def cmd_dataset_info(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from ilpo.data import load_dataset
+
+    dataset = load_dataset(args.file)
+    print(json.dumps(asdict(dataset.metadata), indent=2, default=str))
+    return 0
+
+
+def cmd_envs(args: argparse.Namespace) -> int:
+    from ilpo.envs import paper_env_infos
+
+    for info in paper_env_infos():
+        print(f"{info.env_id:<32} actions={info.n_actions} obs={info.obs_shape}  {info.description}")
+    return 0
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from ilpo.diagnostics.selection import AnalysisConfig, format_report, run_analysis
+
+    config = config_from_args(AnalysisConfig, args)
+    result = run_analysis(args.dataset, args.out, config)
+    print(format_report(result))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ilpo",
+        description="ILPO Studio: imitation learning from observations with latent policies.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="expert data -> (pre-training) -> latent policy -> remap -> eval")
+    run.add_argument("--config", help="JSON or TOML file with RunConfig fields")
+    run.add_argument("--out", required=True, help="output directory")
+    run.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_config_arguments(run, RunConfig)
+    run.set_defaults(func=cmd_run)
+
+    expert = sub.add_parser("expert", help="PPO experts").add_subparsers(
+        dest="expert_command", required=True, metavar="ACTION"
+    )
+    train = expert.add_parser("train", help="train a PPO expert (RL Zoo hyperparameters)")
+    train.add_argument("--out", help="directory for the expert files (default: the shipped ones)")
+    train.add_argument("--config", help="JSON or TOML file with the fields below")
+    add_config_arguments(train, ExpertTrainConfig)
+    train.set_defaults(func=cmd_expert_train)
+    ev = expert.add_parser("eval", help="deterministic and noisy return of a shipped expert")
+    ev.add_argument("--env", required=True)
+    ev.add_argument("--episodes", type=int, default=20)
+    ev.add_argument("--noise", type=float, default=0.2)
+    ev.set_defaults(func=cmd_expert_eval)
+    expert.add_parser("list", help="shipped experts").set_defaults(func=cmd_expert_list)
+
+    dataset = sub.add_parser("dataset", help="state-only datasets").add_subparsers(
+        dest="dataset_command", required=True, metavar="ACTION"
+    )
+    record = dataset.add_parser("record", help="record (s, s') pairs from a shipped expert")
+    record.add_argument("--out", required=True, help="output .npz file")
+    record.add_argument("--config", help="JSON or TOML file with the fields below")
+    add_config_arguments(record, DatasetConfig)
+    record.set_defaults(func=cmd_dataset_record)
+    dataset.add_parser("list", help="datasets cached in ILPO_DATA_DIR").set_defaults(
+        func=cmd_dataset_list
+    )
+    info = dataset.add_parser("info", help="validate a dataset file and print its metadata")
+    info.add_argument("file")
+    info.set_defaults(func=cmd_dataset_info)
+
+    sub.add_parser("envs", help="environments the studio can train").set_defaults(func=cmd_envs)
+
+    analyze = sub.add_parser(
+        "analyze", help="Procrustes disparities, cluster-count selection (Table 1, Fig. 7)"
+    )
+    analyze.add_argument("dataset", help="dataset .npz file")
+    analyze.add_argument("--out", required=True, help="output directory")
+    analyze.add_argument("--config", help="JSON or TOML file with the fields below")
+    try:
+        from ilpo.diagnostics.selection import AnalysisConfig
+
+        add_config_arguments(analyze, AnalysisConfig)
+    except ImportError:  # pragma: no cover - the analysis module is part of the package
+        pass
+    analyze.set_defaults(func=cmd_analyze)
+    return parser
+
+
+def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None = None) -> int:
+    from ilpo.data import DatasetError
+
+    parser = parser or build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (UsageError, DatasetError, ValueError, FileNotFoundError) as exc:
+        print(f"ilpo: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("ilpo: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
+

@@ -1,0 +1,223 @@
+"""Typed, frozen configuration: one model per phase, one source of truth.
+
+The CLI flags (``ilpo.cli``), the REST schema of the service and the stored run record are all
+generated from these models, so a default changes in exactly one place. Each field's docstring
+is its help text (``use_attribute_docstrings``). Defaults follow the ILPO-MP paper (A.1) and
+the original ILPO (see ``shared/reference/ilpo-reference.md``).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+Method = Literal["ilpo", "ilpo-mp", "guided"]
+ExpertKind = Literal["deterministic", "noisy"]
+
+#: Methods that need the clustering mode prior (Sec. 4.2, 4.3).
+MODE_PRIOR_METHODS: frozenset[str] = frozenset({"ilpo-mp", "guided"})
+
+
+class FrozenConfig(BaseModel):
+    """Base: immutable, unknown keys rejected, field docstrings become descriptions."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", use_attribute_docstrings=True)
+
+
+class OptimizerConfig(FrozenConfig):
+    """Adam settings shared by the two latent phases (Edwards et al.: lr 2e-4, beta1 0.5)."""
+
+    epochs: Annotated[int, Field(ge=0, le=10_000)] = 50
+    """Passes over the dataset."""
+    batch_size: Annotated[int, Field(ge=1, le=65_536)] = 32
+    """Transitions per gradient step."""
+    lr: Annotated[float, Field(gt=0, le=1.0)] = 2e-4
+    """Adam learning rate."""
+    beta1: Annotated[float, Field(ge=0, lt=1.0)] = 0.5
+    """Adam beta1."""
+
+
+class PretrainConfig(OptimizerConfig):
+    """ILPO-MP pre-training on cluster pseudo-labels (Algorithm 1, Eq. 9)."""
+
+    epochs: Annotated[int, Field(ge=0, le=10_000)] = 20
+    """Pre-training passes over the dataset (paper: 20 for the vector tasks, 30 for Pong)."""
+
+
+class LatentConfig(OptimizerConfig):
+    """Latent policy learning (Eqs. 5, 6; guided: Eq. 10)."""
+
+    epochs: Annotated[int, Field(ge=0, le=10_000)] = 50
+    """Latent policy learning passes over the dataset (ILPO-MP paper: 50, original ILPO: 100)."""
+
+
+class RemapConfig(FrozenConfig):
+    """Action remapping with environment interaction (Edwards et al., Sec. 3.2)."""
+
+    steps: Annotated[int, Field(ge=0, le=10_000_000)] = 1000
+    """Environment steps of the remapping budget."""
+    epsilon: Annotated[float, Field(ge=0, le=1)] = 0.2
+    """Constant epsilon of the epsilon-greedy exploration."""
+    lr: Annotated[float, Field(gt=0, le=1.0)] = 2e-3
+    """Adam learning rate of the action remapping network."""
+    batch_size: Annotated[int, Field(ge=1, le=65_536)] = 32
+    """Replay batch per environment step (training starts once this many samples exist)."""
+    replay_size: Annotated[int, Field(ge=1, le=10_000_000)] = 50_000
+    """Capacity of the (s, a, z*) replay buffer."""
+    eval_every: Annotated[int, Field(ge=1, le=10_000_000)] = 50
+    """A greedy evaluation episode every this many environment steps (not counted in the budget)."""
+    final_episodes: Annotated[int, Field(ge=1, le=10_000)] = 10
+    """Greedy episodes after the budget whose mean return is the run's final return."""
+
+
+class CollapseConfig(FrozenConfig):
+    """Mode-collapse detector on the unique latent actions per batch (paper Fig. 1b)."""
+
+    threshold: Annotated[int, Field(ge=1)] = 1
+    """A batch counts as collapsed when the latent policy picks at most this many latents."""
+    window: Annotated[int, Field(ge=1)] = 500
+    """Consecutive collapsed batches after which the run is flagged."""
+
+
+class DatasetConfig(FrozenConfig):
+    """Recording a state-only dataset from a shipped expert (paper A.1)."""
+
+    env: str = "CartPole-v1"
+    """Gymnasium environment id (discrete actions)."""
+    expert: ExpertKind = "deterministic"
+    """deterministic: the mode of the expert policy; noisy: a uniform random action with
+    probability ``noise``."""
+    noise: Annotated[float, Field(ge=0, le=1)] = 0.2
+    """Probability of a uniform random action for the noisy expert."""
+    size: Annotated[int, Field(ge=1, le=10_000_000)] = 50_000
+    """Number of (s, s') transitions."""
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    """Seed of the recording episodes and of the action noise."""
+
+    @field_validator("env")
+    @classmethod
+    def _known_env(cls, value: str) -> str:
+        from ilpo.envs import check_env_id
+
+        check_env_id(value)
+        return value
+
+    def cache_name(self) -> str:
+        """File name of this dataset in the data directory's cache."""
+        noise = f"-noise{self.noise:g}" if self.expert == "noisy" else ""
+        safe_env = self.env.replace("/", "_")
+        return f"{safe_env}-{self.expert}{noise}-n{self.size}-seed{self.seed}.npz"
+
+
+class RunConfig(FrozenConfig):
+    """A whole ILPO / ILPO-MP / guided ILPO-MP run: data, training, remapping, evaluation."""
+
+    env: str = "CartPole-v1"
+    """Gymnasium environment id (discrete actions); remapping and evaluation act in it."""
+    method: Method = "ilpo"
+    """ilpo: Edwards et al.; ilpo-mp: clustering mode prior and pre-training (Sec. 4.2);
+    guided: ILPO-MP plus the decaying pre-training term during latent learning (Eq. 10)."""
+    expert: ExpertKind = "deterministic"
+    """Kind of expert demonstrations recorded from the shipped expert."""
+    noise: Annotated[float, Field(ge=0, le=1)] = 0.2
+    """Random-action probability of the noisy expert."""
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    """Seed of network initialisation, batching, remapping and evaluation."""
+    latents: int | Literal["auto"] | None = None
+    """Number of latent actions |Z|: an integer >= 2, 'auto' for the cluster-count selection of
+    Sec. 6.3, or empty for the number of real actions (ILPO's default)."""
+    dataset_size: Annotated[int, Field(ge=1, le=10_000_000)] = 50_000
+    """Transitions recorded from the expert (ignored with ``dataset``)."""
+    dataset_seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    """Seed of the recorded dataset (the same data across training seeds, as in the paper)."""
+    dataset: str | None = None
+    """Path of a user's own state-only dataset file instead of recording one."""
+    pretrain: PretrainConfig = PretrainConfig()
+    """Pre-training (ILPO-MP and guided only)."""
+    latent: LatentConfig = LatentConfig()
+    """Latent policy learning."""
+    remap: RemapConfig = RemapConfig()
+    """Action remapping and evaluation."""
+    collapse: CollapseConfig = CollapseConfig()
+    """Mode-collapse detector."""
+    log_every: Annotated[int, Field(ge=1, le=1_000_000)] = 10
+    """Training steps per metrics point (losses are averaged over the window)."""
+    threads: Annotated[int, Field(ge=1, le=256)] = 1
+    """torch CPU threads (the networks are small: one thread is usually fastest)."""
+
+    @field_validator("env")
+    @classmethod
+    def _known_env(cls, value: str) -> str:
+        from ilpo.envs import check_env_id
+
+        check_env_id(value)
+        return value
+
+    @field_validator("latents", mode="before")
+    @classmethod
+    def _parse_latents(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            text = value.strip().lower()
+            if text in ("", "none", "default"):
+                return None
+            if text == "auto":
+                return "auto"
+            try:
+                return int(text)
+            except ValueError:
+                raise ValueError("must be an integer >= 2, 'auto' or empty") from None
+        return value
+
+    @field_validator("latents")
+    @classmethod
+    def _at_least_two(cls, value: int | str | None) -> int | str | None:
+        if isinstance(value, int) and not 2 <= value <= 256:
+            raise ValueError("|Z| must be between 2 and 256: one latent action cannot be remapped")
+        return value
+
+    @model_validator(mode="after")
+    def _dataset_path(self) -> RunConfig:
+        if self.dataset is not None and not self.dataset.strip():
+            raise ValueError("dataset: empty path")
+        return self
+
+    @property
+    def uses_mode_prior(self) -> bool:
+        return self.method in MODE_PRIOR_METHODS
+
+    def dataset_config(self) -> DatasetConfig:
+        """The recording this run needs when it uses no dataset file of its own."""
+        return DatasetConfig(
+            env=self.env,
+            expert=self.expert,
+            noise=self.noise,
+            size=self.dataset_size,
+            seed=self.dataset_seed,
+        )
+
+
+class ExpertTrainConfig(FrozenConfig):
+    """Training a PPO expert with stable-baselines3 (RL Zoo hyperparameters per environment)."""
+
+    env: str = "CartPole-v1"
+    """Environment to train the expert on."""
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    """PPO seed."""
+    timesteps: Annotated[int, Field(ge=1)] | None = None
+    """Environment steps; empty for the RL Zoo budget of that environment."""
+    eval_episodes: Annotated[int, Field(ge=1)] = 20
+    """Deterministic episodes for the reported expert return."""
+
+    @field_validator("env")
+    @classmethod
+    def _known_env(cls, value: str) -> str:
+        from ilpo.envs import check_env_id
+
+        check_env_id(value)
+        return value
+
+
+def describe_fields(model: type[BaseModel]) -> dict[str, str]:
+    """Field name -> help text, for CLIs and forms."""
+    return {name: (f.description or "") for name, f in model.model_fields.items()}

@@ -1,0 +1,173 @@
+"""The paper's environments, their stochastic variants, and checks that an id can be trained.
+
+ILPO needs discrete actions and vector (or image) observations. The paper's tasks are the
+classic-control ones plus LunarLander and a two-player Pong (``ilpo.pong``). The stochastic
+variants (paper A.1, Sec. 6.5) put uniform noise on the force or torque an action applies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import gymnasium as gym
+import numpy as np
+
+
+@dataclass(frozen=True)
+class EnvInfo:
+    """What the studio knows about a trainable environment."""
+
+    env_id: str
+    n_actions: int
+    obs_shape: tuple[int, ...]
+    expert: str | None
+    """Key of the shipped expert that plays it (stochastic variants share the base expert)."""
+    description: str
+
+    @property
+    def pixels(self) -> bool:
+        return len(self.obs_shape) == 3
+
+
+class ForceNoise(gym.Wrapper):
+    """Scales the force (or adds torque noise) of each step by a uniform random factor.
+
+    ``attribute`` names the float on the unwrapped env that an action's effect is computed from
+    (``force`` for MountainCar, ``force_mag`` for CartPole). The noise comes from the env's own
+    ``np_random`` so that ``reset(seed=...)`` makes an episode reproducible.
+    """
+
+    def __init__(self, env: gym.Env, attribute: str, scale: float) -> None:
+        super().__init__(env)
+        self.attribute = attribute
+        self.scale = scale
+        self.base_value = float(getattr(env.unwrapped, attribute))
+
+    def step(self, action):  # type: ignore[override]
+        factor = 1.0 + self.env.unwrapped.np_random.uniform(-self.scale, self.scale)
+        setattr(self.env.unwrapped, self.attribute, self.base_value * factor)
+        return self.env.step(action)
+
+
+def _mountaincar_stochastic(**kwargs) -> gym.Env:
+    return ForceNoise(gym.make("MountainCar-v0", **kwargs), "force", 0.5)
+
+
+def _cartpole_stochastic(**kwargs) -> gym.Env:
+    return ForceNoise(gym.make("CartPole-v1", **kwargs), "force_mag", 0.5)
+
+
+def _acrobot_stochastic(**kwargs) -> gym.Env:
+    env = gym.make("Acrobot-v1", **kwargs)
+    env.unwrapped.torque_noise_max = 0.5  # Acrobot's own uniform torque noise, off by default
+    return env
+
+
+_STOCHASTIC = {
+    "ilpo/MountainCarStochastic-v0": (_mountaincar_stochastic, "MountainCar-v0"),
+    "ilpo/CartPoleStochastic-v1": (_cartpole_stochastic, "CartPole-v1"),
+    "ilpo/AcrobotStochastic-v1": (_acrobot_stochastic, "Acrobot-v1"),
+}
+
+_DESCRIPTIONS = {
+    "CartPole-v1": "Balance a pole on a cart; 2 actions, solved at 500.",
+    "MountainCar-v0": "Drive an underpowered car up a hill; 3 actions, sparse -1 per step.",
+    "Acrobot-v1": "Swing a two-link arm above a line; 3 torques.",
+    "LunarLander-v3": "Land between the flags; 4 engines (stochastic by default).",
+    "ilpo/MountainCarStochastic-v0": "MountainCar with +-50% uniform noise on the force (Sec. 6.5).",
+    "ilpo/CartPoleStochastic-v1": "CartPole with +-50% uniform noise on the push force.",
+    "ilpo/AcrobotStochastic-v1": "Acrobot with uniform torque noise of +-0.5.",
+    "ilpo/Pong-v0": "Two-player Pong from a 6-value vector against a scripted opponent.",
+    "ilpo/PongPixels-v0": "The same Pong from 64x64 grey-scale pixels.",
+}
+
+#: Environments with a shipped expert, in the order the UI lists them.
+PAPER_ENVS: tuple[str, ...] = (
+    "CartPole-v1",
+    "MountainCar-v0",
+    "Acrobot-v1",
+    "LunarLander-v3",
+    "ilpo/Pong-v0",
+    *_STOCHASTIC,
+)
+
+
+def register_envs() -> None:
+    """Registers the studio's own environments with gymnasium (idempotent)."""
+    for env_id, (entry, _) in _STOCHASTIC.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry)
+    from ilpo import pong
+
+    pong.register()
+
+
+register_envs()
+
+
+def expert_key(env_id: str) -> str | None:
+    """The shipped expert for an environment, or None."""
+    if env_id in _STOCHASTIC:
+        return _STOCHASTIC[env_id][1]
+    if env_id == "ilpo/PongPixels-v0":
+        return "ilpo/Pong-v0"  # pixel Pong is recorded from the vector expert, rendered
+    if env_id in PAPER_ENVS:
+        return env_id
+    return None
+
+
+@lru_cache(maxsize=128)
+def env_info(env_id: str) -> EnvInfo:
+    """Spaces and metadata of an environment; raises ValueError with a clear message."""
+    if not isinstance(env_id, str) or not env_id.strip():
+        raise ValueError("environment id is empty")
+    if env_id not in gym.registry:
+        known = ", ".join(PAPER_ENVS)
+        raise ValueError(f"unknown environment {env_id!r}; the studio knows {known}")
+    try:
+        env = gym.make(env_id)
+    except Exception as exc:  # a registered env whose dependencies are missing, say
+        raise ValueError(f"environment {env_id!r} cannot be created: {exc}") from exc
+    try:
+        if not isinstance(env.action_space, gym.spaces.Discrete):
+            raise ValueError(
+                f"environment {env_id!r} has {type(env.action_space).__name__} actions; "
+                "ILPO needs a discrete action space"
+            )
+        if not isinstance(env.observation_space, gym.spaces.Box):
+            raise ValueError(
+                f"environment {env_id!r} has {type(env.observation_space).__name__} "
+                "observations; ILPO needs vector or image (Box) observations"
+            )
+        return EnvInfo(
+            env_id=env_id,
+            n_actions=int(env.action_space.n),
+            obs_shape=tuple(int(d) for d in env.observation_space.shape),
+            expert=expert_key(env_id),
+            description=_DESCRIPTIONS.get(env_id, ""),
+        )
+    finally:
+        env.close()
+
+
+def check_env_id(env_id: str) -> EnvInfo:
+    """Validates an id for training; the message names the problem."""
+    return env_info(env_id)
+
+
+def make_env(env_id: str, seed: int | None = None) -> gym.Env:
+    """Creates an environment, seeding its action space for reproducible random actions."""
+    env = gym.make(env_id)
+    if seed is not None:
+        env.action_space.seed(seed)
+    return env
+
+
+def paper_env_infos() -> list[EnvInfo]:
+    return [env_info(env_id) for env_id in PAPER_ENVS]
+
+
+def as_float_obs(obs: np.ndarray) -> np.ndarray:
+    """Observations as the float32 the models take (pixels keep their uint8 range here)."""
+    return np.asarray(obs, dtype=np.float32)

@@ -1,0 +1,123 @@
+"""The losses of ILPO and ILPO-MP as pure functions, with the paper's equation numbers.
+
+Errors are as the original computes them: squared error summed over state dimensions, mean
+over the batch. Each function returns tensors (to backpropagate) and a frozen dataclass of
+floats (to report).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+import torch.nn.functional as F
+
+
+@dataclass(frozen=True)
+class LossMetrics:
+    """Floats of one step's losses; ``as_metrics`` namespaces them for a sink."""
+
+    def values(self) -> dict[str, float]:
+        return {k: float(v) for k, v in asdict(self).items() if v is not None}
+
+    def as_metrics(self, prefix: str) -> dict[str, float]:
+        return {f"{prefix}/{k}": v for k, v in self.values().items()}
+
+
+@dataclass(frozen=True)
+class LatentLossMetrics(LossMetrics):
+    loss_min: float
+    loss_exp: float
+    loss_total: float
+    loss_pretrain: float | None = None
+    guidance_weight: float | None = None
+
+
+@dataclass(frozen=True)
+class PretrainLossMetrics(LossMetrics):
+    loss_dynamics: float
+    loss_policy: float
+    loss_total: float
+
+
+def squared_error(delta: torch.Tensor, predictions: torch.Tensor) -> torch.Tensor:
+    """||Delta_b - G(s_b, z)||^2 for every z: (B, D) and (B, Z, D) -> (B, Z)."""
+    return (predictions - delta[:, None, :]).pow(2).sum(dim=2)
+
+
+def min_loss(delta: torch.Tensor, predictions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eq. 5: L_min = mean_b min_z ||Delta_b - G(s_b, z)||^2.
+
+    Returns the loss and the winning z of each sample: only the winner's prediction gets a
+    gradient, which is what lets the modes separate (and what collapses them, Sec. 6.4).
+    """
+    errors = squared_error(delta, predictions)
+    best, winners = errors.min(dim=1)
+    return best.mean(), winners
+
+
+def expectation_loss(
+    delta: torch.Tensor, probs: torch.Tensor, predictions: torch.Tensor
+) -> torch.Tensor:
+    """Eq. 6: L_exp = mean_b ||Delta_b - sum_z pi(z|s_b) G(s_b, z)||^2.
+
+    G is behind a stop-gradient, as in the original: this loss trains the policy head (and
+    the shared encoder through it), never the generator.
+    """
+    expected = (probs[:, :, None] * predictions.detach()).sum(dim=1)
+    return (delta - expected).pow(2).sum(dim=1).mean()
+
+
+def pretrain_loss(
+    delta: torch.Tensor,
+    predictions: torch.Tensor,
+    labels: torch.Tensor,
+    probs: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Eq. 9: L_pretrain = ||Delta - G(s, z^1)||^2 + ||z^1 - pi(z|s)||^2.
+
+    The cluster label z^1 replaces the min of Eq. 5 (it selects the mode of G that learns the
+    transition) and is the one-hot target of pi. Returns the (dynamics, policy) terms.
+    """
+    chosen = predictions.gather(1, labels[:, None, None].expand(-1, 1, predictions.shape[2]))
+    dynamics = (delta - chosen[:, 0]).pow(2).sum(dim=1).mean()
+    target = F.one_hot(labels, probs.shape[1]).to(probs.dtype)
+    policy = (target - probs).pow(2).sum(dim=1).mean()
+    return dynamics, policy
+
+
+def guidance_weight(epoch: int, n_epochs: int) -> float:
+    """Eq. 10's weight 1 - e/N of the pre-training term at epoch e (0-based) of N."""
+    return 1.0 - epoch / n_epochs if n_epochs > 0 else 0.0
+
+
+def latent_losses(
+    delta: torch.Tensor,
+    logits: torch.Tensor,
+    predictions: torch.Tensor,
+    guidance: tuple[torch.Tensor, float] | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, LatentLossMetrics]:
+    """The latent-learning objective: L_min + L_exp (ILPO), plus (1 - e/N) L_pre (Eq. 10).
+
+    ``guidance`` is (cluster labels of the batch, weight) for guided ILPO-MP.
+    Returns (total loss, winners of the min, metrics).
+    """
+    probs = logits.softmax(dim=1)
+    l_min, winners = min_loss(delta, predictions)  # Eq. 5
+    l_exp = expectation_loss(delta, probs, predictions)  # Eq. 6
+    total = l_min + l_exp
+    l_pre_value = weight_value = None
+    if guidance is not None:
+        labels, weight = guidance
+        dyn, pol = pretrain_loss(delta, predictions, labels, probs)  # Eq. 9
+        l_pre = dyn + pol
+        total = total + weight * l_pre  # Eq. 10
+        l_pre_value, weight_value = l_pre.item(), weight
+    metrics = LatentLossMetrics(
+        loss_min=l_min.item(),
+        loss_exp=l_exp.item(),
+        loss_total=total.item(),
+        loss_pretrain=l_pre_value,
+        guidance_weight=weight_value,
+    )
+    return total, winners, metrics

@@ -1,0 +1,213 @@
+"""The whole pipeline of one run: data, (mode prior, pre-training), latent learning, remapping,
+evaluation. ``ilpo run`` and the service's workers both call ``run_pipeline``.
+
+Output directory:
+- ``metrics.jsonl``: every metric point (see ``ilpo.sinks``)
+- ``latent_model.pt``, ``arn.pt``: trained weights (state dicts; load with weights_only=True)
+- ``summary.json``: final return, return curve, reference returns, collapse verdict, timings
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import random
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ilpo.callbacks import Callback, CallbackList, TrainingStopped
+from ilpo.config import RunConfig
+from ilpo.data import Dataset, get_dataset, load_dataset
+from ilpo.envs import env_info
+from ilpo.evaluate import random_return, run_episodes
+from ilpo.models import LatentModel
+from ilpo.remap import final_evaluation, remap_actions
+from ilpo.sinks import JsonlSink, MetricsSink, MultiSink
+from ilpo.train import learn_latent_policy, pretrain
+
+log = logging.getLogger(__name__)
+
+SUMMARY_VERSION = 1
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+class _Timer:
+    def __init__(self) -> None:
+        self.timings: dict[str, float] = {}
+
+    @contextmanager
+    def phase(self, name: str):
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings[name] = round(self.timings.get(name, 0.0) + time.perf_counter() - start, 3)
+
+
+def load_run_dataset(config: RunConfig, data_root: Path | None, callback: Callback) -> tuple[Dataset, str]:
+    """The user's file, or the cached recording from the shipped expert (recorded on first use)."""
+    if config.dataset is not None:
+        dataset = load_dataset(config.dataset, env_id=config.env)
+        return dataset, str(config.dataset)
+    dataset, path, recorded = get_dataset(config.dataset_config(), root=data_root)
+    if recorded:
+        callback.on_event("info", f"recorded {len(dataset)} transitions to {path}")
+    return dataset, str(path)
+
+
+def resolve_latents(config: RunConfig, dataset: Dataset, n_actions: int) -> tuple[int, str]:
+    """|Z| and where it came from: 'given', 'actions' (ILPO's default) or 'auto' (Sec. 6.3)."""
+    if isinstance(config.latents, int):
+        return config.latents, "given"
+    if config.latents == "auto":
+        from ilpo.diagnostics.selection import select_latents
+
+        return int(select_latents(dataset.transitions.deltas)), "auto"
+    return max(2, n_actions), "actions"
+
+
+def expert_reference(config: RunConfig, episodes: int) -> float | None:
+    """Return of the demonstrator that recorded the data (same kind and noise), if shipped."""
+    from ilpo.experts import load_expert
+
+    try:
+        expert = load_expert(config.env)
+    except (ValueError, FileNotFoundError):
+        return None
+    rng = np.random.default_rng(config.seed + 31_337)
+    act = expert.actor(config.expert, config.noise, rng, env_info(config.env).n_actions)
+    return float(np.mean(run_episodes(config.env, act, episodes, seed=30_000)))
+
+
+def run_pipeline(
+    config: RunConfig,
+    out_dir: str | Path,
+    sink: MetricsSink | None = None,
+    callback: Callback | None = None,
+    data_root: Path | None = None,
+) -> dict[str, Any]:
+    """Runs ``config`` end to end and returns the summary (also written to summary.json)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    callback = callback or Callback()
+    sinks: list[MetricsSink] = [JsonlSink(out / "metrics.jsonl")]
+    if sink is not None:
+        sinks.append(sink)
+    metrics = MultiSink(sinks)
+    torch.set_num_threads(config.threads)
+    seed_everything(config.seed)
+    timer = _Timer()
+    info = env_info(config.env)
+    summary: dict[str, Any] = {
+        "version": SUMMARY_VERSION,
+        "status": "running",
+        "config": config.model_dump(mode="json"),
+        "env": config.env,
+        "method": config.method,
+        "expert": config.expert,
+        "seed": config.seed,
+        "n_actions": info.n_actions,
+    }
+    started = time.perf_counter()
+    try:
+        with timer.phase("dataset"):
+            callback.on_phase_start("dataset", 0)
+            dataset, dataset_path = load_run_dataset(config, data_root, callback)
+            callback.on_phase_end("dataset")
+        data = dataset.transitions
+        summary["dataset"] = {
+            "path": dataset_path,
+            "size": len(dataset),
+            "episodes": dataset.metadata.n_episodes,
+            "expert": dataset.metadata.expert,
+            "noise": dataset.metadata.noise,
+            "episode_return_mean": dataset.metadata.episode_return_mean,
+        }
+        n_latents, source = resolve_latents(config, dataset, info.n_actions)
+        summary["latents"], summary["latents_source"] = n_latents, source
+        obs_dim = int(math.prod(data.obs_shape))
+        model = LatentModel(obs_dim, n_latents)
+
+        labels = None
+        if config.uses_mode_prior:
+            from ilpo.priors import cluster_labels
+
+            with timer.phase("clustering"):
+                callback.on_phase_start("clustering", 0)
+                labels = cluster_labels(data.deltas, n_latents)  # Algorithm 1, line 2
+                summary["cluster_sizes"] = np.bincount(labels, minlength=n_latents).tolist()
+                callback.on_phase_end("clustering")
+            with timer.phase("pretrain"):
+                summary["pretrain"] = pretrain(
+                    model, data, labels, config.pretrain, seed=config.seed, sink=metrics,
+                    callback=callback, log_every=config.log_every,
+                )  # fmt: skip
+
+        with timer.phase("latent"):
+            latent_last, detector = learn_latent_policy(
+                model, data, config.latent, config.collapse, seed=config.seed, sink=metrics,
+                callback=callback, log_every=config.log_every,
+                guidance_labels=labels if config.method == "guided" else None,
+            )  # fmt: skip
+        summary["latent"] = latent_last
+        summary["collapse"] = detector.verdict()
+        torch.save(model.state_dict(), out / "latent_model.pt")
+
+        with timer.phase("remap"):
+            result = remap_actions(
+                model, config.env, config.remap, seed=config.seed, sink=metrics,
+                callback=callback, log_every=config.log_every,
+            )  # fmt: skip
+        torch.save(result.arn.state_dict(), out / "arn.pt")
+        summary["return_curve"] = [{"step": s, "return": r} for s, r in result.return_curve]
+        summary["zstar_counts"] = result.zstar_counts
+
+        with timer.phase("eval"):
+            finals = final_evaluation(
+                model, result.arn, config.env, config.remap.final_episodes, seed=config.seed,
+                callback=callback,
+            )  # fmt: skip
+            summary["final_returns"] = finals
+            summary["final_return"] = float(np.mean(finals))
+            metrics.write(config.remap.steps, {"eval/final_return": summary["final_return"]})
+            summary["expert_return"] = expert_reference(config, config.remap.final_episodes)
+            summary["random_return"] = random_return(config.env, config.remap.final_episodes)
+        summary["status"] = "succeeded"
+    except TrainingStopped as stop:
+        summary["status"] = "stopped"
+        summary["stopped"] = str(stop)
+    finally:
+        timer.timings["total"] = round(time.perf_counter() - started, 3)
+        summary["timings"] = timer.timings
+        metrics.close()
+        if summary["status"] != "running":
+            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """A few lines for a terminal."""
+    lines = [f"status: {summary['status']}"]
+    if "final_return" in summary:
+        lines.append(
+            f"final return {summary['final_return']:.1f} (expert {summary.get('expert_return')}, "
+            f"random {summary.get('random_return')}) with |Z| = {summary.get('latents')}"
+        )
+    if "collapse" in summary:
+        lines.append(summary["collapse"]["verdict"])
+    lines.append("timings: " + ", ".join(f"{k} {v:.1f}s" for k, v in summary["timings"].items()))
+    return "\n".join(lines)
+
+
+__all__ = ["CallbackList", "format_summary", "run_pipeline"]

@@ -1,0 +1,164 @@
+"""Action remapping (Edwards et al. 2019, Sec. 3.2): from latent to real actions, online.
+
+The latent model is frozen. In each environment step the agent acts epsilon-greedily with
+a = argmax_a ARN(s, argmax_z pi(z|s)), observes s', labels the transition with the latent
+action that explains it best, z* = argmin_z ||s' - (s + G(s, z))||, stores (s, a, z*) and
+takes one Adam step of cross-entropy on a replay batch. Every ``eval_every`` steps one greedy
+episode (not counted in the budget, not stored) gives a point of the return curve.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ilpo.callbacks import Callback, check_step
+from ilpo.config import RemapConfig
+from ilpo.envs import env_info, make_env
+from ilpo.evaluate import LatentAgent, run_episodes
+from ilpo.models import ActionRemapper, LatentModel
+from ilpo.sinks import MetricsSink
+
+EVAL_SEED_OFFSET = 1_000_000  # greedy evaluation episodes never reuse training seeds
+
+
+@dataclass(frozen=True)
+class RemapResult:
+    arn: ActionRemapper
+    return_curve: list[tuple[int, float]]
+    """(environment steps, greedy episode return)."""
+    zstar_counts: list[int]
+    train_episode_returns: list[float]
+
+
+@torch.no_grad()
+def label_latent(model: LatentModel, state: torch.Tensor, next_state: torch.Tensor) -> int:
+    """z* = argmin_z ||s' - (s + G(s, z))||_2 for one transition."""
+    predictions = model.predict_deltas(model.encode(state[None]))[0]  # (|Z|, D)
+    errors = (next_state - state - predictions).pow(2).sum(dim=1)
+    return int(errors.argmin())
+
+
+def freeze(model: torch.nn.Module) -> None:
+    model.eval()
+    for p in model.parameters():
+        p.requires_grad_(False)
+
+
+def remap_actions(
+    model: LatentModel,
+    env_id: str,
+    config: RemapConfig,
+    *,
+    seed: int,
+    sink: MetricsSink,
+    callback: Callback,
+    log_every: int,
+) -> RemapResult:
+    """Learns the ARN with ``config.steps`` environment steps; returns it and the curve."""
+    info = env_info(env_id)
+    freeze(model)
+    obs_dim = int(np.prod(info.obs_shape))
+    arn = ActionRemapper(obs_dim, model.n_latents, info.n_actions)
+    optimizer = torch.optim.Adam(arn.parameters(), lr=config.lr)
+    agent = LatentAgent(model, arn)
+    rng = np.random.default_rng(seed)
+
+    capacity = min(config.replay_size, max(config.steps, 1))
+    buf_s = torch.zeros((capacity, obs_dim))
+    buf_a = torch.zeros(capacity, dtype=torch.int64)
+    buf_z = torch.zeros(capacity, dtype=torch.int64)
+    size = 0
+    zstar_counts = np.zeros(model.n_latents, dtype=np.int64)
+    window_z = np.zeros(model.n_latents, dtype=np.int64)
+    window_loss: list[float] = []
+    curve: list[tuple[int, float]] = []
+    episode_returns: list[float] = []
+
+    def evaluate(step: int) -> None:
+        arn.eval()
+        (ret,) = run_episodes(env_id, agent, 1, seed=EVAL_SEED_OFFSET + seed * 10_007 + step)
+        arn.train()
+        curve.append((step, ret))
+        sink.write(step, {"eval/return": ret})
+
+    callback.on_phase_start("remap", config.steps)
+    env = make_env(env_id, seed=seed)
+    obs, _ = env.reset(seed=seed)
+    episode_return = 0.0
+    evaluate(0)
+    try:
+        for step in range(1, config.steps + 1):
+            s = torch.as_tensor(obs, dtype=torch.float32).reshape(-1)
+            if rng.random() < config.epsilon:
+                action = int(rng.integers(info.n_actions))
+            else:
+                arn.eval()
+                action = agent(obs)
+                arn.train()
+            next_obs, reward, terminated, truncated, _ = env.step(action)
+            episode_return += float(reward)
+            s_next = torch.as_tensor(next_obs, dtype=torch.float32).reshape(-1)
+            z_star = label_latent(model, s, s_next)
+            slot = (step - 1) % capacity
+            buf_s[slot], buf_a[slot], buf_z[slot] = s, action, z_star
+            size = min(size + 1, capacity)
+            zstar_counts[z_star] += 1
+            window_z[z_star] += 1
+
+            if size >= config.batch_size:
+                idx = torch.as_tensor(rng.integers(size, size=config.batch_size))
+                loss = F.cross_entropy(arn(buf_s[idx], buf_z[idx]), buf_a[idx])
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                window_loss.append(loss.item())
+
+            if terminated or truncated:
+                episode_returns.append(episode_return)
+                sink.write(step, {"remap/episode_return": episode_return})
+                obs, _ = env.reset()
+                episode_return = 0.0
+            else:
+                obs = next_obs
+
+            if step % log_every == 0 or step == config.steps:
+                point = {f"remap/zstar/{z}": c / window_z.sum() for z, c in enumerate(window_z)}
+                if window_loss:
+                    point["remap/loss"] = float(np.mean(window_loss))
+                point["remap/progress"] = step / config.steps
+                sink.write(step, point)
+                window_z[:] = 0
+                window_loss.clear()
+            if step % config.eval_every == 0:
+                evaluate(step)
+            check_step(callback, "remap", step, config.steps)
+    finally:
+        env.close()
+    callback.on_phase_end("remap")
+    arn.eval()
+    return RemapResult(arn, curve, zstar_counts.tolist(), episode_returns)
+
+
+def final_evaluation(
+    model: LatentModel,
+    arn: ActionRemapper,
+    env_id: str,
+    episodes: int,
+    *,
+    seed: int,
+    callback: Callback,
+) -> list[float]:
+    """The greedy returns after the budget; their mean is the run's final return."""
+    callback.on_phase_start("eval", episodes)
+    agent = LatentAgent(model, arn)
+    base = 2 * EVAL_SEED_OFFSET + seed * 10_007
+    returns = []
+    for k in range(episodes):
+        returns.extend(run_episodes(env_id, agent, 1, seed=base + k))
+        check_step(callback, "eval", k + 1, episodes)
+    callback.on_phase_end("eval")
+    return returns

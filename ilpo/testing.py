@@ -1,0 +1,80 @@
+"""Test helpers that ship with the package: tiny configs and synthetic data with known modes."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from ilpo.config import RunConfig
+from ilpo.data import Dataset, DatasetMetadata, Transitions
+from ilpo.models import LatentModel
+
+TINY_BUDGETS: dict[str, Any] = {
+    "dataset_size": 400,
+    "pretrain": {"epochs": 1},
+    "latent": {"epochs": 1},
+    "remap": {"steps": 60, "eval_every": 30, "final_episodes": 1},
+    "log_every": 5,
+}
+
+
+def tiny_run_config(**overrides: Any) -> RunConfig:
+    """A CartPole run that finishes in a few seconds."""
+    values: dict[str, Any] = {"env": "CartPole-v1", "method": "ilpo", "seed": 0, **TINY_BUDGETS}
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(values.get(key), dict):
+            values[key] = {**values[key], **value}
+        else:
+            values[key] = value
+    return RunConfig.model_validate(values)
+
+
+def synthetic_dataset(
+    n: int = 600,
+    obs_dim: int = 3,
+    n_modes: int = 3,
+    noise: float = 0.01,
+    seed: int = 0,
+    with_actions: bool = True,
+) -> tuple[Dataset, np.ndarray]:
+    """Transitions whose deltas fall in ``n_modes`` well separated modes (one per action).
+
+    As with a deterministic expert, the mode is a function of the state (slices of its first
+    coordinate), so a latent policy can learn it. Returns the dataset and each mode.
+    """
+    rng = np.random.default_rng(seed)
+    if n_modes <= obs_dim:
+        centres = np.eye(n_modes, obs_dim)
+    else:
+        centres = rng.normal(size=(n_modes, obs_dim))
+    states = rng.normal(size=(n, obs_dim)).astype(np.float32)
+    edges = np.quantile(states[:, 0], np.linspace(0, 1, n_modes + 1)[1:-1])
+    modes = np.digitize(states[:, 0], edges)
+    deltas = centres[modes] + noise * rng.normal(size=(n, obs_dim))
+    next_states = (states + deltas).astype(np.float32)
+    episodes = (np.arange(n) // 50).astype(np.int32)
+    meta = DatasetMetadata(
+        env_id=None,
+        size=n,
+        obs_shape=(obs_dim,),
+        n_episodes=int(episodes[-1]) + 1,
+        has_actions=with_actions,
+        n_actions=n_modes,
+        source="synthetic",
+    )
+    actions = modes.astype(np.int64) if with_actions else None
+    return Dataset(Transitions(states, next_states, episodes), meta, actions), modes
+
+
+class FixedDynamicsModel(LatentModel):
+    """A latent model whose G predicts one fixed delta per latent action, whatever the state."""
+
+    def __init__(self, deltas: np.ndarray) -> None:
+        n_latents, obs_dim = deltas.shape
+        super().__init__(obs_dim, n_latents)
+        self.fixed = torch.as_tensor(deltas, dtype=torch.float32)
+
+    def predict_deltas(self, code: torch.Tensor) -> torch.Tensor:
+        return self.fixed.expand(code.shape[0], -1, -1)

@@ -1,0 +1,210 @@
+"""The two offline training phases, each one loop from top to bottom.
+
+- ``pretrain``: ILPO-MP's pre-training on cluster pseudo-labels (Algorithm 1, Eq. 9).
+- ``learn_latent_policy``: ILPO's latent policy learning (Eqs. 5, 6), optionally guided by
+  the decaying pre-training term (Eq. 10).
+
+Both read only states and next states (``Transitions``); ground-truth actions never reach them.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ilpo.callbacks import Callback, check_step
+from ilpo.config import CollapseConfig, LatentConfig, PretrainConfig
+from ilpo.data import Transitions
+from ilpo.diagnostics.collapse import (
+    CollapseDetector,
+    latent_histogram,
+    policy_entropy,
+    usage_entropy,
+)
+from ilpo.losses import guidance_weight, latent_losses, pretrain_loss
+from ilpo.models import LatentModel
+from ilpo.sinks import MetricsSink
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class MetricWindow:
+    """Averages scalar metrics and sums per-latent counts over a logging window."""
+
+    n_latents: int
+    sums: dict[str, float] = field(default_factory=dict)
+    counts: dict[str, torch.Tensor] = field(default_factory=dict)
+    steps: int = 0
+
+    def add(self, scalars: dict[str, float], **histograms: torch.Tensor) -> None:
+        self.steps += 1
+        for key, value in scalars.items():
+            self.sums[key] = self.sums.get(key, 0.0) + value
+        for key, hist in histograms.items():
+            prev = self.counts.get(key)
+            self.counts[key] = hist if prev is None else prev + hist
+
+    def flush(self, prefix: str) -> dict[str, float]:
+        out = {f"{prefix}/{k}": v / self.steps for k, v in self.sums.items()}
+        for key, hist in self.counts.items():
+            fractions = hist.double() / hist.sum().clamp_min(1)
+            out.update({f"{prefix}/{key}/{z}": float(f) for z, f in enumerate(fractions)})
+        self.sums.clear()
+        self.counts.clear()
+        self.steps = 0
+        return out
+
+
+def as_tensors(data: Transitions) -> tuple[torch.Tensor, torch.Tensor]:
+    """(states, deltas) as flat float32 tensors."""
+    states = torch.as_tensor(data.states, dtype=torch.float32).reshape(len(data), -1)
+    deltas = torch.as_tensor(data.deltas, dtype=torch.float32)
+    return states, deltas
+
+
+def steps_per_epoch(n: int, batch_size: int) -> int:
+    return math.ceil(n / batch_size)
+
+
+def adam(model: torch.nn.Module, lr: float, beta1: float) -> torch.optim.Adam:
+    return torch.optim.Adam(model.parameters(), lr=lr, betas=(beta1, 0.999))
+
+
+def pretrain(
+    model: LatentModel,
+    data: Transitions,
+    labels: np.ndarray,
+    config: PretrainConfig,
+    *,
+    seed: int,
+    sink: MetricsSink,
+    callback: Callback,
+    log_every: int,
+) -> dict[str, float]:
+    """Trains pi and G end to end on the cluster labels z^1 (Eq. 9). Returns final metrics."""
+    states, deltas = as_tensors(data)
+    z1 = torch.as_tensor(labels, dtype=torch.int64)
+    n, per_epoch = len(data), steps_per_epoch(len(data), config.batch_size)
+    total = config.epochs * per_epoch
+    optimizer = adam(model, config.lr, config.beta1)
+    generator = torch.Generator().manual_seed(seed)
+    window = MetricWindow(model.n_latents)
+    last: dict[str, float] = {}
+    callback.on_phase_start("pretrain", total)
+    model.train()
+    step = 0
+    for epoch in range(config.epochs):
+        for idx in torch.randperm(n, generator=generator).split(config.batch_size):
+            s, delta, labels_b = states[idx], deltas[idx], z1[idx]
+            logits, predictions = model(s)
+            probs = logits.softmax(dim=1)
+            # Eq. 9: the label picks the mode of G to train and is pi's one-hot target.
+            loss_dyn, loss_pol = pretrain_loss(delta, predictions, labels_b, probs)
+            loss = loss_dyn + loss_pol
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+
+            step += 1
+            choices = logits.detach().argmax(dim=1)
+            hist = latent_histogram(choices, model.n_latents)
+            window.add(
+                {
+                    "loss_dynamics": loss_dyn.item(),
+                    "loss_policy": loss_pol.item(),
+                    "loss_total": loss.item(),
+                    "label_accuracy": float((choices == labels_b).float().mean()),
+                    "unique_latents": float((hist > 0).sum()),
+                },
+                usage=hist,
+            )
+            if step % log_every == 0 or step == total:
+                last = window.flush("pretrain")
+                last.update({"pretrain/epoch": float(epoch), "pretrain/progress": step / total})
+                sink.write(step, last)
+            check_step(callback, "pretrain", step, total)
+    callback.on_phase_end("pretrain")
+    return last
+
+
+def learn_latent_policy(
+    model: LatentModel,
+    data: Transitions,
+    config: LatentConfig,
+    collapse: CollapseConfig,
+    *,
+    seed: int,
+    sink: MetricsSink,
+    callback: Callback,
+    log_every: int,
+    guidance_labels: np.ndarray | None = None,
+) -> tuple[dict[str, float], CollapseDetector]:
+    """ILPO latent policy learning; with ``guidance_labels``, guided ILPO-MP (Eq. 10).
+
+    Reports per window: each loss term, unique latent actions per batch (Fig. 1b), the
+    entropy of latent usage, how often each z is picked (``usage``) and wins the min of Eq. 5
+    (``min_wins``). The collapse detector sees every batch.
+    """
+    states, deltas = as_tensors(data)
+    z1 = None if guidance_labels is None else torch.as_tensor(guidance_labels, dtype=torch.int64)
+    n, per_epoch = len(data), steps_per_epoch(len(data), config.batch_size)
+    total = config.epochs * per_epoch
+    optimizer = adam(model, config.lr, config.beta1)
+    generator = torch.Generator().manual_seed(seed)
+    detector = CollapseDetector(threshold=collapse.threshold, window=collapse.window)
+    window = MetricWindow(model.n_latents)
+    last: dict[str, float] = {}
+    callback.on_phase_start("latent", total)
+    model.train()
+    step = 0
+    for epoch in range(config.epochs):
+        weight = guidance_weight(epoch, config.epochs)  # Eq. 10: 1 - e/N
+        for idx in torch.randperm(n, generator=generator).split(config.batch_size):
+            s, delta = states[idx], deltas[idx]
+            logits, predictions = model(s)
+            guidance = None if z1 is None else (z1[idx], weight)
+            # Eqs. 5 + 6 (+ Eq. 10's weighted Eq. 9 when guided), see ilpo.losses.
+            loss, winners, metrics = latent_losses(delta, logits, predictions, guidance)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+
+            step += 1
+            probs = logits.detach().softmax(dim=1)
+            usage = latent_histogram(probs.argmax(dim=1), model.n_latents)
+            n_unique = int((usage > 0).sum())
+            event = detector.update(step, n_unique)
+            if event == "collapse":
+                message = (
+                    f"mode collapse at latent step {step} (epoch {epoch}): the latent policy "
+                    f"picked <= {collapse.threshold} latent action(s) for {collapse.window} batches"
+                )
+                log.warning(message)
+                callback.on_event("collapse", message)
+            elif event == "recovered":
+                callback.on_event("recovered", f"latent usage recovered at step {step}")
+            scalars = metrics.values()
+            scalars.update(
+                unique_latents=float(n_unique),
+                usage_entropy=usage_entropy(usage),
+                policy_entropy=policy_entropy(probs),
+            )
+            window.add(scalars, usage=usage, min_wins=latent_histogram(winners, model.n_latents))
+            if step % log_every == 0 or step == total:
+                last = window.flush("latent")
+                last.update(
+                    {
+                        "latent/epoch": float(epoch),
+                        "latent/progress": step / total,
+                        "latent/collapsed": float(detector.collapsed_now),
+                    }
+                )
+                sink.write(step, last)
+            check_step(callback, "latent", step, total)
+    callback.on_phase_end("latent")
+    return last, detector

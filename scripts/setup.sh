@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Sets up .venv at the repository root: torch's CPU build first (a bare torch requirement
+# would pull a multi-GB CUDA build), then the project with its dev and Ray extras.
+# Idempotent: a stamp of the inputs skips the installs when nothing changed.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+TORCH_SPEC=${TORCH_SPEC:-torch==2.13.0}
+pick_python() {
+  for candidate in "${PYTHON:-}" python3.11 python3.12 python3.10 python3; do
+    [ -n "$candidate" ] || continue
+    if command -v "$candidate" >/dev/null 2>&1 &&
+      "$candidate" -c 'import sys; sys.exit(0 if (3, 10) <= sys.version_info[:2] <= (3, 12) else 1)'; then
+      echo "$candidate"; return 0
+    fi
+  done
+  echo "setup: needs Python 3.10-3.12 (set PYTHON=...)" >&2
+  return 1
+}
+
+if [ ! -x .venv/bin/python ]; then
+  "$(pick_python)" -m venv .venv
+fi
+stamp=.venv/.setup-stamp
+want=$(cat pyproject.toml scripts/setup.sh | sha256sum | cut -d' ' -f1)
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  pip_install() { .venv/bin/python -m pip install --disable-pip-version-check -q "$@"; }
+  # TORCH_INDEX_URL (e.g. https://download.pytorch.org/whl/cpu) helps machines without a local wheel.
+  if [ -n "${TORCH_INDEX_URL:-}" ]; then
+    pip_install "$TORCH_SPEC" --index-url "$TORCH_INDEX_URL"
+  else
+    pip_install "$TORCH_SPEC"
+  fi
+  pip_install -e ".[dev,ray]"
+  echo "$want" >"$stamp"
+fi

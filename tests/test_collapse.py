@@ -1,0 +1,53 @@
+"""The unique-latent metric and the collapse detector on constructed cases."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from ilpo.diagnostics.collapse import (
+    CollapseDetector,
+    latent_histogram,
+    unique_latents,
+    usage_entropy,
+)
+
+
+def test_unique_latents_counts_distinct_choices() -> None:
+    assert unique_latents(torch.tensor([0, 0, 0])) == 1
+    assert unique_latents(torch.tensor([2, 0, 2, 1])) == 3
+
+
+def test_usage_entropy_is_zero_when_collapsed_and_log_z_when_uniform() -> None:
+    assert usage_entropy(latent_histogram(torch.tensor([1, 1, 1, 1]), 4)) == 0.0
+    uniform = latent_histogram(torch.tensor([0, 1, 2, 3]), 4)
+    assert usage_entropy(uniform) == pytest.approx(math.log(4))
+
+
+def test_detector_flags_after_window_of_collapsed_batches_then_recovery() -> None:
+    detector = CollapseDetector(threshold=1, window=3)
+    events = [detector.update(step, n) for step, n in enumerate([2, 2, 1, 1, 1, 1, 2], start=1)]
+    assert events == [None, None, None, None, "collapse", None, "recovered"]
+    verdict = detector.verdict()
+    assert verdict["collapsed"] is False
+    assert verdict["ever_collapsed"] is True
+    assert verdict["first_collapse_step"] == 3
+    assert verdict["longest_streak"] == 4
+
+
+def test_detector_verdict_collapsed_when_still_collapsed_at_the_end() -> None:
+    detector = CollapseDetector(threshold=2, window=2)
+    for step, n in enumerate([3, 2, 1, 2], start=1):
+        detector.update(step, n)
+    verdict = detector.verdict()
+    assert verdict["collapsed"] is True
+    assert "mode collapse" in str(verdict["verdict"])
+
+
+def test_detector_does_not_flag_a_short_dip() -> None:
+    detector = CollapseDetector(threshold=1, window=5)
+    for step, n in enumerate([2, 1, 1, 1, 1, 2, 2], start=1):
+        assert detector.update(step, n) is None
+    assert detector.verdict()["ever_collapsed"] is False

@@ -1,0 +1,74 @@
+"""The whole pipeline end to end with tiny budgets, and the ground-truth-action firewall."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ilpo.config import DatasetConfig
+from ilpo.data import Dataset, record_dataset, save_dataset
+from ilpo.pipeline import run_pipeline
+from ilpo.sinks import MemorySink, read_jsonl
+from ilpo.testing import tiny_run_config
+
+
+@pytest.mark.parametrize("method", ["ilpo", "ilpo-mp", "guided"])
+def test_each_method_runs_end_to_end_on_cartpole(tmp_path: Path, method: str) -> None:
+    config = tiny_run_config(method=method)
+    sink = MemorySink()
+    summary = run_pipeline(config, tmp_path, sink=sink)
+    assert summary["status"] == "succeeded"
+    for name in ("summary.json", "metrics.jsonl", "latent_model.pt", "arn.pt"):
+        assert (tmp_path / name).exists()
+    written = json.loads((tmp_path / "summary.json").read_text())
+    assert written["final_return"] == summary["final_return"] > 0
+    assert written["latents"] == 2
+    assert written["expert_return"] == pytest.approx(500.0)
+    assert [p["step"] for p in written["return_curve"]] == [0, 30, 60]
+    assert isinstance(written["collapse"]["collapsed"], bool)
+    rows = read_jsonl(tmp_path / "metrics.jsonl")
+    assert any("latent/unique_latents" in r for r in rows)
+    assert any("eval/return" in r for r in rows)
+    assert ("pretrain/loss_policy" in sink.keys()) == (method != "ilpo")
+    assert ("latent/loss_pretrain" in sink.keys()) == (method == "guided")
+    assert state_dict_loads(tmp_path / "latent_model.pt")
+
+
+def state_dict_loads(path: Path) -> bool:
+    state = torch.load(path, weights_only=True)
+    return "policy_head.weight" in state
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    return torch.load(path, weights_only=True)
+
+
+def test_training_never_reads_ground_truth_actions(tmp_path: Path, monkeypatch) -> None:
+    # Given one recording saved three times: with its actions, shuffled actions, and none
+    data = record_dataset(DatasetConfig(env="CartPole-v1", expert="noisy", size=300, seed=5))
+    rng = np.random.default_rng(0)
+    variants = {
+        "true": data.actions,
+        "shuffled": rng.permutation(data.actions),
+        "none": None,
+    }
+    outputs = {}
+    # and any call of the diagnostics accessor fails loudly
+    monkeypatch.setattr(Dataset, "ground_truth_actions", lambda self: pytest.fail("read actions"))
+    for name, actions in variants.items():
+        path = save_dataset(Dataset(data.transitions, data.metadata, actions), tmp_path / f"{name}.npz")
+        config = tiny_run_config(method="guided", dataset=str(path))
+        # When each is trained with the same seed
+        summary = run_pipeline(config, tmp_path / name)
+        outputs[name] = (summary, _weights(tmp_path / name / "latent_model.pt"))
+    # Then the learned weights and the results are identical: the actions had no influence
+    ref_summary, ref_weights = outputs["true"]
+    for name in ("shuffled", "none"):
+        summary, weights = outputs[name]
+        assert summary["final_returns"] == ref_summary["final_returns"]
+        for key, tensor in ref_weights.items():
+            assert torch.equal(tensor, weights[key]), (name, key)
