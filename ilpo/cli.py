@@ -92,7 +92,9 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
             return tomllib.loads(path.read_text())
         return json.loads(path.read_text())
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise UsageError(f"config file {path} is not valid {path.suffix[1:] or 'JSON'}: {exc}") from exc
+        raise UsageError(
+            f"config file {path} is not valid {path.suffix[1:] or 'JSON'}: {exc}"
+        ) from exc
 
 
 def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
@@ -257,7 +259,9 @@ def cmd_envs(args: argparse.Namespace) -> int:
     from ilpo.envs import paper_env_infos
 
     for info in paper_env_infos():
-        print(f"{info.env_id:<32} actions={info.n_actions} obs={info.obs_shape}  {info.description}")
+        print(
+            f"{info.env_id:<32} actions={info.n_actions} obs={info.obs_shape}  {info.description}"
+        )
     return 0
 
 
@@ -277,7 +281,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    run = sub.add_parser("run", help="expert data -> (pre-training) -> latent policy -> remap -> eval")
+    run = sub.add_parser(
+        "run", help="expert data -> (pre-training) -> latent policy -> remap -> eval"
+    )
     run.add_argument("--config", help="JSON or TOML file with RunConfig fields")
     run.add_argument("--out", required=True, help="output directory")
     run.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -349,4 +355,3 @@ def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None =
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
-

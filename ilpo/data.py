@@ -152,7 +152,9 @@ def load_dataset(path: str | Path, env_id: str | None = None) -> Dataset:
     except DatasetError:
         raise
     except (zipfile.BadZipFile, EOFError, OSError) as exc:
-        raise DatasetError(f"{path.name} is not a readable .npz archive (truncated?): {exc}") from exc
+        raise DatasetError(
+            f"{path.name} is not a readable .npz archive (truncated?): {exc}"
+        ) from exc
     except ValueError as exc:  # object arrays refused by allow_pickle=False, or bad headers
         raise DatasetError(f"{path.name}: cannot be read safely: {exc}") from exc
     return dataset_from_arrays(arrays, name=path.name, env_id=env_id)
@@ -169,7 +171,9 @@ def dataset_from_arrays(
     if not isinstance(meta_raw, dict) or meta_raw.get("format") != FORMAT_NAME:
         raise DatasetError(f"{name}: metadata does not declare format {FORMAT_NAME!r}")
     if int(meta_raw.get("version", -1)) > FORMAT_VERSION:
-        raise DatasetError(f"{name}: format version {meta_raw.get('version')} is newer than this studio")
+        raise DatasetError(
+            f"{name}: format version {meta_raw.get('version')} is newer than this studio"
+        )
 
     states, next_states, episodes = arrays["states"], arrays["next_states"], arrays["episodes"]
     for key, arr in (("states", states), ("next_states", next_states)):
@@ -180,16 +184,22 @@ def dataset_from_arrays(
         if arr.dtype.kind == "f" and not np.isfinite(arr).all():
             raise DatasetError(f"{name}: {key} contains NaN or infinite values")
     if states.shape != next_states.shape:
-        raise DatasetError(f"{name}: states {states.shape} and next_states {next_states.shape} differ")
+        raise DatasetError(
+            f"{name}: states {states.shape} and next_states {next_states.shape} differ"
+        )
     n = states.shape[0]
     if episodes.shape != (n,) or episodes.dtype.kind not in "iu":
-        raise DatasetError(f"{name}: episodes must be {n} integers, got {episodes.shape} {episodes.dtype}")
+        raise DatasetError(
+            f"{name}: episodes must be {n} integers, got {episodes.shape} {episodes.dtype}"
+        )
     if n > 1 and np.any(np.diff(episodes) < 0):
         raise DatasetError(f"{name}: episodes must be non-decreasing")
     actions = arrays.get("actions")
     if actions is not None:
         if actions.shape != (n,) or actions.dtype.kind not in "iu":
-            raise DatasetError(f"{name}: actions must be {n} integers, got {actions.shape} {actions.dtype}")
+            raise DatasetError(
+                f"{name}: actions must be {n} integers, got {actions.shape} {actions.dtype}"
+            )
         if n and actions.min() < 0:
             raise DatasetError(f"{name}: actions must be >= 0")
     declared = meta_raw.get("size")
@@ -197,7 +207,9 @@ def dataset_from_arrays(
         raise DatasetError(f"{name}: metadata says {declared} transitions, arrays hold {n}")
     obs_shape = tuple(int(d) for d in states.shape[1:])
     if meta_raw.get("obs_shape") is not None and tuple(meta_raw["obs_shape"]) != obs_shape:
-        raise DatasetError(f"{name}: metadata obs_shape {meta_raw['obs_shape']} != arrays {obs_shape}")
+        raise DatasetError(
+            f"{name}: metadata obs_shape {meta_raw['obs_shape']} != arrays {obs_shape}"
+        )
 
     recorded_env = meta_raw.get("env_id")
     if env_id is not None:
@@ -209,13 +221,15 @@ def dataset_from_arrays(
                 f"{name}: observations of shape {obs_shape} do not fit {env_id} {info.obs_shape}"
             )
         if actions is not None and n and actions.max() >= info.n_actions:
-            raise DatasetError(f"{name}: action {actions.max()} is outside {env_id}'s {info.n_actions}")
+            raise DatasetError(
+                f"{name}: action {actions.max()} is outside {env_id}'s {info.n_actions}"
+            )
 
     metadata = DatasetMetadata(
         env_id=recorded_env,
         size=n,
         obs_shape=obs_shape,
-        n_episodes=int(len(np.unique(episodes))),
+        n_episodes=len(np.unique(episodes)),
         has_actions=actions is not None,
         n_actions=meta_raw.get("n_actions"),
         expert=meta_raw.get("expert"),

@@ -75,7 +75,7 @@ _DESCRIPTIONS = {
     "MountainCar-v0": "Drive an underpowered car up a hill; 3 actions, sparse -1 per step.",
     "Acrobot-v1": "Swing a two-link arm above a line; 3 torques.",
     "LunarLander-v3": "Land between the flags; 4 engines (stochastic by default).",
-    "ilpo/MountainCarStochastic-v0": "MountainCar with +-50% uniform noise on the force (Sec. 6.5).",
+    "ilpo/MountainCarStochastic-v0": "MountainCar with +-50% uniform force noise (Sec. 6.5).",
     "ilpo/CartPoleStochastic-v1": "CartPole with +-50% uniform noise on the push force.",
     "ilpo/AcrobotStochastic-v1": "Acrobot with uniform torque noise of +-0.5.",
     "ilpo/Pong-v0": "Two-player Pong from a 6-value vector against a scripted opponent.",

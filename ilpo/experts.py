@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ilpo.config import ExpertTrainConfig, ExpertKind
+from ilpo.config import ExpertKind, ExpertTrainConfig
 from ilpo.envs import env_info, expert_key
 from ilpo.evaluate import run_episodes
 
@@ -78,7 +78,9 @@ class ExpertPolicy(nn.Module):
         mean = np.zeros(obs_dim) if obs_mean is None else obs_mean
         var = np.ones(obs_dim) if obs_var is None else obs_var
         self.register_buffer("obs_mean", torch.as_tensor(mean, dtype=torch.float32))
-        self.register_buffer("obs_std", torch.sqrt(torch.as_tensor(var, dtype=torch.float32) + epsilon))
+        self.register_buffer(
+            "obs_std", torch.sqrt(torch.as_tensor(var, dtype=torch.float32) + epsilon)
+        )
         self.normalize = normalize
         self.clip_obs = clip_obs
 
@@ -149,7 +151,8 @@ def load_expert(env_id: str, directory: Path | None = None) -> Expert:
     weights, meta_path = expert_paths(key, directory)
     if not weights.exists() or not meta_path.exists():
         raise FileNotFoundError(
-            f"expert for {key!r} not found at {weights}; train it with `ilpo expert train --env {key}`"
+            f"expert for {key!r} not found at {weights}; "
+            f"train it with `ilpo expert train --env {key}`"
         )
     meta = json.loads(meta_path.read_text())
     policy = ExpertPolicy(
@@ -271,9 +274,11 @@ def train_expert(
 
     returns = run_episodes(key, policy.act, config.eval_episodes, seed=10_000)
     mean, std = float(np.mean(returns)), float(np.std(returns))
-    meta["deterministic_return"] = {"mean": round(mean, 2), "std": round(std, 2),
-                                    "episodes": config.eval_episodes}
+    meta["deterministic_return"] = {
+        "mean": round(mean, 2),
+        "std": round(std, 2),
+        "episodes": config.eval_episodes,
+    }
     meta_path.write_text(json.dumps(meta, indent=2) + "\n")
     log(f"{key}: deterministic return {mean:.1f} +- {std:.1f} over {config.eval_episodes} episodes")
     return meta
-

@@ -55,7 +55,9 @@ class _Timer:
             self.timings[name] = round(self.timings.get(name, 0.0) + time.perf_counter() - start, 3)
 
 
-def load_run_dataset(config: RunConfig, data_root: Path | None, callback: Callback) -> tuple[Dataset, str]:
+def load_run_dataset(
+    config: RunConfig, data_root: Path | None, callback: Callback
+) -> tuple[Dataset, str]:
     """The user's file, or the cached recording from the shipped expert (recorded on first use)."""
     if config.dataset is not None:
         dataset = load_dataset(config.dataset, env_id=config.env)

@@ -9,6 +9,8 @@ The pixel variant renders the same state as a 64x64 grey-scale image.
 
 from __future__ import annotations
 
+from typing import Any, ClassVar
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -16,7 +18,7 @@ from gymnasium import spaces
 PADDLE_X = 0.9
 PADDLE_HALF = 0.2
 PADDLE_SPEED = 0.05
-OPPONENT_SPEED = 0.03
+OPPONENT_SPEED = 0.02
 BALL_SPEED = 0.04
 FRAME_SKIP = 3
 IMAGE_SIZE = 64
@@ -25,7 +27,7 @@ IMAGE_SIZE = 64
 class PongEnv(gym.Env):
     """Agent paddle on the left (x = -0.9), scripted opponent on the right (x = +0.9)."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
 
     def __init__(self, pixels: bool = False, render_mode: str | None = None) -> None:
         self.pixels = pixels

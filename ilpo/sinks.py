@@ -49,7 +49,7 @@ class MemorySink:
     def series(self, key: str) -> list[tuple[int, float]]:
         return [(s, m[key]) for s, m in self.points if key in m]
 
-    def keys(self) -> set[str]:
+    def metric_keys(self) -> set[str]:
         return {k for _, m in self.points for k in m}
 
 

@@ -72,7 +72,8 @@ def steps_per_epoch(n: int, batch_size: int) -> int:
 
 
 def adam(model: torch.nn.Module, lr: float, beta1: float) -> torch.optim.Adam:
-    return torch.optim.Adam(model.parameters(), lr=lr, betas=(beta1, 0.999))
+    # fused: one kernel for all parameters instead of a few ops per tensor (same arithmetic)
+    return torch.optim.Adam(model.parameters(), lr=lr, betas=(beta1, 0.999), fused=True)
 
 
 def pretrain(

@@ -32,8 +32,9 @@ def test_run_writes_summary_and_metrics(tmp_path: Path, capsys) -> None:
 def test_config_file_values_are_overridden_by_flags(tmp_path: Path) -> None:
     cfg = tmp_path / "run.toml"
     cfg.write_text('method = "guided"\nseed = 4\n[latent]\nepochs = 1\n[remap]\nsteps = 20\n')
-    code = main(["run", "--config", str(cfg), "--seed", "2", "--quiet", "--out", str(tmp_path / "o"),
-                 "--dataset-size", "200", "--pretrain.epochs", "1", "--remap.final-episodes", "1"])  # fmt: skip
+    args = ["--seed", "2", "--quiet", "--out", str(tmp_path / "o"), "--dataset-size", "200",
+            "--pretrain.epochs", "1", "--remap.final-episodes", "1"]  # fmt: skip
+    code = main(["run", "--config", str(cfg), *args])
     assert code == 0
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert (summary["method"], summary["seed"]) == ("guided", 2)
@@ -52,7 +53,9 @@ def test_config_file_values_are_overridden_by_flags(tmp_path: Path) -> None:
         (["--dataset", "/no/such/file.npz"], "does not exist"),
     ],
 )
-def test_bad_input_gets_a_clear_message_and_exit_code_2(tmp_path: Path, capsys, args, message) -> None:
+def test_bad_input_gets_a_clear_message_and_exit_code_2(
+    tmp_path: Path, capsys, args, message
+) -> None:
     code = main(["run", "--quiet", "--out", str(tmp_path), *args])
     err = capsys.readouterr().err
     assert code == 2

@@ -36,4 +36,6 @@ def test_latents_accepts_auto_and_integers_from_strings() -> None:
 def test_field_help_comes_from_docstrings() -> None:
     schema = RunConfig.model_json_schema()
     assert "Number of latent actions" in schema["properties"]["latents"]["description"]
-    assert "Environment steps" in schema["$defs"]["RemapConfig"]["properties"]["steps"]["description"]
+    assert (
+        "Environment steps" in schema["$defs"]["RemapConfig"]["properties"]["steps"]["description"]
+    )

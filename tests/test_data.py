@@ -23,7 +23,9 @@ from ilpo.testing import synthetic_dataset
 
 @pytest.fixture(scope="module")
 def cartpole_noisy():
-    return record_dataset(DatasetConfig(env="CartPole-v1", expert="noisy", noise=0.5, size=700, seed=3))
+    return record_dataset(
+        DatasetConfig(env="CartPole-v1", expert="noisy", noise=0.5, size=700, seed=3)
+    )
 
 
 def test_recording_keeps_episodes_contiguous_and_never_crosses_a_reset(cartpole_noisy) -> None:
@@ -38,7 +40,9 @@ def test_recording_keeps_episodes_contiguous_and_never_crosses_a_reset(cartpole_
 
 def test_noisy_expert_takes_random_actions_at_about_the_configured_rate() -> None:
     det = record_dataset(DatasetConfig(env="CartPole-v1", expert="deterministic", size=600, seed=1))
-    noisy = record_dataset(DatasetConfig(env="CartPole-v1", expert="noisy", noise=1.0, size=600, seed=1))
+    noisy = record_dataset(
+        DatasetConfig(env="CartPole-v1", expert="noisy", noise=1.0, size=600, seed=1)
+    )
     assert det.metadata.episode_return_mean is None or det.metadata.episode_return_mean > 400
     # with noise 1.0 every action is random: CartPole falls within a few dozen steps
     assert noisy.metadata.n_episodes > 10
@@ -68,7 +72,13 @@ def _write(path: Path, **arrays) -> Path:
 
 
 def _valid_arrays(n: int = 10) -> dict:
-    meta = {"format": "ilpo-dataset", "version": 1, "size": n, "obs_shape": [4], "env_id": "CartPole-v1"}
+    meta = {
+        "format": "ilpo-dataset",
+        "version": 1,
+        "size": n,
+        "obs_shape": [4],
+        "env_id": "CartPole-v1",
+    }
     return {
         "states": np.zeros((n, 4), np.float32),
         "next_states": np.ones((n, 4), np.float32),
@@ -86,10 +96,17 @@ def _valid_arrays(n: int = 10) -> dict:
         (lambda a: a.update(episodes=np.arange(10)[::-1].astype(np.int32)), "non-decreasing"),
         (lambda a: a.update(metadata=np.array("not json")), "JSON"),
         (lambda a: a.update(actions=np.full(10, 7)), "outside"),
-        (lambda a: a.update(states=np.zeros((10, 3), np.float32), next_states=np.zeros((10, 3), np.float32)), "obs_shape"),
+        (
+            lambda a: a.update(
+                states=np.zeros((10, 3), np.float32), next_states=np.zeros((10, 3), np.float32)
+            ),
+            "obs_shape",
+        ),
     ],
 )
-def test_malformed_files_fail_with_a_message_naming_the_problem(tmp_path: Path, change, message) -> None:
+def test_malformed_files_fail_with_a_message_naming_the_problem(
+    tmp_path: Path, change, message
+) -> None:
     arrays = _valid_arrays()
     change(arrays)
     path = _write(tmp_path / "bad.npz", **arrays)
@@ -101,7 +118,7 @@ def test_truncated_file_is_refused(tmp_path: Path) -> None:
     path = _write(tmp_path / "ok.npz", **_valid_arrays())
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
-    with pytest.raises(DatasetError, match="truncated|readable"):
+    with pytest.raises(DatasetError, match=r"truncated|readable"):
         load_dataset(path)
 
 
@@ -109,7 +126,7 @@ def test_pickled_object_arrays_are_never_loaded(tmp_path: Path) -> None:
     arrays = _valid_arrays()
     arrays["states"] = np.array([object()] * 10, dtype=object)
     path = _write(tmp_path / "pickle.npz", **arrays)
-    with pytest.raises(DatasetError, match="safely|dtype"):
+    with pytest.raises(DatasetError, match=r"safely|dtype"):
         load_dataset(path)
 
 

@@ -90,7 +90,13 @@ def test_expectation_loss_trains_policy_and_encoder_but_not_generator(model_and_
     grads = _grad_norms(model)
     assert grads["policy_head.weight"] > 0
     assert grads["encoder.fc1.weight"] > 0
-    for name in ("z_embed.weight", "gen_fc1.weight_a", "gen_fc1.weight_b", "gen_fc2.weight", "gen_out.weight"):
+    for name in (
+        "z_embed.weight",
+        "gen_fc1.weight_a",
+        "gen_fc1.weight_b",
+        "gen_fc2.weight",
+        "gen_out.weight",
+    ):
         assert grads[name] == 0, name
 
 

@@ -33,8 +33,8 @@ def test_each_method_runs_end_to_end_on_cartpole(tmp_path: Path, method: str) ->
     rows = read_jsonl(tmp_path / "metrics.jsonl")
     assert any("latent/unique_latents" in r for r in rows)
     assert any("eval/return" in r for r in rows)
-    assert ("pretrain/loss_policy" in sink.keys()) == (method != "ilpo")
-    assert ("latent/loss_pretrain" in sink.keys()) == (method == "guided")
+    assert ("pretrain/loss_policy" in sink.metric_keys()) == (method != "ilpo")
+    assert ("latent/loss_pretrain" in sink.metric_keys()) == (method == "guided")
     assert state_dict_loads(tmp_path / "latent_model.pt")
 
 
@@ -60,7 +60,9 @@ def test_training_never_reads_ground_truth_actions(tmp_path: Path, monkeypatch) 
     # and any call of the diagnostics accessor fails loudly
     monkeypatch.setattr(Dataset, "ground_truth_actions", lambda self: pytest.fail("read actions"))
     for name, actions in variants.items():
-        path = save_dataset(Dataset(data.transitions, data.metadata, actions), tmp_path / f"{name}.npz")
+        path = save_dataset(
+            Dataset(data.transitions, data.metadata, actions), tmp_path / f"{name}.npz"
+        )
         config = tiny_run_config(method="guided", dataset=str(path))
         # When each is trained with the same seed
         summary = run_pipeline(config, tmp_path / name)

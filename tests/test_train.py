@@ -31,7 +31,11 @@ def test_pretraining_on_true_modes_learns_the_labels(data) -> None:
     accuracy = sink.series("pretrain/label_accuracy")
     assert accuracy[-1][1] > 0.9 > accuracy[0][1] - 0.5
     assert last["pretrain/loss_dynamics"] < sink.series("pretrain/loss_dynamics")[0][1]
-    assert {"pretrain/loss_policy", "pretrain/unique_latents", "pretrain/usage/2"} <= sink.keys()
+    assert {
+        "pretrain/loss_policy",
+        "pretrain/unique_latents",
+        "pretrain/usage/2",
+    } <= sink.metric_keys()
 
 
 def test_latent_learning_reports_every_loss_term_and_latent_usage(data) -> None:
@@ -43,7 +47,7 @@ def test_latent_learning_reports_every_loss_term_and_latent_usage(data) -> None:
         model, transitions, LatentConfig(epochs=2), CollapseConfig(window=10), seed=0, sink=sink,
         callback=Callback(), log_every=5,
     )  # fmt: skip
-    keys = sink.keys()
+    keys = sink.metric_keys()
     expected = {
         "latent/loss_min", "latent/loss_exp", "latent/loss_total", "latent/unique_latents",
         "latent/usage_entropy", "latent/policy_entropy", "latent/usage/0", "latent/min_wins/2",
@@ -53,7 +57,7 @@ def test_latent_learning_reports_every_loss_term_and_latent_usage(data) -> None:
     assert "latent/loss_pretrain" not in keys
     steps = [s for s, _ in sink.series("latent/loss_min")]
     assert steps[-1] == 2 * 20  # 640 / 32 batches per epoch
-    for step, m in sink.points:
+    for _, m in sink.points:
         usage = sum(v for k, v in m.items() if k.startswith("latent/usage/"))
         assert usage == pytest.approx(1.0)
     assert detector.steps == 40
@@ -69,7 +73,7 @@ def test_guided_latent_learning_adds_a_decaying_pretrain_term(data) -> None:
     )  # fmt: skip
     weights = [w for _, w in sink.series("latent/guidance_weight")]
     assert weights == pytest.approx([1.0, 0.75, 0.5, 0.25])
-    assert "latent/loss_pretrain" in sink.keys()
+    assert "latent/loss_pretrain" in sink.metric_keys()
 
 
 class StopAt(Callback):

@@ -7,7 +7,6 @@ batches stay at or below a threshold for a window of consecutive steps.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import torch
@@ -101,5 +100,3 @@ class CollapseDetector:
 
     def step_of_streak_start(self) -> int:
         return self.steps - self.streak
-
-
