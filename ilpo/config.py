@@ -206,7 +206,7 @@ class ExpertTrainConfig(FrozenConfig):
     """PPO seed."""
     timesteps: Annotated[int, Field(ge=1)] | None = None
     """Environment steps; empty for the RL Zoo budget of that environment."""
-    eval_episodes: Annotated[int, Field(ge=1)] = 20
+    eval_episodes: Annotated[int, Field(ge=1)] = 100
     """Deterministic episodes for the reported expert return."""
 
     @field_validator("env")
