@@ -27,6 +27,7 @@ from ilpo.data import Dataset, get_dataset, load_dataset
 from ilpo.envs import env_info
 from ilpo.evaluate import random_return, run_episodes
 from ilpo.models import LatentModel
+from ilpo.priors import Dendrogram
 from ilpo.remap import final_evaluation, remap_actions
 from ilpo.sinks import JsonlSink, MetricsSink, MultiSink
 from ilpo.train import learn_latent_policy, pretrain
@@ -68,14 +69,17 @@ def load_run_dataset(
     return dataset, str(path)
 
 
-def resolve_latents(config: RunConfig, dataset: Dataset, n_actions: int) -> tuple[int, str]:
+def resolve_latents(
+    config: RunConfig, deltas: np.ndarray, n_actions: int, dendrogram: Dendrogram | None
+) -> tuple[int, str]:
     """|Z| and where it came from: 'given', 'actions' (ILPO's default) or 'auto' (Sec. 6.3)."""
     if isinstance(config.latents, int):
         return config.latents, "given"
     if config.latents == "auto":
-        from ilpo.diagnostics.selection import select_latents
+        from ilpo.diagnostics.selection import sweep_disparities
 
-        return int(select_latents(dataset.transitions.deltas)), "auto"
+        # Transitions only: the selection never sees the ground-truth actions.
+        return sweep_disparities(deltas, dendrogram=dendrogram).chosen_k, "auto"
     return max(2, n_actions), "actions"
 
 
@@ -136,20 +140,27 @@ def run_pipeline(
             "noise": dataset.metadata.noise,
             "episode_return_mean": dataset.metadata.episode_return_mean,
         }
-        n_latents, source = resolve_latents(config, dataset, info.n_actions)
+        deltas = data.deltas
+        dendrogram = None
+        if config.uses_mode_prior or config.latents == "auto":
+            with timer.phase("clustering"):
+                callback.on_phase_start("clustering", 0)
+                # Algorithm 1, line 2: one Ward dendrogram of the transitions serves the
+                # cluster-count selection and the pseudo-labels.
+                dendrogram = Dendrogram(deltas)
+                n_latents, source = resolve_latents(config, deltas, info.n_actions, dendrogram)
+                callback.on_phase_end("clustering")
+        else:
+            n_latents, source = resolve_latents(config, deltas, info.n_actions, None)
         summary["latents"], summary["latents_source"] = n_latents, source
         obs_dim = int(math.prod(data.obs_shape))
         model = LatentModel(obs_dim, n_latents)
 
         labels = None
         if config.uses_mode_prior:
-            from ilpo.priors import cluster_labels
-
-            with timer.phase("clustering"):
-                callback.on_phase_start("clustering", 0)
-                labels = cluster_labels(data.deltas, n_latents)  # Algorithm 1, line 2
-                summary["cluster_sizes"] = np.bincount(labels, minlength=n_latents).tolist()
-                callback.on_phase_end("clustering")
+            assert dendrogram is not None
+            labels = dendrogram.cut(n_latents)
+            summary["cluster_sizes"] = np.bincount(labels, minlength=n_latents).tolist()
             with timer.phase("pretrain"):
                 summary["pretrain"] = pretrain(
                     model, data, labels, config.pretrain, seed=config.seed, sink=metrics,

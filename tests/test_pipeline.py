@@ -74,3 +74,12 @@ def test_training_never_reads_ground_truth_actions(tmp_path: Path, monkeypatch) 
         assert summary["final_returns"] == ref_summary["final_returns"]
         for key, tensor in ref_weights.items():
             assert torch.equal(tensor, weights[key]), (name, key)
+
+
+def test_latents_auto_uses_the_cluster_count_selection(tmp_path: Path) -> None:
+    config = tiny_run_config(method="ilpo-mp", latents="auto")
+    summary = run_pipeline(config, tmp_path)
+    assert summary["latents_source"] == "auto"
+    assert 2 <= summary["latents"] <= 20
+    assert len(summary["cluster_sizes"]) == summary["latents"]
+    assert sum(summary["cluster_sizes"]) == config.dataset_size

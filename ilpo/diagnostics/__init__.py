@@ -1,0 +1,1 @@
+"""Diagnostics of expert data and training runs (Procrustes analysis, cluster-count selection)."""

@@ -1,0 +1,508 @@
+"""Expert-data analysis before training: Table 1, cluster-count selection (Fig. 7), figures.
+
+- Table 1 (Sec. 4.2): Procrustes disparity between the state (transition) distance matrix and
+  the ground-truth action inequality matrix. Low transition-action disparity is the premise of
+  the mode prior. It needs the expert's actions, which only diagnostics read, never training.
+- Cluster-count selection (Sec. 6.3, Fig. 7): Ward clusters of the transitions for k =
+  k_min..k_max; for each k the disparity transitions-vs-clusters, states-vs-clusters and
+  (with actions) clusters-vs-actions. The chosen k minimises transitions-vs-clusters, which
+  needs transitions only, so ``ilpo run --latents auto`` can use it (``select_latents``).
+- Clusterability: if transitions-vs-clusters stays at or above ``clusterability_threshold``
+  for every k (the paper's Acrobot), the clusters are no useful mode prior: plain ILPO is
+  recommended.
+- Figure data (Figs. 3, 4, 7) as JSON-ready dicts.
+
+The dendrogram is built once; the whole sweep plus Table 1 costs one pass over the transition
+distances and one over the state distances (``ilpo.diagnostics.procrustes``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from ilpo.config import FrozenConfig
+from ilpo.data import Dataset, load_dataset
+from ilpo.diagnostics.procrustes import (
+    DEFAULT_BLOCK,
+    DistanceProducts,
+    distance_matrix,
+    distance_products,
+    inequality_matrix,
+    label_label_disparity,
+)
+from ilpo.priors import Dendrogram, as_points
+
+RESULT_FORMAT = "ilpo-analysis"
+RESULT_VERSION = 1
+#: Default of ``AnalysisConfig.clusterability_threshold`` (see its docstring, docs/analysis.md).
+CLUSTERABILITY_THRESHOLD = 0.9
+
+
+class AnalysisConfig(FrozenConfig):
+    """Expert-data analysis: Table 1, cluster-count selection (Fig. 7) and figure data."""
+
+    k_min: Annotated[int, Field(ge=2, le=256)] = 2
+    """Smallest number of clusters in the selection sweep."""
+    k_max: Annotated[int, Field(ge=2, le=256)] = 20
+    """Largest number of clusters in the selection sweep (paper Fig. 7: 2 to 20)."""
+    clusterability_threshold: Annotated[float, Field(gt=0, le=1)] = CLUSTERABILITY_THRESHOLD
+    """The transitions count as not clusterable (mode prior unlikely to help, use plain ILPO)
+    when the transitions-vs-clusters disparity is at least this for every k."""
+    heatmap_samples: Annotated[int, Field(ge=0, le=2000)] = 200
+    """Distance-matrix heatmaps (Fig. 3) of this many first samples; 0 for none."""
+    pca_samples: Annotated[int, Field(ge=0, le=100_000)] = 3000
+    """Points of the 2-D PCA of transitions (Fig. 4), a seeded random subset; 0 for none."""
+    max_samples: Annotated[int, Field(ge=2, le=10_000_000)] | None = None
+    """Analyse a seeded random subset of at most this many transitions (paper Table 1: 5,000);
+    empty for all of them."""
+    seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
+    """Seed of the subsets (max_samples, pca_samples)."""
+    block_size: Annotated[int, Field(ge=16, le=8192)] = DEFAULT_BLOCK
+    """Rows and columns per tile of the distance matrices (memory and speed only, not results)."""
+    workers: Annotated[int, Field(ge=1, le=64)] = 1
+    """Threads over distance tiles (useful only on idle cores)."""
+
+    @model_validator(mode="after")
+    def _k_range(self) -> AnalysisConfig:
+        if self.k_min > self.k_max:
+            raise ValueError(f"k_min={self.k_min} is above k_max={self.k_max}")
+        return self
+
+
+# ------------------------------------------------------------------------------------ sweep
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """Disparities of the cluster cuts k_min..k_max, plus Table 1 when actions were given."""
+
+    ks: list[int]
+    transitions_vs_clusters: list[float]
+    states_vs_clusters: list[float] | None
+    clusters_vs_actions: list[float] | None
+    transition_action: float | None
+    state_action: float | None
+    fine_labels: np.ndarray
+    """Cluster labels at k_max; the labels at k are ``maps[k][fine_labels]``."""
+    maps: dict[int, np.ndarray]
+
+    @property
+    def chosen_k(self) -> int:
+        return choose_k(self.ks, self.transitions_vs_clusters)
+
+    def labels(self, k: int) -> np.ndarray:
+        if k not in self.maps:
+            raise ValueError(f"k={k} is outside the sweep {self.ks[0]}..{self.ks[-1]}")
+        return self.maps[k][self.fine_labels]
+
+
+def check_k_range(n: int, k_min: int, k_max: int) -> None:
+    """Clear messages for a sweep that cannot run on n transitions."""
+    if k_min < 2:
+        raise ValueError(f"k_min={k_min}: the sweep needs at least 2 clusters")
+    if k_min > k_max:
+        raise ValueError(f"k_min={k_min} is above k_max={k_max}")
+    if n < k_max + 1:
+        raise ValueError(
+            f"{n} transitions are too few for up to k_max={k_max} clusters: "
+            f"need at least {k_max + 1}"
+        )
+
+
+def choose_k(ks: list[int], transitions_vs_clusters: list[float]) -> int:
+    """argmin of the transitions-vs-clusters disparity (Sec. 6.3); ties go to the smaller k."""
+    if not ks or len(ks) != len(transitions_vs_clusters):
+        raise ValueError("need one disparity per k")
+    return int(ks[int(np.argmin(np.asarray(transitions_vs_clusters)))])
+
+
+def sweep_disparities(
+    deltas: np.ndarray,
+    k_min: int = 2,
+    k_max: int = 20,
+    *,
+    states: np.ndarray | None = None,
+    actions: np.ndarray | None = None,
+    dendrogram: Dendrogram | None = None,
+    block_size: int = DEFAULT_BLOCK,
+    workers: int = 1,
+    timings: dict[str, float] | None = None,
+) -> Sweep:
+    """All cluster-count curves (and Table 1 with ``actions``) in one pass per distance matrix.
+
+    The cut at k_max and the actions are the label sets of each pass; every coarser cut is a
+    union of k_max clusters, so its products are sums of columns (no further pass).
+    """
+    trans = as_points(deltas, "transitions")
+    n = trans.shape[0]
+    check_k_range(n, k_min, k_max)
+    if actions is not None:
+        actions = np.asarray(actions).reshape(-1)
+        if actions.shape[0] != n:
+            raise ValueError(f"{actions.shape[0]} actions for {n} transitions")
+    if states is not None:
+        states = as_points(states, "states")
+        if states.shape[0] != n:
+            raise ValueError(f"{states.shape[0]} states for {n} transitions")
+    timings = timings if timings is not None else {}
+
+    start = time.perf_counter()
+    if dendrogram is None:
+        dendrogram = Dendrogram(trans)
+    elif dendrogram.n != n:
+        raise ValueError(f"dendrogram of {dendrogram.n} samples for {n} transitions")
+    fine, maps = dendrogram.nested_cuts(k_max)
+    timings["dendrogram"] = time.perf_counter() - start
+    ks = list(range(k_min, k_max + 1))
+    label_sets = [fine] if actions is None else [fine, actions]
+    # Actions may all be equal (a trivial expert): then no action disparity is defined.
+    action_spread = actions is not None and np.unique(actions).size > 1
+
+    start = time.perf_counter()
+    trans_prod = distance_products(trans, label_sets, block_size, workers)
+    timings["transitions_pass"] = time.perf_counter() - start
+    if trans_prod.centred_frob_sq <= 0:
+        raise ValueError("all transitions are equal: nothing to cluster")
+    trans_curve = [trans_prod.disparity(0, maps[k]) for k in ks]
+
+    state_curve: list[float] | None = None
+    state_action: float | None = None
+    state_prod: DistanceProducts | None = None
+    if states is not None:
+        start = time.perf_counter()
+        state_prod = distance_products(states, label_sets, block_size, workers)
+        timings["states_pass"] = time.perf_counter() - start
+        if state_prod.centred_frob_sq > 0:
+            state_curve = [state_prod.disparity(0, maps[k]) for k in ks]
+            if action_spread:
+                state_action = state_prod.disparity(1)
+
+    action_curve: list[float] | None = None
+    transition_action: float | None = None
+    if actions is not None and action_spread:
+        transition_action = trans_prod.disparity(1)
+        action_curve = [label_label_disparity(maps[k][fine], actions) for k in ks]
+    return Sweep(
+        ks=ks,
+        transitions_vs_clusters=trans_curve,
+        states_vs_clusters=state_curve,
+        clusters_vs_actions=action_curve,
+        transition_action=transition_action,
+        state_action=state_action,
+        fine_labels=fine,
+        maps=maps,
+    )
+
+
+def select_latents(deltas: np.ndarray, k_min: int = 2, k_max: int = 20) -> int:
+    """Number of latent actions for ``ilpo run --latents auto``: transitions only (Sec. 6.3)."""
+    return sweep_disparities(deltas, k_min, k_max).chosen_k
+
+
+def clusterability(
+    ks: list[int], transitions_vs_clusters: list[float], threshold: float = CLUSTERABILITY_THRESHOLD
+) -> dict[str, Any]:
+    """Verdict on whether a mode prior can help: no k brings the disparity below ``threshold``."""
+    best = choose_k(ks, transitions_vs_clusters)
+    low = float(min(transitions_vs_clusters))
+    ok = low < threshold
+    span = f"k={ks[0]}..{ks[-1]}"
+    if ok:
+        message = (
+            f"transitions cluster: disparity {low:.3f} at k={best} is below {threshold:g}; "
+            f"a mode prior (ILPO-MP) with {best} latent actions is expected to help"
+        )
+    else:
+        message = (
+            f"transitions do not cluster: the transitions-vs-clusters disparity stays at or above "
+            f"{threshold:g} for every {span} (lowest {low:.3f}); a mode prior is unlikely to help, "
+            "use plain ILPO (the paper's Acrobot case, Secs. 6.2, 6.3)"
+        )
+    return {
+        "clusterable": ok,
+        "threshold": float(threshold),
+        "min_disparity": low,
+        "best_k": best,
+        "recommendation": "ilpo-mp" if ok else "ilpo",
+        "message": message,
+    }
+
+
+# ---------------------------------------------------------------------------------- figures
+
+
+def distance_heatmaps(
+    states: np.ndarray, deltas: np.ndarray, actions: np.ndarray | None, samples: int
+) -> dict[str, Any]:
+    """Fig. 3: distance matrices of the first ``samples`` states, transitions and actions."""
+    m = min(samples, len(states))
+    return {
+        "samples": m,
+        "states": _rounded(distance_matrix(states[:m])),
+        "transitions": _rounded(distance_matrix(deltas[:m])),
+        "actions": None
+        if actions is None
+        else inequality_matrix(np.asarray(actions[:m])).astype(int).tolist(),
+        "action_matrix": "1 where the actions differ, 0 where equal",
+    }
+
+
+def pca_projection(
+    deltas: np.ndarray,
+    samples: int,
+    seed: int,
+    *,
+    actions: np.ndarray | None = None,
+    clusters: np.ndarray | None = None,
+    k: int | None = None,
+) -> dict[str, Any]:
+    """Fig. 4: the transitions projected on their first two principal components.
+
+    The components come from all transitions; only a seeded random subset (in data order) of
+    ``samples`` points is returned. Each component's sign makes its largest loading positive.
+    """
+    x = as_points(deltas, "transitions")
+    n, d = x.shape
+    centred = x - x.mean(axis=0)
+    cov = centred.T @ centred / max(n - 1, 1)
+    values, vectors = np.linalg.eigh(cov)
+    order = np.argsort(values)[::-1][:2]
+    values, vectors = np.clip(values[order], 0.0, None), vectors[:, order]
+    if d == 1:  # a second axis of zeros keeps the shape fixed
+        values, vectors = np.append(values, 0.0), np.hstack([vectors, np.zeros((1, 1))])
+    flip = np.sign(vectors[np.argmax(np.abs(vectors), axis=0), np.arange(2)])
+    vectors = vectors * np.where(flip == 0, 1.0, flip)
+    total = float(np.trace(cov))
+    idx = _subset(n, samples, seed)
+    coords = centred[idx] @ vectors
+    return {
+        "samples": int(idx.size),
+        "indices": idx.tolist(),
+        "x": _rounded(coords[:, 0]),
+        "y": _rounded(coords[:, 1]),
+        "explained_variance_ratio": [float(v / total) if total > 0 else 0.0 for v in values],
+        "components": _rounded(vectors.T),
+        "actions": None if actions is None else np.asarray(actions)[idx].astype(int).tolist(),
+        "clusters": None if clusters is None else np.asarray(clusters)[idx].astype(int).tolist(),
+        "k": k,
+    }
+
+
+# --------------------------------------------------------------------------------- analysis
+
+
+def analyze_dataset(dataset: Dataset, config: AnalysisConfig | None = None) -> dict[str, Any]:
+    """Everything of ``analysis.json`` for a loaded dataset (no files are written)."""
+    config = config or AnalysisConfig()
+    t0 = time.perf_counter()
+    tr = dataset.transitions
+    n_total = len(tr)
+    states_all = tr.states.reshape(n_total, -1)
+    deltas_all = tr.deltas
+    actions_all = dataset.ground_truth_actions()
+    notes: list[str] = []
+
+    idx = _subset(n_total, config.max_samples or n_total, config.seed)
+    if idx.size < n_total:
+        notes.append(f"analysed a seeded random subset of {idx.size} of {n_total} transitions")
+    states, deltas = states_all[idx], deltas_all[idx]
+    actions = None if actions_all is None else actions_all[idx]
+    check_k_range(idx.size, config.k_min, config.k_max)
+    if actions is None:
+        notes.append(
+            "the dataset has no ground-truth actions: Table 1 and clusters-vs-actions are skipped"
+        )
+    elif np.unique(actions).size < 2:
+        notes.append("the expert took a single action: action disparities are undefined, skipped")
+
+    timings: dict[str, float] = {}
+    sweep = sweep_disparities(
+        deltas,
+        config.k_min,
+        config.k_max,
+        states=states,
+        actions=actions,
+        block_size=config.block_size,
+        workers=config.workers,
+        timings=timings,
+    )
+    if sweep.states_vs_clusters is None:
+        notes.append("all states are equal: states-vs-clusters is undefined, skipped")
+    chosen = sweep.chosen_k
+    verdict = clusterability(
+        sweep.ks, sweep.transitions_vs_clusters, config.clusterability_threshold
+    )
+    chosen_labels = sweep.labels(chosen)
+
+    start = time.perf_counter()
+    figures: dict[str, Any] = {}
+    if config.heatmap_samples > 0:
+        figures["distance_matrices"] = distance_heatmaps(
+            states_all, deltas_all, actions_all, config.heatmap_samples
+        )
+    if config.pca_samples > 0:
+        figures["pca"] = pca_projection(
+            deltas,
+            config.pca_samples,
+            config.seed,
+            actions=actions,
+            clusters=chosen_labels,
+            k=chosen,
+        )
+    timings["figures"] = time.perf_counter() - start
+
+    table1 = None
+    if sweep.transition_action is not None:
+        table1 = {
+            "state_action": sweep.state_action,
+            "transition_action": sweep.transition_action,
+            "samples": int(idx.size),
+        }
+    meta = dataset.metadata
+    timings["total"] = time.perf_counter() - t0
+    return {
+        "format": RESULT_FORMAT,
+        "version": RESULT_VERSION,
+        "dataset": {
+            "env_id": meta.env_id,
+            "expert": meta.expert,
+            "noise": meta.noise,
+            "seed": meta.seed,
+            "size": n_total,
+            "samples": int(idx.size),
+            "obs_shape": list(meta.obs_shape),
+            "n_episodes": meta.n_episodes,
+            "has_actions": actions_all is not None,
+            "n_actions": meta.n_actions,
+        },
+        "config": config.model_dump(),
+        "table1": table1,
+        "selection": {
+            "k": sweep.ks,
+            "transitions_vs_clusters": sweep.transitions_vs_clusters,
+            "states_vs_clusters": sweep.states_vs_clusters,
+            "clusters_vs_actions": sweep.clusters_vs_actions,
+            "chosen_k": chosen,
+            "criterion": "argmin of transitions_vs_clusters",
+            "cluster_sizes": np.bincount(chosen_labels, minlength=chosen).tolist(),
+        },
+        "clusterability": verdict,
+        "figures": figures,
+        "notes": notes,
+        "timings_s": {key: round(value, 3) for key, value in timings.items()},
+    }
+
+
+def run_analysis(
+    dataset_path: str | Path, out_dir: str | Path, config: AnalysisConfig | None = None
+) -> dict[str, Any]:
+    """``ilpo analyze``: analyses a dataset file and writes ``out_dir``/analysis.json, report.txt.
+
+    Everything is computed before anything is written, then the files are written into a
+    temporary directory next to ``out_dir`` and moved in (a rename when ``out_dir`` is new), so
+    an error leaves ``out_dir`` as it was.
+    """
+    dataset_path, out_dir = Path(dataset_path), Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"output {out_dir} exists and is not a directory")
+    result = analyze_dataset(load_dataset(dataset_path), config)
+    result["dataset"]["path"] = str(dataset_path)
+    files = {
+        "analysis.json": json.dumps(result, allow_nan=False, separators=(",", ":")),
+        "report.txt": format_report(result) + "\n",
+    }
+    _write_dir_atomically(out_dir, files)
+    return result
+
+
+def format_report(result: dict[str, Any]) -> str:
+    """A short human-readable summary of ``analysis.json``."""
+    ds, sel, verdict = result["dataset"], result["selection"], result["clusterability"]
+    name = ds.get("path") or ds.get("env_id") or "dataset"
+    expert = f", {ds['expert']} expert" if ds.get("expert") else ""
+    lines = [
+        f"Analysis of {name} ({ds.get('env_id') or 'unknown env'}{expert}): "
+        f"{ds['samples']} of {ds['size']} transitions, observations {tuple(ds['obs_shape'])}",
+        "",
+    ]
+    t1 = result.get("table1")
+    if t1:
+        lines += [
+            "Table 1, Procrustes disparity (0 = same structure, 1 = unrelated):",
+            f"  state-action       {_fmt(t1['state_action'])}",
+            f"  transition-action  {_fmt(t1['transition_action'])}",
+            "",
+        ]
+    span = f"k={sel['k'][0]}..{sel['k'][-1]}"
+    lines.append(f"Cluster-count selection (Ward clusters of s' - s, {span}), disparities:")
+    lines.append("    k  trans-clusters  states-clusters  clusters-actions")
+    columns = [sel[key] for key in ("transitions_vs_clusters", "states_vs_clusters")]
+    columns.append(sel["clusters_vs_actions"])
+    for i, k in enumerate(sel["k"]):
+        vals = [_fmt(None if col is None else col[i]) for col in columns]
+        mark = "  <- chosen" if k == sel["chosen_k"] else ""
+        lines.append(f"  {k:3d}  {vals[0]:>14}  {vals[1]:>15}  {vals[2]:>16}{mark}")
+    lines += [
+        "",
+        f"Chosen number of latent actions: {sel['chosen_k']} ({sel['criterion']})",
+        f"Clusterability: {verdict['message']}",
+        f"Recommended method: {verdict['recommendation']}",
+    ]
+    lines += [f"Note: {note}" for note in result.get("notes", [])]
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------- helpers
+
+
+def _subset(n: int, size: int, seed: int) -> np.ndarray:
+    """Sorted seeded random subset of range(n) of at most ``size`` (all of it when size >= n)."""
+    if size >= n:
+        return np.arange(n)
+    rng = np.random.default_rng(seed)
+    return np.sort(rng.choice(n, size=size, replace=False))
+
+
+def _rounded(values: np.ndarray, digits: int = 5) -> list[Any]:
+    """Nested lists of floats with ``digits`` significant digits (keeps the JSON small)."""
+    arr = np.asarray(values, dtype=np.float64)
+    if arr.ndim == 0:
+        return float(f"{arr:.{digits}g}")  # type: ignore[return-value]
+    return [_rounded(row, digits) if arr.ndim > 1 else float(f"{row:.{digits}g}") for row in arr]
+
+
+def _fmt(value: float | None) -> str:
+    # Rounding can leave -1e-16 for identical structure: show it as 0.
+    return "-" if value is None else f"{max(value, 0.0):.4f}"
+
+
+def _write_dir_atomically(out_dir: Path, files: dict[str, str]) -> None:
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp's 0700 would stick to a renamed out_dir
+        for name, text in files.items():
+            (tmp / name).write_text(text, encoding="utf-8")
+        if not out_dir.exists():
+            try:
+                os.rename(tmp, out_dir)
+                return
+            except OSError:  # created meanwhile: fall through to moving file by file
+                pass
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for name in files:
+            os.replace(tmp / name, out_dir / name)  # each file appears whole
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
