@@ -184,7 +184,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_expert_train(args: argparse.Namespace) -> int:
-    from ilpo.experts import ASSET_DIR, train_expert
+    from ilpo.experts import ASSET_DIR
+    from ilpo.experts.ppo import train_expert
 
     config = config_from_args(ExpertTrainConfig, args)
     directory = Path(args.out) if args.out else ASSET_DIR
@@ -195,7 +196,7 @@ def cmd_expert_train(args: argparse.Namespace) -> int:
 
 def cmd_expert_eval(args: argparse.Namespace) -> int:
     from ilpo.envs import check_env_id
-    from ilpo.experts import evaluate_expert
+    from ilpo.experts.policy import evaluate_expert
 
     check_env_id(args.env)
     for kind in ("deterministic", "noisy"):

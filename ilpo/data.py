@@ -254,7 +254,7 @@ def record_dataset(config: DatasetConfig) -> Dataset:
     actions from a generator seeded with ``config.seed``. The last episode is cut when the
     budget is reached (its transitions are still valid: no pair crosses a reset).
     """
-    from ilpo.experts import load_expert
+    from ilpo.experts.policy import load_expert
 
     info = env_info(config.env)
     expert = load_expert(config.env)

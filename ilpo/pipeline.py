@@ -85,7 +85,7 @@ def resolve_latents(
 
 def expert_reference(config: RunConfig, episodes: int) -> float | None:
     """Return of the demonstrator that recorded the data (same kind and noise), if shipped."""
-    from ilpo.experts import load_expert
+    from ilpo.experts.policy import load_expert
 
     try:
         expert = load_expert(config.env)

@@ -38,3 +38,9 @@ def test_config_and_envs_import_without_torch() -> None:
     code = "import sys, ilpo.config, ilpo.envs, ilpo.data; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_expert_catalog_imports_without_torch() -> None:
+    code = "import sys, ilpo.experts; ilpo.experts.shipped_experts(); print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

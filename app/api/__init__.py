@@ -1,0 +1,1 @@
+"""HTTP routes; thin: they validate, call ``app.service`` / ``app.queries`` and shape replies."""

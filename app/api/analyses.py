@@ -1,0 +1,116 @@
+"""/api/analyses: dataset analyses (``ilpo analyze``) as jobs, and their figures' data."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, HTTPException, Query, Request, Response
+from fastapi.responses import FileResponse, StreamingResponse
+
+from app import queries
+from app.api.jobs import Limit, Offset, StatusFilter, parse_statuses, read_logs, stream_job
+from app.api.runs import invalid
+from app.deps import AnalysisDep, StudioDep
+from app.models import AnalysisCreate, AnalysisPublic, JobKind, LogsPublic, Page
+from app.service import Conflict, Invalid
+
+router = APIRouter(prefix="/api/analyses", tags=["analyses"])
+
+#: Parts of analysis.json served one by one (``figures.*`` are the figure data).
+FIGURES = ("table1", "selection", "clusterability", "pca", "distance_matrices")
+
+
+@router.post("", status_code=201, response_model=AnalysisPublic, summary="Analyse a dataset")
+def submit_analysis(body: AnalysisCreate, studio: StudioDep) -> AnalysisPublic:
+    """Queues an analysis of a registered dataset (``dataset_id``, see ``/api/datasets``) or
+    of a recording from a shipped expert (``recording``, recorded by the worker first)."""
+    try:
+        return AnalysisPublic.of(studio.submit_analysis(body))
+    except Invalid as exc:
+        raise invalid(exc) from None
+
+
+@router.get("", response_model=Page[AnalysisPublic], summary="List analyses")
+def list_analyses(
+    studio: StudioDep,
+    status: StatusFilter = None,
+    env: Annotated[str | None, Query(max_length=100)] = None,
+    limit: Limit = 50,
+    offset: Offset = 0,
+    order: Annotated[Literal["newest", "oldest"], Query()] = "newest",
+) -> Page[AnalysisPublic]:
+    items, total = queries.list_jobs(
+        studio.db, JobKind.analysis, statuses=parse_statuses(status), env=env, limit=limit,
+        offset=offset, newest_first=order == "newest",
+    )  # fmt: skip
+    return Page(
+        items=[AnalysisPublic.of(j) for j in items], total=total, limit=limit, offset=offset
+    )
+
+
+@router.get("/{analysis_id}", response_model=AnalysisPublic, summary="One analysis")
+def get_analysis(analysis: AnalysisDep) -> AnalysisPublic:
+    return AnalysisPublic.of(analysis)
+
+
+@router.post("/{analysis_id}/cancel", status_code=202, response_model=AnalysisPublic)
+def cancel_analysis(analysis: AnalysisDep, studio: StudioDep) -> AnalysisPublic:
+    try:
+        return AnalysisPublic.of(studio.cancel(analysis))
+    except Conflict as exc:
+        raise HTTPException(409, str(exc)) from None
+
+
+@router.delete("/{analysis_id}", status_code=204)
+def delete_analysis(analysis: AnalysisDep, studio: StudioDep) -> Response:
+    try:
+        studio.delete(analysis)
+    except Conflict as exc:
+        raise HTTPException(409, str(exc)) from None
+    return Response(status_code=204)
+
+
+def _result(studio: StudioDep, analysis: AnalysisDep) -> dict[str, Any]:
+    path = studio.analysis_result_path(analysis)
+    if not path.is_file():
+        raise HTTPException(404, f"analysis {analysis.id} has no result (status {analysis.status})")
+    return json.loads(path.read_text())
+
+
+@router.get("/{analysis_id}/result", summary="The whole analysis.json")
+def result(analysis: AnalysisDep, studio: StudioDep) -> FileResponse:
+    path = studio.analysis_result_path(analysis)
+    if not path.is_file():
+        raise HTTPException(404, f"analysis {analysis.id} has no result (status {analysis.status})")
+    return FileResponse(path, media_type="application/json")
+
+
+@router.get("/{analysis_id}/figures/{name}", summary="Data of one figure or table")
+def figure(analysis: AnalysisDep, studio: StudioDep, name: Literal[FIGURES]) -> Any:  # type: ignore[valid-type]
+    """``table1`` (Table 1), ``selection`` (Fig. 7 curves, chosen k), ``clusterability``
+    (verdict), ``pca`` (Fig. 4 points), ``distance_matrices`` (Fig. 3 heatmaps)."""
+    data = _result(studio, analysis)
+    if name in data:
+        return data[name]
+    figures = data.get("figures") or {}
+    if name in figures:
+        return figures[name]
+    raise HTTPException(404, f"analysis {analysis.id} has no {name} (see its notes)")
+
+
+@router.get("/{analysis_id}/stream", summary="Progress and status (Server-Sent Events)")
+async def stream_analysis(
+    analysis: AnalysisDep, studio: StudioDep, request: Request
+) -> StreamingResponse:
+    return stream_job(studio, analysis, request)
+
+
+@router.get("/{analysis_id}/logs", response_model=LogsPublic)
+def logs(
+    analysis: AnalysisDep,
+    studio: StudioDep,
+    offset: Annotated[int | None, Query(ge=0)] = None,
+    limit: Annotated[int, Query(ge=1, le=1_048_576)] = 65_536,
+) -> LogsPublic:
+    return read_logs(studio, analysis, offset, limit)

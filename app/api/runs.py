@@ -1,0 +1,269 @@
+"""/api/runs: submit, list, inspect, cancel, delete, metrics, stream, logs, export."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Iterator
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, HTTPException, Query, Request, Response
+from fastapi.responses import FileResponse, StreamingResponse
+
+from app import queries
+from app.api.jobs import Limit, Offset, StatusFilter, parse_statuses, read_logs, stream_job
+from app.deps import RunDep, StudioDep
+from app.models import (
+    EventPublic,
+    ExternalRunCreate,
+    ExternalRunCreated,
+    JobKind,
+    LogsPublic,
+    MetricsResponse,
+    Page,
+    RunCreate,
+    RunPublic,
+    SeriesInfo,
+)
+from app.service import Conflict, Invalid
+from app.supervisor import out_dir
+
+router = APIRouter(prefix="/api/runs", tags=["runs"])
+
+MAX_POINTS_LIMIT = 20_000
+Keys = Annotated[
+    list[str] | None,
+    Query(description="Metric keys; repeat or comma-separate; globs like latent/usage/* work"),
+]
+
+
+def invalid(exc: Invalid) -> HTTPException:
+    return HTTPException(
+        422, [{"loc": ["body", exc.field], "msg": str(exc), "type": "value_error"}]
+    )
+
+
+def split_keys(keys: list[str] | None) -> list[str]:
+    return [k.strip() for value in keys or [] for k in value.split(",") if k.strip()]
+
+
+@router.post("", status_code=201, response_model=RunPublic, summary="Submit a run")
+def submit_run(
+    config: RunCreate,
+    studio: StudioDep,
+    name: Annotated[str | None, Query(max_length=200, description="Display name")] = None,
+) -> RunPublic:
+    """Queues a run. The body is the same ``RunConfig`` as ``ilpo run``: every field not
+    given takes the paper's default. ``dataset`` must name a file in the data directory."""
+    try:
+        job = studio.submit_run(config, name=name)
+    except Invalid as exc:
+        raise invalid(exc) from None
+    return RunPublic.of(job)
+
+
+@router.post(
+    "/external",
+    status_code=201,
+    response_model=ExternalRunCreated,
+    summary="Register an external run",
+)
+def create_external_run(body: ExternalRunCreate, studio: StudioDep) -> ExternalRunCreated:
+    """A run trained by your own script: it logs through ``/api/ingest/{id}`` with the token
+    returned here (once) and ends itself with ``{"final": "succeeded"}``."""
+    job, token = studio.create_external_run(body)
+    return ExternalRunCreated(
+        run=RunPublic.of(job),
+        ingest_url=f"/api/ingest/{job.id}",
+        ingest_token=token,
+    )
+
+
+@router.get("", response_model=Page[RunPublic], summary="List runs")
+def list_runs(
+    studio: StudioDep,
+    status: StatusFilter = None,
+    env: Annotated[str | None, Query(max_length=100)] = None,
+    method: Annotated[str | None, Query(max_length=32)] = None,
+    limit: Limit = 50,
+    offset: Offset = 0,
+    order: Annotated[Literal["newest", "oldest"], Query()] = "newest",
+) -> Page[RunPublic]:
+    items, total = queries.list_jobs(
+        studio.db,
+        JobKind.run,
+        statuses=parse_statuses(status),
+        env=env,
+        method=method,
+        limit=limit,
+        offset=offset,
+        newest_first=order == "newest",
+    )
+    return Page(items=[RunPublic.of(j) for j in items], total=total, limit=limit, offset=offset)
+
+
+@router.get("/{run_id}", response_model=RunPublic, summary="One run")
+def get_run(run: RunDep) -> RunPublic:
+    return RunPublic.of(run)
+
+
+@router.post("/{run_id}/cancel", status_code=202, response_model=RunPublic, summary="Cancel a run")
+def cancel_run(run: RunDep, studio: StudioDep) -> RunPublic:
+    """A queued run is cancelled at once; a running one is stopped gracefully, then killed
+    after the grace period; its status becomes ``cancelled`` when the worker has ended."""
+    try:
+        return RunPublic.of(studio.cancel(run))
+    except Conflict as exc:
+        raise HTTPException(409, str(exc)) from None
+
+
+@router.delete("/{run_id}", status_code=204, summary="Delete a finished run")
+def delete_run(run: RunDep, studio: StudioDep) -> Response:
+    try:
+        studio.delete(run)
+    except Conflict as exc:
+        raise HTTPException(409, str(exc)) from None
+    return Response(status_code=204)
+
+
+@router.get("/{run_id}/metrics/keys", response_model=list[SeriesInfo], summary="Metric series")
+def metric_keys(run: RunDep, studio: StudioDep) -> list[SeriesInfo]:
+    return queries.series_infos(studio.db, run.id)  # type: ignore[arg-type]
+
+
+@router.get("/{run_id}/metrics", response_model=MetricsResponse, summary="Metric series data")
+def metrics(
+    run: RunDep,
+    studio: StudioDep,
+    keys: Keys = None,
+    after: Annotated[int | None, Query(description="Only steps > after")] = None,
+    before: Annotated[int | None, Query(description="Only steps <= before")] = None,
+    max_points: Annotated[int, Query(ge=2, le=MAX_POINTS_LIMIT)] = 2000,
+) -> MetricsResponse:
+    """Each series downsampled in the database to at most ``max_points`` buckets (last value,
+    min and max per bucket) when it holds more points in the range; raw points otherwise."""
+    selected = queries.select_series(studio.db, run.id, split_keys(keys))  # type: ignore[arg-type]
+    series = {
+        s.key: queries.read_series(
+            studio.db,
+            s.id,
+            after=after,
+            before=before,
+            max_points=max_points,  # type: ignore[arg-type]
+        )
+        for s in selected
+    }
+    return MetricsResponse(job_id=run.id, max_points=max_points, series=series)  # type: ignore[arg-type]
+
+
+@router.get("/{run_id}/metrics/export", summary="Export all metric points (CSV or JSON)")
+def export_metrics(
+    run: RunDep,
+    studio: StudioDep,
+    format: Annotated[Literal["csv", "json"], Query()] = "csv",
+    keys: Keys = None,
+) -> StreamingResponse:
+    """Every raw point, streamed: CSV ``step,key,value`` or JSON
+    ``{"run_id": 1, "series": {"key": [[step, value], ...]}}``."""
+    selected = queries.select_series(studio.db, run.id, split_keys(keys))  # type: ignore[arg-type]
+    points = queries.iter_points(studio.db, selected)
+    name = f"run-{run.id}-metrics.{format}"
+    headers = {"Content-Disposition": f'attachment; filename="{name}"'}
+    if format == "csv":
+        return StreamingResponse(_csv(points), media_type="text/csv", headers=headers)
+    return StreamingResponse(
+        _json(run.id, points),
+        media_type="application/json",
+        headers=headers,  # type: ignore[arg-type]
+    )
+
+
+def _csv(points: Iterator[tuple[str, int, float | None]]) -> Iterator[str]:
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(["step", "key", "value"])
+    for n, (key, step, value) in enumerate(points, 1):
+        writer.writerow([step, key, "" if value is None else repr(value)])
+        if n % 5000 == 0:
+            yield buf.getvalue()
+            buf.seek(0)
+            buf.truncate()
+    yield buf.getvalue()
+
+
+def _json(run_id: int, points: Iterator[tuple[str, int, float | None]]) -> Iterator[str]:
+    yield f'{{"run_id":{run_id},"series":{{'
+    current: str | None = None
+    chunk: list[str] = []
+    for key, step, value in points:
+        if key != current:
+            if chunk:
+                yield "".join(chunk)
+                chunk = []
+            prefix = "]," if current is not None else ""
+            chunk.append(f"{prefix}{json.dumps(key)}:[")
+            current = key
+            first = True
+        chunk.append(("" if first else ",") + json.dumps([step, value]))
+        first = False
+        if len(chunk) >= 5000:
+            yield "".join(chunk)
+            chunk = []
+    if chunk:
+        yield "".join(chunk)
+    yield ("]" if current is not None else "") + "}}"
+
+
+@router.get("/{run_id}/stream", summary="Live metrics and status (Server-Sent Events)")
+async def stream_run(run: RunDep, studio: StudioDep, request: Request) -> StreamingResponse:
+    return stream_job(studio, run, request)
+
+
+@router.get("/{run_id}/logs", response_model=LogsPublic, summary="Worker log and events")
+def logs(
+    run: RunDep,
+    studio: StudioDep,
+    offset: Annotated[int | None, Query(ge=0, description="Byte offset; default: the tail")] = None,
+    limit: Annotated[int, Query(ge=1, le=1_048_576)] = 65_536,
+) -> LogsPublic:
+    return read_logs(studio, run, offset, limit)
+
+
+@router.get("/{run_id}/events", response_model=list[EventPublic], summary="Status changes, events")
+def events(
+    run: RunDep,
+    studio: StudioDep,
+    after: Annotated[int, Query(ge=0, description="Only events with id > after")] = 0,
+    limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
+) -> list[EventPublic]:
+    return [
+        EventPublic.model_validate(e)
+        for e in queries.list_events(studio.db, run.id, after, limit)  # type: ignore[arg-type]
+    ]
+
+
+@router.get("/{run_id}/artifacts", summary="Files the run wrote (weights, summary, metrics)")
+def artifacts(run: RunDep, studio: StudioDep) -> list[dict[str, int | str]]:
+    root = out_dir(studio.settings, run.id)  # type: ignore[arg-type]
+    if not root.is_dir():
+        return []
+    return [
+        {"name": p.name, "bytes": p.stat().st_size}
+        for p in sorted(root.iterdir())
+        if p.is_file() and not p.is_symlink()
+    ]
+
+
+@router.get("/{run_id}/artifacts/{name}", summary="Download one artifact")
+def artifact(run: RunDep, studio: StudioDep, name: str) -> FileResponse:
+    root = out_dir(studio.settings, run.id)  # type: ignore[arg-type]
+    # Only names listed in the run's own directory: no separators, no links, no traversal.
+    files = (
+        {p.name: p for p in root.iterdir() if p.is_file() and not p.is_symlink()}
+        if root.is_dir()
+        else {}
+    )
+    if name not in files:
+        raise HTTPException(404, f"run {run.id} has no artifact {name!r}")
+    return FileResponse(files[name], filename=name)

@@ -1,0 +1,63 @@
+"""/api/health and the static front end (dashboard, vendored plotly.js)."""
+
+from __future__ import annotations
+
+import importlib.util
+import time
+from functools import lru_cache
+from pathlib import Path
+
+from fastapi import APIRouter, HTTPException
+from fastapi.responses import FileResponse, HTMLResponse
+
+from app import __version__, queries
+from app.deps import StudioDep
+from app.models import Health, JobStatus
+
+router = APIRouter(tags=["system"])
+
+
+@router.get("/api/health", response_model=Health, summary="Liveness and a little state")
+def health(studio: StudioDep) -> Health:
+    counts = queries.count_status(studio.db)
+    return Health(
+        status="ok",
+        version=__version__,
+        executor=studio.executor.name,
+        max_workers=studio.settings.max_workers,
+        running=counts.get(JobStatus.running.value, 0),
+        queued=counts.get(JobStatus.queued.value, 0),
+        database=studio.db.dialect,
+        uptime_s=round(time.time() - studio.started_at, 3),
+    )
+
+
+@lru_cache(maxsize=1)
+def plotly_js() -> Path | None:
+    # find_spec locates the package without importing it (plotly is slow to import).
+    spec = importlib.util.find_spec("plotly")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    path = Path(next(iter(spec.submodule_search_locations))) / "package_data" / "plotly.min.js"
+    return path if path.is_file() else None
+
+
+@router.get("/vendor/plotly.min.js", include_in_schema=False)
+def vendor_plotly() -> FileResponse:
+    path = plotly_js()
+    if path is None:
+        raise HTTPException(404, "plotly is not installed (pip install plotly)")
+    return FileResponse(
+        path,
+        media_type="application/javascript",
+        headers={"Cache-Control": "public, max-age=86400"},
+    )
+
+
+PLACEHOLDER = """<!doctype html><html><head><meta charset="utf-8"><title>ILPO Studio</title></head>
+<body><h1>ILPO Studio</h1><p>The dashboard (static/index.html) is not installed.
+The API is documented at <a href="/docs">/docs</a>.</p></body></html>"""
+
+
+def placeholder() -> HTMLResponse:
+    return HTMLResponse(PLACEHOLDER)

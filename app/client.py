@@ -1,0 +1,388 @@
+"""Client side of the ingest path: what workers and external training scripts use.
+
+``StudioSink`` is an ``ilpo.sinks.MetricsSink``: ``write`` only appends to a buffer; a
+background thread posts batches every ``flush_interval`` (or sooner when ``max_batch`` points
+wait) and a heartbeat every ``heartbeat_interval`` when idle. Batches carry an increasing
+``seq`` and are retried with the same seq until acknowledged, so a lost reply never duplicates
+points. The server's reply carries ``stop``: a cancelled job learns it within one flush.
+
+External script::
+
+    from app.client import StudioClient
+    client = StudioClient("http://127.0.0.1:8000")
+    run = client.create_external_run("my-experiment", config={"lr": 1e-3})
+    for step in range(1000):
+        run.sink.write(step, {"train/loss": loss})
+    run.finish("succeeded")
+
+Only the standard library and httpx are imported: no torch, no server modules.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import math
+import os
+import sys
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import httpx
+
+
+def _finite(value: Any) -> float | None:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def json_safe(obj: Any) -> Any:
+    """JSON has no NaN/inf: non-finite floats become null, recursively."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Mapping):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, str | int | bool) or obj is None:
+        return obj
+    if hasattr(obj, "item"):  # numpy scalars
+        try:
+            return json_safe(obj.item())
+        except (TypeError, ValueError):
+            pass
+    return str(obj)
+
+
+class IngestGone(Exception):
+    """The server refuses this job's data for good (finished, deleted, bad token)."""
+
+
+@dataclass
+class _Pending:
+    points: list[dict[str, Any]] = field(default_factory=list)
+    n_values: int = 0
+    events: list[dict[str, Any]] = field(default_factory=list)
+    logs: list[str] = field(default_factory=list)
+
+
+class StudioSink:
+    def __init__(
+        self,
+        url: str,
+        job_id: int,
+        token: str,
+        *,
+        flush_interval: float = 0.2,
+        heartbeat_interval: float = 1.0,
+        max_batch: int = 10_000,
+        max_buffer: int = 2_000_000,
+        timeout: float = 10.0,
+        client: httpx.Client | None = None,
+    ) -> None:
+        self.url = url.rstrip("/")
+        self.job_id = job_id
+        self.flush_interval = flush_interval
+        self.heartbeat_interval = heartbeat_interval
+        self.max_batch = max_batch
+        self.max_buffer = max_buffer
+        self._client = client or httpx.Client(timeout=timeout)
+        self._headers = {"Authorization": f"Bearer {token}", "Content-Type": "application/json"}
+        self._points: collections.deque[tuple[int, dict[str, float | None]]] = collections.deque()
+        self._n_values = 0
+        self._events: list[dict[str, Any]] = []
+        self._logs: list[str] = []
+        self._progress: dict[str, Any] | None = None
+        self._progress_sent: dict[str, Any] | None = None
+        self._cond = threading.Condition()
+        self._send_lock = threading.Lock()
+        self._seq = 0
+        self._closing = False
+        self._thread: threading.Thread | None = None
+        self._last_sent = 0.0
+        self._in_flight = False
+        self.stop_requested = threading.Event()
+        """Set when the server asked this job to stop (cancel)."""
+        self.gone: str | None = None
+        """Why the server refuses further data, once it does."""
+        self.dropped = 0
+        self.sent_points = 0
+
+    # ---------------------------------------------------------------- MetricsSink
+
+    def write(self, step: int, metrics: Mapping[str, float]) -> None:
+        values = {k: _finite(v) for k, v in metrics.items()}
+        if not values:
+            return
+        with self._cond:
+            if self.gone:
+                return
+            self._points.append((int(step), values))
+            self._n_values += len(values)
+            while self._n_values > self.max_buffer and self._points:
+                _, old = self._points.popleft()  # the server is unreachable: keep the newest
+                self._n_values -= len(old)
+                self.dropped += len(old)
+            if self._n_values >= self.max_batch:
+                self._cond.notify()
+
+    def close(self) -> None:
+        """Flushes what is buffered (bounded wait). The pipeline calls this when it ends; the
+        connection stays open for ``finish`` (``shutdown`` releases it)."""
+        self.flush(timeout=30.0)
+
+    def shutdown(self) -> None:
+        """Flushes, stops the thread and closes the connection; nothing can be sent after."""
+        self.flush(timeout=30.0)
+        with self._cond:
+            self._closing = True
+            self._cond.notify()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        self._client.close()
+
+    # ---------------------------------------------------------------- extras
+
+    def event(self, kind: str, message: str) -> None:
+        with self._cond:
+            self._events.append(
+                {"kind": kind, "message": str(message)[:10_000], "time": time.time()}
+            )
+
+    def log(self, line: str) -> None:
+        with self._cond:
+            if len(self._logs) < 10_000:
+                self._logs.append(line)
+
+    def progress(self, phase: str, step: int | None, total: int | None) -> None:
+        with self._cond:
+            self._progress = {"phase": phase, "step": step, "total": total}
+
+    def start(self) -> StudioSink:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._loop, name="studio-sink", daemon=True)
+            self._thread.start()
+        return self
+
+    def flush(self, timeout: float = 30.0) -> bool:
+        """Blocks until everything written so far is acknowledged (True) or ``timeout``."""
+        if self._thread is None:
+            self._send_all(deadline=time.monotonic() + timeout)
+            return not self._has_pending()
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            self._cond.notify()
+            while (self._has_pending() or self._in_flight) and not self.gone:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._cond.wait(min(remaining, 0.05))
+                self._cond.notify()
+        return True
+
+    def finish(
+        self,
+        *,
+        result: dict[str, Any] | None = None,
+        error: dict[str, Any] | None = None,
+        final: str | None = None,
+        timeout: float = 60.0,
+    ) -> bool:
+        """Sends the points still buffered, then the result/error/final status, with retries."""
+        self.flush(timeout=timeout)
+        body: dict[str, Any] = {}
+        if result is not None:
+            body["result"] = json_safe(result)
+        if error is not None:
+            body["error"] = json_safe(error)
+        if final is not None:
+            body["final"] = final
+        with self._cond:
+            body.update(self._take_locked())
+        return self._post_with_retry(body, deadline=time.monotonic() + timeout)
+
+    # ---------------------------------------------------------------- internals
+
+    def _has_pending(self) -> bool:
+        return bool(self._points or self._events or self._logs) or (
+            self._progress is not None and self._progress != self._progress_sent
+        )
+
+    def _take_locked(self) -> dict[str, Any]:
+        points: list[dict[str, Any]] = []
+        n = 0
+        while self._points and n < self.max_batch:
+            step, values = self._points.popleft()
+            n += len(values)
+            points.append({"step": step, "metrics": values})
+        self._n_values -= n
+        body: dict[str, Any] = {"points": points}
+        if self._events:
+            body["events"], self._events = self._events, []
+        if self._logs:
+            body["logs"], self._logs = self._logs, []
+        if self._progress is not None and self._progress != self._progress_sent:
+            body["progress"] = self._progress
+            self._progress_sent = self._progress
+        return body
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                if self._closing:
+                    return
+                now = time.monotonic()
+                due_flush = now - self._last_sent >= self.flush_interval
+                due_beat = now - self._last_sent >= self.heartbeat_interval
+                full = self._n_values >= self.max_batch
+                if self.gone or not ((due_flush and self._has_pending()) or due_beat or full):
+                    wait = self.flush_interval - (now - self._last_sent)
+                    self._cond.wait(max(0.01, min(wait, self.flush_interval)))
+                    continue
+                body = self._take_locked()
+                self._in_flight = True
+            try:
+                self._post_with_retry(body, deadline=None)
+            finally:
+                with self._cond:
+                    self._in_flight = False
+                    self._cond.notify_all()
+
+    def _send_all(self, deadline: float) -> None:
+        while self._has_pending() and not self.gone and time.monotonic() < deadline:
+            with self._cond:
+                body = self._take_locked()
+            self._post_with_retry(body, deadline=deadline)
+
+    def _post_with_retry(self, body: dict[str, Any], deadline: float | None) -> bool:
+        # One request at a time, seq assigned under the lock: the server drops a batch whose
+        # seq is not above the last accepted one, so posts must arrive in order.
+        wait = -1 if deadline is None else max(0.0, deadline - time.monotonic())
+        if not self._send_lock.acquire(timeout=wait):
+            return False
+        try:
+            return self._post_locked(body, deadline)
+        finally:
+            self._send_lock.release()
+
+    def _post_locked(self, body: dict[str, Any], deadline: float | None) -> bool:
+        if self.gone:
+            return False
+        self._seq += 1
+        body["seq"] = self._seq
+        data = json.dumps(body, allow_nan=False, separators=(",", ":"))
+        delay = 0.1
+        warned = False
+        while True:
+            try:
+                resp = self._client.post(
+                    f"{self.url}/api/ingest/{self.job_id}", content=data, headers=self._headers
+                )
+            except httpx.HTTPError as exc:
+                resp, error = None, exc
+            else:
+                error = None
+            if resp is not None and resp.status_code == 200:
+                reply = resp.json()
+                if reply.get("stop"):
+                    self.stop_requested.set()
+                self._last_sent = time.monotonic()
+                self.sent_points += int(reply.get("accepted", 0))
+                return True
+            if resp is not None and resp.status_code in (401, 403, 404, 409, 410, 413, 422):
+                with self._cond:
+                    self.gone = f"{resp.status_code}: {resp.text[:300]}"
+                    self._points.clear()
+                    self._n_values = 0
+                self.stop_requested.set()
+                print(f"[studio] the server refuses this job's data: {self.gone}", file=sys.stderr)
+                return False
+            if not warned:
+                why = error if error is not None else f"HTTP {resp.status_code}"  # type: ignore[union-attr]
+                print(f"[studio] ingest failed ({why}); retrying", file=sys.stderr)
+                warned = True
+            if deadline is not None and time.monotonic() + delay > deadline:
+                return False
+            if deadline is None and self._closing:
+                return False
+            time.sleep(delay)
+            delay = min(delay * 2, 2.0)
+
+
+# ----------------------------------------------------------------------------- REST client
+
+
+@dataclass
+class ExternalRun:
+    id: int
+    sink: StudioSink
+    run: dict[str, Any]
+
+    def finish(self, status: str = "succeeded", summary: dict[str, Any] | None = None) -> bool:
+        ok = self.sink.finish(result=summary, final=status)
+        self.sink.shutdown()
+        return ok
+
+
+class StudioClient:
+    """A small client of the REST API (scripts, notebooks, tests)."""
+
+    def __init__(
+        self,
+        base_url: str = "http://127.0.0.1:8000",
+        token: str | None = None,
+        timeout: float = 30.0,
+    ) -> None:
+        self.base_url = base_url.rstrip("/")
+        token = token if token is not None else os.environ.get("ILPO_STUDIO_TOKEN")
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self.http = httpx.Client(base_url=self.base_url, headers=headers, timeout=timeout)
+
+    def close(self) -> None:
+        self.http.close()
+
+    def _ok(self, resp: httpx.Response) -> Any:
+        resp.raise_for_status()
+        return resp.json() if resp.content else None
+
+    def submit(self, config: Mapping[str, Any]) -> dict[str, Any]:
+        return self._ok(self.http.post("/api/runs", json=dict(config)))
+
+    def run(self, run_id: int) -> dict[str, Any]:
+        return self._ok(self.http.get(f"/api/runs/{run_id}"))
+
+    def cancel(self, run_id: int) -> dict[str, Any]:
+        return self._ok(self.http.post(f"/api/runs/{run_id}/cancel"))
+
+    def metrics(self, run_id: int, **params: Any) -> dict[str, Any]:
+        return self._ok(self.http.get(f"/api/runs/{run_id}/metrics", params=params))
+
+    def wait(self, run_id: int, timeout: float = 600.0, poll: float = 0.5) -> dict[str, Any]:
+        deadline = time.monotonic() + timeout
+        while True:
+            run = self.run(run_id)
+            if run["status"] not in ("queued", "running"):
+                return run
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"run {run_id} still {run['status']} after {timeout} s")
+            time.sleep(poll)
+
+    def create_external_run(
+        self,
+        name: str,
+        config: Mapping[str, Any] | None = None,
+        env: str | None = None,
+        method: str | None = None,
+        **sink_options: Any,
+    ) -> ExternalRun:
+        body = {"name": name, "config": dict(config or {}), "env": env, "method": method}
+        created = self._ok(self.http.post("/api/runs/external", json=body))
+        run = created["run"]
+        sink = StudioSink(self.base_url, run["id"], created["ingest_token"], **sink_options)
+        return ExternalRun(id=run["id"], sink=sink.start(), run=run)

@@ -1,0 +1,91 @@
+"""The executor interface: the only place that starts training.
+
+An executor starts a worker for a ``WorkerSpec`` and returns an opaque reference (stored on
+the job), then answers polls, graceful stops and kills for that reference. The supervisor
+owns the job's status; an executor only reports how a worker ended.
+"""
+
+from __future__ import annotations
+
+import json
+from abc import ABC, abstractmethod
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+
+@dataclass(frozen=True)
+class WorkerSpec:
+    """Everything a worker needs; JSON-serialisable (it travels to Ray workers)."""
+
+    job_id: int
+    kind: str
+    """run | analysis"""
+    config: dict[str, Any]
+    out_dir: str
+    data_dir: str
+    log_path: str
+    server_url: str
+    token: str
+    entry: str
+    """'module:function' the worker calls (an operator setting, never from a request)."""
+    heartbeat_interval: float = 1.0
+    flush_interval: float = 0.2
+    ship_logs: bool = False
+    """Send printed lines over ingest (remote workers, whose stdout the server cannot read)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def save(self, path: Path) -> None:
+        # The token is not written to disk: local workers get it from their environment.
+        data = self.to_dict()
+        data["token"] = ""
+        path.write_text(json.dumps(data, indent=2))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> WorkerSpec:
+        return cls(**data)
+
+
+@dataclass(frozen=True)
+class WorkerExit:
+    """How a worker ended, as far as its executor can tell."""
+
+    returncode: int | None
+    """0: clean exit; None when unknown (adopted process, lost Ray task)."""
+    description: str
+    crashed: bool = False
+    """True when the worker died without a chance to report (signal, OOM, lost node)."""
+
+
+class Executor(ABC):
+    name: str = "abstract"
+    workers_outlive_server: bool = False
+    """True when a worker keeps running across a server restart and can be adopted."""
+
+    @abstractmethod
+    def start(self, spec: WorkerSpec) -> str:
+        """Starts a worker; returns its reference. Raises on failure to start."""
+
+    @abstractmethod
+    def poll(self, ref: str) -> WorkerExit | None:
+        """None while the worker runs."""
+
+    @abstractmethod
+    def terminate(self, ref: str) -> None:
+        """Graceful stop (the worker's callback then stops the pipeline)."""
+
+    @abstractmethod
+    def kill(self, ref: str) -> None:
+        """Forced stop."""
+
+    def adopt(self, ref: str, job_id: int) -> bool:
+        """After a server restart: is the worker of ``ref`` still alive and ours to watch?"""
+        return False
+
+    def warm_up(self) -> None:  # noqa: B027  (optional hook: a no-op by default)
+        """Optional slow initialisation, called from the supervisor thread."""
+
+    def close(self) -> None:  # noqa: B027
+        """Server shutdown. Workers that can outlive the server are left running."""

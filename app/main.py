@@ -1,0 +1,104 @@
+"""The app factory: ``create_app(settings)`` wires the service, routes, guard and static files.
+
+Run with ``ilpo serve`` (see ``app.cli``) or ``uvicorn --factory app.main:create_app``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.openapi.utils import get_openapi
+from fastapi.responses import StreamingResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
+
+from app import __version__
+from app.api import analyses, catalog, ingest, runs, system
+from app.api.jobs import KEEPALIVE_S, sse
+from app.broker import ALL
+from app.deps import StudioDep
+from app.executors import Executor
+from app.models import IngestBatch
+from app.security import GuardMiddleware
+from app.service import Studio
+from app.settings import Settings
+
+DESCRIPTION = """Train, watch and diagnose imitation learning from observations with latent
+policies (ILPO, ILPO-MP, guided ILPO-MP). See docs/api.md for the SSE and ingest formats."""
+
+
+def create_app(settings: Settings | None = None, executor: Executor | None = None) -> FastAPI:
+    settings = settings or Settings.from_env()
+    studio = Studio(settings, executor)
+
+    @asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        await run_in_threadpool(studio.startup)
+        try:
+            yield
+        finally:
+            await run_in_threadpool(studio.shutdown)
+
+    app = FastAPI(
+        title="ILPO Studio", version=__version__, description=DESCRIPTION, lifespan=lifespan
+    )
+    app.state.studio = studio
+    app.state.settings = settings
+    app.add_middleware(GuardMiddleware, token=settings.token)
+    for module in (runs, analyses, ingest, catalog, system):
+        app.include_router(module.router)
+
+    @app.get("/api/stream", tags=["system"], summary="Status changes of every job (SSE)")
+    async def stream_all(studio: StudioDep, request: Request) -> StreamingResponse:
+        sub = studio.broker.subscribe(ALL)
+
+        async def events() -> AsyncIterator[str]:
+            try:
+                yield "retry: 3000\n\n"
+                while True:
+                    try:
+                        message = await asyncio.wait_for(sub.queue.get(), KEEPALIVE_S)
+                    except TimeoutError:
+                        if await request.is_disconnected():
+                            return
+                        yield ": keepalive\n\n"
+                        continue
+                    if message is None:
+                        return
+                    if sub.overflowed:
+                        sub.overflowed = False
+                        yield sse("resync", {})
+                    yield sse(message["event"], message["data"])
+            finally:
+                studio.broker.unsubscribe(sub)
+
+        return StreamingResponse(
+            events(), media_type="text/event-stream", headers={"Cache-Control": "no-cache"}
+        )
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema:
+            return app.openapi_schema
+        schema = get_openapi(
+            title=app.title, version=app.version, description=app.description, routes=app.routes
+        )
+        # The ingest body is parsed by pydantic's JSON path, so FastAPI does not see the model.
+        components = schema.setdefault("components", {}).setdefault("schemas", {})
+        batch = IngestBatch.model_json_schema(ref_template="#/components/schemas/{model}")
+        components.update(batch.pop("$defs", {}))
+        components["IngestBatch"] = batch
+        app.openapi_schema = schema
+        return schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
+
+    static = settings.static_dir
+    if (static / "index.html").is_file():
+        app.mount("/", StaticFiles(directory=static, html=True), name="static")
+    else:
+        app.add_api_route("/", system.placeholder, include_in_schema=False)
+    return app

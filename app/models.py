@@ -1,0 +1,434 @@
+"""Tables and API models (SQLModel families).
+
+Runs and dataset analyses are both *jobs*: one ``job`` table with a ``kind`` column, so one
+status machine, one executor, one event log and one ingest path serve both. The public models
+(``RunPublic``, ``AnalysisPublic``) are the API's view of a job; ``RunConfig`` itself is the
+request schema for a run (``RunCreate``).
+
+Metric storage is three tables: ``metric_series`` (one row per (job, key), with its running
+summary), ``metric_point`` (raw points, index on (series, step): the (run, key, step) index),
+and ``metric_rollup`` (min/max/last aggregates over aligned blocks of 16^level points, so a
+downsampled read of a long series touches O(max_points) rows; see ``app.rollup``).
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import Any, Generic, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict
+from pydantic import Field as PField
+from sqlalchemy import JSON, Column, Index, Text, UniqueConstraint
+from sqlmodel import Field, SQLModel
+
+from ilpo.config import DatasetConfig, RunConfig
+
+RunCreate = RunConfig  # the CLI's config is the REST request schema
+
+
+class JobKind(StrEnum):
+    run = "run"
+    analysis = "analysis"
+
+
+class JobStatus(StrEnum):
+    queued = "queued"
+    running = "running"
+    succeeded = "succeeded"
+    failed = "failed"
+    cancelled = "cancelled"
+    crashed = "crashed"
+
+
+TERMINAL = frozenset(
+    {JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled, JobStatus.crashed}
+)
+ACTIVE = frozenset({JobStatus.queued, JobStatus.running})
+
+
+# ----------------------------------------------------------------------------- tables
+
+
+class Job(SQLModel, table=True):
+    __tablename__ = "job"
+    __table_args__ = (
+        Index("ix_job_kind_status", "kind", "status"),
+        Index("ix_job_kind_env_method", "kind", "env", "method"),
+    )
+
+    id: int | None = Field(default=None, primary_key=True)
+    kind: str = Field(max_length=16)
+    name: str | None = Field(default=None, max_length=200)
+    status: str = Field(max_length=16)
+    env: str | None = Field(default=None, max_length=100)
+    method: str | None = Field(default=None, max_length=32)
+    external: bool = False
+    config: dict[str, Any] = Field(default_factory=dict, sa_column=Column(JSON, nullable=False))
+    created_at: float
+    updated_at: float
+    started_at: float | None = None
+    finished_at: float | None = None
+    phase: str | None = Field(default=None, max_length=32)
+    phase_step: int | None = None
+    phase_total: int | None = None
+    summary: dict[str, Any] | None = Field(default=None, sa_column=Column(JSON, nullable=True))
+    final_return: float | None = None
+    result_status: str | None = Field(default=None, max_length=16)
+    """What the worker reported (succeeded | stopped | error); the supervisor decides status."""
+    error: str | None = Field(default=None, sa_column=Column(Text, nullable=True))
+    log_tail: str | None = Field(default=None, sa_column=Column(Text, nullable=True))
+    cancel_requested_at: float | None = None
+    attempt: int = 0
+    executor: str | None = Field(default=None, max_length=16)
+    worker_ref: str | None = Field(default=None, max_length=200)
+    token_hash: str | None = Field(default=None, max_length=64)
+    last_heartbeat: float | None = None
+    ingest_seq: int = -1
+    metric_points: int = 0
+
+
+class MetricSeries(SQLModel, table=True):
+    __tablename__ = "metric_series"
+    __table_args__ = (UniqueConstraint("job_id", "key", name="uq_metric_series_job_key"),)
+
+    id: int | None = Field(default=None, primary_key=True)
+    job_id: int = Field(foreign_key="job.id", ondelete="CASCADE")
+    key: str = Field(max_length=200)
+    n: int = 0
+    first_step: int | None = None
+    last_step: int | None = None
+    last_value: float | None = None
+    vmin: float | None = None
+    vmax: float | None = None
+
+
+class MetricPoint(SQLModel, table=True):
+    # No foreign key on the hot path: the server is the only writer and deletes explicitly.
+    __tablename__ = "metric_point"
+    __table_args__ = (Index("ix_metric_point_series_step", "series_id", "step"),)
+
+    id: int | None = Field(default=None, primary_key=True)
+    series_id: int
+    step: int
+    value: float | None = None
+
+
+class MetricRollup(SQLModel, table=True):
+    __tablename__ = "metric_rollup"
+    __table_args__ = (Index("ix_metric_rollup_series_level_step", "series_id", "level", "step_lo"),)
+
+    series_id: int = Field(primary_key=True)
+    level: int = Field(primary_key=True)
+    block: int = Field(primary_key=True)
+    n: int
+    step_lo: int
+    step_hi: int
+    last: float | None = None
+    vmin: float | None = None
+    vmax: float | None = None
+
+
+class JobEvent(SQLModel, table=True):
+    __tablename__ = "job_event"
+    __table_args__ = (Index("ix_job_event_job_id", "job_id", "id"),)
+
+    id: int | None = Field(default=None, primary_key=True)
+    job_id: int = Field(foreign_key="job.id", ondelete="CASCADE")
+    time: float
+    kind: str = Field(max_length=32)
+    message: str = Field(sa_column=Column(Text, nullable=False))
+
+
+class DatasetRecord(SQLModel, table=True):
+    __tablename__ = "dataset"
+
+    id: int | None = Field(default=None, primary_key=True)
+    name: str = Field(max_length=200)
+    path: str = Field(max_length=500, unique=True)
+    """Relative to the data directory."""
+    source: str = Field(max_length=16)
+    """upload | cache"""
+    env_id: str | None = Field(default=None, max_length=100)
+    size: int | None = None
+    n_episodes: int | None = None
+    has_actions: bool = False
+    bytes: int = 0
+    sha256: str | None = Field(default=None, max_length=64)
+    created_at: float
+    meta: dict[str, Any] = Field(default_factory=dict, sa_column=Column(JSON, nullable=False))
+
+
+# ----------------------------------------------------------------------------- API models
+
+T = TypeVar("T")
+
+
+class Page(BaseModel, Generic[T]):
+    items: list[T]
+    total: int
+    limit: int
+    offset: int
+
+
+class Progress(BaseModel):
+    phase: str | None = None
+    step: int | None = None
+    total: int | None = None
+    fraction: float | None = None
+    """step / total of the current phase, when its total is known."""
+
+
+class JobPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    kind: JobKind
+    name: str | None
+    status: JobStatus
+    created_at: float
+    updated_at: float
+    started_at: float | None
+    finished_at: float | None
+    progress: Progress
+    error: str | None
+    log_tail: str | None
+    cancel_requested: bool
+    attempt: int
+    executor: str | None
+    worker_ref: str | None
+    last_heartbeat: float | None
+    metric_points: int
+    external: bool
+
+    @classmethod
+    def _common(cls, job: Job) -> dict[str, Any]:
+        fraction = None
+        if job.phase_total and job.phase_step is not None:
+            fraction = min(1.0, max(0.0, job.phase_step / job.phase_total))
+        if job.status == JobStatus.succeeded:
+            fraction = 1.0
+        return dict(
+            id=job.id,
+            kind=job.kind,
+            name=job.name,
+            status=job.status,
+            created_at=job.created_at,
+            updated_at=job.updated_at,
+            started_at=job.started_at,
+            finished_at=job.finished_at,
+            progress=Progress(
+                phase=job.phase, step=job.phase_step, total=job.phase_total, fraction=fraction
+            ),
+            error=job.error,
+            log_tail=job.log_tail,
+            cancel_requested=job.cancel_requested_at is not None,
+            attempt=job.attempt,
+            executor=job.executor,
+            worker_ref=job.worker_ref,
+            last_heartbeat=job.last_heartbeat,
+            metric_points=job.metric_points,
+            external=job.external,
+        )
+
+
+class RunPublic(JobPublic):
+    env: str | None
+    method: str | None
+    config: dict[str, Any]
+    """The validated RunConfig (every default filled in); free-form for external runs."""
+    summary: dict[str, Any] | None
+    """What ``ilpo run`` returns (final return, return curve, collapse verdict, timings)."""
+    final_return: float | None
+
+    @classmethod
+    def of(cls, job: Job) -> RunPublic:
+        return cls(
+            **cls._common(job),
+            env=job.env,
+            method=job.method,
+            config=job.config,
+            summary=job.summary,
+            final_return=job.final_return,
+        )
+
+
+class ExternalRunCreate(BaseModel):
+    """A run trained by the caller's own script, which logs through the ingest endpoint."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = PField(min_length=1, max_length=200)
+    env: str | None = PField(default=None, max_length=100)
+    method: str | None = PField(default=None, max_length=32)
+    config: dict[str, Any] = PField(default_factory=dict)
+
+
+class ExternalRunCreated(BaseModel):
+    run: RunPublic
+    ingest_url: str
+    ingest_token: str
+    """Shown once; send it as ``Authorization: Bearer <token>`` to the ingest endpoint."""
+
+
+class AnalysisCreate(BaseModel):
+    """A dataset analysis: an uploaded/cached dataset by id, or a recording to make first."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str | None = PField(default=None, max_length=200)
+    dataset_id: int | None = None
+    recording: DatasetConfig | None = None
+    config: dict[str, Any] = PField(default_factory=dict)
+    """Options of the library's AnalysisConfig (validated by the worker when the library's
+    model cannot be imported without torch)."""
+
+
+class AnalysisPublic(JobPublic):
+    config: dict[str, Any]
+    summary: dict[str, Any] | None
+    """Headline of the result (chosen k, clusterability verdict); the figures' data are at
+    ``/api/analyses/{id}/result`` and ``/api/analyses/{id}/figures/{name}``."""
+
+    @classmethod
+    def of(cls, job: Job) -> AnalysisPublic:
+        return cls(**cls._common(job), config=job.config, summary=job.summary)
+
+
+class EventPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    time: float
+    kind: str
+    message: str
+
+
+class LogsPublic(BaseModel):
+    job_id: int
+    text: str
+    offset: int
+    """Byte offset of ``text`` in the log file."""
+    next_offset: int
+    """Pass as ``offset`` to read what follows."""
+    size: int
+    events: list[EventPublic]
+
+
+class SeriesInfo(BaseModel):
+    key: str
+    count: int
+    first_step: int | None
+    last_step: int | None
+    last_value: float | None
+    min: float | None
+    max: float | None
+
+
+class SeriesData(BaseModel):
+    steps: list[int]
+    values: list[float | None]
+    """Raw values, or the last value of each bucket when downsampled."""
+    min: list[float | None] | None = None
+    """Per-bucket minimum (downsampled reads only)."""
+    max: list[float | None] | None = None
+    count: int
+    """Points of the series in the requested range before downsampling."""
+    downsampled: bool
+
+
+class MetricsResponse(BaseModel):
+    job_id: int
+    max_points: int
+    series: dict[str, SeriesData]
+
+
+class DatasetPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    name: str
+    path: str
+    """Relative to the data directory: pass it as a run's ``dataset``."""
+    source: str
+    env_id: str | None
+    size: int | None
+    n_episodes: int | None
+    has_actions: bool
+    bytes: int
+    sha256: str | None
+    created_at: float
+    meta: dict[str, Any]
+
+
+class EnvPublic(BaseModel):
+    env_id: str
+    n_actions: int
+    obs_shape: list[int]
+    pixels: bool
+    expert: str | None
+    expert_shipped: bool
+    description: str
+
+
+# ----------------------------------------------------------------------------- ingest
+
+
+class IngestPoint(BaseModel):
+    step: int
+    metrics: dict[str, float | None]
+
+
+class IngestEvent(BaseModel):
+    kind: str = PField(max_length=32)
+    message: str = PField(max_length=10_000)
+    time: float | None = None
+
+
+class IngestProgress(BaseModel):
+    phase: str = PField(max_length=32)
+    step: int | None = None
+    total: int | None = None
+
+
+class WorkerError(BaseModel):
+    message: str
+    traceback: str | None = None
+
+
+class IngestBatch(BaseModel):
+    """One batch from a worker or an external script. Every field is optional: an empty
+    batch is a heartbeat."""
+
+    seq: int | None = None
+    """Increasing batch number; a batch whose seq was already accepted is ignored (retries)."""
+    points: list[IngestPoint] = []
+    events: list[IngestEvent] = []
+    logs: list[str] = []
+    """Lines the worker printed (remote workers); appended to the job's log."""
+    progress: IngestProgress | None = None
+    result: dict[str, Any] | None = None
+    """The worker's result (run summary or analysis); sent once at the end."""
+    error: WorkerError | None = None
+    """The exception that ended the worker."""
+    final: Literal["succeeded", "failed", "cancelled"] | None = None
+    """External runs only: the caller ends its run (managed runs' final status is the
+    supervisor's)."""
+
+
+class IngestResponse(BaseModel):
+    accepted: int
+    duplicate: bool = False
+    stop: bool
+    """True when the job was cancelled: the worker should stop gracefully."""
+    status: JobStatus
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    version: str
+    executor: str
+    max_workers: int
+    running: int
+    queued: int
+    database: str
+    uptime_s: float

@@ -1,0 +1,361 @@
+"""The studio's service layer: what the routes call. Owns the database, broker, writer and
+supervisor; keeps HTTP out of the logic and SQL out of the routes."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import secrets
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+from app import queries
+from app.broker import Broker
+from app.db import Database
+from app.executors import Executor, make_executor
+from app.models import (
+    TERMINAL,
+    AnalysisCreate,
+    AnalysisPublic,
+    DatasetRecord,
+    ExternalRunCreate,
+    IngestBatch,
+    IngestResponse,
+    Job,
+    JobKind,
+    JobPublic,
+    JobStatus,
+    RunPublic,
+)
+from app.security import OutsideDataDir, confine
+from app.settings import Settings
+from app.supervisor import Supervisor, job_dir
+from ilpo.config import RunConfig
+
+log = logging.getLogger("app.service")
+
+
+class Conflict(Exception):
+    """The request does not fit the job's state (409)."""
+
+
+class Invalid(ValueError):
+    """A request field that pydantic could not judge (422), e.g. a dataset path."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(message)
+        self.field = field
+
+
+def public(job: Job) -> JobPublic:
+    return RunPublic.of(job) if job.kind == JobKind.run.value else AnalysisPublic.of(job)
+
+
+def digest(result: dict[str, Any], limit: int = 2000) -> dict[str, Any]:
+    """The small fields of a large result (scalars and short values), for the jobs table."""
+    out: dict[str, Any] = {}
+    for key, value in result.items():
+        if (
+            isinstance(value, str | int | float | bool)
+            or value is None
+            or len(json.dumps(value, default=str)) <= limit
+        ):
+            out[key] = value
+    return out
+
+
+class Studio:
+    def __init__(self, settings: Settings, executor: Executor | None = None) -> None:
+        self.settings = settings
+        self.db = Database(settings.resolved_database_url)
+        self.broker = Broker()
+        self.writer = queries.MetricWriter(self.db, settings.max_series_per_job)
+        self.executor = executor or make_executor(settings)
+        self.supervisor = Supervisor(settings, self.db, self.executor, self.publish_status)
+        self.started_at = time.time()
+
+    # ---------------------------------------------------------------- lifecycle
+
+    def startup(self) -> None:
+        self.settings.data_dir.mkdir(parents=True, exist_ok=True)
+        self.db.migrate()
+        self.supervisor.start()
+
+    def shutdown(self) -> None:
+        self.supervisor.stop()
+        self.broker.close()
+        self.db.close()
+
+    # ---------------------------------------------------------------- status fan-out
+
+    def publish_status(self, job: Job) -> None:
+        data = public(job).model_dump(mode="json")
+        self.broker.publish(job.id, {"event": "status", "data": data})  # type: ignore[arg-type]
+
+    # ---------------------------------------------------------------- runs
+
+    def resolve_dataset(self, user_path: str) -> Path:
+        try:
+            path = confine(self.settings.data_dir, user_path)
+        except OutsideDataDir as exc:
+            raise Invalid("dataset", str(exc)) from None
+        if not path.is_file():
+            raise Invalid("dataset", f"{user_path} is not a file in the data directory")
+        return path
+
+    def submit_run(self, config: RunConfig, name: str | None = None) -> Job:
+        if config.dataset is not None:
+            path = self.resolve_dataset(config.dataset)
+            self._check_dataset_fits(path, config.env)
+            config = config.model_copy(update={"dataset": str(path)})
+        job = queries.create_job(
+            self.db,
+            JobKind.run,
+            config.model_dump(mode="json"),
+            name=name,
+            env=config.env,
+            method=config.method,
+        )
+        self.publish_status(job)
+        self.supervisor.wake()
+        return job
+
+    def _check_dataset_fits(self, path: Path, env_id: str) -> None:
+        from app.library import UploadRejected, validate_dataset_file
+
+        rel = str(path.relative_to(self.settings.data_dir.resolve()))
+        record = queries.dataset_by_path(self.db, rel)
+        if record is not None and record.meta.get("obs_shape") is not None:
+            from ilpo.envs import env_info
+
+            if tuple(record.meta["obs_shape"]) != env_info(env_id).obs_shape:
+                raise Invalid(
+                    "dataset",
+                    f"observations of shape {tuple(record.meta['obs_shape'])} do not fit {env_id}",
+                )
+            return
+        try:
+            validate_dataset_file(path, env_id, self.settings.upload_limit * 16)
+        except UploadRejected as exc:
+            raise Invalid("dataset", str(exc)) from None
+
+    def create_external_run(self, body: ExternalRunCreate) -> tuple[Job, str]:
+        token = secrets.token_urlsafe(32)
+        job = queries.create_job(
+            self.db,
+            JobKind.run,
+            body.config,
+            name=body.name,
+            env=body.env,
+            method=body.method,
+            external=True,
+            token_hash=queries.hash_token(token),
+        )
+        self.publish_status(job)
+        return job, token
+
+    # ---------------------------------------------------------------- analyses
+
+    def submit_analysis(self, body: AnalysisCreate) -> Job:
+        if (body.dataset_id is None) == (body.recording is None):
+            raise Invalid("dataset_id", "give exactly one of dataset_id and recording")
+        config: dict[str, Any] = {"options": body.config}
+        env = None
+        if body.dataset_id is not None:
+            record = queries.get_dataset(self.db, body.dataset_id)
+            if record is None:
+                raise Invalid("dataset_id", f"dataset {body.dataset_id} not found")
+            path = self.resolve_dataset(record.path)
+            config.update(dataset_id=record.id, dataset_path=str(path))
+            env = record.env_id
+        else:
+            assert body.recording is not None
+            config["recording"] = body.recording.model_dump(mode="json")
+            env = body.recording.env
+        self._validate_analysis_options(body.config)
+        job = queries.create_job(self.db, JobKind.analysis, config, name=body.name, env=env)
+        self.publish_status(job)
+        self.supervisor.wake()
+        return job
+
+    def _validate_analysis_options(self, options: dict[str, Any]) -> None:
+        """Validates with the library's AnalysisConfig when it imports without torch."""
+        from app.library import analysis_config_model
+
+        model = analysis_config_model(self.settings.analysis)
+        if model is None:
+            return
+        from pydantic import ValidationError
+
+        try:
+            model.model_validate(options)
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            loc = ".".join(str(p) for p in first["loc"])
+            raise Invalid(f"config.{loc}" if loc else "config", first["msg"]) from None
+
+    def analysis_result_path(self, job: Job) -> Path:
+        return job_dir(self.settings, job.id) / "result.json"  # type: ignore[arg-type]
+
+    # ---------------------------------------------------------------- job actions
+
+    def cancel(self, job: Job) -> Job:
+        if job.status in TERMINAL:
+            raise Conflict(f"job {job.id} is already {job.status}")
+        if job.external:
+            done = queries.finish_job(self.db, job.id, JobStatus.cancelled)  # type: ignore[arg-type]
+            assert done is not None
+            self.publish_status(done)
+            return done
+        updated = queries.request_cancel(self.db, job.id)  # type: ignore[arg-type]
+        assert updated is not None
+        if updated.status == JobStatus.cancelled.value:
+            self.publish_status(updated)
+        self.supervisor.wake()
+        return updated
+
+    def delete(self, job: Job) -> None:
+        if job.status not in TERMINAL:
+            raise Conflict(f"job {job.id} is {job.status}: cancel it first")
+        queries.delete_job(self.db, job.id)  # type: ignore[arg-type]
+        self.writer.forget(job.id)  # type: ignore[arg-type]
+        shutil.rmtree(job_dir(self.settings, job.id), ignore_errors=True)  # type: ignore[arg-type]
+
+    # ---------------------------------------------------------------- ingest
+
+    def ingest(self, job_id: int, token: str | None, batch: IngestBatch) -> IngestResponse:
+        if batch.result is not None:
+            job = queries.get_job(self.db, job_id)
+            if (
+                job is not None
+                and job.kind == JobKind.analysis.value
+                and queries.token_matches(job, token)
+            ):
+                # The full analysis (figure data) is a file; the job row keeps its headline.
+                path = self.analysis_result_path(job)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_suffix(".tmp")
+                tmp.write_text(json.dumps(batch.result))
+                tmp.replace(path)
+                batch = batch.model_copy(update={"result": digest(batch.result)})
+        if batch.logs:
+            self._append_logs(job_id, token, batch.logs)
+        outcome = self.writer.ingest(job_id, token, batch)
+        job = outcome.job
+        if outcome.series:
+            self.broker.publish(
+                job_id, {"event": "metrics", "data": {"job_id": job_id, "series": outcome.series}}
+            )
+        for ev in outcome.events:
+            self.broker.publish(job_id, {"event": "event", "data": {"job_id": job_id, **ev}})
+        if outcome.progress_changed:
+            fraction = None
+            if job.phase_total and job.phase_step is not None:
+                fraction = min(1.0, job.phase_step / job.phase_total)
+            self.broker.publish(
+                job_id,
+                {
+                    "event": "progress",
+                    "data": {
+                        "job_id": job_id,
+                        "phase": job.phase,
+                        "step": job.phase_step,
+                        "total": job.phase_total,
+                        "fraction": fraction,
+                    },
+                },
+            )
+        if batch.final is not None and job.external:
+            done = queries.finish_job(self.db, job_id, JobStatus(batch.final))
+            if done is not None:
+                self.publish_status(done)
+                job = done
+        stop = job.cancel_requested_at is not None or job.status in TERMINAL
+        return IngestResponse(
+            accepted=outcome.accepted,
+            duplicate=outcome.duplicate,
+            stop=stop,
+            status=JobStatus(job.status),
+        )
+
+    def _append_logs(self, job_id: int, token: str | None, lines: list[str]) -> None:
+        job = queries.get_job(self.db, job_id)
+        if job is None or not queries.token_matches(job, token):
+            return  # the writer rejects the batch with the right status code
+        path = job_dir(self.settings, job_id) / "worker.log"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a", encoding="utf-8") as fh:
+            fh.write("".join(line + "\n" for line in lines))
+
+    # ---------------------------------------------------------------- datasets
+
+    def register_upload(self, path: Path, name: str, sha256: str, dataset: Any) -> DatasetRecord:
+        meta = dataset.metadata
+        rel = str(path.relative_to(self.settings.data_dir.resolve()))
+        record = DatasetRecord(
+            name=name,
+            path=rel,
+            source="upload",
+            env_id=meta.env_id,
+            size=meta.size,
+            n_episodes=meta.n_episodes,
+            has_actions=meta.has_actions,
+            bytes=path.stat().st_size,
+            sha256=sha256,
+            created_at=time.time(),
+            meta=_meta_dict(meta),
+        )
+        return queries.add_dataset(self.db, record)
+
+    def sync_cached_datasets(self) -> None:
+        """Registers datasets the workers recorded into the cache since the last listing."""
+        from app.library import cached_datasets
+
+        root = self.settings.data_dir.resolve()
+        known = {r.path for r in queries.list_datasets(self.db)}
+        for meta in cached_datasets(self.settings.data_dir):
+            path = Path(meta.pop("path")).resolve()
+            try:
+                rel = str(path.relative_to(root))
+            except ValueError:
+                continue
+            if rel in known or "error" in meta:
+                continue
+            size = int(meta.pop("bytes", 0))
+            record = DatasetRecord(
+                name=path.name,
+                path=rel,
+                source="cache",
+                env_id=meta.get("env_id"),
+                size=meta.get("size"),
+                n_episodes=meta.get("n_episodes"),
+                has_actions=bool(meta.get("has_actions")),
+                bytes=size,
+                created_at=float(meta.get("created") or time.time()),
+                meta={k: v for k, v in meta.items() if _jsonable(v)},
+            )
+            try:
+                queries.add_dataset(self.db, record)
+            except Exception:  # a concurrent listing registered it first
+                log.debug("dataset %s already registered", rel)
+
+
+def _jsonable(value: Any) -> bool:
+    if isinstance(value, float):
+        return math.isfinite(value)
+    try:
+        json.dumps(value)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def _meta_dict(meta: Any) -> dict[str, Any]:
+    from dataclasses import asdict
+
+    data = asdict(meta)
+    data["obs_shape"] = list(meta.obs_shape)
+    return {k: v for k, v in data.items() if _jsonable(v)}

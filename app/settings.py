@@ -1,0 +1,102 @@
+"""Service settings: one frozen model, read from the environment, overridable by the CLI.
+
+Every field has an environment variable (``ILPO_STUDIO_<FIELD>``, except ``DATABASE_URL``,
+``ILPO_DATA_DIR``, ``ILPO_STUDIO_TOKEN`` and ``RAY_ADDRESS``, which keep their conventional
+names). ``Settings.from_env(**overrides)`` is what ``ilpo serve`` and the tests use.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+ExecutorName = Literal["local", "ray"]
+
+_PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def _default_data_dir() -> Path:
+    # Same rule as ilpo.data.data_dir(), without importing numpy/gymnasium at start-up.
+    env = os.environ.get("ILPO_DATA_DIR")
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
+    return Path(base) / "ilpo-studio"
+
+
+class Settings(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    host: str = "127.0.0.1"
+    port: int = Field(8000, ge=0, le=65535)
+    data_dir: Path = Field(default_factory=_default_data_dir)
+    database_url: str | None = None
+    """SQLAlchemy URL; None means ``sqlite:///<data_dir>/studio.db``."""
+    token: str | None = None
+    """ILPO_STUDIO_TOKEN: when set, every mutating request must carry it."""
+    executor: ExecutorName = "local"
+    max_workers: int = Field(2, ge=1, le=1024)
+    public_url: str | None = None
+    """URL workers use to reach the ingest endpoint; None means http://<host>:<port>."""
+    ray_address: str | None = None
+    ray_num_cpus: int | None = None
+    """CPUs of a local Ray instance started by the server (ignored with an address)."""
+    static_dir: Path = _PACKAGE_DIR.parent / "static"
+    pipeline: str = "ilpo.pipeline:run_pipeline"
+    """Callable the workers run for a run; an operator setting, never taken from a request."""
+    analysis: str = "ilpo.diagnostics.selection:run_analysis"
+    """Callable the workers run for a dataset analysis."""
+    upload_limit: int = Field(256 * 1024 * 1024, ge=1024)
+    """Largest dataset upload in bytes (larger: 413)."""
+    ingest_limit: int = Field(32 * 1024 * 1024, ge=1024)
+    """Largest ingest request body in bytes."""
+    heartbeat_interval: float = Field(1.0, gt=0)
+    """Seconds between a worker's heartbeats (empty ingest batches)."""
+    heartbeat_timeout: float = Field(30.0, gt=0)
+    """A running worker silent this long is killed and marked crashed."""
+    start_timeout: float = Field(600.0, gt=0)
+    """A started worker that has not reported at all after this long is killed (crashed)."""
+    cancel_grace: float = Field(10.0, ge=0)
+    """Seconds between the graceful stop (SIGTERM) and SIGKILL."""
+    supervisor_interval: float = Field(0.25, gt=0)
+    flush_interval: float = Field(0.2, gt=0)
+    """How often a worker sends its buffered metric points."""
+    max_series_per_job: int = Field(10_000, ge=1)
+
+    @property
+    def resolved_database_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{self.data_dir / 'studio.db'}"
+
+    @property
+    def worker_url(self) -> str:
+        if self.public_url:
+            return self.public_url.rstrip("/")
+        host = self.host
+        if host in ("0.0.0.0", "::", ""):
+            host = "127.0.0.1"  # a wildcard bind is reached on loopback by local workers
+        if ":" in host and not host.startswith("["):
+            host = f"[{host}]"
+        return f"http://{host}:{self.port}"
+
+    @classmethod
+    def from_env(cls, env: dict[str, str] | None = None, **overrides: Any) -> Settings:
+        """Settings from environment variables, then ``overrides`` (None values are ignored)."""
+        env = dict(os.environ if env is None else env)
+        values: dict[str, Any] = {}
+        named = {
+            "database_url": "DATABASE_URL",
+            "data_dir": "ILPO_DATA_DIR",
+            "token": "ILPO_STUDIO_TOKEN",
+            "ray_address": "RAY_ADDRESS",
+        }
+        for name in cls.model_fields:
+            var = named.get(name, f"ILPO_STUDIO_{name.upper()}")
+            if env.get(var):
+                values[name] = env[var]
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        return cls.model_validate(values)

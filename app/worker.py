@@ -1,0 +1,179 @@
+"""The worker: runs one job (a training run or a dataset analysis) and reports over ingest.
+
+Local executor: ``python -m app.worker SPEC.json`` with the ingest token in
+``ILPO_STUDIO_INGEST_TOKEN``. Ray executor: ``run_job(spec)`` inside a Ray task. Either way the
+worker
+
+- streams metrics, progress, events (and, remotely, its printed lines) through ``StudioSink``;
+- stops gracefully when the server's reply says ``stop`` or on SIGTERM: the callback returns
+  False, the pipeline ends with status "stopped";
+- reports its result or its exception, then exits. It never writes its job's final status:
+  the supervisor does, from the report and the exit.
+
+This module imports no torch itself: the pipeline does, in the worker process only.
+"""
+
+from __future__ import annotations
+
+import importlib
+import io
+import json
+import os
+import signal
+import sys
+import threading
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from app.client import StudioSink, json_safe
+from app.executors.base import WorkerSpec
+
+try:  # the library's Callback base, when importable (it always is in a worker)
+    from ilpo.callbacks import Callback as _CallbackBase
+except ImportError:  # pragma: no cover
+    _CallbackBase = object  # type: ignore[assignment,misc]
+
+
+def resolve_entry(entry: str) -> Callable[..., Any]:
+    """'package.module:function' -> the function (from the operator's settings only)."""
+    module_name, _, attr = entry.partition(":")
+    if not module_name or not attr:
+        raise ValueError(f"entry point must look like 'module:function', got {entry!r}")
+    fn = getattr(importlib.import_module(module_name), attr)
+    if not callable(fn):
+        raise TypeError(f"{entry} is not callable")
+    return fn
+
+
+class StudioCallback(_CallbackBase):  # type: ignore[misc,valid-type]
+    """Progress and events to the sink; stops when the server or a signal asks."""
+
+    def __init__(self, sink: StudioSink, stop: threading.Event) -> None:
+        self.sink = sink
+        self.stop = stop
+
+    def on_phase_start(self, phase: str, total: int) -> None:
+        self.sink.progress(phase, 0, total or None)
+        self.sink.event("phase", f"{phase} started")
+
+    def on_step(self, phase: str, step: int, total: int) -> bool:
+        self.sink.progress(phase, step, total or None)
+        return not (self.stop.is_set() or self.sink.stop_requested.is_set())
+
+    def on_phase_end(self, phase: str) -> None:
+        self.sink.event("phase", f"{phase} finished")
+
+    def on_event(self, kind: str, message: str) -> None:
+        self.sink.event(kind, message)
+
+
+class _Tee(io.TextIOBase):
+    """Copies printed lines to the sink (remote workers) while still printing them."""
+
+    def __init__(self, stream: Any, sink: StudioSink) -> None:
+        self.stream = stream
+        self.sink = sink
+        self._partial = ""
+
+    def write(self, text: str) -> int:
+        self.stream.write(text)
+        self._partial += text
+        *lines, self._partial = self._partial.split("\n")
+        for line in lines:
+            self.sink.log(line)
+        return len(text)
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+
+def _run(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) -> dict[str, Any]:
+    from ilpo.config import RunConfig
+
+    config = RunConfig.model_validate(spec.config)
+    pipeline = resolve_entry(spec.entry)
+    return pipeline(
+        config, Path(spec.out_dir), sink=sink, callback=callback, data_root=Path(spec.data_dir)
+    )
+
+
+def _analysis(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) -> dict[str, Any]:
+    analyze = resolve_entry(spec.entry)
+    dataset_path = spec.config.get("dataset_path")
+    recording = spec.config.get("recording")
+    if recording:
+        from ilpo.config import DatasetConfig
+        from ilpo.data import get_dataset
+
+        callback.on_phase_start("dataset", 0)
+        _, path, recorded = get_dataset(
+            DatasetConfig.model_validate(recording), Path(spec.data_dir)
+        )
+        if recorded:
+            callback.on_event("info", f"recorded {path.name}")
+        callback.on_phase_end("dataset")
+        dataset_path = str(path)
+    if not dataset_path:
+        raise ValueError("the analysis has neither a dataset nor a recording")
+    options = spec.config.get("options") or {}
+    from app.library import config_model_of
+
+    config_cls = config_model_of(analyze)
+    config = config_cls.model_validate(options) if config_cls is not None else options
+    callback.on_phase_start("analysis", 0)
+    result = analyze(Path(dataset_path), Path(spec.out_dir), config)
+    callback.on_phase_end("analysis")
+    return result
+
+
+def run_job(spec: WorkerSpec, install_signals: bool = True) -> int:
+    """Runs the job of ``spec``; returns the exit code (0 success or clean stop, 1 error)."""
+    sink = StudioSink(
+        spec.server_url,
+        spec.job_id,
+        spec.token,
+        flush_interval=spec.flush_interval,
+        heartbeat_interval=spec.heartbeat_interval,
+    ).start()
+    stop = threading.Event()
+    if install_signals and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    saved = sys.stdout, sys.stderr
+    if spec.ship_logs:
+        sys.stdout, sys.stderr = _Tee(sys.stdout, sink), _Tee(sys.stderr, sink)  # type: ignore[assignment]
+    callback = StudioCallback(sink, stop)
+    print(f"[worker] job {spec.job_id} ({spec.kind}) pid {os.getpid()}", flush=True)
+    try:
+        Path(spec.out_dir).mkdir(parents=True, exist_ok=True)
+        result = (_run if spec.kind == "run" else _analysis)(spec, sink, callback)
+        status = result.get("status") if isinstance(result, dict) else None
+        print(f"[worker] finished: {status}", flush=True)
+        sink.finish(result=result if isinstance(result, dict) else {"result": result})
+        return 0
+    except BaseException as exc:  # report everything, KeyboardInterrupt from Ray cancel too
+        tb = traceback.format_exc()
+        print(tb, file=sys.stderr, flush=True)
+        sink.finish(error={"message": f"{type(exc).__name__}: {exc}", "traceback": tb})
+        return 1
+    finally:
+        sys.stdout, sys.stderr = saved
+        sink.shutdown()
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1:
+        print("usage: python -m app.worker SPEC.json", file=sys.stderr)
+        return 2
+    data = json.loads(Path(argv[0]).read_text())
+    data["token"] = os.environ.get("ILPO_STUDIO_INGEST_TOKEN", "")
+    return run_job(WorkerSpec.from_dict(data))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+__all__ = ["StudioCallback", "json_safe", "main", "resolve_entry", "run_job"]

@@ -1,0 +1,58 @@
+"""A stand-in for ``ilpo.pipeline.run_pipeline`` in the service's fault tests.
+
+Standard library only, so a worker running it starts in a fraction of a second (the real
+pipeline imports torch). Used through ``ILPO_STUDIO_PIPELINE=app_fake_pipeline:fake_pipeline``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+
+def fake_pipeline(
+    config: Any,
+    out_dir: Path,
+    sink: Any = None,
+    callback: Any = None,
+    data_root: Path | None = None,
+) -> dict[str, Any]:
+    """Behaves like run_pipeline for the service: phases, metrics, events, stop, summary.
+
+    ``config.remap.steps`` steps of ``FAKE_STEP_SLEEP`` seconds (default 0.01). seed 13 raises;
+    seed 7 ignores stop requests and SIGTERM (to test the forced kill). Writes
+    ``FAKE_MARKS/<pid>.json`` with start/end times when ``FAKE_MARKS`` is set.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    marks = os.environ.get("FAKE_MARKS")
+    start = time.time()
+    if config.seed == 7:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    delay = float(os.environ.get("FAKE_STEP_SLEEP", "0.01"))
+    steps = config.remap.steps
+    status = "succeeded"
+    callback.on_phase_start("latent", steps)
+    print(f"fake pipeline: {steps} steps", flush=True)
+    for step in range(1, steps + 1):
+        time.sleep(delay)
+        sink.write(step, {"latent/loss_min": 1.0 / step, "latent/unique_latents": 2.0})
+        if config.seed == 13 and step == steps // 2:
+            raise ValueError("the fake pipeline failed on purpose")
+        if not callback.on_step("latent", step, steps) and config.seed != 7:
+            status = "stopped"
+            break
+    callback.on_phase_end("latent")
+    summary = {"status": status, "final_return": 42.0, "latents": 2, "steps": step}
+    if status == "succeeded":
+        sink.write(steps, {"eval/return": 42.0})
+    sink.close()
+    (out_dir / "summary.json").write_text(json.dumps(summary))
+    if marks:
+        Path(marks).mkdir(parents=True, exist_ok=True)
+        (Path(marks) / f"{os.getpid()}.json").write_text(json.dumps([start, time.time()]))
+    return summary

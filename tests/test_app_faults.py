@@ -1,0 +1,181 @@
+"""Fault tests with real server and worker processes (the fake pipeline: fast, no torch)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from app_fixtures import *  # noqa: F403
+from app_fixtures import MINIMAL_RUN, Server, free_port, is_worker, wait_for
+
+
+def long_run(steps: int = 300, seed: int = 0) -> dict[str, Any]:
+    """With FAKE_STEP_SLEEP 0.01: about steps / 100 seconds."""
+    return {**MINIMAL_RUN, "seed": seed, "remap": {"steps": steps}}
+
+
+def reporting(server: Server, run_id: int, points: int = 1) -> dict[str, Any]:
+    def check() -> dict[str, Any] | None:
+        run = server.run(run_id)
+        return run if run["status"] == "running" and run["metric_points"] >= points else None
+
+    return wait_for(check, timeout=30, interval=0.05)
+
+
+def pid_of(run: dict[str, Any]) -> int:
+    return int(run["worker_ref"].split(":")[1])
+
+
+def test_kill_9_worker_is_crashed_and_others_go_on(servers: Callable[..., Server]) -> None:
+    # given two runs training at once
+    server = servers(max_workers=2, fake=True).start()
+    victim = server.submit(long_run(2000))
+    other = server.submit(long_run(150, seed=1))
+    running_victim = reporting(server, victim["id"], points=20)
+    reporting(server, other["id"])
+    # when the victim's worker is killed with SIGKILL
+    os.kill(pid_of(running_victim), signal.SIGKILL)
+    # then it is marked crashed within seconds, with what it printed last
+    crashed = server.wait(victim["id"], ("crashed", "failed", "succeeded"), timeout=5)
+    assert crashed["status"] == "crashed"
+    assert "SIGKILL" in crashed["error"]
+    assert "fake pipeline: 2000 steps" in crashed["log_tail"]
+    # and its metrics so far are kept
+    kept = server.http.get(f"/api/runs/{victim['id']}/metrics", params={"keys": "latent/loss_min"})
+    assert len(kept.json()["series"]["latent/loss_min"]["steps"]) >= 10
+    # and the other run goes on to succeed
+    assert server.wait(other["id"], ("succeeded", "failed", "crashed"))["status"] == "succeeded"
+
+
+def test_a_failing_pipeline_is_failed_with_its_traceback(servers: Callable[..., Server]) -> None:
+    server = servers(fake=True).start()
+    run = server.submit(long_run(20, seed=13))
+    done = server.wait(run["id"], ("failed", "crashed", "succeeded"))
+    assert done["status"] == "failed"
+    assert done["error"].startswith("ValueError: the fake pipeline failed on purpose")
+    assert "Traceback" in done["log_tail"]
+
+
+def test_cancel_stops_gracefully(servers: Callable[..., Server]) -> None:
+    server = servers(fake=True).start()
+    run = server.submit(long_run(5000))
+    live = reporting(server, run["id"], points=10)
+    resp = server.http.post(f"/api/runs/{run['id']}/cancel")
+    assert resp.status_code == 202 and resp.json()["cancel_requested"] is True
+    done = server.wait(run["id"], ("cancelled", "crashed", "failed", "succeeded"), timeout=10)
+    assert done["status"] == "cancelled"
+    assert done["summary"]["status"] == "stopped"  # the pipeline ended itself cleanly
+    events = server.http.get(f"/api/runs/{run['id']}/events").json()
+    assert not any("killed" in e["message"] for e in events)
+    wait_for(lambda: not is_worker(pid_of(live)), timeout=5)
+
+
+def test_cancel_kills_a_worker_that_ignores_it(servers: Callable[..., Server]) -> None:
+    server = servers(fake=True, env={"ILPO_STUDIO_CANCEL_GRACE": "1"}).start()
+    run = server.submit(long_run(5000, seed=7))  # seed 7: ignores stop and SIGTERM
+    live = reporting(server, run["id"], points=10)
+    server.http.post(f"/api/runs/{run['id']}/cancel")
+    done = server.wait(run["id"], ("cancelled", "crashed", "failed", "succeeded"), timeout=10)
+    assert done["status"] == "cancelled"
+    events = server.http.get(f"/api/runs/{run['id']}/events").json()
+    assert any("killed" in e["message"] for e in events)
+    wait_for(lambda: not is_worker(pid_of(live)), timeout=5)
+
+
+def test_server_restart_mid_run_adopts_the_worker(servers: Callable[..., Server]) -> None:
+    # given a run in progress
+    port = free_port()
+    first = servers(port=port, fake=True).start()
+    run = first.submit(long_run(400))
+    live = reporting(first, run["id"], points=20)
+    # when the server dies (kill -9) and a new one starts on the same data directory
+    first.stop(signal.SIGKILL)
+    second = servers(port=port, fake=True).start()
+    # then the run is reconciled: its worker is adopted and finishes, no point lost or doubled
+    adopted = second.run(run["id"])
+    assert adopted["status"] == "running" and adopted["worker_ref"] == live["worker_ref"]
+    done = second.wait(run["id"], ("succeeded", "crashed", "failed"), timeout=30)
+    assert done["status"] == "succeeded", done
+    assert done["metric_points"] == 2 * 400 + 1
+    events = second.http.get(f"/api/runs/{run['id']}/events").json()
+    assert any("adopted" in e["message"] for e in events)
+
+
+def test_server_restart_after_the_worker_died_marks_it_crashed(
+    servers: Callable[..., Server],
+) -> None:
+    port = free_port()
+    first = servers(port=port, fake=True).start()
+    run = first.submit(long_run(5000))
+    live = reporting(first, run["id"], points=5)
+    first.stop(signal.SIGKILL)
+    os.killpg(pid_of(live), signal.SIGKILL)
+    wait_for(lambda: not is_worker(pid_of(live)), timeout=5)
+    second = servers(port=port, fake=True).start()
+    done = second.run(run["id"])
+    assert done["status"] == "crashed" and "server restarted" in done["error"]
+    assert done["metric_points"] >= 5
+
+
+def test_sixteen_submissions_all_finish_bounded(
+    servers: Callable[..., Server], tmp_path: Path
+) -> None:
+    # given a server running at most 3 workers
+    marks = tmp_path / "marks"
+    server = servers(max_workers=3, fake=True, env={"FAKE_MARKS": str(marks)}).start()
+    # when 16 runs are submitted at once
+    ids: list[int] = []
+    lock = threading.Lock()
+
+    def submit(i: int) -> None:
+        run = server.submit(long_run(30, seed=100 + i))
+        with lock:
+            ids.append(run["id"])
+
+    threads = [threading.Thread(target=submit, args=(i,)) for i in range(16)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(set(ids)) == 16
+    # then all finish
+    done = [
+        server.wait(i, ("succeeded", "failed", "crashed", "cancelled"), timeout=90) for i in ids
+    ]
+    assert [d["status"] for d in done] == ["succeeded"] * 16
+
+    # and at most 3 ever ran together: by the server's records and by the workers' own clocks
+    def max_overlap(intervals: list[tuple[float, float]]) -> int:
+        edges = sorted([(a, 1) for a, _ in intervals] + [(b, -1) for _, b in intervals])
+        best = cur = 0
+        for _, delta in edges:
+            cur += delta
+            best = max(best, cur)
+        return best
+
+    assert max_overlap([(d["started_at"], d["finished_at"]) for d in done]) <= 3
+    worker_clock = [tuple(json.loads(p.read_text())) for p in marks.iterdir()]
+    assert len(worker_clock) == 16
+    assert 2 <= max_overlap(worker_clock) <= 3  # parallel, and bounded
+
+
+def test_global_stream_reports_every_status_change(servers: Callable[..., Server]) -> None:
+    import httpx
+    from test_app_e2e import sse_events
+
+    server = servers(fake=True).start()
+    seen: list[tuple[int, str]] = []
+    with httpx.stream("GET", f"{server.url}/api/stream", timeout=30) as resp:
+        assert resp.status_code == 200
+        run = server.submit(long_run(10))
+        for event, data in sse_events(resp.iter_lines()):
+            assert event == "status"
+            seen.append((data["id"], data["status"]))
+            if data["status"] == "succeeded":
+                break
+    assert [s for i, s in seen if i == run["id"]] == ["queued", "running", "succeeded"]
