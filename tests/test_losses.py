@@ -110,3 +110,26 @@ def test_min_loss_trains_generator_and_encoder_but_not_policy(model_and_batch) -
     assert grads["gen_out.weight"] > 0
     assert grads["z_embed.weight"] > 0
     assert grads["encoder.fc2.weight"] > 0
+
+
+def test_pretrain_policy_term_trains_only_policy_and_encoder(model_and_batch) -> None:
+    model, states, deltas = model_and_batch
+    logits, predictions = model(states)
+    labels = torch.randint(0, 4, (16,), generator=torch.Generator().manual_seed(0))
+    _, policy = pretrain_loss(deltas, predictions, labels, logits.softmax(1))
+    policy.backward()
+    grads = _grad_norms(model)
+    assert grads["policy_head.weight"] > 0 and grads["encoder.fc1.weight"] > 0
+    assert grads["gen_out.weight"] == 0 and grads["z_embed.weight"] == 0
+
+
+def test_pretrain_dynamics_term_trains_only_the_labelled_mode(model_and_batch) -> None:
+    model, states, deltas = model_and_batch
+    code = model.encode(states)
+    predictions = model.predict_deltas(code).detach().requires_grad_(True)
+    labels = torch.tensor([0, 2] * 8)
+    dynamics, _ = pretrain_loss(deltas, predictions, labels, torch.full((16, 4), 0.25))
+    dynamics.backward()
+    assert predictions.grad is not None
+    touched = predictions.grad.abs().sum(dim=(0, 2)) > 0
+    assert touched.tolist() == [True, False, True, False]
