@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
-# The browser tests drive Debian's headless Chromium through chromedriver.
+# The browser tests drive Debian's headless Chromium through chromedriver, and Firefox over
+# WebDriver BiDi (no geckodriver needed); Firefox is best effort.
 set -euo pipefail
-if [ -x /usr/bin/chromium ] && [ -x /usr/bin/chromedriver ]; then
-  exit 0
-fi
+need=()
+[ -x /usr/bin/chromium ] && [ -x /usr/bin/chromedriver ] || need+=(chromium chromium-driver)
+command -v firefox-esr >/dev/null 2>&1 || command -v firefox >/dev/null 2>&1 || need+=(firefox-esr)
+[ ${#need[@]} -gt 0 ] || exit 0
 if ! command -v apt-get >/dev/null 2>&1; then
-  echo "install-browser: no apt-get; install chromium and chromedriver yourself" >&2
+  echo "install-browser: no apt-get; install ${need[*]} yourself" >&2
   exit 0
 fi
 SUDO=""
@@ -13,3 +15,7 @@ SUDO=""
 export DEBIAN_FRONTEND=noninteractive
 $SUDO apt-get update -qq
 $SUDO apt-get install -y -qq --no-install-recommends chromium chromium-driver >/dev/null
+if [[ " ${need[*]} " == *" firefox-esr "* ]]; then
+  $SUDO apt-get install -y -qq --no-install-recommends firefox-esr >/dev/null ||
+    echo "install-browser: firefox-esr unavailable; the Firefox test will be skipped" >&2
+fi

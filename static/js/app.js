@@ -1,0 +1,98 @@
+// Entry point: routes, header (navigation, server health, token) and global error display.
+import { api, getToken, setToken } from "./api.js";
+import { Router } from "./router.js";
+import { dismissMatching, notify, notifyError, promptModal } from "./ui.js";
+import { runsPage } from "./runs.js";
+import { newRunPage } from "./newrun.js";
+import { runPage } from "./run.js";
+import { comparePage } from "./compare.js";
+import { datasetsPage, analysisPage } from "./analysis.js";
+import { guidePage } from "./guide.js";
+
+// Hooks for debugging and the browser test (the current page registers itself here).
+window.__studio = window.__studio || { page: null, errors: [] };
+
+window.addEventListener("error", (e) => {
+  window.__studio.errors.push(String(e.message));
+  notify(`Page error: ${e.message}`, "error");
+});
+window.addEventListener("unhandledrejection", (e) => {
+  const msg = e.reason && e.reason.message ? e.reason.message : String(e.reason);
+  if (e.reason && e.reason.name === "AbortError") return;
+  window.__studio.errors.push(msg);
+  notify(msg, "error");
+});
+
+const routes = [
+  ["/runs", runsPage, "runs"],
+  ["/runs/:id", runPage, "runs"],
+  ["/new", newRunPage, "new"],
+  ["/compare", comparePage, "compare"],
+  ["/datasets", datasetsPage, "datasets"],
+  ["/analyses/:id", analysisPage, "datasets"],
+  ["/guide", guidePage, "guide"],
+];
+
+function highlight(nav) {
+  for (const a of document.querySelectorAll(".mainnav a")) {
+    a.classList.toggle("active", a.dataset.nav === nav);
+    if (a.dataset.nav === nav) a.setAttribute("aria-current", "page");
+    else a.removeAttribute("aria-current");
+  }
+}
+
+const router = new Router(document.getElementById("view"), routes, { onRoute: highlight });
+window.__studio.router = router;
+
+// ----------------------------------------------------------------------------- health
+
+const healthEl = document.getElementById("health");
+let healthFailures = 0;
+async function pollHealth() {
+  try {
+    const h = await api.health();
+    if (healthFailures >= 2) {
+      dismissMatching("unreachable");
+      notify("The server is back", "ok");
+    }
+    healthFailures = 0;
+    healthEl.className = "health ok";
+    healthEl.textContent = `${h.running} running · ${h.queued} queued`;
+    healthEl.title = `ILPO Studio ${h.version} · ${h.executor} executor, ${h.max_workers} workers · ${h.database}`;
+  } catch (err) {
+    healthFailures += 1;
+    healthEl.className = "health bad";
+    healthEl.textContent = "server unreachable";
+    healthEl.title = err.message;
+    if (healthFailures === 2) notifyError(err, "Lost the server");
+  }
+}
+pollHealth();
+setInterval(pollHealth, 5000);
+
+// ----------------------------------------------------------------------------- token
+
+const tokenButton = document.getElementById("token-button");
+function showToken() {
+  tokenButton.hidden = !getToken();
+  tokenButton.textContent = "Token ✓";
+  tokenButton.title = "A studio token is stored in this browser: click to change or forget it";
+}
+tokenButton.addEventListener("click", async () => {
+  const value = await promptModal({
+    title: "Studio token",
+    text: "Sent as a Bearer token on POST and DELETE. Leave empty to forget it.",
+    label: "Token", type: "password", submit: "Save",
+  });
+  if (value === null) return;
+  setToken(value.trim());
+  notify(value.trim() ? "Token saved" : "Token forgotten", "ok");
+});
+document.addEventListener("studio-token", showToken);
+showToken();
+
+if (typeof window.Plotly === "undefined") {
+  notify("plotly.js did not load from /vendor/plotly.min.js: charts cannot be drawn", "error");
+}
+
+router.start();

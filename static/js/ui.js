@@ -1,0 +1,68 @@
+// Toasts (server errors are shown, never swallowed) and a small modal dialog.
+import { h } from "./dom.js";
+
+const recent = new Map(); // message -> time, to fold repeats (a poller failing every 3 s)
+
+/** Shows a toast. kind: "error" | "ok" | "info". Errors stay until dismissed. */
+export function notify(message, kind = "info", { timeout } = {}) {
+  const box = document.getElementById("toasts");
+  if (!box) return null;
+  const text = String(message);
+  const now = Date.now();
+  const seen = recent.get(text);
+  if (seen && now - seen.time < 15000 && seen.node.isConnected) {
+    seen.count += 1;
+    seen.time = now;
+    seen.counter.textContent = ` (×${seen.count})`;
+    return seen.node;
+  }
+  const counter = h("span.toast-count");
+  const close = h("button.toast-close", { type: "button", "aria-label": "Dismiss" }, "×");
+  const node = h(`div.toast.toast-${kind}`, { role: kind === "error" ? "alert" : "status" },
+    h("span.toast-text", text), counter, close);
+  close.addEventListener("click", () => node.remove());
+  box.append(node);
+  recent.set(text, { time: now, count: 1, node, counter });
+  const ms = timeout ?? (kind === "error" ? 0 : 4000);
+  if (ms) setTimeout(() => node.remove(), ms);
+  while (box.children.length > 5) box.firstChild.remove();
+  return node;
+}
+
+/** Removes the toasts whose text contains `text` (e.g. "unreachable" once the server is back). */
+export function dismissMatching(text) {
+  for (const node of document.querySelectorAll("#toasts .toast")) {
+    if (node.textContent.includes(text)) node.remove();
+  }
+}
+
+export function notifyError(err, context) {
+  const msg = err && err.message ? err.message : String(err);
+  console.warn(context ? `${context}: ${msg}` : msg, err);
+  return notify(context ? `${context}: ${msg}` : msg, "error");
+}
+
+/** A modal with a text input; resolves with the value or null when cancelled. */
+export function promptModal({ title, text, label, type = "text", value = "", submit = "OK" }) {
+  return new Promise((resolve) => {
+    const input = h("input.input", { type, value, autocomplete: "off", "aria-label": label || title });
+    const form = h("form.modal", { role: "dialog", "aria-modal": "true", "aria-label": title },
+      h("h2", title),
+      text ? h("p.muted", text) : null,
+      h("label.field", h("span.field-label", label || ""), input),
+      h("div.modal-actions",
+        h("button.btn.btn-ghost", { type: "button", "data-action": "cancel" }, "Cancel"),
+        h("button.btn.btn-primary", { type: "submit" }, submit)));
+    const backdrop = h("div.backdrop", form);
+    const done = (v) => { backdrop.remove(); resolve(v); };
+    form.addEventListener("submit", (e) => { e.preventDefault(); done(input.value); });
+    form.querySelector("[data-action=cancel]").addEventListener("click", () => done(null));
+    backdrop.addEventListener("keydown", (e) => { if (e.key === "Escape") done(null); });
+    document.body.append(backdrop);
+    input.focus();
+  });
+}
+
+export function confirmAction(message) {
+  return window.confirm(message);
+}
