@@ -19,21 +19,20 @@ WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY ilpo ./ilpo
 COPY app ./app
+COPY static ./static
 ARG EXTRAS=""
 RUN pip install ".${EXTRAS:+[$EXTRAS]}"
 
 # ---- runtime
 FROM python:3.11-slim
 RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin ilpo \
- && mkdir -p /data /opt/ilpo \
+ && mkdir -p /data \
  && chown ilpo:ilpo /data
 COPY --from=build /opt/venv /opt/venv
-# The dashboard is served from here (it is not part of the installed package).
-COPY static /opt/ilpo/static
+# The dashboard comes with the package, under /opt/venv/share/ilpo-studio/static.
 ENV PATH=/opt/venv/bin:$PATH \
     PYTHONUNBUFFERED=1 \
-    ILPO_DATA_DIR=/data \
-    ILPO_STUDIO_STATIC_DIR=/opt/ilpo/static
+    ILPO_DATA_DIR=/data
 USER ilpo
 WORKDIR /home/ilpo
 VOLUME ["/data"]

@@ -8,6 +8,7 @@ names). ``Settings.from_env(**overrides)`` is what ``ilpo serve`` and the tests 
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 from typing import Any, Literal
 
@@ -27,6 +28,13 @@ def _default_data_dir() -> Path:
     return Path(base) / "ilpo-studio"
 
 
+def _default_static_dir() -> Path:
+    checkout = _PACKAGE_DIR.parent / "static"
+    if (checkout / "index.html").is_file():
+        return checkout
+    return Path(sys.prefix) / "share" / "ilpo-studio" / "static"  # pyproject data-files
+
+
 class Settings(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -44,7 +52,8 @@ class Settings(BaseModel):
     ray_address: str | None = None
     ray_num_cpus: int | None = None
     """CPUs of a local Ray instance started by the server (ignored with an address)."""
-    static_dir: Path = _PACKAGE_DIR.parent / "static"
+    static_dir: Path = Field(default_factory=lambda: _default_static_dir())
+    """The dashboard: the checkout's static/, or the copy a wheel installs under share/."""
     pipeline: str = "ilpo.pipeline:run_pipeline"
     """Callable the workers run for a run; an operator setting, never taken from a request."""
     analysis: str = "ilpo.diagnostics.selection:run_analysis"
