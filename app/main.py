@@ -5,22 +5,17 @@ Run with ``ilpo serve`` (see ``app.cli``) or ``uvicorn --factory app.main:create
 
 from __future__ import annotations
 
-import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
 from app import __version__
 from app.api import analyses, catalog, ingest, runs, system
-from app.api.jobs import KEEPALIVE_S, sse
-from app.broker import ALL
-from app.deps import StudioDep
 from app.executors import Executor
 from app.models import IngestBatch
 from app.security import GuardMiddleware
@@ -51,34 +46,6 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     app.add_middleware(GuardMiddleware, token=settings.token)
     for module in (runs, analyses, ingest, catalog, system):
         app.include_router(module.router)
-
-    @app.get("/api/stream", tags=["system"], summary="Status changes of every job (SSE)")
-    async def stream_all(studio: StudioDep, request: Request) -> StreamingResponse:
-        sub = studio.broker.subscribe(ALL)
-
-        async def events() -> AsyncIterator[str]:
-            try:
-                yield "retry: 3000\n\n"
-                while True:
-                    try:
-                        message = await asyncio.wait_for(sub.queue.get(), KEEPALIVE_S)
-                    except TimeoutError:
-                        if await request.is_disconnected():
-                            return
-                        yield ": keepalive\n\n"
-                        continue
-                    if message is None:
-                        return
-                    if sub.overflowed:
-                        sub.overflowed = False
-                        yield sse("resync", {})
-                    yield sse(message["event"], message["data"])
-            finally:
-                studio.broker.unsubscribe(sub)
-
-        return StreamingResponse(
-            events(), media_type="text/event-stream", headers={"Cache-Control": "no-cache"}
-        )
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema:

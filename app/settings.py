@@ -14,18 +14,11 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from ilpo.paths import data_dir
+
 ExecutorName = Literal["local", "ray"]
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
-
-
-def _default_data_dir() -> Path:
-    # Same rule as ilpo.data.data_dir(), without importing numpy/gymnasium at start-up.
-    env = os.environ.get("ILPO_DATA_DIR")
-    if env:
-        return Path(env).expanduser()
-    base = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
-    return Path(base) / "ilpo-studio"
 
 
 def _default_static_dir() -> Path:
@@ -40,7 +33,7 @@ class Settings(BaseModel):
 
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=0, le=65535)
-    data_dir: Path = Field(default_factory=_default_data_dir)
+    data_dir: Path = Field(default_factory=data_dir)
     database_url: str | None = None
     """SQLAlchemy URL; None means ``sqlite:///<data_dir>/studio.db``."""
     token: str | None = None

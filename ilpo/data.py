@@ -29,6 +29,9 @@ import numpy as np
 
 from ilpo.config import DatasetConfig
 from ilpo.envs import env_info, make_env
+from ilpo.paths import data_dir
+
+__all__ = ["Dataset", "DatasetError", "Transitions", "data_dir", "load_dataset", "save_dataset"]
 
 FORMAT_NAME = "ilpo-dataset"
 FORMAT_VERSION = 1
@@ -37,15 +40,6 @@ REQUIRED_ARRAYS = ("states", "next_states", "episodes", "metadata")
 
 class DatasetError(ValueError):
     """A dataset file that cannot be used; the message names the problem."""
-
-
-def data_dir() -> Path:
-    """The studio's data directory: ``ILPO_DATA_DIR`` or ``~/.local/share/ilpo-studio``."""
-    env = os.environ.get("ILPO_DATA_DIR")
-    if env:
-        return Path(env).expanduser()
-    base = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
-    return Path(base) / "ilpo-studio"
 
 
 def dataset_cache_dir(root: Path | None = None) -> Path:

@@ -12,6 +12,7 @@ from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from app import queries
+from app.broker import ALL, Subscription
 from app.models import TERMINAL, EventPublic, Job, JobStatus, LogsPublic
 from app.service import Studio, public
 from app.supervisor import log_path
@@ -53,6 +54,33 @@ def sse(event: str, data: Any) -> str:
     return f"event: {event}\ndata: {json.dumps(data, separators=(',', ':'), allow_nan=False)}\n\n"
 
 
+SSE_HEADERS = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}
+
+
+async def relay(sub: Subscription, request: Request) -> AsyncIterator[tuple[str, dict | None]]:
+    """The broker's messages to one subscriber as SSE text, with keepalives.
+
+    Yields (text, message): message is None for a keepalive, ``{"event": "shutdown"}`` when
+    the server stops; ends when the client has gone.
+    """
+    while True:
+        try:
+            message = await asyncio.wait_for(sub.queue.get(), KEEPALIVE_S)
+        except TimeoutError:
+            if await request.is_disconnected():
+                return
+            yield ": keepalive\n\n", None
+            continue
+        if message is None:
+            yield "", {"event": "shutdown"}
+            return
+        prefix = ""
+        if sub.overflowed:  # the client missed messages: it must re-read what it shows
+            sub.overflowed = False
+            prefix = sse("resync", {"job_id": sub.topic} if sub.topic != ALL else {})
+        yield prefix + sse(message["event"], message["data"]), message
+
+
 def stream_job(studio: Studio, job: Job, request: Request) -> StreamingResponse:
     """SSE: ``hello`` (job + series summaries), then ``metrics``, ``progress``, ``event``,
     ``status``; ``end`` after the terminal status (then the server closes the stream)."""
@@ -74,32 +102,36 @@ def stream_job(studio: Studio, job: Job, request: Request) -> StreamingResponse:
             if fresh.status in TERMINAL:
                 yield sse("end", {"job_id": job_id, "status": fresh.status})
                 return
-            while True:
-                try:
-                    message = await asyncio.wait_for(sub.queue.get(), KEEPALIVE_S)
-                except TimeoutError:
-                    if await request.is_disconnected():
-                        return
-                    yield ": keepalive\n\n"
-                    continue
-                if message is None:  # server shutdown
+            async for text, message in relay(sub, request):
+                if message is not None and message["event"] == "shutdown":
                     yield sse("end", {"job_id": job_id, "status": None, "reason": "shutdown"})
                     return
-                if sub.overflowed:
-                    sub.overflowed = False
-                    yield sse("resync", {"job_id": job_id})
-                yield sse(message["event"], message["data"])
-                if message["event"] == "status" and message["data"]["status"] in TERMINAL:
-                    yield sse("end", {"job_id": job_id, "status": message["data"]["status"]})
+                yield text
+                status = message["data"].get("status") if message else None
+                if message and message["event"] == "status" and status in TERMINAL:
+                    yield sse("end", {"job_id": job_id, "status": status})
                     return
         finally:
             studio.broker.unsubscribe(sub)
 
-    return StreamingResponse(
-        events(),
-        media_type="text/event-stream",
-        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
-    )
+    return StreamingResponse(events(), media_type="text/event-stream", headers=SSE_HEADERS)
+
+
+def stream_all(studio: Studio, request: Request) -> StreamingResponse:
+    """SSE of every job's status changes (the runs table listens to this)."""
+    sub = studio.broker.subscribe(ALL)
+
+    async def events() -> AsyncIterator[str]:
+        try:
+            yield "retry: 3000\n\n"
+            async for text, message in relay(sub, request):
+                if message is not None and message["event"] == "shutdown":
+                    return
+                yield text
+        finally:
+            studio.broker.unsubscribe(sub)
+
+    return StreamingResponse(events(), media_type="text/event-stream", headers=SSE_HEADERS)
 
 
 def read_logs(studio: Studio, job: Job, offset: int | None, limit: int) -> LogsPublic:

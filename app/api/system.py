@@ -7,10 +7,11 @@ import time
 from functools import lru_cache
 from pathlib import Path
 
-from fastapi import APIRouter, HTTPException
-from fastapi.responses import FileResponse, HTMLResponse
+from fastapi import APIRouter, HTTPException, Request
+from fastapi.responses import FileResponse, HTMLResponse, StreamingResponse
 
 from app import __version__, queries
+from app.api import jobs
 from app.deps import StudioDep
 from app.models import Health, JobStatus
 
@@ -30,6 +31,11 @@ def health(studio: StudioDep) -> Health:
         database=studio.db.dialect,
         uptime_s=round(time.time() - studio.started_at, 3),
     )
+
+
+@router.get("/api/stream", summary="Status changes of every job (SSE)")
+def stream_all(studio: StudioDep, request: Request) -> StreamingResponse:
+    return jobs.stream_all(studio, request)
 
 
 @lru_cache(maxsize=1)
