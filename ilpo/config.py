@@ -69,6 +69,9 @@ class RemapConfig(FrozenConfig):
     """A greedy evaluation episode every this many environment steps (not counted in the budget)."""
     final_episodes: Annotated[int, Field(ge=1, le=10_000)] = 10
     """Greedy episodes after the budget whose mean return is the run's final return."""
+    repeats: Annotated[int, Field(ge=1, le=100)] = 1
+    """Independent remapping runs of the one latent policy, each with a fresh ARN (the paper
+    ran 25 per latent policy); the final return is the mean over all of them."""
 
 
 class CollapseConfig(FrozenConfig):

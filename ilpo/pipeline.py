@@ -28,13 +28,46 @@ from ilpo.envs import env_info
 from ilpo.evaluate import random_return, run_episodes
 from ilpo.models import LatentModel
 from ilpo.priors import Dendrogram
-from ilpo.remap import final_evaluation, remap_actions
-from ilpo.sinks import JsonlSink, MetricsSink, MultiSink
+from ilpo.remap import RemapResult, final_evaluation, remap_actions
+from ilpo.sinks import JsonlSink, MetricsSink, MultiSink, NullSink
 from ilpo.train import learn_latent_policy, pretrain
 
 log = logging.getLogger(__name__)
 
 SUMMARY_VERSION = 1
+REPEAT_SEED_STRIDE = 100_003  # remapping run r of seed s uses seed s + r * stride
+
+
+class RepeatedPhase(Callback):
+    """Shows the caller R repeats of one phase as a single phase of R times the steps."""
+
+    def __init__(self, inner: Callback, index: int, repeats: int) -> None:
+        self.inner, self.index, self.repeats = inner, index, repeats
+
+    def on_phase_start(self, phase: str, total: int) -> None:
+        if self.index == 0:
+            self.inner.on_phase_start(phase, total * self.repeats)
+        elif phase == "remap":
+            self.inner.on_event("info", f"remapping run {self.index + 1} of {self.repeats}")
+
+    def on_step(self, phase: str, step: int, total: int) -> bool:
+        return self.inner.on_step(phase, self.index * total + step, total * self.repeats)
+
+    def on_phase_end(self, phase: str) -> None:
+        if self.index == self.repeats - 1:
+            self.inner.on_phase_end(phase)
+
+    def on_event(self, kind: str, message: str) -> None:
+        self.inner.on_event(kind, message)
+
+
+def mean_curve(curves: list[list[tuple[int, float]]]) -> list[tuple[int, float]]:
+    """Step-wise mean of return curves evaluated at the same steps."""
+    out = []
+    for points in zip(*curves, strict=True):
+        steps, values = zip(*points, strict=True)
+        out.append((steps[0], float(np.mean(values))))
+    return out
 
 
 def seed_everything(seed: int) -> None:
@@ -94,6 +127,65 @@ def expert_reference(config: RunConfig, episodes: int) -> float | None:
     rng = np.random.default_rng(config.seed + 31_337)
     act = expert.actor(config.expert, config.noise, rng, env_info(config.env).n_actions)
     return float(np.mean(run_episodes(config.env, act, episodes, seed=30_000)))
+
+
+def remap_repeats(
+    model: LatentModel, config: RunConfig, metrics: MetricsSink, callback: Callback
+) -> tuple[list[RemapResult], list[int]]:
+    """``config.remap.repeats`` independent remappings of the frozen latent policy.
+
+    Only the first streams its metrics; the others are summarised after the evaluation.
+    """
+    repeats = config.remap.repeats
+    seeds = [config.seed + REPEAT_SEED_STRIDE * r for r in range(repeats)]
+    results = []
+    for r, seed in enumerate(seeds):
+        sink = metrics if r == 0 else NullSink()
+        phase = RepeatedPhase(callback, r, repeats)
+        result = remap_actions(
+            model, config.env, config.remap, seed=seed, sink=sink, callback=phase,
+            log_every=config.log_every,
+        )  # fmt: skip
+        results.append(result)
+    return results, seeds
+
+
+def evaluate_repeats(
+    model: LatentModel,
+    config: RunConfig,
+    results: list[RemapResult],
+    seeds: list[int],
+    metrics: MetricsSink,
+    callback: Callback,
+) -> dict[str, Any]:
+    """Greedy episodes after each remapping: the final return is the mean over all of them."""
+    runs, episodes = [], []
+    for r, (result, seed) in enumerate(zip(results, seeds, strict=True)):
+        returns = final_evaluation(
+            model, result.arn, config.env, config.remap.final_episodes, seed=seed,
+            callback=RepeatedPhase(callback, r, len(results)),
+        )  # fmt: skip
+        episodes.extend(returns)
+        runs.append(
+            {
+                "seed": seed,
+                "final_return": float(np.mean(returns)),
+                "return_curve": [{"step": s, "return": v} for s, v in result.return_curve],
+            }
+        )
+    curve = mean_curve([result.return_curve for result in results])
+    if len(results) > 1:
+        for step, value in curve:
+            metrics.write(step, {"eval/mean_return": value})
+    final_return = float(np.mean(episodes))
+    metrics.write(config.remap.steps, {"eval/final_return": final_return})
+    return {
+        "final_return": final_return,
+        "final_returns": episodes,
+        "return_curve": [{"step": s, "return": v} for s, v in curve],
+        "remap_runs": runs,
+        "zstar_counts": results[0].zstar_counts,
+    }
 
 
 def run_pipeline(
@@ -178,22 +270,11 @@ def run_pipeline(
         torch.save(model.state_dict(), out / "latent_model.pt")
 
         with timer.phase("remap"):
-            result = remap_actions(
-                model, config.env, config.remap, seed=config.seed, sink=metrics,
-                callback=callback, log_every=config.log_every,
-            )  # fmt: skip
-        torch.save(result.arn.state_dict(), out / "arn.pt")
-        summary["return_curve"] = [{"step": s, "return": r} for s, r in result.return_curve]
-        summary["zstar_counts"] = result.zstar_counts
+            results, seeds = remap_repeats(model, config, metrics, callback)
+        torch.save(results[0].arn.state_dict(), out / "arn.pt")
 
         with timer.phase("eval"):
-            finals = final_evaluation(
-                model, result.arn, config.env, config.remap.final_episodes, seed=config.seed,
-                callback=callback,
-            )  # fmt: skip
-            summary["final_returns"] = finals
-            summary["final_return"] = float(np.mean(finals))
-            metrics.write(config.remap.steps, {"eval/final_return": summary["final_return"]})
+            summary.update(evaluate_repeats(model, config, results, seeds, metrics, callback))
             summary["expert_return"] = expert_reference(config, config.remap.final_episodes)
             summary["random_return"] = random_return(config.env, config.remap.final_episodes)
         summary["status"] = "succeeded"

@@ -61,6 +61,7 @@ def remap_actions(
     """Learns the ARN with ``config.steps`` environment steps; returns it and the curve."""
     info = env_info(env_id)
     freeze(model)
+    torch.manual_seed(seed)  # the ARN's initialisation belongs to this remapping run
     obs_dim = int(np.prod(info.obs_shape))
     arn = ActionRemapper(obs_dim, model.n_latents, info.n_actions)
     optimizer = torch.optim.Adam(arn.parameters(), lr=config.lr)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from ilpo.callbacks import Callback
 from ilpo.config import DatasetConfig
 from ilpo.data import Dataset, record_dataset, save_dataset
 from ilpo.pipeline import run_pipeline
@@ -83,3 +84,33 @@ def test_latents_auto_uses_the_cluster_count_selection(tmp_path: Path) -> None:
     assert 2 <= summary["latents"] <= 20
     assert len(summary["cluster_sizes"]) == summary["latents"]
     assert sum(summary["cluster_sizes"]) == config.dataset_size
+
+
+def test_repeated_remapping_reports_the_mean_over_independent_runs(tmp_path: Path) -> None:
+    config = tiny_run_config(remap={"repeats": 3, "final_episodes": 2})
+
+    class Progress(Callback):
+        def __init__(self) -> None:
+            self.remap: list[tuple[int, int]] = []
+            self.starts: list[str] = []
+
+        def on_phase_start(self, phase: str, total: int) -> None:
+            self.starts.append(phase)
+
+        def on_step(self, phase: str, step: int, total: int) -> bool:
+            if phase == "remap":
+                self.remap.append((step, total))
+            return True
+
+    progress = Progress()
+    sink = MemorySink()
+    summary = run_pipeline(config, tmp_path, sink=sink, callback=progress)
+    runs = summary["remap_runs"]
+    assert len(runs) == 3 and len({r["seed"] for r in runs}) == 3
+    assert len(summary["final_returns"]) == 6
+    assert summary["final_return"] == pytest.approx(np.mean([r["final_return"] for r in runs]))
+    # one remap phase of 3 x 60 steps for the caller, counted without restarting
+    assert progress.starts.count("remap") == 1
+    assert progress.remap[-1] == (180, 180)
+    assert [s for s, _ in progress.remap] == list(range(1, 181))
+    assert [s for s, _ in sink.series("eval/mean_return")] == [0, 30, 60]
