@@ -15,6 +15,7 @@ This module imports no torch itself: the pipeline does, in the worker process on
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import io
 import json
@@ -130,6 +131,11 @@ def _analysis(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) -> d
 
 def run_job(spec: WorkerSpec, install_signals: bool = True) -> int:
     """Runs the job of ``spec``; returns the exit code (0 success or clean stop, 1 error)."""
+    # Heavy imports (torch) come before the heartbeat thread starts: loading libtorch can hold
+    # the GIL for seconds on a busy machine, which would look like a dead worker. A failing
+    # import is reported below, once the sink runs.
+    with contextlib.suppress(Exception):
+        resolve_entry(spec.entry)
     sink = StudioSink(
         spec.server_url,
         spec.job_id,

@@ -201,7 +201,8 @@ class Server:
         self.env = dict(os.environ)
         self.env.pop("ILPO_STUDIO_TOKEN", None)
         self.env["PYTHONPATH"] = os.pathsep.join([str(REPO), str(TESTS)])
-        self.env.setdefault("ILPO_STUDIO_HEARTBEAT_TIMEOUT", "5")
+        # the product default: a loaded CI machine can delay a heartbeat by seconds
+        self.env.setdefault("ILPO_STUDIO_HEARTBEAT_TIMEOUT", "30")
         self.env.setdefault("ILPO_STUDIO_CANCEL_GRACE", "2")
         self.env.setdefault("ILPO_STUDIO_SUPERVISOR_INTERVAL", "0.05")
         if fake:

@@ -40,12 +40,13 @@ WIDTH, HEIGHT = 1280, 900
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(240)]
 
-# A tiny CartPole ILPO-MP run: seconds of training, every phase and every chart exercised.
+# A tiny CartPole ILPO-MP run: seconds of training, every phase and every chart exercised,
+# long enough (even on a loaded 2-core machine) for points to arrive while it is running.
 TINY = {
-    "dataset_size": "300",
-    "pretrain.epochs": "1",
-    "latent.epochs": "1",
-    "remap.steps": "60",
+    "dataset_size": "600",
+    "pretrain.epochs": "2",
+    "latent.epochs": "4",
+    "remap.steps": "150",
     "remap.eval_every": "30",
     "remap.final_episodes": "1",
     "log_every": "5",
@@ -356,8 +357,8 @@ def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: An
     config = api.get(f"/api/runs/{run_id}").json()["config"]
     assert (
         config["method"] == "ilpo-mp"
-        and config["remap"]["steps"] == 60
-        and config["dataset_size"] == 300
+        and config["remap"]["steps"] == 150
+        and config["dataset_size"] == 600
     )
     assert config["latents"] is None and config["log_every"] == 5
 

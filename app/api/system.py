@@ -34,7 +34,8 @@ def health(studio: StudioDep) -> Health:
 
 
 @router.get("/api/stream", summary="Status changes of every job (SSE)")
-def stream_all(studio: StudioDep, request: Request) -> StreamingResponse:
+async def stream_all(studio: StudioDep, request: Request) -> StreamingResponse:
+    # async: the broker's subscription belongs to the event loop, not a threadpool thread
     return jobs.stream_all(studio, request)
 
 
