@@ -153,7 +153,13 @@ def env_info(env_id: str) -> EnvInfo:
 
 def check_env_id(env_id: str) -> EnvInfo:
     """Validates an id for training; the message names the problem."""
-    return env_info(env_id)
+    info = env_info(env_id)
+    if info.pixels:
+        raise ValueError(
+            f"environment {env_id!r} has image observations {info.obs_shape}; this version "
+            "trains from vector states only (use ilpo/Pong-v0 for Pong)"
+        )
+    return info
 
 
 def make_env(env_id: str, seed: int | None = None) -> gym.Env:

@@ -1,0 +1,56 @@
+"""The studio's environments: stochastic variants and the two-player Pong."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ilpo.envs import PAPER_ENVS, check_env_id, env_info, make_env
+from ilpo.evaluate import run_episodes
+
+
+def test_every_paper_environment_is_discrete_with_a_shipped_expert() -> None:
+    for env_id in PAPER_ENVS:
+        info = check_env_id(env_id)
+        assert info.n_actions >= 2 and info.expert is not None, env_id
+
+
+def _trajectory(env_id: str, seed: int, actions: list[int]) -> np.ndarray:
+    env = make_env(env_id)
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for a in actions:
+        obs, *_ = env.step(a)
+        out.append(obs)
+    return np.array(out)
+
+
+def test_stochastic_mountaincar_is_noisy_but_reproducible_from_its_seed() -> None:
+    actions = [2] * 30
+    base = _trajectory("MountainCar-v0", 0, actions)
+    noisy = _trajectory("ilpo/MountainCarStochastic-v0", 0, actions)
+    again = _trajectory("ilpo/MountainCarStochastic-v0", 0, actions)
+    assert np.array_equal(noisy, again)
+    assert not np.allclose(noisy, base)
+    assert np.allclose(noisy[0], base[0])  # same start: only the force is perturbed
+
+
+def test_pong_rewards_a_ball_tracker_and_punishes_random_play() -> None:
+    def tracker(obs: np.ndarray) -> int:
+        gap = obs[3] - obs[0]  # ball y - own paddle y
+        return 1 if gap > 0.03 else 2 if gap < -0.03 else 0
+
+    rng = np.random.default_rng(0)
+    assert np.mean(run_episodes("ilpo/Pong-v0", tracker, 5, seed=0)) > 5
+    assert np.mean(run_episodes("ilpo/Pong-v0", lambda _: int(rng.integers(3)), 5, seed=0)) < -5
+    info = env_info("ilpo/Pong-v0")
+    assert (info.n_actions, info.obs_shape) == (3, (6,))
+
+
+def test_pixel_pong_renders_the_same_game_as_an_image() -> None:
+    env = make_env("ilpo/PongPixels-v0")
+    obs, _ = env.reset(seed=1)
+    assert obs.shape == (64, 64, 1) and obs.dtype == np.uint8
+    assert obs.max() == 255 and (obs > 0).mean() < 0.05  # two paddles and a ball on black
+    with pytest.raises(ValueError, match="vector states only"):
+        check_env_id("ilpo/PongPixels-v0")
