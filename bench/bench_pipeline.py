@@ -22,6 +22,7 @@ import torch.nn.functional as F
 
 from ilpo.losses import latent_losses
 from ilpo.models import LatentModel, leaky
+from ilpo.train import adam
 
 
 def loop_predict_deltas(model: LatentModel, code: torch.Tensor) -> torch.Tensor:
@@ -39,7 +40,7 @@ def loop_predict_deltas(model: LatentModel, code: torch.Tensor) -> torch.Tensor:
 def steps_per_second(n_latents: int, batched: bool, steps: int = 1500, repeats: int = 3) -> float:
     torch.manual_seed(0)
     model = LatentModel(obs_dim=4, n_latents=n_latents)
-    optimizer = torch.optim.Adam(model.parameters(), lr=2e-4, betas=(0.5, 0.999))
+    optimizer = adam(model, lr=2e-4, beta1=0.5)  # the one the training loops use
     states, deltas = torch.randn(50_000, 4), 0.1 * torch.randn(50_000, 4)
     perm = torch.randperm(50_000)
     rates = []

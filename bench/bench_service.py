@@ -130,6 +130,18 @@ def bench_ingest(url: str, points: int = 1_000_000, producers: int = 2, keys: in
     return stored / elapsed
 
 
+def bench_ingest_unbatched(url: str, points: int = 2_000) -> float:
+    """Baseline: the same path with one point per request (what a naive logger would do)."""
+    run_id, token = external_run(url, "ingest-unbatched")
+    headers = {"Authorization": f"Bearer {token}"}
+    with httpx.Client(base_url=url, timeout=30, headers=headers) as http:
+        t0 = time.perf_counter()
+        for step in range(points):
+            body = {"seq": step + 1, "points": [{"step": step, "metrics": {"latent/m": 0.5}}]}
+            http.post(f"/api/ingest/{run_id}", json=body).raise_for_status()
+        return points / (time.perf_counter() - t0)
+
+
 # ----------------------------------------------------------------------------- 2. read
 
 
@@ -168,6 +180,17 @@ def bench_read(url: str, run_id: int, repeats: int = 21) -> dict[str, float]:
             out[label] = statistics.median(times)
         assert series["count"] == 200_000
     return out
+
+
+def bench_read_raw(url: str, run_id: int) -> float:
+    """Baseline: the whole series without downsampling (the raw JSON export)."""
+    with httpx.Client(base_url=url, timeout=300) as http:
+        t0 = time.perf_counter()
+        params = {"format": "json", "keys": "latent/loss_min"}
+        resp = http.get(f"/api/runs/{run_id}/metrics/export", params=params)
+        resp.raise_for_status()
+        len(resp.content)
+        return time.perf_counter() - t0
 
 
 # ----------------------------------------------------------------------------- 3. live
@@ -279,6 +302,12 @@ def main() -> int:
             print(f"ingest: median {results['ingest']:,.0f} points/s  "
                   f"(runs: {', '.join(f'{r:,.0f}' for r in rates)}; 1,000,000 points, "
                   "2 producer processes x 10 keys, batches <= 10,000)", flush=True)  # fmt: skip
+            server = Server(root / "ingest-unbatched")
+            server.start()
+            baseline = bench_ingest_unbatched(server.url)
+            server.stop()
+            print(f"  baseline, one point per request: {baseline:,.0f} points/s; "
+                  f"batched ingest is {results['ingest'] / baseline:,.0f}x faster")  # fmt: skip
         if "read" in only:
             server = Server(root / "read")
             server.start()
@@ -287,6 +316,7 @@ def main() -> int:
             print(f"read: stored a {args.read_points:,}-point series in "
                   f"{time.perf_counter() - t0:.1f} s", flush=True)  # fmt: skip
             medians = [bench_read(server.url, run_id) for _ in range(args.repeats)]
+            raw = statistics.median(bench_read_raw(server.url, run_id) for _ in range(3))
             server.stop()
             for label in medians[0]:
                 value = statistics.median(m[label] for m in medians)
@@ -295,6 +325,8 @@ def main() -> int:
                 print(f"read max_points=1000 ({label}): median {value * 1000:.1f} ms  "
                       f"(runs: {runs})")  # fmt: skip
             results["read"] = results["read whole"]
+            print(f"  baseline, the whole series without downsampling: {raw * 1000:,.0f} ms; "
+                  f"the downsampled read is {raw / results['read']:,.0f}x faster")  # fmt: skip
         if "live" in only:
             p95s = []
             for i in range(args.repeats):
