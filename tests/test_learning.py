@@ -1,0 +1,64 @@
+"""Results of learning at small but honest budgets (paper Sec. 5.1).
+
+CartPole learns in seconds and runs by default. MountainCar's collapse needs the full
+50,000-transition recording and some epochs: ``scripts/test.sh -m slow``.
+"""
+
+from __future__ import annotations
+
+import statistics
+from pathlib import Path
+
+import pytest
+
+from ilpo.pipeline import run_pipeline
+from ilpo.sinks import MemorySink
+from ilpo.testing import tiny_run_config
+
+
+def test_ilpo_imitates_the_cartpole_expert_from_10000_transitions(tmp_path: Path) -> None:
+    # Given 10,000 state-only transitions of the deterministic expert (return 500)
+    config = tiny_run_config(
+        dataset_size=10_000,
+        latent={"epochs": 5},
+        remap={"steps": 1000, "eval_every": 50, "final_episodes": 10},
+        log_every=20,
+    )
+    # When ILPO learns a latent policy and remaps it with 1,000 environment steps
+    summary = run_pipeline(config, tmp_path)
+    # Then it balances the pole far beyond a random policy, without collapse (Sec. 5.1)
+    assert summary["random_return"] < 40
+    assert summary["final_return"] >= 300
+    assert summary["collapse"]["collapsed"] is False
+
+
+def _mountaincar(tmp_path: Path, method: str, pretrain_epochs: int) -> tuple[dict, MemorySink]:
+    config = tiny_run_config(
+        env="MountainCar-v0",
+        method=method,
+        dataset_size=50_000,
+        pretrain={"epochs": pretrain_epochs},
+        latent={"epochs": 3},
+        remap={"steps": 200, "eval_every": 100, "final_episodes": 1},
+        log_every=20,
+    )
+    sink = MemorySink()
+    return run_pipeline(config, tmp_path / method, sink=sink), sink
+
+
+@pytest.mark.slow
+def test_mode_prior_prevents_the_collapse_of_ilpo_on_deterministic_mountaincar(
+    tmp_path: Path,
+) -> None:
+    # Given the deterministic MountainCar expert's data (paper Fig. 1b)
+    # When ILPO and ILPO-MP learn from it with the same seed
+    ilpo, ilpo_sink = _mountaincar(tmp_path, "ilpo", 0)
+    mp, mp_sink = _mountaincar(tmp_path, "ilpo-mp", 20)
+    # Then ILPO collapses to one latent action and stays there
+    assert ilpo["collapse"]["collapsed"] is True
+    ilpo_unique = [v for _, v in ilpo_sink.series("latent/unique_latents")]
+    assert statistics.mean(ilpo_unique) < 1.2
+    # while the mode prior keeps the latent actions apart
+    mp_unique = [v for _, v in mp_sink.series("latent/unique_latents")]
+    assert statistics.mean(mp_unique) >= 1.5
+    assert mp["collapse"]["collapsed"] is False
