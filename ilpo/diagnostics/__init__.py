@@ -1,1 +1,2 @@
-"""Diagnostics of expert data and training runs (Procrustes analysis, cluster-count selection)."""
+"""Diagnostics of expert data and training runs: mode collapse (``collapse``), Procrustes
+disparities (``procrustes``) and cluster-count selection (``selection``)."""
