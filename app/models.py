@@ -178,6 +178,29 @@ class Progress(BaseModel):
     """step / total of the current phase, when its total is known."""
 
 
+class LiveFlags(BaseModel):
+    """The collapse signal of a run from its series summaries (no point is read)."""
+
+    unique_latents: float | None = None
+    """Last value of ``latent/unique_latents`` (unique latent actions per batch, Fig. 1b)."""
+    collapsed: bool | None = None
+    """Last value of ``latent/collapsed``: the collapse detector flags the policy now."""
+
+
+LIVE_KEYS = {"latent/unique_latents": "unique_latents", "latent/collapsed": "collapsed"}
+"""Series key -> ``LiveFlags`` field."""
+
+
+def live_flags(last_values: dict[str, float | None]) -> LiveFlags:
+    """``LiveFlags`` from the last values of the ``LIVE_KEYS`` series (missing: null)."""
+    unique = last_values.get("latent/unique_latents")
+    collapsed = last_values.get("latent/collapsed")
+    return LiveFlags(
+        unique_latents=unique,
+        collapsed=None if collapsed is None else collapsed >= 0.5,
+    )
+
+
 class JobPublic(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
@@ -239,9 +262,11 @@ class RunPublic(JobPublic):
     summary: dict[str, Any] | None
     """What ``ilpo run`` returns (final return, return curve, collapse verdict, timings)."""
     final_return: float | None
+    live: LiveFlags = PField(default_factory=LiveFlags)
+    """The last ``latent/unique_latents`` and ``latent/collapsed`` values (null: not logged)."""
 
     @classmethod
-    def of(cls, job: Job) -> RunPublic:
+    def of(cls, job: Job, live: LiveFlags | None = None) -> RunPublic:
         return cls(
             **cls._common(job),
             env=job.env,
@@ -249,6 +274,7 @@ class RunPublic(JobPublic):
             config=job.config,
             summary=job.summary,
             final_return=job.final_return,
+            live=live or LiveFlags(),
         )
 
 

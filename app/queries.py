@@ -12,7 +12,7 @@ import hashlib
 import hmac
 import threading
 import time
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +22,7 @@ from sqlmodel import Session, col, select
 from app.db import Database, executemany, in_chunks
 from app.models import (
     ACTIVE,
+    LIVE_KEYS,
     TERMINAL,
     DatasetRecord,
     IngestBatch,
@@ -29,11 +30,13 @@ from app.models import (
     JobEvent,
     JobKind,
     JobStatus,
+    LiveFlags,
     MetricPoint,
     MetricRollup,
     MetricSeries,
     SeriesData,
     SeriesInfo,
+    live_flags,
 )
 from app.rollup import LEVELS, SeriesState, Unit, add_points, bucketize
 
@@ -104,11 +107,14 @@ def list_jobs(
     statuses: Sequence[str] = (),
     env: str | None = None,
     method: str | None = None,
+    ids: Sequence[int] = (),
     limit: int = 50,
     offset: int = 0,
     newest_first: bool = True,
 ) -> tuple[list[Job], int]:
     where = [col(Job.kind) == kind.value]
+    if ids:
+        where.append(col(Job.id).in_(list(ids)))
     if statuses:
         where.append(col(Job.status).in_(list(statuses)))
     if env:
@@ -310,6 +316,10 @@ class IngestOutcome:
     """key -> {"steps": [...], "values": [...]} of the points just stored (for SSE)."""
     events: list[dict[str, Any]]
     progress_changed: bool
+    phase_changed: bool = False
+    live: dict[str, float | bool | None] | None = None
+    """The live flags known from the cached series summaries (``LIVE_KEYS`` held in memory
+    only; None when neither is): for the all-jobs stream, at no database cost."""
 
 
 _INSERT_POINT = "INSERT INTO metric_point (series_id, step, value) VALUES (?, ?, ?)"
@@ -421,7 +431,7 @@ class MetricWriter:
                 et = ev.time if ev.time is not None else t
                 s.add(JobEvent(job_id=job_id, time=et, kind=ev.kind, message=ev.message))
                 events.append({"time": et, "kind": ev.kind, "message": ev.message})
-            progress_changed = False
+            progress_changed = phase_changed = False
             if batch.progress is not None:
                 p = batch.progress
                 progress_changed = (p.phase, p.step, p.total) != (
@@ -429,6 +439,7 @@ class MetricWriter:
                     job.phase_step,
                     job.phase_total,
                 )
+                phase_changed = p.phase != job.phase
                 job.phase, job.phase_step, job.phase_total = p.phase, p.step, p.total
             if batch.result is not None:
                 job.summary = batch.result
@@ -446,7 +457,18 @@ class MetricWriter:
             job.updated_at = t
             job.metric_points += accepted
             s.add(job)
-        return IngestOutcome(job, accepted, False, series, events, progress_changed)
+            live = self._live(job_id) if progress_changed else None
+        return IngestOutcome(
+            job, accepted, False, series, events, progress_changed, phase_changed, live
+        )
+
+    def _live(self, job_id: int) -> dict[str, float | bool | None] | None:
+        """What this writer holds of the live flags (the keys it has seen points of)."""
+        held = {k: st.last_value for k in LIVE_KEYS if (st := self._cache.get((job_id, k)))}
+        if not held:
+            return None
+        flags = live_flags(held).model_dump()
+        return {LIVE_KEYS[k]: flags[LIVE_KEYS[k]] for k in held}
 
     def _store_points(
         self, s: Session, job_id: int, batch: IngestBatch, touched: list[tuple[int, str]]
@@ -507,6 +529,23 @@ def series_infos(db: Database, job_id: int) -> list[SeriesInfo]:
     ]  # fmt: skip
 
 
+def live_of(db: Database, job_ids: Sequence[int]) -> dict[int, LiveFlags]:
+    """The live flags of many jobs from their series summaries: one query (per ~30,000
+    ids), on the (job_id, key) unique index; a job without those series gets null flags."""
+    found: dict[int, dict[str, float | None]] = {}
+    with db.read() as s:
+        for chunk in in_chunks(list(job_ids)):
+            rows = s.exec(
+                select(MetricSeries.job_id, MetricSeries.key, MetricSeries.last_value).where(
+                    col(MetricSeries.job_id).in_(list(chunk)),
+                    col(MetricSeries.key).in_(list(LIVE_KEYS)),
+                )
+            ).all()
+            for job_id, key, value in rows:
+                found.setdefault(job_id, {})[key] = value
+    return {job_id: live_flags(found.get(job_id, {})) for job_id in job_ids}
+
+
 def select_series(db: Database, job_id: int, patterns: Sequence[str]) -> list[MetricSeries]:
     """Series of a job by exact key or glob (``latent/usage/*``); all when no pattern."""
     with db.read() as s:
@@ -519,9 +558,15 @@ def select_series(db: Database, job_id: int, patterns: Sequence[str]) -> list[Me
         )
     if not patterns:
         return rows
+    matches = key_matcher(patterns)
+    return [r for r in rows if matches(r.key)]
+
+
+def key_matcher(patterns: Sequence[str]) -> Callable[[str], bool]:
+    """A test of metric keys against exact keys and globs (``latent/usage/*``)."""
     exact = {p for p in patterns if not any(c in p for c in "*?[")}
     globs = [p for p in patterns if p not in exact]
-    return [r for r in rows if r.key in exact or any(fnmatch.fnmatchcase(r.key, g) for g in globs)]
+    return lambda key: key in exact or any(fnmatch.fnmatchcase(key, g) for g in globs)
 
 
 def read_series(

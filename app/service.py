@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from app import queries
-from app.broker import Broker
+from app.broker import ALL, Broker, Throttle
 from app.db import Database
 from app.executors import Executor, make_executor
 from app.models import (
@@ -37,6 +37,11 @@ from ilpo.config import RunConfig
 
 log = logging.getLogger("app.service")
 
+ALL_PROGRESS_INTERVAL = 0.5
+"""Seconds between two ``progress`` messages of one job on the all-jobs stream (~2/s)."""
+ALL_EVENT_KINDS = frozenset({"collapse", "recovered", "info", "warning", "phase"})
+"""Event kinds the all-jobs stream forwards (every kind goes to the job's own stream)."""
+
 
 class Conflict(Exception):
     """The request does not fit the job's state (409)."""
@@ -51,6 +56,7 @@ class Invalid(ValueError):
 
 
 def public(job: Job) -> JobPublic:
+    """The API view of a job without its live flags (see ``Studio.view``)."""
     return RunPublic.of(job) if job.kind == JobKind.run.value else AnalysisPublic.of(job)
 
 
@@ -72,6 +78,7 @@ class Studio:
         self.settings = settings
         self.db = Database(settings.resolved_database_url)
         self.broker = Broker()
+        self.all_progress = Throttle(self.broker, ALL, ALL_PROGRESS_INTERVAL)
         self.writer = queries.MetricWriter(self.db, settings.max_series_per_job)
         self.executor = executor or make_executor(settings)
         self.supervisor = Supervisor(settings, self.db, self.executor, self.publish_status)
@@ -86,14 +93,32 @@ class Studio:
 
     def shutdown(self) -> None:
         self.supervisor.stop()
+        self.all_progress.close()
         self.broker.close()
         self.db.close()
 
     # ---------------------------------------------------------------- status fan-out
 
     def publish_status(self, job: Job) -> None:
-        data = public(job).model_dump(mode="json")
+        if job.status in TERMINAL:  # no throttled progress may follow the final status
+            self.all_progress.forget(job.id)  # type: ignore[arg-type]
+        data = self.view(job).model_dump(mode="json")
         self.broker.publish(job.id, {"event": "status", "data": data})  # type: ignore[arg-type]
+
+    # ---------------------------------------------------------------- API views
+
+    def view(self, job: Job) -> JobPublic:
+        """The API view of a job; a run's with its live flags (one small query)."""
+        return self.views([job])[0]
+
+    def views(self, jobs: list[Job]) -> list[JobPublic]:
+        """API views of many jobs; the runs' live flags in one query for all of them."""
+        run_ids = [j.id for j in jobs if j.kind == JobKind.run.value]
+        live = queries.live_of(self.db, run_ids) if run_ids else {}  # type: ignore[arg-type]
+        return [
+            RunPublic.of(j, live.get(j.id)) if j.kind == JobKind.run.value else public(j)  # type: ignore[arg-type]
+            for j in jobs
+        ]
 
     # ---------------------------------------------------------------- runs
 
@@ -222,6 +247,7 @@ class Studio:
             raise Conflict(f"job {job.id} is {job.status}: cancel it first")
         queries.delete_job(self.db, job.id)  # type: ignore[arg-type]
         self.writer.forget(job.id)  # type: ignore[arg-type]
+        self.all_progress.forget(job.id)  # type: ignore[arg-type]
         shutil.rmtree(job_dir(self.settings, job.id), ignore_errors=True)  # type: ignore[arg-type]
 
     # ---------------------------------------------------------------- ingest
@@ -250,23 +276,28 @@ class Studio:
                 job_id, {"event": "metrics", "data": {"job_id": job_id, "series": outcome.series}}
             )
         for ev in outcome.events:
-            self.broker.publish(job_id, {"event": "event", "data": {"job_id": job_id, **ev}})
+            message = {"event": "event", "data": {"job_id": job_id, **ev}}
+            self.broker.publish(job_id, message)
+            if ev["kind"] in ALL_EVENT_KINDS:
+                self.broker.publish(ALL, message)
         if outcome.progress_changed:
             fraction = None
             if job.phase_total and job.phase_step is not None:
                 fraction = min(1.0, job.phase_step / job.phase_total)
-            self.broker.publish(
-                job_id,
-                {
-                    "event": "progress",
-                    "data": {
-                        "job_id": job_id,
-                        "phase": job.phase,
-                        "step": job.phase_step,
-                        "total": job.phase_total,
-                        "fraction": fraction,
-                    },
-                },
+            data = {
+                "job_id": job_id,
+                "phase": job.phase,
+                "step": job.phase_step,
+                "total": job.phase_total,
+                "fraction": fraction,
+            }
+            self.broker.publish(job_id, {"event": "progress", "data": data})
+            # The all-jobs stream: ~2 per second per job (phase changes at once), with the
+            # live flags the writer holds in memory (the runs table's collapse column).
+            if outcome.live is not None:
+                data = {**data, "live": outcome.live}
+            self.all_progress.offer(
+                job_id, {"event": "progress", "data": data}, force=outcome.phase_changed
             )
         if batch.final is not None and job.external:
             done = queries.finish_job(self.db, job_id, JobStatus(batch.final))

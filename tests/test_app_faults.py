@@ -170,12 +170,17 @@ def test_global_stream_reports_every_status_change(servers: Callable[..., Server
 
     server = servers(fake=True).start()
     seen: list[tuple[int, str]] = []
+    others: list[tuple[str, int]] = []
     with httpx.stream("GET", f"{server.url}/api/stream", timeout=30) as resp:
         assert resp.status_code == 200
         run = server.submit(long_run(10))
         for event, data in sse_events(resp.iter_lines()):
-            assert event == "status"
+            if event != "status":  # the run's progress and events, with its id
+                others.append((event, data["job_id"]))
+                continue
             seen.append((data["id"], data["status"]))
             if data["status"] == "succeeded":
                 break
     assert [s for i, s in seen if i == run["id"]] == ["queued", "running", "succeeded"]
+    assert {e for e, _ in others} == {"progress", "event"}
+    assert {i for _, i in others} == {run["id"]}

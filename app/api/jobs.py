@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import json
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from typing import Annotated, Any
 
 from fastapi import HTTPException, Query, Request
@@ -14,13 +14,19 @@ from starlette.concurrency import run_in_threadpool
 from app import queries
 from app.broker import ALL, Subscription
 from app.models import TERMINAL, EventPublic, Job, JobStatus, LogsPublic
-from app.service import Studio, public
+from app.service import Studio
 from app.supervisor import log_path
 
 KEEPALIVE_S = 15.0
 LOG_WINDOW = 65_536
+MAX_IDS = 500
+MAX_ID = 2**63 - 1  # the database's integer
 
 Limit = Annotated[int, Query(ge=1, le=500, description="Page size")]
+IdsFilter = Annotated[
+    list[str] | None,
+    Query(description=f"Only these ids; repeat or comma-separate (1,2,3; at most {MAX_IDS})"),
+]
 Offset = Annotated[int, Query(ge=0, description="Items to skip")]
 StatusFilter = Annotated[
     list[str] | None,
@@ -50,6 +56,32 @@ def parse_statuses(values: list[str] | None) -> list[str]:
     return out
 
 
+def parse_ids(values: list[str] | None, name: str = "ids") -> list[int] | None:
+    """``1,2,3`` (repeated or comma-separated) -> [1, 2, 3]; None when not given; 422 when
+    an item is not a positive integer, when none is given, or when there are too many."""
+    if values is None:
+        return None
+
+    def refuse(msg: str) -> HTTPException:
+        return HTTPException(422, [{"loc": ["query", name], "msg": msg, "type": "value_error"}])
+
+    out: list[int] = []
+    for value in values:
+        for item in value.split(","):
+            item = item.strip()
+            if not item:
+                continue
+            if not item.isascii() or not item.isdigit() or not 1 <= int(item) <= MAX_ID:
+                raise refuse(f"not an id (a positive 64-bit integer): {item[:40]!r}")
+            if int(item) not in out:
+                out.append(int(item))
+            if len(out) > MAX_IDS:
+                raise refuse(f"at most {MAX_IDS} ids")
+    if not out:
+        raise refuse("give at least one id")
+    return out
+
+
 def sse(event: str, data: Any) -> str:
     return f"event: {event}\ndata: {json.dumps(data, separators=(',', ':'), allow_nan=False)}\n\n"
 
@@ -57,11 +89,16 @@ def sse(event: str, data: Any) -> str:
 SSE_HEADERS = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}
 
 
-async def relay(sub: Subscription, request: Request) -> AsyncIterator[tuple[str, dict | None]]:
+async def relay(
+    sub: Subscription,
+    request: Request,
+    transform: Callable[[dict[str, Any]], dict[str, Any] | None] | None = None,
+) -> AsyncIterator[tuple[str, dict | None]]:
     """The broker's messages to one subscriber as SSE text, with keepalives.
 
-    Yields (text, message): message is None for a keepalive, ``{"event": "shutdown"}`` when
-    the server stops; ends when the client has gone.
+    Yields (text, message): message is None for a keepalive (or a lone ``resync``),
+    ``{"event": "shutdown"}`` when the server stops; ends when the client has gone.
+    ``transform`` may rewrite a message or drop it (None).
     """
     while True:
         try:
@@ -78,6 +115,12 @@ async def relay(sub: Subscription, request: Request) -> AsyncIterator[tuple[str,
         if sub.overflowed:  # the client missed messages: it must re-read what it shows
             sub.overflowed = False
             prefix = sse("resync", {"job_id": sub.topic} if sub.topic != ALL else {})
+        if transform is not None:
+            message = transform(message)
+            if message is None:
+                if prefix:
+                    yield prefix, None
+                continue
         yield prefix + sse(message["event"], message["data"]), message
 
 
@@ -95,7 +138,7 @@ def stream_job(studio: Studio, job: Job, request: Request) -> StreamingResponse:
             yield sse(
                 "hello",
                 {
-                    "job": public(fresh).model_dump(mode="json"),
+                    "job": studio.view(fresh).model_dump(mode="json"),
                     "series": [i.model_dump(mode="json") for i in infos],
                 },
             )
@@ -117,14 +160,31 @@ def stream_job(studio: Studio, job: Job, request: Request) -> StreamingResponse:
     return StreamingResponse(events(), media_type="text/event-stream", headers=SSE_HEADERS)
 
 
-def stream_all(studio: Studio, request: Request) -> StreamingResponse:
-    """SSE of every job's status changes (the runs table listens to this)."""
-    sub = studio.broker.subscribe(ALL)
+def stream_all(
+    studio: Studio,
+    request: Request,
+    follow: list[int] | None = None,
+    keys: list[str] | None = None,
+) -> StreamingResponse:
+    """SSE of every job's ``status`` changes, ``progress`` (throttled per job) and ``event``
+    messages (the runs table listens to this); plus the ``metrics`` of the jobs in
+    ``follow``, only the ``keys`` given (all when none)."""
+    sub = studio.broker.subscribe(ALL, follow=follow or ())
+    wanted = queries.key_matcher(keys) if keys else None
+
+    def only_keys(message: dict[str, Any]) -> dict[str, Any] | None:
+        if wanted is None or message["event"] != "metrics":
+            return message
+        data = message["data"]
+        series = {k: v for k, v in data["series"].items() if wanted(k)}
+        if len(series) == len(data["series"]):
+            return message
+        return {"event": "metrics", "data": {**data, "series": series}} if series else None
 
     async def events() -> AsyncIterator[str]:
         try:
             yield "retry: 3000\n\n"
-            async for text, message in relay(sub, request):
+            async for text, message in relay(sub, request, only_keys):
                 if message is not None and message["event"] == "shutdown":
                     return
                 yield text

@@ -12,12 +12,22 @@ from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse, StreamingResponse
 
 from app import queries
-from app.api.jobs import Limit, Offset, StatusFilter, parse_statuses, read_logs, stream_job
+from app.api.jobs import (
+    MAX_IDS,
+    IdsFilter,
+    Offset,
+    StatusFilter,
+    parse_ids,
+    parse_statuses,
+    read_logs,
+    stream_job,
+)
 from app.deps import RunDep, StudioDep
 from app.models import (
     EventPublic,
     ExternalRunCreate,
     ExternalRunCreated,
+    Job,
     JobKind,
     LogsPublic,
     MetricsResponse,
@@ -26,7 +36,7 @@ from app.models import (
     RunPublic,
     SeriesInfo,
 )
-from app.service import Conflict, Invalid
+from app.service import Conflict, Invalid, Studio
 from app.supervisor import out_dir
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -48,6 +58,10 @@ def split_keys(keys: list[str] | None) -> list[str]:
     return [k.strip() for value in keys or [] for k in value.split(",") if k.strip()]
 
 
+def run_view(studio: Studio, job: Job) -> RunPublic:
+    return studio.view(job)  # type: ignore[return-value]
+
+
 @router.post("", status_code=201, response_model=RunPublic, summary="Submit a run")
 def submit_run(
     config: RunCreate,
@@ -60,7 +74,7 @@ def submit_run(
         job = studio.submit_run(config, name=name)
     except Invalid as exc:
         raise invalid(exc) from None
-    return RunPublic.of(job)
+    return run_view(studio, job)
 
 
 @router.post(
@@ -74,7 +88,7 @@ def create_external_run(body: ExternalRunCreate, studio: StudioDep) -> ExternalR
     returned here (once) and ends itself with ``{"final": "succeeded"}``."""
     job, token = studio.create_external_run(body)
     return ExternalRunCreated(
-        run=RunPublic.of(job),
+        run=run_view(studio, job),
         ingest_url=f"/api/ingest/{job.id}",
         ingest_token=token,
     )
@@ -86,26 +100,36 @@ def list_runs(
     status: StatusFilter = None,
     env: Annotated[str | None, Query(max_length=100)] = None,
     method: Annotated[str | None, Query(max_length=32)] = None,
-    limit: Limit = 50,
+    ids: IdsFilter = None,
+    limit: Annotated[
+        int | None,
+        Query(ge=1, le=MAX_IDS, description="Page size (default 50; with ids: their number)"),
+    ] = None,
     offset: Offset = 0,
     order: Annotated[Literal["newest", "oldest"], Query()] = "newest",
 ) -> Page[RunPublic]:
+    """Runs, newest first, with their ``live`` flags (read for the whole page at once).
+    ``ids`` restricts the list to those runs (unknown ids are simply absent)."""
+    wanted = parse_ids(ids)
+    if limit is None:
+        limit = len(wanted) if wanted else 50
     items, total = queries.list_jobs(
         studio.db,
         JobKind.run,
         statuses=parse_statuses(status),
         env=env,
         method=method,
+        ids=wanted or (),
         limit=limit,
         offset=offset,
         newest_first=order == "newest",
     )
-    return Page(items=[RunPublic.of(j) for j in items], total=total, limit=limit, offset=offset)
+    return Page(items=studio.views(items), total=total, limit=limit, offset=offset)  # type: ignore[arg-type]
 
 
 @router.get("/{run_id}", response_model=RunPublic, summary="One run")
-def get_run(run: RunDep) -> RunPublic:
-    return RunPublic.of(run)
+def get_run(run: RunDep, studio: StudioDep) -> RunPublic:
+    return run_view(studio, run)
 
 
 @router.post("/{run_id}/cancel", status_code=202, response_model=RunPublic, summary="Cancel a run")
@@ -113,7 +137,7 @@ def cancel_run(run: RunDep, studio: StudioDep) -> RunPublic:
     """A queued run is cancelled at once; a running one is stopped gracefully, then killed
     after the grace period; its status becomes ``cancelled`` when the worker has ended."""
     try:
-        return RunPublic.of(studio.cancel(run))
+        return run_view(studio, studio.cancel(run))
     except Conflict as exc:
         raise HTTPException(409, str(exc)) from None
 

@@ -6,12 +6,14 @@ import importlib.util
 import time
 from functools import lru_cache
 from pathlib import Path
+from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import FileResponse, HTMLResponse, StreamingResponse
 
 from app import __version__, queries
 from app.api import jobs
+from app.api.runs import split_keys
 from app.deps import StudioDep
 from app.models import Health, JobStatus
 
@@ -33,10 +35,22 @@ def health(studio: StudioDep) -> Health:
     )
 
 
-@router.get("/api/stream", summary="Status changes of every job (SSE)")
-async def stream_all(studio: StudioDep, request: Request) -> StreamingResponse:
+@router.get("/api/stream", summary="Status, progress and events of every job (SSE)")
+async def stream_all(
+    studio: StudioDep,
+    request: Request,
+    follow: Annotated[
+        list[str] | None,
+        Query(description="Also the metrics of these jobs (1,2,3; at most 500)"),
+    ] = None,
+    keys: Annotated[
+        list[str] | None,
+        Query(description="Only these metric keys of the followed jobs; globs work"),
+    ] = None,
+) -> StreamingResponse:
     # async: the broker's subscription belongs to the event loop, not a threadpool thread
-    return jobs.stream_all(studio, request)
+    ids = jobs.parse_ids(follow, "follow")
+    return jobs.stream_all(studio, request, ids, split_keys(keys))
 
 
 @lru_cache(maxsize=1)

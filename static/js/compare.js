@@ -1,28 +1,37 @@
 // Compare: the selected runs' return curves grouped by method and expert kind (mean ± std
 // across seeds, paper Fig. 5; one line per seed, Fig. 8), unique-latent curves overlaid and a
-// table of final returns. Running runs are followed with incremental reads (?after=) and the
-// status stream, so 20 live runs cost one SSE connection plus short polls.
-import { api } from "./api.js";
+// table of final returns. The runs come in one read (`/api/runs?ids=`); running runs are
+// followed over the one all-jobs stream (`/api/stream?follow=<ids>&keys=<the curves' keys>`:
+// their status, progress, collapse events and new points), so 20 live runs cost one SSE
+// connection and no polling. After every (re)connect the gap is read with `?after=`.
+import { api, url } from "./api.js";
 import { LiveStream } from "./sse.js";
 import { SeriesStore } from "./store.js";
 import { GROUP_COLORS, COLORS, PLOT_CONFIG, baseLayout, hline, label, plotlyMissing, plotlyReady, rgba, hasWebGL, GL_MIN_POINTS } from "./charts.js";
 import { ACTIVE, TERMINAL, badge, fmtAgo, fmtReturn, h, methodLabel, replace, throttle, figLink } from "./dom.js";
-import { collapseState, latentsOf } from "./runs.js";
+import { applyEvent, applyProgress, collapseState, latentsOf } from "./runs.js";
 import { notifyError } from "./ui.js";
 
 const KEYS = ["eval/return", "eval/final_return", "latent/unique_latents"];
+const MAX_IDS = 500; // what /api/runs?ids= accepts
 
 export async function comparePage(view, { query }) {
-  const ids = [...new Set((query.ids || "").split(",").map((s) => Number(s.trim())).filter((n) => Number.isInteger(n) && n > 0))];
-  if (!ids.length) return pickerPage(view);
+  const asked = [...new Set((query.ids || "").split(",").map((s) => Number(s.trim())).filter((n) => Number.isInteger(n) && n > 0))];
+  if (!asked.length) return pickerPage(view);
+  const ids = asked.slice(0, MAX_IDS);
 
   const runs = new Map();
   const stores = new Map();
   const missing = [];
-  await Promise.all(ids.map(async (id) => {
-    try { runs.set(id, await api.run(id)); } catch (err) { missing.push(`#${id}: ${err.message}`); }
-  }));
-  const page = { name: "compare", ids, runs, stores };
+  try {
+    const found = await api.runs({ ids, limit: ids.length });
+    for (const r of found.items.sort((a, b) => a.id - b.id)) runs.set(r.id, r);
+    for (const id of ids) if (!runs.has(id)) missing.push(`#${id}: not found`);
+  } catch (err) {
+    missing.push(err.message);
+  }
+  if (asked.length > ids.length) missing.push(`only the first ${MAX_IDS} of ${asked.length} runs are compared`);
+  const page = { name: "compare", ids, runs, stores, stats: { metrics: 0, status: 0, progress: 0, event: 0, fills: 0 } };
   window.__studio.page = page;
 
   const retPlot = h("div.plot", { "data-chart": "cmp-mean", "data-points": "0" });
@@ -79,7 +88,8 @@ export async function comparePage(view, { query }) {
   }
   await Promise.all([...runs.keys()].map((id) => loadRun(id).catch((err) => notifyError(err, `Metrics of run #${id}`))));
 
-  async function poll(id) {
+  /** Reads what a run logged after the last step held for each key (gaps, the end of a run). */
+  async function readNew(id) {
     const store = stores.get(id);
     if (!store) return;
     const groups = new Map();
@@ -93,7 +103,7 @@ export async function comparePage(view, { query }) {
       const q = { keys, max_points: 5000 };
       if (after !== "-Infinity") q.after = Number(after);
       const resp = await api.metrics(id, q);
-      store.append(resp.series, "poll");
+      store.append(resp.series, "gap");
     }
     const over = store.overCap();
     if (over.length) await store.reload(over);
@@ -247,31 +257,83 @@ export async function comparePage(view, { query }) {
 
   // ------------------------------------------------------------------ live
 
-  const stream = new LiveStream("/api/stream", {
-    status: (job) => {
-      if (!runs.has(job.id)) return;
-      runs.set(job.id, job);
-      if (TERMINAL.has(job.status)) poll(job.id).then(draw).catch(() => {});
-      draw();
-    },
-  }).start();
-  let busy = false;
-  const timer = setInterval(async () => {
-    if (busy) return;
-    const active = [...runs.values()].filter((r) => r.status === "running");
-    if (!active.length) return;
-    busy = true;
+  // The runs still queued or running when the page opened are followed; finished runs do
+  // not change, so a page of finished runs opens no stream at all.
+  const followed = [...runs.values()].filter((r) => ACTIVE.has(r.status)).map((r) => r.id);
+  let disposed = false;
+  // While a run's gap is read, its live points wait here (then appended: no gap, no duplicate).
+  const filling = new Map();
+  const refill = new Set();
+  async function fill(id) {
+    if (filling.has(id)) { refill.add(id); return; }
+    filling.set(id, []);
+    page.stats.fills += 1;
     try {
-      for (let i = 0; i < active.length; i += 4) await Promise.all(active.slice(i, i + 4).map((r) => poll(r.id)));
-      draw();
-    } catch (err) { notifyError(err, "Following the runs"); } finally { busy = false; }
-  }, 3000);
+      await readNew(id);
+    } catch (err) {
+      if (!disposed) notifyError(err, `Metrics of run #${id}`);
+    } finally {
+      const held = filling.get(id);
+      filling.delete(id);
+      const store = stores.get(id);
+      if (store) for (const series of held) store.append(series, "live");
+      if (refill.delete(id) && !disposed) fill(id);
+      else draw();
+    }
+  }
+  const reloading = new Set();
+  async function capped(id) {
+    const store = stores.get(id);
+    const over = store ? store.overCap() : [];
+    if (!over.length || reloading.has(id)) return;
+    reloading.add(id);
+    try { await store.reload(over); draw(); } catch (err) { notifyError(err, `Metrics of run #${id}`); } finally { reloading.delete(id); }
+  }
+  // After every (re)connect: the runs' state in one read, then the gap of each curve.
+  async function resume() {
+    if (disposed) return;
+    try {
+      const fresh = await api.runs({ ids: followed, limit: followed.length });
+      for (const r of fresh.items) {
+        const held = runs.get(r.id);
+        if (!held || r.updated_at >= held.updated_at) runs.set(r.id, r);
+      }
+    } catch (err) { notifyError(err, "Following the runs"); }
+    await Promise.all(followed.map(fill));
+  }
+  const mine = (d) => runs.get(d.job_id);
+  const stream = followed.length ? new LiveStream(
+    url("/api/stream", { follow: followed, keys: KEYS }),
+    {
+      metrics: (d) => {
+        const store = stores.get(d.job_id);
+        if (!store) return;
+        page.stats.metrics += 1;
+        if (filling.has(d.job_id)) { filling.get(d.job_id).push(d.series); return; }
+        store.append(d.series, "live");
+        capped(d.job_id);
+        draw();
+      },
+      status: (job) => {
+        if (!runs.has(job.id)) return;
+        page.stats.status += 1;
+        runs.set(job.id, job);
+        if (TERMINAL.has(job.status)) fill(job.id);  // whatever the last batch held
+        draw();
+      },
+      progress: (d) => { if (mine(d)) { page.stats.progress += 1; if (applyProgress(mine(d), d)) draw(); } },
+      event: (d) => { if (mine(d)) { page.stats.event += 1; if (applyEvent(mine(d), d)) draw(); } },
+      resync: () => resume(),
+    },
+    (s) => { if (s === "live") resume(); },
+  ).start() : null;
   page.stream = stream;
+  page.followed = followed;
 
   return () => {
-    clearInterval(timer);
+    disposed = true;
     draw.cancel();
-    stream.stop();
+    if (stream) stream.stop();
     for (const p of [retPlot, seedPlot, uniqPlot, finalPlot]) if (plotlyReady()) window.Plotly.purge(p);
   };
 }

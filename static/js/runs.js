@@ -1,10 +1,12 @@
-// Runs page: a live table of every run (status over /api/stream, progress polled while runs
-// are active), filters and sorting, selection for Compare, cancel / delete on the row.
+// Runs page: a live table of every run, filters and sorting, selection for Compare, cancel /
+// delete on the row. Nothing is polled: status, progress (at most ~2 per second per run) and
+// the collapse events of every job come over the one /api/stream connection; the list
+// (with each run's `live` collapse flags) is read again on every (re)connect.
 import { api } from "./api.js";
 import { LiveStream } from "./sse.js";
 import {
   ACTIVE, TERMINAL, badge, clear, fmtAgo, fmtReturn, h, jobProgressText, methodLabel,
-  overallFraction, progressBar, replace,
+  overallFraction, progressBar, replace, setProgress, throttle,
 } from "./dom.js";
 import { confirmAction, notify, notifyError } from "./ui.js";
 
@@ -38,8 +40,9 @@ export function latentsOf(run) {
   return { n: null, text: "|A|", title: "the number of real actions (ILPO's default)" };
 }
 
-/** {level: ok|warn|bad|none, text, title} */
-export function collapseState(run, live) {
+/** {level: ok|warn|bad|none, text, title}; `live` defaults to the run's own `live` flags
+ *  ({unique_latents, collapsed}: the last points of those series). */
+export function collapseState(run, live = run.live) {
   const c = run.summary && run.summary.collapse;
   if (c) {
     if (c.collapsed) return { level: "bad", text: "collapsed", title: c.verdict };
@@ -48,12 +51,46 @@ export function collapseState(run, live) {
   }
   if (live && run.status === "running") {
     if (live.collapsed) return { level: "bad", text: "collapsing", title: "the collapse detector flags the latent policy now" };
-    if (live.unique !== undefined && live.unique !== null) {
-      const level = live.unique <= (cfg(run).collapse?.threshold ?? 1) ? "warn" : "ok";
-      return { level, text: `${live.unique.toFixed(1)} z/batch`, title: "unique latent actions per batch (last point)" };
+    const unique = live.unique_latents;
+    if (unique !== undefined && unique !== null) {
+      const level = unique <= (cfg(run).collapse?.threshold ?? 1) ? "warn" : "ok";
+      return { level, text: `${unique.toFixed(1)} z/batch`, title: "unique latent actions per batch (last point)" };
     }
   }
   return { level: "none", text: "–", title: "" };
+}
+
+/** Applies an all-jobs stream `progress` message to a run; false when it does not apply. */
+export function applyProgress(run, d) {
+  if (!run || TERMINAL.has(run.status)) return false;  // the final status has the last word
+  run.progress = { phase: d.phase, step: d.step, total: d.total, fraction: d.fraction };
+  if (d.live) run.live = { ...(run.live || {}), ...d.live };
+  return true;
+}
+
+/** Applies an all-jobs stream `event` message (collapse / recovered set the live flag). */
+export function applyEvent(run, d) {
+  if (!run || TERMINAL.has(run.status) || (d.kind !== "collapse" && d.kind !== "recovered")) return false;
+  run.live = { ...(run.live || {}), collapsed: d.kind === "collapse" };
+  return true;
+}
+
+/** The list read again, merged with what the stream brought meanwhile: a run the stream
+ *  updated after the list was read keeps the stream's version; runs newer than the list
+ *  (created meanwhile) stay. */
+export function mergeRuns(held, items) {
+  const out = new Map();
+  for (const r of items) {
+    const mine = held.get(r.id);
+    out.set(r.id, mine && mine.updated_at > r.updated_at ? mine : r);
+  }
+  const newest = items.reduce((m, r) => Math.max(m, r.id), 0);
+  for (const [id, r] of held) if (id > newest && !out.has(id)) out.set(id, r);
+  return out;
+}
+
+function collapseFlag(col) {
+  return h(`span.flag.flag-${col.level}`, { title: col.title || "" }, col.text);
 }
 
 function collapseRank(run) {
@@ -65,7 +102,6 @@ function collapseRank(run) {
 export async function runsPage(view, { query }) {
   const state = {
     runs: new Map(),
-    live: new Map(), // run id -> {collapsed, unique}
     selected: new Set((query.select || "").split(",").filter(Boolean).map(Number)),
     status: query.status || "",
     env: query.env || "",
@@ -75,6 +111,8 @@ export async function runsPage(view, { query }) {
     dir: query.dir || "desc",
     total: 0,
     rows: new Map(),
+    dirty: new Set(), // run ids whose row waits for the next (throttled) redraw
+    stats: { status: 0, progress: 0, event: 0, lists: 0 },
   };
   let disposed = false;
 
@@ -199,7 +237,7 @@ export async function runsPage(view, { query }) {
   function renderRow(run) {
     const c = cfg(run);
     const z = latentsOf(run);
-    const col = collapseState(run, state.live.get(run.id));
+    const col = collapseState(run);
     const bar = progressBar(overallFraction(run));
     bar.classList.add(`progress-${run.status}`);
     const check = h("input", { type: "checkbox", "aria-label": `Select run ${run.id}`, checked: state.selected.has(run.id) });
@@ -231,7 +269,7 @@ export async function runsPage(view, { query }) {
       h("td.num", { title: z.title }, z.text),
       h("td.col-progress", h("div.phase-line", h("span.phase-name", jobProgressText(run) || (run.status === "succeeded" ? "done" : ""))), bar),
       h("td.num.col-return", fmtReturn(run.final_return)),
-      h("td", h(`span.flag.flag-${col.level}`, { title: col.title || "" }, col.text)),
+      h("td.col-collapse", collapseFlag(col)),
       h("td.muted", { title: new Date(run.created_at * 1000).toLocaleString() }, fmtAgo(run.created_at)),
       actions);
     row.addEventListener("click", (e) => {
@@ -276,8 +314,10 @@ export async function runsPage(view, { query }) {
 
   async function loadAll() {
     const page = await api.runs({ limit: 500 });
+    state.stats.lists += 1;
     state.total = page.total;
-    state.runs = new Map(page.items.map((r) => [r.id, r]));
+    state.runs = mergeRuns(state.runs, page.items);
+    state.dirty.clear();
     const envs = [...new Set(page.items.map((r) => r.env).filter(Boolean))].sort();
     const current = state.env;
     replace(envSel, h("option", { value: "" }, "All environments"), envs.map((e) => h("option", { value: e }, e)));
@@ -299,47 +339,52 @@ export async function runsPage(view, { query }) {
     view.querySelector(".table-wrap").prepend(h("p.callout.callout-bad", `Could not list the runs: ${err.message}`));
   }
 
-  // Live: status changes of every job, over one SSE connection.
+  // Progress and collapse messages patch the cells of their rows in place (buttons and
+  // checkboxes stay the same elements), at most 4 times a second; the whole body is drawn
+  // again only when the table is sorted by progress.
+  function patchRow(row, run) {
+    const name = row.querySelector(".phase-name");
+    if (name) name.textContent = jobProgressText(run) || (run.status === "succeeded" ? "done" : "");
+    const bar = row.querySelector(".col-progress .progress");
+    if (bar) setProgress(bar, overallFraction(run));
+    const cell = row.querySelector(".col-collapse");
+    if (cell) replace(cell, collapseFlag(collapseState(run)));
+  }
+  const redraw = throttle(() => {
+    if (disposed) return;
+    const ids = [...state.dirty];
+    state.dirty.clear();
+    if (state.sort === "progress") { renderBody(); return; }
+    for (const id of ids) {
+      const row = state.rows.get(id), run = state.runs.get(id);
+      if (row && run) patchRow(row, run);
+    }
+  }, 250);
+  const touched = (id) => { state.dirty.add(id); redraw(); };
+
+  // One list read at a time; a reconnect or resync during a read reads once more after it.
+  let listing = null, relist = false;
+  const reload = () => {
+    if (listing) { relist = true; return listing; }
+    listing = loadAll()
+      .catch((err) => notifyError(err, "Reload runs"))
+      .finally(() => { listing = null; if (relist && !disposed) { relist = false; reload(); } });
+    return listing;
+  };
+
+  // Live: status, progress and events of every job, over one SSE connection. After every
+  // (re)connect the list is read again: it fills what changed while no stream was open.
   const stream = new LiveStream("/api/stream", {
-    status: (job) => upsert(job),
-    resync: () => loadAll().catch((err) => notifyError(err, "Reload runs")),
-  }, (s, info) => {
+    status: (job) => { state.stats.status += 1; upsert(job); },
+    progress: (d) => { state.stats.progress += 1; if (applyProgress(state.runs.get(d.job_id), d)) touched(d.job_id); },
+    event: (d) => { state.stats.event += 1; if (applyEvent(state.runs.get(d.job_id), d)) touched(d.job_id); },
+    resync: () => reload(),
+  }, (s) => {
     liveEl.className = `live-dot live-${s}`;
     liveEl.textContent = s === "live" ? "live" : s === "reconnecting" ? "reconnecting…" : s;
-    if (s === "live" && info && info.reconnected) loadAll().catch(() => {});
+    if (s === "live") reload();
   }).start();
 
-  // Progress and the live collapse flag are polled while runs are active (one list read,
-  // plus the series summary of each running run for the collapse flag).
-  let tick = 0;
-  const poll = async () => {
-    if (disposed) return;
-    tick += 1;
-    const active = [...state.runs.values()].filter((r) => ACTIVE.has(r.status));
-    if (!active.length) return;
-    try {
-      const page = await api.runs({ status: "queued,running", limit: 500 });
-      const still = new Set(page.items.map((r) => r.id));
-      for (const r of page.items) upsert(r);
-      for (const r of active) {
-        if (!still.has(r.id)) upsert(await api.run(r.id));
-      }
-      if (tick % 2 === 0) {
-        const running = page.items.filter((r) => r.status === "running").slice(0, 20);
-        await Promise.all(running.map(async (r) => {
-          const infos = await api.seriesInfo(r.id);
-          const get = (k) => infos.find((i) => i.key === k);
-          const collapsed = get("latent/collapsed"), unique = get("latent/unique_latents");
-          state.live.set(r.id, { collapsed: collapsed ? collapsed.last_value === 1 : false, unique: unique ? unique.last_value : undefined });
-          const row = state.rows.get(r.id);
-          if (row) { const fresh = renderRow(state.runs.get(r.id)); row.replaceWith(fresh); state.rows.set(r.id, fresh); }
-        }));
-      }
-    } catch (err) {
-      notifyError(err, "Refreshing runs");
-    }
-  };
-  const timer = setInterval(poll, 2000);
   const ago = setInterval(() => {
     for (const row of tbody.children) {
       const run = state.runs.get(Number(row.dataset.runId));
@@ -351,7 +396,7 @@ export async function runsPage(view, { query }) {
   window.__studio.page = { name: "runs", state, stream };
   return () => {
     disposed = true;
-    clearInterval(timer);
+    redraw.cancel();
     clearInterval(ago);
     stream.stop();
   };
