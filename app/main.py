@@ -9,8 +9,9 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from typing import Any
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
 from fastapi.openapi.utils import get_openapi
+from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
@@ -19,11 +20,22 @@ from app.api import analyses, catalog, ingest, runs, system
 from app.executors import Executor
 from app.models import IngestBatch
 from app.security import GuardMiddleware
-from app.service import Studio
+from app.service import Conflict, Invalid, Studio
 from app.settings import Settings
 
 DESCRIPTION = """Train, watch and diagnose imitation learning from observations with latent
 policies (ILPO, ILPO-MP, guided ILPO-MP). See docs/api.md for the SSE and ingest formats."""
+
+
+def _conflict(_: Request, exc: Conflict) -> JSONResponse:
+    """The request does not fit the job's state."""
+    return JSONResponse({"detail": str(exc)}, status_code=409)
+
+
+def _invalid(_: Request, exc: Invalid) -> JSONResponse:
+    """A field pydantic could not judge, reported in FastAPI's validation format."""
+    detail = [{"loc": ["body", exc.field], "msg": str(exc), "type": "value_error"}]
+    return JSONResponse({"detail": detail}, status_code=422)
 
 
 def create_app(settings: Settings | None = None, executor: Executor | None = None) -> FastAPI:
@@ -44,6 +56,9 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     app.state.studio = studio
     app.state.settings = settings
     app.add_middleware(GuardMiddleware, token=settings.token)
+    # The service's own errors, translated once for every route.
+    app.add_exception_handler(Conflict, _conflict)  # type: ignore[arg-type]
+    app.add_exception_handler(Invalid, _invalid)  # type: ignore[arg-type]
     for module in (runs, analyses, ingest, catalog, system):
         app.include_router(module.router)
 

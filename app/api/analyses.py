@@ -10,10 +10,8 @@ from fastapi.responses import FileResponse, StreamingResponse
 
 from app import queries
 from app.api.jobs import Limit, Offset, StatusFilter, parse_statuses, read_logs, stream_job
-from app.api.runs import invalid
 from app.deps import AnalysisDep, StudioDep
 from app.models import AnalysisCreate, AnalysisPublic, JobKind, LogsPublic, Page
-from app.service import Conflict, Invalid
 
 router = APIRouter(prefix="/api/analyses", tags=["analyses"])
 
@@ -25,10 +23,7 @@ FIGURES = ("table1", "selection", "clusterability", "pca", "distance_matrices")
 def submit_analysis(body: AnalysisCreate, studio: StudioDep) -> AnalysisPublic:
     """Queues an analysis of a registered dataset (``dataset_id``, see ``/api/datasets``) or
     of a recording from a shipped expert (``recording``, recorded by the worker first)."""
-    try:
-        return AnalysisPublic.of(studio.submit_analysis(body))
-    except Invalid as exc:
-        raise invalid(exc) from None
+    return AnalysisPublic.of(studio.submit_analysis(body))
 
 
 @router.get("", response_model=Page[AnalysisPublic], summary="List analyses")
@@ -56,18 +51,12 @@ def get_analysis(analysis: AnalysisDep) -> AnalysisPublic:
 
 @router.post("/{analysis_id}/cancel", status_code=202, response_model=AnalysisPublic)
 def cancel_analysis(analysis: AnalysisDep, studio: StudioDep) -> AnalysisPublic:
-    try:
-        return AnalysisPublic.of(studio.cancel(analysis))
-    except Conflict as exc:
-        raise HTTPException(409, str(exc)) from None
+    return AnalysisPublic.of(studio.cancel(analysis))
 
 
 @router.delete("/{analysis_id}", status_code=204)
 def delete_analysis(analysis: AnalysisDep, studio: StudioDep) -> Response:
-    try:
-        studio.delete(analysis)
-    except Conflict as exc:
-        raise HTTPException(409, str(exc)) from None
+    studio.delete(analysis)
     return Response(status_code=204)
 
 

@@ -36,7 +36,7 @@ from app.models import (
     RunPublic,
     SeriesInfo,
 )
-from app.service import Conflict, Invalid, Studio
+from app.service import Studio
 from app.supervisor import out_dir
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
@@ -46,12 +46,6 @@ Keys = Annotated[
     list[str] | None,
     Query(description="Metric keys; repeat or comma-separate; globs like latent/usage/* work"),
 ]
-
-
-def invalid(exc: Invalid) -> HTTPException:
-    return HTTPException(
-        422, [{"loc": ["body", exc.field], "msg": str(exc), "type": "value_error"}]
-    )
 
 
 def split_keys(keys: list[str] | None) -> list[str]:
@@ -70,10 +64,7 @@ def submit_run(
 ) -> RunPublic:
     """Queues a run. The body is the same ``RunConfig`` as ``ilpo run``: every field not
     given takes the paper's default. ``dataset`` must name a file in the data directory."""
-    try:
-        job = studio.submit_run(config, name=name)
-    except Invalid as exc:
-        raise invalid(exc) from None
+    job = studio.submit_run(config, name=name)
     return run_view(studio, job)
 
 
@@ -136,18 +127,12 @@ def get_run(run: RunDep, studio: StudioDep) -> RunPublic:
 def cancel_run(run: RunDep, studio: StudioDep) -> RunPublic:
     """A queued run is cancelled at once; a running one is stopped gracefully, then killed
     after the grace period; its status becomes ``cancelled`` when the worker has ended."""
-    try:
-        return run_view(studio, studio.cancel(run))
-    except Conflict as exc:
-        raise HTTPException(409, str(exc)) from None
+    return run_view(studio, studio.cancel(run))
 
 
 @router.delete("/{run_id}", status_code=204, summary="Delete a finished run")
 def delete_run(run: RunDep, studio: StudioDep) -> Response:
-    try:
-        studio.delete(run)
-    except Conflict as exc:
-        raise HTTPException(409, str(exc)) from None
+    studio.delete(run)
     return Response(status_code=204)
 
 
