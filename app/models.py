@@ -22,6 +22,7 @@ from sqlalchemy import JSON, Column, Index, Text, UniqueConstraint
 from sqlmodel import Field, SQLModel
 
 from ilpo.config import DatasetConfig, RunConfig
+from ilpo.summary import RunSummary
 
 RunCreate = RunConfig  # the CLI's config is the REST request schema
 
@@ -259,8 +260,9 @@ class RunPublic(JobPublic):
     method: str | None
     config: dict[str, Any]
     """The validated RunConfig (every default filled in); free-form for external runs."""
-    summary: dict[str, Any] | None
-    """What ``ilpo run`` returns (final return, return curve, collapse verdict, timings)."""
+    summary: RunSummary | None
+    """What ``ilpo run`` returns (final return, normalized score, return curve, collapse
+    verdict, timings): ``ilpo.summary.RunSummary``, shared with the pipeline."""
     final_return: float | None
     live: LiveFlags = PField(default_factory=LiveFlags)
     """The last ``latent/unique_latents`` and ``latent/collapsed`` values (null: not logged)."""
@@ -272,7 +274,7 @@ class RunPublic(JobPublic):
             env=job.env,
             method=job.method,
             config=job.config,
-            summary=job.summary,
+            summary=None if job.summary is None else RunSummary.model_validate(job.summary),
             final_return=job.final_return,
             live=live or LiveFlags(),
         )

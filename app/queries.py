@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from pydantic import ValidationError
 from sqlalchemy import and_, delete, func, or_, text, update
 from sqlmodel import Session, col, select
 
@@ -39,6 +40,7 @@ from app.models import (
     live_flags,
 )
 from app.rollup import LEVELS, SeriesState, Unit, add_points, bucketize
+from ilpo.summary import RunSummary
 
 
 def now() -> float:
@@ -270,8 +272,10 @@ def delete_job(db: Database, job_id: int) -> None:
 
 
 def _final_return(summary: dict[str, Any]) -> float | None:
-    value = summary.get("final_return")
-    return float(value) if isinstance(value, int | float) else None
+    try:  # analyses store their headline here too: it is not a run summary
+        return RunSummary.model_validate(summary).final_return
+    except ValidationError:
+        return None
 
 
 # ----------------------------------------------------------------------------- events
@@ -417,6 +421,11 @@ class MetricWriter:
                 job.last_heartbeat = t
                 s.add(job)
                 return IngestOutcome(job, 0, True, {}, [], False)
+            if batch.result is not None and job.kind == JobKind.run.value:
+                try:  # a run's result is a RunSummary, whoever trained it
+                    RunSummary.model_validate(batch.result)
+                except ValidationError as exc:
+                    raise IngestRejected(422, f"result is not a run summary: {exc}") from exc
 
             touched: list[tuple[int, str]] = []
             try:

@@ -28,6 +28,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from pydantic import BaseModel
+
 from app.client import StudioSink, json_safe
 from app.executors.base import WorkerSpec
 
@@ -90,7 +92,7 @@ class _Tee(io.TextIOBase):
         self.stream.flush()
 
 
-def _run(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) -> dict[str, Any]:
+def _run(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) -> Any:
     from ilpo.config import RunConfig
 
     config = RunConfig.model_validate(spec.config)
@@ -154,6 +156,8 @@ def run_job(spec: WorkerSpec, install_signals: bool = True) -> int:
     try:
         Path(spec.out_dir).mkdir(parents=True, exist_ok=True)
         result = (_run if spec.kind == "run" else _analysis)(spec, sink, callback)
+        if isinstance(result, BaseModel):  # the pipeline's RunSummary
+            result = result.model_dump(mode="json")
         status = result.get("status") if isinstance(result, dict) else None
         print(f"[worker] finished: {status}", flush=True)
         sink.finish(result=result if isinstance(result, dict) else {"result": result})

@@ -24,6 +24,7 @@ from typing import Any
 
 from ilpo.config import RunConfig
 from ilpo.sinks import read_jsonl
+from ilpo.summary import read_summary
 
 
 def _run_one(job: dict[str, Any]) -> dict[str, Any]:
@@ -33,7 +34,7 @@ def _run_one(job: dict[str, Any]) -> dict[str, Any]:
     out = Path(job["out"])
     summary_path = out / "summary.json"
     if summary_path.exists() and not job["force"]:
-        summary = json.loads(summary_path.read_text())
+        summary = read_summary(summary_path.read_text())
     else:
         summary = run_pipeline(config, out)
     rows = read_jsonl(out / "metrics.jsonl")
@@ -45,14 +46,14 @@ def _run_one(job: dict[str, Any]) -> dict[str, Any]:
         "method": config.method,
         "expert": config.expert,
         "seed": config.seed,
-        "latents": summary.get("latents"),
-        "final_return": summary.get("final_return"),
-        "expert_return": summary.get("expert_return"),
-        "random_return": summary.get("random_return"),
-        "collapsed": summary.get("collapse", {}).get("collapsed"),
+        "latents": summary.latents,
+        "final_return": summary.final_return,
+        "expert_return": summary.expert_return,
+        "random_return": summary.random_return,
+        "collapsed": None if summary.collapse is None else summary.collapse.collapsed,
         "unique_early": statistics.mean(early) if early else None,
         "unique_final": unique[-1] if unique else None,
-        "seconds": summary.get("timings", {}).get("total"),
+        "seconds": (summary.timings or {}).get("total"),
         "out": str(out),
     }
 

@@ -25,10 +25,11 @@ def _remap(job: tuple[str, int]) -> dict[str, Any]:
     from ilpo.models import LatentModel
     from ilpo.pipeline import evaluate_repeats, remap_repeats
     from ilpo.sinks import NullSink
+    from ilpo.summary import read_summary
 
     run_dir, repeats = Path(job[0]), job[1]
-    summary = json.loads((run_dir / "summary.json").read_text())
-    values = summary["config"]
+    summary = read_summary((run_dir / "summary.json").read_text())
+    values = dict(summary.config or {})
     values["remap"] = {**values["remap"], "repeats": repeats}
     config = RunConfig.model_validate(values)
     torch.set_num_threads(1)
@@ -38,15 +39,15 @@ def _remap(job: tuple[str, int]) -> dict[str, Any]:
     model.load_state_dict(state)
     results, seeds = remap_repeats(model, config, NullSink(), Callback())
     out = evaluate_repeats(model, config, results, seeds, NullSink(), Callback())
-    per_run = [r["final_return"] for r in out["remap_runs"]]
+    per_run = [r.final_return for r in out["remap_runs"]]
     record = {
         "run": run_dir.name,
         "method": config.method,
         "expert": config.expert,
         "seed": config.seed,
         "latents": n_latents,
-        "collapsed": summary["collapse"]["collapsed"],
-        "single_remap_return": summary["final_return"],
+        "collapsed": None if summary.collapse is None else summary.collapse.collapsed,
+        "single_remap_return": summary.final_return,
         "repeats": repeats,
         "mean_return": out["final_return"],
         "remap_returns": per_run,

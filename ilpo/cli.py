@@ -180,7 +180,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     summary = run_pipeline(config, out, callback=callback)
     print(format_summary(summary))
     print(f"wrote {out / 'summary.json'} and {out / 'metrics.jsonl'}")
-    return 0 if summary["status"] == "succeeded" else 1
+    return 0 if summary.status == "succeeded" else 1
 
 
 def cmd_expert_train(args: argparse.Namespace) -> int:

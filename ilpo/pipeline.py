@@ -9,7 +9,6 @@ Output directory:
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import random
@@ -30,11 +29,17 @@ from ilpo.models import LatentModel
 from ilpo.priors import Dendrogram
 from ilpo.remap import RemapResult, final_evaluation, remap_actions
 from ilpo.sinks import JsonlSink, MetricsSink, MultiSink, NullSink
+from ilpo.summary import (
+    CurvePoint,
+    DatasetSummary,
+    RemapRun,
+    RunSummary,
+    normalized_score,
+)
 from ilpo.train import learn_latent_policy, pretrain
 
 log = logging.getLogger(__name__)
 
-SUMMARY_VERSION = 1
 REPEAT_SEED_STRIDE = 100_003  # remapping run r of seed s uses seed s + r * stride
 
 
@@ -158,7 +163,10 @@ def evaluate_repeats(
     metrics: MetricsSink,
     callback: Callback,
 ) -> dict[str, Any]:
-    """Greedy episodes after each remapping: the final return is the mean over all of them."""
+    """``RunSummary`` fields from greedy episodes after each remapping.
+
+    The final return is the mean over all of them.
+    """
     runs, episodes = [], []
     for r, (result, seed) in enumerate(zip(results, seeds, strict=True)):
         returns = final_evaluation(
@@ -167,11 +175,11 @@ def evaluate_repeats(
         )  # fmt: skip
         episodes.extend(returns)
         runs.append(
-            {
-                "seed": seed,
-                "final_return": float(np.mean(returns)),
-                "return_curve": [{"step": s, "return": v} for s, v in result.return_curve],
-            }
+            RemapRun(
+                seed=seed,
+                final_return=float(np.mean(returns)),
+                return_curve=curve_points(result.return_curve),
+            )
         )
     curve = mean_curve([result.return_curve for result in results])
     if len(results) > 1:
@@ -182,10 +190,14 @@ def evaluate_repeats(
     return {
         "final_return": final_return,
         "final_returns": episodes,
-        "return_curve": [{"step": s, "return": v} for s, v in curve],
+        "return_curve": curve_points(curve),
         "remap_runs": runs,
         "zstar_counts": results[0].zstar_counts,
     }
+
+
+def curve_points(curve: list[tuple[int, float]]) -> list[CurvePoint]:
+    return [CurvePoint(step=step, value=value) for step, value in curve]
 
 
 def run_pipeline(
@@ -194,7 +206,7 @@ def run_pipeline(
     sink: MetricsSink | None = None,
     callback: Callback | None = None,
     data_root: Path | None = None,
-) -> dict[str, Any]:
+) -> RunSummary:
     """Runs ``config`` end to end and returns the summary (also written to summary.json)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -207,8 +219,8 @@ def run_pipeline(
     seed_everything(config.seed)
     timer = _Timer()
     info = env_info(config.env)
+    # The RunSummary's fields as the phases produce them; validated once at the end.
     summary: dict[str, Any] = {
-        "version": SUMMARY_VERSION,
         "status": "running",
         "config": config.model_dump(mode="json"),
         "env": config.env,
@@ -224,14 +236,14 @@ def run_pipeline(
             dataset, dataset_path = load_run_dataset(config, data_root, callback)
             callback.on_phase_end("dataset")
         data = dataset.transitions
-        summary["dataset"] = {
-            "path": dataset_path,
-            "size": len(dataset),
-            "episodes": dataset.metadata.n_episodes,
-            "expert": dataset.metadata.expert,
-            "noise": dataset.metadata.noise,
-            "episode_return_mean": dataset.metadata.episode_return_mean,
-        }
+        summary["dataset"] = DatasetSummary(
+            path=dataset_path,
+            size=len(dataset),
+            episodes=dataset.metadata.n_episodes,
+            expert=dataset.metadata.expert,
+            noise=dataset.metadata.noise,
+            episode_return_mean=dataset.metadata.episode_return_mean,
+        )
         deltas = data.deltas
         dendrogram = None
         if config.uses_mode_prior or config.latents == "auto":
@@ -277,6 +289,9 @@ def run_pipeline(
             summary.update(evaluate_repeats(model, config, results, seeds, metrics, callback))
             summary["expert_return"] = expert_reference(config, config.remap.final_episodes)
             summary["random_return"] = random_return(config.env, config.remap.final_episodes)
+        summary["normalized_score"] = normalized_score(
+            summary["final_return"], summary["expert_return"], summary["random_return"]
+        )
         summary["status"] = "succeeded"
     except TrainingStopped as stop:
         summary["status"] = "stopped"
@@ -285,22 +300,27 @@ def run_pipeline(
         timer.timings["total"] = round(time.perf_counter() - started, 3)
         summary["timings"] = timer.timings
         metrics.close()
-        if summary["status"] != "running":
-            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    return summary
+        result = RunSummary(**summary)
+        if result.status != "running":
+            (out / "summary.json").write_text(result.model_dump_json(indent=2) + "\n")
+    return result
 
 
-def format_summary(summary: dict[str, Any]) -> str:
+def format_summary(summary: RunSummary) -> str:
     """A few lines for a terminal."""
-    lines = [f"status: {summary['status']}"]
-    if "final_return" in summary:
+    lines = [f"status: {summary.status}"]
+    if summary.final_return is not None:
+        score = summary.normalized_score
         lines.append(
-            f"final return {summary['final_return']:.1f} (expert {summary.get('expert_return')}, "
-            f"random {summary.get('random_return')}) with |Z| = {summary.get('latents')}"
+            f"final return {summary.final_return:.1f}"
+            + ("" if score is None else f" (normalized score {score:.2f})")
+            + f", expert {summary.expert_return}, random {summary.random_return},"
+            f" |Z| = {summary.latents}"
         )
-    if "collapse" in summary:
-        lines.append(summary["collapse"]["verdict"])
-    lines.append("timings: " + ", ".join(f"{k} {v:.1f}s" for k, v in summary["timings"].items()))
+    if summary.collapse is not None:
+        lines.append(summary.collapse.verdict)
+    timings = summary.timings or {}
+    lines.append("timings: " + ", ".join(f"{k} {v:.1f}s" for k, v in timings.items()))
     return "\n".join(lines)
 
 

@@ -20,6 +20,7 @@ from app_fixtures import (
 from fastapi.testclient import TestClient
 
 from app.main import create_app
+from ilpo.diagnostics.collapse import CollapseDetector
 
 
 def test_health_reports_the_service(client: TestClient) -> None:
@@ -191,12 +192,14 @@ def test_succeeded_run_carries_summary_and_final_return(
 ) -> None:
     run = client.post("/api/runs", json=MINIMAL_RUN).json()
     spec = started(executor, run["id"])
-    summary = {"status": "succeeded", "final_return": 187.5, "collapse": {"collapsed": False}}
+    verdict = CollapseDetector(threshold=1, window=2).verdict().model_dump()
+    summary = {"status": "succeeded", "final_return": 187.5, "collapse": verdict}
     ingest(client, run["id"], spec.token, {"progress": {"phase": "eval", "step": 1, "total": 1}})
     ingest(client, run["id"], spec.token, {"result": summary})
     executor.exit(run["id"], 0)
     done = wait_status(client, run["id"], "succeeded")
     assert done["summary"]["final_return"] == 187.5
+    assert done["summary"]["collapse"]["state"] == "not-run"
     assert done["final_return"] == 187.5
     assert done["progress"]["fraction"] == 1.0
     assert done["error"] is None

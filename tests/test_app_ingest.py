@@ -340,5 +340,19 @@ def _sink_session(client: TestClient, executor: FakeExecutor, StudioSink: Any) -
     wait_for(lambda: sink.stop_requested.is_set(), timeout=5)
     sink.close()
     assert sink.finish(result={"status": "stopped", "x": math.inf})
-    assert client.get(f"/api/runs/{run_id}").json()["summary"] == {"status": "stopped", "x": None}
+    summary = client.get(f"/api/runs/{run_id}").json()["summary"]
+    assert (summary["status"], summary["x"]) == ("stopped", None)
     sink._closing = True  # the TestClient is the caller's: do not close it (shutdown would)
+
+
+def test_a_run_result_that_is_not_a_run_summary_is_refused(
+    client: TestClient, executor: FakeExecutor
+) -> None:
+    # A run's result is read as ilpo.summary.RunSummary everywhere: a malformed one is a 422,
+    # and the run keeps no summary (the run page would otherwise fail to render it).
+    run = client.post("/api/runs", json={"env": "CartPole-v1"}).json()
+    spec = started(executor, run["id"])
+    bad = {"result": {"status": "exploded", "final_return": "lots"}}
+    response = ingest(client, run["id"], spec.token, bad)
+    assert response.status_code == 422
+    assert client.get(f"/api/runs/{run['id']}").json()["summary"] is None

@@ -31,10 +31,10 @@ def test_detector_flags_after_window_of_collapsed_batches_then_recovery() -> Non
     events = [detector.update(step, n) for step, n in enumerate([2, 2, 1, 1, 1, 1, 2], start=1)]
     assert events == [None, None, None, None, "collapse", None, "recovered"]
     verdict = detector.verdict()
-    assert verdict["collapsed"] is False
-    assert verdict["ever_collapsed"] is True
-    assert verdict["first_collapse_step"] == 3
-    assert verdict["longest_streak"] == 4
+    assert verdict.collapsed is False
+    assert verdict.ever_collapsed is True
+    assert verdict.first_collapse_step == 3
+    assert verdict.longest_streak == 4
 
 
 def test_detector_verdict_collapsed_when_still_collapsed_at_the_end() -> None:
@@ -42,12 +42,46 @@ def test_detector_verdict_collapsed_when_still_collapsed_at_the_end() -> None:
     for step, n in enumerate([3, 2, 1, 2], start=1):
         detector.update(step, n)
     verdict = detector.verdict()
-    assert verdict["collapsed"] is True
-    assert "mode collapse" in str(verdict["verdict"])
+    assert verdict.collapsed is True
+    assert "mode collapse" in verdict.verdict
 
 
 def test_detector_does_not_flag_a_short_dip() -> None:
     detector = CollapseDetector(threshold=1, window=5)
     for step, n in enumerate([2, 1, 1, 1, 1, 2, 2], start=1):
         assert detector.update(step, n) is None
-    assert detector.verdict()["ever_collapsed"] is False
+    assert detector.verdict().ever_collapsed is False
+
+
+def test_verdict_counts_the_whole_phase_hand_computed() -> None:
+    # 10 batches, window 3: low batches at steps 2-6 (5), flagged from step 4 -> steps 2..6
+    detector = CollapseDetector(threshold=1, window=3)
+    for step, n in enumerate([3, 1, 1, 1, 1, 1, 2, 3, 3, 2], start=1):
+        detector.update(step, n)
+    verdict = detector.verdict()
+    assert verdict.state == "recovered"
+    assert verdict.collapsed_fraction == pytest.approx(5 / 10)
+    assert verdict.flagged_fraction == pytest.approx(5 / 10)
+    assert verdict.first_collapse_step == 2
+    assert verdict.mean_unique_latents_end == pytest.approx((3 + 3 + 2) / 3)
+    assert "recovered" in verdict.verdict
+
+
+def test_a_last_batch_at_one_latent_is_not_called_healthy() -> None:
+    # The Acrobot run of issue 10: dips shorter than the window, 1 latent in the last batch.
+    detector = CollapseDetector(threshold=1, window=4)
+    for step, n in enumerate([1, 1, 1, 2, 1, 1, 1, 2, 1, 1, 1], start=1):
+        detector.update(step, n)
+    verdict = detector.verdict()
+    assert verdict.state == "intermittent" and not verdict.ever_collapsed
+    assert verdict.collapsed_fraction == pytest.approx(9 / 11)
+    assert "no mode collapse" not in verdict.verdict
+
+
+def test_healthy_verdict_reports_the_mean_of_the_last_window() -> None:
+    detector = CollapseDetector(threshold=1, window=2)
+    for step, n in enumerate([3, 3, 2, 4], start=1):
+        detector.update(step, n)
+    verdict = detector.verdict()
+    assert verdict.state == "healthy" and verdict.mean_unique_latents_end == pytest.approx(3.0)
+    assert verdict.final_unique_latents == 4

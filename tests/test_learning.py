@@ -27,9 +27,9 @@ def test_ilpo_imitates_the_cartpole_expert_from_10000_transitions(tmp_path: Path
     # When ILPO learns a latent policy and remaps it with 1,000 environment steps
     summary = run_pipeline(config, tmp_path)
     # Then it balances the pole far beyond a random policy, without collapse (Sec. 5.1)
-    assert summary["random_return"] < 40
-    assert summary["final_return"] >= 300
-    assert summary["collapse"]["collapsed"] is False
+    assert summary.random_return is not None and summary.random_return < 40
+    assert summary.final_return is not None and summary.final_return >= 300
+    assert summary.collapse is not None and summary.collapse.collapsed is False
 
 
 def _mountaincar(tmp_path: Path, method: str, pretrain_epochs: int) -> tuple[dict, MemorySink]:

@@ -22,11 +22,11 @@ def test_each_method_runs_end_to_end_on_cartpole(tmp_path: Path, method: str) ->
     config = tiny_run_config(method=method)
     sink = MemorySink()
     summary = run_pipeline(config, tmp_path, sink=sink)
-    assert summary["status"] == "succeeded"
+    assert summary.status == "succeeded"
     for name in ("summary.json", "metrics.jsonl", "latent_model.pt", "arn.pt"):
         assert (tmp_path / name).exists()
     written = json.loads((tmp_path / "summary.json").read_text())
-    assert written["final_return"] == summary["final_return"] > 0
+    assert written["final_return"] == summary.final_return > 0
     assert written["latents"] == 2
     assert written["expert_return"] == pytest.approx(500.0)
     assert [p["step"] for p in written["return_curve"]] == [0, 30, 60]
@@ -72,7 +72,7 @@ def test_training_never_reads_ground_truth_actions(tmp_path: Path, monkeypatch) 
     ref_summary, ref_weights = outputs["true"]
     for name in ("shuffled", "none"):
         summary, weights = outputs[name]
-        assert summary["final_returns"] == ref_summary["final_returns"]
+        assert summary.final_returns == ref_summary.final_returns
         for key, tensor in ref_weights.items():
             assert torch.equal(tensor, weights[key]), (name, key)
 
@@ -80,10 +80,10 @@ def test_training_never_reads_ground_truth_actions(tmp_path: Path, monkeypatch) 
 def test_latents_auto_uses_the_cluster_count_selection(tmp_path: Path) -> None:
     config = tiny_run_config(method="ilpo-mp", latents="auto")
     summary = run_pipeline(config, tmp_path)
-    assert summary["latents_source"] == "auto"
-    assert 2 <= summary["latents"] <= 20
-    assert len(summary["cluster_sizes"]) == summary["latents"]
-    assert sum(summary["cluster_sizes"]) == config.dataset_size
+    assert summary.latents_source == "auto"
+    assert summary.latents is not None and 2 <= summary.latents <= 20
+    assert summary.cluster_sizes is not None and len(summary.cluster_sizes) == summary.latents
+    assert sum(summary.cluster_sizes) == config.dataset_size
 
 
 def test_repeated_remapping_reports_the_mean_over_independent_runs(tmp_path: Path) -> None:
@@ -105,10 +105,10 @@ def test_repeated_remapping_reports_the_mean_over_independent_runs(tmp_path: Pat
     progress = Progress()
     sink = MemorySink()
     summary = run_pipeline(config, tmp_path, sink=sink, callback=progress)
-    runs = summary["remap_runs"]
-    assert len(runs) == 3 and len({r["seed"] for r in runs}) == 3
-    assert len(summary["final_returns"]) == 6
-    assert summary["final_return"] == pytest.approx(np.mean([r["final_return"] for r in runs]))
+    runs = summary.remap_runs or []
+    assert len(runs) == 3 and len({r.seed for r in runs}) == 3
+    assert len(summary.final_returns or []) == 6
+    assert summary.final_return == pytest.approx(np.mean([r.final_return for r in runs]))
     # one remap phase of 3 x 60 steps for the caller, counted without restarting
     assert progress.starts.count("remap") == 1
     assert progress.remap[-1] == (180, 180)

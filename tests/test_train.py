@@ -116,4 +116,4 @@ def test_collapse_is_reported_as_an_event_when_the_policy_uses_one_latent(data) 
         sink=MemorySink(), callback=events, log_every=5,
     )  # fmt: skip
     assert events.events and events.events[0][0] == "collapse"
-    assert detector.verdict()["collapsed"] is True
+    assert detector.verdict().collapsed is True

@@ -7,9 +7,12 @@ batches stay at or below a threshold for a window of consecutive steps.
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import torch
+
+from ilpo.summary import INTERMITTENT_FRACTION, CollapseVerdict
 
 
 def unique_latents(latents: torch.Tensor) -> int:
@@ -39,7 +42,9 @@ class CollapseDetector:
     """Flags a collapse after ``window`` consecutive batches with <= ``threshold`` latents.
 
     ``update`` returns ``"collapse"`` on the step the window fills, ``"recovered"`` on the
-    first healthy batch after a flagged collapse, and None otherwise.
+    first healthy batch after a flagged collapse, and None otherwise. It also counts, over the
+    whole phase, the batches at the threshold and those inside a flagged collapse, so that the
+    verdict describes the phase and not its last batch.
     """
 
     threshold: int = 1
@@ -50,17 +55,30 @@ class CollapseDetector:
     collapsed_now: bool = False
     steps: int = 0
     last_unique: int = 0
-    collapses: int = field(default=0)
+    collapses: int = 0
+    low_batches: int = 0
+    """Batches with at most ``threshold`` unique latents."""
+    flagged_batches: int = 0
+    """Batches inside a flagged collapse (the window that triggered it included)."""
+    recent: deque[int] = field(default_factory=deque)
+    """Unique latents of the last ``window`` batches."""
 
     def update(self, step: int, n_unique: int) -> str | None:
         self.steps += 1
         self.last_unique = n_unique
+        self.recent.append(n_unique)
+        if len(self.recent) > self.window:
+            self.recent.popleft()
         if n_unique <= self.threshold:
+            self.low_batches += 1
             self.streak += 1
             self.longest_streak = max(self.longest_streak, self.streak)
-            if self.streak == self.window:
+            if self.collapsed_now:
+                self.flagged_batches += 1
+            elif self.streak == self.window:
                 self.collapsed_now = True
                 self.collapses += 1
+                self.flagged_batches += self.window
                 if self.first_collapse_step is None:
                     self.first_collapse_step = step - self.window + 1
                 return "collapse"
@@ -71,32 +89,55 @@ class CollapseDetector:
             return "recovered"
         return None
 
-    def verdict(self) -> dict[str, object]:
-        """The run's collapse verdict: collapsed if it was still collapsed at the end."""
-        if self.collapsed_now:
+    def verdict(self) -> CollapseVerdict:
+        """The phase's verdict, from all of its batches."""
+        n = max(self.steps, 1)
+        low, flagged = self.low_batches / n, self.flagged_batches / n
+        end = sum(self.recent) / len(self.recent) if self.recent else 0.0
+        at = f"<= {self.threshold} latent action(s)"
+        if self.steps == 0:
+            state, text = "not-run", "no latent learning steps were run"
+        elif self.collapsed_now:
+            state = "collapsed"
             text = (
-                f"mode collapse: the latent policy used <= {self.threshold} latent action(s) for "
-                f"the last {self.streak} batches (since step {self.step_of_streak_start()})"
+                f"mode collapse: the latent policy used {at} per batch for the last "
+                f"{self.streak} batches (since step {self.step_of_streak_start() + 1}); "
+                f"{flagged:.0%} of all batches were in a collapse"
             )
         elif self.first_collapse_step is not None:
+            state = "recovered"
             text = (
-                f"collapsed at step {self.first_collapse_step} but recovered; "
-                f"the last batch used {self.last_unique} latent actions"
+                f"collapsed from step {self.first_collapse_step} ({self.collapses} time(s), "
+                f"{flagged:.0%} of batches), then recovered: {end:.1f} unique latent actions "
+                f"per batch over the last {len(self.recent)} batches"
             )
-        elif self.steps == 0:
-            text = "no latent learning steps were run"
+        elif low >= INTERMITTENT_FRACTION:
+            state = "intermittent"
+            text = (
+                f"no sustained collapse, but {low:.0%} of batches used {at}; "
+                f"{end:.1f} unique latent actions per batch over the last {len(self.recent)}"
+            )
         else:
-            text = f"no collapse: the last batch used {self.last_unique} latent actions"
-        return {
-            "collapsed": self.collapsed_now,
-            "ever_collapsed": self.first_collapse_step is not None,
-            "first_collapse_step": self.first_collapse_step,
-            "longest_streak": self.longest_streak,
-            "final_unique_latents": self.last_unique,
-            "threshold": self.threshold,
-            "window": self.window,
-            "verdict": text,
-        }
+            state = "healthy"
+            text = (
+                f"no mode collapse: {end:.1f} unique latent actions per batch over the last "
+                f"{len(self.recent)} batches; {low:.0%} of batches used {at}"
+            )
+        return CollapseVerdict(
+            state=state,
+            collapsed=self.collapsed_now,
+            ever_collapsed=self.first_collapse_step is not None,
+            first_collapse_step=self.first_collapse_step,
+            collapsed_fraction=low,
+            flagged_fraction=flagged,
+            longest_streak=self.longest_streak,
+            final_unique_latents=self.last_unique,
+            mean_unique_latents_end=end,
+            steps=self.steps,
+            threshold=self.threshold,
+            window=self.window,
+            verdict=text,
+        )
 
     def step_of_streak_start(self) -> int:
         return self.steps - self.streak

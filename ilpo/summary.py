@@ -1,0 +1,140 @@
+"""What a finished run says about itself: one typed summary from the pipeline to the dashboard.
+
+``run_pipeline`` builds a ``RunSummary`` and writes it as ``summary.json``; the service stores
+and serves the same model, the CLI and the experiment scripts read it. Field names are the
+JSON keys of ``summary.json`` (the return curve's points keep their ``return`` key).
+
+The outcome comes first: ``normalized_score`` = (return - random) / (expert - random), 1 at the
+expert's level, 0 at a random policy's. The collapse verdict (``CollapseVerdict``) is computed
+once, from every batch of the latent phase, never from the last batch alone.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+SUMMARY_VERSION = 2
+
+CollapseState = Literal["healthy", "intermittent", "recovered", "collapsed", "not-run"]
+"""healthy: never flagged and rarely at the threshold; intermittent: never a whole window at
+the threshold, but often there; recovered: flagged, healthy again at the end; collapsed:
+flagged and still collapsed at the end; not-run: no latent learning step."""
+
+INTERMITTENT_FRACTION = 0.25
+"""A run with at least this fraction of batches at or below the threshold, never for a whole
+window, is ``intermittent`` rather than ``healthy``."""
+
+
+class CollapseVerdict(BaseModel):
+    """The collapse verdict of a latent phase, from all of its batches (Sec. 3.2, Fig. 1b)."""
+
+    model_config = ConfigDict(frozen=True)
+
+    state: CollapseState
+    collapsed: bool
+    """Still collapsed at the end of latent learning (a whole window at the threshold)."""
+    ever_collapsed: bool
+    first_collapse_step: int | None = None
+    """First step of the first window of batches at or below the threshold."""
+    collapsed_fraction: float
+    """Fraction of all latent batches with at most ``threshold`` unique latent actions."""
+    flagged_fraction: float
+    """Fraction of latent batches inside a flagged collapse (a whole window or more)."""
+    longest_streak: int
+    """Most consecutive batches at or below the threshold."""
+    final_unique_latents: int
+    """Unique latent actions of the last batch."""
+    mean_unique_latents_end: float
+    """Mean unique latent actions per batch over the last ``window`` batches."""
+    steps: int
+    threshold: int
+    window: int
+    verdict: str
+    """The verdict in one sentence."""
+
+
+class DatasetSummary(BaseModel):
+    model_config = ConfigDict(frozen=True)
+
+    path: str
+    size: int
+    episodes: int | None = None
+    expert: str | None = None
+    noise: float | None = None
+    episode_return_mean: float | None = None
+
+
+class CurvePoint(BaseModel):
+    """A greedy evaluation episode's return after ``step`` environment steps of remapping."""
+
+    model_config = ConfigDict(frozen=True, populate_by_name=True, serialize_by_alias=True)
+
+    step: int
+    value: float = Field(alias="return")
+
+
+class RemapRun(BaseModel):
+    """One of the ``remap.repeats`` independent remappings of the frozen latent policy."""
+
+    model_config = ConfigDict(frozen=True)
+
+    seed: int
+    final_return: float
+    return_curve: list[CurvePoint]
+
+
+class RunSummary(BaseModel):
+    """``summary.json``. Every field is optional: a stopped run has fewer, and external
+    training scripts send what they have (their extra fields are kept)."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    version: int = SUMMARY_VERSION
+    status: Literal["running", "succeeded", "stopped", "failed"] | None = None
+    """The pipeline's own ending (external runs report theirs beside the summary)."""
+    config: dict[str, Any] | None = None
+    """The run's validated ``RunConfig`` as JSON."""
+    env: str | None = None
+    method: str | None = None
+    expert: str | None = None
+    seed: int | None = None
+    n_actions: int | None = None
+    dataset: DatasetSummary | None = None
+    latents: int | None = None
+    """|Z| of the run."""
+    latents_source: str | None = None
+    """given, actions (ILPO's default |Z| = number of actions) or auto (Sec. 6.3)."""
+    cluster_sizes: list[int] | None = None
+    pretrain: dict[str, float] | None = None
+    """Last pre-training window's metrics (Eq. 9)."""
+    latent: dict[str, float] | None = None
+    """Last latent-learning window's metrics (Eqs. 5, 6, 10)."""
+    collapse: CollapseVerdict | None = None
+    final_return: float | None = None
+    """Mean of the final greedy episodes after every remapping."""
+    final_returns: list[float] | None = None
+    return_curve: list[CurvePoint] | None = None
+    remap_runs: list[RemapRun] | None = None
+    zstar_counts: list[int] | None = None
+    expert_return: float | None = None
+    random_return: float | None = None
+    normalized_score: float | None = None
+    """(final_return - random_return) / (expert_return - random_return)."""
+    stopped: str | None = None
+    timings: dict[str, float] | None = None
+
+
+def normalized_score(
+    value: float | None, expert: float | None, random: float | None
+) -> float | None:
+    """(value - random) / (expert - random): 1 is the expert's level, 0 a random policy's."""
+    if value is None or expert is None or random is None or expert == random:
+        return None
+    return (value - random) / (expert - random)
+
+
+def read_summary(text: str) -> RunSummary:
+    """A ``summary.json``'s text as a ``RunSummary`` (pydantic.ValidationError if malformed)."""
+    return RunSummary.model_validate_json(text)
