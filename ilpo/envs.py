@@ -2,7 +2,9 @@
 
 ILPO needs discrete actions and vector (or image) observations. The paper's tasks are the
 classic-control ones plus LunarLander and a two-player Pong (``ilpo.pong``). The stochastic
-variants (paper A.1, Sec. 6.5) put uniform noise on the force or torque an action applies.
+variants (paper A.1, Sec. 6.5) put uniform noise on the force or torque an action applies
+(MountainCar, CartPole, Acrobot, Pong's paddle speed), or switch on LunarLander's own random
+wind and turbulence.
 """
 
 from __future__ import annotations
@@ -64,10 +66,27 @@ def _acrobot_stochastic(**kwargs) -> gym.Env:
     return env
 
 
+def _lunarlander_stochastic(**kwargs) -> gym.Env:
+    # LunarLander's own random wind and turbulence (off by default), drawn from the env's
+    # np_random: a random lateral force and torque on the lander at every step.
+    return gym.make(
+        "LunarLander-v3", enable_wind=True, wind_power=10.0, turbulence_power=1.0, **kwargs
+    )
+
+
+def _pong_stochastic(**kwargs) -> gym.Env:
+    from ilpo import pong
+
+    env = pong.PongEnv(paddle_noise=0.5, **kwargs)
+    return gym.wrappers.TimeLimit(env, max_episode_steps=pong.MAX_EPISODE_STEPS)
+
+
 _STOCHASTIC = {
     "ilpo/MountainCarStochastic-v0": (_mountaincar_stochastic, "MountainCar-v0"),
     "ilpo/CartPoleStochastic-v1": (_cartpole_stochastic, "CartPole-v1"),
     "ilpo/AcrobotStochastic-v1": (_acrobot_stochastic, "Acrobot-v1"),
+    "ilpo/LunarLanderStochastic-v3": (_lunarlander_stochastic, "LunarLander-v3"),
+    "ilpo/PongStochastic-v0": (_pong_stochastic, "ilpo/Pong-v0"),
 }
 
 _DESCRIPTIONS = {
@@ -78,6 +97,8 @@ _DESCRIPTIONS = {
     "ilpo/MountainCarStochastic-v0": "MountainCar with +-50% uniform force noise (Sec. 6.5).",
     "ilpo/CartPoleStochastic-v1": "CartPole with +-50% uniform noise on the push force.",
     "ilpo/AcrobotStochastic-v1": "Acrobot with uniform torque noise of +-0.5.",
+    "ilpo/LunarLanderStochastic-v3": "LunarLander with random wind (10) and turbulence (1).",
+    "ilpo/PongStochastic-v0": "Pong with +-50% uniform noise on the own paddle's speed.",
     "ilpo/Pong-v0": "Two-player Pong from a 6-value vector against a scripted opponent.",
     "ilpo/PongPixels-v0": "The same Pong from 64x64 grey-scale pixels.",
 }

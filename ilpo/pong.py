@@ -22,6 +22,7 @@ OPPONENT_SPEED = 0.02
 BALL_SPEED = 0.04
 FRAME_SKIP = 3
 IMAGE_SIZE = 64
+MAX_EPISODE_STEPS = 1000
 
 
 class PongEnv(gym.Env):
@@ -29,8 +30,12 @@ class PongEnv(gym.Env):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
 
-    def __init__(self, pixels: bool = False, render_mode: str | None = None) -> None:
+    def __init__(
+        self, pixels: bool = False, render_mode: str | None = None, paddle_noise: float = 0.0
+    ) -> None:
         self.pixels = pixels
+        self.paddle_noise = paddle_noise
+        """Uniform relative noise on the own paddle's speed per step (the stochastic variant)."""
         self.render_mode = render_mode
         self.action_space = spaces.Discrete(3)
         if pixels:
@@ -52,6 +57,8 @@ class PongEnv(gym.Env):
     def step(self, action):
         assert self.action_space.contains(action), f"{action!r} invalid"
         move = (0.0, PADDLE_SPEED, -PADDLE_SPEED)[int(action)]
+        if self.paddle_noise:
+            move *= 1.0 + self.np_random.uniform(-self.paddle_noise, self.paddle_noise)
         reward = 0.0
         terminated = False
         s = self._state
@@ -115,11 +122,11 @@ class PongEnv(gym.Env):
 
 def register() -> None:
     if "ilpo/Pong-v0" not in gym.registry:
-        gym.register(id="ilpo/Pong-v0", entry_point=PongEnv, max_episode_steps=1000)
+        gym.register(id="ilpo/Pong-v0", entry_point=PongEnv, max_episode_steps=MAX_EPISODE_STEPS)
     if "ilpo/PongPixels-v0" not in gym.registry:
         gym.register(
             id="ilpo/PongPixels-v0",
             entry_point=PongEnv,
             kwargs={"pixels": True},
-            max_episode_steps=1000,
+            max_episode_steps=MAX_EPISODE_STEPS,
         )

@@ -54,3 +54,40 @@ def test_pixel_pong_renders_the_same_game_as_an_image() -> None:
     assert obs.max() == 255 and (obs > 0).mean() < 0.05  # two paddles and a ball on black
     with pytest.raises(ValueError, match="vector states only"):
         check_env_id("ilpo/PongPixels-v0")
+
+
+STOCHASTIC = [e for e in PAPER_ENVS if e.startswith("ilpo/") and "Stochastic" in e]
+
+
+def test_every_paper_environment_has_a_stochastic_variant() -> None:
+    bases = {env_info(e).expert for e in STOCHASTIC}
+    assert bases == {
+        "CartPole-v1",
+        "MountainCar-v0",
+        "Acrobot-v1",
+        "LunarLander-v3",
+        "ilpo/Pong-v0",
+    }
+
+
+@pytest.mark.parametrize("env_id", [*STOCHASTIC, "ilpo/Pong-v0", "ilpo/PongPixels-v0"])
+def test_studio_environments_pass_gymnasium_and_sb3_env_checkers(env_id: str) -> None:
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env as gym_check
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    env = gym.make(env_id)
+    gym_check(env.unwrapped, skip_render_check=True)
+    sb3_check(env, warn=False)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", ["ilpo/LunarLanderStochastic-v3", "ilpo/PongStochastic-v0"])
+def test_new_stochastic_variants_are_noisy_but_reproducible(env_id: str) -> None:
+    base_id = env_info(env_id).expert
+    assert base_id is not None
+    actions = [2] * 40
+    noisy = _trajectory(env_id, 3, actions)
+    assert np.array_equal(noisy, _trajectory(env_id, 3, actions))
+    n = min(len(noisy), len(_trajectory(base_id, 3, actions)))
+    assert not np.allclose(noisy[:n], _trajectory(base_id, 3, actions)[:n])
