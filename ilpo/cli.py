@@ -183,6 +183,64 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if summary.status == "succeeded" else 1
 
 
+def sweep_config_from_args(args: argparse.Namespace) -> Any:
+    """The sweep's config file, overridden by its own flags and by the dotted run flags."""
+    from ilpo.sweep import SweepConfig
+
+    values: dict[str, Any] = read_config_file(args.config) if args.config else {}
+    for name in ("name", "env", "methods", "experts", "seeds", "remaps"):
+        value = getattr(args, f"sweep_{name}")
+        if value is not None:
+            values[name] = value
+    if args.sweep_latents:
+        latents = dict(values.get("latents") or {})
+        for item in args.sweep_latents:
+            method, sep, value = item.partition("=")
+            if not sep:
+                raise UsageError(f"--latents {item}: write METHOD=K, e.g. ilpo-mp=auto")
+            latents[method.strip()] = value.strip() if value.strip() else None
+        values["latents"] = latents
+    run: dict[str, Any] = {}
+    for dest, value in vars(args).items():
+        if dest.startswith("cfg:") and value is not None:
+            _set_path(run, dest[4:], value)
+    values["run"] = _merge(values.get("run") or {}, run)
+    try:
+        return SweepConfig.model_validate(values)
+    except ValidationError as exc:
+        raise UsageError(format_validation_error(exc)) from None
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from ilpo.sweep import SWEEP_FILE, SweepError, format_sweep, run_sweep
+
+    config = sweep_config_from_args(args)
+    if args.workers < 1:
+        raise UsageError("--workers: must be at least 1")
+    out = Path(args.out)
+    groups = config.groups()
+    print(
+        f"sweep: {len(groups)} groups x {len(config.seed_list)} seeds = {config.n_members} runs"
+        f" with {config.remaps} remaps each, {args.workers} worker processes -> {out}",
+        flush=True,
+    )
+
+    def progress(summary: Any) -> None:
+        done = sum(1 for m in summary.members if m.status == "succeeded")
+        print(f"[sweep] {done}/{len(summary.members)} members succeeded", flush=True)
+
+    try:
+        summary = run_sweep(
+            config, out, workers=args.workers, resume=not args.no_resume,
+            on_update=None if args.quiet else progress,
+        )  # fmt: skip
+    except SweepError as exc:
+        raise UsageError(str(exc)) from None
+    print(format_sweep(summary))
+    print(f"wrote {out / SWEEP_FILE}")
+    return 0 if summary.status == "succeeded" else 1
+
+
 def cmd_expert_train(args: argparse.Namespace) -> int:
     from ilpo.experts import ASSET_DIR
     from ilpo.experts.ppo import train_expert
@@ -290,6 +348,47 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress bars")
     add_config_arguments(run, RunConfig)
     run.set_defaults(func=cmd_run)
+
+    sweep = sub.add_parser(
+        "sweep", help="the paper's protocol: methods x experts x seeds, aggregated (Sec. 5)"
+    )
+    sweep.add_argument("--config", help="JSON or TOML file with SweepConfig fields")
+    sweep.add_argument("--out", required=True, help="output directory (resumed if it exists)")
+    sweep.add_argument("--name", dest="sweep_name", help="display name")
+    sweep.add_argument("--env", dest="sweep_env", help="environment id (default: CartPole-v1)")
+    sweep.add_argument(
+        "--methods", dest="sweep_methods", nargs="*", metavar="METHOD",
+        help="ilpo, ilpo-mp, guided (default: ilpo ilpo-mp)",
+    )  # fmt: skip
+    sweep.add_argument(
+        "--experts", dest="sweep_experts", nargs="*", metavar="KIND",
+        help="deterministic, noisy or noisy:<noise> (default: deterministic noisy)",
+    )  # fmt: skip
+    sweep.add_argument(
+        "--seeds", dest="sweep_seeds", metavar="N|LIST",
+        help="a count (seeds 0..N-1, paper: 12) or a comma-separated list (default: 12)",
+    )  # fmt: skip
+    sweep.add_argument(
+        "--remaps", dest="sweep_remaps", metavar="N",
+        help="remappings per latent policy (paper: 25, the default)",
+    )  # fmt: skip
+    sweep.add_argument(
+        "--latents", dest="sweep_latents", nargs="+", metavar="METHOD=K",
+        help="|Z| per method: an integer, auto, or empty for the number of actions "
+        "(default: ilpo=<actions>, ilpo-mp=auto, guided=auto)",
+    )  # fmt: skip
+    sweep.add_argument(
+        "--workers", type=int, default=2, help="worker processes, each taking whole groups"
+    )
+    sweep.add_argument(
+        "--no-resume", action="store_true", help="run every member again, finished or not"
+    )
+    sweep.add_argument("--quiet", action="store_true", help="no progress lines")
+    # The dotted overrides of `ilpo run` (the sweep sets env, method, expert, seed, latents).
+    add_config_arguments(
+        sweep, RunConfig, skip=("env", "method", "expert", "noise", "seed", "latents")
+    )
+    sweep.set_defaults(func=cmd_sweep)
 
     expert = sub.add_parser("expert", help="PPO experts").add_subparsers(
         dest="expert_command", required=True, metavar="ACTION"
