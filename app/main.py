@@ -16,7 +16,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
 from app import __version__
-from app.api import analyses, catalog, ingest, runs, system
+from app.api import analyses, catalog, ingest, runs, sweeps, system
 from app.executors import Executor
 from app.models import IngestBatch
 from app.security import GuardMiddleware
@@ -59,7 +59,7 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     # The service's own errors, translated once for every route.
     app.add_exception_handler(Conflict, _conflict)  # type: ignore[arg-type]
     app.add_exception_handler(Invalid, _invalid)  # type: ignore[arg-type]
-    for module in (runs, analyses, ingest, catalog, system):
+    for module in (runs, sweeps, analyses, ingest, catalog, system):
         app.include_router(module.router)
 
     def openapi() -> dict[str, Any]:

@@ -30,6 +30,8 @@ RunCreate = RunConfig  # the CLI's config is the REST request schema
 class JobKind(StrEnum):
     run = "run"
     analysis = "analysis"
+    group = "group"
+    """A sweep's group: one worker trains several member runs (``ilpo.group.run_group``)."""
 
 
 class JobStatus(StrEnum):
@@ -86,6 +88,10 @@ class Job(SQLModel, table=True):
     last_heartbeat: float | None = None
     ingest_seq: int = -1
     metric_points: int = 0
+    sweep_id: int | None = Field(default=None, index=True)
+    """The sweep this run or group belongs to (runs of a sweep are its members)."""
+    group_id: int | None = Field(default=None, index=True)
+    """A member run's group job: the group's worker trains it, the group's end settles it."""
 
 
 class MetricSeries(SQLModel, table=True):
@@ -266,6 +272,8 @@ class RunPublic(JobPublic):
     final_return: float | None
     live: LiveFlags = PField(default_factory=LiveFlags)
     """The last ``latent/unique_latents`` and ``latent/collapsed`` values (null: not logged)."""
+    sweep_id: int | None = None
+    """The sweep this run is a member of, if any."""
 
     @classmethod
     def of(cls, job: Job, live: LiveFlags | None = None) -> RunPublic:
@@ -277,6 +285,7 @@ class RunPublic(JobPublic):
             summary=None if job.summary is None else RunSummary.model_validate(job.summary),
             final_return=job.final_return,
             live=live or LiveFlags(),
+            sweep_id=job.sweep_id,
         )
 
 
@@ -460,3 +469,20 @@ class Health(BaseModel):
     queued: int
     database: str
     uptime_s: float
+
+
+# ----------------------------------------------------------------------------- sweeps
+
+
+class Sweep(SQLModel, table=True):
+    """A sweep: its ``SweepConfig``; its members are runs tagged with ``job.sweep_id``."""
+
+    __tablename__ = "sweep"
+
+    id: int | None = Field(default=None, primary_key=True)
+    name: str | None = Field(default=None, max_length=200)
+    env: str = Field(max_length=100)
+    config: dict[str, Any] = Field(default_factory=dict, sa_column=Column(JSON, nullable=False))
+    """The validated ``ilpo.sweep.SweepConfig``."""
+    created_at: float
+    updated_at: float

@@ -144,6 +144,7 @@ def next_queued(db: Database, limit: int) -> list[Job]:
         stmt = (
             select(Job)
             .where(col(Job.status) == JobStatus.queued.value)
+            .where(col(Job.group_id).is_(None))  # a sweep's members start with their group
             .order_by(col(Job.id))
             .limit(limit)
         )

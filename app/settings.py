@@ -51,6 +51,10 @@ class Settings(BaseModel):
     """Callable the workers run for a run; an operator setting, never taken from a request."""
     analysis: str = "ilpo.diagnostics.selection:run_analysis"
     """Callable the workers run for a dataset analysis."""
+    group: str = "ilpo.group:run_group"
+    """Callable the workers run for a sweep's group of seeds (``run_group``'s signature)."""
+    max_queued: int = Field(10_000, ge=1)
+    """Most runs and analyses waiting in the queue; a sweep that does not fit is refused."""
     upload_limit: int = Field(256 * 1024 * 1024, ge=1024)
     """Largest dataset upload in bytes (larger: 413)."""
     ingest_limit: int = Field(32 * 1024 * 1024, ge=1024)

@@ -152,6 +152,8 @@ class Supervisor:
         running = queries.jobs_with_status(self.db, JobStatus.running, external=False)
         busy = 0
         for job in running:
+            if job.group_id is not None:  # a sweep's member: its group's worker runs it
+                continue
             if not self._watch(job, now):
                 busy += 1
         for job in queries.jobs_with_status(self.db, JobStatus.running, external=True):
@@ -212,16 +214,22 @@ class Supervisor:
         self.publish_status(claimed)
         job_id: int = claimed.id  # type: ignore[assignment]
         is_run = claimed.kind == JobKind.run.value
+        config, entry = claimed.config, self.settings.pipeline if is_run else self.settings.analysis
+        if claimed.kind == JobKind.group.value:
+            config, entry = self._start_group(claimed, token), self.settings.group
+            if not config["members"]:
+                self._final(claimed, JobStatus.cancelled, None)
+                return
         spec = WorkerSpec(
             job_id=job_id,
             kind=claimed.kind,
-            config=claimed.config,
+            config=config,
             out_dir=str(out_dir(self.settings, job_id)),
             data_dir=str(self.settings.data_dir),
             log_path=str(log_path(self.settings, job_id)),
             server_url=self.settings.worker_url,
             token=token,
-            entry=self.settings.pipeline if is_run else self.settings.analysis,
+            entry=entry,
             heartbeat_interval=self.settings.heartbeat_interval,
             flush_interval=self.settings.flush_interval,
             ship_logs=self.executor.name != "local",
@@ -238,6 +246,18 @@ class Supervisor:
             return
         queries.set_worker_ref(self.db, job_id, ref)
         log.info("job %s: started %s", job_id, ref)
+
+    def _start_group(self, group: Job, token: str) -> dict[str, Any]:
+        """A sweep's group: its queued members start now, reporting with the group's token."""
+        from app import sweeps
+
+        members = sweeps.start_group(self.db, group, queries.hash_token(token), self.executor.name)
+        for member in members:
+            member["out_dir"] = str(out_dir(self.settings, member["job_id"]))
+            fresh = queries.get_job(self.db, member["job_id"])
+            if fresh is not None:
+                self.publish_status(fresh)
+        return {**group.config, "members": members}
 
     # ---------------------------------------------------------------- endings
 
@@ -289,3 +309,9 @@ class Supervisor:
         if done is not None:
             log.info("job %s: %s%s", job.id, status.value, f" ({error})" if error else "")
             self.publish_status(done)
+        if job.kind == JobKind.group.value:  # the group's end settles every member
+            from app import sweeps
+
+            group = done or job
+            for member in sweeps.settle_members(self.db, self.settings, group, status, error):
+                self.publish_status(member)

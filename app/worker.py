@@ -155,7 +155,11 @@ def run_job(spec: WorkerSpec, install_signals: bool = True) -> int:
     print(f"[worker] job {spec.job_id} ({spec.kind}) pid {os.getpid()}", flush=True)
     try:
         Path(spec.out_dir).mkdir(parents=True, exist_ok=True)
-        result = (_run if spec.kind == "run" else _analysis)(spec, sink, callback)
+        if spec.kind == "group":  # a sweep's group: its members report on their own runs
+            from app.group_worker import run_group_job as runner
+        else:
+            runner = _run if spec.kind == "run" else _analysis
+        result = runner(spec, sink, callback)
         if isinstance(result, BaseModel):  # the pipeline's RunSummary
             result = result.model_dump(mode="json")
         status = result.get("status") if isinstance(result, dict) else None

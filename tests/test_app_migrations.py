@@ -21,7 +21,7 @@ def test_migrations_build_exactly_the_models(tmp_path: Path) -> None:
     with db.engine.connect() as conn:
         diff = compare_metadata(MigrationContext.configure(conn), SQLModel.metadata)
     assert diff == []
-    assert current_revision(db.engine) == "0001"
+    assert current_revision(db.engine) == "0004_sweeps"
     tables = set(inspect(db.engine).get_table_names())
     assert {
         "job",
@@ -30,6 +30,7 @@ def test_migrations_build_exactly_the_models(tmp_path: Path) -> None:
         "metric_rollup",
         "job_event",
         "dataset",
+        "sweep",
     } <= tables
     indexes = {i["name"]: i["column_names"] for i in inspect(db.engine).get_indexes("metric_point")}
     assert indexes["ix_metric_point_series_step"] == ["series_id", "step"]

@@ -1,0 +1,100 @@
+"""The worker side of a sweep's group job: one process trains every member of the group.
+
+Each member is an ordinary run of the service: it gets its own ``StudioSink`` (its own
+ingest endpoint; the group's token is valid for its members) and its own callback, so its
+metrics, progress, events and summary land on that run. A cancel of one member stops only it
+(``run_group``: a member's callback returning False stops that member); a cancel of the
+group (or SIGTERM) stops them all. The group job's own sink carries the heartbeat and how
+many members have finished; the supervisor settles every member when the group ends.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import threading
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel
+
+from app.client import StudioSink
+from app.executors.base import WorkerSpec
+from app.worker import StudioCallback, resolve_entry
+
+
+class MemberCallback(StudioCallback):
+    """A member's progress and events go to its own run; it stops on its own cancel, on the
+    group's cancel and on SIGTERM."""
+
+    def __init__(self, sink: StudioSink, stop: threading.Event, group: StudioSink) -> None:
+        super().__init__(sink, stop)
+        self.group = group
+
+    def on_step(self, phase: str, step: int, total: int) -> bool:
+        keep = super().on_step(phase, step, total)
+        return keep and not self.group.stop_requested.is_set()
+
+
+def run_group_job(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) -> dict[str, Any]:
+    from ilpo.config import RunConfig
+
+    config = RunConfig.model_validate(spec.config["run"])
+    members: list[dict[str, Any]] = spec.config["members"]
+    run_group = resolve_entry(spec.entry)
+    member_sinks = [
+        StudioSink(
+            spec.server_url, int(m["job_id"]), spec.token,
+            flush_interval=spec.flush_interval, heartbeat_interval=spec.heartbeat_interval,
+        ).start()
+        for m in members
+    ]  # fmt: skip
+    callbacks = [MemberCallback(s, callback.stop, sink) for s in member_sinks]
+    out_dirs = [Path(m["out_dir"]) for m in members]
+    n = len(members)
+    callback.on_phase_start("group", n)
+    print(f"[worker] group {spec.config.get('group')}: {n} members", flush=True)
+    statuses: dict[str, str] = {}
+    try:
+        summaries = run_group(
+            config, [int(m["seed"]) for m in members], out_dirs,
+            sinks=member_sinks, callbacks=callbacks, data_root=Path(spec.data_dir),
+        )  # fmt: skip
+        for i, (member, msink, summary) in enumerate(
+            zip(members, member_sinks, summaries, strict=True)
+        ):
+            result = summary.model_dump(mode="json") if isinstance(summary, BaseModel) else summary
+            statuses[str(member["job_id"])] = str(result.get("status"))
+            msink.finish(result=result)
+            callback.on_step("group", i + 1, n)
+    except BaseException as exc:
+        # Members that finished keep their result; the others report the group's error.
+        message = f"{type(exc).__name__}: {exc}"
+        for member, msink, directory in zip(members, member_sinks, out_dirs, strict=True):
+            key = str(member["job_id"])
+            if key in statuses:
+                continue
+            done = _summary_on_disk(directory)
+            if done is not None:
+                statuses[key] = str(done.get("status"))
+                msink.finish(result=done)
+            else:
+                statuses[key] = "error"
+                msink.finish(error={"message": message})
+        raise
+    finally:
+        for msink in member_sinks:
+            with contextlib.suppress(Exception):
+                msink.shutdown()
+        callback.on_phase_end("group")
+    # The members carry their own outcomes; the group itself stopped only when asked to.
+    stopped = callback.stop.is_set() or sink.stop_requested.is_set()
+    return {"status": "stopped" if stopped else "succeeded", "members": statuses}
+
+
+def _summary_on_disk(directory: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads((directory / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None

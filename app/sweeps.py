@@ -1,0 +1,443 @@
+"""Sweeps in the service: create, view, cancel, resume, delete; a group's start and end.
+
+A sweep (``ilpo.sweep.SweepConfig``) is one ``sweep`` row, one *group job* per (method,
+expert, |Z|) and one ordinary run per member, tagged with ``job.sweep_id`` and its group's
+``job.group_id``. The supervisor starts a group job like any job (``WorkerSpec`` kind
+``group``); its worker trains every member with ``ilpo.group.run_group`` and reports each
+through that member run's own ingest endpoint, so a member has its metrics, events and
+downloads like any run. The group's end settles every member's status.
+
+Resume creates new member runs (and group jobs) for the members that did not succeed; the
+sweep's member for (group, seed) is its newest run. The queue check and every row of a sweep
+are written in one transaction: a sweep that does not fit is refused and nothing is created.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
+
+from pydantic import BaseModel
+from sqlalchemy import func
+from sqlmodel import Session, col, select
+
+from app import queries
+from app.models import ACTIVE, TERMINAL, Job, JobKind, JobStatus, Page, Sweep
+from app.supervisor import out_dir
+from ilpo.summary import RunSummary
+from ilpo.sweep import (
+    CURVE_POINTS,
+    GroupAggregate,
+    MemberRecord,
+    SweepConfig,
+    SweepStatus,
+    aggregate,
+    member_record,
+    sweep_status,
+)
+
+if TYPE_CHECKING:
+    from app.service import Studio
+
+UNIQUE_KEY = "latent/unique_latents"
+
+
+class SweepCounts(BaseModel):
+    """Members per status."""
+
+    total: int = 0
+    queued: int = 0
+    running: int = 0
+    succeeded: int = 0
+    failed: int = 0
+    cancelled: int = 0
+    crashed: int = 0
+
+
+class SweepListItem(BaseModel):
+    id: int
+    name: str | None
+    env: str
+    status: SweepStatus
+    created_at: float
+    updated_at: float
+    counts: SweepCounts
+    methods: list[str]
+    experts: list[str]
+    seeds: int
+    remaps: int
+
+
+class SweepPublic(SweepListItem):
+    """A sweep with every member (its newest run per group and seed) and the aggregates."""
+
+    config: SweepConfig
+    members: list[MemberRecord]
+    groups: list[GroupAggregate]
+    """Per (method, expert, |Z|): final return mean, std, 95% CI, normalized score, seeds
+    collapsed, mean +- std curves (``ilpo.sweep.GroupAggregate``)."""
+    group_jobs: list[int]
+    """Ids of the sweep's group jobs, oldest first (a resume adds new ones)."""
+
+
+class SweepCreate(SweepConfig):
+    """``POST /api/sweeps``: a ``SweepConfig`` (see ``ilpo sweep``)."""
+
+
+class QueueFull(Exception):
+    """The sweep does not fit the queue (409); nothing was created."""
+
+
+# ----------------------------------------------------------------------------- reads
+
+
+def get_sweep(db: Any, sweep_id: int) -> Sweep | None:
+    with db.read() as s:
+        return s.get(Sweep, sweep_id)
+
+
+def jobs_of(db: Any, sweep_id: int, kind: JobKind | None = None) -> list[Job]:
+    with db.read() as s:
+        stmt = select(Job).where(col(Job.sweep_id) == sweep_id)
+        if kind is not None:
+            stmt = stmt.where(col(Job.kind) == kind.value)
+        return list(s.exec(stmt.order_by(col(Job.id))).all())
+
+
+def members_of(db: Any, group_id: int) -> list[Job]:
+    with db.read() as s:
+        stmt = select(Job).where(col(Job.group_id) == group_id).order_by(col(Job.id))
+        return list(s.exec(stmt).all())
+
+
+def current_members(config: SweepConfig, jobs: Iterable[Job]) -> dict[tuple[str, int], Job]:
+    """(group key, seed) -> the newest member run (a resume's runs replace older ones)."""
+    groups = {j.id: j.config.get("group") for j in jobs if j.kind == JobKind.group.value}
+    out: dict[tuple[str, int], Job] = {}
+    for job in jobs:
+        if job.kind != JobKind.run.value or job.group_id not in groups:
+            continue
+        key = (str(groups[job.group_id]), int(job.config.get("seed", 0)))
+        if key not in out or job.id > out[key].id:  # type: ignore[operator]
+            out[key] = job
+    return out
+
+
+def _counts(statuses: Iterable[str]) -> SweepCounts:
+    counts = SweepCounts()
+    for status in statuses:
+        counts.total += 1
+        if status in SweepCounts.model_fields:
+            setattr(counts, status, getattr(counts, status) + 1)
+    return counts
+
+
+def _statuses(config: SweepConfig, members: dict[tuple[str, int], Job]) -> list[str]:
+    # A member without a run (deleted) has not run: the sweep is then not complete.
+    return [
+        members[(g.key, seed)].status if (g.key, seed) in members else "pending"
+        for g in config.groups()
+        for seed in g.seeds
+    ]
+
+
+def _item(row: Sweep, config: SweepConfig, statuses: list[str]) -> dict[str, Any]:
+    return dict(
+        id=row.id,
+        name=row.name,
+        env=row.env,
+        status=sweep_status(statuses),
+        created_at=row.created_at,
+        updated_at=row.updated_at,
+        counts=_counts(statuses),
+        methods=list(config.methods),
+        experts=[e.label for e in config.experts],
+        seeds=len(config.seed_list),
+        remaps=config.remaps,
+    )
+
+
+def list_sweeps(db: Any, limit: int, offset: int) -> Page[SweepListItem]:
+    with db.read() as s:
+        total = s.exec(select(func.count()).select_from(Sweep)).one()
+        rows = s.exec(
+            select(Sweep).order_by(col(Sweep.id).desc()).offset(offset).limit(limit)
+        ).all()
+    items = []
+    for row in rows:
+        config = SweepConfig.model_validate(row.config)
+        members = current_members(config, jobs_of(db, row.id))  # type: ignore[arg-type]
+        items.append(SweepListItem(**_item(row, config, _statuses(config, members))))
+    return Page(items=items, total=int(total), limit=limit, offset=offset)
+
+
+def _unique_points(db: Any, job: Job) -> list[tuple[int, float]]:
+    series = queries.select_series(db, job.id, [UNIQUE_KEY])  # type: ignore[arg-type]
+    if not series:
+        return []
+    data = queries.read_series(db, series[0].id, max_points=CURVE_POINTS)  # type: ignore[arg-type]
+    return [(s, v) for s, v in zip(data.steps, data.values, strict=True) if v is not None]
+
+
+def view(db: Any, row: Sweep) -> SweepPublic:
+    config = SweepConfig.model_validate(row.config)
+    jobs = jobs_of(db, row.id)  # type: ignore[arg-type]
+    members = current_members(config, jobs)
+    records = []
+    for group in config.groups():
+        for seed in group.seeds:
+            job = members.get((group.key, seed))
+            if job is None:
+                records.append(member_record(group, seed, "pending"))
+                continue
+            summary = None
+            if job.summary is not None:
+                try:
+                    summary = RunSummary.model_validate(job.summary)
+                except ValueError:
+                    summary = None
+            records.append(
+                member_record(
+                    group,
+                    seed,
+                    job.status,
+                    summary,
+                    _unique_points(db, job),  # type: ignore[arg-type]
+                    run_id=job.id,
+                    error=job.error.splitlines()[0] if job.error else None,
+                )
+            )
+    summary = aggregate(config, records)
+    return SweepPublic(
+        **_item(row, config, [m.status for m in summary.members]),
+        config=config,
+        members=summary.members,
+        groups=summary.groups,
+        group_jobs=[j.id for j in jobs if j.kind == JobKind.group.value],  # type: ignore[misc]
+    )
+
+
+# ----------------------------------------------------------------------------- writes
+
+
+def _queued(s: Session) -> int:
+    stmt = (
+        select(func.count())
+        .select_from(Job)
+        .where(col(Job.status) == JobStatus.queued.value, col(Job.kind) != JobKind.group.value)
+    )
+    return int(s.exec(stmt).one())
+
+
+def _add_groups(
+    s: Session,
+    studio: Studio,
+    sweep: Sweep,
+    config: SweepConfig,
+    todo: list[tuple[Any, list[int]]],
+    label: str,
+) -> list[Job]:
+    """Inserts a group job and its member runs per (group, seeds); checks the queue first."""
+    adding = sum(len(seeds) for _, seeds in todo)
+    waiting = _queued(s)
+    limit = studio.settings.max_queued
+    if waiting + adding > limit:
+        raise QueueFull(
+            f"the sweep needs {adding} queued runs but the queue holds {waiting} of at most "
+            f"{limit} (ILPO_STUDIO_MAX_QUEUED): nothing was created; wait for the queue to "
+            "drain or ask for fewer seeds, methods or experts"
+        )
+    t = time.time()
+    created: list[Job] = []
+    for group, seeds in todo:
+        run_config = group.config.model_dump(mode="json")
+        gjob = Job(
+            kind=JobKind.group.value, name=f"{label} · {group.key}",
+            status=JobStatus.queued.value, env=config.env, method=group.method,
+            config={"group": group.key, "run": run_config, "members": []},
+            created_at=t, updated_at=t, sweep_id=sweep.id,
+        )  # fmt: skip
+        s.add(gjob)
+        s.flush()
+        queries._add_event(s, gjob.id, "status", "queued", t)  # type: ignore[arg-type]
+        ids = []
+        for seed in seeds:
+            member = Job(
+                kind=JobKind.run.value, name=f"{label} · {group.key} · seed {seed}",
+                status=JobStatus.queued.value, env=config.env, method=group.method,
+                config=group.member_config(seed).model_dump(mode="json"),
+                created_at=t, updated_at=t, sweep_id=sweep.id, group_id=gjob.id,
+            )  # fmt: skip
+            s.add(member)
+            s.flush()
+            queries._add_event(s, member.id, "status", "queued", t)  # type: ignore[arg-type]
+            ids.append(member.id)
+            created.append(member)
+        gjob.config = {**gjob.config, "members": ids}
+        s.add(gjob)
+        created.append(gjob)
+    return created
+
+
+def _announce(studio: Studio, jobs: list[Job]) -> None:
+    for job in jobs:
+        fresh = queries.get_job(studio.db, job.id)  # type: ignore[arg-type]
+        if fresh is not None:
+            studio.publish_status(fresh)
+    studio.supervisor.wake()
+
+
+def create(studio: Studio, config: SweepConfig) -> Sweep:
+    if config.run.get("dataset") is not None:
+        path = studio.resolve_dataset(str(config.run["dataset"]))
+        studio._check_dataset_fits(path, config.env)
+        config = config.model_copy(update={"run": {**config.run, "dataset": str(path)}})
+    t = time.time()
+    with studio.db.write() as s:
+        row = Sweep(
+            name=config.name, env=config.env, config=config.model_dump(mode="json"),
+            created_at=t, updated_at=t,
+        )  # fmt: skip
+        s.add(row)
+        s.flush()
+        label = config.name or f"sweep {row.id}"
+        todo = [(g, g.seeds) for g in config.groups()]
+        jobs = _add_groups(s, studio, row, config, todo, label)
+    _announce(studio, jobs)
+    return row
+
+
+def cancel(studio: Studio, row: Sweep) -> int:
+    """Cancels every queued and running group and member; returns how many were active."""
+    active = [j for j in jobs_of(studio.db, row.id) if j.status in ACTIVE]  # type: ignore[arg-type]
+    for job in active:
+        updated = queries.request_cancel(studio.db, job.id)  # type: ignore[arg-type]
+        if updated is not None and updated.status == JobStatus.cancelled.value:
+            studio.publish_status(updated)
+    _touch(studio, row)
+    studio.supervisor.wake()
+    return len(active)
+
+
+def resume(studio: Studio, row: Sweep) -> list[Job]:
+    """New group jobs for the members that did not succeed; finished members are kept."""
+    from app.service import Conflict
+
+    config = SweepConfig.model_validate(row.config)
+    jobs = jobs_of(studio.db, row.id)  # type: ignore[arg-type]
+    if any(j.status in ACTIVE for j in jobs):
+        raise Conflict(f"sweep {row.id} is still running: cancel it or let it finish first")
+    members = current_members(config, jobs)
+    todo = []
+    for group in config.groups():
+        seeds = [
+            s
+            for s in group.seeds
+            if (group.key, s) not in members
+            or members[(group.key, s)].status != JobStatus.succeeded.value
+        ]
+        if seeds:
+            todo.append((group, seeds))
+    if not todo:
+        raise Conflict(f"sweep {row.id} has nothing to resume: every member succeeded")
+    with studio.db.write() as s:
+        created = _add_groups(s, studio, row, config, todo, row.name or f"sweep {row.id}")
+        fresh = s.get(Sweep, row.id)
+        if fresh is not None:
+            fresh.updated_at = time.time()
+            s.add(fresh)
+    _announce(studio, created)
+    return [j for j in created if j.kind == JobKind.run.value]
+
+
+def delete(studio: Studio, row: Sweep) -> None:
+    from app.service import Conflict
+
+    jobs = jobs_of(studio.db, row.id)  # type: ignore[arg-type]
+    if any(j.status in ACTIVE for j in jobs):
+        raise Conflict(f"sweep {row.id} is still running: cancel it first")
+    for job in jobs:
+        studio.delete(job)
+    with studio.db.write() as s:
+        fresh = s.get(Sweep, row.id)
+        if fresh is not None:
+            s.delete(fresh)
+
+
+def _touch(studio: Studio, row: Sweep) -> None:
+    with studio.db.write() as s:
+        fresh = s.get(Sweep, row.id)
+        if fresh is not None:
+            fresh.updated_at = time.time()
+            s.add(fresh)
+
+
+# ----------------------------------------------------------------------------- supervisor
+
+
+def start_group(db: Any, group: Job, token_hash: str, executor: str) -> list[dict[str, Any]]:
+    """The group's members still queued -> running, with the group's ingest token (one worker
+    reports for all of them). Returns ``[{job_id, seed, out_dir}]`` for the worker (filled in
+    by the supervisor), empty when every member was cancelled meanwhile."""
+    t = time.time()
+    out: list[dict[str, Any]] = []
+    with db.write() as s:
+        for member_id in group.config.get("members", []):
+            member = s.get(Job, member_id)
+            if member is None or member.status != JobStatus.queued.value:
+                continue
+            member.status = JobStatus.running.value
+            member.started_at = member.updated_at = t
+            member.token_hash = token_hash
+            member.executor = executor
+            member.attempt += 1
+            member.worker_ref = f"group:{group.id}"
+            s.add(member)
+            queries._add_event(s, member_id, "status", JobStatus.running.value, t)
+            out.append({"job_id": member_id, "seed": int(member.config.get("seed", 0))})
+    return out
+
+
+def settle_members(
+    db: Any, settings: Any, group: Job, status: JobStatus, error: str | None
+) -> list[Job]:
+    """The group ended: every member not final yet gets its own final status, from its
+    report (or its summary on disk), its cancel request, else the group's ending."""
+    import json
+
+    done = []
+    cancelled_group = group.cancel_requested_at is not None
+    for member in members_of(db, group.id):  # type: ignore[arg-type]
+        if member.status in TERMINAL:
+            continue
+        summary = None
+        reported = member.result_status
+        if reported is None:
+            try:
+                summary = json.loads((out_dir(settings, member.id) / "summary.json").read_text())  # type: ignore[arg-type]
+                reported = summary.get("status")
+            except (OSError, ValueError):
+                summary = None
+        member_error = None
+        if reported == "succeeded":
+            final = JobStatus.succeeded
+        elif member.cancel_requested_at is not None or cancelled_group or reported == "stopped":
+            final = JobStatus.cancelled
+        elif reported == "error":
+            final = JobStatus.failed
+        elif status in (JobStatus.crashed, JobStatus.failed, JobStatus.cancelled):
+            final, member_error = (
+                status,
+                f"its group (job {group.id}) {status.value}" + (f": {error}" if error else ""),
+            )
+        else:
+            final = JobStatus.failed
+            member_error = f"its group (job {group.id}) ended without a result for this run"
+        ended = queries.finish_job(
+            db, member.id, final, error=member_error,  # type: ignore[arg-type]
+            summary=summary if final == JobStatus.succeeded else None,
+        )  # fmt: skip
+        if ended is not None:
+            done.append(ended)
+    return done
