@@ -8,6 +8,7 @@ import { runPage } from "./run.js";
 import { comparePage } from "./compare.js";
 import { datasetsPage, analysisPage } from "./analysis.js";
 import { guidePage } from "./guide.js";
+import { newSweepPage, sweepPage, sweepsPage } from "./sweep.js";
 
 // Hooks for debugging and the browser test (the current page registers itself here).
 window.__studio = window.__studio || { page: null, errors: [] };
@@ -28,6 +29,9 @@ const routes = [
   ["/runs/:id", runPage, "runs"],
   ["/new", newRunPage, "new"],
   ["/compare", comparePage, "compare"],
+  ["/sweeps", sweepsPage, "sweeps"],
+  ["/sweeps/new", newSweepPage, "sweeps"],
+  ["/sweeps/:id", sweepPage, "sweeps"],
   ["/datasets", datasetsPage, "datasets"],
   ["/analyses/:id", analysisPage, "datasets"],
   ["/guide", guidePage, "guide"],

@@ -16,6 +16,10 @@ const KEYS = ["eval/return", "eval/final_return", "latent/unique_latents"];
 const MAX_IDS = 500; // what /api/runs?ids= accepts
 
 export async function comparePage(view, { query }) {
+  if (query.sweep) {  // a sweep opens as its members (the newest run per group and seed)
+    const sweep = await api.get(`/api/sweeps/${Number(query.sweep)}`);
+    query = { ...query, ids: sweep.members.map((m) => m.run_id).filter(Boolean).join(",") };
+  }
   const asked = [...new Set((query.ids || "").split(",").map((s) => Number(s.trim())).filter((n) => Number.isInteger(n) && n > 0))];
   if (!asked.length) return pickerPage(view);
   const ids = asked.slice(0, MAX_IDS);
