@@ -125,6 +125,8 @@ class Supervisor:
 
     def reconcile_startup(self) -> None:
         for job in queries.jobs_with_status(self.db, JobStatus.running, external=False):
+            if job.group_id is not None:  # a sweep's member: adopted or settled with its group
+                continue
             ref = job.worker_ref
             if ref and job.executor == self.executor.name and self.executor.adopt(ref, job.id):  # type: ignore[arg-type]
                 queries.touch_heartbeat(self.db, job.id, time.time())  # type: ignore[arg-type]

@@ -219,3 +219,27 @@ def test_a_tiny_real_sweep_succeeds_on_a_real_server(servers: Any) -> None:
     assert member["summary"]["remap_runs"] and len(body["members"][0]["final_returns"]) == 2
     files = server.http.get(f"/api/runs/{member['id']}/artifacts").json()
     assert {"summary.json", "metrics.jsonl"} <= {f["name"] for f in files}
+
+
+def test_after_a_restart_a_lost_group_crashes_its_members_and_resume_reruns_them(
+    tmp_path: Path,
+) -> None:
+    settings = make_settings(tmp_path)
+    first = FakeExecutor()
+    with TestClient(create_app(settings, first)) as client:
+        sweep = client.post("/api/sweeps", json={**SWEEP, "methods": ["ilpo"]}).json()
+        spec = started(first, sweep["group_jobs"][0])
+        ids = [m["job_id"] for m in spec.config["members"]]
+        assert ingest(client, ids[0], spec.token, {"seq": 0, "result": summary(7.0)}).is_success
+    # the server restarts; the group's worker is gone (a new executor cannot adopt it)
+    second = FakeExecutor()
+    with TestClient(create_app(settings, second)) as client:
+        body = client.get(f"/api/sweeps/{sweep['id']}").json()
+        assert body["status"] == "crashed"
+        assert [client.get(f"/api/runs/{i}").json()["status"] for i in ids] == [
+            "succeeded",
+            "crashed",
+        ]
+        resumed = client.post(f"/api/sweeps/{sweep['id']}/resume").json()
+        spec2 = started(second, resumed["group_jobs"][-1])
+        assert [m["seed"] for m in spec2.config["members"]] == [1]
