@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import argparse
-import ipaddress
 import sys
 from collections.abc import Sequence
 
@@ -35,6 +34,16 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
         "--public-url", default=None, help="URL workers use to reach this server (Ray clusters)"
     )
     parser.add_argument(
+        "--allowed-hosts", default=None,
+        help="host names clients use to reach this server, comma-separated, * for any "
+        "(default: ILPO_STUDIO_ALLOWED_HOSTS or loopback, the bind address, --public-url)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--insecure-no-token", action="store_true", default=None,
+        help="allow a non-loopback --host without ILPO_STUDIO_TOKEN (anyone reaching the "
+        "port can then start and delete runs)",
+    )  # fmt: skip
+    parser.add_argument(
         "--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"]
     )
     parser.add_argument(
@@ -45,15 +54,6 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentPar
 
 def serve_parser() -> argparse.ArgumentParser:
     return add_serve_arguments(argparse.ArgumentParser(prog="ilpo serve", description=SERVE_HELP))
-
-
-def _is_loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
-    except ValueError:
-        return False
 
 
 def serve(argv: Sequence[str]) -> int:
@@ -72,6 +72,8 @@ def serve(argv: Sequence[str]) -> int:
             data_dir=args.data_dir,
             ray_address=args.ray_address,
             public_url=args.public_url,
+            allowed_hosts=args.allowed_hosts,
+            insecure_no_token=args.insecure_no_token,
         )
     except ValidationError as exc:
         first = exc.errors()[0]
@@ -80,10 +82,15 @@ def serve(argv: Sequence[str]) -> int:
             file=sys.stderr,
         )
         return 2
-    if not _is_loopback(settings.host) and not settings.token:
+    try:
+        settings.check_exposure()
+    except ValueError as exc:
+        print(f"ilpo serve: error: {exc}", file=sys.stderr)
+        return 2
+    if settings.insecure_no_token and not settings.token:
         print(
-            f"ilpo serve: warning: listening on {settings.host} without ILPO_STUDIO_TOKEN: "
-            "anyone who can reach this port can start and delete runs",
+            f"ilpo serve: warning: listening on {settings.host} without ILPO_STUDIO_TOKEN "
+            "(--insecure-no-token): anyone who can reach this port can start and delete runs",
             file=sys.stderr,
         )
     import uvicorn

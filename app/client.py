@@ -15,13 +15,14 @@ External script::
         run.sink.write(step, {"train/loss": loss})
     run.finish("succeeded")
 
-Only the standard library and httpx are imported: no torch, no server modules.
+Batches are ``app.wire`` models (the server parses the same ones): a metric key the server
+would refuse fails at ``write``. Only the standard library, httpx, pydantic and ``app.wire``
+are imported: no torch, no server modules.
 """
 
 from __future__ import annotations
 
 import collections
-import json
 import math
 import os
 import sys
@@ -32,6 +33,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import httpx
+from pydantic import ValidationError
+
+from app.wire import MAX_EVENTS, MAX_KEYS, MAX_VALUES, IngestBatch, IngestPoint, WorkerError
 
 
 def _finite(value: Any) -> float | None:
@@ -90,7 +94,7 @@ class StudioSink:
         self.job_id = job_id
         self.flush_interval = flush_interval
         self.heartbeat_interval = heartbeat_interval
-        self.max_batch = max_batch
+        self.max_batch = min(max_batch, MAX_VALUES - MAX_KEYS)
         self.max_buffer = max_buffer
         self._client = client or httpx.Client(timeout=timeout)
         self._headers = {"Authorization": f"Bearer {token}", "Content-Type": "application/json"}
@@ -117,13 +121,22 @@ class StudioSink:
     # ---------------------------------------------------------------- MetricsSink
 
     def write(self, step: int, metrics: Mapping[str, float]) -> None:
+        """Buffers one step's values (non-finite values become null). Raises ValueError for
+        what the server would refuse: a key that is empty or over 200 characters, a step
+        outside 64 bits."""
         values = {k: _finite(v) for k, v in metrics.items()}
         if not values:
             return
+        items = list(values.items())
+        # a step with more keys than a batch may hold travels as several points
+        chunks = [dict(items[i : i + MAX_KEYS]) for i in range(0, len(items), MAX_KEYS)]
+        for chunk in chunks:
+            IngestPoint(step=int(step), metrics=chunk)  # the wire's rules, at the caller
         with self._cond:
             if self.gone:
                 return
-            self._points.append((int(step), values))
+            for chunk in chunks:
+                self._points.append((int(step), chunk))
             self._n_values += len(values)
             while self._n_values > self.max_buffer and self._points:
                 _, old = self._points.popleft()  # the server is unreachable: keep the newest
@@ -152,7 +165,7 @@ class StudioSink:
     def event(self, kind: str, message: str) -> None:
         with self._cond:
             self._events.append(
-                {"kind": kind, "message": str(message)[:10_000], "time": time.time()}
+                {"kind": str(kind)[:32], "message": str(message)[:10_000], "time": time.time()}
             )
 
     def log(self, line: str) -> None:
@@ -162,7 +175,7 @@ class StudioSink:
 
     def progress(self, phase: str, step: int | None, total: int | None) -> None:
         with self._cond:
-            self._progress = {"phase": phase, "step": step, "total": total}
+            self._progress = {"phase": str(phase)[:32], "step": step, "total": total}
 
     def start(self) -> StudioSink:
         if self._thread is None:
@@ -190,7 +203,7 @@ class StudioSink:
         self,
         *,
         result: dict[str, Any] | None = None,
-        error: dict[str, Any] | None = None,
+        error: WorkerError | dict[str, Any] | None = None,
         final: str | None = None,
         timeout: float = 60.0,
     ) -> bool:
@@ -200,7 +213,9 @@ class StudioSink:
         if result is not None:
             body["result"] = json_safe(result)
         if error is not None:
-            body["error"] = json_safe(error)
+            if not isinstance(error, WorkerError):
+                error = WorkerError.model_validate(json_safe(error))
+            body["error"] = error.model_dump()
         if final is not None:
             body["final"] = final
         with self._cond:
@@ -217,14 +232,20 @@ class StudioSink:
     def _take_locked(self) -> dict[str, Any]:
         points: list[dict[str, Any]] = []
         n = 0
+        keys: set[str] = set()
         while self._points and n < self.max_batch:
-            step, values = self._points.popleft()
+            step, values = self._points[0]
+            if len(keys | values.keys()) > MAX_KEYS:  # the wire's bound on distinct keys
+                break
+            self._points.popleft()
+            keys.update(values)
             n += len(values)
             points.append({"step": step, "metrics": values})
         self._n_values -= n
         body: dict[str, Any] = {"points": points}
         if self._events:
-            body["events"], self._events = self._events, []
+            body["events"] = self._events[:MAX_EVENTS]
+            self._events = self._events[MAX_EVENTS:]
         if self._logs:
             body["logs"], self._logs = self._logs, []
         if self._progress is not None and self._progress != self._progress_sent:
@@ -276,7 +297,11 @@ class StudioSink:
             return False
         self._seq += 1
         body["seq"] = self._seq
-        data = json.dumps(body, allow_nan=False, separators=(",", ":"))
+        try:
+            data = IngestBatch.model_validate(body).model_dump_json(exclude_defaults=True)
+        except ValidationError as exc:  # a client bug: say so, drop the batch, keep going
+            print(f"[studio] batch {self._seq} not sent (invalid): {exc}", file=sys.stderr)
+            return False
         delay = 0.1
         warned = False
         while True:

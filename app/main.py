@@ -11,31 +11,31 @@ from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
 from app import __version__
 from app.api import analyses, catalog, ingest, runs, system
+from app.errors import SafeJSONResponse
 from app.executors import Executor
-from app.models import IngestBatch
 from app.security import GuardMiddleware
 from app.service import Conflict, Invalid, Studio
 from app.settings import Settings
+from app.wire import IngestBatch
 
 DESCRIPTION = """Train, watch and diagnose imitation learning from observations with latent
 policies (ILPO, ILPO-MP, guided ILPO-MP). See docs/api.md for the SSE and ingest formats."""
 
 
-def _conflict(_: Request, exc: Conflict) -> JSONResponse:
+def _conflict(_: Request, exc: Conflict) -> SafeJSONResponse:
     """The request does not fit the job's state."""
-    return JSONResponse({"detail": str(exc)}, status_code=409)
+    return SafeJSONResponse({"detail": str(exc)}, status_code=409)
 
 
-def _invalid(_: Request, exc: Invalid) -> JSONResponse:
+def _invalid(_: Request, exc: Invalid) -> SafeJSONResponse:
     """A field pydantic could not judge, reported in FastAPI's validation format."""
     detail = [{"loc": ["body", exc.field], "msg": str(exc), "type": "value_error"}]
-    return JSONResponse({"detail": detail}, status_code=422)
+    return SafeJSONResponse({"detail": detail}, status_code=422)
 
 
 def create_app(settings: Settings | None = None, executor: Executor | None = None) -> FastAPI:
@@ -51,11 +51,15 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
             await run_in_threadpool(studio.shutdown)
 
     app = FastAPI(
-        title="ILPO Studio", version=__version__, description=DESCRIPTION, lifespan=lifespan
+        title="ILPO Studio",
+        version=__version__,
+        description=DESCRIPTION,
+        lifespan=lifespan,
+        default_response_class=SafeJSONResponse,  # non-finite numbers as null, never a 500
     )
     app.state.studio = studio
     app.state.settings = settings
-    app.add_middleware(GuardMiddleware, token=settings.token)
+    app.add_middleware(GuardMiddleware, token=settings.token, trusted_hosts=settings.trusted_hosts)
     # The service's own errors, translated once for every route.
     app.add_exception_handler(Conflict, _conflict)  # type: ignore[arg-type]
     app.add_exception_handler(Invalid, _invalid)  # type: ignore[arg-type]

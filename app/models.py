@@ -21,6 +21,16 @@ from pydantic import Field as PField
 from sqlalchemy import JSON, Column, Index, Text, UniqueConstraint
 from sqlmodel import Field, SQLModel
 
+from app.wire import (  # noqa: F401  (the wire models, re-exported for the server)
+    FiniteJSON,
+    IngestBatch,
+    IngestEvent,
+    IngestPoint,
+    IngestProgress,
+    IngestResponse,
+    JobStatus,
+    WorkerError,
+)
 from ilpo.config import DatasetConfig, RunConfig
 
 RunCreate = RunConfig  # the CLI's config is the REST request schema
@@ -29,15 +39,6 @@ RunCreate = RunConfig  # the CLI's config is the REST request schema
 class JobKind(StrEnum):
     run = "run"
     analysis = "analysis"
-
-
-class JobStatus(StrEnum):
-    queued = "queued"
-    running = "running"
-    succeeded = "succeeded"
-    failed = "failed"
-    cancelled = "cancelled"
-    crashed = "crashed"
 
 
 TERMINAL = frozenset(
@@ -286,7 +287,7 @@ class ExternalRunCreate(BaseModel):
     name: str = PField(min_length=1, max_length=200)
     env: str | None = PField(default=None, max_length=100)
     method: str | None = PField(default=None, max_length=32)
-    config: dict[str, Any] = PField(default_factory=dict)
+    config: FiniteJSON = PField(default_factory=dict)
 
 
 class ExternalRunCreated(BaseModel):
@@ -304,7 +305,7 @@ class AnalysisCreate(BaseModel):
     name: str | None = PField(default=None, max_length=200)
     dataset_id: int | None = None
     recording: DatasetConfig | None = None
-    config: dict[str, Any] = PField(default_factory=dict)
+    config: FiniteJSON = PField(default_factory=dict)
     """Options of the library's AnalysisConfig (validated by the worker when the library's
     model cannot be imported without torch)."""
 
@@ -397,56 +398,7 @@ class EnvPublic(BaseModel):
 
 
 # ----------------------------------------------------------------------------- ingest
-
-
-class IngestPoint(BaseModel):
-    step: int
-    metrics: dict[str, float | None]
-
-
-class IngestEvent(BaseModel):
-    kind: str = PField(max_length=32)
-    message: str = PField(max_length=10_000)
-    time: float | None = None
-
-
-class IngestProgress(BaseModel):
-    phase: str = PField(max_length=32)
-    step: int | None = None
-    total: int | None = None
-
-
-class WorkerError(BaseModel):
-    message: str
-    traceback: str | None = None
-
-
-class IngestBatch(BaseModel):
-    """One batch from a worker or an external script. Every field is optional: an empty
-    batch is a heartbeat."""
-
-    seq: int | None = None
-    """Increasing batch number; a batch whose seq was already accepted is ignored (retries)."""
-    points: list[IngestPoint] = []
-    events: list[IngestEvent] = []
-    logs: list[str] = []
-    """Lines the worker printed (remote workers); appended to the job's log."""
-    progress: IngestProgress | None = None
-    result: dict[str, Any] | None = None
-    """The worker's result (run summary or analysis); sent once at the end."""
-    error: WorkerError | None = None
-    """The exception that ended the worker."""
-    final: Literal["succeeded", "failed", "cancelled"] | None = None
-    """External runs only: the caller ends its run (managed runs' final status is the
-    supervisor's)."""
-
-
-class IngestResponse(BaseModel):
-    accepted: int
-    duplicate: bool = False
-    stop: bool
-    """True when the job was cancelled: the worker should stop gracefully."""
-    status: JobStatus
+# The wire protocol lives in app.wire (shared with app.client and the workers).
 
 
 class Health(BaseModel):

@@ -403,14 +403,13 @@ class MetricWriter:
         self._cache[(job_id, key)] = state
         return state
 
-    def ingest(self, job_id: int, token: str | None, batch: IngestBatch) -> IngestOutcome:
+    def ingest(self, job_id: int, batch: IngestBatch) -> IngestOutcome:
+        """Stores a batch the caller has authorised (the route's ``authorised_job``)."""
         t = now()
         with self._lock, self.db.write() as s:
             job = s.get(Job, job_id)
             if job is None:
                 raise IngestRejected(404, f"job {job_id} not found")
-            if not token_matches(job, token):
-                raise IngestRejected(401, "invalid or missing ingest token")
             if job.status != JobStatus.running.value:
                 raise IngestRejected(409, f"job {job_id} is {job.status}: not accepting data")
             if batch.seq is not None and batch.seq <= job.ingest_seq:
@@ -477,8 +476,6 @@ class MetricWriter:
         for point in batch.points:
             step = point.step
             for key, value in point.metrics.items():
-                if value is not None and value != value:  # NaN is stored as NULL
-                    value = None
                 bucket = by_key.get(key)
                 if bucket is None:
                     if not key or len(key) > 200:

@@ -1,10 +1,15 @@
-"""Request guards: the studio token on mutating requests, cross-site refusal, path confinement.
+"""Request guards: trusted hosts, the studio token on mutating requests, cross-site refusal,
+path confinement.
 
-Deny by default: every method except GET/HEAD/OPTIONS needs ``ILPO_STUDIO_TOKEN`` when it is
-set, whatever the route (a route added later is covered without doing anything). The ingest
-endpoint is the one exception: it has its own per-job token. A mutating request whose
-``Origin`` names another host is refused even without a token, so a web page the user visits
-cannot drive a local studio (CSRF, DNS rebinding).
+- Every request must name a trusted host in its ``Host`` header (loopback names by default,
+  ``ILPO_STUDIO_ALLOWED_HOSTS`` otherwise), else 400: a DNS-rebinding page (``Host:
+  evil.example``) reads and writes nothing.
+- Every mutating request (any method but GET/HEAD/OPTIONS) that carries an ``Origin`` must
+  come from a trusted host on this server's port, else 403; ``Origin: null`` (sandboxed
+  frames, some redirects) is refused. Scripts send no Origin and are not affected.
+- Deny by default: every mutating request needs ``ILPO_STUDIO_TOKEN`` when it is set,
+  whatever the route (a route added later is covered without doing anything). The ingest
+  endpoint is the one exception: it has its own per-job token.
 """
 
 from __future__ import annotations
@@ -28,19 +33,44 @@ def bearer(headers: dict[str, str]) -> str | None:
     return headers.get(TOKEN_HEADER) or None
 
 
+def split_host(value: str, scheme: str = "http") -> tuple[str, int | None]:
+    """``host[:port]`` (IPv6 in brackets) -> (lower-case host, port or the scheme's default)."""
+    try:
+        parts = urlsplit(f"//{value}")
+        host, port = (parts.hostname or ""), parts.port
+    except ValueError:  # a port that is not a number
+        return "", None
+    if port is None:
+        port = {"http": 80, "ws": 80, "https": 443, "wss": 443}.get(scheme)
+    return host.lower().rstrip("."), port
+
+
 class GuardMiddleware:
-    def __init__(self, app: ASGIApp, token: str | None) -> None:
+    def __init__(
+        self, app: ASGIApp, token: str | None, trusted_hosts: frozenset[str] | None = None
+    ) -> None:
         self.app = app
         self.token = token
+        self.trusted = trusted_hosts or frozenset({"*"})
+
+    def _trusted(self, host: str) -> bool:
+        return "*" in self.trusted or host in self.trusted
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope["method"] in SAFE_METHODS:
+        if scope["type"] not in ("http", "websocket"):
             await self.app(scope, receive, send)
             return
         headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
+        host, port = split_host(headers.get("host", ""), scope.get("scheme", "http"))
+        if not self._trusted(host):
+            await _reject(send, 400, f"this studio does not answer to the host {host!r}")
+            return
+        if scope["type"] != "http" or scope["method"] in SAFE_METHODS:
+            await self.app(scope, receive, send)
+            return
         origin = headers.get("origin")
-        if origin and origin != "null" and urlsplit(origin).netloc != headers.get("host", ""):
-            await _reject(send, 403, "cross-origin request refused")
+        if origin is not None and not self._same_site(origin, host, port):
+            await _reject(send, 403, f"cross-origin request refused (Origin: {origin[:100]})")
             return
         if self.token and not scope["path"].startswith(INGEST_PREFIX):
             given = bearer(headers)
@@ -48,6 +78,18 @@ class GuardMiddleware:
                 await _reject(send, 401, "this studio requires its token (ILPO_STUDIO_TOKEN)")
                 return
         await self.app(scope, receive, send)
+
+    def _same_site(self, origin: str, host: str, port: int | None) -> bool:
+        """An Origin of a trusted host on this server's port ("null" never is)."""
+        parts = urlsplit(origin.strip())
+        if parts.scheme not in ("http", "https") or not parts.netloc:
+            return False
+        o_host, o_port = split_host(parts.netloc, parts.scheme)
+        if not o_host or o_port != port:
+            return False
+        if "*" in self.trusted:  # any host: then only the request's own
+            return o_host == host
+        return o_host in self.trusted
 
 
 async def _reject(send: Send, status: int, detail: str) -> None:

@@ -15,6 +15,7 @@ from typing import Any
 from app import queries
 from app.broker import ALL, Broker, Throttle
 from app.db import Database
+from app.errors import dumps
 from app.executors import Executor, make_executor
 from app.models import (
     TERMINAL,
@@ -252,24 +253,26 @@ class Studio:
 
     # ---------------------------------------------------------------- ingest
 
-    def ingest(self, job_id: int, token: str | None, batch: IngestBatch) -> IngestResponse:
-        if batch.result is not None:
-            job = queries.get_job(self.db, job_id)
-            if (
-                job is not None
-                and job.kind == JobKind.analysis.value
-                and queries.token_matches(job, token)
-            ):
-                # The full analysis (figure data) is a file; the job row keeps its headline.
+    def ingest(self, job: Job, batch: IngestBatch) -> IngestResponse:
+        """Stores a batch of ``job``, whose token the route has checked (``authorised_job``).
+        Files (the analysis result, shipped log lines) are written only after the batch is
+        committed, so a refused batch leaves nothing behind."""
+        job_id: int = job.id  # type: ignore[assignment]
+        full_result = None
+        if batch.result is not None and job.kind == JobKind.analysis.value:
+            # The full analysis (figure data) is a file; the job row keeps its headline.
+            full_result = batch.result
+            batch = batch.model_copy(update={"result": digest(batch.result)})
+        outcome = self.writer.ingest(job_id, batch)
+        if not outcome.duplicate:
+            if full_result is not None:
                 path = self.analysis_result_path(job)
                 path.parent.mkdir(parents=True, exist_ok=True)
                 tmp = path.with_suffix(".tmp")
-                tmp.write_text(json.dumps(batch.result))
+                tmp.write_text(dumps(full_result))
                 tmp.replace(path)
-                batch = batch.model_copy(update={"result": digest(batch.result)})
-        if batch.logs:
-            self._append_logs(job_id, token, batch.logs)
-        outcome = self.writer.ingest(job_id, token, batch)
+            if batch.logs:
+                self._append_logs(job_id, batch.logs)
         job = outcome.job
         if outcome.series:
             self.broker.publish(
@@ -312,10 +315,7 @@ class Studio:
             status=JobStatus(job.status),
         )
 
-    def _append_logs(self, job_id: int, token: str | None, lines: list[str]) -> None:
-        job = queries.get_job(self.db, job_id)
-        if job is None or not queries.token_matches(job, token):
-            return  # the writer rejects the batch with the right status code
+    def _append_logs(self, job_id: int, lines: list[str]) -> None:
         path = job_dir(self.settings, job_id) / "worker.log"
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "a", encoding="utf-8") as fh:

@@ -7,16 +7,30 @@ names). ``Settings.from_env(**overrides)`` is what ``ilpo serve`` and the tests 
 
 from __future__ import annotations
 
+import ipaddress
 import os
 import sys
 from pathlib import Path
 from typing import Any, Literal
+from urllib.parse import urlsplit
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from ilpo.paths import data_dir
 
 ExecutorName = Literal["local", "ray"]
+LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
+WILDCARD_HOSTS = ("0.0.0.0", "::", "")
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
 
@@ -38,6 +52,12 @@ class Settings(BaseModel):
     """SQLAlchemy URL; None means ``sqlite:///<data_dir>/studio.db``."""
     token: str | None = None
     """ILPO_STUDIO_TOKEN: when set, every mutating request must carry it."""
+    allowed_hosts: tuple[str, ...] = ()
+    """Host names requests may address (the ``Host`` header) and mutating requests may come
+    from (``Origin``); comma-separated in ILPO_STUDIO_ALLOWED_HOSTS, ``*`` for any. Empty:
+    the loopback names, the bind address and ``public_url``'s host."""
+    insecure_no_token: bool = False
+    """Allow a non-loopback bind without a token (anyone who reaches the port has control)."""
     executor: ExecutorName = "local"
     max_workers: int = Field(2, ge=1, le=1024)
     public_url: str | None = None
@@ -68,6 +88,37 @@ class Settings(BaseModel):
     """How often a worker sends its buffered metric points."""
     max_series_per_job: int = Field(10_000, ge=1)
 
+    @field_validator("allowed_hosts", mode="before")
+    @classmethod
+    def _split_hosts(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            return tuple(h.strip() for h in value.split(",") if h.strip())
+        return value
+
+    @property
+    def trusted_hosts(self) -> frozenset[str]:
+        """What the guard admits in ``Host`` and ``Origin`` (lower case, no port)."""
+        if self.allowed_hosts:
+            return frozenset(h.lower().strip("[]").rstrip(".") for h in self.allowed_hosts)
+        hosts = set(LOOPBACK_NAMES)
+        if self.host not in WILDCARD_HOSTS:
+            hosts.add(self.host.lower().strip("[]"))
+        if self.public_url:
+            public = urlsplit(self.public_url).hostname
+            if public:
+                hosts.add(public.lower())
+        return frozenset(hosts)
+
+    def check_exposure(self) -> None:
+        """Refuses (ValueError) a bind beyond loopback without a token, unless asked for."""
+        if is_loopback(self.host) or self.token or self.insecure_no_token:
+            return
+        raise ValueError(
+            f"listening on {self.host} without ILPO_STUDIO_TOKEN would let anyone who can "
+            "reach this port start and delete runs: set ILPO_STUDIO_TOKEN, bind 127.0.0.1, or "
+            "pass --insecure-no-token (ILPO_STUDIO_INSECURE_NO_TOKEN=1) if you mean it"
+        )
+
     @property
     def resolved_database_url(self) -> str:
         if self.database_url:
@@ -79,7 +130,7 @@ class Settings(BaseModel):
         if self.public_url:
             return self.public_url.rstrip("/")
         host = self.host
-        if host in ("0.0.0.0", "::", ""):
+        if host in WILDCARD_HOSTS:
             host = "127.0.0.1"  # a wildcard bind is reached on loopback by local workers
         if ":" in host and not host.startswith("["):
             host = f"[{host}]"

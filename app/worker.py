@@ -30,6 +30,7 @@ from typing import Any
 
 from app.client import StudioSink, json_safe
 from app.executors.base import WorkerSpec
+from app.wire import WorkerError
 
 try:  # the library's Callback base, when importable (it always is in a worker)
     from ilpo.callbacks import Callback as _CallbackBase
@@ -161,7 +162,7 @@ def run_job(spec: WorkerSpec, install_signals: bool = True) -> int:
     except BaseException as exc:  # report everything, KeyboardInterrupt from Ray cancel too
         tb = traceback.format_exc()
         print(tb, file=sys.stderr, flush=True)
-        sink.finish(error={"message": f"{type(exc).__name__}: {exc}", "traceback": tb})
+        sink.finish(error=WorkerError(message=f"{type(exc).__name__}: {exc}", traceback=tb))
         return 1
     finally:
         sys.stdout, sys.stderr = saved

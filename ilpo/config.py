@@ -20,9 +20,12 @@ MODE_PRIOR_METHODS: frozenset[str] = frozenset({"ilpo-mp", "guided"})
 
 
 class FrozenConfig(BaseModel):
-    """Base: immutable, unknown keys rejected, field docstrings become descriptions."""
+    """Base: immutable, unknown keys rejected, field docstrings become descriptions; NaN and
+    infinities refused (JSON has neither, and no budget or rate is meant to be one)."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", use_attribute_docstrings=True)
+    model_config = ConfigDict(
+        frozen=True, extra="forbid", use_attribute_docstrings=True, allow_inf_nan=False
+    )
 
 
 class OptimizerConfig(FrozenConfig):

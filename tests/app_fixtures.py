@@ -120,6 +120,8 @@ def make_settings(tmp_path: Path, **overrides: Any) -> Settings:
         max_workers=2,
         token=None,
         static_dir=tmp_path / "no-static",
+        # TestClient's requests say Host: testserver
+        allowed_hosts=("localhost", "127.0.0.1", "::1", "testserver"),
     )
     values.update(overrides)
     return Settings.from_env(env={}, **values)

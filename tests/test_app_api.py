@@ -333,7 +333,8 @@ class Idle(Executor):  # starts nothing: this test is about the server process o
     def kill(self, ref): pass
 
 d = pathlib.Path(tempfile.mkdtemp())
-app = create_app(Settings.from_env(env={}, data_dir=d / 'data', max_workers=1), Idle())
+app = create_app(Settings.from_env(env={}, data_dir=d / 'data', max_workers=1,
+                                   allowed_hosts='testserver'), Idle())
 with TestClient(app) as c:
     c.get('/api/envs'); c.get('/api/experts'); c.get('/api/datasets'); c.get('/api/schema/run')
     c.get('/api/schema/analysis')

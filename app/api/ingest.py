@@ -1,19 +1,25 @@
 """/api/ingest/{job_id}: the one path metrics take into the studio.
 
 Local workers, Ray workers and external scripts all post here, authenticated by the job's
-own token (``Authorization: Bearer``), not the studio token.
+own token (``Authorization: Bearer``), not the studio token. The batch is authorised once,
+by the ``IngestJob`` dependency, before its body is read; its model is ``app.wire``'s.
 """
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, Request
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, HTTPException, Request
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
+from app import queries
 from app.deps import JobId, StudioDep
-from app.models import IngestBatch, IngestResponse
+from app.errors import ERRORS, validation_error
+from app.models import Job, JobStatus
 from app.queries import IngestRejected
 from app.security import bearer
+from app.wire import IngestBatch, IngestResponse
 
 router = APIRouter(prefix="/api/ingest", tags=["ingest"])
 
@@ -32,32 +38,48 @@ async def read_limited(request: Request, limit: int) -> bytes:
     return b"".join(chunks)
 
 
+def authorised_job(job_id: JobId, request: Request, studio: StudioDep) -> Job:
+    """The job a batch is for, if the request carries that job's own token (else 401/404),
+    and it still accepts data (else 409). The writer re-checks the status under its lock."""
+    job = queries.get_job(studio.db, job_id)
+    if job is None:
+        raise HTTPException(404, f"job {job_id} not found")
+    if not queries.token_matches(job, bearer({k.lower(): v for k, v in request.headers.items()})):
+        raise HTTPException(401, "invalid or missing ingest token", {"WWW-Authenticate": "Bearer"})
+    if job.status != JobStatus.running.value:
+        raise HTTPException(409, f"job {job_id} is {job.status}: not accepting data")
+    return job
+
+
+IngestJob = Annotated[Job, Depends(authorised_job)]
+
+
 @router.post(
     "/{job_id}",
     response_model=IngestResponse,
     summary="Report metrics, progress, events, logs, the result (workers, scripts)",
+    responses=ERRORS(401, 404, 409, 413),
     openapi_extra={
         "requestBody": {
-            "required": True,
+            "required": False,
             "content": {
                 "application/json": {"schema": {"$ref": "#/components/schemas/IngestBatch"}}
             },
         }
     },
 )
-async def ingest(job_id: JobId, request: Request, studio: StudioDep) -> IngestResponse:
+async def ingest(job: IngestJob, request: Request, studio: StudioDep) -> IngestResponse:
     """An empty batch is a heartbeat. The reply's ``stop`` asks the worker to stop."""
     body = await read_limited(request, studio.settings.ingest_limit)
     try:
         batch = IngestBatch.model_validate_json(body or b"{}")  # pydantic's fast JSON path
     except ValidationError as exc:
-        errors = [
-            {"loc": ["body", *e["loc"]], "msg": e["msg"], "type": e["type"]}
-            for e in exc.errors()[:20]
-        ]
-        raise HTTPException(422, errors) from None
-    token = bearer({k.lower(): v for k, v in request.headers.items()})
+        raise validation_error(exc, "body") from None
     try:
-        return await run_in_threadpool(studio.ingest, job_id, token, batch)
+        return await run_in_threadpool(studio.ingest, job, batch)
     except IngestRejected as exc:
+        if exc.status_code == 422:
+            raise HTTPException(
+                422, [{"loc": ["body"], "msg": exc.detail, "type": "value_error"}]
+            ) from None
         raise HTTPException(exc.status_code, exc.detail) from None

@@ -76,6 +76,8 @@ class LocalExecutor(Executor):
         spec_path = log_path.parent / "spec.json"
         spec.save(spec_path)
         env = dict(os.environ)
+        # a worker needs only its job's token: never the studio's (nor a way to forge others)
+        env.pop("ILPO_STUDIO_TOKEN", None)
         env["ILPO_STUDIO_INGEST_TOKEN"] = spec.token
         env["ILPO_DATA_DIR"] = spec.data_dir
         env["PYTHONUNBUFFERED"] = "1"  # the log tail of a killed worker is then current

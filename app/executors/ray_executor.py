@@ -28,6 +28,9 @@ _APP_PARENT = str(Path(__file__).resolve().parents[2])
 def _ray_entry(spec: dict[str, Any]) -> int:
     from app.worker import run_job
 
+    # a local Ray instance inherits the server's environment: the job gets its own token only
+    os.environ.pop("ILPO_STUDIO_TOKEN", None)
+
     return run_job(WorkerSpec.from_dict(spec), install_signals=False)
 
 
@@ -61,11 +64,17 @@ class RayExecutor(Executor):
                     pythonpath = os.pathsep.join(
                         p for p in (_APP_PARENT, os.environ.get("PYTHONPATH")) if p
                     )
-                    ray.init(
-                        num_cpus=self.num_cpus,
-                        runtime_env={"env_vars": {"PYTHONPATH": pythonpath}},
-                        **kwargs,
-                    )
+                    # Ray's processes copy this environment: the studio token stays out of it
+                    token = os.environ.pop("ILPO_STUDIO_TOKEN", None)
+                    try:
+                        ray.init(
+                            num_cpus=self.num_cpus,
+                            runtime_env={"env_vars": {"PYTHONPATH": pythonpath}},
+                            **kwargs,
+                        )
+                    finally:
+                        if token is not None:
+                            os.environ["ILPO_STUDIO_TOKEN"] = token
                 self._started_ray = True
             self._remote = ray.remote(num_cpus=1, max_retries=0)(_ray_entry)
 

@@ -1,0 +1,72 @@
+"""Error replies and JSON rendering shared by every route.
+
+- ``ERRORS(404, 409)``: the ``responses=`` of a route, so the OpenAPI document lists every
+  status a route can answer (schemathesis holds the server to it);
+- ``validation_error``: a pydantic error as FastAPI's 422 ``detail`` array;
+- ``SafeJSONResponse``: the default response class; JSON has no NaN or Infinity, so a
+  non-finite number that reached a reply (an old row, a computed value) is written as null
+  instead of failing the request.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+from fastapi import HTTPException
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ValidationError
+
+
+class ErrorMessage(BaseModel):
+    """Every error but validation: ``{"detail": "what went wrong"}``."""
+
+    detail: str
+
+
+_WHY = {
+    400: "Bad request (a Host header this studio does not answer to)",
+    401: "Missing or wrong token",
+    403: "Cross-origin request refused",
+    404: "Not found",
+    409: "The job or dataset is in a state that does not allow this",
+    413: "Request body over the limit",
+    415: "Unsupported request content type",
+}
+
+
+def ERRORS(*codes: int) -> dict[int | str, dict[str, Any]]:
+    return {code: {"model": ErrorMessage, "description": _WHY[code]} for code in codes}
+
+
+def validation_error(exc: ValidationError, where: str = "body", limit: int = 20) -> HTTPException:
+    detail = [
+        {"loc": [where, *e["loc"]], "msg": e["msg"], "type": e["type"]}
+        for e in exc.errors()[:limit]
+    ]
+    return HTTPException(422, detail)
+
+
+def finite_or_null(obj: Any) -> Any:
+    """``obj`` with every NaN and +-Infinity replaced by None (recursively)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite_or_null(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [finite_or_null(v) for v in obj]
+    return obj
+
+
+def dumps(obj: Any, **kwargs: Any) -> str:
+    """``json.dumps`` that writes null for non-finite numbers (never bare NaN/Infinity)."""
+    try:
+        return json.dumps(obj, allow_nan=False, **kwargs)
+    except ValueError:  # rare: only then is the value walked
+        return json.dumps(finite_or_null(obj), allow_nan=False, **kwargs)
+
+
+class SafeJSONResponse(JSONResponse):
+    def render(self, content: Any) -> bytes:
+        return dumps(content, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
