@@ -43,22 +43,28 @@ class UploadRejected(ValueError):
     pass
 
 
-def validate_dataset_file(path: Path, env_id: str | None, max_unpacked: int) -> Any:
-    """Validates a dataset with the library's loader (``allow_pickle=False``: nothing is
-    unpickled); refuses archives that would inflate past ``max_unpacked`` bytes first."""
-    from ilpo.data import DatasetError, load_dataset
+def validate_dataset_file(
+    path: Path, env_id: str | None, max_unpacked: int, name: str | None = None
+) -> Any:
+    """The ``DatasetMetadata`` of a dataset file, validated by the library's inspector: the
+    .npy headers first (nothing is unpickled, a member that is not .npy or declares more than
+    it holds is refused), then the values in chunks, so the server's memory does not grow with
+    the dataset. Archives that would inflate past ``max_unpacked`` bytes are refused first.
+    ``name`` is what messages call the file (never a temporary name)."""
+    from ilpo.data import DatasetError, inspect_dataset
 
+    name = name or path.name
     try:
         with zipfile.ZipFile(path) as zf:
             unpacked = sum(info.file_size for info in zf.infolist())
-    except zipfile.BadZipFile as exc:
-        raise UploadRejected(f"not a .npz (zip) archive: {exc}") from exc
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise UploadRejected(f"{name} is not a .npz (zip) archive: {exc}") from exc
     if unpacked > max_unpacked:
         raise UploadRejected(
             f"the archive unpacks to {unpacked} bytes, more than the {max_unpacked} allowed"
         )
     try:
-        return load_dataset(path, env_id=env_id)
+        return inspect_dataset(path, env_id=env_id, name=name)
     except DatasetError as exc:
         raise UploadRejected(str(exc)) from exc
     except ValueError as exc:  # unknown env id from env_info

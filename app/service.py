@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from sqlalchemy.exc import IntegrityError
+
 from app import queries
 from app.broker import ALL, Broker, Throttle
 from app.db import Database
@@ -323,9 +325,12 @@ class Studio:
 
     # ---------------------------------------------------------------- datasets
 
-    def register_upload(self, path: Path, name: str, sha256: str, dataset: Any) -> DatasetRecord:
-        meta = dataset.metadata
-        rel = str(path.relative_to(self.settings.data_dir.resolve()))
+    def register_upload(
+        self, path: Path, name: str, sha256: str, size: int, meta: Any
+    ) -> tuple[DatasetRecord, bool]:
+        """Records an upload that will be moved to ``path`` (inside the data directory) once
+        this returns. Returns (record, created); a concurrent upload of the same bytes wins."""
+        rel = str(path.resolve().relative_to(self.settings.data_dir.resolve()))
         record = DatasetRecord(
             name=name,
             path=rel,
@@ -334,12 +339,18 @@ class Studio:
             size=meta.size,
             n_episodes=meta.n_episodes,
             has_actions=meta.has_actions,
-            bytes=path.stat().st_size,
+            bytes=size,
             sha256=sha256,
             created_at=time.time(),
             meta=_meta_dict(meta),
         )
-        return queries.add_dataset(self.db, record)
+        try:
+            return queries.add_dataset(self.db, record), True
+        except IntegrityError:
+            existing = queries.dataset_by_sha256(self.db, sha256)
+            if existing is None:
+                raise
+            return existing, False
 
     def sync_cached_datasets(self) -> None:
         """Registers datasets the workers recorded into the cache since the last listing."""

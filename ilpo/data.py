@@ -23,9 +23,10 @@ import time
 import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ilpo.config import DatasetConfig
 from ilpo.envs import env_info, make_env
@@ -154,20 +155,100 @@ def load_dataset(path: str | Path, env_id: str | None = None) -> Dataset:
     return dataset_from_arrays(arrays, name=path.name, env_id=env_id)
 
 
+class StoredMetadata(BaseModel):
+    """What a file's ``metadata`` JSON may hold, typed: a wrong type is a DatasetError that
+    names the field, never a crash further on. Unknown fields are kept out of the way."""
+
+    model_config = ConfigDict(extra="ignore", allow_inf_nan=False)
+
+    format: str
+    version: int = Field(0, ge=0, le=2**31)
+    env_id: str | None = Field(None, max_length=100)
+    size: int | None = Field(None, ge=0, le=2**62)
+    obs_shape: list[Annotated[int, Field(ge=0, le=2**62)]] | None = Field(None, max_length=32)
+    n_actions: int | None = Field(None, ge=1, le=2**31)
+    expert: str | None = Field(None, max_length=100)
+    noise: float | None = None
+    seed: int | None = Field(None, ge=-(2**63), le=2**63 - 1)
+    episode_return_mean: float | None = None
+    source: str | None = Field("file", max_length=100)
+    created: float | None = None
+
+
+def parse_metadata(raw: str, name: str = "dataset") -> StoredMetadata:
+    try:
+        data = json.loads(raw)
+    except ValueError as exc:
+        raise DatasetError(f"{name}: metadata is not a JSON object: {exc}") from exc
+    if not isinstance(data, dict) or data.get("format") != FORMAT_NAME:
+        raise DatasetError(f"{name}: metadata does not declare format {FORMAT_NAME!r}")
+    try:
+        meta = StoredMetadata.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"])
+        raise DatasetError(f"{name}: metadata field {where}: {first['msg']}") from None
+    if meta.version > FORMAT_VERSION:
+        raise DatasetError(f"{name}: format version {meta.version} is newer than this studio")
+    return meta
+
+
+def _check_fit(
+    meta: StoredMetadata,
+    n: int,
+    obs_shape: tuple[int, ...],
+    actions_max: int | None,
+    name: str,
+    env_id: str | None,
+) -> None:
+    """The metadata against the arrays, and the whole against ``env_id``."""
+    if meta.size is not None and meta.size != n:
+        raise DatasetError(f"{name}: metadata says {meta.size} transitions, arrays hold {n}")
+    if meta.obs_shape is not None and tuple(meta.obs_shape) != obs_shape:
+        raise DatasetError(f"{name}: metadata obs_shape {meta.obs_shape} != arrays {obs_shape}")
+    if env_id is not None:
+        info = env_info(env_id)
+        recorded = meta.env_id
+        if recorded is not None and recorded != env_id and info.expert != recorded:
+            raise DatasetError(f"{name} was recorded on {recorded}, not {env_id}")
+        if obs_shape != info.obs_shape:
+            raise DatasetError(
+                f"{name}: observations of shape {obs_shape} do not fit {env_id} {info.obs_shape}"
+            )
+        if actions_max is not None and actions_max >= info.n_actions:
+            raise DatasetError(
+                f"{name}: action {actions_max} is outside {env_id}'s {info.n_actions}"
+            )
+
+
+def _metadata(
+    meta: StoredMetadata, n: int, obs_shape: tuple[int, ...], n_episodes: int, has_actions: bool
+) -> DatasetMetadata:
+    return DatasetMetadata(
+        env_id=meta.env_id,
+        size=n,
+        obs_shape=obs_shape,
+        n_episodes=n_episodes,
+        has_actions=has_actions,
+        n_actions=meta.n_actions,
+        expert=meta.expert,
+        noise=meta.noise,
+        seed=meta.seed,
+        episode_return_mean=meta.episode_return_mean,
+        source=meta.source or "file",
+        created=meta.created or 0.0,
+    )
+
+
 def dataset_from_arrays(
     arrays: dict[str, np.ndarray], name: str = "dataset", env_id: str | None = None
 ) -> Dataset:
     """Validates arrays as described in the module docstring."""
     try:
-        meta_raw = json.loads(str(arrays["metadata"][()]))
-    except (ValueError, TypeError, KeyError) as exc:
+        raw = str(arrays["metadata"][()])
+    except (ValueError, TypeError, KeyError, IndexError) as exc:
         raise DatasetError(f"{name}: metadata is not a JSON object: {exc}") from exc
-    if not isinstance(meta_raw, dict) or meta_raw.get("format") != FORMAT_NAME:
-        raise DatasetError(f"{name}: metadata does not declare format {FORMAT_NAME!r}")
-    if int(meta_raw.get("version", -1)) > FORMAT_VERSION:
-        raise DatasetError(
-            f"{name}: format version {meta_raw.get('version')} is newer than this studio"
-        )
+    meta = parse_metadata(raw, name)
 
     states, next_states, episodes = arrays["states"], arrays["next_states"], arrays["episodes"]
     for key, arr in (("states", states), ("next_states", next_states)):
@@ -196,49 +277,173 @@ def dataset_from_arrays(
             )
         if n and actions.min() < 0:
             raise DatasetError(f"{name}: actions must be >= 0")
-    declared = meta_raw.get("size")
-    if declared is not None and int(declared) != n:
-        raise DatasetError(f"{name}: metadata says {declared} transitions, arrays hold {n}")
     obs_shape = tuple(int(d) for d in states.shape[1:])
-    if meta_raw.get("obs_shape") is not None and tuple(meta_raw["obs_shape"]) != obs_shape:
-        raise DatasetError(
-            f"{name}: metadata obs_shape {meta_raw['obs_shape']} != arrays {obs_shape}"
-        )
-
-    recorded_env = meta_raw.get("env_id")
-    if env_id is not None:
-        info = env_info(env_id)
-        if recorded_env is not None and recorded_env != env_id and info.expert != recorded_env:
-            raise DatasetError(f"{name} was recorded on {recorded_env}, not {env_id}")
-        if obs_shape != info.obs_shape:
-            raise DatasetError(
-                f"{name}: observations of shape {obs_shape} do not fit {env_id} {info.obs_shape}"
-            )
-        if actions is not None and n and actions.max() >= info.n_actions:
-            raise DatasetError(
-                f"{name}: action {actions.max()} is outside {env_id}'s {info.n_actions}"
-            )
-
-    metadata = DatasetMetadata(
-        env_id=recorded_env,
-        size=n,
-        obs_shape=obs_shape,
-        n_episodes=len(np.unique(episodes)),
-        has_actions=actions is not None,
-        n_actions=meta_raw.get("n_actions"),
-        expert=meta_raw.get("expert"),
-        noise=meta_raw.get("noise"),
-        seed=meta_raw.get("seed"),
-        episode_return_mean=meta_raw.get("episode_return_mean"),
-        source=str(meta_raw.get("source", "file")),
-        created=float(meta_raw.get("created", 0.0)),
-    )
+    actions_max = int(actions.max()) if actions is not None and n else None
+    _check_fit(meta, n, obs_shape, actions_max, name, env_id)
+    metadata = _metadata(meta, n, obs_shape, len(np.unique(episodes)), actions is not None)
     transitions = Transitions(
         states=np.ascontiguousarray(states),
         next_states=np.ascontiguousarray(next_states),
         episodes=episodes.astype(np.int32),
     )
     return Dataset(transitions=transitions, metadata=metadata, actions=actions)
+
+
+# ----------------------------------------------------------------------------- inspection
+
+MAX_METADATA_BYTES = 1 << 20
+_CHUNK_BYTES = 1 << 22
+
+
+@dataclass(frozen=True)
+class _Member:
+    info: zipfile.ZipInfo
+    shape: tuple[int, ...]
+    dtype: np.dtype
+    header_len: int
+
+    @property
+    def count(self) -> int:
+        return int(np.prod(self.shape, dtype=object))
+
+
+def _open_data(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> tuple[Any, tuple[Any, ...]]:
+    """The member's stream positioned after its .npy header, and the header."""
+    fh = zf.open(info)
+    version = np.lib.format.read_magic(fh)
+    if version == (1, 0):
+        header = np.lib.format.read_array_header_1_0(fh)
+    elif version == (2, 0):
+        header = np.lib.format.read_array_header_2_0(fh)
+    else:
+        fh.close()
+        raise ValueError(f"unsupported .npy format version {version}")
+    return fh, header
+
+
+def _read_headers(zf: zipfile.ZipFile, name: str) -> dict[str, _Member]:
+    members: dict[str, _Member] = {}
+    for info in zf.infolist():
+        key = info.filename.removesuffix(".npy")
+        if info.is_dir() or key == info.filename or "/" in key:
+            raise DatasetError(
+                f"{name}: archive member {info.filename[:100]!r} is not a .npy array"
+            )
+        if key in members:
+            raise DatasetError(f"{name}: archive member {info.filename[:100]!r} appears twice")
+        try:
+            fh, (shape, _fortran, dtype) = _open_data(zf, info)
+            with fh:
+                header_len = fh.tell()
+        except (ValueError, EOFError, OSError, zipfile.BadZipFile) as exc:
+            raise DatasetError(
+                f"{name}: {info.filename[:100]}: not a readable .npy: {exc}"
+            ) from exc
+        if dtype.hasobject:
+            raise DatasetError(f"{name}: {key} is an object array (refused: nothing is unpickled)")
+        member = _Member(info, tuple(int(d) for d in shape), dtype, header_len)
+        declared = member.count * dtype.itemsize
+        held = info.file_size - header_len
+        if declared != held:
+            raise DatasetError(
+                f"{name}: {key} declares {member.shape} {dtype} ({declared} bytes) but holds "
+                f"{held} bytes"
+            )
+        members[key] = member
+    return members
+
+
+def _chunks(zf: zipfile.ZipFile, member: _Member) -> Any:
+    """The member's values in flat chunks of about 4 MiB (memory bounded by the chunk)."""
+    per = max(1, _CHUNK_BYTES // member.dtype.itemsize)
+    left = member.count
+    fh, _ = _open_data(zf, member.info)
+    with fh:
+        while left > 0:
+            take = min(per, left)
+            want = take * member.dtype.itemsize
+            buf = fh.read(want)
+            if len(buf) != want:
+                raise DatasetError(f"{member.info.filename}: truncated")
+            yield np.frombuffer(buf, dtype=member.dtype)
+            left -= take
+
+
+def inspect_dataset(
+    path: str | Path, env_id: str | None = None, name: str | None = None
+) -> DatasetMetadata:
+    """Validates a dataset file like ``load_dataset`` without loading its arrays: shapes
+    and dtypes from the .npy headers first (a member that is not .npy, an object array or a
+    header declaring more data than the member holds is refused before anything is read),
+    then the values in chunks, so memory stays small whatever the file declares. ``name``
+    is the file name used in messages."""
+    path = Path(path)
+    name = name or path.name
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return _inspect(zf, name, env_id)
+    except (zipfile.BadZipFile, EOFError, OSError) as exc:
+        raise DatasetError(f"{name} is not a readable .npz archive (truncated?): {exc}") from exc
+
+
+def _inspect(zf: zipfile.ZipFile, name: str, env_id: str | None) -> DatasetMetadata:
+    members = _read_headers(zf, name)
+    missing = [n for n in REQUIRED_ARRAYS if n not in members]
+    if missing:
+        raise DatasetError(f"{name}: missing arrays {', '.join(missing)}")
+    meta_member = members["metadata"]
+    if meta_member.dtype.kind != "U" or meta_member.shape != ():
+        raise DatasetError(f"{name}: metadata must be a 0-d unicode array holding JSON")
+    if meta_member.info.file_size > MAX_METADATA_BYTES:
+        raise DatasetError(f"{name}: metadata over {MAX_METADATA_BYTES} bytes")
+    with zf.open(meta_member.info) as fh:
+        raw = str(np.lib.format.read_array(fh, allow_pickle=False)[()])
+    meta = parse_metadata(raw, name)
+
+    states, next_states = members["states"], members["next_states"]
+    for key, m in (("states", states), ("next_states", next_states)):
+        if m.dtype.kind not in "fiu":
+            raise DatasetError(f"{name}: {key} has dtype {m.dtype}, expected numbers")
+        if len(m.shape) < 2 or m.shape[0] == 0:
+            raise DatasetError(f"{name}: {key} must be (N, *obs_shape) with N > 0, got {m.shape}")
+    if states.shape != next_states.shape:
+        raise DatasetError(
+            f"{name}: states {states.shape} and next_states {next_states.shape} differ"
+        )
+    n = states.shape[0]
+    episodes = members["episodes"]
+    if episodes.shape != (n,) or episodes.dtype.kind not in "iu":
+        raise DatasetError(
+            f"{name}: episodes must be {n} integers, got {episodes.shape} {episodes.dtype}"
+        )
+    actions = members.get("actions")
+    if actions is not None and (actions.shape != (n,) or actions.dtype.kind not in "iu"):
+        raise DatasetError(
+            f"{name}: actions must be {n} integers, got {actions.shape} {actions.dtype}"
+        )
+    # the values, chunk by chunk
+    for key, m in (("states", states), ("next_states", next_states)):
+        if m.dtype.kind == "f" and not all(np.isfinite(c).all() for c in _chunks(zf, m)):
+            raise DatasetError(f"{name}: {key} contains NaN or infinite values")
+    n_episodes, last = 0, None
+    for chunk in _chunks(zf, episodes):
+        values = chunk.astype(np.int64)
+        if last is not None:
+            values = np.concatenate(([last], values))
+        steps = np.diff(values)
+        if np.any(steps < 0):
+            raise DatasetError(f"{name}: episodes must be non-decreasing")
+        n_episodes += int(np.count_nonzero(steps)) + (1 if last is None else 0)
+        last = values[-1]
+    actions_max = None
+    if actions is not None:
+        for chunk in _chunks(zf, actions):
+            if chunk.min() < 0:
+                raise DatasetError(f"{name}: actions must be >= 0")
+            actions_max = max(int(chunk.max()), actions_max or 0)
+    obs_shape = tuple(states.shape[1:])
+    _check_fit(meta, n, obs_shape, actions_max, name, env_id)
+    return _metadata(meta, n, obs_shape, n_episodes, actions is not None)
 
 
 def record_dataset(config: DatasetConfig) -> Dataset:

@@ -200,7 +200,9 @@ def test_upload_size_limit_is_413(tmp_path: Path) -> None:
             for _ in range(10):
                 yield b"y" * 1000
 
-        streamed = client.post("/api/datasets", content=chunks())
+        streamed = client.post(
+            "/api/datasets", content=chunks(), headers={"Content-Type": "application/octet-stream"}
+        )
         assert streamed.status_code == 413
         assert list((settings.data_dir / "uploads").iterdir()) == []
 

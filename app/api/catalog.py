@@ -14,6 +14,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app import queries
 from app.deps import JobId, StudioDep
+from app.errors import ERRORS
 from app.library import UploadRejected, env_infos, shipped_experts, validate_dataset_file
 from app.models import DatasetPublic, EnvPublic
 
@@ -66,11 +67,25 @@ def dataset(dataset_id: JobId, studio: StudioDep) -> DatasetPublic:
     return DatasetPublic.model_validate(record)
 
 
+UPLOAD_TYPES = ("application/octet-stream",)
+
+
+def _refuse(status: int, msg: str, loc: tuple[str, ...] = ("body",)) -> HTTPException:
+    """A 4xx in the documented form (422: FastAPI's array of errors)."""
+    if status == 422:
+        return HTTPException(422, [{"loc": list(loc), "msg": msg, "type": "value_error"}])
+    return HTTPException(status, msg)
+
+
 @router.post(
     "/datasets",
     status_code=201,
     response_model=DatasetPublic,
     summary="Upload a dataset file (raw .npz body)",
+    responses={
+        200: {"model": DatasetPublic, "description": "The same bytes were uploaded before"},
+        **ERRORS(413, 415),
+    },
     openapi_extra={
         "requestBody": {
             "required": True,
@@ -89,8 +104,14 @@ async def upload_dataset(
     ] = "dataset.npz",
     env: Annotated[str | None, Query(max_length=100, description="Check it fits this env")] = None,
 ) -> DatasetPublic:
-    """Send the file as the request body (``Content-Type: application/octet-stream``). It is
-    validated with the library's loader (never unpickled); over the size limit: 413."""
+    """Send the file as the request body (``Content-Type: application/octet-stream``; any
+    other type: 415). It is validated from its .npy headers, then in chunks (never unpickled,
+    never loaded whole); over the size limit: 413."""
+    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if ctype not in UPLOAD_TYPES:
+        raise HTTPException(
+            415, f"send the file as {UPLOAD_TYPES[0]}, not {ctype[:100] or 'no content type'}"
+        )
     limit = studio.settings.upload_limit
     declared = request.headers.get("content-length")
     if declared is not None and declared.isdigit() and int(declared) > limit:
@@ -110,13 +131,11 @@ async def upload_dataset(
                 digest.update(chunk)
                 fh.write(chunk)
         if size == 0:
-            raise HTTPException(422, "empty upload")
+            raise _refuse(422, "empty upload: send the .npz file as the request body")
         try:
-            data = await run_in_threadpool(validate_dataset_file, tmp, env, limit * 16)
+            meta = await run_in_threadpool(validate_dataset_file, tmp, env, limit * 16, name)
         except UploadRejected as exc:
-            raise HTTPException(
-                422, [{"loc": ["body"], "msg": str(exc), "type": "value_error"}]
-            ) from None
+            raise _refuse(422, str(exc)) from None
         sha = digest.hexdigest()
         existing = queries.dataset_by_sha256(studio.db, sha)
         if existing is not None:  # the same bytes were uploaded before
@@ -124,8 +143,16 @@ async def upload_dataset(
             return DatasetPublic.model_validate(existing)
         stem = _SAFE_NAME.sub("_", Path(name).stem)[:80] or "dataset"
         final = uploads / f"{stem}-{sha[:12]}.npz"
-        tmp.replace(final)
-        record = studio.register_upload(final.resolve(), name, sha, data)
+        # The record first, the file after its commit: a refused record leaves no file.
+        record, created = studio.register_upload(final, name, sha, size, meta)
+        if not created:
+            response.status_code = 200
+        else:
+            try:
+                tmp.replace(final)
+            except OSError:
+                queries.delete_dataset(studio.db, record.id)  # type: ignore[arg-type]
+                raise
         return DatasetPublic.model_validate(record)
     finally:
         tmp.unlink(missing_ok=True)
