@@ -70,3 +70,51 @@ def dumps(obj: Any, **kwargs: Any) -> str:
 class SafeJSONResponse(JSONResponse):
     def render(self, content: Any) -> bytes:
         return dumps(content, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
+
+
+EVENT_STREAM = {
+    200: {
+        "description": "Server-Sent Events (see docs/api.md, *SSE*)",
+        "content": {"text/event-stream": {"schema": {"type": "string"}}},
+    }
+}
+EXPORT = {
+    200: {
+        "description": "CSV ``step,key,value`` rows, or JSON ``{run_id, series}``",
+        "content": {
+            "text/csv": {"schema": {"type": "string"}},
+            "application/json": {"schema": {"type": "object"}},
+        },
+    }
+}
+BINARY = {
+    200: {
+        "description": "The file",
+        "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
+    }
+}
+JSON_FILE = {200: {"description": "The JSON file", "content": {"application/json": {}}}}
+
+
+_ERROR_REF = "#/components/schemas/ErrorMessage"
+
+
+def document_not_found(schema: dict[str, Any]) -> None:
+    """Every operation with a path parameter names something that may not exist: its 404 is
+    documented here once (a route added later is covered too)."""
+    for path, operations in schema.get("paths", {}).items():
+        if "{" not in path:
+            continue
+        for operation in operations.values():
+            responses = operation.setdefault("responses", {})
+            responses.setdefault(
+                "404",
+                {
+                    "description": _WHY[404],
+                    "content": {
+                        "application/json": {
+                            "schema": {"$ref": "#/components/schemas/ErrorMessage"}
+                        }
+                    },
+                },
+            )

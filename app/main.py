@@ -16,7 +16,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app import __version__
 from app.api import analyses, catalog, ingest, runs, system
-from app.errors import SafeJSONResponse
+from app.errors import ErrorMessage, SafeJSONResponse, document_not_found
 from app.executors import Executor
 from app.security import GuardMiddleware
 from app.service import Conflict, Invalid, Studio
@@ -77,6 +77,8 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
         batch = IngestBatch.model_json_schema(ref_template="#/components/schemas/{model}")
         components.update(batch.pop("$defs", {}))
         components["IngestBatch"] = batch
+        components["ErrorMessage"] = ErrorMessage.model_json_schema()
+        document_not_found(schema)
         app.openapi_schema = schema
         return schema
 

@@ -57,7 +57,7 @@ class GuardMiddleware:
         return "*" in self.trusted or host in self.trusted
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] not in ("http", "websocket"):
+        if scope["type"] != "http":  # lifespan (the studio has no websockets)
             await self.app(scope, receive, send)
             return
         headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
@@ -65,7 +65,7 @@ class GuardMiddleware:
         if not self._trusted(host):
             await _reject(send, 400, f"this studio does not answer to the host {host!r}")
             return
-        if scope["type"] != "http" or scope["method"] in SAFE_METHODS:
+        if scope["method"] in SAFE_METHODS:
             await self.app(scope, receive, send)
             return
         origin = headers.get("origin")
@@ -101,6 +101,11 @@ async def _reject(send: Send, status: int, detail: str) -> None:
     await send({"type": "http.response.body", "body": body})
 
 
+MAX_NAME = 255
+"""Longest file name component (the file systems' NAME_MAX)."""
+MAX_PATH = 4096
+
+
 class OutsideDataDir(ValueError):
     pass
 
@@ -114,7 +119,14 @@ def confine(root: Path, user_path: str | Path) -> Path:
     raw = Path(user_path)
     if "\x00" in str(user_path):
         raise OutsideDataDir("path contains a NUL byte")
-    candidate = (raw if raw.is_absolute() else root / raw).resolve()
+    if len(str(user_path)) > MAX_PATH or any(len(p) > MAX_NAME for p in raw.parts):
+        raise OutsideDataDir(
+            f"path too long (at most {MAX_NAME} characters a component, {MAX_PATH} in all)"
+        )
+    try:
+        candidate = (raw if raw.is_absolute() else root / raw).resolve()
+    except OSError as exc:  # e.g. a symlink loop
+        raise OutsideDataDir(f"{str(user_path)[:200]} cannot be resolved: {exc.strerror}") from None
     if not candidate.is_relative_to(root):
         raise OutsideDataDir(f"{user_path!s} is outside the data directory")
     return candidate

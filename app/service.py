@@ -3,9 +3,11 @@ supervisor; keeps HTTP out of the logic and SQL out of the routes."""
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
+import os
 import secrets
 import shutil
 import time
@@ -115,13 +117,39 @@ class Studio:
         return self.views([job])[0]
 
     def views(self, jobs: list[Job]) -> list[JobPublic]:
-        """API views of many jobs; the runs' live flags in one query for all of them."""
+        """API views of many jobs; the runs' live flags in one query for all of them. Paths
+        inside the data directory are shown relative to it (``uploads/x.npz``)."""
         run_ids = [j.id for j in jobs if j.kind == JobKind.run.value]
         live = queries.live_of(self.db, run_ids) if run_ids else {}  # type: ignore[arg-type]
-        return [
-            RunPublic.of(j, live.get(j.id)) if j.kind == JobKind.run.value else public(j)  # type: ignore[arg-type]
-            for j in jobs
-        ]
+        out: list[JobPublic] = []
+        for j in jobs:
+            view = RunPublic.of(j, live.get(j.id)) if j.kind == JobKind.run.value else public(j)  # type: ignore[arg-type]
+            update = {
+                field: self.relative(getattr(view, field))
+                for field in ("config", "summary", "error", "log_tail")
+            }
+            out.append(view.model_copy(update=update))
+        return out
+
+    def relative(self, obj: Any) -> Any:
+        """``obj`` with the data directory's absolute path cut from every string in it: the
+        API never shows where the data directory is (paths are relative to it)."""
+        if isinstance(obj, str):
+            for prefix in self._data_prefixes:
+                if prefix in obj:
+                    obj = obj.replace(prefix, "")
+            return obj
+        if isinstance(obj, dict):
+            return {k: self.relative(v) for k, v in obj.items()}
+        if isinstance(obj, list):
+            return [self.relative(v) for v in obj]
+        return obj
+
+    @functools.cached_property
+    def _data_prefixes(self) -> tuple[str, ...]:
+        given = os.path.abspath(self.settings.data_dir)
+        resolved = str(self.settings.data_dir.resolve())
+        return tuple(dict.fromkeys((resolved + os.sep, given + os.sep)))
 
     # ---------------------------------------------------------------- runs
 
@@ -260,6 +288,18 @@ class Studio:
         Files (the analysis result, shipped log lines) are written only after the batch is
         committed, so a refused batch leaves nothing behind."""
         job_id: int = job.id  # type: ignore[assignment]
+        if batch.result is not None or batch.error is not None or batch.events:
+            batch = batch.model_copy(
+                update={
+                    "result": self.relative(batch.result),
+                    "error": batch.error
+                    and batch.error.model_copy(update=self.relative(batch.error.model_dump())),
+                    "events": [
+                        e.model_copy(update={"message": self.relative(e.message)})
+                        for e in batch.events
+                    ],
+                }
+            )
         full_result = None
         if batch.result is not None and job.kind == JobKind.analysis.value:
             # The full analysis (figure data) is a file; the job row keeps its headline.

@@ -136,7 +136,10 @@ def test_upload_validates_and_registers(client: TestClient, executor: FakeExecut
     # and a run can use it by its path
     run = client.post("/api/runs", json={**MINIMAL_RUN, "dataset": ds["path"]})
     assert run.status_code == 201
-    assert Path(run.json()["config"]["dataset"]).is_absolute()
+    # shown relative to the data directory; the worker gets the absolute path
+    assert run.json()["config"]["dataset"] == ds["path"]
+    spec = started(executor, run.json()["id"])
+    assert Path(spec.config["dataset"]).is_absolute()
     # not while the run is active
     assert client.delete(f"/api/datasets/{ds['id']}").status_code == 409
 

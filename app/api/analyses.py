@@ -9,8 +9,9 @@ from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse, StreamingResponse
 
 from app import queries
-from app.api.jobs import Limit, Offset, StatusFilter, parse_statuses, read_logs, stream_job
+from app.api.jobs import MAX_ID, Limit, Offset, StatusFilter, parse_statuses, read_logs, stream_job
 from app.deps import AnalysisDep, StudioDep
+from app.errors import ERRORS, EVENT_STREAM, JSON_FILE
 from app.models import AnalysisCreate, AnalysisPublic, JobKind, LogsPublic, Page
 
 router = APIRouter(prefix="/api/analyses", tags=["analyses"])
@@ -23,7 +24,7 @@ FIGURES = ("table1", "selection", "clusterability", "pca", "distance_matrices")
 def submit_analysis(body: AnalysisCreate, studio: StudioDep) -> AnalysisPublic:
     """Queues an analysis of a registered dataset (``dataset_id``, see ``/api/datasets``) or
     of a recording from a shipped expert (``recording``, recorded by the worker first)."""
-    return AnalysisPublic.of(studio.submit_analysis(body))
+    return studio.view(studio.submit_analysis(body))  # type: ignore[return-value]
 
 
 @router.get("", response_model=Page[AnalysisPublic], summary="List analyses")
@@ -39,22 +40,25 @@ def list_analyses(
         studio.db, JobKind.analysis, statuses=parse_statuses(status), env=env, limit=limit,
         offset=offset, newest_first=order == "newest",
     )  # fmt: skip
-    return Page(
-        items=[AnalysisPublic.of(j) for j in items], total=total, limit=limit, offset=offset
-    )
+    return Page(items=studio.views(items), total=total, limit=limit, offset=offset)  # type: ignore[arg-type]
 
 
 @router.get("/{analysis_id}", response_model=AnalysisPublic, summary="One analysis")
-def get_analysis(analysis: AnalysisDep) -> AnalysisPublic:
-    return AnalysisPublic.of(analysis)
+def get_analysis(analysis: AnalysisDep, studio: StudioDep) -> AnalysisPublic:
+    return studio.view(analysis)  # type: ignore[return-value]
 
 
-@router.post("/{analysis_id}/cancel", status_code=202, response_model=AnalysisPublic)
+@router.post(
+    "/{analysis_id}/cancel",
+    status_code=202,
+    response_model=AnalysisPublic,
+    responses=ERRORS(409),
+)
 def cancel_analysis(analysis: AnalysisDep, studio: StudioDep) -> AnalysisPublic:
-    return AnalysisPublic.of(studio.cancel(analysis))
+    return studio.view(studio.cancel(analysis))  # type: ignore[return-value]
 
 
-@router.delete("/{analysis_id}", status_code=204)
+@router.delete("/{analysis_id}", status_code=204, responses=ERRORS(409))
 def delete_analysis(analysis: AnalysisDep, studio: StudioDep) -> Response:
     studio.delete(analysis)
     return Response(status_code=204)
@@ -67,7 +71,12 @@ def _result(studio: StudioDep, analysis: AnalysisDep) -> dict[str, Any]:
     return json.loads(path.read_text())
 
 
-@router.get("/{analysis_id}/result", summary="The whole analysis.json")
+@router.get(
+    "/{analysis_id}/result",
+    summary="The whole analysis.json",
+    response_class=FileResponse,
+    responses=JSON_FILE,
+)
 def result(analysis: AnalysisDep, studio: StudioDep) -> FileResponse:
     path = studio.analysis_result_path(analysis)
     if not path.is_file():
@@ -88,7 +97,12 @@ def figure(analysis: AnalysisDep, studio: StudioDep, name: Literal[FIGURES]) -> 
     raise HTTPException(404, f"analysis {analysis.id} has no {name} (see its notes)")
 
 
-@router.get("/{analysis_id}/stream", summary="Progress and status (Server-Sent Events)")
+@router.get(
+    "/{analysis_id}/stream",
+    summary="Progress and status (Server-Sent Events)",
+    response_class=StreamingResponse,
+    responses=EVENT_STREAM,
+)
 async def stream_analysis(
     analysis: AnalysisDep, studio: StudioDep, request: Request
 ) -> StreamingResponse:
@@ -99,7 +113,7 @@ async def stream_analysis(
 def logs(
     analysis: AnalysisDep,
     studio: StudioDep,
-    offset: Annotated[int | None, Query(ge=0)] = None,
+    offset: Annotated[int | None, Query(ge=0, le=MAX_ID)] = None,
     limit: Annotated[int, Query(ge=1, le=1_048_576)] = 65_536,
 ) -> LogsPublic:
     return read_logs(studio, analysis, offset, limit)

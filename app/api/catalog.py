@@ -158,7 +158,7 @@ async def upload_dataset(
         tmp.unlink(missing_ok=True)
 
 
-@router.delete("/datasets/{dataset_id}", status_code=204)
+@router.delete("/datasets/{dataset_id}", status_code=204, responses=ERRORS(409))
 def delete_dataset(dataset_id: JobId, studio: StudioDep) -> Response:
     record = queries.get_dataset(studio.db, dataset_id)
     if record is None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import json
 from collections.abc import AsyncIterator, Callable
 from typing import Annotated, Any
 
@@ -13,6 +12,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app import queries
 from app.broker import ALL, Subscription
+from app.errors import dumps
 from app.models import TERMINAL, EventPublic, Job, JobStatus, LogsPublic
 from app.service import Studio
 from app.supervisor import log_path
@@ -27,7 +27,9 @@ IdsFilter = Annotated[
     list[str] | None,
     Query(description=f"Only these ids; repeat or comma-separate (1,2,3; at most {MAX_IDS})"),
 ]
-Offset = Annotated[int, Query(ge=0, description="Items to skip")]
+Offset = Annotated[int, Query(ge=0, le=MAX_ID, description="Items to skip")]
+Step = Annotated[int, Query(ge=-MAX_ID - 1, le=MAX_ID)]
+"""A metric step bound: a 64-bit integer like the stored steps."""
 StatusFilter = Annotated[
     list[str] | None,
     Query(description="Status filter; repeat or comma-separate (queued,running,...)"),
@@ -83,7 +85,8 @@ def parse_ids(values: list[str] | None, name: str = "ids") -> list[int] | None:
 
 
 def sse(event: str, data: Any) -> str:
-    return f"event: {event}\ndata: {json.dumps(data, separators=(',', ':'), allow_nan=False)}\n\n"
+    """One SSE message; non-finite numbers are written as null (JSON has neither)."""
+    return f"event: {event}\ndata: {dumps(data, separators=(',', ':'))}\n\n"
 
 
 SSE_HEADERS = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}
@@ -206,7 +209,7 @@ def read_logs(studio: Studio, job: Job, offset: int | None, limit: int) -> LogsP
         with open(path, "rb") as fh:
             fh.seek(start)
             raw = fh.read(limit)
-    text = raw.decode("utf-8", errors="replace")
+    text = studio.relative(raw.decode("utf-8", errors="replace"))
     read = len(raw)
     events = queries.list_events(studio.db, job.id, 0, 1000)  # type: ignore[arg-type]
     return LogsPublic(

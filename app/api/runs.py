@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from collections.abc import Iterator
 from typing import Annotated, Literal
 
@@ -13,16 +14,19 @@ from fastapi.responses import FileResponse, StreamingResponse
 
 from app import queries
 from app.api.jobs import (
+    MAX_ID,
     MAX_IDS,
     IdsFilter,
     Offset,
     StatusFilter,
+    Step,
     parse_ids,
     parse_statuses,
     read_logs,
     stream_job,
 )
 from app.deps import RunDep, StudioDep
+from app.errors import BINARY, ERRORS, EVENT_STREAM, EXPORT, dumps
 from app.models import (
     EventPublic,
     ExternalRunCreate,
@@ -123,14 +127,20 @@ def get_run(run: RunDep, studio: StudioDep) -> RunPublic:
     return run_view(studio, run)
 
 
-@router.post("/{run_id}/cancel", status_code=202, response_model=RunPublic, summary="Cancel a run")
+@router.post(
+    "/{run_id}/cancel",
+    status_code=202,
+    response_model=RunPublic,
+    summary="Cancel a run",
+    responses=ERRORS(409),
+)
 def cancel_run(run: RunDep, studio: StudioDep) -> RunPublic:
     """A queued run is cancelled at once; a running one is stopped gracefully, then killed
     after the grace period; its status becomes ``cancelled`` when the worker has ended."""
     return run_view(studio, studio.cancel(run))
 
 
-@router.delete("/{run_id}", status_code=204, summary="Delete a finished run")
+@router.delete("/{run_id}", status_code=204, summary="Delete a finished run", responses=ERRORS(409))
 def delete_run(run: RunDep, studio: StudioDep) -> Response:
     studio.delete(run)
     return Response(status_code=204)
@@ -146,8 +156,8 @@ def metrics(
     run: RunDep,
     studio: StudioDep,
     keys: Keys = None,
-    after: Annotated[int | None, Query(description="Only steps > after")] = None,
-    before: Annotated[int | None, Query(description="Only steps <= before")] = None,
+    after: Annotated[Step | None, Query(description="Only steps > after")] = None,
+    before: Annotated[Step | None, Query(description="Only steps <= before")] = None,
     max_points: Annotated[int, Query(ge=2, le=MAX_POINTS_LIMIT)] = 2000,
 ) -> MetricsResponse:
     """Each series downsampled in the database to at most ``max_points`` buckets (last value,
@@ -166,7 +176,12 @@ def metrics(
     return MetricsResponse(job_id=run.id, max_points=max_points, series=series)  # type: ignore[arg-type]
 
 
-@router.get("/{run_id}/metrics/export", summary="Export all metric points (CSV or JSON)")
+@router.get(
+    "/{run_id}/metrics/export",
+    summary="Export all metric points (CSV or JSON)",
+    response_class=StreamingResponse,
+    responses=EXPORT,
+)
 def export_metrics(
     run: RunDep,
     studio: StudioDep,
@@ -193,7 +208,9 @@ def _csv(points: Iterator[tuple[str, int, float | None]]) -> Iterator[str]:
     writer = csv.writer(buf)
     writer.writerow(["step", "key", "value"])
     for n, (key, step, value) in enumerate(points, 1):
-        writer.writerow([step, key, "" if value is None else repr(value)])
+        writer.writerow(
+            [step, key, "" if value is None or not math.isfinite(value) else repr(value)]
+        )
         if n % 5000 == 0:
             yield buf.getvalue()
             buf.seek(0)
@@ -214,7 +231,7 @@ def _json(run_id: int, points: Iterator[tuple[str, int, float | None]]) -> Itera
             chunk.append(f"{prefix}{json.dumps(key)}:[")
             current = key
             first = True
-        chunk.append(("" if first else ",") + json.dumps([step, value]))
+        chunk.append(("" if first else ",") + dumps([step, value]))
         first = False
         if len(chunk) >= 5000:
             yield "".join(chunk)
@@ -224,7 +241,12 @@ def _json(run_id: int, points: Iterator[tuple[str, int, float | None]]) -> Itera
     yield ("]" if current is not None else "") + "}}"
 
 
-@router.get("/{run_id}/stream", summary="Live metrics and status (Server-Sent Events)")
+@router.get(
+    "/{run_id}/stream",
+    summary="Live metrics and status (Server-Sent Events)",
+    response_class=StreamingResponse,
+    responses=EVENT_STREAM,
+)
 async def stream_run(run: RunDep, studio: StudioDep, request: Request) -> StreamingResponse:
     return stream_job(studio, run, request)
 
@@ -233,7 +255,9 @@ async def stream_run(run: RunDep, studio: StudioDep, request: Request) -> Stream
 def logs(
     run: RunDep,
     studio: StudioDep,
-    offset: Annotated[int | None, Query(ge=0, description="Byte offset; default: the tail")] = None,
+    offset: Annotated[
+        int | None, Query(ge=0, le=MAX_ID, description="Byte offset; default: the tail")
+    ] = None,
     limit: Annotated[int, Query(ge=1, le=1_048_576)] = 65_536,
 ) -> LogsPublic:
     return read_logs(studio, run, offset, limit)
@@ -243,7 +267,7 @@ def logs(
 def events(
     run: RunDep,
     studio: StudioDep,
-    after: Annotated[int, Query(ge=0, description="Only events with id > after")] = 0,
+    after: Annotated[int, Query(ge=0, le=MAX_ID, description="Only events with id > after")] = 0,
     limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
 ) -> list[EventPublic]:
     return [
@@ -264,7 +288,12 @@ def artifacts(run: RunDep, studio: StudioDep) -> list[dict[str, int | str]]:
     ]
 
 
-@router.get("/{run_id}/artifacts/{name}", summary="Download one artifact")
+@router.get(
+    "/{run_id}/artifacts/{name}",
+    summary="Download one artifact",
+    response_class=FileResponse,
+    responses=BINARY,
+)
 def artifact(run: RunDep, studio: StudioDep, name: str) -> FileResponse:
     root = out_dir(studio.settings, run.id)  # type: ignore[arg-type]
     # Only names listed in the run's own directory: no separators, no links, no traversal.

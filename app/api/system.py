@@ -15,6 +15,7 @@ from app import __version__, queries
 from app.api import jobs
 from app.api.runs import split_keys
 from app.deps import StudioDep
+from app.errors import EVENT_STREAM
 from app.models import Health, JobStatus
 
 router = APIRouter(tags=["system"])
@@ -35,7 +36,12 @@ def health(studio: StudioDep) -> Health:
     )
 
 
-@router.get("/api/stream", summary="Status, progress and events of every job (SSE)")
+@router.get(
+    "/api/stream",
+    summary="Status, progress and events of every job (SSE)",
+    response_class=StreamingResponse,
+    responses=EVENT_STREAM,
+)
 async def stream_all(
     studio: StudioDep,
     request: Request,
