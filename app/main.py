@@ -10,6 +10,8 @@ from contextlib import asynccontextmanager
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
@@ -38,6 +40,11 @@ def _invalid(_: Request, exc: Invalid) -> SafeJSONResponse:
     return SafeJSONResponse({"detail": detail}, status_code=422)
 
 
+def _request_invalid(_: Request, exc: RequestValidationError) -> SafeJSONResponse:
+    """FastAPI's 422, rendered without failing on a non-finite input it echoes back."""
+    return SafeJSONResponse({"detail": jsonable_encoder(exc.errors())}, status_code=422)
+
+
 def create_app(settings: Settings | None = None, executor: Executor | None = None) -> FastAPI:
     settings = settings or Settings.from_env()
     studio = Studio(settings, executor)
@@ -63,6 +70,7 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     # The service's own errors, translated once for every route.
     app.add_exception_handler(Conflict, _conflict)  # type: ignore[arg-type]
     app.add_exception_handler(Invalid, _invalid)  # type: ignore[arg-type]
+    app.add_exception_handler(RequestValidationError, _request_invalid)  # type: ignore[arg-type]
     for module in (runs, analyses, ingest, catalog, system):
         app.include_router(module.router)
 

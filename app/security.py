@@ -81,7 +81,10 @@ class GuardMiddleware:
 
     def _same_site(self, origin: str, host: str, port: int | None) -> bool:
         """An Origin of a trusted host on this server's port ("null" never is)."""
-        parts = urlsplit(origin.strip())
+        try:
+            parts = urlsplit(origin.strip())
+        except ValueError:  # e.g. an unclosed IPv6 bracket
+            return False
         if parts.scheme not in ("http", "https") or not parts.netloc:
             return False
         o_host, o_port = split_host(parts.netloc, parts.scheme)

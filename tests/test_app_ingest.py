@@ -112,15 +112,15 @@ def test_malformed_and_oversized_batches(tmp_path: Any) -> None:
         assert client.get(f"/api/runs/{run_id}").json()["metric_points"] == 0
 
 
-def test_nan_is_stored_as_null(client: TestClient, executor: FakeExecutor) -> None:
+def test_nan_is_refused_and_null_is_stored(client: TestClient, executor: FakeExecutor) -> None:
     run_id, token = running(client, executor)
-    body = '{"points": [{"step": 1, "metrics": {"a": NaN}}, {"step": 2, "metrics": {"a": null}}]}'
-    resp = client.post(
-        f"/api/ingest/{run_id}", content=body, headers={"Authorization": f"Bearer {token}"}
-    )
-    assert resp.status_code == 200
+    headers = {"Authorization": f"Bearer {token}"}
+    nan = '{"points": [{"step": 1, "metrics": {"a": NaN}}]}'
+    assert client.post(f"/api/ingest/{run_id}", content=nan, headers=headers).status_code == 422
+    null = '{"points": [{"step": 1, "metrics": {"a": null}}, {"step": 2, "metrics": {"a": 1}}]}'
+    assert client.post(f"/api/ingest/{run_id}", content=null, headers=headers).status_code == 200
     series = client.get(f"/api/runs/{run_id}/metrics").json()["series"]["a"]
-    assert series["values"] == [None, None]
+    assert series["values"] == [None, 1.0]
 
 
 def test_raw_reads_with_after_before_and_globs(client: TestClient, executor: FakeExecutor) -> None:
