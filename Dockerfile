@@ -1,8 +1,9 @@
 # ILPO Studio: the service (`ilpo serve`) with local worker processes.
 #   docker build -t ilpo-studio .                       (add --build-arg EXTRAS=ray for Ray)
 #   docker run -p 8000:8000 -v ilpo-data:/data -e ILPO_STUDIO_TOKEN=change-me ilpo-studio
-# The service listens on 0.0.0.0 inside the container: set ILPO_STUDIO_TOKEN so that only
-# token holders can start or delete runs.
+# The service listens on 0.0.0.0 inside the container: it refuses to start without
+# ILPO_STUDIO_TOKEN (or ILPO_STUDIO_INSECURE_NO_TOKEN=1), so that only token holders can start
+# or delete runs. Reached by another name than localhost? List it: ILPO_STUDIO_ALLOWED_HOSTS.
 
 # ---- build: compilers for box2d-py (gymnasium[box2d]) stay in this stage
 FROM python:3.11-slim AS build

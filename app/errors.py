@@ -99,22 +99,18 @@ JSON_FILE = {200: {"description": "The JSON file", "content": {"application/json
 _ERROR_REF = "#/components/schemas/ErrorMessage"
 
 
-def document_not_found(schema: dict[str, Any]) -> None:
-    """Every operation with a path parameter names something that may not exist: its 404 is
-    documented here once (a route added later is covered too)."""
+def document_common_errors(schema: dict[str, Any]) -> None:
+    """Statuses many routes share, documented here once (a route added later is covered too):
+    404 for every operation with a path parameter (it names something that may not exist),
+    400 for every JSON body (FastAPI's answer to a body that is not UTF-8)."""
+    error = {"application/json": {"schema": {"$ref": _ERROR_REF}}}
     for path, operations in schema.get("paths", {}).items():
-        if "{" not in path:
-            continue
         for operation in operations.values():
             responses = operation.setdefault("responses", {})
-            responses.setdefault(
-                "404",
-                {
-                    "description": _WHY[404],
-                    "content": {
-                        "application/json": {
-                            "schema": {"$ref": "#/components/schemas/ErrorMessage"}
-                        }
-                    },
-                },
-            )
+            if "{" in path:
+                responses.setdefault("404", {"description": _WHY[404], "content": error})
+            body = operation.get("requestBody", {}).get("content", {})
+            if "application/json" in body:
+                responses.setdefault(
+                    "400", {"description": "The body is not UTF-8 text", "content": error}
+                )

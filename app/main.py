@@ -18,7 +18,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app import __version__
 from app.api import analyses, catalog, ingest, runs, system
-from app.errors import ErrorMessage, SafeJSONResponse, document_not_found
+from app.errors import ErrorMessage, SafeJSONResponse, document_common_errors
 from app.executors import Executor
 from app.security import GuardMiddleware
 from app.service import Conflict, Invalid, Studio
@@ -86,7 +86,7 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
         components.update(batch.pop("$defs", {}))
         components["IngestBatch"] = batch
         components["ErrorMessage"] = ErrorMessage.model_json_schema()
-        document_not_found(schema)
+        document_common_errors(schema)
         app.openapi_schema = schema
         return schema
 
