@@ -509,3 +509,30 @@ def test_empty_upload_detail_is_the_documented_array(client: TestClient) -> None
     detail = resp.json()["detail"]
     assert isinstance(detail, list) and detail[0]["loc"] == ["body"]
     assert "empty upload" in detail[0]["msg"]
+
+
+# ----------------------------------------------------------------------------- the client
+
+
+def test_studio_sink_applies_the_wire_rules_at_write(
+    client: TestClient, executor: FakeExecutor
+) -> None:
+    from app.client import StudioSink
+
+    run_id, token = running(client, executor)
+    sink = StudioSink("http://testserver", run_id, token, flush_interval=0.05, client=client)
+    # what the server would refuse fails at the caller, with the reason
+    with pytest.raises(ValueError, match="at most 200 characters"):
+        sink.write(1, {"k" * 201: 1.0})
+    with pytest.raises(ValueError, match="less than or equal"):
+        sink.write(BIG, {"a": 1.0})
+    # a step with more keys than a batch may hold is split; non-finite values become null
+    wide = {f"latent/usage/{i}": float(i) for i in range(MAX_KEYS + 10)}
+    wide["latent/usage/0"] = float("inf")
+    sink.write(1, wide)
+    sink.start()
+    assert sink.flush(timeout=60) and sink.gone is None
+    assert client.get(f"/api/runs/{run_id}").json()["metric_points"] == MAX_KEYS + 10
+    usage0 = client.get(f"/api/runs/{run_id}/metrics", params={"keys": "latent/usage/0"}).json()
+    assert usage0["series"]["latent/usage/0"]["values"] == [None]
+    sink._closing = True  # the TestClient is the caller's: do not close it
