@@ -3,18 +3,23 @@ supervisor; keeps HTTP out of the logic and SQL out of the routes."""
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
+import os
 import secrets
 import shutil
 import time
 from pathlib import Path
 from typing import Any
 
+from sqlalchemy.exc import IntegrityError
+
 from app import queries
 from app.broker import ALL, Broker, Throttle
 from app.db import Database
+from app.errors import dumps
 from app.executors import Executor, make_executor
 from app.models import (
     TERMINAL,
@@ -112,13 +117,39 @@ class Studio:
         return self.views([job])[0]
 
     def views(self, jobs: list[Job]) -> list[JobPublic]:
-        """API views of many jobs; the runs' live flags in one query for all of them."""
+        """API views of many jobs; the runs' live flags in one query for all of them. Paths
+        inside the data directory are shown relative to it (``uploads/x.npz``)."""
         run_ids = [j.id for j in jobs if j.kind == JobKind.run.value]
         live = queries.live_of(self.db, run_ids) if run_ids else {}  # type: ignore[arg-type]
-        return [
-            RunPublic.of(j, live.get(j.id)) if j.kind == JobKind.run.value else public(j)  # type: ignore[arg-type]
-            for j in jobs
-        ]
+        out: list[JobPublic] = []
+        for j in jobs:
+            view = RunPublic.of(j, live.get(j.id)) if j.kind == JobKind.run.value else public(j)  # type: ignore[arg-type]
+            update = {
+                field: self.relative(getattr(view, field))
+                for field in ("config", "summary", "error", "log_tail")
+            }
+            out.append(view.model_copy(update=update))
+        return out
+
+    def relative(self, obj: Any) -> Any:
+        """``obj`` with the data directory's absolute path cut from every string in it: the
+        API never shows where the data directory is (paths are relative to it)."""
+        if isinstance(obj, str):
+            for prefix in self._data_prefixes:
+                if prefix in obj:
+                    obj = obj.replace(prefix, "")
+            return obj
+        if isinstance(obj, dict):
+            return {k: self.relative(v) for k, v in obj.items()}
+        if isinstance(obj, list):
+            return [self.relative(v) for v in obj]
+        return obj
+
+    @functools.cached_property
+    def _data_prefixes(self) -> tuple[str, ...]:
+        given = os.path.abspath(self.settings.data_dir)
+        resolved = str(self.settings.data_dir.resolve())
+        return tuple(dict.fromkeys((resolved + os.sep, given + os.sep)))
 
     # ---------------------------------------------------------------- runs
 
@@ -252,24 +283,38 @@ class Studio:
 
     # ---------------------------------------------------------------- ingest
 
-    def ingest(self, job_id: int, token: str | None, batch: IngestBatch) -> IngestResponse:
-        if batch.result is not None:
-            job = queries.get_job(self.db, job_id)
-            if (
-                job is not None
-                and job.kind == JobKind.analysis.value
-                and queries.token_matches(job, token)
-            ):
-                # The full analysis (figure data) is a file; the job row keeps its headline.
+    def ingest(self, job: Job, batch: IngestBatch) -> IngestResponse:
+        """Stores a batch of ``job``, whose token the route has checked (``authorised_job``).
+        Files (the analysis result, shipped log lines) are written only after the batch is
+        committed, so a refused batch leaves nothing behind."""
+        job_id: int = job.id  # type: ignore[assignment]
+        if batch.result is not None or batch.error is not None or batch.events:
+            batch = batch.model_copy(
+                update={
+                    "result": self.relative(batch.result),
+                    "error": batch.error
+                    and batch.error.model_copy(update=self.relative(batch.error.model_dump())),
+                    "events": [
+                        e.model_copy(update={"message": self.relative(e.message)})
+                        for e in batch.events
+                    ],
+                }
+            )
+        full_result = None
+        if batch.result is not None and job.kind == JobKind.analysis.value:
+            # The full analysis (figure data) is a file; the job row keeps its headline.
+            full_result = batch.result
+            batch = batch.model_copy(update={"result": digest(batch.result)})
+        outcome = self.writer.ingest(job_id, batch)
+        if not outcome.duplicate:
+            if full_result is not None:
                 path = self.analysis_result_path(job)
                 path.parent.mkdir(parents=True, exist_ok=True)
                 tmp = path.with_suffix(".tmp")
-                tmp.write_text(json.dumps(batch.result))
+                tmp.write_text(dumps(full_result))
                 tmp.replace(path)
-                batch = batch.model_copy(update={"result": digest(batch.result)})
-        if batch.logs:
-            self._append_logs(job_id, token, batch.logs)
-        outcome = self.writer.ingest(job_id, token, batch)
+            if batch.logs:
+                self._append_logs(job_id, batch.logs)
         job = outcome.job
         if outcome.series:
             self.broker.publish(
@@ -312,10 +357,7 @@ class Studio:
             status=JobStatus(job.status),
         )
 
-    def _append_logs(self, job_id: int, token: str | None, lines: list[str]) -> None:
-        job = queries.get_job(self.db, job_id)
-        if job is None or not queries.token_matches(job, token):
-            return  # the writer rejects the batch with the right status code
+    def _append_logs(self, job_id: int, lines: list[str]) -> None:
         path = job_dir(self.settings, job_id) / "worker.log"
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "a", encoding="utf-8") as fh:
@@ -323,9 +365,12 @@ class Studio:
 
     # ---------------------------------------------------------------- datasets
 
-    def register_upload(self, path: Path, name: str, sha256: str, dataset: Any) -> DatasetRecord:
-        meta = dataset.metadata
-        rel = str(path.relative_to(self.settings.data_dir.resolve()))
+    def register_upload(
+        self, path: Path, name: str, sha256: str, size: int, meta: Any
+    ) -> tuple[DatasetRecord, bool]:
+        """Records an upload that will be moved to ``path`` (inside the data directory) once
+        this returns. Returns (record, created); a concurrent upload of the same bytes wins."""
+        rel = str(path.resolve().relative_to(self.settings.data_dir.resolve()))
         record = DatasetRecord(
             name=name,
             path=rel,
@@ -334,12 +379,18 @@ class Studio:
             size=meta.size,
             n_episodes=meta.n_episodes,
             has_actions=meta.has_actions,
-            bytes=path.stat().st_size,
+            bytes=size,
             sha256=sha256,
             created_at=time.time(),
             meta=_meta_dict(meta),
         )
-        return queries.add_dataset(self.db, record)
+        try:
+            return queries.add_dataset(self.db, record), True
+        except IntegrityError:
+            existing = queries.dataset_by_sha256(self.db, sha256)
+            if existing is None:
+                raise
+            return existing, False
 
     def sync_cached_datasets(self) -> None:
         """Registers datasets the workers recorded into the cache since the last listing."""
