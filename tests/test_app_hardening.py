@@ -470,7 +470,7 @@ def test_replies_show_paths_relative_to_the_data_dir(
         {
             "events": [{"kind": "info", "message": f"recorded 300 transitions to {cached}"}],
             "logs": [f"loading {cached}"],
-            "result": {"status": "succeeded", "dataset": {"path": cached}},
+            "result": {"status": "succeeded", "dataset": {"path": cached, "size": 300}},
         },
     )
     executor.exit(run_id, 0)

@@ -64,7 +64,8 @@ def test_a_sweep_runs_as_groups_and_aggregates(client: TestClient, executor: Fak
     resp = client.post("/api/sweeps", json=SWEEP)
     assert resp.status_code == 201, resp.text
     sweep = resp.json()
-    assert sweep["status"] == "queued" and sweep["counts"]["total"] == 4
+    # the supervisor may already have started a group when the reply is written
+    assert sweep["status"] in ("queued", "running") and sweep["counts"]["total"] == 4
     groups = sweep["group_jobs"]
     assert len(groups) == 2
     # members are ordinary runs tagged with the sweep

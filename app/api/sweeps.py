@@ -10,6 +10,7 @@ from fastapi import APIRouter, HTTPException, Path, Query, Response
 from app import sweeps
 from app.api.jobs import Offset
 from app.deps import StudioDep
+from app.errors import ERRORS
 from app.models import JobKind, Page, RunPublic, Sweep
 from app.service import Conflict, Studio
 from app.sweeps import SweepCreate, SweepListItem, SweepPublic
@@ -26,7 +27,13 @@ def _get(studio: Studio, sweep_id: int) -> Sweep:
     return row
 
 
-@router.post("", status_code=201, response_model=SweepPublic, summary="Create a sweep")
+@router.post(
+    "",
+    status_code=201,
+    response_model=SweepPublic,
+    summary="Create a sweep",
+    responses=ERRORS(409),
+)
 def create_sweep(body: SweepCreate, studio: StudioDep) -> SweepPublic:
     """Queues every member of the sweep: one run per (method, expert, |Z|, seed), trained by
     one worker per group. The body is ``ilpo sweep``'s ``SweepConfig``; ``run`` holds the
@@ -68,7 +75,11 @@ def cancel_sweep(sweep_id: SweepId, studio: StudioDep) -> SweepPublic:
 
 
 @router.post(
-    "/{sweep_id}/resume", status_code=202, response_model=SweepPublic, summary="Resume a sweep"
+    "/{sweep_id}/resume",
+    status_code=202,
+    response_model=SweepPublic,
+    summary="Resume a sweep",
+    responses=ERRORS(409),
 )
 def resume_sweep(sweep_id: SweepId, studio: StudioDep) -> SweepPublic:
     """Queues new runs for the members that did not succeed (cancelled, failed, crashed);
@@ -89,7 +100,9 @@ def sweep_runs(sweep_id: SweepId, studio: StudioDep) -> list[RunPublic]:
     return studio.views(jobs)  # type: ignore[return-value]
 
 
-@router.delete("/{sweep_id}", status_code=204, summary="Delete a finished sweep")
+@router.delete(
+    "/{sweep_id}", status_code=204, summary="Delete a finished sweep", responses=ERRORS(409)
+)
 def delete_sweep(sweep_id: SweepId, studio: StudioDep) -> Response:
     """Deletes the sweep and all of its runs (409 while any of them is queued or running)."""
     sweeps.delete(studio, _get(studio, sweep_id))
