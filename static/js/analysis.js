@@ -6,14 +6,27 @@ import { api } from "./api.js";
 import { LiveStream } from "./sse.js";
 import { COLORS, PLOT_CONFIG, baseLayout, hasWebGL, plotlyMissing, plotlyReady, vline, hline } from "./charts.js";
 import {
-  ACTIVE, TERMINAL, badge, fmtAgo, fmtBytes, fmtDuration, fmtNum, h, progressBar, replace, figLink,
+  ACTIVE,
+  TERMINAL,
+  badge,
+  fmtAgo,
+  fmtBytes,
+  fmtDuration,
+  fmtNum,
+  h,
+  progressBar,
+  replace,
+  figLink,
 } from "./dom.js";
 import { confirmAction, notify, notifyError } from "./ui.js";
 
 /** Table 1 of the paper (5,000 states), for reference next to the dataset's own values. */
 const PAPER_TABLE1 = {
-  "Acrobot-v1": [0.99, 0.94], "CartPole-v1": [0.93, 0.003], "MountainCar-v0": [0.66, 0.61],
-  "LunarLander-v3": [0.90, 0.42], "ilpo/Pong-v0": [0.99, 0.64],
+  "Acrobot-v1": [0.99, 0.94],
+  "CartPole-v1": [0.93, 0.003],
+  "MountainCar-v0": [0.66, 0.61],
+  "LunarLander-v3": [0.9, 0.42],
+  "ilpo/Pong-v0": [0.99, 0.64],
 };
 
 const SEL_COLORS = { transitions: "#8b1a1a", states: "#6baed6", actions: "#7b3294" };
@@ -21,7 +34,13 @@ const SEL_COLORS = { transitions: "#8b1a1a", states: "#6baed6", actions: "#7b329
 function datasetLabel(d) {
   const m = d.meta || {};
   const expert = m.expert ? (m.expert === "noisy" ? `noisy (${m.noise})` : m.expert) : null;
-  return [d.env_id || "unknown env", expert ? `${expert} expert` : null, d.size ? `${fmtNum(d.size)} transitions` : null].filter(Boolean).join(" · ");
+  return [
+    d.env_id || "unknown env",
+    expert ? `${expert} expert` : null,
+    d.size ? `${fmtNum(d.size)} transitions` : null,
+  ]
+    .filter(Boolean)
+    .join(" · ");
 }
 
 // ============================================================================ datasets page
@@ -33,7 +52,11 @@ export async function datasetsPage(view) {
 
   const dsBody = h("tbody");
   const anBody = h("tbody");
-  const dsEmpty = h("p.muted", { hidden: true }, "No datasets yet: runs cache the demonstrations they record, and you can record or upload one below.");
+  const dsEmpty = h(
+    "p.muted",
+    { hidden: true },
+    "No datasets yet: runs cache the demonstrations they record, and you can record or upload one below.",
+  );
   const anEmpty = h("p.muted", { hidden: true }, "No analyses yet.");
 
   // analysis options from the AnalysisConfig schema (the few that matter in the UI)
@@ -44,10 +67,20 @@ export async function datasetsPage(view) {
   for (const key of ["k_min", "k_max", "max_samples", "clusterability_threshold"]) {
     if (schemaResp && !(key in optProps)) continue;
     const p = optProps[key] || {};
-    const input = h("input.input.input-narrow", { type: "number", name: key, value: defaults[key] ?? "", placeholder: defaults[key] === null ? "all" : "",
-      step: key === "clusterability_threshold" ? "any" : "1", min: p.minimum, max: p.maximum, id: `a-${key}` });
+    const input = h("input.input.input-narrow", {
+      type: "number",
+      name: key,
+      value: defaults[key] ?? "",
+      placeholder: defaults[key] === null ? "all" : "",
+      step: key === "clusterability_threshold" ? "any" : "1",
+      min: p.minimum,
+      max: p.maximum,
+      id: `a-${key}`,
+    });
     opt[key] = input;
-    optionFields.push(h("label.field.field-inline", { title: p.description || "" }, h("span.field-label", p.title || key), input));
+    optionFields.push(
+      h("label.field.field-inline", { title: p.description || "" }, h("span.field-label", p.title || key), input),
+    );
   }
   const optError = h("div.field-error");
   function options() {
@@ -61,39 +94,69 @@ export async function datasetsPage(view) {
   }
 
   // record-and-analyse form
-  const recEnv = h("select.input", { name: "rec-env" }, envs.filter((e) => e.expert_shipped).map((e) => h("option", { value: e.env_id }, e.env_id)));
-  const recExpert = h("select.input", { name: "rec-expert" }, h("option", { value: "deterministic" }, "deterministic"), h("option", { value: "noisy" }, "noisy (20% random)"));
+  const recEnv = h(
+    "select.input",
+    { name: "rec-env" },
+    envs.filter((e) => e.expert_shipped).map((e) => h("option", { value: e.env_id }, e.env_id)),
+  );
+  const recExpert = h(
+    "select.input",
+    { name: "rec-expert" },
+    h("option", { value: "deterministic" }, "deterministic"),
+    h("option", { value: "noisy" }, "noisy (20% random)"),
+  );
   const recSize = h("input.input.input-narrow", { type: "number", name: "rec-size", value: 5000, min: 1, step: 1 });
   const recSeed = h("input.input.input-narrow", { type: "number", name: "rec-seed", value: 0, min: 0, step: 1 });
   const recBtn = h("button.btn.btn-primary", { type: "submit" }, "Record & analyse");
   const recError = h("div.field-error");
-  const recForm = h("form.inline-form", { novalidate: true },
+  const recForm = h(
+    "form.inline-form",
+    { novalidate: true },
     h("label.field.field-inline", h("span.field-label", "Environment"), recEnv),
     h("label.field.field-inline", h("span.field-label", "Expert"), recExpert),
     h("label.field.field-inline", h("span.field-label", "Transitions"), recSize),
     h("label.field.field-inline", h("span.field-label", "Seed"), recSeed),
-    recBtn, recError);
+    recBtn,
+    recError,
+  );
   recForm.addEventListener("submit", async (e) => {
     e.preventDefault();
     recError.textContent = "";
-    const recording = { env: recEnv.value, expert: recExpert.value, size: Number(recSize.value), seed: Number(recSeed.value) };
+    const recording = {
+      env: recEnv.value,
+      expert: recExpert.value,
+      size: Number(recSize.value),
+      seed: Number(recSeed.value),
+    };
     await start({ recording, config: options() }, recError);
   });
 
   // upload
   const upFile = h("input", { type: "file", accept: ".npz", name: "upload" });
-  const upEnv = h("select.input", { name: "upload-env" }, h("option", { value: "" }, "any environment"), envs.map((e) => h("option", { value: e.env_id }, e.env_id)));
+  const upEnv = h(
+    "select.input",
+    { name: "upload-env" },
+    h("option", { value: "" }, "any environment"),
+    envs.map((e) => h("option", { value: e.env_id }, e.env_id)),
+  );
   const upBtn = h("button.btn", { type: "submit" }, "Upload");
   const upError = h("div.field-error");
-  const upForm = h("form.inline-form", { novalidate: true },
+  const upForm = h(
+    "form.inline-form",
+    { novalidate: true },
     h("label.field.field-inline", h("span.field-label", "File (.npz)"), upFile),
     h("label.field.field-inline", h("span.field-label", "Check against"), upEnv),
-    upBtn, upError);
+    upBtn,
+    upError,
+  );
   upForm.addEventListener("submit", async (e) => {
     e.preventDefault();
     upError.textContent = "";
-    const file = upFile.files && upFile.files[0];
-    if (!file) { upError.textContent = "choose a .npz file first"; return; }
+    const file = upFile.files?.[0];
+    if (!file) {
+      upError.textContent = "choose a .npz file first";
+      return;
+    }
     upBtn.disabled = true;
     try {
       const d = await api.upload("/api/datasets", file, { name: file.name, env: upEnv.value || undefined });
@@ -101,34 +164,104 @@ export async function datasetsPage(view) {
       upFile.value = "";
       await loadDatasets();
     } catch (err) {
-      upError.textContent = err.fieldErrors && err.fieldErrors.length ? err.fieldErrors.map((x) => x.msg).join("; ") : err.message;
-    } finally { upBtn.disabled = false; }
+      upError.textContent = err.fieldErrors?.length ? err.fieldErrors.map((x) => x.msg).join("; ") : err.message;
+    } finally {
+      upBtn.disabled = false;
+    }
   });
 
-  replace(view, h("section.page.page-wide",
-    h("header.page-head", h("div",
-      h("h1", "Datasets & analysis"),
-      h("p.lede", "Check whether expert demonstrations suit a mode prior before training: the state/transition–action disparities of Table 1, the cluster-count selection of Fig. 7 (which picks |Z| without expert actions) and the clusterability verdict. The analysis reads the recorded ground-truth actions for these diagnostics only; training never sees them."))),
-    h("section.card",
-      h("div.card-head", h("h2.card-title", "Datasets"), h("div.card-controls", h("span.muted.small", "Analysis options:"), optionFields)),
-      optError,
-      h("div.table-wrap", h("table.table.datasets-table",
-        h("thead", h("tr", ["Dataset", "Environment", "Transitions", "Episodes", "Expert", "Actions", "Source", "Size", "Added", ""].map((t) => h("th", t)))),
-        dsBody)),
-      dsEmpty),
-    h("div.two-col",
-      h("section.card", h("h2.card-title", "Record from a shipped expert and analyse"),
-        h("p.muted.small", "The worker records the demonstrations with the shipped PPO expert (cached for runs with the same settings), then analyses them. The paper's Table 1 uses 5,000 states."),
-        recForm),
-      h("section.card", h("h2.card-title", "Upload your own dataset"),
-        h("p.muted.small", "A state-only .npz (observations, episode ends; optional actions for the diagnostics): see docs/dataset-format.md. It is validated without unpickling."),
-        upForm)),
-    h("section.card",
-      h("h2.card-title", "Analyses"),
-      h("div.table-wrap", h("table.table.analyses-table",
-        h("thead", h("tr", ["Analysis", "Status", "Dataset", "Chosen k", "Verdict", "Created", ""].map((t) => h("th", t)))),
-        anBody)),
-      anEmpty)));
+  replace(
+    view,
+    h(
+      "section.page.page-wide",
+      h(
+        "header.page-head",
+        h(
+          "div",
+          h("h1", "Datasets & analysis"),
+          h(
+            "p.lede",
+            "Check whether expert demonstrations suit a mode prior before training: the state/transition–action disparities of Table 1, the cluster-count selection of Fig. 7 (which picks |Z| without expert actions) and the clusterability verdict. The analysis reads the recorded ground-truth actions for these diagnostics only; training never sees them.",
+          ),
+        ),
+      ),
+      h(
+        "section.card",
+        h(
+          "div.card-head",
+          h("h2.card-title", "Datasets"),
+          h("div.card-controls", h("span.muted.small", "Analysis options:"), optionFields),
+        ),
+        optError,
+        h(
+          "div.table-wrap",
+          h(
+            "table.table.datasets-table",
+            h(
+              "thead",
+              h(
+                "tr",
+                [
+                  "Dataset",
+                  "Environment",
+                  "Transitions",
+                  "Episodes",
+                  "Expert",
+                  "Actions",
+                  "Source",
+                  "Size",
+                  "Added",
+                  "",
+                ].map((t) => h("th", t)),
+              ),
+            ),
+            dsBody,
+          ),
+        ),
+        dsEmpty,
+      ),
+      h(
+        "div.two-col",
+        h(
+          "section.card",
+          h("h2.card-title", "Record from a shipped expert and analyse"),
+          h(
+            "p.muted.small",
+            "The worker records the demonstrations with the shipped PPO expert (cached for runs with the same settings), then analyses them. The paper's Table 1 uses 5,000 states.",
+          ),
+          recForm,
+        ),
+        h(
+          "section.card",
+          h("h2.card-title", "Upload your own dataset"),
+          h(
+            "p.muted.small",
+            "A state-only .npz (observations, episode ends; optional actions for the diagnostics): see docs/dataset-format.md. It is validated without unpickling.",
+          ),
+          upForm,
+        ),
+      ),
+      h(
+        "section.card",
+        h("h2.card-title", "Analyses"),
+        h(
+          "div.table-wrap",
+          h(
+            "table.table.analyses-table",
+            h(
+              "thead",
+              h(
+                "tr",
+                ["Analysis", "Status", "Dataset", "Chosen k", "Verdict", "Created", ""].map((t) => h("th", t)),
+              ),
+            ),
+            anBody,
+          ),
+        ),
+        anEmpty,
+      ),
+    ),
+  );
 
   async function start(body, errEl) {
     try {
@@ -136,7 +269,7 @@ export async function datasetsPage(view) {
       notify(`Analysis #${job.id} queued`, "ok");
       location.hash = `#/analyses/${job.id}`;
     } catch (err) {
-      const msg = err.fieldErrors && err.fieldErrors.length ? err.fieldErrors.map((x) => `${x.path}: ${x.msg}`).join("; ") : err.message;
+      const msg = err.fieldErrors?.length ? err.fieldErrors.map((x) => `${x.path}: ${x.msg}`).join("; ") : err.message;
       (errEl || optError).textContent = msg;
       notifyError(err, "Could not start the analysis");
     }
@@ -144,48 +277,118 @@ export async function datasetsPage(view) {
 
   function renderDatasets() {
     dsEmpty.hidden = datasets.length > 0;
-    replace(dsBody, datasets.map((d) => {
-      const m = d.meta || {};
-      const train = `#/new?env=${encodeURIComponent(d.env_id || "")}&dataset=${encodeURIComponent(d.path)}${m.expert ? `&expert=${m.expert}` : ""}`;
-      return h("tr", { "data-dataset-id": d.id },
-        h("td", h("span.mono.small", { title: d.path }, d.name)),
-        h("td", d.env_id || "–"),
-        h("td.num", fmtNum(d.size)),
-        h("td.num", fmtNum(d.n_episodes)),
-        h("td", m.expert ? (m.expert === "noisy" ? `noisy ${m.noise}` : m.expert) : "–"),
-        h("td", d.has_actions ? "recorded" : h("span.muted", { title: "Table 1 and clusters-vs-actions need them" }, "none")),
-        h("td", h("span.tag", d.source)),
-        h("td.num", fmtBytes(d.bytes)),
-        h("td.muted", fmtAgo(d.created_at)),
-        h("td.col-actions",
-          h("button.btn.btn-small.btn-primary", { type: "button", "data-action": "analyse", onclick: () => start({ dataset_id: d.id, config: options() }) }, "Analyse"),
-          h("a.btn.btn-small.btn-ghost", { href: train, title: "Open the New-run form with this dataset" }, "Train on it"),
-          h("button.btn.btn-small.btn-ghost.btn-danger", { type: "button", onclick: () => removeDataset(d) }, "Delete")));
-    }));
+    replace(
+      dsBody,
+      datasets.map((d) => {
+        const m = d.meta || {};
+        const train = `#/new?env=${encodeURIComponent(d.env_id || "")}&dataset=${encodeURIComponent(d.path)}${m.expert ? `&expert=${m.expert}` : ""}`;
+        return h(
+          "tr",
+          { "data-dataset-id": d.id },
+          h("td", h("span.mono.small", { title: d.path }, d.name)),
+          h("td", d.env_id || "–"),
+          h("td.num", fmtNum(d.size)),
+          h("td.num", fmtNum(d.n_episodes)),
+          h("td", m.expert ? (m.expert === "noisy" ? `noisy ${m.noise}` : m.expert) : "–"),
+          h(
+            "td",
+            d.has_actions
+              ? "recorded"
+              : h("span.muted", { title: "Table 1 and clusters-vs-actions need them" }, "none"),
+          ),
+          h("td", h("span.tag", d.source)),
+          h("td.num", fmtBytes(d.bytes)),
+          h("td.muted", fmtAgo(d.created_at)),
+          h(
+            "td.col-actions",
+            h(
+              "button.btn.btn-small.btn-primary",
+              {
+                type: "button",
+                "data-action": "analyse",
+                onclick: () => start({ dataset_id: d.id, config: options() }),
+              },
+              "Analyse",
+            ),
+            h(
+              "a.btn.btn-small.btn-ghost",
+              { href: train, title: "Open the New-run form with this dataset" },
+              "Train on it",
+            ),
+            h(
+              "button.btn.btn-small.btn-ghost.btn-danger",
+              { type: "button", onclick: () => removeDataset(d) },
+              "Delete",
+            ),
+          ),
+        );
+      }),
+    );
   }
 
   function renderAnalyses() {
     const list = [...analyses.values()].sort((a, b) => b.id - a.id);
     anEmpty.hidden = list.length > 0;
-    replace(anBody, list.map((a) => {
-      const s = a.summary || {};
-      const sel = s.selection || {};
-      const cl = s.clusterability || {};
-      const ds = s.dataset || {};
-      const rec = (a.config || {}).recording;
-      const what = ds.env_id ? `${ds.env_id}${ds.expert ? ` · ${ds.expert}` : ""} · ${fmtNum(ds.samples ?? ds.size)} transitions`
-        : rec ? `record ${rec.env} · ${rec.expert} · ${fmtNum(rec.size)}` : (a.config || {}).dataset_path?.split("/").pop() || "–";
-      return h("tr", { "data-analysis-id": a.id, onclick: (e) => { if (!e.target.closest("a,button")) location.hash = `#/analyses/${a.id}`; } },
-        h("td", h("a", { href: `#/analyses/${a.id}` }, `#${a.id}`), a.name ? h("span.run-name", a.name) : null),
-        h("td", badge(a.status)),
-        h("td", what),
-        h("td.num", sel.chosen_k ?? "–"),
-        h("td", cl.recommendation ? h(`span.flag.flag-${cl.clusterable ? "ok" : "warn"}`, { title: cl.message || "" }, cl.clusterable ? "clusters: ILPO-MP" : "does not cluster: ILPO") : "–"),
-        h("td.muted", fmtAgo(a.created_at)),
-        h("td.col-actions", TERMINAL.has(a.status)
-          ? h("button.btn.btn-small.btn-ghost.btn-danger", { type: "button", onclick: () => removeAnalysis(a) }, "Delete")
-          : h("button.btn.btn-small.btn-ghost", { type: "button", onclick: () => api.cancelAnalysis(a.id).then(upsert).catch((err) => notifyError(err, "Cancel")) }, "Cancel")));
-    }));
+    replace(
+      anBody,
+      list.map((a) => {
+        const s = a.summary || {};
+        const sel = s.selection || {};
+        const cl = s.clusterability || {};
+        const ds = s.dataset || {};
+        const rec = a.config?.recording;
+        const what = ds.env_id
+          ? `${ds.env_id}${ds.expert ? ` · ${ds.expert}` : ""} · ${fmtNum(ds.samples ?? ds.size)} transitions`
+          : rec
+            ? `record ${rec.env} · ${rec.expert} · ${fmtNum(rec.size)}`
+            : a.config?.dataset_path?.split("/").pop() || "–";
+        return h(
+          "tr",
+          {
+            "data-analysis-id": a.id,
+            onclick: (e) => {
+              if (!e.target.closest("a,button")) location.hash = `#/analyses/${a.id}`;
+            },
+          },
+          h("td", h("a", { href: `#/analyses/${a.id}` }, `#${a.id}`), a.name ? h("span.run-name", a.name) : null),
+          h("td", badge(a.status)),
+          h("td", what),
+          h("td.num", sel.chosen_k ?? "–"),
+          h(
+            "td",
+            cl.recommendation
+              ? h(
+                  `span.flag.flag-${cl.clusterable ? "ok" : "warn"}`,
+                  { title: cl.message || "" },
+                  cl.clusterable ? "clusters: ILPO-MP" : "does not cluster: ILPO",
+                )
+              : "–",
+          ),
+          h("td.muted", fmtAgo(a.created_at)),
+          h(
+            "td.col-actions",
+            TERMINAL.has(a.status)
+              ? h(
+                  "button.btn.btn-small.btn-ghost.btn-danger",
+                  { type: "button", onclick: () => removeAnalysis(a) },
+                  "Delete",
+                )
+              : h(
+                  "button.btn.btn-small.btn-ghost",
+                  {
+                    type: "button",
+                    onclick: () =>
+                      api
+                        .cancelAnalysis(a.id)
+                        .then(upsert)
+                        .catch((err) => notifyError(err, "Cancel")),
+                  },
+                  "Cancel",
+                ),
+          ),
+        );
+      }),
+    );
   }
 
   function upsert(job) {
@@ -196,12 +399,24 @@ export async function datasetsPage(view) {
 
   async function removeDataset(d) {
     if (!confirmAction(`Delete the dataset ${d.name}? Runs that used it keep their results.`)) return;
-    try { await api.del(`/api/datasets/${d.id}`); notify(`Deleted ${d.name}`, "ok"); await loadDatasets(); } catch (err) { notifyError(err, "Delete dataset"); }
+    try {
+      await api.del(`/api/datasets/${d.id}`);
+      notify(`Deleted ${d.name}`, "ok");
+      await loadDatasets();
+    } catch (err) {
+      notifyError(err, "Delete dataset");
+    }
   }
 
   async function removeAnalysis(a) {
     if (!confirmAction(`Delete analysis #${a.id}?`)) return;
-    try { await api.deleteAnalysis(a.id); analyses.delete(a.id); renderAnalyses(); } catch (err) { notifyError(err, "Delete analysis"); }
+    try {
+      await api.deleteAnalysis(a.id);
+      analyses.delete(a.id);
+      renderAnalyses();
+    } catch (err) {
+      notifyError(err, "Delete analysis");
+    }
   }
 
   async function loadDatasets() {
@@ -223,7 +438,7 @@ export async function datasetsPage(view) {
   const stream = new LiveStream("/api/stream", {
     status: (job) => {
       if (job.kind === "analysis") upsert(job);
-      if (TERMINAL.has(job.status)) loadDatasets().catch(() => {});  // runs and analyses record datasets
+      if (TERMINAL.has(job.status)) loadDatasets().catch(() => {}); // runs and analyses record datasets
     },
   }).start();
   window.__studio.page = { name: "datasets", stream };
@@ -238,9 +453,18 @@ export async function analysisPage(view, { params }) {
   try {
     job = await api.analysis(id);
   } catch (err) {
-    replace(view, h("section.page", h("h1", `Analysis #${params.id}`),
-      h("p.callout.callout-bad", err.status === 404 ? `There is no analysis #${params.id} (${err.message}).` : err.message),
-      h("p", h("a", { href: "#/datasets" }, "← Datasets & analysis"))));
+    replace(
+      view,
+      h(
+        "section.page",
+        h("h1", `Analysis #${params.id}`),
+        h(
+          "p.callout.callout-bad",
+          err.status === 404 ? `There is no analysis #${params.id} (${err.message}).` : err.message,
+        ),
+        h("p", h("a", { href: "#/datasets" }, "← Datasets & analysis")),
+      ),
+    );
     return null;
   }
   const page = { name: "analysis", id, job, result: null };
@@ -256,33 +480,58 @@ export async function analysisPage(view, { params }) {
   const errorEl = h("div", { hidden: true });
   const logEl = h("pre.log", { hidden: true });
 
-  replace(view, h("section.page.page-wide.analysis-page", { "data-analysis-id": id },
-    h("nav.crumbs", h("a", { href: "#/datasets" }, "Datasets & analysis"), " / ", h("span", `analysis #${id}`)),
-    h("header.page-head", h("div", h("div.title-row", titleEl, badgeSlot), metaEl)),
-    h("section.card.progress-card.progress-row", bar, statusText),
-    errorEl, verdictEl, body, logEl));
+  replace(
+    view,
+    h(
+      "section.page.page-wide.analysis-page",
+      { "data-analysis-id": id },
+      h("nav.crumbs", h("a", { href: "#/datasets" }, "Datasets & analysis"), " / ", h("span", `analysis #${id}`)),
+      h("header.page-head", h("div", h("div.title-row", titleEl, badgeSlot), metaEl)),
+      h("section.card.progress-card.progress-row", bar, statusText),
+      errorEl,
+      verdictEl,
+      body,
+      logEl,
+    ),
+  );
 
   function renderHead() {
     titleEl.textContent = job.name || `Analysis #${id}`;
     replace(badgeSlot, badge(job.status));
-    const ds = (job.summary || {}).dataset || {};
-    const rec = (job.config || {}).recording;
-    replace(metaEl,
+    const ds = job.summary?.dataset || {};
+    const rec = job.config?.recording;
+    replace(
+      metaEl,
       ds.env_id || rec ? h("span.chip-static", ds.env_id || rec.env) : null,
       ds.expert || rec ? h("span.chip-static", `${ds.expert || rec.expert} expert`) : null,
       ds.size || rec ? h("span.chip-static", `${fmtNum(ds.samples ?? ds.size ?? rec.size)} transitions`) : null,
-      (job.config || {}).dataset_path ? h("span.chip-static.mono", { title: job.config.dataset_path }, job.config.dataset_path.split("/").pop()) : null,
-      h("span.muted.small", `created ${fmtAgo(job.created_at)}`));
+      job.config?.dataset_path
+        ? h("span.chip-static.mono", { title: job.config.dataset_path }, job.config.dataset_path.split("/").pop())
+        : null,
+      h("span.muted.small", `created ${fmtAgo(job.created_at)}`),
+    );
     const running = ACTIVE.has(job.status);
     bar.className = `progress progress-${job.status}${running ? " indeterminate" : ""}`;
     if (!running) bar.querySelector(".progress-fill").style.width = job.status === "succeeded" ? "100%" : "0%";
-    statusText.textContent = job.status === "queued" ? "waiting for a worker"
-      : job.status === "running" ? `${job.progress?.phase || "starting"}…`
-        : job.finished_at && job.started_at ? `${job.status} after ${fmtDuration(job.finished_at - job.started_at)}` : job.status;
+    statusText.textContent =
+      job.status === "queued"
+        ? "waiting for a worker"
+        : job.status === "running"
+          ? `${job.progress?.phase || "starting"}…`
+          : job.finished_at && job.started_at
+            ? `${job.status} after ${fmtDuration(job.finished_at - job.started_at)}`
+            : job.status;
     if (job.error) {
       errorEl.hidden = false;
-      replace(errorEl, h("div.callout.callout-bad", h("strong", `Analysis ${job.status}: `), String(job.error).split("\n")[0],
-        h("details", h("summary", "Details"), h("pre.log", String(job.error)))));
+      replace(
+        errorEl,
+        h(
+          "div.callout.callout-bad",
+          h("strong", `Analysis ${job.status}: `),
+          String(job.error).split("\n")[0],
+          h("details", h("summary", "Details"), h("pre.log", String(job.error))),
+        ),
+      );
     }
   }
 
@@ -294,7 +543,8 @@ export async function analysisPage(view, { params }) {
       const [result, datasets] = await Promise.all([api.analysisResult(id), api.datasets().catch(() => [])]);
       page.result = result;
       const abs = job.config?.dataset_path || result.dataset?.path || "";
-      const known = datasets.find((d) => d.id === job.config?.dataset_id) || datasets.find((d) => abs.endsWith(`/${d.path}`));
+      const known =
+        datasets.find((d) => d.id === job.config?.dataset_id) || datasets.find((d) => abs.endsWith(`/${d.path}`));
       page.datasetPath = known ? known.path : abs || null;
       renderResult(result);
     } catch (err) {
@@ -307,8 +557,13 @@ export async function analysisPage(view, { params }) {
   async function showLog() {
     try {
       const logs = await api.logs(id, { limit: 16384 }, "analyses");
-      if (logs.text) { logEl.hidden = false; logEl.textContent = logs.text; }
-    } catch { /* the error callout says enough */ }
+      if (logs.text) {
+        logEl.hidden = false;
+        logEl.textContent = logs.text;
+      }
+    } catch {
+      /* the error callout says enough */
+    }
   }
 
   function onJob(next) {
@@ -318,13 +573,26 @@ export async function analysisPage(view, { params }) {
     renderHead();
     if (job.status === "succeeded") loadResult();
     else if (TERMINAL.has(job.status)) showLog();
-    else replace(body, h("p.muted.waiting", "The analysis is running: Ward clustering of the transitions for every k, Procrustes disparities, PCA and heatmaps. This page fills in when it has finished."));
+    else
+      replace(
+        body,
+        h(
+          "p.muted.waiting",
+          "The analysis is running: Ward clustering of the transitions for every k, Procrustes disparities, PCA and heatmaps. This page fills in when it has finished.",
+        ),
+      );
   }
 
   const stream = new LiveStream(`/api/analyses/${id}/stream`, {
     hello: (d) => onJob(d.job),
     status: (d) => onJob(d),
-    end: async () => { try { onJob(await api.analysis(id)); } catch (err) { notifyError(err, "Reading the analysis"); } },
+    end: async () => {
+      try {
+        onJob(await api.analysis(id));
+      } catch (err) {
+        notifyError(err, "Reading the analysis");
+      }
+    },
   }).start();
   page.stream = stream;
   onJob(job);
@@ -359,125 +627,324 @@ export async function analysisPage(view, { params }) {
       } catch (err) {
         startError.textContent = err.message;
         notifyError(err, "Could not start the run");
-      } finally { btn.disabled = false; }
+      } finally {
+        btn.disabled = false;
+      }
     };
 
     // verdict + the button that starts ILPO-MP with the chosen k (paper budgets; or review them first)
     verdictEl.dataset.verdict = cl.clusterable ? "ok" : "warn";
     const mpCfg = runConfig("ilpo-mp", k);
     const ilpoCfg = runConfig("ilpo", null);
-    const mpBtn = h("button.btn.btn-primary", { type: "button", "data-action": "start-ilpo-mp",
-      title: "Starts ILPO-MP on this dataset with the paper's budgets" }, `Start ILPO-MP with k = ${k}`);
+    const mpBtn = h(
+      "button.btn.btn-primary",
+      {
+        type: "button",
+        "data-action": "start-ilpo-mp",
+        title: "Starts ILPO-MP on this dataset with the paper's budgets",
+      },
+      `Start ILPO-MP with k = ${k}`,
+    );
     mpBtn.addEventListener("click", () => start(mpBtn, mpCfg));
-    const ilpoBtn = h("button.btn", { type: "button", "data-action": "start-ilpo", title: "Starts ILPO (|Z| = number of real actions) on this dataset" }, "Start plain ILPO");
+    const ilpoBtn = h(
+      "button.btn",
+      {
+        type: "button",
+        "data-action": "start-ilpo",
+        title: "Starts ILPO (|Z| = number of real actions) on this dataset",
+      },
+      "Start plain ILPO",
+    );
     ilpoBtn.addEventListener("click", () => start(ilpoBtn, ilpoCfg));
-    const review = h("a.small", { href: formLink(mpCfg), "data-action": "review-ilpo-mp" }, "or review the budgets in the form first");
-    replace(verdictEl,
+    const review = h(
+      "a.small",
+      { href: formLink(mpCfg), "data-action": "review-ilpo-mp" },
+      "or review the budgets in the form first",
+    );
+    replace(
+      verdictEl,
       h("span.verdict-icon", { "aria-hidden": "true" }, cl.clusterable ? "✓" : "≈"),
-      h("div.verdict-main",
-        h("strong.verdict-head", cl.clusterable ? `The transitions cluster: a mode prior with |Z| = ${k} should help` : "The transitions do not cluster: plain ILPO is recommended"),
+      h(
+        "div.verdict-main",
+        h(
+          "strong.verdict-head",
+          cl.clusterable
+            ? `The transitions cluster: a mode prior with |Z| = ${k} should help`
+            : "The transitions do not cluster: plain ILPO is recommended",
+        ),
         h("p.verdict-text", capital(cl.message || "")),
-        h("p.verdict-text.muted.small", cl.clusterable
-          ? `The chosen k minimises the transitions-vs-clusters disparity (Sec. 6.3, Fig. 7); ILPO-MP pre-trains on these ${k} clusters (Algorithm 1).`
-          : "If no number of clusters brings the transitions-vs-clusters disparity well below 1, the clusters are no useful prior (the paper's Acrobot, Sec. 6.2).")),
-      h("div.verdict-actions-col",
+        h(
+          "p.verdict-text.muted.small",
+          cl.clusterable
+            ? `The chosen k minimises the transitions-vs-clusters disparity (Sec. 6.3, Fig. 7); ILPO-MP pre-trains on these ${k} clusters (Algorithm 1).`
+            : "If no number of clusters brings the transitions-vs-clusters disparity well below 1, the clusters are no useful prior (the paper's Acrobot, Sec. 6.2).",
+        ),
+      ),
+      h(
+        "div.verdict-actions-col",
         h("div.verdict-actions", cl.clusterable ? [mpBtn, ilpoBtn] : [ilpoBtn, mpBtn]),
-        review, startError));
+        review,
+        startError,
+      ),
+    );
 
     const cards = [];
 
     // Table 1
     const paper = PAPER_TABLE1[ds.env_id];
     const t1 = r.table1;
-    cards.push(h("section.card", { "data-card": "table1" },
-      h("header.card-head", h("div", h("h3.card-title", "State–action vs transition–action disparity"),
-        h("span.figref", "mirrors ", figLink("Table 1"), " of Struckmeier & Kyrki"))),
-      t1 ? h("table.table.table1",
-        h("thead", h("tr", h("th", "Procrustes disparity"), h("th.num", `this dataset (${fmtNum(t1.samples)})`), paper ? h("th.num", "paper (5,000 states)") : null)),
-        h("tbody",
-          h("tr", h("th", "states vs actions"), h("td.num", { "data-value": t1.state_action }, fmtDisp(t1.state_action)), paper ? h("td.num.muted", fmtDisp(paper[0])) : null),
-          h("tr", h("th", "transitions vs actions"), h("td.num", { "data-value": t1.transition_action }, fmtDisp(t1.transition_action)), paper ? h("td.num.muted", fmtDisp(paper[1])) : null)))
-        : h("p.muted", "Not available: the dataset has no ground-truth actions (or the expert used a single action)."),
-      h("p.caption", "0 means the distance matrix has the same structure as the action-inequality matrix, 1 means unrelated. The mode prior assumes that equal actions cause similar transitions: a transition–action disparity well below the state–action one.")));
+    cards.push(
+      h(
+        "section.card",
+        { "data-card": "table1" },
+        h(
+          "header.card-head",
+          h(
+            "div",
+            h("h3.card-title", "State–action vs transition–action disparity"),
+            h("span.figref", "mirrors ", figLink("Table 1"), " of Struckmeier & Kyrki"),
+          ),
+        ),
+        t1
+          ? h(
+              "table.table.table1",
+              h(
+                "thead",
+                h(
+                  "tr",
+                  h("th", "Procrustes disparity"),
+                  h("th.num", `this dataset (${fmtNum(t1.samples)})`),
+                  paper ? h("th.num", "paper (5,000 states)") : null,
+                ),
+              ),
+              h(
+                "tbody",
+                h(
+                  "tr",
+                  h("th", "states vs actions"),
+                  h("td.num", { "data-value": t1.state_action }, fmtDisp(t1.state_action)),
+                  paper ? h("td.num.muted", fmtDisp(paper[0])) : null,
+                ),
+                h(
+                  "tr",
+                  h("th", "transitions vs actions"),
+                  h("td.num", { "data-value": t1.transition_action }, fmtDisp(t1.transition_action)),
+                  paper ? h("td.num.muted", fmtDisp(paper[1])) : null,
+                ),
+              ),
+            )
+          : h(
+              "p.muted",
+              "Not available: the dataset has no ground-truth actions (or the expert used a single action).",
+            ),
+        h(
+          "p.caption",
+          "0 means the distance matrix has the same structure as the action-inequality matrix, 1 means unrelated. The mode prior assumes that equal actions cause similar transitions: a transition–action disparity well below the state–action one.",
+        ),
+      ),
+    );
 
     // Fig. 7 selection
     const selPlot = h("div.plot", { "data-chart": "selection", "data-points": "0" });
-    cards.push(h("section.card.chart-card.wide", { "data-card": "selection" },
-      h("header.card-head", h("div", h("h3.card-title", "Cluster-count selection"),
-        h("span.figref", "mirrors ", figLink("Fig. 7"), " of Struckmeier & Kyrki"))),
-      h("div.plot-wrap", selPlot),
-      h("p.caption", `Procrustes disparity of Ward clusterings of the transitions for k = ${sel.k[0]}…${sel.k[sel.k.length - 1]}: transitions vs clusters (dark red) picks k without expert actions — the dashed red line at its minimum, k = ${k}. Clusters vs the true actions (purple) checks the choice; states vs clusters (light blue) is a poor indicator. A curve that stays near 1 for every k means the data do not cluster.`),
-      sel.cluster_sizes ? h("p.muted.small", `Cluster sizes at k = ${k}: ${sel.cluster_sizes.join(" · ")}`) : null));
+    cards.push(
+      h(
+        "section.card.chart-card.wide",
+        { "data-card": "selection" },
+        h(
+          "header.card-head",
+          h(
+            "div",
+            h("h3.card-title", "Cluster-count selection"),
+            h("span.figref", "mirrors ", figLink("Fig. 7"), " of Struckmeier & Kyrki"),
+          ),
+        ),
+        h("div.plot-wrap", selPlot),
+        h(
+          "p.caption",
+          `Procrustes disparity of Ward clusterings of the transitions for k = ${sel.k[0]}…${sel.k[sel.k.length - 1]}: transitions vs clusters (dark red) picks k without expert actions — the dashed red line at its minimum, k = ${k}. Clusters vs the true actions (purple) checks the choice; states vs clusters (light blue) is a poor indicator. A curve that stays near 1 for every k means the data do not cluster.`,
+        ),
+        sel.cluster_sizes ? h("p.muted.small", `Cluster sizes at k = ${k}: ${sel.cluster_sizes.join(" · ")}`) : null,
+      ),
+    );
 
     // Fig. 4 PCA
-    const pca = r.figures && r.figures.pca;
+    const pca = r.figures?.pca;
     const pcaA = h("div.plot.plot-square", { "data-chart": "pca-actions" });
     const pcaC = h("div.plot.plot-square", { "data-chart": "pca-clusters" });
     if (pca) {
-      cards.push(h("section.card.chart-card.wide", { "data-card": "pca" },
-        h("header.card-head", h("div", h("h3.card-title", "Transitions PCA, by action and by cluster"),
-          h("span.figref", "mirrors ", figLink("Fig. 4"), " of Struckmeier & Kyrki"))),
-        h("div.pair", h("div", h("h4.sub", "coloured by expert action"), pcaA), h("div", h("h4.sub", `coloured by cluster (k = ${pca.k ?? k})`), pcaC)),
-        h("p.caption", `Transitions Δ = s' − s of ${fmtNum(pca.samples)} samples on their first two principal components (${pct(pca.explained_variance_ratio)} of the variance). When the colours by action and by cluster form the same groups, the clusters are a good initialisation of the latent actions.`)));
+      cards.push(
+        h(
+          "section.card.chart-card.wide",
+          { "data-card": "pca" },
+          h(
+            "header.card-head",
+            h(
+              "div",
+              h("h3.card-title", "Transitions PCA, by action and by cluster"),
+              h("span.figref", "mirrors ", figLink("Fig. 4"), " of Struckmeier & Kyrki"),
+            ),
+          ),
+          h(
+            "div.pair",
+            h("div", h("h4.sub", "coloured by expert action"), pcaA),
+            h("div", h("h4.sub", `coloured by cluster (k = ${pca.k ?? k})`), pcaC),
+          ),
+          h(
+            "p.caption",
+            `Transitions Δ = s' − s of ${fmtNum(pca.samples)} samples on their first two principal components (${pct(pca.explained_variance_ratio)} of the variance). When the colours by action and by cluster form the same groups, the clusters are a good initialisation of the latent actions.`,
+          ),
+        ),
+      );
     }
 
     // Fig. 3 heatmaps
-    const dm = r.figures && r.figures.distance_matrices;
-    const hm = { states: h("div.plot.plot-square", { "data-chart": "dm-states" }), transitions: h("div.plot.plot-square", { "data-chart": "dm-transitions" }), actions: h("div.plot.plot-square", { "data-chart": "dm-actions" }) };
+    const dm = r.figures?.distance_matrices;
+    const hm = {
+      states: h("div.plot.plot-square", { "data-chart": "dm-states" }),
+      transitions: h("div.plot.plot-square", { "data-chart": "dm-transitions" }),
+      actions: h("div.plot.plot-square", { "data-chart": "dm-actions" }),
+    };
     if (dm) {
-      cards.push(h("section.card.chart-card.wide", { "data-card": "heatmaps" },
-        h("header.card-head", h("div", h("h3.card-title", "Distance matrices: states, transitions, actions"),
-          h("span.figref", "mirrors ", figLink("Fig. 3"), " of Struckmeier & Kyrki"))),
-        h("div.triple",
-          h("div", h("h4.sub", "states ‖sᵢ − sⱼ‖"), hm.states),
-          h("div", h("h4.sub", "transitions ‖Δᵢ − Δⱼ‖"), hm.transitions),
-          h("div", h("h4.sub", "actions (1 = different)"), hm.actions)),
-        h("p.caption", `Pairwise distances of the first ${dm.samples} samples, in data order. If the transitions matrix looks like the actions matrix and the states matrix does not, transitions are the better mode prior (Table 1).`)));
+      cards.push(
+        h(
+          "section.card.chart-card.wide",
+          { "data-card": "heatmaps" },
+          h(
+            "header.card-head",
+            h(
+              "div",
+              h("h3.card-title", "Distance matrices: states, transitions, actions"),
+              h("span.figref", "mirrors ", figLink("Fig. 3"), " of Struckmeier & Kyrki"),
+            ),
+          ),
+          h(
+            "div.triple",
+            h("div", h("h4.sub", "states ‖sᵢ − sⱼ‖"), hm.states),
+            h("div", h("h4.sub", "transitions ‖Δᵢ − Δⱼ‖"), hm.transitions),
+            h("div", h("h4.sub", "actions (1 = different)"), hm.actions),
+          ),
+          h(
+            "p.caption",
+            `Pairwise distances of the first ${dm.samples} samples, in data order. If the transitions matrix looks like the actions matrix and the states matrix does not, transitions are the better mode prior (Table 1).`,
+          ),
+        ),
+      );
     }
 
     // facts
     const facts = [];
     const add = (kk, v) => facts.push(h("tr", h("th", kk), h("td", v)));
-    add("Dataset", `${ds.env_id || "?"} · ${ds.expert || "?"} expert${ds.noise ? ` (${ds.noise})` : ""} · ${fmtNum(ds.size)} transitions, ${fmtNum(ds.n_episodes)} episode(s)`);
+    add(
+      "Dataset",
+      `${ds.env_id || "?"} · ${ds.expert || "?"} expert${ds.noise ? ` (${ds.noise})` : ""} · ${fmtNum(ds.size)} transitions, ${fmtNum(ds.n_episodes)} episode(s)`,
+    );
     if (ds.samples !== ds.size) add("Analysed", `${fmtNum(ds.samples)} transitions (seeded subset)`);
     add("Observations", `${(ds.obs_shape || []).join(" × ")} · ${ds.n_actions ?? "?"} actions`);
-    if (r.config) add("Options", Object.entries(r.config).filter(([kk]) => ["k_min", "k_max", "clusterability_threshold", "max_samples", "seed"].includes(kk)).map(([kk, v]) => `${kk} ${v ?? "–"}`).join(" · "));
-    if (r.timings_s) add("Timings", Object.entries(r.timings_s).map(([kk, v]) => `${kk} ${v}s`).join(" · "));
+    if (r.config)
+      add(
+        "Options",
+        Object.entries(r.config)
+          .filter(([kk]) => ["k_min", "k_max", "clusterability_threshold", "max_samples", "seed"].includes(kk))
+          .map(([kk, v]) => `${kk} ${v ?? "–"}`)
+          .join(" · "),
+      );
+    if (r.timings_s)
+      add(
+        "Timings",
+        Object.entries(r.timings_s)
+          .map(([kk, v]) => `${kk} ${v}s`)
+          .join(" · "),
+      );
     for (const note of r.notes || []) add("Note", note);
-    cards.push(h("section.card", { "data-card": "facts" }, h("h3.card-title", "About this analysis"), h("table.kv", h("tbody", facts)),
-      h("p", h("a", { href: `/api/analyses/${id}/result`, download: `analysis-${id}.json` }, "Download analysis.json"))));
+    cards.push(
+      h(
+        "section.card",
+        { "data-card": "facts" },
+        h("h3.card-title", "About this analysis"),
+        h("table.kv", h("tbody", facts)),
+        h(
+          "p",
+          h("a", { href: `/api/analyses/${id}/result`, download: `analysis-${id}.json` }, "Download analysis.json"),
+        ),
+      ),
+    );
 
     // Table 1 and the facts share the first row; the figures take the full width below.
     const facts_ = cards.pop();
     cards.splice(1, 0, facts_);
     replace(body, h("div.analysis-grid", cards));
-    if (!plotlyReady()) { body.prepend(plotlyMissing()); return; }
+    if (!plotlyReady()) {
+      body.prepend(plotlyMissing());
+      return;
+    }
     drawSelection(selPlot, sel, r.config?.clusterability_threshold ?? cl.threshold);
     if (pca) drawPca(pcaA, pcaC, pca);
     if (dm) drawHeatmaps(hm, dm);
   }
 
-  return () => { stream.stop(); for (const el of view.querySelectorAll(".js-plotly-plot")) window.Plotly && window.Plotly.purge(el); };
+  return () => {
+    stream.stop();
+    for (const el of view.querySelectorAll(".js-plotly-plot")) window.Plotly?.purge(el);
+  };
 }
 
 function drawSelection(el, sel, threshold) {
   const traces = [];
-  const line = (y, name, color, dash) => ({ type: "scatter", mode: "lines+markers", x: sel.k, y, name, line: { color, width: 2.5, dash }, marker: { size: 6, color } });
+  const line = (y, name, color, dash) => ({
+    type: "scatter",
+    mode: "lines+markers",
+    x: sel.k,
+    y,
+    name,
+    line: { color, width: 2.5, dash },
+    marker: { size: 6, color },
+  });
   traces.push(line(sel.transitions_vs_clusters, "transitions vs clusters", SEL_COLORS.transitions));
   if (sel.states_vs_clusters) traces.push(line(sel.states_vs_clusters, "states vs clusters", SEL_COLORS.states));
-  if (sel.clusters_vs_actions) traces.push(line(sel.clusters_vs_actions, "clusters vs actions", SEL_COLORS.actions, "dot"));
+  if (sel.clusters_vs_actions)
+    traces.push(line(sel.clusters_vs_actions, "clusters vs actions", SEL_COLORS.actions, "dot"));
   const shapes = [vline(sel.chosen_k, "#dc2626", "dash", 2)];
-  const annotations = [{ x: sel.chosen_k, y: 1, xref: "x", yref: "paper", text: `chosen k = ${sel.chosen_k}`, showarrow: false, xanchor: "left", yanchor: "top", xshift: 4, font: { color: "#b91c1c", size: 12 } }];
+  const annotations = [
+    {
+      x: sel.chosen_k,
+      y: 1,
+      xref: "x",
+      yref: "paper",
+      text: `chosen k = ${sel.chosen_k}`,
+      showarrow: false,
+      xanchor: "left",
+      yanchor: "top",
+      xshift: 4,
+      font: { color: "#b91c1c", size: 12 },
+    },
+  ];
   if (threshold) {
     shapes.push(hline(threshold, "#94a3b8", "dot", 1));
-    annotations.push({ x: 1, xref: "paper", y: threshold, yref: "y", text: `clusterability threshold ${threshold}`, showarrow: false, xanchor: "right", yanchor: "bottom", font: { size: 11, color: "#64748b" } });
+    annotations.push({
+      x: 1,
+      xref: "paper",
+      y: threshold,
+      yref: "y",
+      text: `clusterability threshold ${threshold}`,
+      showarrow: false,
+      xanchor: "right",
+      yanchor: "bottom",
+      font: { size: 11, color: "#64748b" },
+    });
   }
-  window.Plotly.react(el, traces, baseLayout({
-    xaxis: { title: "number of clusters k", dtick: 1 },
-    yaxis: { title: "Procrustes disparity", range: [-0.02, 1.05] },
-    hovermode: "x unified", shapes, annotations,
-    margin: { l: 60, r: 20, t: 30, b: 48 },
-  }), PLOT_CONFIG);
+  window.Plotly.react(
+    el,
+    traces,
+    baseLayout({
+      xaxis: { title: "number of clusters k", dtick: 1 },
+      yaxis: { title: "Procrustes disparity", range: [-0.02, 1.05] },
+      hovermode: "x unified",
+      shapes,
+      annotations,
+      margin: { l: 60, r: 20, t: 30, b: 48 },
+    }),
+    PLOT_CONFIG,
+  );
   el.dataset.points = String(traces.reduce((a, t) => a + t.x.length, 0));
   el.dataset.chosenK = String(sel.chosen_k);
 }
@@ -485,21 +952,44 @@ function drawSelection(el, sel, threshold) {
 function drawPca(elA, elC, pca) {
   const type = hasWebGL && pca.samples > 5000 ? "scattergl" : "scatter";
   const ev = pca.explained_variance_ratio || [];
-  const layout = () => baseLayout({
-    xaxis: { title: `PC1 (${share(ev[0])} of the variance)`, zeroline: false },
-    yaxis: { title: `PC2 (${share(ev[1])})`, zeroline: false },
-    hovermode: "closest", margin: { l: 56, r: 10, t: 30, b: 44 },
-    legend: { orientation: "h", x: 0, y: 1.02, yanchor: "bottom", font: { size: 11 } },
-  });
-  const byLabel = (labels, prefix) => {
-    if (!labels) return [{ type, mode: "markers", x: pca.x, y: pca.y, marker: { size: 4, color: "#64748b", opacity: 0.6 }, name: "transitions" }];
-    const groups = new Map();
-    labels.forEach((l, i) => { if (!groups.has(l)) groups.set(l, []); groups.get(l).push(i); });
-    return [...groups.keys()].sort((a, b) => a - b).map((l) => {
-      const idx = groups.get(l);
-      return { type, mode: "markers", x: idx.map((i) => pca.x[i]), y: idx.map((i) => pca.y[i]), name: `${prefix} ${l}`,
-        marker: { size: 5, color: COLORS[l % COLORS.length], opacity: 0.65 } };
+  const layout = () =>
+    baseLayout({
+      xaxis: { title: `PC1 (${share(ev[0])} of the variance)`, zeroline: false },
+      yaxis: { title: `PC2 (${share(ev[1])})`, zeroline: false },
+      hovermode: "closest",
+      margin: { l: 56, r: 10, t: 30, b: 44 },
+      legend: { orientation: "h", x: 0, y: 1.02, yanchor: "bottom", font: { size: 11 } },
     });
+  const byLabel = (labels, prefix) => {
+    if (!labels)
+      return [
+        {
+          type,
+          mode: "markers",
+          x: pca.x,
+          y: pca.y,
+          marker: { size: 4, color: "#64748b", opacity: 0.6 },
+          name: "transitions",
+        },
+      ];
+    const groups = new Map();
+    labels.forEach((l, i) => {
+      if (!groups.has(l)) groups.set(l, []);
+      groups.get(l).push(i);
+    });
+    return [...groups.keys()]
+      .sort((a, b) => a - b)
+      .map((l) => {
+        const idx = groups.get(l);
+        return {
+          type,
+          mode: "markers",
+          x: idx.map((i) => pca.x[i]),
+          y: idx.map((i) => pca.y[i]),
+          name: `${prefix} ${l}`,
+          marker: { size: 5, color: COLORS[l % COLORS.length], opacity: 0.65 },
+        };
+      });
   };
   window.Plotly.react(elA, byLabel(pca.actions, "action"), layout(), PLOT_CONFIG);
   window.Plotly.react(elC, byLabel(pca.clusters, "cluster"), layout(), PLOT_CONFIG);
@@ -511,17 +1001,49 @@ function drawHeatmaps(els, dm) {
   const layout = baseLayout({
     xaxis: { title: "sample j", showgrid: false, constrain: "domain" },
     yaxis: { title: "sample i", showgrid: false, autorange: "reversed", scaleanchor: "x", constrain: "domain" },
-    hovermode: "closest", margin: { l: 50, r: 10, t: 6, b: 44 },
+    hovermode: "closest",
+    margin: { l: 50, r: 10, t: 6, b: 44 },
   });
   const draw = (el, z, colorscale, name, extra = {}) => {
-    if (!z) { el.append(h("p.muted", "not available (no actions)")); return; }
-    window.Plotly.react(el, [{ type: "heatmap", z, colorscale, showscale: true, name, hovertemplate: "i %{y}, j %{x}: %{z}<extra></extra>",
-      colorbar: { thickness: 10, len: 0.9, outlinewidth: 0, tickfont: { size: 10 } }, ...extra }], layout, PLOT_CONFIG);
+    if (!z) {
+      el.append(h("p.muted", "not available (no actions)"));
+      return;
+    }
+    window.Plotly.react(
+      el,
+      [
+        {
+          type: "heatmap",
+          z,
+          colorscale,
+          showscale: true,
+          name,
+          hovertemplate: "i %{y}, j %{x}: %{z}<extra></extra>",
+          colorbar: { thickness: 10, len: 0.9, outlinewidth: 0, tickfont: { size: 10 } },
+          ...extra,
+        },
+      ],
+      layout,
+      PLOT_CONFIG,
+    );
     el.dataset.points = String(z.length * z.length);
   };
   draw(els.states, dm.states, "Viridis", "states");
   draw(els.transitions, dm.transitions, "Viridis", "transitions");
-  draw(els.actions, dm.actions, [[0, "#f8fafc"], [1, "#1e293b"]], "actions", { zmin: 0, zmax: 1, colorbar: { thickness: 10, len: 0.9, tickvals: [0, 1], ticktext: ["same", "differ"], outlinewidth: 0 } });
+  draw(
+    els.actions,
+    dm.actions,
+    [
+      [0, "#f8fafc"],
+      [1, "#1e293b"],
+    ],
+    "actions",
+    {
+      zmin: 0,
+      zmax: 1,
+      colorbar: { thickness: 10, len: 0.9, tickvals: [0, 1], ticktext: ["same", "differ"], outlinewidth: 0 },
+    },
+  );
 }
 
 function fmtDisp(v) {
@@ -540,4 +1062,6 @@ function share(ratio) {
   return p >= 10 || p === 0 ? `${Math.round(p)}%` : `${p.toPrecision(2)}%`;
 }
 
-function capital(s) { return s ? s[0].toUpperCase() + s.slice(1) : s; }
+function capital(s) {
+  return s ? s[0].toUpperCase() + s.slice(1) : s;
+}

@@ -32,24 +32,32 @@ function cleanMsg(msg) {
 function describe(status, detail, path) {
   if (status === 0) return `the server is unreachable (${detail})`;
   if (Array.isArray(detail)) {
-    return detail.map((d) => {
-      const loc = (d.loc || []).filter((p) => p !== "body").join(".");
-      return loc ? `${loc}: ${cleanMsg(d.msg)}` : cleanMsg(d.msg);
-    }).join("; ");
+    return detail
+      .map((d) => {
+        const loc = (d.loc || []).filter((p) => p !== "body").join(".");
+        return loc ? `${loc}: ${cleanMsg(d.msg)}` : cleanMsg(d.msg);
+      })
+      .join("; ");
   }
   if (typeof detail === "string" && detail) return detail;
   return `HTTP ${status} on ${path}`;
 }
 
 export function getToken() {
-  try { return localStorage.getItem(TOKEN_KEY) || null; } catch { return null; }
+  try {
+    return localStorage.getItem(TOKEN_KEY) || null;
+  } catch {
+    return null;
+  }
 }
 
 export function setToken(token) {
   try {
     if (token) localStorage.setItem(TOKEN_KEY, token);
     else localStorage.removeItem(TOKEN_KEY);
-  } catch { /* private mode: keep it for this page only */ }
+  } catch {
+    /* private mode: keep it for this page only */
+  }
   memoryToken = token || null;
   document.dispatchEvent(new CustomEvent("studio-token", { detail: { present: !!token } }));
 }
@@ -115,7 +123,11 @@ export async function request(method, path, opts = {}) {
   const type = resp.headers.get("content-type") || "";
   let data = null;
   if (type.includes("json")) {
-    try { data = await resp.json(); } catch { data = null; }
+    try {
+      data = await resp.json();
+    } catch {
+      data = null;
+    }
   } else {
     data = await resp.text();
   }
@@ -161,7 +173,10 @@ export const api = {
 const cache = new Map();
 function cached(key, fn) {
   if (!cache.has(key)) {
-    const p = fn().catch((err) => { cache.delete(key); throw err; });
+    const p = fn().catch((err) => {
+      cache.delete(key);
+      throw err;
+    });
     cache.set(key, p);
   }
   return cache.get(key);

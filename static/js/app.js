@@ -17,7 +17,7 @@ window.addEventListener("error", (e) => {
   notify(`Page error: ${e.message}`, "error");
 });
 window.addEventListener("unhandledrejection", (e) => {
-  const msg = e.reason && e.reason.message ? e.reason.message : String(e.reason);
+  const msg = e.reason?.message ? e.reason.message : String(e.reason);
   if (e.reason && e.reason.name === "AbortError") return;
   window.__studio.errors.push(msg);
   notify(msg, "error");
@@ -82,7 +82,9 @@ tokenButton.addEventListener("click", async () => {
   const value = await promptModal({
     title: "Studio token",
     text: "Sent as a Bearer token on POST and DELETE. Leave empty to forget it.",
-    label: "Token", type: "password", submit: "Save",
+    label: "Token",
+    type: "password",
+    submit: "Save",
   });
   if (value === null) return;
   setToken(value.trim());

@@ -7,14 +7,29 @@
 // server for the window [x0, x1] at full `max_points` resolution.
 import { h, debounce, figLink } from "./dom.js";
 
-export const COLORS = ["#2563eb", "#f97316", "#16a34a", "#dc2626", "#9333ea", "#0891b2",
-  "#ca8a04", "#db2777", "#4b5563", "#65a30d", "#7c3aed", "#0d9488"];
+export const COLORS = [
+  "#2563eb",
+  "#f97316",
+  "#16a34a",
+  "#dc2626",
+  "#9333ea",
+  "#0891b2",
+  "#ca8a04",
+  "#db2777",
+  "#4b5563",
+  "#65a30d",
+  "#7c3aed",
+  "#0d9488",
+];
 
 /** The paper's colours: ILPO blue/orange (det./noisy), ILPO-MP green/red, guided purple/brown. */
 export const GROUP_COLORS = {
-  "ilpo|deterministic": "#1f77b4", "ilpo|noisy": "#ff7f0e",
-  "ilpo-mp|deterministic": "#2ca02c", "ilpo-mp|noisy": "#d62728",
-  "guided|deterministic": "#9467bd", "guided|noisy": "#8c564b",
+  "ilpo|deterministic": "#1f77b4",
+  "ilpo|noisy": "#ff7f0e",
+  "ilpo-mp|deterministic": "#2ca02c",
+  "ilpo-mp|noisy": "#d62728",
+  "guided|deterministic": "#9467bd",
+  "guided|noisy": "#8c564b",
 };
 
 export const GL_MIN_POINTS = 1500;
@@ -25,7 +40,9 @@ export const hasWebGL = (() => {
     if (localStorage.getItem("ilpoStudioWebGL") === "off") return false;
     const c = document.createElement("canvas");
     return !!(window.WebGLRenderingContext && (c.getContext("webgl") || c.getContext("experimental-webgl")));
-  } catch { return false; }
+  } catch {
+    return false;
+  }
 })();
 
 export function plotlyReady() {
@@ -33,16 +50,28 @@ export function plotlyReady() {
 }
 
 export function plotlyMissing() {
-  return h("p.callout.callout-bad", "plotly.js could not be loaded from /vendor/plotly.min.js: is the ",
-    h("code", "plotly"), " Python package installed in the server's environment?");
+  return h(
+    "p.callout.callout-bad",
+    "plotly.js could not be loaded from /vendor/plotly.min.js: is the ",
+    h("code", "plotly"),
+    " Python package installed in the server's environment?",
+  );
 }
 
 export const PLOT_CONFIG = {
   responsive: true,
   displaylogo: false,
   displayModeBar: "hover",
-  modeBarButtonsToRemove: ["lasso2d", "select2d", "autoScale2d", "toggleSpikelines", "zoomIn2d", "zoomOut2d",
-    "hoverClosestCartesian", "hoverCompareCartesian"],
+  modeBarButtonsToRemove: [
+    "lasso2d",
+    "select2d",
+    "autoScale2d",
+    "toggleSpikelines",
+    "zoomIn2d",
+    "zoomOut2d",
+    "hoverClosestCartesian",
+    "hoverCompareCartesian",
+  ],
   toImageButtonOptions: { format: "png", scale: 2 },
 };
 
@@ -50,8 +79,14 @@ const FONT = "Inter, ui-sans-serif, system-ui, -apple-system, 'Segoe UI', Roboto
 
 export function axis(extra = {}) {
   return {
-    gridcolor: "#edf0f5", zeroline: false, linecolor: "#cbd5e1", showline: true,
-    ticks: "outside", tickcolor: "#cbd5e1", ticklen: 4, automargin: true,
+    gridcolor: "#edf0f5",
+    zeroline: false,
+    linecolor: "#cbd5e1",
+    showline: true,
+    ticks: "outside",
+    tickcolor: "#cbd5e1",
+    ticklen: 4,
+    automargin: true,
     ...extra,
     title: { text: extra.title || "", standoff: 8, font: { size: 11, color: "#64748b" } },
   };
@@ -66,7 +101,15 @@ export function baseLayout(extra = {}) {
     font: { family: FONT, size: 12, color: "#334155" },
     hovermode: "x unified",
     hoverlabel: { font: { family: FONT, size: 12 } },
-    legend: { orientation: "h", x: 0, xanchor: "left", y: 1.01, yanchor: "bottom", font: { size: 11 }, bgcolor: "rgba(0,0,0,0)" },
+    legend: {
+      orientation: "h",
+      x: 0,
+      xanchor: "left",
+      y: 1.01,
+      yanchor: "bottom",
+      font: { size: 11 },
+      bgcolor: "rgba(0,0,0,0)",
+    },
     uirevision: "keep",
     xaxis: axis(xaxis || {}),
     yaxis: axis(yaxis || {}),
@@ -84,7 +127,10 @@ export function ema(values, alpha, state = { last: 0, n: 0 }) {
   const out = new Array(values.length);
   for (let i = 0; i < values.length; i += 1) {
     const v = values[i];
-    if (v === null || v === undefined || !Number.isFinite(v)) { out[i] = null; continue; }
+    if (v === null || v === undefined || !Number.isFinite(v)) {
+      out[i] = null;
+      continue;
+    }
     state.last = alpha * state.last + (1 - alpha) * v;
     state.n += 1;
     out[i] = alpha > 0 ? state.last / (1 - alpha ** state.n) : v;
@@ -93,31 +139,69 @@ export function ema(values, alpha, state = { last: 0, n: 0 }) {
 }
 
 export function hline(y, color, dash = "dash", width = 1.5) {
-  return { type: "line", xref: "paper", x0: 0, x1: 1, yref: "y", y0: y, y1: y, line: { color, dash, width }, layer: "above" };
+  return {
+    type: "line",
+    xref: "paper",
+    x0: 0,
+    x1: 1,
+    yref: "y",
+    y0: y,
+    y1: y,
+    line: { color, dash, width },
+    layer: "above",
+  };
 }
 
 export function vline(x, color, dash = "dash", width = 1.5) {
-  return { type: "line", yref: "paper", y0: 0, y1: 1, xref: "x", x0: x, x1: x, line: { color, dash, width }, layer: "above" };
+  return {
+    type: "line",
+    yref: "paper",
+    y0: 0,
+    y1: 1,
+    xref: "x",
+    x0: x,
+    x1: x,
+    line: { color, dash, width },
+    layer: "above",
+  };
 }
 
 export function label(x, y, text, color, opts = {}) {
-  return { x, y, xref: opts.xref || "paper", yref: opts.yref || "y", text, showarrow: false,
-    xanchor: opts.xanchor || "right", yanchor: opts.yanchor || "bottom",
-    font: { size: 11, color }, bgcolor: "rgba(255,255,255,0.8)" };
+  return {
+    x,
+    y,
+    xref: opts.xref || "paper",
+    yref: opts.yref || "y",
+    text,
+    showarrow: false,
+    xanchor: opts.xanchor || "right",
+    yanchor: opts.yanchor || "bottom",
+    font: { size: 11, color },
+    bgcolor: "rgba(255,255,255,0.8)",
+  };
 }
 
 /** A card with a title, a caption (what you see, what collapse looks like, the paper figure). */
 export function chartCard({ title, caption, fig, figNote, controls, tall, id }) {
   const plot = h("div.plot", { id: id ? `plot-${id}` : null, "data-chart": id || null, "data-points": "0" });
   const empty = h("div.chart-empty", { hidden: true });
-  const card = h(`section.card.chart-card${tall ? ".tall" : ""}`, { "data-card": id || null },
-    h("header.card-head",
-      h("div",
+  const card = h(
+    `section.card.chart-card${tall ? ".tall" : ""}`,
+    { "data-card": id || null },
+    h(
+      "header.card-head",
+      h(
+        "div",
         h("h3.card-title", title),
-        fig ? h("span.figref", "mirrors ", figLink(fig), figNote ? ` ${figNote}` : "", " of Struckmeier & Kyrki") : null),
-      controls ? h("div.card-controls", controls) : null),
+        fig
+          ? h("span.figref", "mirrors ", figLink(fig), figNote ? ` ${figNote}` : "", " of Struckmeier & Kyrki")
+          : null,
+      ),
+      controls ? h("div.card-controls", controls) : null,
+    ),
     h("div.plot-wrap", plot, empty),
-    caption ? h("p.caption", caption) : null);
+    caption ? h("p.caption", caption) : null,
+  );
   return { card, plot, empty };
 }
 
@@ -150,12 +234,21 @@ export class SeriesChart {
     return keys.sort(this.spec.order || naturalOrder);
   }
 
-  setContext(ctx) { this.ctx = { ...this.ctx, ...ctx }; this.render(); }
-  setSmoothing(alpha) { this.smoothing = alpha; this.render(); }
-  setLogY(on) { this.logY = on; this.render(); }
+  setContext(ctx) {
+    this.ctx = { ...this.ctx, ...ctx };
+    this.render();
+  }
+  setSmoothing(alpha) {
+    this.smoothing = alpha;
+    this.render();
+  }
+  setLogY(on) {
+    this.logY = on;
+    this.render();
+  }
 
   source(key) {
-    if (this.zoom && this.zoom.data[key]) return this.zoom.data[key];
+    if (this.zoom?.data[key]) return this.zoom.data[key];
     return this.store.get(key);
   }
 
@@ -167,15 +260,20 @@ export class SeriesChart {
     this.emaState = new Map();
     if (!keys.length) {
       this.emptyEl.hidden = false;
-      this.emptyEl.textContent = typeof spec.emptyText === "function" ? spec.emptyText(this.ctx) : (spec.emptyText || "No points yet.");
+      this.emptyEl.textContent =
+        typeof spec.emptyText === "function" ? spec.emptyText(this.ctx) : spec.emptyText || "No points yet.";
       this.el.dataset.points = "0";
       this.el.dataset.traces = "0";
-      if (this.renders) { window.Plotly.purge(this.el); this.renders = 0; this.bound = false; }
+      if (this.renders) {
+        window.Plotly.purge(this.el);
+        this.renders = 0;
+        this.bound = false;
+      }
       return;
     }
     this.emptyEl.hidden = true;
     let total = 0;
-    for (const k of keys) total += (this.source(k)?.steps.length || 0);
+    for (const k of keys) total += this.source(k)?.steps.length || 0;
     this.gl = hasWebGL && !spec.stack && total / keys.length > GL_MIN_POINTS;
     const type = this.gl ? "scattergl" : "scatter";
     const traces = [];
@@ -189,23 +287,64 @@ export class SeriesChart {
       const base = { type, x: s.steps.slice(), legendgroup: key, yaxis: style.yaxis };
       if (spec.bands !== false && !spec.stack && s.downsampled && s.min && s.max) {
         entry.lo = traces.length;
-        traces.push({ ...base, y: s.min.slice(), mode: "lines", line: { width: 0, color }, hoverinfo: "skip", showlegend: false, name: `${name} min` });
+        traces.push({
+          ...base,
+          y: s.min.slice(),
+          mode: "lines",
+          line: { width: 0, color },
+          hoverinfo: "skip",
+          showlegend: false,
+          name: `${name} min`,
+        });
         entry.hi = traces.length;
-        traces.push({ ...base, y: s.max.slice(), mode: "lines", line: { width: 0, color }, fill: "tonexty", fillcolor: rgba(color, 0.14), hoverinfo: "skip", showlegend: false, name: `${name} max` });
+        traces.push({
+          ...base,
+          y: s.max.slice(),
+          mode: "lines",
+          line: { width: 0, color },
+          fill: "tonexty",
+          fillcolor: rgba(color, 0.14),
+          hoverinfo: "skip",
+          showlegend: false,
+          name: `${name} max`,
+        });
       }
       if (smooth && style.smooth !== false) {
         entry.raw = traces.length;
-        traces.push({ ...base, y: s.values.slice(), mode: "lines", line: { width: 1, color }, opacity: 0.25, hoverinfo: "skip", showlegend: false, name: `${name} (raw)` });
+        traces.push({
+          ...base,
+          y: s.values.slice(),
+          mode: "lines",
+          line: { width: 1, color },
+          opacity: 0.25,
+          hoverinfo: "skip",
+          showlegend: false,
+          name: `${name} (raw)`,
+        });
         const state = { last: 0, n: 0 };
         this.emaState.set(key, state);
         entry.line = traces.length;
-        traces.push({ ...base, y: ema(s.values, this.smoothing, state), mode: style.mode || "lines",
-          line: { width: 2, color, dash: style.dash }, marker: style.marker, name });
+        traces.push({
+          ...base,
+          y: ema(s.values, this.smoothing, state),
+          mode: style.mode || "lines",
+          line: { width: 2, color, dash: style.dash },
+          marker: style.marker,
+          name,
+        });
       } else {
         entry.line = traces.length;
-        const t = { ...base, y: s.values.slice(), mode: style.mode || "lines", name,
-          line: { width: style.width || 2, color, dash: style.dash, shape: style.shape }, marker: style.marker, opacity: style.opacity };
-        if (spec.stack) Object.assign(t, { stackgroup: "stack", line: { width: 0.6, color }, fillcolor: rgba(color, 0.55) });
+        const t = {
+          ...base,
+          y: s.values.slice(),
+          mode: style.mode || "lines",
+          name,
+          line: { width: style.width || 2, color, dash: style.dash, shape: style.shape },
+          marker: style.marker,
+          opacity: style.opacity,
+        };
+        if (spec.stack)
+          Object.assign(t, { stackgroup: "stack", line: { width: 0.6, color }, fillcolor: rgba(color, 0.55) });
         traces.push(t);
       }
       this.map.set(key, entry);
@@ -214,7 +353,11 @@ export class SeriesChart {
     const layout = baseLayout({
       ...extra,
       xaxis: { title: spec.xTitle || "step", ...(extra.xaxis || {}) },
-      yaxis: { title: spec.yTitle || "", ...(extra.yaxis || {}), type: this.logY && spec.log !== false ? "log" : (extra.yaxis?.type || "linear") },
+      yaxis: {
+        title: spec.yTitle || "",
+        ...(extra.yaxis || {}),
+        type: this.logY && spec.log !== false ? "log" : extra.yaxis?.type || "linear",
+      },
       shapes: spec.shapes ? spec.shapes(this.ctx, keys) : [],
       annotations: spec.annotations ? spec.annotations(this.ctx, keys) : [],
     });
@@ -233,8 +376,8 @@ export class SeriesChart {
   countPoints() {
     let n = 0;
     for (const entry of this.map.values()) {
-      const t = this.el.data && this.el.data[entry.line];
-      if (t && t.x) n += t.x.length;
+      const t = this.el.data?.[entry.line];
+      if (t?.x) n += t.x.length;
     }
     this.el.dataset.points = String(n);
     return n;
@@ -245,22 +388,32 @@ export class SeriesChart {
     if (!plotlyReady()) return;
     const keys = Object.keys(added).filter((k) => this.spec.match(k, this.ctx));
     if (!keys.length) return;
-    if (!this.renders || keys.some((k) => !this.map.has(k) || added[k].fresh)) { this.render(); return; }
-    const xs = [], ys = [], idx = [];
+    if (!this.renders || keys.some((k) => !this.map.has(k) || added[k].fresh)) {
+      this.render();
+      return;
+    }
+    const xs = [],
+      ys = [],
+      idx = [];
     for (const key of keys) {
       const { steps, values } = added[key];
       if (!steps.length) continue;
       const entry = this.map.get(key);
-      if (this.zoom && this.zoom.data[key]) {
+      if (this.zoom?.data[key]) {
         const z = this.zoom.data[key];
         for (let i = 0; i < steps.length; i += 1) {
-          z.steps.push(steps[i]); z.values.push(values[i]);
+          z.steps.push(steps[i]);
+          z.values.push(values[i]);
           if (z.min) z.min.push(values[i]);
           if (z.max) z.max.push(values[i]);
         }
       }
       for (const which of ["lo", "hi", "raw"]) {
-        if (entry[which] !== undefined) { xs.push(steps); ys.push(values); idx.push(entry[which]); }
+        if (entry[which] !== undefined) {
+          xs.push(steps);
+          ys.push(values);
+          idx.push(entry[which]);
+        }
       }
       const state = this.emaState.get(key);
       xs.push(steps);
@@ -277,14 +430,19 @@ export class SeriesChart {
     if (!this.spec.zoom) return;
     if (ev["xaxis.autorange"]) {
       this.onZoom.cancel();
-      if (this.zoom) { this.zoom = null; delete this.el.dataset.zoom; this.render(); }
+      if (this.zoom) {
+        this.zoom = null;
+        delete this.el.dataset.zoom;
+        this.render();
+      }
       return;
     }
-    let x0 = ev["xaxis.range[0]"], x1 = ev["xaxis.range[1]"];
+    let x0 = ev["xaxis.range[0]"],
+      x1 = ev["xaxis.range[1]"];
     if (Array.isArray(ev["xaxis.range"])) [x0, x1] = ev["xaxis.range"];
     if (x0 === undefined || x1 === undefined) return;
     const anyDownsampled = [...this.map.keys()].some((k) => this.store.get(k)?.downsampled);
-    if (!anyDownsampled) return;  // every raw point is already drawn
+    if (!anyDownsampled) return; // every raw point is already drawn
     this.onZoom(Number(x0), Number(x1));
   }
 

@@ -9,8 +9,12 @@ export function h(tag, attrs, ...children) {
     if (part[0] === ".") el.classList.add(part.slice(1));
     else if (part[0] === "#") el.id = part.slice(1);
   }
-  if (attrs !== undefined && attrs !== null && attrs !== false
-      && (typeof attrs !== "object" || attrs instanceof Node || Array.isArray(attrs))) {
+  if (
+    attrs !== undefined &&
+    attrs !== null &&
+    attrs !== false &&
+    (typeof attrs !== "object" || attrs instanceof Node || Array.isArray(attrs))
+  ) {
     children.unshift(attrs);
     attrs = null;
   }
@@ -65,14 +69,18 @@ export function fmtBytes(n) {
   if (n === null || n === undefined) return "–";
   const units = ["B", "KiB", "MiB", "GiB"];
   let i = 0;
-  while (n >= 1024 && i < units.length - 1) { n /= 1024; i += 1; }
+  while (n >= 1024 && i < units.length - 1) {
+    n /= 1024;
+    i += 1;
+  }
   return `${n.toFixed(i ? 1 : 0)} ${units[i]}`;
 }
 
 export function fmtDuration(seconds) {
   if (seconds === null || seconds === undefined || seconds < 0) return "–";
   if (seconds < 60) return `${seconds.toFixed(seconds < 10 ? 1 : 0)} s`;
-  const m = Math.floor(seconds / 60), s = Math.round(seconds % 60);
+  const m = Math.floor(seconds / 60),
+    s = Math.round(seconds % 60);
   if (m < 60) return `${m} min ${s} s`;
   return `${Math.floor(m / 60)} h ${m % 60} min`;
 }
@@ -94,18 +102,30 @@ export function fmtTime(t) {
 export const METHOD_LABEL = { ilpo: "ILPO", "ilpo-mp": "ILPO-MP", guided: "Guided ILPO-MP" };
 export const PHASES = ["dataset", "clustering", "pretrain", "latent", "remap", "eval"];
 export const PHASE_LABEL = {
-  dataset: "dataset", clustering: "clustering", pretrain: "pre-training", latent: "latent learning",
-  remap: "remapping", eval: "evaluation", analysis: "analysis",
+  dataset: "dataset",
+  clustering: "clustering",
+  pretrain: "pre-training",
+  latent: "latent learning",
+  remap: "remapping",
+  eval: "evaluation",
+  analysis: "analysis",
 };
 export const TERMINAL = new Set(["succeeded", "failed", "cancelled", "crashed"]);
 export const ACTIVE = new Set(["queued", "running"]);
 
-export function methodLabel(m) { return METHOD_LABEL[m] || m || "–"; }
+export function methodLabel(m) {
+  return METHOD_LABEL[m] || m || "–";
+}
 
 // ----------------------------------------------------------------------------- widgets
 
 export function badge(status, extra) {
-  return h(`span.badge.badge-${status || "unknown"}`, { "data-status": status || "" }, status || "unknown", extra || null);
+  return h(
+    `span.badge.badge-${status || "unknown"}`,
+    { "data-status": status || "" },
+    status || "unknown",
+    extra || null,
+  );
 }
 
 /** A progress bar; fraction null means indeterminate. */
@@ -151,27 +171,47 @@ export function overallFraction(job) {
   const p = job.progress || {};
   if (!p.phase) return job.status === "running" ? 0 : null;
   const cfg = job.config || {};
-  const phases = PHASES.filter((ph) => cfg.method === "ilpo" ? ph !== "clustering" && ph !== "pretrain" : true);
+  const phases = PHASES.filter((ph) => (cfg.method === "ilpo" ? ph !== "clustering" && ph !== "pretrain" : true));
   const i = phases.indexOf(p.phase);
   if (i < 0) return p.fraction ?? null;
   return (i + (p.fraction ?? 0)) / phases.length;
 }
 
-export function el(id) { return document.getElementById(id); }
+export function el(id) {
+  return document.getElementById(id);
+}
 
 export function debounce(fn, ms) {
   let t = null;
-  const wrapped = (...args) => { clearTimeout(t); t = setTimeout(() => fn(...args), ms); };
+  const wrapped = (...args) => {
+    clearTimeout(t);
+    t = setTimeout(() => fn(...args), ms);
+  };
   wrapped.cancel = () => clearTimeout(t);
   return wrapped;
 }
 
 /** Calls fn at most every `ms` (trailing call guaranteed). Works in background tabs. */
 export function throttle(fn, ms) {
-  let timer = null, pending = false;
-  const run = () => { timer = null; if (pending) { pending = false; fn(); timer = setTimeout(run, ms); } };
-  const wrapped = () => { pending = true; if (!timer) run(); };
-  wrapped.cancel = () => { clearTimeout(timer); timer = null; pending = false; };
+  let timer = null,
+    pending = false;
+  const run = () => {
+    timer = null;
+    if (pending) {
+      pending = false;
+      fn();
+      timer = setTimeout(run, ms);
+    }
+  };
+  const wrapped = () => {
+    pending = true;
+    if (!timer) run();
+  };
+  wrapped.cancel = () => {
+    clearTimeout(timer);
+    timer = null;
+    pending = false;
+  };
   return wrapped;
 }
 
@@ -187,5 +227,9 @@ export function link(href, text, attrs = {}) {
 
 /** "Fig. 1b" link to the in-app guide section of that figure. */
 export function figLink(fig, text) {
-  return h("a.figlink", { href: `#/guide?fig=${encodeURIComponent(fig)}`, title: `What the paper's ${fig} shows` }, text || fig);
+  return h(
+    "a.figlink",
+    { href: `#/guide?fig=${encodeURIComponent(fig)}`, title: `What the paper's ${fig} shows` },
+    text || fig,
+  );
 }

@@ -6,27 +6,62 @@ import { fmtBytes, h, methodLabel, replace } from "./dom.js";
 import { notify, notifyError } from "./ui.js";
 
 const PRESETS = {
-  paper: { label: "Paper budgets", title: "The paper's defaults (A.1): 50,000 transitions, 20 pre-training and 50 latent epochs, 1,000 remapping steps", values: {} },
+  paper: {
+    label: "Paper budgets",
+    title:
+      "The paper's defaults (A.1): 50,000 transitions, 20 pre-training and 50 latent epochs, 1,000 remapping steps",
+    values: {},
+  },
   quick: {
-    label: "Quick look", title: "About a minute on CartPole: 5,000 transitions, 5 + 10 epochs, 500 remapping steps",
-    values: { dataset_size: 5000, "pretrain.epochs": 5, "latent.epochs": 10, "remap.steps": 500, "remap.eval_every": 50, "remap.final_episodes": 5 },
+    label: "Quick look",
+    title: "About a minute on CartPole: 5,000 transitions, 5 + 10 epochs, 500 remapping steps",
+    values: {
+      dataset_size: 5000,
+      "pretrain.epochs": 5,
+      "latent.epochs": 10,
+      "remap.steps": 500,
+      "remap.eval_every": 50,
+      "remap.final_episodes": 5,
+    },
   },
   smoke: {
-    label: "Smoke test", title: "Seconds: 300 transitions, 1 + 1 epochs, 60 remapping steps (checks the pipeline, learns little)",
-    values: { dataset_size: 300, "pretrain.epochs": 1, "latent.epochs": 1, "remap.steps": 60, "remap.eval_every": 30, "remap.final_episodes": 1, log_every: 5 },
+    label: "Smoke test",
+    title: "Seconds: 300 transitions, 1 + 1 epochs, 60 remapping steps (checks the pipeline, learns little)",
+    values: {
+      dataset_size: 300,
+      "pretrain.epochs": 1,
+      "latent.epochs": 1,
+      "remap.steps": 60,
+      "remap.eval_every": 30,
+      "remap.final_episodes": 1,
+      log_every: 5,
+    },
   },
 };
 
-const SPECIAL = new Set(["env", "method", "expert", "noise", "seed", "latents", "dataset_size", "dataset_seed", "dataset"]);
+const SPECIAL = new Set([
+  "env",
+  "method",
+  "expert",
+  "noise",
+  "seed",
+  "latents",
+  "dataset_size",
+  "dataset_seed",
+  "dataset",
+]);
 
 const METHOD_TEXT = {
   ilpo: "Edwards et al. (2019): a latent policy and a latent forward model learned together (Eqs. 5, 6), then remapped to real actions. Prone to mode collapse from deterministic experts.",
-  "ilpo-mp": "Clusters the expert transitions (Ward) and pre-trains on the cluster labels as a mode prior (Algorithm 1, Eq. 9) before ILPO's latent learning.",
-  guided: "ILPO-MP plus the pre-training term during latent learning, decaying as 1 − e/N (Eq. 10): guards against late collapse.",
+  "ilpo-mp":
+    "Clusters the expert transitions (Ward) and pre-trains on the cluster labels as a mode prior (Algorithm 1, Eq. 9) before ILPO's latent learning.",
+  guided:
+    "ILPO-MP plus the pre-training term during latent learning, decaying as 1 − e/N (Eq. 10): guards against late collapse.",
 };
 
 const GROUP_TEXT = {
-  pretrain: "ILPO-MP and guided only: fits the latent policy and the forward model to the cluster pseudo-labels (Eq. 9).",
+  pretrain:
+    "ILPO-MP and guided only: fits the latent policy and the forward model to the cluster pseudo-labels (Eq. 9).",
   latent: "Learns the latent policy and the latent forward model from state-only data (Eqs. 5, 6; guided: Eq. 10).",
   remap: "Maps latent to real actions with a few environment interactions, then evaluates greedily.",
   collapse: "Flags mode collapse from the unique latent actions per batch (paper Fig. 1b).",
@@ -34,10 +69,13 @@ const GROUP_TEXT = {
 
 export function parseSeeds(text) {
   const out = [];
-  for (const part of String(text).split(/[\s,;]+/).filter(Boolean)) {
+  for (const part of String(text)
+    .split(/[\s,;]+/)
+    .filter(Boolean)) {
     const range = /^(\d+)\s*(?:-|\.\.)\s*(\d+)$/.exec(part);
     if (range) {
-      const a = Number(range[1]), b = Number(range[2]);
+      const a = Number(range[1]),
+        b = Number(range[2]);
       if (b < a || b - a > 99) throw new Error("a seed range goes up, at most 100 seeds");
       for (let s = a; s <= b; s += 1) out.push(s);
     } else if (/^\d+$/.test(part)) {
@@ -51,13 +89,18 @@ export function parseSeeds(text) {
 }
 
 function resolve(prop, defs) {
-  if (prop && prop.$ref) return defs[prop.$ref.split("/").pop()];
+  if (prop?.$ref) return defs[prop.$ref.split("/").pop()];
   return prop;
 }
 
 export async function newRunPage(view, { query }) {
   const [schemaResp, envs, datasets] = await Promise.all([
-    api.runSchema(), api.envs(), api.datasets().catch((err) => { notifyError(err, "Listing datasets"); return []; }),
+    api.runSchema(),
+    api.envs(),
+    api.datasets().catch((err) => {
+      notifyError(err, "Listing datasets");
+      return [];
+    }),
   ]);
   const schema = schemaResp.schema;
   const defaults = schemaResp.defaults;
@@ -73,20 +116,35 @@ export async function newRunPage(view, { query }) {
     const id = `f-${path}`;
     input.id = input.id || id;
     input.setAttribute("aria-describedby", `err-${path}`);
-    const wrap = h("div.field", { "data-field": path },
-      h("label.field-label", { for: input.id }, labelText,
-        def !== undefined ? h("span.field-default", { title: "The paper's default" }, `default ${fmtDefault(def)}`) : null),
+    const wrap = h(
+      "div.field",
+      { "data-field": path },
+      h(
+        "label.field-label",
+        { for: input.id },
+        labelText,
+        def !== undefined
+          ? h("span.field-default", { title: "The paper's default" }, `default ${fmtDefault(def)}`)
+          : null,
+      ),
       input,
       hint || null,
       help ? h("div.field-help", help) : null,
-      err);
+      err,
+    );
     return { wrap, err };
   }
 
   function register(path, input, kind, def, wrap, err) {
     fields.set(path, { input, kind, def, wrap, err });
-    input.addEventListener("input", () => { clearError(path); markChanged(path); });
-    input.addEventListener("change", () => { clearError(path); markChanged(path); });
+    input.addEventListener("input", () => {
+      clearError(path);
+      markChanged(path);
+    });
+    input.addEventListener("change", () => {
+      clearError(path);
+      markChanged(path);
+    });
   }
 
   function genericField(path, prop, def) {
@@ -94,13 +152,25 @@ export async function newRunPage(view, { query }) {
     let input, kind;
     if (prop.enum) {
       kind = "enum";
-      input = h("select.input", { name: path }, prop.enum.map((v) => h("option", { value: v }, String(v))));
+      input = h(
+        "select.input",
+        { name: path },
+        prop.enum.map((v) => h("option", { value: v }, String(v))),
+      );
       input.value = def ?? prop.enum[0];
     } else if (prop.type === "integer" || prop.type === "number") {
       kind = prop.type === "integer" ? "int" : "float";
-      const min = prop.minimum ?? prop.exclusiveMinimum, max = prop.maximum ?? prop.exclusiveMaximum;
-      input = h("input.input", { type: "number", name: path, inputmode: kind === "int" ? "numeric" : "decimal",
-        step: kind === "int" ? "1" : "any", min, max, value: def ?? "" });
+      const min = prop.minimum ?? prop.exclusiveMinimum,
+        max = prop.maximum ?? prop.exclusiveMaximum;
+      input = h("input.input", {
+        type: "number",
+        name: path,
+        inputmode: kind === "int" ? "numeric" : "decimal",
+        step: kind === "int" ? "1" : "any",
+        min,
+        max,
+        value: def ?? "",
+      });
     } else if (prop.type === "boolean") {
       kind = "bool";
       input = h("input", { type: "checkbox", name: path, checked: !!def });
@@ -116,8 +186,17 @@ export async function newRunPage(view, { query }) {
   // ------------------------------------------------------------------ the form
 
   // env
-  const envSelect = h("select.input", { name: "env" }, envs.map((e) => h("option", { value: e.env_id },
-    `${e.env_id} · ${e.n_actions} actions${e.expert_shipped ? "" : " (no shipped expert)"}`)));
+  const envSelect = h(
+    "select.input",
+    { name: "env" },
+    envs.map((e) =>
+      h(
+        "option",
+        { value: e.env_id },
+        `${e.env_id} · ${e.n_actions} actions${e.expert_shipped ? "" : " (no shipped expert)"}`,
+      ),
+    ),
+  );
   envSelect.value = defaults.env;
   const envDesc = h("div.field-help");
   const envField = wrapField("env", "Environment", envSelect, { help: null });
@@ -129,9 +208,22 @@ export async function newRunPage(view, { query }) {
     deterministic: ["Deterministic", "the mode of the shipped PPO expert's policy: the hard case for ILPO"],
     noisy: ["Noisy", "a uniform random action with probability noise (paper: 0.2)"],
   });
-  const expertField = wrapField("expert", "Expert demonstrations", expertRadios.el, { help: plain(props.expert.description) });
-  fields.set("expert", { input: expertRadios.el, kind: "radio", def: defaults.expert, wrap: expertField.wrap, err: expertField.err, get: expertRadios.get, set: expertRadios.set });
-  expertRadios.el.addEventListener("change", () => { clearError("expert"); syncVisibility(); });
+  const expertField = wrapField("expert", "Expert demonstrations", expertRadios.el, {
+    help: plain(props.expert.description),
+  });
+  fields.set("expert", {
+    input: expertRadios.el,
+    kind: "radio",
+    def: defaults.expert,
+    wrap: expertField.wrap,
+    err: expertField.err,
+    get: expertRadios.get,
+    set: expertRadios.set,
+  });
+  expertRadios.el.addEventListener("change", () => {
+    clearError("expert");
+    syncVisibility();
+  });
   const noiseWrap = genericField("noise", props.noise, defaults.noise);
 
   // dataset source
@@ -140,58 +232,133 @@ export async function newRunPage(view, { query }) {
   const sizeWrap = genericField("dataset_size", props.dataset_size, defaults.dataset_size);
   const dseedWrap = genericField("dataset_seed", props.dataset_seed, defaults.dataset_seed);
   const datasetSelect = h("select.input", { name: "dataset" });
-  const datasetField = wrapField("dataset", "Dataset file", datasetSelect, { help: "A dataset in the data directory: uploaded on the Datasets page, or recorded by an earlier run." });
-  fields.set("dataset", { input: datasetSelect, kind: "dataset", def: null, wrap: datasetField.wrap, err: datasetField.err });
+  const datasetField = wrapField("dataset", "Dataset file", datasetSelect, {
+    help: "A dataset in the data directory: uploaded on the Datasets page, or recorded by an earlier run.",
+  });
+  fields.set("dataset", {
+    input: datasetSelect,
+    kind: "dataset",
+    def: null,
+    wrap: datasetField.wrap,
+    err: datasetField.err,
+  });
   datasetSelect.addEventListener("change", () => clearError("dataset"));
   function fillDatasets(selected) {
     const env = envSelect.value;
     const fits = datasets.filter((d) => !d.env_id || d.env_id === env);
-    replace(datasetSelect,
+    replace(
+      datasetSelect,
       fits.length ? null : h("option", { value: "" }, `no dataset for ${env} yet`),
-      fits.map((d) => h("option", { value: d.path }, `${d.name} · ${d.size ?? "?"} transitions · ${d.source} · ${fmtBytes(d.bytes)}`)));
+      fits.map((d) =>
+        h("option", { value: d.path }, `${d.name} · ${d.size ?? "?"} transitions · ${d.source} · ${fmtBytes(d.bytes)}`),
+      ),
+    );
     if (selected) {
-      if (![...datasetSelect.options].some((o) => o.value === selected)) datasetSelect.append(h("option", { value: selected }, selected));
+      if (![...datasetSelect.options].some((o) => o.value === selected))
+        datasetSelect.append(h("option", { value: selected }, selected));
       datasetSelect.value = selected;
     }
   }
   const recordBox = h("div.subfields", sizeWrap, dseedWrap);
   const fileBox = h("div.subfields", datasetField.wrap);
-  const sourceField = h("div.field", { "data-field": "dataset-source" },
+  const sourceField = h(
+    "div.field",
+    { "data-field": "dataset-source" },
     h("span.field-label", "Demonstrations"),
-    h("div.radio-row",
+    h(
+      "div.radio-row",
       h("label.radio", recordRadio, h("span", "Record from the shipped expert")),
-      h("label.radio", fileRadio, h("span", "Use a dataset file"))),
-    recordBox, fileBox);
+      h("label.radio", fileRadio, h("span", "Use a dataset file")),
+    ),
+    recordBox,
+    fileBox,
+  );
   for (const r of [recordRadio, fileRadio]) r.addEventListener("change", syncVisibility);
 
   // method
-  const methodRadios = radioGroup("method", props.method.enum, defaults.method,
-    Object.fromEntries(props.method.enum.map((m) => [m, [methodLabel(m), METHOD_TEXT[m] || ""]])), true);
+  const methodRadios = radioGroup(
+    "method",
+    props.method.enum,
+    defaults.method,
+    Object.fromEntries(props.method.enum.map((m) => [m, [methodLabel(m), METHOD_TEXT[m] || ""]])),
+    true,
+  );
   const methodField = wrapField("method", "Method", methodRadios.el, {});
-  fields.set("method", { input: methodRadios.el, kind: "radio", def: defaults.method, wrap: methodField.wrap, err: methodField.err, get: methodRadios.get, set: methodRadios.set });
-  methodRadios.el.addEventListener("change", () => { clearError("method"); syncVisibility(); });
+  fields.set("method", {
+    input: methodRadios.el,
+    kind: "radio",
+    def: defaults.method,
+    wrap: methodField.wrap,
+    err: methodField.err,
+    get: methodRadios.get,
+    set: methodRadios.set,
+  });
+  methodRadios.el.addEventListener("change", () => {
+    clearError("method");
+    syncVisibility();
+  });
 
   // |Z|
-  const latentMode = h("select.input", { name: "latents-mode", "aria-label": "How |Z| is chosen" },
+  const latentMode = h(
+    "select.input",
+    { name: "latents-mode", "aria-label": "How |Z| is chosen" },
     h("option", { value: "default" }, "number of real actions"),
     h("option", { value: "auto" }, "auto: cluster-count selection (Sec. 6.3)"),
-    h("option", { value: "custom" }, "a number…"));
-  const latentNum = h("input.input.input-narrow", { type: "number", min: 2, max: 256, step: 1, name: "latents", id: "f-latents-n", placeholder: "|Z|", "aria-label": "|Z|" });
+    h("option", { value: "custom" }, "a number…"),
+  );
+  const latentNum = h("input.input.input-narrow", {
+    type: "number",
+    min: 2,
+    max: 256,
+    step: 1,
+    name: "latents",
+    id: "f-latents-n",
+    placeholder: "|Z|",
+    "aria-label": "|Z|",
+  });
   const latentsBox = h("div.inline", latentMode, latentNum);
   latentsBox.id = "f-latents";
-  const latentsField = wrapField("latents", "Latent actions |Z|", latentsBox, { help: plain(props.latents.description) });
+  const latentsField = wrapField("latents", "Latent actions |Z|", latentsBox, {
+    help: plain(props.latents.description),
+  });
   latentsField.wrap.querySelector("label").setAttribute("for", "f-latents-mode");
   latentMode.id = "f-latents-mode";
-  fields.set("latents", { input: latentMode, kind: "latents", def: null, wrap: latentsField.wrap, err: latentsField.err });
-  latentMode.addEventListener("change", () => { clearError("latents"); syncVisibility(); });
+  fields.set("latents", {
+    input: latentMode,
+    kind: "latents",
+    def: null,
+    wrap: latentsField.wrap,
+    err: latentsField.err,
+  });
+  latentMode.addEventListener("change", () => {
+    clearError("latents");
+    syncVisibility();
+  });
   latentNum.addEventListener("input", () => clearError("latents"));
 
   // seeds
-  const seedsInput = h("input.input", { type: "text", name: "seeds", value: String(defaults.seed), inputmode: "numeric", autocomplete: "off" });
-  const seedsField = wrapField("seed", "Seed(s)", seedsInput, { help: "One run per seed: 0, or 0,1,2, or 0-4 (the paper uses 12 seeds; Compare shows mean ± std)." });
+  const seedsInput = h("input.input", {
+    type: "text",
+    name: "seeds",
+    value: String(defaults.seed),
+    inputmode: "numeric",
+    autocomplete: "off",
+  });
+  const seedsField = wrapField("seed", "Seed(s)", seedsInput, {
+    help: "One run per seed: 0, or 0,1,2, or 0-4 (the paper uses 12 seeds; Compare shows mean ± std).",
+  });
   seedsInput.id = "f-seed";
-  fields.set("seed", { input: seedsInput, kind: "seeds", def: defaults.seed, wrap: seedsField.wrap, err: seedsField.err });
-  seedsInput.addEventListener("input", () => { clearError("seed"); syncSubmit(); });
+  fields.set("seed", {
+    input: seedsInput,
+    kind: "seeds",
+    def: defaults.seed,
+    wrap: seedsField.wrap,
+    err: seedsField.err,
+  });
+  seedsInput.addEventListener("input", () => {
+    clearError("seed");
+    syncSubmit();
+  });
 
   // budgets: every object-valued property of the schema, generically
   const budgetGroups = [];
@@ -201,48 +368,90 @@ export async function newRunPage(view, { query }) {
     const target = resolve(prop, defs);
     if (target && target.type === "object" && target.properties) {
       const groupDefaults = defaults[name] || {};
-      const inputs = Object.entries(target.properties).map(([sub, sp]) => genericField(`${name}.${sub}`, sp, groupDefaults[sub]));
-      const fs = h("fieldset.group", { "data-group": name },
+      const inputs = Object.entries(target.properties).map(([sub, sp]) =>
+        genericField(`${name}.${sub}`, sp, groupDefaults[sub]),
+      );
+      const fs = h(
+        "fieldset.group",
+        { "data-group": name },
         h("legend", prettyGroup(name, prop, target)),
         h("p.group-help", GROUP_TEXT[name] || target.description || prop.description || ""),
-        h("div.group-grid", inputs));
+        h("div.group-grid", inputs),
+      );
       budgetGroups.push(fs);
     } else {
       advanced.push(genericField(name, prop, defaults[name]));
     }
   }
-  const nameInput = h("input.input", { type: "text", name: "name", maxlength: 200, placeholder: "optional, e.g. cartpole-sweep" });
+  const nameInput = h("input.input", {
+    type: "text",
+    name: "name",
+    maxlength: 200,
+    placeholder: "optional, e.g. cartpole-sweep",
+  });
   const nameField = wrapField("name", "Display name", nameInput, { help: "Shown in the runs table (sent as ?name=)." });
   fields.set("name", { input: nameInput, kind: "name", def: "", wrap: nameField.wrap, err: nameField.err });
 
   const submitBtn = h("button.btn.btn-primary.btn-large", { type: "submit", "data-action": "submit-run" }, "Start run");
   const formError = h("div.form-error", { role: "alert", hidden: true });
-  const presetBar = h("div.presets", h("span.muted", "Budgets:"),
-    Object.entries(PRESETS).map(([id, p]) => h("button.chip", { type: "button", "data-preset": id, title: p.title, onclick: () => applyPreset(id) }, p.label)));
+  const presetBar = h(
+    "div.presets",
+    h("span.muted", "Budgets:"),
+    Object.entries(PRESETS).map(([id, p]) =>
+      h("button.chip", { type: "button", "data-preset": id, title: p.title, onclick: () => applyPreset(id) }, p.label),
+    ),
+  );
 
-  const form = h("form#run-form.run-form", { novalidate: true, autocomplete: "off" },
-    h("div.form-columns",
-      h("section.card.form-card",
+  const form = h(
+    "form#run-form.run-form",
+    { novalidate: true, autocomplete: "off" },
+    h(
+      "div.form-columns",
+      h(
+        "section.card.form-card",
         h("h2.card-title", "What to imitate"),
-        envField.wrap, expertField.wrap, noiseWrap, sourceField),
-      h("section.card.form-card",
+        envField.wrap,
+        expertField.wrap,
+        noiseWrap,
+        sourceField,
+      ),
+      h(
+        "section.card.form-card",
         h("h2.card-title", "How to learn"),
-        methodField.wrap, latentsField.wrap, seedsField.wrap)),
-    h("section.card.form-card",
+        methodField.wrap,
+        latentsField.wrap,
+        seedsField.wrap,
+      ),
+    ),
+    h(
+      "section.card.form-card",
       h("div.card-head", h("h2.card-title", "Budgets"), presetBar),
       h("p.muted", "Each field shows the paper's default; changed values are highlighted."),
-      h("div.groups", budgetGroups)),
-    h("details.card.form-card.advanced",
-      h("summary", "Advanced"),
-      h("div.group-grid", advanced, nameField.wrap)),
+      h("div.groups", budgetGroups),
+    ),
+    h("details.card.form-card.advanced", h("summary", "Advanced"), h("div.group-grid", advanced, nameField.wrap)),
     formError,
-    h("div.form-actions", submitBtn, h("span.muted.submit-note")));
+    h("div.form-actions", submitBtn, h("span.muted.submit-note")),
+  );
 
-  replace(view, h("section.page",
-    h("header.page-head", h("div",
-      h("h1", "New run"),
-      h("p.lede", "A run records state-only demonstrations from a shipped PPO expert (or reads your dataset), learns a latent policy, remaps latent to real actions with a few environment steps and evaluates it. Watch the unique latent actions per batch to see mode collapse as it happens."))),
-    form));
+  replace(
+    view,
+    h(
+      "section.page",
+      h(
+        "header.page-head",
+        h(
+          "div",
+          h("h1", "New run"),
+          h(
+            "p.lede",
+            "A run records state-only demonstrations from a shipped PPO expert (or reads your dataset), learns a latent policy, remaps latent to real actions with a few environment steps and evaluates it. Watch the unique latent actions per batch to see mode collapse as it happens.",
+          ),
+        ),
+      ),
+      form,
+    ),
+  );
 
   // ------------------------------------------------------------------ behaviour
 
@@ -259,25 +468,31 @@ export async function newRunPage(view, { query }) {
     const pre = form.querySelector('[data-group="pretrain"]');
     if (pre) {
       pre.classList.toggle("inactive", method === "ilpo");
-      pre.querySelector(".group-help").textContent = method === "ilpo"
-        ? "Not used by ILPO (pre-training is ILPO-MP's mode prior)."
-        : GROUP_TEXT.pretrain;
+      pre.querySelector(".group-help").textContent =
+        method === "ilpo" ? "Not used by ILPO (pre-training is ILPO-MP's mode prior)." : GROUP_TEXT.pretrain;
     }
     syncSubmit();
   }
 
   function syncSubmit() {
     let n = 1;
-    try { n = parseSeeds(seedsInput.value).length; } catch { n = 1; }
+    try {
+      n = parseSeeds(seedsInput.value).length;
+    } catch {
+      n = 1;
+    }
     submitBtn.textContent = n > 1 ? `Start ${n} runs` : "Start run";
   }
 
-  envSelect.addEventListener("change", () => { fillDatasets(); syncVisibility(); });
+  envSelect.addEventListener("change", () => {
+    fillDatasets();
+    syncVisibility();
+  });
 
   function markChanged(path) {
     const f = fields.get(path);
     if (!f || f.def === undefined || f.def === null || !f.wrap) return;
-    if (!f.wrap.closest(".group, .subfields, .advanced")) return;  // budgets only
+    if (!f.wrap.closest(".group, .subfields, .advanced")) return; // budgets only
     const v = readRaw(f);
     f.wrap.classList.toggle("changed", v !== "" && String(v) !== String(f.def));
   }
@@ -306,10 +521,15 @@ export async function newRunPage(view, { query }) {
     else if (f.kind === "latents") {
       if (value === null || value === undefined || value === "" || value === "default") latentMode.value = "default";
       else if (String(value) === "auto") latentMode.value = "auto";
-      else { latentMode.value = "custom"; latentNum.value = String(value); }
+      else {
+        latentMode.value = "custom";
+        latentNum.value = String(value);
+      }
     } else if (f.kind === "dataset") {
-      if (value) { fileRadio.checked = true; fillDatasets(String(value)); }
-      else recordRadio.checked = true;
+      if (value) {
+        fileRadio.checked = true;
+        fillDatasets(String(value));
+      } else recordRadio.checked = true;
     } else f.input.value = value === null || value === undefined ? "" : String(value);
     markChanged(path);
     return true;
@@ -320,7 +540,7 @@ export async function newRunPage(view, { query }) {
     if (f.kind === "int" || f.kind === "float") {
       if (raw === "") return undefined;
       const n = Number(raw);
-      return Number.isFinite(n) ? n : raw;  // the server explains what is wrong with it
+      return Number.isFinite(n) ? n : raw; // the server explains what is wrong with it
     }
     if (f.kind === "bool") return !!raw;
     if (f.kind === "string") return raw === "" ? null : raw;
@@ -371,9 +591,15 @@ export async function newRunPage(view, { query }) {
       let path = null;
       for (let n = e.loc.length; n > 0; n -= 1) {
         const candidate = e.loc.slice(0, n).join(".");
-        if (fields.has(candidate)) { path = candidate; break; }
+        if (fields.has(candidate)) {
+          path = candidate;
+          break;
+        }
       }
-      if (!path) { general.push(e.path ? `${e.path}: ${e.msg}` : e.msg); continue; }
+      if (!path) {
+        general.push(e.path ? `${e.path}: ${e.msg}` : e.msg);
+        continue;
+      }
       const f = fields.get(path);
       f.err.textContent = f.err.textContent ? `${f.err.textContent}; ${e.msg}` : e.msg;
       f.wrap.classList.add("has-error");
@@ -388,7 +614,9 @@ export async function newRunPage(view, { query }) {
     }
     if (first) {
       first.wrap.scrollIntoView({ block: "center", behavior: "smooth" });
-      (first.input.querySelector ? first.input.querySelector("input,select") || first.input : first.input).focus({ preventScroll: true });
+      (first.input.querySelector ? first.input.querySelector("input,select") || first.input : first.input).focus({
+        preventScroll: true,
+      });
     }
   }
 
@@ -396,7 +624,9 @@ export async function newRunPage(view, { query }) {
     e.preventDefault();
     clearErrors();
     let seeds;
-    try { seeds = parseSeeds(seedsInput.value); } catch (err) {
+    try {
+      seeds = parseSeeds(seedsInput.value);
+    } catch (err) {
       showErrors([{ loc: ["seed"], path: "seed", msg: err.message }]);
       return;
     }
@@ -411,8 +641,12 @@ export async function newRunPage(view, { query }) {
         created.push(run);
       }
     } catch (err) {
-      if (err.fieldErrors && err.fieldErrors.length) showErrors(err.fieldErrors);
-      else { formError.hidden = false; formError.textContent = err.message; notifyError(err, "Could not start the run"); }
+      if (err.fieldErrors?.length) showErrors(err.fieldErrors);
+      else {
+        formError.hidden = false;
+        formError.textContent = err.message;
+        notifyError(err, "Could not start the run");
+      }
     } finally {
       submitBtn.disabled = false;
       submitBtn.classList.remove("busy");
@@ -420,7 +654,8 @@ export async function newRunPage(view, { query }) {
     if (!created.length) return;
     if (created.length < seeds.length) notify(`Started ${created.length} of ${seeds.length} runs`, "error");
     else notify(created.length === 1 ? `Run #${created[0].id} queued` : `${created.length} runs queued`, "ok");
-    location.hash = created.length === 1 ? `#/runs/${created[0].id}` : `#/compare?ids=${created.map((r) => r.id).join(",")}`;
+    location.hash =
+      created.length === 1 ? `#/runs/${created[0].id}` : `#/compare?ids=${created.map((r) => r.id).join(",")}`;
   });
 
   // ------------------------------------------------------------------ prefill
@@ -432,11 +667,16 @@ export async function newRunPage(view, { query }) {
       prefill(run.config || {});
       nameInput.value = run.name ? `${run.name}-copy` : "";
       notify(`Form filled from run #${run.id}`, "info");
-    } catch (err) { notifyError(err, `Copy run #${query.from}`); }
+    } catch (err) {
+      notifyError(err, `Copy run #${query.from}`);
+    }
   }
   const flat = { ...query };
   delete flat.from;
-  if (flat.seeds) { flat.seed = flat.seeds; delete flat.seeds; }
+  if (flat.seeds) {
+    flat.seed = flat.seeds;
+    delete flat.seeds;
+  }
   prefillFlat(flat);
   syncVisibility();
 
@@ -452,7 +692,10 @@ export async function newRunPage(view, { query }) {
 
   function prefillFlat(values) {
     for (const [path, v] of Object.entries(values)) {
-      if (path === "seed") { seedsInput.value = v; continue; }
+      if (path === "seed") {
+        seedsInput.value = v;
+        continue;
+      }
       if (path === "env" && !envById.has(v)) envSelect.append(h("option", { value: v }, v));
       setValue(path, v);
       if (path === "env") fillDatasets(values.dataset);
@@ -469,20 +712,33 @@ export async function newRunPage(view, { query }) {
     for (const opt of options) {
       const [label, text] = labels[opt] || [opt, ""];
       const input = h("input", { type: "radio", name, value: opt, checked: opt === value });
-      el.append(h(`label.${cards ? "radio-card" : "radio"}`, { "data-value": opt }, input,
-        h("span.radio-body", h("strong", label), text ? h("span.radio-text", text) : null)));
+      el.append(
+        h(
+          `label.${cards ? "radio-card" : "radio"}`,
+          { "data-value": opt },
+          input,
+          h("span.radio-body", h("strong", label), text ? h("span.radio-text", text) : null),
+        ),
+      );
     }
     return {
       el,
-      get: () => (el.querySelector("input:checked") || {}).value,
-      set: (v) => { const i = el.querySelector(`input[value="${CSS.escape(String(v))}"]`); if (i) i.checked = true; },
+      get: () => el.querySelector("input:checked")?.value,
+      set: (v) => {
+        const i = el.querySelector(`input[value="${CSS.escape(String(v))}"]`);
+        if (i) i.checked = true;
+      },
     };
   }
 }
 
 /** Docstring markup (``code``) as plain text. */
 function plain(text) {
-  return text ? String(text).replace(/``([^`]+)``/g, "$1").replace(/\s*\n\s*/g, " ") : text;
+  return text
+    ? String(text)
+        .replace(/``([^`]+)``/g, "$1")
+        .replace(/\s*\n\s*/g, " ")
+    : text;
 }
 
 function fmtDefault(v) {
@@ -492,6 +748,11 @@ function fmtDefault(v) {
 }
 
 function prettyGroup(name, prop, target) {
-  const names = { pretrain: "Pre-training (Eq. 9)", latent: "Latent policy learning", remap: "Action remapping & evaluation", collapse: "Collapse detector" };
+  const names = {
+    pretrain: "Pre-training (Eq. 9)",
+    latent: "Latent policy learning",
+    remap: "Action remapping & evaluation",
+    collapse: "Collapse detector",
+  };
   return names[name] || target.title || prop.title || name;
 }

@@ -36,13 +36,19 @@ export class Router {
       const m = route.re.exec(path);
       if (m) {
         const params = {};
-        route.keys.forEach((k, i) => { params[k] = decodeURIComponent(m[i + 1]); });
+        route.keys.forEach((k, i) => {
+          params[k] = decodeURIComponent(m[i + 1]);
+        });
         match = { route, params };
         break;
       }
     }
     if (this.cleanup) {
-      try { await this.cleanup(); } catch (err) { console.error("page cleanup", err); }
+      try {
+        await this.cleanup();
+      } catch (err) {
+        console.error("page cleanup", err);
+      }
       this.cleanup = null;
     }
     if (seq !== this.seq) return;
@@ -52,25 +58,43 @@ export class Router {
     window.scrollTo(0, 0);
     if (!match) {
       this.onRoute(null);
-      replace(view, h("section.page", h("h1", "Not found"),
-        h("p", "There is no page at ", h("code", path), ". ", h("a", { href: "#/runs" }, "Back to the runs"), ".")));
+      replace(
+        view,
+        h(
+          "section.page",
+          h("h1", "Not found"),
+          h("p", "There is no page at ", h("code", path), ". ", h("a", { href: "#/runs" }, "Back to the runs"), "."),
+        ),
+      );
       return;
     }
     this.onRoute(match.route.nav);
     try {
       const cleanup = await match.route.page(view, { params: match.params, query, path });
-      if (seq !== this.seq) { if (typeof cleanup === "function") cleanup(); return; }
+      if (seq !== this.seq) {
+        if (typeof cleanup === "function") cleanup();
+        return;
+      }
       this.cleanup = typeof cleanup === "function" ? cleanup : null;
     } catch (err) {
       notifyError(err, "Could not open the page");
-      replace(view, h("section.page", h("h1", "Something went wrong"),
-        h("p.callout.callout-bad", err.message || String(err))));
+      replace(
+        view,
+        h("section.page", h("h1", "Something went wrong"), h("p.callout.callout-bad", err.message || String(err))),
+      );
     }
   }
 }
 
 function compile(pattern) {
   const keys = [];
-  const re = new RegExp("^" + pattern.replace(/:(\w+)/g, (_, k) => { keys.push(k); return "([^/]+)"; }) + "/?$");
+  const re = new RegExp(
+    "^" +
+      pattern.replace(/:(\w+)/g, (_, k) => {
+        keys.push(k);
+        return "([^/]+)";
+      }) +
+      "/?$",
+  );
   return { re, keys };
 }

@@ -52,7 +52,11 @@ export class LiveStream {
       es.addEventListener(name, (e) => {
         if (this.es !== es) return;
         let data = null;
-        try { data = e.data ? JSON.parse(e.data) : {}; } catch { return; }
+        try {
+          data = e.data ? JSON.parse(e.data) : {};
+        } catch {
+          return;
+        }
         if (name === "end") {
           this.ended = true;
           es.close();
@@ -60,7 +64,11 @@ export class LiveStream {
         }
         const fn = this.handlers[name];
         if (fn) {
-          try { fn(data, this); } catch (err) { console.error(`SSE ${name} handler`, err); }
+          try {
+            fn(data, this);
+          } catch (err) {
+            console.error(`SSE ${name} handler`, err);
+          }
         }
       });
     }

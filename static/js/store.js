@@ -22,13 +22,20 @@ export class SeriesStore {
     this.stats = { live: 0, fetched: 0, gapFills: 0, reloads: 0, dropped: 0 };
   }
 
-  keys() { return [...this.series.keys()]; }
-  get(key) { return this.series.get(key); }
+  keys() {
+    return [...this.series.keys()];
+  }
+  get(key) {
+    return this.series.get(key);
+  }
   lastStep(key) {
     const s = this.series.get(key);
-    return s && s.steps.length ? s.steps[s.steps.length - 1] : -Infinity;
+    return s?.steps.length ? s.steps[s.steps.length - 1] : -Infinity;
   }
-  count(key) { const s = this.series.get(key); return s ? s.steps.length : 0; }
+  count(key) {
+    const s = this.series.get(key);
+    return s ? s.steps.length : 0;
+  }
 
   /** Replaces series from a /metrics response, keeping held points newer than the response. */
   replaceFrom(resp) {
@@ -43,7 +50,7 @@ export class SeriesStore {
         count: data.count,
       };
       this.stats.fetched += fresh.steps.length;
-      if (old && old.steps.length) {
+      if (old?.steps.length) {
         const last = fresh.steps.length ? fresh.steps[fresh.steps.length - 1] : -Infinity;
         for (let i = 0; i < old.steps.length; i += 1) {
           if (old.steps[i] > last) push(fresh, old.steps[i], old.values[i]);
@@ -63,7 +70,8 @@ export class SeriesStore {
         this.series.set(key, s);
       }
       let last = s.steps.length ? s.steps[s.steps.length - 1] : -Infinity;
-      const steps = [], values = [];
+      const steps = [],
+        values = [];
       for (let i = 0; i < data.steps.length; i += 1) {
         const step = data.steps[i];
         if (step > last) {
@@ -95,14 +103,18 @@ export class SeriesStore {
     const groups = new Map();
     const fresh = [];
     for (const info of infos || []) {
-      if (!this.series.has(info.key)) { fresh.push(info.key); continue; }
+      if (!this.series.has(info.key)) {
+        fresh.push(info.key);
+        continue;
+      }
       const last = this.lastStep(info.key);
       if (info.last_step !== null && info.last_step !== undefined && info.last_step <= last) continue;
       const k = String(last);
       if (!groups.has(k)) groups.set(k, []);
       groups.get(k).push(info.key);
     }
-    if (!infos) {  // a resync without a list: every held key
+    if (!infos) {
+      // a resync without a list: every held key
       for (const key of this.series.keys()) {
         const k = String(this.lastStep(key));
         if (!groups.has(k)) groups.set(k, []);
@@ -114,15 +126,19 @@ export class SeriesStore {
     for (const [after, keys] of groups) {
       const query = { keys, max_points: 5000 };
       if (after !== "-Infinity") query.after = Number(after);
-      reads.push(api.metrics(this.runId, query, { signal }).then((resp) => {
-        Object.assign(added, this.append(resp.series, "gap"));
-      }));
+      reads.push(
+        api.metrics(this.runId, query, { signal }).then((resp) => {
+          Object.assign(added, this.append(resp.series, "gap"));
+        }),
+      );
     }
     if (fresh.length) {
-      reads.push(api.metrics(this.runId, { keys: fresh, max_points: this.maxPoints }, { signal }).then((resp) => {
-        this.replaceFrom(resp);
-        for (const key of Object.keys(resp.series)) added[key] = { steps: [], values: [], fresh: true };
-      }));
+      reads.push(
+        api.metrics(this.runId, { keys: fresh, max_points: this.maxPoints }, { signal }).then((resp) => {
+          this.replaceFrom(resp);
+          for (const key of Object.keys(resp.series)) added[key] = { steps: [], values: [], fresh: true };
+        }),
+      );
     }
     await Promise.all(reads);
     return added;

@@ -18,8 +18,13 @@ export function notify(message, kind = "info", { timeout } = {}) {
   }
   const counter = h("span.toast-count");
   const close = h("button.toast-close", { type: "button", "aria-label": "Dismiss" }, "×");
-  const node = h(`div.toast.toast-${kind}`, { role: kind === "error" ? "alert" : "status" },
-    h("span.toast-text", text), counter, close);
+  const node = h(
+    `div.toast.toast-${kind}`,
+    { role: kind === "error" ? "alert" : "status" },
+    h("span.toast-text", text),
+    counter,
+    close,
+  );
   close.addEventListener("click", () => node.remove());
   box.append(node);
   recent.set(text, { time: now, count: 1, node, counter });
@@ -37,7 +42,7 @@ export function dismissMatching(text) {
 }
 
 export function notifyError(err, context) {
-  const msg = err && err.message ? err.message : String(err);
+  const msg = err?.message ? err.message : String(err);
   console.warn(context ? `${context}: ${msg}` : msg, err);
   return notify(context ? `${context}: ${msg}` : msg, "error");
 }
@@ -46,18 +51,31 @@ export function notifyError(err, context) {
 export function promptModal({ title, text, label, type = "text", value = "", submit = "OK" }) {
   return new Promise((resolve) => {
     const input = h("input.input", { type, value, autocomplete: "off", "aria-label": label || title });
-    const form = h("form.modal", { role: "dialog", "aria-modal": "true", "aria-label": title },
+    const form = h(
+      "form.modal",
+      { role: "dialog", "aria-modal": "true", "aria-label": title },
       h("h2", title),
       text ? h("p.muted", text) : null,
       h("label.field", h("span.field-label", label || ""), input),
-      h("div.modal-actions",
+      h(
+        "div.modal-actions",
         h("button.btn.btn-ghost", { type: "button", "data-action": "cancel" }, "Cancel"),
-        h("button.btn.btn-primary", { type: "submit" }, submit)));
+        h("button.btn.btn-primary", { type: "submit" }, submit),
+      ),
+    );
     const backdrop = h("div.backdrop", form);
-    const done = (v) => { backdrop.remove(); resolve(v); };
-    form.addEventListener("submit", (e) => { e.preventDefault(); done(input.value); });
+    const done = (v) => {
+      backdrop.remove();
+      resolve(v);
+    };
+    form.addEventListener("submit", (e) => {
+      e.preventDefault();
+      done(input.value);
+    });
     form.querySelector("[data-action=cancel]").addEventListener("click", () => done(null));
-    backdrop.addEventListener("keydown", (e) => { if (e.key === "Escape") done(null); });
+    backdrop.addEventListener("keydown", (e) => {
+      if (e.key === "Escape") done(null);
+    });
     document.body.append(backdrop);
     input.focus();
   });
