@@ -15,8 +15,8 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
-from app import __version__
-from app.api import analyses, catalog, ingest, runs, system
+from app import __version__, compression
+from app.api import analyses, catalog, dashboard, ingest, runs, system
 from app.executors import Executor
 from app.models import IngestBatch
 from app.security import GuardMiddleware
@@ -56,10 +56,11 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     app.state.studio = studio
     app.state.settings = settings
     app.add_middleware(GuardMiddleware, token=settings.token)
+    compression.install(app)  # outermost: compresses what the guard lets through
     # The service's own errors, translated once for every route.
     app.add_exception_handler(Conflict, _conflict)  # type: ignore[arg-type]
     app.add_exception_handler(Invalid, _invalid)  # type: ignore[arg-type]
-    for module in (runs, analyses, ingest, catalog, system):
+    for module in (dashboard, runs, analyses, ingest, catalog, system):
         app.include_router(module.router)
 
     def openapi() -> dict[str, Any]:

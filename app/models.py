@@ -60,6 +60,8 @@ class Job(SQLModel, table=True):
     id: int | None = Field(default=None, primary_key=True)
     kind: str = Field(max_length=16)
     name: str | None = Field(default=None, max_length=200)
+    tags: list[str] | None = Field(default=None, sa_column=Column(JSON, nullable=True))
+    """Free labels set from the dashboard (PATCH /api/runs/{id})."""
     status: str = Field(max_length=16)
     env: str | None = Field(default=None, max_length=100)
     method: str | None = Field(default=None, max_length=32)
@@ -208,6 +210,7 @@ class JobPublic(BaseModel):
     id: int
     kind: JobKind
     name: str | None
+    tags: list[str] = PField(default_factory=list)
     status: JobStatus
     created_at: float
     updated_at: float
@@ -235,6 +238,7 @@ class JobPublic(BaseModel):
             id=job.id,
             kind=job.kind,
             name=job.name,
+            tags=job.tags or [],
             status=job.status,
             created_at=job.created_at,
             updated_at=job.updated_at,

@@ -728,3 +728,33 @@ def active_jobs_using(db: Database, dataset_path: str) -> int:
     return sum(
         1 for j in jobs if dataset_path in (j.config.get("dataset"), j.config.get("dataset_path"))
     )
+
+
+def set_labels(
+    db: Database, job_id: int, *, name: str | None = None, tags: list[str] | None = None
+) -> Job | None:
+    """A job's display name and tags (None leaves that field as it is; "" clears the name)."""
+    t = now()
+    with db.write() as s:
+        job = s.get(Job, job_id)
+        if job is None:
+            return None
+        if name is not None:
+            job.name = name or None
+        if tags is not None:
+            job.tags = tags
+        job.updated_at = t
+        s.add(job)
+        return job
+
+
+def next_queued_of(db: Database, kind: JobKind, limit: int) -> list[Job]:
+    """Oldest queued jobs of one kind: runs and analyses each have their own slots."""
+    with db.read() as s:
+        stmt = (
+            select(Job)
+            .where(col(Job.status) == JobStatus.queued.value, col(Job.kind) == kind.value)
+            .order_by(col(Job.id))
+            .limit(limit)
+        )
+        return list(s.exec(stmt).all())

@@ -40,6 +40,9 @@ class Settings(BaseModel):
     """ILPO_STUDIO_TOKEN: when set, every mutating request must carry it."""
     executor: ExecutorName = "local"
     max_workers: int = Field(2, ge=1, le=1024)
+    """Training runs at once."""
+    max_analysis_workers: int = Field(1, ge=1, le=64)
+    """Dataset analyses at once, in their own lane beside the runs' ``max_workers``."""
     public_url: str | None = None
     """URL workers use to reach the ingest endpoint; None means http://<host>:<port>."""
     ray_address: str | None = None

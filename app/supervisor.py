@@ -6,7 +6,8 @@ One thread, one loop (woken early by submissions and cancels):
    requested? -> graceful stop, then kill after ``cancel_grace``; silent longer than
    ``heartbeat_timeout``? -> kill, ``crashed``;
 2. external runs silent longer than the timeout -> ``crashed``;
-3. free slots (``max_workers``) -> start the oldest queued jobs.
+3. free slots -> start the oldest queued jobs: ``max_workers`` for runs and
+   ``max_analysis_workers`` for analyses (their own lane: never behind a run).
 
 At start-up, jobs a previous server left ``running`` are adopted when their worker is still
 alive (local processes keep running across a server restart), else marked ``crashed``.
@@ -150,17 +151,23 @@ class Supervisor:
     def tick(self) -> None:
         now = time.time()
         running = queries.jobs_with_status(self.db, JobStatus.running, external=False)
-        busy = 0
+        busy = {JobKind.run.value: 0, JobKind.analysis.value: 0}
         for job in running:
             if not self._watch(job, now):
-                busy += 1
+                busy[job.kind] = busy.get(job.kind, 0) + 1
         for job in queries.jobs_with_status(self.db, JobStatus.running, external=True):
             if job.last_heartbeat and now - job.last_heartbeat > self.settings.heartbeat_timeout:
                 self._final(job, JobStatus.crashed, f"no data or heartbeat for {self._timeout_s} s")
-        free = self.settings.max_workers - busy
-        if free > 0:
-            for job in queries.next_queued(self.db, free):
-                self._dispatch(job)
+        # Analyses have their own lane: a short analysis never waits behind training runs.
+        lanes = (
+            (JobKind.run, self.settings.max_workers),
+            (JobKind.analysis, self.settings.max_analysis_workers),
+        )
+        for kind, slots in lanes:
+            free = slots - busy[kind.value]
+            if free > 0:
+                for job in queries.next_queued_of(self.db, kind, free):
+                    self._dispatch(job)
 
     @property
     def _timeout_s(self) -> str:

@@ -9,11 +9,12 @@ from pathlib import Path
 from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, Request
-from fastapi.responses import FileResponse, HTMLResponse, StreamingResponse
+from fastapi.responses import HTMLResponse, Response, StreamingResponse
 
 from app import __version__, queries
 from app.api import jobs
 from app.api.runs import split_keys
+from app.compression import static_file
 from app.deps import StudioDep
 from app.models import Health, JobStatus
 
@@ -64,15 +65,11 @@ def plotly_js() -> Path | None:
 
 
 @router.get("/vendor/plotly.min.js", include_in_schema=False)
-def vendor_plotly() -> FileResponse:
+def vendor_plotly(request: Request) -> Response:
     path = plotly_js()
     if path is None:
         raise HTTPException(404, "plotly is not installed (pip install plotly)")
-    return FileResponse(
-        path,
-        media_type="application/javascript",
-        headers={"Cache-Control": "public, max-age=86400"},
-    )
+    return static_file(request, path, "application/javascript")
 
 
 PLACEHOLDER = """<!doctype html><html><head><meta charset="utf-8"><title>ILPO Studio</title></head>
