@@ -34,3 +34,8 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   pip_install -e ".[dev,ray]"
   echo "$want" >"$stamp"
 fi
+
+# The dashboard's JS tooling (biome, pinned in package-lock.json), when node is present.
+if command -v npm >/dev/null 2>&1 && [ ! -x node_modules/.bin/biome ]; then
+  npm ci --no-audit --no-fund --loglevel=error
+fi

@@ -49,73 +49,8 @@ export function replace(el, ...children) {
   return append(el, children);
 }
 
-// ----------------------------------------------------------------------------- formatting
-
-export function fmtNum(value, digits = 3) {
-  if (value === null || value === undefined || Number.isNaN(value)) return "–";
-  if (typeof value !== "number") return String(value);
-  if (Number.isInteger(value) && Math.abs(value) < 1e6) return value.toLocaleString("en-US");
-  const abs = Math.abs(value);
-  if (abs !== 0 && (abs < 1e-3 || abs >= 1e6)) return value.toExponential(2);
-  return Number(value.toPrecision(digits + 1)).toLocaleString("en-US", { maximumFractionDigits: 4 });
-}
-
-export function fmtReturn(value) {
-  if (value === null || value === undefined) return "–";
-  return value.toLocaleString("en-US", { maximumFractionDigits: 1, minimumFractionDigits: 1 });
-}
-
-export function fmtBytes(n) {
-  if (n === null || n === undefined) return "–";
-  const units = ["B", "KiB", "MiB", "GiB"];
-  let i = 0;
-  while (n >= 1024 && i < units.length - 1) {
-    n /= 1024;
-    i += 1;
-  }
-  return `${n.toFixed(i ? 1 : 0)} ${units[i]}`;
-}
-
-export function fmtDuration(seconds) {
-  if (seconds === null || seconds === undefined || seconds < 0) return "–";
-  if (seconds < 60) return `${seconds.toFixed(seconds < 10 ? 1 : 0)} s`;
-  const m = Math.floor(seconds / 60),
-    s = Math.round(seconds % 60);
-  if (m < 60) return `${m} min ${s} s`;
-  return `${Math.floor(m / 60)} h ${m % 60} min`;
-}
-
-export function fmtAgo(t) {
-  if (!t) return "–";
-  const s = Date.now() / 1000 - t;
-  if (s < 5) return "just now";
-  if (s < 60) return `${Math.round(s)} s ago`;
-  if (s < 3600) return `${Math.round(s / 60)} min ago`;
-  if (s < 86400) return `${Math.round(s / 3600)} h ago`;
-  return new Date(t * 1000).toLocaleDateString();
-}
-
-export function fmtTime(t) {
-  return t ? new Date(t * 1000).toLocaleString() : "–";
-}
-
-export const METHOD_LABEL = { ilpo: "ILPO", "ilpo-mp": "ILPO-MP", guided: "Guided ILPO-MP" };
-export const PHASES = ["dataset", "clustering", "pretrain", "latent", "remap", "eval"];
-export const PHASE_LABEL = {
-  dataset: "dataset",
-  clustering: "clustering",
-  pretrain: "pre-training",
-  latent: "latent learning",
-  remap: "remapping",
-  eval: "evaluation",
-  analysis: "analysis",
-};
-export const TERMINAL = new Set(["succeeded", "failed", "cancelled", "crashed"]);
-export const ACTIVE = new Set(["queued", "running"]);
-
-export function methodLabel(m) {
-  return METHOD_LABEL[m] || m || "–";
-}
+// Formatting and job-state helpers live in format.js (pure, unit-tested); re-exported here.
+export * from "./format.js";
 
 // ----------------------------------------------------------------------------- widgets
 
@@ -152,73 +87,8 @@ export function setProgress(bar, fraction) {
   }
 }
 
-export function jobProgressText(job) {
-  const p = job.progress || {};
-  if (job.status === "queued") return "queued";
-  if (job.status === "succeeded") {
-    return job.finished_at && job.started_at ? `done in ${fmtDuration(job.finished_at - job.started_at)}` : "done";
-  }
-  if (job.status !== "running") return p.phase ? `${job.status} in ${PHASE_LABEL[p.phase] || p.phase}` : job.status;
-  if (!p.phase) return job.status === "running" ? "starting" : "";
-  const name = PHASE_LABEL[p.phase] || p.phase;
-  if (p.total) return `${name} ${fmtNum(p.step ?? 0)}/${fmtNum(p.total)}`;
-  return name;
-}
-
-/** Overall fraction of a run across its phases (approximate: equal weight per phase). */
-export function overallFraction(job) {
-  if (job.status === "succeeded") return 1;
-  const p = job.progress || {};
-  if (!p.phase) return job.status === "running" ? 0 : null;
-  const cfg = job.config || {};
-  const phases = PHASES.filter((ph) => (cfg.method === "ilpo" ? ph !== "clustering" && ph !== "pretrain" : true));
-  const i = phases.indexOf(p.phase);
-  if (i < 0) return p.fraction ?? null;
-  return (i + (p.fraction ?? 0)) / phases.length;
-}
-
 export function el(id) {
   return document.getElementById(id);
-}
-
-export function debounce(fn, ms) {
-  let t = null;
-  const wrapped = (...args) => {
-    clearTimeout(t);
-    t = setTimeout(() => fn(...args), ms);
-  };
-  wrapped.cancel = () => clearTimeout(t);
-  return wrapped;
-}
-
-/** Calls fn at most every `ms` (trailing call guaranteed). Works in background tabs. */
-export function throttle(fn, ms) {
-  let timer = null,
-    pending = false;
-  const run = () => {
-    timer = null;
-    if (pending) {
-      pending = false;
-      fn();
-      timer = setTimeout(run, ms);
-    }
-  };
-  const wrapped = () => {
-    pending = true;
-    if (!timer) run();
-  };
-  wrapped.cancel = () => {
-    clearTimeout(timer);
-    timer = null;
-    pending = false;
-  };
-  return wrapped;
-}
-
-export function parseQuery(qs) {
-  const out = {};
-  for (const [k, v] of new URLSearchParams(qs || "")) out[k] = v;
-  return out;
 }
 
 export function link(href, text, attrs = {}) {

@@ -1,0 +1,194 @@
+// What a run achieved, outcome before process: the normalized score (return − random) /
+// (expert − random) with the raw return, then the collapse verdict the server computed once
+// from the whole latent phase (ilpo.summary.CollapseVerdict). Pure: no DOM, unit-tested.
+import { TERMINAL, fmtNum, fmtReturn } from "./format.js";
+
+const cfg = (run) => run.config || {};
+
+/** Scores at or above GOOD imitate the expert; at or below POOR they are no better than random. */
+export const GOOD = 0.8;
+export const POOR = 0.2;
+
+export function latentsOf(run) {
+  const s = run.summary || {};
+  if (Number.isInteger(s.latents))
+    return { n: s.latents, text: String(s.latents), title: s.latents_source ? `from ${s.latents_source}` : "" };
+  const z = cfg(run).latents;
+  if (Number.isInteger(z)) return { n: z, text: String(z), title: "" };
+  if (z === "auto") return { n: null, text: "auto", title: "chosen by the cluster-count selection (Sec. 6.3)" };
+  return { n: null, text: "= actions", title: "as many latent actions as real actions (ILPO's default)" };
+}
+
+/** The normalized score of a run: the server's, else computed from the summary's returns. */
+export function scoreOf(run) {
+  const s = run.summary || {};
+  if (typeof s.normalized_score === "number") return s.normalized_score;
+  const ret = s.final_return ?? run.final_return;
+  const e = s.expert_return;
+  const r = s.random_return;
+  if ([ret, e, r].every((v) => typeof v === "number") && e !== r) return (ret - r) / (e - r);
+  return null;
+}
+
+/** {level: ok|warn|bad|none, score, ret, text (short), title (one sentence)}. */
+export function outcomeOf(run) {
+  const s = run.summary || {};
+  const ret = s.final_return ?? run.final_return ?? null;
+  const score = scoreOf(run);
+  if (score === null) {
+    if (ret !== null && ret !== undefined)
+      return { level: "none", score, ret, text: `return ${fmtReturn(ret)}`, title: "no expert/random reference" };
+    const text = TERMINAL.has(run.status) ? "no result" : "pending";
+    return { level: "none", score, ret, text, title: "the outcome appears when the run is evaluated" };
+  }
+  const level = score >= GOOD ? "ok" : score > POOR ? "warn" : "bad";
+  const words =
+    level === "ok"
+      ? "imitates the expert"
+      : level === "warn"
+        ? "partly imitates the expert"
+        : "no better than a random policy";
+  const refs = `expert ${fmtReturn(s.expert_return)}, random ${fmtReturn(s.random_return)}`;
+  return {
+    level,
+    score,
+    ret,
+    text: `${fmtScore(score)} · ${fmtReturn(ret)}`,
+    title: `normalized score ${fmtScore(score)} (0 = random, 1 = expert): return ${fmtReturn(ret)}, ${refs}: ${words}`,
+    words,
+  };
+}
+
+export function fmtScore(score) {
+  if (score === null || score === undefined || !Number.isFinite(score)) return "–";
+  return score.toFixed(2);
+}
+
+const STATE_FLAG = {
+  healthy: ["ok", "no collapse"],
+  intermittent: ["warn", "intermittent"],
+  recovered: ["warn", "recovered"],
+  collapsed: ["bad", "collapsed"],
+  "not-run": ["none", "not run"],
+};
+
+/** {level: ok|warn|bad|none, text, title, state}; `live` defaults to the run's own `live` flags
+ *  ({unique_latents, collapsed}: the last points of those series) while it runs. A healthy
+ *  latent phase is shown neutral, not green, when the outcome is no better than random. */
+export function collapseState(run, live = run.live) {
+  const c = run.summary?.collapse;
+  if (c) {
+    const state = c.state || (c.collapsed ? "collapsed" : c.ever_collapsed ? "recovered" : "healthy");
+    let [level, text] = STATE_FLAG[state] || ["none", state];
+    if (level === "ok" && outcomeOf(run).level === "bad") level = "none";
+    const share =
+      typeof c.collapsed_fraction === "number"
+        ? ` (${Math.round(c.collapsed_fraction * 100)}% of batches at the line)`
+        : "";
+    return { level, text, title: `${c.verdict}${state === "healthy" ? "" : share}`, state };
+  }
+  if (live && run.status === "running") {
+    if (live.collapsed)
+      return {
+        level: "bad",
+        text: "collapsing",
+        title: "the collapse detector flags the latent policy now",
+        state: "live",
+      };
+    const unique = live.unique_latents;
+    if (unique !== undefined && unique !== null) {
+      const level = unique <= (cfg(run).collapse?.threshold ?? 1) ? "warn" : "none";
+      return {
+        level,
+        text: `${unique.toFixed(1)} z/batch`,
+        title: "unique latent actions per batch (last point); the verdict comes from the whole phase at the end",
+        state: "live",
+      };
+    }
+  }
+  return { level: "none", text: "–", title: "", state: null };
+}
+
+export function collapseRank(run) {
+  const state = collapseState(run).state;
+  return { collapsed: 4, recovered: 3, intermittent: 2, healthy: 1 }[state] || 0;
+}
+
+/** The run page's verdict card: outcome first, then the collapse verdict of the whole phase. */
+export function runVerdict(run, { lastUnique = null, flagged = false } = {}) {
+  const out = outcomeOf(run);
+  const col = collapseState(run);
+  const c = run.summary?.collapse;
+  const cap = (t) => (t ? t[0].toUpperCase() + t.slice(1) : t);
+  if (out.score !== null) {
+    const head =
+      out.level === "ok"
+        ? "Imitation succeeded"
+        : out.level === "warn"
+          ? "Imitation partly succeeded"
+          : "Imitation failed";
+    let why = "";
+    if (c?.state === "collapsed") why = " Mode collapse explains it:";
+    else if (c?.state === "recovered") why = " The latent policy collapsed for a while:";
+    else if (out.level === "bad")
+      why =
+        " The latent phase did not collapse, so the failure lies elsewhere (e.g. transitions that do not cluster by action, Sec. 6.2, or too small a budget):";
+    const level = out.level === "ok" && (col.level === "bad" || col.level === "warn") ? "warn" : out.level;
+    return {
+      level,
+      head: `${head}: score ${fmtScore(out.score)}`,
+      text: `Return ${fmtReturn(out.ret)} against the expert's ${fmtReturn(run.summary.expert_return)} and a random policy's ${fmtReturn(run.summary.random_return)} (score 1 = expert, 0 = random).${why}${c ? ` ${cap(c.verdict)}.` : ""}`,
+    };
+  }
+  if (c) return { level: col.level, head: cap(col.text), text: `${cap(c.verdict)}.` };
+  if (flagged) {
+    return {
+      level: "bad",
+      head: "Mode collapse detected",
+      text: "The latent policy has picked one latent action per batch for a whole detector window; the verdict for the whole phase comes when it ends.",
+    };
+  }
+  if (lastUnique !== null && run.status === "running") {
+    return {
+      level: lastUnique <= (cfg(run).collapse?.threshold ?? 1) ? "warn" : "none",
+      head: "Training",
+      text: `The latent policy uses ${fmtNum(lastUnique)} latent action(s) per batch right now. The outcome and the collapse verdict of the whole phase appear when the run is evaluated.`,
+    };
+  }
+  if (TERMINAL.has(run.status))
+    return { level: "none", head: "No result", text: `The run ${run.status} before it was evaluated.` };
+  return {
+    level: "none",
+    head: "Outcome pending",
+    text: "The score (return against expert and random) and the collapse verdict appear when the run is evaluated.",
+  };
+}
+
+/** Applies an all-jobs stream `progress` message to a run; false when it does not apply. */
+export function applyProgress(run, d) {
+  if (!run || TERMINAL.has(run.status)) return false; // the final status has the last word
+  run.progress = { phase: d.phase, step: d.step, total: d.total, fraction: d.fraction };
+  if (d.live) run.live = { ...(run.live || {}), ...d.live };
+  return true;
+}
+
+/** Applies an all-jobs stream `event` message (collapse / recovered set the live flag). */
+export function applyEvent(run, d) {
+  if (!run || TERMINAL.has(run.status) || (d.kind !== "collapse" && d.kind !== "recovered")) return false;
+  run.live = { ...(run.live || {}), collapsed: d.kind === "collapse" };
+  return true;
+}
+
+/** The list read again, merged with what the stream brought meanwhile: a run the stream
+ *  updated after the list was read keeps the stream's version; runs newer than the list
+ *  (created meanwhile) stay. */
+export function mergeRuns(held, items) {
+  const out = new Map();
+  for (const r of items) {
+    const mine = held.get(r.id);
+    out.set(r.id, mine && mine.updated_at > r.updated_at ? mine : r);
+  }
+  const newest = items.reduce((m, r) => Math.max(m, r.id), 0);
+  for (const [id, r] of held) if (id > newest && !out.has(id)) out.set(id, r);
+  return out;
+}

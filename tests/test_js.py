@@ -1,0 +1,55 @@
+"""The dashboard's JavaScript: biome (formatter and linter, pinned in package.json) and the
+pure helpers' unit tests under node's built-in test runner. Skipped only without node."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+NODE = shutil.which("node")
+NPM = shutil.which("npm")
+
+pytestmark = pytest.mark.skipif(
+    NODE is None or NPM is None, reason="node/npm not installed: the JS checks need Node >= 18"
+)
+
+
+def _biome() -> Path:
+    biome = REPO / "node_modules" / ".bin" / "biome"
+    if not biome.exists():  # a fresh clone: install exactly what package-lock.json pins
+        done = subprocess.run(
+            [str(NPM), "ci", "--no-audit", "--no-fund"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert done.returncode == 0, f"npm ci failed:\n{done.stdout}\n{done.stderr}"
+    return biome
+
+
+def test_biome_formats_and_lints_the_dashboard() -> None:
+    done = subprocess.run(
+        [str(_biome()), "ci", "--colors=off", "static/js"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, f"biome ci static/js:\n{done.stdout}\n{done.stderr}"
+
+
+def test_pure_helpers_under_node_test() -> None:
+    done = subprocess.run(
+        [str(NODE), "--test", "static/js/tests/"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, f"node --test:\n{done.stdout}\n{done.stderr}"
+    assert "# fail 0" in done.stdout
