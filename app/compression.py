@@ -18,6 +18,8 @@ from fastapi import FastAPI, Request
 from fastapi.responses import Response
 from starlette.middleware.gzip import GZipMiddleware
 
+from app.models import SeriesData
+
 MIN_SIZE = 1024
 CACHE_CONTROL = "public, max-age=86400"
 
@@ -52,3 +54,20 @@ def static_file(request: Request, path: Path, media_type: str) -> Response:
         headers["Content-Encoding"] = "gzip"
         return Response(blob.gz, media_type=media_type, headers=headers)
     return Response(blob.raw, media_type=media_type, headers=headers)
+
+
+def _round(values: list[float | None] | None, digits: int) -> list[float | None] | None:
+    if values is None:
+        return None
+    return [None if v is None else float(f"{v:.{digits}g}") for v in values]
+
+
+def round_series(data: SeriesData, digits: int) -> SeriesData:
+    """A series' values with ``digits`` significant digits (what a chart can show)."""
+    return data.model_copy(
+        update={
+            "values": _round(data.values, digits),
+            "min": _round(data.min, digits),
+            "max": _round(data.max, digits),
+        }
+    )

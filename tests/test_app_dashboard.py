@@ -7,7 +7,7 @@ import gzip
 from pathlib import Path
 
 from app_fixtures import *  # noqa: F403
-from app_fixtures import MINIMAL_RUN, FakeExecutor, make_settings, wait_for
+from app_fixtures import MINIMAL_RUN, FakeExecutor, ingest, make_settings, started, wait_for
 from fastapi.testclient import TestClient
 
 from app.main import create_app
@@ -100,3 +100,17 @@ def test_validate_reports_every_field_error_and_starts_nothing(client: TestClien
     ok = client.post("/api/runs/validate", json=MINIMAL_RUN)
     assert ok.status_code == 200 and ok.json()["config"]["latent"]["epochs"] > 0
     assert client.get("/api/runs").json()["total"] == 0
+
+
+def test_metrics_digits_round_values_for_display(
+    client: TestClient, executor: FakeExecutor
+) -> None:
+    run = client.post("/api/runs", json=MINIMAL_RUN).json()
+    spec = started(executor, run["id"])
+    batch = {"seq": 0, "points": [{"step": 1, "metrics": {"latent/loss_min": 0.123456789123}}]}
+    assert ingest(client, run["id"], spec.token, batch).status_code == 200
+    url = f"/api/runs/{run['id']}/metrics"
+    full = client.get(url).json()["series"]["latent/loss_min"]
+    short = client.get(url, params={"digits": 6}).json()["series"]["latent/loss_min"]
+    assert full["values"] == [0.123456789123]
+    assert short["values"] == [0.123457]

@@ -22,6 +22,7 @@ from app.api.jobs import (
     read_logs,
     stream_job,
 )
+from app.compression import round_series
 from app.deps import RunDep, StudioDep
 from app.models import (
     EventPublic,
@@ -149,9 +150,14 @@ def metrics(
     after: Annotated[int | None, Query(description="Only steps > after")] = None,
     before: Annotated[int | None, Query(description="Only steps <= before")] = None,
     max_points: Annotated[int, Query(ge=2, le=MAX_POINTS_LIMIT)] = 2000,
+    digits: Annotated[
+        int | None,
+        Query(ge=3, le=17, description="Significant digits of the values; default: all"),
+    ] = None,
 ) -> MetricsResponse:
     """Each series downsampled in the database to at most ``max_points`` buckets (last value,
-    min and max per bucket) when it holds more points in the range; raw points otherwise."""
+    min and max per bucket) when it holds more points in the range; raw points otherwise.
+    ``digits`` rounds the values for display (the dashboard asks 6: half the JSON)."""
     selected = queries.select_series(studio.db, run.id, split_keys(keys))  # type: ignore[arg-type]
     series = {
         s.key: queries.read_series(
@@ -163,6 +169,8 @@ def metrics(
         )
         for s in selected
     }
+    if digits is not None:
+        series = {key: round_series(data, digits) for key, data in series.items()}
     return MetricsResponse(job_id=run.id, max_points=max_points, series=series)  # type: ignore[arg-type]
 
 

@@ -578,7 +578,9 @@ export async function analysisPage(view, { params }) {
         body,
         h(
           "p.muted.waiting",
-          "The analysis is running: Ward clustering of the transitions for every k, Procrustes disparities, PCA and heatmaps. This page fills in when it has finished.",
+          job.status === "queued"
+            ? "The analysis waits for a free analysis slot (analyses have their own lane: they never wait behind training runs). This page fills in when it has finished."
+            : "The analysis is running: Ward clustering of the transitions for every k, Procrustes disparities, PCA and heatmaps. This page fills in when it has finished.",
         ),
       );
   }
@@ -617,50 +619,32 @@ export async function analysisPage(view, { params }) {
     };
     const formLink = (cfg) => `#/new?${new URLSearchParams(Object.entries(cfg).map(([kk, v]) => [kk, String(v)]))}`;
     const startError = h("div.field-error");
-    const start = async (btn, cfg) => {
-      btn.disabled = true;
-      startError.textContent = "";
-      try {
-        const run = await api.submitRun(cfg, `${cfg.method}-k${cfg.latents ?? "A"}-from-analysis-${id}`);
-        notify(`Run #${run.id} queued: ${cfg.method} with |Z| = ${cfg.latents ?? "real actions"}`, "ok");
-        location.hash = `#/runs/${run.id}`;
-      } catch (err) {
-        startError.textContent = err.message;
-        notifyError(err, "Could not start the run");
-      } finally {
-        btn.disabled = false;
-      }
-    };
 
     // verdict + the button that starts ILPO-MP with the chosen k (paper budgets; or review them first)
     verdictEl.dataset.verdict = cl.clusterable ? "ok" : "warn";
     const mpCfg = runConfig("ilpo-mp", k);
     const ilpoCfg = runConfig("ilpo", null);
+    // The buttons open the New-run form filled in (method, |Z| = k, this dataset): the budgets
+    // are reviewed there and nothing starts before "Start run" (docs/dashboard.md).
     const mpBtn = h(
-      "button.btn.btn-primary",
+      "a.btn.btn-primary",
       {
-        type: "button",
+        href: formLink(mpCfg),
         "data-action": "start-ilpo-mp",
-        title: "Starts ILPO-MP on this dataset with the paper's budgets",
+        title: "Opens the New-run form with ILPO-MP, k latent actions and this dataset",
       },
-      `Start ILPO-MP with k = ${k}`,
+      `Start ILPO-MP with k = ${k}…`,
     );
-    mpBtn.addEventListener("click", () => start(mpBtn, mpCfg));
     const ilpoBtn = h(
-      "button.btn",
+      "a.btn",
       {
-        type: "button",
+        href: formLink(ilpoCfg),
         "data-action": "start-ilpo",
-        title: "Starts ILPO (|Z| = number of real actions) on this dataset",
+        title: "Opens the New-run form with plain ILPO (as many latent actions as real actions) and this dataset",
       },
-      "Start plain ILPO",
+      "Start plain ILPO…",
     );
-    ilpoBtn.addEventListener("click", () => start(ilpoBtn, ilpoCfg));
-    const review = h(
-      "a.small",
-      { href: formLink(mpCfg), "data-action": "review-ilpo-mp" },
-      "or review the budgets in the form first",
-    );
+    const review = h("span.muted.small", "Opens the New-run form filled in: review the budgets, then start.");
     replace(
       verdictEl,
       h("span.verdict-icon", { "aria-hidden": "true" }, cl.clusterable ? "✓" : "≈"),
@@ -669,7 +653,7 @@ export async function analysisPage(view, { params }) {
         h(
           "strong.verdict-head",
           cl.clusterable
-            ? `The transitions cluster: a mode prior with |Z| = ${k} should help`
+            ? `The transitions cluster: a mode prior with ${k} latent actions should help`
             : "The transitions do not cluster: plain ILPO is recommended",
         ),
         h("p.verdict-text", capital(cl.message || "")),
@@ -737,6 +721,7 @@ export async function analysisPage(view, { params }) {
               "p.muted",
               "Not available: the dataset has no ground-truth actions (or the expert used a single action).",
             ),
+        t1 && paper ? h("p.caption.table1-why", table1Why(t1, paper, ds)) : null,
         h(
           "p.caption",
           "0 means the distance matrix has the same structure as the action-inequality matrix, 1 means unrelated. The mode prior assumes that equal actions cause similar transitions: a transition–action disparity well below the state–action one.",
@@ -1064,4 +1049,19 @@ function share(ratio) {
 
 function capital(s) {
   return s ? s[0].toUpperCase() + s.slice(1) : s;
+}
+
+/** Why this dataset's Table 1 values differ from the paper's: what is not the same. */
+export function table1Why(t1, paper, ds) {
+  const reasons = [];
+  if (t1.samples && t1.samples !== 5000)
+    reasons.push(
+      `${fmtNum(t1.samples)} samples instead of the paper's 5,000 (Procrustes disparities shift with the sample)`,
+    );
+  reasons.push("the shipped PPO expert instead of the paper's experts (other policies visit other states)");
+  if (ds.expert === "noisy") reasons.push("a noisy expert (random actions blur the state–action structure)");
+  reasons.push("one recording seed");
+  const d = Math.max(Math.abs(t1.state_action - paper[0]), Math.abs(t1.transition_action - paper[1]));
+  const same = t1.transition_action < t1.state_action === paper[1] < paper[0];
+  return `Why the values differ from the paper's: ${reasons.join("; ")}. The largest difference is ${fmtDisp(d)}; ${same ? "the ordering (transitions closer to the actions than states, or not) is the paper's" : "the ordering differs from the paper's: read the verdict with care"}.`;
 }

@@ -41,6 +41,19 @@ function highlight(nav) {
   }
 }
 
+// Phones: the nav is a menu behind a toggle; choosing a page closes it.
+const topbar = document.querySelector(".topbar");
+const navToggle = document.getElementById("nav-toggle");
+navToggle.addEventListener("click", () => {
+  const open = !topbar.classList.contains("nav-open");
+  topbar.classList.toggle("nav-open", open);
+  navToggle.setAttribute("aria-expanded", String(open));
+});
+window.addEventListener("hashchange", () => {
+  topbar.classList.remove("nav-open");
+  navToggle.setAttribute("aria-expanded", "false");
+});
+
 const router = new Router(document.getElementById("view"), routes, { onRoute: highlight });
 window.__studio.router = router;
 

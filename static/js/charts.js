@@ -5,7 +5,8 @@
 // log-scale change, or a zoom re-renders with Plotly.react (uirevision keeps the user's zoom).
 // Long traces use scattergl when WebGL exists. Zooming into a downsampled series asks the
 // server for the window [x0, x1] at full `max_points` resolution.
-import { h, debounce, figLink } from "./dom.js";
+import { debounce, figLink, h } from "./dom.js";
+import { ema } from "./series.js";
 
 export const COLORS = [
   "#2563eb",
@@ -87,6 +88,8 @@ export function axis(extra = {}) {
     tickcolor: "#cbd5e1",
     ticklen: 4,
     automargin: true,
+    // Log axes read 10⁻⁷, not SI prefixes ("100n", "1u") nobody expects on a loss.
+    ...(extra.type === "log" ? { exponentformat: "power" } : {}),
     ...extra,
     title: { text: extra.title || "", standoff: 8, font: { size: 11, color: "#64748b" } },
   };
@@ -100,13 +103,15 @@ export function baseLayout(extra = {}) {
     plot_bgcolor: "#ffffff",
     font: { family: FONT, size: 12, color: "#334155" },
     hovermode: "x unified",
-    hoverlabel: { font: { family: FONT, size: 12 } },
+    // namelength -1: hover labels show whole trace names, never "unique latents p…".
+    hoverlabel: { font: { family: FONT, size: 12 }, namelength: -1 },
+    // The legend sits under the plot: the toolbar (top right, on hover) never covers it.
     legend: {
       orientation: "h",
       x: 0,
       xanchor: "left",
-      y: 1.01,
-      yanchor: "bottom",
+      y: -0.2,
+      yanchor: "top",
       font: { size: 11 },
       bgcolor: "rgba(0,0,0,0)",
     },
@@ -122,21 +127,7 @@ export function rgba(hex, alpha) {
   return `rgba(${(n >> 16) & 255},${(n >> 8) & 255},${n & 255},${alpha})`;
 }
 
-/** Debiased exponential moving average (TensorBoard's smoothing); nulls pass through. */
-export function ema(values, alpha, state = { last: 0, n: 0 }) {
-  const out = new Array(values.length);
-  for (let i = 0; i < values.length; i += 1) {
-    const v = values[i];
-    if (v === null || v === undefined || !Number.isFinite(v)) {
-      out[i] = null;
-      continue;
-    }
-    state.last = alpha * state.last + (1 - alpha) * v;
-    state.n += 1;
-    out[i] = alpha > 0 ? state.last / (1 - alpha ** state.n) : v;
-  }
-  return out;
-}
+export { ema } from "./series.js";
 
 export function hline(y, color, dash = "dash", width = 1.5) {
   return {
@@ -183,7 +174,14 @@ export function label(x, y, text, color, opts = {}) {
 
 /** A card with a title, a caption (what you see, what collapse looks like, the paper figure). */
 export function chartCard({ title, caption, fig, figNote, controls, tall, id }) {
-  const plot = h("div.plot", { id: id ? `plot-${id}` : null, "data-chart": id || null, "data-points": "0" });
+  // An accessible name for each chart: screen readers announce what it shows.
+  const plot = h("div.plot", {
+    id: id ? `plot-${id}` : null,
+    "data-chart": id || null,
+    "data-points": "0",
+    role: "img",
+    "aria-label": `Chart: ${title}${fig ? ` (mirrors the paper's ${fig})` : ""}`,
+  });
   const empty = h("div.chart-empty", { hidden: true });
   const card = h(
     `section.card.chart-card${tall ? ".tall" : ""}`,

@@ -5,6 +5,8 @@ import { api } from "./api.js";
 import { fmtBytes, h, methodLabel, replace } from "./dom.js";
 import { notify, notifyError } from "./ui.js";
 
+const EMPTY = Symbol("empty");
+
 const PRESETS = {
   paper: {
     label: "Paper budgets",
@@ -313,8 +315,8 @@ export async function newRunPage(view, { query }) {
     step: 1,
     name: "latents",
     id: "f-latents-n",
-    placeholder: "|Z|",
-    "aria-label": "|Z|",
+    placeholder: "e.g. 4",
+    "aria-label": "Number of latent actions",
   });
   const latentsBox = h("div.inline", latentMode, latentNum);
   latentsBox.id = "f-latents";
@@ -538,7 +540,8 @@ export async function newRunPage(view, { query }) {
   function parseField(f) {
     const raw = readRaw(f);
     if (f.kind === "int" || f.kind === "float") {
-      if (raw === "") return undefined;
+      // An emptied field is an error, never a silent fallback to the server's default.
+      if (raw === "") return f.def === null || f.def === undefined ? undefined : EMPTY;
       const n = Number(raw);
       return Number.isFinite(n) ? n : raw; // the server explains what is wrong with it
     }
@@ -555,12 +558,16 @@ export async function newRunPage(view, { query }) {
       for (const p of parts.slice(0, -1)) o = o[p] = o[p] || {};
       o[parts[parts.length - 1]] = value;
     };
+    const empty = [];
     for (const [path, f] of fields) {
       if (["seed", "latents", "dataset", "name"].includes(path)) continue;
       if (["dataset_size", "dataset_seed"].includes(path) && fileRadio.checked) continue;
       const v = parseField(f);
-      if (v !== undefined) setPath(path, v);
+      if (v === EMPTY)
+        empty.push({ loc: path.split("."), path, msg: `enter a number (the paper's default is ${fmtDefault(f.def)})` });
+      else if (v !== undefined) setPath(path, v);
     }
+    Object.defineProperty(body, "emptyErrors", { value: empty, enumerable: false });
     if (latentMode.value === "auto") body.latents = "auto";
     else if (latentMode.value === "custom") {
       const n = Number(latentNum.value);
@@ -620,22 +627,36 @@ export async function newRunPage(view, { query }) {
     }
   }
 
+  // Every error at once: the form's own (seeds, emptied fields) beside the server's, which
+  // POST /api/runs/validate reports for the same request without starting anything.
   form.addEventListener("submit", async (e) => {
     e.preventDefault();
     clearErrors();
-    let seeds;
+    const mine = [];
+    let seeds = null;
     try {
       seeds = parseSeeds(seedsInput.value);
     } catch (err) {
-      showErrors([{ loc: ["seed"], path: "seed", msg: err.message }]);
-      return;
+      mine.push({ loc: ["seed"], path: "seed", msg: err.message });
     }
     const body = collect();
+    mine.push(...body.emptyErrors);
     const name = nameInput.value.trim() || undefined;
     submitBtn.disabled = true;
     submitBtn.classList.add("busy");
     const created = [];
     try {
+      let server = [];
+      if (mine.length) {
+        try {
+          await api.validateRun({ ...body, seed: seeds ? seeds[0] : 0 });
+        } catch (err) {
+          if (!err.fieldErrors?.length) throw err;
+          server = err.fieldErrors.filter((x) => !mine.some((m) => m.path === x.path));
+        }
+        showErrors([...mine, ...server]);
+        return;
+      }
       for (const seed of seeds) {
         const run = await api.submitRun({ ...body, seed }, seeds.length > 1 && name ? `${name}-s${seed}` : name);
         created.push(run);

@@ -1,304 +1,29 @@
-// Run page: live charts over SSE (history once, then only new points), the collapse verdict,
-// phase progress, config, summary, log tail, events and downloads.
+// Run page controller: wires the skeleton, the live stream and the store to the charts
+// (run-charts.js says what each chart draws) and to the cards (run-details.js renders them).
+// Outcome and collapse words come from outcome.js, formatting from format.js.
 import { api } from "./api.js";
+import { chartCard, plotlyMissing, plotlyReady, SeriesChart } from "./charts.js";
+import { ACTIVE, fmtAgo, fmtBytes, h, overallFraction, progressBar, replace, setProgress, TERMINAL } from "./dom.js";
+import { fmtElapsed, progressLabel, STATUS_TEXT } from "./format.js";
+import { latentsOf, runVerdict } from "./outcome.js";
+import { chartSpecs } from "./run-charts.js";
+import {
+  renderConfig as renderConfigCard,
+  renderDownloads as renderDownloadsCard,
+  renderError,
+  renderEvents as renderEventsCard,
+  renderMeta,
+  renderStepper,
+  renderSummary as renderSummaryCard,
+  renderVerdict,
+} from "./run-details.js";
+import { statusBadge } from "./runs.js";
+import { pointsFor } from "./series.js";
 import { LiveStream } from "./sse.js";
 import { SeriesStore } from "./store.js";
-import { SeriesChart, chartCard, hline, label, plotlyMissing, plotlyReady } from "./charts.js";
-import {
-  ACTIVE,
-  PHASES,
-  PHASE_LABEL,
-  TERMINAL,
-  badge,
-  clear,
-  fmtAgo,
-  fmtBytes,
-  fmtDuration,
-  fmtNum,
-  fmtReturn,
-  h,
-  methodLabel,
-  overallFraction,
-  progressBar,
-  replace,
-  setProgress,
-} from "./dom.js";
-import { latentsOf } from "./runs.js";
 import { confirmAction, notify, notifyError } from "./ui.js";
 
-const Z_COLORS = [
-  "#2563eb",
-  "#f97316",
-  "#16a34a",
-  "#dc2626",
-  "#9333ea",
-  "#0891b2",
-  "#ca8a04",
-  "#db2777",
-  "#4b5563",
-  "#65a30d",
-  "#7c3aed",
-  "#0d9488",
-];
-
-const LOSS_LABELS = {
-  "latent/loss_min": "L_min (Eq. 5)",
-  "latent/loss_exp": "L_exp (Eq. 6)",
-  "latent/loss_total": "total",
-  "latent/loss_pretrain": "L_pretrain (Eq. 10)",
-  "latent/guidance_weight": "weight 1 − e/N →",
-  "pretrain/loss_dynamics": "dynamics",
-  "pretrain/loss_policy": "policy",
-  "pretrain/loss_total": "L_pretrain (Eq. 9)",
-  "pretrain/label_accuracy": "label accuracy →",
-  "remap/loss": "action remapping network loss",
-  "latent/usage_entropy": "usage entropy (nats)",
-  "latent/policy_entropy": "policy entropy (nats)",
-};
-
-const LOSS_COLORS = {
-  "latent/loss_min": "#2563eb",
-  "latent/loss_exp": "#f97316",
-  "latent/loss_total": "#334155",
-  "latent/loss_pretrain": "#9333ea",
-  "latent/guidance_weight": "#94a3b8",
-  "pretrain/loss_dynamics": "#0891b2",
-  "pretrain/loss_policy": "#db2777",
-  "pretrain/loss_total": "#334155",
-  "pretrain/label_accuracy": "#16a34a",
-  "remap/loss": "#ca8a04",
-  "latent/usage_entropy": "#dc2626",
-  "latent/policy_entropy": "#2563eb",
-};
-
-const zOf = (key) => Number(key.split("/").pop());
-
-function y2(title, range) {
-  return {
-    overlaying: "y",
-    side: "right",
-    showgrid: false,
-    zeroline: false,
-    range,
-    automargin: true,
-    title: { text: title, font: { size: 11, color: "#64748b" } },
-    tickfont: { size: 11 },
-  };
-}
-
-function chartSpecs(_ctx0) {
-  return [
-    {
-      id: "unique",
-      title: "Unique latent actions per batch",
-      fig: "Fig. 1b",
-      zoom: true,
-      log: false,
-      caption:
-        "How many different latent actions the latent policy picks in a batch of latent learning (mean over each logged window). A healthy run stays near |Z|. Mode collapse is this curve falling to the red line at 1 and staying there: one latent action explains every transition, and no remapping can turn it into several real actions.",
-      match: (k) => k === "latent/unique_latents",
-      style: () => ({ color: "#2563eb", name: "unique latents per batch" }),
-      yTitle: "unique z per batch",
-      xTitle: "latent learning step",
-      layout: (ctx) => ({
-        yaxis: { range: [0, (ctx.Z || 2) + 0.6], dtick: 1, rangemode: "tozero" },
-        showlegend: false,
-      }),
-      shapes: (ctx) => [
-        {
-          type: "rect",
-          xref: "paper",
-          x0: 0,
-          x1: 1,
-          yref: "y",
-          y0: 0,
-          y1: ctx.threshold ?? 1,
-          fillcolor: "rgba(220,38,38,0.07)",
-          line: { width: 0 },
-          layer: "below",
-        },
-        hline(ctx.threshold ?? 1, "#dc2626", "dash", 2),
-        ...(ctx.Z ? [hline(ctx.Z, "#94a3b8", "dot", 1)] : []),
-      ],
-      annotations: (ctx) => [
-        label(1, ctx.threshold ?? 1, `collapse line (≤ ${ctx.threshold ?? 1})`, "#b91c1c"),
-        ...(ctx.Z ? [label(1, ctx.Z, `|Z| = ${ctx.Z}`, "#64748b")] : []),
-      ],
-      emptyText: (ctx) =>
-        ctx.method === "ilpo" || !ctx.method
-          ? "Appears when latent policy learning starts."
-          : "Appears when latent policy learning starts (after clustering and pre-training).",
-    },
-    {
-      id: "return",
-      title: "Remapping return",
-      fig: "Fig. 1a",
-      zoom: false,
-      log: false,
-      bands: false,
-      caption:
-        "Greedy return of the remapped policy against the environment steps spent on action remapping; faint dots are the ε-greedy training episodes, the star is the final return. Dashed lines: the expert's and a random policy's return. A collapsed latent policy stays at the random line however many steps are spent.",
-      match: (k) => k === "eval/return" || k === "remap/episode_return" || k === "eval/final_return",
-      order: (a, b) =>
-        ["remap/episode_return", "eval/return", "eval/final_return"].indexOf(a) -
-        ["remap/episode_return", "eval/return", "eval/final_return"].indexOf(b),
-      style: (k, _i, ctx) =>
-        k === "eval/return"
-          ? { color: "#16a34a", mode: "lines+markers", name: "greedy evaluation", marker: { size: 6 } }
-          : k === "eval/final_return"
-            ? {
-                color: "#15803d",
-                mode: "markers",
-                smooth: false,
-                name: `final return (${ctx.finalEpisodes ?? "?"} episode${ctx.finalEpisodes === 1 ? "" : "s"})`,
-                marker: { size: 15, symbol: "star", line: { width: 1, color: "#ffffff" } },
-              }
-            : {
-                color: "#94a3b8",
-                mode: "markers",
-                smooth: false,
-                name: "ε-greedy training episode",
-                marker: { size: 5, opacity: 0.7 },
-              },
-      yTitle: "episode return",
-      xTitle: "environment steps of remapping",
-      shapes: (ctx) => [
-        ...(ctx.expert !== undefined && ctx.expert !== null ? [hline(ctx.expert, "#f97316", "dash", 2)] : []),
-        ...(ctx.random !== undefined && ctx.random !== null ? [hline(ctx.random, "#64748b", "dot", 2)] : []),
-      ],
-      annotations: (ctx) => [
-        ...(ctx.expert !== undefined && ctx.expert !== null
-          ? [
-              label(
-                1,
-                ctx.expert,
-                `expert ${fmtReturn(ctx.expert)}${ctx.expertNote ? ` (${ctx.expertNote})` : ""}`,
-                "#c2410c",
-              ),
-            ]
-          : []),
-        ...(ctx.random !== undefined && ctx.random !== null
-          ? [label(1, ctx.random, `random ${fmtReturn(ctx.random)}`, "#475569", { yanchor: "top" })]
-          : []),
-      ],
-      emptyText: "Appears when action remapping starts (after latent learning).",
-    },
-    {
-      id: "usage",
-      title: "Which latent action wins",
-      fig: "Fig. 1b",
-      figNote: "(Eq. 11)",
-      zoom: true,
-      stack: true,
-      log: false,
-      bands: false,
-      caption:
-        "Share of each latent action z in the batches over latent learning: the policy's choice argmax π(z|s), or the winner of the minimum in Eq. 5. Healthy runs keep several colours; a collapsing run turns into one band as a single z wins every sample (Eq. 11), so only that mode of the forward model is trained.",
-      match: (k, ctx) => new RegExp(`^latent/${ctx.usageKind || "usage"}/\\d+$`).test(k),
-      order: (a, b) => zOf(a) - zOf(b),
-      style: (k) => ({ color: Z_COLORS[zOf(k) % Z_COLORS.length], name: `z = ${zOf(k)}` }),
-      yTitle: "share of batch",
-      xTitle: "latent learning step",
-      layout: () => ({ yaxis: { range: [0, 1.0001] }, hovermode: "x unified" }),
-      emptyText: "Appears when latent policy learning starts.",
-    },
-    {
-      id: "entropy",
-      title: "Entropy of latent usage",
-      zoom: true,
-      log: false,
-      caption:
-        "Entropy of how the batch's samples spread over the latent actions (usage) and the mean entropy of π(z|s). The dotted line is log |Z|, all latents used equally; mode collapse drives the usage entropy to 0.",
-      match: (k) => k === "latent/usage_entropy" || k === "latent/policy_entropy",
-      style: (k) => ({ color: LOSS_COLORS[k], name: LOSS_LABELS[k] }),
-      yTitle: "nats",
-      xTitle: "latent learning step",
-      shapes: (ctx) => (ctx.Z ? [hline(Math.log(ctx.Z), "#94a3b8", "dot", 1)] : []),
-      annotations: (ctx) =>
-        ctx.Z ? [label(1, Math.log(ctx.Z), `log |Z| = ${Math.log(ctx.Z).toFixed(2)}`, "#64748b")] : [],
-      layout: () => ({ yaxis: { rangemode: "tozero" } }),
-      emptyText: "Appears when latent policy learning starts.",
-    },
-    {
-      id: "latent-loss",
-      title: "Latent learning losses",
-      zoom: true,
-      caption:
-        "The terms of latent policy learning: L_min (Eq. 5) trains only the best latent's prediction of Δ = s' − s, L_exp (Eq. 6) the policy-weighted prediction; guided ILPO-MP adds the pre-training term with the weight 1 − e/N (right axis, Eq. 10). Low losses do not rule out collapse: a collapsed model can predict the mean transition well.",
-      match: (k) => /^latent\/(loss_|guidance_weight)/.test(k),
-      order: (a, b) => a.localeCompare(b),
-      style: (k) => ({
-        color: LOSS_COLORS[k],
-        name: LOSS_LABELS[k] || k,
-        yaxis: k === "latent/guidance_weight" ? "y2" : undefined,
-        dash: k === "latent/guidance_weight" ? "dot" : undefined,
-      }),
-      yTitle: "loss",
-      xTitle: "latent learning step",
-      layout: (_ctx, keys) =>
-        keys.includes("latent/guidance_weight")
-          ? { yaxis2: y2("weight", [0, 1.05]), margin: { l: 56, r: 56, t: 30, b: 44 } }
-          : {},
-      emptyText: "Appears when latent policy learning starts.",
-    },
-    {
-      id: "pretrain-loss",
-      title: "Pre-training (ILPO-MP's mode prior)",
-      zoom: true,
-      caption:
-        "ILPO-MP fits the forward model and the latent policy to cluster labels z¹ of the expert transitions (Algorithm 1, Eq. 9): the dynamics term ‖Δ − G(s, z¹)‖², the policy term ‖z¹ − π(z|s)‖² and their sum. Label accuracy (right axis) is how often π picks the transition's cluster. ILPO skips this phase.",
-      match: (k) => /^pretrain\/(loss_|label_accuracy)/.test(k),
-      style: (k) => ({
-        color: LOSS_COLORS[k] || "#64748b",
-        name: LOSS_LABELS[k] || k,
-        yaxis: k === "pretrain/label_accuracy" ? "y2" : undefined,
-        dash: k === "pretrain/label_accuracy" ? "dot" : undefined,
-      }),
-      yTitle: "loss",
-      xTitle: "pre-training step",
-      layout: (_ctx, keys) =>
-        keys.includes("pretrain/label_accuracy")
-          ? { yaxis2: y2("accuracy", [0, 1.05]), margin: { l: 56, r: 56, t: 30, b: 44 } }
-          : {},
-      emptyText: (ctx) =>
-        ctx.method === "ilpo"
-          ? "ILPO has no pre-training: the mode prior is what ILPO-MP adds."
-          : "Appears after clustering.",
-    },
-    {
-      id: "remap-loss",
-      title: "Action remapping loss",
-      zoom: true,
-      caption:
-        "Loss of the network that learns P(a | z): which real action each latent action stands for, from the remapping interactions (replay of (s, a, z*)).",
-      match: (k) => k === "remap/loss",
-      style: (k) => ({ color: LOSS_COLORS[k], name: LOSS_LABELS[k] }),
-      yTitle: "loss",
-      xTitle: "environment steps of remapping",
-      layout: () => ({ showlegend: false }),
-      emptyText: "Appears when action remapping starts.",
-    },
-    {
-      id: "zstar",
-      title: "Latent actions seen while remapping",
-      zoom: true,
-      stack: true,
-      log: false,
-      bands: false,
-      caption:
-        "Share of each z* (the latent action whose predicted transition best matches the observed one) over the remapping steps. If only one z* ever appears, the remapping network cannot tell the real actions apart.",
-      match: (k) => /^remap\/zstar\/\d+$/.test(k),
-      order: (a, b) => zOf(a) - zOf(b),
-      style: (k) => ({ color: Z_COLORS[zOf(k) % Z_COLORS.length], name: `z* = ${zOf(k)}` }),
-      yTitle: "share",
-      xTitle: "environment steps of remapping",
-      layout: () => ({ yaxis: { range: [0, 1.0001] } }),
-      emptyText: "Appears when action remapping starts.",
-    },
-  ];
-}
-
-export async function runPage(view, { params }) {
+export async function runPage(view, { params, query = {} }) {
   const id = Number(params.id);
   if (!Number.isInteger(id)) throw new Error(`"${params.id}" is not a run id`);
   let run;
@@ -481,10 +206,18 @@ export async function runPage(view, { params }) {
     })
     .catch(() => {});
 
-  smoothInput.addEventListener("input", () => {
-    const a = Number(smoothInput.value);
+  // Smoothing is kept in the URL (?smooth=0.6, shareable) and in this browser across reloads.
+  const setSmoothing = (a, save) => {
+    smoothInput.value = String(a);
     smoothValue.textContent = a ? a.toFixed(2) : "off";
     for (const c of charts) if (!c.spec.stack) c.smoothing = a;
+    if (!save) return;
+    saveSmoothing(a);
+    history.replaceState(null, "", `#/runs/${id}${a ? `?smooth=${a}` : ""}`);
+  };
+  setSmoothing(initialSmoothing(query), false);
+  smoothInput.addEventListener("input", () => {
+    setSmoothing(Number(smoothInput.value), true);
     renderAll();
   });
   logInput.addEventListener("change", () => {
@@ -595,6 +328,8 @@ export async function runPage(view, { params }) {
     applyRun(d.job);
     try {
       if (!store.loaded) {
+        // About one point per pixel of a chart: a finished paper run reads ~10x less JSON.
+        store.maxPoints = pointsFor(charts[0]?.el.clientWidth);
         await guarded(() => store.load(abort.signal));
         ready = true;
         renderAll();
@@ -662,35 +397,14 @@ export async function runPage(view, { params }) {
   }
 
   function renderHead() {
-    const cfg = run.config || {};
     titleEl.textContent = run.name ? `${run.name}` : `Run #${id}`;
-    document.title = `${run.name || `Run #${id}`} · ${run.status} · ILPO Studio`;
+    document.title = `${run.name || `Run #${id}`} · ${STATUS_TEXT[run.status] || run.status} · ILPO Studio`;
     replace(
       badgeSlot,
-      badge(run.status),
+      statusBadge(run.status),
       run.cancel_requested && ACTIVE.has(run.status) ? h("span.tag", "cancel requested") : null,
     );
-    const z = latentsOf(run);
-    if (z.n === null && z.text === "|A|" && chartCtx().Z) {
-      z.text = `${chartCtx().Z} (real actions)`;
-    }
-    replace(
-      metaEl,
-      run.name ? h("span.chip-static", `#${id}`) : null,
-      h("span.chip-static", run.env || "–"),
-      h(`span.chip-static.method-${run.method}`, methodLabel(run.method)),
-      cfg.expert
-        ? h("span.chip-static", cfg.expert === "noisy" ? `noisy expert (${cfg.noise})` : "deterministic expert")
-        : null,
-      cfg.seed !== undefined ? h("span.chip-static", `seed ${cfg.seed}`) : null,
-      h("span.chip-static", { title: z.title }, `|Z| = ${z.text}`),
-      cfg.dataset
-        ? h("span.chip-static", { title: cfg.dataset }, "own dataset")
-        : cfg.dataset_size
-          ? h("span.chip-static", `${fmtNum(cfg.dataset_size)} transitions`)
-          : null,
-      h("span.muted.small", `created ${fmtAgo(run.created_at)}`),
-    );
+    renderMeta(metaEl, run, chartCtx().Z);
     const buttons = [];
     if (ACTIVE.has(run.status)) {
       buttons.push(
@@ -709,7 +423,17 @@ export async function runPage(view, { params }) {
           "New run from this",
         ),
       );
-    buttons.push(h("a.btn.btn-ghost", { href: `#/compare?ids=${id}` }, "Compare"));
+    buttons.push(
+      h(
+        "a.btn.btn-ghost",
+        {
+          href: `#/runs?select=${id}${run.env ? `&env=${encodeURIComponent(run.env)}` : ""}`,
+          "data-action": "compare",
+          title: "Pick the runs to compare this one with (this run is selected)",
+        },
+        "Compare with…",
+      ),
+    );
     if (TERMINAL.has(run.status))
       buttons.push(
         h("button.btn.btn-ghost.btn-danger", { type: "button", "data-action": "delete", onclick: remove }, "Delete"),
@@ -718,194 +442,38 @@ export async function runPage(view, { params }) {
   }
 
   function renderProgress() {
-    const phases = PHASES.filter((p) => (run.method === "ilpo" ? p !== "clustering" && p !== "pretrain" : true));
-    const p = run.progress || {};
-    const current = phases.indexOf(p.phase);
-    clear(stepper);
-    phases.forEach((ph, i) => {
-      let st = "pending";
-      if (run.status === "succeeded" || (current >= 0 && i < current)) st = "done";
-      else if (i === current) st = ACTIVE.has(run.status) ? "current" : run.status === "succeeded" ? "done" : "stopped";
-      const frac =
-        i === current && p.fraction !== null && p.fraction !== undefined && st === "current"
-          ? ` ${Math.round(p.fraction * 100)}%`
-          : "";
-      stepper.append(
-        h(`li.step.step-${st}`, { "data-phase": ph }, h("span.step-dot"), h("span.step-name", PHASE_LABEL[ph] + frac)),
-      );
-    });
+    renderStepper(stepper, run);
     setProgress(overallBar, run.status === "queued" ? 0 : overallFraction(run));
     overallBar.className = `progress progress-large progress-${run.status}${overallBar.classList.contains("indeterminate") ? " indeterminate" : ""}`;
-    let text = "";
-    if (run.status === "queued") text = "waiting for a worker";
-    else if (run.status === "running") {
-      text = p.phase
-        ? `${PHASE_LABEL[p.phase] || p.phase}${p.total ? `: step ${fmtNum(p.step ?? 0)} of ${fmtNum(p.total)}` : ""}`
-        : "starting the worker";
-      if (run.started_at) text += ` · running for ${fmtDuration(Date.now() / 1000 - run.started_at)}`;
-    } else if (run.finished_at && run.started_at)
-      text = `${run.status} after ${fmtDuration(run.finished_at - run.started_at)}`;
-    else text = run.status;
+    let text = progressLabel(run);
+    if (run.status === "running" && run.started_at) text += ` · running for ${fmtElapsed(run)}`;
+    else if (TERMINAL.has(run.status) && run.finished_at && run.started_at)
+      text = `${STATUS_TEXT[run.status]} after ${fmtElapsed(run)}`;
     progressText.textContent = text;
   }
 
   function updateVerdict() {
-    const c = run.summary?.collapse;
-    const cfg = run.config || {};
-    const threshold = cfg.collapse?.threshold ?? 1;
-    const window_ = cfg.collapse?.window ?? 500;
-    let level = "none",
-      head = "Collapse verdict",
-      text;
     const u = store.get("latent/unique_latents");
-    const flag = store.get("latent/collapsed");
-    const lastU = u?.values.length ? u.values[u.values.length - 1] : null;
-    const flagged = flag?.values.length ? flag.values[flag.values.length - 1] === 1 : false;
-    const Z = chartCtx().Z;
-    const flips = events.filter((e) => e.kind === "collapse" || e.kind === "recovered");
-    const lastFlip = flips.length ? flips[flips.length - 1] : null;
-    if (c) {
-      level = c.collapsed ? "bad" : c.ever_collapsed ? "warn" : "ok";
-      head = c.collapsed ? "Mode collapse" : c.ever_collapsed ? "Collapsed, then recovered" : "No mode collapse";
-      text = capital(c.verdict);
-    } else if (flagged || (lastFlip && lastFlip.kind === "collapse")) {
-      level = "bad";
-      head = "Mode collapse detected";
-      text = flagged
-        ? `The latent policy has picked ≤ ${threshold} latent action(s) per batch for ${window_} consecutive batches: the forward model explains the data with one mode.`
-        : `${capital(lastFlip.message)}.`;
-    } else if (lastU !== null) {
-      if (lastU <= threshold) {
-        level = "warn";
-        head = "At the collapse line";
-        text = `The latent policy uses ${fmtNum(lastU)} latent action(s) per batch right now; the detector flags collapse after ${window_} such batches in a row.`;
-      } else {
-        level = "ok";
-        head = "No collapse so far";
-        text = `The latent policy uses ${fmtNum(lastU)} of ${Z ?? "|Z|"} latent actions per batch (last point).`;
-      }
-    } else if (run.status === "failed" || run.status === "crashed" || run.status === "cancelled") {
-      text = `The run ${run.status} before latent learning reported.`;
-    } else {
-      text =
-        run.method === "ilpo"
-          ? "The verdict appears when latent policy learning starts."
-          : "The verdict appears when latent policy learning starts (after clustering and pre-training).";
-    }
-    verdictEl.dataset.verdict = level;
-    replace(
+    const f = store.get("latent/collapsed");
+    const lastFlip = events.filter((e) => e.kind === "collapse" || e.kind === "recovered").pop();
+    renderVerdict(
       verdictEl,
-      h(
-        "span.verdict-icon",
-        { "aria-hidden": "true" },
-        level === "ok" ? "✓" : level === "bad" ? "!" : level === "warn" ? "≈" : "…",
-      ),
-      h(
-        "div",
-        h("strong.verdict-head", head),
-        h("span.verdict-text", " " + text),
-        h(
-          "span.verdict-ref",
-          " What collapse looks like: ",
-          h("a.figlink", { href: "#/guide?fig=Fig.%201b" }, "Fig. 1b"),
-          ".",
-        ),
-      ),
+      runVerdict(run, {
+        lastUnique: u?.values.length ? u.values[u.values.length - 1] : null,
+        flagged: (f?.values.length ? f.values[f.values.length - 1] === 1 : false) || lastFlip?.kind === "collapse",
+      }),
     );
   }
 
   // ------------------------------------------------------------------ details
 
   function renderSummary() {
-    const s = run.summary;
-    if (run.error) {
-      errorEl.hidden = false;
-      const [first, ...rest] = String(run.error).split("\n");
-      replace(
-        errorEl,
-        h(
-          "div.callout.callout-bad",
-          h("strong", `Run ${run.status}: `),
-          first,
-          rest.length ? h("details", h("summary", "Traceback"), h("pre.log", rest.join("\n"))) : null,
-        ),
-      );
-    } else errorEl.hidden = true;
-    if (!s) {
-      replace(
-        summaryEl,
-        h(
-          "p.muted",
-          ACTIVE.has(run.status)
-            ? "The summary appears when the run has finished."
-            : "No summary: the run did not finish.",
-        ),
-      );
-      return;
-    }
-    const rows = [];
-    const add = (k, v, title) => rows.push(h("tr", h("th", { title: title || null }, k), h("td", v)));
-    if (s.final_return !== undefined)
-      add("Final return", h("strong.big-number", fmtReturn(s.final_return)), "mean of the final greedy episodes");
-    if (s.expert_return !== undefined) add("Expert return", fmtReturn(s.expert_return));
-    if (s.random_return !== undefined) add("Random policy", fmtReturn(s.random_return));
-    if (s.final_returns) add("Final episodes", s.final_returns.map((r) => fmtReturn(r)).join(", "));
-    if (s.latents !== undefined) add("|Z|", `${s.latents}${s.latents_source ? ` (${s.latents_source})` : ""}`);
-    if (s.cluster_sizes)
-      add(
-        "Cluster sizes",
-        s.cluster_sizes.join(" · "),
-        "agglomerative (Ward) clusters of the transitions: the mode prior",
-      );
-    if (s.zstar_counts)
-      add("z* counts", s.zstar_counts.join(" · "), "how often each latent action was z* while remapping");
-    if (s.dataset)
-      add(
-        "Dataset",
-        `${fmtNum(s.dataset.size)} transitions, ${s.dataset.episodes ?? "?"} episode(s), ${s.dataset.expert || "?"} expert`,
-      );
-    if (s.collapse) add("Collapse", s.collapse.verdict);
-    if (s.timings)
-      add(
-        "Timings",
-        Object.entries(s.timings)
-          .map(([k, v]) => `${k} ${fmtDuration(v)}`)
-          .join(" · "),
-      );
-    if (s.stopped) add("Stopped", s.stopped);
-    replace(summaryEl, h("table.kv", h("tbody", rows)));
+    renderError(errorEl, run);
+    renderSummaryCard(summaryEl, run);
   }
 
   function renderConfig() {
-    const cfg = run.config || {};
-    const rows = [];
-    const walk = (obj, prefix, def) => {
-      for (const [k, v] of Object.entries(obj)) {
-        const path = prefix + k;
-        const d = def ? def[k] : undefined;
-        if (v && typeof v === "object" && !Array.isArray(v)) walk(v, `${path}.`, d);
-        else {
-          const changed = defaults && d !== undefined && JSON.stringify(d) !== JSON.stringify(v);
-          rows.push(
-            h(
-              `div.kv-row${changed ? ".changed" : ""}`,
-              { title: changed ? `paper default: ${d === null ? "none" : d}` : null },
-              h("span.kv-key.mono", path),
-              h("span.kv-val.mono", v === null ? "–" : String(v)),
-              changed ? h("span.kv-def.muted.small", `default ${d === null ? "–" : d}`) : null,
-            ),
-          );
-        }
-      }
-    };
-    walk(cfg, "", defaults);
-    replace(
-      configEl,
-      rows.length ? h("div.kv-grid", rows) : h("p.muted", "No config (external run)."),
-      rows.some((r) => r.classList.contains("changed"))
-        ? h("p.muted.small", "Highlighted: changed from the paper's default.")
-        : null,
-    );
+    renderConfigCard(configEl, run, defaults);
   }
 
   function addEvent(ev, live = false) {
@@ -913,26 +481,18 @@ export async function runPage(view, { params }) {
     events.push(ev);
     events.sort((a, b) => a.time - b.time);
     renderEvents();
-    if (live && ev.kind === "collapse") notify(`Run #${id}: ${ev.message}`, "error");
+    // One toast per run, replaced by the next flip and gone after a while: the verdict card
+    // above the charts keeps the state.
+    if (live && (ev.kind === "collapse" || ev.kind === "recovered"))
+      notify(`Run #${id}: ${ev.message}`, ev.kind === "collapse" ? "error" : "ok", {
+        key: `collapse-${id}`,
+        timeout: 8000,
+      });
     if (ev.kind === "collapse" || ev.kind === "recovered") updateVerdict();
   }
 
   function renderEvents() {
-    const shown = events.slice(-200);
-    replace(
-      eventsEl,
-      shown.length
-        ? shown.map((e) =>
-            h(
-              `li.event.event-${e.kind}`,
-              h("span.event-time.mono", new Date(e.time * 1000).toLocaleTimeString()),
-              h("span.event-kind", e.kind),
-              h("span.event-msg", e.message),
-            ),
-          )
-        : h("li.muted", "No events yet."),
-    );
-    eventsEl.scrollTop = eventsEl.scrollHeight;
+    renderEventsCard(eventsEl, events);
   }
 
   // log: the tail once, then follow with offsets while the run is active
@@ -946,7 +506,8 @@ export async function runPage(view, { params }) {
       logOffset = resp.next_offset;
       logEl.textContent = logText || run.log_tail || "(no output yet)";
       logEl.scrollTop = logEl.scrollHeight;
-      view.querySelector(".log-size").textContent = resp.size ? fmtBytes(resp.size) : "";
+      const size = view.querySelector(".log-size");
+      if (size) size.textContent = resp.size ? fmtBytes(resp.size) : ""; // gone if the page was left
     } catch (err) {
       if (err.name !== "AbortError") notifyError(err, "Reading the log");
     }
@@ -957,48 +518,13 @@ export async function runPage(view, { params }) {
   }, 2000);
 
   async function renderDownloads() {
-    const links = [
-      h(
-        "a.btn.btn-ghost.btn-small",
-        { href: `/api/runs/${id}/metrics/export?format=csv`, download: `run-${id}-metrics.csv` },
-        "Metrics CSV",
-      ),
-      h(
-        "a.btn.btn-ghost.btn-small",
-        { href: `/api/runs/${id}/metrics/export?format=json`, download: `run-${id}-metrics.json` },
-        "Metrics JSON",
-      ),
-    ];
     let files = [];
     try {
       files = await api.artifacts(id);
     } catch (err) {
       notifyError(err, "Listing the run's files");
     }
-    replace(
-      downloadsEl,
-      h("div.btn-row", links),
-      files.length
-        ? h(
-            "ul.files",
-            files.map((f) =>
-              h(
-                "li",
-                h("a", { href: `/api/runs/${id}/artifacts/${encodeURIComponent(f.name)}`, download: f.name }, f.name),
-                h(
-                  "span.muted.small",
-                  ` ${fmtBytes(f.bytes)}${/\.pt$/.test(f.name) ? " · state dict: torch.load(..., weights_only=True)" : ""}`,
-                ),
-              ),
-            ),
-          )
-        : h(
-            "p.muted.small",
-            ACTIVE.has(run.status)
-              ? "Weights (latent_model.pt, arn.pt) and summary.json appear when the run has written them."
-              : "No files.",
-          ),
-    );
+    renderDownloadsCard(downloadsEl, id, files, ACTIVE.has(run.status));
   }
   renderDownloads();
 
@@ -1017,6 +543,7 @@ export async function runPage(view, { params }) {
   }
 
   async function cancel() {
+    if (!confirmAction(`Cancel run #${id}? Its training stops; what it logged stays.`)) return;
     try {
       applyRun(await api.cancelRun(id));
       notify(`Run #${id}: cancel requested`, "ok");
@@ -1044,6 +571,8 @@ export async function runPage(view, { params }) {
   renderEvents();
   const tickTimer = setInterval(() => {
     if (run.status === "running") renderProgress();
+    const ago = metaEl.querySelector(".created-ago");
+    if (ago) ago.textContent = `created ${fmtAgo(run.created_at)}`;
   }, 1000);
 
   return () => {
@@ -1058,6 +587,23 @@ export async function runPage(view, { params }) {
   };
 }
 
-function capital(s) {
-  return s ? s[0].toUpperCase() + s.slice(1) : s;
+const SMOOTH_KEY = "ilpoStudioSmoothing";
+
+function initialSmoothing(query) {
+  const fromUrl = Number(query.smooth);
+  if (query.smooth !== undefined && Number.isFinite(fromUrl)) return Math.max(0, Math.min(0.99, fromUrl));
+  try {
+    const stored = Number(localStorage.getItem(SMOOTH_KEY));
+    return Number.isFinite(stored) ? Math.max(0, Math.min(0.99, stored)) : 0;
+  } catch {
+    return 0;
+  }
+}
+
+function saveSmoothing(a) {
+  try {
+    localStorage.setItem(SMOOTH_KEY, String(a));
+  } catch {
+    /* private mode: the URL keeps it */
+  }
 }

@@ -1,122 +1,46 @@
-// Runs page: a live table of every run, filters and sorting, selection for Compare, cancel /
-// delete on the row. Nothing is polled: status, progress (at most ~2 per second per run) and
-// the collapse events of every job come over the one /api/stream connection; the list
-// (with each run's `live` collapse flags) is read again on every (re)connect.
+// Runs page: a live table of every run with chosen columns (any config field or final metric),
+// names and tags, filters and sorting, selection for Compare, cancel / delete on the row.
+// Nothing is polled: status, progress and collapse events of every job come over the one
+// /api/stream connection; the list is read once the stream is open and again on reconnects.
+// What a column holds lives in columns.js; outcome and collapse words in outcome.js.
 import { api } from "./api.js";
+import { availableColumns, columnById, comparator, DEFAULT_COLUMNS, parseColumns, searchText } from "./columns.js";
+import { ACTIVE, badge, clear, h, methodLabel, progressBar, replace, setProgress, TERMINAL, throttle } from "./dom.js";
+import { jobProgressText, overallFraction, STATUS_TEXT, STATUS_TITLE } from "./format.js";
+import { collapseState, mergeRuns, outcomeOf } from "./outcome.js";
 import { LiveStream } from "./sse.js";
-import {
-  ACTIVE,
-  TERMINAL,
-  badge,
-  clear,
-  fmtAgo,
-  fmtReturn,
-  h,
-  jobProgressText,
-  methodLabel,
-  overallFraction,
-  progressBar,
-  replace,
-  setProgress,
-  throttle,
-} from "./dom.js";
-import { confirmAction, notify, notifyError } from "./ui.js";
+import { confirmAction, labelModal, notify, notifyError } from "./ui.js";
+
+// Kept for modules written against the old layout (the helpers live in outcome.js now).
+export { applyEvent, applyProgress, collapseState, latentsOf, mergeRuns } from "./outcome.js";
 
 const STATUS_FILTERS = [
   ["", "All"],
   ["active", "Active"],
-  ["succeeded", "Succeeded"],
+  ["succeeded", "Finished"],
   ["failed", "Failed"],
   ["crashed", "Crashed"],
   ["cancelled", "Cancelled"],
 ];
+const COLS_KEY = "ilpoStudioRunColumns";
 
-const COLUMNS = [
-  { id: "id", label: "Run", sort: (r) => r.id },
-  { id: "status", label: "Status", sort: (r) => r.status },
-  { id: "env", label: "Env", sort: (r) => r.env || "" },
-  { id: "method", label: "Method", sort: (r) => r.method || "" },
-  { id: "expert", label: "Expert", sort: (r) => cfg(r).expert || "" },
-  { id: "seed", label: "Seed", sort: (r) => cfg(r).seed ?? -1, num: true },
-  { id: "latents", label: "|Z|", sort: (r) => latentsOf(r).n ?? -1, num: true, title: "Number of latent actions" },
-  { id: "progress", label: "Phase & progress", sort: (r) => overallFraction(r) ?? -1 },
-  { id: "final_return", label: "Final return", sort: (r) => r.final_return ?? -Infinity, num: true },
-  { id: "collapse", label: "Collapse", sort: (r) => collapseRank(r), title: "Mode collapse (paper Fig. 1b)" },
-  { id: "created_at", label: "Created", sort: (r) => r.created_at, num: true },
-];
-
-function cfg(run) {
-  return run.config || {};
+export function statusBadge(status) {
+  const b = badge(status);
+  b.textContent = STATUS_TEXT[status] || status;
+  b.title = STATUS_TITLE[status] || "";
+  return b;
 }
 
-export function latentsOf(run) {
-  const s = run.summary || {};
-  if (Number.isInteger(s.latents))
-    return { n: s.latents, text: String(s.latents), title: s.latents_source ? `from ${s.latents_source}` : "" };
-  const z = cfg(run).latents;
-  if (Number.isInteger(z)) return { n: z, text: String(z), title: "" };
-  if (z === "auto") return { n: null, text: "auto", title: "chosen by the cluster-count selection (Sec. 6.3)" };
-  return { n: null, text: "|A|", title: "the number of real actions (ILPO's default)" };
+export function flag(state) {
+  return h(`span.flag.flag-${state.level}`, { title: state.title || "" }, state.text);
 }
 
-/** {level: ok|warn|bad|none, text, title}; `live` defaults to the run's own `live` flags
- *  ({unique_latents, collapsed}: the last points of those series). */
-export function collapseState(run, live = run.live) {
-  const c = run.summary?.collapse;
-  if (c) {
-    if (c.collapsed) return { level: "bad", text: "collapsed", title: c.verdict };
-    if (c.ever_collapsed) return { level: "warn", text: "recovered", title: c.verdict };
-    return { level: "ok", text: "no collapse", title: c.verdict };
+function storedColumns() {
+  try {
+    return localStorage.getItem(COLS_KEY) || "";
+  } catch {
+    return "";
   }
-  if (live && run.status === "running") {
-    if (live.collapsed)
-      return { level: "bad", text: "collapsing", title: "the collapse detector flags the latent policy now" };
-    const unique = live.unique_latents;
-    if (unique !== undefined && unique !== null) {
-      const level = unique <= (cfg(run).collapse?.threshold ?? 1) ? "warn" : "ok";
-      return { level, text: `${unique.toFixed(1)} z/batch`, title: "unique latent actions per batch (last point)" };
-    }
-  }
-  return { level: "none", text: "–", title: "" };
-}
-
-/** Applies an all-jobs stream `progress` message to a run; false when it does not apply. */
-export function applyProgress(run, d) {
-  if (!run || TERMINAL.has(run.status)) return false; // the final status has the last word
-  run.progress = { phase: d.phase, step: d.step, total: d.total, fraction: d.fraction };
-  if (d.live) run.live = { ...(run.live || {}), ...d.live };
-  return true;
-}
-
-/** Applies an all-jobs stream `event` message (collapse / recovered set the live flag). */
-export function applyEvent(run, d) {
-  if (!run || TERMINAL.has(run.status) || (d.kind !== "collapse" && d.kind !== "recovered")) return false;
-  run.live = { ...(run.live || {}), collapsed: d.kind === "collapse" };
-  return true;
-}
-
-/** The list read again, merged with what the stream brought meanwhile: a run the stream
- *  updated after the list was read keeps the stream's version; runs newer than the list
- *  (created meanwhile) stay. */
-export function mergeRuns(held, items) {
-  const out = new Map();
-  for (const r of items) {
-    const mine = held.get(r.id);
-    out.set(r.id, mine && mine.updated_at > r.updated_at ? mine : r);
-  }
-  const newest = items.reduce((m, r) => Math.max(m, r.id), 0);
-  for (const [id, r] of held) if (id > newest && !out.has(id)) out.set(id, r);
-  return out;
-}
-
-function collapseFlag(col) {
-  return h(`span.flag.flag-${col.level}`, { title: col.title || "" }, col.text);
-}
-
-function collapseRank(run) {
-  const c = run.summary?.collapse;
-  if (!c) return 0;
-  return c.collapsed ? 3 : c.ever_collapsed ? 2 : 1;
 }
 
 export async function runsPage(view, { query }) {
@@ -129,6 +53,7 @@ export async function runsPage(view, { query }) {
     text: query.q || "",
     sort: query.sort || "id",
     dir: query.dir || "desc",
+    cols: parseColumns(query.cols || storedColumns()),
     total: 0,
     rows: new Map(),
     dirty: new Set(), // run ids whose row waits for the next (throttled) redraw
@@ -137,6 +62,7 @@ export async function runsPage(view, { query }) {
   let disposed = false;
 
   const tbody = h("tbody");
+  const thead = h("thead");
   const countEl = h("span.muted");
   const liveEl = h("span.live-dot", { title: "Live status updates" }, "live");
   const compareBtn = h(
@@ -159,7 +85,7 @@ export async function runsPage(view, { query }) {
   methodSel.value = state.method;
   const search = h("input.input", {
     type: "search",
-    placeholder: "Search name or #id",
+    placeholder: "Search name, tag or #id",
     value: state.text,
     "aria-label": "Search runs",
   });
@@ -189,32 +115,23 @@ export async function runsPage(view, { query }) {
       b.setAttribute("aria-pressed", String(b.dataset.statusFilter === state.status));
   }
 
-  const headRow = h(
-    "tr",
-    h(
-      "th.col-check",
-      h("input", {
-        type: "checkbox",
-        "aria-label": "Select all shown",
-        onchange: (e) => {
-          for (const r of visible()) {
-            if (e.target.checked) state.selected.add(r.id);
-            else state.selected.delete(r.id);
-          }
-          renderBody();
-        },
-      }),
-    ),
-    COLUMNS.map((c) =>
-      h(
-        `th${c.num ? ".num" : ""}`,
-        { "data-col": c.id, title: c.title || null },
-        h("button.sort", { type: "button", onclick: () => sortBy(c.id) }, c.label, h("span.sort-mark")),
-      ),
-    ),
-    h("th.col-actions", h("span.sr-only", "Actions")),
+  // column picker: built-ins, then every config field, final metric and run field seen
+  const colSearch = h("input.input.input-small", {
+    type: "search",
+    placeholder: "Filter fields",
+    "aria-label": "Filter columns",
+  });
+  const colList = h("div.colpicker-list");
+  const colReset = h("button.btn.btn-ghost.btn-small", { type: "button" }, "Default columns");
+  const colPicker = h(
+    "details.colpicker",
+    h("summary.btn.btn-ghost", { "data-action": "columns" }, "Columns"),
+    h("div.colpicker-pop", h("div.colpicker-head", colSearch, colReset), colList),
   );
-  const table = h("table.table.runs-table", h("thead", headRow), tbody);
+  colSearch.addEventListener("input", renderPicker);
+  colReset.addEventListener("click", () => setColumns([...DEFAULT_COLUMNS]));
+
+  const table = h("table.table.runs-table", thead, tbody);
   const empty = h(
     "div.empty-state",
     { hidden: true },
@@ -238,12 +155,12 @@ export async function runsPage(view, { query }) {
           h("h1", "Runs"),
           h(
             "p.lede",
-            "Every training run of this studio. Status, phase and the collapse flag update live; select runs to compare them (paper Figs. 5 and 8).",
+            "Every training run of this studio, outcome first: the normalized score (0 = random policy, 1 = expert) with the return, and the collapse verdict of the whole latent phase. Select runs to compare them (paper Figs. 5 and 8).",
           ),
         ),
         h("div.page-actions", clearSel, compareBtn, h("a.btn.btn-primary", { href: "#/new" }, "New run")),
       ),
-      h("div.toolbar", statusChips, envSel, methodSel, search),
+      h("div.toolbar", statusChips, envSel, methodSel, search, colPicker),
       h("div.table-wrap", table, empty),
       h("footer.table-foot", countEl, liveEl),
     ),
@@ -257,15 +174,93 @@ export async function runsPage(view, { query }) {
     if (state.text) q.set("q", state.text);
     if (state.sort !== "id") q.set("sort", state.sort);
     if (state.dir !== "desc") q.set("dir", state.dir);
+    if (state.cols.join(",") !== DEFAULT_COLUMNS.join(",")) q.set("cols", state.cols.join(","));
     const qs = q.toString();
-    history.replaceState(null, "", `#/runs${qs ? "?" + qs : ""}`);
+    history.replaceState(null, "", `#/runs${qs ? `?${qs}` : ""}`);
+  }
+
+  function setColumns(cols) {
+    state.cols = parseColumns(cols.join(","));
+    try {
+      localStorage.setItem(COLS_KEY, state.cols.join(","));
+    } catch {
+      /* private mode: the URL keeps them */
+    }
+    persist();
+    renderPicker();
+    renderHead();
+    renderBody();
+  }
+
+  function renderPicker() {
+    const text = colSearch.value.trim().toLowerCase();
+    const groups = [
+      ["", "Run"],
+      ["run", "Other fields"],
+      ["config", "Config"],
+      ["summary", "Final metrics"],
+    ];
+    const all = availableColumns([...state.runs.values()]);
+    replace(
+      colList,
+      groups.map(([where, title]) => {
+        const cols = all.filter(
+          (c) => (c.dynamic || "") === where && !c.fixed && (!text || c.id.toLowerCase().includes(text)),
+        );
+        if (!cols.length) return null;
+        return h(
+          "fieldset.colpicker-group",
+          h("legend", title),
+          cols.map((c) => {
+            const box = h("input", { type: "checkbox", checked: state.cols.includes(c.id), "data-col-option": c.id });
+            box.addEventListener("change", () =>
+              setColumns(box.checked ? [...state.cols, c.id] : state.cols.filter((x) => x !== c.id)),
+            );
+            return h("label.colpicker-item", { title: c.title || null }, box, h("span", c.label));
+          }),
+        );
+      }),
+    );
+  }
+
+  function columns() {
+    return state.cols.map(columnById).filter(Boolean);
+  }
+
+  function renderHead() {
+    const row = h(
+      "tr",
+      h(
+        "th.col-check",
+        h("input", {
+          type: "checkbox",
+          "aria-label": "Select all shown",
+          onchange: (e) => {
+            for (const r of visible()) {
+              if (e.target.checked) state.selected.add(r.id);
+              else state.selected.delete(r.id);
+            }
+            renderBody();
+          },
+        }),
+      ),
+      columns().map((c) =>
+        h(
+          `th${c.num ? ".num" : ""}`,
+          { "data-col": c.id, title: c.title || null },
+          h("button.sort", { type: "button", onclick: () => sortBy(c.id) }, c.label, h("span.sort-mark")),
+        ),
+      ),
+      h("th.col-actions", h("span.sr-only", "Actions")),
+    );
+    replace(thead, row);
   }
 
   function sortBy(col) {
     if (state.sort === col) state.dir = state.dir === "asc" ? "desc" : "asc";
     else {
       state.sort = col;
-      state.dir = ["id", "created_at", "final_return"].includes(col) ? "desc" : "asc";
+      state.dir = ["id", "created_at", "final_return", "outcome"].includes(col) ? "desc" : "asc";
     }
     persist();
     renderBody();
@@ -278,22 +273,11 @@ export async function runsPage(view, { query }) {
       if (state.status && state.status !== "active" && r.status !== state.status) return false;
       if (state.env && r.env !== state.env) return false;
       if (state.method && r.method !== state.method) return false;
-      if (text) {
-        const hay = `#${r.id} ${r.name || ""} ${r.env || ""} ${r.method || ""}`.toLowerCase();
-        if (!hay.includes(text)) return false;
-      }
+      if (text && !searchText(r).includes(text)) return false;
       return true;
     });
-    const col = COLUMNS.find((c) => c.id === state.sort) || COLUMNS[0];
-    const sign = state.dir === "asc" ? 1 : -1;
-    list.sort((a, b) => {
-      const x = col.sort(a),
-        y = col.sort(b);
-      if (x < y) return -sign;
-      if (x > y) return sign;
-      return b.id - a.id;
-    });
-    return list;
+    const col = columnById(state.sort) || columnById("id");
+    return list.sort(comparator(col, state.dir));
   }
 
   function renderBody() {
@@ -305,7 +289,7 @@ export async function runsPage(view, { query }) {
       state.rows.set(run.id, row);
       tbody.append(row);
     }
-    for (const th of headRow.querySelectorAll("th[data-col]")) {
+    for (const th of thead.querySelectorAll("th[data-col]")) {
       const on = th.dataset.col === state.sort;
       th.setAttribute("aria-sort", on ? (state.dir === "asc" ? "ascending" : "descending") : "none");
       th.querySelector(".sort-mark").textContent = on ? (state.dir === "asc" ? " ▲" : " ▼") : "";
@@ -327,12 +311,58 @@ export async function runsPage(view, { query }) {
     clearSel.hidden = n === 0;
   }
 
+  function cell(col, run) {
+    const td = h(`td${col.num ? ".num" : ""}`, { "data-col": col.id });
+    switch (col.cell) {
+      case "id":
+        td.classList.add("col-id");
+        td.append(
+          h("a", { href: `#/runs/${run.id}` }, `#${run.id}`),
+          run.name ? h("span.run-name", run.name) : null,
+          ...(run.tags || []).map((t) => h("span.tag.tag-user", t)),
+          run.external ? h("span.tag", { title: "trained by an external script" }, "external") : null,
+        );
+        break;
+      case "status":
+        td.append(statusBadge(run.status));
+        break;
+      case "method":
+        td.append(h(`span.method.method-${run.method || "none"}`, methodLabel(run.method)));
+        break;
+      case "progress": {
+        td.classList.add("col-progress");
+        const bar = progressBar(overallFraction(run));
+        bar.classList.add(`progress-${run.status}`);
+        td.append(
+          h("div.phase-line", h("span.phase-name", jobProgressText(run) || (run.status === "succeeded" ? "done" : ""))),
+          bar,
+        );
+        break;
+      }
+      case "outcome": {
+        td.classList.add("col-outcome");
+        const o = outcomeOf(run);
+        td.append(h(`span.flag.flag-${o.level}`, { title: o.title }, o.text));
+        break;
+      }
+      case "collapse":
+        td.classList.add("col-collapse");
+        td.append(flag(collapseState(run)));
+        break;
+      case "tags":
+        td.append(...(run.tags || []).map((t) => h("span.tag.tag-user", t)));
+        break;
+      default:
+        td.textContent = col.text ? col.text(run) : String(col.value(run) ?? "–");
+        if (col.id === "created_at") {
+          td.classList.add("muted");
+          td.title = new Date(run.created_at * 1000).toLocaleString();
+        }
+    }
+    return td;
+  }
+
   function renderRow(run) {
-    const c = cfg(run);
-    const z = latentsOf(run);
-    const col = collapseState(run);
-    const bar = progressBar(overallFraction(run));
-    bar.classList.add(`progress-${run.status}`);
     const check = h("input", {
       type: "checkbox",
       "aria-label": `Select run ${run.id}`,
@@ -343,7 +373,23 @@ export async function runsPage(view, { query }) {
       else state.selected.delete(run.id);
       updateSelection();
     });
-    const actions = h("td.col-actions");
+    const actions = h(
+      "td.col-actions",
+      h(
+        "button.btn.btn-small.btn-ghost",
+        {
+          type: "button",
+          "data-action": "label",
+          title: "Rename or tag this run",
+          "aria-label": `Rename or tag run ${run.id}`,
+          onclick: (e) => {
+            e.stopPropagation();
+            label(run);
+          },
+        },
+        "✎",
+      ),
+    );
     if (ACTIVE.has(run.status)) {
       actions.append(
         h(
@@ -380,28 +426,13 @@ export async function runsPage(view, { query }) {
     }
     const row = h(
       "tr",
-      { "data-run-id": run.id, "data-status": run.status, class: state.selected.has(run.id) ? "selected" : "" },
+      {
+        "data-run-id": run.id,
+        "data-status": run.status,
+        class: state.selected.has(run.id) ? "selected" : "",
+      },
       h("td.col-check", check),
-      h(
-        "td.col-id",
-        h("a", { href: `#/runs/${run.id}` }, `#${run.id}`),
-        run.name ? h("span.run-name", run.name) : null,
-        run.external ? h("span.tag", { title: "trained by an external script" }, "external") : null,
-      ),
-      h("td", badge(run.status)),
-      h("td", run.env || "–"),
-      h("td", h(`span.method.method-${run.method || "none"}`, methodLabel(run.method))),
-      h("td", c.expert ? (c.expert === "noisy" ? `noisy ${c.noise ?? ""}` : "deterministic") : "–"),
-      h("td.num", c.seed ?? "–"),
-      h("td.num", { title: z.title }, z.text),
-      h(
-        "td.col-progress",
-        h("div.phase-line", h("span.phase-name", jobProgressText(run) || (run.status === "succeeded" ? "done" : ""))),
-        bar,
-      ),
-      h("td.num.col-return", fmtReturn(run.final_return)),
-      h("td.col-collapse", collapseFlag(col)),
-      h("td.muted", { title: new Date(run.created_at * 1000).toLocaleString() }, fmtAgo(run.created_at)),
+      columns().map((c) => cell(c, run)),
       actions,
     );
     row.addEventListener("click", (e) => {
@@ -417,7 +448,7 @@ export async function runsPage(view, { query }) {
     state.runs.set(run.id, run);
     if (!rerender) return;
     const row = state.rows.get(run.id);
-    if (row && old && old.status === run.status && state.sort !== "status" && state.sort !== "final_return") {
+    if (row && old && old.status === run.status && !["status", "final_return", "outcome"].includes(state.sort)) {
       const fresh = renderRow(run);
       row.replaceWith(fresh);
       state.rows.set(run.id, fresh);
@@ -426,7 +457,24 @@ export async function runsPage(view, { query }) {
     }
   }
 
+  async function label(run) {
+    const value = await labelModal({ name: run.name || "", tags: run.tags || [] });
+    if (!value) return;
+    try {
+      upsert(await api.labelRun(run.id, value));
+      notify(`Run #${run.id} saved`, "ok");
+    } catch (err) {
+      notifyError(err, `Label run #${run.id}`);
+    }
+  }
+
   async function cancel(run) {
+    if (
+      !confirmAction(
+        `Cancel run #${run.id}${run.name ? ` (${run.name})` : ""}? Its training stops; what it logged stays.`,
+      )
+    )
+      return;
     try {
       upsert(await api.cancelRun(run.id));
       notify(`Run #${run.id}: cancel requested`, "ok");
@@ -464,6 +512,7 @@ export async function runsPage(view, { query }) {
     );
     if (current && !envs.includes(current)) envSel.append(h("option", { value: current }, current));
     envSel.value = current;
+    renderPicker();
     renderBody();
   }
 
@@ -490,12 +539,7 @@ export async function runsPage(view, { query }) {
     renderBody();
   });
 
-  try {
-    await loadAll();
-  } catch (err) {
-    notifyError(err, "Could not list the runs");
-    view.querySelector(".table-wrap").prepend(h("p.callout.callout-bad", `Could not list the runs: ${err.message}`));
-  }
+  renderHead();
 
   // Progress and collapse messages patch the cells of their rows in place (buttons and
   // checkboxes stay the same elements), at most 4 times a second; the whole body is drawn
@@ -505,8 +549,8 @@ export async function runsPage(view, { query }) {
     if (name) name.textContent = jobProgressText(run) || (run.status === "succeeded" ? "done" : "");
     const bar = row.querySelector(".col-progress .progress");
     if (bar) setProgress(bar, overallFraction(run));
-    const cell = row.querySelector(".col-collapse");
-    if (cell) replace(cell, collapseFlag(collapseState(run)));
+    const c = row.querySelector("td.col-collapse");
+    if (c) replace(c, flag(collapseState(run)));
   }
   const redraw = throttle(() => {
     if (disposed) return;
@@ -517,8 +561,8 @@ export async function runsPage(view, { query }) {
       return;
     }
     for (const id of ids) {
-      const row = state.rows.get(id),
-        run = state.runs.get(id);
+      const row = state.rows.get(id);
+      const run = state.runs.get(id);
       if (row && run) patchRow(row, run);
     }
   }, 250);
@@ -528,15 +572,22 @@ export async function runsPage(view, { query }) {
   };
 
   // One list read at a time; a reconnect or resync during a read reads once more after it.
-  let listing = null,
-    relist = false;
+  let listing = null;
+  let relist = false;
+  let listed = null; // the first read: once the stream is open (or after 1.5 s without it)
   const reload = () => {
     if (listing) {
       relist = true;
       return listing;
     }
     listing = loadAll()
-      .catch((err) => notifyError(err, "Reload runs"))
+      .catch((err) => {
+        notifyError(err, "Could not list the runs");
+        if (!view.querySelector(".list-error"))
+          view
+            .querySelector(".table-wrap")
+            .prepend(h("p.callout.callout-bad.list-error", `Could not list the runs: ${err.message}`));
+      })
       .finally(() => {
         listing = null;
         if (relist && !disposed) {
@@ -546,9 +597,18 @@ export async function runsPage(view, { query }) {
       });
     return listing;
   };
+  let openedNow = null;
+  const opened = new Promise((resolve) => {
+    openedNow = resolve;
+  });
+  const firstList = () => {
+    if (!listed) listed = reload();
+    return listed;
+  };
 
-  // Live: status, progress and events of every job, over one SSE connection. After every
-  // (re)connect the list is read again: it fills what changed while no stream was open.
+  // Live: status, progress and events of every job, over one SSE connection. The list is
+  // read once the stream is open (nothing falls between the read and the stream) and again
+  // after every reconnect: it fills what changed while no stream was open.
   const stream = new LiveStream(
     "/api/stream",
     {
@@ -558,28 +618,47 @@ export async function runsPage(view, { query }) {
       },
       progress: (d) => {
         state.stats.progress += 1;
-        if (applyProgress(state.runs.get(d.job_id), d)) touched(d.job_id);
+        const run = state.runs.get(d.job_id);
+        if (run && !TERMINAL.has(run.status)) {
+          run.progress = { phase: d.phase, step: d.step, total: d.total, fraction: d.fraction };
+          if (d.live) run.live = { ...(run.live || {}), ...d.live };
+          touched(d.job_id);
+        }
       },
       event: (d) => {
         state.stats.event += 1;
-        if (applyEvent(state.runs.get(d.job_id), d)) touched(d.job_id);
+        const run = state.runs.get(d.job_id);
+        if (run && !TERMINAL.has(run.status) && (d.kind === "collapse" || d.kind === "recovered")) {
+          run.live = { ...(run.live || {}), collapsed: d.kind === "collapse" };
+          touched(d.job_id);
+        }
       },
       resync: () => reload(),
     },
     (s) => {
       liveEl.className = `live-dot live-${s}`;
       liveEl.textContent = s === "live" ? "live" : s === "reconnecting" ? "reconnecting…" : s;
-      if (s === "live") reload();
+      if (s !== "live") return;
+      if (!listed) openedNow();
+      else reload();
     },
   ).start();
+  await Promise.race([opened, new Promise((r) => setTimeout(r, 1500))]);
+  await firstList();
 
+  // The clock columns (elapsed, created) tick; they are found by column, not by position.
   const ago = setInterval(() => {
+    const live = columns().filter((c) => c.live);
+    if (!live.length) return;
     for (const row of tbody.children) {
       const run = state.runs.get(Number(row.dataset.runId));
-      const cell = row.children[12];
-      if (run && cell) cell.textContent = fmtAgo(run.created_at);
+      if (!run) continue;
+      for (const c of live) {
+        const td = row.querySelector(`td[data-col="${c.id}"]`);
+        if (td) td.textContent = c.text(run);
+      }
     }
-  }, 30000);
+  }, 5000);
 
   window.__studio.page = { name: "runs", state, stream };
   return () => {

@@ -91,7 +91,8 @@ export class SeriesStore {
   }
 
   async load(signal) {
-    const resp = await api.metrics(this.runId, { max_points: this.maxPoints }, { signal });
+    // 6 significant digits are more than a chart shows, and half the JSON of full floats.
+    const resp = await api.metrics(this.runId, { max_points: this.maxPoints, digits: 6 }, { signal });
     this.replaceFrom(resp);
     this.loaded = true;
     return resp;

@@ -4,11 +4,13 @@ import { h } from "./dom.js";
 const recent = new Map(); // message -> time, to fold repeats (a poller failing every 3 s)
 
 /** Shows a toast. kind: "error" | "ok" | "info". Errors stay until dismissed. */
-export function notify(message, kind = "info", { timeout } = {}) {
+export function notify(message, kind = "info", { timeout, key } = {}) {
   const box = document.getElementById("toasts");
   if (!box) return null;
   const text = String(message);
   const now = Date.now();
+  // One toast per key (a run's collapse flips): the newer message replaces the older one.
+  if (key) for (const old of box.querySelectorAll(".toast")) if (old.dataset.key === key) old.remove();
   const seen = recent.get(text);
   if (seen && now - seen.time < 15000 && seen.node.isConnected) {
     seen.count += 1;
@@ -25,6 +27,7 @@ export function notify(message, kind = "info", { timeout } = {}) {
     counter,
     close,
   );
+  if (key) node.dataset.key = key;
   close.addEventListener("click", () => node.remove());
   box.append(node);
   recent.set(text, { time: now, count: 1, node, counter });
@@ -83,4 +86,55 @@ export function promptModal({ title, text, label, type = "text", value = "", sub
 
 export function confirmAction(message) {
   return window.confirm(message);
+}
+
+/** Name and tags of a run; resolves with {name, tags} or null when cancelled. */
+export function labelModal({ name = "", tags = [] } = {}) {
+  return new Promise((resolve) => {
+    const nameInput = h("input.input", {
+      type: "text",
+      value: name,
+      maxlength: 200,
+      autocomplete: "off",
+      name: "run-name",
+    });
+    const tagsInput = h("input.input", {
+      type: "text",
+      value: tags.join(", "),
+      autocomplete: "off",
+      name: "run-tags",
+      placeholder: "e.g. paper, det",
+    });
+    const form = h(
+      "form.modal",
+      { role: "dialog", "aria-modal": "true", "aria-label": "Name and tags" },
+      h("h2", "Name and tags"),
+      h("label.field", h("span.field-label", "Name"), nameInput),
+      h("label.field", h("span.field-label", "Tags (comma-separated)"), tagsInput),
+      h(
+        "div.modal-actions",
+        h("button.btn.btn-ghost", { type: "button", "data-action": "cancel" }, "Cancel"),
+        h("button.btn.btn-primary", { type: "submit" }, "Save"),
+      ),
+    );
+    const backdrop = h("div.backdrop", form);
+    const done = (v) => {
+      backdrop.remove();
+      resolve(v);
+    };
+    form.addEventListener("submit", (e) => {
+      e.preventDefault();
+      const list = tagsInput.value
+        .split(",")
+        .map((t) => t.trim())
+        .filter(Boolean);
+      done({ name: nameInput.value.trim(), tags: list });
+    });
+    form.querySelector("[data-action=cancel]").addEventListener("click", () => done(null));
+    backdrop.addEventListener("keydown", (e) => {
+      if (e.key === "Escape") done(null);
+    });
+    document.body.append(backdrop);
+    nameInput.focus();
+  });
 }

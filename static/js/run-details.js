@@ -1,0 +1,258 @@
+// The run page's cards below the charts and its header pieces, as render functions of the
+// run they show: the page controller (run.js) calls them whenever the run changes.
+import {
+  ACTIVE,
+  fmtAgo,
+  fmtBytes,
+  fmtDuration,
+  fmtNum,
+  fmtReturn,
+  h,
+  methodLabel,
+  PHASE_LABEL,
+  PHASES,
+  replace,
+} from "./dom.js";
+import { fmtScore, latentsOf, outcomeOf } from "./outcome.js";
+
+export function renderError(el, run) {
+  if (!run.error) {
+    el.hidden = true;
+    return;
+  }
+  el.hidden = false;
+  const [first, ...rest] = String(run.error).split("\n");
+  replace(
+    el,
+    h(
+      "div.callout.callout-bad",
+      h("strong", `Run ${run.status}: `),
+      first,
+      rest.length ? h("details", h("summary", "Traceback"), h("pre.log", rest.join("\n"))) : null,
+    ),
+  );
+}
+
+export function renderSummary(el, run) {
+  const s = run.summary;
+  if (!s) {
+    replace(
+      el,
+      h(
+        "p.muted",
+        ACTIVE.has(run.status)
+          ? "The summary appears when the run has finished."
+          : "No summary: the run did not finish.",
+      ),
+    );
+    return;
+  }
+  const rows = [];
+  const add = (k, v, title) => rows.push(h("tr", h("th", { title: title || null }, k), h("td", v)));
+  const o = outcomeOf(run);
+  if (o.score !== null)
+    add("Normalized score", h("strong.big-number", fmtScore(o.score)), "(return − random) / (expert − random)");
+  if (s.final_return !== undefined && s.final_return !== null)
+    add("Final return", h("strong", fmtReturn(s.final_return)), "mean of the final greedy episodes");
+  if (s.expert_return !== undefined) add("Expert return", fmtReturn(s.expert_return));
+  if (s.random_return !== undefined) add("Random policy", fmtReturn(s.random_return));
+  if (s.final_returns) add("Final episodes", s.final_returns.map((r) => fmtReturn(r)).join(", "));
+  if (s.latents !== undefined && s.latents !== null)
+    add("Latent actions", `${s.latents}${s.latents_source ? ` (${s.latents_source})` : ""}`);
+  if (s.cluster_sizes)
+    add(
+      "Cluster sizes",
+      s.cluster_sizes.join(" · "),
+      "agglomerative (Ward) clusters of the transitions: the mode prior",
+    );
+  if (s.zstar_counts)
+    add("z* counts", s.zstar_counts.join(" · "), "how often each latent action was z* while remapping");
+  if (s.dataset)
+    add(
+      "Dataset",
+      `${fmtNum(s.dataset.size)} transitions, ${s.dataset.episodes ?? "?"} episode(s), ${s.dataset.expert || "?"} expert`,
+    );
+  if (s.collapse) {
+    const c = s.collapse;
+    add("Collapse", `${c.state}: ${c.verdict}`);
+    add(
+      "Batches at the line",
+      `${Math.round((c.collapsed_fraction ?? 0) * 100)}% of ${fmtNum(c.steps)}${c.first_collapse_step !== null && c.first_collapse_step !== undefined ? ` · first collapse at step ${fmtNum(c.first_collapse_step)}` : ""}`,
+      "share of latent batches with at most the threshold of unique latent actions",
+    );
+  }
+  if (s.timings)
+    add(
+      "Timings",
+      Object.entries(s.timings)
+        .map(([k, v]) => `${k} ${fmtDuration(v)}`)
+        .join(" · "),
+    );
+  if (s.stopped) add("Stopped", s.stopped);
+  replace(el, h("table.kv", h("tbody", rows)));
+}
+
+export function renderConfig(el, run, defaults) {
+  const cfg = run.config || {};
+  const rows = [];
+  const walk = (obj, prefix, def) => {
+    for (const [k, v] of Object.entries(obj)) {
+      const path = prefix + k;
+      const d = def ? def[k] : undefined;
+      if (v && typeof v === "object" && !Array.isArray(v)) walk(v, `${path}.`, d);
+      else {
+        const changed = defaults && d !== undefined && JSON.stringify(d) !== JSON.stringify(v);
+        rows.push(
+          h(
+            `div.kv-row${changed ? ".changed" : ""}`,
+            { title: changed ? `paper default: ${d === null ? "none" : d}` : null },
+            h("span.kv-key.mono", path),
+            h("span.kv-val.mono", v === null ? "–" : String(v)),
+            changed ? h("span.kv-def.muted.small", `default ${d === null ? "–" : d}`) : null,
+          ),
+        );
+      }
+    }
+  };
+  walk(cfg, "", defaults);
+  replace(
+    el,
+    rows.length ? h("div.kv-grid", rows) : h("p.muted", "No config (external run)."),
+    rows.some((r) => r.classList.contains("changed"))
+      ? h("p.muted.small", "Highlighted: changed from the paper's default.")
+      : null,
+  );
+}
+
+export function renderEvents(el, events) {
+  const shown = events.slice(-200);
+  replace(
+    el,
+    shown.length
+      ? shown.map((e) =>
+          h(
+            `li.event.event-${e.kind}`,
+            h("span.event-time.mono", new Date(e.time * 1000).toLocaleTimeString()),
+            h("span.event-kind", e.kind),
+            h("span.event-msg", e.message),
+          ),
+        )
+      : h("li.muted", "No events yet."),
+  );
+  el.scrollTop = el.scrollHeight;
+}
+
+export function renderDownloads(el, id, files, active) {
+  const links = [
+    h(
+      "a.btn.btn-ghost.btn-small",
+      { href: `/api/runs/${id}/metrics/export?format=csv`, download: `run-${id}-metrics.csv` },
+      "Metrics CSV",
+    ),
+    h(
+      "a.btn.btn-ghost.btn-small",
+      { href: `/api/runs/${id}/metrics/export?format=json`, download: `run-${id}-metrics.json` },
+      "Metrics JSON",
+    ),
+  ];
+  replace(
+    el,
+    h("div.btn-row", links),
+    files.length
+      ? h(
+          "ul.files",
+          files.map((f) =>
+            h(
+              "li",
+              h("a", { href: `/api/runs/${id}/artifacts/${encodeURIComponent(f.name)}`, download: f.name }, f.name),
+              h(
+                "span.muted.small",
+                ` ${fmtBytes(f.bytes)}${/\.pt$/.test(f.name) ? " · state dict: torch.load(..., weights_only=True)" : ""}`,
+              ),
+            ),
+          ),
+        )
+      : h(
+          "p.muted.small",
+          active
+            ? "Weights (latent_model.pt, arn.pt) and summary.json appear when the run has written them."
+            : "No files.",
+        ),
+  );
+}
+
+/** The chips under the title; `zKnown` is |Z| read from the usage series when not in the config. */
+export function renderMeta(el, run, zKnown) {
+  const cfg = run.config || {};
+  const z = latentsOf(run);
+  if (z.n === null && zKnown) z.text = `${zKnown} (= actions)`;
+  replace(
+    el,
+    run.name ? h("span.chip-static", `#${run.id}`) : null,
+    ...(run.tags || []).map((t) => h("span.tag.tag-user", t)),
+    h("span.chip-static", run.env || "–"),
+    h(`span.chip-static.method-${run.method}`, methodLabel(run.method)),
+    cfg.expert
+      ? h("span.chip-static", cfg.expert === "noisy" ? `noisy expert (${cfg.noise})` : "deterministic expert")
+      : null,
+    cfg.seed !== undefined ? h("span.chip-static", `seed ${cfg.seed}`) : null,
+    h("span.chip-static", { title: z.title }, `latent actions: ${z.text}`),
+    cfg.dataset
+      ? h("span.chip-static", { title: cfg.dataset }, "own dataset")
+      : cfg.dataset_size
+        ? h("span.chip-static", `${fmtNum(cfg.dataset_size)} transitions`)
+        : null,
+    h(
+      "span.muted.small.created-ago",
+      { title: new Date(run.created_at * 1000).toLocaleString(), "data-created": run.created_at },
+      `created ${fmtAgo(run.created_at)}`,
+    ),
+  );
+}
+
+export function renderStepper(el, run) {
+  const phases = PHASES.filter((p) => (run.method === "ilpo" ? p !== "clustering" && p !== "pretrain" : true));
+  const p = run.progress || {};
+  const current = phases.indexOf(p.phase);
+  replace(
+    el,
+    phases.map((ph, i) => {
+      let st = "pending";
+      if (run.status === "succeeded" || (current >= 0 && i < current)) st = "done";
+      else if (i === current) st = ACTIVE.has(run.status) ? "current" : "stopped";
+      const frac =
+        i === current && p.fraction !== null && p.fraction !== undefined && st === "current"
+          ? ` ${Math.round(p.fraction * 100)}%`
+          : "";
+      return h(
+        `li.step.step-${st}`,
+        { "data-phase": ph },
+        h("span.step-dot"),
+        h("span.step-name", PHASE_LABEL[ph] + frac),
+      );
+    }),
+  );
+}
+
+export function renderVerdict(el, v) {
+  el.dataset.verdict = v.level;
+  replace(
+    el,
+    h(
+      "span.verdict-icon",
+      { "aria-hidden": "true" },
+      v.level === "ok" ? "✓" : v.level === "bad" ? "!" : v.level === "warn" ? "≈" : "…",
+    ),
+    h(
+      "div",
+      h("strong.verdict-head", v.head),
+      h("span.verdict-text", ` ${v.text}`),
+      h(
+        "span.verdict-ref",
+        " What collapse looks like: ",
+        h("a.figlink", { href: "#/guide?fig=Fig.%201b" }, "Fig. 1b"),
+        ".",
+      ),
+    ),
+  );
+}
