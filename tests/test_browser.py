@@ -456,8 +456,11 @@ def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: An
     p.click('.mainnav a[data-nav="runs"]')
     row = f'tr[data-run-id="{run_id}"][data-status="succeeded"]'
     text = p.wait(lambda: p.row_text(row), 10, "the run's row, succeeded")
-    # env, method and the collapse flag ("no collapse" / "collapsed") from the run's summary
-    assert "CartPole-v1" in text and "ILPO-MP" in text and "collapse" in text
+    # env, method, the outcome and the collapse flag from the run's summary
+    assert "CartPole-v1" in text and "ILPO-MP" in text
+    flag = p.row_text(f'{row} td[data-col="collapse"] .flag')
+    assert flag in ("no collapse", "intermittent", "recovered", "collapsed"), flag
+    assert re.match(r"-?\d+\.\d\d · ", p.row_text(f'{row} td[data-col="outcome"]'))
 
     # -- 5. the analysis of the dataset recorded from the shipped expert -----------------
     p.click('.mainnav a[data-nav="datasets"]')
@@ -491,8 +494,8 @@ def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: An
     dataset_path = p.js("return window.__studio.page.datasetPath")
     assert dataset_path and dataset_path.endswith(".npz"), dataset_path
 
-    # "or review the budgets first": the New-run form, prefilled
-    p.click('[data-action="review-ilpo-mp"]')
+    # the button opens the New-run form, prefilled (nothing starts before "Start run")
+    p.click('[data-action="start-ilpo-mp"]')
     p.wait(lambda: p.hash().startswith("#/new") and p.finds("#f-latents-n"), 10, "the form")
     p.wait(
         lambda: p.by_id("f-latents-n").get_attribute("value") == str(chosen),
@@ -503,9 +506,18 @@ def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: An
     source = p.js("return document.querySelector('input[name=dataset-source]:checked').value")
     assert source == "file" and p.by_id("f-dataset").get_attribute("value") == dataset_path
 
-    # the button itself starts ILPO-MP with |Z| = k on the analysed data (then cancelled here)
+    # the button opens the same filled form; Start run there starts ILPO-MP with |Z| = k on
+    # the analysed data (then cancelled here)
     browser.get(f"{server}/{analysis_hash}")
     p.click('[data-action="start-ilpo-mp"]')
+    p.wait(
+        lambda: p.hash().startswith("#/new")
+        and p.finds("#f-latents-n")
+        and p.by_id("f-latents-n").get_attribute("value") == str(chosen),
+        10,
+        "the form from the button",
+    )
+    p.click('[data-action="submit-run"]')
     started = p.wait(lambda: re.fullmatch(r"#/runs/(\d+)", p.hash()), 15, "the started run")
     mp_run = api.get(f"/api/runs/{started.group(1)}").json()
     assert mp_run["method"] == "ilpo-mp" and mp_run["config"]["latents"] == chosen

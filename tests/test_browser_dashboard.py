@@ -200,6 +200,8 @@ def page(studio: dict[str, Any], browser: Any) -> Iterator[Page]:  # noqa: F811
 
 
 def _open(p: Page, hash_: str, ready: str, timeout: float = 20) -> None:
+    """A fresh document at hash_ (a hash change alone would keep the old page's state)."""
+    p.d.get("about:blank")
     p.d.get(f"{p.url}/{hash_}")
     p.wait(lambda: p.js(f"return !!document.querySelector({json.dumps(ready)})"), timeout, ready)
 

@@ -17,6 +17,7 @@ import {
   progressBar,
   replace,
   figLink,
+  statusBadge,
 } from "./dom.js";
 import { confirmAction, notify, notifyError } from "./ui.js";
 
@@ -378,6 +379,7 @@ export async function datasetsPage(view) {
                   {
                     type: "button",
                     onclick: () =>
+                      confirmAction(`Cancel analysis #${a.id}?`) &&
                       api
                         .cancelAnalysis(a.id)
                         .then(upsert)
@@ -497,7 +499,7 @@ export async function analysisPage(view, { params }) {
 
   function renderHead() {
     titleEl.textContent = job.name || `Analysis #${id}`;
-    replace(badgeSlot, badge(job.status));
+    replace(badgeSlot, statusBadge(job.status));
     const ds = job.summary?.dataset || {};
     const rec = job.config?.recording;
     replace(

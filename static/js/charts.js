@@ -89,7 +89,7 @@ export function axis(extra = {}) {
     ticklen: 4,
     automargin: true,
     // Log axes read 10⁻⁷, not SI prefixes ("100n", "1u") nobody expects on a loss.
-    ...(extra.type === "log" ? { exponentformat: "power" } : {}),
+    ...(extra.type === "log" ? { exponentformat: "power", tickformat: "~g" } : {}),
     ...extra,
     title: { text: extra.title || "", standoff: 8, font: { size: 11, color: "#64748b" } },
   };

@@ -33,10 +33,9 @@ import {
   X_MODES,
 } from "./compare-data.js";
 import { leaves } from "./columns.js";
-import { ACTIVE, fmtAgo, fmtReturn, figLink, h, methodLabel, replace, TERMINAL, throttle } from "./dom.js";
+import { ACTIVE, fmtAgo, fmtReturn, figLink, h, methodLabel, replace, TERMINAL, throttle, statusBadge } from "./dom.js";
 import { toCSV } from "./format.js";
 import { applyEvent, applyProgress, collapseState, fmtScore, latentsOf, outcomeOf } from "./outcome.js";
-import { statusBadge } from "./runs.js";
 import { SeriesStore } from "./store.js";
 import { LiveStream } from "./sse.js";
 import { notifyError } from "./ui.js";

@@ -52,6 +52,8 @@ export function replace(el, ...children) {
 // Formatting and job-state helpers live in format.js (pure, unit-tested); re-exported here.
 export * from "./format.js";
 
+import { STATUS_TEXT, STATUS_TITLE } from "./format.js";
+
 // ----------------------------------------------------------------------------- widgets
 
 export function badge(status, extra) {
@@ -102,4 +104,17 @@ export function figLink(fig, text) {
     { href: `#/guide?fig=${encodeURIComponent(fig)}`, title: `What the paper's ${fig} shows` },
     text || fig,
   );
+}
+
+/** A status badge that says what the status means ("finished", not "succeeded"). */
+export function statusBadge(status) {
+  const b = badge(status);
+  b.textContent = STATUS_TEXT[status] || status;
+  b.title = STATUS_TITLE[status] || "";
+  return b;
+}
+
+/** A coloured flag: {level: ok|warn|bad|none, text, title}. */
+export function flag(state) {
+  return h(`span.flag.flag-${state.level}`, { title: state.title || "" }, state.text);
 }

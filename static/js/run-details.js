@@ -53,7 +53,11 @@ export function renderSummary(el, run) {
   if (o.score !== null)
     add("Normalized score", h("strong.big-number", fmtScore(o.score)), "(return − random) / (expert − random)");
   if (s.final_return !== undefined && s.final_return !== null)
-    add("Final return", h("strong", fmtReturn(s.final_return)), "mean of the final greedy episodes");
+    add(
+      "Final return",
+      h(o.score === null ? "strong.big-number" : "strong", fmtReturn(s.final_return)),
+      "mean of the final greedy episodes",
+    );
   if (s.expert_return !== undefined) add("Expert return", fmtReturn(s.expert_return));
   if (s.random_return !== undefined) add("Random policy", fmtReturn(s.random_return));
   if (s.final_returns) add("Final episodes", s.final_returns.map((r) => fmtReturn(r)).join(", "));

@@ -3,7 +3,18 @@
 // Outcome and collapse words come from outcome.js, formatting from format.js.
 import { api } from "./api.js";
 import { chartCard, plotlyMissing, plotlyReady, SeriesChart } from "./charts.js";
-import { ACTIVE, fmtAgo, fmtBytes, h, overallFraction, progressBar, replace, setProgress, TERMINAL } from "./dom.js";
+import {
+  ACTIVE,
+  fmtAgo,
+  fmtBytes,
+  h,
+  overallFraction,
+  progressBar,
+  replace,
+  setProgress,
+  TERMINAL,
+  statusBadge,
+} from "./dom.js";
 import { fmtElapsed, progressLabel, STATUS_TEXT } from "./format.js";
 import { latentsOf, runVerdict } from "./outcome.js";
 import { chartSpecs } from "./run-charts.js";
@@ -17,7 +28,6 @@ import {
   renderSummary as renderSummaryCard,
   renderVerdict,
 } from "./run-details.js";
-import { statusBadge } from "./runs.js";
 import { pointsFor } from "./series.js";
 import { LiveStream } from "./sse.js";
 import { SeriesStore } from "./store.js";

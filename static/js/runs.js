@@ -5,13 +5,26 @@
 // What a column holds lives in columns.js; outcome and collapse words in outcome.js.
 import { api } from "./api.js";
 import { availableColumns, columnById, comparator, DEFAULT_COLUMNS, parseColumns, searchText } from "./columns.js";
-import { ACTIVE, badge, clear, h, methodLabel, progressBar, replace, setProgress, TERMINAL, throttle } from "./dom.js";
-import { jobProgressText, overallFraction, STATUS_TEXT, STATUS_TITLE } from "./format.js";
+import {
+  ACTIVE,
+  append,
+  badge,
+  clear,
+  h,
+  methodLabel,
+  progressBar,
+  replace,
+  setProgress,
+  TERMINAL,
+  throttle,
+} from "./dom.js";
+import { flag, jobProgressText, overallFraction, statusBadge } from "./dom.js";
 import { collapseState, mergeRuns, outcomeOf } from "./outcome.js";
 import { LiveStream } from "./sse.js";
 import { confirmAction, labelModal, notify, notifyError } from "./ui.js";
 
-// Kept for modules written against the old layout (the helpers live in outcome.js now).
+// Kept for modules written against the old layout (the helpers live in outcome.js and dom.js).
+export { statusBadge } from "./dom.js";
 export { applyEvent, applyProgress, collapseState, latentsOf, mergeRuns } from "./outcome.js";
 
 const STATUS_FILTERS = [
@@ -23,17 +36,6 @@ const STATUS_FILTERS = [
   ["cancelled", "Cancelled"],
 ];
 const COLS_KEY = "ilpoStudioRunColumns";
-
-export function statusBadge(status) {
-  const b = badge(status);
-  b.textContent = STATUS_TEXT[status] || status;
-  b.title = STATUS_TITLE[status] || "";
-  return b;
-}
-
-export function flag(state) {
-  return h(`span.flag.flag-${state.level}`, { title: state.title || "" }, state.text);
-}
 
 function storedColumns() {
   try {
@@ -175,7 +177,7 @@ export async function runsPage(view, { query }) {
     if (state.sort !== "id") q.set("sort", state.sort);
     if (state.dir !== "desc") q.set("dir", state.dir);
     if (state.cols.join(",") !== DEFAULT_COLUMNS.join(",")) q.set("cols", state.cols.join(","));
-    const qs = q.toString();
+    const qs = q.toString().replace(/%2C/g, ",").replace(/%3A/g, ":"); // readable, still valid
     history.replaceState(null, "", `#/runs${qs ? `?${qs}` : ""}`);
   }
 
@@ -316,12 +318,12 @@ export async function runsPage(view, { query }) {
     switch (col.cell) {
       case "id":
         td.classList.add("col-id");
-        td.append(
+        append(td, [
           h("a", { href: `#/runs/${run.id}` }, `#${run.id}`),
           run.name ? h("span.run-name", run.name) : null,
-          ...(run.tags || []).map((t) => h("span.tag.tag-user", t)),
+          (run.tags || []).map((t) => h("span.tag.tag-user", t)),
           run.external ? h("span.tag", { title: "trained by an external script" }, "external") : null,
-        );
+        ]);
         break;
       case "status":
         td.append(statusBadge(run.status));
