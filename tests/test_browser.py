@@ -511,9 +511,11 @@ def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: An
     browser.get(f"{server}/{analysis_hash}")
     p.click('[data-action="start-ilpo-mp"]')
     p.wait(
-        lambda: p.hash().startswith("#/new")
-        and p.finds("#f-latents-n")
-        and p.by_id("f-latents-n").get_attribute("value") == str(chosen),
+        lambda: (
+            p.hash().startswith("#/new")
+            and p.finds("#f-latents-n")
+            and p.by_id("f-latents-n").get_attribute("value") == str(chosen)
+        ),
         10,
         "the form from the button",
     )

@@ -21,7 +21,7 @@ from typing import Any
 import httpx
 import pytest
 from test_browser import HEIGHT, SHOTS, TINY, WIDTH, Page, _serve
-from test_browser import browser as browser  # noqa: F401  (the module-scoped fixture)
+from test_browser import browser as browser
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(420)]
 
@@ -51,13 +51,11 @@ def _ingest(url: str, body: dict[str, Any]) -> dict[str, Any]:
     created = httpx.post(f"{url}/api/runs/external", json=body["create"], timeout=10).json()
     run_id = created["run"]["id"]
     headers = {"Authorization": f"Bearer {created['ingest_token']}"}
-    seq = 0
-    for chunk in body["chunks"]:
+    for seq, chunk in enumerate(body["chunks"]):
         resp = httpx.post(
             f"{url}/api/ingest/{run_id}", json={"seq": seq, **chunk}, headers=headers, timeout=60
         )
         assert resp.status_code == 200, resp.text
-        seq += 1
     return created["run"]
 
 
@@ -106,7 +104,8 @@ def _paper_run(url: str) -> int:
             "collapsed_fraction": 0.0, "flagged_fraction": 0.0, "longest_streak": 0,
             "final_unique_latents": 2, "mean_unique_latents_end": 1.9, "steps": n,
             "threshold": 1, "window": 500,
-            "verdict": "no mode collapse: 1.9 unique latent actions per batch over the last 500 batches; 0% of batches used <= 1 latent action(s)",
+            "verdict": "no mode collapse: 1.9 unique latent actions per batch over the last"
+            " 500 batches; 0% of batches used <= 1 latent action(s)",
         },
     }  # fmt: skip
     chunks.append({"result": summary, "final": "succeeded"})
@@ -141,7 +140,8 @@ def _random_level_run(url: str) -> int:
             "collapsed_fraction": 0.02, "flagged_fraction": 0.0, "longest_streak": 3,
             "final_unique_latents": 1, "mean_unique_latents_end": 2.8, "steps": 10,
             "threshold": 1, "window": 500,
-            "verdict": "no mode collapse: 2.8 unique latent actions per batch over the last 10 batches; 2% of batches used <= 1 latent action(s)",
+            "verdict": "no mode collapse: 2.8 unique latent actions per batch over the last"
+            " 10 batches; 2% of batches used <= 1 latent action(s)",
         },
     }  # fmt: skip
     body = {
@@ -191,7 +191,7 @@ def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]
 
 
 @pytest.fixture
-def page(studio: dict[str, Any], browser: Any) -> Iterator[Page]:  # noqa: F811
+def page(studio: dict[str, Any], browser: Any) -> Iterator[Page]:
     browser.set_window_size(WIDTH, HEIGHT)
     p = Page(browser, studio["url"])
     yield p
@@ -365,7 +365,8 @@ def test_runs_table_clock_keeps_buttons_columns_names_tags(
             "the slow run to start",
         )
         lists = p.js(
-            "return performance.getEntriesByType('resource').filter(r => r.name.includes('/api/runs?limit=500')).length"
+            "return performance.getEntriesByType('resource')"
+            ".filter(r => r.name.includes('/api/runs?limit=500')).length"
         )
         assert lists == 1, f"the list was read {lists} times on load"
         time.sleep(1.5)  # several ticks of the (sped-up) clocks
@@ -608,7 +609,8 @@ def test_phone_width_contrast(page: Page, studio: dict[str, Any]) -> None:
                 f"{hash_} is {width[0]} px wide on a {width[1]} px screen"
             )
             health = p.js(
-                "const r = document.getElementById('health').getBoundingClientRect(); return [r.left, r.right, r.width]"
+                "const r = document.getElementById('health').getBoundingClientRect();"
+                " return [r.left, r.right, r.width]"
             )
             assert health[2] > 0 and health[0] >= 0 and health[1] <= width[1] + 1, (hash_, health)
             if hash_ == "#/runs":

@@ -34,18 +34,18 @@ def _biome() -> Path:
 
 def test_biome_formats_and_lints_the_dashboard() -> None:
     done = subprocess.run(
-        [str(_biome()), "ci", "--colors=off", "static/js"],
+        [str(_biome()), "ci", "--colors=off", "static/js", "tests/js"],
         cwd=REPO,
         capture_output=True,
         text=True,
         timeout=120,
     )
-    assert done.returncode == 0, f"biome ci static/js:\n{done.stdout}\n{done.stderr}"
+    assert done.returncode == 0, f"biome ci static/js tests/js:\n{done.stdout}\n{done.stderr}"
 
 
 def test_pure_helpers_under_node_test() -> None:
     done = subprocess.run(
-        [str(NODE), "--test", "static/js/tests/"],
+        [str(NODE), "--test", "tests/js/"],
         cwd=REPO,
         capture_output=True,
         text=True,

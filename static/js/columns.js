@@ -1,7 +1,7 @@
 // The runs table's columns: built-in ones, then any config field (`config:latent.epochs`), any
 // final metric of the summary (`summary:latent.loss_min`) and any other top-level field of a
 // run (`run:sweep_id` once the server sends it). Pure: the page draws the cells; this module
-// says what each column holds, how it reads and sorts. Unit-tested in static/js/tests/.
+// says what each column holds, how it reads and sorts. Unit-tested in tests/js/.
 import { fmtAgo, fmtElapsed, fmtNum, methodLabel, overallFraction } from "./format.js";
 import { collapseRank, collapseState, latentsOf, outcomeOf } from "./outcome.js";
 

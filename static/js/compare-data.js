@@ -1,6 +1,6 @@
 // Compare's data, pure: runs grouped by environment first (one axis per environment), then by
 // a chosen field; seeds counted as distinct seeds; the config diff of the compared runs; the
-// x axis; the CSV of what the page shows. Unit-tested in static/js/tests/.
+// x axis; the CSV of what the page shows. Unit-tested in tests/js/.
 import { getPath, leaves } from "./columns.js";
 import { methodLabel } from "./format.js";
 import { aggregate, ema } from "./series.js";
@@ -18,7 +18,7 @@ export function groupValue(run, field) {
 
 /** The paper's colour key of a run ("ilpo-mp|noisy"), for paper grouping. */
 export function paperKey(run) {
-  return `${run.method || "?"}|${(run.config || {}).expert || "?"}`;
+  return `${run.method || "?"}|${run.config?.expert || "?"}`;
 }
 
 /** Map env -> Map group label -> runs (both in first-seen order of ascending run id). */
@@ -39,7 +39,7 @@ export function groupRuns(runs, field = PAPER_GROUP) {
 export function seedsOf(members) {
   const seeds = new Set();
   for (const r of members) {
-    const s = (r.config || {}).seed;
+    const s = r.config?.seed;
     seeds.add(s === undefined || s === null ? `run ${r.id}` : s);
   }
   return { n: seeds.size, runs: members.length, repeats: members.length - seeds.size };
@@ -74,11 +74,11 @@ export const X_MODES = {
   env: { label: "environment steps of remapping", of: (step) => step },
   total: {
     label: "environment steps incl. the demonstrations",
-    of: (step, run) => step + ((run.config || {}).dataset_size || 0),
+    of: (step, run) => step + (run.config?.dataset_size || 0),
   },
   fraction: {
     label: "fraction of the run's remapping budget",
-    of: (step, run) => step / Math.max(1, (run.config || {}).remap?.steps || 1),
+    of: (step, run) => step / Math.max(1, run.config?.remap?.steps || 1),
   },
 };
 

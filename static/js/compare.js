@@ -408,7 +408,7 @@ export async function comparePage(view, { query }) {
       const s = r.summary || {};
       if (typeof s.random_return === "number") randoms.push(s.random_return);
       if (typeof s.expert_return !== "number") continue;
-      const kind = (r.config || {}).expert || "?";
+      const kind = r.config?.expert || "?";
       if (!byKind.has(kind)) byKind.set(kind, []);
       byKind.get(kind).push(s.expert_return);
     }
@@ -448,7 +448,7 @@ export async function comparePage(view, { query }) {
         const seeds = seedsOf(members);
         const runCurves = members.map((r) => ({
           id: r.id,
-          seed: (r.config || {}).seed,
+          seed: r.config?.seed,
           curve: curveOf(r, stores.get(r.id)?.get("eval/return"), { xMode: opts.x, smoothing: opts.smoothing }),
         }));
         const mean = groupCurve(runCurves.map((c) => c.curve));
@@ -535,7 +535,7 @@ export async function comparePage(view, { query }) {
             type: "box",
             name: label_,
             y: done.map((r) => r.final_return),
-            text: done.map((r) => `#${r.id} seed ${(r.config || {}).seed}`),
+            text: done.map((r) => `#${r.id} seed ${r.config?.seed}`),
             boxpoints: "all",
             jitter: 0.35,
             pointpos: 0,
@@ -636,7 +636,7 @@ export async function comparePage(view, { query }) {
               h("td", statusBadge(r.status)),
               h("td", r.env),
               h("td", h("span.swatch", { style: { background: g.color } }), g.label),
-              h("td.num", (r.config || {}).seed ?? "–"),
+              h("td.num", r.config?.seed ?? "–"),
               h("td.num", latentsOf(r).text),
               h("td.num", h(`span.flag.flag-${o.level}`, { title: o.title }, o.text)),
               h("td", h(`span.flag.flag-${c.level}`, { title: c.title }, c.text)),

@@ -1,5 +1,5 @@
 // Pure helpers shared by every page: formatting, job states, progress. No DOM, no fetch:
-// unit-tested with node's built-in test runner (static/js/tests/).
+// unit-tested with node's built-in test runner (tests/js/).
 
 export function fmtNum(value, digits = 3) {
   if (value === null || value === undefined || Number.isNaN(value)) return "–";

@@ -5,19 +5,7 @@
 // What a column holds lives in columns.js; outcome and collapse words in outcome.js.
 import { api } from "./api.js";
 import { availableColumns, columnById, comparator, DEFAULT_COLUMNS, parseColumns, searchText } from "./columns.js";
-import {
-  ACTIVE,
-  append,
-  badge,
-  clear,
-  h,
-  methodLabel,
-  progressBar,
-  replace,
-  setProgress,
-  TERMINAL,
-  throttle,
-} from "./dom.js";
+import { ACTIVE, append, clear, h, methodLabel, progressBar, replace, setProgress, TERMINAL, throttle } from "./dom.js";
 import { flag, jobProgressText, overallFraction, statusBadge } from "./dom.js";
 import { collapseState, mergeRuns, outcomeOf } from "./outcome.js";
 import { LiveStream } from "./sse.js";

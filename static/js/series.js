@@ -1,5 +1,5 @@
 // Pure series helpers (no DOM): smoothing, interpolation, mean ± std across runs, chart-width
-// point budgets. Unit-tested in static/js/tests/.
+// point budgets. Unit-tested in tests/js/.
 
 /** Debiased exponential moving average (TensorBoard's smoothing); nulls pass through. */
 export function ema(values, alpha, state = { last: 0, n: 0 }) {

@@ -1,11 +1,26 @@
-// Unit tests of the dashboard's pure helpers: `node --test static/js/tests/` (no browser).
+// Unit tests of the dashboard's pure helpers: `node --test tests/js/` (no browser).
 import assert from "node:assert/strict";
 import { test } from "node:test";
-import { availableColumns, columnById, comparator, DEFAULT_COLUMNS, parseColumns, searchText } from "../columns.js";
-import { compareRows, configDiff, curveOf, groupCurve, groupRuns, reducedBudgets, seedsOf } from "../compare-data.js";
-import { fmtAgo, fmtElapsed, progressLabel, STATUS_TEXT, toCSV } from "../format.js";
-import { collapseState, outcomeOf, runVerdict, scoreOf } from "../outcome.js";
-import { aggregate, ema, pointsFor } from "../series.js";
+import {
+  availableColumns,
+  columnById,
+  comparator,
+  DEFAULT_COLUMNS,
+  parseColumns,
+  searchText,
+} from "../../static/js/columns.js";
+import {
+  compareRows,
+  configDiff,
+  curveOf,
+  groupCurve,
+  groupRuns,
+  reducedBudgets,
+  seedsOf,
+} from "../../static/js/compare-data.js";
+import { fmtAgo, fmtElapsed, progressLabel, STATUS_TEXT, toCSV } from "../../static/js/format.js";
+import { collapseState, outcomeOf, runVerdict, scoreOf } from "../../static/js/outcome.js";
+import { aggregate, ema, pointsFor } from "../../static/js/series.js";
 
 const verdict = (state, extra = {}) => ({
   state,
