@@ -180,3 +180,13 @@ export function toCSV(rows) {
   };
   return rows.map((r) => r.map(cell).join(",")).join("\r\n") + "\r\n";
 }
+
+/** The live stream's state in words (LiveStream's onState). */
+export function connText(state, info) {
+  if (state === "live") return "live";
+  if (state === "reconnecting")
+    return info?.delay ? `reconnecting in ${Math.ceil(info.delay / 1000)} s…` : "reconnecting…";
+  if (state === "ended") return "finished";
+  if (state === "connecting") return "connecting…";
+  return state;
+}

@@ -11,6 +11,7 @@ import {
   methodLabel,
   PHASE_LABEL,
   PHASES,
+  progressBar,
   replace,
 } from "./dom.js";
 import { fmtScore, latentsOf, outcomeOf } from "./outcome.js";
@@ -259,4 +260,105 @@ export function renderVerdict(el, v) {
       ),
     ),
   );
+}
+
+/** The run page's elements, built once; the controller fills them. */
+export function runSkeleton(view, id) {
+  const titleEl = h("h1.run-title");
+  const badgeSlot = h("span.badge-slot");
+  const metaEl = h("div.meta-chips");
+  const actionsEl = h("div.page-actions");
+  const stepper = h("ol.stepper");
+  const overallBar = progressBar(null);
+  overallBar.classList.add("progress-large");
+  const progressText = h("span.progress-text");
+  const verdictEl = h("div.verdict", { "data-verdict": "none" });
+  const connEl = h("span.conn", { "data-conn": "connecting" }, "connecting…");
+  const smoothInput = h("input", {
+    type: "range",
+    min: 0,
+    max: 0.99,
+    step: 0.01,
+    value: 0,
+    "aria-label": "EMA smoothing",
+  });
+  const smoothValue = h("span.mono", "off");
+  const logInput = h("input", { type: "checkbox", "aria-label": "Log-scale losses" });
+  const resetZoom = h(
+    "button.btn.btn-ghost.btn-small",
+    { type: "button", title: "Show every step again (double-click a chart does the same)" },
+    "Reset zoom",
+  );
+  const usageSel = h(
+    "select.input.input-small",
+    { "aria-label": "Latent usage measure" },
+    h("option", { value: "usage" }, "policy's choice"),
+    h("option", { value: "min_wins" }, "L_min winner"),
+  );
+
+  const grid = h("div.chart-grid");
+  const summaryEl = h("div.summary");
+  const configEl = h("div.config");
+  const eventsEl = h("ol.events");
+  const logEl = h("pre.log", { tabindex: 0, "aria-label": "Worker log tail" });
+  const downloadsEl = h("div.downloads");
+  const errorEl = h("div.run-error", { hidden: true });
+
+  replace(
+    view,
+    h(
+      "section.page.page-wide.run-page",
+      { "data-run-id": id },
+      h("nav.crumbs", h("a", { href: "#/runs" }, "Runs"), " / ", h("span", `#${id}`)),
+      h("header.page-head.run-head", h("div.run-head-main", h("div.title-row", titleEl, badgeSlot), metaEl), actionsEl),
+      h("section.card.progress-card", stepper, h("div.progress-row", overallBar, progressText)),
+      verdictEl,
+      errorEl,
+      h(
+        "div.toolbar.chart-toolbar",
+        h("label.control", h("span", "Smoothing (EMA)"), smoothInput, smoothValue),
+        h("label.control", logInput, h("span", "Log-scale losses")),
+        resetZoom,
+        h("span.spacer"),
+        h("span.muted.small", "Drag on a chart to zoom: finer points are read from the server."),
+        connEl,
+      ),
+      grid,
+      h(
+        "div.detail-grid",
+        h("section.card", h("h2.card-title", "Summary"), summaryEl),
+        h("section.card", h("h2.card-title", "Events"), eventsEl),
+        h("section.card.wide", h("h2.card-title", "Config"), configEl),
+        h(
+          "section.card.log-card",
+          h("div.card-head", h("h2.card-title", "Log tail"), h("span.muted.small.log-size")),
+          logEl,
+        ),
+        h("section.card", h("h2.card-title", "Downloads"), downloadsEl),
+      ),
+    ),
+  );
+  return {
+    titleEl,
+    badgeSlot,
+    metaEl,
+    actionsEl,
+    stepper,
+    overallBar,
+    progressText,
+    verdictEl,
+    connEl,
+    smoothInput,
+    smoothValue,
+    logInput,
+    resetZoom,
+    usageSel,
+    grid,
+    summaryEl,
+    configEl,
+    eventsEl,
+    logEl,
+    downloadsEl,
+    errorEl,
+  };
 }

@@ -3,19 +3,8 @@
 // Outcome and collapse words come from outcome.js, formatting from format.js.
 import { api } from "./api.js";
 import { chartCard, plotlyMissing, plotlyReady, SeriesChart } from "./charts.js";
-import {
-  ACTIVE,
-  fmtAgo,
-  fmtBytes,
-  h,
-  overallFraction,
-  progressBar,
-  replace,
-  setProgress,
-  TERMINAL,
-  statusBadge,
-} from "./dom.js";
-import { fmtElapsed, progressLabel, STATUS_TEXT } from "./format.js";
+import { ACTIVE, fmtAgo, fmtBytes, h, overallFraction, replace, setProgress, TERMINAL, statusBadge } from "./dom.js";
+import { connText, fmtElapsed, progressLabel, STATUS_TEXT } from "./format.js";
 import { latentsOf, runVerdict } from "./outcome.js";
 import { chartSpecs } from "./run-charts.js";
 import {
@@ -27,6 +16,7 @@ import {
   renderStepper,
   renderSummary as renderSummaryCard,
   renderVerdict,
+  runSkeleton,
 } from "./run-details.js";
 import { pointsFor } from "./series.js";
 import { LiveStream } from "./sse.js";
@@ -73,80 +63,29 @@ export async function runPage(view, { params, query = {} }) {
 
   // ------------------------------------------------------------------ skeleton
 
-  const titleEl = h("h1.run-title");
-  const badgeSlot = h("span.badge-slot");
-  const metaEl = h("div.meta-chips");
-  const actionsEl = h("div.page-actions");
-  const stepper = h("ol.stepper");
-  const overallBar = progressBar(null);
-  overallBar.classList.add("progress-large");
-  const progressText = h("span.progress-text");
-  const verdictEl = h("div.verdict", { "data-verdict": "none" });
-  const connEl = h("span.conn", { "data-conn": "connecting" }, "connecting…");
-  const smoothInput = h("input", {
-    type: "range",
-    min: 0,
-    max: 0.99,
-    step: 0.01,
-    value: 0,
-    "aria-label": "EMA smoothing",
-  });
-  const smoothValue = h("span.mono", "off");
-  const logInput = h("input", { type: "checkbox", "aria-label": "Log-scale losses" });
-  const resetZoom = h(
-    "button.btn.btn-ghost.btn-small",
-    { type: "button", title: "Show every step again (double-click a chart does the same)" },
-    "Reset zoom",
-  );
-  const usageSel = h(
-    "select.input.input-small",
-    { "aria-label": "Latent usage measure" },
-    h("option", { value: "usage" }, "policy's choice"),
-    h("option", { value: "min_wins" }, "L_min winner"),
-  );
-
-  const grid = h("div.chart-grid");
-  const summaryEl = h("div.summary");
-  const configEl = h("div.config");
-  const eventsEl = h("ol.events");
-  const logEl = h("pre.log", { tabindex: 0, "aria-label": "Worker log tail" });
-  const downloadsEl = h("div.downloads");
-  const errorEl = h("div.run-error", { hidden: true });
-
-  replace(
-    view,
-    h(
-      "section.page.page-wide.run-page",
-      { "data-run-id": id },
-      h("nav.crumbs", h("a", { href: "#/runs" }, "Runs"), " / ", h("span", `#${id}`)),
-      h("header.page-head.run-head", h("div.run-head-main", h("div.title-row", titleEl, badgeSlot), metaEl), actionsEl),
-      h("section.card.progress-card", stepper, h("div.progress-row", overallBar, progressText)),
-      verdictEl,
-      errorEl,
-      h(
-        "div.toolbar.chart-toolbar",
-        h("label.control", h("span", "Smoothing (EMA)"), smoothInput, smoothValue),
-        h("label.control", logInput, h("span", "Log-scale losses")),
-        resetZoom,
-        h("span.spacer"),
-        h("span.muted.small", "Drag on a chart to zoom: finer points are read from the server."),
-        connEl,
-      ),
-      grid,
-      h(
-        "div.detail-grid",
-        h("section.card", h("h2.card-title", "Summary"), summaryEl),
-        h("section.card", h("h2.card-title", "Events"), eventsEl),
-        h("section.card.wide", h("h2.card-title", "Config"), configEl),
-        h(
-          "section.card.log-card",
-          h("div.card-head", h("h2.card-title", "Log tail"), h("span.muted.small.log-size")),
-          logEl,
-        ),
-        h("section.card", h("h2.card-title", "Downloads"), downloadsEl),
-      ),
-    ),
-  );
+  const {
+    titleEl,
+    badgeSlot,
+    metaEl,
+    actionsEl,
+    stepper,
+    overallBar,
+    progressText,
+    verdictEl,
+    connEl,
+    smoothInput,
+    smoothValue,
+    logInput,
+    resetZoom,
+    usageSel,
+    grid,
+    summaryEl,
+    configEl,
+    eventsEl,
+    logEl,
+    downloadsEl,
+    errorEl,
+  } = runSkeleton(view, id);
 
   if (!plotlyReady()) grid.append(plotlyMissing());
 
@@ -372,18 +311,7 @@ export async function runPage(view, { params, query = {} }) {
     },
     (state, info) => {
       connEl.dataset.conn = state;
-      connEl.textContent =
-        state === "live"
-          ? "live"
-          : state === "reconnecting"
-            ? info?.delay
-              ? `reconnecting in ${Math.ceil(info.delay / 1000)} s…`
-              : "reconnecting…"
-            : state === "ended"
-              ? "finished"
-              : state === "connecting"
-                ? "connecting…"
-                : state;
+      connEl.textContent = connText(state, info);
       connEl.title = state === "live" ? "New points arrive over Server-Sent Events" : "";
     },
   );
