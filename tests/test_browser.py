@@ -633,7 +633,8 @@ def test_token_is_asked_once_kept_and_sent(
         assert p.js("return localStorage.getItem('ilpoStudioToken')") == "s3cret-token"
         assert p.find("#token-button").is_displayed()
 
-        # the kept token is sent without asking: cancel the run from its page
+        # the kept token is sent without asking: cancel the run from its page (confirmed)
+        p.js("window.confirm = () => true")
         p.click('[data-action="cancel"]')
         p.wait(
             lambda: p.find(".badge-slot .badge").get_attribute("data-status") == "cancelled",
