@@ -16,8 +16,8 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
-from app import __version__
-from app.api import analyses, catalog, ingest, runs, sweeps, system
+from app import __version__, compression
+from app.api import analyses, catalog, dashboard, ingest, runs, sweeps, system
 from app.errors import ErrorMessage, SafeJSONResponse, document_common_errors
 from app.executors import Executor
 from app.security import GuardMiddleware
@@ -67,11 +67,12 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     app.state.studio = studio
     app.state.settings = settings
     app.add_middleware(GuardMiddleware, token=settings.token, trusted_hosts=settings.trusted_hosts)
+    compression.install(app)  # outermost: compresses what the guard lets through
     # The service's own errors, translated once for every route.
     app.add_exception_handler(Conflict, _conflict)  # type: ignore[arg-type]
     app.add_exception_handler(Invalid, _invalid)  # type: ignore[arg-type]
     app.add_exception_handler(RequestValidationError, _request_invalid)  # type: ignore[arg-type]
-    for module in (runs, sweeps, analyses, ingest, catalog, system):
+    for module in (dashboard, runs, sweeps, analyses, ingest, catalog, system):
         app.include_router(module.router)
 
     def openapi() -> dict[str, Any]:

@@ -18,7 +18,7 @@ window.addEventListener("error", (e) => {
   notify(`Page error: ${e.message}`, "error");
 });
 window.addEventListener("unhandledrejection", (e) => {
-  const msg = e.reason && e.reason.message ? e.reason.message : String(e.reason);
+  const msg = e.reason?.message ? e.reason.message : String(e.reason);
   if (e.reason && e.reason.name === "AbortError") return;
   window.__studio.errors.push(msg);
   notify(msg, "error");
@@ -44,6 +44,19 @@ function highlight(nav) {
     else a.removeAttribute("aria-current");
   }
 }
+
+// Phones: the nav is a menu behind a toggle; choosing a page closes it.
+const topbar = document.querySelector(".topbar");
+const navToggle = document.getElementById("nav-toggle");
+navToggle.addEventListener("click", () => {
+  const open = !topbar.classList.contains("nav-open");
+  topbar.classList.toggle("nav-open", open);
+  navToggle.setAttribute("aria-expanded", String(open));
+});
+window.addEventListener("hashchange", () => {
+  topbar.classList.remove("nav-open");
+  navToggle.setAttribute("aria-expanded", "false");
+});
 
 const router = new Router(document.getElementById("view"), routes, { onRoute: highlight });
 window.__studio.router = router;
@@ -86,7 +99,9 @@ tokenButton.addEventListener("click", async () => {
   const value = await promptModal({
     title: "Studio token",
     text: "Sent as a Bearer token on POST and DELETE. Leave empty to forget it.",
-    label: "Token", type: "password", submit: "Save",
+    label: "Token",
+    type: "password",
+    submit: "Save",
   });
   if (value === null) return;
   setToken(value.trim());

@@ -4,11 +4,13 @@ import { h } from "./dom.js";
 const recent = new Map(); // message -> time, to fold repeats (a poller failing every 3 s)
 
 /** Shows a toast. kind: "error" | "ok" | "info". Errors stay until dismissed. */
-export function notify(message, kind = "info", { timeout } = {}) {
+export function notify(message, kind = "info", { timeout, key } = {}) {
   const box = document.getElementById("toasts");
   if (!box) return null;
   const text = String(message);
   const now = Date.now();
+  // One toast per key (a run's collapse flips): the newer message replaces the older one.
+  if (key) for (const old of box.querySelectorAll(".toast")) if (old.dataset.key === key) old.remove();
   const seen = recent.get(text);
   if (seen && now - seen.time < 15000 && seen.node.isConnected) {
     seen.count += 1;
@@ -18,8 +20,14 @@ export function notify(message, kind = "info", { timeout } = {}) {
   }
   const counter = h("span.toast-count");
   const close = h("button.toast-close", { type: "button", "aria-label": "Dismiss" }, "×");
-  const node = h(`div.toast.toast-${kind}`, { role: kind === "error" ? "alert" : "status" },
-    h("span.toast-text", text), counter, close);
+  const node = h(
+    `div.toast.toast-${kind}`,
+    { role: kind === "error" ? "alert" : "status" },
+    h("span.toast-text", text),
+    counter,
+    close,
+  );
+  if (key) node.dataset.key = key;
   close.addEventListener("click", () => node.remove());
   box.append(node);
   recent.set(text, { time: now, count: 1, node, counter });
@@ -37,7 +45,7 @@ export function dismissMatching(text) {
 }
 
 export function notifyError(err, context) {
-  const msg = err && err.message ? err.message : String(err);
+  const msg = err?.message ? err.message : String(err);
   console.warn(context ? `${context}: ${msg}` : msg, err);
   return notify(context ? `${context}: ${msg}` : msg, "error");
 }
@@ -46,18 +54,31 @@ export function notifyError(err, context) {
 export function promptModal({ title, text, label, type = "text", value = "", submit = "OK" }) {
   return new Promise((resolve) => {
     const input = h("input.input", { type, value, autocomplete: "off", "aria-label": label || title });
-    const form = h("form.modal", { role: "dialog", "aria-modal": "true", "aria-label": title },
+    const form = h(
+      "form.modal",
+      { role: "dialog", "aria-modal": "true", "aria-label": title },
       h("h2", title),
       text ? h("p.muted", text) : null,
       h("label.field", h("span.field-label", label || ""), input),
-      h("div.modal-actions",
+      h(
+        "div.modal-actions",
         h("button.btn.btn-ghost", { type: "button", "data-action": "cancel" }, "Cancel"),
-        h("button.btn.btn-primary", { type: "submit" }, submit)));
+        h("button.btn.btn-primary", { type: "submit" }, submit),
+      ),
+    );
     const backdrop = h("div.backdrop", form);
-    const done = (v) => { backdrop.remove(); resolve(v); };
-    form.addEventListener("submit", (e) => { e.preventDefault(); done(input.value); });
+    const done = (v) => {
+      backdrop.remove();
+      resolve(v);
+    };
+    form.addEventListener("submit", (e) => {
+      e.preventDefault();
+      done(input.value);
+    });
     form.querySelector("[data-action=cancel]").addEventListener("click", () => done(null));
-    backdrop.addEventListener("keydown", (e) => { if (e.key === "Escape") done(null); });
+    backdrop.addEventListener("keydown", (e) => {
+      if (e.key === "Escape") done(null);
+    });
     document.body.append(backdrop);
     input.focus();
   });
@@ -65,4 +86,55 @@ export function promptModal({ title, text, label, type = "text", value = "", sub
 
 export function confirmAction(message) {
   return window.confirm(message);
+}
+
+/** Name and tags of a run; resolves with {name, tags} or null when cancelled. */
+export function labelModal({ name = "", tags = [] } = {}) {
+  return new Promise((resolve) => {
+    const nameInput = h("input.input", {
+      type: "text",
+      value: name,
+      maxlength: 200,
+      autocomplete: "off",
+      name: "run-name",
+    });
+    const tagsInput = h("input.input", {
+      type: "text",
+      value: tags.join(", "),
+      autocomplete: "off",
+      name: "run-tags",
+      placeholder: "e.g. paper, det",
+    });
+    const form = h(
+      "form.modal",
+      { role: "dialog", "aria-modal": "true", "aria-label": "Name and tags" },
+      h("h2", "Name and tags"),
+      h("label.field", h("span.field-label", "Name"), nameInput),
+      h("label.field", h("span.field-label", "Tags (comma-separated)"), tagsInput),
+      h(
+        "div.modal-actions",
+        h("button.btn.btn-ghost", { type: "button", "data-action": "cancel" }, "Cancel"),
+        h("button.btn.btn-primary", { type: "submit" }, "Save"),
+      ),
+    );
+    const backdrop = h("div.backdrop", form);
+    const done = (v) => {
+      backdrop.remove();
+      resolve(v);
+    };
+    form.addEventListener("submit", (e) => {
+      e.preventDefault();
+      const list = tagsInput.value
+        .split(",")
+        .map((t) => t.trim())
+        .filter(Boolean);
+      done({ name: nameInput.value.trim(), tags: list });
+    });
+    form.querySelector("[data-action=cancel]").addEventListener("click", () => done(null));
+    backdrop.addEventListener("keydown", (e) => {
+      if (e.key === "Escape") done(null);
+    });
+    document.body.append(backdrop);
+    nameInput.focus();
+  });
 }

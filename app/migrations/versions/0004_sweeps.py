@@ -1,7 +1,7 @@
 """Sweeps: the sweep table, and each job's sweep and group (members of a sweep's group).
 
 Revision ID: 0004_sweeps
-Revises: 0001
+Revises: 0003_dashboard
 Create Date: 2026-12-20
 """
 
@@ -13,7 +13,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0004_sweeps"
-down_revision: str | None = "0001"
+down_revision: str | None = "0003_dashboard"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
