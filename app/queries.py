@@ -138,19 +138,6 @@ def jobs_with_status(db: Database, status: JobStatus, *, external: bool | None =
         return list(s.exec(stmt.order_by(col(Job.id))).all())
 
 
-def next_queued(db: Database, limit: int) -> list[Job]:
-    """Oldest queued jobs first: the queue is FIFO across runs and analyses."""
-    with db.read() as s:
-        stmt = (
-            select(Job)
-            .where(col(Job.status) == JobStatus.queued.value)
-            .where(col(Job.group_id).is_(None))  # a sweep's members start with their group
-            .order_by(col(Job.id))
-            .limit(limit)
-        )
-        return list(s.exec(stmt).all())
-
-
 def count_status(db: Database) -> dict[str, int]:
     with db.read() as s:
         rows = s.exec(select(Job.status, func.count()).group_by(col(Job.status))).all()
@@ -746,12 +733,13 @@ def set_labels(
         return job
 
 
-def next_queued_of(db: Database, kind: JobKind, limit: int) -> list[Job]:
-    """Oldest queued jobs of one kind: runs and analyses each have their own slots."""
+def next_queued_of(db: Database, kinds: Sequence[str], limit: int) -> list[Job]:
+    """Oldest queued jobs of some kinds (one lane: training, or analyses)."""
     with db.read() as s:
         stmt = (
             select(Job)
-            .where(col(Job.status) == JobStatus.queued.value, col(Job.kind) == kind.value)
+            .where(col(Job.status) == JobStatus.queued.value, col(Job.kind).in_(kinds))
+            .where(col(Job.group_id).is_(None))  # a sweep's members start with their group
             .order_by(col(Job.id))
             .limit(limit)
         )

@@ -30,6 +30,13 @@ from app.executors.base import Executor, WorkerExit, WorkerSpec
 from app.models import Job, JobKind, JobStatus
 from app.settings import Settings
 
+LANE_OF = {
+    JobKind.run.value: "training",
+    JobKind.group.value: "training",
+    JobKind.analysis.value: "analysis",
+}
+"""Each job kind's lane of worker slots: analyses never wait behind training."""
+
 log = logging.getLogger("app.supervisor")
 
 TAIL_LINES = 40
@@ -153,24 +160,26 @@ class Supervisor:
     def tick(self) -> None:
         now = time.time()
         running = queries.jobs_with_status(self.db, JobStatus.running, external=False)
-        busy = {JobKind.run.value: 0, JobKind.analysis.value: 0}
+        busy = {"training": 0, "analysis": 0}
         for job in running:
             if job.group_id is not None:  # a sweep's member: its group's worker runs it
                 continue
             if not self._watch(job, now):
-                busy[job.kind] = busy.get(job.kind, 0) + 1
+                busy[LANE_OF[job.kind]] += 1
         for job in queries.jobs_with_status(self.db, JobStatus.running, external=True):
             if job.last_heartbeat and now - job.last_heartbeat > self.settings.heartbeat_timeout:
                 self._final(job, JobStatus.crashed, f"no data or heartbeat for {self._timeout_s} s")
         # Analyses have their own lane: a short analysis never waits behind training runs.
-        lanes = (
-            (JobKind.run, self.settings.max_workers),
-            (JobKind.analysis, self.settings.max_analysis_workers),
-        )
-        for kind, slots in lanes:
-            free = slots - busy[kind.value]
+        # Runs and sweep groups share the training slots.
+        lanes = {
+            "training": self.settings.max_workers,
+            "analysis": self.settings.max_analysis_workers,
+        }
+        for lane, slots in lanes.items():
+            free = slots - busy[lane]
             if free > 0:
-                for job in queries.next_queued_of(self.db, kind, free):
+                kinds = [kind for kind, of in LANE_OF.items() if of == lane]
+                for job in queries.next_queued_of(self.db, kinds, free):
                     self._dispatch(job)
 
     @property
