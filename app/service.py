@@ -12,7 +12,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from app import queries
 from app.broker import ALL, Broker, Throttle
 from app.db import Database
 from app.executors import Executor, make_executor
@@ -30,6 +29,9 @@ from app.models import (
     JobStatus,
     RunPublic,
 )
+from app.queries import datasets as dataset_queries
+from app.queries import jobs as job_queries
+from app.queries import metric_reads, metric_writes
 from app.security import OutsideDataDir, confine
 from app.settings import Settings
 from app.supervisor import Supervisor, job_dir
@@ -79,7 +81,7 @@ class Studio:
         self.db = Database(settings.resolved_database_url)
         self.broker = Broker()
         self.all_progress = Throttle(self.broker, ALL, ALL_PROGRESS_INTERVAL)
-        self.writer = queries.MetricWriter(self.db, settings.max_series_per_job)
+        self.writer = metric_writes.MetricWriter(self.db, settings.max_series_per_job)
         self.executor = executor or make_executor(settings)
         self.supervisor = Supervisor(settings, self.db, self.executor, self.publish_status)
         self.started_at = time.time()
@@ -114,7 +116,7 @@ class Studio:
     def views(self, jobs: list[Job]) -> list[JobPublic]:
         """API views of many jobs; the runs' live flags in one query for all of them."""
         run_ids = [j.id for j in jobs if j.kind == JobKind.run.value]
-        live = queries.live_of(self.db, run_ids) if run_ids else {}  # type: ignore[arg-type]
+        live = metric_reads.live_of(self.db, run_ids) if run_ids else {}  # type: ignore[arg-type]
         return [
             RunPublic.of(j, live.get(j.id)) if j.kind == JobKind.run.value else public(j)  # type: ignore[arg-type]
             for j in jobs
@@ -136,7 +138,7 @@ class Studio:
             path = self.resolve_dataset(config.dataset)
             self._check_dataset_fits(path, config.env)
             config = config.model_copy(update={"dataset": str(path)})
-        job = queries.create_job(
+        job = job_queries.create_job(
             self.db,
             JobKind.run,
             config.model_dump(mode="json"),
@@ -152,7 +154,7 @@ class Studio:
         from app.library import UploadRejected, validate_dataset_file
 
         rel = str(path.relative_to(self.settings.data_dir.resolve()))
-        record = queries.dataset_by_path(self.db, rel)
+        record = dataset_queries.dataset_by_path(self.db, rel)
         if record is not None and record.meta.get("obs_shape") is not None:
             from ilpo.envs import env_info
 
@@ -169,7 +171,7 @@ class Studio:
 
     def create_external_run(self, body: ExternalRunCreate) -> tuple[Job, str]:
         token = secrets.token_urlsafe(32)
-        job = queries.create_job(
+        job = job_queries.create_job(
             self.db,
             JobKind.run,
             body.config,
@@ -177,7 +179,7 @@ class Studio:
             env=body.env,
             method=body.method,
             external=True,
-            token_hash=queries.hash_token(token),
+            token_hash=job_queries.hash_token(token),
         )
         self.publish_status(job)
         return job, token
@@ -190,7 +192,7 @@ class Studio:
         config: dict[str, Any] = {"options": body.config}
         env = None
         if body.dataset_id is not None:
-            record = queries.get_dataset(self.db, body.dataset_id)
+            record = dataset_queries.get_dataset(self.db, body.dataset_id)
             if record is None:
                 raise Invalid("dataset_id", f"dataset {body.dataset_id} not found")
             path = self.resolve_dataset(record.path)
@@ -201,7 +203,7 @@ class Studio:
             config["recording"] = body.recording.model_dump(mode="json")
             env = body.recording.env
         self._validate_analysis_options(body.config)
-        job = queries.create_job(self.db, JobKind.analysis, config, name=body.name, env=env)
+        job = job_queries.create_job(self.db, JobKind.analysis, config, name=body.name, env=env)
         self.publish_status(job)
         self.supervisor.wake()
         return job
@@ -231,11 +233,11 @@ class Studio:
         if job.status in TERMINAL:
             raise Conflict(f"job {job.id} is already {job.status}")
         if job.external:
-            done = queries.finish_job(self.db, job.id, JobStatus.cancelled)  # type: ignore[arg-type]
+            done = job_queries.finish_job(self.db, job.id, JobStatus.cancelled)  # type: ignore[arg-type]
             assert done is not None
             self.publish_status(done)
             return done
-        updated = queries.request_cancel(self.db, job.id)  # type: ignore[arg-type]
+        updated = job_queries.request_cancel(self.db, job.id)  # type: ignore[arg-type]
         assert updated is not None
         if updated.status == JobStatus.cancelled.value:
             self.publish_status(updated)
@@ -245,7 +247,7 @@ class Studio:
     def delete(self, job: Job) -> None:
         if job.status not in TERMINAL:
             raise Conflict(f"job {job.id} is {job.status}: cancel it first")
-        queries.delete_job(self.db, job.id)  # type: ignore[arg-type]
+        job_queries.delete_job(self.db, job.id)  # type: ignore[arg-type]
         self.writer.forget(job.id)  # type: ignore[arg-type]
         self.all_progress.forget(job.id)  # type: ignore[arg-type]
         shutil.rmtree(job_dir(self.settings, job.id), ignore_errors=True)  # type: ignore[arg-type]
@@ -254,11 +256,11 @@ class Studio:
 
     def ingest(self, job_id: int, token: str | None, batch: IngestBatch) -> IngestResponse:
         if batch.result is not None:
-            job = queries.get_job(self.db, job_id)
+            job = job_queries.get_job(self.db, job_id)
             if (
                 job is not None
                 and job.kind == JobKind.analysis.value
-                and queries.token_matches(job, token)
+                and job_queries.token_matches(job, token)
             ):
                 # The full analysis (figure data) is a file; the job row keeps its headline.
                 path = self.analysis_result_path(job)
@@ -300,7 +302,7 @@ class Studio:
                 job_id, {"event": "progress", "data": data}, force=outcome.phase_changed
             )
         if batch.final is not None and job.external:
-            done = queries.finish_job(self.db, job_id, JobStatus(batch.final))
+            done = job_queries.finish_job(self.db, job_id, JobStatus(batch.final))
             if done is not None:
                 self.publish_status(done)
                 job = done
@@ -313,8 +315,8 @@ class Studio:
         )
 
     def _append_logs(self, job_id: int, token: str | None, lines: list[str]) -> None:
-        job = queries.get_job(self.db, job_id)
-        if job is None or not queries.token_matches(job, token):
+        job = job_queries.get_job(self.db, job_id)
+        if job is None or not job_queries.token_matches(job, token):
             return  # the writer rejects the batch with the right status code
         path = job_dir(self.settings, job_id) / "worker.log"
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -339,14 +341,14 @@ class Studio:
             created_at=time.time(),
             meta=_meta_dict(meta),
         )
-        return queries.add_dataset(self.db, record)
+        return dataset_queries.add_dataset(self.db, record)
 
     def sync_cached_datasets(self) -> None:
         """Registers datasets the workers recorded into the cache since the last listing."""
         from app.library import cached_datasets
 
         root = self.settings.data_dir.resolve()
-        known = {r.path for r in queries.list_datasets(self.db)}
+        known = {r.path for r in dataset_queries.list_datasets(self.db)}
         for meta in cached_datasets(self.settings.data_dir):
             path = Path(meta.pop("path")).resolve()
             try:
@@ -369,7 +371,7 @@ class Studio:
                 meta={k: v for k, v in meta.items() if _jsonable(v)},
             )
             try:
-                queries.add_dataset(self.db, record)
+                dataset_queries.add_dataset(self.db, record)
             except Exception:  # a concurrent listing registered it first
                 log.debug("dataset %s already registered", rel)
 

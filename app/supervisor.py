@@ -23,10 +23,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from app import queries
 from app.db import Database
 from app.executors.base import Executor, WorkerExit, WorkerSpec
 from app.models import Job, JobKind, JobStatus
+from app.queries import jobs as job_queries
 from app.settings import Settings
 
 log = logging.getLogger("app.supervisor")
@@ -101,7 +101,7 @@ class Supervisor:
         try:
             if not self.executor.workers_outlive_server:
                 # These workers die with the server (Ray tasks end with their driver).
-                for job in queries.jobs_with_status(self.db, JobStatus.running, external=False):
+                for job in job_queries.jobs_with_status(self.db, JobStatus.running, external=False):
                     self._final(job, JobStatus.crashed, "the server shut down while the job ran")
         finally:
             self.executor.close()
@@ -124,11 +124,12 @@ class Supervisor:
     # ---------------------------------------------------------------- start-up
 
     def reconcile_startup(self) -> None:
-        for job in queries.jobs_with_status(self.db, JobStatus.running, external=False):
+        for job in job_queries.jobs_with_status(self.db, JobStatus.running, external=False):
             ref = job.worker_ref
             if ref and job.executor == self.executor.name and self.executor.adopt(ref, job.id):  # type: ignore[arg-type]
-                queries.touch_heartbeat(self.db, job.id, time.time())  # type: ignore[arg-type]
-                queries.add_event(self.db, job.id, "info", "worker adopted after a server restart")  # type: ignore[arg-type]
+                job_queries.touch_heartbeat(self.db, job.id, time.time())  # type: ignore[arg-type]
+                adopted = "worker adopted after a server restart"
+                job_queries.add_event(self.db, job.id, "info", adopted)  # type: ignore[arg-type]
                 log.info("job %s: adopted its running worker %s", job.id, ref)
                 continue
             summary = self._summary_on_disk(job)
@@ -149,17 +150,17 @@ class Supervisor:
 
     def tick(self) -> None:
         now = time.time()
-        running = queries.jobs_with_status(self.db, JobStatus.running, external=False)
+        running = job_queries.jobs_with_status(self.db, JobStatus.running, external=False)
         busy = 0
         for job in running:
             if not self._watch(job, now):
                 busy += 1
-        for job in queries.jobs_with_status(self.db, JobStatus.running, external=True):
+        for job in job_queries.jobs_with_status(self.db, JobStatus.running, external=True):
             if job.last_heartbeat and now - job.last_heartbeat > self.settings.heartbeat_timeout:
                 self._final(job, JobStatus.crashed, f"no data or heartbeat for {self._timeout_s} s")
         free = self.settings.max_workers - busy
         if free > 0:
-            for job in queries.next_queued(self.db, free):
+            for job in job_queries.next_queued(self.db, free):
                 self._dispatch(job)
 
     @property
@@ -188,7 +189,9 @@ class Supervisor:
                 and job_id not in self._killed
             ):
                 self._killed[job_id] = "cancelled"
-                queries.add_event(self.db, job_id, "warning", "no graceful stop in time: killed")
+                job_queries.add_event(
+                    self.db, job_id, "warning", "no graceful stop in time: killed"
+                )
                 self.executor.kill(ref)
         elif job_id not in self._killed:
             if job.last_heartbeat is not None:
@@ -206,7 +209,8 @@ class Supervisor:
 
     def _dispatch(self, job: Job) -> None:
         token = secrets.token_urlsafe(32)
-        claimed = queries.claim_job(self.db, job.id, queries.hash_token(token), self.executor.name)  # type: ignore[arg-type]
+        token_hash = job_queries.hash_token(token)
+        claimed = job_queries.claim_job(self.db, job.id, token_hash, self.executor.name)  # type: ignore[arg-type]
         if claimed is None:
             return
         self.publish_status(claimed)
@@ -236,13 +240,13 @@ class Supervisor:
             log.exception("job %s: the executor could not start it", job_id)
             self._final(claimed, JobStatus.failed, f"could not start a worker: {exc}")
             return
-        queries.set_worker_ref(self.db, job_id, ref)
+        job_queries.set_worker_ref(self.db, job_id, ref)
         log.info("job %s: started %s", job_id, ref)
 
     # ---------------------------------------------------------------- endings
 
     def _ended(self, job: Job, ended: WorkerExit) -> None:
-        fresh = queries.get_job(self.db, job.id) or job  # type: ignore[arg-type]
+        fresh = job_queries.get_job(self.db, job.id) or job  # type: ignore[arg-type]
         job_id: int = fresh.id  # type: ignore[assignment]
         killed = self._killed.pop(job_id, None)
         self._terminated.pop(job_id, None)
@@ -278,7 +282,7 @@ class Supervisor:
         tail = None
         if status != JobStatus.succeeded:
             tail = read_tail(log_path(self.settings, job.id))  # type: ignore[arg-type]
-        done = queries.finish_job(
+        done = job_queries.finish_job(
             self.db,
             job.id,
             status,

@@ -8,10 +8,10 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse, StreamingResponse
 
-from app import queries
 from app.api.jobs import Limit, Offset, StatusFilter, parse_statuses, read_logs, stream_job
 from app.deps import AnalysisDep, StudioDep
 from app.models import AnalysisCreate, AnalysisPublic, JobKind, LogsPublic, Page
+from app.queries import jobs as job_queries
 
 router = APIRouter(prefix="/api/analyses", tags=["analyses"])
 
@@ -35,7 +35,7 @@ def list_analyses(
     offset: Offset = 0,
     order: Annotated[Literal["newest", "oldest"], Query()] = "newest",
 ) -> Page[AnalysisPublic]:
-    items, total = queries.list_jobs(
+    items, total = job_queries.list_jobs(
         studio.db, JobKind.analysis, statuses=parse_statuses(status), env=env, limit=limit,
         offset=offset, newest_first=order == "newest",
     )  # fmt: skip

@@ -12,10 +12,10 @@ from typing import Annotated, Any
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from app import queries
 from app.deps import JobId, StudioDep
 from app.library import UploadRejected, env_infos, shipped_experts, validate_dataset_file
 from app.models import DatasetPublic, EnvPublic
+from app.queries import datasets as dataset_queries
 
 router = APIRouter(prefix="/api", tags=["catalog"])
 
@@ -55,12 +55,12 @@ def schema(model: str, studio: StudioDep) -> dict[str, Any]:
 @router.get("/datasets", response_model=list[DatasetPublic], summary="Uploaded and cached datasets")
 def datasets(studio: StudioDep) -> list[DatasetPublic]:
     studio.sync_cached_datasets()
-    return [DatasetPublic.model_validate(r) for r in queries.list_datasets(studio.db)]
+    return [DatasetPublic.model_validate(r) for r in dataset_queries.list_datasets(studio.db)]
 
 
 @router.get("/datasets/{dataset_id}", response_model=DatasetPublic)
 def dataset(dataset_id: JobId, studio: StudioDep) -> DatasetPublic:
-    record = queries.get_dataset(studio.db, dataset_id)
+    record = dataset_queries.get_dataset(studio.db, dataset_id)
     if record is None:
         raise HTTPException(404, f"dataset {dataset_id} not found")
     return DatasetPublic.model_validate(record)
@@ -118,7 +118,7 @@ async def upload_dataset(
                 422, [{"loc": ["body"], "msg": str(exc), "type": "value_error"}]
             ) from None
         sha = digest.hexdigest()
-        existing = queries.dataset_by_sha256(studio.db, sha)
+        existing = dataset_queries.dataset_by_sha256(studio.db, sha)
         if existing is not None:  # the same bytes were uploaded before
             response.status_code = 200
             return DatasetPublic.model_validate(existing)
@@ -133,14 +133,14 @@ async def upload_dataset(
 
 @router.delete("/datasets/{dataset_id}", status_code=204)
 def delete_dataset(dataset_id: JobId, studio: StudioDep) -> Response:
-    record = queries.get_dataset(studio.db, dataset_id)
+    record = dataset_queries.get_dataset(studio.db, dataset_id)
     if record is None:
         raise HTTPException(404, f"dataset {dataset_id} not found")
     file = studio.settings.data_dir / record.path
     path = studio.resolve_dataset(record.path) if file.is_file() else None
-    if path is not None and queries.active_jobs_using(studio.db, str(path)):
+    if path is not None and dataset_queries.active_jobs_using(studio.db, str(path)):
         raise HTTPException(409, "a queued or running job uses this dataset")
-    queries.delete_dataset(studio.db, dataset_id)
+    dataset_queries.delete_dataset(studio.db, dataset_id)
     if path is not None:
         path.unlink(missing_ok=True)
     return Response(status_code=204)

@@ -12,7 +12,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app.deps import JobId, StudioDep
 from app.models import IngestBatch, IngestResponse
-from app.queries import IngestRejected
+from app.queries.metric_writes import IngestRejected
 from app.security import bearer
 
 router = APIRouter(prefix="/api/ingest", tags=["ingest"])

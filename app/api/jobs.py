@@ -11,9 +11,10 @@ from fastapi import HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
-from app import queries
 from app.broker import ALL, Subscription
 from app.models import TERMINAL, EventPublic, Job, JobStatus, LogsPublic
+from app.queries import jobs as job_queries
+from app.queries import metric_reads
 from app.service import Studio
 from app.supervisor import log_path
 
@@ -132,8 +133,8 @@ def stream_job(studio: Studio, job: Job, request: Request) -> StreamingResponse:
 
     async def events() -> AsyncIterator[str]:
         try:
-            fresh = await run_in_threadpool(queries.get_job, studio.db, job_id) or job
-            infos = await run_in_threadpool(queries.series_infos, studio.db, job_id)
+            fresh = await run_in_threadpool(job_queries.get_job, studio.db, job_id) or job
+            infos = await run_in_threadpool(metric_reads.series_infos, studio.db, job_id)
             yield "retry: 3000\n\n"
             yield sse(
                 "hello",
@@ -170,7 +171,7 @@ def stream_all(
     messages (the runs table listens to this); plus the ``metrics`` of the jobs in
     ``follow``, only the ``keys`` given (all when none)."""
     sub = studio.broker.subscribe(ALL, follow=follow or ())
-    wanted = queries.key_matcher(keys) if keys else None
+    wanted = metric_reads.key_matcher(keys) if keys else None
 
     def only_keys(message: dict[str, Any]) -> dict[str, Any] | None:
         if wanted is None or message["event"] != "metrics":
@@ -208,7 +209,7 @@ def read_logs(studio: Studio, job: Job, offset: int | None, limit: int) -> LogsP
             raw = fh.read(limit)
     text = raw.decode("utf-8", errors="replace")
     read = len(raw)
-    events = queries.list_events(studio.db, job.id, 0, 1000)  # type: ignore[arg-type]
+    events = job_queries.list_events(studio.db, job.id, 0, 1000)  # type: ignore[arg-type]
     return LogsPublic(
         job_id=job.id,  # type: ignore[arg-type]
         text=text,

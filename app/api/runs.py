@@ -11,7 +11,6 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse, StreamingResponse
 
-from app import queries
 from app.api.jobs import (
     MAX_IDS,
     IdsFilter,
@@ -36,6 +35,8 @@ from app.models import (
     RunPublic,
     SeriesInfo,
 )
+from app.queries import jobs as job_queries
+from app.queries import metric_reads
 from app.service import Studio
 from app.supervisor import out_dir
 
@@ -104,7 +105,7 @@ def list_runs(
     wanted = parse_ids(ids)
     if limit is None:
         limit = len(wanted) if wanted else 50
-    items, total = queries.list_jobs(
+    items, total = job_queries.list_jobs(
         studio.db,
         JobKind.run,
         statuses=parse_statuses(status),
@@ -138,7 +139,7 @@ def delete_run(run: RunDep, studio: StudioDep) -> Response:
 
 @router.get("/{run_id}/metrics/keys", response_model=list[SeriesInfo], summary="Metric series")
 def metric_keys(run: RunDep, studio: StudioDep) -> list[SeriesInfo]:
-    return queries.series_infos(studio.db, run.id)  # type: ignore[arg-type]
+    return metric_reads.series_infos(studio.db, run.id)  # type: ignore[arg-type]
 
 
 @router.get("/{run_id}/metrics", response_model=MetricsResponse, summary="Metric series data")
@@ -152,9 +153,9 @@ def metrics(
 ) -> MetricsResponse:
     """Each series downsampled in the database to at most ``max_points`` buckets (last value,
     min and max per bucket) when it holds more points in the range; raw points otherwise."""
-    selected = queries.select_series(studio.db, run.id, split_keys(keys))  # type: ignore[arg-type]
+    selected = metric_reads.select_series(studio.db, run.id, split_keys(keys))  # type: ignore[arg-type]
     series = {
-        s.key: queries.read_series(
+        s.key: metric_reads.read_series(
             studio.db,
             s.id,
             after=after,
@@ -175,8 +176,8 @@ def export_metrics(
 ) -> StreamingResponse:
     """Every raw point, streamed: CSV ``step,key,value`` or JSON
     ``{"run_id": 1, "series": {"key": [[step, value], ...]}}``."""
-    selected = queries.select_series(studio.db, run.id, split_keys(keys))  # type: ignore[arg-type]
-    points = queries.iter_points(studio.db, selected)
+    selected = metric_reads.select_series(studio.db, run.id, split_keys(keys))  # type: ignore[arg-type]
+    points = metric_reads.iter_points(studio.db, selected)
     name = f"run-{run.id}-metrics.{format}"
     headers = {"Content-Disposition": f'attachment; filename="{name}"'}
     if format == "csv":
@@ -248,7 +249,7 @@ def events(
 ) -> list[EventPublic]:
     return [
         EventPublic.model_validate(e)
-        for e in queries.list_events(studio.db, run.id, after, limit)  # type: ignore[arg-type]
+        for e in job_queries.list_events(studio.db, run.id, after, limit)  # type: ignore[arg-type]
     ]
 
 

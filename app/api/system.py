@@ -11,18 +11,19 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import FileResponse, HTMLResponse, StreamingResponse
 
-from app import __version__, queries
+from app import __version__
 from app.api import jobs
 from app.api.runs import split_keys
 from app.deps import StudioDep
 from app.models import Health, JobStatus
+from app.queries import jobs as job_queries
 
 router = APIRouter(tags=["system"])
 
 
 @router.get("/api/health", response_model=Health, summary="Liveness and a little state")
 def health(studio: StudioDep) -> Health:
-    counts = queries.count_status(studio.db)
+    counts = job_queries.count_status(studio.db)
     return Health(
         status="ok",
         version=__version__,

@@ -1,0 +1,288 @@
+"""Job rows and their events: create, claim, finish, cancel, list, heartbeat, delete.
+
+Functions take the ``Database`` and return table objects or plain data; they know nothing
+about HTTP.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from pydantic import ValidationError
+from sqlalchemy import delete, func, update
+from sqlmodel import Session, col, select
+
+from app.db import Database, in_chunks
+from app.models import (
+    TERMINAL,
+    Job,
+    JobEvent,
+    JobKind,
+    JobStatus,
+    MetricPoint,
+    MetricRollup,
+    MetricSeries,
+)
+from ilpo.summary import RunSummary
+
+
+def now() -> float:
+    return time.time()
+
+
+def hash_token(token: str) -> str:
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
+def token_matches(job: Job, token: str | None) -> bool:
+    if not token or not job.token_hash:
+        return False
+    return hmac.compare_digest(job.token_hash, hash_token(token))
+
+
+# ----------------------------------------------------------------------------- jobs
+
+
+def create_job(
+    db: Database,
+    kind: JobKind,
+    config: dict[str, Any],
+    *,
+    name: str | None = None,
+    env: str | None = None,
+    method: str | None = None,
+    external: bool = False,
+    token_hash: str | None = None,
+) -> Job:
+    t = now()
+    job = Job(
+        kind=kind.value,
+        name=name,
+        status=JobStatus.running.value if external else JobStatus.queued.value,
+        env=env,
+        method=method,
+        external=external,
+        config=config,
+        created_at=t,
+        updated_at=t,
+        started_at=t if external else None,
+        last_heartbeat=t if external else None,
+        token_hash=token_hash,
+        executor="external" if external else None,
+    )
+    with db.write() as s:
+        s.add(job)
+        s.flush()
+        _add_event(s, job.id, "status", job.status, t)  # type: ignore[arg-type]
+    return job
+
+
+def get_job(db: Database, job_id: int, kind: JobKind | None = None) -> Job | None:
+    with db.read() as s:
+        job = s.get(Job, job_id)
+    if job is None or (kind is not None and job.kind != kind.value):
+        return None
+    return job
+
+
+def list_jobs(
+    db: Database,
+    kind: JobKind,
+    *,
+    statuses: Sequence[str] = (),
+    env: str | None = None,
+    method: str | None = None,
+    ids: Sequence[int] = (),
+    limit: int = 50,
+    offset: int = 0,
+    newest_first: bool = True,
+) -> tuple[list[Job], int]:
+    where = [col(Job.kind) == kind.value]
+    if ids:
+        where.append(col(Job.id).in_(list(ids)))
+    if statuses:
+        where.append(col(Job.status).in_(list(statuses)))
+    if env:
+        where.append(col(Job.env) == env)
+    if method:
+        where.append(col(Job.method) == method)
+    order = col(Job.id).desc() if newest_first else col(Job.id).asc()
+    with db.read() as s:
+        total = s.exec(select(func.count()).select_from(Job).where(*where)).one()
+        items = s.exec(select(Job).where(*where).order_by(order).offset(offset).limit(limit)).all()
+    return list(items), int(total)
+
+
+def jobs_with_status(db: Database, status: JobStatus, *, external: bool | None = None) -> list[Job]:
+    stmt = select(Job).where(col(Job.status) == status.value)
+    if external is not None:
+        stmt = stmt.where(col(Job.external) == external)
+    with db.read() as s:
+        return list(s.exec(stmt.order_by(col(Job.id))).all())
+
+
+def next_queued(db: Database, limit: int) -> list[Job]:
+    """Oldest queued jobs first: the queue is FIFO across runs and analyses."""
+    with db.read() as s:
+        stmt = (
+            select(Job)
+            .where(col(Job.status) == JobStatus.queued.value)
+            .order_by(col(Job.id))
+            .limit(limit)
+        )
+        return list(s.exec(stmt).all())
+
+
+def count_status(db: Database) -> dict[str, int]:
+    with db.read() as s:
+        rows = s.exec(select(Job.status, func.count()).group_by(col(Job.status))).all()
+    return {status: int(n) for status, n in rows}
+
+
+def claim_job(db: Database, job_id: int, token_hash: str, executor: str) -> Job | None:
+    """queued -> running, atomically (a cancel may have won the race)."""
+    t = now()
+    with db.write() as s:
+        result = s.execute(
+            update(Job)
+            .where(col(Job.id) == job_id, col(Job.status) == JobStatus.queued.value)
+            .values(
+                status=JobStatus.running.value,
+                started_at=t,
+                updated_at=t,
+                last_heartbeat=None,  # set by the worker's first report
+                token_hash=token_hash,
+                executor=executor,
+                attempt=Job.attempt + 1,
+                result_status=None,
+                error=None,
+                log_tail=None,
+            )
+        )
+        if result.rowcount != 1:  # type: ignore[attr-defined]
+            return None
+        _add_event(s, job_id, "status", JobStatus.running.value, t)
+        return s.get(Job, job_id)
+
+
+def set_worker_ref(db: Database, job_id: int, ref: str) -> None:
+    with db.write() as s:
+        s.execute(update(Job).where(col(Job.id) == job_id).values(worker_ref=ref, updated_at=now()))
+
+
+def finish_job(
+    db: Database,
+    job_id: int,
+    status: JobStatus,
+    *,
+    error: str | None = None,
+    log_tail: str | None = None,
+    summary: dict[str, Any] | None = None,
+) -> Job | None:
+    """Writes a final status (the supervisor's call; never the worker's)."""
+    t = now()
+    with db.write() as s:
+        job = s.get(Job, job_id)
+        if job is None or job.status in TERMINAL:
+            return job
+        job.status = status.value
+        job.finished_at = t
+        job.updated_at = t
+        if error is not None:
+            job.error = error
+        if log_tail is not None:
+            job.log_tail = log_tail
+        if summary is not None:
+            job.summary = summary
+            job.final_return = final_return(summary)
+        s.add(job)
+        message = status.value if not error else f"{status.value}: {error.splitlines()[0][:500]}"
+        _add_event(s, job_id, "status", message, t)
+        return job
+
+
+def request_cancel(db: Database, job_id: int) -> Job | None:
+    """queued -> cancelled at once; running -> cancel requested (the supervisor stops it)."""
+    t = now()
+    with db.write() as s:
+        job = s.get(Job, job_id)
+        if job is None:
+            return None
+        if job.status == JobStatus.queued.value:
+            job.status = JobStatus.cancelled.value
+            job.finished_at = t
+            job.cancel_requested_at = t
+            _add_event(s, job_id, "status", "cancelled before it started", t)
+        elif job.status == JobStatus.running.value and job.cancel_requested_at is None:
+            job.cancel_requested_at = t
+            _add_event(s, job_id, "info", "cancel requested", t)
+        job.updated_at = t
+        s.add(job)
+        return job
+
+
+def touch_heartbeat(db: Database, job_id: int, t: float) -> None:
+    with db.write() as s:
+        s.execute(update(Job).where(col(Job.id) == job_id).values(last_heartbeat=t, updated_at=t))
+
+
+def store_result(db: Database, job_id: int, summary: dict[str, Any], result_status: str) -> None:
+    with db.write() as s:
+        s.execute(
+            update(Job)
+            .where(col(Job.id) == job_id)
+            .values(
+                summary=summary,
+                result_status=result_status,
+                final_return=final_return(summary),
+                updated_at=now(),
+            )
+        )
+
+
+def delete_job(db: Database, job_id: int) -> None:
+    """Removes a job and everything recorded about it (metrics, events)."""
+    with db.write() as s:
+        series_ids = list(
+            s.exec(select(MetricSeries.id).where(col(MetricSeries.job_id) == job_id)).all()
+        )
+        for chunk in in_chunks(series_ids):
+            s.execute(delete(MetricPoint).where(col(MetricPoint.series_id).in_(chunk)))
+            s.execute(delete(MetricRollup).where(col(MetricRollup.series_id).in_(chunk)))
+        s.execute(delete(MetricSeries).where(col(MetricSeries.job_id) == job_id))
+        s.execute(delete(JobEvent).where(col(JobEvent.job_id) == job_id))
+        s.execute(delete(Job).where(col(Job.id) == job_id))
+
+
+def final_return(summary: dict[str, Any]) -> float | None:
+    try:  # analyses store their headline here too: it is not a run summary
+        return RunSummary.model_validate(summary).final_return
+    except ValidationError:
+        return None
+
+
+# ----------------------------------------------------------------------------- events
+
+
+def _add_event(s: Session, job_id: int, kind: str, message: str, t: float | None = None) -> None:
+    s.add(JobEvent(job_id=job_id, time=t or now(), kind=kind, message=message))
+
+
+def add_event(db: Database, job_id: int, kind: str, message: str) -> None:
+    with db.write() as s:
+        _add_event(s, job_id, kind, message)
+
+
+def list_events(db: Database, job_id: int, after_id: int = 0, limit: int = 1000) -> list[JobEvent]:
+    with db.read() as s:
+        stmt = (
+            select(JobEvent)
+            .where(col(JobEvent.job_id) == job_id, col(JobEvent.id) > after_id)
+            .order_by(col(JobEvent.id))
+            .limit(limit)
+        )
+        return list(s.exec(stmt).all())

@@ -1,0 +1,181 @@
+"""Metric reads: series summaries, live flags, downsampled reads, raw exports.
+
+A ``max_points`` read combines rollup blocks (``app.rollup``) with raw edge points in indexed
+range queries, so it never scans a series' history.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from typing import Any
+
+from sqlalchemy import text
+from sqlmodel import col, select
+
+from app.db import Database, in_chunks
+from app.models import LIVE_KEYS, LiveFlags, MetricSeries, SeriesData, SeriesInfo, live_flags
+from app.rollup import LEVELS, Unit, bucketize
+
+
+def series_infos(db: Database, job_id: int) -> list[SeriesInfo]:
+    with db.read() as s:
+        rows = s.exec(
+            select(MetricSeries)
+            .where(col(MetricSeries.job_id) == job_id)
+            .order_by(col(MetricSeries.key))
+        ).all()
+    return [
+        SeriesInfo(
+            key=r.key, count=r.n, first_step=r.first_step, last_step=r.last_step,
+            last_value=r.last_value, min=r.vmin, max=r.vmax,
+        )
+        for r in rows
+    ]  # fmt: skip
+
+
+def live_of(db: Database, job_ids: Sequence[int]) -> dict[int, LiveFlags]:
+    """The live flags of many jobs from their series summaries: one query (per ~30,000
+    ids), on the (job_id, key) unique index; a job without those series gets null flags."""
+    found: dict[int, dict[str, float | None]] = {}
+    with db.read() as s:
+        for chunk in in_chunks(list(job_ids)):
+            rows = s.exec(
+                select(MetricSeries.job_id, MetricSeries.key, MetricSeries.last_value).where(
+                    col(MetricSeries.job_id).in_(list(chunk)),
+                    col(MetricSeries.key).in_(list(LIVE_KEYS)),
+                )
+            ).all()
+            for job_id, key, value in rows:
+                found.setdefault(job_id, {})[key] = value
+    return {job_id: live_flags(found.get(job_id, {})) for job_id in job_ids}
+
+
+def select_series(db: Database, job_id: int, patterns: Sequence[str]) -> list[MetricSeries]:
+    """Series of a job by exact key or glob (``latent/usage/*``); all when no pattern."""
+    with db.read() as s:
+        rows = list(
+            s.exec(
+                select(MetricSeries)
+                .where(col(MetricSeries.job_id) == job_id)
+                .order_by(col(MetricSeries.key))
+            ).all()
+        )
+    if not patterns:
+        return rows
+    matches = key_matcher(patterns)
+    return [r for r in rows if matches(r.key)]
+
+
+def key_matcher(patterns: Sequence[str]) -> Callable[[str], bool]:
+    """A test of metric keys against exact keys and globs (``latent/usage/*``)."""
+    exact = {p for p in patterns if not any(c in p for c in "*?[")}
+    globs = [p for p in patterns if p not in exact]
+    return lambda key: key in exact or any(fnmatch.fnmatchcase(key, g) for g in globs)
+
+
+def read_series(
+    db: Database,
+    series_id: int,
+    *,
+    after: int | None = None,
+    before: int | None = None,
+    max_points: int = 2000,
+) -> SeriesData:
+    """Points with after < step <= before, downsampled in the database to <= max_points."""
+    lo = after if after is not None else -(2**62)
+    hi = before if before is not None else 2**62
+    with db.read() as s:
+        conn = s.connection()
+        raw = conn.execute(
+            text(
+                "SELECT step, value FROM metric_point WHERE series_id = :sid AND step > :lo "
+                "AND step <= :hi ORDER BY step, id LIMIT :lim"
+            ),
+            {"sid": series_id, "lo": lo, "hi": hi, "lim": max_points + 1},
+        ).all()
+        if len(raw) <= max_points:
+            return SeriesData(
+                steps=[r[0] for r in raw], values=[r[1] for r in raw], count=len(raw),
+                downsampled=False,
+            )  # fmt: skip
+        units = _cover(conn, series_id, lo, hi, max_points)
+    steps, values, mins, maxs, count = bucketize(units, max_points)
+    return SeriesData(steps=steps, values=values, min=mins, max=maxs, count=count, downsampled=True)
+
+
+_BLOCKS = (
+    "SELECT n, step_lo, step_hi, last, vmin, vmax FROM metric_rollup WHERE series_id = :sid "
+    "AND level = :lvl AND step_lo > :lo AND step_hi <= :hi ORDER BY block"
+)
+_RAW_UNITS = (
+    "SELECT 1, step, step, value, value, value FROM metric_point WHERE series_id = :sid "
+    "AND step > :lo AND step <= :hi ORDER BY step, id"
+)
+
+
+def _cover(conn: Any, sid: int, lo: int, hi: int, max_points: int) -> list[Unit]:
+    """Rollup blocks and raw edge points that together hold the points of (lo, hi]."""
+    level = None
+    for lvl in range(LEVELS, 0, -1):
+        n = conn.execute(
+            text(
+                "SELECT count(*) FROM metric_rollup WHERE series_id = :sid AND level = :lvl "
+                "AND step_lo > :lo AND step_hi <= :hi"
+            ),
+            {"sid": sid, "lvl": lvl, "lo": lo, "hi": hi},
+        ).scalar_one()
+        if n >= max_points:
+            level = lvl
+            break
+    if level is None:
+        # Fewer than max_points 16-point blocks: at most ~16 * max_points raw points.
+        return [tuple(r) for r in conn.execute(text(_RAW_UNITS), {"sid": sid, "lo": lo, "hi": hi})]
+    units: list[Unit] = [
+        tuple(r)
+        for r in conn.execute(text(_BLOCKS), {"sid": sid, "lvl": level, "lo": lo, "hi": hi})
+    ]
+    span_lo, span_hi = units[0][1], units[-1][2]
+    for lvl in range(level - 1, 0, -1):
+        left = conn.execute(
+            text(_BLOCKS), {"sid": sid, "lvl": lvl, "lo": lo, "hi": min(hi, span_lo)}
+        ).all()
+        right = conn.execute(
+            text(_BLOCKS), {"sid": sid, "lvl": lvl, "lo": max(lo, span_hi), "hi": hi}
+        ).all()
+        # A block between the edges and the span is inside the span: keep only real edges.
+        left = [tuple(r) for r in left if r[2] <= span_lo and r[1] < span_lo]
+        right = [tuple(r) for r in right if r[1] >= span_hi and r[2] > span_hi]
+        units = left + units + right
+        span_lo, span_hi = units[0][1], units[-1][2]
+    raw_left = conn.execute(text(_RAW_UNITS), {"sid": sid, "lo": lo, "hi": span_lo - 1}).all()
+    raw_right = conn.execute(text(_RAW_UNITS), {"sid": sid, "lo": span_hi, "hi": hi}).all()
+    return [tuple(r) for r in raw_left] + units + [tuple(r) for r in raw_right]
+
+
+def iter_points(
+    db: Database, series: Iterable[MetricSeries], chunk: int = 20_000
+) -> Iterator[tuple[str, int, float | None]]:
+    """Every raw point of the given series, streamed in keyset-paginated chunks."""
+    for row in series:
+        last_id = 0
+        while True:
+            with db.read() as s:
+                rows = (
+                    s.connection()
+                    .execute(
+                        text(
+                            "SELECT id, step, value FROM metric_point WHERE series_id = :sid "
+                            "AND id > :last ORDER BY id LIMIT :lim"
+                        ),
+                        {"sid": row.id, "last": last_id, "lim": chunk},
+                    )
+                    .all()
+                )
+            if not rows:
+                break
+            for _id, step, value in rows:
+                yield row.key, step, value
+            last_id = rows[-1][0]
+            if len(rows) < chunk:
+                break
