@@ -7,6 +7,7 @@ range queries, so it never scans a series' history.
 from __future__ import annotations
 
 import fnmatch
+import itertools
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
@@ -100,6 +101,11 @@ def read_series(
                 downsampled=False,
             )  # fmt: skip
         units = _cover(conn, series_id, lo, hi, max_points)
+        if not _exact_cover(conn, units, series_id, lo, hi):
+            # Steps that did not arrive in ascending order (descending, interleaved,
+            # backfilled): rollup blocks are in arrival order and overlap in steps, so only
+            # the raw points of the range give exact buckets.
+            units = _raw_units(conn, series_id, lo, hi)
     steps, values, mins, maxs, count = bucketize(units, max_points)
     return SeriesData(steps=steps, values=values, min=mins, max=maxs, count=count, downsampled=True)
 
@@ -112,6 +118,27 @@ _RAW_UNITS = (
     "SELECT 1, step, step, value, value, value FROM metric_point WHERE series_id = :sid "
     "AND step > :lo AND step <= :hi ORDER BY step, id"
 )
+
+
+def _raw_units(conn: Any, sid: int, lo: int, hi: int) -> list[Unit]:
+    return [tuple(r) for r in conn.execute(text(_RAW_UNITS), {"sid": sid, "lo": lo, "hi": hi})]
+
+
+def _exact_cover(conn: Any, units: list[Unit], sid: int, lo: int, hi: int) -> bool:
+    """True when ``units`` (in arrival order) tile the step range without overlap and hold
+    exactly the points of (lo, hi]: always so for steps logged in ascending order."""
+    for a, b in itertools.pairwise(units):
+        if a[2] > b[1]:
+            return False
+    held = sum(u[0] for u in units)
+    count = conn.execute(
+        text(
+            "SELECT count(*) FROM metric_point WHERE series_id = :sid AND step > :lo "
+            "AND step <= :hi"
+        ),
+        {"sid": sid, "lo": lo, "hi": hi},
+    ).scalar_one()
+    return bool(held == count)
 
 
 def _cover(conn: Any, sid: int, lo: int, hi: int, max_points: int) -> list[Unit]:
@@ -130,7 +157,7 @@ def _cover(conn: Any, sid: int, lo: int, hi: int, max_points: int) -> list[Unit]
             break
     if level is None:
         # Fewer than max_points 16-point blocks: at most ~16 * max_points raw points.
-        return [tuple(r) for r in conn.execute(text(_RAW_UNITS), {"sid": sid, "lo": lo, "hi": hi})]
+        return _raw_units(conn, sid, lo, hi)
     units: list[Unit] = [
         tuple(r)
         for r in conn.execute(text(_BLOCKS), {"sid": sid, "lvl": level, "lo": lo, "hi": hi})
