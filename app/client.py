@@ -128,6 +128,12 @@ class StudioSink:
             while self._n_values > self.max_buffer and self._points:
                 _, old = self._points.popleft()  # the server is unreachable: keep the newest
                 self._n_values -= len(old)
+                if not self.dropped:
+                    print(
+                        "[studio] buffer full: the oldest points wait in the run's journal "
+                        "(metrics.jsonl) for the server's backfill",
+                        file=sys.stderr,
+                    )
                 self.dropped += len(old)
             if self._n_values >= self.max_batch:
                 self._cond.notify()
@@ -137,9 +143,9 @@ class StudioSink:
         connection stays open for ``finish`` (``shutdown`` releases it)."""
         self.flush(timeout=30.0)
 
-    def shutdown(self) -> None:
+    def shutdown(self, timeout: float = 30.0) -> None:
         """Flushes, stops the thread and closes the connection; nothing can be sent after."""
-        self.flush(timeout=30.0)
+        self.flush(timeout=timeout)
         with self._cond:
             self._closing = True
             self._cond.notify()

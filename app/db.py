@@ -1,13 +1,15 @@
 """Storage: the engine, migrations, transactions. SQLite-only details live here.
 
 The server process is the only writer (workers report over HTTP), so writes are serialised by
-one in-process lock: SQLite never returns "database is locked" to a request, and WAL mode lets
-reads proceed while a batch commits. A PostgreSQL URL works the same way (the lock then only
-costs a little parallelism).
+one in-process lock, granted in arrival order (``FairLock``): a large ingest batch commits in
+short transactions and re-queues between them, so no writer waits behind it for long. WAL
+mode lets reads proceed while a batch commits. A PostgreSQL URL works the same way (the lock
+then only costs a little parallelism).
 """
 
 from __future__ import annotations
 
+import collections
 import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -78,13 +80,66 @@ def current_revision(engine: Engine) -> str | None:
         return MigrationContext.configure(conn).get_current_revision()
 
 
+class FairLock:
+    """A reentrant lock granted first come, first served.
+
+    ``threading.Lock`` lets a thread that releases and re-acquires at once win again: a
+    batch split into many transactions would still starve everyone else (heartbeats,
+    status writes). Here a released lock goes to the longest waiter."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition(threading.Lock())
+        self._owner: int | None = None
+        self._depth = 0
+        self._queue: collections.deque[int] = collections.deque()
+
+    def acquire(self, blocking: bool = True, timeout: float = -1) -> bool:
+        me = threading.get_ident()
+        with self._cond:
+            if self._owner == me:
+                self._depth += 1
+                return True
+            if self._owner is None and not self._queue:
+                self._owner, self._depth = me, 1
+                return True
+            if not blocking:
+                return False
+            self._queue.append(me)
+            granted = self._cond.wait_for(
+                lambda: self._owner is None and self._queue[0] == me,
+                None if timeout < 0 else timeout,
+            )
+            self._queue.remove(me)
+            if not granted:
+                self._cond.notify_all()
+                return False
+            self._owner, self._depth = me, 1
+            return True
+
+    def release(self) -> None:
+        with self._cond:
+            if self._owner != threading.get_ident():
+                raise RuntimeError("release of a FairLock this thread does not hold")
+            self._depth -= 1
+            if self._depth == 0:
+                self._owner = None
+                self._cond.notify_all()
+
+    def __enter__(self) -> FairLock:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
 class Database:
     """Engine + the writer lock. ``read()`` and ``write()`` yield sessions."""
 
     def __init__(self, url: str) -> None:
         self.url = url
         self.engine = make_engine(url)
-        self.lock = threading.RLock()
+        self.lock = FairLock()
 
     @property
     def dialect(self) -> str:

@@ -85,7 +85,15 @@ class Job(SQLModel, table=True):
     token_hash: str | None = Field(default=None, max_length=64)
     last_heartbeat: float | None = None
     ingest_seq: int = -1
+    """Sequence number of the last batch stored completely."""
+    ingest_partial_seq: int | None = None
+    """A batch stored in several transactions: its seq while only a part is committed..."""
+    ingest_partial_values: int = 0
+    """...and how many of its values are: a retry of that batch resumes after them."""
     metric_points: int = 0
+    missing_points: int | None = None
+    """Points of the worker's journal (metrics.jsonl) the database lacks after backfill:
+    0 once checked complete, > 0 for an incomplete run, None when never checked."""
 
 
 class MetricSeries(SQLModel, table=True):
@@ -223,6 +231,10 @@ class JobPublic(BaseModel):
     last_heartbeat: float | None
     metric_points: int
     external: bool
+    missing_points: int | None = None
+    """Points the worker journaled that the database lacks (checked when the job ends)."""
+    incomplete: bool = False
+    """True when ``missing_points`` > 0: the stored metrics are not the whole run."""
 
     @classmethod
     def _common(cls, job: Job) -> dict[str, Any]:
@@ -252,6 +264,8 @@ class JobPublic(BaseModel):
             last_heartbeat=job.last_heartbeat,
             metric_points=job.metric_points,
             external=job.external,
+            missing_points=job.missing_points,
+            incomplete=bool(job.missing_points),
         )
 
 

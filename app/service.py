@@ -83,7 +83,9 @@ class Studio:
         self.all_progress = Throttle(self.broker, ALL, ALL_PROGRESS_INTERVAL)
         self.writer = metric_writes.MetricWriter(self.db, settings.max_series_per_job)
         self.executor = executor or make_executor(settings)
-        self.supervisor = Supervisor(settings, self.db, self.executor, self.publish_status)
+        self.supervisor = Supervisor(
+            settings, self.db, self.executor, self.publish_status, self.writer
+        )
         self.started_at = time.time()
 
     # ---------------------------------------------------------------- lifecycle
@@ -115,6 +117,10 @@ class Studio:
 
     def views(self, jobs: list[Job]) -> list[JobPublic]:
         """API views of many jobs; the runs' live flags in one query for all of them."""
+        for j in jobs:  # heartbeats are held in memory: show the newest one
+            heard = self.supervisor.last_heard(j.id)  # type: ignore[arg-type]
+            if heard is not None and (j.last_heartbeat or 0) < heard:
+                j.last_heartbeat = heard
         run_ids = [j.id for j in jobs if j.kind == JobKind.run.value]
         live = metric_reads.live_of(self.db, run_ids) if run_ids else {}  # type: ignore[arg-type]
         return [
@@ -254,7 +260,12 @@ class Studio:
 
     # ---------------------------------------------------------------- ingest
 
+    def heard(self, job_id: int, token: str | None) -> None:
+        """A worker's request arrived: alive, whatever the database is doing (memory only)."""
+        self.supervisor.heard(job_id, token)
+
     def ingest(self, job_id: int, token: str | None, batch: IngestBatch) -> IngestResponse:
+        self.heard(job_id, token)
         if batch.result is not None:
             job = job_queries.get_job(self.db, job_id)
             if (
@@ -271,7 +282,10 @@ class Studio:
                 batch = batch.model_copy(update={"result": digest(batch.result)})
         if batch.logs:
             self._append_logs(job_id, token, batch.logs)
-        outcome = self.writer.ingest(job_id, token, batch)
+        if _is_heartbeat(batch):  # nothing to store: answered from a read, no write lock
+            outcome = self.writer.peek(job_id, token, batch.seq)
+        else:
+            outcome = self.writer.ingest(job_id, token, batch)
         job = outcome.job
         if outcome.series:
             self.broker.publish(
@@ -374,6 +388,17 @@ class Studio:
                 dataset_queries.add_dataset(self.db, record)
             except Exception:  # a concurrent listing registered it first
                 log.debug("dataset %s already registered", rel)
+
+
+def _is_heartbeat(batch: IngestBatch) -> bool:
+    return not (
+        batch.points
+        or batch.events
+        or batch.progress is not None
+        or batch.result is not None
+        or batch.error is not None
+        or batch.final is not None
+    )
 
 
 def _jsonable(value: Any) -> bool:

@@ -10,24 +10,40 @@ One thread, one loop (woken early by submissions and cancels):
 
 At start-up, jobs a previous server left ``running`` are adopted when their worker is still
 alive (local processes keep running across a server restart), else marked ``crashed``.
+
+Liveness never depends on the database: the supervisor keeps one ``Watch`` per running job
+in memory (its worker reference, when it was last heard from, why it was killed, how it
+exited). Ingest requests and heartbeats update ``heard`` before they wait for any lock, so
+a slow or locked database delays writes but never gets a healthy worker killed. A watch
+changes its bookkeeping only after the database write it stands for succeeded: a failed
+status write is retried on the next tick with the same facts.
+
+When a run ends, the worker's journal (``out/metrics.jsonl``) is compared with the stored
+series and what the database lacks is backfilled (``app.journal``); what it still lacks is
+counted in ``missing_points`` (the run is ``incomplete``).
 """
 
 from __future__ import annotations
 
-import json
+import hmac
 import logging
 import secrets
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+
+from pydantic import ValidationError
 
 from app.db import Database
 from app.executors.base import Executor, WorkerExit, WorkerSpec
+from app.journal import backfill
 from app.models import Job, JobKind, JobStatus
 from app.queries import jobs as job_queries
+from app.queries.metric_writes import MetricWriter
 from app.settings import Settings
+from ilpo.summary import RunSummary, read_summary
 
 log = logging.getLogger("app.supervisor")
 
@@ -61,6 +77,22 @@ def read_tail(path: Path, lines: int = TAIL_LINES, max_bytes: int = TAIL_BYTES) 
     return "\n".join(text.splitlines()[-lines:]) or None
 
 
+@dataclass
+class Watch:
+    """What the supervisor knows of one running job, in memory."""
+
+    token_hash: str | None
+    ref: str | None = None
+    ref_saved: bool = True
+    heard: float | None = None
+    """Last ingest request or heartbeat (wall clock), recorded without the database."""
+    terminated_at: float | None = None
+    killed: str | None = None
+    """Why the supervisor killed the worker (the crash message), once it did."""
+    exit: WorkerExit | None = None
+    """How the worker ended, kept until its final status is written."""
+
+
 class Supervisor:
     def __init__(
         self,
@@ -68,16 +100,17 @@ class Supervisor:
         db: Database,
         executor: Executor,
         publish_status: Callable[[Job], None],
+        writer: MetricWriter | None = None,
     ) -> None:
         self.settings = settings
         self.db = db
         self.executor = executor
         self.publish_status = publish_status
+        self.writer = writer or MetricWriter(db, settings.max_series_per_job)
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._terminated: dict[int, float] = {}
-        self._killed: dict[int, str] = {}
+        self._watches: dict[int, Watch] = {}
         self._warm = False
 
     # ---------------------------------------------------------------- lifecycle
@@ -121,30 +154,63 @@ class Supervisor:
         finally:
             self._close_executor()
 
+    # ---------------------------------------------------------------- liveness
+
+    def heard(self, job_id: int, token: str | None) -> None:
+        """A request of this job's worker arrived (memory only: no lock, no database)."""
+        watch = self._watches.get(job_id)
+        if watch is None or not token or not watch.token_hash:
+            return
+        if hmac.compare_digest(watch.token_hash, job_queries.hash_token(token)):
+            watch.heard = time.time()
+
+    def last_heard(self, job_id: int) -> float | None:
+        watch = self._watches.get(job_id)
+        return None if watch is None else watch.heard
+
+    def _watch_of(self, job: Job) -> Watch:
+        watch = self._watches.get(job.id)  # type: ignore[arg-type]
+        if watch is None:
+            watch = Watch(token_hash=job.token_hash, ref=job.worker_ref, heard=job.last_heartbeat)
+            self._watches[job.id] = watch  # type: ignore[index]
+        return watch
+
+    def _silent_for(self, job: Job, watch: Watch, now: float) -> float | None:
+        """Seconds since the job was last heard from (memory or database); None: never."""
+        last = max(watch.heard or 0.0, job.last_heartbeat or 0.0)
+        return now - last if last else None
+
     # ---------------------------------------------------------------- start-up
 
     def reconcile_startup(self) -> None:
         for job in job_queries.jobs_with_status(self.db, JobStatus.running, external=False):
             ref = job.worker_ref
             if ref and job.executor == self.executor.name and self.executor.adopt(ref, job.id):  # type: ignore[arg-type]
-                job_queries.touch_heartbeat(self.db, job.id, time.time())  # type: ignore[arg-type]
-                adopted = "worker adopted after a server restart"
-                job_queries.add_event(self.db, job.id, "info", adopted)  # type: ignore[arg-type]
+                watch = self._watch_of(job)
+                watch.heard = time.time()  # a restart is no silence of the worker's
+                self._note(job.id, "info", "worker adopted after a server restart")  # type: ignore[arg-type]
                 log.info("job %s: adopted its running worker %s", job.id, ref)
                 continue
             summary = self._summary_on_disk(job)
-            if summary is not None and summary.get("status") == "succeeded":
+            if summary is not None and summary.status == "succeeded":
                 self._final(job, JobStatus.succeeded, None, summary=summary)
             else:
                 self._final(job, JobStatus.crashed, "the server restarted and the worker was gone")
 
-    def _summary_on_disk(self, job: Job) -> dict[str, Any] | None:
+    def _summary_on_disk(self, job: Job) -> RunSummary | None:
         if job.kind != JobKind.run.value:
             return None
         try:
-            return json.loads((out_dir(self.settings, job.id) / "summary.json").read_text())  # type: ignore[arg-type]
-        except (OSError, ValueError):
+            return read_summary((out_dir(self.settings, job.id) / "summary.json").read_text())  # type: ignore[arg-type]
+        except (OSError, ValidationError):
             return None
+
+    def _note(self, job_id: int, kind: str, message: str) -> None:
+        """An event that only informs: a failed write must not stop the decision it reports."""
+        try:
+            job_queries.add_event(self.db, job_id, kind, message)
+        except Exception:
+            log.warning("job %s: could not record the event %r", job_id, message, exc_info=True)
 
     # ---------------------------------------------------------------- one tick
 
@@ -153,10 +219,16 @@ class Supervisor:
         running = job_queries.jobs_with_status(self.db, JobStatus.running, external=False)
         busy = 0
         for job in running:
-            if not self._watch(job, now):
-                busy += 1
+            try:
+                ended = self._watch(job, now)
+            except Exception:  # e.g. a failed status write: retried next tick, same facts
+                log.exception("job %s: supervision failed this tick", job.id)
+                ended = False
+            busy += not ended
         for job in job_queries.jobs_with_status(self.db, JobStatus.running, external=True):
-            if job.last_heartbeat and now - job.last_heartbeat > self.settings.heartbeat_timeout:
+            watch = self._watch_of(job)
+            silent = self._silent_for(job, watch, now)
+            if silent is not None and silent > self.settings.heartbeat_timeout:
                 self._final(job, JobStatus.crashed, f"no data or heartbeat for {self._timeout_s} s")
         free = self.settings.max_workers - busy
         if free > 0:
@@ -170,41 +242,40 @@ class Supervisor:
     def _watch(self, job: Job, now: float) -> bool:
         """Checks one running job; True once it has ended."""
         job_id: int = job.id  # type: ignore[assignment]
-        ref = job.worker_ref
+        watch = self._watch_of(job)
+        ref = watch.ref or job.worker_ref
         if ref is None:
             if job.started_at and now - job.started_at > 30:  # claimed but never started
                 self._final(job, JobStatus.crashed, "the worker never started")
                 return True
             return False
-        ended = self.executor.poll(ref)
-        if ended is not None:
-            self._ended(job, ended)
+        if not watch.ref_saved:  # the write failed at dispatch: the worker runs regardless
+            job_queries.set_worker_ref(self.db, job_id, ref)
+            watch.ref_saved = True
+        if watch.exit is None:
+            watch.exit = self.executor.poll(ref)
+        if watch.exit is not None:
+            self._ended(job, watch)
             return True
         if job.cancel_requested_at is not None:
-            if job_id not in self._terminated:
-                self._terminated[job_id] = now
+            if watch.terminated_at is None:
                 self.executor.terminate(ref)
-            elif (
-                now - job.cancel_requested_at > self.settings.cancel_grace
-                and job_id not in self._killed
-            ):
-                self._killed[job_id] = "cancelled"
-                job_queries.add_event(
-                    self.db, job_id, "warning", "no graceful stop in time: killed"
-                )
+                watch.terminated_at = now
+            elif now - job.cancel_requested_at > self.settings.cancel_grace and not watch.killed:
                 self.executor.kill(ref)
-        elif job_id not in self._killed:
-            if job.last_heartbeat is not None:
-                if now - job.last_heartbeat > self.settings.heartbeat_timeout:
-                    self._killed[job_id] = (
-                        f"no heartbeat for {self._timeout_s} s: the worker was killed"
-                    )
+                watch.killed = "cancelled"
+                self._note(job_id, "warning", "no graceful stop in time: killed")
+        elif not watch.killed:
+            silent = self._silent_for(job, watch, now)
+            if silent is not None:
+                if silent > self.settings.heartbeat_timeout:
                     self.executor.kill(ref)
+                    watch.killed = f"no heartbeat for {self._timeout_s} s: the worker was killed"
             elif job.started_at and now - job.started_at > self.settings.start_timeout:
                 # Never heard from (a Ray task may wait for resources: hence a separate limit).
                 limit = self.settings.start_timeout
-                self._killed[job_id] = f"the worker did not report within {limit:g} s of its start"
                 self.executor.kill(ref)
+                watch.killed = f"the worker did not report within {limit:g} s of its start"
         return False
 
     def _dispatch(self, job: Job) -> None:
@@ -215,6 +286,7 @@ class Supervisor:
             return
         self.publish_status(claimed)
         job_id: int = claimed.id  # type: ignore[assignment]
+        watch = self._watches[job_id] = Watch(token_hash=token_hash)
         is_run = claimed.kind == JobKind.run.value
         spec = WorkerSpec(
             job_id=job_id,
@@ -229,6 +301,7 @@ class Supervisor:
             heartbeat_interval=self.settings.heartbeat_interval,
             flush_interval=self.settings.flush_interval,
             ship_logs=self.executor.name != "local",
+            report_timeout=self.settings.report_timeout,
         )
         try:
             if not self._warm:
@@ -240,28 +313,29 @@ class Supervisor:
             log.exception("job %s: the executor could not start it", job_id)
             self._final(claimed, JobStatus.failed, f"could not start a worker: {exc}")
             return
-        job_queries.set_worker_ref(self.db, job_id, ref)
+        watch.ref, watch.ref_saved = ref, False
         log.info("job %s: started %s", job_id, ref)
+        job_queries.set_worker_ref(self.db, job_id, ref)
+        watch.ref_saved = True
 
     # ---------------------------------------------------------------- endings
 
-    def _ended(self, job: Job, ended: WorkerExit) -> None:
+    def _ended(self, job: Job, watch: Watch) -> None:
+        ended = watch.exit
+        assert ended is not None
         fresh = job_queries.get_job(self.db, job.id) or job  # type: ignore[arg-type]
-        job_id: int = fresh.id  # type: ignore[assignment]
-        killed = self._killed.pop(job_id, None)
-        self._terminated.pop(job_id, None)
         reported = fresh.result_status
         summary = None
         if reported is None and ended.returncode in (0, None):
             summary = self._summary_on_disk(fresh)  # finished, but the report was lost
             if summary is not None:
-                reported = "stopped" if summary.get("status") == "stopped" else "succeeded"
+                reported = "stopped" if summary.status == "stopped" else "succeeded"
         if reported == "succeeded":
             status, error = JobStatus.succeeded, None
         elif fresh.cancel_requested_at is not None:
             status, error = JobStatus.cancelled, None
-        elif killed is not None:
-            status, error = JobStatus.crashed, killed
+        elif watch.killed is not None:
+            status, error = JobStatus.crashed, watch.killed
         elif reported == "error":
             status, error = JobStatus.failed, None  # the worker's own message is on the job
         elif reported == "stopped":
@@ -277,19 +351,42 @@ class Supervisor:
         job: Job,
         status: JobStatus,
         error: str | None,
-        summary: dict[str, Any] | None = None,
+        summary: RunSummary | None = None,
     ) -> None:
+        """Writes the final status; only then does the supervisor forget the job."""
+        job_id: int = job.id  # type: ignore[assignment]
         tail = None
         if status != JobStatus.succeeded:
-            tail = read_tail(log_path(self.settings, job.id))  # type: ignore[arg-type]
+            tail = read_tail(log_path(self.settings, job_id))
+        missing = self._backfill(job) if job.kind == JobKind.run.value else None
         done = job_queries.finish_job(
             self.db,
-            job.id,
+            job_id,
             status,
             error=error,
             log_tail=tail,
-            summary=summary,  # type: ignore[arg-type]
+            summary=None if summary is None else summary.model_dump(mode="json"),
+            missing_points=missing,
         )
+        self._watches.pop(job_id, None)
         if done is not None:
-            log.info("job %s: %s%s", job.id, status.value, f" ({error})" if error else "")
+            log.info("job %s: %s%s", job_id, status.value, f" ({error})" if error else "")
             self.publish_status(done)
+
+    def _backfill(self, job: Job) -> int | None:
+        """Stores what the worker's journal has and the database lacks; the points still
+        missing after that (None: no journal to compare with)."""
+        job_id: int = job.id  # type: ignore[assignment]
+        result = backfill(self.db, self.writer, job_id, out_dir(self.settings, job_id))
+        if result is None:
+            return None
+        if result.restored > 0:
+            self._note(job_id, "info", f"backfilled {result.restored} points from the journal")
+        if result.missing:
+            self._note(
+                job_id,
+                "warning",
+                f"incomplete: {result.missing} of {result.journaled} journaled points are not "
+                "in the database",
+            )
+        return result.missing

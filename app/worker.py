@@ -32,6 +32,7 @@ from pydantic import BaseModel
 
 from app.client import StudioSink, json_safe
 from app.executors.base import WorkerSpec
+from ilpo.summary import RunSummary
 
 try:  # the library's Callback base, when importable (it always is in a worker)
     from ilpo.callbacks import Callback as _CallbackBase
@@ -156,20 +157,36 @@ def run_job(spec: WorkerSpec, install_signals: bool = True) -> int:
     try:
         Path(spec.out_dir).mkdir(parents=True, exist_ok=True)
         result = (_run if spec.kind == "run" else _analysis)(spec, sink, callback)
+        if isinstance(result, RunSummary):
+            print(f"[worker] finished: {result.status}", flush=True)
         if isinstance(result, BaseModel):  # the pipeline's RunSummary
             result = result.model_dump(mode="json")
-        status = result.get("status") if isinstance(result, dict) else None
-        print(f"[worker] finished: {status}", flush=True)
-        sink.finish(result=result if isinstance(result, dict) else {"result": result})
+        report = result if isinstance(result, dict) else {"result": result}
+        if not sink.finish(result=report, timeout=spec.report_timeout):
+            _unreported(spec, sink)
         return 0
     except BaseException as exc:  # report everything, KeyboardInterrupt from Ray cancel too
         tb = traceback.format_exc()
         print(tb, file=sys.stderr, flush=True)
-        sink.finish(error={"message": f"{type(exc).__name__}: {exc}", "traceback": tb})
+        error = {"message": f"{type(exc).__name__}: {exc}", "traceback": tb}
+        if not sink.finish(error=error, timeout=spec.report_timeout):
+            _unreported(spec, sink)
         return 1
     finally:
         sys.stdout, sys.stderr = saved
-        sink.shutdown()
+        sink.shutdown(timeout=min(5.0, spec.report_timeout))
+
+
+def _unreported(spec: WorkerSpec, sink: StudioSink) -> None:
+    # Not silent: the log says what the server will find, and where.
+    print(
+        f"[worker] could not report to {spec.server_url} within {spec.report_timeout:g} s; "
+        f"{sink.sent_points} points were acknowledged. {spec.out_dir}/metrics.jsonl (the "
+        "journal) and summary.json hold the whole run: the server backfills them when it "
+        "sees this job again",
+        file=sys.stderr,
+        flush=True,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,6 +13,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ilpo.sinks import JsonlSink, MultiSink
+
 
 def fake_pipeline(
     config: Any,
@@ -23,12 +25,14 @@ def fake_pipeline(
 ) -> dict[str, Any]:
     """Behaves like run_pipeline for the service: phases, metrics, events, stop, summary.
 
-    ``config.remap.steps`` steps of ``FAKE_STEP_SLEEP`` seconds (default 0.01). seed 13 raises;
+    ``config.remap.steps`` steps of ``FAKE_STEP_SLEEP`` seconds (default 0.01); like the real
+    pipeline it journals every point to ``out_dir/metrics.jsonl``. seed 13 raises;
     seed 7 ignores stop requests and SIGTERM (to test the forced kill). Writes
     ``FAKE_MARKS/<pid>.json`` with start/end times when ``FAKE_MARKS`` is set.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    sink = MultiSink([JsonlSink(out_dir / "metrics.jsonl"), *([sink] if sink else [])])
     marks = os.environ.get("FAKE_MARKS")
     start = time.time()
     if config.seed == 7:

@@ -21,7 +21,7 @@ def test_migrations_build_exactly_the_models(tmp_path: Path) -> None:
     with db.engine.connect() as conn:
         diff = compare_metadata(MigrationContext.configure(conn), SQLModel.metadata)
     assert diff == []
-    assert current_revision(db.engine) == "0001"
+    assert current_revision(db.engine) == "0002_reliability"
     tables = set(inspect(db.engine).get_table_names())
     assert {
         "job",

@@ -33,6 +33,8 @@ class WorkerSpec:
     flush_interval: float = 0.2
     ship_logs: bool = False
     """Send printed lines over ingest (remote workers, whose stdout the server cannot read)."""
+    report_timeout: float = 120.0
+    """Seconds the worker retries its final report when the server is unreachable."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

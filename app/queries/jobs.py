@@ -182,6 +182,7 @@ def finish_job(
     error: str | None = None,
     log_tail: str | None = None,
     summary: dict[str, Any] | None = None,
+    missing_points: int | None = None,
 ) -> Job | None:
     """Writes a final status (the supervisor's call; never the worker's)."""
     t = now()
@@ -199,6 +200,8 @@ def finish_job(
         if summary is not None:
             job.summary = summary
             job.final_return = final_return(summary)
+        if missing_points is not None:
+            job.missing_points = missing_points
         s.add(job)
         message = status.value if not error else f"{status.value}: {error.splitlines()[0][:500]}"
         _add_event(s, job_id, "status", message, t)
