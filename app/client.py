@@ -84,6 +84,7 @@ class StudioSink:
         max_batch: int = 10_000,
         max_buffer: int = 2_000_000,
         timeout: float = 10.0,
+        close_timeout: float = 30.0,
         client: httpx.Client | None = None,
     ) -> None:
         self.url = url.rstrip("/")
@@ -92,6 +93,7 @@ class StudioSink:
         self.heartbeat_interval = heartbeat_interval
         self.max_batch = max_batch
         self.max_buffer = max_buffer
+        self.close_timeout = close_timeout
         self._client = client or httpx.Client(timeout=timeout)
         self._headers = {"Authorization": f"Bearer {token}", "Content-Type": "application/json"}
         self._points: collections.deque[tuple[int, dict[str, float | None]]] = collections.deque()
@@ -141,7 +143,7 @@ class StudioSink:
     def close(self) -> None:
         """Flushes what is buffered (bounded wait). The pipeline calls this when it ends; the
         connection stays open for ``finish`` (``shutdown`` releases it)."""
-        self.flush(timeout=30.0)
+        self.flush(timeout=self.close_timeout)
 
     def shutdown(self, timeout: float = 30.0) -> None:
         """Flushes, stops the thread and closes the connection; nothing can be sent after."""

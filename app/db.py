@@ -35,7 +35,7 @@ def make_engine(url: str) -> Engine:
             url,
             connect_args={"check_same_thread": False, "timeout": 30},
             pool_size=8,
-            max_overflow=16,
+            max_overflow=40,  # one per threadpool thread: a read never waits for a connection
         )
 
         @event.listens_for(engine, "connect")

@@ -9,6 +9,7 @@ import math
 import secrets
 import shutil
 import time
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +28,7 @@ from app.models import (
     JobKind,
     JobPublic,
     JobStatus,
+    MetricsResponse,
     RunPublic,
 )
 from app.queries import datasets as dataset_queries
@@ -82,6 +84,7 @@ class Studio:
         self.broker = Broker()
         self.all_progress = Throttle(self.broker, ALL, ALL_PROGRESS_INTERVAL)
         self.writer = metric_writes.MetricWriter(self.db, settings.max_series_per_job)
+        self.reads = metric_reads.ReadCache(settings.read_cache_mb * 1024 * 1024)
         self.executor = executor or make_executor(settings)
         self.supervisor = Supervisor(
             settings, self.db, self.executor, self.publish_status, self.writer
@@ -255,14 +258,51 @@ class Studio:
             raise Conflict(f"job {job.id} is {job.status}: cancel it first")
         job_queries.delete_job(self.db, job.id)  # type: ignore[arg-type]
         self.writer.forget(job.id)  # type: ignore[arg-type]
+        self.reads.forget_job(job.id)  # type: ignore[arg-type]
         self.all_progress.forget(job.id)  # type: ignore[arg-type]
         shutil.rmtree(job_dir(self.settings, job.id), ignore_errors=True)  # type: ignore[arg-type]
+
+    # ---------------------------------------------------------------- metric reads
+
+    def read_metrics(
+        self,
+        job_id: int,
+        patterns: list[str],
+        *,
+        after: int | None,
+        before: int | None,
+        max_points: int,
+    ) -> bytes:
+        """The encoded ``MetricsResponse`` of a downsampled read: one small query for the
+        series' versions, then the cached reply when nothing changed since it was made."""
+        selected = metric_reads.select_series(self.db, job_id, patterns)
+        key = (job_id, after, before, max_points, *map(metric_reads.series_version, selected))
+
+        def read() -> bytes:
+            series = {
+                s.key: metric_reads.read_series(
+                    self.db,
+                    s.id,  # type: ignore[arg-type]
+                    after=after,
+                    before=before,
+                    max_points=max_points,
+                )
+                for s in selected
+            }
+            reply = MetricsResponse(job_id=job_id, max_points=max_points, series=series)
+            return reply.model_dump_json().encode()
+
+        return self.reads.get(key, read)
 
     # ---------------------------------------------------------------- ingest
 
     def heard(self, job_id: int, token: str | None) -> None:
         """A worker's request arrived: alive, whatever the database is doing (memory only)."""
         self.supervisor.heard(job_id, token)
+
+    def serving(self, job_id: int, token: str | None) -> AbstractContextManager[None]:
+        """Around a worker's request: it counts as alive until the reply (memory only)."""
+        return self.supervisor.serving(job_id, token)
 
     def ingest(self, job_id: int, token: str | None, batch: IngestBatch) -> IngestResponse:
         self.heard(job_id, token)

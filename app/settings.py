@@ -67,6 +67,8 @@ class Settings(BaseModel):
     flush_interval: float = Field(0.2, gt=0)
     """How often a worker sends its buffered metric points."""
     max_series_per_job: int = Field(10_000, ge=1)
+    read_cache_mb: int = Field(64, ge=0)
+    """Memory for encoded metric-read replies (0: no cache; every read hits the database)."""
     report_timeout: float = Field(120.0, ge=0)
     """How long a worker that cannot reach the server retries its final report before it
     exits; the server backfills its points from the journal (out/metrics.jsonl) later."""

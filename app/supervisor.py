@@ -30,7 +30,8 @@ import logging
 import secrets
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -91,6 +92,8 @@ class Watch:
     """Why the supervisor killed the worker (the crash message), once it did."""
     exit: WorkerExit | None = None
     """How the worker ended, kept until its final status is written."""
+    in_flight: int = 0
+    """Requests of this worker being served now (it is waiting for the server)."""
 
 
 class Supervisor:
@@ -111,6 +114,7 @@ class Supervisor:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._watches: dict[int, Watch] = {}
+        self._count_lock = threading.Lock()
         self._warm = False
 
     # ---------------------------------------------------------------- lifecycle
@@ -156,17 +160,44 @@ class Supervisor:
 
     # ---------------------------------------------------------------- liveness
 
-    def heard(self, job_id: int, token: str | None) -> None:
-        """A request of this job's worker arrived (memory only: no lock, no database)."""
+    def _verified(self, job_id: int, token: str | None) -> Watch | None:
         watch = self._watches.get(job_id)
         if watch is None or not token or not watch.token_hash:
-            return
-        if hmac.compare_digest(watch.token_hash, job_queries.hash_token(token)):
+            return None
+        if not hmac.compare_digest(watch.token_hash, job_queries.hash_token(token)):
+            return None
+        return watch
+
+    def heard(self, job_id: int, token: str | None) -> None:
+        """A worker's request arrived (memory only: no lock, no database)."""
+        watch = self._verified(job_id, token)
+        if watch is not None:
             watch.heard = time.time()
 
+    @contextmanager
+    def serving(self, job_id: int, token: str | None) -> Iterator[None]:
+        """While a worker's request is being served, the worker is waiting for us, not
+        silent: a batch queued behind a slow or locked database never looks like a death."""
+        watch = self._verified(job_id, token)
+        if watch is None:
+            yield
+            return
+        with self._count_lock:
+            watch.heard = time.time()
+            watch.in_flight += 1
+        try:
+            yield
+        finally:
+            with self._count_lock:
+                watch.in_flight -= 1
+                watch.heard = time.time()
+
     def last_heard(self, job_id: int) -> float | None:
+        """When the job's worker was last known alive (now while a request of it is served)."""
         watch = self._watches.get(job_id)
-        return None if watch is None else watch.heard
+        if watch is None:
+            return None
+        return time.time() if watch.in_flight > 0 else watch.heard
 
     def _watch_of(self, job: Job) -> Watch:
         watch = self._watches.get(job.id)  # type: ignore[arg-type]
@@ -177,6 +208,8 @@ class Supervisor:
 
     def _silent_for(self, job: Job, watch: Watch, now: float) -> float | None:
         """Seconds since the job was last heard from (memory or database); None: never."""
+        if watch.in_flight > 0:
+            return 0.0
         last = max(watch.heard or 0.0, job.last_heartbeat or 0.0)
         return now - last if last else None
 

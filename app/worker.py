@@ -145,6 +145,7 @@ def run_job(spec: WorkerSpec, install_signals: bool = True) -> int:
         spec.token,
         flush_interval=spec.flush_interval,
         heartbeat_interval=spec.heartbeat_interval,
+        close_timeout=spec.report_timeout,
     ).start()
     stop = threading.Event()
     if install_signals and threading.current_thread() is threading.main_thread():

@@ -57,8 +57,9 @@ async def ingest(job_id: JobId, request: Request, studio: StudioDep) -> IngestRe
         ]
         raise HTTPException(422, errors) from None
     token = bearer({k.lower(): v for k, v in request.headers.items()})
-    studio.heard(job_id, token)  # liveness first: before any thread, lock or database
-    try:
-        return await run_in_threadpool(studio.ingest, job_id, token, batch)
-    except IngestRejected as exc:
-        raise HTTPException(exc.status_code, exc.detail) from None
+    # Liveness first, in memory: a worker waiting on a slow database is not a silent one.
+    with studio.serving(job_id, token):
+        try:
+            return await run_in_threadpool(studio.ingest, job_id, token, batch)
+        except IngestRejected as exc:
+            raise HTTPException(exc.status_code, exc.detail) from None

@@ -150,21 +150,17 @@ def metrics(
     after: Annotated[int | None, Query(description="Only steps > after")] = None,
     before: Annotated[int | None, Query(description="Only steps <= before")] = None,
     max_points: Annotated[int, Query(ge=2, le=MAX_POINTS_LIMIT)] = 2000,
-) -> MetricsResponse:
+) -> Response:
     """Each series downsampled in the database to at most ``max_points`` buckets (last value,
     min and max per bucket) when it holds more points in the range; raw points otherwise."""
-    selected = metric_reads.select_series(studio.db, run.id, split_keys(keys))  # type: ignore[arg-type]
-    series = {
-        s.key: metric_reads.read_series(
-            studio.db,
-            s.id,
-            after=after,
-            before=before,
-            max_points=max_points,  # type: ignore[arg-type]
-        )
-        for s in selected
-    }
-    return MetricsResponse(job_id=run.id, max_points=max_points, series=series)  # type: ignore[arg-type]
+    body = studio.read_metrics(
+        run.id,  # type: ignore[arg-type]
+        split_keys(keys),
+        after=after,
+        before=before,
+        max_points=max_points,
+    )
+    return Response(body, media_type="application/json")
 
 
 @router.get("/{run_id}/metrics/export", summary="Export all metric points (CSV or JSON)")

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import fnmatch
 import itertools
-from collections.abc import Callable, Iterable, Iterator, Sequence
+import threading
+from collections import OrderedDict
+from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
 from typing import Any
 
 from sqlalchemy import text
@@ -206,3 +208,55 @@ def iter_points(
             last_id = rows[-1][0]
             if len(rows) < chunk:
                 break
+
+
+class ReadCache:
+    """Encoded replies of metric reads, keyed by what they were read from.
+
+    A key names the series and their versions (point count, last step), so a finished
+    series is read once and a live one once per ingest commit, however many clients poll it.
+    Concurrent misses of one key compute it once (the others wait for that result). Bounded
+    by ``max_bytes`` (least recently used first out); 0 disables it."""
+
+    def __init__(self, max_bytes: int) -> None:
+        self.max_bytes = max_bytes
+        self._data: OrderedDict[Hashable, bytes] = OrderedDict()
+        self._size = 0
+        self._lock = threading.Lock()
+        self._flights: dict[Hashable, threading.Lock] = {}
+
+    def get(self, key: Hashable, compute: Callable[[], bytes]) -> bytes:
+        if self.max_bytes <= 0:
+            return compute()
+        with self._lock:
+            hit = self._data.get(key)
+            if hit is not None:
+                self._data.move_to_end(key)
+                return hit
+            flight = self._flights.setdefault(key, threading.Lock())
+        with flight:
+            with self._lock:
+                hit = self._data.get(key)
+            if hit is not None:
+                return hit
+            value = compute()
+            with self._lock:
+                self._flights.pop(key, None)
+                if len(value) <= self.max_bytes // 4:
+                    self._data[key] = value
+                    self._size += len(value)
+                    while self._size > self.max_bytes:
+                        _, old = self._data.popitem(last=False)
+                        self._size -= len(old)
+        return value
+
+    def forget_job(self, job_id: int) -> None:
+        """Drops a deleted job's replies (series ids may be reused)."""
+        with self._lock:
+            for key in [k for k in self._data if isinstance(k, tuple) and k[0] == job_id]:
+                self._size -= len(self._data.pop(key))
+
+
+def series_version(row: MetricSeries) -> tuple[int, int, int | None, int | None]:
+    """What changes whenever a series does (ingest appends; a backfill rebuilds it longer)."""
+    return (row.id, row.n, row.first_step, row.last_step)  # type: ignore[return-value]
