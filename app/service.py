@@ -85,6 +85,7 @@ class Studio:
         self.all_progress = Throttle(self.broker, ALL, ALL_PROGRESS_INTERVAL)
         self.writer = metric_writes.MetricWriter(self.db, settings.max_series_per_job)
         self.reads = metric_reads.ReadCache(settings.read_cache_mb * 1024 * 1024)
+        self.writer.on_change = self.reads.touch  # ingest and backfill: cached reads stale
         self.executor = executor or make_executor(settings)
         self.supervisor = Supervisor(
             settings, self.db, self.executor, self.publish_status, self.writer
@@ -264,6 +265,12 @@ class Studio:
 
     # ---------------------------------------------------------------- metric reads
 
+    def cached_metrics(
+        self, job_id: int, patterns: list[str], after: int | None, before: int | None, n: int
+    ) -> bytes | None:
+        """A reply of ``read_metrics`` checked moments ago: no thread, no query (hot path)."""
+        return self.reads.fresh((job_id, tuple(patterns), after, before, n))
+
     def read_metrics(
         self,
         job_id: int,
@@ -274,9 +281,11 @@ class Studio:
         max_points: int,
     ) -> bytes:
         """The encoded ``MetricsResponse`` of a downsampled read: one small query for the
-        series' versions, then the cached reply when nothing changed since it was made."""
+        series' versions, then the cached reply when none of them changed."""
+        checked_at = time.monotonic()  # before the versions: a later write makes it stale
         selected = metric_reads.select_series(self.db, job_id, patterns)
-        key = (job_id, after, before, max_points, *map(metric_reads.series_version, selected))
+        key = (job_id, tuple(patterns), after, before, max_points)
+        version = tuple(map(metric_reads.series_version, selected))
 
         def read() -> bytes:
             series = {
@@ -292,7 +301,7 @@ class Studio:
             reply = MetricsResponse(job_id=job_id, max_points=max_points, series=series)
             return reply.model_dump_json().encode()
 
-        return self.reads.get(key, read)
+        return self.reads.get(key, version, checked_at, read)
 
     # ---------------------------------------------------------------- ingest
 

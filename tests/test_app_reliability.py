@@ -6,6 +6,8 @@ import contextlib
 import json
 import random
 import sqlite3
+import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -29,6 +31,7 @@ from fastapi.testclient import TestClient
 from app.executors.local import LocalExecutor
 from app.main import create_app
 from app.queries import jobs as job_queries
+from app.queries.metric_reads import ReadCache
 from app.service import Studio
 from ilpo.config import RunConfig
 
@@ -203,3 +206,40 @@ def test_supervisor_state_changes_only_after_the_status_write(tmp_path: Path) ->
         studio.db.write = real_write  # type: ignore[method-assign]
         kill_pids([pid])
         studio.shutdown()
+
+
+def test_read_cache_serves_many_readers_from_one_read_and_never_a_stale_one() -> None:
+    cache = ReadCache(1 << 20, fresh_s=60)
+    calls = {"n": 0}
+    gate = threading.Event()
+
+    def compute() -> bytes:
+        calls["n"] += 1
+        gate.wait(5)
+        return b"v1"
+
+    # concurrent misses of one reply compute it once
+    results: list[bytes] = []
+    threads = [
+        threading.Thread(target=lambda: results.append(cache.get("k", 1, 0.0, compute)))
+        for _ in range(20)
+    ]
+    for t in threads:
+        t.start()
+    gate.set()
+    for t in threads:
+        t.join()
+    assert results == [b"v1"] * 20 and calls["n"] == 1
+    # a checked reply is served without a query; a write to its job makes it need a check
+    key = (7, ("x",), None, None, 1000)
+    cache.get(key, ("v", 1), time.monotonic(), lambda: b"one")
+    assert cache.fresh(key) == b"one"
+    cache.touch(7)
+    assert cache.fresh(key) is None
+    assert cache.get(key, ("v", 2), time.monotonic(), lambda: b"two") == b"two"
+    assert cache.fresh(key) == b"two"
+    cache.forget_job(7)
+    assert cache.fresh(key) is None
+    # off: every read computes
+    off = ReadCache(0)
+    assert off.get("k", 1, 0.0, lambda: b"a") == b"a" and off.fresh("k") is None

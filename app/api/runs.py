@@ -10,7 +10,9 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse, StreamingResponse
+from starlette.concurrency import run_in_threadpool
 
+from app import deps
 from app.api.jobs import (
     MAX_IDS,
     IdsFilter,
@@ -21,7 +23,7 @@ from app.api.jobs import (
     read_logs,
     stream_job,
 )
-from app.deps import RunDep, StudioDep
+from app.deps import JobId, RunDep, StudioDep
 from app.models import (
     EventPublic,
     ExternalRunCreate,
@@ -143,8 +145,8 @@ def metric_keys(run: RunDep, studio: StudioDep) -> list[SeriesInfo]:
 
 
 @router.get("/{run_id}/metrics", response_model=MetricsResponse, summary="Metric series data")
-def metrics(
-    run: RunDep,
+async def metrics(
+    run_id: JobId,
     studio: StudioDep,
     keys: Keys = None,
     after: Annotated[int | None, Query(description="Only steps > after")] = None,
@@ -153,14 +155,26 @@ def metrics(
 ) -> Response:
     """Each series downsampled in the database to at most ``max_points`` buckets (last value,
     min and max per bucket) when it holds more points in the range; raw points otherwise."""
-    body = studio.read_metrics(
-        run.id,  # type: ignore[arg-type]
-        split_keys(keys),
-        after=after,
-        before=before,
-        max_points=max_points,
-    )
+    patterns = split_keys(keys)
+    # Many clients poll the same series: a reply checked moments ago needs no thread.
+    body = studio.cached_metrics(run_id, patterns, after, before, max_points)
+    if body is None:
+        body = await run_in_threadpool(
+            _read_metrics, studio, run_id, patterns, after, before, max_points
+        )
     return Response(body, media_type="application/json")
+
+
+def _read_metrics(
+    studio: Studio,
+    run_id: int,
+    patterns: list[str],
+    after: int | None,
+    before: int | None,
+    max_points: int,
+) -> bytes:
+    deps.get_run(run_id, studio)  # 404 for no such run
+    return studio.read_metrics(run_id, patterns, after=after, before=before, max_points=max_points)
 
 
 @router.get("/{run_id}/metrics/export", summary="Export all metric points (CSV or JSON)")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import fnmatch
 import itertools
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
 from typing import Any
@@ -211,50 +212,81 @@ def iter_points(
 
 
 class ReadCache:
-    """Encoded replies of metric reads, keyed by what they were read from.
+    """Encoded replies of metric reads, for many clients polling the same series.
 
-    A key names the series and their versions (point count, last step), so a finished
-    series is read once and a live one once per ingest commit, however many clients poll it.
-    Concurrent misses of one key compute it once (the others wait for that result). Bounded
-    by ``max_bytes`` (least recently used first out); 0 disables it."""
+    An entry is keyed by the request (job, keys, range, resolution) and holds the versions of
+    the series it was read from (point count, first and last step). Within ``fresh_s`` of
+    its last check, and while no write to its job happened since (``touch``), it is served
+    as it is, without a query; otherwise one small query compares the versions and only
+    then is it read again. A finished run is thus read once, a training one once per ingest
+    commit, however many clients poll it, and concurrent misses of one entry compute it
+    once. Bounded by ``max_bytes`` (least recently used out); 0 turns
+    it off (every read queries the database)."""
 
-    def __init__(self, max_bytes: int) -> None:
+    def __init__(self, max_bytes: int, fresh_s: float = 0.5) -> None:
         self.max_bytes = max_bytes
-        self._data: OrderedDict[Hashable, bytes] = OrderedDict()
+        self.fresh_s = fresh_s
+        self._data: OrderedDict[Hashable, tuple[float, Hashable, bytes]] = OrderedDict()
+        self._writes: dict[int, float] = {}
+        """job id -> when its series last changed (entries checked before are not fresh)."""
         self._size = 0
         self._lock = threading.Lock()
         self._flights: dict[Hashable, threading.Lock] = {}
 
-    def get(self, key: Hashable, compute: Callable[[], bytes]) -> bytes:
+    def fresh(self, key: Hashable) -> bytes | None:
+        """The entry when checked less than ``fresh_s`` ago (no database query)."""
+        with self._lock:
+            hit = self._data.get(key)
+            if hit is None or time.monotonic() - hit[0] > self.fresh_s:
+                return None
+            if isinstance(key, tuple) and self._writes.get(key[0], 0.0) >= hit[0]:
+                return None
+            self._data.move_to_end(key)
+            return hit[2]
+
+    def get(
+        self, key: Hashable, version: Hashable, checked_at: float, compute: Callable[[], bytes]
+    ) -> bytes:
+        """The entry of ``key`` when read from ``version`` (as of ``checked_at``, a monotonic
+        time taken before the versions were read), else ``compute()`` (once)."""
         if self.max_bytes <= 0:
             return compute()
         with self._lock:
             hit = self._data.get(key)
-            if hit is not None:
+            if hit is not None and hit[1] == version:
+                self._data[key] = (checked_at, version, hit[2])
                 self._data.move_to_end(key)
-                return hit
+                return hit[2]
             flight = self._flights.setdefault(key, threading.Lock())
         with flight:
             with self._lock:
                 hit = self._data.get(key)
-            if hit is not None:
-                return hit
+            if hit is not None and hit[1] == version:
+                return hit[2]
             value = compute()
             with self._lock:
                 self._flights.pop(key, None)
+                old = self._data.pop(key, None)
+                if old is not None:
+                    self._size -= len(old[2])
                 if len(value) <= self.max_bytes // 4:
-                    self._data[key] = value
+                    self._data[key] = (checked_at, version, value)
                     self._size += len(value)
                     while self._size > self.max_bytes:
-                        _, old = self._data.popitem(last=False)
-                        self._size -= len(old)
+                        _, dropped = self._data.popitem(last=False)
+                        self._size -= len(dropped[2])
         return value
+
+    def touch(self, job_id: int) -> None:
+        """The job's series changed: its entries need a version check before they are used."""
+        self._writes[job_id] = time.monotonic()
 
     def forget_job(self, job_id: int) -> None:
         """Drops a deleted job's replies (series ids may be reused)."""
         with self._lock:
+            self._writes.pop(job_id, None)
             for key in [k for k in self._data if isinstance(k, tuple) and k[0] == job_id]:
-                self._size -= len(self._data.pop(key))
+                self._size -= len(self._data.pop(key)[2])
 
 
 def series_version(row: MetricSeries) -> tuple[int, int, int | None, int | None]:

@@ -6,6 +6,7 @@ because the server is the only writer.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -114,6 +115,8 @@ class MetricWriter:
         self.chunk_values = chunk_values
         self._cache: dict[tuple[int, str], SeriesState] = {}
         self._lock = db.lock  # the cache changes only inside write transactions
+        self.on_change: Callable[[int], None] = lambda job_id: None
+        """Called with the job id after a commit that changed its series (read caches)."""
 
     def forget(self, job_id: int) -> None:
         with self._lock:
@@ -236,6 +239,8 @@ class MetricWriter:
         done = 0  # values of this batch stored so far (batches without seq cannot resume)
         while True:
             outcome = self._ingest_chunk(job_id, token, batch, values, done, series)
+            if outcome.accepted:
+                self.on_change(job_id)
             accepted += outcome.accepted
             if outcome.duplicate or outcome.job.ingest_partial_seq is None:
                 outcome.accepted = accepted
@@ -379,6 +384,7 @@ class MetricWriter:
             executemany(s, _UPDATE_SERIES, [(0, None, None, None, None, None, state.id)])
             self._add_points_count(s, job_id, -before)
             self._cache[(job_id, key)] = SeriesState(id=state.id)
+        self.on_change(job_id)
         for start in range(0, len(points), self.chunk_values):
             chunk = [
                 (step, key, value) for step, value in points[start : start + self.chunk_values]
@@ -390,6 +396,7 @@ class MetricWriter:
                 except BaseException:
                     self._cache.pop((job_id, key), None)
                     raise
+            self.on_change(job_id)
         return len(points) - before
 
     @staticmethod
