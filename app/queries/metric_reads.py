@@ -91,13 +91,12 @@ def read_series(
     hi = before if before is not None else 2**62
     with db.read() as s:
         conn = s.connection()
-        raw = conn.execute(
-            text(
-                "SELECT step, value FROM metric_point WHERE series_id = :sid AND step > :lo "
-                "AND step <= :hi ORDER BY step, id LIMIT :lim"
-            ),
+        raw = _rows(
+            conn,
+            "SELECT step, value FROM metric_point WHERE series_id = :sid AND step > :lo "
+            "AND step <= :hi ORDER BY step, id LIMIT :lim",
             {"sid": series_id, "lo": lo, "hi": hi, "lim": max_points + 1},
-        ).all()
+        )
         if len(raw) <= max_points:
             return SeriesData(
                 steps=[r[0] for r in raw], values=[r[1] for r in raw], count=len(raw),
@@ -124,7 +123,7 @@ _RAW_UNITS = (
 
 
 def _raw_units(conn: Any, sid: int, lo: int, hi: int) -> list[Unit]:
-    return [tuple(r) for r in conn.execute(text(_RAW_UNITS), {"sid": sid, "lo": lo, "hi": hi})]
+    return _rows(conn, _RAW_UNITS, {"sid": sid, "lo": lo, "hi": hi})
 
 
 def _exact_cover(conn: Any, units: list[Unit], sid: int, lo: int, hi: int) -> bool:
@@ -134,13 +133,11 @@ def _exact_cover(conn: Any, units: list[Unit], sid: int, lo: int, hi: int) -> bo
         if a[2] > b[1]:
             return False
     held = sum(u[0] for u in units)
-    count = conn.execute(
-        text(
-            "SELECT count(*) FROM metric_point WHERE series_id = :sid AND step > :lo "
-            "AND step <= :hi"
-        ),
+    count = _rows(
+        conn,
+        "SELECT count(*) FROM metric_point WHERE series_id = :sid AND step > :lo AND step <= :hi",
         {"sid": sid, "lo": lo, "hi": hi},
-    ).scalar_one()
+    )[0][0]
     return bool(held == count)
 
 
@@ -148,39 +145,43 @@ def _cover(conn: Any, sid: int, lo: int, hi: int, max_points: int) -> list[Unit]
     """Rollup blocks and raw edge points that together hold the points of (lo, hi]."""
     level = None
     for lvl in range(LEVELS, 0, -1):
-        n = conn.execute(
-            text(
-                "SELECT count(*) FROM metric_rollup WHERE series_id = :sid AND level = :lvl "
-                "AND step_lo > :lo AND step_hi <= :hi"
-            ),
+        n = _rows(
+            conn,
+            "SELECT count(*) FROM metric_rollup WHERE series_id = :sid AND level = :lvl "
+            "AND step_lo > :lo AND step_hi <= :hi",
             {"sid": sid, "lvl": lvl, "lo": lo, "hi": hi},
-        ).scalar_one()
+        )[0][0]
         if n >= max_points:
             level = lvl
             break
     if level is None:
         # Fewer than max_points 16-point blocks: at most ~16 * max_points raw points.
         return _raw_units(conn, sid, lo, hi)
-    units: list[Unit] = [
-        tuple(r)
-        for r in conn.execute(text(_BLOCKS), {"sid": sid, "lvl": level, "lo": lo, "hi": hi})
-    ]
+    units: list[Unit] = _rows(conn, _BLOCKS, {"sid": sid, "lvl": level, "lo": lo, "hi": hi})
     span_lo, span_hi = units[0][1], units[-1][2]
     for lvl in range(level - 1, 0, -1):
-        left = conn.execute(
-            text(_BLOCKS), {"sid": sid, "lvl": lvl, "lo": lo, "hi": min(hi, span_lo)}
-        ).all()
-        right = conn.execute(
-            text(_BLOCKS), {"sid": sid, "lvl": lvl, "lo": max(lo, span_hi), "hi": hi}
-        ).all()
+        left = _rows(conn, _BLOCKS, {"sid": sid, "lvl": lvl, "lo": lo, "hi": min(hi, span_lo)})
+        right = _rows(conn, _BLOCKS, {"sid": sid, "lvl": lvl, "lo": max(lo, span_hi), "hi": hi})
         # A block between the edges and the span is inside the span: keep only real edges.
-        left = [tuple(r) for r in left if r[2] <= span_lo and r[1] < span_lo]
-        right = [tuple(r) for r in right if r[1] >= span_hi and r[2] > span_hi]
+        left = [r for r in left if r[2] <= span_lo and r[1] < span_lo]
+        right = [r for r in right if r[1] >= span_hi and r[2] > span_hi]
         units = left + units + right
         span_lo, span_hi = units[0][1], units[-1][2]
-    raw_left = conn.execute(text(_RAW_UNITS), {"sid": sid, "lo": lo, "hi": span_lo - 1}).all()
-    raw_right = conn.execute(text(_RAW_UNITS), {"sid": sid, "lo": span_hi, "hi": hi}).all()
-    return [tuple(r) for r in raw_left] + units + [tuple(r) for r in raw_right]
+    raw_left = _rows(conn, _RAW_UNITS, {"sid": sid, "lo": lo, "hi": span_lo - 1})
+    raw_right = _rows(conn, _RAW_UNITS, {"sid": sid, "lo": span_hi, "hi": hi})
+    return raw_left + units + raw_right
+
+
+def _rows(conn: Any, sql: str, params: dict[str, Any]) -> list[Any]:
+    """Rows as plain tuples; on SQLite straight from the driver's cursor (a read of 16,000
+    raw points then costs no per-row SQLAlchemy work)."""
+    if conn.dialect.name == "sqlite":
+        cursor = conn.connection.driver_connection.cursor()
+        try:
+            return cursor.execute(sql, params).fetchall()  # type: ignore[no-any-return]
+        finally:
+            cursor.close()
+    return [tuple(r) for r in conn.execute(text(sql), params)]
 
 
 def iter_points(
@@ -219,8 +220,9 @@ class ReadCache:
     its last check, and while no write to its job happened since (``touch``), it is served
     as it is, without a query; otherwise one small query compares the versions and only
     then is it read again. A finished run is thus read once, a training one once per ingest
-    commit, however many clients poll it, and concurrent misses of one entry compute it
-    once. Bounded by ``max_bytes`` (least recently used out); 0 turns
+    commit, however many clients poll it. Concurrent misses of one entry compute it once;
+    while one reader makes a newer reply the others get the previous one (a reader alone
+    always gets the current one). Bounded by ``max_bytes`` (least recently used out); 0 turns
     it off (every read queries the database)."""
 
     def __init__(self, max_bytes: int, fresh_s: float = 0.5) -> None:
@@ -258,7 +260,11 @@ class ReadCache:
                 self._data.move_to_end(key)
                 return hit[2]
             flight = self._flights.setdefault(key, threading.Lock())
-        with flight:
+        if not flight.acquire(blocking=False):
+            if hit is not None:  # another reader is making the new reply: serve the last one
+                return hit[2]
+            flight.acquire()
+        try:
             with self._lock:
                 hit = self._data.get(key)
             if hit is not None and hit[1] == version:
@@ -275,6 +281,8 @@ class ReadCache:
                     while self._size > self.max_bytes:
                         _, dropped = self._data.popitem(last=False)
                         self._size -= len(dropped[2])
+        finally:
+            flight.release()
         return value
 
     def touch(self, job_id: int) -> None:
