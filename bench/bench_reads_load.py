@@ -1,12 +1,13 @@
 """Reads under load: 50 concurrent clients of the metrics endpoint while two runs train.
 
-    python bench/bench_reads_load.py [--clients 50] [--requests 8] [--points 100000]
+    python bench/bench_reads_load.py [--clients 50] [--requests 20] [--points 100000]
 
 A real server on loopback (the fake pipeline of tests/, standard library only, so the two
 training runs cost what their ingest costs, not torch), a finished run of ``--points``
 points x 2 series, and two runs training throughout. Each client sends ``--requests``
 ``GET /api/runs/{id}/metrics?max_points=1000`` (half of them read the finished run, half a
-training run); a watcher samples ``GET /api/runs`` and the training runs' heartbeat age.
+training run), after one warm-up read of each; a watcher samples ``GET /api/runs`` and the
+training runs' heartbeat age (now minus ``last_heartbeat`` when the reply arrives).
 
 Printed for the same data in the same run, on two servers one after the other (the second
 adopts the training workers of the first):
@@ -159,7 +160,7 @@ def load(
                 runs_latencies.append(time.perf_counter() - t0)
                 now = time.time()
                 ages.extend(now - r["last_heartbeat"] for r in items if r["last_heartbeat"])
-                done.wait(0.2)
+                done.wait(0.1)
 
     watch = threading.Thread(target=watcher)
     watch.start()
@@ -181,6 +182,9 @@ def load(
 
 
 def phase(name: str, url: str, targets: list[int], clients: int, args: Any) -> dict[str, Any]:
+    with httpx.Client(base_url=url, timeout=120) as http:  # warm-up: one read per target
+        for run_id in sorted(set(targets)):
+            http.get(f"/api/runs/{run_id}/metrics", params={"max_points": 1000})
     result = load(url, targets, clients, args.requests, args.seconds)
     show(f"{name}: metrics", result["metrics"])
     if result["runs"] is not None:
@@ -195,7 +199,7 @@ def phase(name: str, url: str, targets: list[int], clients: int, args: Any) -> d
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--clients", type=int, default=50)
-    parser.add_argument("--requests", type=int, default=8, help="reads per client per phase")
+    parser.add_argument("--requests", type=int, default=20, help="reads per client per phase")
     parser.add_argument("--points", type=int, default=100_000)
     parser.add_argument("--seconds", type=float, default=90.0, help="time bound per phase")
     args = parser.parse_args()
