@@ -258,7 +258,11 @@ class Supervisor:
                 log.exception("job %s: supervision failed this tick", job.id)
                 ended = False
             busy += not ended
-        for job in job_queries.jobs_with_status(self.db, JobStatus.running, external=True):
+        external = job_queries.jobs_with_status(self.db, JobStatus.running, external=True)
+        running_ids = {j.id for j in running} | {j.id for j in external}
+        for job_id in [i for i in self._watches if i not in running_ids]:
+            del self._watches[job_id]  # ended elsewhere (an external run's own final status)
+        for job in external:
             watch = self._watch_of(job)
             silent = self._silent_for(job, watch, now)
             if silent is not None and silent > self.settings.heartbeat_timeout:
@@ -276,7 +280,7 @@ class Supervisor:
         """Checks one running job; True once it has ended."""
         job_id: int = job.id  # type: ignore[assignment]
         watch = self._watch_of(job)
-        ref = watch.ref or job.worker_ref
+        ref = watch.ref = watch.ref or job.worker_ref
         if ref is None:
             if job.started_at and now - job.started_at > 30:  # claimed but never started
                 self._final(job, JobStatus.crashed, "the worker never started")

@@ -158,8 +158,9 @@ def run_job(spec: WorkerSpec, install_signals: bool = True) -> int:
     try:
         Path(spec.out_dir).mkdir(parents=True, exist_ok=True)
         result = (_run if spec.kind == "run" else _analysis)(spec, sink, callback)
-        if isinstance(result, RunSummary):
-            print(f"[worker] finished: {result.status}", flush=True)
+        # A run returns its RunSummary; an analysis returns its result (no status of its own).
+        status = result.status if isinstance(result, RunSummary) else "done"
+        print(f"[worker] finished: {status}", flush=True)
         if isinstance(result, BaseModel):  # the pipeline's RunSummary
             result = result.model_dump(mode="json")
         report = result if isinstance(result, dict) else {"result": result}
