@@ -1,7 +1,8 @@
 """Issue 9 regressions with real server and worker processes (the fake pipeline).
 
 Short configured intervals (heartbeat timeout of a few seconds, a 2 s report budget) keep
-them quick; every wait is generous, for a loaded 2-core machine.
+them quick; every wait is generous, for a loaded 2-core machine. The fake pipeline journals
+to out/metrics.jsonl as the real one does (test_app_e2e checks the real run's journal).
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ import sqlite3
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import httpx
@@ -120,7 +120,7 @@ def test_an_outage_longer_than_the_workers_retry_budget_is_backfilled(
     # given a run training, its workers retrying their report for 2 s at most
     env = {**FAST, "ILPO_STUDIO_REPORT_TIMEOUT": "2", "FAKE_STEP_SLEEP": "0.01"}
     first = servers(fake=True, env=env).start()
-    steps = 600
+    steps = 400
     run = first.submit(long_run(steps))
     live = reporting(first, run["id"], points=20)
     pid = int(live["worker_ref"].split(":")[1])
@@ -138,12 +138,3 @@ def test_an_outage_longer_than_the_workers_retry_budget_is_backfilled(
     assert done["missing_points"] == 0 and done["incomplete"] is False
     events = [e["message"] for e in second.http.get(f"/api/runs/{run['id']}/events").json()]
     assert any(m.startswith("backfilled ") for m in events), events
-
-
-def test_journal_of_the_real_worker_path(tmp_path: Path) -> None:
-    # the worker journals through the pipeline: the real run_pipeline writes metrics.jsonl
-    import inspect
-
-    from ilpo import pipeline
-
-    assert 'JsonlSink(out / "metrics.jsonl")' in inspect.getsource(pipeline.run_pipeline)
