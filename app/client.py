@@ -88,6 +88,7 @@ class StudioSink:
         max_batch: int = 10_000,
         max_buffer: int = 2_000_000,
         timeout: float = 10.0,
+        close_timeout: float = 30.0,
         client: httpx.Client | None = None,
     ) -> None:
         self.url = url.rstrip("/")
@@ -96,6 +97,7 @@ class StudioSink:
         self.heartbeat_interval = heartbeat_interval
         self.max_batch = min(max_batch, MAX_VALUES - MAX_KEYS)
         self.max_buffer = max_buffer
+        self.close_timeout = close_timeout
         self._client = client or httpx.Client(timeout=timeout)
         self._headers = {"Authorization": f"Bearer {token}", "Content-Type": "application/json"}
         self._points: collections.deque[tuple[int, dict[str, float | None]]] = collections.deque()
@@ -141,6 +143,12 @@ class StudioSink:
             while self._n_values > self.max_buffer and self._points:
                 _, old = self._points.popleft()  # the server is unreachable: keep the newest
                 self._n_values -= len(old)
+                if not self.dropped:
+                    print(
+                        "[studio] buffer full: the oldest points wait in the run's journal "
+                        "(metrics.jsonl) for the server's backfill",
+                        file=sys.stderr,
+                    )
                 self.dropped += len(old)
             if self._n_values >= self.max_batch:
                 self._cond.notify()
@@ -148,11 +156,11 @@ class StudioSink:
     def close(self) -> None:
         """Flushes what is buffered (bounded wait). The pipeline calls this when it ends; the
         connection stays open for ``finish`` (``shutdown`` releases it)."""
-        self.flush(timeout=30.0)
+        self.flush(timeout=self.close_timeout)
 
-    def shutdown(self) -> None:
+    def shutdown(self, timeout: float = 30.0) -> None:
         """Flushes, stops the thread and closes the connection; nothing can be sent after."""
-        self.flush(timeout=30.0)
+        self.flush(timeout=timeout)
         with self._cond:
             self._closing = True
             self._cond.notify()

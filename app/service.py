@@ -11,13 +11,14 @@ import os
 import secrets
 import shutil
 import time
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
 from sqlalchemy.exc import IntegrityError
 
-from app import queries
 from app.broker import ALL, Broker, Throttle
+from app.compression import round_series
 from app.db import Database
 from app.errors import dumps
 from app.executors import Executor, make_executor
@@ -33,8 +34,12 @@ from app.models import (
     JobKind,
     JobPublic,
     JobStatus,
+    MetricsResponse,
     RunPublic,
 )
+from app.queries import datasets as dataset_queries
+from app.queries import jobs as job_queries
+from app.queries import metric_reads, metric_writes
 from app.security import OutsideDataDir, confine
 from app.settings import Settings
 from app.supervisor import Supervisor, job_dir
@@ -84,9 +89,13 @@ class Studio:
         self.db = Database(settings.resolved_database_url)
         self.broker = Broker()
         self.all_progress = Throttle(self.broker, ALL, ALL_PROGRESS_INTERVAL)
-        self.writer = queries.MetricWriter(self.db, settings.max_series_per_job)
+        self.writer = metric_writes.MetricWriter(self.db, settings.max_series_per_job)
+        self.reads = metric_reads.ReadCache(settings.read_cache_mb * 1024 * 1024)
+        self.writer.on_change = self.reads.touch  # ingest and backfill: cached reads stale
         self.executor = executor or make_executor(settings)
-        self.supervisor = Supervisor(settings, self.db, self.executor, self.publish_status)
+        self.supervisor = Supervisor(
+            settings, self.db, self.executor, self.publish_status, self.writer
+        )
         self.started_at = time.time()
 
     # ---------------------------------------------------------------- lifecycle
@@ -119,8 +128,12 @@ class Studio:
     def views(self, jobs: list[Job]) -> list[JobPublic]:
         """API views of many jobs; the runs' live flags in one query for all of them. Paths
         inside the data directory are shown relative to it (``uploads/x.npz``)."""
+        for j in jobs:  # heartbeats are held in memory: show the newest one
+            heard = self.supervisor.last_heard(j.id)  # type: ignore[arg-type]
+            if heard is not None and (j.last_heartbeat or 0) < heard:
+                j.last_heartbeat = heard
         run_ids = [j.id for j in jobs if j.kind == JobKind.run.value]
-        live = queries.live_of(self.db, run_ids) if run_ids else {}  # type: ignore[arg-type]
+        live = metric_reads.live_of(self.db, run_ids) if run_ids else {}  # type: ignore[arg-type]
         out: list[JobPublic] = []
         for j in jobs:
             view = RunPublic.of(j, live.get(j.id)) if j.kind == JobKind.run.value else public(j)  # type: ignore[arg-type]
@@ -167,7 +180,7 @@ class Studio:
             path = self.resolve_dataset(config.dataset)
             self._check_dataset_fits(path, config.env)
             config = config.model_copy(update={"dataset": str(path)})
-        job = queries.create_job(
+        job = job_queries.create_job(
             self.db,
             JobKind.run,
             config.model_dump(mode="json"),
@@ -183,7 +196,7 @@ class Studio:
         from app.library import UploadRejected, validate_dataset_file
 
         rel = str(path.relative_to(self.settings.data_dir.resolve()))
-        record = queries.dataset_by_path(self.db, rel)
+        record = dataset_queries.dataset_by_path(self.db, rel)
         if record is not None and record.meta.get("obs_shape") is not None:
             from ilpo.envs import env_info
 
@@ -200,7 +213,7 @@ class Studio:
 
     def create_external_run(self, body: ExternalRunCreate) -> tuple[Job, str]:
         token = secrets.token_urlsafe(32)
-        job = queries.create_job(
+        job = job_queries.create_job(
             self.db,
             JobKind.run,
             body.config,
@@ -208,7 +221,7 @@ class Studio:
             env=body.env,
             method=body.method,
             external=True,
-            token_hash=queries.hash_token(token),
+            token_hash=job_queries.hash_token(token),
         )
         self.publish_status(job)
         return job, token
@@ -221,7 +234,7 @@ class Studio:
         config: dict[str, Any] = {"options": body.config}
         env = None
         if body.dataset_id is not None:
-            record = queries.get_dataset(self.db, body.dataset_id)
+            record = dataset_queries.get_dataset(self.db, body.dataset_id)
             if record is None:
                 raise Invalid("dataset_id", f"dataset {body.dataset_id} not found")
             path = self.resolve_dataset(record.path)
@@ -232,7 +245,7 @@ class Studio:
             config["recording"] = body.recording.model_dump(mode="json")
             env = body.recording.env
         self._validate_analysis_options(body.config)
-        job = queries.create_job(self.db, JobKind.analysis, config, name=body.name, env=env)
+        job = job_queries.create_job(self.db, JobKind.analysis, config, name=body.name, env=env)
         self.publish_status(job)
         self.supervisor.wake()
         return job
@@ -262,11 +275,11 @@ class Studio:
         if job.status in TERMINAL:
             raise Conflict(f"job {job.id} is already {job.status}")
         if job.external:
-            done = queries.finish_job(self.db, job.id, JobStatus.cancelled)  # type: ignore[arg-type]
+            done = job_queries.finish_job(self.db, job.id, JobStatus.cancelled)  # type: ignore[arg-type]
             assert done is not None
             self.publish_status(done)
             return done
-        updated = queries.request_cancel(self.db, job.id)  # type: ignore[arg-type]
+        updated = job_queries.request_cancel(self.db, job.id)  # type: ignore[arg-type]
         assert updated is not None
         if updated.status == JobStatus.cancelled.value:
             self.publish_status(updated)
@@ -276,12 +289,71 @@ class Studio:
     def delete(self, job: Job) -> None:
         if job.status not in TERMINAL:
             raise Conflict(f"job {job.id} is {job.status}: cancel it first")
-        queries.delete_job(self.db, job.id)  # type: ignore[arg-type]
+        job_queries.delete_job(self.db, job.id)  # type: ignore[arg-type]
         self.writer.forget(job.id)  # type: ignore[arg-type]
+        self.reads.forget_job(job.id)  # type: ignore[arg-type]
         self.all_progress.forget(job.id)  # type: ignore[arg-type]
         shutil.rmtree(job_dir(self.settings, job.id), ignore_errors=True)  # type: ignore[arg-type]
 
+    # ---------------------------------------------------------------- metric reads
+
+    def cached_metrics(
+        self,
+        job_id: int,
+        patterns: list[str],
+        after: int | None,
+        before: int | None,
+        n: int,
+        digits: int | None,
+    ) -> bytes | None:
+        """A reply of ``read_metrics`` checked moments ago: no thread, no query (hot path)."""
+        return self.reads.fresh((job_id, tuple(patterns), after, before, n, digits))
+
+    def read_metrics(
+        self,
+        job_id: int,
+        patterns: list[str],
+        *,
+        after: int | None,
+        before: int | None,
+        max_points: int,
+        digits: int | None = None,
+    ) -> bytes:
+        """The encoded ``MetricsResponse`` of a downsampled read: one small query for the
+        series' versions, then the cached reply when none of them changed. ``digits`` rounds
+        the values for display."""
+        checked_at = time.monotonic()  # before the versions: a later write makes it stale
+        selected = metric_reads.select_series(self.db, job_id, patterns)
+        key = (job_id, tuple(patterns), after, before, max_points, digits)
+        version = tuple(map(metric_reads.series_version, selected))
+
+        def read() -> bytes:
+            series = {
+                s.key: metric_reads.read_series(
+                    self.db,
+                    s.id,  # type: ignore[arg-type]
+                    after=after,
+                    before=before,
+                    max_points=max_points,
+                )
+                for s in selected
+            }
+            if digits is not None:
+                series = {k: round_series(data, digits) for k, data in series.items()}
+            reply = MetricsResponse(job_id=job_id, max_points=max_points, series=series)
+            return reply.model_dump_json().encode()
+
+        return self.reads.get(key, version, checked_at, read)
+
     # ---------------------------------------------------------------- ingest
+
+    def heard(self, job_id: int, token: str | None) -> None:
+        """A worker's request arrived: alive, whatever the database is doing (memory only)."""
+        self.supervisor.heard(job_id, token)
+
+    def serving(self, job_id: int, token: str | None) -> AbstractContextManager[None]:
+        """Around a worker's request: it counts as alive until the reply (memory only)."""
+        return self.supervisor.serving(job_id, token)
 
     def ingest(self, job: Job, batch: IngestBatch) -> IngestResponse:
         """Stores a batch of ``job``, whose token the route has checked (``authorised_job``).
@@ -305,7 +377,10 @@ class Studio:
             # The full analysis (figure data) is a file; the job row keeps its headline.
             full_result = batch.result
             batch = batch.model_copy(update={"result": digest(batch.result)})
-        outcome = self.writer.ingest(job_id, batch)
+        if _is_heartbeat(batch):  # nothing to store: answered from a read, no write lock
+            outcome = self.writer.peek(job_id, batch.seq)
+        else:
+            outcome = self.writer.ingest(job_id, batch)
         if not outcome.duplicate:
             if full_result is not None:
                 path = self.analysis_result_path(job)
@@ -345,7 +420,7 @@ class Studio:
                 job_id, {"event": "progress", "data": data}, force=outcome.phase_changed
             )
         if batch.final is not None and job.external:
-            done = queries.finish_job(self.db, job_id, JobStatus(batch.final))
+            done = job_queries.finish_job(self.db, job_id, JobStatus(batch.final))
             if done is not None:
                 self.publish_status(done)
                 job = done
@@ -385,9 +460,9 @@ class Studio:
             meta=_meta_dict(meta),
         )
         try:
-            return queries.add_dataset(self.db, record), True
+            return dataset_queries.add_dataset(self.db, record), True
         except IntegrityError:
-            existing = queries.dataset_by_sha256(self.db, sha256)
+            existing = dataset_queries.dataset_by_sha256(self.db, sha256)
             if existing is None:
                 raise
             return existing, False
@@ -397,7 +472,7 @@ class Studio:
         from app.library import cached_datasets
 
         root = self.settings.data_dir.resolve()
-        known = {r.path for r in queries.list_datasets(self.db)}
+        known = {r.path for r in dataset_queries.list_datasets(self.db)}
         for meta in cached_datasets(self.settings.data_dir):
             path = Path(meta.pop("path")).resolve()
             try:
@@ -420,9 +495,20 @@ class Studio:
                 meta={k: v for k, v in meta.items() if _jsonable(v)},
             )
             try:
-                queries.add_dataset(self.db, record)
+                dataset_queries.add_dataset(self.db, record)
             except Exception:  # a concurrent listing registered it first
                 log.debug("dataset %s already registered", rel)
+
+
+def _is_heartbeat(batch: IngestBatch) -> bool:
+    return not (
+        batch.points
+        or batch.events
+        or batch.progress is not None
+        or batch.result is not None
+        or batch.error is not None
+        or batch.final is not None
+    )
 
 
 def _jsonable(value: Any) -> bool:

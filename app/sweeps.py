@@ -22,8 +22,9 @@ from pydantic import BaseModel
 from sqlalchemy import func
 from sqlmodel import Session, col, select
 
-from app import queries
 from app.models import ACTIVE, TERMINAL, Job, JobKind, JobStatus, Page, Sweep
+from app.queries import jobs as job_queries
+from app.queries import metric_reads
 from app.supervisor import out_dir
 from ilpo.summary import RunSummary
 from ilpo.sweep import (
@@ -173,10 +174,10 @@ def list_sweeps(db: Any, limit: int, offset: int) -> Page[SweepListItem]:
 
 
 def _unique_points(db: Any, job: Job) -> list[tuple[int, float]]:
-    series = queries.select_series(db, job.id, [UNIQUE_KEY])  # type: ignore[arg-type]
+    series = metric_reads.select_series(db, job.id, [UNIQUE_KEY])  # type: ignore[arg-type]
     if not series:
         return []
-    data = queries.read_series(db, series[0].id, max_points=CURVE_POINTS)  # type: ignore[arg-type]
+    data = metric_reads.read_series(db, series[0].id, max_points=CURVE_POINTS)  # type: ignore[arg-type]
     return [(s, v) for s, v in zip(data.steps, data.values, strict=True) if v is not None]
 
 
@@ -260,7 +261,7 @@ def _add_groups(
         )  # fmt: skip
         s.add(gjob)
         s.flush()
-        queries._add_event(s, gjob.id, "status", "queued", t)  # type: ignore[arg-type]
+        job_queries._add_event(s, gjob.id, "status", "queued", t)  # type: ignore[arg-type]
         ids = []
         for seed in seeds:
             member = Job(
@@ -271,7 +272,7 @@ def _add_groups(
             )  # fmt: skip
             s.add(member)
             s.flush()
-            queries._add_event(s, member.id, "status", "queued", t)  # type: ignore[arg-type]
+            job_queries._add_event(s, member.id, "status", "queued", t)  # type: ignore[arg-type]
             ids.append(member.id)
             created.append(member)
         gjob.config = {**gjob.config, "members": ids}
@@ -282,7 +283,7 @@ def _add_groups(
 
 def _announce(studio: Studio, jobs: list[Job]) -> None:
     for job in jobs:
-        fresh = queries.get_job(studio.db, job.id)  # type: ignore[arg-type]
+        fresh = job_queries.get_job(studio.db, job.id)  # type: ignore[arg-type]
         if fresh is not None:
             studio.publish_status(fresh)
     studio.supervisor.wake()
@@ -312,7 +313,7 @@ def cancel(studio: Studio, row: Sweep) -> int:
     """Cancels every queued and running group and member; returns how many were active."""
     active = [j for j in jobs_of(studio.db, row.id) if j.status in ACTIVE]  # type: ignore[arg-type]
     for job in active:
-        updated = queries.request_cancel(studio.db, job.id)  # type: ignore[arg-type]
+        updated = job_queries.request_cancel(studio.db, job.id)  # type: ignore[arg-type]
         if updated is not None and updated.status == JobStatus.cancelled.value:
             studio.publish_status(updated)
     _touch(studio, row)
@@ -394,7 +395,7 @@ def start_group(db: Any, group: Job, token_hash: str, executor: str) -> list[dic
             member.attempt += 1
             member.worker_ref = f"group:{group.id}"
             s.add(member)
-            queries._add_event(s, member_id, "status", JobStatus.running.value, t)
+            job_queries._add_event(s, member_id, "status", JobStatus.running.value, t)
             out.append({"job_id": member_id, "seed": int(member.config.get("seed", 0))})
     return out
 
@@ -434,7 +435,7 @@ def settle_members(
         else:
             final = JobStatus.failed
             member_error = f"its group (job {group.id}) ended without a result for this run"
-        ended = queries.finish_job(
+        ended = job_queries.finish_job(
             db, member.id, final, error=member_error,  # type: ignore[arg-type]
             summary=summary if final == JobStatus.succeeded else None,
         )  # fmt: skip

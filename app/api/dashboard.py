@@ -13,9 +13,9 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from app import queries
 from app.deps import RunDep, StudioDep
 from app.models import RunCreate, RunPublic
+from app.queries import jobs as job_queries
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
@@ -61,7 +61,7 @@ def validate_run(config: RunCreate, studio: StudioDep) -> Validated:
 
 @router.patch("/{run_id}", response_model=RunPublic, summary="Rename or tag a run")
 def label_run(run: RunDep, body: RunLabels, studio: StudioDep) -> RunPublic:
-    job = queries.set_labels(studio.db, run.id, name=body.name, tags=body.tags)  # type: ignore[arg-type]
+    job = job_queries.set_labels(studio.db, run.id, name=body.name, tags=body.tags)  # type: ignore[arg-type]
     if job is None:
         raise HTTPException(404, f"run {run.id} not found")
     studio.publish_status(job)

@@ -13,11 +13,11 @@ from fastapi import APIRouter, Depends, HTTPException, Request
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
-from app import queries
 from app.deps import JobId, StudioDep
 from app.errors import ERRORS, validation_error
 from app.models import Job, JobStatus
-from app.queries import IngestRejected
+from app.queries import jobs as job_queries
+from app.queries.metric_writes import IngestRejected
 from app.security import bearer
 from app.wire import IngestBatch, IngestResponse
 
@@ -41,10 +41,12 @@ async def read_limited(request: Request, limit: int) -> bytes:
 def authorised_job(job_id: JobId, request: Request, studio: StudioDep) -> Job:
     """The job a batch is for, if the request carries that job's own token (else 401/404),
     and it still accepts data (else 409). The writer re-checks the status under its lock."""
-    job = queries.get_job(studio.db, job_id)
+    token = bearer({k.lower(): v for k, v in request.headers.items()})
+    studio.heard(job_id, token)  # in memory, before the database is asked anything
+    job = job_queries.get_job(studio.db, job_id)
     if job is None:
         raise HTTPException(404, f"job {job_id} not found")
-    if not queries.token_matches(job, bearer({k.lower(): v for k, v in request.headers.items()})):
+    if not job_queries.token_matches(job, token):
         raise HTTPException(401, "invalid or missing ingest token", {"WWW-Authenticate": "Bearer"})
     if job.status != JobStatus.running.value:
         raise HTTPException(409, f"job {job_id} is {job.status}: not accepting data")
@@ -75,11 +77,14 @@ async def ingest(job: IngestJob, request: Request, studio: StudioDep) -> IngestR
         batch = IngestBatch.model_validate_json(body or b"{}")  # pydantic's fast JSON path
     except ValidationError as exc:
         raise validation_error(exc, "body") from None
-    try:
-        return await run_in_threadpool(studio.ingest, job, batch)
-    except IngestRejected as exc:
-        if exc.status_code == 422:
-            raise HTTPException(
-                422, [{"loc": ["body"], "msg": exc.detail, "type": "value_error"}]
-            ) from None
-        raise HTTPException(exc.status_code, exc.detail) from None
+    token = bearer({k.lower(): v for k, v in request.headers.items()})
+    # Liveness in memory: a worker waiting on a slow database is not a silent one.
+    with studio.serving(job.id, token):  # type: ignore[arg-type]
+        try:
+            return await run_in_threadpool(studio.ingest, job, batch)
+        except IngestRejected as exc:
+            if exc.status_code == 422:
+                raise HTTPException(
+                    422, [{"loc": ["body"], "msg": exc.detail, "type": "value_error"}]
+                ) from None
+            raise HTTPException(exc.status_code, exc.detail) from None

@@ -11,8 +11,9 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse, StreamingResponse
+from starlette.concurrency import run_in_threadpool
 
-from app import queries
+from app import deps
 from app.api.jobs import (
     MAX_ID,
     MAX_IDS,
@@ -25,8 +26,7 @@ from app.api.jobs import (
     read_logs,
     stream_job,
 )
-from app.compression import round_series
-from app.deps import RunDep, StudioDep
+from app.deps import JobId, RunDep, StudioDep
 from app.errors import BINARY, ERRORS, EVENT_STREAM, EXPORT, dumps
 from app.models import (
     EventPublic,
@@ -41,6 +41,8 @@ from app.models import (
     RunPublic,
     SeriesInfo,
 )
+from app.queries import jobs as job_queries
+from app.queries import metric_reads
 from app.service import Studio
 from app.supervisor import out_dir
 
@@ -109,7 +111,7 @@ def list_runs(
     wanted = parse_ids(ids)
     if limit is None:
         limit = len(wanted) if wanted else 50
-    items, total = queries.list_jobs(
+    items, total = job_queries.list_jobs(
         studio.db,
         JobKind.run,
         statuses=parse_statuses(status),
@@ -149,12 +151,12 @@ def delete_run(run: RunDep, studio: StudioDep) -> Response:
 
 @router.get("/{run_id}/metrics/keys", response_model=list[SeriesInfo], summary="Metric series")
 def metric_keys(run: RunDep, studio: StudioDep) -> list[SeriesInfo]:
-    return queries.series_infos(studio.db, run.id)  # type: ignore[arg-type]
+    return metric_reads.series_infos(studio.db, run.id)  # type: ignore[arg-type]
 
 
 @router.get("/{run_id}/metrics", response_model=MetricsResponse, summary="Metric series data")
-def metrics(
-    run: RunDep,
+async def metrics(
+    run_id: JobId,
     studio: StudioDep,
     keys: Keys = None,
     after: Annotated[Step | None, Query(description="Only steps > after")] = None,
@@ -164,24 +166,33 @@ def metrics(
         int | None,
         Query(ge=3, le=17, description="Significant digits of the values; default: all"),
     ] = None,
-) -> MetricsResponse:
+) -> Response:
     """Each series downsampled in the database to at most ``max_points`` buckets (last value,
     min and max per bucket) when it holds more points in the range; raw points otherwise.
     ``digits`` rounds the values for display (the dashboard asks 6: half the JSON)."""
-    selected = queries.select_series(studio.db, run.id, split_keys(keys))  # type: ignore[arg-type]
-    series = {
-        s.key: queries.read_series(
-            studio.db,
-            s.id,
-            after=after,
-            before=before,
-            max_points=max_points,  # type: ignore[arg-type]
+    patterns = split_keys(keys)
+    # Many clients poll the same series: a reply checked moments ago needs no thread.
+    body = studio.cached_metrics(run_id, patterns, after, before, max_points, digits)
+    if body is None:
+        body = await run_in_threadpool(
+            _read_metrics, studio, run_id, patterns, after, before, max_points, digits
         )
-        for s in selected
-    }
-    if digits is not None:
-        series = {key: round_series(data, digits) for key, data in series.items()}
-    return MetricsResponse(job_id=run.id, max_points=max_points, series=series)  # type: ignore[arg-type]
+    return Response(body, media_type="application/json")
+
+
+def _read_metrics(
+    studio: Studio,
+    run_id: int,
+    patterns: list[str],
+    after: int | None,
+    before: int | None,
+    max_points: int,
+    digits: int | None,
+) -> bytes:
+    deps.get_run(run_id, studio)  # 404 for no such run
+    return studio.read_metrics(
+        run_id, patterns, after=after, before=before, max_points=max_points, digits=digits
+    )
 
 
 @router.get(
@@ -198,8 +209,8 @@ def export_metrics(
 ) -> StreamingResponse:
     """Every raw point, streamed: CSV ``step,key,value`` or JSON
     ``{"run_id": 1, "series": {"key": [[step, value], ...]}}``."""
-    selected = queries.select_series(studio.db, run.id, split_keys(keys))  # type: ignore[arg-type]
-    points = queries.iter_points(studio.db, selected)
+    selected = metric_reads.select_series(studio.db, run.id, split_keys(keys))  # type: ignore[arg-type]
+    points = metric_reads.iter_points(studio.db, selected)
     name = f"run-{run.id}-metrics.{format}"
     headers = {"Content-Disposition": f'attachment; filename="{name}"'}
     if format == "csv":
@@ -280,7 +291,7 @@ def events(
 ) -> list[EventPublic]:
     return [
         EventPublic.model_validate(e)
-        for e in queries.list_events(studio.db, run.id, after, limit)  # type: ignore[arg-type]
+        for e in job_queries.list_events(studio.db, run.id, after, limit)  # type: ignore[arg-type]
     ]
 
 

@@ -1,7 +1,7 @@
 """Dashboard: run tags (the runs table shows, filters and edits them).
 
 Revision ID: 0003_dashboard
-Revises: 0001
+Revises: 0002_reliability
 Create Date: 2026-12-15
 """
 
@@ -13,7 +13,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "0003_dashboard"
-down_revision: str | None = "0001"
+down_revision: str | None = "0002_reliability"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
