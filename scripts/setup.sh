@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Sets up .venv at the repository root: torch's CPU build first (a bare torch requirement
-# would pull a multi-GB CUDA build), then the project with its dev and Ray extras.
+# would pull a multi-GB CUDA build), then the project with its dev, Ray, Minari and PostgreSQL extras.
 # Idempotent: a stamp of the inputs skips the installs when nothing changed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -31,6 +31,6 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   else
     pip_install "$TORCH_SPEC"
   fi
-  pip_install -e ".[dev,ray]"
+  pip_install -e ".[dev,ray,minari,postgres]"
   echo "$want" >"$stamp"
 fi

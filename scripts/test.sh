@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Sets everything up and runs the default test suite (pass pytest arguments to narrow it;
-# `scripts/test.sh -m slow` runs the long tests).
+# `scripts/test.sh -m slow` runs the long tests). The PostgreSQL tests need Debian's server
+# binaries (installed when missing); the Ray cluster test needs the `ray` extra.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 scripts/install-browser.sh
+scripts/install-postgres.sh
 exec .venv/bin/python -m pytest "$@"

@@ -186,7 +186,9 @@ def finish_job(
     """Writes a final status (the supervisor's call; never the worker's)."""
     t = now()
     with db.write() as s:
-        job = s.get(Job, job_id)
+        # FOR UPDATE: on PostgreSQL another writer (a second server) could finish it between
+        # this read and the write; SQLite's write transaction locks the file anyway.
+        job = s.get(Job, job_id, with_for_update=True)
         if job is None or job.status in TERMINAL:
             return job
         job.status = status.value
@@ -209,7 +211,7 @@ def request_cancel(db: Database, job_id: int) -> Job | None:
     """queued -> cancelled at once; running -> cancel requested (the supervisor stops it)."""
     t = now()
     with db.write() as s:
-        job = s.get(Job, job_id)
+        job = s.get(Job, job_id, with_for_update=True)
         if job is None:
             return None
         if job.status == JobStatus.queued.value:

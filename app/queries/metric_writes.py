@@ -137,7 +137,7 @@ class MetricWriter:
     def ingest(self, job_id: int, token: str | None, batch: IngestBatch) -> IngestOutcome:
         t = now()
         with self._lock, self.db.write() as s:
-            job = s.get(Job, job_id)
+            job = s.get(Job, job_id, with_for_update=True)  # status and seq: row-locked on PG
             if job is None:
                 raise IngestRejected(404, f"job {job_id} not found")
             if not token_matches(job, token):
