@@ -16,7 +16,7 @@ from __future__ import annotations
 from enum import StrEnum
 from typing import Any, Generic, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, computed_field
 from pydantic import Field as PField
 from sqlalchemy import JSON, Column, Index, Text, UniqueConstraint
 from sqlmodel import Field, SQLModel
@@ -386,6 +386,16 @@ class DatasetPublic(BaseModel):
     sha256: str | None
     created_at: float
     meta: dict[str, Any]
+
+    @computed_field  # type: ignore[prop-decorator]
+    @property
+    def origin(self) -> str:
+        """Where the data came from: ``minari:<id>``, ``expert:<mode>`` or ``file``."""
+        if self.meta.get("origin"):
+            return str(self.meta["origin"])
+        if self.meta.get("source") == "recorded":
+            return f"expert:{self.meta.get('expert') or '?'}"
+        return str(self.meta.get("source") or "file")
 
 
 class EnvPublic(BaseModel):

@@ -2,6 +2,8 @@
 
     python bench/bench_service.py            # everything, 3 repeats
     python bench/bench_service.py --repeats 5 --only ingest,read
+    python bench/bench_service.py --database-url postgresql+psycopg://user@host/db  # + PostgreSQL
+    python bench/bench_service.py --postgres-temp   # + a throw-away local PostgreSQL server
 
 1. ingest: metric points/s sustained into SQLite through the workers' path (StudioSink ->
    HTTP batch ingest -> SQLite), producers in their own processes.       target >= 50,000/s
@@ -10,7 +12,10 @@
 4. start:  server process start to a healthy /api/health (no torch).      target <= 3 s
 
 The machine is shared and noisy: each figure is the median of ``--repeats`` runs; every
-individual result is printed too.
+individual result is printed too. With ``--database-url`` (or ``--postgres-temp``: Debian's
+binaries, a temp dir, ``synchronous_commit=off`` like SQLite's ``synchronous=NORMAL``) figures
+1-3 are measured for SQLite and for that database in the same run and printed side by side.
+The database is not emptied: each measurement makes runs of its own.
 """
 
 from __future__ import annotations
@@ -48,8 +53,9 @@ def free_port() -> int:
 
 
 class Server:
-    def __init__(self, data_dir: Path) -> None:
+    def __init__(self, data_dir: Path, database_url: str | None = None) -> None:
         self.data_dir = data_dir
+        self.database_url = database_url
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.proc: subprocess.Popen[bytes] | None = None
@@ -57,6 +63,9 @@ class Server:
     def start(self) -> float:
         env = dict(os.environ, PYTHONPATH=str(REPO))
         env.pop("ILPO_STUDIO_TOKEN", None)
+        env.pop("DATABASE_URL", None)
+        if self.database_url:
+            env["DATABASE_URL"] = self.database_url
         t0 = time.perf_counter()
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "app.cli", "serve", "--port", str(self.port),
@@ -269,94 +278,141 @@ def bench_live(url: str, runs: int = 8, seconds: float = 10.0) -> dict[str, floa
 # ----------------------------------------------------------------------------- main
 
 
+def measure(args: argparse.Namespace, root: Path, url: str | None) -> dict[str, Any]:
+    """The selected figures on one database (None: SQLite in each server's data dir)."""
+    only = set(args.only.split(","))
+    results: dict[str, Any] = {}
+
+    def server(name: str) -> Server:
+        return Server(root / name, url)
+
+    if "start" in only:
+        times, torch = [], []
+        for i in range(max(args.repeats, 5)):
+            srv = server(f"start-{i % 2}")  # fresh, then existing database
+            times.append(srv.start())
+            torch.append(srv.torch_loaded())
+            srv.stop()
+        results["start"] = statistics.median(times)
+        runs = ", ".join(f"{t:.2f}" for t in times)
+        print(f"start -> healthy: median {results['start']:.2f} s  "
+              f"(runs: {runs}; torch imported: {any(torch)})")  # fmt: skip
+    if "ingest" in only:
+        rates = []
+        for i in range(args.repeats):
+            srv = server(f"ingest-{i}")
+            srv.start()
+            rates.append(bench_ingest(srv.url))
+            srv.stop()
+        results["ingest"] = statistics.median(rates)
+        print(f"ingest: median {results['ingest']:,.0f} points/s  "
+              f"(runs: {', '.join(f'{r:,.0f}' for r in rates)}; 1,000,000 points, "
+              "2 producer processes x 10 keys, batches <= 10,000)", flush=True)  # fmt: skip
+        srv = server("ingest-unbatched")
+        srv.start()
+        baseline = bench_ingest_unbatched(srv.url)
+        srv.stop()
+        print(f"  baseline, one point per request: {baseline:,.0f} points/s; "
+              f"batched ingest is {results['ingest'] / baseline:,.0f}x faster")  # fmt: skip
+    if "read" in only:
+        srv = server("read")
+        srv.start()
+        t0 = time.perf_counter()
+        run_id = fill_series(srv.url, args.read_points)
+        print(f"read: stored a {args.read_points:,}-point series in "
+              f"{time.perf_counter() - t0:.1f} s", flush=True)  # fmt: skip
+        medians = [bench_read(srv.url, run_id) for _ in range(args.repeats)]
+        raw = statistics.median(bench_read_raw(srv.url, run_id) for _ in range(3))
+        srv.stop()
+        for label in medians[0]:
+            value = statistics.median(m[label] for m in medians)
+            results[f"read {label}"] = value
+            runs = ", ".join(f"{m[label] * 1000:.1f}" for m in medians)
+            print(f"read max_points=1000 ({label}): median {value * 1000:.1f} ms  "
+                  f"(runs: {runs})")  # fmt: skip
+        results["read"] = results["read whole"]
+        print(f"  baseline, the whole series without downsampling: {raw * 1000:,.0f} ms; "
+              f"the downsampled read is {raw / results['read']:,.0f}x faster")  # fmt: skip
+    if "live" in only:
+        p95s = []
+        for i in range(args.repeats):
+            srv = server(f"live-{i}")
+            srv.start()
+            stats = bench_live(srv.url)
+            srv.stop()
+            p95s.append(stats["p95"])
+            print(f"live run {i}: {stats['n']} points, p50 {stats['p50'] * 1000:.0f} ms, "
+                  f"p95 {stats['p95'] * 1000:.0f} ms, p99 {stats['p99'] * 1000:.0f} ms, "
+                  f"max {stats['max'] * 1000:.0f} ms", flush=True)  # fmt: skip
+        results["live"] = statistics.median(p95s)
+        print(f"live (8 runs at once, report -> SSE client): median p95 "
+              f"{results['live'] * 1000:.0f} ms")  # fmt: skip
+    return results
+
+
+def _unit(key: str, value: float) -> str:
+    return {"ingest": f"{value:,.0f} points/s", "read": f"{value * 1000:.1f} ms",
+            "live": f"p95 {value * 1000:.0f} ms", "start": f"{value:.2f} s"}[key]  # fmt: skip
+
+
+GOALS = {"ingest": ">= 50,000 points/s", "read": "<= 100 ms", "live": "<= 500 ms",
+         "start": "<= 3 s"}  # fmt: skip
+
+
+def _passed(key: str, value: float) -> bool:
+    return value >= TARGETS[key] if key == "ingest" else value <= TARGETS[key]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--only", default="start,ingest,read,live")
     parser.add_argument("--read-points", type=int, default=1_000_000)
+    parser.add_argument(
+        "--database-url", help="also measure on this SQLAlchemy URL (e.g. PostgreSQL)"
+    )
+    parser.add_argument(
+        "--postgres-temp", action="store_true",
+        help="also measure on a throw-away local PostgreSQL server (tests/postgres_server.py)",
+    )  # fmt: skip
     args = parser.parse_args()
-    only = set(args.only.split(","))
     root = Path(tempfile.mkdtemp(prefix="ilpo-bench-"))
-    results: dict[str, Any] = {}
     print(f"ILPO Studio service bench ({os.cpu_count()} CPUs, {args.repeats} repeats)", flush=True)
+    pg: Any = None
+    backends: dict[str, dict[str, Any]] = {}
     try:
-        if "start" in only:
-            times, torch = [], []
-            for i in range(max(args.repeats, 5)):
-                server = Server(root / f"start-{i % 2}")  # fresh, then existing database
-                times.append(server.start())
-                torch.append(server.torch_loaded())
-                server.stop()
-            results["start"] = statistics.median(times)
-            runs = ", ".join(f"{t:.2f}" for t in times)
-            print(f"start -> healthy: median {results['start']:.2f} s  "
-                  f"(runs: {runs}; torch imported: {any(torch)})")  # fmt: skip
-        if "ingest" in only:
-            rates = []
-            for i in range(args.repeats):
-                server = Server(root / f"ingest-{i}")
-                server.start()
-                rates.append(bench_ingest(server.url))
-                server.stop()
-            results["ingest"] = statistics.median(rates)
-            print(f"ingest: median {results['ingest']:,.0f} points/s  "
-                  f"(runs: {', '.join(f'{r:,.0f}' for r in rates)}; 1,000,000 points, "
-                  "2 producer processes x 10 keys, batches <= 10,000)", flush=True)  # fmt: skip
-            server = Server(root / "ingest-unbatched")
-            server.start()
-            baseline = bench_ingest_unbatched(server.url)
-            server.stop()
-            print(f"  baseline, one point per request: {baseline:,.0f} points/s; "
-                  f"batched ingest is {results['ingest'] / baseline:,.0f}x faster")  # fmt: skip
-        if "read" in only:
-            server = Server(root / "read")
-            server.start()
-            t0 = time.perf_counter()
-            run_id = fill_series(server.url, args.read_points)
-            print(f"read: stored a {args.read_points:,}-point series in "
-                  f"{time.perf_counter() - t0:.1f} s", flush=True)  # fmt: skip
-            medians = [bench_read(server.url, run_id) for _ in range(args.repeats)]
-            raw = statistics.median(bench_read_raw(server.url, run_id) for _ in range(3))
-            server.stop()
-            for label in medians[0]:
-                value = statistics.median(m[label] for m in medians)
-                results[f"read {label}"] = value
-                runs = ", ".join(f"{m[label] * 1000:.1f}" for m in medians)
-                print(f"read max_points=1000 ({label}): median {value * 1000:.1f} ms  "
-                      f"(runs: {runs})")  # fmt: skip
-            results["read"] = results["read whole"]
-            print(f"  baseline, the whole series without downsampling: {raw * 1000:,.0f} ms; "
-                  f"the downsampled read is {raw / results['read']:,.0f}x faster")  # fmt: skip
-        if "live" in only:
-            p95s = []
-            for i in range(args.repeats):
-                server = Server(root / f"live-{i}")
-                server.start()
-                stats = bench_live(server.url)
-                server.stop()
-                p95s.append(stats["p95"])
-                print(f"live run {i}: {stats['n']} points, p50 {stats['p50'] * 1000:.0f} ms, "
-                      f"p95 {stats['p95'] * 1000:.0f} ms, p99 {stats['p99'] * 1000:.0f} ms, "
-                      f"max {stats['max'] * 1000:.0f} ms", flush=True)  # fmt: skip
-            results["live"] = statistics.median(p95s)
-            print(f"live (8 runs at once, report -> SSE client): median p95 "
-                  f"{results['live'] * 1000:.0f} ms")  # fmt: skip
+        other = args.database_url
+        if args.postgres_temp:
+            sys.path.insert(0, str(REPO / "tests"))
+            from postgres_server import PostgresServer
+
+            pg = PostgresServer.start(options="-c synchronous_commit=off")
+            other = pg.create_database("bench")
+        print("\n== sqlite (one file per server, WAL)", flush=True)
+        backends["sqlite"] = measure(args, root / "sqlite", None)
+        if other:
+            name = other.split(":", 1)[0].split("+")[0]
+            print(f"\n== {name} ({other.split('@')[-1]})", flush=True)
+            backends[name] = measure(args, root / name, other)
     finally:
+        if pg is not None:
+            pg.stop()
         shutil.rmtree(root, ignore_errors=True)
 
-    print("\nsummary (target):")
+    names = list(backends)
+    print("\nsummary (target):" if len(names) == 1 else "\nside by side (target):")
+    print("  " + f"{'':<8}" + "".join(f"{n:<24}" for n in names) + "goal")
     ok = True
-    for key, target in TARGETS.items():
-        if key not in results:
+    for key in TARGETS:
+        if key not in backends["sqlite"]:
             continue
-        value = results[key]
-        passed = value >= target if key == "ingest" else value <= target
-        ok &= passed
-        unit = {"ingest": f"{value:,.0f} points/s", "read": f"{value * 1000:.1f} ms",
-                "live": f"p95 {value * 1000:.0f} ms", "start": f"{value:.2f} s"}[key]  # fmt: skip
-        goal = {"ingest": ">= 50,000 points/s", "read": "<= 100 ms", "live": "<= 500 ms",
-                "start": "<= 3 s"}[key]  # fmt: skip
-        print(f"  {key:<7} {unit:<22} ({goal})  {'ok' if passed else 'MISSED'}")
+        cells = []
+        for n in names:
+            value = backends[n][key]
+            passed = _passed(key, value)
+            ok &= passed
+            cells.append(f"{_unit(key, value) + ('' if passed else ' MISSED'):<24}")
+        print(f"  {key:<8}" + "".join(cells) + GOALS[key])
     return 0 if ok else 1
 
 

@@ -256,6 +256,30 @@ def cmd_dataset_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_dataset_import_minari(args: argparse.Namespace) -> int:
+    from ilpo.data import save_dataset
+    from ilpo.minari_io import import_minari
+
+    dataset = import_minari(args.source, Path(args.root) if args.root else None)
+    path = save_dataset(dataset, Path(args.out))
+    meta = dataset.metadata
+    print(
+        f"wrote {path}: {meta.size} transitions in {meta.n_episodes} episodes from "
+        f"{meta.origin} (env {meta.env_id}, {meta.n_actions} actions, kept for diagnostics only)"
+    )
+    return 0
+
+
+def cmd_dataset_export_minari(args: argparse.Namespace) -> int:
+    from ilpo.data import load_dataset
+    from ilpo.minari_io import export_minari
+
+    dataset = load_dataset(args.file)
+    path = export_minari(dataset, args.id, Path(args.root) if args.root else None)
+    print(f"wrote Minari dataset {args.id} ({dataset.metadata.n_episodes} episodes) to {path}")
+    return 0
+
+
 def cmd_envs(args: argparse.Namespace) -> int:
     from ilpo.envs import paper_env_infos
 
@@ -320,6 +344,19 @@ def build_parser() -> argparse.ArgumentParser:
     info = dataset.add_parser("info", help="validate a dataset file and print its metadata")
     info.add_argument("file")
     info.set_defaults(func=cmd_dataset_info)
+    root_help = "Minari's datasets directory (default: MINARI_DATASETS_PATH or ~/.minari/datasets)"
+    imp = dataset.add_parser(
+        "import-minari", help="convert a local Minari dataset (discrete actions) to our format"
+    )
+    imp.add_argument("source", metavar="DATASET_ID_OR_PATH")
+    imp.add_argument("--out", required=True, help="output .npz file")
+    imp.add_argument("--root", help=root_help)
+    imp.set_defaults(func=cmd_dataset_import_minari)
+    exp = dataset.add_parser("export-minari", help="write one of our datasets as a Minari dataset")
+    exp.add_argument("file", help="our .npz dataset")
+    exp.add_argument("--id", required=True, help="Minari dataset id, e.g. ilpo/cartpole-expert-v0")
+    exp.add_argument("--root", help=root_help)
+    exp.set_defaults(func=cmd_dataset_export_minari)
 
     sub.add_parser("envs", help="environments the studio can train").set_defaults(func=cmd_envs)
 

@@ -84,6 +84,9 @@ class DatasetMetadata:
     episode_return_mean: float | None = None
     """Mean return of the completed episodes while recording: the demonstrator's level."""
     source: str = "recorded"
+    """recorded (our expert), minari (imported), file (a user's own)."""
+    origin: str | None = None
+    """Where the data came from beyond ``source``, e.g. ``minari:cartpole/expert-v0``."""
     created: float = field(default_factory=time.time)
 
     def to_json(self) -> str:
@@ -231,6 +234,7 @@ def dataset_from_arrays(
         seed=meta_raw.get("seed"),
         episode_return_mean=meta_raw.get("episode_return_mean"),
         source=str(meta_raw.get("source", "file")),
+        origin=meta_raw.get("origin"),
         created=float(meta_raw.get("created", 0.0)),
     )
     transitions = Transitions(

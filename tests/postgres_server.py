@@ -133,7 +133,7 @@ class PostgresServer:
     def stop(self) -> None:
         with contextlib.suppress(Exception):
             self._check(
-                str(self.bindir / "pg_ctl"), "-D", str(self.data), "-m", "fast", "-w", "stop",
+                str(self.bindir / "pg_ctl"), "-D", str(self.data), "-m", "immediate", "-w", "stop",
                 timeout=60,
             )  # fmt: skip
         self._cleanup()

@@ -154,7 +154,7 @@ export async function datasetsPage(view) {
         h("td.num", fmtNum(d.n_episodes)),
         h("td", m.expert ? (m.expert === "noisy" ? `noisy ${m.noise}` : m.expert) : "–"),
         h("td", d.has_actions ? "recorded" : h("span.muted", { title: "Table 1 and clusters-vs-actions need them" }, "none")),
-        h("td", h("span.tag", d.source)),
+        h("td", h("span.tag", { title: d.source === "upload" ? "uploaded" : "cached by a run" }, d.origin || d.source)),
         h("td.num", fmtBytes(d.bytes)),
         h("td.muted", fmtAgo(d.created_at)),
         h("td.col-actions",
