@@ -160,12 +160,14 @@ def run_job(spec: WorkerSpec, install_signals: bool = True) -> int:
             result = result.model_dump(mode="json")
         status = result.get("status") if isinstance(result, dict) else None
         print(f"[worker] finished: {status}", flush=True)
-        sink.finish(result=result if isinstance(result, dict) else {"result": result})
+        report = result if isinstance(result, dict) else {"result": result}
+        sink.finish(result=report, timeout=spec.report_timeout)
         return 0
     except BaseException as exc:  # report everything, KeyboardInterrupt from Ray cancel too
         tb = traceback.format_exc()
         print(tb, file=sys.stderr, flush=True)
-        sink.finish(error={"message": f"{type(exc).__name__}: {exc}", "traceback": tb})
+        error = {"message": f"{type(exc).__name__}: {exc}", "traceback": tb}
+        sink.finish(error=error, timeout=spec.report_timeout)
         return 1
     finally:
         sys.stdout, sys.stderr = saved

@@ -33,6 +33,9 @@ class WorkerSpec:
     flush_interval: float = 0.2
     ship_logs: bool = False
     """Send printed lines over ingest (remote workers, whose stdout the server cannot read)."""
+    report_timeout: float = 60.0
+    """How long the worker keeps retrying its last points and its result while the server is
+    unreachable. Detached Ray workers wait out a server restart (days)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
