@@ -85,6 +85,9 @@ class DatasetMetadata:
     episode_return_mean: float | None = None
     """Mean return of the completed episodes while recording: the demonstrator's level."""
     source: str = "recorded"
+    """recorded (our expert), minari (imported), file (a user's own)."""
+    origin: str | None = None
+    """Where the data came from beyond ``source``, e.g. ``minari:cartpole/expert-v0``."""
     created: float = field(default_factory=time.time)
 
     def to_json(self) -> str:
@@ -172,6 +175,7 @@ class StoredMetadata(BaseModel):
     seed: int | None = Field(None, ge=-(2**63), le=2**63 - 1)
     episode_return_mean: float | None = None
     source: str | None = Field("file", max_length=100)
+    origin: str | None = Field(None, max_length=500)
     created: float | None = None
 
 
@@ -236,6 +240,7 @@ def _metadata(
         seed=meta.seed,
         episode_return_mean=meta.episode_return_mean,
         source=meta.source or "file",
+        origin=meta.origin,
         created=meta.created or 0.0,
     )
 

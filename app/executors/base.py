@@ -34,7 +34,8 @@ class WorkerSpec:
     ship_logs: bool = False
     """Send printed lines over ingest (remote workers, whose stdout the server cannot read)."""
     report_timeout: float = 120.0
-    """Seconds the worker retries its final report when the server is unreachable."""
+    """How long the worker keeps retrying its last points and its result while the server is
+    unreachable. Detached Ray workers wait out a server restart (days)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -203,10 +203,11 @@ class MetricWriter:
 
     # ---------------------------------------------------------------- ingest
 
-    def _open_job(self, s: Session, job_id: int) -> Job:
+    def _open_job(self, s: Session, job_id: int, *, lock: bool = False) -> Job:
         # The caller has authorised the batch (the route's ``authorised_job``); the job's
-        # status is checked again here, inside the transaction that writes.
-        job = s.get(Job, job_id)
+        # status is checked again here, inside the transaction that writes (``lock``: its
+        # status and seq row-locked on PostgreSQL; SQLite's write lock covers it already).
+        job = s.get(Job, job_id, with_for_update=lock)
         if job is None:
             raise IngestRejected(404, f"job {job_id} not found")
         if job.status != JobStatus.running.value:
@@ -258,7 +259,7 @@ class MetricWriter:
         """One transaction: the next chunk of values; the rest of the batch with the last."""
         t = now()
         with self._lock, self.db.write() as s:
-            job = self._open_job(s, job_id)
+            job = self._open_job(s, job_id, lock=True)
             if batch.seq is not None:
                 if batch.seq <= job.ingest_seq:
                     return IngestOutcome(job, 0, True, {}, [], False)
