@@ -53,7 +53,12 @@ class CallbackList(Callback):
             cb.on_event(kind, message)
 
 
+def stop_message(phase: str, step: int) -> str:
+    """Why a run ended early: the ``stopped`` text of its summary."""
+    return f"stopped by callback during {phase} at step {step}"
+
+
 def check_step(callback: Callback, phase: str, step: int, total: int) -> None:
     """Calls ``on_step`` and raises ``TrainingStopped`` when it returns False."""
     if callback.on_step(phase, step, total) is False:
-        raise TrainingStopped(f"stopped by callback during {phase} at step {step}")
+        raise TrainingStopped(stop_message(phase, step))

@@ -3,6 +3,10 @@
 Errors are as the original computes them: squared error summed over state dimensions, mean
 over the batch. Each function returns tensors (to backpropagate) and a frozen dataclass of
 floats (to report).
+
+Shapes: every tensor may carry leading dimensions before the batch (an ensemble's seed axis,
+``ilpo.ensemble``): (..., B, D) deltas, (..., B, Z, D) predictions, (..., B, Z) probs. The
+batch mean is then taken per leading index, so a loss of S seeds has shape (S,).
 """
 
 from __future__ import annotations
@@ -42,7 +46,7 @@ class PretrainLossMetrics(LossMetrics):
 
 def squared_error(delta: torch.Tensor, predictions: torch.Tensor) -> torch.Tensor:
     """||Delta_b - G(s_b, z)||^2 for every z: (B, D) and (B, Z, D) -> (B, Z)."""
-    return (predictions - delta[:, None, :]).pow(2).sum(dim=2)
+    return (predictions - delta[..., None, :]).pow(2).sum(dim=-1)
 
 
 def min_loss(delta: torch.Tensor, predictions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -52,8 +56,8 @@ def min_loss(delta: torch.Tensor, predictions: torch.Tensor) -> tuple[torch.Tens
     gradient, which is what lets the modes separate (and what collapses them, Sec. 6.4).
     """
     errors = squared_error(delta, predictions)
-    best, winners = errors.min(dim=1)
-    return best.mean(), winners
+    best, winners = errors.min(dim=-1)
+    return best.mean(dim=-1), winners
 
 
 def expectation_loss(
@@ -64,8 +68,8 @@ def expectation_loss(
     G is behind a stop-gradient, as in the original: this loss trains the policy head (and
     the shared encoder through it), never the generator.
     """
-    expected = (probs[:, :, None] * predictions.detach()).sum(dim=1)
-    return (delta - expected).pow(2).sum(dim=1).mean()
+    expected = (probs[..., None] * predictions.detach()).sum(dim=-2)
+    return (delta - expected).pow(2).sum(dim=-1).mean(dim=-1)
 
 
 def pretrain_loss(
@@ -79,16 +83,50 @@ def pretrain_loss(
     The cluster label z^1 replaces the min of Eq. 5 (it selects the mode of G that learns the
     transition) and is the one-hot target of pi. Returns the (dynamics, policy) terms.
     """
-    chosen = predictions.gather(1, labels[:, None, None].expand(-1, 1, predictions.shape[2]))
-    dynamics = (delta - chosen[:, 0]).pow(2).sum(dim=1).mean()
-    target = F.one_hot(labels, probs.shape[1]).to(probs.dtype)
-    policy = (target - probs).pow(2).sum(dim=1).mean()
+    index = labels[..., None, None].expand(*labels.shape, 1, predictions.shape[-1])
+    chosen = predictions.gather(-2, index)[..., 0, :]
+    dynamics = (delta - chosen).pow(2).sum(dim=-1).mean(dim=-1)
+    target = F.one_hot(labels, probs.shape[-1]).to(probs.dtype)
+    policy = (target - probs).pow(2).sum(dim=-1).mean(dim=-1)
     return dynamics, policy
 
 
 def guidance_weight(epoch: int, n_epochs: int) -> float:
     """Eq. 10's weight 1 - e/N of the pre-training term at epoch e (0-based) of N."""
     return 1.0 - epoch / n_epochs if n_epochs > 0 else 0.0
+
+
+@dataclass(frozen=True)
+class LatentLossTerms:
+    """The latent objective's terms as tensors, shape () for one model or (S,) per seed."""
+
+    total: torch.Tensor
+    loss_min: torch.Tensor
+    loss_exp: torch.Tensor
+    winners: torch.Tensor
+    """The winning z of the min of Eq. 5 for every sample: (..., B)."""
+    loss_pretrain: torch.Tensor | None = None
+    guidance_weight: float | None = None
+
+
+def latent_loss_terms(
+    delta: torch.Tensor,
+    logits: torch.Tensor,
+    predictions: torch.Tensor,
+    guidance: tuple[torch.Tensor, float] | None = None,
+) -> LatentLossTerms:
+    """L_min + L_exp (ILPO), plus (1 - e/N) L_pre (Eq. 10), as tensors (see ``latent_losses``)."""
+    probs = logits.softmax(dim=-1)
+    l_min, winners = min_loss(delta, predictions)  # Eq. 5
+    l_exp = expectation_loss(delta, probs, predictions)  # Eq. 6
+    total = l_min + l_exp
+    if guidance is None:
+        return LatentLossTerms(total, l_min, l_exp, winners)
+    labels, weight = guidance
+    dyn, pol = pretrain_loss(delta, predictions, labels, probs)  # Eq. 9
+    l_pre = dyn + pol
+    total = total + weight * l_pre  # Eq. 10
+    return LatentLossTerms(total, l_min, l_exp, winners, l_pre, weight)
 
 
 def latent_losses(
@@ -102,22 +140,12 @@ def latent_losses(
     ``guidance`` is (cluster labels of the batch, weight) for guided ILPO-MP.
     Returns (total loss, winners of the min, metrics).
     """
-    probs = logits.softmax(dim=1)
-    l_min, winners = min_loss(delta, predictions)  # Eq. 5
-    l_exp = expectation_loss(delta, probs, predictions)  # Eq. 6
-    total = l_min + l_exp
-    l_pre_value = weight_value = None
-    if guidance is not None:
-        labels, weight = guidance
-        dyn, pol = pretrain_loss(delta, predictions, labels, probs)  # Eq. 9
-        l_pre = dyn + pol
-        total = total + weight * l_pre  # Eq. 10
-        l_pre_value, weight_value = l_pre.item(), weight
+    terms = latent_loss_terms(delta, logits, predictions, guidance)
     metrics = LatentLossMetrics(
-        loss_min=l_min.item(),
-        loss_exp=l_exp.item(),
-        loss_total=total.item(),
-        loss_pretrain=l_pre_value,
-        guidance_weight=weight_value,
+        loss_min=terms.loss_min.item(),
+        loss_exp=terms.loss_exp.item(),
+        loss_total=terms.total.item(),
+        loss_pretrain=None if terms.loss_pretrain is None else terms.loss_pretrain.item(),
+        guidance_weight=terms.guidance_weight,
     )
-    return total, winners, metrics
+    return terms.total, terms.winners, metrics

@@ -120,6 +120,17 @@ class LatentModel(nn.Module):
         return self.policy_logits(self.encode(states)).argmax(dim=1)
 
 
+def seeded_latent_model(seed: int, obs_dim: int, n_latents: int, width: int = NGF) -> LatentModel:
+    """The initial ``LatentModel`` of training seed ``seed``.
+
+    torch's global RNG is reseeded right before the layers are built, so the initialisation
+    depends on the seed alone, not on what consumed the RNG before (loading the shipped
+    expert to record a dataset builds layers too). ``ilpo.ensemble`` relies on this.
+    """
+    torch.manual_seed(seed)
+    return LatentModel(obs_dim, n_latents, width)
+
+
 class ActionRemapper(nn.Module):
     """ARN pi(a | s, z): its own encoder, z one-hot -> 256, then 64, 32, n_actions."""
 

@@ -13,7 +13,9 @@ import logging
 import math
 import random
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,10 +24,10 @@ import torch
 
 from ilpo.callbacks import Callback, CallbackList, TrainingStopped
 from ilpo.config import RunConfig
-from ilpo.data import Dataset, get_dataset, load_dataset
+from ilpo.data import Dataset, Transitions, get_dataset, load_dataset
 from ilpo.envs import env_info
 from ilpo.evaluate import random_return, run_episodes
-from ilpo.models import LatentModel
+from ilpo.models import LatentModel, seeded_latent_model
 from ilpo.priors import Dendrogram
 from ilpo.remap import RemapResult, final_evaluation, remap_actions
 from ilpo.sinks import JsonlSink, MetricsSink, MultiSink, NullSink
@@ -81,12 +83,14 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-class _Timer:
+class PhaseTimer:
+    """Wall time per phase, in seconds (``summary.json``'s ``timings``)."""
+
     def __init__(self) -> None:
         self.timings: dict[str, float] = {}
 
     @contextmanager
-    def phase(self, name: str):
+    def phase(self, name: str) -> Iterator[None]:
         start = time.perf_counter()
         try:
             yield
@@ -105,6 +109,73 @@ def load_run_dataset(
     if recorded:
         callback.on_event("info", f"recorded {len(dataset)} transitions to {path}")
     return dataset, str(path)
+
+
+@dataclass(frozen=True)
+class RunData:
+    """What the training phases of a run read: transitions, |Z| and the cluster labels."""
+
+    transitions: Transitions
+    dataset: DatasetSummary
+    n_latents: int
+    latents_source: str
+    labels: np.ndarray | None
+    """Cluster pseudo-labels z^1 (Algorithm 1, line 2) for the methods with the mode prior."""
+
+    @property
+    def obs_dim(self) -> int:
+        return int(math.prod(self.transitions.obs_shape))
+
+    def summary_fields(self) -> dict[str, Any]:
+        fields: dict[str, Any] = {
+            "dataset": self.dataset,
+            "latents": self.n_latents,
+            "latents_source": self.latents_source,
+        }
+        if self.labels is not None:
+            fields["cluster_sizes"] = np.bincount(self.labels, minlength=self.n_latents).tolist()
+        return fields
+
+
+def prepare_data(
+    config: RunConfig, data_root: Path | None, callback: Callback, timer: PhaseTimer
+) -> RunData:
+    """The dataset and clustering phases: the data, |Z| and (mode prior) the cluster labels.
+
+    They depend on the data settings only, never on the training seed: a group of seeds
+    (``ilpo.group``) runs them once.
+    """
+    with timer.phase("dataset"):
+        callback.on_phase_start("dataset", 0)
+        dataset, dataset_path = load_run_dataset(config, data_root, callback)
+        callback.on_phase_end("dataset")
+    data = dataset.transitions
+    summary = DatasetSummary(
+        path=dataset_path,
+        size=len(dataset),
+        episodes=dataset.metadata.n_episodes,
+        expert=dataset.metadata.expert,
+        noise=dataset.metadata.noise,
+        episode_return_mean=dataset.metadata.episode_return_mean,
+    )
+    n_actions = env_info(config.env).n_actions
+    deltas = data.deltas
+    dendrogram = None
+    if config.uses_mode_prior or config.latents == "auto":
+        with timer.phase("clustering"):
+            callback.on_phase_start("clustering", 0)
+            # Algorithm 1, line 2: one Ward dendrogram of the transitions serves the
+            # cluster-count selection and the pseudo-labels.
+            dendrogram = Dendrogram(deltas)
+            n_latents, source = resolve_latents(config, deltas, n_actions, dendrogram)
+            callback.on_phase_end("clustering")
+    else:
+        n_latents, source = resolve_latents(config, deltas, n_actions, None)
+    labels = None
+    if config.uses_mode_prior:
+        assert dendrogram is not None
+        labels = dendrogram.cut(n_latents)
+    return RunData(data, summary, n_latents, source, labels)
 
 
 def resolve_latents(
@@ -200,6 +271,36 @@ def curve_points(curve: list[tuple[int, float]]) -> list[CurvePoint]:
     return [CurvePoint(step=step, value=value) for step, value in curve]
 
 
+def start_summary(config: RunConfig) -> dict[str, Any]:
+    """The ``RunSummary`` fields known before any phase; the phases add theirs."""
+    return {
+        "status": "running",
+        "config": config.model_dump(mode="json"),
+        "env": config.env,
+        "method": config.method,
+        "expert": config.expert,
+        "seed": config.seed,
+        "n_actions": env_info(config.env).n_actions,
+    }
+
+
+def score_fields(final_return: float, expert: float | None, random: float) -> dict[str, Any]:
+    """The reference returns and the normalized score of a finished run."""
+    return {
+        "expert_return": expert,
+        "random_return": random,
+        "normalized_score": normalized_score(final_return, expert, random),
+    }
+
+
+def write_summary(summary: dict[str, Any], out: Path) -> RunSummary:
+    """Validates the summary once; a finished run (not ``running``) gets its summary.json."""
+    result = RunSummary(**summary)
+    if result.status != "running":
+        (out / "summary.json").write_text(result.model_dump_json(indent=2) + "\n")
+    return result
+
+
 def run_pipeline(
     config: RunConfig,
     out_dir: str | Path,
@@ -217,54 +318,17 @@ def run_pipeline(
     metrics = MultiSink(sinks)
     torch.set_num_threads(config.threads)
     seed_everything(config.seed)
-    timer = _Timer()
-    info = env_info(config.env)
+    timer = PhaseTimer()
     # The RunSummary's fields as the phases produce them; validated once at the end.
-    summary: dict[str, Any] = {
-        "status": "running",
-        "config": config.model_dump(mode="json"),
-        "env": config.env,
-        "method": config.method,
-        "expert": config.expert,
-        "seed": config.seed,
-        "n_actions": info.n_actions,
-    }
+    summary = start_summary(config)
     started = time.perf_counter()
     try:
-        with timer.phase("dataset"):
-            callback.on_phase_start("dataset", 0)
-            dataset, dataset_path = load_run_dataset(config, data_root, callback)
-            callback.on_phase_end("dataset")
-        data = dataset.transitions
-        summary["dataset"] = DatasetSummary(
-            path=dataset_path,
-            size=len(dataset),
-            episodes=dataset.metadata.n_episodes,
-            expert=dataset.metadata.expert,
-            noise=dataset.metadata.noise,
-            episode_return_mean=dataset.metadata.episode_return_mean,
-        )
-        deltas = data.deltas
-        dendrogram = None
-        if config.uses_mode_prior or config.latents == "auto":
-            with timer.phase("clustering"):
-                callback.on_phase_start("clustering", 0)
-                # Algorithm 1, line 2: one Ward dendrogram of the transitions serves the
-                # cluster-count selection and the pseudo-labels.
-                dendrogram = Dendrogram(deltas)
-                n_latents, source = resolve_latents(config, deltas, info.n_actions, dendrogram)
-                callback.on_phase_end("clustering")
-        else:
-            n_latents, source = resolve_latents(config, deltas, info.n_actions, None)
-        summary["latents"], summary["latents_source"] = n_latents, source
-        obs_dim = int(math.prod(data.obs_shape))
-        model = LatentModel(obs_dim, n_latents)
+        run_data = prepare_data(config, data_root, callback, timer)
+        summary.update(run_data.summary_fields())
+        data, labels = run_data.transitions, run_data.labels
+        model = seeded_latent_model(config.seed, run_data.obs_dim, run_data.n_latents)
 
-        labels = None
-        if config.uses_mode_prior:
-            assert dendrogram is not None
-            labels = dendrogram.cut(n_latents)
-            summary["cluster_sizes"] = np.bincount(labels, minlength=n_latents).tolist()
+        if labels is not None:
             with timer.phase("pretrain"):
                 summary["pretrain"] = pretrain(
                     model, data, labels, config.pretrain, seed=config.seed, sink=metrics,
@@ -287,11 +351,9 @@ def run_pipeline(
 
         with timer.phase("eval"):
             summary.update(evaluate_repeats(model, config, results, seeds, metrics, callback))
-            summary["expert_return"] = expert_reference(config, config.remap.final_episodes)
-            summary["random_return"] = random_return(config.env, config.remap.final_episodes)
-        summary["normalized_score"] = normalized_score(
-            summary["final_return"], summary["expert_return"], summary["random_return"]
-        )
+            expert = expert_reference(config, config.remap.final_episodes)
+            random = random_return(config.env, config.remap.final_episodes)
+        summary.update(score_fields(summary["final_return"], expert, random))
         summary["status"] = "succeeded"
     except TrainingStopped as stop:
         summary["status"] = "stopped"
@@ -300,9 +362,7 @@ def run_pipeline(
         timer.timings["total"] = round(time.perf_counter() - started, 3)
         summary["timings"] = timer.timings
         metrics.close()
-        result = RunSummary(**summary)
-        if result.status != "running":
-            (out / "summary.json").write_text(result.model_dump_json(indent=2) + "\n")
+        result = write_summary(summary, out)
     return result
 
 
@@ -324,4 +384,4 @@ def format_summary(summary: RunSummary) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["CallbackList", "format_summary", "run_pipeline"]
+__all__ = ["CallbackList", "format_summary", "prepare_data", "run_pipeline"]

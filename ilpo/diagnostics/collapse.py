@@ -37,6 +37,22 @@ def policy_entropy(probs: torch.Tensor) -> float:
     return float(-(probs * probs.clamp_min(1e-12).log()).sum(dim=1).mean())
 
 
+def latent_histograms(latents: torch.Tensor, n_latents: int) -> torch.Tensor:
+    """``latent_histogram`` of each row: (S, B) choices -> (S, n_latents) counts."""
+    return torch.nn.functional.one_hot(latents, n_latents).sum(dim=-2)
+
+
+def usage_entropies(counts: torch.Tensor) -> torch.Tensor:
+    """``usage_entropy`` of each row of (S, n_latents) counts, as a float64 tensor (S,)."""
+    p = counts.double() / counts.sum(dim=-1, keepdim=True).clamp_min(1)
+    return -torch.special.xlogy(p, p).sum(dim=-1)  # 0 log 0 = 0, as p[p > 0] above
+
+
+def policy_entropies(probs: torch.Tensor) -> torch.Tensor:
+    """``policy_entropy`` of each seed's batch: (S, B, Z) probs -> (S,)."""
+    return -(probs * probs.clamp_min(1e-12).log()).sum(dim=-1).mean(dim=-1)
+
+
 @dataclass
 class CollapseDetector:
     """Flags a collapse after ``window`` consecutive batches with <= ``threshold`` latents.

@@ -1,0 +1,410 @@
+"""Training the S seeds of one group at once: a hand-batched ensemble of ``LatentModel``s.
+
+At the paper's batch of 32 a training step is mostly fixed per-call overhead (op dispatch,
+autograd bookkeeping, the optimizer), not arithmetic. ``LatentEnsemble`` stacks the parameters
+of S models (every weight as (S, in, out), every bias as (S, 1, out)) and evaluates all of
+them with one ``torch.baddbmm`` per layer, so S seeds share that overhead
+(shared/reference/ensembles-notes.md: ``torch.func.vmap`` gave ~1.1x, this ~2.5x at S = 12).
+
+The seeds stay independent, as if each were trained alone by ``ilpo.train``:
+- member i starts bit-identical to the model ``run_pipeline`` builds with seed i;
+- member i draws the same batches (its own ``torch.Generator``, its own permutation per epoch);
+- the loss is the sum over seeds of each seed's batch mean, so each seed's gradient is its own;
+- one fused Adam over the stacked tensors keeps per-element (so per-seed) moments;
+- each member has its own metrics window, sink stream, collapse detector and callback; a
+  callback that stops returns False for its member only (its weights are kept as they were).
+
+Tensors live on the ensemble's device ("cpu" or "cuda"); ``member(i)`` is a CPU copy.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from ilpo.callbacks import Callback, stop_message
+from ilpo.config import CollapseConfig, LatentConfig, PretrainConfig
+from ilpo.data import Transitions
+from ilpo.diagnostics.collapse import (
+    CollapseDetector,
+    latent_histograms,
+    policy_entropies,
+    usage_entropies,
+)
+from ilpo.losses import guidance_weight, latent_loss_terms, pretrain_loss
+from ilpo.models import NGF, LatentModel, leaky, seeded_latent_model
+from ilpo.sinks import MetricsSink
+from ilpo.train import MetricWindow, as_tensors, steps_per_epoch
+
+log = logging.getLogger(__name__)
+
+
+def resolve_device(device: str | torch.device) -> torch.device:
+    """``cpu`` or an available ``cuda`` device; a clear error for anything else."""
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {str(device)!r}: CUDA is not available in this torch build")
+    if dev.type not in ("cpu", "cuda"):
+        raise ValueError(f"device {str(device)!r}: use 'cpu' or 'cuda'")
+    return dev
+
+
+def _key(name: str) -> str:
+    return name.replace(".", "__")  # ParameterDict keys cannot hold dots
+
+
+class LatentEnsemble(nn.Module):
+    """S ``LatentModel``s with stacked parameters, evaluated together.
+
+    A 2-D parameter of the model, (out, in), is stacked transposed as (S, in, out); a bias
+    (out,) as (S, 1, out), so that every linear layer is ``baddbmm(bias, x, weight)``.
+    """
+
+    def __init__(self, models: Sequence[LatentModel]) -> None:
+        super().__init__()
+        if not models:
+            raise ValueError("an ensemble needs at least one model")
+        first = models[0]
+        self.obs_dim, self.n_latents = first.obs_dim, first.n_latents
+        self.width = first.encoder.fc1.out_features
+        self.names = [name for name, _ in first.named_parameters()]
+        self._matrix = {name: p.dim() == 2 for name, p in first.named_parameters()}
+        stacked = {}
+        for name in self.names:
+            slices = [dict(m.named_parameters())[name].detach() for m in models]
+            if self._matrix[name]:
+                stacked[_key(name)] = torch.stack([w.t() for w in slices])  # (S, in, out)
+            else:
+                stacked[_key(name)] = torch.stack(slices)[:, None, :]  # (S, 1, out)
+        self.params = nn.ParameterDict({k: nn.Parameter(v.clone()) for k, v in stacked.items()})
+        self.size = len(models)
+        self.stopped: list[str | None] = [None] * self.size
+        """Why each member stopped early (its callback returned False), or None."""
+        self._frozen: dict[int, dict[str, torch.Tensor]] = {}
+
+    @classmethod
+    def from_seeds(
+        cls,
+        seeds: Sequence[int],
+        obs_dim: int,
+        n_latents: int,
+        *,
+        width: int = NGF,
+        device: str | torch.device = "cpu",
+    ) -> LatentEnsemble:
+        """Member i is initialised exactly as the single run with ``seeds[i]`` is."""
+        models = [seeded_latent_model(seed, obs_dim, n_latents, width) for seed in seeds]
+        return cls(models).to(resolve_device(device))
+
+    def _p(self, name: str) -> torch.Tensor:
+        return self.params[_key(name)]
+
+    def _linear(self, x: torch.Tensor, layer: str) -> torch.Tensor:
+        """(S, R, in) -> (S, R, out): each seed's slice through its own layer."""
+        return torch.baddbmm(self._p(f"{layer}.bias"), x, self._p(f"{layer}.weight"))
+
+    def encode(self, states: torch.Tensor) -> torch.Tensor:
+        """(S, B, *obs) states -> (S, B, 256) state codes."""
+        x = states.flatten(2)
+        return self._linear(leaky(self._linear(x, "encoder.fc1")), "encoder.fc2")
+
+    def policy_logits(self, code: torch.Tensor) -> torch.Tensor:
+        return self._linear(leaky(code), "policy_head")
+
+    def predict_deltas(self, code: torch.Tensor) -> torch.Tensor:
+        """G(s, z) for every seed, state and z: (S, B, 256) -> (S, B, |Z|, obs_dim)."""
+        n_seeds, batch = code.shape[:2]
+        h_state = leaky(code)
+        # One-hot z through z_embed selects a weight column: all |Z| embeddings at once.
+        h_z = leaky(self._p("z_embed.weight") + self._p("z_embed.bias"))  # (S, |Z|, 256)
+        # gen_fc1 on [h(s), h(z)] as its two column blocks, broadcast over (B, |Z|) pairs.
+        a = torch.bmm(h_state, self._p("gen_fc1.weight_a"))  # (S, B, 256)
+        b = torch.baddbmm(self._p("gen_fc1.bias"), h_z, self._p("gen_fc1.weight_b"))
+        x = leaky(a[:, :, None, :] + b[:, None, :, :]).reshape(n_seeds, batch * self.n_latents, -1)
+        x = self._linear(leaky(self._linear(x, "gen_fc2")), "gen_out")
+        return x.reshape(n_seeds, batch, self.n_latents, self.obs_dim)
+
+    def forward(self, states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(S, B, obs) -> (policy logits (S, B, |Z|), predicted deltas (S, B, |Z|, obs))."""
+        code = self.encode(states)
+        return self.policy_logits(code), self.predict_deltas(code)
+
+    def _member_state(self, i: int) -> dict[str, torch.Tensor]:
+        if i in self._frozen:
+            return self._frozen[i]
+        state = {}
+        for name in self.names:
+            p = self._p(name)[i].detach()
+            p = p.t() if self._matrix[name] else p[0]  # back to (out, in) and (out,)
+            state[name] = p.cpu().contiguous().clone()
+        return state
+
+    def member(self, i: int) -> LatentModel:
+        """Member i as a plain ``LatentModel`` on the CPU (same state-dict keys and layout).
+
+        A member that stopped early is returned as it was at the step it stopped.
+        """
+        if not 0 <= i < self.size:
+            raise IndexError(f"member {i} of an ensemble of {self.size}")
+        with torch.random.fork_rng(devices=[]):  # building layers must not move the global RNG
+            model = LatentModel(self.obs_dim, self.n_latents, self.width)
+        model.load_state_dict(self._member_state(i))
+        return model
+
+    def stop_member(self, i: int, reason: str) -> None:
+        """Keeps member i's current weights; the loops no longer report or call back for it."""
+        self._frozen[i] = self._member_state(i)
+        self.stopped[i] = reason
+
+    @property
+    def active(self) -> list[int]:
+        return [i for i in range(self.size) if self.stopped[i] is None]
+
+
+@dataclass
+class PhaseOutcome:
+    """One member's end of a training phase."""
+
+    last: dict[str, float]
+    """The last metrics window written (what the single-run loop returns)."""
+    detector: CollapseDetector | None = None
+    """The latent phase's collapse detector (None for pre-training)."""
+    stopped: str | None = None
+    """Why the member stopped (in this phase or before), or None."""
+
+
+def _stacked_data(
+    data: Transitions | Sequence[Transitions], size: int, device: torch.device
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(states (S, N, obs), deltas (S, N, D)): one dataset shared by all, or one per member."""
+    if isinstance(data, Transitions):
+        states, deltas = (t.to(device) for t in as_tensors(data))
+        return states.expand(size, *states.shape), deltas.expand(size, *deltas.shape)
+    if len(data) != size or len({len(d) for d in data}) != 1:
+        raise ValueError(f"need {size} datasets of one length, got {[len(d) for d in data]}")
+    pairs = [as_tensors(d) for d in data]
+    return (torch.stack([p[i] for p in pairs]).to(device) for i in (0, 1))  # type: ignore[return-value]
+
+
+def _stacked_labels(
+    labels: np.ndarray | Sequence[np.ndarray], size: int, n: int, device: torch.device
+) -> torch.Tensor:
+    """Cluster labels z^1 as (S, N) int64: one labelling shared by all, or one per member."""
+    z1 = torch.as_tensor(np.asarray(labels), dtype=torch.int64, device=device)
+    z1 = z1.expand(size, n) if z1.dim() == 1 else z1
+    if z1.shape != (size, n):
+        raise ValueError(f"labels of shape {tuple(z1.shape)}, expected ({n},) or ({size}, {n})")
+    return z1
+
+
+def _member_batches(
+    generators: list[torch.Generator], n: int, batch_size: int, device: torch.device
+) -> Iterator[torch.Tensor]:
+    """One epoch of (S, B) indices: row i is exactly the single run's batch of seed i."""
+    perms = torch.stack([torch.randperm(n, generator=g) for g in generators]).to(device)
+    yield from perms.split(batch_size, dim=1)
+
+
+def _check(ensemble: LatentEnsemble, *sequences: Sequence[object]) -> None:
+    for seq in sequences:
+        if len(seq) != ensemble.size:
+            raise ValueError(f"expected one entry per member ({ensemble.size}), got {len(seq)}")
+
+
+def _adam(ensemble: LatentEnsemble, lr: float, beta1: float) -> torch.optim.Adam:
+    # One fused Adam over the stacked tensors: its moments are per element, so per seed.
+    return torch.optim.Adam(ensemble.parameters(), lr=lr, betas=(beta1, 0.999), fused=True)
+
+
+def _not_run(ensemble: LatentEnsemble) -> list[PhaseOutcome]:
+    return [PhaseOutcome({}, stopped=reason) for reason in ensemble.stopped]
+
+
+def pretrain_ensemble(
+    ensemble: LatentEnsemble,
+    data: Transitions | Sequence[Transitions],
+    labels: np.ndarray | Sequence[np.ndarray],
+    config: PretrainConfig,
+    *,
+    seeds: Sequence[int],
+    sinks: Sequence[MetricsSink],
+    callbacks: Sequence[Callback],
+    log_every: int,
+) -> list[PhaseOutcome]:
+    """``ilpo.train.pretrain`` (Eq. 9) for every member at once; one outcome per member."""
+    _check(ensemble, seeds, sinks, callbacks)
+    device, size = ensemble.params[_key(ensemble.names[0])].device, ensemble.size
+    states, deltas = _stacked_data(data, size, device)
+    n, per_epoch = states.shape[1], steps_per_epoch(states.shape[1], config.batch_size)
+    z1 = _stacked_labels(labels, size, n, device)
+    rows = torch.arange(size, device=device)[:, None]
+    total = config.epochs * per_epoch
+    optimizer = _adam(ensemble, config.lr, config.beta1)
+    generators = [torch.Generator().manual_seed(seed) for seed in seeds]
+    windows = [MetricWindow(ensemble.n_latents) for _ in seeds]
+    outcomes = _not_run(ensemble)
+    for i in ensemble.active:
+        callbacks[i].on_phase_start("pretrain", total)
+    ensemble.train()
+    step = 0
+    for epoch in range(config.epochs):
+        if not ensemble.active:
+            break
+        for idx in _member_batches(generators, n, config.batch_size, device):
+            s, delta, labels_b = states[rows, idx], deltas[rows, idx], z1[rows, idx]
+            logits, predictions = ensemble(s)
+            probs = logits.softmax(dim=-1)
+            # Eq. 9 per seed, (S,): the label picks the mode of G to train and is pi's target.
+            loss_dyn, loss_pol = pretrain_loss(delta, predictions, labels_b, probs)
+            loss = loss_dyn + loss_pol
+            optimizer.zero_grad(set_to_none=True)
+            loss.sum().backward()  # a sum of per-seed losses: each seed gets its own gradient
+            optimizer.step()
+
+            step += 1
+            choices = logits.detach().argmax(dim=-1)
+            hist = latent_histograms(choices, ensemble.n_latents)  # (S, |Z|)
+            accuracy = (choices == labels_b).float().mean(dim=-1)
+            unique = (hist > 0).sum(dim=-1).float()
+            columns = [loss_dyn, loss_pol, loss, accuracy, unique]
+            per_seed = torch.stack([c.detach().double() for c in columns])
+            for i, (dyn, pol, tot, acc, uniq) in enumerate(per_seed.t().tolist()):
+                if ensemble.stopped[i] is not None:
+                    continue
+                windows[i].add(
+                    {
+                        "loss_dynamics": dyn,
+                        "loss_policy": pol,
+                        "loss_total": tot,
+                        "label_accuracy": acc,
+                        "unique_latents": uniq,
+                    },
+                    usage=hist[i],
+                )
+                if step % log_every == 0 or step == total:
+                    last = windows[i].flush("pretrain")
+                    last.update({"pretrain/epoch": float(epoch), "pretrain/progress": step / total})
+                    sinks[i].write(step, last)
+                    outcomes[i].last = last
+                if callbacks[i].on_step("pretrain", step, total) is False:
+                    ensemble.stop_member(i, stop_message("pretrain", step))
+                    outcomes[i].stopped = ensemble.stopped[i]
+            if not ensemble.active:
+                break
+    for i in ensemble.active:
+        callbacks[i].on_phase_end("pretrain")
+    return outcomes
+
+
+def learn_latent_policy_ensemble(
+    ensemble: LatentEnsemble,
+    data: Transitions | Sequence[Transitions],
+    config: LatentConfig,
+    collapse: CollapseConfig,
+    *,
+    seeds: Sequence[int],
+    sinks: Sequence[MetricsSink],
+    callbacks: Sequence[Callback],
+    log_every: int,
+    guidance_labels: np.ndarray | Sequence[np.ndarray] | None = None,
+) -> list[PhaseOutcome]:
+    """``ilpo.train.learn_latent_policy`` (Eqs. 5, 6; guided: Eq. 10) for every member at once.
+
+    Each member's outcome has its last metrics window and its collapse detector.
+    """
+    _check(ensemble, seeds, sinks, callbacks)
+    device, size = ensemble.params[_key(ensemble.names[0])].device, ensemble.size
+    states, deltas = _stacked_data(data, size, device)
+    n, per_epoch = states.shape[1], steps_per_epoch(states.shape[1], config.batch_size)
+    z1 = None if guidance_labels is None else _stacked_labels(guidance_labels, size, n, device)
+    rows = torch.arange(size, device=device)[:, None]
+    total = config.epochs * per_epoch
+    optimizer = _adam(ensemble, config.lr, config.beta1)
+    generators = [torch.Generator().manual_seed(seed) for seed in seeds]
+    windows = [MetricWindow(ensemble.n_latents) for _ in seeds]
+    outcomes = _not_run(ensemble)
+    for i in ensemble.active:
+        detector = CollapseDetector(threshold=collapse.threshold, window=collapse.window)
+        outcomes[i].detector = detector
+        callbacks[i].on_phase_start("latent", total)
+    ensemble.train()
+    step = 0
+    for epoch in range(config.epochs):
+        if not ensemble.active:
+            break
+        weight = guidance_weight(epoch, config.epochs)  # Eq. 10: 1 - e/N
+        for idx in _member_batches(generators, n, config.batch_size, device):
+            s, delta = states[rows, idx], deltas[rows, idx]
+            logits, predictions = ensemble(s)
+            guidance = None if z1 is None else (z1[rows, idx], weight)
+            # Eqs. 5 + 6 (+ Eq. 10's weighted Eq. 9 when guided), per seed: (S,) losses.
+            terms = latent_loss_terms(delta, logits, predictions, guidance)
+            optimizer.zero_grad(set_to_none=True)
+            terms.total.sum().backward()  # a sum of per-seed losses: each seed's own gradient
+            optimizer.step()
+
+            step += 1
+            probs = logits.detach().softmax(dim=-1)
+            usage = latent_histograms(probs.argmax(dim=-1), ensemble.n_latents)  # (S, |Z|)
+            min_wins = latent_histograms(terms.winners, ensemble.n_latents)
+            # One (k, S) float64 tensor and one .tolist(): float32 values are exact in it.
+            losses = [terms.loss_min, terms.loss_exp, terms.total]
+            if terms.loss_pretrain is not None:
+                losses.append(terms.loss_pretrain)
+            unique = (usage > 0).sum(dim=-1)
+            columns = [*losses, unique, usage_entropies(usage), policy_entropies(probs)]
+            per_seed = torch.stack([c.detach().double() for c in columns])
+            for i, values in enumerate(per_seed.t().tolist()):
+                if ensemble.stopped[i] is not None:
+                    continue
+                detector = outcomes[i].detector
+                assert detector is not None
+                scalars = _latent_scalars(values, terms.guidance_weight)
+                event = detector.update(step, int(scalars["unique_latents"]))
+                if event == "collapse":
+                    message = (
+                        f"mode collapse at latent step {step} (epoch {epoch}): the latent "
+                        f"policy picked <= {collapse.threshold} latent action(s) for "
+                        f"{collapse.window} batches"
+                    )
+                    log.warning("seed %d: %s", seeds[i], message)
+                    callbacks[i].on_event("collapse", message)
+                elif event == "recovered":
+                    callbacks[i].on_event("recovered", f"latent usage recovered at step {step}")
+                windows[i].add(scalars, usage=usage[i], min_wins=min_wins[i])
+                if step % log_every == 0 or step == total:
+                    last = windows[i].flush("latent")
+                    last.update(
+                        {
+                            "latent/epoch": float(epoch),
+                            "latent/progress": step / total,
+                            "latent/collapsed": float(detector.collapsed_now),
+                        }
+                    )
+                    sinks[i].write(step, last)
+                    outcomes[i].last = last
+                if callbacks[i].on_step("latent", step, total) is False:
+                    ensemble.stop_member(i, stop_message("latent", step))
+                    outcomes[i].stopped = ensemble.stopped[i]
+            if not ensemble.active:
+                break
+    for i in ensemble.active:
+        callbacks[i].on_phase_end("latent")
+    return outcomes
+
+
+def _latent_scalars(values: list[float], weight: float | None) -> dict[str, float]:
+    """One seed's step values, named and ordered as ``learn_latent_policy`` reports them."""
+    scalars = {"loss_min": values[0], "loss_exp": values[1], "loss_total": values[2]}
+    rest = values[3:]
+    if weight is not None:
+        scalars.update(loss_pretrain=rest[0], guidance_weight=weight)
+        rest = rest[1:]
+    unique, usage, policy = rest
+    scalars.update(unique_latents=unique, usage_entropy=usage, policy_entropy=policy)
+    return scalars
