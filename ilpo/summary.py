@@ -124,6 +124,9 @@ class RunSummary(BaseModel):
     """(final_return - random_return) / (expert_return - random_return)."""
     stopped: str | None = None
     timings: dict[str, float] | None = None
+    """Wall seconds per phase; for a member of a group (``ensemble_size`` set), the group's."""
+    ensemble_size: int | None = None
+    """Seeds trained together with this one by ``ilpo.group.run_group`` (None: alone)."""
 
 
 def normalized_score(

@@ -1,0 +1,249 @@
+"""The pipeline of S seeds of one (env, method, expert, |Z|) group, trained together.
+
+``run_group`` does what ``run_pipeline`` does for each seed, sharing what does not depend on
+the seed: the dataset and its Ward clustering run once (the paper uses the same data for
+every training seed: ``dataset_seed`` is shared), pre-training and latent learning run as one
+``LatentEnsemble`` (``ilpo.ensemble``: member i trains as the single run with seed i would),
+then every member is remapped and evaluated. Each member's ``out_dir`` gets what
+``run_pipeline`` writes: metrics.jsonl, summary.json (``config.seed`` = that seed),
+latent_model.pt and arn.pt.
+
+A member's ``timings`` are the group's: the wall time of each phase for all S seeds together
+(``ensemble_size`` in the summary says how many).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ilpo.callbacks import Callback, CallbackList, TrainingStopped
+from ilpo.config import RunConfig
+from ilpo.ensemble import (
+    LatentEnsemble,
+    learn_latent_policy_ensemble,
+    pretrain_ensemble,
+    resolve_device,
+)
+from ilpo.evaluate import random_return
+from ilpo.models import LatentModel
+from ilpo.pipeline import (
+    PhaseTimer,
+    evaluate_repeats,
+    expert_reference,
+    prepare_data,
+    remap_repeats,
+    score_fields,
+    seed_everything,
+    start_summary,
+    write_summary,
+)
+from ilpo.remap import RemapResult
+from ilpo.sinks import JsonlSink, MetricsSink, MultiSink
+from ilpo.summary import RunSummary
+
+
+@dataclass(frozen=True)
+class MemberRemap:
+    """One member's remapping runs (``config.remap.repeats`` of them), or why it stopped."""
+
+    results: list[RemapResult]
+    seeds: list[int]
+    stopped: str | None = None
+
+
+def _remap_members(
+    models: Sequence[LatentModel],
+    configs: Sequence[RunConfig],
+    sinks: Sequence[MetricsSink],
+    callbacks: Sequence[Callback],
+) -> list[MemberRemap]:
+    """The remapping stage of every member: the one place a batched remapper plugs in.
+
+    For now each member's ``remap_repeats`` runs in turn, exactly as in ``run_pipeline``.
+    """
+    out = []
+    for model, config, sink, callback in zip(models, configs, sinks, callbacks, strict=True):
+        seed_everything(config.seed)  # the global RNG state a single run starts from
+        try:
+            results, seeds = remap_repeats(model, config, sink, callback)
+        except TrainingStopped as stop:
+            out.append(MemberRemap([], [], str(stop)))
+        else:
+            out.append(MemberRemap(results, seeds))
+    return out
+
+
+def _evaluate_members(
+    models: Sequence[LatentModel],
+    configs: Sequence[RunConfig],
+    remaps: Sequence[MemberRemap],
+    sinks: Sequence[MetricsSink],
+    callbacks: Sequence[Callback],
+) -> list[dict[str, Any] | str]:
+    """The final greedy episodes of every remapped member: its ``RunSummary`` fields, or why
+    it stopped (the seam of a batched final evaluation)."""
+    out: list[dict[str, Any] | str] = []
+    for model, config, remap, sink, callback in zip(
+        models, configs, remaps, sinks, callbacks, strict=True
+    ):
+        try:
+            out.append(evaluate_repeats(model, config, remap.results, remap.seeds, sink, callback))
+        except TrainingStopped as stop:
+            out.append(str(stop))
+    return out
+
+
+def member_configs(config: RunConfig, seeds: Sequence[int]) -> list[RunConfig]:
+    """``config`` with each training seed (validated: distinct seeds in range)."""
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds of a group must be distinct, got {list(seeds)}")
+    return [RunConfig.model_validate({**config.model_dump(), "seed": s}) for s in seeds]
+
+
+def run_group(
+    config: RunConfig,
+    seeds: Sequence[int],
+    out_dirs: Sequence[Path],
+    *,
+    sinks: Sequence[MetricsSink | None] | None = None,
+    callbacks: Sequence[Callback | None] | None = None,
+    data_root: Path | None = None,
+    device: str | torch.device = "cpu",
+) -> list[RunSummary]:
+    """Runs ``config`` for every seed in ``seeds`` (``config.seed`` is ignored), member i
+    writing to ``out_dirs[i]`` and reporting to ``sinks[i]`` / ``callbacks[i]``.
+
+    ``device`` ("cpu" or "cuda") is where pre-training and latent learning run; remapping
+    and evaluation act in CPU environments. A callback returning False stops its member
+    only (its summary says ``stopped``). Returns the members' summaries in seed order.
+    """
+    if not seeds:
+        raise ValueError("a group needs at least one seed")
+    n = len(seeds)
+    sinks = list(sinks) if sinks is not None else [None] * n
+    callbacks = list(callbacks) if callbacks is not None else [None] * n
+    if not len(out_dirs) == len(sinks) == len(callbacks) == n:
+        raise ValueError("seeds, out_dirs, sinks and callbacks must have one entry per member")
+    if len({Path(d).resolve() for d in out_dirs}) != n:
+        raise ValueError("each member needs its own output directory")
+    dev = resolve_device(device)
+    configs = member_configs(config, seeds)
+    outs = [Path(d) for d in out_dirs]
+    for out in outs:
+        out.mkdir(parents=True, exist_ok=True)
+    cbs = [cb or Callback() for cb in callbacks]
+    metrics = [
+        MultiSink([JsonlSink(out / "metrics.jsonl"), *([sink] if sink is not None else [])])
+        for out, sink in zip(outs, sinks, strict=True)
+    ]
+    torch.set_num_threads(config.threads)
+    timer = PhaseTimer()
+    summaries = [{**start_summary(c), "ensemble_size": n} for c in configs]
+    started = time.perf_counter()
+    try:
+        _run_group(configs, outs, metrics, cbs, summaries, timer, data_root, dev)
+    finally:
+        timer.timings["total"] = round(time.perf_counter() - started, 3)
+        for sink in metrics:
+            sink.close()
+        results = []
+        for summary, out in zip(summaries, outs, strict=True):
+            summary["timings"] = dict(timer.timings)
+            results.append(write_summary(summary, out))
+    return results
+
+
+def _run_group(
+    configs: list[RunConfig],
+    outs: list[Path],
+    metrics: list[MultiSink],
+    cbs: list[Callback],
+    summaries: list[dict[str, Any]],
+    timer: PhaseTimer,
+    data_root: Path | None,
+    device: torch.device,
+) -> None:
+    """The phases; each member's summary dict collects its fields as they come."""
+    config, seeds = configs[0], [c.seed for c in configs]
+    run_data = prepare_data(config, data_root, CallbackList(cbs), timer)  # once for all seeds
+    for summary in summaries:
+        summary.update(run_data.summary_fields())
+    data, labels = run_data.transitions, run_data.labels
+    ensemble = LatentEnsemble.from_seeds(seeds, run_data.obs_dim, run_data.n_latents, device=device)
+
+    def stop(i: int, reason: str) -> None:
+        summaries[i].update(status="stopped", stopped=reason)
+
+    if labels is not None:
+        with timer.phase("pretrain"):
+            outcomes = pretrain_ensemble(
+                ensemble, data, labels, config.pretrain, seeds=seeds, sinks=metrics,
+                callbacks=cbs, log_every=config.log_every,
+            )  # fmt: skip
+        for i, outcome in enumerate(outcomes):
+            summaries[i]["pretrain"] = outcome.last
+            if outcome.stopped is not None:
+                stop(i, outcome.stopped)
+
+    with timer.phase("latent"):
+        outcomes = learn_latent_policy_ensemble(
+            ensemble, data, config.latent, config.collapse, seeds=seeds, sinks=metrics,
+            callbacks=cbs, log_every=config.log_every,
+            guidance_labels=labels if config.method == "guided" else None,
+        )  # fmt: skip
+    live = []
+    for i, outcome in enumerate(outcomes):
+        if summaries[i]["status"] == "stopped":
+            continue  # stopped in pre-training
+        if outcome.stopped is not None:
+            stop(i, outcome.stopped)
+            continue
+        assert outcome.detector is not None
+        summaries[i]["latent"] = outcome.last
+        summaries[i]["collapse"] = outcome.detector.verdict()
+        live.append(i)
+    models = {i: ensemble.member(i) for i in live}
+    for i in live:
+        torch.save(models[i].state_dict(), outs[i] / "latent_model.pt")
+
+    def pick(items: Sequence[Any], among: list[int]) -> list[Any]:
+        return [items[i] for i in among]
+
+    with timer.phase("remap"):
+        remaps = _remap_members(
+            [models[i] for i in live], pick(configs, live), pick(metrics, live), pick(cbs, live)
+        )
+    remapped = []
+    for i, remap in zip(live, remaps, strict=True):
+        if remap.stopped is not None:
+            stop(i, remap.stopped)
+        else:
+            torch.save(remap.results[0].arn.state_dict(), outs[i] / "arn.pt")
+            remapped.append((i, remap))
+
+    with timer.phase("eval"):
+        done = [i for i, _ in remapped]
+        evaluated = _evaluate_members(
+            [models[i] for i in done], pick(configs, done), [r for _, r in remapped],
+            pick(metrics, done), pick(cbs, done),
+        )  # fmt: skip
+        episodes = config.remap.final_episodes
+        random = random_return(config.env, episodes) if done else 0.0  # the same for all seeds
+        experts: dict[int | None, float | None] = {}
+        for i, fields in zip(done, evaluated, strict=True):
+            if isinstance(fields, str):
+                stop(i, fields)
+                continue
+            # The deterministic expert's return does not depend on the seed: computed once.
+            key = None if configs[i].expert == "deterministic" else i
+            if key not in experts:
+                experts[key] = expert_reference(configs[i], episodes)
+            summaries[i].update(fields)
+            summaries[i].update(score_fields(fields["final_return"], experts[key], random))
+            summaries[i]["status"] = "succeeded"
