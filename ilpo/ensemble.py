@@ -247,6 +247,7 @@ def pretrain_ensemble(
     optimizer = _adam(ensemble, config.lr, config.beta1)
     generators = [torch.Generator().manual_seed(seed) for seed in seeds]
     windows = [MetricWindow(ensemble.n_latents) for _ in seeds]
+    usage_sum = torch.zeros(size, ensemble.n_latents, dtype=torch.int64, device=device)
     outcomes = _not_run(ensemble)
     for i in ensemble.active:
         callbacks[i].on_phase_start("pretrain", total)
@@ -273,6 +274,8 @@ def pretrain_ensemble(
             unique = (hist > 0).sum(dim=-1).float()
             columns = [loss_dyn, loss_pol, loss, accuracy, unique]
             per_seed = torch.stack([c.detach().double() for c in columns])
+            usage_sum += hist  # the windows' counts, summed for all members at once
+            flush = step % log_every == 0 or step == total
             for i, (dyn, pol, tot, acc, uniq) in enumerate(per_seed.t().tolist()):
                 if ensemble.stopped[i] is not None:
                     continue
@@ -283,10 +286,10 @@ def pretrain_ensemble(
                         "loss_total": tot,
                         "label_accuracy": acc,
                         "unique_latents": uniq,
-                    },
-                    usage=hist[i],
+                    }
                 )
-                if step % log_every == 0 or step == total:
+                if flush:
+                    windows[i].add_counts(usage=usage_sum[i])
                     last = windows[i].flush("pretrain")
                     last.update({"pretrain/epoch": float(epoch), "pretrain/progress": step / total})
                     sinks[i].write(step, last)
@@ -294,6 +297,8 @@ def pretrain_ensemble(
                 if callbacks[i].on_step("pretrain", step, total) is False:
                     ensemble.stop_member(i, stop_message("pretrain", step))
                     outcomes[i].stopped = ensemble.stopped[i]
+            if flush:
+                usage_sum.zero_()
             if not ensemble.active:
                 break
     for i in ensemble.active:
@@ -327,6 +332,8 @@ def learn_latent_policy_ensemble(
     optimizer = _adam(ensemble, config.lr, config.beta1)
     generators = [torch.Generator().manual_seed(seed) for seed in seeds]
     windows = [MetricWindow(ensemble.n_latents) for _ in seeds]
+    usage_sum = torch.zeros(size, ensemble.n_latents, dtype=torch.int64, device=device)
+    wins_sum = torch.zeros_like(usage_sum)
     outcomes = _not_run(ensemble)
     for i in ensemble.active:
         detector = CollapseDetector(threshold=collapse.threshold, window=collapse.window)
@@ -359,6 +366,9 @@ def learn_latent_policy_ensemble(
             unique = (usage > 0).sum(dim=-1)
             columns = [*losses, unique, usage_entropies(usage), policy_entropies(probs)]
             per_seed = torch.stack([c.detach().double() for c in columns])
+            usage_sum += usage  # the windows' counts, summed for all members at once
+            wins_sum += min_wins
+            flush = step % log_every == 0 or step == total
             for i, values in enumerate(per_seed.t().tolist()):
                 if ensemble.stopped[i] is not None:
                     continue
@@ -376,8 +386,9 @@ def learn_latent_policy_ensemble(
                     callbacks[i].on_event("collapse", message)
                 elif event == "recovered":
                     callbacks[i].on_event("recovered", f"latent usage recovered at step {step}")
-                windows[i].add(scalars, usage=usage[i], min_wins=min_wins[i])
-                if step % log_every == 0 or step == total:
+                windows[i].add(scalars)
+                if flush:
+                    windows[i].add_counts(usage=usage_sum[i], min_wins=wins_sum[i])
                     last = windows[i].flush("latent")
                     last.update(
                         {
@@ -391,6 +402,9 @@ def learn_latent_policy_ensemble(
                 if callbacks[i].on_step("latent", step, total) is False:
                     ensemble.stop_member(i, stop_message("latent", step))
                     outcomes[i].stopped = ensemble.stopped[i]
+            if flush:
+                usage_sum.zero_()
+                wins_sum.zero_()
             if not ensemble.active:
                 break
     for i in ensemble.active:

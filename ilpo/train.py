@@ -45,6 +45,10 @@ class MetricWindow:
         self.steps += 1
         for key, value in scalars.items():
             self.sums[key] = self.sums.get(key, 0.0) + value
+        self.add_counts(**histograms)
+
+    def add_counts(self, **histograms: torch.Tensor) -> None:
+        """Adds per-latent counts without counting a step (counts summed elsewhere)."""
         for key, hist in histograms.items():
             prev = self.counts.get(key)
             self.counts[key] = hist if prev is None else prev + hist
