@@ -9,15 +9,19 @@ measures in the same run, on one core (torch threads 1, one process):
 2. end to end at tiny budgets: ``run_group`` against ``run_pipeline`` once per seed (the
    remapping stage still runs member by member, so this ratio is lower).
 
-The machine may be shared: the load average is printed with the figures.
+The machine may be shared: the load average is printed with the figures, and rates per CPU
+second of this process beside those per wall second. torch.compile of the ensemble's forward
+and losses was measured too (torch 2.13 CPU, loaded machine): 160 s to compile and ~15% slower
+per step than eager, so it is not used.
 
-    .venv/bin/python bench/bench_sweep.py [--seeds 12] [--steps 600] [--skip-e2e]
+    .venv/bin/python bench/bench_sweep.py [--seeds 12] [--steps 600] [--rounds 2] [--skip-e2e]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -45,31 +49,58 @@ def head(data: Transitions, n: int) -> Transitions:
     return Transitions(data.states[:n], data.next_states[:n], data.episodes[:n])
 
 
-def latent_throughput(seeds: list[int], steps: int) -> tuple[float, float]:
-    """(ensemble, one-by-one) seed-steps per second of latent learning, same batches."""
+class Clock:
+    """Wall and CPU seconds of this process: on a shared machine CPU time is the steadier."""
+
+    def __init__(self) -> None:
+        self.wall, self.cpu = time.perf_counter(), time.process_time()
+
+    def rates(self, work: float) -> tuple[float, float]:
+        return work / (time.perf_counter() - self.wall), work / (time.process_time() - self.cpu)
+
+
+def latent_throughput(seeds: list[int], steps: int, rounds: int) -> list[tuple[float, ...]]:
+    """Seed-steps per second of latent learning on the same batches, per round:
+    (ensemble per wall s, one by one per wall s, ensemble per CPU s, one by one per CPU s).
+    Rounds alternate which goes first, so a change of the machine's load hits both."""
     config = RunConfig(env=ENV, method="ilpo", latents=LATENTS)
     dataset, _, _ = get_dataset(config.dataset_config())
     data = head(dataset.transitions, steps * config.latent.batch_size)  # one epoch = steps
     latent, collapse = LatentConfig(epochs=1), CollapseConfig()
-    obs_dim = data.states.shape[1]
+    obs_dim, work = data.states.shape[1], len(seeds) * steps
 
-    start = time.perf_counter()
-    ensemble = LatentEnsemble.from_seeds(seeds, obs_dim, LATENTS)
-    learn_latent_policy_ensemble(
-        ensemble, data, latent, collapse, seeds=seeds, sinks=[NullSink()] * len(seeds),
-        callbacks=[Callback()] * len(seeds), log_every=config.log_every,
-    )  # fmt: skip
-    together = len(seeds) * steps / (time.perf_counter() - start)
-
-    start = time.perf_counter()
-    for seed in seeds:
-        model = seeded_latent_model(seed, obs_dim, LATENTS)
-        learn_latent_policy(
-            model, data, latent, collapse, seed=seed, sink=NullSink(), callback=Callback(),
-            log_every=config.log_every,
+    def together() -> tuple[float, float]:
+        clock = Clock()
+        ensemble = LatentEnsemble.from_seeds(seeds, obs_dim, LATENTS)
+        learn_latent_policy_ensemble(
+            ensemble, data, latent, collapse, seeds=seeds, sinks=[NullSink()] * len(seeds),
+            callbacks=[Callback()] * len(seeds), log_every=config.log_every,
         )  # fmt: skip
-    alone = len(seeds) * steps / (time.perf_counter() - start)
-    return together, alone
+        return clock.rates(work)
+
+    def alone() -> tuple[float, float]:
+        clock = Clock()
+        for seed in seeds:
+            model = seeded_latent_model(seed, obs_dim, LATENTS)
+            learn_latent_policy(
+                model, data, latent, collapse, seed=seed, sink=NullSink(), callback=Callback(),
+                log_every=config.log_every,
+            )  # fmt: skip
+        return clock.rates(work)
+
+    # Warm-up: the first optimizer step of a process imports torch._dynamo (seconds).
+    learn_latent_policy(
+        seeded_latent_model(0, obs_dim, LATENTS), head(data, 64), latent, collapse, seed=0,
+        sink=NullSink(), callback=Callback(), log_every=config.log_every,
+    )  # fmt: skip
+    out = []
+    for r in range(rounds):
+        if r % 2 == 0:
+            a, b = together(), alone()
+        else:
+            b, a = alone(), together()
+        out.append((a[0], b[0], a[1], b[1]))
+    return out
 
 
 def end_to_end(seeds: list[int]) -> tuple[float, float, float, float]:
@@ -101,18 +132,24 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seeds", type=int, default=12)
     parser.add_argument("--steps", type=int, default=600, help="latent steps per seed")
+    parser.add_argument("--rounds", type=int, default=2, help="alternating measurements")
     parser.add_argument("--skip-e2e", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(1)
     seeds = list(range(args.seeds))
     print(f"torch {torch.__version__}, 1 thread, {len(seeds)} seeds; load average {load()}")
 
-    together, alone = latent_throughput(seeds, args.steps)
-    print(
-        f"latent learning ({ENV}, ILPO, |Z|={LATENTS}, batch 32, {args.steps} steps/seed): "
-        f"ensemble {together:.0f} seed-steps/s, one by one {alone:.0f} seed-steps/s, "
-        f"ratio {together / alone:.2f}x (target >= 2.5x); load average {load()}"
-    )
+    rounds = latent_throughput(seeds, args.steps, args.rounds)
+    print(f"latent learning ({ENV}, ILPO, |Z|={LATENTS}, batch 32, {args.steps} steps/seed):")
+    for a_wall, b_wall, a_cpu, b_cpu in rounds:
+        print(
+            f"  ensemble {a_wall:.0f} seed-steps/s, one by one {b_wall:.0f}: ratio "
+            f"{a_wall / b_wall:.2f}x per wall second; per CPU second {a_cpu:.0f} vs {b_cpu:.0f}: "
+            f"{a_cpu / b_cpu:.2f}x"
+        )
+    wall = statistics.median(a / b for a, b, _, _ in rounds)
+    cpu = statistics.median(a / b for _, _, a, b in rounds)
+    print(f"  median ratio {wall:.2f}x wall, {cpu:.2f}x CPU (target >= 2.5x); load {load()}")
     if args.skip_e2e:
         return
     group, single, group_latent, single_latent = end_to_end(seeds)

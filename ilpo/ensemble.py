@@ -162,7 +162,12 @@ class LatentEnsemble(nn.Module):
         self.stopped[i] = reason
 
     @property
+    def device(self) -> torch.device:
+        return next(iter(self.params.values())).device
+
+    @property
     def active(self) -> list[int]:
+        """Members still training (their callbacks never asked to stop)."""
         return [i for i in range(self.size) if self.stopped[i] is None]
 
 
@@ -188,7 +193,8 @@ def _stacked_data(
     if len(data) != size or len({len(d) for d in data}) != 1:
         raise ValueError(f"need {size} datasets of one length, got {[len(d) for d in data]}")
     pairs = [as_tensors(d) for d in data]
-    return (torch.stack([p[i] for p in pairs]).to(device) for i in (0, 1))  # type: ignore[return-value]
+    states = torch.stack([states for states, _ in pairs]).to(device)
+    return states, torch.stack([deltas for _, deltas in pairs]).to(device)
 
 
 def _stacked_labels(
@@ -238,7 +244,7 @@ def pretrain_ensemble(
 ) -> list[PhaseOutcome]:
     """``ilpo.train.pretrain`` (Eq. 9) for every member at once; one outcome per member."""
     _check(ensemble, seeds, sinks, callbacks)
-    device, size = ensemble.params[_key(ensemble.names[0])].device, ensemble.size
+    device, size = ensemble.device, ensemble.size
     states, deltas = _stacked_data(data, size, device)
     n, per_epoch = states.shape[1], steps_per_epoch(states.shape[1], config.batch_size)
     z1 = _stacked_labels(labels, size, n, device)
@@ -323,7 +329,7 @@ def learn_latent_policy_ensemble(
     Each member's outcome has its last metrics window and its collapse detector.
     """
     _check(ensemble, seeds, sinks, callbacks)
-    device, size = ensemble.params[_key(ensemble.names[0])].device, ensemble.size
+    device, size = ensemble.device, ensemble.size
     states, deltas = _stacked_data(data, size, device)
     n, per_epoch = states.shape[1], steps_per_epoch(states.shape[1], config.batch_size)
     z1 = None if guidance_labels is None else _stacked_labels(guidance_labels, size, n, device)

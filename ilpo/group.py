@@ -187,9 +187,10 @@ def _run_group(
                 callbacks=cbs, log_every=config.log_every,
             )  # fmt: skip
         for i, outcome in enumerate(outcomes):
-            summaries[i]["pretrain"] = outcome.last
             if outcome.stopped is not None:
-                stop(i, outcome.stopped)
+                stop(i, outcome.stopped)  # as a single run, without the unfinished phase
+            else:
+                summaries[i]["pretrain"] = outcome.last
 
     with timer.phase("latent"):
         outcomes = learn_latent_policy_ensemble(

@@ -1,5 +1,8 @@
 """The whole pipeline of one run: data, (mode prior, pre-training), latent learning, remapping,
-evaluation. ``ilpo run`` and the service's workers both call ``run_pipeline``.
+evaluation. ``ilpo run`` and the service's workers both call ``run_pipeline``;
+``ilpo.group.run_group`` runs the same phases, built from the same pieces (``prepare_data``,
+``remap_repeats``, ``evaluate_repeats``, ``start_summary``, ``write_summary``), for several
+seeds at once.
 
 Output directory:
 - ``metrics.jsonl``: every metric point (see ``ilpo.sinks``)

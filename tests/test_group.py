@@ -101,7 +101,8 @@ def test_a_stopped_member_ends_alone(tmp_path: Path) -> None:
     )
     assert [s.status for s in summaries] == ["stopped", "succeeded", "stopped"]
     assert summaries[0].stopped == "stopped by callback during pretrain at step 3"
-    assert summaries[0].latent is None and not (outs[0] / "latent_model.pt").exists()
+    assert summaries[0].pretrain is None and summaries[0].latent is None
+    assert not (outs[0] / "latent_model.pt").exists()
     assert summaries[2].stopped == "stopped by callback during remap at step 3"
     assert (outs[2] / "latent_model.pt").exists() and not (outs[2] / "arn.pt").exists()
     assert summaries[1].final_return is not None
