@@ -69,6 +69,9 @@ class LatentEnsemble(nn.Module):
         super().__init__()
         if not models:
             raise ValueError("an ensemble needs at least one model")
+        if any(type(m) is not LatentModel for m in models):
+            # its forward pass is LatentModel's, layer by layer: a subclass would be ignored
+            raise TypeError("an ensemble stacks plain LatentModels (vector encoder) only")
         first = models[0]
         self.obs_dim, self.n_latents = first.obs_dim, first.n_latents
         self.width = first.encoder.fc1.out_features

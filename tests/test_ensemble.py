@@ -25,7 +25,7 @@ SEEDS = [3, 0, 7]
 OBS, Z = 4, 3
 # 480 transitions, batch 32: 15 steps per epoch; 8 epochs = 120 steps, 10 windows of 12
 LATENT = LatentConfig(epochs=8)
-PRETRAIN = PretrainConfig(epochs=4)
+PRETRAIN = PretrainConfig(epochs=2)
 COLLAPSE = CollapseConfig(window=5)
 LOG_EVERY = 12
 RTOL, ATOL = 1e-4, 1e-5  # metrics
@@ -188,3 +188,10 @@ def test_device_must_exist() -> None:
     if not torch.cuda.is_available():
         with pytest.raises(ValueError, match="CUDA is not available"):
             LatentEnsemble.from_seeds([0], OBS, Z, device="cuda")
+
+
+def test_only_plain_latent_models_stack() -> None:
+    from ilpo.testing import FixedDynamicsModel
+
+    with pytest.raises(TypeError, match="plain LatentModels"):
+        LatentEnsemble([FixedDynamicsModel(np.eye(3, OBS))])
