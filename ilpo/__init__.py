@@ -2,7 +2,8 @@
 
 ILPO (Edwards et al., 2019), ILPO-MP and guided ILPO-MP (Struckmeier & Kyrki), the experts
 and datasets they learn from, and the diagnostics of mode collapse. Importing ``ilpo`` is
-cheap: torch is imported only by the modules that train (models, train, remap, pipeline).
+cheap: torch is imported only by the modules that train (models, train, ensemble, remap,
+pipeline, group).
 """
 
 __version__ = "0.1.0"
