@@ -14,7 +14,8 @@ The seeds stay independent, as if each were trained alone by ``ilpo.train``:
 - each member has its own metrics window, sink stream, collapse detector and callback; a
   callback that stops returns False for its member only (its weights are kept as they were).
 
-Tensors live on the ensemble's device ("cpu" or "cuda"); ``member(i)`` is a CPU copy.
+Tensors live on the ensemble's device ("cpu" or "cuda") and in its dtype (float32 unless
+converted, e.g. ``.double()`` for exact comparisons); ``member(i)`` is a CPU copy.
 """
 
 from __future__ import annotations
@@ -155,7 +156,7 @@ class LatentEnsemble(nn.Module):
         if not 0 <= i < self.size:
             raise IndexError(f"member {i} of an ensemble of {self.size}")
         with torch.random.fork_rng(devices=[]):  # building layers must not move the global RNG
-            model = LatentModel(self.obs_dim, self.n_latents, self.width)
+            model = LatentModel(self.obs_dim, self.n_latents, self.width).to(self.dtype)
         model.load_state_dict(self._member_state(i))
         return model
 
@@ -167,6 +168,10 @@ class LatentEnsemble(nn.Module):
     @property
     def device(self) -> torch.device:
         return next(iter(self.params.values())).device
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return next(iter(self.params.values())).dtype
 
     @property
     def active(self) -> list[int]:
@@ -187,15 +192,16 @@ class PhaseOutcome:
 
 
 def _stacked_data(
-    data: Transitions | Sequence[Transitions], size: int, device: torch.device
+    data: Transitions | Sequence[Transitions], ensemble: LatentEnsemble
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(states (S, N, obs), deltas (S, N, D)): one dataset shared by all, or one per member."""
+    size, device = ensemble.size, ensemble.device
     if isinstance(data, Transitions):
-        states, deltas = (t.to(device) for t in as_tensors(data))
+        states, deltas = (t.to(device) for t in as_tensors(data, ensemble.dtype))
         return states.expand(size, *states.shape), deltas.expand(size, *deltas.shape)
     if len(data) != size or len({len(d) for d in data}) != 1:
         raise ValueError(f"need {size} datasets of one length, got {[len(d) for d in data]}")
-    pairs = [as_tensors(d) for d in data]
+    pairs = [as_tensors(d, ensemble.dtype) for d in data]
     states = torch.stack([states for states, _ in pairs]).to(device)
     return states, torch.stack([deltas for _, deltas in pairs]).to(device)
 
@@ -248,7 +254,7 @@ def pretrain_ensemble(
     """``ilpo.train.pretrain`` (Eq. 9) for every member at once; one outcome per member."""
     _check(ensemble, seeds, sinks, callbacks)
     device, size = ensemble.device, ensemble.size
-    states, deltas = _stacked_data(data, size, device)
+    states, deltas = _stacked_data(data, ensemble)
     n, per_epoch = states.shape[1], steps_per_epoch(states.shape[1], config.batch_size)
     z1 = _stacked_labels(labels, size, n, device)
     rows = torch.arange(size, device=device)[:, None]
@@ -333,7 +339,7 @@ def learn_latent_policy_ensemble(
     """
     _check(ensemble, seeds, sinks, callbacks)
     device, size = ensemble.device, ensemble.size
-    states, deltas = _stacked_data(data, size, device)
+    states, deltas = _stacked_data(data, ensemble)
     n, per_epoch = states.shape[1], steps_per_epoch(states.shape[1], config.batch_size)
     z1 = None if guidance_labels is None else _stacked_labels(guidance_labels, size, n, device)
     rows = torch.arange(size, device=device)[:, None]

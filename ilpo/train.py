@@ -64,11 +64,13 @@ class MetricWindow:
         return out
 
 
-def as_tensors(data: Transitions) -> tuple[torch.Tensor, torch.Tensor]:
-    """(states, deltas) as flat float32 tensors."""
+def as_tensors(
+    data: Transitions, dtype: torch.dtype = torch.float32
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(states, deltas) as flat tensors (float32, or the model's dtype)."""
     states = torch.as_tensor(data.states, dtype=torch.float32).reshape(len(data), -1)
     deltas = torch.as_tensor(data.deltas, dtype=torch.float32)
-    return states, deltas
+    return states.to(dtype), deltas.to(dtype)
 
 
 def steps_per_epoch(n: int, batch_size: int) -> int:
@@ -92,7 +94,7 @@ def pretrain(
     log_every: int,
 ) -> dict[str, float]:
     """Trains pi and G end to end on the cluster labels z^1 (Eq. 9). Returns final metrics."""
-    states, deltas = as_tensors(data)
+    states, deltas = as_tensors(data, model.policy_head.weight.dtype)
     z1 = torch.as_tensor(labels, dtype=torch.int64)
     n, per_epoch = len(data), steps_per_epoch(len(data), config.batch_size)
     total = config.epochs * per_epoch
@@ -155,7 +157,7 @@ def learn_latent_policy(
     entropy of latent usage, how often each z is picked (``usage``) and wins the min of Eq. 5
     (``min_wins``). The collapse detector sees every batch.
     """
-    states, deltas = as_tensors(data)
+    states, deltas = as_tensors(data, model.policy_head.weight.dtype)
     z1 = None if guidance_labels is None else torch.as_tensor(guidance_labels, dtype=torch.int64)
     n, per_epoch = len(data), steps_per_epoch(len(data), config.batch_size)
     total = config.epochs * per_epoch

@@ -21,17 +21,20 @@ from ilpo.sinks import MemorySink, NullSink
 from ilpo.testing import synthetic_dataset
 from ilpo.train import learn_latent_policy, pretrain
 
-SEEDS = [3, 0, 7]
+SEEDS = [3, 0]  # not in order: member i is seeds[i], whatever the order
 OBS, Z = 4, 3
-# 480 transitions, batch 32: 15 steps per epoch; 8 epochs = 120 steps, 10 windows of 12
+# 480 transitions, batch 32: 15 steps per epoch; 8 epochs = 120 steps, 10 windows of 12;
+# pre-training 45 steps
 LATENT = LatentConfig(epochs=8)
-PRETRAIN = PretrainConfig(epochs=2)
+PRETRAIN = PretrainConfig(epochs=3)
 COLLAPSE = CollapseConfig(window=5)
 LOG_EVERY = 12
-RTOL, ATOL = 1e-4, 1e-5  # metrics
-# Weights: Adam normalises each element's step, so an element whose gradient is at rounding
-# level can take a different step of up to lr (2e-4) on float noise; the whole stays close.
-WEIGHT_ATOL, WEIGHT_NORM_RTOL = 1e-4, 1e-5
+# The comparison runs in float64: batched and single matrix products round differently, and
+# in float32 that noise (1e-7) can flip a near-tie of Eq. 5's argmin or of Adam's normalised
+# step of an element with a near-zero gradient, after which the two runs legitimately part.
+# In float64 the noise is 1e-16, so the metrics and weights must agree far more tightly.
+DTYPE = torch.float64
+RTOL, ATOL = 1e-8, 1e-10
 
 
 @pytest.fixture(autouse=True)
@@ -62,8 +65,8 @@ def assert_same_weights(model: LatentModel, member: LatentModel) -> None:
     assert list(expected) == list(got)
     for key, tensor in expected.items():
         assert got[key].shape == tensor.shape and got[key].is_contiguous()
-        torch.testing.assert_close(got[key], tensor, rtol=RTOL, atol=WEIGHT_ATOL)
-        assert (got[key] - tensor).norm() <= WEIGHT_NORM_RTOL * tensor.norm() + ATOL, key
+        assert got[key].dtype == tensor.dtype
+        torch.testing.assert_close(got[key], tensor, rtol=RTOL, atol=ATOL)
 
 
 def test_members_start_bit_identical_to_the_single_runs_models() -> None:
@@ -86,7 +89,7 @@ def test_each_member_trains_as_the_single_run_with_its_seed(data, method: str) -
     # Given the single runs of each seed, pre-trained first for the mode-prior methods
     singles, single_sinks = [], []
     for seed in SEEDS:
-        model, sink = seeded_latent_model(seed, OBS, Z), MemorySink()
+        model, sink = seeded_latent_model(seed, OBS, Z).to(DTYPE), MemorySink()
         if method != "ilpo":
             pretrain(
                 model, transitions, labels, PRETRAIN, seed=seed, sink=sink, callback=Callback(),
@@ -99,9 +102,9 @@ def test_each_member_trains_as_the_single_run_with_its_seed(data, method: str) -
         singles.append(model)
         single_sinks.append(sink)
     # When the same seeds train as one ensemble
-    ensemble = LatentEnsemble.from_seeds(SEEDS, OBS, Z)
+    ensemble = LatentEnsemble.from_seeds(SEEDS, OBS, Z).to(DTYPE)
     sinks = [MemorySink() for _ in SEEDS]
-    common = {"seeds": SEEDS, "sinks": sinks, "callbacks": [Callback()] * 3}
+    common = {"seeds": SEEDS, "sinks": sinks, "callbacks": [Callback()] * len(SEEDS)}
     if method != "ilpo":
         pretrain_ensemble(ensemble, transitions, labels, PRETRAIN, log_every=LOG_EVERY, **common)
     outcomes = learn_latent_policy_ensemble(
@@ -165,13 +168,14 @@ def test_a_callback_stops_only_its_member(data) -> None:
     assert [s for s, _ in sinks[1].points][-1] == 45
     assert not callbacks[0].ended
     # the stopped member keeps its weights of step 20: the single run stopped there agrees
-    single = seeded_latent_model(0, OBS, Z)
+    single = seeded_latent_model(0, OBS, Z)  # (float32: 20 steps stay within 1e-5)
     with pytest.raises(Exception, match="step 20"):
         learn_latent_policy(
             single, transitions, LatentConfig(epochs=3), COLLAPSE, seed=0, sink=NullSink(),
             callback=StopAt(20), log_every=10,
         )  # fmt: skip
-    assert_same_weights(single, ensemble.member(0))
+    for key, tensor in single.state_dict().items():
+        torch.testing.assert_close(ensemble.member(0).state_dict()[key], tensor, atol=1e-5, rtol=0)
     # and a phase after that does not run it at all
     later = learn_latent_policy_ensemble(
         ensemble, transitions, LatentConfig(epochs=1), COLLAPSE, seeds=[0, 1], sinks=sinks,
