@@ -1,0 +1,313 @@
+"""Many copies of one environment stepped at once: the batched remapping engine's environments.
+
+``make_vector_env(env_id, num_envs)`` returns a gymnasium ``VectorEnv`` with same-step
+autoreset (``AutoresetMode.SAME_STEP``), for every environment id the studio knows:
+
+- CartPole-v1, MountainCar-v0, Acrobot-v1 and their stochastic variants run as numpy arrays
+  (``CartPoleVectorEnv`` etc.): the gymnasium dynamics written for (N,) arrays, operation for
+  operation, so each sub-environment reproduces ``make_env(env_id)`` exactly (the tests check it
+  step by step). gymnasium's own ``CartPoleVectorEnv`` draws all sub-environments from one
+  generator; here each has its own, as a list of separate environments would.
+- Anything else (LunarLander, Pong) is a ``SyncVectorEnv`` of ``make_env`` with the same autoreset.
+
+Semantics, the same for both kinds:
+
+- ``reset(seed=[s_0, ..., s_N-1])`` seeds sub-environment i like ``env.reset(seed=s_i)`` (a fresh
+  ``np.random.default_rng(s_i)``); ``None`` entries (or ``seed=None``) keep its generator.
+  ``options={"reset_mask": mask}`` resets only the masked sub-environments.
+- ``step(actions)`` returns ``(obs, rewards, terminated, truncated, info)``. A sub-environment
+  whose episode ended (terminated, or truncated at the time limit: 500, 200 and 500 steps) is
+  reset at once with its own generator, as ``env.reset()`` without a seed would be: its row of
+  ``obs`` is the first observation of the next episode, and the last observation of the ended
+  one is ``info["final_obs"][i]`` (an object array, masked by ``info["_final_obs"]``).
+- The noise of a stochastic variant is drawn from the sub-environment's generator once per step,
+  before the dynamics, as ``ilpo.envs.ForceNoise`` (or Acrobot's own torque noise) does.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import partial
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.envs.classic_control.acrobot import AcrobotEnv
+from gymnasium.envs.classic_control.cartpole import CartPoleEnv
+from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
+from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ilpo.envs import make_env
+
+
+class ClassicControlVectorEnv(VectorEnv):
+    """N independent copies of a classic-control task as arrays, with per-copy generators.
+
+    Subclasses hold the physical state as ``self.state`` (N, k) float64 and implement
+    ``_initial_states`` (one episode start per given generator), ``_advance`` (one step of the
+    dynamics for all copies, returning ``terminated``) and ``_observe``.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}  # noqa: RUF012 (gymnasium's API)
+    gym_env: type[gym.Env]
+    max_episode_steps: int
+    reward_per_step: float
+    state_size: int
+
+    def __init__(self, num_envs: int, noise: float = 0.0) -> None:
+        if num_envs < 1:
+            raise ValueError("a vector environment needs at least one sub-environment")
+        single = self.gym_env()
+        self.num_envs = num_envs
+        self.noise = noise
+        self.single_observation_space = single.observation_space
+        self.single_action_space = single.action_space
+        self.observation_space = batch_space(single.observation_space, num_envs)
+        self.action_space = batch_space(single.action_space, num_envs)
+        self._rngs = [np.random.default_rng() for _ in range(num_envs)]
+        self._elapsed = np.zeros(num_envs, dtype=np.int64)
+        self.state = np.zeros((num_envs, self.state_size), dtype=np.float64)
+        self._obs = np.zeros((num_envs, *single.observation_space.shape), dtype=np.float32)
+
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        seeds = _seed_list(seed, self.num_envs)
+        mask = np.ones(self.num_envs, dtype=bool)
+        if options is not None and "reset_mask" in options:
+            mask = np.asarray(options["reset_mask"], dtype=bool)
+        for i in np.flatnonzero(mask):
+            if seeds[i] is not None:
+                self._rngs[i] = np.random.default_rng(seeds[i])
+        self._reset(np.flatnonzero(mask))
+        return self._obs.copy(), {}
+
+    def _reset(self, idx: np.ndarray) -> None:
+        self._elapsed[idx] = 0
+        self.state[idx], self._obs[idx] = self._initial_states([self._rngs[i] for i in idx])
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        actions = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
+        noise = self._draw_noise()
+        terminated = self._advance(actions, noise)
+        self._obs = self._observe()
+        rewards = self._rewards(terminated)
+        self._elapsed += 1
+        truncated = self._elapsed >= self.max_episode_steps  # gymnasium's TimeLimit
+        obs = self._obs.copy()
+        info: dict[str, Any] = {}
+        done = terminated | truncated
+        if done.any():
+            final = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(done):
+                final[i] = obs[i].copy()
+            info = {"final_obs": final, "_final_obs": done.copy()}
+            self._reset(np.flatnonzero(done))
+            obs[done] = self._obs[done]
+        return obs, rewards, terminated, truncated, info
+
+    def _draw_noise(self) -> np.ndarray | None:
+        if self.noise <= 0:
+            return None
+        return np.array([rng.uniform(-self.noise, self.noise) for rng in self._rngs])
+
+    def _rewards(self, terminated: np.ndarray) -> np.ndarray:
+        return np.full(self.num_envs, self.reward_per_step)
+
+    def _initial_states(self, rngs: list[np.random.Generator]) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def _advance(self, actions: np.ndarray, noise: np.ndarray | None) -> np.ndarray:
+        raise NotImplementedError
+
+    def _observe(self) -> np.ndarray:
+        return self.state.astype(np.float32)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(num_envs={self.num_envs}, noise={self.noise})"
+
+
+class CartPoleVectorEnv(ClassicControlVectorEnv):
+    """CartPole-v1; ``noise`` scales the push force by 1 + U(-noise, noise) each step."""
+
+    gym_env = CartPoleEnv
+    max_episode_steps = 500
+    reward_per_step = 1.0
+    state_size = 4
+    gravity, masscart, masspole, length, force_mag, tau = 9.8, 1.0, 0.1, 0.5, 10.0, 0.02
+    total_mass = masspole + masscart
+    polemass_length = masspole * length
+    theta_threshold_radians = 12 * 2 * math.pi / 360
+    x_threshold = 2.4
+
+    def _initial_states(self, rngs: list[np.random.Generator]) -> tuple[np.ndarray, np.ndarray]:
+        states = np.array([rng.uniform(low=-0.05, high=0.05, size=(4,)) for rng in rngs])
+        return states.reshape(-1, 4), states.astype(np.float32).reshape(-1, 4)
+
+    def _advance(self, actions: np.ndarray, noise: np.ndarray | None) -> np.ndarray:
+        x, x_dot, theta, theta_dot = self.state.T
+        force_mag = self.force_mag if noise is None else self.force_mag * (1.0 + noise)
+        force = np.where(actions == 1, force_mag, -force_mag)
+        costheta = np.cos(theta)
+        sintheta = np.sin(theta)
+        temp = (force + self.polemass_length * np.square(theta_dot) * sintheta) / self.total_mass
+        thetaacc = (self.gravity * sintheta - costheta * temp) / (
+            self.length * (4.0 / 3.0 - self.masspole * np.square(costheta) / self.total_mass)
+        )
+        xacc = temp - self.polemass_length * thetaacc * costheta / self.total_mass
+        x = x + self.tau * x_dot  # gymnasium's default "euler" integrator
+        x_dot = x_dot + self.tau * xacc
+        theta = theta + self.tau * theta_dot
+        theta_dot = theta_dot + self.tau * thetaacc
+        self.state = np.stack([x, x_dot, theta, theta_dot], axis=1)
+        return (
+            (x < -self.x_threshold)
+            | (x > self.x_threshold)
+            | (theta < -self.theta_threshold_radians)
+            | (theta > self.theta_threshold_radians)
+        )
+
+
+class MountainCarVectorEnv(ClassicControlVectorEnv):
+    """MountainCar-v0; ``noise`` scales the engine force by 1 + U(-noise, noise) each step."""
+
+    gym_env = MountainCarEnv
+    max_episode_steps = 200
+    reward_per_step = -1.0
+    state_size = 2
+    min_position, max_position, max_speed, goal_position = -1.2, 0.6, 0.07, 0.5
+    force, gravity = 0.001, 0.0025
+
+    def _initial_states(self, rngs: list[np.random.Generator]) -> tuple[np.ndarray, np.ndarray]:
+        states = np.array([[rng.uniform(low=-0.6, high=-0.4), 0.0] for rng in rngs])
+        return states.reshape(-1, 2), states.astype(np.float32).reshape(-1, 2)
+
+    def _advance(self, actions: np.ndarray, noise: np.ndarray | None) -> np.ndarray:
+        position, velocity = self.state.T
+        force = self.force if noise is None else self.force * (1.0 + noise)
+        velocity = velocity + ((actions - 1) * force + np.cos(3 * position) * (-self.gravity))
+        velocity = np.clip(velocity, -self.max_speed, self.max_speed)
+        position = np.clip(position + velocity, self.min_position, self.max_position)
+        velocity = np.where((position == self.min_position) & (velocity < 0), 0.0, velocity)
+        self.state = np.stack([position, velocity], axis=1)
+        return (position >= self.goal_position) & (velocity >= 0)
+
+
+class AcrobotVectorEnv(ClassicControlVectorEnv):
+    """Acrobot-v1 ("book" dynamics, one RK4 step of dt = 0.2); ``noise``: uniform torque noise."""
+
+    gym_env = AcrobotEnv
+    max_episode_steps = 500
+    reward_per_step = -1.0  # 0 on the terminating step
+    state_size = 4
+    dt = 0.2
+    max_vel_1, max_vel_2 = 4 * math.pi, 9 * math.pi
+    avail_torque = np.array([-1.0, 0.0, 1.0])
+
+    def _initial_states(self, rngs: list[np.random.Generator]) -> tuple[np.ndarray, np.ndarray]:
+        # gymnasium keeps the initial state as float32, so its first observation is float32 math.
+        states = np.array([rng.uniform(low=-0.1, high=0.1, size=(4,)) for rng in rngs])
+        states = states.astype(np.float32).reshape(-1, 4)
+        return states.astype(np.float64), _acrobot_obs(states)
+
+    def _advance(self, actions: np.ndarray, noise: np.ndarray | None) -> np.ndarray:
+        torque = self.avail_torque[actions]
+        if noise is not None:
+            torque = torque + noise
+        ns = _rk4_step(self.state, torque, self.dt)
+        ns[:, 0] = _wrap(ns[:, 0], -math.pi, math.pi)
+        ns[:, 1] = _wrap(ns[:, 1], -math.pi, math.pi)
+        ns[:, 2] = np.clip(ns[:, 2], -self.max_vel_1, self.max_vel_1)
+        ns[:, 3] = np.clip(ns[:, 3], -self.max_vel_2, self.max_vel_2)
+        self.state = ns
+        return -np.cos(ns[:, 0]) - np.cos(ns[:, 1] + ns[:, 0]) > 1.0
+
+    def _observe(self) -> np.ndarray:
+        return _acrobot_obs(self.state)
+
+    def _rewards(self, terminated: np.ndarray) -> np.ndarray:
+        return np.where(terminated, 0.0, -1.0)
+
+
+def _acrobot_obs(s: np.ndarray) -> np.ndarray:
+    columns = [np.cos(s[:, 0]), np.sin(s[:, 0]), np.cos(s[:, 1]), np.sin(s[:, 1]), s[:, 2], s[:, 3]]
+    return np.stack(columns, axis=1).astype(np.float32)
+
+
+def _acrobot_derivatives(s: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """gymnasium's ``AcrobotEnv._dsdt`` ("book"), expression for expression, on (N, 4) states."""
+    m1 = m2 = 1.0
+    l1 = 1.0
+    lc1 = lc2 = 0.5
+    i1 = i2 = 1.0
+    g = 9.8
+    theta1, theta2, dtheta1, dtheta2 = s.T
+    d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * np.cos(theta2)) + i1 + i2
+    d2 = m2 * (lc2**2 + l1 * lc2 * np.cos(theta2)) + i2
+    phi2 = m2 * lc2 * g * np.cos(theta1 + theta2 - math.pi / 2.0)
+    phi1 = (
+        -m2 * l1 * lc2 * dtheta2**2 * np.sin(theta2)
+        - 2 * m2 * l1 * lc2 * dtheta2 * dtheta1 * np.sin(theta2)
+        + (m1 * lc1 + m2 * l1) * g * np.cos(theta1 - math.pi / 2)
+        + phi2
+    )
+    ddtheta2 = (a + d2 / d1 * phi1 - m2 * l1 * lc2 * dtheta1**2 * np.sin(theta2) - phi2) / (
+        m2 * lc2**2 + i2 - d2**2 / d1
+    )
+    ddtheta1 = -(d2 * ddtheta2 + phi1) / d1
+    return np.stack([dtheta1, dtheta2, ddtheta1, ddtheta2], axis=1)
+
+
+def _rk4_step(y0: np.ndarray, torque: np.ndarray, dt: float) -> np.ndarray:
+    """gymnasium's ``rk4`` over [0, dt]; the torque is the constant fifth state component."""
+    dt2 = dt / 2.0
+    k1 = _acrobot_derivatives(y0, torque)
+    k2 = _acrobot_derivatives(y0 + dt2 * k1, torque)
+    k3 = _acrobot_derivatives(y0 + dt2 * k2, torque)
+    k4 = _acrobot_derivatives(y0 + dt * k3, torque)
+    return y0 + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _wrap(x: np.ndarray, low: float, high: float) -> np.ndarray:
+    """gymnasium's ``wrap``: shifts by the period until low <= x <= high."""
+    diff = high - low
+    while (x > high).any():
+        x = np.where(x > high, x - diff, x)
+    while (x < low).any():
+        x = np.where(x < low, x + diff, x)
+    return x
+
+
+def _seed_list(seed: int | list[int | None] | None, n: int) -> list[int | None]:
+    if seed is None:
+        return [None] * n
+    if isinstance(seed, int):
+        return [seed + i for i in range(n)]  # gymnasium's convention for one integer
+    if len(seed) != n:
+        raise ValueError(f"{len(seed)} seeds for {n} sub-environments")
+    return list(seed)
+
+
+#: Environments with an array implementation: (class, noise of the stochastic variant).
+ARRAY_ENVS: dict[str, tuple[type[ClassicControlVectorEnv], float]] = {
+    "CartPole-v1": (CartPoleVectorEnv, 0.0),
+    "MountainCar-v0": (MountainCarVectorEnv, 0.0),
+    "Acrobot-v1": (AcrobotVectorEnv, 0.0),
+    "ilpo/CartPoleStochastic-v1": (CartPoleVectorEnv, 0.5),
+    "ilpo/MountainCarStochastic-v0": (MountainCarVectorEnv, 0.5),
+    "ilpo/AcrobotStochastic-v1": (AcrobotVectorEnv, 0.5),
+}
+
+
+def make_vector_env(env_id: str, num_envs: int) -> VectorEnv:
+    """``num_envs`` copies of ``env_id`` with same-step autoreset (see the module docstring)."""
+    if env_id in ARRAY_ENVS:
+        cls, noise = ARRAY_ENVS[env_id]
+        return cls(num_envs, noise=noise)
+    return SyncVectorEnv(
+        [partial(make_env, env_id) for _ in range(num_envs)],
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
