@@ -25,6 +25,16 @@ from ilpo.sinks import MetricsSink
 EVAL_SEED_OFFSET = 1_000_000  # greedy evaluation episodes never reuse training seeds
 
 
+def eval_episode_seed(seed: int, step: int) -> int:
+    """Reset seed of the greedy episode after ``step`` steps of remapping run ``seed``."""
+    return EVAL_SEED_OFFSET + seed * 10_007 + step
+
+
+def final_episode_seed(seed: int, episode: int) -> int:
+    """Reset seed of final greedy episode ``episode`` of remapping run ``seed``."""
+    return 2 * EVAL_SEED_OFFSET + seed * 10_007 + episode
+
+
 @dataclass(frozen=True)
 class RemapResult:
     arn: ActionRemapper
@@ -81,7 +91,7 @@ def remap_actions(
 
     def evaluate(step: int) -> None:
         arn.eval()
-        (ret,) = run_episodes(env_id, agent, 1, seed=EVAL_SEED_OFFSET + seed * 10_007 + step)
+        (ret,) = run_episodes(env_id, agent, 1, seed=eval_episode_seed(seed, step))
         arn.train()
         curve.append((step, ret))
         sink.write(step, {"eval/return": ret})
@@ -156,10 +166,9 @@ def final_evaluation(
     """The greedy returns after the budget; their mean is the run's final return."""
     callback.on_phase_start("eval", episodes)
     agent = LatentAgent(model, arn)
-    base = 2 * EVAL_SEED_OFFSET + seed * 10_007
     returns = []
     for k in range(episodes):
-        returns.extend(run_episodes(env_id, agent, 1, seed=base + k))
+        returns.extend(run_episodes(env_id, agent, 1, seed=final_episode_seed(seed, k)))
         check_step(callback, "eval", k + 1, episodes)
     callback.on_phase_end("eval")
     return returns

@@ -1,0 +1,470 @@
+"""Batched action remapping: all remapping runs of several latent policies in one loop.
+
+The paper's protocol remaps each latent policy 25 times (12 seeds x 25 = 300 runs of 1,000
+environment steps plus greedy episodes). ``remap_batched`` runs all of them at once with the
+algorithm of ``ilpo.remap.remap_actions``, run for run:
+
+- run (m, r) is sub-environment n = m * R + r of one vector environment (``ilpo.vecenv``), reset
+  with the run's seed, and its ARN is slice n of stacked weights (``ArnStack``), initialised as
+  ``remap_actions`` initialises it (``torch.manual_seed(seed)`` then ``ActionRemapper(...)``);
+- each run draws its exploration, random actions and replay batches from its own
+  ``np.random.default_rng(seed)`` in the same order as ``remap_actions``, keeps its own replay
+  buffer and its own Adam moments (Adam is per element, so per slice of a stacked tensor);
+- the frozen latent models are stacked too (``LatentStack``): acting and z* labelling of all
+  runs are a few batched matrix products, each run using its own model's pi and G;
+- the greedy episodes (every ``eval_every`` steps, and the final ones) of all runs are stepped
+  together, a mask keeping the finished episodes' returns fixed.
+
+So a run's trajectory (actions, z* counts, return curve) is the one ``remap_actions`` produces with
+the same seed, and its ARN weights agree up to float rounding: the stacked products add in
+another order (tests/test_remap_batched.py checks all of it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ilpo.callbacks import Callback, TrainingStopped
+from ilpo.config import RemapConfig
+from ilpo.envs import env_info
+from ilpo.models import ActionRemapper, LatentModel, VectorEncoder, leaky
+from ilpo.remap import RemapResult, eval_episode_seed, final_episode_seed, freeze
+from ilpo.sinks import MetricsSink, NullSink
+from ilpo.vecenv import make_vector_env
+
+Device = torch.device | str
+
+
+def _stack_linear(
+    weights: Sequence[torch.Tensor], biases: Sequence[torch.Tensor] | None, device: Device
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """nn.Linear weights (out, in) -> (K, in, out) for ``baddbmm``; biases (out,) -> (K, 1, out)."""
+    w = torch.stack([x.detach().t() for x in weights]).to(device).contiguous()
+    if biases is None:
+        return w, None
+    return w, torch.stack([b.detach() for b in biases])[:, None, :].to(device).contiguous()
+
+
+class LatentStack:
+    """M frozen latent models of one architecture, weights stacked: pi and G on (M, B, D) states."""
+
+    def __init__(self, models: Sequence[LatentModel], device: Device = "cpu") -> None:
+        for model in models:
+            if not isinstance(model.encoder, VectorEncoder):
+                raise ValueError("batched remapping needs vector-state latent models")
+            freeze(model)  # as remap_actions does: the latent model is fixed from here on
+
+        def linear(name: str) -> tuple[torch.Tensor, torch.Tensor]:
+            layers = [model.get_submodule(name) for model in models]
+            w, b = _stack_linear([x.weight for x in layers], [x.bias for x in layers], device)
+            assert b is not None
+            return w, b
+
+        self.size = len(models)
+        self.n_latents = models[0].n_latents
+        self.enc1, self.enc2 = linear("encoder.fc1"), linear("encoder.fc2")
+        self.policy = linear("policy_head")
+        self.gen_fc2, self.gen_out = linear("gen_fc2"), linear("gen_out")
+        self.gen_state, _ = _stack_linear([m.gen_fc1.weight_a for m in models], None, device)
+        with torch.no_grad():
+            # G's z branch does not depend on the state: LatentModel.predict_deltas' h_z through
+            # gen_fc1's z block, for every z, once per model.
+            self.gen_z = torch.stack(
+                [
+                    F.linear(
+                        leaky(m.z_embed.weight.t() + m.z_embed.bias),
+                        m.gen_fc1.weight_b,
+                        m.gen_fc1.bias,
+                    )
+                    for m in models
+                ]
+            ).to(device)  # (M, |Z|, 256)
+
+    @staticmethod
+    def _apply(x: torch.Tensor, layer: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        return torch.baddbmm(layer[1], x, layer[0])
+
+    @torch.no_grad()
+    def encode(self, states: torch.Tensor) -> torch.Tensor:
+        """(M, B, D) states -> (M, B, 256) codes (VectorEncoder)."""
+        return self._apply(leaky(self._apply(states, self.enc1)), self.enc2)
+
+    @torch.no_grad()
+    def greedy(self, code: torch.Tensor) -> torch.Tensor:
+        """argmax_z pi(z|s): (M, B)."""
+        return self._apply(leaky(code), self.policy).argmax(dim=-1)
+
+    @torch.no_grad()
+    def label(
+        self, states: torch.Tensor, next_states: torch.Tensor, code: torch.Tensor
+    ) -> torch.Tensor:
+        """z* = argmin_z ||s' - (s + G(s, z))||_2 for (M, B) transitions (as ``label_latent``)."""
+        m, b, _ = code.shape
+        h = torch.bmm(leaky(code), self.gen_state)[:, :, None, :] + self.gen_z[:, None]
+        h = leaky(self._apply(leaky(h).reshape(m, b * self.n_latents, -1), self.gen_fc2))
+        deltas = self._apply(h, self.gen_out).reshape(m, b, self.n_latents, -1)
+        errors = (next_states - states)[:, :, None, :].sub(deltas).pow(2).sum(dim=-1)
+        return errors.argmin(dim=-1)
+
+
+class ArnStack:
+    """N action remapping networks of one shape as stacked leaf tensors (N, in, out).
+
+    ``forward`` computes each ``ActionRemapper.forward``; its z branch is evaluated once per latent
+    instead of once per row (a one-hot through ``z_embed`` selects a weight column), so the z block
+    of ``fc1`` becomes an (N, |Z|, 64) table that the one-hot rows pick from.
+    """
+
+    _LAYERS = ("encoder.fc1", "encoder.fc2", "z_embed", "fc2", "out")
+
+    def __init__(
+        self, arns: Sequence[ActionRemapper], device: Device = "cpu", trainable: bool = False
+    ) -> None:
+        self.size = len(arns)
+        self.n_latents = arns[0].n_latents
+        self.code = arns[0].encoder.out_dim
+        self.params: dict[str, torch.Tensor] = {}
+        for name in self._LAYERS:
+            layers = [arn.get_submodule(name) for arn in arns]
+            w, b = _stack_linear([x.weight for x in layers], [x.bias for x in layers], device)
+            self.params[f"{name}.weight"], self.params[f"{name}.bias"] = w, b  # type: ignore[assignment]
+        fc1 = [arn.fc1.weight for arn in arns]  # (64, 2 * code): [state block, z block]
+        self.params["fc1.weight_state"], _ = _stack_linear(
+            [w[:, : self.code] for w in fc1], None, device
+        )
+        self.params["fc1.weight_z"], _ = _stack_linear(
+            [w[:, self.code :] for w in fc1], None, device
+        )
+        self.params["fc1.bias"] = torch.stack([arn.fc1.bias.detach() for arn in arns])[:, None].to(
+            device
+        )
+        for p in self.params.values():
+            p.requires_grad_(trainable)
+
+    def parameters(self) -> list[torch.Tensor]:
+        return list(self.params.values())
+
+    def _linear(self, x: torch.Tensor, name: str) -> torch.Tensor:
+        return torch.baddbmm(self.params[f"{name}.bias"], x, self.params[f"{name}.weight"])
+
+    def __call__(self, states: torch.Tensor, latents: torch.Tensor) -> torch.Tensor:
+        """Action logits (N, B, n_actions) for states (N, B, D) and integer latents (N, B)."""
+        p = self.params
+        h_state = leaky(self._linear(leaky(self._linear(states, "encoder.fc1")), "encoder.fc2"))
+        h_z = leaky(p["z_embed.weight"] + p["z_embed.bias"])  # (N, |Z|, 256): embed(z) for all z
+        z_table = torch.bmm(h_z, p["fc1.weight_z"])  # (N, |Z|, 64)
+        one_hot = F.one_hot(latents, self.n_latents).to(states.dtype)
+        x = torch.baddbmm(
+            torch.baddbmm(p["fc1.bias"], one_hot, z_table), h_state, p["fc1.weight_state"]
+        )
+        return self._linear(leaky(self._linear(leaky(x), "fc2")), "out")
+
+    @torch.no_grad()
+    def copy_to(self, arns: Sequence[ActionRemapper]) -> None:
+        """Writes slice n back into ``arns[n]`` (ordinary, unstacked modules)."""
+        p = {name: t.detach().cpu() for name, t in self.params.items()}
+        for n, arn in enumerate(arns):
+            for name in self._LAYERS:
+                arn.get_submodule(name).weight.copy_(p[f"{name}.weight"][n].t())
+                arn.get_submodule(name).bias.copy_(p[f"{name}.bias"][n, 0])
+            fc1 = torch.cat([p["fc1.weight_state"][n].t(), p["fc1.weight_z"][n].t()], dim=1)
+            arn.fc1.weight.copy_(fc1)
+            arn.fc1.bias.copy_(p["fc1.bias"][n, 0])
+
+
+@torch.no_grad()
+def greedy_actions(latents: LatentStack, arns: ArnStack, states: torch.Tensor) -> np.ndarray:
+    """a = argmax_a ARN(s, argmax_z pi(z|s)) for (N * K, D) states, K rows per ARN in order."""
+    rows, dim = states.shape
+    z = latents.greedy(latents.encode(states.view(latents.size, -1, dim)))
+    logits = arns(states.view(arns.size, -1, dim), z.view(arns.size, -1))
+    return logits.argmax(dim=-1).reshape(rows).cpu().numpy()
+
+
+def greedy_episodes(
+    env_id: str, latents: LatentStack, arns: ArnStack, seeds: Sequence[int], device: Device = "cpu"
+) -> np.ndarray:
+    """One greedy episode per seed, all at once; seeds are ordered ARN by ARN (K per ARN).
+
+    Episode i is reset with ``seeds[i]`` as ``run_episodes`` resets it; finished episodes keep
+    their return while the others go on (their sub-environments autoreset, their steps are ignored).
+    """
+    env = make_vector_env(env_id, len(seeds))
+    try:
+        obs, _ = env.reset(seed=list(seeds))
+        returns = np.zeros(len(seeds))
+        running = np.ones(len(seeds), dtype=bool)
+        while running.any():
+            states = torch.as_tensor(obs, dtype=torch.float32, device=device).reshape(
+                len(seeds), -1
+            )
+            obs, rewards, terminated, truncated, _ = env.step(greedy_actions(latents, arns, states))
+            returns[running] += rewards[running]
+            running &= ~(terminated | truncated)
+    finally:
+        env.close()
+    return returns
+
+
+def _architecture_groups(
+    models: Sequence[LatentModel], seeds: Sequence[Sequence[int]]
+) -> list[list[int]]:
+    """Indices of the models that can share one stack: same layer shapes, same number of runs."""
+    groups: dict[tuple, list[int]] = {}
+    for m, model in enumerate(models):
+        shapes = tuple((name, tuple(p.shape)) for name, p in model.named_parameters())
+        groups.setdefault((shapes, len(seeds[m])), []).append(m)
+    return list(groups.values())
+
+
+def _check_callbacks(callbacks: Sequence[Callback], phase: str, step: int, total: int) -> None:
+    """Every callback sees the step; if any asks to stop, all runs of the batch stop."""
+    if not all([cb.on_step(phase, step, total) for cb in callbacks]):
+        raise TrainingStopped(f"stopped by callback during {phase} at step {step}")
+
+
+def _check_inputs(
+    models: Sequence[LatentModel], seeds: Sequence[Sequence[int]], *lists: Sequence | None
+) -> None:
+    if len(seeds) != len(models):
+        raise ValueError(f"{len(seeds)} seed lists for {len(models)} latent models")
+    if any(len(row) == 0 for row in seeds):
+        raise ValueError("every latent model needs at least one remapping seed")
+    for values in lists:
+        if values is not None and len(values) != len(models):
+            raise ValueError(f"{len(values)} sinks or callbacks for {len(models)} latent models")
+
+
+def remap_batched(
+    models: list[LatentModel],
+    env_id: str,
+    config: RemapConfig,
+    seeds: list[list[int]],
+    *,
+    sinks: list[MetricsSink] | None = None,
+    callbacks: list[Callback] | None = None,
+    log_every: int = 20,
+    device: Device = "cpu",
+) -> list[list[RemapResult]]:
+    """``remap_actions`` for every (model m, seed ``seeds[m][r]``) at once: results[m][r].
+
+    Sink m receives the metrics of model m's first run, as ``remap_actions`` writes them.
+    Callback m sees one ``remap`` phase of ``config.steps`` steps (its runs advance together);
+    if any callback asks to stop, the whole batch raises ``TrainingStopped``. The returned ARNs
+    are ordinary CPU ``ActionRemapper`` modules. Models of different shapes (|Z|) or run counts
+    are remapped group after group.
+    """
+    _check_inputs(models, seeds, sinks, callbacks)
+    sinks = sinks or [NullSink() for _ in models]
+    callbacks = callbacks or [Callback() for _ in models]
+    results: list[list[RemapResult]] = [[] for _ in models]
+    for group in _architecture_groups(models, seeds):
+        out = _remap_group(
+            [models[m] for m in group], env_id, config, [seeds[m] for m in group],
+            [sinks[m] for m in group], [callbacks[m] for m in group], log_every, device,
+        )  # fmt: skip
+        for m, runs in zip(group, out, strict=True):
+            results[m] = runs
+    return results
+
+
+class _Replay:
+    """One (s, a, z*) ring buffer per run, all filled in step (same size for every run)."""
+
+    def __init__(self, runs: int, capacity: int, obs_dim: int, device: Device) -> None:
+        self.capacity, self.size, self.rows = (
+            capacity,
+            0,
+            torch.arange(runs, device=device)[:, None],
+        )
+        self.s = torch.zeros((runs, capacity, obs_dim), device=device)
+        self.a = torch.zeros((runs, capacity), dtype=torch.int64, device=device)
+        self.z = torch.zeros((runs, capacity), dtype=torch.int64, device=device)
+
+    def add(self, step: int, s: torch.Tensor, a: torch.Tensor, z: torch.Tensor) -> None:
+        slot = (step - 1) % self.capacity  # as remap_actions: step 1 writes slot 0
+        self.s[:, slot], self.a[:, slot], self.z[:, slot] = s, a, z
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """idx (runs, B): each run's own batch from its own buffer."""
+        return self.s[self.rows, idx], self.a[self.rows, idx], self.z[self.rows, idx]
+
+
+def _new_arns(
+    seeds: Sequence[int], obs_dim: int, n_latents: int, n_actions: int
+) -> list[ActionRemapper]:
+    arns = []
+    for seed in seeds:
+        torch.manual_seed(seed)  # the ARN's initialisation belongs to its run, as in remap_actions
+        arns.append(ActionRemapper(obs_dim, n_latents, n_actions))
+    return arns
+
+
+def _remap_group(
+    models: list[LatentModel],
+    env_id: str,
+    config: RemapConfig,
+    seeds: list[list[int]],
+    sinks: list[MetricsSink],
+    callbacks: list[Callback],
+    log_every: int,
+    device: Device,
+) -> list[list[RemapResult]]:
+    """The loop of ``remap_actions`` for M models x R seeds of one architecture."""
+    info = env_info(env_id)
+    obs_dim, n_latents = int(np.prod(info.obs_shape)), models[0].n_latents
+    n_models, repeats = len(models), len(seeds[0])
+    run_seeds = [seed for row in seeds for seed in row]  # run n = m * repeats + r
+    runs = len(run_seeds)
+    streamed = {m * repeats: sinks[m] for m in range(n_models)}  # the first run of each model
+
+    latents = LatentStack(models, device)
+    arn_list = _new_arns(run_seeds, obs_dim, n_latents, info.n_actions)
+    arns = ArnStack(arn_list, device, trainable=True)
+    fused = torch.device(device).type in ("cpu", "cuda")  # one kernel over the stacked tensors
+    optimizer = torch.optim.Adam(arns.parameters(), lr=config.lr, fused=fused)
+    rngs = [np.random.default_rng(seed) for seed in run_seeds]
+    replay = _Replay(runs, min(config.replay_size, max(config.steps, 1)), obs_dim, device)
+
+    zstar_counts = np.zeros((runs, n_latents), dtype=np.int64)
+    window_z = np.zeros((runs, n_latents), dtype=np.int64)
+    window_loss: list[np.ndarray] = []
+    curves: list[list[tuple[int, float]]] = [[] for _ in range(runs)]
+    train_returns: list[list[float]] = [[] for _ in range(runs)]
+    episode_return = np.zeros(runs)
+
+    def as_states(obs: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(obs, dtype=torch.float32, device=device).reshape(runs, obs_dim)
+
+    def evaluate(step: int) -> None:
+        returns = greedy_episodes(
+            env_id, latents, arns, [eval_episode_seed(s, step) for s in run_seeds], device
+        )
+        for n, ret in enumerate(returns):
+            curves[n].append((step, float(ret)))
+        for n, sink in streamed.items():
+            sink.write(step, {"eval/return": float(returns[n])})
+
+    for cb in callbacks:
+        cb.on_phase_start("remap", config.steps)
+    env = make_vector_env(env_id, runs)
+    obs, _ = env.reset(seed=run_seeds)
+    evaluate(0)
+    try:
+        for step in range(1, config.steps + 1):
+            s = as_states(obs)
+            # Exploration draws in remap_actions' order, from each run's own generator.
+            explore = np.array([rng.random() < config.epsilon for rng in rngs])
+            random_action = [
+                int(rng.integers(info.n_actions)) if explore[n] else 0 for n, rng in enumerate(rngs)
+            ]
+            code = latents.encode(s.view(n_models, repeats, obs_dim))
+            with torch.no_grad():
+                greedy = (
+                    arns(s[:, None], latents.greedy(code).view(runs, 1)).argmax(dim=-1).view(runs)
+                )
+            actions = np.where(explore, random_action, greedy.cpu().numpy())
+            next_obs, rewards, terminated, truncated, env_out = env.step(actions)
+            done = terminated | truncated
+            reached = next_obs.copy()  # s' of this transition: the final observation where reset
+            for n in np.flatnonzero(done):
+                reached[n] = env_out["final_obs"][n]
+            s_next = as_states(reached)
+            z_star = latents.label(
+                s.view(n_models, repeats, obs_dim), s_next.view(n_models, repeats, obs_dim), code
+            ).view(runs)
+            replay.add(step, s, torch.as_tensor(actions, device=device), z_star)
+            z_np = z_star.cpu().numpy()
+            zstar_counts[np.arange(runs), z_np] += 1
+            window_z[np.arange(runs), z_np] += 1
+
+            if replay.size >= config.batch_size:
+                idx = np.stack([rng.integers(replay.size, size=config.batch_size) for rng in rngs])
+                batch_s, batch_a, batch_z = replay.sample(torch.as_tensor(idx, device=device))
+                logits = arns(batch_s, batch_z)
+                losses = (
+                    F.cross_entropy(logits.flatten(0, 1), batch_a.flatten(), reduction="none")
+                    .view(runs, -1)
+                    .mean(dim=1)
+                )
+                optimizer.zero_grad(set_to_none=True)
+                losses.sum().backward()  # the sum keeps each run's gradient its own
+                optimizer.step()
+                window_loss.append(losses.detach().cpu().numpy())
+
+            episode_return += rewards
+            for n in np.flatnonzero(done):
+                train_returns[n].append(float(episode_return[n]))
+                if n in streamed:
+                    streamed[n].write(step, {"remap/episode_return": float(episode_return[n])})
+                episode_return[n] = 0.0
+            obs = next_obs
+
+            if step % log_every == 0 or step == config.steps:
+                for n, sink in streamed.items():
+                    point = {
+                        f"remap/zstar/{z}": c / window_z[n].sum() for z, c in enumerate(window_z[n])
+                    }
+                    if window_loss:
+                        point["remap/loss"] = float(np.mean([float(w[n]) for w in window_loss]))
+                    point["remap/progress"] = step / config.steps
+                    sink.write(step, point)
+                window_z[:] = 0
+                window_loss.clear()
+            if step % config.eval_every == 0:
+                evaluate(step)
+            _check_callbacks(callbacks, "remap", step, config.steps)
+    finally:
+        env.close()
+    for cb in callbacks:
+        cb.on_phase_end("remap")
+
+    arns.copy_to(arn_list)
+    results = []
+    for n, arn in enumerate(arn_list):
+        arn.eval()
+        results.append(RemapResult(arn, curves[n], zstar_counts[n].tolist(), train_returns[n]))
+    return [results[m * repeats : (m + 1) * repeats] for m in range(n_models)]
+
+
+def final_evaluation_batched(
+    models: list[LatentModel],
+    arns: list[list[ActionRemapper]],
+    env_id: str,
+    episodes: int,
+    *,
+    seeds: list[list[int]],
+    callbacks: list[Callback] | None = None,
+    device: Device = "cpu",
+) -> list[list[list[float]]]:
+    """``final_evaluation`` of every (model m, ARN ``arns[m][r]`` of seed ``seeds[m][r]``) at once.
+
+    Returns returns[m][r][k], the greedy return of final episode k, reset with the seed
+    ``final_evaluation`` uses. Callback m sees one ``eval`` phase of ``episodes`` steps.
+    """
+    _check_inputs(models, seeds, arns, callbacks)
+    if any(len(a) != len(s) for a, s in zip(arns, seeds, strict=True)):
+        raise ValueError("one ARN per remapping seed")
+    callbacks = callbacks or [Callback() for _ in models]
+    for cb in callbacks:
+        cb.on_phase_start("eval", episodes)
+    returns: list[list[list[float]]] = [[] for _ in models]
+    for group in _architecture_groups(models, seeds):
+        run_seeds = [seed for m in group for seed in seeds[m]]
+        stack = ArnStack([arn for m in group for arn in arns[m]], device)
+        episode_seeds = [final_episode_seed(seed, k) for seed in run_seeds for k in range(episodes)]
+        flat = greedy_episodes(
+            env_id, LatentStack([models[m] for m in group], device), stack, episode_seeds, device
+        )
+        per_run = flat.reshape(len(run_seeds), episodes).tolist()
+        for m in group:
+            returns[m], per_run = per_run[: len(seeds[m])], per_run[len(seeds[m]) :]
+    _check_callbacks(callbacks, "eval", episodes, episodes)
+    for cb in callbacks:
+        cb.on_phase_end("eval")
+    return returns

@@ -1,0 +1,129 @@
+"""Batched remapping runs exactly the runs that remap_actions runs one by one."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+import torch
+
+from ilpo.callbacks import Callback, TrainingStopped
+from ilpo.config import RemapConfig
+from ilpo.models import ActionRemapper, LatentModel
+from ilpo.remap import RemapResult, final_evaluation, remap_actions
+from ilpo.remap_batched import ArnStack, final_evaluation_batched, remap_batched
+from ilpo.sinks import MemorySink
+
+CONFIG = RemapConfig(steps=120, eval_every=40, batch_size=8, final_episodes=2)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread() -> Iterator[None]:
+    # As run_pipeline does (RunConfig.threads): the networks are small, threads only contend.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def latent_models(obs_dim: int, latents: list[int]) -> list[LatentModel]:
+    models = []
+    for m, n_latents in enumerate(latents):
+        torch.manual_seed(100 + m)
+        models.append(LatentModel(obs_dim, n_latents))
+    return models
+
+
+def assert_same_run(batched: RemapResult, single: RemapResult) -> None:
+    assert batched.return_curve == single.return_curve
+    assert batched.zstar_counts == single.zstar_counts
+    assert batched.train_episode_returns == single.train_episode_returns
+    assert isinstance(batched.arn, ActionRemapper) and not batched.arn.training
+    # Stacked products add in another order; Adam's normalised steps (lr 2e-3) carry such
+    # rounding differences along, so the weights agree to a tenth of one step.
+    ours, theirs = batched.arn.state_dict(), single.arn.state_dict()
+    for name in theirs:
+        torch.testing.assert_close(ours[name], theirs[name], rtol=1e-3, atol=2e-4, msg=name)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "obs_dim", "latents"),
+    [
+        ("CartPole-v1", 4, [2, 3]),  # the |Z| = 3 model is remapped in a group of its own
+        ("ilpo/MountainCarStochastic-v0", 2, [3]),
+    ],
+)
+def test_batched_runs_equal_remap_actions_run_by_run(
+    env_id: str, obs_dim: int, latents: list[int]
+) -> None:
+    models = latent_models(obs_dim, latents)
+    seeds = [[m, m + 100_003] for m in range(len(models))]
+    sinks = [MemorySink() for _ in models]
+    results = remap_batched(models, env_id, CONFIG, seeds, sinks=sinks, log_every=10)
+    finals = final_evaluation_batched(
+        models, [[r.arn for r in row] for row in results], env_id, CONFIG.final_episodes,
+        seeds=seeds,
+    )  # fmt: skip
+
+    for m, model in enumerate(models):
+        for r, seed in enumerate(seeds[m]):
+            sink = MemorySink()
+            single = remap_actions(
+                model, env_id, CONFIG, seed=seed, sink=sink, callback=Callback(), log_every=10
+            )
+            assert_same_run(results[m][r], single)
+            assert finals[m][r] == final_evaluation(
+                model, single.arn, env_id, CONFIG.final_episodes, seed=seed, callback=Callback()
+            )
+            if r == 0:  # the first run of each model streams the same metrics
+                assert sinks[m].metric_keys() == sink.metric_keys()
+                for key in sink.metric_keys():
+                    ours, theirs = sinks[m].series(key), sink.series(key)
+                    assert [s for s, _ in ours] == [s for s, _ in theirs], key
+                    np.testing.assert_allclose(
+                        [v for _, v in ours], [v for _, v in theirs], rtol=1e-4, err_msg=key
+                    )
+    # each run has its own ARN, not a shared one
+    assert not torch.equal(results[0][0].arn.fc1.weight, results[0][1].arn.fc1.weight)
+
+
+def test_arn_stack_computes_each_arn_and_writes_weights_back() -> None:
+    torch.manual_seed(0)
+    arns = [ActionRemapper(4, 3, 2) for _ in range(3)]
+    stack = ArnStack(arns)
+    states, z = torch.randn(3, 5, 4), torch.randint(3, (3, 5))
+    with torch.no_grad():
+        expected = torch.stack([arn(states[n], z[n]) for n, arn in enumerate(arns)])
+        torch.testing.assert_close(stack(states, z), expected)
+    copies = [ActionRemapper(4, 3, 2) for _ in range(3)]
+    stack.copy_to(copies)
+    for arn, copy in zip(arns, copies, strict=True):
+        for p, q in zip(arn.state_dict().values(), copy.state_dict().values(), strict=True):
+            torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+class StopAt(Callback):
+    def __init__(self, step: int) -> None:
+        self.step, self.seen = step, 0
+
+    def on_step(self, phase: str, step: int, total: int) -> bool:
+        self.seen = step
+        return step < self.step
+
+
+def test_a_callback_stops_the_whole_batch() -> None:
+    models = latent_models(4, [2, 2])
+    callbacks = [Callback(), StopAt(5)]
+    config = RemapConfig(steps=50, eval_every=50, batch_size=4)
+    with pytest.raises(TrainingStopped):
+        remap_batched(models, "CartPole-v1", config, [[0], [1]], callbacks=callbacks)
+    assert callbacks[1].seen == 5
+
+
+def test_inputs_are_checked() -> None:
+    models = latent_models(4, [2])
+    with pytest.raises(ValueError, match="seed lists"):
+        remap_batched(models, "CartPole-v1", CONFIG, [[0], [1]])
+    with pytest.raises(ValueError, match="at least one"):
+        remap_batched(models, "CartPole-v1", CONFIG, [[]])
