@@ -151,12 +151,22 @@ class ArnStack:
     def _linear(self, x: torch.Tensor, name: str) -> torch.Tensor:
         return torch.baddbmm(self.params[f"{name}.bias"], x, self.params[f"{name}.weight"])
 
-    def __call__(self, states: torch.Tensor, latents: torch.Tensor) -> torch.Tensor:
-        """Action logits (N, B, n_actions) for states (N, B, D) and integer latents (N, B)."""
+    def z_table(self) -> torch.Tensor:
+        """fc1's z block applied to embed(z) for every z: (N, |Z|, 64)."""
+        h_z = leaky(self.params["z_embed.weight"] + self.params["z_embed.bias"])  # (N, |Z|, 256)
+        return torch.bmm(h_z, self.params["fc1.weight_z"])
+
+    def __call__(
+        self, states: torch.Tensor, latents: torch.Tensor, z_table: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Action logits (N, B, n_actions) for states (N, B, D) and integer latents (N, B).
+
+        ``z_table``: this stack's ``z_table()``, computed once while the weights do not change.
+        """
         p = self.params
         h_state = leaky(self._linear(leaky(self._linear(states, "encoder.fc1")), "encoder.fc2"))
-        h_z = leaky(p["z_embed.weight"] + p["z_embed.bias"])  # (N, |Z|, 256): embed(z) for all z
-        z_table = torch.bmm(h_z, p["fc1.weight_z"])  # (N, |Z|, 64)
+        if z_table is None:
+            z_table = self.z_table()
         one_hot = F.one_hot(latents, self.n_latents).to(states.dtype)
         x = torch.baddbmm(
             torch.baddbmm(p["fc1.bias"], one_hot, z_table), h_state, p["fc1.weight_state"]
@@ -177,11 +187,13 @@ class ArnStack:
 
 
 @torch.no_grad()
-def greedy_actions(latents: LatentStack, arns: ArnStack, states: torch.Tensor) -> np.ndarray:
+def greedy_actions(
+    latents: LatentStack, arns: ArnStack, states: torch.Tensor, z_table: torch.Tensor | None = None
+) -> np.ndarray:
     """a = argmax_a ARN(s, argmax_z pi(z|s)) for (N * K, D) states, K rows per ARN in order."""
     rows, dim = states.shape
     z = latents.greedy(latents.encode(states.view(latents.size, -1, dim)))
-    logits = arns(states.view(arns.size, -1, dim), z.view(arns.size, -1))
+    logits = arns(states.view(arns.size, -1, dim), z.view(arns.size, -1), z_table)
     return logits.argmax(dim=-1).reshape(rows).cpu().numpy()
 
 
@@ -198,11 +210,12 @@ def greedy_episodes(
         obs, _ = env.reset(seed=list(seeds))
         returns = np.zeros(len(seeds))
         running = np.ones(len(seeds), dtype=bool)
+        with torch.no_grad():
+            z_table = arns.z_table()  # the ARNs are fixed during the episodes
         while running.any():
-            states = torch.as_tensor(obs, dtype=torch.float32, device=device).reshape(
-                len(seeds), -1
-            )
-            obs, rewards, terminated, truncated, _ = env.step(greedy_actions(latents, arns, states))
+            states = torch.as_tensor(obs, dtype=torch.float32, device=device)
+            actions = greedy_actions(latents, arns, states.reshape(len(seeds), -1), z_table)
+            obs, rewards, terminated, truncated, _ = env.step(actions)
             returns[running] += rewards[running]
             running &= ~(terminated | truncated)
     finally:

@@ -1,0 +1,140 @@
+"""Remapping throughput for a group of latent policies: batched engine vs. run by run.
+
+The paper's protocol remaps each of 12 latent policies 25 times. This bench does the same
+remapping runs both ways on fresh latent models (remapping costs do not depend on training):
+
+- batched: ``remap_batched`` + ``final_evaluation_batched`` for all 12 x 25 runs at once;
+- one by one: ``remap_actions`` + ``final_evaluation`` per run, as the pipeline does, timed on
+  ``--baseline-runs`` runs (its cost is linear in the number of runs), half before and half
+  after the batched ones as the machine's load drifts, and checked to give the same return
+  curves and final returns as the batched engine for those runs.
+
+Environment steps count the budget plus every greedy episode's steps (episode length = |return|
+on CartPole and MountainCar, where each step is worth +-1). The default budget is the paper's
+scaled down by 5 (200 steps, a greedy episode every 50, 2 final episodes instead of 10), so the
+share of greedy-episode steps is the paper's. Target: batched >= 10x the one-by-one rate.
+
+    .venv/bin/python bench/bench_remap.py [--env MountainCar-v0 CartPole-v1] [--steps 200]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from ilpo.callbacks import Callback
+from ilpo.config import RemapConfig
+from ilpo.envs import env_info
+from ilpo.models import LatentModel
+from ilpo.pipeline import REPEAT_SEED_STRIDE
+from ilpo.remap import RemapResult, final_evaluation, remap_actions
+from ilpo.remap_batched import final_evaluation_batched, remap_batched
+from ilpo.sinks import NullSink
+
+BENCH_ENVS = ("MountainCar-v0", "CartPole-v1")  # rewards of +-1 per step: length = |return|
+
+
+def env_steps(config: RemapConfig, result: RemapResult, finals: list[float]) -> int:
+    greedy = [ret for _, ret in result.return_curve] + finals
+    return config.steps + int(sum(abs(ret) for ret in greedy))
+
+
+def one_by_one(
+    models: list[LatentModel],
+    env_id: str,
+    config: RemapConfig,
+    seeds: list[list[int]],
+    subset: list[tuple[int, int]],
+) -> tuple[float, dict[tuple[int, int], tuple[RemapResult, list[float]]]]:
+    """The pipeline's way: remap_actions then final_evaluation, run after run; (seconds, runs)."""
+    start, done = time.perf_counter(), {}
+    for m, r in subset:
+        result = remap_actions(
+            models[m], env_id, config, seed=seeds[m][r], sink=NullSink(), callback=Callback(),
+            log_every=20,
+        )  # fmt: skip
+        returns = final_evaluation(
+            models[m], result.arn, env_id, config.final_episodes, seed=seeds[m][r],
+            callback=Callback(),
+        )  # fmt: skip
+        done[(m, r)] = (result, returns)
+    return time.perf_counter() - start, done
+
+
+def bench_env(env_id: str, args: argparse.Namespace) -> None:
+    info = env_info(env_id)
+    config = RemapConfig(
+        steps=args.steps, eval_every=args.eval_every, final_episodes=args.final_episodes
+    )
+    models = []
+    for m in range(args.models):
+        torch.manual_seed(m)
+        models.append(LatentModel(info.obs_shape[0], max(2, info.n_actions)))
+    seeds = [[m + REPEAT_SEED_STRIDE * r for r in range(args.remaps)] for m in range(args.models)]
+    runs = args.models * args.remaps
+
+    subset = [(n % args.models, n // args.models) for n in range(min(args.baseline_runs, runs))]
+    half = len(subset) // 2  # half the baseline before, half after: the machine's load drifts
+    single_s, single_runs = one_by_one(models, env_id, config, seeds, subset[:half])
+
+    start = time.perf_counter()
+    results = remap_batched(models, env_id, config, seeds)
+    finals = final_evaluation_batched(
+        models, [[r.arn for r in row] for row in results], env_id, config.final_episodes,
+        seeds=seeds,
+    )  # fmt: skip
+    batched_s = time.perf_counter() - start
+    batched_steps = sum(
+        env_steps(config, results[m][r], finals[m][r])
+        for m in range(args.models)
+        for r in range(args.remaps)
+    )
+
+    more_s, more_runs = one_by_one(models, env_id, config, seeds, subset[half:])
+    single_s += more_s
+    single_runs.update(more_runs)
+    single_steps = sum(env_steps(config, *single_runs[run]) for run in subset)
+    same = sum(
+        single_runs[(m, r)][0].return_curve == results[m][r].return_curve
+        and single_runs[(m, r)][1] == finals[m][r]
+        for m, r in subset
+    )
+
+    batched_rate, single_rate = batched_steps / batched_s, single_steps / single_s
+    print(
+        f"{env_id}: {args.models} models x {args.remaps} remaps, {config.steps} steps, "
+        f"greedy episode every {config.eval_every}, {config.final_episodes} final episodes"
+    )
+    print(f"  batched    {batched_rate:9.0f} env-steps/s  ({runs} runs, {batched_s:.1f} s)")
+    print(
+        f"  one by one {single_rate:9.0f} env-steps/s  ({len(subset)} runs, {single_s:.1f} s; "
+        f"all {runs}: ~{single_s / len(subset) * runs:.0f} s)"
+    )
+    print(
+        f"  ratio {batched_rate / single_rate:.1f}x (target >= 10x); same return curves and "
+        f"final returns in {same} of {len(subset)} compared runs"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--env", nargs="+", choices=BENCH_ENVS, default=list(BENCH_ENVS))
+    parser.add_argument("--models", type=int, default=12)
+    parser.add_argument("--remaps", type=int, default=25)
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--eval-every", type=int, default=50)
+    parser.add_argument("--final-episodes", type=int, default=2)
+    parser.add_argument("--baseline-runs", type=int, default=6)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    print(f"torch {torch.__version__}, {args.threads} thread(s)")
+    torch.optim.Adam([torch.zeros(1, requires_grad=True)])  # the first optimizer imports a lot
+    for env_id in args.env:
+        bench_env(env_id, args)
+
+
+if __name__ == "__main__":
+    main()
