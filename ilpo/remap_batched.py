@@ -22,7 +22,9 @@ another order (tests/test_remap_batched.py checks all of it).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
+from typing import Self
 
 import numpy as np
 import torch
@@ -39,64 +41,66 @@ from ilpo.vecenv import make_vector_env
 Device = torch.device | str
 
 
-def _stack_linear(
-    weights: Sequence[torch.Tensor], biases: Sequence[torch.Tensor] | None, device: Device
-) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """nn.Linear weights (out, in) -> (K, in, out) for ``baddbmm``; biases (out,) -> (K, 1, out)."""
-    w = torch.stack([x.detach().t() for x in weights]).to(device).contiguous()
-    if biases is None:
-        return w, None
-    return w, torch.stack([b.detach() for b in biases])[:, None, :].to(device).contiguous()
+class _Stack:
+    """Per-member weights of several networks of one shape, stacked on dim 0 as (K, in, out)."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.params: dict[str, torch.Tensor] = {}
+
+    def _add_linear(
+        self, name: str, weights: Sequence[torch.Tensor], biases: Sequence[torch.Tensor] | None,
+        device: Device,
+    ) -> None:  # fmt: skip
+        """nn.Linear weights (out, in) -> (K, in, out) for ``baddbmm``; biases -> (K, 1, out)."""
+        self.params[f"{name}.weight"] = torch.stack([w.detach().t() for w in weights]).to(device)
+        if biases is not None:
+            bias = torch.stack([b.detach() for b in biases])[:, None, :]
+            self.params[f"{name}.bias"] = bias.to(device).contiguous()
+
+    def _linear(self, x: torch.Tensor, name: str) -> torch.Tensor:
+        return torch.baddbmm(self.params[f"{name}.bias"], x, self.params[f"{name}.weight"])
+
+    def select(self, idx: torch.Tensor) -> Self:
+        """The stack of members ``idx`` only (a copy, for the ones still acting)."""
+        sub = copy.copy(self)
+        sub.params = {name: p.detach()[idx] for name, p in self.params.items()}
+        sub.size = len(idx)
+        return sub
 
 
-class LatentStack:
-    """M frozen latent models of one architecture, weights stacked: pi and G on (M, B, D) states."""
+class LatentStack(_Stack):
+    """M frozen latent models of one architecture, stacked: pi and G on (M, B, D) states."""
 
     def __init__(self, models: Sequence[LatentModel], device: Device = "cpu") -> None:
+        super().__init__(len(models))
         for model in models:
             if not isinstance(model.encoder, VectorEncoder):
                 raise ValueError("batched remapping needs vector-state latent models")
             freeze(model)  # as remap_actions does: the latent model is fixed from here on
-
-        def linear(name: str) -> tuple[torch.Tensor, torch.Tensor]:
-            layers = [model.get_submodule(name) for model in models]
-            w, b = _stack_linear([x.weight for x in layers], [x.bias for x in layers], device)
-            assert b is not None
-            return w, b
-
-        self.size = len(models)
         self.n_latents = models[0].n_latents
-        self.enc1, self.enc2 = linear("encoder.fc1"), linear("encoder.fc2")
-        self.policy = linear("policy_head")
-        self.gen_fc2, self.gen_out = linear("gen_fc2"), linear("gen_out")
-        self.gen_state, _ = _stack_linear([m.gen_fc1.weight_a for m in models], None, device)
+        for name in ("encoder.fc1", "encoder.fc2", "policy_head", "gen_fc2", "gen_out"):
+            layers = [model.get_submodule(name) for model in models]
+            self._add_linear(name, [x.weight for x in layers], [x.bias for x in layers], device)
+        self._add_linear("gen_fc1.state", [m.gen_fc1.weight_a for m in models], None, device)
         with torch.no_grad():
-            # G's z branch does not depend on the state: LatentModel.predict_deltas' h_z through
-            # gen_fc1's z block, for every z, once per model.
-            self.gen_z = torch.stack(
-                [
-                    F.linear(
-                        leaky(m.z_embed.weight.t() + m.z_embed.bias),
-                        m.gen_fc1.weight_b,
-                        m.gen_fc1.bias,
-                    )
-                    for m in models
-                ]
-            ).to(device)  # (M, |Z|, 256)
-
-    @staticmethod
-    def _apply(x: torch.Tensor, layer: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
-        return torch.baddbmm(layer[1], x, layer[0])
+            # G's z branch does not depend on the state: predict_deltas' h_z through gen_fc1's
+            # z block (with its bias), for every z, once per model: (M, |Z|, 256).
+            gen_z = []
+            for m in models:
+                h_z = leaky(m.z_embed.weight.t() + m.z_embed.bias)
+                gen_z.append(F.linear(h_z, m.gen_fc1.weight_b, m.gen_fc1.bias))
+            self.params["gen_fc1.z_rows"] = torch.stack(gen_z).to(device)
 
     @torch.no_grad()
     def encode(self, states: torch.Tensor) -> torch.Tensor:
         """(M, B, D) states -> (M, B, 256) codes (VectorEncoder)."""
-        return self._apply(leaky(self._apply(states, self.enc1)), self.enc2)
+        return self._linear(leaky(self._linear(states, "encoder.fc1")), "encoder.fc2")
 
     @torch.no_grad()
     def greedy(self, code: torch.Tensor) -> torch.Tensor:
         """argmax_z pi(z|s): (M, B)."""
-        return self._apply(leaky(code), self.policy).argmax(dim=-1)
+        return self._linear(leaky(code), "policy_head").argmax(dim=-1)
 
     @torch.no_grad()
     def label(
@@ -104,19 +108,20 @@ class LatentStack:
     ) -> torch.Tensor:
         """z* = argmin_z ||s' - (s + G(s, z))||_2 for (M, B) transitions (as ``label_latent``)."""
         m, b, _ = code.shape
-        h = torch.bmm(leaky(code), self.gen_state)[:, :, None, :] + self.gen_z[:, None]
-        h = leaky(self._apply(leaky(h).reshape(m, b * self.n_latents, -1), self.gen_fc2))
-        deltas = self._apply(h, self.gen_out).reshape(m, b, self.n_latents, -1)
+        h = torch.bmm(leaky(code), self.params["gen_fc1.state.weight"])[:, :, None, :]
+        h = leaky(h + self.params["gen_fc1.z_rows"][:, None])  # (M, B, |Z|, 256)
+        h = leaky(self._linear(h.reshape(m, b * self.n_latents, -1), "gen_fc2"))
+        deltas = self._linear(h, "gen_out").reshape(m, b, self.n_latents, -1)
         errors = (next_states - states)[:, :, None, :].sub(deltas).pow(2).sum(dim=-1)
         return errors.argmin(dim=-1)
 
 
-class ArnStack:
+class ArnStack(_Stack):
     """N action remapping networks of one shape as stacked leaf tensors (N, in, out).
 
-    ``forward`` computes each ``ActionRemapper.forward``; its z branch is evaluated once per latent
-    instead of once per row (a one-hot through ``z_embed`` selects a weight column), so the z block
-    of ``fc1`` becomes an (N, |Z|, 64) table that the one-hot rows pick from.
+    ``__call__`` computes each ``ActionRemapper.forward``; its z branch is evaluated once per
+    latent instead of once per row (a one-hot through ``z_embed`` selects a weight column), so
+    the z block of ``fc1`` becomes an (N, |Z|, 64) table that the one-hot rows pick from.
     """
 
     _LAYERS = ("encoder.fc1", "encoder.fc2", "z_embed", "fc2", "out")
@@ -124,37 +129,25 @@ class ArnStack:
     def __init__(
         self, arns: Sequence[ActionRemapper], device: Device = "cpu", trainable: bool = False
     ) -> None:
-        self.size = len(arns)
+        super().__init__(len(arns))
         self.n_latents = arns[0].n_latents
-        self.code = arns[0].encoder.out_dim
-        self.params: dict[str, torch.Tensor] = {}
         for name in self._LAYERS:
             layers = [arn.get_submodule(name) for arn in arns]
-            w, b = _stack_linear([x.weight for x in layers], [x.bias for x in layers], device)
-            self.params[f"{name}.weight"], self.params[f"{name}.bias"] = w, b  # type: ignore[assignment]
-        fc1 = [arn.fc1.weight for arn in arns]  # (64, 2 * code): [state block, z block]
-        self.params["fc1.weight_state"], _ = _stack_linear(
-            [w[:, : self.code] for w in fc1], None, device
-        )
-        self.params["fc1.weight_z"], _ = _stack_linear(
-            [w[:, self.code :] for w in fc1], None, device
-        )
-        self.params["fc1.bias"] = torch.stack([arn.fc1.bias.detach() for arn in arns])[:, None].to(
-            device
-        )
+            self._add_linear(name, [x.weight for x in layers], [x.bias for x in layers], device)
+        code = arns[0].encoder.out_dim
+        fc1 = [arn.fc1.weight for arn in arns]  # (64, 2 * code): [state block | z block]
+        self._add_linear("fc1", [w[:, :code] for w in fc1], [arn.fc1.bias for arn in arns], device)
+        self._add_linear("fc1.z", [w[:, code:] for w in fc1], None, device)
         for p in self.params.values():
             p.requires_grad_(trainable)
 
     def parameters(self) -> list[torch.Tensor]:
         return list(self.params.values())
 
-    def _linear(self, x: torch.Tensor, name: str) -> torch.Tensor:
-        return torch.baddbmm(self.params[f"{name}.bias"], x, self.params[f"{name}.weight"])
-
     def z_table(self) -> torch.Tensor:
         """fc1's z block applied to embed(z) for every z: (N, |Z|, 64)."""
         h_z = leaky(self.params["z_embed.weight"] + self.params["z_embed.bias"])  # (N, |Z|, 256)
-        return torch.bmm(h_z, self.params["fc1.weight_z"])
+        return torch.bmm(h_z, self.params["fc1.z.weight"])
 
     def __call__(
         self, states: torch.Tensor, latents: torch.Tensor, z_table: torch.Tensor | None = None
@@ -163,58 +156,63 @@ class ArnStack:
 
         ``z_table``: this stack's ``z_table()``, computed once while the weights do not change.
         """
-        p = self.params
         h_state = leaky(self._linear(leaky(self._linear(states, "encoder.fc1")), "encoder.fc2"))
         if z_table is None:
             z_table = self.z_table()
         one_hot = F.one_hot(latents, self.n_latents).to(states.dtype)
-        x = torch.baddbmm(
-            torch.baddbmm(p["fc1.bias"], one_hot, z_table), h_state, p["fc1.weight_state"]
-        )
+        x = torch.baddbmm(self._linear(h_state, "fc1"), one_hot, z_table)
         return self._linear(leaky(self._linear(leaky(x), "fc2")), "out")
 
     @torch.no_grad()
     def copy_to(self, arns: Sequence[ActionRemapper]) -> None:
-        """Writes slice n back into ``arns[n]`` (ordinary, unstacked modules)."""
+        """Writes member n back into ``arns[n]`` (ordinary, unstacked modules)."""
         p = {name: t.detach().cpu() for name, t in self.params.items()}
         for n, arn in enumerate(arns):
             for name in self._LAYERS:
                 arn.get_submodule(name).weight.copy_(p[f"{name}.weight"][n].t())
                 arn.get_submodule(name).bias.copy_(p[f"{name}.bias"][n, 0])
-            fc1 = torch.cat([p["fc1.weight_state"][n].t(), p["fc1.weight_z"][n].t()], dim=1)
-            arn.fc1.weight.copy_(fc1)
+            arn.fc1.weight.copy_(torch.cat([p["fc1.weight"][n].t(), p["fc1.z.weight"][n].t()], 1))
             arn.fc1.bias.copy_(p["fc1.bias"][n, 0])
 
 
 @torch.no_grad()
-def greedy_actions(
-    latents: LatentStack, arns: ArnStack, states: torch.Tensor, z_table: torch.Tensor | None = None
-) -> np.ndarray:
-    """a = argmax_a ARN(s, argmax_z pi(z|s)) for (N * K, D) states, K rows per ARN in order."""
-    rows, dim = states.shape
-    z = latents.greedy(latents.encode(states.view(latents.size, -1, dim)))
-    logits = arns(states.view(arns.size, -1, dim), z.view(arns.size, -1), z_table)
-    return logits.argmax(dim=-1).reshape(rows).cpu().numpy()
-
-
 def greedy_episodes(
     env_id: str, latents: LatentStack, arns: ArnStack, seeds: Sequence[int], device: Device = "cpu"
 ) -> np.ndarray:
-    """One greedy episode per seed, all at once; seeds are ordered ARN by ARN (K per ARN).
+    """One greedy episode per seed, all at once: a = argmax_a ARN(s, argmax_z pi(z|s)).
 
-    Episode i is reset with ``seeds[i]`` as ``run_episodes`` resets it; finished episodes keep
-    their return while the others go on (their sub-environments autoreset, their steps are ignored).
+    ``seeds`` are ordered model by model, ARN by ARN (K = len(seeds) / arns.size episodes per ARN;
+    ARN n = m * R + r belongs to model m). Episode i is reset with ``seeds[i]`` as
+    ``run_episodes`` resets it. Finished episodes keep their return while the others go on (their
+    sub-environments autoreset, their steps are ignored); once half the networks have no episode
+    left, the stacks shrink to the others, so a few long episodes do not cost full batches.
     """
-    env = make_vector_env(env_id, len(seeds))
+    n_rows, per_arn = len(seeds), len(seeds) // arns.size
+    per_model = n_rows // latents.size
+    env = make_vector_env(env_id, n_rows)
     try:
         obs, _ = env.reset(seed=list(seeds))
-        returns = np.zeros(len(seeds))
-        running = np.ones(len(seeds), dtype=bool)
-        with torch.no_grad():
-            z_table = arns.z_table()  # the ARNs are fixed during the episodes
+        returns = np.zeros(n_rows)
+        running = np.ones(n_rows, dtype=bool)
+        # The members still acting; each stack shrinks once half of its members are done.
+        models = torch.arange(latents.size, device=device)
+        nets = torch.arange(arns.size, device=device)
+        lat, net, z_table = latents, arns, arns.z_table()  # the ARNs are fixed here
         while running.any():
-            states = torch.as_tensor(obs, dtype=torch.float32, device=device)
-            actions = greedy_actions(latents, arns, states.reshape(len(seeds), -1), z_table)
+            alive = torch.as_tensor(running.reshape(arns.size, per_arn).any(axis=1), device=device)
+            if int(alive[nets].sum()) <= len(nets) // 2:
+                z_table, nets = z_table[alive[nets]], nets[alive[nets]]
+                net = arns.select(nets)
+                models = torch.unique(nets // (arns.size // latents.size))
+                lat = latents.select(models)
+            states = torch.as_tensor(obs, dtype=torch.float32, device=device).reshape(n_rows, -1)
+            z = torch.zeros((latents.size, per_model), dtype=torch.int64, device=device)
+            z[models] = lat.greedy(lat.encode(states.view(latents.size, per_model, -1)[models]))
+            by_net = states.view(arns.size, per_arn, -1)[nets]
+            logits = net(by_net, z.view(arns.size, per_arn)[nets], z_table)
+            actions = torch.zeros((arns.size, per_arn), dtype=torch.int64, device=device)
+            actions[nets] = logits.argmax(dim=-1)
+            actions = actions.reshape(n_rows).cpu().numpy()
             obs, rewards, terminated, truncated, _ = env.step(actions)
             returns[running] += rewards[running]
             running &= ~(terminated | truncated)
