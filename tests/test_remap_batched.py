@@ -127,3 +127,22 @@ def test_inputs_are_checked() -> None:
         remap_batched(models, "CartPole-v1", CONFIG, [[0], [1]])
     with pytest.raises(ValueError, match="at least one"):
         remap_batched(models, "CartPole-v1", CONFIG, [[]])
+
+
+def test_environments_without_an_array_version_run_through_the_fallback() -> None:
+    # ilpo/Pong-v0 steps as a SyncVectorEnv of make_env: the same runs as remap_actions too.
+    (model,) = latent_models(6, [3])
+    config = RemapConfig(steps=40, eval_every=20, batch_size=8, final_episodes=1)
+    (results,) = remap_batched([model], "ilpo/Pong-v0", config, [[7, 8]])
+    (finals,) = final_evaluation_batched(
+        [model], [[r.arn for r in results]], "ilpo/Pong-v0", 1, seeds=[[7, 8]]
+    )
+    for r, seed in enumerate([7, 8]):
+        single = remap_actions(
+            model, "ilpo/Pong-v0", config, seed=seed, sink=MemorySink(), callback=Callback(),
+            log_every=20,
+        )  # fmt: skip
+        assert_same_run(results[r], single)
+        assert finals[r] == final_evaluation(
+            model, single.arn, "ilpo/Pong-v0", 1, seed=seed, callback=Callback()
+        )
