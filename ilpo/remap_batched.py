@@ -287,11 +287,8 @@ class _Replay:
     """One (s, a, z*) ring buffer per run, all filled in step (same size for every run)."""
 
     def __init__(self, runs: int, capacity: int, obs_dim: int, device: Device) -> None:
-        self.capacity, self.size, self.rows = (
-            capacity,
-            0,
-            torch.arange(runs, device=device)[:, None],
-        )
+        self.capacity, self.size = capacity, 0
+        self.rows = torch.arange(runs, device=device)[:, None]
         self.s = torch.zeros((runs, capacity, obs_dim), device=device)
         self.a = torch.zeros((runs, capacity), dtype=torch.int64, device=device)
         self.z = torch.zeros((runs, capacity), dtype=torch.int64, device=device)
@@ -314,6 +311,49 @@ def _new_arns(
         torch.manual_seed(seed)  # the ARN's initialisation belongs to its run, as in remap_actions
         arns.append(ActionRemapper(obs_dim, n_latents, n_actions))
     return arns
+
+
+def _explore(
+    rngs: Sequence[np.random.Generator], epsilon: float, n_actions: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each run's epsilon draw and, where it explores, its random action (remap_actions' order)."""
+    explore = np.zeros(len(rngs), dtype=bool)
+    random_action = np.zeros(len(rngs), dtype=np.int64)
+    for n, rng in enumerate(rngs):
+        explore[n] = rng.random() < epsilon
+        if explore[n]:
+            random_action[n] = rng.integers(n_actions)
+    return explore, random_action
+
+
+def _arn_update(
+    arns: ArnStack,
+    optimizer: torch.optim.Optimizer,
+    replay: _Replay,
+    rngs: Sequence[np.random.Generator],
+    batch_size: int,
+) -> np.ndarray:
+    """One Adam step of every ARN on its own replay batch; returns each run's loss."""
+    idx = np.stack([rng.integers(replay.size, size=batch_size) for rng in rngs])
+    states, actions, latents = replay.sample(torch.as_tensor(idx, device=replay.rows.device))
+    logits = arns(states, latents)  # cross-entropy of pi(a | s, z*) on the real action
+    losses = F.cross_entropy(logits.flatten(0, 1), actions.flatten(), reduction="none")
+    losses = losses.view(len(rngs), -1).mean(dim=1)
+    optimizer.zero_grad(set_to_none=True)
+    losses.sum().backward()  # the sum keeps each run's gradient its own
+    optimizer.step()
+    return losses.detach().cpu().numpy()
+
+
+def _window_point(
+    window_z: np.ndarray, window_loss: list[float], step: int, steps: int
+) -> dict[str, float]:
+    """remap_actions' metrics point for one run's last ``log_every`` steps."""
+    point = {f"remap/zstar/{z}": c / window_z.sum() for z, c in enumerate(window_z)}
+    if window_loss:
+        point["remap/loss"] = float(np.mean(window_loss))
+    point["remap/progress"] = step / steps
+    return point
 
 
 def _remap_group(
@@ -369,44 +409,26 @@ def _remap_group(
     try:
         for step in range(1, config.steps + 1):
             s = as_states(obs)
-            # Exploration draws in remap_actions' order, from each run's own generator.
-            explore = np.array([rng.random() < config.epsilon for rng in rngs])
-            random_action = [
-                int(rng.integers(info.n_actions)) if explore[n] else 0 for n, rng in enumerate(rngs)
-            ]
+            explore, random_action = _explore(rngs, config.epsilon, info.n_actions)
             code = latents.encode(s.view(n_models, repeats, obs_dim))
             with torch.no_grad():
-                greedy = (
-                    arns(s[:, None], latents.greedy(code).view(runs, 1)).argmax(dim=-1).view(runs)
-                )
-            actions = np.where(explore, random_action, greedy.cpu().numpy())
+                z = latents.greedy(code).view(runs, 1)
+                greedy = arns(s[:, None], z).argmax(dim=-1).view(runs).cpu().numpy()
+            actions = np.where(explore, random_action, greedy)
             next_obs, rewards, terminated, truncated, env_out = env.step(actions)
             done = terminated | truncated
             reached = next_obs.copy()  # s' of this transition: the final observation where reset
             for n in np.flatnonzero(done):
                 reached[n] = env_out["final_obs"][n]
-            s_next = as_states(reached)
-            z_star = latents.label(
-                s.view(n_models, repeats, obs_dim), s_next.view(n_models, repeats, obs_dim), code
-            ).view(runs)
+            s_next = as_states(reached).view(n_models, repeats, obs_dim)
+            z_star = latents.label(s.view(n_models, repeats, obs_dim), s_next, code).view(runs)
             replay.add(step, s, torch.as_tensor(actions, device=device), z_star)
             z_np = z_star.cpu().numpy()
             zstar_counts[np.arange(runs), z_np] += 1
             window_z[np.arange(runs), z_np] += 1
 
             if replay.size >= config.batch_size:
-                idx = np.stack([rng.integers(replay.size, size=config.batch_size) for rng in rngs])
-                batch_s, batch_a, batch_z = replay.sample(torch.as_tensor(idx, device=device))
-                logits = arns(batch_s, batch_z)
-                losses = (
-                    F.cross_entropy(logits.flatten(0, 1), batch_a.flatten(), reduction="none")
-                    .view(runs, -1)
-                    .mean(dim=1)
-                )
-                optimizer.zero_grad(set_to_none=True)
-                losses.sum().backward()  # the sum keeps each run's gradient its own
-                optimizer.step()
-                window_loss.append(losses.detach().cpu().numpy())
+                window_loss.append(_arn_update(arns, optimizer, replay, rngs, config.batch_size))
 
             episode_return += rewards
             for n in np.flatnonzero(done):
@@ -418,13 +440,8 @@ def _remap_group(
 
             if step % log_every == 0 or step == config.steps:
                 for n, sink in streamed.items():
-                    point = {
-                        f"remap/zstar/{z}": c / window_z[n].sum() for z, c in enumerate(window_z[n])
-                    }
-                    if window_loss:
-                        point["remap/loss"] = float(np.mean([float(w[n]) for w in window_loss]))
-                    point["remap/progress"] = step / config.steps
-                    sink.write(step, point)
+                    losses = [float(w[n]) for w in window_loss]
+                    sink.write(step, _window_point(window_z[n], losses, step, config.steps))
                 window_z[:] = 0
                 window_loss.clear()
             if step % config.eval_every == 0:
