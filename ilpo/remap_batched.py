@@ -16,8 +16,10 @@ algorithm of ``ilpo.remap.remap_actions``, run for run:
   together, a mask keeping the finished episodes' returns fixed.
 
 So a run's trajectory (actions, z* counts, return curve) is the one ``remap_actions`` produces with
-the same seed, and its ARN weights agree up to float rounding: the stacked products add in
-another order (tests/test_remap_batched.py checks all of it).
+the same seed, and its ARN weights agree up to float rounding: the stacked products (and the
+fused Adam kernel) add in another order, which could only change a trajectory where an argmax
+(action or z*) is a near tie. tests/test_remap_batched.py checks all of it. As in
+``remap_actions``, each ARN's initialisation reseeds torch's global generator.
 """
 
 from __future__ import annotations
