@@ -249,7 +249,9 @@ def _check_inputs(
         raise ValueError("every latent model needs at least one remapping seed")
     for values in lists:
         if values is not None and len(values) != len(models):
-            raise ValueError(f"{len(values)} sinks or callbacks for {len(models)} latent models")
+            raise ValueError(
+                f"{len(values)} entries (sinks, callbacks or ARNs) for {len(models)} models"
+            )
 
 
 def remap_batched(
