@@ -1,0 +1,502 @@
+"""Batched action remapping: all remapping runs of several latent policies in one loop.
+
+The paper's protocol remaps each latent policy 25 times (12 seeds x 25 = 300 runs of 1,000
+environment steps plus greedy episodes). ``remap_batched`` runs all of them at once with the
+algorithm of ``ilpo.remap.remap_actions``, run for run:
+
+- run (m, r) is sub-environment n = m * R + r of one vector environment (``ilpo.vecenv``), reset
+  with the run's seed, and its ARN is slice n of stacked weights (``ArnStack``), initialised as
+  ``remap_actions`` initialises it (``torch.manual_seed(seed)`` then ``ActionRemapper(...)``);
+- each run draws its exploration, random actions and replay batches from its own
+  ``np.random.default_rng(seed)`` in the same order as ``remap_actions``, keeps its own replay
+  buffer and its own Adam moments (Adam is per element, so per slice of a stacked tensor);
+- the frozen latent models are stacked too (``LatentStack``): acting and z* labelling of all
+  runs are a few batched matrix products, each run using its own model's pi and G;
+- the greedy episodes (every ``eval_every`` steps, and the final ones) of all runs are stepped
+  together, a mask keeping the finished episodes' returns fixed.
+
+So a run's trajectory (actions, z* counts, return curve) is the one ``remap_actions`` produces with
+the same seed, and its ARN weights agree up to float rounding: the stacked products (and the
+fused Adam kernel) add in another order, which could only change a trajectory where an argmax
+(action or z*) is a near tie. tests/test_remap_batched.py checks all of it. As in
+``remap_actions``, each ARN's initialisation reseeds torch's global generator.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from typing import Self
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ilpo.callbacks import Callback, TrainingStopped
+from ilpo.config import RemapConfig
+from ilpo.envs import env_info
+from ilpo.models import ActionRemapper, LatentModel, VectorEncoder, leaky
+from ilpo.remap import RemapResult, eval_episode_seed, final_episode_seed, freeze
+from ilpo.sinks import MetricsSink, NullSink
+from ilpo.vecenv import make_vector_env
+
+Device = torch.device | str
+
+
+class _Stack:
+    """Per-member weights of several networks of one shape, stacked on dim 0 as (K, in, out)."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.params: dict[str, torch.Tensor] = {}
+
+    def _add_linear(
+        self, name: str, weights: Sequence[torch.Tensor], biases: Sequence[torch.Tensor] | None,
+        device: Device,
+    ) -> None:  # fmt: skip
+        """nn.Linear weights (out, in) -> (K, in, out) for ``baddbmm``; biases -> (K, 1, out)."""
+        self.params[f"{name}.weight"] = torch.stack([w.detach().t() for w in weights]).to(device)
+        if biases is not None:
+            bias = torch.stack([b.detach() for b in biases])[:, None, :]
+            self.params[f"{name}.bias"] = bias.to(device).contiguous()
+
+    def _linear(self, x: torch.Tensor, name: str) -> torch.Tensor:
+        return torch.baddbmm(self.params[f"{name}.bias"], x, self.params[f"{name}.weight"])
+
+    def select(self, idx: torch.Tensor) -> Self:
+        """The stack of members ``idx`` only (a copy, for the ones still acting)."""
+        sub = copy.copy(self)
+        sub.params = {name: p.detach()[idx] for name, p in self.params.items()}
+        sub.size = len(idx)
+        return sub
+
+
+class LatentStack(_Stack):
+    """M frozen latent models of one architecture, stacked: pi and G on (M, B, D) states."""
+
+    def __init__(self, models: Sequence[LatentModel], device: Device = "cpu") -> None:
+        super().__init__(len(models))
+        for model in models:
+            if not isinstance(model.encoder, VectorEncoder):
+                raise ValueError("batched remapping needs vector-state latent models")
+            freeze(model)  # as remap_actions does: the latent model is fixed from here on
+        self.n_latents = models[0].n_latents
+        for name in ("encoder.fc1", "encoder.fc2", "policy_head", "gen_fc2", "gen_out"):
+            layers = [model.get_submodule(name) for model in models]
+            self._add_linear(name, [x.weight for x in layers], [x.bias for x in layers], device)
+        self._add_linear("gen_fc1.state", [m.gen_fc1.weight_a for m in models], None, device)
+        with torch.no_grad():
+            # G's z branch does not depend on the state: predict_deltas' h_z through gen_fc1's
+            # z block (with its bias), for every z, once per model: (M, |Z|, 256).
+            gen_z = []
+            for m in models:
+                h_z = leaky(m.z_embed.weight.t() + m.z_embed.bias)
+                gen_z.append(F.linear(h_z, m.gen_fc1.weight_b, m.gen_fc1.bias))
+            self.params["gen_fc1.z_rows"] = torch.stack(gen_z).to(device)
+
+    @torch.no_grad()
+    def encode(self, states: torch.Tensor) -> torch.Tensor:
+        """(M, B, D) states -> (M, B, 256) codes (VectorEncoder)."""
+        return self._linear(leaky(self._linear(states, "encoder.fc1")), "encoder.fc2")
+
+    @torch.no_grad()
+    def greedy(self, code: torch.Tensor) -> torch.Tensor:
+        """argmax_z pi(z|s): (M, B)."""
+        return self._linear(leaky(code), "policy_head").argmax(dim=-1)
+
+    @torch.no_grad()
+    def label(
+        self, states: torch.Tensor, next_states: torch.Tensor, code: torch.Tensor
+    ) -> torch.Tensor:
+        """z* = argmin_z ||s' - (s + G(s, z))||_2 for (M, B) transitions (as ``label_latent``)."""
+        m, b, _ = code.shape
+        h = torch.bmm(leaky(code), self.params["gen_fc1.state.weight"])[:, :, None, :]
+        h = leaky(h + self.params["gen_fc1.z_rows"][:, None])  # (M, B, |Z|, 256)
+        h = leaky(self._linear(h.reshape(m, b * self.n_latents, -1), "gen_fc2"))
+        deltas = self._linear(h, "gen_out").reshape(m, b, self.n_latents, -1)
+        errors = (next_states - states)[:, :, None, :].sub(deltas).pow(2).sum(dim=-1)
+        return errors.argmin(dim=-1)
+
+
+class ArnStack(_Stack):
+    """N action remapping networks of one shape as stacked leaf tensors (N, in, out).
+
+    ``__call__`` computes each ``ActionRemapper.forward``; its z branch is evaluated once per
+    latent instead of once per row (a one-hot through ``z_embed`` selects a weight column), so
+    the z block of ``fc1`` becomes an (N, |Z|, 64) table that the one-hot rows pick from.
+    """
+
+    _LAYERS = ("encoder.fc1", "encoder.fc2", "z_embed", "fc2", "out")
+
+    def __init__(
+        self, arns: Sequence[ActionRemapper], device: Device = "cpu", trainable: bool = False
+    ) -> None:
+        super().__init__(len(arns))
+        self.n_latents = arns[0].n_latents
+        for name in self._LAYERS:
+            layers = [arn.get_submodule(name) for arn in arns]
+            self._add_linear(name, [x.weight for x in layers], [x.bias for x in layers], device)
+        code = arns[0].encoder.out_dim
+        fc1 = [arn.fc1.weight for arn in arns]  # (64, 2 * code): [state block | z block]
+        self._add_linear("fc1", [w[:, :code] for w in fc1], [arn.fc1.bias for arn in arns], device)
+        self._add_linear("fc1.z", [w[:, code:] for w in fc1], None, device)
+        for p in self.params.values():
+            p.requires_grad_(trainable)
+
+    def parameters(self) -> list[torch.Tensor]:
+        return list(self.params.values())
+
+    def z_table(self) -> torch.Tensor:
+        """fc1's z block applied to embed(z) for every z: (N, |Z|, 64)."""
+        h_z = leaky(self.params["z_embed.weight"] + self.params["z_embed.bias"])  # (N, |Z|, 256)
+        return torch.bmm(h_z, self.params["fc1.z.weight"])
+
+    def __call__(
+        self, states: torch.Tensor, latents: torch.Tensor, z_table: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Action logits (N, B, n_actions) for states (N, B, D) and integer latents (N, B).
+
+        ``z_table``: this stack's ``z_table()``, computed once while the weights do not change.
+        """
+        h_state = leaky(self._linear(leaky(self._linear(states, "encoder.fc1")), "encoder.fc2"))
+        if z_table is None:
+            z_table = self.z_table()
+        one_hot = F.one_hot(latents, self.n_latents).to(states.dtype)
+        x = torch.baddbmm(self._linear(h_state, "fc1"), one_hot, z_table)
+        return self._linear(leaky(self._linear(leaky(x), "fc2")), "out")
+
+    @torch.no_grad()
+    def copy_to(self, arns: Sequence[ActionRemapper]) -> None:
+        """Writes member n back into ``arns[n]`` (ordinary, unstacked modules)."""
+        p = {name: t.detach().cpu() for name, t in self.params.items()}
+        for n, arn in enumerate(arns):
+            for name in self._LAYERS:
+                arn.get_submodule(name).weight.copy_(p[f"{name}.weight"][n].t())
+                arn.get_submodule(name).bias.copy_(p[f"{name}.bias"][n, 0])
+            arn.fc1.weight.copy_(torch.cat([p["fc1.weight"][n].t(), p["fc1.z.weight"][n].t()], 1))
+            arn.fc1.bias.copy_(p["fc1.bias"][n, 0])
+
+
+@torch.no_grad()
+def greedy_episodes(
+    env_id: str, latents: LatentStack, arns: ArnStack, seeds: Sequence[int], device: Device = "cpu"
+) -> np.ndarray:
+    """One greedy episode per seed, all at once: a = argmax_a ARN(s, argmax_z pi(z|s)).
+
+    ``seeds`` are ordered model by model, ARN by ARN (K = len(seeds) / arns.size episodes per ARN;
+    ARN n = m * R + r belongs to model m). Episode i is reset with ``seeds[i]`` as
+    ``run_episodes`` resets it. Finished episodes keep their return while the others go on (their
+    sub-environments autoreset, their steps are ignored); once half the networks have no episode
+    left, the stacks shrink to the others, so a few long episodes do not cost full batches.
+    """
+    n_rows, per_arn = len(seeds), len(seeds) // arns.size
+    per_model = n_rows // latents.size
+    env = make_vector_env(env_id, n_rows)
+    try:
+        obs, _ = env.reset(seed=list(seeds))
+        returns = np.zeros(n_rows)
+        running = np.ones(n_rows, dtype=bool)
+        # The members still acting; each stack shrinks once half of its members are done.
+        models = torch.arange(latents.size, device=device)
+        nets = torch.arange(arns.size, device=device)
+        lat, net, z_table = latents, arns, arns.z_table()  # the ARNs are fixed here
+        while running.any():
+            alive = torch.as_tensor(running.reshape(arns.size, per_arn).any(axis=1), device=device)
+            if int(alive[nets].sum()) <= len(nets) // 2:
+                z_table, nets = z_table[alive[nets]], nets[alive[nets]]
+                net = arns.select(nets)
+                models = torch.unique(nets // (arns.size // latents.size))
+                lat = latents.select(models)
+            states = torch.as_tensor(obs, dtype=torch.float32, device=device).reshape(n_rows, -1)
+            z = torch.zeros((latents.size, per_model), dtype=torch.int64, device=device)
+            z[models] = lat.greedy(lat.encode(states.view(latents.size, per_model, -1)[models]))
+            by_net = states.view(arns.size, per_arn, -1)[nets]
+            logits = net(by_net, z.view(arns.size, per_arn)[nets], z_table)
+            actions = torch.zeros((arns.size, per_arn), dtype=torch.int64, device=device)
+            actions[nets] = logits.argmax(dim=-1)
+            actions = actions.reshape(n_rows).cpu().numpy()
+            obs, rewards, terminated, truncated, _ = env.step(actions)
+            returns[running] += rewards[running]
+            running &= ~(terminated | truncated)
+    finally:
+        env.close()
+    return returns
+
+
+def _architecture_groups(
+    models: Sequence[LatentModel], seeds: Sequence[Sequence[int]]
+) -> list[list[int]]:
+    """Indices of the models that can share one stack: same layer shapes, same number of runs."""
+    groups: dict[tuple, list[int]] = {}
+    for m, model in enumerate(models):
+        shapes = tuple((name, tuple(p.shape)) for name, p in model.named_parameters())
+        groups.setdefault((shapes, len(seeds[m])), []).append(m)
+    return list(groups.values())
+
+
+def _check_callbacks(callbacks: Sequence[Callback], phase: str, step: int, total: int) -> None:
+    """Every callback sees the step; if any asks to stop, all runs of the batch stop."""
+    if not all([cb.on_step(phase, step, total) for cb in callbacks]):
+        raise TrainingStopped(f"stopped by callback during {phase} at step {step}")
+
+
+def _check_inputs(
+    models: Sequence[LatentModel], seeds: Sequence[Sequence[int]], *lists: Sequence | None
+) -> None:
+    if len(seeds) != len(models):
+        raise ValueError(f"{len(seeds)} seed lists for {len(models)} latent models")
+    if any(len(row) == 0 for row in seeds):
+        raise ValueError("every latent model needs at least one remapping seed")
+    for values in lists:
+        if values is not None and len(values) != len(models):
+            raise ValueError(
+                f"{len(values)} entries (sinks, callbacks or ARNs) for {len(models)} models"
+            )
+
+
+def remap_batched(
+    models: list[LatentModel],
+    env_id: str,
+    config: RemapConfig,
+    seeds: list[list[int]],
+    *,
+    sinks: list[MetricsSink] | None = None,
+    callbacks: list[Callback] | None = None,
+    log_every: int = 20,
+    device: Device = "cpu",
+) -> list[list[RemapResult]]:
+    """``remap_actions`` for every (model m, seed ``seeds[m][r]``) at once: results[m][r].
+
+    Sink m receives the metrics of model m's first run, as ``remap_actions`` writes them.
+    Callback m sees one ``remap`` phase of ``config.steps`` steps (its runs advance together);
+    if any callback asks to stop, the whole batch raises ``TrainingStopped``. The returned ARNs
+    are ordinary CPU ``ActionRemapper`` modules. Models of different shapes (|Z|) or run counts
+    are remapped group after group.
+    """
+    _check_inputs(models, seeds, sinks, callbacks)
+    sinks = sinks or [NullSink() for _ in models]
+    callbacks = callbacks or [Callback() for _ in models]
+    results: list[list[RemapResult]] = [[] for _ in models]
+    for group in _architecture_groups(models, seeds):
+        out = _remap_group(
+            [models[m] for m in group], env_id, config, [seeds[m] for m in group],
+            [sinks[m] for m in group], [callbacks[m] for m in group], log_every, device,
+        )  # fmt: skip
+        for m, runs in zip(group, out, strict=True):
+            results[m] = runs
+    return results
+
+
+class _Replay:
+    """One (s, a, z*) ring buffer per run, all filled in step (same size for every run)."""
+
+    def __init__(self, runs: int, capacity: int, obs_dim: int, device: Device) -> None:
+        self.capacity, self.size = capacity, 0
+        self.rows = torch.arange(runs, device=device)[:, None]
+        self.s = torch.zeros((runs, capacity, obs_dim), device=device)
+        self.a = torch.zeros((runs, capacity), dtype=torch.int64, device=device)
+        self.z = torch.zeros((runs, capacity), dtype=torch.int64, device=device)
+
+    def add(self, step: int, s: torch.Tensor, a: torch.Tensor, z: torch.Tensor) -> None:
+        slot = (step - 1) % self.capacity  # as remap_actions: step 1 writes slot 0
+        self.s[:, slot], self.a[:, slot], self.z[:, slot] = s, a, z
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """idx (runs, B): each run's own batch from its own buffer."""
+        return self.s[self.rows, idx], self.a[self.rows, idx], self.z[self.rows, idx]
+
+
+def _new_arns(
+    seeds: Sequence[int], obs_dim: int, n_latents: int, n_actions: int
+) -> list[ActionRemapper]:
+    arns = []
+    for seed in seeds:
+        torch.manual_seed(seed)  # the ARN's initialisation belongs to its run, as in remap_actions
+        arns.append(ActionRemapper(obs_dim, n_latents, n_actions))
+    return arns
+
+
+def _explore(
+    rngs: Sequence[np.random.Generator], epsilon: float, n_actions: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each run's epsilon draw and, where it explores, its random action (remap_actions' order)."""
+    explore = np.zeros(len(rngs), dtype=bool)
+    random_action = np.zeros(len(rngs), dtype=np.int64)
+    for n, rng in enumerate(rngs):
+        explore[n] = rng.random() < epsilon
+        if explore[n]:
+            random_action[n] = rng.integers(n_actions)
+    return explore, random_action
+
+
+def _arn_update(
+    arns: ArnStack,
+    optimizer: torch.optim.Optimizer,
+    replay: _Replay,
+    rngs: Sequence[np.random.Generator],
+    batch_size: int,
+) -> np.ndarray:
+    """One Adam step of every ARN on its own replay batch; returns each run's loss."""
+    idx = np.stack([rng.integers(replay.size, size=batch_size) for rng in rngs])
+    states, actions, latents = replay.sample(torch.as_tensor(idx, device=replay.rows.device))
+    logits = arns(states, latents)  # cross-entropy of pi(a | s, z*) on the real action
+    losses = F.cross_entropy(logits.flatten(0, 1), actions.flatten(), reduction="none")
+    losses = losses.view(len(rngs), -1).mean(dim=1)
+    optimizer.zero_grad(set_to_none=True)
+    losses.sum().backward()  # the sum keeps each run's gradient its own
+    optimizer.step()
+    return losses.detach().cpu().numpy()
+
+
+def _window_point(
+    window_z: np.ndarray, window_loss: list[float], step: int, steps: int
+) -> dict[str, float]:
+    """remap_actions' metrics point for one run's last ``log_every`` steps."""
+    point = {f"remap/zstar/{z}": c / window_z.sum() for z, c in enumerate(window_z)}
+    if window_loss:
+        point["remap/loss"] = float(np.mean(window_loss))
+    point["remap/progress"] = step / steps
+    return point
+
+
+def _remap_group(
+    models: list[LatentModel],
+    env_id: str,
+    config: RemapConfig,
+    seeds: list[list[int]],
+    sinks: list[MetricsSink],
+    callbacks: list[Callback],
+    log_every: int,
+    device: Device,
+) -> list[list[RemapResult]]:
+    """The loop of ``remap_actions`` for M models x R seeds of one architecture."""
+    info = env_info(env_id)
+    obs_dim, n_latents = int(np.prod(info.obs_shape)), models[0].n_latents
+    n_models, repeats = len(models), len(seeds[0])
+    run_seeds = [seed for row in seeds for seed in row]  # run n = m * repeats + r
+    runs = len(run_seeds)
+    streamed = {m * repeats: sinks[m] for m in range(n_models)}  # the first run of each model
+
+    latents = LatentStack(models, device)
+    arn_list = _new_arns(run_seeds, obs_dim, n_latents, info.n_actions)
+    arns = ArnStack(arn_list, device, trainable=True)
+    fused = torch.device(device).type in ("cpu", "cuda")  # one kernel over the stacked tensors
+    optimizer = torch.optim.Adam(arns.parameters(), lr=config.lr, fused=fused)
+    rngs = [np.random.default_rng(seed) for seed in run_seeds]
+    replay = _Replay(runs, min(config.replay_size, max(config.steps, 1)), obs_dim, device)
+
+    zstar_counts = np.zeros((runs, n_latents), dtype=np.int64)
+    window_z = np.zeros((runs, n_latents), dtype=np.int64)
+    window_loss: list[np.ndarray] = []
+    curves: list[list[tuple[int, float]]] = [[] for _ in range(runs)]
+    train_returns: list[list[float]] = [[] for _ in range(runs)]
+    episode_return = np.zeros(runs)
+
+    def as_states(obs: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(obs, dtype=torch.float32, device=device).reshape(runs, obs_dim)
+
+    def evaluate(step: int) -> None:
+        returns = greedy_episodes(
+            env_id, latents, arns, [eval_episode_seed(s, step) for s in run_seeds], device
+        )
+        for n, ret in enumerate(returns):
+            curves[n].append((step, float(ret)))
+        for n, sink in streamed.items():
+            sink.write(step, {"eval/return": float(returns[n])})
+
+    for cb in callbacks:
+        cb.on_phase_start("remap", config.steps)
+    env = make_vector_env(env_id, runs)
+    obs, _ = env.reset(seed=run_seeds)
+    evaluate(0)
+    try:
+        for step in range(1, config.steps + 1):
+            s = as_states(obs)
+            explore, random_action = _explore(rngs, config.epsilon, info.n_actions)
+            code = latents.encode(s.view(n_models, repeats, obs_dim))
+            with torch.no_grad():
+                z = latents.greedy(code).view(runs, 1)
+                greedy = arns(s[:, None], z).argmax(dim=-1).view(runs).cpu().numpy()
+            actions = np.where(explore, random_action, greedy)
+            next_obs, rewards, terminated, truncated, env_out = env.step(actions)
+            done = terminated | truncated
+            reached = next_obs.copy()  # s' of this transition: the final observation where reset
+            for n in np.flatnonzero(done):
+                reached[n] = env_out["final_obs"][n]
+            s_next = as_states(reached).view(n_models, repeats, obs_dim)
+            z_star = latents.label(s.view(n_models, repeats, obs_dim), s_next, code).view(runs)
+            replay.add(step, s, torch.as_tensor(actions, device=device), z_star)
+            z_np = z_star.cpu().numpy()
+            zstar_counts[np.arange(runs), z_np] += 1
+            window_z[np.arange(runs), z_np] += 1
+
+            if replay.size >= config.batch_size:
+                window_loss.append(_arn_update(arns, optimizer, replay, rngs, config.batch_size))
+
+            episode_return += rewards
+            for n in np.flatnonzero(done):
+                train_returns[n].append(float(episode_return[n]))
+                if n in streamed:
+                    streamed[n].write(step, {"remap/episode_return": float(episode_return[n])})
+                episode_return[n] = 0.0
+            obs = next_obs
+
+            if step % log_every == 0 or step == config.steps:
+                for n, sink in streamed.items():
+                    losses = [float(w[n]) for w in window_loss]
+                    sink.write(step, _window_point(window_z[n], losses, step, config.steps))
+                window_z[:] = 0
+                window_loss.clear()
+            if step % config.eval_every == 0:
+                evaluate(step)
+            _check_callbacks(callbacks, "remap", step, config.steps)
+    finally:
+        env.close()
+    for cb in callbacks:
+        cb.on_phase_end("remap")
+
+    arns.copy_to(arn_list)
+    results = []
+    for n, arn in enumerate(arn_list):
+        arn.eval()
+        results.append(RemapResult(arn, curves[n], zstar_counts[n].tolist(), train_returns[n]))
+    return [results[m * repeats : (m + 1) * repeats] for m in range(n_models)]
+
+
+def final_evaluation_batched(
+    models: list[LatentModel],
+    arns: list[list[ActionRemapper]],
+    env_id: str,
+    episodes: int,
+    *,
+    seeds: list[list[int]],
+    callbacks: list[Callback] | None = None,
+    device: Device = "cpu",
+) -> list[list[list[float]]]:
+    """``final_evaluation`` of every (model m, ARN ``arns[m][r]`` of seed ``seeds[m][r]``) at once.
+
+    Returns returns[m][r][k], the greedy return of final episode k, reset with the seed
+    ``final_evaluation`` uses. Callback m sees one ``eval`` phase of ``episodes`` steps.
+    """
+    _check_inputs(models, seeds, arns, callbacks)
+    if any(len(a) != len(s) for a, s in zip(arns, seeds, strict=True)):
+        raise ValueError("one ARN per remapping seed")
+    callbacks = callbacks or [Callback() for _ in models]
+    for cb in callbacks:
+        cb.on_phase_start("eval", episodes)
+    returns: list[list[list[float]]] = [[] for _ in models]
+    for group in _architecture_groups(models, seeds):
+        run_seeds = [seed for m in group for seed in seeds[m]]
+        stack = ArnStack([arn for m in group for arn in arns[m]], device)
+        episode_seeds = [final_episode_seed(seed, k) for seed in run_seeds for k in range(episodes)]
+        flat = greedy_episodes(
+            env_id, LatentStack([models[m] for m in group], device), stack, episode_seeds, device
+        )
+        per_run = flat.reshape(len(run_seeds), episodes).tolist()
+        for m in group:
+            returns[m], per_run = per_run[: len(seeds[m])], per_run[len(seeds[m]) :]
+    _check_callbacks(callbacks, "eval", episodes, episodes)
+    for cb in callbacks:
+        cb.on_phase_end("eval")
+    return returns
