@@ -22,7 +22,7 @@ from typing import Any
 
 import torch
 
-from ilpo.callbacks import Callback, CallbackList, TrainingStopped
+from ilpo.callbacks import Callback, CallbackList, TrainingStopped, stop_message
 from ilpo.config import RunConfig
 from ilpo.ensemble import (
     LatentEnsemble,
@@ -34,16 +34,16 @@ from ilpo.evaluate import random_return
 from ilpo.models import LatentModel
 from ilpo.pipeline import (
     PhaseTimer,
-    evaluate_repeats,
     expert_reference,
     prepare_data,
-    remap_repeats,
+    repeat_fields,
+    repeat_seeds,
     score_fields,
-    seed_everything,
     start_summary,
     write_summary,
 )
 from ilpo.remap import RemapResult
+from ilpo.remap_batched import final_evaluation_batched, remap_batched
 from ilpo.sinks import JsonlSink, MetricsSink, MultiSink
 from ilpo.summary import RunSummary
 
@@ -57,26 +57,56 @@ class MemberRemap:
     stopped: str | None = None
 
 
+class _StopLatch(Callback):
+    """One member's callback inside a batch that cannot drop a member halfway: a member's
+    stop is remembered (its results are discarded after the batch); the batch itself stops
+    only when every member has asked to."""
+
+    def __init__(self, inner: Callback, latches: list[_StopLatch]) -> None:
+        self.inner, self.latches, self.stopped = inner, latches, None
+        latches.append(self)
+
+    def on_phase_start(self, phase: str, total: int) -> None:
+        self.inner.on_phase_start(phase, total)
+
+    def on_step(self, phase: str, step: int, total: int) -> bool:
+        if self.stopped is None and not self.inner.on_step(phase, step, total):
+            self.stopped = stop_message(phase, step)
+        return any(latch.stopped is None for latch in self.latches)
+
+    def on_phase_end(self, phase: str) -> None:
+        self.inner.on_phase_end(phase)
+
+    def on_event(self, kind: str, message: str) -> None:
+        self.inner.on_event(kind, message)
+
+
 def _remap_members(
     models: Sequence[LatentModel],
     configs: Sequence[RunConfig],
     sinks: Sequence[MetricsSink],
     callbacks: Sequence[Callback],
+    device: torch.device,
 ) -> list[MemberRemap]:
-    """The remapping stage of every member: the one place a batched remapper plugs in.
-
-    For now each member's ``remap_repeats`` runs in turn, exactly as in ``run_pipeline``.
-    """
-    out = []
-    for model, config, sink, callback in zip(models, configs, sinks, callbacks, strict=True):
-        seed_everything(config.seed)  # the global RNG state a single run starts from
-        try:
-            results, seeds = remap_repeats(model, config, sink, callback)
-        except TrainingStopped as stop:
-            out.append(MemberRemap([], [], str(stop)))
-        else:
-            out.append(MemberRemap(results, seeds))
-    return out
+    """The remapping stage of every member: all ``remap.repeats`` runs of all members at once
+    (``ilpo.remap_batched``: run for run what ``remap_actions`` does with the same seed)."""
+    if not models:
+        return []
+    config = configs[0]
+    seeds = [repeat_seeds(c) for c in configs]
+    latches: list[_StopLatch] = []
+    wrapped = [_StopLatch(cb, latches) for cb in callbacks]
+    try:
+        results = remap_batched(
+            list(models), config.env, config.remap, seeds, sinks=list(sinks),
+            callbacks=list(wrapped), log_every=config.log_every, device=device,
+        )  # fmt: skip
+    except TrainingStopped as stop:  # every member asked to stop
+        return [MemberRemap([], [], latch.stopped or str(stop)) for latch in latches]
+    return [
+        MemberRemap([], [], latch.stopped) if latch.stopped else MemberRemap(runs, member_seeds)
+        for runs, member_seeds, latch in zip(results, seeds, latches, strict=True)
+    ]
 
 
 def _evaluate_members(
@@ -85,17 +115,31 @@ def _evaluate_members(
     remaps: Sequence[MemberRemap],
     sinks: Sequence[MetricsSink],
     callbacks: Sequence[Callback],
+    device: torch.device,
 ) -> list[dict[str, Any] | str]:
-    """The final greedy episodes of every remapped member: its ``RunSummary`` fields, or why
-    it stopped (the seam of a batched final evaluation)."""
+    """The final greedy episodes of every remapped member, all at once: its ``RunSummary``
+    fields, or why it stopped."""
+    if not models:
+        return []
+    config = configs[0]
+    latches: list[_StopLatch] = []
+    wrapped = [_StopLatch(cb, latches) for cb in callbacks]
+    try:
+        returns = final_evaluation_batched(
+            list(models), [[r.arn for r in remap.results] for remap in remaps], config.env,
+            config.remap.final_episodes, seeds=[remap.seeds for remap in remaps],
+            callbacks=list(wrapped), device=device,
+        )  # fmt: skip
+    except TrainingStopped as stop:
+        return [latch.stopped or str(stop) for latch in latches]
     out: list[dict[str, Any] | str] = []
-    for model, config, remap, sink, callback in zip(
-        models, configs, remaps, sinks, callbacks, strict=True
+    for c, remap, member_returns, sink, latch in zip(
+        configs, remaps, returns, sinks, latches, strict=True
     ):
-        try:
-            out.append(evaluate_repeats(model, config, remap.results, remap.seeds, sink, callback))
-        except TrainingStopped as stop:
-            out.append(str(stop))
+        if latch.stopped:
+            out.append(latch.stopped)
+        else:
+            out.append(repeat_fields(c, remap.results, remap.seeds, member_returns, sink))
     return out
 
 
@@ -218,8 +262,9 @@ def _run_group(
 
     with timer.phase("remap"):
         remaps = _remap_members(
-            [models[i] for i in live], pick(configs, live), pick(metrics, live), pick(cbs, live)
-        )
+            [models[i] for i in live], pick(configs, live), pick(metrics, live),
+            pick(cbs, live), device,
+        )  # fmt: skip
     remapped = []
     for i, remap in zip(live, remaps, strict=True):
         if remap.stopped is not None:
@@ -232,7 +277,7 @@ def _run_group(
         done = [i for i, _ in remapped]
         evaluated = _evaluate_members(
             [models[i] for i in done], pick(configs, done), [r for _, r in remapped],
-            pick(metrics, done), pick(cbs, done),
+            pick(metrics, done), pick(cbs, done), device,
         )  # fmt: skip
         episodes = config.remap.final_episodes
         random = random_return(config.env, episodes) if done else 0.0  # the same for all seeds

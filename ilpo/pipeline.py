@@ -208,6 +208,11 @@ def expert_reference(config: RunConfig, episodes: int) -> float | None:
     return float(np.mean(run_episodes(config.env, act, episodes, seed=30_000)))
 
 
+def repeat_seeds(config: RunConfig) -> list[int]:
+    """Seeds of a run's ``remap.repeats`` remappings (the first is the run's own seed)."""
+    return [config.seed + REPEAT_SEED_STRIDE * r for r in range(config.remap.repeats)]
+
+
 def remap_repeats(
     model: LatentModel, config: RunConfig, metrics: MetricsSink, callback: Callback
 ) -> tuple[list[RemapResult], list[int]]:
@@ -216,7 +221,7 @@ def remap_repeats(
     Only the first streams its metrics; the others are summarised after the evaluation.
     """
     repeats = config.remap.repeats
-    seeds = [config.seed + REPEAT_SEED_STRIDE * r for r in range(repeats)]
+    seeds = repeat_seeds(config)
     results = []
     for r, seed in enumerate(seeds):
         sink = metrics if r == 0 else NullSink()
@@ -241,17 +246,31 @@ def evaluate_repeats(
 
     The final return is the mean over all of them.
     """
-    runs, episodes = [], []
+    returns = []
     for r, (result, seed) in enumerate(zip(results, seeds, strict=True)):
-        returns = final_evaluation(
-            model, result.arn, config.env, config.remap.final_episodes, seed=seed,
-            callback=RepeatedPhase(callback, r, len(results)),
-        )  # fmt: skip
-        episodes.extend(returns)
+        phase = RepeatedPhase(callback, r, len(results))
+        episodes = config.remap.final_episodes
+        returns.append(
+            final_evaluation(model, result.arn, config.env, episodes, seed=seed, callback=phase)
+        )
+    return repeat_fields(config, results, seeds, returns, metrics)
+
+
+def repeat_fields(
+    config: RunConfig,
+    results: list[RemapResult],
+    seeds: list[int],
+    returns: list[list[float]],
+    metrics: MetricsSink,
+) -> dict[str, Any]:
+    """``RunSummary`` fields of R remappings and their final greedy episodes' returns."""
+    runs, episodes = [], []
+    for result, seed, run_returns in zip(results, seeds, returns, strict=True):
+        episodes.extend(run_returns)
         runs.append(
             RemapRun(
                 seed=seed,
-                final_return=float(np.mean(returns)),
+                final_return=float(np.mean(run_returns)),
                 return_curve=curve_points(result.return_curve),
             )
         )

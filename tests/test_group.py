@@ -118,3 +118,52 @@ def test_group_arguments_are_checked(tmp_path: Path) -> None:
         run_group(config, [1, 2], [tmp_path / "a"])
     with pytest.raises(ValueError, match="its own output directory"):
         run_group(config, [1, 2], [tmp_path / "a", tmp_path / "a"])
+
+
+def test_the_group_remaps_all_members_as_remap_repeats_does_one_by_one() -> None:
+    # Given two frozen latent policies and a run config with 2 remappings each
+    from ilpo.group import _evaluate_members, _remap_members, member_configs
+    from ilpo.models import LatentModel
+    from ilpo.pipeline import evaluate_repeats, remap_repeats
+    from ilpo.sinks import NullSink
+
+    config = tiny_run_config(remap={"steps": 60, "repeats": 2, "final_episodes": 2})
+    configs = member_configs(config, [3, 4])
+    models = []
+    for seed in (3, 4):
+        torch.manual_seed(seed)
+        models.append(LatentModel(4, 2))
+    cbs, sinks = [Callback(), Callback()], [MemorySink(), MemorySink()]
+    # When the group's stage remaps and evaluates them all at once
+    remaps = _remap_members(models, configs, sinks, cbs, torch.device("cpu"))
+    fields = _evaluate_members(models, configs, remaps, [NullSink()] * 2, cbs, torch.device("cpu"))
+    # Then each member gets what its single run's remap_repeats + evaluate_repeats give
+    for model, c, remap, got, sink in zip(models, configs, remaps, fields, sinks, strict=True):
+        single_sink = MemorySink()
+        results, seeds = remap_repeats(model, c, single_sink, Callback())
+        want = evaluate_repeats(model, c, results, seeds, NullSink(), Callback())
+        assert remap.seeds == seeds and isinstance(got, dict)
+        assert got["final_returns"] == want["final_returns"]
+        assert got["zstar_counts"] == want["zstar_counts"]
+        assert [p.value for p in got["return_curve"]] == [p.value for p in want["return_curve"]]
+        got_loss, want_loss = sink.series("remap/loss"), single_sink.series("remap/loss")
+        assert want_loss and [s for s, _ in got_loss] == [s for s, _ in want_loss]
+        assert [v for _, v in got_loss] == pytest.approx([v for _, v in want_loss], rel=1e-4)
+
+
+def test_a_member_stopping_in_the_batched_remap_stops_alone() -> None:
+    from ilpo.group import _remap_members, member_configs
+    from ilpo.models import LatentModel
+
+    class StopAt(Callback):
+        def on_step(self, phase: str, step: int, total: int) -> bool:
+            return not (phase == "remap" and step >= 10)
+
+    config = tiny_run_config(remap={"steps": 40, "repeats": 1})
+    configs = member_configs(config, [0, 1])
+    models = [LatentModel(4, 2), LatentModel(4, 2)]
+    remaps = _remap_members(
+        models, configs, [MemorySink(), MemorySink()], [StopAt(), Callback()], torch.device("cpu")
+    )
+    assert remaps[0].stopped and "remap at step 10" in remaps[0].stopped
+    assert remaps[1].stopped is None and len(remaps[1].results) == 1
