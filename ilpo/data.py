@@ -10,6 +10,12 @@ File format (documented in docs/dataset-format.md): one ``.npz`` archive, loaded
 - ``actions``      int64 (N,), optional: the expert's ground-truth actions, for diagnostics
   (Table 1, labels-vs-actions) only; training never sees them
 - ``metadata``     a 0-d unicode array holding a JSON object (see ``DatasetMetadata``)
+- ``vector_states``, ``vector_next_states``  float32 (N, d), optional: the underlying vector
+  states of a pixel dataset rendered from a vector recording (``ilpo.pixel_data``), for
+  diagnostics only
+
+Pixel datasets (an image environment, ``EnvInfo.pixels``) hold uint8 frames (H, W, stack),
+kept as uint8 in memory: models scale them per batch.
 
 Training code receives ``Transitions``, which has no actions at all.
 """
@@ -37,6 +43,7 @@ __all__ = ["Dataset", "DatasetError", "Transitions", "data_dir", "load_dataset",
 FORMAT_NAME = "ilpo-dataset"
 FORMAT_VERSION = 1
 REQUIRED_ARRAYS = ("states", "next_states", "episodes", "metadata")
+VECTOR_ARRAYS = ("vector_states", "vector_next_states")
 
 
 class DatasetError(ValueError):
@@ -86,6 +93,8 @@ class DatasetMetadata:
     """Mean return of the completed episodes while recording: the demonstrator's level."""
     source: str = "recorded"
     created: float = field(default_factory=time.time)
+    frame_stack: int | None = None
+    """Frames per observation of a pixel dataset (the last axis), None for vector data."""
 
     def to_json(self) -> str:
         data = asdict(self)
@@ -99,6 +108,9 @@ class Dataset:
     transitions: Transitions
     metadata: DatasetMetadata
     actions: np.ndarray | None = field(default=None, repr=False)
+    vector_states: np.ndarray | None = field(default=None, repr=False)
+    """(N, d) underlying vector states of a rendered pixel dataset: diagnostics only."""
+    vector_next_states: np.ndarray | None = field(default=None, repr=False)
 
     def ground_truth_actions(self) -> np.ndarray | None:
         """The expert's actions, for diagnostics only (Table 1). Training never calls this."""
@@ -120,6 +132,9 @@ def save_dataset(dataset: Dataset, path: Path) -> Path:
     }
     if dataset.actions is not None:
         arrays["actions"] = dataset.actions.astype(np.int64)
+    if dataset.vector_states is not None and dataset.vector_next_states is not None:
+        arrays["vector_states"] = dataset.vector_states.astype(np.float32)
+        arrays["vector_next_states"] = dataset.vector_next_states.astype(np.float32)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
     os.close(fd)
     try:
@@ -173,6 +188,7 @@ class StoredMetadata(BaseModel):
     episode_return_mean: float | None = None
     source: str | None = Field("file", max_length=100)
     created: float | None = None
+    frame_stack: int | None = Field(None, ge=1, le=64)
 
 
 def parse_metadata(raw: str, name: str = "dataset") -> StoredMetadata:
@@ -200,8 +216,11 @@ def _check_fit(
     actions_max: int | None,
     name: str,
     env_id: str | None,
+    dtypes: tuple[np.dtype, np.dtype] | None = None,
 ) -> None:
-    """The metadata against the arrays, and the whole against ``env_id``."""
+    """The metadata against the arrays, and the whole against ``env_id``.
+
+    ``dtypes`` are those of states and next_states (image environments need uint8)."""
     if meta.size is not None and meta.size != n:
         raise DatasetError(f"{name}: metadata says {meta.size} transitions, arrays hold {n}")
     if meta.obs_shape is not None and tuple(meta.obs_shape) != obs_shape:
@@ -211,6 +230,8 @@ def _check_fit(
         recorded = meta.env_id
         if recorded is not None and recorded != env_id and info.expert != recorded:
             raise DatasetError(f"{name} was recorded on {recorded}, not {env_id}")
+        if info.pixels:
+            _check_pixel_fit(name, env_id, info.obs_shape, obs_shape, dtypes)
         if obs_shape != info.obs_shape:
             raise DatasetError(
                 f"{name}: observations of shape {obs_shape} do not fit {env_id} {info.obs_shape}"
@@ -219,6 +240,44 @@ def _check_fit(
             raise DatasetError(
                 f"{name}: action {actions_max} is outside {env_id}'s {info.n_actions}"
             )
+
+
+def _check_pixel_fit(
+    name: str,
+    env_id: str,
+    env_shape: tuple[int, ...],
+    shape: tuple[int, ...],
+    dtypes: tuple[np.dtype, np.dtype] | None,
+) -> None:
+    """Clear messages for frames that do not fit an image environment."""
+    if len(shape) != 3:
+        raise DatasetError(
+            f"{name}: observations of shape {shape} are not images; {env_id} observes "
+            f"{env_shape} uint8 frames (render a vector recording with "
+            "ilpo.pixel_data.render_pixel_dataset)"
+        )
+    if shape[:2] == env_shape[:2] and shape[2] != env_shape[2]:
+        raise DatasetError(
+            f"{name}: frames stack {shape[2]} channel(s) but {env_id} observes a stack of "
+            f"{env_shape[2]} (frame_stack): re-render the dataset with frame_stack={env_shape[2]}"
+        )
+    for key, dtype in zip(("states", "next_states"), dtypes or (), strict=False):
+        if dtype != np.uint8:
+            raise DatasetError(
+                f"{name}: {key} has dtype {dtype}; pixel datasets for {env_id} hold uint8 "
+                "frames in 0..255"
+            )
+
+
+def _check_vector_shapes(
+    name: str, n: int, shapes: list[tuple[tuple[int, ...], np.dtype] | None]
+) -> None:
+    """The optional diagnostics arrays of a rendered pixel dataset."""
+    if (shapes[0] is None) != (shapes[1] is None):
+        raise DatasetError(f"{name}: vector_states and vector_next_states come together")
+    for key, item in zip(VECTOR_ARRAYS, shapes, strict=True):
+        if item is not None and (len(item[0]) != 2 or item[0][0] != n or item[1].kind != "f"):
+            raise DatasetError(f"{name}: {key} must be ({n}, d) floats, got {item[0]} {item[1]}")
 
 
 def _metadata(
@@ -237,6 +296,7 @@ def _metadata(
         episode_return_mean=meta.episode_return_mean,
         source=meta.source or "file",
         created=meta.created or 0.0,
+        frame_stack=meta.frame_stack,
     )
 
 
@@ -279,14 +339,23 @@ def dataset_from_arrays(
             raise DatasetError(f"{name}: actions must be >= 0")
     obs_shape = tuple(int(d) for d in states.shape[1:])
     actions_max = int(actions.max()) if actions is not None and n else None
-    _check_fit(meta, n, obs_shape, actions_max, name, env_id)
+    vectors = [arrays.get(key) for key in VECTOR_ARRAYS]
+    _check_vector_shapes(name, n, [None if v is None else (v.shape, v.dtype) for v in vectors])
+    dtypes = (states.dtype, next_states.dtype)
+    _check_fit(meta, n, obs_shape, actions_max, name, env_id, dtypes)
     metadata = _metadata(meta, n, obs_shape, len(np.unique(episodes)), actions is not None)
     transitions = Transitions(
         states=np.ascontiguousarray(states),
         next_states=np.ascontiguousarray(next_states),
         episodes=episodes.astype(np.int32),
     )
-    return Dataset(transitions=transitions, metadata=metadata, actions=actions)
+    return Dataset(
+        transitions=transitions,
+        metadata=metadata,
+        actions=actions,
+        vector_states=vectors[0],
+        vector_next_states=vectors[1],
+    )
 
 
 # ----------------------------------------------------------------------------- inspection
@@ -442,7 +511,9 @@ def _inspect(zf: zipfile.ZipFile, name: str, env_id: str | None) -> DatasetMetad
                 raise DatasetError(f"{name}: actions must be >= 0")
             actions_max = max(int(chunk.max()), actions_max or 0)
     obs_shape = tuple(states.shape[1:])
-    _check_fit(meta, n, obs_shape, actions_max, name, env_id)
+    vectors = [members.get(key) for key in VECTOR_ARRAYS]
+    _check_vector_shapes(name, n, [None if v is None else (v.shape, v.dtype) for v in vectors])
+    _check_fit(meta, n, obs_shape, actions_max, name, env_id, (states.dtype, next_states.dtype))
     return _metadata(meta, n, obs_shape, n_episodes, actions is not None)
 
 

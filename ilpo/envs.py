@@ -100,7 +100,7 @@ _DESCRIPTIONS = {
     "ilpo/LunarLanderStochastic-v3": "LunarLander with random wind (10) and turbulence (1).",
     "ilpo/PongStochastic-v0": "Pong with +-50% uniform noise on the own paddle's speed.",
     "ilpo/Pong-v0": "Two-player Pong from a 6-value vector against a scripted opponent.",
-    "ilpo/PongPixels-v0": "The same Pong from 64x64 grey-scale pixels.",
+    "ilpo/PongPixels-v0": "The same Pong from 64x64 grey pixels (previous and current frame).",
 }
 
 #: Environments with a shipped expert, in the order the UI lists them.

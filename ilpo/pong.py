@@ -4,7 +4,9 @@ Follows the design of the ILPO-MP authors' group's public environment (reference
 actions stay/up/down, frame-skip 3, a 6-value observation in [-1, 1] (own paddle y, opponent
 paddle y, ball x, ball y, previous ball x, previous ball y), a scripted opponent that follows
 the ball with a little noise, reward +-10, and the episode ends after each point.
-The pixel variant renders the same state as a 64x64 grey-scale image.
+The pixel variant renders the same state as 64x64 grey-scale images, a stack of the previous
+and the current frame (``FRAME_STACK``): one frame cannot show where the ball is going, and
+the vector observation carries the previous ball position for the same reason.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ OPPONENT_SPEED = 0.02
 BALL_SPEED = 0.04
 FRAME_SKIP = 3
 IMAGE_SIZE = 64
+FRAME_STACK = 2
 MAX_EPISODE_STEPS = 1000
 
 
@@ -31,18 +34,27 @@ class PongEnv(gym.Env):
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
 
     def __init__(
-        self, pixels: bool = False, render_mode: str | None = None, paddle_noise: float = 0.0
+        self,
+        pixels: bool = False,
+        render_mode: str | None = None,
+        paddle_noise: float = 0.0,
+        frame_stack: int = FRAME_STACK,
     ) -> None:
+        if frame_stack < 1:
+            raise ValueError(f"frame_stack must be at least 1, got {frame_stack}")
         self.pixels = pixels
+        self.frame_stack = frame_stack
         self.paddle_noise = paddle_noise
         """Uniform relative noise on the own paddle's speed per step (the stochastic variant)."""
         self.render_mode = render_mode
         self.action_space = spaces.Discrete(3)
         if pixels:
-            self.observation_space = spaces.Box(0, 255, (IMAGE_SIZE, IMAGE_SIZE, 1), np.uint8)
+            shape = (IMAGE_SIZE, IMAGE_SIZE, frame_stack)  # oldest frame first, channels last
+            self.observation_space = spaces.Box(0, 255, shape, np.uint8)
         else:
             self.observation_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
         self._state = np.zeros(8, dtype=np.float64)  # own, opp, bx, by, pbx, pby, vx, vy
+        self._frames: list[np.ndarray] = []  # the last frame_stack frames, oldest first
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -52,6 +64,8 @@ class PongEnv(gym.Env):
         vx, vy = direction * BALL_SPEED * np.cos(angle), BALL_SPEED * np.sin(angle)
         by = rng.uniform(-0.5, 0.5)
         self._state[:] = (0.0, 0.0, 0.0, by, 0.0, by, vx, vy)
+        if self.pixels:  # the stack starts as copies of the first frame
+            self._frames = [self.render_frame()] * self.frame_stack
         return self._observation(), {}
 
     def step(self, action):
@@ -90,34 +104,59 @@ class PongEnv(gym.Env):
             if terminated:
                 break
         np.clip(s[2:6], -1.0, 1.0, out=s[2:6])
+        if self.pixels:
+            self._frames = [*self._frames[1:], self.render_frame()]
         return self._observation(), reward, terminated, False, {}
 
     def _vector(self) -> np.ndarray:
         return self._state[:6].astype(np.float32)
 
     def _observation(self) -> np.ndarray:
-        return self.render_frame() if self.pixels else self._vector()
+        return np.concatenate(self._frames, axis=2) if self.pixels else self._vector()
 
     def render_frame(self) -> np.ndarray:
-        """The state as a 64x64x1 uint8 image: paddles and ball in white on black."""
-        img = np.zeros((IMAGE_SIZE, IMAGE_SIZE, 1), dtype=np.uint8)
+        """The current state as one 64x64x1 uint8 image: paddles and ball in white on black.
 
-        def to_px(v: float) -> int:
-            return int(np.clip((1.0 - v) / 2.0 * (IMAGE_SIZE - 1), 0, IMAGE_SIZE - 1))
-
-        half = max(1, int(PADDLE_HALF / 2.0 * IMAGE_SIZE))
-        for x, y in ((-PADDLE_X, self._state[0]), (PADDLE_X, self._state[1])):
-            col = to_px(-x)
-            row = to_px(y)
-            img[max(0, row - half) : row + half + 1, max(0, col - 1) : col + 1, 0] = 255
-        row, col = to_px(self._state[3]), to_px(-self._state[2])
-        img[max(0, row - 1) : row + 1, max(0, col - 1) : col + 1, 0] = 255
-        return img
+        Drawn from the float32 observation, so that a dataset rendered from recorded vector
+        states has exactly the frames this environment shows.
+        """
+        return render_state(self._vector())
 
     def render(self):
         if self.render_mode == "rgb_array":
             return np.repeat(self.render_frame(), 3, axis=2)
         return None
+
+
+def to_pixel(v: float) -> float:
+    """Continuous row (of a y) or column (of a -x) of a coordinate in [-1, 1]: +1 is pixel 0."""
+    return float(np.clip((1.0 - v) / 2.0 * (IMAGE_SIZE - 1), 0, IMAGE_SIZE - 1))
+
+
+#: Paddle half-height in rows; a paddle covers rows round(p) - PADDLE_ROWS .. + PADDLE_ROWS.
+PADDLE_ROWS = max(1, int(PADDLE_HALF / 2.0 * IMAGE_SIZE))
+
+
+def _pair(p: float) -> slice:
+    """The 2 pixels centred nearest to p (their centre is within half a pixel of p)."""
+    start = int(np.clip(np.floor(p - 0.5), 0, IMAGE_SIZE - 2))
+    return slice(start, start + 2)
+
+
+def render_state(vector: np.ndarray) -> np.ndarray:
+    """A frame from the first four values of an observation (own y, opponent y, ball x, y).
+
+    Paddles are 2 columns wide at x = -0.9 (own, left) and +0.9, 2 * PADDLE_ROWS + 1 rows
+    tall; the ball is a 2x2 square. Each is centred within a pixel of its coordinate
+    (``to_pixel``), clipped at the border.
+    """
+    own, opp, bx, by = (float(v) for v in vector[:4])
+    img = np.zeros((IMAGE_SIZE, IMAGE_SIZE, 1), dtype=np.uint8)
+    for x, y in ((-PADDLE_X, own), (PADDLE_X, opp)):
+        row = round(to_pixel(y))
+        img[max(0, row - PADDLE_ROWS) : row + PADDLE_ROWS + 1, _pair(to_pixel(-x)), 0] = 255
+    img[_pair(to_pixel(by)), _pair(to_pixel(-bx)), 0] = 255
+    return img
 
 
 def register() -> None:

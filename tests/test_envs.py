@@ -50,7 +50,7 @@ def test_pong_rewards_a_ball_tracker_and_punishes_random_play() -> None:
 def test_pixel_pong_renders_the_same_game_as_an_image() -> None:
     env = make_env("ilpo/PongPixels-v0")
     obs, _ = env.reset(seed=1)
-    assert obs.shape == (64, 64, 1) and obs.dtype == np.uint8
+    assert obs.shape == (64, 64, 2) and obs.dtype == np.uint8  # previous and current frame
     assert obs.max() == 255 and (obs > 0).mean() < 0.05  # two paddles and a ball on black
     with pytest.raises(ValueError, match="vector states only"):
         check_env_id("ilpo/PongPixels-v0")

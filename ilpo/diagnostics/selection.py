@@ -25,7 +25,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -71,6 +71,10 @@ class AnalysisConfig(FrozenConfig):
     """Rows and columns per tile of the distance matrices (memory and speed only, not results)."""
     workers: Annotated[int, Field(ge=1, le=64)] = 1
     """Threads over distance tiles (useful only on idle cores)."""
+    pixel_points: Literal["images", "vector"] = "images"
+    """For pixel datasets: 'images' analyses the image transitions after the fixed reduction
+    of ilpo.pixel_data (4x4 mean pooling, PCA to 50 dimensions); 'vector' the underlying
+    vector states kept in a rendered dataset for diagnostics."""
 
     @model_validator(mode="after")
     def _k_range(self) -> AnalysisConfig:
@@ -307,10 +311,9 @@ def analyze_dataset(dataset: Dataset, config: AnalysisConfig | None = None) -> d
     t0 = time.perf_counter()
     tr = dataset.transitions
     n_total = len(tr)
-    states_all = tr.states.reshape(n_total, -1)
-    deltas_all = tr.deltas
-    actions_all = dataset.ground_truth_actions()
     notes: list[str] = []
+    states_all, deltas_all = _analysis_points(dataset, config.pixel_points, notes)
+    actions_all = dataset.ground_truth_actions()
 
     idx = _subset(n_total, config.max_samples or n_total, config.seed)
     if idx.size < n_total:
@@ -463,6 +466,32 @@ def format_report(result: dict[str, Any]) -> str:
 
 
 # ---------------------------------------------------------------------------------- helpers
+
+
+def _analysis_points(
+    dataset: Dataset, pixel_points: str, notes: list[str]
+) -> tuple[np.ndarray, np.ndarray]:
+    """(states, transitions) as (n, d) points; pixel data reduced, never n x 8192 floats."""
+    from ilpo.pixel_data import is_pixel_data, reduce_states, reduce_transitions
+
+    tr = dataset.transitions
+    if not is_pixel_data(tr):
+        return tr.states.reshape(len(tr), -1), tr.deltas
+    if pixel_points == "vector":
+        if dataset.vector_states is None or dataset.vector_next_states is None:
+            raise ValueError(
+                "pixel_points='vector' needs a rendered pixel dataset with vector_states"
+            )
+        notes.append("pixel dataset: analysed its underlying vector states (diagnostics)")
+        return dataset.vector_states, dataset.vector_next_states - dataset.vector_states
+    deltas, red_t = reduce_transitions(tr)
+    states, red_s = reduce_states(tr)
+    notes.append(
+        f"pixel dataset: images reduced by 4x4 mean pooling and PCA to {deltas.shape[1]} "
+        f"dimensions (explained variance: transitions {red_t.explained_variance_ratio:.3f}, "
+        f"states {red_s.explained_variance_ratio:.3f})"
+    )
+    return states, deltas
 
 
 def _subset(n: int, size: int, seed: int) -> np.ndarray:
