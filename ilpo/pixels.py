@@ -368,3 +368,31 @@ class PixelBatches:
         idx = idx.to(self.states.device)
         s = self.states[idx]
         return s, delta_target(s, self.next_states[idx])
+
+
+class VectorBatches:
+    """The vector counterpart of ``PixelBatches`` (what ``ilpo.train.as_tensors`` holds)."""
+
+    def __init__(
+        self, states: np.ndarray, next_states: np.ndarray, device: torch.device | str = "cpu"
+    ) -> None:
+        n = states.shape[0]
+        self.states = torch.as_tensor(states, dtype=torch.float32).reshape(n, -1).to(device)
+        nxt = torch.as_tensor(next_states, dtype=torch.float32).reshape(n, -1).to(device)
+        self.deltas = nxt - self.states
+
+    def __len__(self) -> int:
+        return int(self.states.shape[0])
+
+    def batch(self, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        idx = idx.to(self.states.device)
+        return self.states[idx], self.deltas[idx]
+
+
+def transition_batches(
+    states: np.ndarray, next_states: np.ndarray, device: torch.device | str = "cpu"
+) -> PixelBatches | VectorBatches:
+    """Batches for either kind of data: uint8 image frames stay uint8, vectors are float32."""
+    if states.ndim == 4 and states.dtype == np.uint8:
+        return PixelBatches(states, next_states, device)
+    return VectorBatches(states, next_states, device)

@@ -37,6 +37,7 @@ from ilpo.pixels import (
     make_action_remapper,
     make_latent_model,
     scale_frames,
+    transition_batches,
 )
 
 SHAPE = (16, 16, 2)  # tiny images: 4 convs, 15-30-60-120 channels
@@ -254,6 +255,10 @@ def test_batches_keep_uint8_frames_and_scale_each_batch() -> None:
     torch.testing.assert_close(delta, delta_target(states, torch.from_numpy(s_next[[3, 7]])))
     with pytest.raises(ValueError, match="uint8"):
         PixelBatches(s.astype(np.float32), s_next)
+    assert isinstance(transition_batches(s, s_next), PixelBatches)
+    vec = transition_batches(np.ones((4, 6), np.float32), np.full((4, 6), 3, np.float32))
+    states, delta = vec.batch(torch.tensor([1, 2]))
+    assert torch.equal(states, torch.ones(2, 6)) and torch.equal(delta, torch.full((2, 6), 2.0))
 
 
 # ------------------------------------------------------------------------- choosing, errors
