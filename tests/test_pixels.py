@@ -12,7 +12,14 @@ import torch.nn.functional as F
 
 from ilpo import pong
 from ilpo.config import DatasetConfig
-from ilpo.data import Dataset, DatasetError, load_dataset, record_dataset, save_dataset
+from ilpo.data import (
+    Dataset,
+    DatasetError,
+    inspect_dataset,
+    load_dataset,
+    record_dataset,
+    save_dataset,
+)
 from ilpo.envs import make_env
 from ilpo.losses import latent_losses, min_loss, pretrain_loss
 from ilpo.models import LatentModel
@@ -416,6 +423,12 @@ def test_pixel_datasets_round_trip_and_bad_ones_are_refused(
     np.savez(tmp_path / "float.npz", **floats)
     with pytest.raises(DatasetError, match="uint8"):
         load_dataset(tmp_path / "float.npz", env_id="ilpo/PongPixels-v0")
+    # The upload path validates from the .npy headers with the same rules.
+    assert inspect_dataset(path, env_id="ilpo/PongPixels-v0").frame_stack == 2
+    with pytest.raises(DatasetError, match="uint8"):
+        inspect_dataset(tmp_path / "float.npz", env_id="ilpo/PongPixels-v0")
+    with pytest.raises(DatasetError, match="frame_stack=2"):
+        inspect_dataset(single, env_id="ilpo/PongPixels-v0")
     vec_path = save_dataset(vector_pong, tmp_path / "vec.npz")
     with pytest.raises(DatasetError, match="not images"):
         load_dataset(vec_path, env_id="ilpo/PongPixels-v0")
