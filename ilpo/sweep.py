@@ -580,6 +580,10 @@ def aggregate(
 
 SWEEP_FILE = "sweep.json"
 ERROR_FILE = "error.txt"
+UNIQUE_FILE = "unique_latents.json"
+"""A finished member's ``latent/unique_latents`` series, kept beside its summary.json: with
+the two, a member is finished without its (large) metrics.jsonl and weights, so a sweep's
+results can be committed and resumed on another machine."""
 
 
 def read_unique_latents(path: Path) -> list[tuple[int, float]]:
@@ -614,8 +618,26 @@ def read_member(
         status = summary.status  # type: ignore[assignment]
     elif (directory / ERROR_FILE).is_file():
         status, error = "failed", (directory / ERROR_FILE).read_text().strip()[:2000]
-    unique = read_unique_latents(directory / "metrics.jsonl") if directory.is_dir() else []
+    unique: list[tuple[int, float]] = []
+    if directory.is_dir():
+        unique = read_unique_latents(directory / "metrics.jsonl") or read_unique_file(directory)
     return member_record(group, seed, status, summary, unique, error=error)
+
+
+def read_unique_file(directory: Path) -> list[tuple[int, float]]:
+    try:
+        points = json.loads((directory / UNIQUE_FILE).read_text())
+        return [(int(step), float(value)) for step, value in points]
+    except (OSError, ValueError, TypeError):
+        return []
+
+
+def write_unique_file(directory: Path, every: int = 1) -> int:
+    """Writes ``UNIQUE_FILE`` from the member's metrics.jsonl (every ``every``-th point: the
+    steps stay aligned across members); the number of points written."""
+    points = read_unique_latents(directory / "metrics.jsonl")[:: max(1, every)]
+    write_atomic(directory / UNIQUE_FILE, json.dumps(points, separators=(",", ":")))
+    return len(points)
 
 
 def finished_on_disk(group: Group, seed: int, root: Path) -> bool:

@@ -190,6 +190,27 @@ def test_run_sweep_writes_sweep_json_and_resume_runs_only_unfinished(tmp_path: P
     assert json.loads((redo / "summary.json").read_text())["status"] == "succeeded"
 
 
+def test_a_sweep_resumes_from_summaries_and_unique_latents_alone(tmp_path: Path) -> None:
+    # Given a finished sweep whose members kept only what experiments/ commits
+    from ilpo.sweep import UNIQUE_FILE, write_unique_file
+
+    config = tiny_sweep()
+    out = tmp_path / "sweep"
+    first = run_sweep(config, out, workers=1)
+    for member in sorted(out.glob("*/seed-*")):
+        assert write_unique_file(member) > 0
+        for path in member.iterdir():
+            if path.name not in ("summary.json", UNIQUE_FILE):
+                path.unlink()
+    mtimes = {p: p.stat().st_mtime_ns for p in out.glob("*/seed-*/summary.json")}
+    # When it is resumed (on another machine, say)
+    again = run_sweep(config, out, workers=1)
+    # Then nothing runs again and the records are the same
+    assert {p: p.stat().st_mtime_ns for p in out.glob("*/seed-*/summary.json")} == mtimes
+    assert [m.final_returns for m in again.members] == [m.final_returns for m in first.members]
+    assert [m.unique_latents for m in again.members] == [m.unique_latents for m in first.members]
+
+
 def test_a_directory_of_another_sweep_is_refused(tmp_path: Path) -> None:
     out = tmp_path / "s"
     out.mkdir()
