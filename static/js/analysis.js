@@ -299,11 +299,7 @@ export async function datasetsPage(view) {
           ),
           h(
             "td",
-            h(
-              "span.tag",
-              { title: d.source === "upload" ? "uploaded" : "cached by a run" },
-              d.origin || d.source,
-            ),
+            h("span.tag", { title: d.source === "upload" ? "uploaded" : "cached by a run" }, d.origin || d.source),
           ),
           h("td.num", fmtBytes(d.bytes)),
           h("td.muted", fmtAgo(d.created_at)),
