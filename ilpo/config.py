@@ -106,7 +106,7 @@ class DatasetConfig(FrozenConfig):
     def _known_env(cls, value: str) -> str:
         from ilpo.envs import check_env_id
 
-        check_env_id(value)
+        check_env_id(value, pixels=False)  # recordings are vector; pixel data is rendered
         return value
 
     def cache_name(self) -> str:
@@ -193,9 +193,12 @@ class RunConfig(FrozenConfig):
         return self.method in MODE_PRIOR_METHODS
 
     def dataset_config(self) -> DatasetConfig:
-        """The recording this run needs when it uses no dataset file of its own."""
+        """The recording this run needs when it uses no dataset file of its own (for a pixel
+        environment, the recording of its vector twin that ``ilpo.pixel_data`` renders)."""
+        from ilpo.envs import vector_twin
+
         return DatasetConfig(
-            env=self.env,
+            env=vector_twin(self.env),
             expert=self.expert,
             noise=self.noise,
             size=self.dataset_size,
@@ -220,7 +223,7 @@ class ExpertTrainConfig(FrozenConfig):
     def _known_env(cls, value: str) -> str:
         from ilpo.envs import check_env_id
 
-        check_env_id(value)
+        check_env_id(value, pixels=False)  # PPO experts act on vector states
         return value
 
 

@@ -111,7 +111,12 @@ PAPER_ENVS: tuple[str, ...] = (
     "LunarLander-v3",
     "ilpo/Pong-v0",
     *_STOCHASTIC,
+    "ilpo/PongPixels-v0",
 )
+
+#: Image environments with an image latent model (``ilpo.pixels``) and rendered datasets
+#: (``ilpo.pixel_data``): the vector twin whose recordings are drawn as their frames.
+PIXEL_ENVS: dict[str, str] = {"ilpo/PongPixels-v0": "ilpo/Pong-v0"}
 
 
 def register_envs() -> None:
@@ -131,8 +136,8 @@ def expert_key(env_id: str) -> str | None:
     """The shipped expert for an environment, or None."""
     if env_id in _STOCHASTIC:
         return _STOCHASTIC[env_id][1]
-    if env_id == "ilpo/PongPixels-v0":
-        return "ilpo/Pong-v0"  # pixel Pong is recorded from the vector expert, rendered
+    if env_id in PIXEL_ENVS:
+        return PIXEL_ENVS[env_id]  # pixel Pong is recorded from the vector expert, rendered
     if env_id in PAPER_ENVS:
         return env_id
     return None
@@ -172,15 +177,30 @@ def env_info(env_id: str) -> EnvInfo:
         env.close()
 
 
-def check_env_id(env_id: str) -> EnvInfo:
-    """Validates an id for training; the message names the problem."""
+def check_env_id(env_id: str, pixels: bool = True) -> EnvInfo:
+    """Validates an id for training; the message names the problem.
+
+    Image environments train only where the studio has their image model and rendered
+    datasets (``PIXEL_ENVS``); ``pixels=False`` (recording with or training an expert, which
+    act on vector states) refuses them all.
+    """
     info = env_info(env_id)
-    if info.pixels:
+    if info.pixels and (not pixels or env_id not in PIXEL_ENVS):
+        where = (
+            "recording and expert training use vector states only"
+            if env_id in PIXEL_ENVS
+            else f"images train only in {', '.join(PIXEL_ENVS)}"
+        )
         raise ValueError(
-            f"environment {env_id!r} has image observations {info.obs_shape}; this version "
-            "trains from vector states only (use ilpo/Pong-v0 for Pong)"
+            f"environment {env_id!r} has image observations {info.obs_shape}; {where} "
+            f"(use the vector twin {info.expert or 'ilpo/Pong-v0'} or a pixel environment)"
         )
     return info
+
+
+def vector_twin(env_id: str) -> str:
+    """The vector environment playing the same game (the env itself for vector envs)."""
+    return PIXEL_ENVS.get(env_id, env_id)
 
 
 def make_env(env_id: str, seed: int | None = None) -> gym.Env:

@@ -9,6 +9,7 @@ import torch
 
 from ilpo.envs import env_info, make_env
 from ilpo.models import ActionRemapper, LatentModel
+from ilpo.pixels import PixelActionRemapper, PixelLatentModel
 
 Policy = Callable[[np.ndarray], int]
 
@@ -38,15 +39,27 @@ def random_return(env_id: str, episodes: int = 10, seed: int = 20_000) -> float:
     return float(np.mean(run_episodes(env_id, lambda _: int(rng.integers(n)), episodes, seed)))
 
 
+def obs_tensor(obs: np.ndarray) -> torch.Tensor:
+    """One observation as a model input row: vectors flat float32, image frames (H, W, C)
+    kept as they are (uint8; the image models scale them)."""
+    if np.ndim(obs) == 3:
+        return torch.as_tensor(obs)
+    return torch.as_tensor(obs, dtype=torch.float32).reshape(-1)
+
+
 class LatentAgent:
     """The imitation policy: a = argmax_a ARN(s, argmax_z pi(z|s))."""
 
-    def __init__(self, model: LatentModel, arn: ActionRemapper) -> None:
+    def __init__(
+        self,
+        model: LatentModel | PixelLatentModel,
+        arn: ActionRemapper | PixelActionRemapper,
+    ) -> None:
         self.model = model
         self.arn = arn
 
     @torch.no_grad()
     def __call__(self, obs: np.ndarray) -> int:
-        s = torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1)
+        s = obs_tensor(obs)[None]
         z = self.model.greedy_latent(s)
         return int(self.arn(s, z).argmax(dim=1).item())

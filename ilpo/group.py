@@ -4,8 +4,9 @@
 the seed: the dataset and its Ward clustering run once (the paper uses the same data for
 every training seed: ``dataset_seed`` is shared), pre-training and latent learning run as one
 ``LatentEnsemble`` (``ilpo.ensemble``: member i trains as the single run with seed i would),
-then every member is remapped and evaluated. Each member's ``out_dir`` gets what
-``run_pipeline`` writes: metrics.jsonl, summary.json (``config.seed`` = that seed),
+then every member is remapped and evaluated. Pixel environments (``ilpo/PongPixels-v0``) have
+no ensemble: their members run one by one through ``run_pipeline``. Each member's ``out_dir``
+gets what ``run_pipeline`` writes: metrics.jsonl, summary.json (``config.seed`` = that seed),
 latent_model.pt and arn.pt.
 
 A member's ``timings`` are the group's: the wall time of each phase for all S seeds together
@@ -30,6 +31,7 @@ from ilpo.ensemble import (
     pretrain_ensemble,
     resolve_device,
 )
+from ilpo.envs import env_info
 from ilpo.evaluate import random_return
 from ilpo.models import LatentModel
 from ilpo.pipeline import (
@@ -38,6 +40,7 @@ from ilpo.pipeline import (
     prepare_data,
     repeat_fields,
     repeat_seeds,
+    run_pipeline,
     score_fields,
     start_summary,
     write_summary,
@@ -178,6 +181,19 @@ def run_group(
         raise ValueError("each member needs its own output directory")
     dev = resolve_device(device)
     configs = member_configs(config, seeds)
+    if env_info(config.env).pixels:
+        # LatentEnsemble stacks vector models only: the members of a pixel group train one
+        # by one, each exactly as its single run (the rendered dataset is cached after the
+        # first). Their summaries have no ensemble_size: each ran alone.
+        if dev.type != "cpu":
+            raise ValueError(
+                f"{config.env}: pixel groups train member by member with run_pipeline, "
+                "which runs on the CPU; use device='cpu'"
+            )
+        return [
+            run_pipeline(c, out, sink=sink, callback=cb, data_root=data_root)
+            for c, out, sink, cb in zip(configs, out_dirs, sinks, callbacks, strict=True)
+        ]
     outs = [Path(d) for d in out_dirs]
     for out in outs:
         out.mkdir(parents=True, exist_ok=True)

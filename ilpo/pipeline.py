@@ -28,9 +28,12 @@ import torch
 from ilpo.callbacks import Callback, CallbackList, TrainingStopped
 from ilpo.config import RunConfig
 from ilpo.data import Dataset, Transitions, get_dataset, load_dataset
-from ilpo.envs import env_info
+from ilpo.envs import env_info, vector_twin
 from ilpo.evaluate import random_return, run_episodes
+from ilpo.frames import write_frame_previews
 from ilpo.models import LatentModel, seeded_latent_model
+from ilpo.pixel_data import is_pixel_data, prior_points
+from ilpo.pixels import PixelLatentModel, check_model_fits, make_latent_model
 from ilpo.priors import Dendrogram
 from ilpo.remap import RemapResult, final_evaluation, remap_actions
 from ilpo.sinks import JsonlSink, MetricsSink, MultiSink, NullSink
@@ -108,6 +111,16 @@ def load_run_dataset(
     if config.dataset is not None:
         dataset = load_dataset(config.dataset, env_id=config.env)
         return dataset, str(config.dataset)
+    info = env_info(config.env)
+    if info.pixels:
+        # The paper's Pong from pixels: the vector expert's recording, drawn as frames.
+        from ilpo.pixel_data import get_pixel_dataset
+
+        recording = config.dataset_config()  # of the vector twin
+        dataset, path, rendered = get_pixel_dataset(recording, info.obs_shape[2], root=data_root)
+        if rendered:
+            callback.on_event("info", f"rendered {len(dataset)} pixel transitions to {path}")
+        return dataset, str(path)
     dataset, path, recorded = get_dataset(config.dataset_config(), root=data_root)
     if recorded:
         callback.on_event("info", f"recorded {len(dataset)} transitions to {path}")
@@ -128,6 +141,23 @@ class RunData:
     @property
     def obs_dim(self) -> int:
         return int(math.prod(self.transitions.obs_shape))
+
+    @property
+    def pixels(self) -> bool:
+        return is_pixel_data(self.transitions)
+
+    def initial_model(self, seed: int, env_id: str) -> LatentModel | PixelLatentModel:
+        """The untrained latent model of training seed ``seed`` for this data, checked
+        against the environment it will act in (clear messages when they do not fit)."""
+        if self.pixels:
+            torch.manual_seed(seed)  # as seeded_latent_model: the seed alone sets the init
+            model: LatentModel | PixelLatentModel = make_latent_model(
+                self.transitions.obs_shape, self.n_latents
+            )
+        else:
+            model = seeded_latent_model(seed, self.obs_dim, self.n_latents)
+        check_model_fits(model, env_info(env_id).obs_shape, env_id)
+        return model
 
     def summary_fields(self) -> dict[str, Any]:
         fields: dict[str, Any] = {
@@ -162,18 +192,19 @@ def prepare_data(
         episode_return_mean=dataset.metadata.episode_return_mean,
     )
     n_actions = env_info(config.env).n_actions
-    deltas = data.deltas
     dendrogram = None
     if config.uses_mode_prior or config.latents == "auto":
         with timer.phase("clustering"):
             callback.on_phase_start("clustering", 0)
             # Algorithm 1, line 2: one Ward dendrogram of the transitions serves the
-            # cluster-count selection and the pseudo-labels.
-            dendrogram = Dendrogram(deltas)
-            n_latents, source = resolve_latents(config, deltas, n_actions, dendrogram)
+            # cluster-count selection and the pseudo-labels. Images are clustered after the
+            # fixed pooled-PCA reduction of ilpo.pixel_data (vectors: the raw deltas).
+            points = prior_points(data)
+            dendrogram = Dendrogram(points)
+            n_latents, source = resolve_latents(config, points, n_actions, dendrogram)
             callback.on_phase_end("clustering")
     else:
-        n_latents, source = resolve_latents(config, deltas, n_actions, None)
+        n_latents, source = resolve_latents(config, None, n_actions, None)
     labels = None
     if config.uses_mode_prior:
         assert dendrogram is not None
@@ -182,13 +213,17 @@ def prepare_data(
 
 
 def resolve_latents(
-    config: RunConfig, deltas: np.ndarray, n_actions: int, dendrogram: Dendrogram | None
+    config: RunConfig, deltas: np.ndarray | None, n_actions: int, dendrogram: Dendrogram | None
 ) -> tuple[int, str]:
-    """|Z| and where it came from: 'given', 'actions' (ILPO's default) or 'auto' (Sec. 6.3)."""
+    """|Z| and where it came from: 'given', 'actions' (ILPO's default) or 'auto' (Sec. 6.3).
+
+    ``deltas``: the prior's points (``prior_points``), needed for 'auto' only."""
     if isinstance(config.latents, int):
         return config.latents, "given"
     if config.latents == "auto":
         from ilpo.diagnostics.selection import sweep_disparities
+
+        assert deltas is not None
 
         # Transitions only: the selection never sees the ground-truth actions.
         return sweep_disparities(deltas, dendrogram=dendrogram).chosen_k, "auto"
@@ -205,7 +240,9 @@ def expert_reference(config: RunConfig, episodes: int) -> float | None:
         return None
     rng = np.random.default_rng(config.seed + 31_337)
     act = expert.actor(config.expert, config.noise, rng, env_info(config.env).n_actions)
-    return float(np.mean(run_episodes(config.env, act, episodes, seed=30_000)))
+    # The expert acts on vector states: a pixel env's reference is its vector twin's, the
+    # same game with the same seeds.
+    return float(np.mean(run_episodes(vector_twin(config.env), act, episodes, seed=30_000)))
 
 
 def repeat_seeds(config: RunConfig) -> list[int]:
@@ -348,7 +385,7 @@ def run_pipeline(
         run_data = prepare_data(config, data_root, callback, timer)
         summary.update(run_data.summary_fields())
         data, labels = run_data.transitions, run_data.labels
-        model = seeded_latent_model(config.seed, run_data.obs_dim, run_data.n_latents)
+        model = run_data.initial_model(config.seed, config.env)
 
         if labels is not None:
             with timer.phase("pretrain"):
@@ -366,6 +403,8 @@ def run_pipeline(
         summary["latent"] = latent_last
         summary["collapse"] = detector.verdict()
         torch.save(model.state_dict(), out / "latent_model.pt")
+        if isinstance(model, PixelLatentModel):
+            summary["frames"] = write_frame_previews(model, data, out)
 
         with timer.phase("remap"):
             results, seeds = remap_repeats(model, config, metrics, callback)
@@ -374,7 +413,7 @@ def run_pipeline(
         with timer.phase("eval"):
             summary.update(evaluate_repeats(model, config, results, seeds, metrics, callback))
             expert = expert_reference(config, config.remap.final_episodes)
-            random = random_return(config.env, config.remap.final_episodes)
+            random = random_return(vector_twin(config.env), config.remap.final_episodes)
         summary.update(score_fields(summary["final_return"], expert, random))
         summary["status"] = "succeeded"
     except TrainingStopped as stop:

@@ -18,8 +18,9 @@ import torch.nn.functional as F
 from ilpo.callbacks import Callback, check_step
 from ilpo.config import RemapConfig
 from ilpo.envs import env_info, make_env
-from ilpo.evaluate import LatentAgent, run_episodes
+from ilpo.evaluate import LatentAgent, obs_tensor, run_episodes
 from ilpo.models import ActionRemapper, LatentModel
+from ilpo.pixels import PixelActionRemapper, PixelLatentModel, check_model_fits, latent_errors
 from ilpo.sinks import MetricsSink
 
 EVAL_SEED_OFFSET = 1_000_000  # greedy evaluation episodes never reuse training seeds
@@ -37,7 +38,7 @@ def final_episode_seed(seed: int, episode: int) -> int:
 
 @dataclass(frozen=True)
 class RemapResult:
-    arn: ActionRemapper
+    arn: ActionRemapper | PixelActionRemapper
     return_curve: list[tuple[int, float]]
     """(environment steps, greedy episode return)."""
     zstar_counts: list[int]
@@ -45,8 +46,12 @@ class RemapResult:
 
 
 @torch.no_grad()
-def label_latent(model: LatentModel, state: torch.Tensor, next_state: torch.Tensor) -> int:
-    """z* = argmin_z ||s' - (s + G(s, z))||_2 for one transition."""
+def label_latent(
+    model: LatentModel | PixelLatentModel, state: torch.Tensor, next_state: torch.Tensor
+) -> int:
+    """z* = argmin_z ||s' - (s + G(s, z))||_2 for one transition (images: in code space)."""
+    if isinstance(model, PixelLatentModel):
+        return int(latent_errors(model, state[None], next_state[None])[0].argmin())
     predictions = model.predict_deltas(model.encode(state[None]))[0]  # (|Z|, D)
     errors = (next_state - state - predictions).pow(2).sum(dim=1)
     return int(errors.argmin())
@@ -59,7 +64,7 @@ def freeze(model: torch.nn.Module) -> None:
 
 
 def remap_actions(
-    model: LatentModel,
+    model: LatentModel | PixelLatentModel,
     env_id: str,
     config: RemapConfig,
     *,
@@ -70,16 +75,26 @@ def remap_actions(
 ) -> RemapResult:
     """Learns the ARN with ``config.steps`` environment steps; returns it and the curve."""
     info = env_info(env_id)
+    check_model_fits(model, info.obs_shape, env_id)
     freeze(model)
     torch.manual_seed(seed)  # the ARN's initialisation belongs to this remapping run
     obs_dim = int(np.prod(info.obs_shape))
-    arn = ActionRemapper(obs_dim, model.n_latents, info.n_actions)
+    arn: ActionRemapper | PixelActionRemapper
+    if info.pixels:
+        arn = PixelActionRemapper(info.obs_shape, model.n_latents, info.n_actions)
+    else:
+        arn = ActionRemapper(obs_dim, model.n_latents, info.n_actions)
     optimizer = torch.optim.Adam(arn.parameters(), lr=config.lr)
     agent = LatentAgent(model, arn)
     rng = np.random.default_rng(seed)
 
     capacity = min(config.replay_size, max(config.steps, 1))
-    buf_s = torch.zeros((capacity, obs_dim))
+    # Frames stay uint8 in the replay buffer (16 KiB per Pong transition, not 64).
+    buf_s = (
+        torch.zeros((capacity, *info.obs_shape), dtype=torch.uint8)
+        if info.pixels
+        else torch.zeros((capacity, obs_dim))
+    )
     buf_a = torch.zeros(capacity, dtype=torch.int64)
     buf_z = torch.zeros(capacity, dtype=torch.int64)
     size = 0
@@ -103,7 +118,7 @@ def remap_actions(
     evaluate(0)
     try:
         for step in range(1, config.steps + 1):
-            s = torch.as_tensor(obs, dtype=torch.float32).reshape(-1)
+            s = obs_tensor(obs)
             if rng.random() < config.epsilon:
                 action = int(rng.integers(info.n_actions))
             else:
@@ -112,7 +127,7 @@ def remap_actions(
                 arn.train()
             next_obs, reward, terminated, truncated, _ = env.step(action)
             episode_return += float(reward)
-            s_next = torch.as_tensor(next_obs, dtype=torch.float32).reshape(-1)
+            s_next = obs_tensor(next_obs)
             z_star = label_latent(model, s, s_next)
             slot = (step - 1) % capacity
             buf_s[slot], buf_a[slot], buf_z[slot] = s, action, z_star
@@ -155,8 +170,8 @@ def remap_actions(
 
 
 def final_evaluation(
-    model: LatentModel,
-    arn: ActionRemapper,
+    model: LatentModel | PixelLatentModel,
+    arn: ActionRemapper | PixelActionRemapper,
     env_id: str,
     episodes: int,
     *,

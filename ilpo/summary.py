@@ -85,6 +85,32 @@ class RemapRun(BaseModel):
     return_curve: list[CurvePoint]
 
 
+class FrameRow(BaseModel):
+    """One dataset state of a ``FramePreview``: artifact names of its PNG frames."""
+
+    row: int
+    """Index of the transition in the dataset."""
+    current: str
+    """The state's newest frame."""
+    real: str
+    """The real next frame."""
+    predicted: list[str]
+    """The next frame G predicts for each latent action z (index = z)."""
+    picked: int
+    """argmax_z pi(z|s): the latent action the policy picks."""
+    best: int
+    """The z whose prediction is nearest the real next frame (pixel squared error)."""
+
+
+class FramePreview(BaseModel):
+    """Predicted next frames of a pixel run; all z alike is the picture of mode collapse."""
+
+    latents: int
+    size: int
+    """Side of the square frames, in pixels."""
+    rows: list[FrameRow]
+
+
 class RunSummary(BaseModel):
     """``summary.json``. Every field is optional: a stopped run has fewer, and external
     training scripts send what they have (their extra fields are kept)."""
@@ -127,6 +153,9 @@ class RunSummary(BaseModel):
     """Wall seconds per phase; for a member of a group (``ensemble_size`` set), the group's."""
     ensemble_size: int | None = None
     """Seeds trained together with this one by ``ilpo.group.run_group`` (None: alone)."""
+    frames: FramePreview | None = None
+    """Pixel runs: G's predicted next frame per latent action beside the real one, for a few
+    dataset states, after latent learning (PNG artifacts; ``ilpo.frames``)."""
 
 
 def normalized_score(

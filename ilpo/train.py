@@ -27,6 +27,8 @@ from ilpo.diagnostics.collapse import (
 )
 from ilpo.losses import guidance_weight, latent_losses, pretrain_loss
 from ilpo.models import LatentModel
+from ilpo.pixel_data import is_pixel_data
+from ilpo.pixels import PixelBatches, PixelLatentModel
 from ilpo.sinks import MetricsSink
 
 log = logging.getLogger(__name__)
@@ -73,6 +75,24 @@ def as_tensors(
     return states.to(dtype), deltas.to(dtype)
 
 
+class TensorBatches:
+    """Vector transitions as flat tensors (``as_tensors``), indexed per batch."""
+
+    def __init__(self, data: Transitions, dtype: torch.dtype) -> None:
+        self.states, self.deltas = as_tensors(data, dtype)
+
+    def batch(self, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.states[idx], self.deltas[idx]
+
+
+def training_batches(data: Transitions, dtype: torch.dtype) -> TensorBatches | PixelBatches:
+    """(states, delta targets) per batch: pixel frames stay uint8 and are scaled batch by
+    batch (never the N x 8192 float deltas); vectors are flat float tensors."""
+    if is_pixel_data(data):
+        return PixelBatches(data.states, data.next_states)
+    return TensorBatches(data, dtype)
+
+
 def steps_per_epoch(n: int, batch_size: int) -> int:
     return math.ceil(n / batch_size)
 
@@ -83,7 +103,7 @@ def adam(model: torch.nn.Module, lr: float, beta1: float) -> torch.optim.Adam:
 
 
 def pretrain(
-    model: LatentModel,
+    model: LatentModel | PixelLatentModel,
     data: Transitions,
     labels: np.ndarray,
     config: PretrainConfig,
@@ -94,7 +114,7 @@ def pretrain(
     log_every: int,
 ) -> dict[str, float]:
     """Trains pi and G end to end on the cluster labels z^1 (Eq. 9). Returns final metrics."""
-    states, deltas = as_tensors(data, model.policy_head.weight.dtype)
+    batches = training_batches(data, model.policy_head.weight.dtype)
     z1 = torch.as_tensor(labels, dtype=torch.int64)
     n, per_epoch = len(data), steps_per_epoch(len(data), config.batch_size)
     total = config.epochs * per_epoch
@@ -107,7 +127,7 @@ def pretrain(
     step = 0
     for epoch in range(config.epochs):
         for idx in torch.randperm(n, generator=generator).split(config.batch_size):
-            s, delta, labels_b = states[idx], deltas[idx], z1[idx]
+            (s, delta), labels_b = batches.batch(idx), z1[idx]
             logits, predictions = model(s)
             probs = logits.softmax(dim=1)
             # Eq. 9: the label picks the mode of G to train and is pi's one-hot target.
@@ -140,7 +160,7 @@ def pretrain(
 
 
 def learn_latent_policy(
-    model: LatentModel,
+    model: LatentModel | PixelLatentModel,
     data: Transitions,
     config: LatentConfig,
     collapse: CollapseConfig,
@@ -157,7 +177,7 @@ def learn_latent_policy(
     entropy of latent usage, how often each z is picked (``usage``) and wins the min of Eq. 5
     (``min_wins``). The collapse detector sees every batch.
     """
-    states, deltas = as_tensors(data, model.policy_head.weight.dtype)
+    batches = training_batches(data, model.policy_head.weight.dtype)
     z1 = None if guidance_labels is None else torch.as_tensor(guidance_labels, dtype=torch.int64)
     n, per_epoch = len(data), steps_per_epoch(len(data), config.batch_size)
     total = config.epochs * per_epoch
@@ -172,7 +192,7 @@ def learn_latent_policy(
     for epoch in range(config.epochs):
         weight = guidance_weight(epoch, config.epochs)  # Eq. 10: 1 - e/N
         for idx in torch.randperm(n, generator=generator).split(config.batch_size):
-            s, delta = states[idx], deltas[idx]
+            s, delta = batches.batch(idx)
             logits, predictions = model(s)
             guidance = None if z1 is None else (z1[idx], weight)
             # Eqs. 5 + 6 (+ Eq. 10's weighted Eq. 9 when guided), see ilpo.losses.
