@@ -31,6 +31,24 @@ def tiny_run_config(**overrides: Any) -> RunConfig:
     return RunConfig.model_validate(values)
 
 
+#: Pixel Pong in a few seconds: the image model is ~80x slower per step than the vector one
+#: on a CPU, so two batches of latent learning and 20 remapping steps.
+TINY_PIXEL_BUDGETS: dict[str, Any] = {
+    "env": "ilpo/PongPixels-v0",
+    "dataset_size": 64,
+    "latents": 3,
+    "pretrain": {"epochs": 1, "batch_size": 32},
+    "latent": {"epochs": 1, "batch_size": 32},
+    "remap": {"steps": 20, "batch_size": 8, "eval_every": 20, "final_episodes": 1},
+    "log_every": 1,
+}
+
+
+def tiny_pixel_run_config(**overrides: Any) -> RunConfig:
+    """A pixel Pong run of the whole pipeline with tiny budgets."""
+    return tiny_run_config(**{**TINY_PIXEL_BUDGETS, **overrides})
+
+
 def synthetic_dataset(
     n: int = 600,
     obs_dim: int = 3,

@@ -46,7 +46,6 @@ def test_config_file_values_are_overridden_by_flags(tmp_path: Path) -> None:
     [
         (["--env", "NoSuchEnv-v9"], "unknown environment 'NoSuchEnv-v9'"),
         (["--env", "MountainCarContinuous-v0"], "discrete action space"),
-        (["--env", "ilpo/PongPixels-v0"], "vector states only"),
         (["--latents", "1"], "between 2 and 256"),
         (["--latents", "many"], "integer >= 2, 'auto'"),
         (["--latent.epochs", "-3"], "--latent.epochs: Input should be greater than or equal to 0"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -52,8 +53,21 @@ def test_pixel_pong_renders_the_same_game_as_an_image() -> None:
     obs, _ = env.reset(seed=1)
     assert obs.shape == (64, 64, 2) and obs.dtype == np.uint8  # previous and current frame
     assert obs.max() == 255 and (obs > 0).mean() < 0.05  # two paddles and a ball on black
+    assert check_env_id("ilpo/PongPixels-v0").pixels  # trainable: it has an image model
     with pytest.raises(ValueError, match="vector states only"):
-        check_env_id("ilpo/PongPixels-v0")
+        check_env_id("ilpo/PongPixels-v0", pixels=False)  # recording, expert training
+
+
+class _ImageEnv(gym.Env):
+    observation_space = gym.spaces.Box(0, 255, (32, 32, 3), np.uint8)
+    action_space = gym.spaces.Discrete(2)
+
+
+def test_image_envs_without_an_image_model_are_refused() -> None:
+    if "test/ImageOnly-v0" not in gym.registry:
+        gym.register(id="test/ImageOnly-v0", entry_point=_ImageEnv)
+    with pytest.raises(ValueError, match="images train only in ilpo/PongPixels-v0"):
+        check_env_id("test/ImageOnly-v0")
 
 
 STOCHASTIC = [e for e in PAPER_ENVS if e.startswith("ilpo/") and "Stochastic" in e]
