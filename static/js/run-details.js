@@ -186,6 +186,67 @@ export function renderDownloads(el, id, files, active) {
   );
 }
 
+/**
+ * Pixel runs: G's predicted next frame for each latent action beside the real one, for a few
+ * dataset states (summary.frames, PNG artifacts). All z alike is the picture of mode collapse.
+ */
+export function renderFrames(card, el, run) {
+  const f = run.summary?.frames;
+  card.hidden = !f;
+  if (!f) return;
+  const src = (name) => `/api/runs/${run.id}/artifacts/${encodeURIComponent(name)}`;
+  const img = (name, alt) => h("img.frame", { src: src(name), alt, width: 128, height: 128 });
+  const zs = Array.from({ length: f.latents }, (_, z) => z);
+  replace(
+    el,
+    h(
+      "p.muted.small",
+      "Newest frame of each stack. ",
+      h("strong", "π"),
+      " marks the latent action the policy picks, ",
+      h("strong", "≈"),
+      " the prediction nearest the real next frame. Every z predicting the same frame is mode collapse.",
+    ),
+    h(
+      "table.frame-grid",
+      h(
+        "thead",
+        h(
+          "tr",
+          h("th", "state"),
+          h("th", "current"),
+          h("th", "real next"),
+          zs.map((z) => h("th", `z = ${z}`)),
+        ),
+      ),
+      h(
+        "tbody",
+        f.rows.map((r) =>
+          h(
+            "tr",
+            { "data-row": r.row },
+            h("th.mono", `#${r.row}`),
+            h("td", img(r.current, `state ${r.row}`)),
+            h("td.frame-real", img(r.real, `real next frame of state ${r.row}`)),
+            zs.map((z) =>
+              h(
+                "td",
+                { "data-z": z },
+                img(r.predicted[z], `predicted next frame for z = ${z}`),
+                h(
+                  "div.small",
+                  z === r.picked ? h("strong", { title: "argmax π(z|s)" }, "π ") : null,
+                  z === r.best ? h("strong", { title: "nearest the real next frame" }, "≈") : null,
+                ),
+              ),
+            ),
+          ),
+        ),
+      ),
+    ),
+  );
+}
+
 /** The chips under the title; `zKnown` is |Z| read from the usage series when not in the config. */
 export function renderMeta(el, run, zKnown) {
   const cfg = run.config || {};
@@ -302,6 +363,13 @@ export function runSkeleton(view, id) {
   const eventsEl = h("ol.events");
   const logEl = h("pre.log", { tabindex: 0, "aria-label": "Worker log tail" });
   const downloadsEl = h("div.downloads");
+  const framesEl = h("div.frames");
+  const framesCard = h(
+    "section.card.wide.frames-card",
+    { hidden: true },
+    h("h2.card-title", "Predicted next frames"),
+    framesEl,
+  );
   const errorEl = h("div.run-error", { hidden: true });
 
   replace(
@@ -327,6 +395,7 @@ export function runSkeleton(view, id) {
       h(
         "div.detail-grid",
         h("section.card", h("h2.card-title", "Summary"), summaryEl),
+        framesCard,
         h("section.card", h("h2.card-title", "Events"), eventsEl),
         h("section.card.wide", h("h2.card-title", "Config"), configEl),
         h(
@@ -359,6 +428,8 @@ export function runSkeleton(view, id) {
     eventsEl,
     logEl,
     downloadsEl,
+    framesEl,
+    framesCard,
     errorEl,
   };
 }

@@ -12,6 +12,7 @@ import {
   renderDownloads as renderDownloadsCard,
   renderError,
   renderEvents as renderEventsCard,
+  renderFrames,
   renderMeta,
   renderStepper,
   renderSummary as renderSummaryCard,
@@ -80,6 +81,8 @@ export async function runPage(view, { params, query = {} }) {
     usageSel,
     grid,
     summaryEl,
+    framesEl,
+    framesCard,
     configEl,
     eventsEl,
     logEl,
@@ -408,6 +411,7 @@ export async function runPage(view, { params, query = {} }) {
   function renderSummary() {
     renderError(errorEl, run);
     renderSummaryCard(summaryEl, run);
+    renderFrames(framesCard, framesEl, run);
   }
 
   function renderConfig() {
