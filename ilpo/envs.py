@@ -187,14 +187,12 @@ def check_env_id(env_id: str, pixels: bool = True) -> EnvInfo:
     info = env_info(env_id)
     if info.pixels and (not pixels or env_id not in PIXEL_ENVS):
         where = (
-            "recording and expert training use vector states only"
+            f"recording and expert training use vector states only: use {PIXEL_ENVS[env_id]} "
+            "(a pixel run renders its recording)"
             if env_id in PIXEL_ENVS
-            else f"images train only in {', '.join(PIXEL_ENVS)}"
+            else f"images train only in {', '.join(PIXEL_ENVS)}, which have an image model"
         )
-        raise ValueError(
-            f"environment {env_id!r} has image observations {info.obs_shape}; {where} "
-            f"(use the vector twin {info.expert or 'ilpo/Pong-v0'} or a pixel environment)"
-        )
+        raise ValueError(f"environment {env_id!r} has image observations {info.obs_shape}; {where}")
     return info
 
 
