@@ -19,8 +19,7 @@ import {
   renderVerdict,
   runSkeleton,
 } from "./run-details.js";
-import { pointsFor } from "./series.js";
-import { LiveStream } from "./sse.js";
+import { RunLive } from "./run-live.js";
 import { SeriesStore } from "./store.js";
 import { confirmAction, notify, notifyError } from "./ui.js";
 
@@ -47,7 +46,6 @@ export async function runPage(view, { params, query = {} }) {
     );
     return null;
   }
-  const abort = new AbortController();
   const store = new SeriesStore(id);
   const page = { name: "run", id, store, live: [], charts: {}, stream: null, run };
   window.__studio.page = page;
@@ -142,7 +140,7 @@ export async function runPage(view, { params, query = {} }) {
   };
   // Draws every chart from the store, which already holds every queued point: drop the queue.
   const renderAll = () => {
-    pending = {};
+    live.discardPending();
     setCtx();
     for (const c of charts) c.render();
   };
@@ -153,7 +151,7 @@ export async function runPage(view, { params, query = {} }) {
       const e = list.find((x) => x.env_id === run.env);
       if (e?.deterministic_return) {
         page.shippedExpert = e.deterministic_return.mean;
-        if (ready) renderAll();
+        if (live.ready) renderAll();
       }
     })
     .catch(() => {});
@@ -185,141 +183,43 @@ export async function runPage(view, { params, query = {} }) {
 
   // ------------------------------------------------------------------ live data
 
-  let ready = false; // history loaded and charts drawn
-  let filling = 0; // fetches in flight: live points wait so they never jump a gap
-  const buffered = [];
-  let pending = {};
-
-  function queue(added) {
-    for (const [key, pts] of Object.entries(added)) {
-      const p = pending[key] || (pending[key] = { steps: [], values: [] });
-      p.steps.push(...pts.steps);
-      p.values.push(...pts.values);
-      if (pts.fresh) p.fresh = true;
-    }
-    flush();
-  }
-
-  // Live points are drawn in batches: at most every 250 ms, and never more than ~20% of the
-  // time (an interval of 4x what the last batch cost), so long series on slow machines and
-  // many open charts stay responsive.
-  let flushTimer = null;
-  let flushCost = 0;
-  const flush = () => {
-    if (flushTimer || disposed) return;
-    flushTimer = setTimeout(
-      () => {
-        flushTimer = null;
-        const t0 = performance.now();
-        flushNow();
-        flushCost = performance.now() - t0;
+  const live = new RunLive(
+    id,
+    store,
+    {
+      points: (batch) => {
+        const zBefore = charts[0].ctx.Z; // |Z| known only from the usage keys: rescale when it appears
+        setCtx();
+        if (charts[0].ctx.Z !== zBefore) {
+          renderAll();
+          renderHead();
+        } else {
+          for (const c of charts) c.extend(batch);
+        }
+        updateVerdict();
       },
-      Math.max(250, Math.min(4000, flushCost * 4)),
-    );
-  };
-  flush.cancel = () => {
-    clearTimeout(flushTimer);
-    flushTimer = null;
-  };
-
-  function flushNow() {
-    if (!ready || disposed) return;
-    const added = pending;
-    pending = {};
-    const n = Object.values(added).reduce((a, p) => a + p.steps.length, 0);
-    if (!Object.keys(added).length) return;
-    const zBefore = charts[0].ctx.Z; // |Z| known only from the usage keys: rescale when it appears
-    setCtx();
-    if (charts[0].ctx.Z !== zBefore) {
-      renderAll();
-      renderHead();
-    } else {
-      for (const c of charts) c.extend(added);
-    }
-    page.live.push({ t: Date.now(), status: run.status, points: n, keys: Object.keys(added).length });
-    if (page.live.length > 500) page.live.splice(0, page.live.length - 500);
-    const over = store.overCap();
-    if (over.length) {
-      filling += 1;
-      store
-        .reload(over, abort.signal)
-        .then(renderAll)
-        .catch((err) => console.warn(err))
-        .finally(() => {
-          filling -= 1;
-          drain();
-        });
-    }
-    updateVerdict();
-  }
-
-  function drain() {
-    if (filling) return;
-    while (buffered.length) queue(store.append(buffered.shift()));
-  }
-
-  async function guarded(fn) {
-    filling += 1;
-    try {
-      return await fn();
-    } finally {
-      filling -= 1;
-      drain();
-    }
-  }
-
-  function onMetrics(d) {
-    if (filling) {
-      buffered.push(d.series);
-      return;
-    }
-    queue(store.append(d.series));
-  }
-
-  async function onHello(d) {
-    applyRun(d.job);
-    try {
-      if (!store.loaded) {
-        // About one point per pixel of a chart: a finished paper run reads ~10x less JSON.
-        store.maxPoints = pointsFor(charts[0]?.el.clientWidth);
-        await guarded(() => store.load(abort.signal));
-        ready = true;
+      redraw: () => {
         renderAll();
         updateVerdict();
-      } else {
-        const added = await guarded(() => store.fillGaps(d.series, abort.signal));
-        queue(added);
-      }
-    } catch (err) {
-      if (err.name !== "AbortError") notifyError(err, `Reading the metrics of run #${id}`);
-    }
-  }
-
-  const stream = new LiveStream(
-    `/api/runs/${id}/stream`,
-    {
-      hello: onHello,
-      metrics: onMetrics,
+      },
+      run: (job) => applyRun(job),
       progress: (d) => {
         run = { ...run, progress: { phase: d.phase, step: d.step, total: d.total, fraction: d.fraction } };
         renderProgress();
       },
       event: (d) => addEvent(d, true),
-      status: (d) => applyRun(d),
-      resync: () =>
-        guarded(() => store.fillGaps(null, abort.signal))
-          .then(queue)
-          .catch((err) => notifyError(err, "Resync")),
       end: () => finish(),
+      conn: (state, info) => {
+        connEl.dataset.conn = state;
+        connEl.textContent = connText(state, info);
+        connEl.title = state === "live" ? "New points arrive over Server-Sent Events" : "";
+      },
     },
-    (state, info) => {
-      connEl.dataset.conn = state;
-      connEl.textContent = connText(state, info);
-      connEl.title = state === "live" ? "New points arrive over Server-Sent Events" : "";
-    },
+    { chartWidth: () => charts[0]?.el.clientWidth, status: () => run.status },
   );
-  page.stream = stream;
-  stream.start();
+  page.live = live.batches;
+  page.stream = live.stream;
+  live.start();
 
   // ------------------------------------------------------------------ header, progress
 
@@ -333,7 +233,7 @@ export async function runPage(view, { params, query = {} }) {
     renderSummary();
     renderConfig();
     updateVerdict();
-    if (ready && (prevStatus !== run.status || run.summary)) renderAll();
+    if (live.ready && (prevStatus !== run.status || run.summary)) renderAll();
     if (TERMINAL.has(run.status) && !TERMINAL.has(prevStatus)) finish();
   }
 
@@ -519,9 +419,7 @@ export async function runPage(view, { params, query = {} }) {
 
   return () => {
     disposed = true;
-    abort.abort();
-    stream.stop();
-    flush.cancel();
+    live.stop();
     clearInterval(logTimer);
     clearInterval(tickTimer);
     for (const c of charts) c.destroy();

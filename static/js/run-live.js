@@ -1,0 +1,138 @@
+// The live data of one run page: the SSE subscription, the points waiting to be drawn and
+// when they are drawn. The page hands it the run's SeriesStore and a few callbacks; it calls
+// `points(batch)` with each batch of new points (already in the store), `redraw()` when the
+// store was read afresh (history loaded, series re-read downsampled), and passes the
+// stream's other messages on. Batching rules: live-batch.js (pure, unit-tested).
+import { flushDelay, PointBuffer, pointCount } from "./live-batch.js";
+import { pointsFor } from "./series.js";
+import { LiveStream } from "./sse.js";
+import { notifyError } from "./ui.js";
+
+const BATCH_LOG = 500; // drawn batches kept in `batches` (the browser tests read them)
+
+export class RunLive {
+  /**
+   * @param {number} id  the run
+   * @param {import("./store.js").SeriesStore} store
+   * @param {object} on  {points(batch), redraw(), run(job), progress(p), event(ev), end(), conn(state, info)}
+   * @param {{chartWidth?: () => number, status?: () => string}} opts  the first chart's width
+   *   (how many points to read), the run's status (logged with each batch)
+   */
+  constructor(id, store, on, { chartWidth = () => undefined, status = () => "" } = {}) {
+    this.id = id;
+    this.store = store;
+    this.on = on;
+    this.chartWidth = chartWidth;
+    this.status = status;
+    this.buffer = new PointBuffer();
+    this.ready = false; // history loaded and drawn: batches may be drawn from now on
+    this.batches = [];
+    this.abort = new AbortController();
+    this.timer = null;
+    this.cost = 0; // ms the last batch took to draw
+    this.stopped = false;
+    this.stream = new LiveStream(
+      `/api/runs/${id}/stream`,
+      {
+        hello: (d) => this._hello(d),
+        metrics: (d) => {
+          if (!this.buffer.holdBack(d.series)) this._queue(store.append(d.series));
+        },
+        progress: (d) => on.progress(d),
+        event: (d) => on.event(d),
+        status: (d) => on.run(d),
+        resync: () =>
+          this._guarded(() => store.fillGaps(null, this.signal))
+            .then((added) => this._queue(added))
+            .catch((err) => notifyError(err, "Resync")),
+        end: () => on.end(),
+      },
+      on.conn,
+    );
+  }
+
+  get signal() {
+    return this.abort.signal;
+  }
+
+  start() {
+    this.stream.start();
+    return this;
+  }
+
+  stop() {
+    this.stopped = true;
+    this.abort.abort();
+    this.stream.stop();
+    clearTimeout(this.timer);
+    this.timer = null;
+  }
+
+  /** Forgets the waiting points: the page is redrawing every chart from the store. */
+  discardPending() {
+    this.buffer.clear();
+  }
+
+  async _hello(d) {
+    this.on.run(d.job);
+    try {
+      if (!this.store.loaded) {
+        // About one point per pixel of a chart: a finished paper run reads ~10x less JSON.
+        this.store.maxPoints = pointsFor(this.chartWidth());
+        await this._guarded(() => this.store.load(this.signal));
+        this.ready = true;
+        this.on.redraw();
+      } else {
+        this._queue(await this._guarded(() => this.store.fillGaps(d.series, this.signal)));
+      }
+    } catch (err) {
+      if (err.name !== "AbortError") notifyError(err, `Reading the metrics of run #${this.id}`);
+    }
+  }
+
+  /** Runs a fetch with live points held back until it (and every other one) is done. */
+  async _guarded(fn) {
+    this.buffer.hold();
+    try {
+      return await fn();
+    } finally {
+      this._drain(this.buffer.release());
+    }
+  }
+
+  _drain(held) {
+    for (const series of held) this._queue(this.store.append(series));
+  }
+
+  _queue(added) {
+    this.buffer.add(added);
+    this._schedule();
+  }
+
+  _schedule() {
+    if (this.timer || this.stopped) return;
+    this.timer = setTimeout(() => {
+      this.timer = null;
+      const t0 = performance.now();
+      this._flush();
+      this.cost = performance.now() - t0;
+    }, flushDelay(this.cost));
+  }
+
+  _flush() {
+    if (!this.ready || this.stopped) return;
+    const batch = this.buffer.take();
+    const keys = Object.keys(batch).length;
+    if (!keys) return;
+    this.on.points(batch);
+    this.batches.push({ t: Date.now(), status: this.status(), points: pointCount(batch), keys });
+    if (this.batches.length > BATCH_LOG) this.batches.splice(0, this.batches.length - BATCH_LOG);
+    const over = this.store.overCap();
+    if (over.length) {
+      // series grown past the store's cap: re-read them downsampled, then redraw
+      this._guarded(() => this.store.reload(over, this.signal))
+        .then(() => this.on.redraw())
+        .catch((err) => console.warn(err));
+    }
+  }
+}
