@@ -7,6 +7,7 @@ import { ACTIVE, fmtAgo, fmtBytes, h, overallFraction, replace, setProgress, TER
 import { connText, fmtElapsed, progressLabel, STATUS_TEXT } from "./format.js";
 import { latentsOf, runVerdict } from "./outcome.js";
 import { chartSpecs } from "./run-charts.js";
+import { bindControls } from "./run-controls.js";
 import {
   renderConfig as renderConfigCard,
   renderDownloads as renderDownloadsCard,
@@ -156,30 +157,7 @@ export async function runPage(view, { params, query = {} }) {
     })
     .catch(() => {});
 
-  // Smoothing is kept in the URL (?smooth=0.6, shareable) and in this browser across reloads.
-  const setSmoothing = (a, save) => {
-    smoothInput.value = String(a);
-    smoothValue.textContent = a ? a.toFixed(2) : "off";
-    for (const c of charts) if (!c.spec.stack) c.smoothing = a;
-    if (!save) return;
-    saveSmoothing(a);
-    history.replaceState(null, "", `#/runs/${id}${a ? `?smooth=${a}` : ""}`);
-  };
-  setSmoothing(initialSmoothing(query), false);
-  smoothInput.addEventListener("input", () => {
-    setSmoothing(Number(smoothInput.value), true);
-    renderAll();
-  });
-  logInput.addEventListener("change", () => {
-    for (const c of charts) if (c.spec.log !== false) c.logY = logInput.checked;
-    renderAll();
-  });
-  resetZoom.addEventListener("click", () => {
-    for (const c of charts) c.resetZoom();
-  });
-  usageSel.addEventListener("change", () => {
-    page.charts.usage.setContext({ usageKind: usageSel.value });
-  });
+  bindControls({ smoothInput, smoothValue, logInput, resetZoom, usageSel }, charts, { id, query, redraw: renderAll });
 
   // ------------------------------------------------------------------ live data
 
@@ -425,25 +403,4 @@ export async function runPage(view, { params, query = {} }) {
     for (const c of charts) c.destroy();
     document.title = "ILPO Studio";
   };
-}
-
-const SMOOTH_KEY = "ilpoStudioSmoothing";
-
-function initialSmoothing(query) {
-  const fromUrl = Number(query.smooth);
-  if (query.smooth !== undefined && Number.isFinite(fromUrl)) return Math.max(0, Math.min(0.99, fromUrl));
-  try {
-    const stored = Number(localStorage.getItem(SMOOTH_KEY));
-    return Number.isFinite(stored) ? Math.max(0, Math.min(0.99, stored)) : 0;
-  } catch {
-    return 0;
-  }
-}
-
-function saveSmoothing(a) {
-  try {
-    localStorage.setItem(SMOOTH_KEY, String(a));
-  } catch {
-    /* private mode: the URL keeps it */
-  }
 }

@@ -61,3 +61,24 @@ test("PointBuffer holds messages back until every fetch in flight is done, in or
   b.hold();
   assert.equal(b.holdBack({ m: 3 }), true);
 });
+
+test("parseSmoothing: the URL's number first, then the stored one, clamped to [0, 0.99]", () => {
+  assert.equal(parseSmoothing("0.6", "0.2"), 0.6);
+  assert.equal(parseSmoothing("0", "0.2"), 0); // an explicit ?smooth=0 turns it off
+  assert.equal(parseSmoothing("abc", "0.2"), 0.2); // not a number: the stored value
+  assert.equal(parseSmoothing(undefined, "0.3"), 0.3);
+  assert.equal(parseSmoothing(undefined, null), 0); // nothing stored
+  assert.equal(parseSmoothing(undefined, "junk"), 0);
+  assert.equal(parseSmoothing("5", null), 0.99);
+  assert.equal(parseSmoothing("-1", null), 0);
+  assert.equal(clampSmoothing(0.995), 0.99);
+});
+
+test("runHash keeps the smoothing in the URL only when it is on, and round-trips", () => {
+  assert.equal(runHash(7, 0), "#/runs/7");
+  assert.equal(runHash(7, 0.6), "#/runs/7?smooth=0.6");
+  const smooth = new URLSearchParams(runHash(7, 0.85).split("?")[1]).get("smooth");
+  assert.equal(parseSmoothing(smooth, null), 0.85);
+  assert.equal(smoothingLabel(0), "off");
+  assert.equal(smoothingLabel(0.6), "0.60");
+});
