@@ -1,6 +1,7 @@
 // Unit tests of the run page's pure parts: live point batching, the controls' URL state.
 import assert from "node:assert/strict";
 import { test } from "node:test";
+import { clampSmoothing, parseSmoothing, runHash, smoothingLabel } from "../../static/js/run-controls.js";
 import {
   flushDelay,
   MAX_FLUSH_MS,
