@@ -1,6 +1,6 @@
 // The run page's charts: what each one selects, how it is styled and what its caption says
-// (the paper figure it mirrors). Data only: the page controller (run.js) draws them.
-import { hline, label } from "./charts.js";
+// (the paper figure it mirrors), and `buildCharts()` which puts one card per spec on the page.
+import { chartCard, hline, label, SeriesChart } from "./charts.js";
 import { fmtReturn } from "./format.js";
 
 const Z_COLORS = [
@@ -275,4 +275,57 @@ export function chartSpecs() {
       emptyText: "Appears when action remapping starts.",
     },
   ];
+}
+
+/** The run page's charts: one card and SeriesChart per spec, drawn with one shared context. */
+export class RunCharts {
+  /** Appends the cards to `grid`; the usage chart gets the kind select. */
+  constructor(grid, store, usageSel) {
+    this.list = chartSpecs().map((spec) => {
+      const { card, plot, empty } = chartCard({
+        id: spec.id,
+        title: spec.title,
+        caption: spec.caption,
+        fig: spec.fig,
+        figNote: spec.figNote,
+        controls: spec.id === "usage" ? [usageSel] : [],
+      });
+      grid.append(card);
+      const chart = new SeriesChart(plot, empty, store, spec);
+      chart.card = card;
+      return chart;
+    });
+    this.byId = Object.fromEntries(this.list.map((c) => [c.spec.id, c]));
+  }
+
+  /** Pixels across the first chart (how many points to read per series). */
+  width() {
+    return this.list[0]?.el.clientWidth;
+  }
+
+  setContext(ctx) {
+    for (const c of this.list) c.ctx = { ...c.ctx, ...ctx };
+  }
+
+  /** Draws every chart again from the store. */
+  render(ctx) {
+    this.setContext(ctx);
+    for (const c of this.list) c.render();
+  }
+
+  /** Adds a batch of new points; true when |Z| changed with it and every chart was redrawn. */
+  extend(batch, ctx) {
+    const zBefore = this.list[0].ctx.Z; // |Z| known only from the usage keys: rescale when it appears
+    this.setContext(ctx);
+    if (this.list[0].ctx.Z !== zBefore) {
+      for (const c of this.list) c.render();
+      return true;
+    }
+    for (const c of this.list) c.extend(batch);
+    return false;
+  }
+
+  destroy() {
+    for (const c of this.list) c.destroy();
+  }
 }

@@ -433,3 +433,11 @@ export function runSkeleton(view, id) {
     errorEl,
   };
 }
+
+/** The cards below the charts that follow the run record: error, summary, frames, config. */
+export function renderDetails(els, run, defaults) {
+  renderError(els.errorEl, run);
+  renderSummary(els.summaryEl, run);
+  renderFrames(els.framesCard, els.framesEl, run);
+  renderConfig(els.configEl, run, defaults);
+}

@@ -1,356 +1,62 @@
-// Run page controller: wires the skeleton, the live stream and the store to the charts
-// (run-charts.js says what each chart draws) and to the cards (run-details.js renders them).
-// Outcome and collapse words come from outcome.js, formatting from format.js.
+// Run page controller: wires the pieces together. The skeleton and cards: run-details.js;
+// the charts: run-charts.js; the header: run-header.js; the live points: run-live.js; the
+// chart controls: run-controls.js; log, events, files: run-log.js; what is derived from the
+// run and its series: run-state.js (pure).
 import { api } from "./api.js";
-import { chartCard, plotlyMissing, plotlyReady, SeriesChart } from "./charts.js";
-import { ACTIVE, fmtAgo, fmtBytes, h, overallFraction, replace, setProgress, TERMINAL, statusBadge } from "./dom.js";
-import { connText, fmtElapsed, progressLabel, STATUS_TEXT } from "./format.js";
-import { latentsOf, runVerdict } from "./outcome.js";
-import { chartSpecs } from "./run-charts.js";
+import { plotlyMissing, plotlyReady } from "./charts.js";
+import { h, replace, TERMINAL } from "./dom.js";
+import { runVerdict } from "./outcome.js";
+import { RunCharts } from "./run-charts.js";
 import { bindControls } from "./run-controls.js";
-import {
-  renderConfig as renderConfigCard,
-  renderDownloads as renderDownloadsCard,
-  renderError,
-  renderEvents as renderEventsCard,
-  renderFrames,
-  renderMeta,
-  renderStepper,
-  renderSummary as renderSummaryCard,
-  renderVerdict,
-  runSkeleton,
-} from "./run-details.js";
+import { renderConfig, renderDetails, renderVerdict, runSkeleton } from "./run-details.js";
+import { renderConn, renderHead, renderProgress, tickHead } from "./run-header.js";
 import { RunLive } from "./run-live.js";
+import { RunLog } from "./run-log.js";
+import { chartContext, verdictSignals } from "./run-state.js";
 import { SeriesStore } from "./store.js";
-import { confirmAction, notify, notifyError } from "./ui.js";
+import { notifyError } from "./ui.js";
 
 export async function runPage(view, { params, query = {} }) {
   const id = Number(params.id);
   if (!Number.isInteger(id)) throw new Error(`"${params.id}" is not a run id`);
-  let run;
-  try {
-    run = await api.run(id);
-  } catch (err) {
-    replace(
-      view,
-      h(
-        "section.page",
-        h("h1", `Run #${params.id}`),
-        h(
-          "p.callout.callout-bad",
-          err.status === 404
-            ? `There is no run #${params.id} (${err.message}).`
-            : `Could not load run #${params.id}: ${err.message}`,
-        ),
-        h("p", h("a", { href: "#/runs" }, "← All runs")),
-      ),
-    );
-    return null;
-  }
+  let run = await loadRun(view, id, params.id);
+  if (!run) return null;
   const store = new SeriesStore(id);
-  const page = { name: "run", id, store, live: [], charts: {}, stream: null, run };
+  const els = runSkeleton(view, id);
+  if (!plotlyReady()) els.grid.append(plotlyMissing());
+  const charts = new RunCharts(els.grid, store, els.usageSel);
+  const page = { name: "run", id, store, charts: charts.byId, run };
   window.__studio.page = page;
-  let disposed = false;
-  const events = [];
   let defaults = null;
-  api
-    .runSchema()
-    .then((s) => {
-      defaults = s.defaults;
-      renderConfig();
-    })
-    .catch(() => {});
+  let finished = false;
 
-  // ------------------------------------------------------------------ skeleton
-
-  const {
-    titleEl,
-    badgeSlot,
-    metaEl,
-    actionsEl,
-    stepper,
-    overallBar,
-    progressText,
-    verdictEl,
-    connEl,
-    smoothInput,
-    smoothValue,
-    logInput,
-    resetZoom,
-    usageSel,
-    grid,
-    summaryEl,
-    framesEl,
-    framesCard,
-    configEl,
-    eventsEl,
-    logEl,
-    downloadsEl,
-    errorEl,
-  } = runSkeleton(view, id);
-
-  if (!plotlyReady()) grid.append(plotlyMissing());
-
-  // ------------------------------------------------------------------ charts
-
-  const charts = [];
-  for (const spec of chartSpecs()) {
-    const controls = [];
-    if (spec.id === "usage") controls.push(usageSel);
-    const { card, plot, empty } = chartCard({
-      id: spec.id,
-      title: spec.title,
-      caption: spec.caption,
-      fig: spec.fig,
-      figNote: spec.figNote,
-      controls,
-    });
-    grid.append(card);
-    const chart = new SeriesChart(plot, empty, store, spec);
-    chart.card = card;
-    charts.push(chart);
-    page.charts[spec.id] = chart;
-  }
-  const chartCtx = () => {
-    const cfg = run.config || {};
-    const s = run.summary || {};
-    let Z = latentsOf(run).n;
-    if (!Z) {
-      const zs = store.keys().filter((k) => /^latent\/usage\/\d+$/.test(k));
-      if (zs.length) Z = zs.length;
-    }
-    const ctx = {
-      Z,
-      method: run.method,
-      threshold: cfg.collapse?.threshold ?? 1,
-      finalEpisodes: cfg.remap?.final_episodes,
-    };
-    if (s.expert_return !== undefined) {
-      ctx.expert = s.expert_return;
-      ctx.expertNote = cfg.expert === "noisy" ? `noisy expert, ${cfg.remap?.final_episodes ?? "?"} episodes` : "";
-      ctx.random = s.random_return;
-    } else if (page.shippedExpert !== undefined) {
-      ctx.expert = page.shippedExpert;
-      ctx.expertNote = "shipped PPO, deterministic";
-    }
-    return ctx;
-  };
-  const setCtx = () => {
-    const ctx = chartCtx();
-    for (const c of charts) c.ctx = { ...c.ctx, ...ctx };
-  };
+  const ctx = () => chartContext(run, store.keys(), page.shippedExpert);
   // Draws every chart from the store, which already holds every queued point: drop the queue.
   const renderAll = () => {
     live.discardPending();
-    setCtx();
-    for (const c of charts) c.render();
+    charts.render(ctx());
   };
-
-  api
-    .experts()
-    .then((list) => {
-      const e = list.find((x) => x.env_id === run.env);
-      if (e?.deterministic_return) {
-        page.shippedExpert = e.deterministic_return.mean;
-        if (live.ready) renderAll();
-      }
-    })
-    .catch(() => {});
-
-  bindControls({ smoothInput, smoothValue, logInput, resetZoom, usageSel }, charts, { id, query, redraw: renderAll });
-
-  // ------------------------------------------------------------------ live data
-
-  const live = new RunLive(
-    id,
-    store,
-    {
-      points: (batch) => {
-        const zBefore = charts[0].ctx.Z; // |Z| known only from the usage keys: rescale when it appears
-        setCtx();
-        if (charts[0].ctx.Z !== zBefore) {
-          renderAll();
-          renderHead();
-        } else {
-          for (const c of charts) c.extend(batch);
-        }
-        updateVerdict();
-      },
-      redraw: () => {
-        renderAll();
-        updateVerdict();
-      },
-      run: (job) => applyRun(job),
-      progress: (d) => {
-        run = { ...run, progress: { phase: d.phase, step: d.step, total: d.total, fraction: d.fraction } };
-        renderProgress();
-      },
-      event: (d) => addEvent(d, true),
-      end: () => finish(),
-      conn: (state, info) => {
-        connEl.dataset.conn = state;
-        connEl.textContent = connText(state, info);
-        connEl.title = state === "live" ? "New points arrive over Server-Sent Events" : "";
-      },
-    },
-    { chartWidth: () => charts[0]?.el.clientWidth, status: () => run.status },
-  );
-  page.live = live.batches;
-  page.stream = live.stream;
-  live.start();
-
-  // ------------------------------------------------------------------ header, progress
+  const head = () => renderHead(els, run, ctx().Z, applyRun);
+  const verdict = () => renderVerdict(els.verdictEl, runVerdict(run, verdictSignals(store, log.events)));
+  const cards = () => {
+    head();
+    renderProgress(els, run);
+    renderDetails(els, run, defaults);
+    verdict();
+  };
 
   function applyRun(next) {
     if (!next || next.id !== id) return;
     const prevStatus = run.status;
     run = next;
     page.run = run;
-    renderHead();
-    renderProgress();
-    renderSummary();
-    renderConfig();
-    updateVerdict();
+    cards();
     if (live.ready && (prevStatus !== run.status || run.summary)) renderAll();
     if (TERMINAL.has(run.status) && !TERMINAL.has(prevStatus)) finish();
   }
 
-  function renderHead() {
-    titleEl.textContent = run.name ? `${run.name}` : `Run #${id}`;
-    document.title = `${run.name || `Run #${id}`} · ${STATUS_TEXT[run.status] || run.status} · ILPO Studio`;
-    replace(
-      badgeSlot,
-      statusBadge(run.status),
-      run.cancel_requested && ACTIVE.has(run.status) ? h("span.tag", "cancel requested") : null,
-    );
-    renderMeta(metaEl, run, chartCtx().Z);
-    const buttons = [];
-    if (ACTIVE.has(run.status)) {
-      buttons.push(
-        h(
-          "button.btn.btn-ghost",
-          { type: "button", "data-action": "cancel", disabled: run.cancel_requested, onclick: cancel },
-          run.cancel_requested ? "Cancelling…" : "Cancel run",
-        ),
-      );
-    }
-    if (!run.external)
-      buttons.push(
-        h(
-          "a.btn.btn-ghost",
-          { href: `#/new?from=${id}`, title: "Open the New-run form with this run's config" },
-          "New run from this",
-        ),
-      );
-    buttons.push(
-      h(
-        "a.btn.btn-ghost",
-        {
-          href: `#/runs?select=${id}${run.env ? `&env=${encodeURIComponent(run.env)}` : ""}`,
-          "data-action": "compare",
-          title: "Pick the runs to compare this one with (this run is selected)",
-        },
-        "Compare with…",
-      ),
-    );
-    if (TERMINAL.has(run.status))
-      buttons.push(
-        h("button.btn.btn-ghost.btn-danger", { type: "button", "data-action": "delete", onclick: remove }, "Delete"),
-      );
-    replace(actionsEl, buttons);
-  }
-
-  function renderProgress() {
-    renderStepper(stepper, run);
-    setProgress(overallBar, run.status === "queued" ? 0 : overallFraction(run));
-    overallBar.className = `progress progress-large progress-${run.status}${overallBar.classList.contains("indeterminate") ? " indeterminate" : ""}`;
-    let text = progressLabel(run);
-    if (run.status === "running" && run.started_at) text += ` · running for ${fmtElapsed(run)}`;
-    else if (TERMINAL.has(run.status) && run.finished_at && run.started_at)
-      text = `${STATUS_TEXT[run.status]} after ${fmtElapsed(run)}`;
-    progressText.textContent = text;
-  }
-
-  function updateVerdict() {
-    const u = store.get("latent/unique_latents");
-    const f = store.get("latent/collapsed");
-    const lastFlip = events.filter((e) => e.kind === "collapse" || e.kind === "recovered").pop();
-    renderVerdict(
-      verdictEl,
-      runVerdict(run, {
-        lastUnique: u?.values.length ? u.values[u.values.length - 1] : null,
-        flagged: (f?.values.length ? f.values[f.values.length - 1] === 1 : false) || lastFlip?.kind === "collapse",
-      }),
-    );
-  }
-
-  // ------------------------------------------------------------------ details
-
-  function renderSummary() {
-    renderError(errorEl, run);
-    renderSummaryCard(summaryEl, run);
-    renderFrames(framesCard, framesEl, run);
-  }
-
-  function renderConfig() {
-    renderConfigCard(configEl, run, defaults);
-  }
-
-  function addEvent(ev, live = false) {
-    if (events.some((e) => e.time === ev.time && e.message === ev.message)) return;
-    events.push(ev);
-    events.sort((a, b) => a.time - b.time);
-    renderEvents();
-    // One toast per run, replaced by the next flip and gone after a while: the verdict card
-    // above the charts keeps the state.
-    if (live && (ev.kind === "collapse" || ev.kind === "recovered"))
-      notify(`Run #${id}: ${ev.message}`, ev.kind === "collapse" ? "error" : "ok", {
-        key: `collapse-${id}`,
-        timeout: 8000,
-      });
-    if (ev.kind === "collapse" || ev.kind === "recovered") updateVerdict();
-  }
-
-  function renderEvents() {
-    renderEventsCard(eventsEl, events);
-  }
-
-  // log: the tail once, then follow with offsets while the run is active
-  let logOffset = null;
-  let logText = "";
-  async function readLog() {
-    try {
-      const resp = await api.logs(id, logOffset === null ? { limit: 32768 } : { offset: logOffset, limit: 65536 });
-      if (logOffset === null) for (const e of resp.events || []) addEvent(e);
-      logText = (logText + resp.text).split("\n").slice(-400).join("\n");
-      logOffset = resp.next_offset;
-      logEl.textContent = logText || run.log_tail || "(no output yet)";
-      logEl.scrollTop = logEl.scrollHeight;
-      const size = view.querySelector(".log-size");
-      if (size) size.textContent = resp.size ? fmtBytes(resp.size) : ""; // gone if the page was left
-    } catch (err) {
-      if (err.name !== "AbortError") notifyError(err, "Reading the log");
-    }
-  }
-  readLog();
-  const logTimer = setInterval(() => {
-    if (ACTIVE.has(run.status)) readLog();
-  }, 2000);
-
-  async function renderDownloads() {
-    let files = [];
-    try {
-      files = await api.artifacts(id);
-    } catch (err) {
-      notifyError(err, "Listing the run's files");
-    }
-    renderDownloadsCard(downloadsEl, id, files, ACTIVE.has(run.status));
-  }
-  renderDownloads();
-
-  let finished = false;
   async function finish() {
-    if (finished || disposed) return;
+    if (finished || live.stopped) return;
     finished = true;
     try {
       const fresh = await api.run(id);
@@ -358,49 +64,86 @@ export async function runPage(view, { params, query = {} }) {
     } catch (err) {
       notifyError(err, "Reading the finished run");
     }
-    readLog();
-    renderDownloads();
+    log.read();
+    log.files();
   }
 
-  async function cancel() {
-    if (!confirmAction(`Cancel run #${id}? Its training stops; what it logged stays.`)) return;
-    try {
-      applyRun(await api.cancelRun(id));
-      notify(`Run #${id}: cancel requested`, "ok");
-    } catch (err) {
-      notifyError(err, "Cancel");
-    }
-  }
-
-  async function remove() {
-    if (!confirmAction(`Delete run #${id}, its metrics, logs and files?`)) return;
-    try {
-      await api.deleteRun(id);
-      notify(`Run #${id} deleted`, "ok");
-      location.hash = "#/runs";
-    } catch (err) {
-      notifyError(err, "Delete");
-    }
-  }
-
-  renderHead();
-  renderProgress();
-  renderSummary();
-  renderConfig();
-  updateVerdict();
-  renderEvents();
-  const tickTimer = setInterval(() => {
-    if (run.status === "running") renderProgress();
-    const ago = metaEl.querySelector(".created-ago");
-    if (ago) ago.textContent = `created ${fmtAgo(run.created_at)}`;
-  }, 1000);
+  const log = new RunLog(id, { ...els, view }, { run: () => run, onFlip: verdict });
+  const on = {
+    points: (batch) => {
+      if (charts.extend(batch, ctx())) head(); // |Z| appeared: the meta line shows it
+      verdict();
+    },
+    redraw: () => {
+      renderAll();
+      verdict();
+    },
+    run: applyRun,
+    progress: (d) => {
+      run = { ...run, progress: { phase: d.phase, step: d.step, total: d.total, fraction: d.fraction } };
+      renderProgress(els, run);
+    },
+    event: (d) => log.addEvent(d, true),
+    end: finish,
+    conn: (state, info) => renderConn(els.connEl, state, info),
+  };
+  const live = new RunLive(id, store, on, { chartWidth: () => charts.width(), status: () => run.status });
+  Object.assign(page, { live: live.batches, stream: live.stream });
+  bindControls(els, charts.list, { id, query, redraw: renderAll });
+  optional(api.runSchema(), (s) => {
+    defaults = s.defaults;
+    renderConfig(els.configEl, run, defaults);
+  });
+  optional(shippedExpertReturn(run.env), (r) => {
+    page.shippedExpert = r;
+    if (r !== undefined && live.ready) renderAll();
+  });
+  live.start();
+  log.start();
+  cards();
+  log.render();
+  const tickTimer = setInterval(() => tickHead(els, run), 1000);
 
   return () => {
-    disposed = true;
     live.stop();
-    clearInterval(logTimer);
+    log.stop();
     clearInterval(tickTimer);
-    for (const c of charts) c.destroy();
+    charts.destroy();
     document.title = "ILPO Studio";
   };
+}
+
+/** Extras the page works without (the paper defaults, the shipped expert): errors stay quiet. */
+function optional(promise, then) {
+  promise.then(then).catch(() => {});
+}
+
+/** The shipped expert's deterministic return on this env, when there is one. */
+async function shippedExpertReturn(env) {
+  const e = (await api.experts()).find((x) => x.env_id === env);
+  return e?.deterministic_return?.mean;
+}
+
+/** The run record, or null after showing why it could not be read. */
+async function loadRun(view, id, rawId) {
+  try {
+    return await api.run(id);
+  } catch (err) {
+    replace(view, loadError(rawId, err));
+    return null;
+  }
+}
+
+function loadError(rawId, err) {
+  return h(
+    "section.page",
+    h("h1", `Run #${rawId}`),
+    h(
+      "p.callout.callout-bad",
+      err.status === 404
+        ? `There is no run #${rawId} (${err.message}).`
+        : `Could not load run #${rawId}: ${err.message}`,
+    ),
+    h("p", h("a", { href: "#/runs" }, "← All runs")),
+  );
 }

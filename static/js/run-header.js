@@ -1,0 +1,110 @@
+// The run page's header: title, status badge, meta line, the action buttons (and what they
+// do), the phase stepper and the overall progress bar.
+import { api } from "./api.js";
+import { ACTIVE, fmtAgo, h, overallFraction, replace, setProgress, statusBadge, TERMINAL } from "./dom.js";
+import { connText, fmtElapsed, progressLabel, STATUS_TEXT } from "./format.js";
+import { renderMeta, renderStepper } from "./run-details.js";
+import { confirmAction, notify, notifyError } from "./ui.js";
+
+/**
+ * @param {object} els  runSkeleton's elements
+ * @param {object} run
+ * @param {number|null} Z  |Z| as the charts know it
+ * @param {(run: object) => void} onRun  takes the run a button's request returned
+ */
+export function renderHead(els, run, Z, onRun) {
+  const id = run.id;
+  els.titleEl.textContent = run.name ? `${run.name}` : `Run #${id}`;
+  document.title = `${run.name || `Run #${id}`} · ${STATUS_TEXT[run.status] || run.status} · ILPO Studio`;
+  replace(
+    els.badgeSlot,
+    statusBadge(run.status),
+    run.cancel_requested && ACTIVE.has(run.status) ? h("span.tag", "cancel requested") : null,
+  );
+  renderMeta(els.metaEl, run, Z);
+  const buttons = [];
+  if (ACTIVE.has(run.status)) {
+    buttons.push(
+      h(
+        "button.btn.btn-ghost",
+        { type: "button", "data-action": "cancel", disabled: run.cancel_requested, onclick: () => cancel(id, onRun) },
+        run.cancel_requested ? "Cancelling…" : "Cancel run",
+      ),
+    );
+  }
+  if (!run.external)
+    buttons.push(
+      h(
+        "a.btn.btn-ghost",
+        { href: `#/new?from=${id}`, title: "Open the New-run form with this run's config" },
+        "New run from this",
+      ),
+    );
+  buttons.push(
+    h(
+      "a.btn.btn-ghost",
+      {
+        href: `#/runs?select=${id}${run.env ? `&env=${encodeURIComponent(run.env)}` : ""}`,
+        "data-action": "compare",
+        title: "Pick the runs to compare this one with (this run is selected)",
+      },
+      "Compare with…",
+    ),
+  );
+  if (TERMINAL.has(run.status))
+    buttons.push(
+      h(
+        "button.btn.btn-ghost.btn-danger",
+        { type: "button", "data-action": "delete", onclick: () => remove(id) },
+        "Delete",
+      ),
+    );
+  replace(els.actionsEl, buttons);
+}
+
+export function renderProgress(els, run) {
+  const { stepper, overallBar, progressText } = els;
+  renderStepper(stepper, run);
+  setProgress(overallBar, run.status === "queued" ? 0 : overallFraction(run));
+  overallBar.className = `progress progress-large progress-${run.status}${overallBar.classList.contains("indeterminate") ? " indeterminate" : ""}`;
+  let text = progressLabel(run);
+  if (run.status === "running" && run.started_at) text += ` · running for ${fmtElapsed(run)}`;
+  else if (TERMINAL.has(run.status) && run.finished_at && run.started_at)
+    text = `${STATUS_TEXT[run.status]} after ${fmtElapsed(run)}`;
+  progressText.textContent = text;
+}
+
+/** Once a second: the running clock and the "created ... ago" chip. */
+export function tickHead(els, run) {
+  if (run.status === "running") renderProgress(els, run);
+  const ago = els.metaEl.querySelector(".created-ago");
+  if (ago) ago.textContent = `created ${fmtAgo(run.created_at)}`;
+}
+
+async function cancel(id, onRun) {
+  if (!confirmAction(`Cancel run #${id}? Its training stops; what it logged stays.`)) return;
+  try {
+    onRun(await api.cancelRun(id));
+    notify(`Run #${id}: cancel requested`, "ok");
+  } catch (err) {
+    notifyError(err, "Cancel");
+  }
+}
+
+async function remove(id) {
+  if (!confirmAction(`Delete run #${id}, its metrics, logs and files?`)) return;
+  try {
+    await api.deleteRun(id);
+    notify(`Run #${id} deleted`, "ok");
+    location.hash = "#/runs";
+  } catch (err) {
+    notifyError(err, "Delete");
+  }
+}
+
+/** The stream's state chip ("live", "reconnecting in 4 s", ...). */
+export function renderConn(el, state, info) {
+  el.dataset.conn = state;
+  el.textContent = connText(state, info);
+  el.title = state === "live" ? "New points arrive over Server-Sent Events" : "";
+}
