@@ -1,6 +1,8 @@
-// Unit tests of the run page's pure parts: live point batching, the controls' URL state.
+// Unit tests of the run page's pure parts: live point batching, the controls' URL state,
+// what the page derives from a run and its series.
 import assert from "node:assert/strict";
 import { test } from "node:test";
+import { addEventTo, chartContext, isFlip, logTail, verdictSignals } from "../../static/js/run-state.js";
 import { clampSmoothing, parseSmoothing, runHash, smoothingLabel } from "../../static/js/run-controls.js";
 import {
   flushDelay,
@@ -82,4 +84,67 @@ test("runHash keeps the smoothing in the URL only when it is on, and round-trips
   assert.equal(parseSmoothing(smooth, null), 0.85);
   assert.equal(smoothingLabel(0), "off");
   assert.equal(smoothingLabel(0.6), "0.60");
+});
+
+test("chartContext: |Z| from the summary, else the config, else the usage keys held", () => {
+  const run = {
+    method: "ilpo-mp",
+    config: { latents: "auto", collapse: { threshold: 2 }, remap: { final_episodes: 5 } },
+  };
+  const keys = ["latent/usage/0", "latent/usage/1", "latent/usage/2", "latent/usage_entropy"];
+  assert.equal(chartContext(run, keys).Z, 3);
+  assert.equal(chartContext(run, []).Z, null);
+  assert.equal(chartContext({ ...run, config: { ...run.config, latents: 4 } }, keys).Z, 4);
+  assert.equal(chartContext({ ...run, summary: { latents: 6 } }, keys).Z, 6);
+  const ctx = chartContext(run, keys);
+  assert.equal(ctx.threshold, 2);
+  assert.equal(ctx.finalEpisodes, 5);
+  assert.equal(ctx.method, "ilpo-mp");
+  assert.equal(chartContext({ config: {} }).threshold, 1); // the default threshold
+});
+
+test("chartContext: the run's own expert and random returns win over the shipped expert", () => {
+  const run = { config: { expert: "noisy", remap: { final_episodes: 10 } } };
+  assert.equal(chartContext(run, [], 500).expert, 500);
+  assert.equal(chartContext(run, [], 500).expertNote, "shipped PPO, deterministic");
+  assert.equal(chartContext(run, []).expert, undefined);
+  const own = chartContext({ ...run, summary: { expert_return: 480, random_return: 20 } }, [], 500);
+  assert.deepEqual([own.expert, own.random, own.expertNote], [480, 20, "noisy expert, 10 episodes"]);
+});
+
+test("verdictSignals: the last unique-latents value and the collapsed flag from series or events", () => {
+  const series = new Map([
+    ["latent/unique_latents", { values: [4, 3, 1] }],
+    ["latent/collapsed", { values: [0, 0, 1] }],
+  ]);
+  assert.deepEqual(verdictSignals(series, []), { lastUnique: 1, flagged: true });
+  assert.deepEqual(verdictSignals(new Map(), []), { lastUnique: null, flagged: false });
+  const flips = [
+    { kind: "collapse", time: 1 },
+    { kind: "info", time: 2 },
+  ];
+  assert.equal(verdictSignals(new Map(), flips).flagged, true);
+  assert.equal(verdictSignals(new Map(), [...flips, { kind: "recovered", time: 3 }]).flagged, false);
+  assert.equal(isFlip({ kind: "recovered" }), true);
+  assert.equal(isFlip({ kind: "info" }), false);
+});
+
+test("addEventTo keeps events sorted by time and drops repeats", () => {
+  const events = [];
+  assert.equal(addEventTo(events, { time: 2, message: "b" }), true);
+  assert.equal(addEventTo(events, { time: 1, message: "a" }), true);
+  assert.equal(addEventTo(events, { time: 2, message: "b" }), false); // from the log and the stream
+  assert.deepEqual(
+    events.map((e) => e.message),
+    ["a", "b"],
+  );
+});
+
+test("logTail keeps the last lines of what was read", () => {
+  assert.equal(logTail("a\nb", "\nc\nd", 2), "c\nd");
+  assert.equal(logTail("", "one"), "one");
+  const long = Array.from({ length: 500 }, (_, i) => `line ${i}`).join("\n");
+  const tail = logTail("", long);
+  assert.equal(tail.split("\n").length, 400);
+  assert.ok(tail.endsWith("line 499"));
 });
