@@ -64,7 +64,8 @@ def export(src: Path, dst: Path, every: int) -> int:
 def report(summary: SweepSummary) -> str:
     """The table of final returns per (method, expert) beside the paper's reading."""
     lines = [
-        f"# Sweep {summary.config.env}: {summary.status}",
+        f"# Sweep {summary.config.env}: {sum(g.finished for g in summary.groups)} of "
+        f"{sum(g.seeds for g in summary.groups)} members finished",
         "",
         "| method | expert | seeds done | final return (mean ± std) | 95% interval | normalized"
         " | still collapsed | expert / random | paper (Fig. 5/8) |",
