@@ -14,6 +14,15 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 
 Method = Literal["ilpo", "ilpo-mp", "guided"]
 ExpertKind = Literal["deterministic", "noisy"]
+CollapseSignal = Literal[
+    "perplexity",
+    "dead_latents",
+    "mutual_information",
+    "mode_separation",
+    "choice_winner_gap",
+    "probe_nmi",
+]
+"""Window signals of ``ilpo.diagnostics.signals`` that a collapse rule can watch."""
 
 #: Methods that need the clustering mode prior (Sec. 4.2, 4.3).
 MODE_PRIOR_METHODS: frozenset[str] = frozenset({"ilpo-mp", "guided"})
@@ -84,6 +93,44 @@ class CollapseConfig(FrozenConfig):
     """A batch counts as collapsed when the latent policy picks at most this many latents."""
     window: Annotated[int, Field(ge=1)] = 500
     """Consecutive collapsed batches after which the run is flagged."""
+    on_collapse: Literal["continue", "stop"] = "continue"
+    """What a flagged collapse does to the run: continue training, or stop it early."""
+    signals: tuple[CollapseSignal, ...] = (
+        "perplexity",
+        "dead_latents",
+        "mutual_information",
+        "mode_separation",
+    )
+    """Window signals that vote for a collapse besides the unique latents (docs/diagnostics.md)."""
+    quorum: Annotated[int, Field(ge=0, le=6)] = 2
+    """Voting signals flagged together that make a collapse (0: the unique latents alone)."""
+    patience: Annotated[int, Field(ge=1, le=100_000)] = 5
+    """Consecutive logging windows a signal must meet its rule before it is flagged."""
+    warmup: Annotated[int, Field(ge=0)] = 200
+    """Latent steps before the window signals may flag (the policy starts uniform)."""
+    perplexity_below: Annotated[float, Field(ge=0, le=1)] = 0.45
+    """Normalized perplexity exp(H)/|Z| of latent usage at or below which usage is collapsed."""
+    dead_after: Annotated[int, Field(ge=1)] = 100
+    """Steps without being chosen after which a latent counts as dead; flagged when at most
+    ``threshold`` latents are alive."""
+    mi_below: Annotated[float, Field(ge=0, le=1)] = 0.05
+    """Mutual-information proxy, as a fraction of log |Z|, at or below which pi is flagged."""
+    separation_below: Annotated[float, Field(ge=0)] = 0.05
+    """Generator mode separation (pairwise delta distance / mean |delta|) flagged at or below."""
+    gap_above: Annotated[float, Field(ge=0, le=1)] = 0.5
+    """Total variation between choices and Eq. 5 min-winners flagged at or above (a warning)."""
+    probe_nmi_below: Annotated[float, Field(ge=0, le=1)] = 0.05
+    """Ground-truth probe NMI flagged at or below (diverse but useless latents)."""
+    probe_size: Annotated[int, Field(ge=0, le=100_000)] = 512
+    """States of the fixed slice the ground-truth probe scores (0: no probe); diagnostics only."""
+
+    @field_validator("signals", mode="before")
+    @classmethod
+    def _split_signals(cls, value: Any) -> Any:
+        # CLI flags and form fields give "a,b,c"
+        if isinstance(value, str):
+            return tuple(part.strip() for part in value.split(",") if part.strip())
+        return value
 
 
 class DatasetConfig(FrozenConfig):

@@ -37,10 +37,18 @@ from ilpo.diagnostics.collapse import (
     policy_entropies,
     usage_entropies,
 )
+from ilpo.diagnostics.probe import ActionProbe
+from ilpo.diagnostics.signals import LatentWindow
 from ilpo.losses import guidance_weight, latent_loss_terms, pretrain_loss
 from ilpo.models import NGF, LatentModel, leaky, seeded_latent_model
 from ilpo.sinks import MetricsSink
-from ilpo.train import MetricWindow, as_tensors, steps_per_epoch
+from ilpo.train import (
+    MetricWindow,
+    as_tensors,
+    report_collapse_event,
+    steps_per_epoch,
+    window_signals,
+)
 
 log = logging.getLogger(__name__)
 
@@ -332,10 +340,12 @@ def learn_latent_policy_ensemble(
     callbacks: Sequence[Callback],
     log_every: int,
     guidance_labels: np.ndarray | Sequence[np.ndarray] | None = None,
+    probe: ActionProbe | None = None,
 ) -> list[PhaseOutcome]:
     """``ilpo.train.learn_latent_policy`` (Eqs. 5, 6; guided: Eq. 10) for every member at once.
 
-    Each member's outcome has its last metrics window and its collapse detector.
+    Each member's outcome has its last metrics window and its collapse detector; the window
+    signals (and the diagnostics-only ``probe``) are computed for all members at once.
     """
     _check(ensemble, seeds, sinks, callbacks)
     device, size = ensemble.device, ensemble.size
@@ -349,9 +359,10 @@ def learn_latent_policy_ensemble(
     windows = [MetricWindow(ensemble.n_latents) for _ in seeds]
     usage_sum = torch.zeros(size, ensemble.n_latents, dtype=torch.int64, device=device)
     wins_sum = torch.zeros_like(usage_sum)
+    signals = LatentWindow(ensemble.n_latents, collapse.dead_after, (size,), device)
     outcomes = _not_run(ensemble)
     for i in ensemble.active:
-        detector = CollapseDetector(threshold=collapse.threshold, window=collapse.window)
+        detector = CollapseDetector.from_config(collapse, ensemble.n_latents)
         outcomes[i].detector = detector
         callbacks[i].on_phase_start("latent", total)
     ensemble.train()
@@ -372,8 +383,10 @@ def learn_latent_policy_ensemble(
 
             step += 1
             probs = logits.detach().softmax(dim=-1)
-            usage = latent_histograms(probs.argmax(dim=-1), ensemble.n_latents)  # (S, |Z|)
+            choices = probs.argmax(dim=-1)
+            usage = latent_histograms(choices, ensemble.n_latents)  # (S, |Z|)
             min_wins = latent_histograms(terms.winners, ensemble.n_latents)
+            signals.add(step, probs, choices, terms.winners, usage)
             # One (k, S) float64 tensor and one .tolist(): float32 values are exact in it.
             losses = [terms.loss_min, terms.loss_exp, terms.total]
             if terms.loss_pretrain is not None:
@@ -384,6 +397,17 @@ def learn_latent_policy_ensemble(
             usage_sum += usage  # the windows' counts, summed for all members at once
             wins_sum += min_wins
             flush = step % log_every == 0 or step == total
+            member_signals: list[dict[str, float]] = []
+            if flush:  # the window signals of all members at once, one .tolist()
+                window = signals.flush(step, predictions, delta)
+                names = list(window)
+                table = torch.stack([window[k] for k in names]).t().tolist()
+                greedy = None if probe is None else probe.greedy_latents(ensemble)
+                for i, row in enumerate(table):
+                    scores = None if probe is None or greedy is None else probe.scores(greedy[i])
+                    member_signals.append(
+                        window_signals(dict(zip(names, row, strict=True)), scores)
+                    )
             for i, values in enumerate(per_seed.t().tolist()):
                 if ensemble.stopped[i] is not None:
                     continue
@@ -391,30 +415,33 @@ def learn_latent_policy_ensemble(
                 assert detector is not None
                 scalars = _latent_scalars(values, terms.guidance_weight)
                 event = detector.update(step, int(scalars["unique_latents"]))
-                if event == "collapse":
-                    message = (
-                        f"mode collapse at latent step {step} (epoch {epoch}): the latent "
-                        f"policy picked <= {collapse.threshold} latent action(s) for "
-                        f"{collapse.window} batches"
-                    )
-                    log.warning("seed %d: %s", seeds[i], message)
-                    callbacks[i].on_event("collapse", message)
-                elif event == "recovered":
-                    callbacks[i].on_event("recovered", f"latent usage recovered at step {step}")
+                who = f"seed {seeds[i]}: "
+                stop = report_collapse_event(
+                    event, detector, collapse, callbacks[i], step, epoch, who
+                )
                 windows[i].add(scalars)
                 if flush:
+                    event = detector.observe(step, member_signals[i])
+                    stop = stop or report_collapse_event(
+                        event, detector, collapse, callbacks[i], step, epoch, who
+                    )
                     windows[i].add_counts(usage=usage_sum[i], min_wins=wins_sum[i])
                     last = windows[i].flush("latent")
+                    last.update({f"latent/{k}": v for k, v in member_signals[i].items()})
                     last.update(
                         {
                             "latent/epoch": float(epoch),
                             "latent/progress": step / total,
                             "latent/collapsed": float(detector.collapsed_now),
+                            "latent/alarm": float(detector.alarm),
                         }
                     )
                     sinks[i].write(step, last)
                     outcomes[i].last = last
-                if callbacks[i].on_step("latent", step, total) is False:
+                if stop is not None:
+                    ensemble.stop_member(i, stop)
+                    outcomes[i].stopped = stop
+                elif callbacks[i].on_step("latent", step, total) is False:
                     ensemble.stop_member(i, stop_message("latent", step))
                     outcomes[i].stopped = ensemble.stopped[i]
             if flush:

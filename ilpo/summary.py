@@ -17,14 +17,39 @@ from pydantic import BaseModel, ConfigDict, Field
 
 SUMMARY_VERSION = 2
 
-CollapseState = Literal["healthy", "intermittent", "recovered", "collapsed", "not-run"]
+CollapseState = Literal[
+    "healthy", "intermittent", "recovered", "collapsed", "uninformative", "not-run"
+]
 """healthy: never flagged and rarely at the threshold; intermittent: never a whole window at
 the threshold, but often there; recovered: flagged, healthy again at the end; collapsed:
-flagged and still collapsed at the end; not-run: no latent learning step."""
+flagged and still collapsed at the end; uninformative: diverse usage, but the latents carry
+nothing (no mutual information, one mode of G, or no relation to the expert's actions);
+not-run: no latent learning step."""
 
 INTERMITTENT_FRACTION = 0.25
 """A run with at least this fraction of batches at or below the threshold, never for a whole
 window, is ``intermittent`` rather than ``healthy``."""
+
+
+class CollapseEvidence(BaseModel):
+    """One signal's part in a collapse verdict: its rule, its last value, since when flagged."""
+
+    model_config = ConfigDict(frozen=True)
+
+    signal: str
+    """``unique_latents`` (Fig. 1b) or a window signal of ``ilpo.diagnostics.signals``."""
+    rule: str
+    """When it flags, e.g. ``<= 0.45 for 5 windows``."""
+    votes: bool
+    """Whether it counts toward the collapse verdict (``collapse.signals``)."""
+    flagged: bool
+    """Flagged at the end of the phase."""
+    value: float | None = None
+    """Its last window's value."""
+    first_flagged_step: int | None = None
+    """The step its flag was first raised (when a live alert would fire)."""
+    since: int | None = None
+    """First step of its current flagged streak (None when not flagged now)."""
 
 
 class CollapseVerdict(BaseModel):
@@ -53,6 +78,10 @@ class CollapseVerdict(BaseModel):
     window: int
     verdict: str
     """The verdict in one sentence."""
+    alarm_step: int | None = None
+    """First step the combined detector raised a collapse (unique latents or a quorum)."""
+    evidence: list[CollapseEvidence] = Field(default_factory=list)
+    """Every watched signal (the unique latents first), flagged or not."""
 
 
 class DatasetSummary(BaseModel):

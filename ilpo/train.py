@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from ilpo.callbacks import Callback, check_step
+from ilpo.callbacks import Callback, TrainingStopped, check_step
 from ilpo.config import CollapseConfig, LatentConfig, PretrainConfig
 from ilpo.data import Transitions
 from ilpo.diagnostics.collapse import (
@@ -25,6 +25,8 @@ from ilpo.diagnostics.collapse import (
     policy_entropy,
     usage_entropy,
 )
+from ilpo.diagnostics.probe import ActionProbe
+from ilpo.diagnostics.signals import LatentWindow
 from ilpo.losses import guidance_weight, latent_losses, pretrain_loss
 from ilpo.models import LatentModel
 from ilpo.sinks import MetricsSink
@@ -80,6 +82,45 @@ def steps_per_epoch(n: int, batch_size: int) -> int:
 def adam(model: torch.nn.Module, lr: float, beta1: float) -> torch.optim.Adam:
     # fused: one kernel for all parameters instead of a few ops per tensor (same arithmetic)
     return torch.optim.Adam(model.parameters(), lr=lr, betas=(beta1, 0.999), fused=True)
+
+
+class CollapseStop(TrainingStopped):
+    """A run stopped by its collapse policy (``collapse.on_collapse = "stop"``)."""
+
+    def __init__(self, message: str, detector: CollapseDetector) -> None:
+        super().__init__(message)
+        self.detector = detector
+
+
+def report_collapse_event(
+    event: str | None,
+    detector: CollapseDetector,
+    collapse: CollapseConfig,
+    callback: Callback,
+    step: int,
+    epoch: int,
+    who: str = "",
+) -> str | None:
+    """Sends a detector's alarm change to the callback; returns why the run must stop (the
+    collapse policy says ``stop``), or None."""
+    if event == "collapse":
+        message = f"mode collapse at latent step {step} (epoch {epoch}): {detector.alarm_reason()}"
+        log.warning("%s%s", who, message)
+        callback.on_event("collapse", message)
+        if collapse.on_collapse == "stop":
+            return f"stopped on mode collapse at latent step {step} (collapse.on_collapse=stop)"
+    elif event == "recovered":
+        callback.on_event("recovered", f"latent usage recovered at step {step}")
+    return None
+
+
+def window_signals(
+    signals: dict[str, torch.Tensor], scores: dict[str, float] | None = None
+) -> dict[str, float]:
+    """One run's window signals as floats (``scores``: the ground-truth probe's, if any)."""
+    out = {key: float(value) for key, value in signals.items()}
+    out.update(scores or {})
+    return out
 
 
 def pretrain(
@@ -150,12 +191,16 @@ def learn_latent_policy(
     callback: Callback,
     log_every: int,
     guidance_labels: np.ndarray | None = None,
+    probe: ActionProbe | None = None,
 ) -> tuple[dict[str, float], CollapseDetector]:
     """ILPO latent policy learning; with ``guidance_labels``, guided ILPO-MP (Eq. 10).
 
     Reports per window: each loss term, unique latent actions per batch (Fig. 1b), the
     entropy of latent usage, how often each z is picked (``usage``) and wins the min of Eq. 5
-    (``min_wins``). The collapse detector sees every batch.
+    (``min_wins``), and the collapse signals of ``ilpo.diagnostics.signals`` (perplexity, idle
+    steps and dead latents, choice/min-winner agreement, mutual information, mode separation).
+    ``probe`` (diagnostics only) scores the greedy latents against the expert's actions; it
+    only reads the model. The collapse detector sees every batch and every window.
     """
     states, deltas = as_tensors(data, model.policy_head.weight.dtype)
     z1 = None if guidance_labels is None else torch.as_tensor(guidance_labels, dtype=torch.int64)
@@ -163,8 +208,9 @@ def learn_latent_policy(
     total = config.epochs * per_epoch
     optimizer = adam(model, config.lr, config.beta1)
     generator = torch.Generator().manual_seed(seed)
-    detector = CollapseDetector(threshold=collapse.threshold, window=collapse.window)
+    detector = CollapseDetector.from_config(collapse, model.n_latents)
     window = MetricWindow(model.n_latents)
+    signals = LatentWindow(model.n_latents, collapse.dead_after)
     last: dict[str, float] = {}
     callback.on_phase_start("latent", total)
     model.train()
@@ -183,18 +229,12 @@ def learn_latent_policy(
 
             step += 1
             probs = logits.detach().softmax(dim=1)
-            usage = latent_histogram(probs.argmax(dim=1), model.n_latents)
+            choices = probs.argmax(dim=1)
+            usage = latent_histogram(choices, model.n_latents)
             n_unique = int((usage > 0).sum())
             event = detector.update(step, n_unique)
-            if event == "collapse":
-                message = (
-                    f"mode collapse at latent step {step} (epoch {epoch}): the latent policy "
-                    f"picked <= {collapse.threshold} latent action(s) for {collapse.window} batches"
-                )
-                log.warning(message)
-                callback.on_event("collapse", message)
-            elif event == "recovered":
-                callback.on_event("recovered", f"latent usage recovered at step {step}")
+            stop = report_collapse_event(event, detector, collapse, callback, step, epoch)
+            signals.add(step, probs, choices, winners, usage)
             scalars = metrics.values()
             scalars.update(
                 unique_latents=float(n_unique),
@@ -203,15 +243,25 @@ def learn_latent_policy(
             )
             window.add(scalars, usage=usage, min_wins=latent_histogram(winners, model.n_latents))
             if step % log_every == 0 or step == total:
+                scores = None if probe is None else probe.scores(probe.greedy_latents(model))
+                values = window_signals(signals.flush(step, predictions, delta), scores)
+                event = detector.observe(step, values)
+                stop = stop or report_collapse_event(
+                    event, detector, collapse, callback, step, epoch
+                )
                 last = window.flush("latent")
+                last.update({f"latent/{key}": value for key, value in values.items()})
                 last.update(
                     {
                         "latent/epoch": float(epoch),
                         "latent/progress": step / total,
                         "latent/collapsed": float(detector.collapsed_now),
+                        "latent/alarm": float(detector.alarm),
                     }
                 )
                 sink.write(step, last)
+            if stop is not None:
+                raise CollapseStop(stop, detector)
             check_step(callback, "latent", step, total)
     callback.on_phase_end("latent")
     return last, detector

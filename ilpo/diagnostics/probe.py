@@ -1,0 +1,97 @@
+"""Ground-truth probe: does the greedy latent action carry the expert's action? (diagnostics)
+
+Where a dataset has the expert's actions, a fixed slice of its states is set aside once
+(``action_probe``); at each logging window the latent policy's greedy latent on that slice is
+compared with the expert's action: normalized mutual information (NMI, arithmetic mean of the
+two entropies, as scikit-learn's default) and purity (the fraction of samples whose latent's
+most frequent action is theirs). The actions live only here: they are never fed to training,
+the probe only reads the model (under ``torch.no_grad``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ilpo.data import Dataset
+
+
+def contingency(latents: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """(n_latents_seen, n_actions_seen) counts of (latent, action) pairs."""
+    _, li = np.unique(latents, return_inverse=True)
+    _, ai = np.unique(actions, return_inverse=True)
+    table = np.zeros((li.max(initial=-1) + 1, ai.max(initial=-1) + 1), dtype=np.int64)
+    np.add.at(table, (li, ai), 1)
+    return table
+
+
+def _entropy(counts: np.ndarray) -> float:
+    p = counts[counts > 0] / counts.sum()
+    return float(-(p * np.log(p)).sum())
+
+
+def normalized_mutual_information(latents: np.ndarray, actions: np.ndarray) -> float:
+    """I(latent; action) / mean(H(latent), H(action)); 0 when either is constant."""
+    table = contingency(np.asarray(latents), np.asarray(actions))
+    n = table.sum()
+    if n == 0:
+        return 0.0
+    h_l, h_a = _entropy(table.sum(axis=1)), _entropy(table.sum(axis=0))
+    if h_l == 0.0 or h_a == 0.0:
+        return 0.0
+    joint = table / n
+    outer = np.outer(joint.sum(axis=1), joint.sum(axis=0))
+    nz = joint > 0
+    mi = float((joint[nz] * np.log(joint[nz] / outer[nz])).sum())
+    return max(0.0, mi / ((h_l + h_a) / 2))
+
+
+def purity(latents: np.ndarray, actions: np.ndarray) -> float:
+    """Fraction of samples whose latent's most frequent action is their own."""
+    table = contingency(np.asarray(latents), np.asarray(actions))
+    n = table.sum()
+    return float(table.max(axis=1).sum() / n) if n else 0.0
+
+
+@dataclass(frozen=True)
+class ActionProbe:
+    """A fixed slice of states and the expert's actions there."""
+
+    states: torch.Tensor
+    """(P, obs_dim) float32 flat states."""
+    actions: np.ndarray
+
+    def greedy_latents(self, model: torch.nn.Module) -> np.ndarray:
+        """argmax_z pi(z|s) on the slice: (P,) for a LatentModel, (S, P) for an ensemble."""
+        states = self.states
+        dtype = next(model.parameters()).dtype
+        device = next(model.parameters()).device
+        with torch.no_grad():
+            if hasattr(model, "size"):  # a LatentEnsemble: (S, P, obs)
+                x = states.to(device, dtype).expand(model.size, *states.shape)  # type: ignore[attr-defined]
+                logits = model.policy_logits(model.encode(x))  # type: ignore[operator]
+            else:
+                logits = model.policy_logits(model.encode(states.to(device, dtype)))  # type: ignore[operator]
+        return logits.argmax(dim=-1).cpu().numpy()
+
+    def scores(self, latents: np.ndarray) -> dict[str, float]:
+        return {
+            "probe_nmi": normalized_mutual_information(latents, self.actions),
+            "probe_purity": purity(latents, self.actions),
+        }
+
+
+def action_probe(dataset: Dataset, size: int, seed: int = 0) -> ActionProbe | None:
+    """The probe of ``dataset`` (``size`` states drawn once with ``seed``), or None when the
+    dataset has no actions or ``size`` is 0."""
+    actions = dataset.ground_truth_actions()
+    if actions is None or size <= 0:
+        return None
+    n = len(dataset)
+    idx = np.sort(np.random.default_rng(seed).permutation(n)[: min(size, n)])
+    states = np.asarray(dataset.transitions.states)[idx].reshape(len(idx), -1)
+    return ActionProbe(
+        torch.as_tensor(states, dtype=torch.float32), np.asarray(actions)[idx].astype(np.int64)
+    )
