@@ -241,6 +241,7 @@ def _run_group(
             ensemble, data, config.latent, config.collapse, seeds=seeds, sinks=metrics,
             callbacks=cbs, log_every=config.log_every,
             guidance_labels=labels if config.method == "guided" else None,
+            probe=run_data.probe,
         )  # fmt: skip
     live = []
     for i, outcome in enumerate(outcomes):
@@ -248,6 +249,8 @@ def _run_group(
             continue  # stopped in pre-training
         if outcome.stopped is not None:
             stop(i, outcome.stopped)
+            if outcome.detector is not None and outcome.detector.alarm:  # on_collapse = stop
+                summaries[i]["collapse"] = outcome.detector.verdict()
             continue
         assert outcome.detector is not None
         summaries[i]["latent"] = outcome.last

@@ -28,6 +28,7 @@ import torch
 from ilpo.callbacks import Callback, CallbackList, TrainingStopped
 from ilpo.config import RunConfig
 from ilpo.data import Dataset, Transitions, get_dataset, load_dataset
+from ilpo.diagnostics.probe import ActionProbe, action_probe
 from ilpo.envs import env_info
 from ilpo.evaluate import random_return, run_episodes
 from ilpo.models import LatentModel, seeded_latent_model
@@ -41,7 +42,7 @@ from ilpo.summary import (
     RunSummary,
     normalized_score,
 )
-from ilpo.train import learn_latent_policy, pretrain
+from ilpo.train import CollapseStop, learn_latent_policy, pretrain
 
 log = logging.getLogger(__name__)
 
@@ -124,6 +125,8 @@ class RunData:
     latents_source: str
     labels: np.ndarray | None
     """Cluster pseudo-labels z^1 (Algorithm 1, line 2) for the methods with the mode prior."""
+    probe: ActionProbe | None = None
+    """The ground-truth probe (diagnostics only, never fed to training), when actions exist."""
 
     @property
     def obs_dim(self) -> int:
@@ -178,7 +181,9 @@ def prepare_data(
     if config.uses_mode_prior:
         assert dendrogram is not None
         labels = dendrogram.cut(n_latents)
-    return RunData(data, summary, n_latents, source, labels)
+    # Diagnostics only: the probe keeps its slice of the expert's actions to itself.
+    probe = action_probe(dataset, config.collapse.probe_size)
+    return RunData(data, summary, n_latents, source, labels, probe)
 
 
 def resolve_latents(
@@ -362,6 +367,7 @@ def run_pipeline(
                 model, data, config.latent, config.collapse, seed=config.seed, sink=metrics,
                 callback=callback, log_every=config.log_every,
                 guidance_labels=labels if config.method == "guided" else None,
+                probe=run_data.probe,
             )  # fmt: skip
         summary["latent"] = latent_last
         summary["collapse"] = detector.verdict()
@@ -380,6 +386,8 @@ def run_pipeline(
     except TrainingStopped as stop:
         summary["status"] = "stopped"
         summary["stopped"] = str(stop)
+        if isinstance(stop, CollapseStop):  # the collapse policy stopped it: keep the verdict
+            summary["collapse"] = stop.detector.verdict()
     finally:
         timer.timings["total"] = round(time.perf_counter() - started, 3)
         summary["timings"] = timer.timings

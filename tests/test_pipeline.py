@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -58,8 +59,16 @@ def test_training_never_reads_ground_truth_actions(tmp_path: Path, monkeypatch) 
         "none": None,
     }
     outputs = {}
-    # and any call of the diagnostics accessor fails loudly
-    monkeypatch.setattr(Dataset, "ground_truth_actions", lambda self: pytest.fail("read actions"))
+    # and any call of the diagnostics accessor fails loudly, but from the probe's own module
+    read = Dataset.ground_truth_actions
+
+    def guarded(self: Dataset) -> np.ndarray | None:
+        caller = sys._getframe(1).f_globals["__name__"]
+        if caller != "ilpo.diagnostics.probe":
+            pytest.fail(f"{caller} read the actions")
+        return read(self)
+
+    monkeypatch.setattr(Dataset, "ground_truth_actions", guarded)
     for name, actions in variants.items():
         path = save_dataset(
             Dataset(data.transitions, data.metadata, actions), tmp_path / f"{name}.npz"
@@ -70,11 +79,19 @@ def test_training_never_reads_ground_truth_actions(tmp_path: Path, monkeypatch) 
         outputs[name] = (summary, _weights(tmp_path / name / "latent_model.pt"))
     # Then the learned weights and the results are identical: the actions had no influence
     ref_summary, ref_weights = outputs["true"]
+    # though the probe (on by default) saw them: it scores the runs that have actions
+    probed = {name: _probe_keys(tmp_path / name) for name in variants}
+    assert probed == {"true": True, "shuffled": True, "none": False}
     for name in ("shuffled", "none"):
         summary, weights = outputs[name]
         assert summary.final_returns == ref_summary.final_returns
         for key, tensor in ref_weights.items():
             assert torch.equal(tensor, weights[key]), (name, key)
+
+
+def _probe_keys(out: Path) -> bool:
+    lines = (out / "metrics.jsonl").read_text().splitlines()
+    return any("latent/probe_nmi" in json.loads(line) for line in lines)
 
 
 def test_latents_auto_uses_the_cluster_count_selection(tmp_path: Path) -> None:

@@ -21,6 +21,8 @@ import torch
 from ilpo.config import CollapseConfig
 from ilpo.summary import INTERMITTENT_FRACTION, CollapseEvidence, CollapseVerdict
 
+USAGE_SIGNALS = ("perplexity", "dead_latents")
+"""Signals of the latent usage itself: a quorum is a collapse only with one of them."""
 USELESS_SIGNALS = ("mutual_information", "mode_separation", "probe_nmi")
 """Signals that, flagged while usage is diverse, make a run ``uninformative``."""
 
@@ -200,7 +202,11 @@ class CollapseDetector:
         return [f.name for f in self.flags.values() if f.votes and f.flagged]
 
     def _quorum_met(self) -> bool:
-        return self.quorum > 0 and len(self.voting_flagged()) >= self.quorum
+        # Diverse usage with uninformative latents is not a collapse (it is "uninformative"):
+        # a quorum needs a usage signal among its flagged signals.
+        flagged = self.voting_flagged()
+        usage = any(name in USAGE_SIGNALS for name in flagged)
+        return self.quorum > 0 and usage and len(flagged) >= self.quorum
 
     def _transition(self, step: int) -> str | None:
         now = self.collapsed_now or self._quorum_met()
