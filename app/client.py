@@ -35,7 +35,15 @@ from typing import Any
 import httpx
 from pydantic import ValidationError
 
-from app.wire import MAX_EVENTS, MAX_KEYS, MAX_VALUES, IngestBatch, IngestPoint, WorkerError
+from app.wire import (
+    MAX_EVENTS,
+    MAX_KEYS,
+    MAX_VALUES,
+    IngestBatch,
+    IngestLatents,
+    IngestPoint,
+    WorkerError,
+)
 
 
 def _finite(value: Any) -> float | None:
@@ -103,6 +111,7 @@ class StudioSink:
         self._points: collections.deque[tuple[int, dict[str, float | None]]] = collections.deque()
         self._n_values = 0
         self._events: list[dict[str, Any]] = []
+        self._latents: list[dict[str, Any]] = []
         self._logs: list[str] = []
         self._progress: dict[str, Any] | None = None
         self._progress_sent: dict[str, Any] | None = None
@@ -176,6 +185,37 @@ class StudioSink:
                 {"kind": str(kind)[:32], "message": str(message)[:10_000], "time": time.time()}
             )
 
+    def latents(
+        self,
+        step: int,
+        n_latents: int,
+        *,
+        choices: Any = None,
+        counts: Any = None,
+        winners: Any = None,
+        probs: Any = None,
+    ) -> None:
+        """One training batch of any latent-action model, for the server's collapse monitor.
+
+        ``choices``: the latent (code) of each sample (a list, numpy array or tensor), or
+        ``counts``: samples per latent. Optional: ``winners`` (a second assignment per sample,
+        e.g. ILPO's min-winners), ``probs`` (per-sample distributions, (batch, n_latents)).
+        The server computes the same signals as for ILPO runs (docs/diagnostics.md): unique
+        latents, normalized perplexity, idle steps and dead latents, agreement, the
+        mutual-information proxy, and the collapse verdict with its alerts, one window every
+        ``log_every`` batches of the run's config (default 10).
+        """
+        item: dict[str, Any] = {"step": int(step), "n_latents": int(n_latents)}
+        for key, value in (
+            ("choices", choices), ("counts", counts), ("winners", winners), ("probs", probs),
+        ):  # fmt: skip
+            if value is not None:
+                item[key] = json_safe(value.tolist() if hasattr(value, "tolist") else value)
+        IngestLatents.model_validate(item)  # the wire's rules, at the caller
+        with self._cond:
+            if not self.gone:
+                self._latents.append(item)
+
     def log(self, line: str) -> None:
         with self._cond:
             if len(self._logs) < 10_000:
@@ -233,7 +273,7 @@ class StudioSink:
     # ---------------------------------------------------------------- internals
 
     def _has_pending(self) -> bool:
-        return bool(self._points or self._events or self._logs) or (
+        return bool(self._points or self._events or self._logs or self._latents) or (
             self._progress is not None and self._progress != self._progress_sent
         )
 
@@ -254,6 +294,9 @@ class StudioSink:
         if self._events:
             body["events"] = self._events[:MAX_EVENTS]
             self._events = self._events[MAX_EVENTS:]
+        if self._latents:
+            body["latents"] = self._latents[:10_000]
+            self._latents = self._latents[10_000:]
         if self._logs:
             body["logs"], self._logs = self._logs, []
         if self._progress is not None and self._progress != self._progress_sent:

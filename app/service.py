@@ -17,6 +17,7 @@ from typing import Any
 
 from sqlalchemy.exc import IntegrityError
 
+from app.alerts import CollapseAlert, WebhookSender
 from app.broker import ALL, Broker, Throttle
 from app.compression import round_series
 from app.db import Database
@@ -29,6 +30,8 @@ from app.models import (
     DatasetRecord,
     ExternalRunCreate,
     IngestBatch,
+    IngestEvent,
+    IngestPoint,
     IngestResponse,
     Job,
     JobKind,
@@ -43,7 +46,8 @@ from app.queries import metric_reads, metric_writes
 from app.security import OutsideDataDir, confine
 from app.settings import Settings
 from app.supervisor import Supervisor, job_dir
-from ilpo.config import RunConfig
+from ilpo.config import CollapseConfig, RunConfig
+from ilpo.diagnostics.monitor import LatentMonitor
 
 log = logging.getLogger("app.service")
 
@@ -97,6 +101,15 @@ class Studio:
             settings, self.db, self.executor, self.publish_status, self.writer
         )
         self.started_at = time.time()
+        self.alerts: WebhookSender | None = None
+        if settings.collapse_webhook:
+            self.alerts = WebhookSender(
+                settings.collapse_webhook,
+                retries=settings.webhook_retries,
+                backoff=settings.webhook_backoff,
+            )
+        self.monitors: dict[int, tuple[LatentMonitor, int]] = {}
+        """External runs' latent monitors (``IngestBatch.latents``) and their last seq."""
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -106,6 +119,8 @@ class Studio:
         self.supervisor.start()
 
     def shutdown(self) -> None:
+        if self.alerts is not None:
+            self.alerts.close()
         self.supervisor.stop()
         self.all_progress.close()
         self.broker.close()
@@ -372,6 +387,8 @@ class Studio:
                     ],
                 }
             )
+        if batch.latents:
+            batch = self._monitor_latents(job, batch)
         full_result = None
         if batch.result is not None and job.kind == JobKind.analysis.value:
             # The full analysis (figure data) is a file; the job row keeps its headline.
@@ -400,6 +417,8 @@ class Studio:
             self.broker.publish(job_id, message)
             if ev["kind"] in ALL_EVENT_KINDS:
                 self.broker.publish(ALL, message)
+            if ev["kind"] == "collapse" and self.alerts is not None:
+                self.alerts.notify(self._collapse_alert(job, ev))
         if outcome.progress_changed:
             fraction = None
             if job.phase_total and job.phase_step is not None:
@@ -431,6 +450,49 @@ class Studio:
             stop=stop,
             status=JobStatus(job.status),
         )
+
+    def _collapse_alert(self, job: Job, ev: dict[str, Any]) -> CollapseAlert:
+        base = (self.settings.public_url or "").rstrip("/")
+        return CollapseAlert(
+            run_id=job.id,  # type: ignore[arg-type]
+            name=job.name,
+            env=job.env,
+            method=job.method,
+            message=str(ev.get("message", "")),
+            time=float(ev.get("time") or time.time()),
+            url=f"{base}/#/runs/{job.id}" if base else None,
+        )
+
+    def _monitor_latents(self, job: Job, batch: IngestBatch) -> IngestBatch:
+        """The collapse signals of an external model's latent batches, computed here with
+        ``ilpo.diagnostics`` and stored as the batch's own points and events."""
+        job_id: int = job.id  # type: ignore[assignment]
+        seq = batch.seq if batch.seq is not None else -1
+        entry = self.monitors.get(job_id)
+        if entry is not None and batch.seq is not None and seq <= entry[1]:
+            return batch.model_copy(update={"latents": []})  # a retried batch: counted once
+        points, events = list(batch.points), list(batch.events)
+        monitor = entry[0] if entry is not None else None
+        for item in batch.latents:
+            if monitor is None or monitor.n_latents != item.n_latents:
+                collapse = (job.config or {}).get("collapse") or {}
+                log_every = int((job.config or {}).get("log_every") or 10)
+                monitor = LatentMonitor(
+                    item.n_latents, CollapseConfig.model_validate(collapse), log_every
+                )
+            try:
+                window, happened = monitor.add(
+                    item.step, choices=item.choices, counts=item.counts, winners=item.winners,
+                    probs=item.probs,
+                )  # fmt: skip
+            except ValueError as exc:
+                raise Invalid("latents", str(exc)) from exc
+            if window is not None:
+                points.append(IngestPoint(step=item.step, metrics=window))
+            events.extend(IngestEvent(kind=k, message=m, time=time.time()) for k, m in happened)
+        assert monitor is not None
+        self.monitors[job_id] = (monitor, seq)
+        return batch.model_copy(update={"points": points, "events": events, "latents": []})
 
     def _append_logs(self, job_id: int, lines: list[str]) -> None:
         path = job_dir(self.settings, job_id) / "worker.log"
@@ -503,6 +565,7 @@ class Studio:
 def _is_heartbeat(batch: IngestBatch) -> bool:
     return not (
         batch.points
+        or batch.latents
         or batch.events
         or batch.progress is not None
         or batch.result is not None

@@ -99,6 +99,13 @@ class Settings(BaseModel):
     report_timeout: float = Field(120.0, ge=0)
     """How long a worker that cannot reach the server retries its final report before it
     exits; the server backfills its points from the journal (out/metrics.jsonl) later."""
+    collapse_webhook: str | None = None
+    """URL that receives a JSON POST when a run collapses (once per run; retried with
+    backoff). Empty: no webhook."""
+    webhook_retries: int = Field(5, ge=0, le=100)
+    """Retries of a failed webhook delivery (a 5xx reply or no connection)."""
+    webhook_backoff: float = Field(1.0, gt=0)
+    """Seconds before the first retry; each further retry waits twice as long."""
 
     @field_validator("allowed_hosts", mode="before")
     @classmethod

@@ -100,6 +100,29 @@ class IngestEvent(BaseModel):
     """Seconds since the epoch; null: the server's time of arrival."""
 
 
+class IngestLatents(BaseModel):
+    """One training batch of any latent-action model: the codes it chose (or their counts).
+    The server computes the collapse signals from them (``ilpo.diagnostics.monitor``)."""
+
+    step: Int64
+    n_latents: int = Field(ge=2, le=4096)
+    """|Z|: the codebook size or the number of latent actions."""
+    choices: list[int] | None = Field(default=None, max_length=65_536)
+    """The latent (code) chosen for each sample of the batch."""
+    counts: list[int] | None = Field(default=None, max_length=4096)
+    """Instead of ``choices``: how many samples chose each latent."""
+    winners: list[int] | None = Field(default=None, max_length=65_536)
+    """Optional second assignment per sample (ILPO: the min-winner of Eq. 5)."""
+    probs: list[list[FiniteFloat]] | None = Field(default=None, max_length=4096)
+    """Optional per-sample distributions over the latents (the mutual-information proxy)."""
+
+    @model_validator(mode="after")
+    def _one_of(self) -> IngestLatents:
+        if (self.choices is None) == (self.counts is None):
+            raise ValueError("send either choices or counts")
+        return self
+
+
 class IngestProgress(BaseModel):
     phase: str = Field(max_length=32)
     step: Int64 | None = None
@@ -119,6 +142,8 @@ class IngestBatch(BaseModel):
     """Increasing batch number; a batch whose seq was already accepted is ignored (retries)."""
     points: list[IngestPoint] = Field(default_factory=list, max_length=MAX_POINTS)
     events: list[IngestEvent] = Field(default_factory=list, max_length=MAX_EVENTS)
+    latents: list[IngestLatents] = Field(default_factory=list, max_length=10_000)
+    """Per-batch latent choices of an external latent-action model (``StudioSink.latents``)."""
     logs: list[str] = Field(default_factory=list, max_length=MAX_LOG_LINES)
     """Lines the worker printed (remote workers); appended to the job's log."""
     progress: IngestProgress | None = None
