@@ -13,7 +13,7 @@ import shutil
 import time
 from contextlib import AbstractContextManager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy.exc import IntegrityError
 
@@ -47,7 +47,9 @@ from app.security import OutsideDataDir, confine
 from app.settings import Settings
 from app.supervisor import Supervisor, job_dir
 from ilpo.config import CollapseConfig, RunConfig
-from ilpo.diagnostics.monitor import LatentMonitor
+
+if TYPE_CHECKING:
+    from ilpo.diagnostics.monitor import LatentMonitor
 
 log = logging.getLogger("app.service")
 
@@ -465,7 +467,10 @@ class Studio:
 
     def _monitor_latents(self, job: Job, batch: IngestBatch) -> IngestBatch:
         """The collapse signals of an external model's latent batches, computed here with
-        ``ilpo.diagnostics`` and stored as the batch's own points and events."""
+        ``ilpo.diagnostics`` and stored as the batch's own points and events. torch loads
+        here, with the first latent batch: a server that never gets one stays without it."""
+        from ilpo.diagnostics.monitor import LatentMonitor
+
         job_id: int = job.id  # type: ignore[assignment]
         seq = batch.seq if batch.seq is not None else -1
         entry = self.monitors.get(job_id)
@@ -477,9 +482,11 @@ class Studio:
             if monitor is None or monitor.n_latents != item.n_latents:
                 collapse = (job.config or {}).get("collapse") or {}
                 log_every = int((job.config or {}).get("log_every") or 10)
-                monitor = LatentMonitor(
-                    item.n_latents, CollapseConfig.model_validate(collapse), log_every
-                )
+                try:
+                    config = CollapseConfig.model_validate(collapse)
+                except ValueError as exc:  # pydantic's ValidationError is a ValueError
+                    raise Invalid("config.collapse", str(exc)) from exc
+                monitor = LatentMonitor(item.n_latents, config, log_every)
             try:
                 window, happened = monitor.add(
                     item.step, choices=item.choices, counts=item.counts, winners=item.winners,

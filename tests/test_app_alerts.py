@@ -28,7 +28,7 @@ class Receiver:
         receiver = self
 
         class Handler(BaseHTTPRequestHandler):
-            def do_POST(self) -> None:  # noqa: N802
+            def do_POST(self) -> None:
                 length = int(self.headers["Content-Length"])
                 body = json.loads(self.rfile.read(length))
                 receiver.attempts += 1
@@ -142,7 +142,8 @@ def test_external_latents_become_signals_and_a_collapse(tmp_path: Path, receiver
         assert ingest(client, run_id, token, {"seq": 1, "latents": batches[:2]}).is_success
         assert ingest(client, run_id, token, {"seq": 2, "latents": batches[2:]}).is_success
         series = client.get(f"/api/runs/{run_id}/metrics").json()["series"]
-        bad = ingest(client, run_id, token, {"seq": 3, "latents": [{"step": 9, "n_latents": 4, "choices": [5]}]})  # fmt: skip
+        out_of_range = {"step": 9, "n_latents": 4, "choices": [5]}
+        bad = ingest(client, run_id, token, {"seq": 3, "latents": [out_of_range]})
         events = client.get(f"/api/runs/{run_id}/events").json()
         wait_for(lambda: receiver.bodies)
     # the retried first batch was counted once: window 1 = steps 1-2, uniform usage

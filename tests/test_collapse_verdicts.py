@@ -56,7 +56,7 @@ def test_healthy_run() -> None:
     detector, events = replay([(100, 3, HEALTHY)])
     verdict = detector.verdict()
     assert verdict.state == "healthy" and not verdict.collapsed and events == []
-    assert [e.signal for e in verdict.evidence][0] == "unique_latents"
+    assert verdict.evidence[0].signal == "unique_latents"
     assert not any(e.flagged for e in verdict.evidence)
     assert evidence(verdict, "perplexity").value == pytest.approx(0.9)
 
