@@ -69,6 +69,7 @@ const STATE_FLAG = {
   intermittent: ["warn", "intermittent"],
   recovered: ["warn", "recovered"],
   collapsed: ["bad", "collapsed"],
+  uninformative: ["warn", "diverse but useless"],
   "not-run": ["none", "not run"],
 };
 
@@ -111,7 +112,7 @@ export function collapseState(run, live = run.live) {
 
 export function collapseRank(run) {
   const state = collapseState(run).state;
-  return { collapsed: 4, recovered: 3, intermittent: 2, healthy: 1 }[state] || 0;
+  return { collapsed: 5, uninformative: 4, recovered: 3, intermittent: 2, healthy: 1 }[state] || 0;
 }
 
 /** The run page's verdict card: outcome first, then the collapse verdict of the whole phase. */

@@ -273,6 +273,7 @@ export function runSkeleton(view, id) {
   overallBar.classList.add("progress-large");
   const progressText = h("span.progress-text");
   const verdictEl = h("div.verdict", { "data-verdict": "none" });
+  const alertEl = h("div.callout.callout-bad.collapse-alert", { hidden: true, role: "alert" });
   const connEl = h("span.conn", { "data-conn": "connecting" }, "connecting…");
   const smoothInput = h("input", {
     type: "range",
@@ -313,6 +314,7 @@ export function runSkeleton(view, id) {
       h("header.page-head.run-head", h("div.run-head-main", h("div.title-row", titleEl, badgeSlot), metaEl), actionsEl),
       h("section.card.progress-card", stepper, h("div.progress-row", overallBar, progressText)),
       verdictEl,
+      alertEl,
       errorEl,
       h(
         "div.toolbar.chart-toolbar",
@@ -347,6 +349,7 @@ export function runSkeleton(view, id) {
     overallBar,
     progressText,
     verdictEl,
+    alertEl,
     connEl,
     smoothInput,
     smoothValue,

@@ -1,6 +1,7 @@
 // Run page controller: wires the skeleton, the live stream and the store to the charts
 // (run-charts.js says what each chart draws) and to the cards (run-details.js renders them).
 // Outcome and collapse words come from outcome.js, formatting from format.js.
+import { browserNotify, modePriorK, renderCollapseAlert } from "./alerts.js";
 import { api } from "./api.js";
 import { chartCard, plotlyMissing, plotlyReady, SeriesChart } from "./charts.js";
 import { ACTIVE, fmtAgo, fmtBytes, h, overallFraction, replace, setProgress, TERMINAL, statusBadge } from "./dom.js";
@@ -52,6 +53,8 @@ export async function runPage(view, { params, query = {} }) {
   window.__studio.page = page;
   let disposed = false;
   const events = [];
+  let collapseEvent = null; // the last live or logged "collapse" event not followed by "recovered"
+  let kChoice = null; // |Z| for "Try the mode prior", once looked up
   let defaults = null;
   api
     .runSchema()
@@ -72,6 +75,7 @@ export async function runPage(view, { params, query = {} }) {
     overallBar,
     progressText,
     verdictEl,
+    alertEl,
     connEl,
     smoothInput,
     smoothValue,
@@ -330,6 +334,7 @@ export async function runPage(view, { params, query = {} }) {
     renderSummary();
     renderConfig();
     updateVerdict();
+    renderAlert();
     if (ready && (prevStatus !== run.status || run.summary)) renderAll();
     if (TERMINAL.has(run.status) && !TERMINAL.has(prevStatus)) finish();
   }
@@ -426,7 +431,27 @@ export async function runPage(view, { params, query = {} }) {
         key: `collapse-${id}`,
         timeout: 8000,
       });
-    if (ev.kind === "collapse" || ev.kind === "recovered") updateVerdict();
+    if (ev.kind === "collapse" || ev.kind === "recovered") {
+      const last = events.filter((e) => e.kind === "collapse" || e.kind === "recovered").pop();
+      collapseEvent = last?.kind === "collapse" ? last : null;
+      if (live && ev.kind === "collapse")
+        browserNotify(`ILPO Studio: run #${id} collapsed`, ev.message, `collapse-${id}`);
+      updateVerdict();
+      renderAlert();
+    }
+  }
+
+  function renderAlert() {
+    const verdict = run.summary?.collapse;
+    const alert = collapseEvent || (verdict?.state === "collapsed" ? { message: verdict.verdict } : null);
+    if (alert && kChoice === null && run.config?.method === "ilpo") {
+      kChoice = { k: "auto", source: "" };
+      modePriorK(run).then((k) => {
+        kChoice = k;
+        renderAlert();
+      });
+    }
+    renderCollapseAlert(alertEl, run, alert, { onStop: cancel, k: kChoice });
   }
 
   function renderEvents() {

@@ -1,0 +1,133 @@
+// Collapse alerts on the run page: a browser notification when a live "collapse" event
+// arrives, and an alert card with what to do about it: stop the run, or try the mode prior
+// (the New-run form filled in for ILPO-MP or guided ILPO-MP, |Z| = k from the cluster-count
+// selection of the run's dataset; docs/diagnostics.md).
+import { api } from "./api.js";
+import { ACTIVE, h, replace } from "./dom.js";
+
+/** Shows a system notification (asks for the permission once); false when the browser has none. */
+export async function browserNotify(title, body, tag) {
+  if (typeof window.Notification !== "function") return false;
+  let permission = window.Notification.permission;
+  if (permission === "default") {
+    try {
+      permission = await window.Notification.requestPermission();
+    } catch {
+      permission = "denied";
+    }
+  }
+  if (permission !== "granted") return false;
+  try {
+    new window.Notification(title, { body, tag });
+    return true;
+  } catch {
+    return false; // e.g. a browser that only allows notifications from a service worker
+  }
+}
+
+/** The run's data settings, for a New-run form on the same dataset. */
+function dataSettings(run) {
+  const c = run.config || {};
+  const out = { env: c.env || run.env };
+  if (c.dataset) out.dataset = c.dataset;
+  else
+    for (const key of ["expert", "noise", "dataset_size", "dataset_seed"])
+      if (c[key] !== undefined && c[key] !== null) out[key] = c[key];
+  return out;
+}
+
+/** |Z| for the mode prior: a finished analysis of this dataset's chosen k, else "auto" (the run
+ *  does the same cluster-count selection, Sec. 6.3, on its own data). */
+export async function modePriorK(run) {
+  const fallback = { k: "auto", source: "the run's own cluster-count selection (latents = auto)" };
+  const c = run.config || {};
+  const base = (p) =>
+    String(p || "")
+      .split("/")
+      .pop();
+  const path = c.dataset || run.summary?.dataset?.path;
+  // An analysis is of this run's data when it read the same file or made the same recording.
+  const same = (a) => {
+    const rec = a.config?.recording;
+    if (rec && !c.dataset)
+      return (
+        rec.env === (c.env || run.env) &&
+        rec.expert === (c.expert ?? "deterministic") &&
+        rec.size === (c.dataset_size ?? 50000) &&
+        rec.seed === (c.dataset_seed ?? 0) &&
+        (rec.expert !== "noisy" || rec.noise === (c.noise ?? 0.2))
+      );
+    return Boolean(path && a.config?.dataset_path && base(a.config.dataset_path) === base(path));
+  };
+  try {
+    const list = await api.analyses({ status: "succeeded", env: run.env || undefined, limit: 200 });
+    for (const a of list.items || []) {
+      const k = a.summary?.selection?.chosen_k;
+      if (k && same(a)) return { k, source: `analysis #${a.id}'s cluster-count selection` };
+    }
+  } catch {
+    // no analyses readable: the run's own selection
+  }
+  return fallback;
+}
+
+export function modePriorLink(run, method, k) {
+  const cfg = { ...dataSettings(run), method, latents: k };
+  if (run.config?.seed !== undefined) cfg.seed = run.config.seed;
+  return `#/new?${new URLSearchParams(Object.entries(cfg).map(([key, v]) => [key, String(v)]))}`;
+}
+
+/** The alert card: the collapse message, its evidence, and the actions. */
+export function renderCollapseAlert(el, run, alert, { onStop, k }) {
+  if (!alert) {
+    el.hidden = true;
+    replace(el);
+    return;
+  }
+  el.hidden = false;
+  const evidence = (run.summary?.collapse?.evidence || []).filter((e) => e.flagged);
+  const actions = [];
+  if (ACTIVE.has(run.status) && !run.external)
+    actions.push(
+      h(
+        "button.btn.btn-danger",
+        { type: "button", "data-action": "stop-on-collapse", disabled: run.cancel_requested, onclick: onStop },
+        run.cancel_requested ? "Stopping…" : "Stop the run",
+      ),
+    );
+  if (!run.external && run.config?.method === "ilpo") {
+    const kText = k?.k ?? "auto";
+    actions.push(
+      h(
+        "a.btn.btn-primary",
+        { href: modePriorLink(run, "ilpo-mp", kText), "data-action": "try-mode-prior", title: k?.source || "" },
+        `Try the mode prior (ILPO-MP, k = ${kText})`,
+      ),
+      h(
+        "a.btn.btn-ghost",
+        { href: modePriorLink(run, "guided", kText), "data-action": "try-guided" },
+        "Guided ILPO-MP",
+      ),
+    );
+  }
+  replace(
+    el,
+    h("strong", "Mode collapse"),
+    h("span.collapse-alert-text", ` ${alert.message}`),
+    evidence.length
+      ? h(
+          "ul.collapse-evidence",
+          evidence.map((e) =>
+            h(
+              "li",
+              `${e.signal}: ${e.value === null || e.value === undefined ? "–" : Number(e.value).toPrecision(3)} (${e.rule}${e.since ? `, since step ${e.since}` : ""})`,
+            ),
+          ),
+        )
+      : null,
+    actions.length ? h("div.page-actions.collapse-actions", actions) : null,
+    k?.source && actions.some((a) => a.dataset.action === "try-mode-prior")
+      ? h("p.muted.small", `k from ${k.source}.`)
+      : null,
+  );
+}
