@@ -1,0 +1,116 @@
+"""The collapse alert in a real headless Chromium against a real ``ilpo serve``: a tiny
+MountainCar ILPO run (deterministic expert) collapses while the run page is open; the page
+raises a browser notification and shows the alert card; "Try the mode prior" opens the
+New-run form filled in for ILPO-MP with k from the dataset's analysis; "Stop the run" stops it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+from urllib.parse import parse_qsl, urlsplit
+
+import httpx
+import pytest
+from test_browser import Page, _serve
+from test_browser import browser as browser
+
+pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
+
+RECORDING = {"env": "MountainCar-v0", "expert": "deterministic", "size": 600, "seed": 0}
+# Collapses at latent step ~295 (perplexity and the mutual-information proxy, quorum 2) and
+# keeps training for ~2,000 steps after: the alert arrives while the run is active.
+RUN = {
+    "env": "MountainCar-v0",
+    "method": "ilpo",
+    "expert": "deterministic",
+    "dataset_size": 600,
+    "latent": {"epochs": 200},
+    "collapse": {"window": 40},
+    "remap": {"steps": 60, "eval_every": 30, "final_episodes": 1},
+    "log_every": 5,
+}
+
+# The page's Notification API, recorded: headless Chromium shows no system notifications.
+NOTIFICATION_SPY = """
+window.__notifications = [];
+window.Notification = class {
+  constructor(title, options) { window.__notifications.push({ title, ...(options || {}) }); }
+  static get permission() { return "granted"; }
+  static requestPermission() { return Promise.resolve("granted"); }
+};
+"""
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    with _serve(tmp_path_factory.mktemp("alerts")) as url:
+        yield url
+
+
+def test_collapse_alert_notification_mode_prior_form_and_stop(server: str, browser: Any) -> None:
+    p = Page(browser, server)
+    api = httpx.Client(base_url=server, timeout=10)
+    # the dataset's analysis: its cluster-count selection gives k for the mode prior
+    analysis = api.post("/api/analyses", json={"recording": RECORDING}).json()
+    p.wait(
+        lambda: api.get(f"/api/analyses/{analysis['id']}").json()["status"] == "succeeded",
+        180,
+        "the dataset analysis",
+        interval=0.5,
+    )
+    k = api.get(f"/api/analyses/{analysis['id']}").json()["summary"]["selection"]["chosen_k"]
+
+    p.d.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": NOTIFICATION_SPY})
+    run = api.post("/api/runs", json=RUN).json()
+    browser.get(f"{server}/#/runs/{run['id']}")
+    p.wait(lambda: p.find(".run-page"), 20, "the run page")
+    # the live collapse event: a notification and the alert card with its evidence
+    p.wait(lambda: p.js("return window.__notifications.length"), 120, "a browser notification")
+    note = p.js("return window.__notifications[0]")
+    assert note["title"] == f"ILPO Studio: run #{run['id']} collapsed"
+    assert "mode collapse at latent step" in note["body"]
+    p.wait(lambda: p.find(".collapse-alert:not([hidden])"), 10, "the alert card")
+    assert "Mode collapse" in p.find(".collapse-alert").text
+
+    def form_link() -> dict[str, str]:
+        href = p.find("[data-action='try-mode-prior']").get_attribute("href")
+        return dict(parse_qsl(urlsplit(href).fragment.partition("?")[2]))
+
+    query = p.wait(
+        lambda: form_link().get("latents") == str(k) and form_link(),
+        20,
+        "the mode-prior link with the analysis' k",
+    )
+    assert query["method"] == "ilpo-mp" and query["env"] == "MountainCar-v0"
+    assert query["dataset_size"] == "600" and query["expert"] == "deterministic"
+    link = p.find("[data-action='try-mode-prior']")
+    assert f"k = {k}" in link.text
+    p.shot("alert-01-run-collapsed")
+
+    # "Stop the run" asks, then cancels the active run
+    assert api.get(f"/api/runs/{run['id']}").json()["status"] == "running"
+    p.js("window.confirm = () => true")
+    p.click("[data-action='stop-on-collapse']")
+    p.wait(
+        lambda: api.get(f"/api/runs/{run['id']}").json()["status"] in ("cancelled", "stopped"),
+        60,
+        "the run stopped from the alert",
+        interval=0.3,
+    )
+
+    # "Try the mode prior": the New-run form, filled in for ILPO-MP on the same data
+    p.click("[data-action='try-mode-prior']")
+    p.wait(lambda: p.finds("#f-latents-mode"), 20, "the New-run form")
+    p.wait(
+        lambda: (
+            p.js("return document.querySelector('input[name=method]:checked')?.value") == "ilpo-mp"
+        ),
+        10,
+        "ILPO-MP selected",
+    )
+    assert p.js("return document.querySelector('#f-latents-mode').value") == "custom"
+    assert p.js("return document.querySelector('#f-latents-n').value") == str(k)
+    assert p.js("return document.querySelector('[name=env]').value") == "MountainCar-v0"
+    assert p.js("return document.querySelector('[name=dataset_size]').value") == "600"
+    p.shot("alert-02-mode-prior-form")
