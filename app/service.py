@@ -391,6 +391,11 @@ class Studio:
             )
         if batch.latents:
             batch = self._monitor_latents(job, batch)
+        entry = self.monitors.get(job_id)
+        if entry is not None and batch.result is not None and "collapse" not in batch.result:
+            # an external model's summary gets the verdict the server computed for it
+            verdict = entry[0].detector.verdict().model_dump(mode="json")
+            batch = batch.model_copy(update={"result": {**batch.result, "collapse": verdict}})
         full_result = None
         if batch.result is not None and job.kind == JobKind.analysis.value:
             # The full analysis (figure data) is a file; the job row keeps its headline.

@@ -63,6 +63,16 @@ function y2(title, range) {
   };
 }
 
+const SIGNAL_LABELS = {
+  "latent/perplexity": "perplexity exp(H)/|Z|",
+  "latent/agreement": "choice = L_min winner",
+  "latent/choice_winner_gap": "choice vs winner gap (TV)",
+  "latent/mutual_information": "MI proxy (nats)",
+  "latent/probe_nmi": "probe NMI (expert actions)",
+  "latent/dead_latents": "dead latents",
+  "latent/mode_separation": "mode separation of G",
+};
+
 export function chartSpecs() {
   return [
     {
@@ -196,6 +206,32 @@ export function chartSpecs() {
           ? [label(1, Math.log(ctx.Z), `all ${ctx.Z} used equally (${Math.log(ctx.Z).toFixed(2)})`, "#64748b")]
           : [],
       layout: () => ({ yaxis: { rangemode: "tozero" } }),
+      emptyText: "Appears when latent policy learning starts.",
+    },
+    {
+      id: "signals",
+      title: "Collapse signals",
+      zoom: true,
+      log: false,
+      caption:
+        "Per logging window (docs/diagnostics.md): normalized perplexity of latent usage exp(H)/|Z| (1 uniform, 1/|Z| collapsed), how often the policy's choice is the L_min winner (agreement), the total-variation gap between the two, the mutual-information proxy H(mean π) − mean H(π) in nats (at most log |Z|), and the expert-action probe's NMI (datasets with actions; diagnostics only). Dead latents and the generator's mode separation are on the right axis.",
+      match: (k) => Object.hasOwn(SIGNAL_LABELS, k),
+      order: (a, b) => Object.keys(SIGNAL_LABELS).indexOf(a) - Object.keys(SIGNAL_LABELS).indexOf(b),
+      style: (k) => ({
+        name: SIGNAL_LABELS[k],
+        yaxis: k === "latent/dead_latents" || k === "latent/mode_separation" ? "y2" : undefined,
+        dash: k === "latent/dead_latents" || k === "latent/mode_separation" ? "dot" : undefined,
+      }),
+      yTitle: "fraction · nats",
+      xTitle: "latent learning step",
+      layout: (_ctx, keys) =>
+        keys.some((k) => k === "latent/dead_latents" || k === "latent/mode_separation")
+          ? {
+              yaxis: { rangemode: "tozero" },
+              yaxis2: y2("dead latents · separation"),
+              margin: { l: 56, r: 56, t: 30, b: 44 },
+            }
+          : { yaxis: { rangemode: "tozero" } },
       emptyText: "Appears when latent policy learning starts.",
     },
     {
