@@ -121,8 +121,10 @@ class CollapseConfig(FrozenConfig):
     """Total variation between choices and Eq. 5 min-winners flagged at or above (a warning)."""
     probe_nmi_below: Annotated[float, Field(ge=0, le=1)] = 0.05
     """Ground-truth probe NMI flagged at or below (diverse but useless latents)."""
-    probe_size: Annotated[int, Field(ge=0, le=100_000)] = 512
+    probe_size: Annotated[int, Field(ge=0, le=100_000)] = 256
     """States of the fixed slice the ground-truth probe scores (0: no probe); diagnostics only."""
+    probe_every: Annotated[int, Field(ge=1)] = 100
+    """Latent steps between two probe scores (at the logging window that reaches them)."""
 
     @field_validator("signals", mode="before")
     @classmethod

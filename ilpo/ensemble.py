@@ -37,7 +37,7 @@ from ilpo.diagnostics.collapse import (
     policy_entropies,
     usage_entropies,
 )
-from ilpo.diagnostics.probe import ActionProbe
+from ilpo.diagnostics.probe import ActionProbe, probe_due
 from ilpo.diagnostics.signals import LatentWindow
 from ilpo.losses import guidance_weight, latent_loss_terms, pretrain_loss
 from ilpo.models import NGF, LatentModel, leaky, seeded_latent_model
@@ -386,13 +386,14 @@ def learn_latent_policy_ensemble(
             choices = probs.argmax(dim=-1)
             usage = latent_histograms(choices, ensemble.n_latents)  # (S, |Z|)
             min_wins = latent_histograms(terms.winners, ensemble.n_latents)
-            signals.add(step, probs, choices, terms.winners, usage)
+            mean_entropy = policy_entropies(probs)  # (S,)
+            signals.add(step, probs, choices, terms.winners, usage, mean_entropy)
             # One (k, S) float64 tensor and one .tolist(): float32 values are exact in it.
             losses = [terms.loss_min, terms.loss_exp, terms.total]
             if terms.loss_pretrain is not None:
                 losses.append(terms.loss_pretrain)
             unique = (usage > 0).sum(dim=-1)
-            columns = [*losses, unique, usage_entropies(usage), policy_entropies(probs)]
+            columns = [*losses, unique, usage_entropies(usage), mean_entropy]
             per_seed = torch.stack([c.detach().double() for c in columns])
             usage_sum += usage  # the windows' counts, summed for all members at once
             wins_sum += min_wins
@@ -402,7 +403,9 @@ def learn_latent_policy_ensemble(
                 window = signals.flush(step, predictions, delta)
                 names = list(window)
                 table = torch.stack([window[k] for k in names]).t().tolist()
-                greedy = None if probe is None else probe.greedy_latents(ensemble)
+                greedy = None
+                if probe is not None and probe_due(step, total, collapse.probe_every, log_every):
+                    greedy = probe.greedy_latents(ensemble)
                 for i, row in enumerate(table):
                     scores = None if probe is None or greedy is None else probe.scores(greedy[i])
                     member_signals.append(

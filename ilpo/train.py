@@ -22,10 +22,10 @@ from ilpo.data import Transitions
 from ilpo.diagnostics.collapse import (
     CollapseDetector,
     latent_histogram,
-    policy_entropy,
+    policy_entropies,
     usage_entropy,
 )
-from ilpo.diagnostics.probe import ActionProbe
+from ilpo.diagnostics.probe import ActionProbe, probe_due
 from ilpo.diagnostics.signals import LatentWindow
 from ilpo.losses import guidance_weight, latent_losses, pretrain_loss
 from ilpo.models import LatentModel
@@ -234,16 +234,19 @@ def learn_latent_policy(
             n_unique = int((usage > 0).sum())
             event = detector.update(step, n_unique)
             stop = report_collapse_event(event, detector, collapse, callback, step, epoch)
-            signals.add(step, probs, choices, winners, usage)
+            mean_entropy = policy_entropies(probs)  # 0-dim: this batch's mean H(pi(.|s))
+            signals.add(step, probs, choices, winners, usage, mean_entropy)
             scalars = metrics.values()
             scalars.update(
                 unique_latents=float(n_unique),
                 usage_entropy=usage_entropy(usage),
-                policy_entropy=policy_entropy(probs),
+                policy_entropy=float(mean_entropy),
             )
             window.add(scalars, usage=usage, min_wins=latent_histogram(winners, model.n_latents))
             if step % log_every == 0 or step == total:
-                scores = None if probe is None else probe.scores(probe.greedy_latents(model))
+                scores = None
+                if probe is not None and probe_due(step, total, collapse.probe_every, log_every):
+                    scores = probe.scores(probe.greedy_latents(model))
                 values = window_signals(signals.flush(step, predictions, delta), scores)
                 event = detector.observe(step, values)
                 stop = stop or report_collapse_event(

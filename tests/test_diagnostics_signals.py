@@ -98,9 +98,10 @@ def test_latent_window_accumulates_a_window_by_hand() -> None:
     window = LatentWindow(n_latents=2, dead_after=2)
     # step 1: both samples choose z=0, winners 0 and 1; step 2: choices 0 and 1, winners 0, 1
     p1 = torch.tensor([[1.0, 0.0], [1.0, 0.0]])
-    window.add(1, p1, torch.tensor([0, 0]), torch.tensor([0, 1]), torch.tensor([2, 0]))
+    zero = torch.tensor(0.0)  # one-hot policies: no per-sample entropy
+    window.add(1, p1, torch.tensor([0, 0]), torch.tensor([0, 1]), torch.tensor([2, 0]), zero)
     p2 = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
-    window.add(2, p2, torch.tensor([0, 1]), torch.tensor([0, 1]), torch.tensor([1, 1]))
+    window.add(2, p2, torch.tensor([0, 1]), torch.tensor([0, 1]), torch.tensor([1, 1]), zero)
     pred = torch.tensor([[[0.0, 0.0], [3.0, 4.0]]])
     out = window.flush(3, pred, torch.tensor([[1.0, 0.0]]))
     # choices over the window (3, 1): H(3/4, 1/4) -> exp / 2

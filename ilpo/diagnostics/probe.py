@@ -19,12 +19,13 @@ from ilpo.data import Dataset
 
 
 def contingency(latents: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """(n_latents_seen, n_actions_seen) counts of (latent, action) pairs."""
-    _, li = np.unique(latents, return_inverse=True)
-    _, ai = np.unique(actions, return_inverse=True)
-    table = np.zeros((li.max(initial=-1) + 1, ai.max(initial=-1) + 1), dtype=np.int64)
-    np.add.at(table, (li, ai), 1)
-    return table
+    """(max latent + 1, max action + 1) counts of (latent, action) pairs (non-negative ints)."""
+    latents, actions = np.asarray(latents, dtype=np.int64), np.asarray(actions, dtype=np.int64)
+    if latents.size == 0:
+        return np.zeros((0, 0), dtype=np.int64)
+    n_a = int(actions.max()) + 1
+    n_l = int(latents.max()) + 1
+    return np.bincount(latents * n_a + actions, minlength=n_l * n_a).reshape(n_l, n_a)
 
 
 def _entropy(counts: np.ndarray) -> float:
@@ -34,7 +35,7 @@ def _entropy(counts: np.ndarray) -> float:
 
 def normalized_mutual_information(latents: np.ndarray, actions: np.ndarray) -> float:
     """I(latent; action) / mean(H(latent), H(action)); 0 when either is constant."""
-    table = contingency(np.asarray(latents), np.asarray(actions))
+    table = contingency(latents, actions)
     n = table.sum()
     if n == 0:
         return 0.0
@@ -50,9 +51,15 @@ def normalized_mutual_information(latents: np.ndarray, actions: np.ndarray) -> f
 
 def purity(latents: np.ndarray, actions: np.ndarray) -> float:
     """Fraction of samples whose latent's most frequent action is their own."""
-    table = contingency(np.asarray(latents), np.asarray(actions))
+    table = contingency(latents, actions)
     n = table.sum()
     return float(table.max(axis=1).sum() / n) if n else 0.0
+
+
+def probe_due(step: int, total: int, every: int, log_every: int) -> bool:
+    """Whether the logging window ending at ``step`` scores the probe (one in ``every`` steps:
+    its forward pass over the slice costs about as much as a few training steps)."""
+    return step % every < log_every or step == total
 
 
 @dataclass(frozen=True)

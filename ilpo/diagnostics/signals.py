@@ -124,13 +124,16 @@ class LatentWindow:
         choices: torch.Tensor,
         winners: torch.Tensor,
         usage: torch.Tensor,
+        mean_entropy: torch.Tensor,
     ) -> None:
-        """One batch: (..., B, |Z|) policy probs, (..., B) choices and min-winners, usage."""
+        """One batch: (..., B, |Z|) policy probs, (..., B) choices and min-winners, (..., |Z|)
+        usage and (...) mean per-sample policy entropy (the loop's ``policy_entropies``)."""
         self.last = last_chosen(self.last, usage, step)
         self.joint += joint_histogram(choices, winners, self.n_latents)
-        self.prob_sum += probs.sum(dim=-2).double()
-        self.entropy_sum += entropy(probs).sum(dim=-1)
-        self.samples += probs.shape[-2]
+        self.prob_sum += probs.sum(dim=-2)
+        batch = probs.shape[-2]
+        self.entropy_sum += mean_entropy * batch
+        self.samples += batch
 
     def flush(
         self, step: int, predictions: torch.Tensor, deltas: torch.Tensor
