@@ -71,8 +71,9 @@ def _config(metrics: Path) -> CollapseConfig:
     if summary.exists():
         with open(summary) as fh:
             collapse = (json.load(fh).get("config") or {}).get("collapse")
-        if collapse:
-            return CollapseConfig.model_validate(collapse)
+        if collapse:  # settings of an older version of the detector are left out
+            known = {k: v for k, v in collapse.items() if k in CollapseConfig.model_fields}
+            return CollapseConfig.model_validate(known)
     return CollapseConfig()
 
 

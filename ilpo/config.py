@@ -108,8 +108,9 @@ class CollapseConfig(FrozenConfig):
     """Consecutive logging windows a signal must meet its rule before it is flagged."""
     warmup: Annotated[int, Field(ge=0)] = 200
     """Latent steps before the window signals may flag (the policy starts uniform)."""
-    perplexity_below: Annotated[float, Field(ge=0, le=1)] = 0.45
-    """Normalized perplexity exp(H)/|Z| of latent usage at or below which usage is collapsed."""
+    effective_latents_below: Annotated[float, Field(ge=1)] = 1.5
+    """The perplexity signal flags when the effective number of latents in use, exp(H) (the
+    normalized perplexity exp(H)/|Z| times |Z|), is at or below this: 1 is one latent."""
     dead_after: Annotated[int, Field(ge=1)] = 100
     """Steps without being chosen after which a latent counts as dead; flagged when at most
     ``threshold`` latents are alive."""

@@ -112,8 +112,8 @@ def signal_flags(config: CollapseConfig, n_latents: int) -> dict[str, SignalFlag
     alive_max = n_latents - config.threshold
     rules: dict[str, tuple[str, Callable[[float], bool]]] = {
         "perplexity": (
-            f"exp(H)/|Z| <= {config.perplexity_below:g} {windows}",
-            lambda v: v <= config.perplexity_below,
+            f"exp(H) <= {config.effective_latents_below:g} latents {windows}",
+            lambda v: v * n_latents <= config.effective_latents_below,
         ),
         "dead_latents": (
             f">= {alive_max} latents unchosen for {config.dead_after} steps {windows}",
