@@ -8,6 +8,7 @@ as one batched group (``ilpo.group.run_group``), without remapping, so that
 
     python experiments/collapse_signal_runs.py --seeds 0-5 --epochs 3 --out /tmp/mc-signals
     python experiments/collapse_lead.py /tmp/mc-signals/seed-*/
+    python experiments/collapse_signal_runs.py --method ilpo-mp --pretrain-epochs 2 --out /tmp/mp
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", default="0-5", help="a range a-b or a comma-separated list")
     parser.add_argument("--epochs", type=int, default=3, help="latent epochs (paper: 50)")
+    parser.add_argument("--method", default="ilpo", choices=["ilpo", "ilpo-mp", "guided"])
+    parser.add_argument("--pretrain-epochs", type=int, default=20, help="ILPO-MP, guided")
     parser.add_argument("--out", default="/tmp/mc-signals")
     args = parser.parse_args(argv)
     if "-" in args.seeds:
@@ -32,8 +35,9 @@ def main(argv: list[str] | None = None) -> int:
         seeds = [int(x) for x in args.seeds.split(",")]
     config = RunConfig(
         env="MountainCar-v0",
-        method="ilpo",
+        method=args.method,
         expert="deterministic",
+        pretrain={"epochs": args.pretrain_epochs},
         latent={"epochs": args.epochs},
         remap={"steps": 0, "final_episodes": 1},
     )
