@@ -19,12 +19,10 @@ import torch
 from ilpo.config import CollapseConfig
 from ilpo.diagnostics.collapse import CollapseDetector, usage_entropy
 from ilpo.diagnostics.signals import (
-    agreement_rate,
-    choice_winner_gap,
     dead_latents,
+    distribution_gap,
     entropy,
     idle_steps,
-    joint_histogram,
     last_chosen,
     mutual_information,
     normalized_perplexity,
@@ -42,7 +40,10 @@ class LatentMonitor:
     detector: CollapseDetector = field(init=False)
     last: torch.Tensor = field(init=False)
     counts: torch.Tensor = field(init=False)
-    joint: torch.Tensor = field(init=False)
+    paired: torch.Tensor = field(init=False)
+    """Choices of the samples sent with winners (O(|Z|): no joint table for big codebooks)."""
+    winner_counts: torch.Tensor = field(init=False)
+    agree: int = 0
     prob_sum: torch.Tensor = field(init=False)
     entropy_sum: float = 0.0
     prob_samples: int = 0
@@ -56,7 +57,8 @@ class LatentMonitor:
         self.detector = CollapseDetector.from_config(self.config, z)
         self.last = torch.zeros(z, dtype=torch.int64)
         self.counts = torch.zeros(z, dtype=torch.int64)
-        self.joint = torch.zeros(z, z, dtype=torch.int64)
+        self.paired = torch.zeros(z, dtype=torch.int64)
+        self.winner_counts = torch.zeros(z, dtype=torch.int64)
         self.prob_sum = torch.zeros(z, dtype=torch.float64)
 
     def add(
@@ -86,7 +88,9 @@ class LatentMonitor:
             if win_t.shape != choice_t.shape:
                 raise ValueError("winners and choices must have one entry per sample")
             self._check_range(win_t)
-            self.joint += joint_histogram(choice_t, win_t, z)
+            self.paired += torch.bincount(choice_t, minlength=z)
+            self.winner_counts += torch.bincount(win_t, minlength=z)
+            self.agree += int((choice_t == win_t).sum())
         if probs is not None:
             p = torch.as_tensor(probs, dtype=torch.float64)
             if p.dim() != 2 or p.shape[1] != z:
@@ -123,9 +127,9 @@ class LatentMonitor:
             "perplexity": float(normalized_perplexity(self.counts)),
             "dead_latents": float(dead_latents(idle, self.config.dead_after)),
         }
-        if int(self.joint.sum()):
-            values["agreement"] = float(agreement_rate(self.joint))
-            values["choice_winner_gap"] = float(choice_winner_gap(self.joint))
+        if paired := int(self.paired.sum()):
+            values["agreement"] = self.agree / paired
+            values["choice_winner_gap"] = float(distribution_gap(self.paired, self.winner_counts))
         if self.prob_samples:
             n = self.prob_samples
             mean_h = torch.tensor(self.entropy_sum / n)
@@ -139,7 +143,9 @@ class LatentMonitor:
         out[f"{self.prefix}/collapsed"] = float(self.detector.collapsed_now)
         out[f"{self.prefix}/alarm"] = float(self.detector.alarm)
         self.counts.zero_()
-        self.joint.zero_()
+        self.paired.zero_()
+        self.winner_counts.zero_()
+        self.agree = 0
         self.prob_sum.zero_()
         self.entropy_sum, self.prob_samples, self.unique_sum = 0.0, 0, 0.0
         return out

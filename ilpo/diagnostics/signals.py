@@ -17,6 +17,7 @@ Signals (docs/diagnostics.md):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import torch
@@ -51,9 +52,14 @@ def dead_latents(idle: torch.Tensor, dead_after: int) -> torch.Tensor:
 
 def joint_histogram(choices: torch.Tensor, winners: torch.Tensor, n_latents: int) -> torch.Tensor:
     """(..., B) policy choices and Eq. 5 min-winners -> (..., |Z|, |Z|) counts [choice, winner]."""
-    pairs = choices * n_latents + winners
-    flat = torch.nn.functional.one_hot(pairs, n_latents * n_latents).sum(dim=-2)
-    return flat.unflatten(-1, (n_latents, n_latents))
+    k = n_latents * n_latents
+    lead = choices.shape[:-1]
+    rows = math.prod(lead)
+    # one bincount over (row, pair) ids: O(|Z|^2) memory whatever the batch
+    pairs = (choices * n_latents + winners).reshape(rows, -1)
+    ids = pairs + torch.arange(rows, device=pairs.device)[:, None] * k
+    flat = torch.bincount(ids.flatten(), minlength=rows * k)
+    return flat.reshape(*lead, n_latents, n_latents)
 
 
 def agreement_rate(joint: torch.Tensor) -> torch.Tensor:
@@ -64,9 +70,14 @@ def agreement_rate(joint: torch.Tensor) -> torch.Tensor:
 
 def choice_winner_gap(joint: torch.Tensor) -> torch.Tensor:
     """Total-variation distance between the choice and the min-winner distributions (0..1)."""
-    total = joint.sum(dim=(-2, -1), keepdim=True).double().clamp_min(1)
-    p = joint.double() / total
-    return 0.5 * (p.sum(dim=-1) - p.sum(dim=-2)).abs().sum(dim=-1)
+    return distribution_gap(joint.sum(dim=-1), joint.sum(dim=-2))
+
+
+def distribution_gap(counts_a: torch.Tensor, counts_b: torch.Tensor) -> torch.Tensor:
+    """Total-variation distance between two (..., |Z|) count vectors' distributions."""
+    p = counts_a.double() / counts_a.sum(dim=-1, keepdim=True).clamp_min(1)
+    q = counts_b.double() / counts_b.sum(dim=-1, keepdim=True).clamp_min(1)
+    return 0.5 * (p - q).abs().sum(dim=-1)
 
 
 def mutual_information(mean_probs: torch.Tensor, mean_entropy: torch.Tensor) -> torch.Tensor:
