@@ -86,6 +86,8 @@ def test_collapse_alert_notification_mode_prior_form_and_stop(server: str, brows
     assert query["dataset_size"] == "600" and query["expert"] == "deterministic"
     link = p.find("[data-action='try-mode-prior']")
     assert f"k = {k}" in link.text
+    # the signals that raised it are drawn live
+    p.wait(lambda: p.points("signals") > 0, 20, "the collapse signals chart")
     p.shot("alert-01-run-collapsed")
 
     # "Stop the run" asks, then cancels the active run
