@@ -202,10 +202,17 @@ class LiveFlags(BaseModel):
     unique_latents: float | None = None
     """Last value of ``latent/unique_latents`` (unique latent actions per batch, Fig. 1b)."""
     collapsed: bool | None = None
-    """Last value of ``latent/collapsed``: the collapse detector flags the policy now."""
+    """The collapse detector flags the policy now: the last ``latent/collapsed`` (the unique
+    latents) or ``latent/alarm`` (also a quorum of window signals, docs/diagnostics.md)."""
+    alarm: bool | None = None
+    """Last value of ``latent/alarm`` (null: not logged, e.g. older runs)."""
 
 
-LIVE_KEYS = {"latent/unique_latents": "unique_latents", "latent/collapsed": "collapsed"}
+LIVE_KEYS = {
+    "latent/unique_latents": "unique_latents",
+    "latent/collapsed": "collapsed",
+    "latent/alarm": "alarm",
+}
 """Series key -> ``LiveFlags`` field."""
 
 
@@ -213,9 +220,12 @@ def live_flags(last_values: dict[str, float | None]) -> LiveFlags:
     """``LiveFlags`` from the last values of the ``LIVE_KEYS`` series (missing: null)."""
     unique = last_values.get("latent/unique_latents")
     collapsed = last_values.get("latent/collapsed")
+    alarm = last_values.get("latent/alarm")
+    flags = [v >= 0.5 for v in (collapsed, alarm) if v is not None]
     return LiveFlags(
         unique_latents=unique,
-        collapsed=None if collapsed is None else collapsed >= 0.5,
+        collapsed=any(flags) if flags else None,
+        alarm=None if alarm is None else alarm >= 0.5,
     )
 
 

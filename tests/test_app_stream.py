@@ -109,24 +109,33 @@ def test_runs_carry_live_flags_from_the_series_summaries(
     # given a run that logged the collapse signal, and one that logged nothing
     run_id, token = running(client, executor)
     quiet = client.post("/api/runs", json={**MINIMAL_RUN, "seed": 1}).json()
-    assert quiet["live"] == {"unique_latents": None, "collapsed": None}
+    assert quiet["live"] == {"unique_latents": None, "collapsed": None, "alarm": None}
     points = [
         {"step": 10, "metrics": {"latent/unique_latents": 3.0, "latent/collapsed": 0.0}},
         {"step": 20, "metrics": {"latent/unique_latents": 1.0, "latent/collapsed": 1.0}},
     ]
     assert ingest(client, run_id, token, {"points": points}).status_code == 200
     # then the run, the list and the stream's hello show the last values
-    live = {"unique_latents": 1.0, "collapsed": True}
+    live = {"unique_latents": 1.0, "collapsed": True, "alarm": None}
     assert client.get(f"/api/runs/{run_id}").json()["live"] == live
     items = {r["id"]: r for r in client.get("/api/runs").json()["items"]}
     assert items[run_id]["live"] == live
-    assert items[quiet["id"]]["live"] == {"unique_latents": None, "collapsed": None}
+    assert items[quiet["id"]]["live"] == {"unique_latents": None, "collapsed": None, "alarm": None}
     # recovered, and a null (NaN) unique count
     ingest(client, run_id, token, {"points": [{"step": 30, "metrics": {
         "latent/unique_latents": None, "latent/collapsed": 0.0}}]})  # fmt: skip
     assert client.get(f"/api/runs/{run_id}").json()["live"] == {
         "unique_latents": None,
         "collapsed": False,
+        "alarm": None,
+    }
+    # the combined alarm (a quorum of window signals) flags the run before the unique latents
+    ingest(client, run_id, token, {"points": [{"step": 40, "metrics": {
+        "latent/unique_latents": 2.0, "latent/collapsed": 0.0, "latent/alarm": 1.0}}]})  # fmt: skip
+    assert client.get(f"/api/runs/{run_id}").json()["live"] == {
+        "unique_latents": 2.0,
+        "collapsed": True,
+        "alarm": True,
     }
 
 
@@ -220,7 +229,7 @@ def test_all_stream_forwards_throttled_progress_with_job_ids(
     # status changes still come, with the job (and its live flags)
     statuses = [d for e, d in events if e == "status" and d["id"] == run_id]
     assert statuses[-1]["status"] == "succeeded"
-    assert statuses[-1]["live"] == {"unique_latents": 2.0, "collapsed": None}
+    assert statuses[-1]["live"] == {"unique_latents": 2.0, "collapsed": None, "alarm": None}
     # no metrics unless asked for; the run's own stream keeps every progress message
     assert "metrics" not in {e for e, _ in events}
     own = [d for e, d in read_sse(per_run[0]) if e == "progress"]
