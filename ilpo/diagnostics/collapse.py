@@ -109,7 +109,7 @@ def signal_flags(config: CollapseConfig, n_latents: int) -> dict[str, SignalFlag
     """The window signals' rules of ``config`` for a model with ``n_latents`` latents."""
     log_z = math.log(max(n_latents, 2))
     windows = f"for {config.patience} window(s)"
-    alive_max = n_latents - config.threshold
+    alive_max = max(n_latents - config.threshold, 1)  # a threshold >= |Z| keeps one alive
     rules: dict[str, tuple[str, Callable[[float], bool]]] = {
         "perplexity": (
             f"exp(H) <= {config.effective_latents_below:g} latents {windows}",
