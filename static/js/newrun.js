@@ -764,6 +764,7 @@ function plain(text) {
 
 function fmtDefault(v) {
   if (v === null) return "none";
+  if (Array.isArray(v)) return v.join(", ");
   if (typeof v === "number") return v >= 10000 ? v.toLocaleString("en-US") : String(v);
   return String(v);
 }

@@ -112,7 +112,7 @@ export function renderConfig(el, run, defaults) {
             `div.kv-row${changed ? ".changed" : ""}`,
             { title: changed ? `paper default: ${d === null ? "none" : d}` : null },
             h("span.kv-key.mono", path),
-            h("span.kv-val.mono", v === null ? "–" : String(v)),
+            h("span.kv-val.mono", v === null ? "–" : Array.isArray(v) ? v.join(", ") : String(v)),
             changed ? h("span.kv-def.muted.small", `default ${d === null ? "–" : d}`) : null,
           ),
         );
