@@ -25,6 +25,22 @@ export async function browserNotify(title, body, tag) {
   }
 }
 
+/** "Notify me on collapse": browsers grant the notification permission on a click, so the
+ *  run page offers one while the permission is still to be asked (null otherwise). */
+export function notifyPermissionButton(onDone) {
+  if (typeof window.Notification !== "function" || window.Notification.permission !== "default") return null;
+  return h(
+    "button.btn.btn-ghost",
+    {
+      type: "button",
+      "data-action": "notify-permission",
+      title: "A system notification when this run collapses",
+      onclick: () => window.Notification.requestPermission().finally(onDone),
+    },
+    "Notify me on collapse",
+  );
+}
+
 /** The run's data settings, for a New-run form on the same dataset. */
 function dataSettings(run) {
   const c = run.config || {};

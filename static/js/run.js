@@ -1,7 +1,7 @@
 // Run page controller: wires the skeleton, the live stream and the store to the charts
 // (run-charts.js says what each chart draws) and to the cards (run-details.js renders them).
 // Outcome and collapse words come from outcome.js, formatting from format.js.
-import { browserNotify, modePriorK, renderCollapseAlert } from "./alerts.js";
+import { browserNotify, modePriorK, notifyPermissionButton, renderCollapseAlert } from "./alerts.js";
 import { api } from "./api.js";
 import { chartCard, plotlyMissing, plotlyReady, SeriesChart } from "./charts.js";
 import { ACTIVE, fmtAgo, fmtBytes, h, overallFraction, replace, setProgress, TERMINAL, statusBadge } from "./dom.js";
@@ -357,6 +357,8 @@ export async function runPage(view, { params, query = {} }) {
           run.cancel_requested ? "Cancelling…" : "Cancel run",
         ),
       );
+      const ask = notifyPermissionButton(renderHead);
+      if (ask) buttons.push(ask);
     }
     if (!run.external)
       buttons.push(
