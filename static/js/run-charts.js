@@ -63,6 +63,17 @@ function y2(title, range) {
   };
 }
 
+// Seven traces take three legend rows: below the x-axis title, not over it.
+const SIGNALS_LEGEND = {
+  orientation: "h",
+  x: 0,
+  xanchor: "left",
+  y: -0.3,
+  yanchor: "top",
+  font: { size: 11 },
+  bgcolor: "rgba(0,0,0,0)",
+};
+
 const SIGNAL_LABELS = {
   "latent/perplexity": "perplexity exp(H)/|Z|",
   "latent/agreement": "choice = L_min winner",
@@ -227,11 +238,12 @@ export function chartSpecs() {
       layout: (_ctx, keys) =>
         keys.some((k) => k === "latent/dead_latents" || k === "latent/mode_separation")
           ? {
+              legend: SIGNALS_LEGEND,
               yaxis: { rangemode: "tozero" },
               yaxis2: y2("dead latents · separation"),
               margin: { l: 56, r: 56, t: 30, b: 44 },
             }
-          : { yaxis: { rangemode: "tozero" } },
+          : { legend: SIGNALS_LEGEND, yaxis: { rangemode: "tozero" } },
       emptyText: "Appears when latent policy learning starts.",
     },
     {
