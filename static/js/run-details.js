@@ -112,7 +112,7 @@ export function renderConfig(el, run, defaults) {
             `div.kv-row${changed ? ".changed" : ""}`,
             { title: changed ? `paper default: ${d === null ? "none" : d}` : null },
             h("span.kv-key.mono", path),
-            h("span.kv-val.mono", v === null ? "–" : String(v)),
+            h("span.kv-val.mono", v === null ? "–" : Array.isArray(v) ? v.join(", ") : String(v)),
             changed ? h("span.kv-def.muted.small", `default ${d === null ? "–" : d}`) : null,
           ),
         );
@@ -334,6 +334,7 @@ export function runSkeleton(view, id) {
   overallBar.classList.add("progress-large");
   const progressText = h("span.progress-text");
   const verdictEl = h("div.verdict", { "data-verdict": "none" });
+  const alertEl = h("div.callout.callout-bad.collapse-alert", { hidden: true, role: "alert" });
   const connEl = h("span.conn", { "data-conn": "connecting" }, "connecting…");
   const smoothInput = h("input", {
     type: "range",
@@ -381,6 +382,7 @@ export function runSkeleton(view, id) {
       h("header.page-head.run-head", h("div.run-head-main", h("div.title-row", titleEl, badgeSlot), metaEl), actionsEl),
       h("section.card.progress-card", stepper, h("div.progress-row", overallBar, progressText)),
       verdictEl,
+      alertEl,
       errorEl,
       h(
         "div.toolbar.chart-toolbar",
@@ -416,6 +418,7 @@ export function runSkeleton(view, id) {
     overallBar,
     progressText,
     verdictEl,
+    alertEl,
     connEl,
     smoothInput,
     smoothValue,

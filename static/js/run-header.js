@@ -1,5 +1,6 @@
 // The run page's header: title, status badge, meta line, the action buttons (and what they
 // do), the phase stepper and the overall progress bar.
+import { notifyPermissionButton } from "./alerts.js";
 import { api } from "./api.js";
 import { ACTIVE, fmtAgo, h, overallFraction, replace, setProgress, statusBadge, TERMINAL } from "./dom.js";
 import { connText, fmtElapsed, progressLabel, STATUS_TEXT } from "./format.js";
@@ -31,6 +32,8 @@ export function renderHead(els, run, Z, onRun) {
         run.cancel_requested ? "Cancelling…" : "Cancel run",
       ),
     );
+    const ask = notifyPermissionButton(() => renderHead(els, run, Z, onRun));
+    if (ask) buttons.push(ask);
   }
   if (!run.external)
     buttons.push(
@@ -81,7 +84,7 @@ export function tickHead(els, run) {
   if (ago) ago.textContent = `created ${fmtAgo(run.created_at)}`;
 }
 
-async function cancel(id, onRun) {
+export async function cancel(id, onRun) {
   if (!confirmAction(`Cancel run #${id}? Its training stops; what it logged stays.`)) return;
   try {
     onRun(await api.cancelRun(id));

@@ -1,5 +1,6 @@
 // What a run wrote, on its page: the log (the tail once, then followed by offset every 2 s
 // while the run is active), the events (collapse flips toast), the files to download.
+import { browserNotify } from "./alerts.js";
 import { api } from "./api.js";
 import { ACTIVE, fmtBytes } from "./dom.js";
 import { renderDownloads, renderEvents } from "./run-details.js";
@@ -71,6 +72,8 @@ export class RunLog {
         key: `collapse-${this.id}`,
         timeout: 8000,
       });
+    if (live && ev.kind === "collapse")
+      browserNotify(`ILPO Studio: run #${this.id} collapsed`, ev.message, `collapse-${this.id}`);
     if (isFlip(ev)) this.on.onFlip();
   }
 

@@ -2,6 +2,7 @@
 // the charts: run-charts.js; the header: run-header.js; the live points: run-live.js; the
 // chart controls: run-controls.js; log, events, files: run-log.js; what is derived from the
 // run and its series: run-state.js (pure).
+import { modePriorK, renderCollapseAlert } from "./alerts.js";
 import { api } from "./api.js";
 import { plotlyMissing, plotlyReady } from "./charts.js";
 import { h, replace, TERMINAL } from "./dom.js";
@@ -9,7 +10,7 @@ import { runVerdict } from "./outcome.js";
 import { RunCharts } from "./run-charts.js";
 import { bindControls } from "./run-controls.js";
 import { renderConfig, renderDetails, renderVerdict, runSkeleton } from "./run-details.js";
-import { renderConn, renderHead, renderProgress, tickHead } from "./run-header.js";
+import { cancel, renderConn, renderHead, renderProgress, tickHead } from "./run-header.js";
 import { RunLive } from "./run-live.js";
 import { RunLog } from "./run-log.js";
 import { chartContext, verdictSignals } from "./run-state.js";
@@ -38,11 +39,28 @@ export async function runPage(view, { params, query = {} }) {
   };
   const head = () => renderHead(els, run, ctx().Z, applyRun);
   const verdict = () => renderVerdict(els.verdictEl, runVerdict(run, verdictSignals(store, log.events)));
+  // The collapse alert: the last collapse event not followed by a recovery, or the verdict.
+  let kChoice = null; // |Z| for "Try the mode prior", once looked up
+  const alert = () => {
+    const flips = log.events.filter((e) => e.kind === "collapse" || e.kind === "recovered");
+    const last = flips.at(-1);
+    const state = run.summary?.collapse;
+    const shown = last?.kind === "collapse" ? last : state?.state === "collapsed" ? { message: state.verdict } : null;
+    if (shown && kChoice === null && run.config?.method === "ilpo") {
+      kChoice = { k: "auto", source: "" };
+      modePriorK(run).then((k) => {
+        kChoice = k;
+        alert();
+      });
+    }
+    renderCollapseAlert(els.alertEl, run, shown, { onStop: () => cancel(id, applyRun), k: kChoice });
+  };
   const cards = () => {
     head();
     renderProgress(els, run);
     renderDetails(els, run, defaults);
     verdict();
+    alert();
   };
 
   function applyRun(next) {
@@ -68,7 +86,17 @@ export async function runPage(view, { params, query = {} }) {
     log.files();
   }
 
-  const log = new RunLog(id, { ...els, view }, { run: () => run, onFlip: verdict });
+  const log = new RunLog(
+    id,
+    { ...els, view },
+    {
+      run: () => run,
+      onFlip: () => {
+        verdict();
+        alert();
+      },
+    },
+  );
   const on = {
     points: (batch) => {
       if (charts.extend(batch, ctx())) head(); // |Z| appeared: the meta line shows it
