@@ -67,20 +67,25 @@ class ActionProbe:
     """A fixed slice of states and the expert's actions there."""
 
     states: torch.Tensor
-    """(P, obs_dim) float32 flat states."""
+    """(P, obs_dim) float32 flat states, or (P, H, W, C) uint8 frames for an image model."""
     actions: np.ndarray
 
     def greedy_latents(self, model: torch.nn.Module) -> np.ndarray:
         """argmax_z pi(z|s) on the slice: (P,) for a LatentModel, (S, P) for an ensemble."""
-        states = self.states
         dtype = next(model.parameters()).dtype
         device = next(model.parameters()).device
+        # Frames stay uint8: the image model scales them itself.
+        states = (
+            self.states.to(device)
+            if self.states.dtype == torch.uint8
+            else self.states.to(device, dtype)
+        )
         with torch.no_grad():
             if hasattr(model, "size"):  # a LatentEnsemble: (S, P, obs)
-                x = states.to(device, dtype).expand(model.size, *states.shape)  # type: ignore[attr-defined]
+                x = states.expand(model.size, *states.shape)  # type: ignore[attr-defined]
                 logits = model.policy_logits(model.encode(x))  # type: ignore[operator]
             else:
-                logits = model.policy_logits(model.encode(states.to(device, dtype)))  # type: ignore[operator]
+                logits = model.policy_logits(model.encode(states))  # type: ignore[operator]
         return logits.argmax(dim=-1).cpu().numpy()
 
     def scores(self, latents: np.ndarray) -> dict[str, float]:
@@ -98,7 +103,9 @@ def action_probe(dataset: Dataset, size: int, seed: int = 0) -> ActionProbe | No
         return None
     n = len(dataset)
     idx = np.sort(np.random.default_rng(seed).permutation(n)[: min(size, n)])
-    states = np.asarray(dataset.transitions.states)[idx].reshape(len(idx), -1)
-    return ActionProbe(
-        torch.as_tensor(states, dtype=torch.float32), np.asarray(actions)[idx].astype(np.int64)
-    )
+    states = np.asarray(dataset.transitions.states)[idx]
+    if states.dtype == np.uint8 and states.ndim == 4:  # pixel frames, as the image model takes them
+        held = torch.as_tensor(states)
+    else:
+        held = torch.as_tensor(states.reshape(len(idx), -1), dtype=torch.float32)
+    return ActionProbe(held, np.asarray(actions)[idx].astype(np.int64))
