@@ -319,22 +319,7 @@ export async function comparePage(view, { query }) {
 
   /** Reads what a run logged after the last step held for each key (gaps, the end of a run). */
   async function readNew(id) {
-    const store = stores.get(id);
-    if (!store) return;
-    const groups = new Map();
-    for (const key of KEYS) {
-      const k = String(store.lastStep(key));
-      if (!groups.has(k)) groups.set(k, []);
-      groups.get(k).push(key);
-    }
-    for (const [after, keys] of groups) {
-      const q = { keys, max_points: 5000 };
-      if (after !== "-Infinity") q.after = Number(after);
-      const resp = await api.metrics(id, q);
-      store.append(resp.series, "gap");
-    }
-    const over = store.overCap();
-    if (over.length) await store.reload(over);
+    await stores.get(id)?.readNew(KEYS, 5000);
   }
 
   // ------------------------------------------------------------------ drawing

@@ -1,22 +1,7 @@
 // The run page's charts: what each one selects, how it is styled and what its caption says
 // (the paper figure it mirrors), and `buildCharts()` which puts one card per spec on the page.
-import { chartCard, hline, label, SeriesChart } from "./charts.js";
+import { COLORS, chartCard, hline, label, SeriesChart } from "./charts.js";
 import { fmtReturn } from "./format.js";
-
-const Z_COLORS = [
-  "#2563eb",
-  "#f97316",
-  "#16a34a",
-  "#dc2626",
-  "#9333ea",
-  "#0891b2",
-  "#ca8a04",
-  "#db2777",
-  "#4b5563",
-  "#65a30d",
-  "#7c3aed",
-  "#0d9488",
-];
 
 const LOSS_LABELS = {
   "latent/loss_min": "L_min (Eq. 5)",
@@ -194,7 +179,7 @@ export function chartSpecs() {
         "Share of each latent action z in the batches over latent learning: the policy's choice argmax π(z|s), or the winner of the minimum in Eq. 5. Healthy runs keep several colours; a collapsing run turns into one band as a single z wins every sample (Eq. 11), so only that mode of the forward model is trained.",
       match: (k, ctx) => new RegExp(`^latent/${ctx.usageKind || "usage"}/\\d+$`).test(k),
       order: (a, b) => zOf(a) - zOf(b),
-      style: (k) => ({ color: Z_COLORS[zOf(k) % Z_COLORS.length], name: `z = ${zOf(k)}` }),
+      style: (k) => ({ color: COLORS[zOf(k) % COLORS.length], name: `z = ${zOf(k)}` }),
       yTitle: "share of batch",
       xTitle: "latent learning step",
       layout: () => ({ yaxis: { range: [0, 1.0001] }, hovermode: "x unified" }),
@@ -316,7 +301,7 @@ export function chartSpecs() {
         "Share of each z* (the latent action whose predicted transition best matches the observed one) over the remapping steps. If only one z* ever appears, the remapping network cannot tell the real actions apart.",
       match: (k) => /^remap\/zstar\/\d+$/.test(k),
       order: (a, b) => zOf(a) - zOf(b),
-      style: (k) => ({ color: Z_COLORS[zOf(k) % Z_COLORS.length], name: `z* = ${zOf(k)}` }),
+      style: (k) => ({ color: COLORS[zOf(k) % COLORS.length], name: `z* = ${zOf(k)}` }),
       yTitle: "share",
       xTitle: "environment steps of remapping",
       layout: () => ({ yaxis: { range: [0, 1.0001] } }),

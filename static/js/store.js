@@ -157,6 +157,25 @@ export class SeriesStore {
     this.replaceFrom(resp);
   }
 
+  /** Reads what the run logged after the last step held for each of `keys` (a gap after a
+   * reconnect, the end of a run), then re-reads downsampled what grew over the cap. */
+  async readNew(keys, maxPoints) {
+    const groups = new Map();
+    for (const key of keys) {
+      const after = String(this.lastStep(key));
+      if (!groups.has(after)) groups.set(after, []);
+      groups.get(after).push(key);
+    }
+    for (const [after, group] of groups) {
+      const query = { keys: group, max_points: maxPoints };
+      if (after !== "-Infinity") query.after = Number(after);
+      const resp = await api.metrics(this.runId, query);
+      this.append(resp.series, "gap");
+    }
+    const over = this.overCap();
+    if (over.length) await this.reload(over);
+  }
+
   /** A finer read of [x0, x1] for zooming (not stored). */
   async window(keys, x0, x1, maxPoints, signal) {
     const query = { keys, max_points: maxPoints, before: Math.ceil(x1) };

@@ -456,21 +456,7 @@ export async function sweepPage(view, { params }) {
 
   /** Reads what a member logged after the last step held for each key. */
   async function readNew(rid) {
-    const store = stores.get(rid);
-    const groups = new Map();
-    for (const key of KEYS) {
-      const k = String(store.lastStep(key));
-      if (!groups.has(k)) groups.set(k, []);
-      groups.get(k).push(key);
-    }
-    for (const [after, keys] of groups) {
-      const q = { keys, max_points: 2000 };
-      if (after !== "-Infinity") q.after = Number(after);
-      const resp = await api.metrics(rid, q);
-      store.append(resp.series, "gap");
-    }
-    const over = store.overCap();
-    if (over.length) await store.reload(over);
+    await stores.get(rid).readNew(KEYS, 2000);
   }
 
   const draw = throttle(() => {
