@@ -25,7 +25,7 @@ from app_fixtures import MINIMAL_RUN, REPO, TESTS, Server, free_port, wait_for
 pytest.importorskip("ray")
 
 # ~75 s on a loaded 2-core machine (ray start alone ~25 s): over the default suite's budget.
-pytestmark = [pytest.mark.ray, pytest.mark.slow]
+pytestmark = pytest.mark.ray
 
 
 def _ray_cli() -> str | None:

@@ -74,7 +74,11 @@ def test_dense_path_refuses_large_points_vs_points() -> None:
 # --------------------------------------------------------------------------- low-rank path
 
 
-@pytest.mark.parametrize(("n", "k", "block"), [(50, 3, 7), (500, 4, 64), (2000, 3, 256)])
+@pytest.mark.parametrize(
+    ("n", "k", "block"),
+    # n = 2000 against scipy takes ~30 s on 2 cores: a slow test; 500 covers several blocks.
+    [(50, 3, 7), (500, 4, 64), pytest.param(2000, 3, 256, marks=pytest.mark.slow)],
+)
 def test_distances_vs_labels_equals_scipy(n: int, k: int, block: int) -> None:
     # Given random points and labels, and tiles that do not divide n
     pts = random_points(n, 5, seed=k)
