@@ -71,8 +71,13 @@ def test_pixel_run_page_shows_predicted_frames_per_latent(
         ".filter(i => i.complete && i.naturalWidth === 64).length"
     )
     p.wait(lambda: p.js(loaded) == expected, 30, f"{expected} frames drawn")
-    heads = [e.text for e in p.finds(".frame-grid thead th")]
-    assert heads == ["state", "current", "real next", "z = 0", "z = 1", "z = 2"]
+    # Read in one script: the card may re-render (a late summary) between two Selenium calls.
+    heads = (
+        "return [...document.querySelectorAll('.frame-grid thead th')]"
+        ".map(e => e.textContent.trim())"
+    )
+    want = ["state", "current", "real next", "z = 0", "z = 1", "z = 2"]
+    p.wait(lambda: p.js(heads) == want, 10, f"frame grid headers {want}")
     first = frames["rows"][0]
     srcs = p.js(
         "return [...document.querySelectorAll('.frame-grid tbody tr')[0]"
