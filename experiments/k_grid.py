@@ -30,10 +30,12 @@ from ilpo.data import get_dataset
 from ilpo.diagnostics.selection import select_latents
 from ilpo.envs import env_info
 from ilpo.pixel_data import prior_points
-from ilpo.sweep import SweepConfig, run_sweep
+from ilpo.sweep import SweepConfig, read_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parent / "results"
-GRID = (2, 3, 4, 6, 8, 12, 16, 20)
+GRID = (2, 3, 4, 6, 8, 12, 20)
+"""The spread over 2..20 (LunarLander and CartPole, the first ones run, also have k = 16: a
+sweep keeps the k list it started with, read back from its sweep.json)."""
 #: Paper Table 2 (latent actions used for ILPO-MP); CartPole's noisy k is not given.
 PAPER_K: dict[tuple[str, str], int] = {
     ("LunarLander-v3", "deterministic"): 12,
@@ -63,9 +65,12 @@ def selected_k(env: str, expert: str) -> int:
     return select_latents(prior_points(dataset.transitions))
 
 
-def grid_for(env: str, expert: str) -> tuple[list[int], int]:
-    """The k to run and the argmin-selected k among them."""
+def grid_for(env: str, expert: str, out: Path) -> tuple[list[int], int]:
+    """The k to run and the argmin-selected k among them (a started sweep keeps its k)."""
     selected = selected_k(env, expert)
+    previous = read_sweep(out)
+    if previous is not None:
+        return [int(k) for k in previous.config.latents["ilpo-mp"]], selected
     extra = {env_info(env).n_actions, selected}
     if (env, expert) in PAPER_K:
         extra.add(PAPER_K[(env, expert)])
@@ -96,12 +101,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.only:
         targets = [tuple(item.split(":", 1)) for item in args.only]  # type: ignore[misc]
     for env, expert in targets:
-        ks, selected = grid_for(env, expert)
-        out = (
-            ROOT / slug(env, expert)
-            if args.protocol == "quick"
-            else (ROOT / f"{slug(env, expert)}-{args.protocol}")
-        )
+        out = ROOT / slug(env, expert)
+        if args.protocol != "quick":
+            out = out.with_name(f"{out.name}-{args.protocol}")
+        ks, selected = grid_for(env, expert, out)
         config = sweep_config(env, expert, args.protocol, ks)
         print(f"[k-grid] {env} {expert}: k = {ks} -> {out}", flush=True)
         t0 = time.perf_counter()
