@@ -17,30 +17,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ilpo.claims import PAPER_TABLE1, PAPER_TABLE2
 from ilpo.config import DatasetConfig
 from ilpo.data import get_dataset
 from ilpo.diagnostics.selection import AnalysisConfig, analyze_dataset
 from ilpo.envs import expert_key
 from ilpo.experts import expert_paths
 
-#: Paper Table 1 (state-action, transition-action disparity; 5,000 states, deterministic expert).
-PAPER_TABLE1: dict[str, tuple[float, float]] = {
-    "Acrobot-v1": (0.99, 0.94),
-    "CartPole-v1": (0.93, 0.003),
-    "MountainCar-v0": (0.66, 0.61),
-    "LunarLander-v3": (0.90, 0.42),
-    "ilpo/Pong-v0": (0.99, 0.64),
-}
-#: Paper Table 2 (latent actions used for ILPO-MP), by (env, expert kind).
-PAPER_TABLE2: dict[tuple[str, str], int] = {
-    ("Acrobot-v1", "deterministic"): 19,
-    ("CartPole-v1", "deterministic"): 2,
-    ("MountainCar-v0", "deterministic"): 5,
-    ("MountainCar-v0", "noisy"): 3,
-    ("LunarLander-v3", "deterministic"): 12,
-    ("ilpo/Pong-v0", "deterministic"): 6,
-    ("ilpo/Pong-v0", "noisy"): 8,
-}
 DEFAULT_ENVS = ("CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3", "ilpo/Pong-v0")
 
 

@@ -522,8 +522,9 @@ def _inspect(zf: zipfile.ZipFile, name: str, env_id: str | None) -> DatasetMetad
     return _metadata(meta, n, obs_shape, n_episodes, actions is not None)
 
 
-def record_dataset(config: DatasetConfig) -> Dataset:
-    """Records ``config.size`` (s, s') pairs from the shipped expert, whole episodes at a time.
+def record_dataset(config: DatasetConfig, expert_dir: Path | None = None) -> Dataset:
+    """Records ``config.size`` (s, s') pairs from the shipped expert (or the one in
+    ``expert_dir``, e.g. another PPO seed), whole episodes at a time.
 
     Episode k is reset with seed ``config.seed * 100_003 + k``; the noisy expert draws its random
     actions from a generator seeded with ``config.seed``. The last episode is cut when the
@@ -532,7 +533,7 @@ def record_dataset(config: DatasetConfig) -> Dataset:
     from ilpo.experts.policy import load_expert
 
     info = env_info(config.env)
-    expert = load_expert(config.env)
+    expert = load_expert(config.env, expert_dir)
     rng = np.random.default_rng(config.seed)
     act = expert.actor(config.expert, config.noise, rng, info.n_actions)
     env = make_env(config.env, seed=config.seed)
