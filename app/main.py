@@ -17,7 +17,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
 from app import __version__, compression
-from app.api import analyses, catalog, dashboard, ingest, runs, sweeps, system
+from app.api import analyses, catalog, dashboard, ingest, paper, runs, sweeps, system
 from app.errors import ErrorMessage, SafeJSONResponse, document_common_errors
 from app.executors import Executor
 from app.security import GuardMiddleware
@@ -72,7 +72,7 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     app.add_exception_handler(Conflict, _conflict)  # type: ignore[arg-type]
     app.add_exception_handler(Invalid, _invalid)  # type: ignore[arg-type]
     app.add_exception_handler(RequestValidationError, _request_invalid)  # type: ignore[arg-type]
-    for module in (dashboard, runs, sweeps, analyses, ingest, catalog, system):
+    for module in (dashboard, runs, sweeps, analyses, ingest, catalog, paper, system):
         app.include_router(module.router)
 
     def openapi() -> dict[str, Any]:

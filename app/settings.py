@@ -42,6 +42,12 @@ def _default_static_dir() -> Path:
     return Path(sys.prefix) / "share" / "ilpo-studio" / "static"  # pyproject data-files
 
 
+def _default_reproduction_file() -> Path:
+    from ilpo.claims import REPRODUCTION_JSON
+
+    return REPRODUCTION_JSON
+
+
 class Settings(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -106,6 +112,9 @@ class Settings(BaseModel):
     """Retries of a failed webhook delivery (a 5xx reply or no connection)."""
     webhook_backoff: float = Field(1.0, gt=0)
     """Seconds before the first retry; each further retry waits twice as long."""
+    reproduction_file: Path = Field(default_factory=lambda: _default_reproduction_file())
+    """The Paper page's data: what ``experiments/reproduce.py`` writes (shipped in the
+    package, ``ilpo/assets/reproduction.json``)."""
 
     @field_validator("allowed_hosts", mode="before")
     @classmethod

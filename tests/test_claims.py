@@ -1,0 +1,278 @@
+"""The claims registry (ilpo.claims): sweeps shared by claims, verdicts on constructed sweep
+summaries and table rows, and experiments/reproduce.py end to end on a tiny protocol (C10:
+its sweep is one group, the cheapest of the claims)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from experiments import reproduce
+from ilpo.claims import (
+    CLAIMS,
+    PAPER_TABLE1,
+    PAPER_TABLE2,
+    PROTOCOLS,
+    Evidence,
+    Protocol,
+    Reproduction,
+    TableVariant,
+    combine,
+    env_sweep,
+    env_sweeps,
+    get_claims,
+    judge,
+    render_markdown,
+    table_reasons,
+)
+from ilpo.summary import CollapseVerdict
+from ilpo.sweep import MemberRecord, SweepConfig, SweepSummary, aggregate, read_sweep
+from ilpo.testing import TINY_BUDGETS
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def collapse(collapsed: bool) -> CollapseVerdict:
+    return CollapseVerdict(
+        state="collapsed" if collapsed else "healthy",
+        collapsed=collapsed,
+        ever_collapsed=collapsed,
+        collapsed_fraction=0.9 if collapsed else 0.0,
+        flagged_fraction=0.9 if collapsed else 0.0,
+        longest_streak=100 if collapsed else 0,
+        final_unique_latents=1 if collapsed else 3,
+        mean_unique_latents_end=1.0 if collapsed else 3.0,
+        steps=1000,
+        threshold=1,
+        window=500,
+        verdict="test",
+    )
+
+
+def summary_of(
+    config: SweepConfig,
+    finals: dict[str, list[float]],
+    collapsed: dict[str, int] | None = None,
+    expert: float = -110.0,
+    random: float = -200.0,
+) -> SweepSummary:
+    """A sweep whose group ``key`` finished with these final returns (one per seed); the
+    first ``collapsed[key]`` seeds collapsed. Groups not named did not run."""
+    members = []
+    for group in config.groups():
+        for i, value in enumerate(finals.get(group.key, [])):
+            members.append(
+                MemberRecord(
+                    group=group.key,
+                    method=group.method,
+                    expert=group.expert.label,
+                    seed=i,
+                    status="succeeded",
+                    latents=3,
+                    final_return=value,
+                    final_returns=[value],
+                    expert_return=expert,
+                    random_return=random,
+                    normalized_score=(value - random) / (expert - random),
+                    collapse=collapse(i < (collapsed or {}).get(group.key, 0)),
+                )
+            )
+    return aggregate(config, members)
+
+
+MC = env_sweep("MountainCar-v0", PROTOCOLS["paper"])
+
+
+def test_claims_that_read_one_environment_share_its_sweep() -> None:
+    assert [c.id for c in CLAIMS] == [f"C{i}" for i in range(1, 11)]
+    sweeps = env_sweeps(PROTOCOLS["quick"])
+    # C2 and C3 read MountainCar: one sweep with the union of their methods and experts
+    assert list(sweeps).count("MountainCar-v0") == 1
+    assert sweeps["MountainCar-v0"].methods == ["ilpo", "ilpo-mp", "guided"]
+    assert [e.kind for e in sweeps["MountainCar-v0"].experts] == ["deterministic", "noisy"]
+    # the same config whichever claims are asked for (the sweep dir and its resume rule)
+    assert (
+        env_sweeps(PROTOCOLS["quick"], get_claims(["C3"]))["MountainCar-v0"]
+        == (sweeps["MountainCar-v0"])
+    )
+    assert "ilpo/MountainCarStochastic-v0" in sweeps  # C10
+    assert PROTOCOLS["paper"].run_of("ilpo/Pong-v0") == {"pretrain": {"epochs": 30}}  # A.1
+    with pytest.raises(ValueError, match="unknown claim C11"):
+        get_claims(["C11"])
+
+
+def test_the_committed_mountaincar_protocol_sweep_is_the_paper_protocols() -> None:
+    committed = ROOT / "experiments" / "results" / "mountaincar-protocol"
+    previous = read_sweep(committed)
+    assert previous is not None
+    assert previous.config == MC  # so run_sweep resumes it instead of refusing
+    assert reproduce.sweep_dir(committed.parent, "paper", "MountainCar-v0", MC) == committed
+    quick = env_sweep("MountainCar-v0", PROTOCOLS["quick"])
+    assert reproduce.sweep_dir(committed.parent, "quick", "MountainCar-v0", quick).name == (
+        "quick-mountaincar-v0"
+    )
+
+
+def verdict(claim_id: str, sweeps: dict[str, SweepSummary], tables: Any = ()) -> Any:
+    claim = get_claims([claim_id])[0]
+    return judge(claim, Evidence(sweeps, tables), "paper", [])
+
+
+def test_c2_verdicts_follow_the_groups_and_their_intervals() -> None:
+    collapsed_ilpo = [-200.0] * 10 + [-180.0, -190.0]
+    mp_far = [-150.0, -140.0, -160.0, -145.0, -155.0, -150.0]
+    result = verdict(
+        "C2",
+        {"MountainCar-v0": summary_of(MC, {"ilpo-deterministic": collapsed_ilpo,
+                                            "ilpo-mp-deterministic": mp_far},
+                                      {"ilpo-deterministic": 9})},
+    )  # fmt: skip
+    assert result.verdict == "reproduced", result.reason
+    assert [n.group for n in result.numbers] == [g.key for g in MC.groups()]
+    ilpo = next(n for n in result.numbers if n.group == "ilpo-deterministic")
+    assert ilpo.seeds_collapsed == 9 and ilpo.finished == 12 and ilpo.std is not None
+
+    # ILPO-MP higher but within ILPO's interval: the third check fails -> partly
+    mp_close = [-185.0, -200.0, -175.0, -200.0]
+    result = verdict(
+        "C2",
+        {"MountainCar-v0": summary_of(MC, {"ilpo-deterministic": collapsed_ilpo,
+                                            "ilpo-mp-deterministic": mp_close},
+                                      {"ilpo-deterministic": 9})},
+    )  # fmt: skip
+    assert result.verdict == "partly"
+    assert "overlap" in result.reason and "ILPO-MP deterministic above" in result.reason
+
+    # ILPO neither random nor collapsed, ILPO-MP below it: nothing held
+    result = verdict(
+        "C2",
+        {"MountainCar-v0": summary_of(MC, {"ilpo-deterministic": [-120.0, -115.0, -118.0],
+                                            "ilpo-mp-deterministic": [-199.0, -200.0, -198.0]})},
+    )  # fmt: skip
+    assert result.verdict == "not reproduced"
+
+    # ILPO-MP has not run: not run, and the reason keeps what the ILPO groups showed
+    result = verdict(
+        "C2",
+        {"MountainCar-v0": summary_of(MC, {"ilpo-deterministic": collapsed_ilpo},
+                                      {"ilpo-deterministic": 9})},
+    )  # fmt: skip
+    assert result.verdict == "not run"
+    assert result.reason.startswith("missing: ilpo-mp vs ilpo")
+    assert "so far: held: ILPO deterministic about random" in result.reason
+    assert verdict("C2", {}).verdict == "not run"
+
+
+def test_c3_needs_the_best_group_above_its_own_noisy_expert() -> None:
+    finals = {
+        "ilpo-deterministic": [-200.0, -199.0],
+        "ilpo-noisy": [-190.0, -185.0],
+        "ilpo-mp-deterministic": [-170.0, -160.0],
+        "ilpo-mp-noisy": [-120.0, -125.0],
+        "guided-deterministic": [-175.0, -165.0],
+        "guided-noisy": [-150.0, -140.0],
+    }
+    sweeps = {"MountainCar-v0": summary_of(MC, finals, expert=-139.0)}
+    assert verdict("C3", sweeps).verdict == "reproduced"
+    sweeps = {"MountainCar-v0": summary_of(MC, finals, expert=-100.0)}  # a better expert
+    result = verdict("C3", sweeps)
+    assert result.verdict == "partly" and "above its noisy expert" in result.reason
+
+
+def test_c1_solved_means_every_seed() -> None:
+    cp = env_sweep("CartPole-v1", PROTOCOLS["quick"])
+    groups = ["ilpo-deterministic", "ilpo-noisy", "ilpo-mp-deterministic", "ilpo-mp-noisy"]
+    good = summary_of(cp, {g: [500.0, 500.0, 490.0] for g in groups}, expert=500.0, random=22.0)
+    assert verdict("C1", {"CartPole-v1": good}).verdict == "reproduced"
+    one_fails = {g: [500.0, 500.0, 490.0] for g in groups} | {"ilpo-noisy": [500.0, 120.0]}
+    result = verdict("C1", {"CartPole-v1": summary_of(cp, one_fails, expert=500.0, random=22.0)})
+    assert result.verdict == "partly"
+    assert "ILPO noisy solves it every time: 1 of 2" in result.reason
+
+
+def row(env: str, variant: str, sa: float, ta: float, k: int, **kw: Any) -> TableVariant:
+    values: dict[str, Any] = dict(
+        env=env, variant=variant, label=variant, data_env=env, expert="deterministic",
+        samples=5000, of=50000, subset="random", state_action=sa, transition_action=ta,
+        chosen_k=k, min_transitions_vs_clusters=0.3, clusterable=True, seconds=1.0,
+    )  # fmt: skip
+    values.update(kw)
+    return TableVariant(**values)
+
+
+def test_table_claims_and_their_reasons() -> None:
+    rows = [row(env, "paper", sa, ta, 2) for env, (sa, ta) in PAPER_TABLE1.items()]
+    rows += [
+        row(env, "samples-50k" if x == "deterministic" else "noisy-50k", 0.5, 0.1, k,
+            expert=x, samples=50000, subset="all")
+        for (env, x), k in PAPER_TABLE2.items()
+    ]  # fmt: skip
+    assert verdict("C8", {}, rows).verdict == "reproduced"
+    assert verdict("C9", {}, rows).verdict == "reproduced"
+    # LunarLander's transition-action far from the paper's, closer when standardized
+    lunar = [r for r in rows if r.env != "LunarLander-v3" or r.variant != "paper"]
+    lunar += [
+        row("LunarLander-v3", "paper", 0.85, 0.95, 3),
+        row("LunarLander-v3", "standardized", 0.89, 0.45, 6, label="standardized states"),
+    ]
+    result = verdict("C8", {}, lunar)
+    assert result.verdict == "partly"
+    assert "LunarLander-v3: 0.85 / 0.95 vs paper 0.9 / 0.42" in result.reason
+    reasons = table_reasons(lunar)
+    assert "matches within 0.1 with: standardized states" in reasons["LunarLander-v3"]
+    assert "leg-contact flags" in reasons["LunarLander-v3"]
+    assert verdict("C9", {}, []).verdict == "not run"
+
+
+def test_combine() -> None:
+    from ilpo.claims import Check
+
+    assert combine([])[0] == "not run"
+    assert combine([Check(text="a", passed=True)]) == ("reproduced", "a")
+    assert combine([Check(text="a", passed=True), Check(text="b", passed=False)]) == (
+        "partly",
+        "b",
+    )
+    assert combine([Check(text="b", passed=False)])[0] == "not reproduced"
+
+
+TINY = Protocol(name="tiny", description="test: 1 seed x 1 remap, tiny budgets", seeds=1,
+                remaps=1, run=TINY_BUDGETS)  # fmt: skip
+
+
+def test_reproduce_runs_a_claim_and_writes_the_report(tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    claims = get_claims(["C10"])
+    walls = reproduce.run_claims(claims, TINY, results, workers=1, log=lambda s: None)
+    assert set(walls) == {"ilpo/MountainCarStochastic-v0"}
+    directory = results / "tiny-mountaincarstochastic-v0"
+    saved = read_sweep(directory)
+    assert saved is not None and saved.status == "succeeded"
+    # a finished member keeps what a committed result needs without its metrics.jsonl
+    assert (directory / "ilpo-deterministic" / "seed-0" / "unique_latents.json").is_file()
+
+    rep = reproduce.build(results, [TINY], command="test")
+    report, data = tmp_path / "REPRODUCTION.md", tmp_path / "reproduction.json"
+    reproduce.write_report(rep, report, data)
+    again = Reproduction.model_validate_json(data.read_text())
+    c10 = next(c for c in again.claims if c.id == "C10")
+    assert c10.protocol == "tiny" and c10.verdict != "not run", c10.reason
+    assert c10.sweeps == [directory.name] and len(c10.numbers) == 1
+    number = c10.numbers[0]
+    assert number.finished == 1 and number.mean is not None
+    assert {c.verdict for c in again.claims if c.id != "C10"} == {"not run"}
+    ref = again.sweeps[0]
+    assert ref.finished == 1 and ref.return_curves["ilpo-deterministic"].steps  # figure data
+    text = report.read_text()
+    assert text == render_markdown(again)
+    assert "| C10 | Stochastic environments do not change the collapse | Sec. 6.5, Fig. 9 |" in text
+    assert "tiny: test: 1 seed x 1 remap" in text.replace("**", "")
+
+    # --report-only on the same results with the real protocols: nothing of theirs ran
+    assert reproduce.main(["--report-only", "--results", str(results), "--report", str(report),
+                           "--data", str(data)]) == 0  # fmt: skip
+    only = Reproduction.model_validate_json(data.read_text())
+    assert {c.verdict for c in only.claims} == {"not run"}
+    assert "python experiments/reproduce.py --report-only" in report.read_text()
