@@ -879,12 +879,12 @@ def _c8(ev: Evidence) -> list[Check]:
         else:
             shape_ok, shape = ta < sa, "transition-action below state-action"
         close = abs(sa - p_sa) <= TABLE1_TOLERANCE and abs(ta - p_ta) <= TABLE1_TOLERANCE
+        checks.append(Check(text=f"{env}: {shape} ({_fmt(sa)} / {_fmt(ta)})", passed=shape_ok))
         checks.append(
             Check(
-                text=f"{env}: {_fmt(sa)} / {_fmt(ta)} vs paper {p_sa} / {p_ta}: {shape} "
-                f"{'holds' if shape_ok else 'fails'}, values "
+                text=f"{env}: {_fmt(sa)} / {_fmt(ta)} vs paper {p_sa} / {p_ta}: "
                 f"{'within' if close else 'not within'} {TABLE1_TOLERANCE}",
-                passed=shape_ok and close,
+                passed=close,
             )
         )
     return checks

@@ -9,6 +9,7 @@ import { comparePage } from "./compare.js";
 import { datasetsPage, analysisPage } from "./analysis.js";
 import { guidePage } from "./guide.js";
 import { newSweepPage, sweepPage, sweepsPage } from "./sweep.js";
+import { paperPage } from "./paper.js";
 
 // Hooks for debugging and the browser test (the current page registers itself here).
 window.__studio = window.__studio || { page: null, errors: [] };
@@ -34,6 +35,7 @@ const routes = [
   ["/sweeps/:id", sweepPage, "sweeps"],
   ["/datasets", datasetsPage, "datasets"],
   ["/analyses/:id", analysisPage, "datasets"],
+  ["/paper", paperPage, "paper"],
   ["/guide", guidePage, "guide"],
 ];
 

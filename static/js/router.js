@@ -1,5 +1,5 @@
 // Hash router: #/runs, #/runs/7, #/new?env=..., #/compare?ids=1,2, #/datasets, #/analyses/9,
-// #/guide. A page is `mount(view, {params, query}) -> cleanup`; the previous page's cleanup
+// #/paper, #/guide. A page is `mount(view, {params, query}) -> cleanup`; the previous page's cleanup
 // (closing its streams and timers) runs before the next page mounts.
 import { h, parseQuery, replace } from "./dom.js";
 import { notifyError } from "./ui.js";

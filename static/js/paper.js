@@ -1,0 +1,364 @@
+// Paper: every claim of Struckmeier & Kyrki with our verdict, the sweeps behind it, and
+// Table 1 / Table 2 beside the paper's values with the measured reasons they differ.
+//
+// The data is what `experiments/reproduce.py` writes (GET /api/paper, docs/reproduce.md). A
+// claim's sweep links to the service's sweep of the same config when there is one
+// (#/sweeps/{id}), otherwise to the committed result drawn on this page (#/paper?sweep=key).
+import { api } from "./api.js";
+import { COLORS, GROUP_COLORS, PLOT_CONFIG, baseLayout, plotlyMissing, plotlyReady, rgba } from "./charts.js";
+import { fmtReturn, h, methodLabel, replace } from "./dom.js";
+
+const VERDICT_CLASS = {
+  reproduced: "ok",
+  partly: "warn",
+  "not reproduced": "bad",
+  "not run": "none",
+};
+
+const num = (v, digits = 3) => (v === null || v === undefined ? "–" : Number(v).toFixed(digits));
+
+function verdictChip(verdict) {
+  return h("span.verdict-chip", { "data-verdict": VERDICT_CLASS[verdict] || "none" }, verdict);
+}
+
+function sweepLinks(claim, byKey) {
+  return claim.sweeps.map((key) => {
+    const s = byKey.get(key);
+    if (s?.sweep_id)
+      return h(
+        "a.paper-sweep-link",
+        { href: `#/sweeps/${s.sweep_id}`, "data-sweep-id": s.sweep_id },
+        `sweep #${s.sweep_id}`,
+      );
+    return h(
+      "a.paper-sweep-link",
+      { href: `#/paper?sweep=${encodeURIComponent(key)}`, "data-key": key },
+      s ? s.path : key,
+    );
+  });
+}
+
+function claimsTable(rep, byKey) {
+  return h(
+    "table.table.paper-claims",
+    h(
+      "thead",
+      h(
+        "tr",
+        h("th", "Claim"),
+        h("th", "The paper says"),
+        h("th", "Where"),
+        h("th", "Verdict"),
+        h("th", "Protocol"),
+        h("th", "What was checked"),
+        h("th", "Sweep"),
+      ),
+    ),
+    h(
+      "tbody",
+      rep.claims.map((c) =>
+        h(
+          "tr",
+          { "data-claim": c.id, "data-verdict": c.verdict },
+          h("td", h("strong", c.id)),
+          h("td", h("div", c.title), h("div.small.muted", c.statement)),
+          h("td.small", c.where),
+          h("td", verdictChip(c.verdict)),
+          h("td.small", c.protocol || "–"),
+          h("td.small", c.reason),
+          h("td.small", sweepLinks(c, byKey)),
+        ),
+      ),
+    ),
+  );
+}
+
+function table1(rep) {
+  const paperRow = (env) => rep.tables.find((r) => r.env === env && r.variant === "paper");
+  return h(
+    "table.table.paper-table1",
+    h(
+      "thead",
+      h(
+        "tr",
+        h("th", "Environment"),
+        h("th.num", "Paper state-action"),
+        h("th.num", "Ours"),
+        h("th.num", "Paper transition-action"),
+        h("th.num", "Ours"),
+        h("th", "Why they differ (measured)"),
+      ),
+    ),
+    h(
+      "tbody",
+      Object.entries(rep.paper_table1).map(([env, [sa, ta]]) => {
+        const r = paperRow(env);
+        return h(
+          "tr",
+          { "data-env": env },
+          h("td", env),
+          h("td.num", String(sa)),
+          h("td.num", r ? num(r.state_action) : "–"),
+          h("td.num", String(ta)),
+          h("td.num", r ? num(r.transition_action) : "–"),
+          h("td.small", rep.table_reasons[env] || "not measured yet"),
+        );
+      }),
+    ),
+  );
+}
+
+function table2(rep) {
+  const find = (env, expert, variants) =>
+    rep.tables.find((r) => r.env === env && r.expert === expert && variants.includes(r.variant));
+  return h(
+    "table.table.paper-table2",
+    h(
+      "thead",
+      h(
+        "tr",
+        h("th", "Environment"),
+        h("th", "Expert"),
+        h("th.num", "Paper k"),
+        h("th.num", "Ours, all 50,000"),
+        h("th.num", "Ours, 5,000"),
+      ),
+    ),
+    h(
+      "tbody",
+      rep.paper_table2.map(([env, expert, k]) => {
+        const full = find(env, expert, ["samples-50k", "noisy-50k"]);
+        const sub = find(env, expert, ["paper", "noisy"]);
+        return h(
+          "tr",
+          { "data-env": env, "data-expert": expert },
+          h("td", env),
+          h("td", expert),
+          h("td.num", String(k)),
+          h("td.num", full ? String(full.chosen_k) : "–"),
+          h("td.num", sub ? String(sub.chosen_k) : "–"),
+        );
+      }),
+    ),
+  );
+}
+
+function variantsTable(rep) {
+  return h(
+    "details.paper-variants",
+    h("summary", `All ${rep.tables.length} measured analysis rows (experiments/results/tables)`),
+    h(
+      "table.table",
+      h(
+        "thead",
+        h(
+          "tr",
+          h("th", "Environment"),
+          h("th", "Setting"),
+          h("th.num", "Samples"),
+          h("th.num", "State-action"),
+          h("th.num", "Transition-action"),
+          h("th.num", "k"),
+          h("th.num", "Min trans-clusters"),
+          h("th.num", "Expert return"),
+        ),
+      ),
+      h(
+        "tbody",
+        rep.tables.map((r) =>
+          h(
+            "tr",
+            { "data-variant": `${r.env}|${r.variant}` },
+            h("td", r.env),
+            h("td", r.label),
+            h("td.num", `${r.samples} of ${r.of}`),
+            h("td.num", num(r.state_action)),
+            h("td.num", num(r.transition_action)),
+            h("td.num", String(r.chosen_k)),
+            h("td.num", num(r.min_transitions_vs_clusters, 2)),
+            h("td.num", fmtReturn(r.expert_return)),
+          ),
+        ),
+      ),
+    ),
+  );
+}
+
+function groupColor(g, i) {
+  return GROUP_COLORS[`${g.method}|${g.expert}`] || COLORS[i % COLORS.length];
+}
+
+function sweepSection(ref, link) {
+  const plot = h("div.plot", {
+    "data-chart": `paper-return-${ref.key}`,
+    "data-points": "0",
+    role: "img",
+    "aria-label": `Return against remapping steps, ${ref.env}`,
+  });
+  const section = h(
+    "section.card.paper-sweep",
+    { id: `paper-sweep-${ref.key}`, "data-key": ref.key },
+    h(
+      "header.card-head",
+      h(
+        "div",
+        h("h3.card-title", `${ref.env} · ${ref.protocol} protocol`),
+        h("span.figref", h("code", ref.path), ` · ${ref.finished} of ${ref.members} members finished`),
+      ),
+      link?.sweep_id
+        ? h("a.btn.btn-small", { href: `#/sweeps/${link.sweep_id}` }, `Open sweep #${link.sweep_id}`)
+        : null,
+    ),
+    h(
+      "table.table",
+      h(
+        "thead",
+        h(
+          "tr",
+          h("th", "Method"),
+          h("th", "Expert"),
+          h("th.num", "Seeds done"),
+          h("th.num", "Final return"),
+          h("th.num", "95% interval"),
+          h("th.num", "Normalized"),
+          h("th.num", "Collapsed"),
+          h("th.num", "Expert / random"),
+        ),
+      ),
+      h(
+        "tbody",
+        ref.groups.map((g) =>
+          h(
+            "tr",
+            { "data-group": g.group },
+            h("td", methodLabel(g.method)),
+            h("td", g.expert),
+            h("td.num", `${g.finished}/${g.seeds}`),
+            h("td.num", g.mean === null ? "–" : `${fmtReturn(g.mean)} ± ${fmtReturn(g.std ?? 0)}`),
+            h("td.num", g.ci95 ? `${fmtReturn(g.ci95[0])} … ${fmtReturn(g.ci95[1])}` : "–"),
+            h("td.num", num(g.normalized_score, 2)),
+            h("td.num", `${g.seeds_collapsed} of ${g.finished}`),
+            h("td.num", `${fmtReturn(g.expert_return)} / ${fmtReturn(g.random_return)}`),
+          ),
+        ),
+      ),
+    ),
+    h("div.plot-wrap", plot),
+    h(
+      "p.caption",
+      "Mean ± std over seeds of the greedy return against environment steps of the remapping (Figs. 1a, 5).",
+    ),
+  );
+  return { section, plot };
+}
+
+function drawReturns(plot, ref) {
+  const traces = [];
+  let points = 0;
+  ref.groups.forEach((g, i) => {
+    const band = ref.return_curves[g.group];
+    if (!band || !band.steps.length) return;
+    const color = groupColor(g, i);
+    const name = `${methodLabel(g.method)} · ${g.expert}`;
+    const upper = band.mean.map((m, j) => m + band.std[j]);
+    const lower = band.mean.map((m, j) => m - band.std[j]);
+    traces.push({
+      x: band.steps,
+      y: upper,
+      mode: "lines",
+      line: { width: 0 },
+      hoverinfo: "skip",
+      showlegend: false,
+      legendgroup: name,
+    });
+    traces.push({
+      x: band.steps,
+      y: lower,
+      mode: "lines",
+      line: { width: 0 },
+      fill: "tonexty",
+      fillcolor: rgba(color, 0.15),
+      hoverinfo: "skip",
+      showlegend: false,
+      legendgroup: name,
+    });
+    traces.push({ x: band.steps, y: band.mean, mode: "lines", name, legendgroup: name, line: { color, width: 2 } });
+    points += band.steps.length;
+  });
+  plot.dataset.points = String(points);
+  if (!points) {
+    replace(plot, h("p.muted", "No return curves yet."));
+    return;
+  }
+  window.Plotly.newPlot(
+    plot,
+    traces,
+    baseLayout({ xaxis: { title: "remapping environment steps" }, yaxis: { title: "return" }, height: 300 }),
+    PLOT_CONFIG,
+  );
+}
+
+export async function paperPage(view, { query }) {
+  const data = await api.get("/api/paper");
+  const rep = data.reproduction;
+  const byKey = new Map(data.sweeps.map((s) => [s.key, s]));
+  const counts = {};
+  for (const c of rep.claims) counts[c.verdict] = (counts[c.verdict] || 0) + 1;
+  window.__studio.page = { name: "paper", claims: rep.claims.length, verdicts: counts, sweeps: data.sweeps };
+  const sections = rep.sweeps.map((ref) => ({ ref, ...sweepSection(ref, byKey.get(ref.key)) }));
+  replace(
+    view,
+    h(
+      "section.page.paper",
+      h(
+        "header.page-head",
+        h(
+          "div",
+          h("h1", "The paper, reproduced"),
+          h(
+            "p.lede",
+            "Every claim of Struckmeier & Kyrki, ",
+            h("em", "ILPO-MP: Mode Priors Prevent Mode Collapse when Imitating Latent Policies from Observations"),
+            ", re-run by ",
+            h("code", "python experiments/reproduce.py"),
+            " and judged by the checks listed with it. ",
+            Object.entries(counts)
+              .map(([v, n]) => `${n} ${v}`)
+              .join(" · "),
+            ".",
+          ),
+          h(
+            "ul.small.muted.paper-protocols",
+            Object.entries(rep.protocols).map(([name, text]) => h("li", h("strong", name), `: ${text}`)),
+          ),
+          h("p.small.muted", "Data: ", h("code", data.source), " (", h("code", rep.command), ")"),
+        ),
+      ),
+      h("section.card", h("h2.card-title", "Claims"), h("div.table-wrap", claimsTable(rep, byKey))),
+      h(
+        "section.card",
+        h("h2.card-title", "Table 1: Procrustes disparities (5,000 states, deterministic expert)"),
+        h("div.table-wrap", table1(rep)),
+        h("h2.card-title", "Table 2: latent actions ILPO-MP uses"),
+        h("div.table-wrap", table2(rep)),
+        variantsTable(rep),
+      ),
+      sections.map((s) => s.section),
+    ),
+  );
+  if (!plotlyReady()) {
+    for (const s of sections) replace(s.plot, plotlyMissing());
+  } else {
+    for (const s of sections) drawReturns(s.plot, s.ref);
+  }
+  if (query.sweep) {
+    const target = document.getElementById(`paper-sweep-${query.sweep}`);
+    if (target) {
+      target.classList.add("highlight");
+      target.scrollIntoView({ block: "start" });
+    }
+  }
+  return () => {
+    if (plotlyReady()) for (const s of sections) window.Plotly.purge(s.plot);
+  };
+}
