@@ -4,14 +4,19 @@ The sweep form refuses zero seeds next to the field (a server 422), then starts 
 CartPole sweep (ILPO, deterministic expert, two seeds in one group); on the sweep's page the
 aggregated unique-latent and return curves gain points over SSE while the sweep runs, the
 table ends with the final returns, references and "k of 2 seeds collapsed", and the compare
-page opens the sweep's members.
+page opens the sweep's members. The Paper page then shows a reproduction whose C1 sweep has
+the config of a service sweep (linked to its page) and C2's only a committed result (drawn
+on the Paper page itself).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
+import httpx
 import pytest
 from test_browser import Page, _serve
 from test_browser import browser as browser
@@ -29,9 +34,18 @@ BUDGETS = {
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    with _serve(tmp_path_factory.mktemp("sweep-dashboard")) as url:
-        yield url
+def reproduction_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("paper") / "reproduction.json"
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory, reproduction_file: Path) -> Iterator[str]:
+    os.environ["ILPO_STUDIO_REPRODUCTION_FILE"] = str(reproduction_file)  # read by _serve
+    try:
+        with _serve(tmp_path_factory.mktemp("sweep-dashboard")) as url:
+            yield url
+    finally:
+        os.environ.pop("ILPO_STUDIO_REPRODUCTION_FILE", None)
 
 
 def test_sweep_form_page_live_curves_and_compare(server: str, browser: Any) -> None:
@@ -85,4 +99,74 @@ def test_sweep_form_page_live_curves_and_compare(server: str, browser: Any) -> N
     assert p.hash() == f"#/compare?sweep={sweep_id}"
     p.d.get(f"{server}/#/sweeps")
     p.wait(lambda: p.finds(f"[data-sweep-id='{sweep_id}']"), 15, "the sweeps list")
+    assert p.js("return window.__studio.errors") == []
+
+
+def test_paper_page_links_claims_to_sweeps(
+    server: str, browser: Any, reproduction_file: Path
+) -> None:
+    from ilpo.claims import (
+        CLAIMS,
+        PROTOCOLS,
+        Evidence,
+        GroupNumbers,
+        Reproduction,
+        SweepRef,
+        env_sweep,
+        judge,
+    )  # fmt: skip
+    from ilpo.sweep import Band, SweepConfig
+
+    sweeps = httpx.get(f"{server}/api/sweeps").json()["items"]
+    if not sweeps:  # run alone: a sweep to link to (it need not finish)
+        body = {"env": "CartPole-v1", "methods": ["ilpo"], "experts": ["deterministic"],
+                "seeds": 1, "remaps": 1, "run": {"dataset_size": 400}}  # fmt: skip
+        sweeps = [httpx.post(f"{server}/api/sweeps", json=body).json()]
+    sweep_id = sweeps[0]["id"]
+    config = SweepConfig.model_validate(
+        httpx.get(f"{server}/api/sweeps/{sweep_id}").json()["config"]
+    )
+    live = SweepRef(key="quick-cartpole-v1", env=config.env, protocol="quick",
+                    path="experiments/results/quick-cartpole-v1", config=config, finished=0,
+                    members=2)  # fmt: skip
+    mc = env_sweep("MountainCar-v0", PROTOCOLS["paper"])
+    group = GroupNumbers(env=mc.env, group="ilpo-deterministic", method="ilpo",
+                         expert="deterministic", finished=2, seeds=12, mean=-195.0, std=5.0,
+                         ci95=(-240.0, -150.0), normalized_score=0.05, seeds_collapsed=2,
+                         expert_return=-107.0, random_return=-200.0)  # fmt: skip
+    band = Band(steps=[0, 50, 100], mean=[-200.0, -198.0, -195.0], std=[0.0, 2.0, 5.0], n=[2, 2, 2])
+    committed = SweepRef(key="mountaincar-protocol", env=mc.env, protocol="paper",
+                         path="experiments/results/mountaincar-protocol", config=mc, finished=2,
+                         members=72, groups=[group],
+                         return_curves={"ilpo-deterministic": band})  # fmt: skip
+    keys = {"C1": [live.key], "C2": [committed.key]}
+    claims = [judge(c, Evidence({}), None, keys.get(c.id, [])) for c in CLAIMS]
+    rep = Reproduction(command="test", protocols={"quick": "test"}, claims=claims,
+                       sweeps=[live, committed])  # fmt: skip
+    reproduction_file.write_text(rep.model_dump_json())
+
+    p = Page(browser, server)
+    p.d.get(f"{server}/#/paper")
+    p.wait(lambda: p.js("return window.__studio.page && window.__studio.page.name") == "paper",
+           20, "the Paper page")  # fmt: skip
+    assert len(p.finds(".paper-claims tbody tr")) == 10
+    assert "not run" in p.row_text("[data-claim='C1']")
+    assert (
+        p.find("[data-claim='C1'] a.paper-sweep-link")
+        .get_attribute("href")
+        .endswith(f"#/sweeps/{sweep_id}")
+    )
+    assert len(p.finds(".paper-table1 tbody tr")) == 5  # Table 1 beside the paper's values
+    assert "0.003" in p.row_text(".paper-table1 [data-env='CartPole-v1']")
+    p.click("[data-claim='C2'] a.paper-sweep-link")  # a committed result: drawn on this page
+    p.wait(lambda: p.hash() == "#/paper?sweep=mountaincar-protocol", 10, "the committed sweep")
+    p.wait(lambda: p.finds("#paper-sweep-mountaincar-protocol.highlight"), 10, "its section")
+    p.wait(lambda: p.points("paper-return-mountaincar-protocol") == 3, 10, "its return curve")
+    assert "-195" in p.row_text(
+        "#paper-sweep-mountaincar-protocol [data-group='ilpo-deterministic']"
+    )
+    p.shot("paper")
+    p.click(f"[data-claim='C1'] a[data-sweep-id='{sweep_id}']")
+    p.wait(lambda: p.js("return window.__studio.page && window.__studio.page.name") == "sweep",
+           20, "the linked sweep page")  # fmt: skip
     assert p.js("return window.__studio.errors") == []

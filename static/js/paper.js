@@ -287,7 +287,7 @@ function drawReturns(plot, ref) {
   });
   plot.dataset.points = String(points);
   if (!points) {
-    replace(plot, h("p.muted", "No return curves yet."));
+    plot.closest(".plot-wrap").replaceWith(h("p.muted", "No return curves yet."));
     return;
   }
   window.Plotly.newPlot(
