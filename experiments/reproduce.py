@@ -48,6 +48,7 @@ from ilpo.claims import (
     sweep_envs,
     table_reasons,
 )
+from ilpo.summary import read_summary
 from ilpo.sweep import (
     SWEEP_FILE,
     Band,
@@ -167,6 +168,22 @@ def load_sweep(results: Path, protocol: Protocol, env: str) -> tuple[Path, Sweep
     return directory, summarize_dir(config, directory)
 
 
+def group_seconds(config: SweepConfig, directory: Path) -> dict[str, float]:
+    """Wall seconds of each finished group: its members' summaries carry the group's timings."""
+    out: dict[str, float] = {}
+    for group in config.groups():
+        for seed in group.seeds:
+            try:
+                s = read_summary((group.member_dir(directory, seed) / "summary.json").read_text())
+            except (OSError, ValueError):
+                continue
+            total = (s.timings or {}).get("total")
+            if s.status == "succeeded" and total is not None:
+                out[group.key] = round(float(total), 1)
+                break
+    return out
+
+
 def sweep_ref(directory: Path, protocol: str, summary: SweepSummary) -> SweepRef:
     env = summary.config.env
     return SweepRef(
@@ -180,6 +197,7 @@ def sweep_ref(directory: Path, protocol: str, summary: SweepSummary) -> SweepRef
         groups=[GroupNumbers.of(env, g) for g in summary.groups],
         return_curves={g.group: _band(g.return_curve) for g in summary.groups},
         unique_latents={g.group: _band(g.unique_latents) for g in summary.groups},
+        group_seconds=group_seconds(summary.config, directory),
     )
 
 

@@ -514,6 +514,8 @@ class SweepRef(_Frozen):
     """Mean +- std of the return against remapping steps, per group (Figs. 1a, 5)."""
     unique_latents: dict[str, Band] = {}
     """Mean +- std of unique latent actions per batch, per group (Fig. 1b)."""
+    group_seconds: dict[str, float] = {}
+    """Wall seconds each finished group took (its members train together)."""
 
 
 class ClaimResult(_Frozen):
@@ -1005,7 +1007,17 @@ def render_markdown(rep: Reproduction) -> str:
         for key in c.sweeps:
             s = sweeps.get(key)
             if s is not None:
-                out.append(f"Sweep `{s.path}`: {s.finished} of {s.members} members finished.")
+                took = sum(s.group_seconds.values())
+                out.append(
+                    f"Sweep `{s.path}`: {s.finished} of {s.members} members finished"
+                    + (
+                        f"; its finished groups took {took / 3600:.2f} h of worker time ("
+                        + ", ".join(f"{k} {v / 60:.0f} min" for k, v in s.group_seconds.items())
+                        + ")."
+                        if s.group_seconds
+                        else "."
+                    )
+                )
         if c.numbers:
             out += [
                 "",
