@@ -81,6 +81,13 @@ def variants(envs: list[str]) -> Iterator[Variant]:
             yield Variant(env, "stochastic", "stochastic LunarLander, random 5,000", data_env=stoch)
             yield Variant(env, "no-leg-flags", "without the leg flags, random 5,000",
                           dropped_dims=tuple(LEG_FLAGS))  # fmt: skip
+            # the two that move it most, together, and with the stochastic recording
+            yield Variant(env, "no-leg-flags-standardized",
+                          "without the leg flags, standardized, random 5,000",
+                          dropped_dims=tuple(LEG_FLAGS), standardized=True)  # fmt: skip
+            yield Variant(env, "stochastic-no-leg-flags",
+                          "stochastic LunarLander without the leg flags, random 5,000",
+                          data_env=stoch, dropped_dims=tuple(LEG_FLAGS))  # fmt: skip
         if env == "CartPole-v1":
             for s in EXPERT_SEEDS:
                 yield Variant(env, f"expert-seed-{s}", f"PPO expert seed {s}, random 5,000",

@@ -387,6 +387,38 @@ SETUP_NOTES: dict[str, str] = {
 }
 
 
+_EFFECT_NAMES = {
+    "samples-50k": "all 50,000",
+    "first-5k": "first 5,000",
+    "standardized": "standardized",
+    "noisy": "noisy expert",
+    "stochastic": "stochastic env",
+    "no-leg-flags": "no leg flags",
+    "expert-seed-1": "PPO seed 1",
+    "expert-seed-2": "PPO seed 2",
+}
+
+
+def _effects(base: TableVariant, rows: Sequence[TableVariant]) -> str:
+    """How each measured change moves state-action / transition-action from the paper-setting
+    row, and how much other random 5,000-subsets move it (sampling noise)."""
+    by_id = {r.variant: r for r in rows}
+    out = []
+    for variant, name in _EFFECT_NAMES.items():
+        r = by_id.get(variant)
+        if r is None or None in (r.state_action, r.transition_action, base.state_action,
+                                 base.transition_action):  # fmt: skip
+            continue
+        d_sa = r.state_action - base.state_action  # type: ignore[operator]
+        d_ta = r.transition_action - base.transition_action  # type: ignore[operator]
+        out.append(f"{name} {d_sa:+.2f} / {d_ta:+.2f}")
+    subsets = [r.transition_action for r in rows if r.variant.startswith("subset-")]
+    if subsets and base.transition_action is not None:
+        spread = max(abs(t - base.transition_action) for t in subsets if t is not None)
+        out.append(f"other random 5,000 move transition-action by at most {spread:.2f}")
+    return "effects on state-action / transition-action: " + ("; ".join(out) or "none measured")
+
+
 def table_reasons(rows: Sequence[TableVariant]) -> dict[str, str]:
     """Per environment: how far our paper-setting row is from Table 1 and Table 2, which
     measured variant comes closest and whether any reaches the paper's values; then the setup
@@ -423,6 +455,7 @@ def table_reasons(rows: Sequence[TableVariant]) -> dict[str, str]:
             )
         else:
             parts.append("no measured variant comes closer than the paper setting")
+        parts.append(_effects(base, mine))
         for expert in EXPERT_ORDER:
             want = PAPER_TABLE2.get((env, expert))
             full = next(
