@@ -99,7 +99,8 @@ def test_sweep_form_page_live_curves_and_compare(server: str, browser: Any) -> N
     assert p.hash() == f"#/compare?sweep={sweep_id}"
     p.d.get(f"{server}/#/sweeps")
     p.wait(lambda: p.finds(f"[data-sweep-id='{sweep_id}']"), 15, "the sweeps list")
-    assert p.js("return window.__studio.errors") == []
+    errors = p.js("return window.__studio.errors")
+    assert errors == [], errors
 
 
 def test_paper_page_links_claims_to_sweeps(
