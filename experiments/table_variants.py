@@ -92,12 +92,13 @@ def variants(envs: list[str]) -> Iterator[Variant]:
             for s in EXPERT_SEEDS:
                 yield Variant(env, f"expert-seed-{s}", f"PPO expert seed {s}, random 5,000",
                               expert_seed=s)  # fmt: skip
-    # the 50,000-sample rows last: each costs tens of seconds
+    # the 50,000-sample rows last (each costs tens of seconds), Table 2's own first
     for env in envs:
         yield Variant(env, "samples-50k", "all 50,000 transitions", samples=None)
+        yield Variant(env, "noisy-50k", "noisy expert, all 50,000", expert="noisy", samples=None)
+    for env in envs:
         yield Variant(env, "standardized-50k", "standardized states, all 50,000",
                       standardized=True, samples=None)  # fmt: skip
-        yield Variant(env, "noisy-50k", "noisy expert, all 50,000", expert="noisy", samples=None)
         if env == "LunarLander-v3":
             yield Variant(env, "stochastic-50k", "stochastic LunarLander, all 50,000",
                           data_env="ilpo/LunarLanderStochastic-v3", samples=None)  # fmt: skip
