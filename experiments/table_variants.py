@@ -225,9 +225,10 @@ def markdown(rows: list[TableVariant]) -> str:
 
 def write(out: Path, rows: list[TableVariant]) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    order = {r.variant: i for i, r in enumerate(variants(sorted({r.env for r in rows})))}
+    # per environment in Table 1's order, its rows in the order they are defined
+    order = {(v.env, v.variant): i for i, v in enumerate(variants(list(PAPER_TABLE1)))}
     rows = sorted(rows, key=lambda r: (list(PAPER_TABLE1).index(r.env) if r.env in PAPER_TABLE1
-                                       else 99, order.get(r.variant, 99)))  # fmt: skip
+                                       else 99, order.get((r.env, r.variant), 999)))  # fmt: skip
     (out / "table_variants.json").write_text(ROWS.dump_json(rows, indent=1).decode() + "\n")
     (out / "table_variants.md").write_text(markdown(rows))
 
