@@ -1,8 +1,11 @@
-"""Shared fixtures: every test gets its own data directory."""
+"""Shared fixtures: every test gets its own data directory; the browser tests share one
+Chromium session (tests/chromium.py)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -15,3 +18,22 @@ def _isolated_data_dir(
     root = tmp_path_factory.getbasetemp() / "ilpo-data"
     monkeypatch.setenv("ILPO_DATA_DIR", str(root))
     return root
+
+
+@pytest.fixture(scope="session")
+def _chromium(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    from chromium import new_driver
+
+    driver = new_driver(tmp_path_factory.mktemp("chromium-profile"))
+    try:
+        yield driver
+    finally:
+        driver.quit()
+
+
+@pytest.fixture(scope="module")
+def browser(_chromium: Any) -> Any:
+    """The session's Chromium (Selenium driver), blank and at the default size for this module."""
+    from chromium import reset
+
+    return reset(_chromium)

@@ -31,12 +31,10 @@ from typing import Any
 
 import httpx
 import pytest
+from chromium import HEIGHT, WIDTH
 
 REPO = Path(__file__).resolve().parents[1]
 SHOTS = REPO / "artifacts" / "screenshots"
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMEDRIVER = Path("/usr/bin/chromedriver")
-WIDTH, HEIGHT = 1280, 900
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(240)]
 
@@ -131,44 +129,6 @@ def _kill_workers(url: str) -> None:
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     with _serve(tmp_path_factory.mktemp("dashboard")) as url:
         yield url
-
-
-def _ensure_browser() -> None:
-    if CHROMIUM.exists() and CHROMEDRIVER.exists():
-        return
-    script = REPO / "scripts" / "install-browser.sh"
-    result = subprocess.run(["bash", str(script)], capture_output=True, text=True, timeout=900)
-    if not (CHROMIUM.exists() and CHROMEDRIVER.exists()):
-        pytest.fail(
-            "the browser test needs Debian's chromium and chromium-driver "
-            f"(scripts/install-browser.sh failed: {result.returncode}):\n{result.stderr[-2000:]}"
-        )
-
-
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
-    _ensure_browser()
-    from selenium import webdriver
-    from selenium.webdriver.chrome.options import Options
-    from selenium.webdriver.chrome.service import Service
-
-    profile = tmp_path_factory.mktemp("chromium-profile")
-    options = Options()
-    options.binary_location = str(CHROMIUM)
-    for arg in (
-        "--no-sandbox", "--disable-gpu", "--headless=new", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run",
-        f"--user-data-dir={profile}", f"--window-size={WIDTH},{HEIGHT}",
-        "--disable-dev-shm-usage", "--hide-scrollbars",
-    ):  # fmt: skip
-        options.add_argument(arg)
-    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
-    driver.set_page_load_timeout(30)
-    try:
-        yield driver
-    finally:
-        driver.quit()
 
 
 # ----------------------------------------------------------------------------- helpers

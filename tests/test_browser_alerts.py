@@ -13,7 +13,6 @@ from urllib.parse import parse_qsl, urlsplit
 import httpx
 import pytest
 from test_browser import Page, _serve
-from test_browser import browser as browser
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
@@ -61,9 +60,13 @@ def test_collapse_alert_notification_mode_prior_form_and_stop(server: str, brows
     )
     k = api.get(f"/api/analyses/{analysis['id']}").json()["summary"]["selection"]["chosen_k"]
 
-    p.d.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": NOTIFICATION_SPY})
+    spy = p.d.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": NOTIFICATION_SPY})
     run = api.post("/api/runs", json=RUN).json()
     browser.get(f"{server}/#/runs/{run['id']}")
+    # the run page's document has the spy; the browser session is shared with other modules
+    p.d.execute_cdp_cmd(
+        "Page.removeScriptToEvaluateOnNewDocument", {"identifier": spy["identifier"]}
+    )
     p.wait(lambda: p.find(".run-page"), 20, "the run page")
     # the live collapse event: a notification and the alert card with its evidence
     p.wait(lambda: p.js("return window.__notifications.length"), 120, "a browser notification")

@@ -15,7 +15,6 @@ from typing import Any
 import httpx
 import pytest
 from test_browser import SHOTS, Page, _serve
-from test_browser import browser as browser
 
 from ilpo.config import DatasetConfig
 from ilpo.data import record_dataset, save_dataset

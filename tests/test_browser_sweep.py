@@ -14,7 +14,6 @@ from typing import Any
 
 import pytest
 from test_browser import Page, _serve
-from test_browser import browser as browser
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 

@@ -1,0 +1,105 @@
+"""Debian's headless Chromium under Selenium, shared by the browser tests.
+
+One Chromium session serves every browser test module (``browser`` in conftest.py): a new
+session costs seconds on a loaded 2-core machine. Each module gets it on a blank page with
+the default window size and an emptied console log.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMEDRIVER = Path("/usr/bin/chromedriver")
+WIDTH, HEIGHT = 1280, 900
+
+
+def ensure_browser() -> None:
+    """Installs chromium and chromedriver (scripts/install-browser.sh) when missing."""
+    if CHROMIUM.exists() and CHROMEDRIVER.exists():
+        return
+    script = REPO / "scripts" / "install-browser.sh"
+    result = subprocess.run(["bash", str(script)], capture_output=True, text=True, timeout=900)
+    if not (CHROMIUM.exists() and CHROMEDRIVER.exists()):
+        pytest.fail(
+            "the browser test needs Debian's chromium and chromium-driver "
+            f"(scripts/install-browser.sh failed: {result.returncode}):\n{result.stderr[-2000:]}"
+        )
+
+
+def new_driver(profile: Path) -> Any:
+    ensure_browser()
+    from selenium import webdriver
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service
+
+    options = Options()
+    options.binary_location = str(CHROMIUM)
+    for arg in (
+        "--no-sandbox", "--disable-gpu", "--headless=new", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--no-first-run",
+        f"--user-data-dir={profile}", f"--window-size={WIDTH},{HEIGHT}",
+        "--disable-dev-shm-usage", "--hide-scrollbars",
+    ):  # fmt: skip
+        options.add_argument(arg)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
+    driver.set_page_load_timeout(30)
+    return driver
+
+
+def reset(driver: Any) -> Any:
+    """A blank page at the default size, the console log read out (a module's own start)."""
+    driver.get("about:blank")
+    driver.set_window_size(WIDTH, HEIGHT)
+    with contextlib.suppress(Exception):  # a driver without logs: nothing to drop
+        driver.get_log("browser")
+    return driver
+
+
+# When each chart first holds points (its `data-points` set by the page after drawing), and
+# where its card stood: recorded by the page's document from its first script on, whatever
+# the page's own code does. Install with `Page.addScriptToEvaluateOnNewDocument`.
+DRAW_TIMES = """
+window.__drawn = {};
+new MutationObserver((records) => {
+  for (const r of records) {
+    const el = r.target;
+    if (!el.dataset || !el.dataset.chart || el.dataset.chart in window.__drawn) continue;
+    if (Number(el.dataset.points || 0) <= 0) continue;
+    const box = el.getBoundingClientRect();
+    window.__drawn[el.dataset.chart] = {t: performance.now(), top: box.top + window.scrollY};
+  }
+}).observe(document, {subtree: true, attributes: true, attributeFilter: ["data-points"]});
+"""
+
+# The figures of one load, read once every chart has drawn: `first_view_ms` is when every
+# chart whose card starts inside the first screen has drawn, `all_charts_ms` when the last
+# one has (both from the navigation's start), plus Navigation Timing's DOMContentLoaded and
+# load events and what the metrics reads cost.
+LOAD_FIGURES = """
+const nav = performance.getEntriesByType('navigation')[0];
+const res = performance.getEntriesByType('resource');
+const metrics = res.filter(r => r.name.includes('/metrics'));
+const plotly = res.find(r => r.name.includes('plotly.min.js'));
+const drawn = Object.values(window.__drawn);
+const first = drawn.filter(d => d.top < window.innerHeight);
+return {
+  first_view_ms: Math.round(Math.max(0, ...first.map(d => d.t))),
+  first_view_charts: first.length,
+  all_charts_ms: Math.round(Math.max(0, ...drawn.map(d => d.t))),
+  charts: drawn.length,
+  dom_content_loaded_ms: Math.round(nav.domContentLoadedEventEnd),
+  load_event_ms: Math.round(nav.loadEventEnd),
+  metrics_requests: metrics.length,
+  metrics_transfer_bytes: metrics.reduce((a, r) => a + r.transferSize, 0),
+  metrics_decoded_bytes: metrics.reduce((a, r) => a + r.decodedBodySize, 0),
+  plotly_cached: plotly ? plotly.transferSize === 0 : null,
+};
+"""
