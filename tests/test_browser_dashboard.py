@@ -21,7 +21,6 @@ from typing import Any
 import httpx
 import pytest
 from test_browser import HEIGHT, SHOTS, TINY, WIDTH, Page, _serve
-from test_browser import browser as browser
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(420)]
 
@@ -34,6 +33,16 @@ TINY_CONFIG: dict[str, Any] = {
     "latent": {"epochs": 4},
     "remap": {"steps": 150, "eval_every": 30, "final_episodes": 1},
     "log_every": 5,
+}
+
+# The module's finished runs: seconds each (the runs page, compare and phone tests read
+# them; none watches them train). Run c differs in latent.epochs (the config diff).
+STUDIO_RUN: dict[str, Any] = {
+    **TINY_CONFIG,
+    "dataset_size": 300,
+    "pretrain": {"epochs": 1},
+    "latent": {"epochs": 2},
+    "remap": {"steps": 60, "eval_every": 30, "final_episodes": 1},
 }
 
 # Intervals of 5 s or more run every 300 ms: the clocks of the runs table (30 s in the old
@@ -174,15 +183,15 @@ def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]
         api = httpx.Client(base_url=url, timeout=30)
         ids = {}
         ids["a"] = api.post(
-            "/api/runs", json={**TINY_CONFIG, "seed": 0}, params={"name": "cp-a"}
+            "/api/runs", json={**STUDIO_RUN, "seed": 0}, params={"name": "cp-a"}
         ).json()["id"]
         ids["b"] = api.post(
-            "/api/runs", json={**TINY_CONFIG, "seed": 0}, params={"name": "cp-b"}
+            "/api/runs", json={**STUDIO_RUN, "seed": 0}, params={"name": "cp-b"}
         ).json()["id"]
         ids["c"] = api.post(
-            "/api/runs", json={**TINY_CONFIG, "seed": 1, "latent": {"epochs": 3}}
+            "/api/runs", json={**STUDIO_RUN, "seed": 1, "latent": {"epochs": 1}}
         ).json()["id"]
-        mc = {**TINY_CONFIG, "env": "MountainCar-v0", "seed": 0}
+        mc = {**STUDIO_RUN, "env": "MountainCar-v0", "seed": 0}
         ids["mc"] = api.post("/api/runs", json=mc).json()["id"]
         ids["paper"] = _paper_run(url)
         ids["acrobot"] = _random_level_run(url)
@@ -402,7 +411,7 @@ def test_runs_table_clock_keeps_buttons_columns_names_tags(
     p.click('[data-col-option="config:latent.epochs"]')
     assert "config:latent.epochs" in p.hash()
     c = studio["ids"]["c"]
-    assert p.row_text(f'tr[data-run-id="{c}"] td[data-col="config:latent.epochs"]') == "3"
+    assert p.row_text(f'tr[data-run-id="{c}"] td[data-col="config:latent.epochs"]') == "1"
     # name and tags from the table; the search finds the tag
     p.js("window.__studio.page.state.selected.clear()")
     p.click(f'tr[data-run-id="{c}"] [data-action=label]')
@@ -520,7 +529,7 @@ def test_compare_one_env_per_axis_seeds_diff_smoothing_x_export(
     # group by a config field
     p.js("""const s = document.querySelector('select[name=group]'); s.value = 'latent.epochs';
             s.dispatchEvent(new Event('change'));""")
-    p.wait(lambda: "latent.epochs = 3" in p.row_text(".groups-table"), 5, "groups by latent.epochs")
+    p.wait(lambda: "latent.epochs = 1" in p.row_text(".groups-table"), 5, "groups by latent.epochs")
     # the CSV is what the page draws
     p.click('[data-action="export-csv"]')
     csv = p.wait(lambda: p.js("return window.__studio.page.lastCsv"), 5, "the CSV")
