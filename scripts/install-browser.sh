@@ -10,12 +10,11 @@ if ! command -v apt-get >/dev/null 2>&1; then
   echo "install-browser: no apt-get; install ${need[*]} yourself" >&2
   exit 0
 fi
-SUDO=""
-[ "$(id -u)" -eq 0 ] || SUDO="sudo"
-export DEBIAN_FRONTEND=noninteractive
-$SUDO apt-get update -qq
-$SUDO apt-get install -y -qq --no-install-recommends chromium chromium-driver >/dev/null
+here="$(dirname "$0")"
+if [[ " ${need[*]} " == *" chromium "* ]]; then
+  "$here/apt-install.sh" chromium chromium-driver
+fi
 if [[ " ${need[*]} " == *" firefox-esr "* ]]; then
-  $SUDO apt-get install -y -qq --no-install-recommends firefox-esr >/dev/null ||
+  "$here/apt-install.sh" firefox-esr ||
     echo "install-browser: firefox-esr unavailable; the Firefox test will be skipped" >&2
 fi
