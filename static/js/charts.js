@@ -172,6 +172,18 @@ export function label(x, y, text, color, opts = {}) {
   };
 }
 
+/** The layout of a unique-latents chart across runs (compare, sweep): 0 to |Z| and the
+ * collapse line at 1. */
+export function uniqueLatentsLayout(maxZ, yTitle) {
+  return baseLayout({
+    xaxis: { title: "latent learning step" },
+    yaxis: { title: yTitle, range: [0, maxZ + 0.6], dtick: 1 },
+    hovermode: "closest",
+    shapes: [hline(1, "#dc2626", "dash", 2)],
+    annotations: [label(1, 1, "collapse line", "#b91c1c")],
+  });
+}
+
 /** A card with a title, a caption (what you see, what collapse looks like, the paper figure). */
 export function chartCard({ title, caption, fig, figNote, controls, tall, id }) {
   // An accessible name for each chart: screen readers announce what it shows.

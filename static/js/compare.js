@@ -6,7 +6,7 @@
 // (`/api/stream?follow=<ids>&keys=<the curves' keys>`), so 20 live runs cost one SSE
 // connection and no polling. After every (re)connect the gap is read with `?after=`.
 // The data work is pure and unit-tested (compare-data.js); this module draws and wires.
-import { api, url } from "./api.js";
+import { api } from "./api.js";
 import {
   COLORS,
   GROUP_COLORS,
@@ -19,6 +19,7 @@ import {
   plotlyMissing,
   plotlyReady,
   rgba,
+  uniqueLatentsLayout,
 } from "./charts.js";
 import {
   compareRows,
@@ -33,11 +34,11 @@ import {
   X_MODES,
 } from "./compare-data.js";
 import { leaves } from "./columns.js";
-import { ACTIVE, fmtAgo, fmtReturn, figLink, h, methodLabel, replace, TERMINAL, throttle, statusBadge } from "./dom.js";
+import { ACTIVE, fmtAgo, fmtReturn, figLink, h, methodLabel, replace, throttle, statusBadge } from "./dom.js";
 import { toCSV } from "./format.js";
 import { applyEvent, applyProgress, collapseState, fmtScore, latentsOf, outcomeOf } from "./outcome.js";
 import { SeriesStore } from "./store.js";
-import { LiveStream } from "./sse.js";
+import { RunFollower } from "./follow.js";
 import { notifyError } from "./ui.js";
 
 // Kept for callers of the old module (the helper lives in series.js now).
@@ -555,18 +556,8 @@ export async function comparePage(view, { query }) {
       window.Plotly.react(plots.mean, meanTraces, retLayout, PLOT_CONFIG);
       window.Plotly.react(plots.seeds, seedTraces, { ...retLayout, hovermode: "closest" }, PLOT_CONFIG);
       const maxZ = Math.max(2, ...list.map((r) => latentsOf(r).n || 0));
-      window.Plotly.react(
-        plots.unique,
-        uniqTraces,
-        baseLayout({
-          xaxis: { title: "latent learning step" },
-          yaxis: { title: "unique latent actions per batch", range: [0, maxZ + 0.6], dtick: 1 },
-          hovermode: "closest",
-          shapes: [hline(1, "#dc2626", "dash", 2)],
-          annotations: [label(1, 1, "collapse line", "#b91c1c")],
-        }),
-        PLOT_CONFIG,
-      );
+      const uniqLayout = uniqueLatentsLayout(maxZ, "unique latent actions per batch");
+      window.Plotly.react(plots.unique, uniqTraces, uniqLayout, PLOT_CONFIG);
       window.Plotly.react(
         plots.final,
         finalTraces,
@@ -721,109 +712,50 @@ export async function comparePage(view, { query }) {
   // The runs still queued or running when the page opened are followed; finished runs do
   // not change, so a page of finished runs opens no stream at all.
   const followed = [...runs.values()].filter((r) => ACTIVE.has(r.status)).map((r) => r.id);
-  let disposed = false;
-  // While a run's gap is read, its live points wait here (then appended: no gap, no duplicate).
-  const filling = new Map();
-  const refill = new Set();
-  async function fill(id) {
-    if (filling.has(id)) {
-      refill.add(id);
-      return;
-    }
-    filling.set(id, []);
-    page.stats.fills += 1;
-    try {
-      await readNew(id);
-    } catch (err) {
-      if (!disposed) notifyError(err, `Metrics of run #${id}`);
-    } finally {
-      const held = filling.get(id);
-      filling.delete(id);
-      const store = stores.get(id);
-      if (store) for (const series of held) store.append(series, "live");
-      if (refill.delete(id) && !disposed) fill(id);
-      else draw();
-    }
-  }
-  const reloading = new Set();
-  async function capped(id) {
-    const store = stores.get(id);
-    const over = store ? store.overCap() : [];
-    if (!over.length || reloading.has(id)) return;
-    reloading.add(id);
-    try {
-      await store.reload(over);
+  const follower = new RunFollower(followed, KEYS, stores, {
+    readNew,
+    draw,
+    stats: page.stats,
+    status: (job) => {
+      if (!runs.has(job.id)) return;
+      runs.set(job.id, job);
       draw();
-    } catch (err) {
-      notifyError(err, `Metrics of run #${id}`);
-    } finally {
-      reloading.delete(id);
-    }
-  }
-  // After every (re)connect: the runs' state in one read, then the gap of each curve.
-  async function resume() {
-    if (disposed) return;
-    try {
-      const fresh = await api.runs({ ids: followed, limit: followed.length });
-      for (const r of fresh.items) {
-        const held = runs.get(r.id);
-        if (!held || r.updated_at >= held.updated_at) runs.set(r.id, r);
+    },
+    // the runs' state in one read, before the gap of each curve
+    resume: async () => {
+      try {
+        const fresh = await api.runs({ ids: followed, limit: followed.length });
+        for (const r of fresh.items) {
+          const held = runs.get(r.id);
+          if (!held || r.updated_at >= held.updated_at) runs.set(r.id, r);
+        }
+      } catch (err) {
+        notifyError(err, "Following the runs");
       }
-    } catch (err) {
-      notifyError(err, "Following the runs");
-    }
-    await Promise.all(followed.map(fill));
-  }
-  const mine = (d) => runs.get(d.job_id);
-  const stream = followed.length
-    ? new LiveStream(
-        url("/api/stream", { follow: followed, keys: KEYS }),
-        {
-          metrics: (d) => {
-            const store = stores.get(d.job_id);
-            if (!store) return;
-            page.stats.metrics += 1;
-            if (filling.has(d.job_id)) {
-              filling.get(d.job_id).push(d.series);
-              return;
-            }
-            store.append(d.series, "live");
-            capped(d.job_id);
-            draw();
-          },
-          status: (job) => {
-            if (!runs.has(job.id)) return;
-            page.stats.status += 1;
-            runs.set(job.id, job);
-            if (TERMINAL.has(job.status)) fill(job.id); // whatever the last batch held
-            draw();
-          },
-          progress: (d) => {
-            if (mine(d)) {
-              page.stats.progress += 1;
-              if (applyProgress(mine(d), d)) draw();
-            }
-          },
-          event: (d) => {
-            if (mine(d)) {
-              page.stats.event += 1;
-              if (applyEvent(mine(d), d)) draw();
-            }
-          },
-          resync: () => resume(),
-        },
-        (s) => {
-          if (s === "live") resume();
-        },
-      ).start()
-    : null;
-  page.stream = stream;
+    },
+    handlers: {
+      progress: (d) => {
+        const run = runs.get(d.job_id);
+        if (run) {
+          page.stats.progress += 1;
+          if (applyProgress(run, d)) draw();
+        }
+      },
+      event: (d) => {
+        const run = runs.get(d.job_id);
+        if (run) {
+          page.stats.event += 1;
+          if (applyEvent(run, d)) draw();
+        }
+      },
+    },
+  }).start();
+  page.stream = follower.stream;
   page.followed = followed;
 
   return () => {
-    disposed = true;
     draw.cancel();
-    if (stream) stream.stop();
+    follower.stop();
     if (plotlyReady())
       for (const { plots } of envCards.values()) for (const p of Object.values(plots)) window.Plotly.purge(p);
   };

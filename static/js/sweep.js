@@ -9,8 +9,8 @@
 //   (`/api/stream?follow=<member ids>&keys=...`); after every (re)connect each curve reads only
 //   what is new (`/metrics?after=<last step held>`). The aggregates table is the server's
 //   (`GET /api/sweeps/{id}`), re-read when a member's status changes.
-import { api, url } from "./api.js";
-import { LiveStream } from "./sse.js";
+import { api } from "./api.js";
+import { RunFollower } from "./follow.js";
 import { SeriesStore } from "./store.js";
 import {
   COLORS,
@@ -22,8 +22,9 @@ import {
   plotlyMissing,
   plotlyReady,
   rgba,
+  uniqueLatentsLayout,
 } from "./charts.js";
-import { ACTIVE, TERMINAL, badge, fmtAgo, fmtReturn, h, methodLabel, replace, throttle } from "./dom.js";
+import { ACTIVE, badge, fmtAgo, fmtReturn, h, methodLabel, replace, throttle } from "./dom.js";
 import { aggregate } from "./series.js";
 import { notify, notifyError, confirmAction } from "./ui.js";
 
@@ -542,18 +543,7 @@ export async function sweepPage(view, { params }) {
     });
     const refs = references();
     const maxZ = Math.max(2, ...sweep.members.map((m) => m.latents || 0));
-    window.Plotly.react(
-      uniqPlot,
-      uniq,
-      baseLayout({
-        xaxis: { title: "latent learning step" },
-        yaxis: { title: "unique z per batch", range: [0, maxZ + 0.6], dtick: 1 },
-        hovermode: "closest",
-        shapes: [hline(1, "#dc2626", "dash", 2)],
-        annotations: [label(1, 1, "collapse line", "#b91c1c")],
-      }),
-      PLOT_CONFIG,
-    );
+    window.Plotly.react(uniqPlot, uniq, uniqueLatentsLayout(maxZ, "unique z per batch"), PLOT_CONFIG);
     window.Plotly.react(
       retPlot,
       ret,
@@ -647,64 +637,23 @@ export async function sweepPage(view, { params }) {
   // ------------------------------------------------------------------ live
 
   const followed = [...runs.entries()].filter(([, r]) => ACTIVE.has(r.status)).map(([rid]) => rid);
-  const filling = new Map();
-  async function fill(rid) {
-    if (filling.has(rid)) return;
-    filling.set(rid, []);
-    page.stats.fills += 1;
-    try {
-      await readNew(rid);
-    } catch (err) {
-      if (!disposed) notifyError(err, `Metrics of run #${rid}`);
-    } finally {
-      const held = filling.get(rid);
-      filling.delete(rid);
-      for (const series of held) stores.get(rid).append(series, "live");
-      draw();
-    }
-  }
-  const stream = followed.length
-    ? new LiveStream(
-        url("/api/stream", { follow: followed, keys: KEYS }),
-        {
-          metrics: (d) => {
-            const store = stores.get(d.job_id);
-            if (!store) return;
-            page.stats.metrics += 1;
-            if (filling.has(d.job_id)) {
-              filling.get(d.job_id).push(d.series);
-              return;
-            }
-            store.append(d.series, "live");
-            draw();
-          },
-          status: (job) => {
-            if (!runs.has(job.id)) return;
-            page.stats.status += 1;
-            runs.get(job.id).status = job.status;
-            if (TERMINAL.has(job.status)) fill(job.id);
-            refresh();
-          },
-          resync: () => {
-            followed.forEach(fill);
-            refresh();
-          },
-        },
-        (s) => {
-          if (s === "live") {
-            followed.forEach(fill);
-            refresh();
-          }
-        },
-      ).start()
-    : null;
-  page.stream = stream;
+  const follower = new RunFollower(followed, KEYS, stores, {
+    readNew,
+    draw,
+    stats: page.stats,
+    status: (job) => {
+      runs.get(job.id).status = job.status;
+      refresh();
+    },
+    resume: () => refresh(),
+  }).start();
+  page.stream = follower.stream;
 
   return () => {
     disposed = true;
     draw.cancel();
     refresh.cancel();
-    if (stream) stream.stop();
+    follower.stop();
     for (const p of [uniqPlot, retPlot]) if (plotlyReady()) window.Plotly.purge(p);
   };
 }
