@@ -20,6 +20,7 @@ from typing import Any
 
 import httpx
 import pytest
+from chromium import DRAW_TIMES, LOAD_FIGURES
 from test_browser import HEIGHT, SHOTS, TINY, WIDTH, Page, _serve
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(420)]
@@ -220,14 +221,11 @@ def _open(p: Page, hash_: str, ready: str, timeout: float = 20) -> None:
 
 def test_run_page_loads_fast_outcome_first_and_small(page: Page, studio: dict[str, Any]) -> None:
     """Items 10 and 11: a finished paper-sized run: gzip, columnar downsampled metrics read
-    once per chart width, every chart drawn; the load time (Navigation Timing) is printed."""
+    once per chart width, every chart drawn once, the first screen's charts first; the load
+    figures (Navigation Timing and when the first screen's and the last chart drew) are
+    printed."""
     p = page
     rid = studio["ids"]["paper"]
-    # a warm cache, as a returning user has (plotly.min.js is cached for a day)
-    _open(p, f"#/runs/{rid}", ".run-page")
-    p.wait(lambda: p.points("unique") > 0, 30, "the first load")
-    p.d.get("about:blank")
-    p.d.get(f"{p.url}/#/runs/{rid}")
     charts = [
         "unique",
         "return",
@@ -238,29 +236,41 @@ def test_run_page_loads_fast_outcome_first_and_small(page: Page, studio: dict[st
         "remap-loss",
         "zstar",
     ]
-    p.wait(lambda: all(p.points(c) > 0 for c in charts), 30, "every chart drawn")
-    timing = p.js("""
-        const nav = performance.getEntriesByType('navigation')[0];
-        const res = performance.getEntriesByType('resource');
-        const metrics = res.filter(r => r.name.includes('/metrics'));
-        const plotly = res.find(r => r.name.includes('plotly.min.js'));
-        return {
-          charts_drawn_ms: Math.round(performance.now()),
-          dom_content_loaded_ms: Math.round(nav.domContentLoadedEventEnd),
-          metrics_requests: metrics.length,
-          metrics_transfer_bytes: metrics.reduce((a, r) => a + r.transferSize, 0),
-          metrics_decoded_bytes: metrics.reduce((a, r) => a + r.decodedBodySize, 0),
-          plotly_encoded: plotly ? plotly.encodedBodySize : null,
-          plotly_decoded: plotly ? plotly.decodedBodySize : null,
-          plotly_cached: plotly ? plotly.transferSize === 0 : null,
-        };""")
+    # when each chart first holds points, recorded by the document itself (tests/chromium.py)
+    spy = p.d.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": DRAW_TIMES})
+    try:
+        # a warm cache, as a returning user has (plotly.min.js is cached for a day)
+        _open(p, f"#/runs/{rid}", ".run-page")
+        p.wait(lambda: p.points("unique") > 0, 30, "the first load")
+        p.d.get("about:blank")
+        p.d.get(f"{p.url}/#/runs/{rid}")
+        p.wait(
+            lambda: set(charts) <= set(p.js("return Object.keys(window.__drawn || {})")),
+            30,
+            "every chart drawn",
+        )
+    finally:
+        p.d.execute_cdp_cmd(
+            "Page.removeScriptToEvaluateOnNewDocument", {"identifier": spy["identifier"]}
+        )
+    time.sleep(0.3)  # a redraw or read after the last chart would show in the figures
+    timing = p.js(LOAD_FIGURES)
+    timing["renders"] = p.js(
+        "return Object.fromEntries([...document.querySelectorAll('[data-chart]')]"
+        ".map(e => [e.dataset.chart, Number(e.dataset.renders || 0)]))"
+    )
     print(f"\nrun page of a finished paper-sized run: {json.dumps(timing)}")
     (SHOTS / "dash-timing.json").write_text(json.dumps(timing, indent=1))
-    # a tenth of what the old page read (1.96 MB), compressed on the wire
+    # a tenth of what the old page read (1.96 MB), compressed on the wire, in one read
+    assert timing["metrics_requests"] == 1, timing
     assert timing["metrics_decoded_bytes"] < 700_000, timing
     assert timing["metrics_transfer_bytes"] < timing["metrics_decoded_bytes"], timing
-    # the loaded 2-core test machine is not idle: a loose bound; the figure is the report
-    assert timing["charts_drawn_ms"] < 15_000, timing
+    # every chart drawn once: no redundant redraw when the run record or the experts arrive
+    assert all(timing["renders"][c] == 1 for c in charts), timing["renders"]
+    # the charts on the first screen come first; the loaded 2-core test machine is not idle:
+    # a loose bound, the figures are the report (bench/bench_run_page_load.py measures them)
+    assert timing["first_view_charts"] >= 1, timing
+    assert timing["first_view_ms"] <= timing["all_charts_ms"] < 15_000, timing
     # outcome first: the verdict card leads with the normalized score
     head = p.row_text(".verdict .verdict-head")
     assert head.startswith("Imitation succeeded: score 0.97"), head

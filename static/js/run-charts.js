@@ -1,6 +1,7 @@
 // The run page's charts: what each one selects, how it is styled and what its caption says
 // (the paper figure it mirrors), and `buildCharts()` which puts one card per spec on the page.
 import { COLORS, chartCard, hline, label, SeriesChart } from "./charts.js";
+import { DrawQueue } from "./draw-queue.js";
 import { fmtReturn } from "./format.js";
 
 const LOSS_LABELS = {
@@ -310,7 +311,8 @@ export function chartSpecs() {
   ];
 }
 
-/** The run page's charts: one card and SeriesChart per spec, drawn with one shared context. */
+/** The run page's charts: one card and SeriesChart per spec, drawn with one shared context.
+ * A full draw goes through a DrawQueue: the charts on screen first, the others one per task. */
 export class RunCharts {
   /** Appends the cards to `grid`; the usage chart gets the kind select. */
   constructor(grid, store, usageSel) {
@@ -329,6 +331,10 @@ export class RunCharts {
       return chart;
     });
     this.byId = Object.fromEntries(this.list.map((c) => [c.spec.id, c]));
+    this.queue = new DrawQueue(
+      (c) => c.card.getBoundingClientRect(),
+      (c) => c.render(),
+    );
   }
 
   /** Pixels across the first chart (how many points to read per series). */
@@ -340,10 +346,10 @@ export class RunCharts {
     for (const c of this.list) c.ctx = { ...c.ctx, ...ctx };
   }
 
-  /** Draws every chart again from the store. */
-  render(ctx) {
+  /** Draws the charts (every one, or those of `ids`) again from the store. */
+  render(ctx, ids = null) {
     this.setContext(ctx);
-    for (const c of this.list) c.render();
+    this.queue.add(ids ? this.list.filter((c) => ids.includes(c.spec.id)) : this.list);
   }
 
   /** Adds a batch of new points; true when |Z| changed with it and every chart was redrawn. */
@@ -351,14 +357,16 @@ export class RunCharts {
     const zBefore = this.list[0].ctx.Z; // |Z| known only from the usage keys: rescale when it appears
     this.setContext(ctx);
     if (this.list[0].ctx.Z !== zBefore) {
-      for (const c of this.list) c.render();
+      this.queue.add(this.list);
       return true;
     }
-    for (const c of this.list) c.extend(batch);
+    // a chart waiting in the queue draws these points from the store when its turn comes
+    for (const c of this.list) if (!this.queue.has(c)) c.extend(batch);
     return false;
   }
 
   destroy() {
+    this.queue.stop();
     for (const c of this.list) c.destroy();
   }
 }

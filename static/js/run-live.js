@@ -26,6 +26,7 @@ export class RunLive {
     this.status = status;
     this.buffer = new PointBuffer();
     this.ready = false; // history loaded and drawn: batches may be drawn from now on
+    this.loading = null; // the preloaded first read, until the stream's hello
     this.batches = [];
     this.abort = new AbortController();
     this.timer = null;
@@ -55,7 +56,10 @@ export class RunLive {
     return this.abort.signal;
   }
 
-  start() {
+  /** `preload`: read the series now, not after the stream's hello (a finished run: nothing
+   * is logged between the read and the subscription). */
+  start({ preload = false } = {}) {
+    if (preload) this.loading = this._load();
     this.stream.start();
     return this;
   }
@@ -73,15 +77,27 @@ export class RunLive {
     this.buffer.clear();
   }
 
+  /** The first read of every series, then the first draw. */
+  async _load() {
+    try {
+      // About one point per pixel of a chart: a finished paper run reads ~10x less JSON.
+      this.store.maxPoints = pointsFor(this.chartWidth());
+      await this._guarded(() => this.store.load(this.signal));
+      this.ready = true;
+      this.on.redraw();
+    } catch (err) {
+      if (err.name !== "AbortError") notifyError(err, `Reading the metrics of run #${this.id}`);
+    }
+  }
+
   async _hello(d) {
     this.on.run(d.job);
     try {
-      if (!this.store.loaded) {
-        // About one point per pixel of a chart: a finished paper run reads ~10x less JSON.
-        this.store.maxPoints = pointsFor(this.chartWidth());
-        await this._guarded(() => this.store.load(this.signal));
-        this.ready = true;
-        this.on.redraw();
+      if (this.loading) {
+        await this.loading; // preloaded: this hello is the first, nothing is missing
+        this.loading = null;
+      } else if (!this.store.loaded) {
+        await this._load();
       } else {
         this._queue(await this._guarded(() => this.store.fillGaps(d.series, this.signal)));
       }

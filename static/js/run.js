@@ -29,7 +29,8 @@ export async function runPage(view, { params, query = {} }) {
   const page = { name: "run", id, store, charts: charts.byId, run };
   window.__studio.page = page;
   let defaults = null;
-  let finished = false;
+  // a run finished before the page opened: its log and files are read once, at the start
+  let finished = TERMINAL.has(run.status);
 
   const ctx = () => chartContext(run, store.keys(), page.shippedExpert);
   // Draws every chart from the store, which already holds every queued point: drop the queue.
@@ -66,10 +67,13 @@ export async function runPage(view, { params, query = {} }) {
   function applyRun(next) {
     if (!next || next.id !== id) return;
     const prevStatus = run.status;
+    const prevCtx = JSON.stringify(ctx());
     run = next;
     page.run = run;
     cards();
-    if (live.ready && (prevStatus !== run.status || run.summary)) renderAll();
+    // the charts draw from the store and the context (|Z|, reference returns): a new copy
+    // of the run redraws them only when it changes what they show
+    if (live.ready && JSON.stringify(ctx()) !== prevCtx) renderAll();
     if (TERMINAL.has(run.status) && !TERMINAL.has(prevStatus)) finish();
   }
 
@@ -78,7 +82,7 @@ export async function runPage(view, { params, query = {} }) {
     finished = true;
     try {
       const fresh = await api.run(id);
-      if (fresh.status !== run.status || fresh.summary !== run.summary) applyRun(fresh);
+      if (fresh.status !== run.status || JSON.stringify(fresh.summary) !== JSON.stringify(run.summary)) applyRun(fresh);
     } catch (err) {
       notifyError(err, "Reading the finished run");
     }
@@ -123,10 +127,13 @@ export async function runPage(view, { params, query = {} }) {
     renderConfig(els.configEl, run, defaults);
   });
   optional(shippedExpertReturn(run.env), (r) => {
+    const before = ctx().expert;
     page.shippedExpert = r;
-    if (r !== undefined && live.ready) renderAll();
+    // only the return chart draws the expert's line, and only without the run's own
+    if (live.ready && ctx().expert !== before) charts.render(ctx(), ["return"]);
   });
-  live.start();
+  // a finished run logs nothing more: its series are read at once, beside the stream's hello
+  live.start({ preload: TERMINAL.has(run.status) });
   log.start();
   cards();
   log.render();
