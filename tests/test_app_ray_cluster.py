@@ -137,3 +137,5 @@ def test_runs_outlive_a_server_restart(
             wait_for(gone, timeout=30, interval=0.2)
     finally:
         ray.shutdown()
+    # the first server's graceful stop was checked above; the cluster goes with the test
+    second.stop(signal.SIGKILL)
