@@ -224,20 +224,21 @@ class Page:
         )
 
     def shot(self, name: str, full: bool = True) -> Path:
+        """A PNG of the viewport, or of the whole page (up to 7,000 px) captured beyond the
+        viewport: no window resize, so no chart redraws at another size and no wait."""
         path = SHOTS / f"{name}.png"
-        if full:
-            height = int(
-                self.js(
-                    "return Math.max(document.body.scrollHeight,"
-                    " document.documentElement.scrollHeight)"
-                )
-            )
-            self.d.set_window_size(WIDTH, max(HEIGHT, min(height, 7000)))
-            self.js("window.scrollTo(0, 0)")
-            time.sleep(0.6)  # let plotly's responsive charts follow the new size
-        self.d.save_screenshot(str(path))
-        if full:
-            self.d.set_window_size(WIDTH, HEIGHT)
+        if not full:
+            self.d.save_screenshot(str(path))
+            return path
+        import base64
+
+        size = self.d.execute_cdp_cmd("Page.getLayoutMetrics", {})["cssContentSize"]
+        clip = {"x": 0, "y": 0, "width": size["width"], "height": min(size["height"], 7000)}
+        shot = self.d.execute_cdp_cmd(
+            "Page.captureScreenshot",
+            {"format": "png", "captureBeyondViewport": True, "clip": {**clip, "scale": 1}},
+        )
+        path.write_bytes(base64.b64decode(shot["data"]))
         return path
 
     def read_console(self) -> list[dict[str, Any]]:
