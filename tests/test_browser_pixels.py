@@ -24,16 +24,21 @@ pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
 
 @pytest.fixture(scope="module")
-def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path]]:
+def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path, int]]:
     root = tmp_path_factory.mktemp("pixels")
     with _serve(root) as url:
-        yield url, root / "data"
+        # the vector run of the second test trains beside the pixel run (two worker slots)
+        resp = httpx.post(
+            f"{url}/api/runs", json={"env": "CartPole-v1", **TINY_BUDGETS}, timeout=30
+        )
+        assert resp.status_code in (200, 201), resp.text
+        yield url, root / "data", int(resp.json()["id"])
 
 
 def test_pixel_run_page_shows_predicted_frames_per_latent(
-    studio: tuple[str, Path], browser: Any
+    studio: tuple[str, Path, int], browser: Any
 ) -> None:
-    url, data_dir = studio
+    url, data_dir, _ = studio
     envs = {e["env_id"]: e for e in httpx.get(f"{url}/api/envs", timeout=10).json()}
     assert envs["ilpo/PongPixels-v0"]["pixels"] and envs["ilpo/PongPixels-v0"]["obs_shape"] == [
         64, 64, 2,
@@ -96,10 +101,8 @@ def test_pixel_run_page_shows_predicted_frames_per_latent(
     assert (SHOTS / "pixel-run-frames.png").exists()
 
 
-def test_vector_run_pages_have_no_frames_card(studio: tuple[str, Path], browser: Any) -> None:
-    url, _ = studio
-    resp = httpx.post(f"{url}/api/runs", json={"env": "CartPole-v1", **TINY_BUDGETS}, timeout=30)
-    run_id = resp.json()["id"]
+def test_vector_run_pages_have_no_frames_card(studio: tuple[str, Path, int], browser: Any) -> None:
+    url, _, run_id = studio
     deadline = time.monotonic() + 120
     while httpx.get(f"{url}/api/runs/{run_id}", timeout=10).json()["status"] != "succeeded":
         assert time.monotonic() < deadline, f"run {run_id} did not succeed"
