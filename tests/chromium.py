@@ -82,12 +82,14 @@ new MutationObserver((records) => {
 # The figures of one load, read once every chart has drawn: `first_view_ms` is when every
 # chart whose card starts inside the first screen has drawn, `all_charts_ms` when the last
 # one has (both from the navigation's start), plus Navigation Timing's DOMContentLoaded and
-# load events and what the metrics reads cost.
+# load events, what the metrics reads cost and the API requests (any read twice listed).
 LOAD_FIGURES = """
 const nav = performance.getEntriesByType('navigation')[0];
 const res = performance.getEntriesByType('resource');
 const metrics = res.filter(r => r.name.includes('/metrics'));
 const plotly = res.find(r => r.name.includes('plotly.min.js'));
+const api = res.map(r => r.name.replace(location.origin, '')).filter(n => n.startsWith('/api/'));
+const reads = api.filter(n => n !== '/api/health');  // the header polls it every 5 s
 const drawn = Object.values(window.__drawn);
 const first = drawn.filter(d => d.top < window.innerHeight);
 return {
@@ -101,5 +103,7 @@ return {
   metrics_transfer_bytes: metrics.reduce((a, r) => a + r.transferSize, 0),
   metrics_decoded_bytes: metrics.reduce((a, r) => a + r.decodedBodySize, 0),
   plotly_cached: plotly ? plotly.transferSize === 0 : null,
+  api_requests: api.length,
+  api_read_twice: [...new Set(reads.filter((n, i) => reads.indexOf(n) !== i))],
 };
 """

@@ -265,6 +265,8 @@ def test_run_page_loads_fast_outcome_first_and_small(page: Page, studio: dict[st
     assert timing["metrics_requests"] == 1, timing
     assert timing["metrics_decoded_bytes"] < 700_000, timing
     assert timing["metrics_transfer_bytes"] < timing["metrics_decoded_bytes"], timing
+    # nothing read twice (the run, its log and files were read again when the stream ended)
+    assert timing["api_read_twice"] == [], timing
     # every chart drawn once: no redundant redraw when the run record or the experts arrive
     assert all(timing["renders"][c] == 1 for c in charts), timing["renders"]
     # the charts on the first screen come first; the loaded 2-core test machine is not idle:
