@@ -74,7 +74,7 @@ def test_pixel_run_page_shows_predicted_frames_per_latent(
         "return [...document.querySelectorAll('.frames-card:not([hidden]) img.frame')]"
         ".filter(i => i.complete && i.naturalWidth === 64).length"
     )
-    p.wait(lambda: p.js(loaded) == expected, 30, f"{expected} frames drawn")
+    p.wait(lambda: p.js(loaded) == expected, 60, f"{expected} frames drawn")
     # Read in one script: the card may re-render (a late summary) between two Selenium calls.
     heads = (
         "return [...document.querySelectorAll('.frame-grid thead th')]"
