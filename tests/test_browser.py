@@ -31,12 +31,10 @@ from typing import Any
 
 import httpx
 import pytest
+from chromium import HEIGHT, WIDTH
 
 REPO = Path(__file__).resolve().parents[1]
 SHOTS = REPO / "artifacts" / "screenshots"
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMEDRIVER = Path("/usr/bin/chromedriver")
-WIDTH, HEIGHT = 1280, 900
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(240)]
 
@@ -133,44 +131,6 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         yield url
 
 
-def _ensure_browser() -> None:
-    if CHROMIUM.exists() and CHROMEDRIVER.exists():
-        return
-    script = REPO / "scripts" / "install-browser.sh"
-    result = subprocess.run(["bash", str(script)], capture_output=True, text=True, timeout=900)
-    if not (CHROMIUM.exists() and CHROMEDRIVER.exists()):
-        pytest.fail(
-            "the browser test needs Debian's chromium and chromium-driver "
-            f"(scripts/install-browser.sh failed: {result.returncode}):\n{result.stderr[-2000:]}"
-        )
-
-
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
-    _ensure_browser()
-    from selenium import webdriver
-    from selenium.webdriver.chrome.options import Options
-    from selenium.webdriver.chrome.service import Service
-
-    profile = tmp_path_factory.mktemp("chromium-profile")
-    options = Options()
-    options.binary_location = str(CHROMIUM)
-    for arg in (
-        "--no-sandbox", "--disable-gpu", "--headless=new", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run",
-        f"--user-data-dir={profile}", f"--window-size={WIDTH},{HEIGHT}",
-        "--disable-dev-shm-usage", "--hide-scrollbars",
-    ):  # fmt: skip
-        options.add_argument(arg)
-    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
-    driver.set_page_load_timeout(30)
-    try:
-        yield driver
-    finally:
-        driver.quit()
-
-
 # ----------------------------------------------------------------------------- helpers
 
 
@@ -264,20 +224,21 @@ class Page:
         )
 
     def shot(self, name: str, full: bool = True) -> Path:
+        """A PNG of the viewport, or of the whole page (up to 7,000 px) captured beyond the
+        viewport: no window resize, so no chart redraws at another size and no wait."""
         path = SHOTS / f"{name}.png"
-        if full:
-            height = int(
-                self.js(
-                    "return Math.max(document.body.scrollHeight,"
-                    " document.documentElement.scrollHeight)"
-                )
-            )
-            self.d.set_window_size(WIDTH, max(HEIGHT, min(height, 7000)))
-            self.js("window.scrollTo(0, 0)")
-            time.sleep(0.6)  # let plotly's responsive charts follow the new size
-        self.d.save_screenshot(str(path))
-        if full:
-            self.d.set_window_size(WIDTH, HEIGHT)
+        if not full:
+            self.d.save_screenshot(str(path))
+            return path
+        import base64
+
+        size = self.d.execute_cdp_cmd("Page.getLayoutMetrics", {})["cssContentSize"]
+        clip = {"x": 0, "y": 0, "width": size["width"], "height": min(size["height"], 7000)}
+        shot = self.d.execute_cdp_cmd(
+            "Page.captureScreenshot",
+            {"format": "png", "captureBeyondViewport": True, "clip": {**clip, "scale": 1}},
+        )
+        path.write_bytes(base64.b64decode(shot["data"]))
         return path
 
     def read_console(self) -> list[dict[str, Any]]:

@@ -20,8 +20,8 @@ from typing import Any
 
 import httpx
 import pytest
+from chromium import DRAW_TIMES, LOAD_FIGURES
 from test_browser import HEIGHT, SHOTS, TINY, WIDTH, Page, _serve
-from test_browser import browser as browser
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(420)]
 
@@ -34,6 +34,16 @@ TINY_CONFIG: dict[str, Any] = {
     "latent": {"epochs": 4},
     "remap": {"steps": 150, "eval_every": 30, "final_episodes": 1},
     "log_every": 5,
+}
+
+# The module's finished runs: seconds each (the runs page, compare and phone tests read
+# them; none watches them train). Run c differs in latent.epochs (the config diff).
+STUDIO_RUN: dict[str, Any] = {
+    **TINY_CONFIG,
+    "dataset_size": 300,
+    "pretrain": {"epochs": 1},
+    "latent": {"epochs": 2},
+    "remap": {"steps": 60, "eval_every": 30, "final_episodes": 1},
 }
 
 # Intervals of 5 s or more run every 300 ms: the clocks of the runs table (30 s in the old
@@ -174,15 +184,15 @@ def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]
         api = httpx.Client(base_url=url, timeout=30)
         ids = {}
         ids["a"] = api.post(
-            "/api/runs", json={**TINY_CONFIG, "seed": 0}, params={"name": "cp-a"}
+            "/api/runs", json={**STUDIO_RUN, "seed": 0}, params={"name": "cp-a"}
         ).json()["id"]
         ids["b"] = api.post(
-            "/api/runs", json={**TINY_CONFIG, "seed": 0}, params={"name": "cp-b"}
+            "/api/runs", json={**STUDIO_RUN, "seed": 0}, params={"name": "cp-b"}
         ).json()["id"]
         ids["c"] = api.post(
-            "/api/runs", json={**TINY_CONFIG, "seed": 1, "latent": {"epochs": 3}}
+            "/api/runs", json={**STUDIO_RUN, "seed": 1, "latent": {"epochs": 1}}
         ).json()["id"]
-        mc = {**TINY_CONFIG, "env": "MountainCar-v0", "seed": 0}
+        mc = {**STUDIO_RUN, "env": "MountainCar-v0", "seed": 0}
         ids["mc"] = api.post("/api/runs", json=mc).json()["id"]
         ids["paper"] = _paper_run(url)
         ids["acrobot"] = _random_level_run(url)
@@ -211,14 +221,11 @@ def _open(p: Page, hash_: str, ready: str, timeout: float = 20) -> None:
 
 def test_run_page_loads_fast_outcome_first_and_small(page: Page, studio: dict[str, Any]) -> None:
     """Items 10 and 11: a finished paper-sized run: gzip, columnar downsampled metrics read
-    once per chart width, every chart drawn; the load time (Navigation Timing) is printed."""
+    once per chart width, every chart drawn once, the first screen's charts first; the load
+    figures (Navigation Timing and when the first screen's and the last chart drew) are
+    printed."""
     p = page
     rid = studio["ids"]["paper"]
-    # a warm cache, as a returning user has (plotly.min.js is cached for a day)
-    _open(p, f"#/runs/{rid}", ".run-page")
-    p.wait(lambda: p.points("unique") > 0, 30, "the first load")
-    p.d.get("about:blank")
-    p.d.get(f"{p.url}/#/runs/{rid}")
     charts = [
         "unique",
         "return",
@@ -229,29 +236,44 @@ def test_run_page_loads_fast_outcome_first_and_small(page: Page, studio: dict[st
         "remap-loss",
         "zstar",
     ]
-    p.wait(lambda: all(p.points(c) > 0 for c in charts), 30, "every chart drawn")
-    timing = p.js("""
-        const nav = performance.getEntriesByType('navigation')[0];
-        const res = performance.getEntriesByType('resource');
-        const metrics = res.filter(r => r.name.includes('/metrics'));
-        const plotly = res.find(r => r.name.includes('plotly.min.js'));
-        return {
-          charts_drawn_ms: Math.round(performance.now()),
-          dom_content_loaded_ms: Math.round(nav.domContentLoadedEventEnd),
-          metrics_requests: metrics.length,
-          metrics_transfer_bytes: metrics.reduce((a, r) => a + r.transferSize, 0),
-          metrics_decoded_bytes: metrics.reduce((a, r) => a + r.decodedBodySize, 0),
-          plotly_encoded: plotly ? plotly.encodedBodySize : null,
-          plotly_decoded: plotly ? plotly.decodedBodySize : null,
-          plotly_cached: plotly ? plotly.transferSize === 0 : null,
-        };""")
+    # when each chart first holds points, recorded by the document itself (tests/chromium.py)
+    spy = p.d.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": DRAW_TIMES})
+    try:
+        # a warm cache, as a returning user has (plotly.min.js is cached for a day)
+        _open(p, f"#/runs/{rid}", ".run-page")
+        p.wait(lambda: p.points("unique") > 0, 30, "the first load")
+        p.d.get("about:blank")
+        p.d.get(f"{p.url}/#/runs/{rid}")
+        p.wait(
+            lambda: set(charts) <= set(p.js("return Object.keys(window.__drawn || {})")),
+            45,
+            "every chart drawn",
+        )
+    finally:
+        p.d.execute_cdp_cmd(
+            "Page.removeScriptToEvaluateOnNewDocument", {"identifier": spy["identifier"]}
+        )
+    time.sleep(0.3)  # a redraw or read after the last chart would show in the figures
+    timing = p.js(LOAD_FIGURES)
+    timing["renders"] = p.js(
+        "return Object.fromEntries([...document.querySelectorAll('[data-chart]')]"
+        ".map(e => [e.dataset.chart, Number(e.dataset.renders || 0)]))"
+    )
     print(f"\nrun page of a finished paper-sized run: {json.dumps(timing)}")
     (SHOTS / "dash-timing.json").write_text(json.dumps(timing, indent=1))
-    # a tenth of what the old page read (1.96 MB), compressed on the wire
+    # a tenth of what the old page read (1.96 MB), compressed on the wire, in one read
+    assert timing["metrics_requests"] == 1, timing
     assert timing["metrics_decoded_bytes"] < 700_000, timing
     assert timing["metrics_transfer_bytes"] < timing["metrics_decoded_bytes"], timing
-    # the loaded 2-core test machine is not idle: a loose bound; the figure is the report
-    assert timing["charts_drawn_ms"] < 15_000, timing
+    # nothing read twice (the run, its log and files were read again when the stream ended)
+    assert timing["api_read_twice"] == [], timing
+    # every chart drawn once: no redundant redraw when the run record or the experts arrive
+    assert all(timing["renders"][c] == 1 for c in charts), timing["renders"]
+    # the charts on the first screen come first; the shared 2-core test machine is not idle
+    # (15 s were seen at a load average of 10): a loose bound, the figures are the report
+    # (bench/bench_run_page_load.py measures them)
+    assert timing["first_view_charts"] >= 1, timing
+    assert timing["first_view_ms"] <= timing["all_charts_ms"] < 30_000, timing
     # outcome first: the verdict card leads with the normalized score
     head = p.row_text(".verdict .verdict-head")
     assert head.startswith("Imitation succeeded: score 0.97"), head
@@ -402,7 +424,7 @@ def test_runs_table_clock_keeps_buttons_columns_names_tags(
     p.click('[data-col-option="config:latent.epochs"]')
     assert "config:latent.epochs" in p.hash()
     c = studio["ids"]["c"]
-    assert p.row_text(f'tr[data-run-id="{c}"] td[data-col="config:latent.epochs"]') == "3"
+    assert p.row_text(f'tr[data-run-id="{c}"] td[data-col="config:latent.epochs"]') == "1"
     # name and tags from the table; the search finds the tag
     p.js("window.__studio.page.state.selected.clear()")
     p.click(f'tr[data-run-id="{c}"] [data-action=label]')
@@ -520,7 +542,7 @@ def test_compare_one_env_per_axis_seeds_diff_smoothing_x_export(
     # group by a config field
     p.js("""const s = document.querySelector('select[name=group]'); s.value = 'latent.epochs';
             s.dispatchEvent(new Event('change'));""")
-    p.wait(lambda: "latent.epochs = 3" in p.row_text(".groups-table"), 5, "groups by latent.epochs")
+    p.wait(lambda: "latent.epochs = 1" in p.row_text(".groups-table"), 5, "groups by latent.epochs")
     # the CSV is what the page draws
     p.click('[data-action="export-csv"]')
     csv = p.wait(lambda: p.js("return window.__studio.page.lastCsv"), 5, "the CSV")
