@@ -357,6 +357,27 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_choose_k(args: argparse.Namespace) -> int:
+    from ilpo.diagnostics.kempirical import EmpiricalKConfig, empirical_choice
+    from ilpo.diagnostics.selection import format_evidence
+    from ilpo.sweep import SweepError, format_sweep
+
+    config = config_from_args(EmpiricalKConfig, args)
+    print(
+        f"choose-k: ILPO-MP with k in {config.candidates}, {config.seeds} seed(s) x "
+        f"{config.remaps} remap(s) each; this trains and acts in {config.env} -> {args.out}",
+        flush=True,
+    )
+    try:
+        choice, summary = empirical_choice(config, args.out)
+    except SweepError as exc:
+        raise UsageError(str(exc)) from None
+    print(format_sweep(summary))
+    selection = {"criteria": {"empirical": choice.model_dump()}, "criterion_name": "empirical"}
+    print("\n".join(format_evidence({**selection, "evidence": choice.model_dump()})))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ilpo",
@@ -472,6 +493,18 @@ def build_parser() -> argparse.ArgumentParser:
     except ImportError:  # pragma: no cover - the analysis module is part of the package
         pass
     analyze.set_defaults(func=cmd_analyze)
+
+    choose = sub.add_parser(
+        "choose-k",
+        help="pick |Z| by a short ILPO-MP sweep scored by the return (acts in the environment, "
+        "unlike `ilpo analyze`)",
+    )
+    choose.add_argument("--out", required=True, help="output directory of the sweep (resumed)")
+    choose.add_argument("--config", help="JSON or TOML file with the fields below")
+    from ilpo.diagnostics.kempirical import EmpiricalKConfig
+
+    add_config_arguments(choose, EmpiricalKConfig)
+    choose.set_defaults(func=cmd_choose_k)
     return parser
 
 

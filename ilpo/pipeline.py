@@ -226,12 +226,13 @@ def resolve_latents(
     if isinstance(config.latents, int):
         return config.latents, "given"
     if config.latents == "auto":
-        from ilpo.diagnostics.selection import sweep_disparities
+        from ilpo.diagnostics.selection import choose_latents
 
         assert deltas is not None
 
-        # Transitions only: the selection never sees the ground-truth actions.
-        return sweep_disparities(deltas, dendrogram=dendrogram).chosen_k, "auto"
+        # Transitions only: the selection never sees the ground-truth actions. The criterion
+        # is AnalysisConfig's default (kcriteria.DEFAULT_CRITERION), as in `ilpo analyze`.
+        return choose_latents(deltas, dendrogram).k, "auto"
     return max(2, n_actions), "actions"
 
 

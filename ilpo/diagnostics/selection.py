@@ -5,8 +5,11 @@
   the mode prior. It needs the expert's actions, which only diagnostics read, never training.
 - Cluster-count selection (Sec. 6.3, Fig. 7): Ward clusters of the transitions for k =
   k_min..k_max; for each k the disparity transitions-vs-clusters, states-vs-clusters and
-  (with actions) clusters-vs-actions. The chosen k minimises transitions-vs-clusters, which
-  needs transitions only, so ``ilpo run --latents auto`` can use it (``select_latents``).
+  (with actions) clusters-vs-actions. The chosen k is that of ``AnalysisConfig.criterion``
+  (``ilpo.diagnostics.kcriteria``: the paper's argmin of transitions-vs-clusters and other
+  action-free criteria, each with its runner-up and confidence); every criterion is reported.
+  They need transitions only, so ``ilpo run --latents auto`` uses the same code
+  (``choose_latents``).
 - Clusterability: if transitions-vs-clusters stays at or above ``clusterability_threshold``
   for every k (the paper's Acrobot), the clusters are no useful mode prior: plain ILPO is
   recommended.
@@ -32,6 +35,16 @@ from pydantic import Field, model_validator
 
 from ilpo.config import FrozenConfig
 from ilpo.data import Dataset, load_dataset
+from ilpo.diagnostics.kcriteria import (
+    CRITERIA,
+    DEFAULT_CRITERION,
+    DESCRIPTIONS,
+    KChoice,
+    KCriterion,
+    all_choices,
+    curve_choice,
+    point_choice,
+)
 from ilpo.diagnostics.procrustes import (
     DEFAULT_BLOCK,
     DistanceProducts,
@@ -43,7 +56,9 @@ from ilpo.diagnostics.procrustes import (
 from ilpo.priors import Dendrogram, as_points
 
 RESULT_FORMAT = "ilpo-analysis"
-RESULT_VERSION = 1
+#: 2: selection.criterion_name, selection.evidence and selection.criteria (issue 15); the
+#: fields of version 1 keep their meaning (chosen_k is the configured criterion's k).
+RESULT_VERSION = 2
 #: Default of ``AnalysisConfig.clusterability_threshold`` (see its docstring, docs/analysis.md).
 CLUSTERABILITY_THRESHOLD = 0.9
 
@@ -55,6 +70,12 @@ class AnalysisConfig(FrozenConfig):
     """Smallest number of clusters in the selection sweep."""
     k_max: Annotated[int, Field(ge=2, le=256)] = 20
     """Largest number of clusters in the selection sweep (paper Fig. 7: 2 to 20)."""
+    criterion: KCriterion = DEFAULT_CRITERION
+    """How k is chosen, without actions or the environment: argmin (the paper's argmin of
+    transitions-vs-clusters), first_local_min, knee (of the disparity curve), stability (Ward
+    cuts under subsampling), calinski_harabasz, silhouette or gap. The default is the one with
+    the least regret against the measured return (docs/analysis.md, "Choosing k"); it is also
+    what ``ilpo run --latents auto`` uses. Every criterion is reported either way."""
     clusterability_threshold: Annotated[float, Field(gt=0, le=1)] = CLUSTERABILITY_THRESHOLD
     """The transitions count as not clusterable (mode prior unlikely to help, use plain ILPO)
     when the transitions-vs-clusters disparity is at least this for every k."""
@@ -102,7 +123,17 @@ class Sweep:
 
     @property
     def chosen_k(self) -> int:
+        """The paper's argmin (Sec. 6.3); ``choose`` applies any criterion."""
         return choose_k(self.ks, self.transitions_vs_clusters)
+
+    def choose(self, criterion: KCriterion, points: np.ndarray, seed: int = 0) -> KChoice:
+        """The choice of ``criterion`` on this sweep (``points``: the clustered transitions)."""
+        return curve_choice(criterion, self.ks, self.transitions_vs_clusters) or point_choice(
+            criterion, points, self.ks, self.all_labels(), seed
+        )
+
+    def all_labels(self) -> dict[int, np.ndarray]:
+        return {k: self.labels(k) for k in self.ks}
 
     def labels(self, k: int) -> np.ndarray:
         if k not in self.maps:
@@ -208,22 +239,46 @@ def sweep_disparities(
     )
 
 
-def select_latents(deltas: np.ndarray, k_min: int = 2, k_max: int = 20) -> int:
-    """Number of latent actions for ``ilpo run --latents auto``: transitions only (Sec. 6.3)."""
-    return sweep_disparities(deltas, k_min, k_max).chosen_k
+def select_latents(
+    deltas: np.ndarray, k_min: int = 2, k_max: int = 20, criterion: KCriterion = "argmin"
+) -> int:
+    """The k of ``criterion`` on the transitions alone; by default the paper's argmin (Sec. 6.3),
+    which ``experiments/k_grid.py`` records as the pre-issue-15 selection. ``ilpo run --latents
+    auto`` uses ``choose_latents`` (the configured criterion)."""
+    return sweep_disparities(deltas, k_min, k_max).choose(criterion, deltas).k
+
+
+def choose_latents(
+    points: np.ndarray,
+    dendrogram: Dendrogram | None = None,
+    config: AnalysisConfig | None = None,
+) -> KChoice:
+    """``ilpo run --latents auto``: the choice of ``config.criterion`` (default: the
+    ``AnalysisConfig`` default, ``kcriteria.DEFAULT_CRITERION``) with its evidence, from the
+    prior's points only (never the actions)."""
+    config = config or AnalysisConfig()
+    sweep = sweep_disparities(
+        points, config.k_min, config.k_max, dendrogram=dendrogram, block_size=config.block_size
+    )
+    return sweep.choose(config.criterion, points, config.seed)
 
 
 def clusterability(
-    ks: list[int], transitions_vs_clusters: list[float], threshold: float = CLUSTERABILITY_THRESHOLD
+    ks: list[int],
+    transitions_vs_clusters: list[float],
+    threshold: float = CLUSTERABILITY_THRESHOLD,
+    chosen: int | None = None,
 ) -> dict[str, Any]:
-    """Verdict on whether a mode prior can help: no k brings the disparity below ``threshold``."""
-    best = choose_k(ks, transitions_vs_clusters)
+    """Verdict on whether a mode prior can help: no k brings the disparity below ``threshold``.
+    ``chosen``: the k the recommendation names (default: the argmin)."""
+    best = choose_k(ks, transitions_vs_clusters) if chosen is None else int(chosen)
     low = float(min(transitions_vs_clusters))
+    low_k = choose_k(ks, transitions_vs_clusters)
     ok = low < threshold
     span = f"k={ks[0]}..{ks[-1]}"
     if ok:
         message = (
-            f"transitions cluster: disparity {low:.3f} at k={best} is below {threshold:g}; "
+            f"transitions cluster: disparity {low:.3f} at k={low_k} is below {threshold:g}; "
             f"a mode prior (ILPO-MP) with {best} latent actions is expected to help"
         )
     else:
@@ -341,9 +396,20 @@ def analyze_dataset(dataset: Dataset, config: AnalysisConfig | None = None) -> d
     )
     if sweep.states_vs_clusters is None:
         notes.append("all states are equal: states-vs-clusters is undefined, skipped")
-    chosen = sweep.chosen_k
+    start = time.perf_counter()
+    # Every criterion on the same cuts (seconds: the costly ones use bounded subsets).
+    choices = all_choices(
+        deltas,
+        sweep.ks,
+        sweep.transitions_vs_clusters,
+        sweep.all_labels(),
+        seed=config.seed,
+    )
+    timings["criteria"] = time.perf_counter() - start
+    evidence = choices[config.criterion]
+    chosen = evidence.k
     verdict = clusterability(
-        sweep.ks, sweep.transitions_vs_clusters, config.clusterability_threshold
+        sweep.ks, sweep.transitions_vs_clusters, config.clusterability_threshold, chosen
     )
     chosen_labels = sweep.labels(chosen)
 
@@ -396,7 +462,10 @@ def analyze_dataset(dataset: Dataset, config: AnalysisConfig | None = None) -> d
             "states_vs_clusters": sweep.states_vs_clusters,
             "clusters_vs_actions": sweep.clusters_vs_actions,
             "chosen_k": chosen,
-            "criterion": "argmin of transitions_vs_clusters",
+            "criterion": DESCRIPTIONS[config.criterion],
+            "criterion_name": config.criterion,
+            "evidence": evidence.model_dump(),
+            "criteria": {name: choices[name].model_dump() for name in CRITERIA},
             "cluster_sizes": np.bincount(chosen_labels, minlength=chosen).tolist(),
         },
         "clusterability": verdict,
@@ -455,6 +524,7 @@ def format_report(result: dict[str, Any]) -> str:
         vals = [_fmt(None if col is None else col[i]) for col in columns]
         mark = "  <- chosen" if k == sel["chosen_k"] else ""
         lines.append(f"  {k:3d}  {vals[0]:>14}  {vals[1]:>15}  {vals[2]:>16}{mark}")
+    lines += ["", *format_evidence(sel)]
     lines += [
         "",
         f"Chosen number of latent actions: {sel['chosen_k']} ({sel['criterion']})",
@@ -463,6 +533,30 @@ def format_report(result: dict[str, Any]) -> str:
     ]
     lines += [f"Note: {note}" for note in result.get("notes", [])]
     return "\n".join(lines)
+
+
+def format_evidence(selection: dict[str, Any]) -> list[str]:
+    """Each criterion's k, runner-up and confidence; the configured one marked (version 2)."""
+    criteria = selection.get("criteria") or {}
+    if not criteria:
+        return []
+    lines = ["Cluster-count criteria (action-free; * = the configured one):"]
+    lines.append("  criterion           k  runner-up  margin  warnings")
+    for name, c in criteria.items():
+        mark = "*" if name == selection.get("criterion_name") else " "
+        ru = "-" if c["runner_up"] is None else str(c["runner_up"])
+        flag = "flat" if c["flat"] else "ambiguous" if c["ambiguous"] else ""
+        lines.append(f" {mark}{name:<18} {c['k']:2d}  {ru:>9}  {c['margin']:6.2f}  {flag}")
+    ev = selection.get("evidence")
+    if ev:
+        ru = "none" if ev["runner_up"] is None else f"k = {ev['runner_up']}"
+        confidence = "low" if ev["ambiguous"] else "high"
+        lines.append(
+            f"Recommendation: k = {ev['k']} by {ev['criterion']}; runner-up {ru}; margin "
+            f"{ev['margin']:.2f} (confidence {confidence})"
+        )
+        lines += [f"Warning: {w}" for w in ev["warnings"]]
+    return lines
 
 
 # ---------------------------------------------------------------------------------- helpers
