@@ -52,7 +52,7 @@ CRITERIA: tuple[KCriterion, ...] = (
 #: writes the evidence into docs/analysis.md; rerun it when the k-grid experiment grows).
 DEFAULT_CRITERION: KCriterion = "argmin"
 #: A choice is ambiguous when the runner-up's score is within this fraction of the score range.
-AMBIGUITY_MARGIN = 0.1
+AMBIGUITY_MARGIN = 0.05
 #: Subset sizes of the criteria that cost more than linear time (seconds at 50,000 transitions).
 STABILITY_SAMPLES = 2000
 STABILITY_PAIRS = 10
@@ -81,7 +81,7 @@ class KChoice(BaseModel):
     description: str
     k: int
     runner_up: int | None
-    """The best other local optimum of the scores (else the best k not next to k)."""
+    """The best-scoring other k (with ``chosen_index``: possibly a better-scoring one)."""
     ks: list[int]
     scores: list[float]
     """The criterion's score per k (``better`` says which direction wins)."""
@@ -123,7 +123,7 @@ def choice_from_scores(
     """The best k of ``scores`` (ties: the smaller k) or ``chosen_index``, with its evidence.
 
     ``flat_tol``: the scores count as flat when their range is below it (the criterion's own
-    scale). The runner-up is the best other local optimum, else the best k not adjacent.
+    scale). The runner-up is the best-scoring other k.
     """
     if not ks or len(ks) != len(scores):
         raise ValueError("need one score per k")
@@ -132,9 +132,9 @@ def choice_from_scores(
         raise ValueError(f"{criterion}: scores must be finite")
     sign = 1.0 if better == "lower" else -1.0
     best = int(np.argmin(sign * s)) if chosen_index is None else int(chosen_index)
-    others = [i for i in _local_optima(s, sign) if i != best]
-    if not others:
-        others = [i for i in range(len(s)) if abs(i - best) > 1]
+    # The runner-up is the best other k, neighbours included: a plateau (k=2, 3, 4 alike)
+    # is exactly the ambiguity to report.
+    others = [i for i in range(len(s)) if i != best]
     runner = min(others, key=lambda i: (sign * s[i], i)) if others else None
     spread = float(s.max() - s.min())
     margin = 0.0 if runner is None or spread <= 0 else float(abs(s[best] - s[runner]) / spread)

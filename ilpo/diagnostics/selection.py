@@ -407,6 +407,12 @@ def analyze_dataset(dataset: Dataset, config: AnalysisConfig | None = None) -> d
     )
     timings["criteria"] = time.perf_counter() - start
     evidence = choices[config.criterion]
+    gap = choices["gap"]
+    if gap.flat and config.criterion != "gap":
+        notes.append(
+            "the gap statistic finds no cluster structure (k=1 fits as well as any k): "
+            "treat the chosen k with caution"
+        )
     chosen = evidence.k
     verdict = clusterability(
         sweep.ks, sweep.transitions_vs_clusters, config.clusterability_threshold, chosen

@@ -1,0 +1,433 @@
+"""Which cluster-count criterion picks the k that ILPO-MP returns best with (issue 15)?
+
+Reads the k-grid sweeps of ``experiments/k_grid.py`` (``k-grid-<env>-<expert>/sweep.json``:
+ILPO-MP's final return for a grid of k), runs every action-free criterion of
+``ilpo.diagnostics.kcriteria`` on the same recorded dataset, and scores each by its regret:
+
+    regret = max over measured k of mean return(k) - mean return(k chosen by the criterion)
+
+(means over training seeds; each seed's return is the mean over its remappings). A chosen k
+that was not measured is scored at the nearest measured k (ties: the smaller), and the table
+says so. Regrets are compared across environments in normalised units, regret / (expert
+return - random return), so that LunarLander's hundreds and CartPole's tens weigh alike.
+
+**Winner**: the action-free criterion with the least mean normalised regret over the
+environments measured so far (ties: the smaller worst-case normalised regret, then the
+order of ``kcriteria.CRITERIA``, which starts with the paper's argmin). The paper's Table 2
+k and ILPO's |Z| = number of actions are listed as references, not candidates. The
+empirical mode (a short sweep that acts in the environment) is simulated from the grid
+itself: seed 0 picks among its default candidates, the other seeds judge; also a reference.
+
+Writes the tables between the marker comments of docs/analysis.md, the whole evidence to
+experiments/results/k-selection.json and the return-vs-k table the analysis page plots to
+ilpo/assets/return_vs_k.json. Works on partial results: environments without a sweep are
+listed as pending; groups still running are left out.
+
+    .venv/bin/python experiments/k_selection.py [--results /work/main/experiments/results]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from k_grid import GRID, PAPER_K, PROTOCOLS, slug  # noqa: E402
+
+from ilpo.config import DatasetConfig  # noqa: E402
+from ilpo.data import cached_dataset_path, load_dataset  # noqa: E402
+from ilpo.diagnostics.kcriteria import (  # noqa: E402
+    CRITERIA,
+    DEFAULT_CRITERION,
+    ReturnAtK,
+    ReturnVsK,
+    ReturnVsKTable,
+    all_choices,
+)
+from ilpo.diagnostics.kempirical import EmpiricalKConfig  # noqa: E402
+from ilpo.diagnostics.selection import sweep_disparities  # noqa: E402
+from ilpo.envs import env_info  # noqa: E402
+from ilpo.pixel_data import prior_points  # noqa: E402
+from ilpo.sweep import SweepSummary, read_sweep  # noqa: E402
+
+REPO = HERE.parent
+BEGIN, END = "<!-- k-selection:begin -->", "<!-- k-selection:end -->"
+K_MIN, K_MAX = 2, 20
+
+
+def protocol_text(name: str) -> str:
+    spec = PROTOCOLS[name]
+    run = spec["run"]
+    latent = run.get("latent", {}).get("epochs", 50)
+    pre = run.get("pretrain", {}).get("epochs", 20)
+    return (
+        f"{name} protocol: {spec['seeds']} seeds x {spec['remaps']} remaps, latent learning "
+        f"{latent} epochs, pre-training {pre} epochs, 50,000 transitions"
+    )
+
+
+# ---------------------------------------------------------------------------- measured
+
+
+def measured(summary: SweepSummary) -> dict[int, dict[str, Any]]:
+    """Per finished k: seeds, mean, std, collapsed seeds and the per-seed returns."""
+    out: dict[int, dict[str, Any]] = {}
+    for g in summary.groups:
+        if g.final_return is None or len(g.latents) != 1:
+            continue
+        k = g.latents[0]
+        seeds = {
+            m.seed: m.final_return
+            for m in summary.members
+            if m.group == g.group and m.status == "succeeded" and m.final_return is not None
+        }
+        out[k] = {
+            "k": k,
+            "seeds": g.finished,
+            "mean": g.final_return.mean,
+            "std": g.final_return.std,
+            "seeds_collapsed": g.seeds_collapsed,
+            "per_seed": seeds,
+            "expert_return": g.expert_return,
+            "random_return": g.random_return,
+        }
+    return out
+
+
+def nearest(k: int, ks: list[int]) -> int:
+    return min(ks, key=lambda m: (abs(m - k), m))
+
+
+def regret_at(k: int, table: dict[int, dict[str, Any]], scale: float) -> dict[str, Any]:
+    """Regret of choosing ``k`` on the measured ``table`` (nearest measured k if needed)."""
+    ks = sorted(table)
+    best_k = max(ks, key=lambda m: (table[m]["mean"], -m))
+    at = k if k in table else nearest(k, ks)
+    regret = table[best_k]["mean"] - table[at]["mean"]
+    return {
+        "k": k,
+        "scored_at": at,
+        "note": None if at == k else f"k={k} not measured: scored at the nearest measured k={at}",
+        "regret": regret,
+        "normalized_regret": regret / scale if scale > 0 else None,
+    }
+
+
+def empirical_simulated(table: dict[int, dict[str, Any]], scale: float) -> dict[str, Any] | None:
+    """The empirical mode replayed on the grid: seed 0 picks among the default candidates,
+    the mean over the other seeds scores the pick against the best k by the same seeds."""
+    candidates = [k for k in EmpiricalKConfig().candidates if k in table]
+    judged = {
+        k: [r for s, r in row["per_seed"].items() if s != 0]
+        for k, row in table.items()
+        if 0 in row["per_seed"] and len(row["per_seed"]) > 1
+    }
+    candidates = [k for k in candidates if k in judged]
+    if len(candidates) < 2:
+        return None
+    pick = max(candidates, key=lambda k: (table[k]["per_seed"][0], -k))
+    means = {k: float(np.mean(v)) for k, v in judged.items()}
+    best = max(means.values())
+    regret = best - means[pick]
+    return {
+        "k": pick,
+        "scored_at": pick,
+        "candidates": candidates,
+        "note": f"seed 0 picked among {candidates}; seeds 1.. judge",
+        "regret": regret,
+        "normalized_regret": regret / scale if scale > 0 else None,
+    }
+
+
+# --------------------------------------------------------------------------- criteria
+
+
+def criteria_on_dataset(env: str, expert: str, cache: dict[str, Any]) -> dict[str, Any] | None:
+    """Every criterion's choice on the run's recorded dataset (reused from ``cache``)."""
+    path = cached_dataset_path(DatasetConfig(env=env, expert=expert))
+    key = f"{path.name}:{','.join(CRITERIA)}:{K_MIN}-{K_MAX}"
+    if cache.get("key") == key:
+        return cache
+    if not path.exists():  # never recorded here: the experiment records it when it gets there
+        return None
+    t0 = time.perf_counter()
+    dataset = load_dataset(path, env_id=env)
+    points = prior_points(dataset.transitions)
+    sweep = sweep_disparities(points, K_MIN, K_MAX)
+    choices = all_choices(points, sweep.ks, sweep.transitions_vs_clusters, sweep.all_labels())
+    print(f"[k-selection] {env} {expert}: criteria in {time.perf_counter() - t0:.0f} s", flush=True)
+    return {
+        "key": key,
+        "dataset": str(path),
+        "k": sweep.ks,
+        "transitions_vs_clusters": sweep.transitions_vs_clusters,
+        "choices": {name: c.model_dump() for name, c in choices.items()},
+    }
+
+
+# ------------------------------------------------------------------------------ tables
+
+
+def fmt_ret(row: dict[str, Any]) -> str:
+    std = "" if row["std"] is None else f" ± {row['std']:.1f}"
+    return f"{row['mean']:.1f}{std}"
+
+
+def env_section(entry: dict[str, Any]) -> list[str]:
+    env, expert = entry["env"], entry["expert"]
+    lines = [f"#### {env}, {expert} expert", ""]
+    if entry["status"] == "pending":
+        return [*lines, f"Pending: {entry['reason']}.", ""]
+    table = {int(k): v for k, v in entry["table"].items()}
+    crit = entry.get("criteria") or {}
+    picks: dict[int, list[str]] = {}
+    for name, c in (crit.get("choices") or {}).items():
+        picks.setdefault(c["k"], []).append(name)
+    refs = ((entry["paper_k"], "paper Table 2"), (entry["n_actions"], "number of actions"))
+    for k, label in refs:
+        picks.setdefault(k, []).insert(0, label)
+    missing = [k for k in entry["grid"] if k not in table]
+    lines.append(
+        f"Random policy {entry['random_return']:.1f}, expert {entry['expert_return']:.1f}."
+        + (f" Not measured yet: k = {', '.join(map(str, missing))}." if missing else "")
+    )
+    lines += [
+        "",
+        "| k | seeds | final return (mean ± std over seeds) | seeds collapsed | chosen by |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    best = max(table, key=lambda k: (table[k]["mean"], -k))
+    for k in sorted(table):
+        row = table[k]
+        who = picks.get(k, [])
+        ret = f"**{fmt_ret(row)}**" if k == best else fmt_ret(row)
+        lines.append(
+            f"| {k} | {row['seeds']} | {ret} | {row['seeds_collapsed']} | {', '.join(who)} |"
+        )
+    lines.append("")
+    return lines
+
+
+def regret_section(report: dict[str, Any]) -> list[str]:
+    done = [e for e in report["entries"] if e["status"] != "pending"]
+    if not done:
+        return ["No environment has measured returns yet.", ""]
+    head = "| criterion | " + " | ".join(f"{e['env']} {e['expert'][:3]}." for e in done)
+    lines = [
+        "Chosen k (regret in return units / normalised by expert - random); "
+        "a k in brackets was not measured and is scored at the nearest measured k.",
+        "",
+        head + " | mean normalised regret |",
+        "| --- |" + " --- |" * (len(done) + 1),
+    ]
+    names = [*CRITERIA, "empirical (simulated)", "paper Table 2 k", "number of actions"]
+    for name in names:
+        cells = []
+        for e in done:
+            r = e["regrets"].get(name)
+            if r is None:
+                cells.append("-")
+                continue
+            k = f"{r['k']}" if r["scored_at"] == r["k"] else f"({r['k']}→{r['scored_at']})"
+            norm = "" if r["normalized_regret"] is None else f" / {r['normalized_regret']:.2f}"
+            cells.append(f"{k}: {r['regret']:.1f}{norm}")
+        mean = report["mean_normalized_regret"].get(name)
+        label = f"**{name}**" if name == report["winner"] else name
+        lines.append(
+            f"| {label} | " + " | ".join(cells) + f" | {'-' if mean is None else f'{mean:.3f}'} |"
+        )
+    lines.append("")
+    return lines
+
+
+def markdown(report: dict[str, Any]) -> str:
+    pending = [f"{e['env']} {e['expert']}" for e in report["entries"] if e["status"] == "pending"]
+    lines = [
+        BEGIN,
+        "<!-- generated by experiments/k_selection.py: edits here are overwritten -->",
+        "",
+        f"Ground truth: {report['protocol']} (experiments/k_grid.py); each seed's return is the "
+        "mean over its remappings, the table shows mean ± std over seeds and how many seeds "
+        "ended collapsed. Bold: the best measured k.",
+        "",
+        f"**Winner: `{report['winner']}`** (least mean normalised regret over "
+        f"{report['measured_envs']} measured environment(s); `DEFAULT_CRITERION` is "
+        f"`{report['default_criterion']}`).",
+        "",
+    ]
+    if pending:
+        lines += [f"Pending (no results yet): {', '.join(pending)}.", ""]
+    lines += ["### Regret per criterion", "", *regret_section(report), "### Return vs k", ""]
+    for entry in report["entries"]:
+        lines += env_section(entry)
+    lines.append(END)
+    return "\n".join(lines)
+
+
+def write_docs(path: Path, block: str) -> None:
+    text = path.read_text(encoding="utf-8")
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        tail = rest.split(END, 1)[1]
+        text = head + block + tail
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    path.write_text(text, encoding="utf-8")
+
+
+# -------------------------------------------------------------------------------- main
+
+
+def evaluate(results: Path, protocol: str, cache: dict[str, Any]) -> dict[str, Any]:
+    entries: list[dict[str, Any]] = []
+    for env, expert in PAPER_K:
+        name = slug(env, expert) if protocol == "quick" else f"{slug(env, expert)}-{protocol}"
+        out = results / name
+        base: dict[str, Any] = {"env": env, "expert": expert, "paper_k": PAPER_K[(env, expert)]}
+        base["n_actions"] = env_info(env).n_actions
+        summary = read_sweep(out) if (out / "sweep.json").is_file() else None
+        table = measured(summary) if summary is not None else {}
+        if len(table) < 2:
+            reason = "no sweep yet" if summary is None else f"{len(table)} k finished"
+            entries.append({**base, "status": "pending", "reason": reason})
+            continue
+        grid_file = out / "k_grid.json"
+        grid_info = json.loads(grid_file.read_text()) if grid_file.is_file() else {}
+        grid = [g for g in summary.groups if g.method == "ilpo-mp"]
+        grid_ks = sorted(summary.config.latents_of("ilpo-mp"))  # type: ignore[type-var]
+        rows = [r for r in table.values()]
+        expert_ret = float(np.mean([r["expert_return"] for r in rows if r["expert_return"]]))
+        random_ret = float(np.mean([r["random_return"] for r in rows if r["random_return"]]))
+        scale = expert_ret - random_ret
+        crit = criteria_on_dataset(env, expert, cache.get(f"{env}:{expert}", {}))
+        regrets: dict[str, Any] = {}
+        if crit is not None:
+            for name, c in crit["choices"].items():
+                regrets[name] = regret_at(c["k"], table, scale)
+        regrets["paper Table 2 k"] = regret_at(PAPER_K[(env, expert)], table, scale)
+        regrets["number of actions"] = regret_at(base["n_actions"], table, scale)
+        emp = empirical_simulated(table, scale)
+        if emp is not None:
+            regrets["empirical (simulated)"] = emp
+        entries.append({
+            **base,
+            "status": "complete" if len(table) == len(grid) and summary.status == "succeeded"
+            else "partial",
+            "grid": [int(k) for k in grid_ks],
+            "selected_k_argmin": grid_info.get("selected_k"),
+            "expert_return": expert_ret,
+            "random_return": random_ret,
+            "table": {str(k): {kk: v for kk, v in row.items() if kk != "per_seed"}
+                      | {"per_seed": {str(s): r for s, r in row["per_seed"].items()}}
+                      for k, row in sorted(table.items())},
+            "criteria": crit,
+            "regrets": regrets,
+        })  # fmt: skip
+    return {"entries": entries}
+
+
+def rank(report: dict[str, Any]) -> None:
+    done = [e for e in report["entries"] if e["status"] != "pending"]
+    names = [*CRITERIA, "empirical (simulated)", "paper Table 2 k", "number of actions"]
+    mean: dict[str, float | None] = {}
+    worst: dict[str, float] = {}
+    for name in names:
+        vals = [
+            e["regrets"][name]["normalized_regret"]
+            for e in done
+            if name in e["regrets"] and e["regrets"][name]["normalized_regret"] is not None
+        ]
+        # Only criteria scored on every measured environment are comparable.
+        ok = vals and len(vals) == len(done)
+        mean[name] = float(np.mean(vals)) if ok else None
+        worst[name] = float(np.max(vals)) if ok else float("inf")
+    eligible = [n for n in CRITERIA if mean[n] is not None]
+    winner = (
+        min(eligible, key=lambda n: (mean[n], worst[n], CRITERIA.index(n)))
+        if eligible
+        else DEFAULT_CRITERION
+    )
+    report.update(
+        mean_normalized_regret=mean,
+        worst_normalized_regret={n: (None if v == float("inf") else v) for n, v in worst.items()},
+        winner=winner,
+        measured_envs=len(done),
+        default_criterion=DEFAULT_CRITERION,
+    )
+
+
+def asset(report: dict[str, Any], protocol: str) -> ReturnVsKTable:
+    entries = []
+    for e in report["entries"]:
+        if e["status"] == "pending":
+            continue
+        choices = {n: c["k"] for n, c in ((e.get("criteria") or {}).get("choices") or {}).items()}
+        entries.append(
+            ReturnVsK(
+                env=e["env"],
+                expert=e["expert"],
+                protocol=protocol_text(protocol),
+                points=[
+                    ReturnAtK(
+                        k=int(k),
+                        seeds=row["seeds"],
+                        mean=row["mean"],
+                        std=row["std"],
+                        seeds_collapsed=row["seeds_collapsed"],
+                    )
+                    for k, row in e["table"].items()
+                ],
+                paper_k=e["paper_k"],
+                selected_k=choices.get(DEFAULT_CRITERION),
+                choices=choices,
+                expert_return=e["expert_return"],
+                random_return=e["random_return"],
+                complete=e["status"] == "complete",
+            )
+        )
+    return ReturnVsKTable(winner=report["winner"], entries=entries)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--results", type=Path, default=HERE / "results",
+                        help="where the k-grid sweeps are (read only)")  # fmt: skip
+    parser.add_argument("--protocol", choices=sorted(PROTOCOLS), default="quick")
+    parser.add_argument("--json", type=Path, default=HERE / "results" / "k-selection.json")
+    parser.add_argument("--docs", type=Path, default=REPO / "docs" / "analysis.md")
+    parser.add_argument("--asset", type=Path, default=REPO / "ilpo" / "assets" / "return_vs_k.json")
+    parser.add_argument(
+        "--recompute", action="store_true", help="recompute the criteria cached in --json"
+    )
+    args = parser.parse_args(argv)
+    cache: dict[str, Any] = {}
+    if args.json.is_file() and not args.recompute:
+        for e in json.loads(args.json.read_text()).get("entries", []):
+            if e.get("criteria"):
+                cache[f"{e['env']}:{e['expert']}"] = e["criteria"]
+    report = evaluate(args.results, args.protocol, cache)
+    report = {"protocol": protocol_text(args.protocol), "grid": list(GRID), **report}
+    rank(report)
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(report, indent=1, allow_nan=False) + "\n")
+    write_docs(args.docs, markdown(report))
+    args.asset.write_text(asset(report, args.protocol).model_dump_json(indent=1) + "\n")
+    for name, mean in report["mean_normalized_regret"].items():
+        print(f"  {name:<24} mean normalised regret {'-' if mean is None else f'{mean:.3f}'}")
+    flip = "" if report["winner"] == DEFAULT_CRITERION else "  <- differs: flip it?"
+    print(f"[k-selection] winner: {report['winner']} on {report['measured_envs']} env(s); "
+          f"DEFAULT_CRITERION = {DEFAULT_CRITERION}{flip}")  # fmt: skip
+    print(f"wrote {args.json}, {args.docs} (marked section), {args.asset}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
