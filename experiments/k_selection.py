@@ -47,12 +47,10 @@ from ilpo.data import cached_dataset_path, load_dataset  # noqa: E402
 from ilpo.diagnostics.kcriteria import (  # noqa: E402
     CRITERIA,
     DEFAULT_CRITERION,
-    ReturnAtK,
-    ReturnVsK,
-    ReturnVsKTable,
     all_choices,
 )
 from ilpo.diagnostics.kempirical import EmpiricalKConfig  # noqa: E402
+from ilpo.diagnostics.return_vs_k import ReturnAtK, ReturnVsK, ReturnVsKTable  # noqa: E402
 from ilpo.diagnostics.selection import sweep_disparities  # noqa: E402
 from ilpo.envs import env_info  # noqa: E402
 from ilpo.pixel_data import prior_points  # noqa: E402

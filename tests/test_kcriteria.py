@@ -11,6 +11,7 @@ import pytest
 
 from ilpo.diagnostics import kcriteria as kc
 from ilpo.diagnostics.kempirical import EmpiricalKConfig, choice_from_sweep
+from ilpo.diagnostics.return_vs_k import ReturnVsKTable
 from ilpo.diagnostics.selection import (
     AnalysisConfig,
     analyze_dataset,
@@ -279,7 +280,7 @@ def test_k_selection_script_on_partial_results(tmp_path: Path) -> None:
     assert ks.main([*argv, "--asset", str(asset)]) == 0
     assert docs.read_text().count(ks.BEGIN) == 1
     # and the asset is the table the analysis page reads
-    table = kc.ReturnVsKTable.model_validate_json(asset.read_text())
+    table = ReturnVsKTable.model_validate_json(asset.read_text())
     (entry,) = table.entries
     assert [p.k for p in entry.points] == [2, 3, 4] and entry.paper_k == 2
     assert entry.selected_k == 3 and "3 seeds x 5 remaps" in entry.protocol

@@ -13,6 +13,7 @@ from app.deps import AnalysisDep, StudioDep
 from app.errors import ERRORS, EVENT_STREAM, JSON_FILE
 from app.models import AnalysisCreate, AnalysisPublic, JobKind, LogsPublic, Page
 from app.queries import jobs as job_queries
+from ilpo.diagnostics.return_vs_k import ReturnVsKTable, load_return_vs_k
 
 router = APIRouter(prefix="/api/analyses", tags=["analyses"])
 
@@ -41,6 +42,31 @@ def list_analyses(
         offset=offset, newest_first=order == "newest",
     )  # fmt: skip
     return Page(items=studio.views(items), total=total, limit=limit, offset=offset)  # type: ignore[arg-type]
+
+
+# Before "/{analysis_id}": a literal segment must win over the id.
+@router.get(
+    "/return-vs-k",
+    response_model=ReturnVsKTable,
+    summary="Measured ILPO-MP final return against k",
+    responses=ERRORS(404),
+)
+def return_vs_k(
+    env: Annotated[str | None, Query(max_length=100)] = None,
+    expert: Annotated[str | None, Query(max_length=32)] = None,
+) -> ReturnVsKTable:
+    """The shipped return-vs-k table (``experiments/k_grid.py``, ``experiments/k_selection.py``):
+    per (env, expert) ILPO-MP's final return for a grid of k, the protocol it was measured
+    with, the paper's k and each cluster-count criterion's k; ``env`` / ``expert`` filter."""
+    table = load_return_vs_k()
+    if table is None:
+        raise HTTPException(404, "this installation ships no return-vs-k table")
+    entries = [
+        e
+        for e in table.entries
+        if (env is None or e.env == env) and (expert is None or e.expert == expert)
+    ]
+    return table.model_copy(update={"entries": entries})
 
 
 @router.get("/{analysis_id}", response_model=AnalysisPublic, summary="One analysis")
