@@ -484,6 +484,20 @@ def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: An
         >= 1
     )
     assert p.find(".verdict-head").text.strip()
+    # the recommendation's evidence (issue 15): chosen k, runner-up, confidence, every criterion
+    evidence = p.find("[data-card='selection'] .evidence").get_attribute("textContent")
+    assert f"Recommendation: k = {chosen}" in evidence and "runner-up" in evidence, evidence
+    assert "confidence" in evidence and len(p.finds("tr[data-criterion]")) == 7
+    # and beside Fig. 7 the measured return against k, when the studio ships it for CartPole
+    from ilpo.diagnostics.return_vs_k import load_return_vs_k
+
+    shipped = load_return_vs_k()
+    cartpole = [e for e in (shipped.entries if shipped else []) if e.env == "CartPole-v1"]
+    if cartpole:
+        p.wait(lambda: p.points("return-vs-k") >= 2, 10, "the return-vs-k chart")
+        assert "seeds" in p.find("[data-protocol]").text
+    else:
+        assert "No measured return-vs-k" in p.find("[data-chart='return-vs-k-missing']").text
     assert p.finds("[data-card='table1'] td[data-value]")
     assert p.points("pca-actions") > 0 and p.points("dm-transitions") > 0
     start = p.find('[data-action="start-ilpo-mp"]')

@@ -547,6 +547,14 @@ export async function analysisPage(view, { params }) {
     try {
       const [result, datasets] = await Promise.all([api.analysisResult(id), api.datasets().catch(() => [])]);
       page.result = result;
+      // The measured return-vs-k of this env and expert, if the studio ships one (issue 15).
+      const ds = result.dataset || {};
+      page.returnVsK = ds.env_id
+        ? await api
+            .returnVsK({ env: ds.env_id, expert: ds.expert || undefined })
+            .then((t) => t.entries[0] || null)
+            .catch(() => null)
+        : null;
       const abs = job.config?.dataset_path || result.dataset?.path || "";
       const known =
         datasets.find((d) => d.id === job.config?.dataset_id) || datasets.find((d) => abs.endsWith(`/${d.path}`));
@@ -665,7 +673,7 @@ export async function analysisPage(view, { params }) {
         h(
           "p.verdict-text.muted.small",
           cl.clusterable
-            ? `The chosen k minimises the transitions-vs-clusters disparity (Sec. 6.3, Fig. 7); ILPO-MP pre-trains on these ${k} clusters (Algorithm 1).`
+            ? `The chosen k is the ${sel.criterion || "argmin of transitions_vs_clusters"} (Sec. 6.3, Fig. 7; the evidence is below the curves); ILPO-MP pre-trains on these ${k} clusters (Algorithm 1).`
             : "If no number of clusters brings the transitions-vs-clusters disparity well below 1, the clusters are no useful prior (the paper's Acrobot, Sec. 6.2).",
         ),
       ),
@@ -734,8 +742,10 @@ export async function analysisPage(view, { params }) {
       ),
     );
 
-    // Fig. 7 selection
+    // Fig. 7 selection, beside the measured return against k
     const selPlot = h("div.plot", { "data-chart": "selection", "data-points": "0" });
+    const rvk = page.returnVsK;
+    const rvkPlot = h("div.plot", { "data-chart": "return-vs-k", "data-points": "0" });
     cards.push(
       h(
         "section.card.chart-card.wide",
@@ -748,11 +758,27 @@ export async function analysisPage(view, { params }) {
             h("span.figref", "mirrors ", figLink("Fig. 7"), " of Struckmeier & Kyrki"),
           ),
         ),
-        h("div.plot-wrap", selPlot),
+        h(
+          "div.pair",
+          h("div", h("h4.sub", "Procrustes disparity against k"), selPlot),
+          h(
+            "div",
+            h("h4.sub", "ILPO-MP final return against k (measured)"),
+            rvk
+              ? rvkPlot
+              : h(
+                  "p.muted.small",
+                  { "data-chart": "return-vs-k-missing" },
+                  `No measured return-vs-k for ${ds.env_id || "this dataset"}${ds.expert ? ` (${ds.expert} expert)` : ""}: the studio ships it for the paper's environments (docs/analysis.md, "Choosing k").`,
+                ),
+            rvk ? h("p.caption.small", { "data-protocol": "" }, returnCaption(rvk)) : null,
+          ),
+        ),
         h(
           "p.caption",
-          `Procrustes disparity of Ward clusterings of the transitions for k = ${sel.k[0]}…${sel.k[sel.k.length - 1]}: transitions vs clusters (dark red) picks k without expert actions — the dashed red line at its minimum, k = ${k}. Clusters vs the true actions (purple) checks the choice; states vs clusters (light blue) is a poor indicator. A curve that stays near 1 for every k means the data do not cluster.`,
+          `Procrustes disparity of Ward clusterings of the transitions for k = ${sel.k[0]}…${sel.k[sel.k.length - 1]}: transitions vs clusters (dark red) picks k without expert actions — the dashed red line at the chosen k = ${k}. Clusters vs the true actions (purple) checks the choice; states vs clusters (light blue) is a poor indicator. A curve that stays near 1 for every k means the data do not cluster.`,
         ),
+        sel.evidence ? evidenceBlock(sel) : null,
         sel.cluster_sizes ? h("p.muted.small", `Cluster sizes at k = ${k}: ${sel.cluster_sizes.join(" · ")}`) : null,
       ),
     );
@@ -868,6 +894,7 @@ export async function analysisPage(view, { params }) {
       return;
     }
     drawSelection(selPlot, sel, r.config?.clusterability_threshold ?? cl.threshold);
+    if (rvk) drawReturnVsK(rvkPlot, rvk, k);
     if (pca) drawPca(pcaA, pcaC, pca);
     if (dm) drawHeatmaps(hm, dm);
   }
@@ -937,6 +964,137 @@ function drawSelection(el, sel, threshold) {
   );
   el.dataset.points = String(traces.reduce((a, t) => a + t.x.length, 0));
   el.dataset.chosenK = String(sel.chosen_k);
+}
+
+/** Chosen k, runner-up, confidence and warnings; every criterion's k (analysis.json v2). */
+function evidenceBlock(sel) {
+  const ev = sel.evidence;
+  const warn = ev.flat ? "flat" : ev.ambiguous ? "ambiguous" : null;
+  const rows = Object.entries(sel.criteria || {}).map(([name, c]) =>
+    h(
+      name === sel.criterion_name ? "tr.row-current" : "tr",
+      { "data-criterion": name },
+      h("th", name === sel.criterion_name ? `${name} (used)` : name),
+      h("td.num", String(c.k)),
+      h("td.num", c.runner_up ?? "–"),
+      h("td.num", c.margin.toFixed(2)),
+      h("td", c.flat || c.ambiguous ? h("span.badge.badge-flag", c.flat ? "flat" : "ambiguous") : ""),
+    ),
+  );
+  return h(
+    "div.evidence",
+    { "data-evidence": warn || "confident" },
+    h(
+      "p",
+      h("strong", `Recommendation: k = ${ev.k}`),
+      ` by ${ev.criterion} — runner-up ${ev.runner_up ?? "none"}, margin ${ev.margin.toFixed(2)} of the score range (confidence ${ev.ambiguous ? "low" : "high"}).`,
+    ),
+    ...(ev.warnings || []).map((w) => h("p.callout.callout-warn.small", { "data-warning": "" }, capital(w))),
+    rows.length
+      ? h(
+          "details",
+          h("summary", "What every criterion chooses"),
+          h(
+            "table.table.criteria",
+            h(
+              "thead",
+              h(
+                "tr",
+                h("th", "criterion"),
+                h("th.num", "k"),
+                h("th.num", "runner-up"),
+                h("th.num", "margin"),
+                h("th", ""),
+              ),
+            ),
+            h("tbody", rows),
+          ),
+          h(
+            "p.muted.small",
+            "All action-free: argmin (the paper), first local minimum, knee of the disparity, stability under subsampling, Calinski–Harabasz, silhouette, gap statistic. Margin: how far the runner-up scores, as a fraction of the score range.",
+          ),
+        )
+      : null,
+  );
+}
+
+function returnCaption(rvk) {
+  const ref = [
+    rvk.paper_k ? `paper's Table 2 k = ${rvk.paper_k}` : null,
+    rvk.random_return != null ? `random policy ${rvk.random_return.toFixed(0)}` : null,
+    rvk.expert_return != null ? `expert ${rvk.expert_return.toFixed(0)}` : null,
+  ]
+    .filter(Boolean)
+    .join(", ");
+  return `Measured for ${rvk.env} (${rvk.expert} expert) by experiments/k_grid.py, ${rvk.protocol}; mean ± std over seeds${rvk.complete ? "" : " (partial: the experiment has not measured every k yet)"}. ${ref}. This is the studio's recording, not necessarily this dataset.`;
+}
+
+function drawReturnVsK(el, rvk, chosen) {
+  const pts = [...rvk.points].sort((a, b) => a.k - b.k);
+  const traces = [
+    {
+      type: "scatter",
+      mode: "lines+markers",
+      x: pts.map((p) => p.k),
+      y: pts.map((p) => p.mean),
+      error_y: { type: "data", array: pts.map((p) => p.std ?? 0), visible: true, color: "#1f6f43" },
+      name: "final return (mean ± std over seeds)",
+      line: { color: "#1f6f43", width: 2.5 },
+      marker: { size: 7, color: "#1f6f43" },
+      customdata: pts.map((p) => [p.seeds, p.seeds_collapsed]),
+      hovertemplate: "k = %{x}: %{y:.1f}<br>%{customdata[0]} seeds, %{customdata[1]} collapsed<extra></extra>",
+    },
+  ];
+  const shapes = [vline(chosen, "#dc2626", "dash", 2)];
+  const annotations = [];
+  if (rvk.paper_k) {
+    shapes.push(vline(rvk.paper_k, "#64748b", "dot", 1.5));
+    annotations.push({
+      x: rvk.paper_k,
+      y: 0,
+      xref: "x",
+      yref: "paper",
+      text: `paper k = ${rvk.paper_k}`,
+      showarrow: false,
+      xanchor: "left",
+      yanchor: "bottom",
+      xshift: 4,
+      font: { size: 11, color: "#64748b" },
+    });
+  }
+  for (const [y, name] of [
+    [rvk.expert_return, "expert"],
+    [rvk.random_return, "random"],
+  ]) {
+    if (y == null) continue;
+    shapes.push(hline(y, "#94a3b8", "dot", 1));
+    annotations.push({
+      x: 1,
+      xref: "paper",
+      y,
+      yref: "y",
+      text: name,
+      showarrow: false,
+      xanchor: "right",
+      yanchor: "bottom",
+      font: { size: 11, color: "#64748b" },
+    });
+  }
+  window.Plotly.react(
+    el,
+    traces,
+    baseLayout({
+      xaxis: { title: "number of latent actions k", dtick: 2 },
+      yaxis: { title: "final return" },
+      showlegend: false,
+      shapes,
+      annotations,
+      margin: { l: 60, r: 20, t: 30, b: 48 },
+    }),
+    PLOT_CONFIG,
+  );
+  el.dataset.points = String(pts.length);
+  el.dataset.chosenK = String(chosen);
 }
 
 function drawPca(elA, elC, pca) {

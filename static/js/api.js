@@ -170,6 +170,9 @@ export const api = {
   cancelAnalysis: (id) => api.post(`/api/analyses/${id}/cancel`),
   deleteAnalysis: (id) => api.del(`/api/analyses/${id}`),
   analysisResult: (id) => api.get(`/api/analyses/${id}/result`),
+  /** Measured ILPO-MP return against k (shipped table), {env, expert} filter. */
+  returnVsK: (query) =>
+    cached(`return-vs-k:${JSON.stringify(query)}`, () => api.get("/api/analyses/return-vs-k", query)),
 };
 
 const cache = new Map();
