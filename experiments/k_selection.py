@@ -29,6 +29,7 @@ listed as pending; groups still running are left out.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -44,6 +45,7 @@ from k_grid import GRID, PAPER_K, PROTOCOLS, slug  # noqa: E402
 
 from ilpo.config import DatasetConfig  # noqa: E402
 from ilpo.data import cached_dataset_path, load_dataset  # noqa: E402
+from ilpo.diagnostics import kcriteria  # noqa: E402
 from ilpo.diagnostics.kcriteria import (  # noqa: E402
     CRITERIA,
     DEFAULT_CRITERION,
@@ -59,6 +61,8 @@ from ilpo.sweep import SweepSummary, read_sweep  # noqa: E402
 REPO = HERE.parent
 BEGIN, END = "<!-- k-selection:begin -->", "<!-- k-selection:end -->"
 K_MIN, K_MAX = 2, 20
+#: The cached choices are only reused for the same criteria code.
+CODE = hashlib.sha1(Path(kcriteria.__file__).read_bytes()).hexdigest()[:12]
 
 
 def protocol_text(name: str) -> str:
@@ -151,7 +155,7 @@ def empirical_simulated(table: dict[int, dict[str, Any]], scale: float) -> dict[
 def criteria_on_dataset(env: str, expert: str, cache: dict[str, Any]) -> dict[str, Any] | None:
     """Every criterion's choice on the run's recorded dataset (reused from ``cache``)."""
     path = cached_dataset_path(DatasetConfig(env=env, expert=expert))
-    key = f"{path.name}:{','.join(CRITERIA)}:{K_MIN}-{K_MAX}"
+    key = f"{path.name}:{CODE}:{K_MIN}-{K_MAX}"
     if cache.get("key") == key:
         return cache
     if not path.exists():  # never recorded here: the experiment records it when it gets there

@@ -259,7 +259,7 @@ def test_k_selection_script_on_partial_results(tmp_path: Path) -> None:
         "key": "", "k": ks_grid, "choices": {n: c.model_dump() for n, c in choices.items()},
     }}  # fmt: skip
     name = ks.cached_dataset_path(ks.DatasetConfig(env="CartPole-v1", expert="deterministic"))
-    cached["CartPole-v1:deterministic"]["key"] = f"{name.name}:{','.join(kc.CRITERIA)}:2-20"
+    cached["CartPole-v1:deterministic"]["key"] = f"{name.name}:{ks.CODE}:2-20"
     docs = tmp_path / "analysis.md"
     docs.write_text("# Analysis\n\nintro\n")
     prior = tmp_path / "k-selection.json"

@@ -195,17 +195,19 @@ def knee_k(ks: Sequence[int], transitions_vs_clusters: Sequence[float]) -> KChoi
     most k clusters, non-increasing): both axes scaled to [0, 1], the knee is the k farthest
     above the chord from (k_min, 0) to (k_max, 1) of the normalised gain. Scores: that distance.
 
-    When the running minimum gains less than the flat tolerance, k_min is returned (flat)."""
+    When the running minimum gains less than the flat tolerance, k_min is returned, with the
+    disparity itself as its scores."""
     d = np.asarray(transitions_vs_clusters, dtype=np.float64)
     x = np.asarray(ks, dtype=np.float64)
     running = np.minimum.accumulate(d)
     gain = running[0] - running[-1]
     xn = (x - x[0]) / max(x[-1] - x[0], 1.0)
     if gain < DISPARITY_FLAT:
-        diff = np.zeros_like(d)
+        # Nothing to gain past k_min: k_min, judged on the disparity itself (flat only if
+        # the whole curve is; k_min may also simply be the clear minimum, CartPole's k = 2).
         return choice_from_scores(
-            "knee", ks, diff, "higher", DISPARITY_FLAT, chosen_index=0,
-            warnings=[f"the best disparity improves by only {gain:.3g} over the sweep"],
+            "knee", ks, d, "lower", DISPARITY_FLAT, chosen_index=0,
+            warnings=[f"more clusters never lower the disparity by {DISPARITY_FLAT:g} or more"],
         )  # fmt: skip
     diff = (running[0] - running) / gain - xn
     # The distance to the chord is what the knee maximises; its range is at most 1.
