@@ -108,16 +108,24 @@ def nearest(k: int, ks: list[int]) -> int:
     return min(ks, key=lambda m: (abs(m - k), m))
 
 
-def regret_at(k: int, table: dict[int, dict[str, Any]], scale: float) -> dict[str, Any]:
-    """Regret of choosing ``k`` on the measured ``table`` (nearest measured k if needed)."""
+def regret_at(
+    k: int, table: dict[int, dict[str, Any]], scale: float, grid: list[int]
+) -> dict[str, Any]:
+    """Regret of choosing ``k`` on the measured ``table``: a k outside the experiment's
+    ``grid`` is scored at the nearest grid k (ties: the smaller), said so in ``note``; a grid
+    k not finished yet leaves the regret None (pending)."""
     ks = sorted(table)
     best_k = max(ks, key=lambda m: (table[m]["mean"], -m))
-    at = k if k in table else nearest(k, ks)
+    at = k if k in grid else nearest(k, grid)
+    note = None if at == k else f"k={k} is not in the grid: scored at the nearest grid k={at}"
+    if at not in table:
+        return {"k": k, "scored_at": at, "note": f"k={at} not measured yet", "regret": None,
+                "normalized_regret": None}  # fmt: skip
     regret = table[best_k]["mean"] - table[at]["mean"]
     return {
         "k": k,
         "scored_at": at,
-        "note": None if at == k else f"k={k} not measured: scored at the nearest measured k={at}",
+        "note": note,
         "regret": regret,
         "normalized_regret": regret / scale if scale > 0 else None,
     }
@@ -224,8 +232,9 @@ def regret_section(report: dict[str, Any]) -> list[str]:
         return ["No environment has measured returns yet.", ""]
     head = "| criterion | " + " | ".join(f"{e['env']} {e['expert'][:3]}." for e in done)
     lines = [
-        "Chosen k (regret in return units / normalised by expert - random); "
-        "a k in brackets was not measured and is scored at the nearest measured k.",
+        "Chosen k: regret in return units / normalised by (expert - random); (5→4): k = 5 is "
+        "not in the grid and is scored at the nearest grid k; pending: its k is not measured "
+        "yet. Last column: the mean over the environments counted for the winner.",
         "",
         head + " | mean normalised regret |",
         "| --- |" + " --- |" * (len(done) + 1),
@@ -237,6 +246,9 @@ def regret_section(report: dict[str, Any]) -> list[str]:
             r = e["regrets"].get(name)
             if r is None:
                 cells.append("-")
+                continue
+            if r["regret"] is None:
+                cells.append(f"{r['k']}: pending")
                 continue
             k = f"{r['k']}" if r["scored_at"] == r["k"] else f"({r['k']}→{r['scored_at']})"
             norm = "" if r["normalized_regret"] is None else f" / {r['normalized_regret']:.2f}"
@@ -250,6 +262,22 @@ def regret_section(report: dict[str, Any]) -> list[str]:
     return lines
 
 
+def winner_line(report: dict[str, Any]) -> str:
+    default = f"`DEFAULT_CRITERION` is `{report['default_criterion']}`"
+    if report["winner_basis"] == "complete":
+        return (
+            f"**Winner: `{report['winner']}`** (least mean normalised regret over the "
+            f"{report['measured_envs']} complete environment(s); {default})."
+        )
+    if report["winner_basis"] == "provisional":
+        return (
+            f"**Provisional winner: `{report['winner']}`**: no environment has every grid k "
+            f"measured yet; least mean normalised regret over the measured k of "
+            f"{report['measured_envs']} partial environment(s) ({default})."
+        )
+    return f"No winner yet: nothing measured ({default})."
+
+
 def markdown(report: dict[str, Any]) -> str:
     pending = [f"{e['env']} {e['expert']}" for e in report["entries"] if e["status"] == "pending"]
     lines = [
@@ -260,9 +288,7 @@ def markdown(report: dict[str, Any]) -> str:
         "mean over its remappings, the table shows mean ± std over seeds and how many seeds "
         "ended collapsed. Bold: the best measured k.",
         "",
-        f"**Winner: `{report['winner']}`** (least mean normalised regret over "
-        f"{report['measured_envs']} measured environment(s); `DEFAULT_CRITERION` is "
-        f"`{report['default_criterion']}`).",
+        winner_line(report),
         "",
     ]
     if pending:
@@ -313,9 +339,9 @@ def evaluate(results: Path, protocol: str, cache: dict[str, Any]) -> dict[str, A
         regrets: dict[str, Any] = {}
         if crit is not None:
             for name, c in crit["choices"].items():
-                regrets[name] = regret_at(c["k"], table, scale)
-        regrets["paper Table 2 k"] = regret_at(PAPER_K[(env, expert)], table, scale)
-        regrets["number of actions"] = regret_at(base["n_actions"], table, scale)
+                regrets[name] = regret_at(c["k"], table, scale, grid_ks)
+        regrets["paper Table 2 k"] = regret_at(PAPER_K[(env, expert)], table, scale, grid_ks)
+        regrets["number of actions"] = regret_at(base["n_actions"], table, scale, grid_ks)
         emp = empirical_simulated(table, scale)
         if emp is not None:
             regrets["empirical (simulated)"] = emp
@@ -337,20 +363,27 @@ def evaluate(results: Path, protocol: str, cache: dict[str, Any]) -> dict[str, A
 
 
 def rank(report: dict[str, Any]) -> None:
-    done = [e for e in report["entries"] if e["status"] != "pending"]
+    """The winner over the complete environments (every grid k measured); while none is
+    complete, a provisional winner over the partial ones, each criterion's mean taken over
+    the environments where its k is measured."""
+    complete = [e for e in report["entries"] if e["status"] == "complete"]
+    partial = [e for e in report["entries"] if e["status"] == "partial"]
+    basis, envs = ("complete", complete) if complete else ("provisional", partial)
     names = [*CRITERIA, "empirical (simulated)", "paper Table 2 k", "number of actions"]
     mean: dict[str, float | None] = {}
-    worst: dict[str, float] = {}
+    worst: dict[str, float | None] = {}
+    scored: dict[str, int] = {}
     for name in names:
         vals = [
             e["regrets"][name]["normalized_regret"]
-            for e in done
+            for e in envs
             if name in e["regrets"] and e["regrets"][name]["normalized_regret"] is not None
         ]
-        # Only criteria scored on every measured environment are comparable.
-        ok = vals and len(vals) == len(done)
+        # On complete data only criteria scored on every environment are comparable.
+        ok = bool(vals) and (basis == "provisional" or len(vals) == len(envs))
         mean[name] = float(np.mean(vals)) if ok else None
-        worst[name] = float(np.max(vals)) if ok else float("inf")
+        worst[name] = float(np.max(vals)) if ok else None
+        scored[name] = len(vals)
     eligible = [n for n in CRITERIA if mean[n] is not None]
     winner = (
         min(eligible, key=lambda n: (mean[n], worst[n], CRITERIA.index(n)))
@@ -359,9 +392,11 @@ def rank(report: dict[str, Any]) -> None:
     )
     report.update(
         mean_normalized_regret=mean,
-        worst_normalized_regret={n: (None if v == float("inf") else v) for n, v in worst.items()},
+        worst_normalized_regret=worst,
+        scored_envs=scored,
         winner=winner,
-        measured_envs=len(done),
+        winner_basis=basis if eligible else "none",
+        measured_envs=len(envs),
         default_criterion=DEFAULT_CRITERION,
     )
 
@@ -425,7 +460,8 @@ def main(argv: list[str] | None = None) -> int:
     for name, mean in report["mean_normalized_regret"].items():
         print(f"  {name:<24} mean normalised regret {'-' if mean is None else f'{mean:.3f}'}")
     flip = "" if report["winner"] == DEFAULT_CRITERION else "  <- differs: flip it?"
-    print(f"[k-selection] winner: {report['winner']} on {report['measured_envs']} env(s); "
+    print(f"[k-selection] winner ({report['winner_basis']}): {report['winner']} on "
+          f"{report['measured_envs']} env(s); "
           f"DEFAULT_CRITERION = {DEFAULT_CRITERION}{flip}")  # fmt: skip
     print(f"wrote {args.json}, {args.docs} (marked section), {args.asset}")
     return 0

@@ -222,25 +222,40 @@ def test_regret_and_the_winner_on_a_constructed_table(tmp_path: Path) -> None:
     # Given a measured return-vs-k of k = 2, 4, 8 (best 4) on CartPole (expert - random = 480)
     table = ks.measured(sweep_of({2: [100.0, 120.0], 4: [400.0, 380.0], 8: [200.0, 220.0]}))  # type: ignore[arg-type]
     assert sorted(table) == [2, 4, 8] and table[4]["mean"] == 390.0
+    grid = [2, 4, 8]
     # When a criterion picks a measured k, its regret is best - mean there
-    r = ks.regret_at(8, table, 480.0)
+    r = ks.regret_at(8, table, 480.0, grid)
     assert r["regret"] == pytest.approx(180.0) and r["normalized_regret"] == pytest.approx(0.375)
-    assert r["note"] is None and ks.regret_at(4, table, 480.0)["regret"] == 0.0
-    # and an unmeasured k is scored at the nearest measured one (ties: the smaller), said so
-    r3 = ks.regret_at(3, table, 480.0)
-    assert r3["scored_at"] == 2 and "not measured" in r3["note"]
-    assert ks.regret_at(6, table, 480.0)["scored_at"] == 4
-    # and the winner is the criterion with the least mean normalised regret
-    report = {"entries": [
-        {"status": "partial", "regrets": {
-            "argmin": ks.regret_at(2, table, 480.0), "knee": ks.regret_at(4, table, 480.0),
-            **{n: ks.regret_at(8, table, 480.0) for n in kc.CRITERIA[2:] if n != "knee"},
-        }},
-        {"status": "pending"},
-    ]}  # fmt: skip
+    assert r["note"] is None and ks.regret_at(4, table, 480.0, grid)["regret"] == 0.0
+    # and a k outside the grid is scored at the nearest grid k (ties: the smaller), said so
+    r3 = ks.regret_at(3, table, 480.0, grid)
+    assert r3["scored_at"] == 2 and "not in the grid" in r3["note"]
+    assert ks.regret_at(6, table, 480.0, grid)["scored_at"] == 4
+    # and a grid k still running is pending, not scored at a neighbour
+    pending = ks.regret_at(16, table, 480.0, [*grid, 16])
+    assert pending["regret"] is None and "not measured yet" in pending["note"]
+
+    def entry(status: str, argmin: int, knee: int, rest: int) -> dict[str, object]:
+        regrets = {n: ks.regret_at(rest, table, 480.0, grid) for n in kc.CRITERIA}
+        regrets["argmin"] = ks.regret_at(argmin, table, 480.0, grid)
+        regrets["knee"] = ks.regret_at(knee, table, 480.0, grid)
+        return {"status": status, "regrets": regrets}
+
+    # and the winner is the criterion with the least mean normalised regret: provisional
+    # while no environment is complete
+    report: dict[str, object] = {"entries": [entry("partial", 2, 4, 8), {"status": "pending"}]}
     ks.rank(report)
-    assert report["winner"] == "knee" and report["measured_envs"] == 1
-    assert report["mean_normalized_regret"]["argmin"] == pytest.approx(280.0 / 480.0)
+    assert (report["winner"], report["winner_basis"], report["measured_envs"]) == (
+        "knee",
+        "provisional",
+        1,
+    )
+    assert report["mean_normalized_regret"]["argmin"] == pytest.approx(280.0 / 480.0)  # type: ignore[index]
+    # and over the complete environments only, once there is one
+    report = {"entries": [entry("partial", 2, 4, 8), entry("complete", 4, 2, 8)]}
+    ks.rank(report)
+    assert (report["winner"], report["winner_basis"]) == ("argmin", "complete")
+    assert "**Winner: `argmin`** (least mean" in ks.winner_line(report)
 
 
 def test_k_selection_script_on_partial_results(tmp_path: Path) -> None:
@@ -276,6 +291,7 @@ def test_k_selection_script_on_partial_results(tmp_path: Path) -> None:
     assert "| 2 | 2 | **475.0 ± 7.1** | 0 | number of actions, paper Table 2 |" in text
     assert "Pending (no results yet): LunarLander-v3 deterministic, ilpo/Pong-v0 " in text
     assert "| **argmin** | 3: 165.0 / 0.34 |" in text  # all chose 3: the tie goes to argmin
+    assert "**Winner: `argmin`**" in text  # every grid k of CartPole is measured: complete
     # and rerunning replaces the section instead of appending a second one
     assert ks.main([*argv, "--asset", str(asset)]) == 0
     assert docs.read_text().count(ks.BEGIN) == 1
