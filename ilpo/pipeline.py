@@ -204,7 +204,7 @@ def prepare_data(
             # fixed pooled-PCA reduction of ilpo.pixel_data (vectors: the raw deltas).
             points = prior_points(data)
             dendrogram = Dendrogram(points)
-            n_latents, source = resolve_latents(config, points, n_actions, dendrogram)
+            n_latents, source = resolve_latents(config, points, n_actions, dendrogram, callback)
             callback.on_phase_end("clustering")
     else:
         n_latents, source = resolve_latents(config, None, n_actions, None)
@@ -218,7 +218,11 @@ def prepare_data(
 
 
 def resolve_latents(
-    config: RunConfig, deltas: np.ndarray | None, n_actions: int, dendrogram: Dendrogram | None
+    config: RunConfig,
+    deltas: np.ndarray | None,
+    n_actions: int,
+    dendrogram: Dendrogram | None,
+    callback: Callback | None = None,
 ) -> tuple[int, str]:
     """|Z| and where it came from: 'given', 'actions' (ILPO's default) or 'auto' (Sec. 6.3).
 
@@ -232,7 +236,15 @@ def resolve_latents(
 
         # Transitions only: the selection never sees the ground-truth actions. The criterion
         # is AnalysisConfig's default (kcriteria.DEFAULT_CRITERION), as in `ilpo analyze`.
-        return choose_latents(deltas, dendrogram).k, "auto"
+        choice = choose_latents(deltas, dendrogram)
+        if callback is not None:
+            warn = "".join(f"; {w}" for w in choice.warnings)
+            callback.on_event(
+                "info",
+                f"|Z| = {choice.k} by {choice.description} (runner-up {choice.runner_up}, "
+                f"margin {choice.margin:.2f}){warn}",
+            )
+        return choice.k, "auto"
     return max(2, n_actions), "actions"
 
 

@@ -95,10 +95,26 @@ def _probe_keys(out: Path) -> bool:
 
 
 def test_latents_auto_uses_the_cluster_count_selection(tmp_path: Path) -> None:
+    from ilpo.data import load_dataset
+    from ilpo.diagnostics.kcriteria import DESCRIPTIONS
+    from ilpo.diagnostics.selection import AnalysisConfig, choose_latents
+    from ilpo.pixel_data import prior_points
+
     config = tiny_run_config(method="ilpo-mp", latents="auto")
-    summary = run_pipeline(config, tmp_path)
+    events: list[str] = []
+
+    class Events(Callback):
+        def on_event(self, kind: str, message: str) -> None:
+            events.append(message)
+
+    summary = run_pipeline(config, tmp_path, callback=Events())
     assert summary.latents_source == "auto"
     assert summary.latents is not None and 2 <= summary.latents <= 20
+    # the k of the default criterion on the run's data, announced with its evidence
+    points = prior_points(load_dataset(summary.dataset.path).transitions)
+    assert summary.latents == choose_latents(points).k
+    criterion = DESCRIPTIONS[AnalysisConfig().criterion]
+    assert any(f"|Z| = {summary.latents} by {criterion} (runner-up" in e for e in events), events
     assert summary.cluster_sizes is not None and len(summary.cluster_sizes) == summary.latents
     assert sum(summary.cluster_sizes) == config.dataset_size
 
