@@ -83,6 +83,24 @@ export async function datasetsPage(view) {
       h("label.field.field-inline", { title: p.description || "" }, h("span.field-label", p.title || key), input),
     );
   }
+  // how k is chosen (AnalysisConfig.criterion): every criterion is reported either way
+  const crit = optProps.criterion;
+  if (crit?.enum) {
+    const select = h(
+      "select.input",
+      { name: "criterion", id: "a-criterion" },
+      crit.enum.map((v) => h("option", { value: v, selected: v === defaults.criterion }, v)),
+    );
+    opt.criterion = select;
+    optionFields.push(
+      h(
+        "label.field.field-inline",
+        { title: crit.description || "" },
+        h("span.field-label", crit.title || "criterion"),
+        select,
+      ),
+    );
+  }
   const optError = h("div.field-error");
   function options() {
     const out = {};
@@ -894,7 +912,7 @@ export async function analysisPage(view, { params }) {
       return;
     }
     drawSelection(selPlot, sel, r.config?.clusterability_threshold ?? cl.threshold);
-    if (rvk) drawReturnVsK(rvkPlot, rvk, k);
+    if (rvk) drawReturnVsK(rvkPlot, rvk, k, sel.k);
     if (pca) drawPca(pcaA, pcaC, pca);
     if (dm) drawHeatmaps(hm, dm);
   }
@@ -1029,8 +1047,11 @@ function returnCaption(rvk) {
   return `Measured for ${rvk.env} (${rvk.expert} expert) by experiments/k_grid.py, ${rvk.protocol}; mean ± std over seeds${rvk.complete ? "" : " (partial: the experiment has not measured every k yet)"}. ${ref}. This is the studio's recording, not necessarily this dataset.`;
 }
 
-function drawReturnVsK(el, rvk, chosen) {
+function drawReturnVsK(el, rvk, chosen, ks) {
   const pts = [...rvk.points].sort((a, b) => a.k - b.k);
+  // the same k axis as the disparity chart beside it
+  const lo = Math.min(ks[0], pts[0]?.k ?? ks[0]) - 1;
+  const hi = Math.max(ks[ks.length - 1], pts[pts.length - 1]?.k ?? 0) + 1;
   const traces = [
     {
       type: "scatter",
@@ -1084,7 +1105,7 @@ function drawReturnVsK(el, rvk, chosen) {
     el,
     traces,
     baseLayout({
-      xaxis: { title: "number of latent actions k", dtick: 2 },
+      xaxis: { title: "number of latent actions k", dtick: 1, range: [lo, hi] },
       yaxis: { title: "final return" },
       showlegend: false,
       shapes,
