@@ -262,6 +262,33 @@ def regret_section(report: dict[str, Any]) -> list[str]:
     return lines
 
 
+def choices_section(report: dict[str, Any]) -> list[str]:
+    """Each criterion's k on every recorded dataset (measured or not), with its flags."""
+    envs = [e for e in report["entries"] if (e.get("criteria") or {}).get("choices")]
+    if not envs:
+        return ["No dataset recorded yet.", ""]
+    lines = [
+        "On each environment's recorded dataset (seed 0, 50,000 transitions, k = 2..20); "
+        "runner-up and margin in brackets, *flat* / *ambiguous* as the criterion reports.",
+        "",
+        "| criterion | " + " | ".join(f"{e['env']} {e['expert'][:3]}." for e in envs) + " |",
+        "| --- |" + " --- |" * len(envs),
+    ]
+    for name in CRITERIA:
+        cells = []
+        for e in envs:
+            c = e["criteria"]["choices"].get(name)
+            if c is None:
+                cells.append("-")
+                continue
+            flag = " *flat*" if c["flat"] else " *ambiguous*" if c["ambiguous"] else ""
+            cells.append(f"{c['k']} ({c['runner_up']}, {c['margin']:.2f}){flag}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines.append("| paper Table 2 | " + " | ".join(str(e["paper_k"]) for e in envs) + " |")
+    lines.append("")
+    return lines
+
+
 def winner_line(report: dict[str, Any]) -> str:
     default = f"`DEFAULT_CRITERION` is `{report['default_criterion']}`"
     if report["winner_basis"] == "complete":
@@ -293,7 +320,8 @@ def markdown(report: dict[str, Any]) -> str:
     ]
     if pending:
         lines += [f"Pending (no results yet): {', '.join(pending)}.", ""]
-    lines += ["### Regret per criterion", "", *regret_section(report), "### Return vs k", ""]
+    lines += ["### Regret per criterion", "", *regret_section(report)]
+    lines += ["### Chosen k per criterion", "", *choices_section(report), "### Return vs k", ""]
     for entry in report["entries"]:
         lines += env_section(entry)
     lines.append(END)
@@ -325,7 +353,9 @@ def evaluate(results: Path, protocol: str, cache: dict[str, Any]) -> dict[str, A
         table = measured(summary) if summary is not None else {}
         if len(table) < 2:
             reason = "no sweep yet" if summary is None else f"{len(table)} k finished"
-            entries.append({**base, "status": "pending", "reason": reason})
+            # The choices are shown (and cached) already when the dataset is recorded.
+            crit = criteria_on_dataset(env, expert, cache.get(f"{env}:{expert}", {}))
+            entries.append({**base, "status": "pending", "reason": reason, "criteria": crit})
             continue
         grid_file = out / "k_grid.json"
         grid_info = json.loads(grid_file.read_text()) if grid_file.is_file() else {}
