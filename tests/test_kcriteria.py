@@ -103,7 +103,9 @@ def test_analysis_notes_when_the_gap_finds_no_structure() -> None:
     from tests.test_selection import make_dataset
 
     noise = np.random.default_rng(0).normal(size=(300, 2))
-    result = analyze_dataset(make_dataset(noise), AnalysisConfig(k_max=10, pca_samples=0))
+    result = analyze_dataset(
+        make_dataset(noise), AnalysisConfig(k_max=10, pca_samples=0, criterion="argmin")
+    )
     assert any("gap statistic finds no cluster structure" in n for n in result["notes"])
     assert "gap statistic finds no cluster structure" in format_report(result)
 
@@ -155,7 +157,9 @@ def test_report_warns_when_the_choice_is_ambiguous() -> None:
     rng = np.random.default_rng(0)
     centres = np.array([[0.0, 0.0], [4.0, 0.0], [10.0, 0.0], [14.0, 0.0]])
     x = np.concatenate([c + 0.01 * rng.normal(size=(40, 2)) for c in centres])
-    result = analyze_dataset(make_dataset(x), AnalysisConfig(k_max=8, pca_samples=0))
+    result = analyze_dataset(
+        make_dataset(x), AnalysisConfig(k_max=8, pca_samples=0, criterion="argmin")
+    )
     ev = result["selection"]["evidence"]
     assert ev["k"] == 2 and ev["ambiguous"] and ev["runner_up"] == 3
     assert "Warning: ambiguous: k=3 scores within" in format_report(result)
