@@ -61,8 +61,12 @@ from ilpo.sweep import SweepSummary, read_sweep  # noqa: E402
 REPO = HERE.parent
 BEGIN, END = "<!-- k-selection:begin -->", "<!-- k-selection:end -->"
 K_MIN, K_MAX = 2, 20
-#: The cached choices are only reused for the same criteria code.
-CODE = hashlib.sha1(Path(kcriteria.__file__).read_bytes()).hexdigest()[:12]
+#: The cached choices are only reused for the same criteria code (flipping the default
+#: criterion does not change any choice).
+_SOURCE = Path(kcriteria.__file__).read_text(encoding="utf-8").splitlines()
+CODE = hashlib.sha1(
+    "\n".join(line for line in _SOURCE if not line.startswith("DEFAULT_CRITERION")).encode()
+).hexdigest()[:12]
 
 
 def protocol_text(name: str) -> str:
@@ -128,7 +132,14 @@ def regret_at(
         "note": note,
         "regret": regret,
         "normalized_regret": regret / scale if scale > 0 else None,
+        "within_noise": regret <= 2.0 * diff_se(table[best_k], table[at]),
     }
+
+
+def diff_se(a: dict[str, Any], b: dict[str, Any]) -> float:
+    """Standard error of the difference of two means over seeds (0 with one seed each)."""
+    var = sum((r["std"] or 0.0) ** 2 / max(r["seeds"], 1) for r in (a, b))
+    return float(np.sqrt(var))
 
 
 def empirical_simulated(table: dict[int, dict[str, Any]], scale: float) -> dict[str, Any] | None:
@@ -234,7 +245,8 @@ def regret_section(report: dict[str, Any]) -> list[str]:
     lines = [
         "Chosen k: regret in return units / normalised by (expert - random); (5→4): k = 5 is "
         "not in the grid and is scored at the nearest grid k; pending: its k is not measured "
-        "yet. Last column: the mean over the environments counted for the winner.",
+        "yet; ≈: the regret is within 2 standard errors of the difference of the two means "
+        "(seed noise). Last column: the mean over the environments counted for the winner.",
         "",
         head + " | mean normalised regret |",
         "| --- |" + " --- |" * (len(done) + 1),
@@ -252,7 +264,8 @@ def regret_section(report: dict[str, Any]) -> list[str]:
                 continue
             k = f"{r['k']}" if r["scored_at"] == r["k"] else f"({r['k']}→{r['scored_at']})"
             norm = "" if r["normalized_regret"] is None else f" / {r['normalized_regret']:.2f}"
-            cells.append(f"{k}: {r['regret']:.1f}{norm}")
+            noise = " ≈" if r.get("within_noise") and r["regret"] > 0 else ""
+            cells.append(f"{k}: {r['regret']:.1f}{norm}{noise}")
         mean = report["mean_normalized_regret"].get(name)
         label = f"**{name}**" if name == report["winner"] else name
         lines.append(

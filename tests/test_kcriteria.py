@@ -231,6 +231,9 @@ def test_regret_and_the_winner_on_a_constructed_table(tmp_path: Path) -> None:
     r = ks.regret_at(8, table, 480.0, grid)
     assert r["regret"] == pytest.approx(180.0) and r["normalized_regret"] == pytest.approx(0.375)
     assert r["note"] is None and ks.regret_at(4, table, 480.0, grid)["regret"] == 0.0
+    assert not r["within_noise"]  # 180 against a standard error of the difference of 14
+    noisy = ks.measured(sweep_of({2: [100.0, 300.0], 4: [150.0, 290.0]}))  # type: ignore[arg-type]
+    assert ks.regret_at(2, noisy, 480.0, [2, 4])["within_noise"]  # 20 against 2 x 122
     # and a k outside the grid is scored at the nearest grid k (ties: the smaller), said so
     r3 = ks.regret_at(3, table, 480.0, grid)
     assert r3["scored_at"] == 2 and "not in the grid" in r3["note"]
