@@ -331,3 +331,14 @@ def test_ilpo_analyze_prints_the_evidence(
     with pytest.raises(SystemExit):
         main([*argv, "--criterion", "elbow"])
     assert "invalid choice: 'elbow'" in capsys.readouterr().err
+
+
+def test_the_analysis_module_imports_without_sklearn() -> None:
+    # The server imports ilpo.diagnostics.selection to validate analysis options: the criteria
+    # import scikit-learn only when they run (it doubled the import time on a busy machine).
+    import subprocess
+    import sys
+
+    code = "import sys, ilpo.diagnostics.selection; print('sklearn' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"

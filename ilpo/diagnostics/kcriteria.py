@@ -29,7 +29,6 @@ from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
-from sklearn.metrics import adjusted_rand_score, calinski_harabasz_score, silhouette_samples
 
 from ilpo.priors import Dendrogram, as_points
 
@@ -242,6 +241,8 @@ def stability_k(
     Known bias: small k are often trivially stable (any two halves split alike), so a high
     score at k_min alone is weak evidence; the margin and the runner-up say how distinct it is.
     """
+    from sklearn.metrics import adjusted_rand_score  # lazily: the server imports this module
+
     x = as_points(points, "transitions")
     rng = np.random.default_rng(seed)
     base = x[_subset(len(x), samples, rng)]
@@ -264,6 +265,8 @@ def stability_k(
 def calinski_harabasz_k(points: np.ndarray, labels: dict[int, np.ndarray]) -> KChoice:
     """Calinski-Harabasz index tr(B)/(k-1) / (tr(W)/(n-k)) of each Ward cut, on all points
     (linear time). Flat when it varies by less than 5% of its largest value."""
+    from sklearn.metrics import calinski_harabasz_score
+
     x = as_points(points, "transitions")
     ks = sorted(labels)
     ch = np.array([calinski_harabasz_score(x, labels[k]) for k in ks])
@@ -279,6 +282,8 @@ def silhouette_k(
 ) -> KChoice:
     """Mean silhouette (b - a) / max(a, b) of each Ward cut of all points, evaluated on a
     seeded subset of ``samples`` points (one distance matrix for every k)."""
+    from sklearn.metrics import silhouette_samples
+
     x = as_points(points, "transitions")
     ks = sorted(labels)
     idx = _subset(len(x), samples, np.random.default_rng(seed))
