@@ -373,8 +373,7 @@ def cmd_choose_k(args: argparse.Namespace) -> int:
     except SweepError as exc:
         raise UsageError(str(exc)) from None
     print(format_sweep(summary))
-    selection = {"criteria": {"empirical": choice.model_dump()}, "criterion_name": "empirical"}
-    print("\n".join(format_evidence({**selection, "evidence": choice.model_dump()})))
+    print("\n".join(format_evidence(None, choice.model_dump())))
     return 0
 
 

@@ -44,3 +44,20 @@ def test_analysis_schema_offers_the_criteria(client: TestClient) -> None:
     assert schema["defaults"]["criterion"] == DEFAULT_CRITERION
     prop = schema["schema"]["properties"]["criterion"]
     assert prop["enum"] == list(CRITERIA) and "argmin" in prop["description"]
+
+
+def test_the_job_summary_keeps_the_selection_headline() -> None:
+    # The service keeps only the small fields of a result in the job's summary (the datasets
+    # page and the alerts read summary.selection.chosen_k): the criteria must not crowd it out.
+    import numpy as np
+
+    from app.service import digest
+    from ilpo.diagnostics.selection import AnalysisConfig, analyze_dataset
+    from tests.test_kcriteria import simplex_blobs
+    from tests.test_selection import make_dataset
+
+    data = make_dataset(simplex_blobs(3, 40, seed=3), actions=np.repeat(np.arange(3), 40))
+    result = analyze_dataset(data, AnalysisConfig(k_max=20))
+    summary = digest(result)
+    assert summary["selection"]["chosen_k"] == 3 and "runner_up" in summary["selection"]
+    assert summary["evidence"]["k"] == 3 and "criteria" not in summary

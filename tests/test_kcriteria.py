@@ -139,9 +139,12 @@ def test_analysis_reports_every_criterion_and_the_configured_one(tmp_path: Path)
     sel = result["selection"]
     # Then the result (version 2) names it, with its evidence and every criterion's choice
     assert result["version"] == 2 and sel["criterion_name"] == "stability"
-    assert sel["chosen_k"] == sel["evidence"]["k"] == 4
-    assert list(sel["criteria"]) == list(kc.CRITERIA)
-    assert sel["evidence"] == sel["criteria"]["stability"]
+    ev, criteria = result["evidence"], result["criteria"]
+    assert sel["chosen_k"] == ev["k"] == 4 and ev["criterion"] == "stability"
+    assert list(criteria) == list(kc.CRITERIA) and ev == criteria["stability"]
+    assert (sel["runner_up"], sel["margin"], sel["flat"], sel["ambiguous"]) == (
+        ev["runner_up"], ev["margin"], ev["flat"], ev["ambiguous"]
+    )  # fmt: skip
     json.dumps(result, allow_nan=False)
     # and the report shows the table of criteria, the runner-up and the confidence
     report = format_report(result)
@@ -160,7 +163,7 @@ def test_report_warns_when_the_choice_is_ambiguous() -> None:
     result = analyze_dataset(
         make_dataset(x), AnalysisConfig(k_max=8, pca_samples=0, criterion="argmin")
     )
-    ev = result["selection"]["evidence"]
+    ev = result["evidence"]
     assert ev["k"] == 2 and ev["ambiguous"] and ev["runner_up"] == 3
     assert "Warning: ambiguous: k=3 scores within" in format_report(result)
     assert "(confidence low)" in format_report(result)

@@ -18,7 +18,15 @@ from ilpo.diagnostics.return_vs_k import ReturnVsKTable, load_return_vs_k
 router = APIRouter(prefix="/api/analyses", tags=["analyses"])
 
 #: Parts of analysis.json served one by one (``figures.*`` are the figure data).
-FIGURES = ("table1", "selection", "clusterability", "pca", "distance_matrices")
+FIGURES = (
+    "table1",
+    "selection",
+    "evidence",
+    "criteria",
+    "clusterability",
+    "pca",
+    "distance_matrices",
+)
 
 
 @router.post("", status_code=201, response_model=AnalysisPublic, summary="Analyse a dataset")
@@ -112,7 +120,8 @@ def result(analysis: AnalysisDep, studio: StudioDep) -> FileResponse:
 
 @router.get("/{analysis_id}/figures/{name}", summary="Data of one figure or table")
 def figure(analysis: AnalysisDep, studio: StudioDep, name: Literal[FIGURES]) -> Any:  # type: ignore[valid-type]
-    """``table1`` (Table 1), ``selection`` (Fig. 7 curves, chosen k), ``clusterability``
+    """``table1`` (Table 1), ``selection`` (Fig. 7 curves, chosen k), ``evidence`` (the
+    configured cluster-count criterion's choice), ``criteria`` (every one), ``clusterability``
     (verdict), ``pca`` (Fig. 4 points), ``distance_matrices`` (Fig. 3 heatmaps)."""
     data = _result(studio, analysis)
     if name in data:

@@ -56,8 +56,10 @@ from ilpo.diagnostics.procrustes import (
 from ilpo.priors import Dendrogram, as_points
 
 RESULT_FORMAT = "ilpo-analysis"
-#: 2: selection.criterion_name, selection.evidence and selection.criteria (issue 15); the
-#: fields of version 1 keep their meaning (chosen_k is the configured criterion's k).
+#: 2: selection.criterion_name / runner_up / margin / flat / ambiguous, and the top-level
+#: ``evidence`` and ``criteria`` (issue 15); the fields of version 1 keep their meaning
+#: (chosen_k is the configured criterion's k). The bulky parts sit outside ``selection`` so
+#: that the service's job summary (small fields only) keeps the selection headline.
 RESULT_VERSION = 2
 #: Default of ``AnalysisConfig.clusterability_threshold`` (see its docstring, docs/analysis.md).
 CLUSTERABILITY_THRESHOLD = 0.9
@@ -470,10 +472,14 @@ def analyze_dataset(dataset: Dataset, config: AnalysisConfig | None = None) -> d
             "chosen_k": chosen,
             "criterion": DESCRIPTIONS[config.criterion],
             "criterion_name": config.criterion,
-            "evidence": evidence.model_dump(),
-            "criteria": {name: choices[name].model_dump() for name in CRITERIA},
+            "runner_up": evidence.runner_up,
+            "margin": evidence.margin,
+            "flat": evidence.flat,
+            "ambiguous": evidence.ambiguous,
             "cluster_sizes": np.bincount(chosen_labels, minlength=chosen).tolist(),
         },
+        "evidence": evidence.model_dump(),
+        "criteria": {name: choices[name].model_dump() for name in CRITERIA},
         "clusterability": verdict,
         "figures": figures,
         "notes": notes,
@@ -530,7 +536,7 @@ def format_report(result: dict[str, Any]) -> str:
         vals = [_fmt(None if col is None else col[i]) for col in columns]
         mark = "  <- chosen" if k == sel["chosen_k"] else ""
         lines.append(f"  {k:3d}  {vals[0]:>14}  {vals[1]:>15}  {vals[2]:>16}{mark}")
-    lines += ["", *format_evidence(sel)]
+    lines += ["", *format_evidence(result.get("criteria"), result.get("evidence"))]
     lines += [
         "",
         f"Chosen number of latent actions: {sel['chosen_k']} ({sel['criterion']})",
@@ -541,19 +547,20 @@ def format_report(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def format_evidence(selection: dict[str, Any]) -> list[str]:
-    """Each criterion's k, runner-up and confidence; the configured one marked (version 2)."""
-    criteria = selection.get("criteria") or {}
-    if not criteria:
-        return []
-    lines = ["Cluster-count criteria (action-free; * = the configured one):"]
-    lines.append("  criterion           k  runner-up  margin  warnings")
-    for name, c in criteria.items():
-        mark = "*" if name == selection.get("criterion_name") else " "
+def format_evidence(criteria: dict[str, Any] | None, evidence: dict[str, Any] | None) -> list[str]:
+    """Each criterion's k, runner-up and confidence, the one of ``evidence`` marked, and the
+    recommendation with its warnings (``analysis.json`` version 2; nothing for version 1)."""
+    lines = []
+    used = evidence["criterion"] if evidence else None
+    if criteria:
+        lines.append("Cluster-count criteria (action-free; * = the configured one):")
+        lines.append("  criterion           k  runner-up  margin  warnings")
+    for name, c in (criteria or {}).items():
+        mark = "*" if name == used else " "
         ru = "-" if c["runner_up"] is None else str(c["runner_up"])
         flag = "flat" if c["flat"] else "ambiguous" if c["ambiguous"] else ""
         lines.append(f" {mark}{name:<18} {c['k']:2d}  {ru:>9}  {c['margin']:6.2f}  {flag}")
-    ev = selection.get("evidence")
+    ev = evidence
     if ev:
         ru = "none" if ev["runner_up"] is None else f"k = {ev['runner_up']}"
         confidence = "low" if ev["ambiguous"] else "high"

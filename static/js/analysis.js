@@ -796,7 +796,7 @@ export async function analysisPage(view, { params }) {
           "p.caption",
           `Procrustes disparity of Ward clusterings of the transitions for k = ${sel.k[0]}…${sel.k[sel.k.length - 1]}: transitions vs clusters (dark red) picks k without expert actions — the dashed red line at the chosen k = ${k}. Clusters vs the true actions (purple) checks the choice; states vs clusters (light blue) is a poor indicator. A curve that stays near 1 for every k means the data do not cluster.`,
         ),
-        sel.evidence ? evidenceBlock(sel) : null,
+        r.evidence ? evidenceBlock(r.evidence, r.criteria) : null,
         sel.cluster_sizes ? h("p.muted.small", `Cluster sizes at k = ${k}: ${sel.cluster_sizes.join(" · ")}`) : null,
       ),
     );
@@ -985,14 +985,13 @@ function drawSelection(el, sel, threshold) {
 }
 
 /** Chosen k, runner-up, confidence and warnings; every criterion's k (analysis.json v2). */
-function evidenceBlock(sel) {
-  const ev = sel.evidence;
+function evidenceBlock(ev, criteria) {
   const warn = ev.flat ? "flat" : ev.ambiguous ? "ambiguous" : null;
-  const rows = Object.entries(sel.criteria || {}).map(([name, c]) =>
+  const rows = Object.entries(criteria || {}).map(([name, c]) =>
     h(
-      name === sel.criterion_name ? "tr.row-current" : "tr",
+      name === ev.criterion ? "tr.row-current" : "tr",
       { "data-criterion": name },
-      h("th", name === sel.criterion_name ? `${name} (used)` : name),
+      h("th", name === ev.criterion ? `${name} (used)` : name),
       h("td.num", String(c.k)),
       h("td.num", c.runner_up ?? "–"),
       h("td.num", c.margin.toFixed(2)),
