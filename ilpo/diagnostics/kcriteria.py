@@ -48,7 +48,7 @@ CRITERIA: tuple[KCriterion, ...] = (
 #: The criterion of ``ilpo run --latents auto`` and the default of ``AnalysisConfig.criterion``:
 #: the least mean normalised regret against the measured return-vs-k (experiments/k_selection.py
 #: writes the evidence into docs/analysis.md; rerun it when the k-grid experiment grows).
-DEFAULT_CRITERION: KCriterion = "silhouette"
+DEFAULT_CRITERION: KCriterion = "calinski_harabasz"
 #: A choice is ambiguous when the runner-up's score is within this fraction of the score range.
 AMBIGUITY_MARGIN = 0.05
 #: Subset sizes of the criteria that cost more than linear time (seconds at 50,000 transitions).
