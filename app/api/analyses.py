@@ -13,11 +13,20 @@ from app.deps import AnalysisDep, StudioDep
 from app.errors import ERRORS, EVENT_STREAM, JSON_FILE
 from app.models import AnalysisCreate, AnalysisPublic, JobKind, LogsPublic, Page
 from app.queries import jobs as job_queries
+from ilpo.diagnostics.return_vs_k import ReturnVsKTable, load_return_vs_k
 
 router = APIRouter(prefix="/api/analyses", tags=["analyses"])
 
 #: Parts of analysis.json served one by one (``figures.*`` are the figure data).
-FIGURES = ("table1", "selection", "clusterability", "pca", "distance_matrices")
+FIGURES = (
+    "table1",
+    "selection",
+    "evidence",
+    "criteria",
+    "clusterability",
+    "pca",
+    "distance_matrices",
+)
 
 
 @router.post("", status_code=201, response_model=AnalysisPublic, summary="Analyse a dataset")
@@ -41,6 +50,31 @@ def list_analyses(
         offset=offset, newest_first=order == "newest",
     )  # fmt: skip
     return Page(items=studio.views(items), total=total, limit=limit, offset=offset)  # type: ignore[arg-type]
+
+
+# Before "/{analysis_id}": a literal segment must win over the id.
+@router.get(
+    "/return-vs-k",
+    response_model=ReturnVsKTable,
+    summary="Measured ILPO-MP final return against k",
+    responses=ERRORS(404),
+)
+def return_vs_k(
+    env: Annotated[str | None, Query(max_length=100)] = None,
+    expert: Annotated[str | None, Query(max_length=32)] = None,
+) -> ReturnVsKTable:
+    """The shipped return-vs-k table (``experiments/k_grid.py``, ``experiments/k_selection.py``):
+    per (env, expert) ILPO-MP's final return for a grid of k, the protocol it was measured
+    with, the paper's k and each cluster-count criterion's k; ``env`` / ``expert`` filter."""
+    table = load_return_vs_k()
+    if table is None:
+        raise HTTPException(404, "this installation ships no return-vs-k table")
+    entries = [
+        e
+        for e in table.entries
+        if (env is None or e.env == env) and (expert is None or e.expert == expert)
+    ]
+    return table.model_copy(update={"entries": entries})
 
 
 @router.get("/{analysis_id}", response_model=AnalysisPublic, summary="One analysis")
@@ -86,7 +120,8 @@ def result(analysis: AnalysisDep, studio: StudioDep) -> FileResponse:
 
 @router.get("/{analysis_id}/figures/{name}", summary="Data of one figure or table")
 def figure(analysis: AnalysisDep, studio: StudioDep, name: Literal[FIGURES]) -> Any:  # type: ignore[valid-type]
-    """``table1`` (Table 1), ``selection`` (Fig. 7 curves, chosen k), ``clusterability``
+    """``table1`` (Table 1), ``selection`` (Fig. 7 curves, chosen k), ``evidence`` (the
+    configured cluster-count criterion's choice), ``criteria`` (every one), ``clusterability``
     (verdict), ``pca`` (Fig. 4 points), ``distance_matrices`` (Fig. 3 heatmaps)."""
     data = _result(studio, analysis)
     if name in data:
