@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from ilpo.callbacks import Callback, stop_message
@@ -67,6 +68,90 @@ def _key(name: str) -> str:
     return name.replace(".", "__")  # ParameterDict keys cannot hold dots
 
 
+SLOPE = 0.2  # LeakyReLU's negative slope (ilpo.models.leaky)
+# The stacked parameters in the order _EnsembleNet takes them (LatentModel.named_parameters()).
+_NET_PARAMS = (
+    "encoder.fc1.weight", "encoder.fc1.bias", "encoder.fc2.weight", "encoder.fc2.bias",
+    "policy_head.weight", "policy_head.bias", "z_embed.weight", "z_embed.bias",
+    "gen_fc1.weight_a", "gen_fc1.weight_b", "gen_fc1.bias", "gen_fc2.weight", "gen_fc2.bias",
+    "gen_out.weight", "gen_out.bias",
+)  # fmt: skip
+
+
+def _leaky_(x: torch.Tensor) -> torch.Tensor:
+    return F.leaky_relu_(x, SLOPE)
+
+
+def _leaky_grad(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """Gradient through a LeakyReLU given its output (same sign as its input, slope > 0)."""
+    return torch.ops.aten.leaky_relu_backward(grad, out, SLOPE, True)
+
+
+def _bias_grad(grad: torch.Tensor) -> torch.Tensor:
+    return grad.sum(dim=1, keepdim=True)  # (S, R, out) -> (S, 1, out)
+
+
+class _EnsembleNet(torch.autograd.Function):
+    """``LatentEnsemble.forward`` with a hand-written backward pass.
+
+    Autograd's backward of the layer-by-layer forward costs about twice its FLOPs on the CPU:
+    it keeps every pre-activation, runs leaky(code) and its backward twice (policy and
+    generator), allocates a tensor per elementwise step and goes through the broadcast add's
+    generic reductions. This keeps only each layer's output (a LeakyReLU's output has the
+    sign of its input, so it gives the derivative), applies the activations in place and sums
+    the two gradients of the shared code before its one LeakyReLU backward. The arithmetic
+    is the same; only the order of additions may differ (float rounding).
+    """
+
+    @staticmethod
+    def forward(ctx, states: torch.Tensor, *params: torch.Tensor):  # type: ignore[override]
+        w1, b1, w2, b2, wp, bp, we, be, wa, wb, bg, w3, b3, w4, b4 = params
+        n_seeds, batch = states.shape[:2]
+        n_latents = we.shape[1]
+        x0 = states.flatten(2)
+        a1 = _leaky_(torch.baddbmm(b1, x0, w1))  # encoder.fc1 + LeakyReLU
+        h = _leaky_(torch.baddbmm(b2, a1, w2))  # leaky(state code): the input of both heads
+        logits = torch.baddbmm(bp, h, wp)
+        hz = _leaky_(we + be)  # embed(z) for all |Z| one-hots: (S, |Z|, 256)
+        a = torch.bmm(h, wa)  # gen_fc1's state block: (S, B, 256)
+        b = torch.baddbmm(bg, hz, wb)  # its z block with the bias: (S, |Z|, 256)
+        g1 = _leaky_(a[:, :, None, :] + b[:, None, :, :]).view(n_seeds, batch * n_latents, -1)
+        g2 = _leaky_(torch.baddbmm(b3, g1, w3))  # gen_fc2 + LeakyReLU
+        out = torch.baddbmm(b4, g2, w4)  # gen_out: (S, B * |Z|, obs)
+        ctx.save_for_backward(x0, a1, h, hz, g1, g2, w2, wp, wa, wb, w3, w4)
+        return logits, out.view(n_seeds, batch, n_latents, -1)
+
+    @staticmethod
+    def backward(ctx, d_logits: torch.Tensor | None, d_out: torch.Tensor | None):  # type: ignore[override]
+        x0, a1, h, hz, g1, g2, w2, wp, wa, wb, w3, w4 = ctx.saved_tensors
+        n_seeds, batch = h.shape[:2]
+        n_latents = hz.shape[1]
+        # in _NET_PARAMS order; None where no loss reached the parameter (as autograd leaves it)
+        grads: list[torch.Tensor | None] = [None] * len(_NET_PARAMS)
+        d_h = torch.zeros_like(h)
+        if d_out is not None:
+            d_out = d_out.reshape(n_seeds, batch * n_latents, -1)
+            grads[13], grads[14] = torch.bmm(g2.transpose(1, 2), d_out), _bias_grad(d_out)
+            d_g2 = _leaky_grad(torch.bmm(d_out, w4.transpose(1, 2)), g2)
+            grads[11], grads[12] = torch.bmm(g1.transpose(1, 2), d_g2), _bias_grad(d_g2)
+            d_g1 = _leaky_grad(torch.bmm(d_g2, w3.transpose(1, 2)), g1)
+            d_g1 = d_g1.view(n_seeds, batch, n_latents, -1)
+            d_a, d_b = d_g1.sum(dim=2), d_g1.sum(dim=1)  # the broadcast add's two operands
+            grads[8] = torch.bmm(h.transpose(1, 2), d_a)
+            grads[9], grads[10] = torch.bmm(hz.transpose(1, 2), d_b), _bias_grad(d_b)
+            d_e = _leaky_grad(torch.bmm(d_b, wb.transpose(1, 2)), hz)
+            grads[6], grads[7] = d_e, _bias_grad(d_e)
+            d_h = torch.bmm(d_a, wa.transpose(1, 2))
+        if d_logits is not None:
+            grads[4], grads[5] = torch.bmm(h.transpose(1, 2), d_logits), _bias_grad(d_logits)
+            d_h = torch.baddbmm(d_h, d_logits, wp.transpose(1, 2))
+        d_code = _leaky_grad(d_h, h)
+        grads[2], grads[3] = torch.bmm(a1.transpose(1, 2), d_code), _bias_grad(d_code)
+        d_a1 = _leaky_grad(torch.bmm(d_code, w2.transpose(1, 2)), a1)
+        grads[0], grads[1] = torch.bmm(x0.transpose(1, 2), d_a1), _bias_grad(d_a1)
+        return None, *grads
+
+
 class LatentEnsemble(nn.Module):
     """S ``LatentModel``s with stacked parameters, evaluated together.
 
@@ -85,6 +170,7 @@ class LatentEnsemble(nn.Module):
         self.obs_dim, self.n_latents = first.obs_dim, first.n_latents
         self.width = first.encoder.fc1.out_features
         self.names = [name for name, _ in first.named_parameters()]
+        assert tuple(self.names) == _NET_PARAMS, self.names  # _EnsembleNet's argument order
         self._matrix = {name: p.dim() == 2 for name, p in first.named_parameters()}
         stacked = {}
         for name in self.names:
@@ -142,9 +228,14 @@ class LatentEnsemble(nn.Module):
         return x.reshape(n_seeds, batch, self.n_latents, self.obs_dim)
 
     def forward(self, states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(S, B, obs) -> (policy logits (S, B, |Z|), predicted deltas (S, B, |Z|, obs))."""
-        code = self.encode(states)
-        return self.policy_logits(code), self.predict_deltas(code)
+        """(S, B, obs) -> (policy logits (S, B, |Z|), predicted deltas (S, B, |Z|, obs)).
+
+        ``encode``, ``policy_logits`` and ``predict_deltas`` in one pass with a hand-written
+        backward (``_EnsembleNet``): the same function, at about half autograd's cost.
+        """
+        params = [self._p(name) for name in _NET_PARAMS]
+        logits, deltas = _EnsembleNet.apply(states, *params)
+        return logits, deltas
 
     def _member_state(self, i: int) -> dict[str, torch.Tensor]:
         if i in self._frozen:
