@@ -41,6 +41,16 @@ from ilpo.sinks import MetricsSink, NullSink
 from ilpo.vecenv import make_vector_env
 
 Device = torch.device | str
+SLOPE = 0.2  # LeakyReLU's negative slope (ilpo.models.leaky)
+
+
+def _leaky_(x: torch.Tensor) -> torch.Tensor:
+    return F.leaky_relu_(x, SLOPE)
+
+
+def _leaky_grad(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """Gradient through a LeakyReLU given its output (same sign as its input, slope > 0)."""
+    return torch.ops.aten.leaky_relu_backward(grad, out, SLOPE, True)
 
 
 class _Stack:
@@ -164,6 +174,61 @@ class ArnStack(_Stack):
         one_hot = F.one_hot(latents, self.n_latents).to(states.dtype)
         x = torch.baddbmm(self._linear(h_state, "fc1"), one_hot, z_table)
         return self._linear(leaky(self._linear(leaky(x), "fc2")), "out")
+
+    @torch.no_grad()
+    def loss_and_grads(
+        self, states: torch.Tensor, actions: torch.Tensor, latents: torch.Tensor
+    ) -> torch.Tensor:
+        """Each run's mean cross-entropy of pi(a | s, z) on its batch, (N,); its gradient
+        (of the sum over runs: each run's own) is written into the parameters' ``.grad``.
+
+        ``__call__`` and autograd's backward of it, by hand: the gradient buffers are kept
+        from step to step (300 ARNs' weight gradients are ~80 MB: freshly allocated, they
+        page-fault on every step) and only each layer's output is kept (a LeakyReLU's output
+        has the sign of its input). Same arithmetic; sums may add in another order.
+        """
+        p, g = self.params, self._grad_buffers()
+        batch = latents.shape[1]
+        a1 = _leaky_(torch.baddbmm(p["encoder.fc1.bias"], states, p["encoder.fc1.weight"]))
+        hs = _leaky_(torch.baddbmm(p["encoder.fc2.bias"], a1, p["encoder.fc2.weight"]))
+        hz = _leaky_(p["z_embed.weight"] + p["z_embed.bias"])  # (N, |Z|, 256)
+        z_table = torch.bmm(hz, p["fc1.z.weight"])
+        one_hot = F.one_hot(latents, self.n_latents).to(states.dtype)
+        u = torch.baddbmm(torch.baddbmm(p["fc1.bias"], hs, p["fc1.weight"]), one_hot, z_table)
+        u = _leaky_(u)
+        v = _leaky_(torch.baddbmm(p["fc2.bias"], u, p["fc2.weight"]))
+        log_p = torch.baddbmm(p["out.bias"], v, p["out.weight"]).log_softmax(dim=-1)
+        target = actions[..., None]
+        losses = -log_p.gather(-1, target)[..., 0].mean(dim=1)  # cross-entropy, batch mean
+        # d(mean CE)/d logits = (softmax - one_hot(a)) / B
+        d = log_p.exp_().scatter_add_(-1, target, torch.full_like(target, -1, dtype=log_p.dtype))
+        d.div_(batch)
+        torch.bmm(v.transpose(1, 2), d, out=g["out.weight"])
+        torch.sum(d, dim=1, keepdim=True, out=g["out.bias"])
+        d = _leaky_grad(torch.bmm(d, p["out.weight"].transpose(1, 2)), v)
+        torch.bmm(u.transpose(1, 2), d, out=g["fc2.weight"])
+        torch.sum(d, dim=1, keepdim=True, out=g["fc2.bias"])
+        d = _leaky_grad(torch.bmm(d, p["fc2.weight"].transpose(1, 2)), u)
+        torch.bmm(hs.transpose(1, 2), d, out=g["fc1.weight"])
+        torch.sum(d, dim=1, keepdim=True, out=g["fc1.bias"])
+        d_table = torch.bmm(one_hot.transpose(1, 2), d)  # (N, |Z|, 64)
+        torch.bmm(hz.transpose(1, 2), d_table, out=g["fc1.z.weight"])
+        d_hz = _leaky_grad(torch.bmm(d_table, p["fc1.z.weight"].transpose(1, 2)), hz)
+        g["z_embed.weight"].copy_(d_hz)
+        torch.sum(d_hz, dim=1, keepdim=True, out=g["z_embed.bias"])
+        d = _leaky_grad(torch.bmm(d, p["fc1.weight"].transpose(1, 2)), hs)
+        torch.bmm(a1.transpose(1, 2), d, out=g["encoder.fc2.weight"])
+        torch.sum(d, dim=1, keepdim=True, out=g["encoder.fc2.bias"])
+        d = _leaky_grad(torch.bmm(d, p["encoder.fc2.weight"].transpose(1, 2)), a1)
+        torch.bmm(states.transpose(1, 2), d, out=g["encoder.fc1.weight"])
+        torch.sum(d, dim=1, keepdim=True, out=g["encoder.fc1.bias"])
+        return losses
+
+    def _grad_buffers(self) -> dict[str, torch.Tensor]:
+        for t in self.params.values():
+            if t.grad is None:
+                t.grad = torch.empty_like(t)
+        return {name: t.grad for name, t in self.params.items()}  # type: ignore[misc]
 
     @torch.no_grad()
     def copy_to(self, arns: Sequence[ActionRemapper]) -> None:
@@ -340,13 +405,11 @@ def _arn_update(
     """One Adam step of every ARN on its own replay batch; returns each run's loss."""
     idx = np.stack([rng.integers(replay.size, size=batch_size) for rng in rngs])
     states, actions, latents = replay.sample(torch.as_tensor(idx, device=replay.rows.device))
-    logits = arns(states, latents)  # cross-entropy of pi(a | s, z*) on the real action
-    losses = F.cross_entropy(logits.flatten(0, 1), actions.flatten(), reduction="none")
-    losses = losses.view(len(rngs), -1).mean(dim=1)
-    optimizer.zero_grad(set_to_none=True)
-    losses.sum().backward()  # the sum keeps each run's gradient its own
+    # cross-entropy of pi(a | s, z*) on the real action; the gradient of the sum over runs
+    # (each run's own) is written into the ARNs' .grad, where Adam reads it
+    losses = arns.loss_and_grads(states, actions, latents)
     optimizer.step()
-    return losses.detach().cpu().numpy()
+    return losses.cpu().numpy()
 
 
 def _window_point(

@@ -7,6 +7,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from ilpo.callbacks import Callback, TrainingStopped
 from ilpo.config import RemapConfig
@@ -101,6 +102,24 @@ def test_arn_stack_computes_each_arn_and_writes_weights_back() -> None:
     for arn, copy in zip(arns, copies, strict=True):
         for p, q in zip(arn.state_dict().values(), copy.state_dict().values(), strict=True):
             torch.testing.assert_close(p, q, rtol=0, atol=0)
+
+
+def test_arn_stack_hand_written_gradients_are_autograds() -> None:
+    torch.manual_seed(1)
+    stack = ArnStack([ActionRemapper(4, 3, 2).double() for _ in range(3)], trainable=True)
+    states = torch.randn(3, 8, 4, dtype=torch.float64)
+    actions, z = torch.randint(2, (3, 8)), torch.randint(3, (3, 8))
+    logits = stack(states, z)
+    expected = F.cross_entropy(logits.flatten(0, 1), actions.flatten(), reduction="none")
+    expected = expected.view(3, 8).mean(dim=1)
+    wanted = torch.autograd.grad(expected.sum(), stack.parameters())
+    losses = stack.loss_and_grads(states, actions, z)
+    torch.testing.assert_close(losses, expected.detach())
+    for name, p, grad in zip(stack.params, stack.parameters(), wanted, strict=True):
+        torch.testing.assert_close(p.grad, grad, msg=name)
+    stack.loss_and_grads(states, actions, z)  # the buffers are overwritten, not accumulated
+    for p, grad in zip(stack.parameters(), wanted, strict=True):
+        torch.testing.assert_close(p.grad, grad)
 
 
 class StopAt(Callback):
