@@ -20,6 +20,7 @@ share of greedy-episode steps is the paper's. Target: batched >= 10x the one-by-
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import torch
@@ -36,6 +37,20 @@ from ilpo.sinks import NullSink
 BENCH_ENVS = ("MountainCar-v0", "CartPole-v1")  # rewards of +-1 per step: length = |return|
 
 
+def load() -> str:
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def seconds() -> tuple[float, float]:
+    """(wall, CPU) seconds of this process: on a shared machine CPU time is the steadier."""
+    return time.perf_counter(), time.process_time()
+
+
+def since(start: tuple[float, float]) -> tuple[float, float]:
+    now = seconds()
+    return now[0] - start[0], now[1] - start[1]
+
+
 def env_steps(config: RemapConfig, result: RemapResult, finals: list[float]) -> int:
     greedy = [ret for _, ret in result.return_curve] + finals
     return config.steps + int(sum(abs(ret) for ret in greedy))
@@ -48,8 +63,9 @@ def one_by_one(
     seeds: list[list[int]],
     subset: list[tuple[int, int]],
 ) -> tuple[float, dict[tuple[int, int], tuple[RemapResult, list[float]]]]:
-    """The pipeline's way: remap_actions then final_evaluation, run after run; (seconds, runs)."""
-    start, done = time.perf_counter(), {}
+    """The pipeline's way: remap_actions then final_evaluation, run after run;
+    ((wall, CPU) seconds, runs)."""
+    start, done = seconds(), {}
     for m, r in subset:
         result = remap_actions(
             models[m], env_id, config, seed=seeds[m][r], sink=NullSink(), callback=Callback(),
@@ -60,7 +76,7 @@ def one_by_one(
             callback=Callback(),
         )  # fmt: skip
         done[(m, r)] = (result, returns)
-    return time.perf_counter() - start, done
+    return since(start), done
 
 
 def bench_env(env_id: str, args: argparse.Namespace) -> None:
@@ -77,23 +93,23 @@ def bench_env(env_id: str, args: argparse.Namespace) -> None:
 
     subset = [(n % args.models, n // args.models) for n in range(min(args.baseline_runs, runs))]
     half = len(subset) // 2  # half the baseline before, half after: the machine's load drifts
-    single_s, single_runs = one_by_one(models, env_id, config, seeds, subset[:half])
+    first, single_runs = one_by_one(models, env_id, config, seeds, subset[:half])
 
-    start = time.perf_counter()
+    start = seconds()
     results = remap_batched(models, env_id, config, seeds)
     finals = final_evaluation_batched(
         models, [[r.arn for r in row] for row in results], env_id, config.final_episodes,
         seeds=seeds,
     )  # fmt: skip
-    batched_s = time.perf_counter() - start
+    batched_s, batched_cpu = since(start)
     batched_steps = sum(
         env_steps(config, results[m][r], finals[m][r])
         for m in range(args.models)
         for r in range(args.remaps)
     )
 
-    more_s, more_runs = one_by_one(models, env_id, config, seeds, subset[half:])
-    single_s += more_s
+    (more_s, more_cpu), more_runs = one_by_one(models, env_id, config, seeds, subset[half:])
+    single_s, single_cpu = first[0] + more_s, first[1] + more_cpu
     single_runs.update(more_runs)
     single_steps = sum(env_steps(config, *single_runs[run]) for run in subset)
     same = sum(
@@ -103,18 +119,24 @@ def bench_env(env_id: str, args: argparse.Namespace) -> None:
     )
 
     batched_rate, single_rate = batched_steps / batched_s, single_steps / single_s
+    batched_cpu_rate, single_cpu_rate = batched_steps / batched_cpu, single_steps / single_cpu
     print(
         f"{env_id}: {args.models} models x {args.remaps} remaps, {config.steps} steps, "
         f"greedy episode every {config.eval_every}, {config.final_episodes} final episodes"
     )
-    print(f"  batched    {batched_rate:9.0f} env-steps/s  ({runs} runs, {batched_s:.1f} s)")
     print(
-        f"  one by one {single_rate:9.0f} env-steps/s  ({len(subset)} runs, {single_s:.1f} s; "
-        f"all {runs}: ~{single_s / len(subset) * runs:.0f} s)"
+        f"  batched    {batched_rate:9.0f} env-steps/s, {batched_cpu_rate:9.0f} per CPU s "
+        f"({runs} runs, {batched_s:.1f} s)"
     )
     print(
-        f"  ratio {batched_rate / single_rate:.1f}x (target >= 10x); same return curves and "
-        f"final returns in {same} of {len(subset)} compared runs"
+        f"  one by one {single_rate:9.0f} env-steps/s, {single_cpu_rate:9.0f} per CPU s "
+        f"({len(subset)} runs, {single_s:.1f} s; all {runs}: ~{single_s / len(subset) * runs:.0f}"
+        " s)"
+    )
+    print(
+        f"  ratio {batched_rate / single_rate:.1f}x per wall second, "
+        f"{batched_cpu_rate / single_cpu_rate:.1f}x per CPU second (target >= 10x); same return "
+        f"curves and final returns in {same} of {len(subset)} compared runs; load {load()}"
     )
 
 
@@ -130,7 +152,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print(f"torch {torch.__version__}, {args.threads} thread(s)")
+    print(f"torch {torch.__version__}, {args.threads} thread(s); load average {load()}")
     torch.optim.Adam([torch.zeros(1, requires_grad=True)])  # the first optimizer imports a lot
     for env_id in args.env:
         bench_env(env_id, args)

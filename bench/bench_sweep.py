@@ -55,8 +55,12 @@ class Clock:
     def __init__(self) -> None:
         self.wall, self.cpu = time.perf_counter(), time.process_time()
 
+    def seconds(self) -> tuple[float, float]:
+        return time.perf_counter() - self.wall, time.process_time() - self.cpu
+
     def rates(self, work: float) -> tuple[float, float]:
-        return work / (time.perf_counter() - self.wall), work / (time.process_time() - self.cpu)
+        wall, cpu = self.seconds()
+        return work / wall, work / cpu
 
 
 def latent_throughput(seeds: list[int], steps: int, rounds: int) -> list[tuple[float, ...]]:
@@ -103,29 +107,29 @@ def latent_throughput(seeds: list[int], steps: int, rounds: int) -> list[tuple[f
     return out
 
 
-def end_to_end(seeds: list[int]) -> tuple[float, float, float, float]:
-    """Wall seconds of run_group and of run_pipeline per seed at tiny budgets, and the
-    latent-phase seconds of each."""
+def end_to_end(seeds: list[int], remaps: int) -> tuple[tuple[float, float], ...]:
+    """run_group against run_pipeline per seed at tiny budgets (``remaps`` remappings per
+    member): ((group wall s, CPU s), (one by one wall s, CPU s), (latent phase s of each))."""
     config = RunConfig(
-        env=ENV, method="ilpo", latents=LATENTS, dataset_size=6400,
-        latent={"epochs": 2}, remap={"steps": 100, "eval_every": 50, "final_episodes": 1},
+        env=ENV, method="ilpo", latents=LATENTS, dataset_size=6400, latent={"epochs": 2},
+        remap={"steps": 100, "eval_every": 50, "final_episodes": 1, "repeats": remaps},
         log_every=20,
     )  # fmt: skip
     get_dataset(config.dataset_config())  # recorded once, outside the timings
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
-        start = time.perf_counter()
+        clock = Clock()
         summaries = run_group(config, seeds, [out / f"group{s}" for s in seeds])
-        group = time.perf_counter() - start
+        group = clock.seconds()
         assert all(s.status == "succeeded" for s in summaries)
         group_latent = (summaries[0].timings or {})["latent"]
-        start, single_latent = time.perf_counter(), 0.0
+        clock, single_latent = Clock(), 0.0
         for seed in seeds:
             run = config.model_copy(update={"seed": seed})
             summary = run_pipeline(run, out / f"single{seed}")
             single_latent += (summary.timings or {})["latent"]
-        single = time.perf_counter() - start
-    return group, single, group_latent, single_latent
+        single = clock.seconds()
+    return group, single, (group_latent, single_latent)
 
 
 def main() -> None:
@@ -134,6 +138,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=600, help="latent steps per seed")
     parser.add_argument("--rounds", type=int, default=2, help="alternating measurements")
     parser.add_argument("--skip-e2e", action="store_true")
+    parser.add_argument("--remaps", type=int, default=1, help="remappings per member (e2e)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     seeds = list(range(args.seeds))
@@ -152,11 +157,13 @@ def main() -> None:
     print(f"  median ratio {wall:.2f}x wall, {cpu:.2f}x CPU (target >= 2.5x); load {load()}")
     if args.skip_e2e:
         return
-    group, single, group_latent, single_latent = end_to_end(seeds)
+    (group, group_cpu), (single, single_cpu), (g_lat, s_lat) = end_to_end(seeds, args.remaps)
     print(
-        f"end to end at tiny budgets: run_group {group:.1f} s, run_pipeline x {len(seeds)} "
-        f"{single:.1f} s, ratio {single / group:.2f}x (latent phase {group_latent:.1f} s vs "
-        f"{single_latent:.1f} s: {single_latent / group_latent:.2f}x); load average {load()}"
+        f"end to end at tiny budgets ({args.remaps} remap(s) per member): run_group {group:.1f} s "
+        f"({group_cpu:.1f} CPU s), run_pipeline x {len(seeds)} {single:.1f} s ({single_cpu:.1f} "
+        f"CPU s): ratio {single / group:.2f}x wall, {single_cpu / group_cpu:.2f}x CPU (target "
+        f">= 3x); latent phase {g_lat:.1f} s vs {s_lat:.1f} s: {s_lat / g_lat:.2f}x wall; "
+        f"load average {load()}"
     )
 
 

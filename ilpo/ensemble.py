@@ -41,6 +41,7 @@ from ilpo.diagnostics.collapse import (
 from ilpo.diagnostics.probe import ActionProbe, probe_due
 from ilpo.diagnostics.signals import LatentWindow
 from ilpo.losses import guidance_weight, latent_loss_terms, pretrain_loss
+from ilpo.memory import retain_freed_memory
 from ilpo.models import NGF, LatentModel, leaky, seeded_latent_model
 from ilpo.sinks import MetricsSink
 from ilpo.train import (
@@ -352,6 +353,7 @@ def pretrain_ensemble(
 ) -> list[PhaseOutcome]:
     """``ilpo.train.pretrain`` (Eq. 9) for every member at once; one outcome per member."""
     _check(ensemble, seeds, sinks, callbacks)
+    retain_freed_memory()  # the stacked tensors would page-fault in again every step
     device, size = ensemble.device, ensemble.size
     states, deltas = _stacked_data(data, ensemble)
     n, per_epoch = states.shape[1], steps_per_epoch(states.shape[1], config.batch_size)
@@ -439,6 +441,7 @@ def learn_latent_policy_ensemble(
     signals (and the diagnostics-only ``probe``) are computed for all members at once.
     """
     _check(ensemble, seeds, sinks, callbacks)
+    retain_freed_memory()  # the stacked tensors would page-fault in again every step
     device, size = ensemble.device, ensemble.size
     states, deltas = _stacked_data(data, ensemble)
     n, per_epoch = states.shape[1], steps_per_epoch(states.shape[1], config.batch_size)

@@ -35,6 +35,7 @@ import torch.nn.functional as F
 from ilpo.callbacks import Callback, TrainingStopped
 from ilpo.config import RemapConfig
 from ilpo.envs import env_info
+from ilpo.memory import retain_freed_memory
 from ilpo.models import ActionRemapper, LatentModel, VectorEncoder, leaky
 from ilpo.remap import RemapResult, eval_episode_seed, final_episode_seed, freeze
 from ilpo.sinks import MetricsSink, NullSink
@@ -434,6 +435,7 @@ def _remap_group(
     device: Device,
 ) -> list[list[RemapResult]]:
     """The loop of ``remap_actions`` for M models x R seeds of one architecture."""
+    retain_freed_memory()  # the stacked tensors would page-fault in again every step
     info = env_info(env_id)
     obs_dim, n_latents = int(np.prod(info.obs_shape)), models[0].n_latents
     n_models, repeats = len(models), len(seeds[0])
@@ -542,6 +544,7 @@ def final_evaluation_batched(
     Returns returns[m][r][k], the greedy return of final episode k, reset with the seed
     ``final_evaluation`` uses. Callback m sees one ``eval`` phase of ``episodes`` steps.
     """
+    retain_freed_memory()
     _check_inputs(models, seeds, arns, callbacks)
     if any(len(a) != len(s) for a, s in zip(arns, seeds, strict=True)):
         raise ValueError("one ARN per remapping seed")
