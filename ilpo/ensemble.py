@@ -95,13 +95,15 @@ def _bias_grad(grad: torch.Tensor) -> torch.Tensor:
 class _EnsembleNet(torch.autograd.Function):
     """``LatentEnsemble.forward`` with a hand-written backward pass.
 
-    Autograd's backward of the layer-by-layer forward costs about twice its FLOPs on the CPU:
-    it keeps every pre-activation, runs leaky(code) and its backward twice (policy and
-    generator), allocates a tensor per elementwise step and goes through the broadcast add's
-    generic reductions. This keeps only each layer's output (a LeakyReLU's output has the
-    sign of its input, so it gives the derivative), applies the activations in place and sums
-    the two gradients of the shared code before its one LeakyReLU backward. The arithmetic
-    is the same; only the order of additions may differ (float rounding).
+    Autograd's backward of the layer-by-layer forward keeps every pre-activation, runs
+    leaky(code) and its backward twice (policy and generator head), allocates a tensor per
+    elementwise step and goes through the broadcast add's generic reductions. This keeps only
+    each layer's output (a LeakyReLU's output has the sign of its input, so it gives the
+    derivative), applies the activations in place and sums the two gradients of the shared
+    code before its one LeakyReLU backward: a 12-member MountainCar step (batch 32, one
+    thread) went from ~20 to ~17 ms of CPU time on the loaded 2-core machine. The arithmetic
+    is the same; only the order of additions may differ (float rounding), which
+    tests/test_ensemble.py bounds in float64.
     """
 
     @staticmethod
@@ -232,7 +234,7 @@ class LatentEnsemble(nn.Module):
         """(S, B, obs) -> (policy logits (S, B, |Z|), predicted deltas (S, B, |Z|, obs)).
 
         ``encode``, ``policy_logits`` and ``predict_deltas`` in one pass with a hand-written
-        backward (``_EnsembleNet``): the same function, at about half autograd's cost.
+        backward (``_EnsembleNet``): the same function, with a cheaper backward.
         """
         params = [self._p(name) for name in _NET_PARAMS]
         logits, deltas = _EnsembleNet.apply(states, *params)
