@@ -13,6 +13,15 @@ Environment steps count the budget plus every greedy episode's steps (episode le
 on CartPole and MountainCar, where each step is worth +-1). The default budget is the paper's
 scaled down by 5 (200 steps, a greedy episode every 50, 2 final episodes instead of 10), so the
 share of greedy-episode steps is the paper's. Target: batched >= 10x the one-by-one rate.
+Rates per CPU second of this process are printed beside those per wall second: on the shared
+machine the wall rates swing with the other processes' load.
+
+Measured (MountainCar-v0, defaults, 2-core machine shared with two nice-0 experiments, load
+average 8-15; CPU ratios): before the hand-written ARN backward and ``retain_freed_memory``
+7.8x (batched 12,232 env-steps per CPU s, one by one 1,560; 8.9x wall); after, 9.1x (13,190
+vs 1,454; 9.7x wall). The batched step is now memory bound: its fused Adam streams 300 ARNs'
+~20 M parameters and moments (~570 MB) every step (a quarter of its time; the matrix
+products most of the rest).
 
     .venv/bin/python bench/bench_remap.py [--env MountainCar-v0 CartPole-v1] [--steps 200]
 """
