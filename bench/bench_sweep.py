@@ -6,13 +6,21 @@ measures in the same run, on one core (torch threads 1, one process):
 1. latent learning: the ensemble's throughput in seed-steps/s (``--steps`` steps of batch 32
    for each seed) against the same seeds trained one by one with ``learn_latent_policy``;
    target >= 2.5x;
-2. end to end at tiny budgets: ``run_group`` against ``run_pipeline`` once per seed (the
-   remapping stage still runs member by member, so this ratio is lower).
+2. end to end at tiny budgets: ``run_group`` against ``run_pipeline`` once per seed
+   (``--remaps`` remappings per member, 1 by default); target >= 3x.
 
 The machine may be shared: the load average is printed with the figures, and rates per CPU
 second of this process beside those per wall second. torch.compile of the ensemble's forward
 and losses was measured too (torch 2.13 CPU, loaded machine): 160 s to compile and ~15% slower
 per step than eager, so it is not used.
+
+Measured with the defaults, the code before and after the hand-written ensemble backward and
+``ilpo.memory.retain_freed_memory`` run side by side on the same shared 2-core machine (two
+nice-0 experiments beside them, load average 5-12; per CPU second, the steadier figure):
+latent learning 2.78x -> 3.02x (ensemble 521-634 -> 542-716 seed-steps per CPU s, one by one
+184-233 in both), end to end 2.89x -> 3.15x (run_group 8.5 -> 7.8 CPU s, one by one 24.5 CPU s).
+The ensemble step is now mostly memory traffic: its fused Adam streams 2.4 M stacked
+parameters and moments (~67 MB) every step, and the stacked weights no longer fit the cache.
 
     .venv/bin/python bench/bench_sweep.py [--seeds 12] [--steps 600] [--rounds 2] [--skip-e2e]
 """
