@@ -30,7 +30,7 @@ from ilpo.data import get_dataset
 from ilpo.diagnostics.selection import select_latents
 from ilpo.envs import env_info
 from ilpo.pixel_data import prior_points
-from ilpo.sweep import SweepConfig, read_sweep, run_sweep
+from ilpo.sweep import SweepConfig, finalize_sweep, read_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parent / "results"
 GRID = (2, 3, 4, 6, 8, 12, 20)
@@ -108,7 +108,8 @@ def main(argv: list[str] | None = None) -> int:
         config = sweep_config(env, expert, args.protocol, ks)
         print(f"[k-grid] {env} {expert}: k = {ks} -> {out}", flush=True)
         t0 = time.perf_counter()
-        summary = run_sweep(config, out, workers=args.workers)
+        run_sweep(config, out, workers=args.workers)
+        summary = finalize_sweep(config, out)  # committable without metrics.jsonl
         done = sum(m.status == "succeeded" for m in summary.members)
         record = {
             "env": env,

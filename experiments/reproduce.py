@@ -50,16 +50,15 @@ from ilpo.claims import (
 )
 from ilpo.summary import read_summary
 from ilpo.sweep import (
-    SWEEP_FILE,
     Band,
     SweepConfig,
     SweepSummary,
+    finalize_sweep,
     format_sweep,
     read_sweep,
     run_sweep,
     summarize_dir,
     write_atomic,
-    write_unique_file,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,19 +95,6 @@ def sweep_dir(results: Path, protocol: str, env: str, config: SweepConfig) -> Pa
     return results / f"{protocol}-{slug(env)}"
 
 
-def finalize(config: SweepConfig, directory: Path) -> SweepSummary:
-    """Keeps what a finished member needs to be reported and resumed without its large files
-    (``unique_latents.json`` beside summary.json), then rewrites sweep.json."""
-    for group in config.groups():
-        for seed in group.seeds:
-            member = group.member_dir(directory, seed)
-            if (member / "metrics.jsonl").is_file():
-                write_unique_file(member, every=8)
-    summary = summarize_dir(config, directory)
-    write_atomic(directory / SWEEP_FILE, summary.model_dump_json(indent=1) + "\n")
-    return summary
-
-
 def run_claims(
     claims: Sequence[Claim], protocol: Protocol, results: Path, workers: int, log: Log = _log
 ) -> dict[str, float]:
@@ -120,7 +106,7 @@ def run_claims(
         log(f"{env}: {config.n_members} members ({protocol.name}) in {directory}")
         start = time.perf_counter()
         run_sweep(config, directory, workers=workers)
-        summary = finalize(config, directory)
+        summary = finalize_sweep(config, directory)
         walls[env] = time.perf_counter() - start
         log(format_sweep(summary))
         log(f"{env}: {walls[env]:.0f} s")

@@ -661,6 +661,19 @@ def read_sweep(root: Path) -> SweepSummary | None:
         return None
 
 
+def finalize_sweep(config: SweepConfig, directory: Path, every: int = 8) -> SweepSummary:
+    """Keeps what a finished member needs to be reported and resumed without its large files
+    (``UNIQUE_FILE`` beside summary.json, every ``every``-th point), rewrites sweep.json."""
+    for group in config.groups():
+        for seed in group.seeds:
+            member = group.member_dir(directory, seed)
+            if (member / "metrics.jsonl").is_file():
+                write_unique_file(member, every=every)
+    summary = summarize_dir(config, directory)
+    write_atomic(directory / SWEEP_FILE, summary.model_dump_json(indent=1) + "\n")
+    return summary
+
+
 def _run_group_task(
     config_json: str, seeds: list[int], out_dirs: list[str], data_root: str | None
 ) -> list[str | None]:
