@@ -4,7 +4,17 @@
 // the clusterability verdict, with a button that starts ILPO-MP with the chosen k.
 import { api } from "./api.js";
 import { LiveStream } from "./sse.js";
-import { COLORS, PLOT_CONFIG, baseLayout, hasWebGL, plotlyMissing, plotlyReady, vline, hline } from "./charts.js";
+import {
+  COLORS,
+  PLOT_CONFIG,
+  baseLayout,
+  hasWebGL,
+  plotlyMissing,
+  plotlyReady,
+  hline,
+  label,
+  vline,
+} from "./charts.js";
 import {
   ACTIVE,
   TERMINAL,
@@ -955,17 +965,7 @@ function drawSelection(el, sel, threshold) {
   ];
   if (threshold) {
     shapes.push(hline(threshold, "#94a3b8", "dot", 1));
-    annotations.push({
-      x: 1,
-      xref: "paper",
-      y: threshold,
-      yref: "y",
-      text: `clusterability threshold ${threshold}`,
-      showarrow: false,
-      xanchor: "right",
-      yanchor: "bottom",
-      font: { size: 11, color: "#64748b" },
-    });
+    annotations.push(label(1, threshold, `clusterability threshold ${threshold}`, "#64748b"));
   }
   window.Plotly.react(
     el,
@@ -1088,17 +1088,7 @@ function drawReturnVsK(el, rvk, chosen, ks) {
   ]) {
     if (y == null) continue;
     shapes.push(hline(y, "#94a3b8", "dot", 1));
-    annotations.push({
-      x: 1,
-      xref: "paper",
-      y,
-      yref: "y",
-      text: name,
-      showarrow: false,
-      xanchor: "right",
-      yanchor: "bottom",
-      font: { size: 11, color: "#64748b" },
-    });
+    annotations.push(label(1, y, name, "#64748b"));
   }
   window.Plotly.react(
     el,
