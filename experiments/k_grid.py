@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ilpo.claims import PAPER_TABLE2
 from ilpo.config import DatasetConfig
 from ilpo.data import get_dataset
 from ilpo.diagnostics.selection import select_latents
@@ -36,14 +37,18 @@ ROOT = Path(__file__).resolve().parent / "results"
 GRID = (2, 3, 4, 6, 8, 12, 20)
 """The spread over 2..20 (LunarLander and CartPole, the first ones run, also have k = 16: a
 sweep keeps the k list it started with, read back from its sweep.json)."""
-#: Paper Table 2 (latent actions used for ILPO-MP); CartPole's noisy k is not given.
+#: The (env, expert) pairs of Table 2 that the grid covers, in run order (Pong noisy is left
+#: out: one Pong is enough at this cost); their k come from the paper's Table 2 (ilpo.claims).
 PAPER_K: dict[tuple[str, str], int] = {
-    ("LunarLander-v3", "deterministic"): 12,
-    ("ilpo/Pong-v0", "deterministic"): 6,
-    ("Acrobot-v1", "deterministic"): 19,
-    ("MountainCar-v0", "deterministic"): 5,
-    ("MountainCar-v0", "noisy"): 3,
-    ("CartPole-v1", "deterministic"): 2,
+    key: PAPER_TABLE2[key]
+    for key in (
+        ("LunarLander-v3", "deterministic"),
+        ("ilpo/Pong-v0", "deterministic"),
+        ("Acrobot-v1", "deterministic"),
+        ("MountainCar-v0", "deterministic"),
+        ("MountainCar-v0", "noisy"),
+        ("CartPole-v1", "deterministic"),
+    )
 }
 PROTOCOLS: dict[str, dict[str, Any]] = {
     "quick": {

@@ -207,9 +207,7 @@ class ArnStack(_Stack):
         torch.bmm(v.transpose(1, 2), d, out=g["out.weight"])
         torch.sum(d, dim=1, keepdim=True, out=g["out.bias"])
         d = _leaky_grad(torch.bmm(d, p["out.weight"].transpose(1, 2)), v)
-        torch.bmm(u.transpose(1, 2), d, out=g["fc2.weight"])
-        torch.sum(d, dim=1, keepdim=True, out=g["fc2.bias"])
-        d = _leaky_grad(torch.bmm(d, p["fc2.weight"].transpose(1, 2)), u)
+        d = self._layer_backward(d, u, "fc2", g)
         torch.bmm(hs.transpose(1, 2), d, out=g["fc1.weight"])
         torch.sum(d, dim=1, keepdim=True, out=g["fc1.bias"])
         d_table = torch.bmm(one_hot.transpose(1, 2), d)  # (N, |Z|, 64)
@@ -218,12 +216,21 @@ class ArnStack(_Stack):
         g["z_embed.weight"].copy_(d_hz)
         torch.sum(d_hz, dim=1, keepdim=True, out=g["z_embed.bias"])
         d = _leaky_grad(torch.bmm(d, p["fc1.weight"].transpose(1, 2)), hs)
-        torch.bmm(a1.transpose(1, 2), d, out=g["encoder.fc2.weight"])
-        torch.sum(d, dim=1, keepdim=True, out=g["encoder.fc2.bias"])
-        d = _leaky_grad(torch.bmm(d, p["encoder.fc2.weight"].transpose(1, 2)), a1)
+        d = self._layer_backward(d, a1, "encoder.fc2", g)
         torch.bmm(states.transpose(1, 2), d, out=g["encoder.fc1.weight"])
         torch.sum(d, dim=1, keepdim=True, out=g["encoder.fc1.bias"])
         return losses
+
+    def _layer_backward(
+        self, d: torch.Tensor, x: torch.Tensor, layer: str, g: dict[str, torch.Tensor]
+    ) -> torch.Tensor:
+        """``x @ W + b`` seen from its output gradient ``d``, where ``x`` is a LeakyReLU's
+        output: writes W's and b's gradients into the kept buffers ``g`` and returns the
+        gradient before that LeakyReLU."""
+        torch.bmm(x.transpose(1, 2), d, out=g[f"{layer}.weight"])
+        torch.sum(d, dim=1, keepdim=True, out=g[f"{layer}.bias"])
+        weight = self.params[f"{layer}.weight"]
+        return _leaky_grad(torch.bmm(d, weight.transpose(1, 2)), x)
 
     def _grad_buffers(self) -> dict[str, torch.Tensor]:
         for t in self.params.values():
