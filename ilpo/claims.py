@@ -27,7 +27,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from ilpo.config import ExpertKind, Method
+from ilpo.config import MODE_PRIOR_METHODS, ExpertKind, Method
+from ilpo.paper import PAPER_TABLE1, PAPER_TABLE2, PIXEL_PONG
 from ilpo.sweep import Band, ExpertSpec, GroupAggregate, Latents, SweepConfig, SweepSummary
 
 REPRODUCTION_VERSION = 1
@@ -86,6 +87,10 @@ class Protocol(_Frozen):
     """RunConfig overrides every member shares (empty: the paper's budgets, A.1)."""
     per_env: dict[str, dict[str, Any]] = {}
     """Further overrides per environment (merged over ``run``), and ``seeds`` per env."""
+    prior_latents: Latents = "paper"
+    """|Z| of the mode-prior methods (ILPO-MP, guided) where a claim names none: Table 2's,
+    the |Z| the paper's experiments used, so that a claim is tested on the paper's setting
+    (whether our selection finds the same k is claim C9's question)."""
 
     def seeds_of(self, env: str) -> int:
         return int(self.per_env.get(env, {}).get("seeds", self.seeds))
@@ -111,7 +116,8 @@ PROTOCOLS: dict[str, Protocol] = {
     "paper": Protocol(
         name="paper",
         description="the paper's (A.1): 12 seeds x 25 remaps, 50,000 transitions, 50 latent "
-        "epochs, 20 pre-training epochs (30 for Pong), 1,000 remapping steps",
+        "epochs, 20 pre-training epochs (30 for Pong), 1,000 remapping steps, |Z| of ILPO-MP "
+        "and guided from Table 2",
         seeds=12,
         remaps=25,
         per_env={"ilpo/Pong-v0": _PONG_PRETRAIN, "ilpo/PongPixels-v0": _PONG_PRETRAIN},
@@ -119,7 +125,8 @@ PROTOCOLS: dict[str, Protocol] = {
     "quick": Protocol(
         name="quick",
         description="3 seeds x 5 remaps, 50,000 transitions, 10 latent epochs, 5 pre-training "
-        "epochs, 1,000 remapping steps; pixel Pong: 2 seeds, 10,000 transitions, 3 latent epochs",
+        "epochs, 1,000 remapping steps, |Z| of ILPO-MP and guided from Table 2; pixel Pong: 2 "
+        "seeds, 10,000 transitions, 3 latent epochs",
         seeds=3,
         remaps=5,
         run={"latent": {"epochs": 10}, "pretrain": {"epochs": 5}},
@@ -155,7 +162,6 @@ def _need(env: str, methods: Sequence[Method], experts: Sequence[ExpertKind]) ->
 
 _ALL_METHODS: list[Method] = list(METHOD_ORDER)
 _BOTH: list[ExpertKind] = list(EXPERT_ORDER)
-PIXEL_PONG = "ilpo/PongPixels-v0"
 
 CLAIMS: tuple[Claim, ...] = (
     Claim(
@@ -249,25 +255,6 @@ CLAIMS: tuple[Claim, ...] = (
 
 CLAIM_IDS = tuple(c.id for c in CLAIMS)
 
-#: Paper Table 1 (state-action, transition-action disparity; 5,000 states, deterministic expert).
-PAPER_TABLE1: dict[str, tuple[float, float]] = {
-    "Acrobot-v1": (0.99, 0.94),
-    "CartPole-v1": (0.93, 0.003),
-    "MountainCar-v0": (0.66, 0.61),
-    "LunarLander-v3": (0.90, 0.42),
-    "ilpo/Pong-v0": (0.99, 0.64),
-}
-#: Paper Table 2 (latent actions used for ILPO-MP), by (env, expert kind); the pixel Pong rows
-#: are the vector ones (the paper lists 6 and 8 for both).
-PAPER_TABLE2: dict[tuple[str, str], int] = {
-    ("Acrobot-v1", "deterministic"): 19,
-    ("CartPole-v1", "deterministic"): 2,
-    ("MountainCar-v0", "deterministic"): 5,
-    ("MountainCar-v0", "noisy"): 3,
-    ("LunarLander-v3", "deterministic"): 12,
-    ("ilpo/Pong-v0", "deterministic"): 6,
-    ("ilpo/Pong-v0", "noisy"): 8,
-}
 TABLE_ENVS: tuple[str, ...] = tuple(PAPER_TABLE1)
 
 
@@ -309,6 +296,9 @@ def env_sweep(env: str, protocol: Protocol) -> SweepConfig:
             if latents.get(method, z) != z:
                 raise ValueError(f"claims disagree on |Z| of {method} in {env}")
             latents[method] = z
+    for method in methods:
+        if method in MODE_PRIOR_METHODS:
+            latents.setdefault(method, protocol.prior_latents)
     return SweepConfig(
         env=env,
         methods=methods,

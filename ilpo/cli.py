@@ -418,8 +418,8 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     sweep.add_argument(
         "--latents", dest="sweep_latents", nargs="+", metavar="METHOD=K",
-        help="|Z| per method: an integer, auto, or empty for the number of actions "
-        "(default: ilpo=<actions>, ilpo-mp=auto, guided=auto)",
+        help="|Z| per method: an integer, auto, paper (Table 2's), or empty for the number of "
+        "actions (default: ilpo=<actions>, ilpo-mp=auto, guided=auto)",
     )  # fmt: skip
     sweep.add_argument(
         "--workers", type=int, default=2, help="worker processes, each taking whole groups"

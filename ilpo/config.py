@@ -180,9 +180,10 @@ class RunConfig(FrozenConfig):
     """Random-action probability of the noisy expert."""
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
     """Seed of network initialisation, batching, remapping and evaluation."""
-    latents: int | Literal["auto"] | None = None
+    latents: int | Literal["auto", "paper"] | None = None
     """Number of latent actions |Z|: an integer >= 2, 'auto' for the cluster-count selection of
-    Sec. 6.3, or empty for the number of real actions (ILPO's default)."""
+    Sec. 6.3, 'paper' for the |Z| of the paper's Table 2 (its ILPO-MP experiments), or empty
+    for the number of real actions (ILPO's default)."""
     dataset_size: Annotated[int, Field(ge=1, le=10_000_000)] = 50_000
     """Transitions recorded from the expert (ignored with ``dataset``)."""
     dataset_seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
@@ -217,12 +218,12 @@ class RunConfig(FrozenConfig):
             text = value.strip().lower()
             if text in ("", "none", "default"):
                 return None
-            if text == "auto":
-                return "auto"
+            if text in ("auto", "paper"):
+                return text
             try:
                 return int(text)
             except ValueError:
-                raise ValueError("must be an integer >= 2, 'auto' or empty") from None
+                raise ValueError("must be an integer >= 2, 'auto', 'paper' or empty") from None
         return value
 
     @field_validator("latents")
@@ -236,6 +237,14 @@ class RunConfig(FrozenConfig):
     def _dataset_path(self) -> RunConfig:
         if self.dataset is not None and not self.dataset.strip():
             raise ValueError("dataset: empty path")
+        if self.latents == "paper":
+            from ilpo.paper import paper_latents, paper_latents_envs
+
+            if paper_latents(self.env, self.expert) is None:
+                raise ValueError(
+                    f"latents: the paper's Table 2 lists no |Z| for {self.env}; give an integer "
+                    f"or 'auto' (Table 2 lists {', '.join(paper_latents_envs())})"
+                )
         return self
 
     @property

@@ -224,11 +224,18 @@ def resolve_latents(
     dendrogram: Dendrogram | None,
     callback: Callback | None = None,
 ) -> tuple[int, str]:
-    """|Z| and where it came from: 'given', 'actions' (ILPO's default) or 'auto' (Sec. 6.3).
+    """|Z| and where it came from: 'given', 'actions' (ILPO's default), 'paper' (Table 2) or
+    'auto' (Sec. 6.3).
 
     ``deltas``: the prior's points (``prior_points``), needed for 'auto' only."""
     if isinstance(config.latents, int):
         return config.latents, "given"
+    if config.latents == "paper":
+        from ilpo.paper import paper_latents
+
+        k = paper_latents(config.env, config.expert)
+        assert k is not None  # RunConfig validated it
+        return k, "paper"
     if config.latents == "auto":
         from ilpo.diagnostics.selection import choose_latents
 

@@ -40,8 +40,9 @@ SWEEP_VERSION = 1
 CURVE_POINTS = 200
 """Most points a member's unique-latents curve keeps in sweep.json (bucket means)."""
 
-Latents = int | Literal["auto"] | None
-"""|Z| of a group: an integer >= 2, 'auto' (Sec. 6.3's selected k) or None (number of actions)."""
+Latents = int | Literal["auto", "paper"] | None
+"""|Z| of a group: an integer >= 2, 'auto' (Sec. 6.3's selected k), 'paper' (Table 2's k for
+the group's environment and expert) or None (number of actions)."""
 
 DEFAULT_LATENTS: dict[str, Latents] = {"ilpo": None, "ilpo-mp": "auto", "guided": "auto"}
 """|Z| per method as in the paper: the number of actions for ILPO, the selected k otherwise."""

@@ -98,6 +98,9 @@ def test_claims_that_read_one_environment_share_its_sweep() -> None:
         == (sweeps["MountainCar-v0"])
     )
     assert "ilpo/MountainCarStochastic-v0" in sweeps  # C10
+    # claims test the paper's setting: ILPO-MP and guided with Table 2's |Z|, ILPO with |A|
+    assert sweeps["MountainCar-v0"].latents == {"ilpo-mp": "paper", "guided": "paper"}
+    assert sweeps["ilpo/MountainCarStochastic-v0"].latents == {}
     assert PROTOCOLS["paper"].run_of("ilpo/Pong-v0") == {"pretrain": {"epochs": 30}}  # A.1
     with pytest.raises(ValueError, match="unknown claim C11"):
         get_claims(["C11"])

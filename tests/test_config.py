@@ -33,6 +33,22 @@ def test_latents_accepts_auto_and_integers_from_strings() -> None:
     assert RunConfig.model_validate({"latents": ""}).latents is None
 
 
+def test_latents_paper_takes_table_2s_k_for_the_env_and_expert() -> None:
+    from ilpo.pipeline import resolve_latents
+
+    def k(env: str, expert: str) -> tuple[int, str]:
+        config = RunConfig.model_validate({"env": env, "expert": expert, "latents": "Paper"})
+        return resolve_latents(config, None, 3, None)
+
+    assert k("MountainCar-v0", "deterministic") == (5, "paper")
+    assert k("MountainCar-v0", "noisy") == (3, "paper")
+    assert k("ilpo/Pong-v0", "noisy") == (8, "paper")
+    # Table 2 has one row for Acrobot: it is the paper's |Z| for the noisy data too
+    assert k("Acrobot-v1", "noisy") == (19, "paper")
+    with pytest.raises(ValidationError, match=r"Table 2 lists no \|Z\| for ilpo/MountainCarStoch"):
+        RunConfig(env="ilpo/MountainCarStochastic-v0", latents="paper")
+
+
 def test_field_help_comes_from_docstrings() -> None:
     schema = RunConfig.model_json_schema()
     assert "Number of latent actions" in schema["properties"]["latents"]["description"]

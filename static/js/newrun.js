@@ -306,6 +306,7 @@ export async function newRunPage(view, { query }) {
     { name: "latents-mode", "aria-label": "How |Z| is chosen" },
     h("option", { value: "default" }, "number of real actions"),
     h("option", { value: "auto" }, "auto: cluster-count selection (Sec. 6.3)"),
+    h("option", { value: "paper" }, "paper: the |Z| of the paper's Table 2"),
     h("option", { value: "custom" }, "a number…"),
   );
   const latentNum = h("input.input.input-narrow", {
@@ -522,7 +523,7 @@ export async function newRunPage(view, { query }) {
     else if (f.kind === "bool") f.input.checked = value === true || value === "true";
     else if (f.kind === "latents") {
       if (value === null || value === undefined || value === "" || value === "default") latentMode.value = "default";
-      else if (String(value) === "auto") latentMode.value = "auto";
+      else if (String(value) === "auto" || String(value) === "paper") latentMode.value = String(value);
       else {
         latentMode.value = "custom";
         latentNum.value = String(value);
@@ -568,7 +569,7 @@ export async function newRunPage(view, { query }) {
       else if (v !== undefined) setPath(path, v);
     }
     Object.defineProperty(body, "emptyErrors", { value: empty, enumerable: false });
-    if (latentMode.value === "auto") body.latents = "auto";
+    if (latentMode.value === "auto" || latentMode.value === "paper") body.latents = latentMode.value;
     else if (latentMode.value === "custom") {
       const n = Number(latentNum.value);
       body.latents = latentNum.value === "" ? "" : Number.isInteger(n) ? n : latentNum.value;

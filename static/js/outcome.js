@@ -16,6 +16,7 @@ export function latentsOf(run) {
   const z = cfg(run).latents;
   if (Number.isInteger(z)) return { n: z, text: String(z), title: "" };
   if (z === "auto") return { n: null, text: "auto", title: "chosen by the cluster-count selection (Sec. 6.3)" };
+  if (z === "paper") return { n: null, text: "paper", title: "the |Z| of the paper's Table 2" };
   return { n: null, text: "= actions", title: "as many latent actions as real actions (ILPO's default)" };
 }
 

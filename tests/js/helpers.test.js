@@ -19,7 +19,7 @@ import {
   seedsOf,
 } from "../../static/js/compare-data.js";
 import { fmtAgo, fmtElapsed, progressLabel, STATUS_TEXT, toCSV } from "../../static/js/format.js";
-import { collapseState, outcomeOf, runVerdict, scoreOf } from "../../static/js/outcome.js";
+import { collapseState, latentsOf, outcomeOf, runVerdict, scoreOf } from "../../static/js/outcome.js";
 import { aggregate, ema, pointsFor } from "../../static/js/series.js";
 
 const verdict = (state, extra = {}) => ({
@@ -50,6 +50,15 @@ test("outcome: the normalized score comes first, with the raw return", () => {
     Math.abs(scoreOf(run(2, { summary: { final_return: 260, expert_return: 500, random_return: 20 } })) - 0.5) < 1e-9,
   );
   assert.equal(outcomeOf(run(3, { status: "running" })).text, "pending");
+});
+
+test("|Z|: the resolved number, else what the config asked for", () => {
+  assert.equal(latentsOf(run(1, { summary: { latents: 5, latents_source: "paper" } })).title, "from paper");
+  const asked = (latents) => latentsOf(run(2, { config: { ...run(2).config, latents } }));
+  assert.deepEqual(
+    [asked("paper").text, asked("auto").text, asked(4).n, asked(null).text],
+    ["paper", "auto", 4, "= actions"],
+  );
 });
 
 test("a random-level Acrobot run is never shown as a green verdict", () => {

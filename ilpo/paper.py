@@ -1,0 +1,47 @@
+"""The paper's published numbers that code needs (not only the report): Tables 1 and 2.
+
+Kept apart from ``ilpo.claims`` so that the run config can resolve ``latents='paper'``
+without importing the claim registry (which imports the sweep engine, which imports the
+config)."""
+
+from __future__ import annotations
+
+PIXEL_PONG = "ilpo/PongPixels-v0"
+
+#: Paper Table 1 (state-action, transition-action disparity; 5,000 states, deterministic expert).
+PAPER_TABLE1: dict[str, tuple[float, float]] = {
+    "Acrobot-v1": (0.99, 0.94),
+    "CartPole-v1": (0.93, 0.003),
+    "MountainCar-v0": (0.66, 0.61),
+    "LunarLander-v3": (0.90, 0.42),
+    "ilpo/Pong-v0": (0.99, 0.64),
+}
+#: Paper Table 2 (latent actions used for ILPO-MP), by (env, expert kind), vector environments:
+#: the rows the expert-data analysis (C9) is compared with.
+PAPER_TABLE2: dict[tuple[str, str], int] = {
+    ("Acrobot-v1", "deterministic"): 19,
+    ("CartPole-v1", "deterministic"): 2,
+    ("MountainCar-v0", "deterministic"): 5,
+    ("MountainCar-v0", "noisy"): 3,
+    ("LunarLander-v3", "deterministic"): 12,
+    ("ilpo/Pong-v0", "deterministic"): 6,
+    ("ilpo/Pong-v0", "noisy"): 8,
+}
+#: All of Table 2, the pixel Pong rows included (the paper lists 6 and 8 there too).
+PAPER_LATENTS: dict[tuple[str, str], int] = {
+    **PAPER_TABLE2,
+    (PIXEL_PONG, "deterministic"): 6,
+    (PIXEL_PONG, "noisy"): 8,
+}
+
+
+def paper_latents(env: str, expert: str) -> int | None:
+    """|Z| the paper's experiments used for ILPO-MP on ``env`` with ``expert`` data (Table 2).
+
+    Table 2 lists a noisy row only for MountainCar and Pong; elsewhere the environment's one
+    (deterministic) row is the paper's |Z|. None for an environment Table 2 does not list."""
+    return PAPER_LATENTS.get((env, expert), PAPER_LATENTS.get((env, "deterministic")))
+
+
+def paper_latents_envs() -> list[str]:
+    return sorted({env for env, _ in PAPER_LATENTS})
