@@ -12,6 +12,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from ilpo.paper import paper_latents, paper_latents_envs
+
 Method = Literal["ilpo", "ilpo-mp", "guided"]
 ExpertKind = Literal["deterministic", "noisy"]
 CollapseSignal = Literal[
@@ -26,6 +28,9 @@ CollapseSignal = Literal[
 
 #: Methods that need the clustering mode prior (Sec. 4.2, 4.3).
 MODE_PRIOR_METHODS: frozenset[str] = frozenset({"ilpo-mp", "guided"})
+Latents = int | Literal["auto", "paper"] | None
+"""|Z|: an integer >= 2, 'auto' (Sec. 6.3's selected k), 'paper' (Table 2's k for the
+environment and expert) or None (the number of actions)."""
 
 
 class FrozenConfig(BaseModel):
@@ -180,7 +185,7 @@ class RunConfig(FrozenConfig):
     """Random-action probability of the noisy expert."""
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
     """Seed of network initialisation, batching, remapping and evaluation."""
-    latents: int | Literal["auto", "paper"] | None = None
+    latents: Latents = None
     """Number of latent actions |Z|: an integer >= 2, 'auto' for the cluster-count selection of
     Sec. 6.3, 'paper' for the |Z| of the paper's Table 2 (its ILPO-MP experiments), or empty
     for the number of real actions (ILPO's default)."""
@@ -237,14 +242,15 @@ class RunConfig(FrozenConfig):
     def _dataset_path(self) -> RunConfig:
         if self.dataset is not None and not self.dataset.strip():
             raise ValueError("dataset: empty path")
-        if self.latents == "paper":
-            from ilpo.paper import paper_latents, paper_latents_envs
+        return self
 
-            if paper_latents(self.env, self.expert) is None:
-                raise ValueError(
-                    f"latents: the paper's Table 2 lists no |Z| for {self.env}; give an integer "
-                    f"or 'auto' (Table 2 lists {', '.join(paper_latents_envs())})"
-                )
+    @model_validator(mode="after")
+    def _paper_latents(self) -> RunConfig:
+        if self.latents == "paper" and paper_latents(self.env, self.expert) is None:
+            raise ValueError(
+                f"latents: the paper's Table 2 lists no |Z| for {self.env}; give an integer "
+                f"or 'auto' (Table 2 lists {', '.join(paper_latents_envs())})"
+            )
         return self
 
     @property

@@ -33,6 +33,7 @@ from ilpo.envs import env_info, vector_twin
 from ilpo.evaluate import random_return, run_episodes
 from ilpo.frames import write_frame_previews
 from ilpo.models import LatentModel, seeded_latent_model
+from ilpo.paper import paper_latents
 from ilpo.pixel_data import is_pixel_data, prior_points
 from ilpo.pixels import PixelLatentModel, check_model_fits, make_latent_model
 from ilpo.priors import Dendrogram
@@ -231,8 +232,6 @@ def resolve_latents(
     if isinstance(config.latents, int):
         return config.latents, "given"
     if config.latents == "paper":
-        from ilpo.paper import paper_latents
-
         k = paper_latents(config.env, config.expert)
         assert k is not None  # RunConfig validated it
         return k, "paper"

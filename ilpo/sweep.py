@@ -31,7 +31,14 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from ilpo.config import MODE_PRIOR_METHODS, ExpertKind, FrozenConfig, Method, RunConfig
+from ilpo.config import (
+    MODE_PRIOR_METHODS,
+    ExpertKind,
+    FrozenConfig,
+    Latents,
+    Method,
+    RunConfig,
+)
 from ilpo.summary import CollapseVerdict, RunSummary, normalized_score, read_summary
 
 log = logging.getLogger(__name__)
@@ -40,9 +47,6 @@ SWEEP_VERSION = 1
 CURVE_POINTS = 200
 """Most points a member's unique-latents curve keeps in sweep.json (bucket means)."""
 
-Latents = int | Literal["auto", "paper"] | None
-"""|Z| of a group: an integer >= 2, 'auto' (Sec. 6.3's selected k), 'paper' (Table 2's k for
-the group's environment and expert) or None (number of actions)."""
 
 DEFAULT_LATENTS: dict[str, Latents] = {"ilpo": None, "ilpo-mp": "auto", "guided": "auto"}
 """|Z| per method as in the paper: the number of actions for ILPO, the selected k otherwise."""
