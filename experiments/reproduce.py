@@ -44,6 +44,7 @@ from ilpo.claims import (
     env_sweep,
     get_claims,
     judge,
+    render_figures,
     render_markdown,
     sweep_envs,
     table_reasons,
@@ -239,6 +240,10 @@ def build(
 def write_report(rep: Reproduction, report: Path = REPORT, data: Path = REPRODUCTION_JSON) -> None:
     data.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(data, rep.model_dump_json(indent=None) + "\n")
+    for name, svg in render_figures(rep).items():  # beside the report, as its links expect
+        path = report.parent / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, svg)
     write_atomic(report, render_markdown(rep))
 
 

@@ -28,11 +28,14 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from ilpo.config import MODE_PRIOR_METHODS, ExpertKind, Method
+from ilpo.figures import Reference, band_chart, group_series
 from ilpo.paper import PAPER_TABLE1, PAPER_TABLE2, PIXEL_PONG
 from ilpo.sweep import Band, ExpertSpec, GroupAggregate, Latents, SweepConfig, SweepSummary
 
 REPRODUCTION_VERSION = 1
 REPRODUCTION_JSON = Path(__file__).resolve().parent / "assets" / "reproduction.json"
+FIGURES = "experiments/results/figures"
+"""Where REPRODUCTION.md's figures lie, relative to the report's directory."""
 """Where ``experiments/reproduce.py`` writes the data of REPRODUCTION.md: inside the package,
 so that a fresh checkout and an installed service both show the Paper page."""
 
@@ -613,9 +616,11 @@ def _fmt(value: float | None, digits: int = 2) -> str:
     return f"{value:.{digits}f}"
 
 
+METHOD_NAMES = {"ilpo": "ILPO", "ilpo-mp": "ILPO-MP", "guided": "guided ILPO-MP"}
+
+
 def _name(g: GroupAggregate) -> str:
-    names = {"ilpo": "ILPO", "ilpo-mp": "ILPO-MP", "guided": "guided ILPO-MP"}
-    return f"{names.get(g.method, g.method)} {g.expert}"
+    return f"{METHOD_NAMES.get(g.method, g.method)} {g.expert}"
 
 
 def _ready(g: GroupAggregate | None) -> bool:
@@ -995,6 +1000,45 @@ def _ret(n: GroupNumbers) -> str:
     return f"{n.mean:.1f} ± {n.std or 0:.1f}"
 
 
+def _figure_names(key: str) -> tuple[str, str]:
+    return f"{FIGURES}/{key}-return.svg", f"{FIGURES}/{key}-unique-latents.svg"
+
+
+def render_figures(rep: Reproduction) -> dict[str, str]:
+    """Each sweep's two figures (path relative to the report -> SVG): the mean +- std return
+    against remapping steps with the expert and random references (Figs. 1a, 5, 8), and the
+    unique latent actions per batch against latent steps (Fig. 1b)."""
+    out: dict[str, str] = {}
+    for s in rep.sweeps:
+        rows = [
+            (n.group, n.method, n.expert, f"{METHOD_NAMES.get(n.method, n.method)} {n.expert}")
+            for n in s.groups
+        ]
+        refs: dict[str, float] = {}
+        for n in s.groups:
+            if n.expert_return is not None:
+                refs.setdefault(f"{n.expert} expert", n.expert_return)
+        random = next((n.random_return for n in s.groups if n.random_return is not None), None)
+        if random is not None:
+            refs["random"] = random
+        returns, unique = _figure_names(s.key)
+        where = f"{s.env}, {s.protocol} protocol"
+        out[returns] = band_chart(
+            f"Return during remapping: {where}",
+            "remapping environment steps",
+            "greedy return",
+            group_series(rows, s.return_curves),
+            [Reference(label, value) for label, value in refs.items()],
+        )
+        out[unique] = band_chart(
+            f"Unique latent actions per batch: {where}",
+            "latent learning step",
+            "unique latent actions",
+            group_series(rows, s.unique_latents),
+        )
+    return out
+
+
 def render_markdown(rep: Reproduction) -> str:
     """REPRODUCTION.md from the data (the only way it is written)."""
     sweeps = {s.key: s for s in rep.sweeps}
@@ -1041,6 +1085,13 @@ def render_markdown(rep: Reproduction) -> str:
                         else "."
                     )
                 )
+                returns, unique = _figure_names(s.key)
+                out += [
+                    "",
+                    f"![Return during remapping, {s.env}]({returns}) "
+                    f"![Unique latent actions per batch, {s.env}]({unique})",
+                    "",
+                ]
         if c.numbers:
             out += [
                 "",

@@ -11,7 +11,15 @@ from app_fixtures import FakeExecutor, make_settings
 from fastapi.testclient import TestClient
 
 from app.main import create_app
-from ilpo.claims import CLAIMS, Evidence, Reproduction, SweepRef, judge, render_markdown
+from ilpo.claims import (
+    CLAIMS,
+    Evidence,
+    Reproduction,
+    SweepRef,
+    judge,
+    render_figures,
+    render_markdown,
+)
 from ilpo.sweep import SweepConfig
 from ilpo.testing import TINY_BUDGETS
 
@@ -69,3 +77,8 @@ def test_the_shipped_reproduction_is_the_report() -> None:
     assert [c.id for c in rep.claims] == [c.id for c in CLAIMS]
     root = Path(__file__).resolve().parents[1]
     assert (root / "REPRODUCTION.md").read_text() == render_markdown(rep)
+    figures = render_figures(rep)
+    assert len(figures) == 2 * len(rep.sweeps)
+    for name, svg in figures.items():  # every figure the report links, as its data draws it
+        assert f"({name})" in (root / "REPRODUCTION.md").read_text()
+        assert (root / name).read_text() == svg, f"{name} is stale: run reproduce.py --report-only"

@@ -270,6 +270,9 @@ def test_reproduce_runs_a_claim_and_writes_the_report(tmp_path: Path) -> None:
     assert ref.finished == 1 and ref.return_curves["ilpo-deterministic"].steps  # figure data
     text = report.read_text()
     assert text == render_markdown(again)
+    figure = tmp_path / "experiments" / "results" / "figures" / f"{directory.name}-return.svg"
+    assert f"]({figure.relative_to(tmp_path)})" in text  # linked beside the report
+    assert 'data-series="ILPO deterministic"' in figure.read_text()
     assert "| C10 | Stochastic environments do not change the collapse | Sec. 6.5, Fig. 9 |" in text
     assert "tiny: test: 1 seed x 1 remap" in text.replace("**", "")
 
