@@ -135,10 +135,11 @@ def test_paper_page_links_claims_to_sweeps(
                          ci95=(-240.0, -150.0), normalized_score=0.05, seeds_collapsed=2,
                          expert_return=-107.0, random_return=-200.0)  # fmt: skip
     band = Band(steps=[0, 50, 100], mean=[-200.0, -198.0, -195.0], std=[0.0, 2.0, 5.0], n=[2, 2, 2])
+    unique = Band(steps=[10, 20, 30, 40], mean=[3.0, 2.0, 1.0, 1.0], std=[0.0] * 4, n=[2] * 4)
     committed = SweepRef(key="mountaincar-protocol", env=mc.env, protocol="paper",
                          path="experiments/results/mountaincar-protocol", config=mc, finished=2,
-                         members=72, groups=[group],
-                         return_curves={"ilpo-deterministic": band})  # fmt: skip
+                         members=72, groups=[group], return_curves={"ilpo-deterministic": band},
+                         unique_latents={"ilpo-deterministic": unique})  # fmt: skip
     keys = {"C1": [live.key], "C2": [committed.key]}
     claims = [judge(c, Evidence({}), None, keys.get(c.id, [])) for c in CLAIMS]
     rep = Reproduction(command="test", protocols={"quick": "test"}, claims=claims,
@@ -162,6 +163,9 @@ def test_paper_page_links_claims_to_sweeps(
     p.wait(lambda: p.hash() == "#/paper?sweep=mountaincar-protocol", 10, "the committed sweep")
     p.wait(lambda: p.finds("#paper-sweep-mountaincar-protocol.highlight"), 10, "its section")
     p.wait(lambda: p.points("paper-return-mountaincar-protocol") == 3, 10, "its return curve")
+    # and its collapse: unique latent actions per batch falling to 1 (Fig. 1b)
+    p.wait(lambda: p.points("paper-unique-mountaincar-protocol") == 4, 10, "its unique latents")
+    assert "No unique-latent curves yet." in p.find("#paper-sweep-quick-cartpole-v1").text
     assert "-195" in p.row_text(
         "#paper-sweep-mountaincar-protocol [data-group='ilpo-deterministic']"
     )

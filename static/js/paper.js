@@ -188,13 +188,38 @@ function groupColor(g, i) {
   return GROUP_COLORS[`${g.method}|${g.expert}`] || COLORS[i % COLORS.length];
 }
 
+/** The two figures of a sweep: what each draws from the reproduction data. */
+const FIGURES = [
+  {
+    id: "return",
+    bands: "return_curves",
+    label: "Return against remapping steps",
+    xaxis: "remapping environment steps",
+    yaxis: "return",
+    empty: "No return curves yet.",
+    caption: "Mean ± std over seeds of the greedy return against environment steps of the remapping (Figs. 1a, 5).",
+  },
+  {
+    id: "unique",
+    bands: "unique_latents",
+    label: "Unique latent actions per batch",
+    xaxis: "latent learning step",
+    yaxis: "unique latent actions",
+    empty: "No unique-latent curves yet.",
+    caption: "Mean ± std over seeds of the unique latent actions per batch (Fig. 1b): 1 is a collapsed policy.",
+  },
+];
+
 function sweepSection(ref, link) {
-  const plot = h("div.plot", {
-    "data-chart": `paper-return-${ref.key}`,
-    "data-points": "0",
-    role: "img",
-    "aria-label": `Return against remapping steps, ${ref.env}`,
-  });
+  const plots = FIGURES.map((fig) => ({
+    fig,
+    plot: h("div.plot", {
+      "data-chart": `paper-${fig.id}-${ref.key}`,
+      "data-points": "0",
+      role: "img",
+      "aria-label": `${fig.label}, ${ref.env}`,
+    }),
+  }));
   const section = h(
     "section.card.paper-sweep",
     { id: `paper-sweep-${ref.key}`, "data-key": ref.key },
@@ -243,20 +268,16 @@ function sweepSection(ref, link) {
         ),
       ),
     ),
-    h("div.plot-wrap", plot),
-    h(
-      "p.caption",
-      "Mean ± std over seeds of the greedy return against environment steps of the remapping (Figs. 1a, 5).",
-    ),
+    plots.map(({ fig, plot }) => [h("div.plot-wrap", plot), h("p.caption", fig.caption)]),
   );
-  return { section, plot };
+  return { section, plots };
 }
 
-function drawReturns(plot, ref) {
+function drawBands(plot, ref, fig) {
   const traces = [];
   let points = 0;
   ref.groups.forEach((g, i) => {
-    const band = ref.return_curves[g.group];
+    const band = ref[fig.bands]?.[g.group];
     if (!band || !band.steps.length) return;
     const color = groupColor(g, i);
     const name = `${methodLabel(g.method)} · ${g.expert}`;
@@ -287,13 +308,13 @@ function drawReturns(plot, ref) {
   });
   plot.dataset.points = String(points);
   if (!points) {
-    plot.closest(".plot-wrap").replaceWith(h("p.muted", "No return curves yet."));
+    plot.closest(".plot-wrap").replaceWith(h("p.muted", fig.empty));
     return;
   }
   window.Plotly.newPlot(
     plot,
     traces,
-    baseLayout({ xaxis: { title: "remapping environment steps" }, yaxis: { title: "return" }, height: 300 }),
+    baseLayout({ xaxis: { title: fig.xaxis }, yaxis: { title: fig.yaxis }, height: 300 }),
     PLOT_CONFIG,
   );
 }
@@ -347,9 +368,9 @@ export async function paperPage(view, { query }) {
     ),
   );
   if (!plotlyReady()) {
-    for (const s of sections) replace(s.plot, plotlyMissing());
+    for (const s of sections) for (const { plot } of s.plots) replace(plot, plotlyMissing());
   } else {
-    for (const s of sections) drawReturns(s.plot, s.ref);
+    for (const s of sections) for (const { fig, plot } of s.plots) drawBands(plot, s.ref, fig);
   }
   if (query.sweep) {
     const target = document.getElementById(`paper-sweep-${query.sweep}`);
