@@ -8,23 +8,22 @@ test can check that the committed figures are the ones the committed data gives.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from html import escape
+from pathlib import Path
 
 from ilpo.sweep import Band
 
-#: The dashboard's colours per (method, expert) (static/js/charts.js GROUP_COLORS).
-GROUP_COLORS = {
-    "ilpo|deterministic": "#1f77b4",
-    "ilpo|noisy": "#ff7f0e",
-    "ilpo-mp|deterministic": "#2ca02c",
-    "ilpo-mp|noisy": "#d62728",
-    "guided|deterministic": "#9467bd",
-    "guided|noisy": "#8c564b",
-}
-OTHER_COLORS = ("#2563eb", "#f97316", "#16a34a", "#dc2626", "#9333ea", "#0891b2")
+COLORS_FILE = Path(__file__).resolve().parent / "assets" / "colors.json"
+"""The colours of the figures and of the dashboard (served as /js/colors.json): the paper's per
+(method, expert), ILPO blue/orange (deterministic/noisy), ILPO-MP green/red, guided
+purple/brown, and a palette for anything else."""
+_COLORS = json.loads(COLORS_FILE.read_text())
+GROUP_COLORS: dict[str, str] = _COLORS["groups"]
+PALETTE: list[str] = _COLORS["palette"]
 
 WIDTH, HEIGHT = 760, 300
 LEFT, RIGHT, TOP, BOTTOM = 60, 250, 30, 45  # margins: the legend sits right of the plot
@@ -48,7 +47,7 @@ class Reference:
 
 
 def group_color(method: str, expert: str, index: int) -> str:
-    return GROUP_COLORS.get(f"{method}|{expert}", OTHER_COLORS[index % len(OTHER_COLORS)])
+    return GROUP_COLORS.get(f"{method}|{expert}", PALETTE[index % len(PALETTE)])
 
 
 def nice_ticks(low: float, high: float, count: int = 5) -> list[float]:

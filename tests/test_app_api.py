@@ -21,6 +21,7 @@ from fastapi.testclient import TestClient
 
 from app.main import create_app
 from ilpo.diagnostics.collapse import CollapseDetector
+from ilpo.figures import GROUP_COLORS, PALETTE
 
 
 def test_health_reports_the_service(client: TestClient) -> None:
@@ -311,6 +312,10 @@ def test_front_end_and_vendored_plotly(tmp_path: Path) -> None:
             "application/javascript"
         )
         assert len(js.content) > 1_000_000
+        # the charts' colours are ilpo's, the ones REPRODUCTION.md's figures use
+        colors = client.get("/js/colors.json")
+        assert colors.status_code == 200 and colors.headers["content-type"] == "application/json"
+        assert colors.json()["groups"] == GROUP_COLORS and colors.json()["palette"] == PALETTE
         assert client.get("/api/health").status_code == 200  # the mount does not shadow the API
         assert client.get("/../../etc/passwd").status_code == 404
 

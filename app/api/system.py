@@ -1,4 +1,4 @@
-"""/api/health and the static front end (dashboard, vendored plotly.js)."""
+"""/api/health and the static front end (dashboard, vendored plotly.js, its colours)."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from app.deps import StudioDep
 from app.errors import EVENT_STREAM
 from app.models import Health, JobStatus
 from app.queries import jobs as job_queries
+from ilpo.figures import COLORS_FILE
 
 router = APIRouter(tags=["system"])
 
@@ -77,6 +78,13 @@ def vendor_plotly(request: Request) -> Response:
     if path is None:
         raise HTTPException(404, "plotly is not installed (pip install plotly)")
     return static_file(request, path, "application/javascript")
+
+
+@router.get("/js/colors.json", include_in_schema=False)
+def colors(request: Request) -> Response:
+    """The dashboard's colours (static/js/charts.js imports them): ilpo's, shared with the
+    figures of REPRODUCTION.md, so both draw a method in one colour."""
+    return static_file(request, COLORS_FILE, "application/json")
 
 
 PLACEHOLDER = """<!doctype html><html><head><meta charset="utf-8"><title>ILPO Studio</title></head>

@@ -5,33 +5,17 @@
 // log-scale change, or a zoom re-renders with Plotly.react (uirevision keeps the user's zoom).
 // Long traces use scattergl when WebGL exists. Zooming into a downsampled series asks the
 // server for the window [x0, x1] at full `max_points` resolution.
+// The colours are ilpo's (ilpo/assets/colors.json, served here by the service): the figures of
+// REPRODUCTION.md draw each method in the same colour as these charts.
+import SHARED_COLORS from "./colors.json" with { type: "json" };
 import { debounce, figLink, h } from "./dom.js";
 import { ema } from "./series.js";
 
-export const COLORS = [
-  "#2563eb",
-  "#f97316",
-  "#16a34a",
-  "#dc2626",
-  "#9333ea",
-  "#0891b2",
-  "#ca8a04",
-  "#db2777",
-  "#4b5563",
-  "#65a30d",
-  "#7c3aed",
-  "#0d9488",
-];
+/** A palette for series without a colour of their own. */
+export const COLORS = SHARED_COLORS.palette;
 
 /** The paper's colours: ILPO blue/orange (det./noisy), ILPO-MP green/red, guided purple/brown. */
-export const GROUP_COLORS = {
-  "ilpo|deterministic": "#1f77b4",
-  "ilpo|noisy": "#ff7f0e",
-  "ilpo-mp|deterministic": "#2ca02c",
-  "ilpo-mp|noisy": "#d62728",
-  "guided|deterministic": "#9467bd",
-  "guided|noisy": "#8c564b",
-};
+export const GROUP_COLORS = SHARED_COLORS.groups;
 
 export const GL_MIN_POINTS = 1500;
 
