@@ -1090,7 +1090,6 @@ def render_markdown(rep: Reproduction) -> str:
                     "",
                     f"![Return during remapping, {s.env}]({returns}) "
                     f"![Unique latent actions per batch, {s.env}]({unique})",
-                    "",
                 ]
         if c.numbers:
             out += [
