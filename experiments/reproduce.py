@@ -41,6 +41,7 @@ from ilpo.claims import (
     Protocol,
     Reproduction,
     SweepRef,
+    choose_result,
     env_sweep,
     get_claims,
     judge,
@@ -193,40 +194,44 @@ def build(
     order: Sequence[Protocol] = tuple(PROTOCOLS[p] for p in REPORT_ORDER),
     command: str = "python experiments/reproduce.py --report-only",
 ) -> Reproduction:
-    """Every claim's verdict from what ``results`` holds now: per claim, the results of the
-    first protocol in ``order`` that has any finished member for it."""
+    """Every claim's verdict from what ``results`` holds now: per claim, of the protocols in
+    ``order`` with any finished member for it, the first whose results decide it
+    (``ilpo.claims.choose_result``)."""
     import table_variants
 
     tables = table_variants.read_rows(results / TABLES)
     refs: dict[str, SweepRef] = {}
+    read: dict[str, SweepRef] = {}
     used: dict[str, str] = {}
     out: list[ClaimResult] = []
     for claim in CLAIMS:
-        found: dict[str, tuple[Path, SweepSummary]] = {}
-        chosen = None
+        judged: list[tuple[Protocol, ClaimResult]] = []
         for protocol in order:
-            name = protocol.name
             loaded = {
                 env: load_sweep(results, protocol, env) for env in (n.env for n in claim.needs)
             }
-            present = {env: v for env, v in loaded.items() if v is not None}
-            if any(g.finished for _, s in present.values() for g in s.groups):
-                found, chosen = present, name  # type: ignore[assignment]
-                break
-        evidence = Evidence({env: s for env, (_, s) in found.items()}, tables)
-        keys = []
-        for _env, (directory, summary) in found.items():
-            ref = sweep_ref(directory, chosen or "", summary)
-            refs[ref.key] = ref
-            keys.append(ref.key)
-        protocol_name = chosen
-        if chosen:
-            used[chosen] = next(p.description for p in order if p.name == chosen)
+            found = {env: v for env, v in loaded.items() if v is not None}
+            if not any(g.finished for _, s in found.values() for g in s.groups):
+                continue
+            keys = []
+            for directory, summary in found.values():
+                ref = sweep_ref(directory, protocol.name, summary)
+                read[ref.key] = ref
+                keys.append(ref.key)
+            evidence = Evidence({env: s for env, (_, s) in found.items()}, tables)
+            judged.append((protocol, judge(claim, evidence, protocol.name, keys)))
+        chosen = choose_result(judged)
+        if chosen is not None:
+            protocol, result = chosen
+            used[protocol.name] = protocol.description
+        else:
+            result = judge(claim, Evidence({}, tables), None, [])
         if claim.analysis and not claim.needs:
-            protocol_name = "analysis" if tables else None
+            result = result.model_copy(update={"protocol": "analysis" if tables else None})
         if claim.analysis and tables:
             used["analysis"] = ANALYSIS_PROTOCOL
-        out.append(judge(claim, evidence, protocol_name, keys))
+        refs.update({k: read[k] for k in result.sweeps})  # only the sweeps a claim shows
+        out.append(result)
     return Reproduction(
         command=command,
         protocols=used,

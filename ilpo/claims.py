@@ -23,7 +23,7 @@ import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -33,6 +33,7 @@ from ilpo.paper import PAPER_TABLE1, PAPER_TABLE2, PIXEL_PONG
 from ilpo.sweep import Band, ExpertSpec, GroupAggregate, Latents, SweepConfig, SweepSummary
 
 REPRODUCTION_VERSION = 1
+ProtocolT = TypeVar("ProtocolT")
 REPRODUCTION_JSON = Path(__file__).resolve().parent / "assets" / "reproduction.json"
 FIGURES = "experiments/results/figures"
 """Where REPRODUCTION.md's figures lie, relative to the report's directory."""
@@ -991,6 +992,23 @@ def judge(
     )
 
 
+def choose_result(
+    judged: Sequence[tuple[ProtocolT, ClaimResult]],
+) -> tuple[ProtocolT, ClaimResult] | None:
+    """The verdict to report from one claim's verdicts under each protocol, best first.
+
+    The first decided one (not 'not run'): a better protocol still unfinished must not hide a
+    verdict a later one decided; its sweeps are listed with the chosen result, as unfinished.
+    With none decided, the best protocol's (its 'not run' says what held so far).
+    """
+    if not judged:
+        return None
+    pick = next((i for i, (_, r) in enumerate(judged) if r.verdict != "not run"), 0)
+    protocol, result = judged[pick]
+    unfinished = [k for _, r in judged[:pick] for k in r.sweeps]
+    return protocol, result.model_copy(update={"sweeps": [*result.sweeps, *unfinished]})
+
+
 # ----------------------------------------------------------------------------- markdown
 
 
@@ -1075,8 +1093,13 @@ def render_markdown(rep: Reproduction) -> str:
             s = sweeps.get(key)
             if s is not None:
                 took = sum(s.group_seconds.values())
+                running = (
+                    f" ({s.protocol} protocol, unfinished: not judged yet)"
+                    if s.protocol != c.protocol
+                    else ""
+                )
                 out.append(
-                    f"Sweep `{s.path}`: {s.finished} of {s.members} members finished"
+                    f"Sweep `{s.path}`{running}: {s.finished} of {s.members} members finished"
                     + (
                         f"; its finished groups took {took / 3600:.2f} h of worker time ("
                         + ", ".join(f"{k} {v / 60:.0f} min" for k, v in s.group_seconds.items())

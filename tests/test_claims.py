@@ -18,7 +18,9 @@ from ilpo.claims import (
     Evidence,
     Protocol,
     Reproduction,
+    SweepRef,
     TableVariant,
+    choose_result,
     combine,
     env_sweep,
     env_sweeps,
@@ -282,3 +284,30 @@ def test_reproduce_runs_a_claim_and_writes_the_report(tmp_path: Path) -> None:
     only = Reproduction.model_validate_json(data.read_text())
     assert {c.verdict for c in only.claims} == {"not run"}
     assert "python experiments/reproduce.py --report-only" in report.read_text()
+
+
+def test_an_unfinished_better_protocol_does_not_hide_a_decided_verdict() -> None:
+    """Regression: with the paper-protocol LunarLander sweep half done, C4 went from the quick
+    protocol's 'reproduced' to 'not run'. The decided verdict is kept, the paper sweep listed."""
+    claim = get_claims(["C4"])[0]
+    undecided = judge(claim, Evidence({}), "paper", ["paper-lunarlander-v3"])
+    assert undecided.verdict == "not run"
+    decided = undecided.model_copy(
+        update={"verdict": "reproduced", "protocol": "quick", "sweeps": ["quick-lunarlander-v3"]}
+    )
+    protocol, result = choose_result([("paper", undecided), ("quick", decided)])  # type: ignore[misc]
+    assert (protocol, result.verdict, result.protocol) == ("quick", "reproduced", "quick")
+    assert result.sweeps == ["quick-lunarlander-v3", "paper-lunarlander-v3"]
+    # a decided better protocol wins; with nothing decided, the best one's 'not run'
+    assert choose_result([("paper", decided), ("quick", undecided)])[1].verdict == "reproduced"  # type: ignore[index]
+    assert choose_result([("paper", undecided), ("quick", undecided)])[0] == "paper"  # type: ignore[index]
+    assert choose_result([]) is None
+    paper = SweepRef(key="paper-lunarlander-v3", env="LunarLander-v3", protocol="paper",
+                     path="experiments/results/paper-lunarlander-v3",
+                     config=env_sweep("LunarLander-v3", PROTOCOLS["paper"]), finished=24,
+                     members=48)  # fmt: skip
+    rep = Reproduction(command="test", protocols={}, claims=[result], sweeps=[paper])
+    assert (
+        "Sweep `experiments/results/paper-lunarlander-v3` (paper protocol, unfinished: not "
+        "judged yet): 24 of 48 members finished" in render_markdown(rep)
+    )
