@@ -22,6 +22,10 @@ latent learning 2.78x -> 3.02x (ensemble 521-634 -> 542-716 seed-steps per CPU s
 The ensemble step is now mostly memory traffic: its fused Adam streams 2.4 M stacked
 parameters and moments (~67 MB) every step, and the stacked weights no longer fit the cache.
 
+On a quiet machine (load 0.6-0.9, the other core idle), defaults: latent learning 2.54x and
+2.81x (ensemble 1,180-1,316 seed-steps/s, one by one 465-469), end to end 3.05x (run_group
+4.5 s, one by one 13.7 s).
+
     .venv/bin/python bench/bench_sweep.py [--seeds 12] [--steps 600] [--rounds 2] [--skip-e2e]
 """
 
