@@ -23,6 +23,9 @@ vs 1,454; 9.7x wall). The batched step is now memory bound: its fused Adam strea
 ~20 M parameters and moments (~570 MB) every step (a quarter of its time; the matrix
 products most of the rest).
 
+On a quiet machine (load 0.7-0.8) the one-by-one baseline is twice as fast (2,958 env-steps
+per s) and the ratio lower: 7.6x (batched 22,626).
+
     .venv/bin/python bench/bench_remap.py [--env MountainCar-v0 CartPole-v1] [--steps 200]
 """
 
