@@ -33,12 +33,12 @@ from ilpo.paper import PAPER_TABLE1, PAPER_TABLE2, PIXEL_PONG
 from ilpo.sweep import Band, ExpertSpec, GroupAggregate, Latents, SweepConfig, SweepSummary
 
 REPRODUCTION_VERSION = 1
-ProtocolT = TypeVar("ProtocolT")
 REPRODUCTION_JSON = Path(__file__).resolve().parent / "assets" / "reproduction.json"
-FIGURES = "experiments/results/figures"
-"""Where REPRODUCTION.md's figures lie, relative to the report's directory."""
 """Where ``experiments/reproduce.py`` writes the data of REPRODUCTION.md: inside the package,
 so that a fresh checkout and an installed service both show the Paper page."""
+FIGURES = "experiments/results/figures"
+"""Where REPRODUCTION.md's figures lie, relative to the report's directory."""
+ProtocolT = TypeVar("ProtocolT")
 
 Verdict = Literal["reproduced", "partly", "not reproduced", "not run"]
 METHOD_ORDER: tuple[Method, ...] = ("ilpo", "ilpo-mp", "guided")
@@ -620,8 +620,13 @@ def _fmt(value: float | None, digits: int = 2) -> str:
 METHOD_NAMES = {"ilpo": "ILPO", "ilpo-mp": "ILPO-MP", "guided": "guided ILPO-MP"}
 
 
+def method_label(method: str, expert: str) -> str:
+    """'ILPO-MP noisy': how checks, tables and figures name a group."""
+    return f"{METHOD_NAMES.get(method, method)} {expert}"
+
+
 def _name(g: GroupAggregate) -> str:
-    return f"{METHOD_NAMES.get(g.method, g.method)} {g.expert}"
+    return method_label(g.method, g.expert)
 
 
 def _ready(g: GroupAggregate | None) -> bool:
@@ -1028,10 +1033,7 @@ def render_figures(rep: Reproduction) -> dict[str, str]:
     unique latent actions per batch against latent steps (Fig. 1b)."""
     out: dict[str, str] = {}
     for s in rep.sweeps:
-        rows = [
-            (n.group, n.method, n.expert, f"{METHOD_NAMES.get(n.method, n.method)} {n.expert}")
-            for n in s.groups
-        ]
+        rows = [(n.group, n.method, n.expert, method_label(n.method, n.expert)) for n in s.groups]
         refs: dict[str, float] = {}
         for n in s.groups:
             if n.expert_return is not None:
@@ -1093,13 +1095,13 @@ def render_markdown(rep: Reproduction) -> str:
             s = sweeps.get(key)
             if s is not None:
                 took = sum(s.group_seconds.values())
-                running = (
+                unfinished = (
                     f" ({s.protocol} protocol, unfinished: not judged yet)"
                     if s.protocol != c.protocol
                     else ""
                 )
                 out.append(
-                    f"Sweep `{s.path}`{running}: {s.finished} of {s.members} members finished"
+                    f"Sweep `{s.path}`{unfinished}: {s.finished} of {s.members} members finished"
                     + (
                         f"; its finished groups took {took / 3600:.2f} h of worker time ("
                         + ", ".join(f"{k} {v / 60:.0f} min" for k, v in s.group_seconds.items())
