@@ -10,21 +10,25 @@ the unique latent actions per batch.
 
 ``run_sweep`` is ``ilpo sweep``: a pool of worker processes, each taking whole groups; every
 member writes into ``DIR/<group>/seed-<s>/`` and ``DIR/sweep.json`` is rewritten (atomically)
-as groups finish. Resuming skips the members whose ``summary.json`` says succeeded.
+as groups finish. Resuming skips the members whose ``summary.json`` says succeeded. One sweep
+process at a time holds a directory (``LOCK_FILE``): a second one would delete, as unfinished,
+the members the first is training.
 
 This module is the library's: the service builds the same records from its database.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
 import math
 import os
 import shutil
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -55,6 +59,9 @@ OWNED_FIELDS = ("env", "method", "expert", "noise", "seed", "latents")
 """RunConfig fields the sweep sets itself (not allowed in its ``run`` overrides)."""
 
 DEFAULT_NOISE = 0.2
+
+LOCK_FILE = ".sweep.lock"
+"""Held (``flock``) by the process running a sweep directory; the kernel drops it on exit."""
 
 
 class SweepError(ValueError):
@@ -752,6 +759,40 @@ def run_sweep(
     """
     root = Path(out_dir)
     root.mkdir(parents=True, exist_ok=True)
+    with sweep_lock(root):
+        return _run_sweep(config, root, workers, resume, data_root, on_update)
+
+
+@contextmanager
+def sweep_lock(root: Path) -> Iterator[None]:
+    """Holds ``root``'s lock while the block runs; SweepError if another process holds it."""
+    with (root / LOCK_FILE).open("a+") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.seek(0)
+            owner = handle.read().strip()
+            raise SweepError(
+                f"{root} is being run by another sweep process"
+                f"{f' (pid {owner})' if owner else ''}: wait for it to finish or stop it first"
+            ) from None
+        handle.truncate(0)
+        handle.write(f"{os.getpid()}\n")
+        handle.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _run_sweep(
+    config: SweepConfig,
+    root: Path,
+    workers: int,
+    resume: bool,
+    data_root: Path | None,
+    on_update: Callable[[SweepSummary], None] | None,
+) -> SweepSummary:
     previous = read_sweep(root)
     if previous is not None and resume and previous.config != config:
         raise SweepError(

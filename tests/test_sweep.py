@@ -12,12 +12,14 @@ from pydantic import ValidationError
 from ilpo.cli import EXIT_USAGE, main
 from ilpo.summary import CollapseVerdict, CurvePoint, RemapRun, RunSummary
 from ilpo.sweep import (
+    LOCK_FILE,
     SweepConfig,
     SweepError,
     aggregate,
     member_record,
     read_sweep,
     run_sweep,
+    sweep_lock,
     sweep_status,
 )
 from ilpo.testing import TINY_BUDGETS
@@ -218,6 +220,29 @@ def test_a_directory_of_another_sweep_is_refused(tmp_path: Path) -> None:
     (out / "sweep.json").write_text(summary.model_dump_json())
     with pytest.raises(SweepError, match="different sweep"):
         run_sweep(tiny_sweep(seeds=3), out, workers=1)
+
+
+def test_a_directory_another_sweep_process_runs_is_refused_untouched(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Given a sweep directory whose lock another process holds, mid-way through a member
+    out = tmp_path / "busy"
+    training = out / "ilpo-deterministic" / "seed-0"
+    training.mkdir(parents=True)
+    (training / "metrics.jsonl").write_text("{}\n")
+    with sweep_lock(out):
+        # When a second sweep (library or CLI) is started on it
+        with pytest.raises(SweepError, match="another sweep process"):
+            run_sweep(tiny_sweep(), out, workers=1)
+        code = main(["sweep", "--out", str(out), "--methods", "ilpo", "--quiet"])
+        err = capsys.readouterr().err
+        # Then it is refused in one line and the running member's files are left alone
+        assert code == EXIT_USAGE and len(err.strip().splitlines()) == 1
+        assert "another sweep process" in err
+        assert (training / "metrics.jsonl").is_file()
+        assert (out / LOCK_FILE).read_text().strip().isdigit()  # the holder's pid
+    # Once the holder is done, the directory is free again
+    assert run_sweep(tiny_sweep(), out, workers=1).status == "succeeded"
 
 
 # ----------------------------------------------------------------------------- CLI
