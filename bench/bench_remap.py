@@ -24,7 +24,12 @@ vs 1,454; 9.7x wall). The batched step is now memory bound: its fused Adam strea
 products most of the rest).
 
 On a quiet machine (load 0.7-0.8) the one-by-one baseline is twice as fast (2,958 env-steps
-per s) and the ratio lower: 7.6x (batched 22,626).
+per s) and the ratio lower: 7.6x (batched 22,626). Then the greedy episodes went a cache-sized
+chunk of ARNs at a time (``GREEDY_CHUNK_BYTES``): the batched engine's CPU time on these
+defaults went from 25.3 and 26.5 s to 24.1 and 24.4 s (A/B in one process, alternating, the
+machine loaded by two experiments; the same return curves and final returns), about 0.93x.
+Chunking the ARN updates the same way gave nothing (118 to 126 ms a step for 1 to 12 chunks):
+that step is bound by the batched products' arithmetic and Adam's streaming.
 
     .venv/bin/python bench/bench_remap.py [--env MountainCar-v0 CartPole-v1] [--steps 200]
 """

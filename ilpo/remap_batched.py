@@ -250,6 +250,13 @@ class ArnStack(_Stack):
             arn.fc1.bias.copy_(p["fc1.bias"][n, 0])
 
 
+GREEDY_CHUNK_BYTES = 48 * 2**20
+"""Most ARN weight bytes whose greedy episodes are stepped together. Each greedy step reads
+every acting ARN's weights for one row each; 300 ARNs (83 MB) come from DRAM every step, half
+of them stay in cache from step to step: measured on this machine (12 x 25 MountainCar ARNs),
+two chunks of 150 take 0.7 of the time of one batch of 300."""
+
+
 @torch.no_grad()
 def greedy_episodes(
     env_id: str, latents: LatentStack, arns: ArnStack, seeds: Sequence[int], device: Device = "cpu"
@@ -258,10 +265,33 @@ def greedy_episodes(
 
     ``seeds`` are ordered model by model, ARN by ARN (K = len(seeds) / arns.size episodes per ARN;
     ARN n = m * R + r belongs to model m). Episode i is reset with ``seeds[i]`` as
-    ``run_episodes`` resets it. Finished episodes keep their return while the others go on (their
-    sub-environments autoreset, their steps are ignored); once half the networks have no episode
-    left, the stacks shrink to the others, so a few long episodes do not cost full batches.
+    ``run_episodes`` resets it. The models are taken a chunk at a time (``GREEDY_CHUNK_BYTES``);
+    episodes are independent, so a chunk's returns are the ones of the whole batch.
     """
+    per_model = arns.size // latents.size
+    model_bytes = per_model * sum(p[0].numel() * p.element_size() for p in arns.params.values())
+    chunk = max(1, GREEDY_CHUNK_BYTES // model_bytes)
+    if chunk >= latents.size or torch.device(device).type != "cpu":  # a CPU cache's concern
+        return _greedy_chunk(env_id, latents, arns, seeds, device)
+    rows = len(seeds) // latents.size  # episodes per model
+    returns = []
+    for first in range(0, latents.size, chunk):
+        models = torch.arange(first, min(first + chunk, latents.size), device=device)
+        nets = torch.arange(first * per_model, (first + len(models)) * per_model, device=device)
+        part = seeds[first * rows : (first + len(models)) * rows]
+        returns.append(
+            _greedy_chunk(env_id, latents.select(models), arns.select(nets), part, device)
+        )
+    return np.concatenate(returns)
+
+
+def _greedy_chunk(
+    env_id: str, latents: LatentStack, arns: ArnStack, seeds: Sequence[int], device: Device
+) -> np.ndarray:
+    """``greedy_episodes`` of one chunk. Finished episodes keep their return while the others go
+    on (their sub-environments autoreset, their steps are ignored); once half the networks have
+    no episode left, the stacks shrink to the others, so a few long episodes do not cost full
+    batches."""
     n_rows, per_arn = len(seeds), len(seeds) // arns.size
     per_model = n_rows // latents.size
     env = make_vector_env(env_id, n_rows)

@@ -13,7 +13,14 @@ from ilpo.callbacks import Callback, TrainingStopped
 from ilpo.config import RemapConfig
 from ilpo.models import ActionRemapper, LatentModel
 from ilpo.remap import RemapResult, final_evaluation, remap_actions
-from ilpo.remap_batched import ArnStack, final_evaluation_batched, remap_batched
+import ilpo.remap_batched as remap_batched_module
+from ilpo.remap_batched import (
+    ArnStack,
+    LatentStack,
+    final_evaluation_batched,
+    greedy_episodes,
+    remap_batched,
+)
 from ilpo.sinks import MemorySink
 
 CONFIG = RemapConfig(steps=120, eval_every=40, batch_size=8, final_episodes=2)
@@ -49,15 +56,19 @@ def assert_same_run(batched: RemapResult, single: RemapResult) -> None:
 
 
 @pytest.mark.parametrize(
-    ("env_id", "obs_dim", "latents"),
+    ("env_id", "obs_dim", "latents", "chunk_bytes"),
     [
-        ("CartPole-v1", 4, [2, 3]),  # the |Z| = 3 model is remapped in a group of its own
-        ("ilpo/MountainCarStochastic-v0", 2, [3]),
+        ("CartPole-v1", 4, [2, 3], None),  # the |Z| = 3 model is remapped in a group of its own
+        ("ilpo/MountainCarStochastic-v0", 2, [3], None),
+        ("CartPole-v1", 4, [2, 2, 2], 1),  # greedy episodes a model at a time
     ],
 )
 def test_batched_runs_equal_remap_actions_run_by_run(
-    env_id: str, obs_dim: int, latents: list[int]
-) -> None:
+    env_id: str, obs_dim: int, latents: list[int], chunk_bytes: int | None,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    if chunk_bytes is not None:
+        monkeypatch.setattr(remap_batched_module, "GREEDY_CHUNK_BYTES", chunk_bytes)
     models = latent_models(obs_dim, latents)
     seeds = [[m, m + 100_003] for m in range(len(models))]
     sinks = [MemorySink() for _ in models]
@@ -87,6 +98,19 @@ def test_batched_runs_equal_remap_actions_run_by_run(
                     )
     # each run has its own ARN, not a shared one
     assert not torch.equal(results[0][0].arn.fc1.weight, results[0][1].arn.fc1.weight)
+
+
+def test_greedy_episodes_in_chunks_equal_one_batch(monkeypatch: pytest.MonkeyPatch) -> None:
+    models = latent_models(4, [3, 3, 3, 3, 3])
+    torch.manual_seed(7)
+    arns = ArnStack([ActionRemapper(4, 3, 2) for _ in range(10)])  # 2 per model
+    seeds = list(range(500, 520))  # 2 episodes per ARN
+    whole = greedy_episodes("CartPole-v1", LatentStack(models), arns, seeds)
+    assert len(set(whole.tolist())) > 3  # episodes of different lengths: a mix-up would show
+    for chunk_bytes in (1, 1_200_000):  # one model, then two per chunk (5 = 2 + 2 + 1)
+        monkeypatch.setattr(remap_batched_module, "GREEDY_CHUNK_BYTES", chunk_bytes)
+        chunked = greedy_episodes("CartPole-v1", LatentStack(models), arns, seeds)
+        np.testing.assert_array_equal(chunked, whole)
 
 
 def test_arn_stack_computes_each_arn_and_writes_weights_back() -> None:
