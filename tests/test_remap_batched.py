@@ -9,11 +9,11 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+import ilpo.remap_batched as remap_batched_module
 from ilpo.callbacks import Callback, TrainingStopped
 from ilpo.config import RemapConfig
 from ilpo.models import ActionRemapper, LatentModel
 from ilpo.remap import RemapResult, final_evaluation, remap_actions
-import ilpo.remap_batched as remap_batched_module
 from ilpo.remap_batched import (
     ArnStack,
     LatentStack,
