@@ -3,12 +3,13 @@
 ``make_vector_env(env_id, num_envs)`` returns a gymnasium ``VectorEnv`` with same-step
 autoreset (``AutoresetMode.SAME_STEP``), for every environment id the studio knows:
 
-- CartPole-v1, MountainCar-v0, Acrobot-v1 and their stochastic variants run as numpy arrays
-  (``CartPoleVectorEnv`` etc.): the gymnasium dynamics written for (N,) arrays, operation for
+- CartPole-v1, MountainCar-v0, Acrobot-v1, vector Pong and their stochastic variants run as
+  numpy arrays (``CartPoleVectorEnv`` etc.): the dynamics written for (N,) arrays, operation for
   operation, so each sub-environment reproduces ``make_env(env_id)`` exactly (the tests check it
   step by step). gymnasium's own ``CartPoleVectorEnv`` draws all sub-environments from one
   generator; here each has its own, as a list of separate environments would.
-- Anything else (LunarLander, Pong) is a ``SyncVectorEnv`` of ``make_env`` with the same autoreset.
+- Anything else (LunarLander, pixel Pong) is a ``SyncVectorEnv`` of ``make_env`` with the same
+  autoreset.
 
 Semantics, the same for both kinds:
 
@@ -38,6 +39,7 @@ from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from ilpo import pong
 from ilpo.envs import make_env
 
 
@@ -232,6 +234,75 @@ class AcrobotVectorEnv(ClassicControlVectorEnv):
         return np.where(terminated, 0.0, -1.0)
 
 
+class PongVectorEnv(ClassicControlVectorEnv):
+    """ilpo/Pong-v0 (``ilpo.pong.PongEnv`` from its vector); ``noise``: the paddle-speed noise.
+
+    Each sub-environment draws its opponent noise from its own generator, once per frame while
+    its episode goes on, as ``PongEnv.step`` does; bounces off a paddle are computed one by one
+    with the scalar arithmetic of ``PongEnv`` (they are rare), everything else on arrays.
+    """
+
+    gym_env = pong.PongEnv
+    max_episode_steps = pong.MAX_EPISODE_STEPS
+    state_size = 8  # own, opp, bx, by, pbx, pby, vx, vy
+    moves = np.array([0.0, pong.PADDLE_SPEED, -pong.PADDLE_SPEED])
+
+    def _initial_states(self, rngs: list[np.random.Generator]) -> tuple[np.ndarray, np.ndarray]:
+        states = np.zeros((len(rngs), self.state_size))
+        for i, rng in enumerate(rngs):  # PongEnv.reset's draws, in its order
+            angle = rng.uniform(-np.pi / 4, np.pi / 4)
+            direction = rng.choice([-1.0, 1.0])
+            vx, vy = direction * pong.BALL_SPEED * np.cos(angle), pong.BALL_SPEED * np.sin(angle)
+            by = rng.uniform(-0.5, 0.5)
+            states[i] = (0.0, 0.0, 0.0, by, 0.0, by, vx, vy)
+        return states, states[:, :6].astype(np.float32)
+
+    def _advance(self, actions: np.ndarray, noise: np.ndarray | None) -> np.ndarray:
+        move = self.moves[actions]
+        if noise is not None:
+            move = move * (1.0 + noise)
+        lo, hi = -1 + pong.PADDLE_HALF, 1 - pong.PADDLE_HALF
+        s = self.state
+        s[:, 4], s[:, 5] = s[:, 2], s[:, 3]
+        self._reward = np.zeros(self.num_envs)
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        for _ in range(pong.FRAME_SKIP):
+            on = np.flatnonzero(~terminated)  # an ended episode takes no more frames
+            if on.size == 0:
+                break
+            x = s[on]
+            x[:, 0] = np.clip(x[:, 0] + move[on], lo, hi)
+            target = x[:, 3] + np.array([self._rngs[i].normal(0.0, 0.05) for i in on])
+            chase = np.clip(target - x[:, 1], -pong.OPPONENT_SPEED, pong.OPPONENT_SPEED)
+            x[:, 1] = np.clip(x[:, 1] + chase, lo, hi)
+            x[:, 2] += x[:, 6]
+            x[:, 3] += x[:, 7]
+            wall = np.abs(x[:, 3]) > 1.0
+            x[wall, 3] = np.sign(x[wall, 3]) * 2.0 - x[wall, 3]
+            x[wall, 7] = -x[wall, 7]
+            paddles = x[:, 0].copy(), x[:, 1].copy()  # PongEnv reads both before either side
+            for side, paddle in ((-1.0, paddles[0]), (1.0, paddles[1])):
+                for j in np.flatnonzero((side * x[:, 2] >= pong.PADDLE_X) & (side * x[:, 6] > 0)):
+                    offset = (x[j, 3] - paddle[j]) / pong.PADDLE_HALF
+                    if abs(offset) <= 1.0:  # hit: the angle follows the point of contact
+                        angle = offset * np.pi / 3
+                        x[j, 6] = -side * pong.BALL_SPEED * np.cos(angle)
+                        x[j, 7] = pong.BALL_SPEED * np.sin(angle)
+                        x[j, 2] = side * pong.PADDLE_X
+                    else:  # miss: a point for the other side
+                        self._reward[on[j]] = 10.0 if side > 0 else -10.0
+                        terminated[on[j]] = True
+            s[on] = x
+        np.clip(s[:, 2:6], -1.0, 1.0, out=s[:, 2:6])
+        return terminated
+
+    def _observe(self) -> np.ndarray:
+        return self.state[:, :6].astype(np.float32)
+
+    def _rewards(self, terminated: np.ndarray) -> np.ndarray:
+        return self._reward
+
+
 def _acrobot_obs(s: np.ndarray) -> np.ndarray:
     columns = [np.cos(s[:, 0]), np.sin(s[:, 0]), np.cos(s[:, 1]), np.sin(s[:, 1]), s[:, 2], s[:, 3]]
     return np.stack(columns, axis=1).astype(np.float32)
@@ -299,6 +370,8 @@ ARRAY_ENVS: dict[str, tuple[type[ClassicControlVectorEnv], float]] = {
     "ilpo/CartPoleStochastic-v1": (CartPoleVectorEnv, 0.5),
     "ilpo/MountainCarStochastic-v0": (MountainCarVectorEnv, 0.5),
     "ilpo/AcrobotStochastic-v1": (AcrobotVectorEnv, 0.5),
+    "ilpo/Pong-v0": (PongVectorEnv, 0.0),
+    "ilpo/PongStochastic-v0": (PongVectorEnv, 0.5),
 }
 
 

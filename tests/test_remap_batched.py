@@ -22,6 +22,7 @@ from ilpo.remap_batched import (
     remap_batched,
 )
 from ilpo.sinks import MemorySink
+from ilpo.vecenv import ARRAY_ENVS
 
 CONFIG = RemapConfig(steps=120, eval_every=40, batch_size=8, final_episodes=2)
 
@@ -172,20 +173,28 @@ def test_inputs_are_checked() -> None:
         remap_batched(models, "CartPole-v1", CONFIG, [[]])
 
 
-def test_environments_without_an_array_version_run_through_the_fallback() -> None:
-    # ilpo/Pong-v0 steps as a SyncVectorEnv of make_env: the same runs as remap_actions too.
-    (model,) = latent_models(6, [3])
+@pytest.mark.parametrize(
+    ("env_id", "obs_dim", "array"),
+    [("ilpo/Pong-v0", 6, True), ("LunarLander-v3", 8, False)],
+)
+def test_pong_and_the_fallback_environments_give_remap_actions_runs(
+    env_id: str, obs_dim: int, array: bool
+) -> None:
+    # Pong steps as arrays (PongVectorEnv), LunarLander as a SyncVectorEnv of make_env: both
+    # give the runs remap_actions gives.
+    assert (env_id in ARRAY_ENVS) == array
+    (model,) = latent_models(obs_dim, [3])
     config = RemapConfig(steps=40, eval_every=20, batch_size=8, final_episodes=1)
-    (results,) = remap_batched([model], "ilpo/Pong-v0", config, [[7, 8]])
+    (results,) = remap_batched([model], env_id, config, [[7, 8]])
     (finals,) = final_evaluation_batched(
-        [model], [[r.arn for r in results]], "ilpo/Pong-v0", 1, seeds=[[7, 8]]
+        [model], [[r.arn for r in results]], env_id, 1, seeds=[[7, 8]]
     )
     for r, seed in enumerate([7, 8]):
         single = remap_actions(
-            model, "ilpo/Pong-v0", config, seed=seed, sink=MemorySink(), callback=Callback(),
+            model, env_id, config, seed=seed, sink=MemorySink(), callback=Callback(),
             log_every=20,
         )  # fmt: skip
         assert_same_run(results[r], single)
         assert finals[r] == final_evaluation(
-            model, single.arn, "ilpo/Pong-v0", 1, seed=seed, callback=Callback()
+            model, single.arn, env_id, 1, seed=seed, callback=Callback()
         )

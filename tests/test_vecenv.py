@@ -37,6 +37,9 @@ def run_reference(env_id: str, seed: int, actions: np.ndarray) -> list[tuple]:
         ("ilpo/CartPoleStochastic-v1", 300, "random"),
         ("ilpo/MountainCarStochastic-v0", 450, "random"),
         ("ilpo/AcrobotStochastic-v1", 600, "random"),
+        ("ilpo/Pong-v0", 1500, "random"),  # a point ends an episode: many resets
+        ("ilpo/Pong-v0", 2500, "track"),  # rallies: bounces off both paddles
+        ("ilpo/PongStochastic-v0", 1500, "random"),
     ],
 )
 def test_array_env_matches_gymnasium_step_by_step(env_id: str, steps: int, policy: str) -> None:
@@ -49,6 +52,8 @@ def test_array_env_matches_gymnasium_step_by_step(env_id: str, steps: int, polic
     for t in range(steps):
         if policy == "balance":  # push towards the pole's lean: keeps CartPole up for a while
             actions[t] = (obs[:, 2] + 0.5 * obs[:, 3] > 0).astype(np.int64)
+        elif policy == "track":  # Pong: move the paddle towards the ball (1 up, 2 down)
+            actions[t] = np.where(obs[:, 3] > obs[:, 0], 1, 2)
         else:
             actions[t] = rng.integers(vec.single_action_space.n, size=len(SEEDS))
         rows.append((obs, *vec.step(actions[t])))
@@ -80,10 +85,10 @@ def test_reset_mask_reseeds_only_the_masked_sub_environments() -> None:
 
 
 def test_other_envs_fall_back_to_a_sync_vector_env_with_the_same_semantics() -> None:
-    vec = make_vector_env("ilpo/Pong-v0", 2)
-    assert "ilpo/Pong-v0" not in ARRAY_ENVS
+    vec = make_vector_env("ilpo/PongPixels-v0", 2)
+    assert "ilpo/PongPixels-v0" not in ARRAY_ENVS
     obs, _ = vec.reset(seed=[5, 6])
-    env = make_env("ilpo/Pong-v0")
+    env = make_env("ilpo/PongPixels-v0")
     ref, _ = env.reset(seed=6)
     np.testing.assert_array_equal(obs[1], ref)
     for _ in range(400):  # Pong episodes end after a point: autoreset as in the array envs
