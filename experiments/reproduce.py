@@ -56,6 +56,7 @@ from ilpo.sweep import (
     SweepConfig,
     SweepSummary,
     finalize_sweep,
+    finished_only,
     format_sweep,
     read_sweep,
     run_sweep,
@@ -153,7 +154,7 @@ def load_sweep(results: Path, protocol: Protocol, env: str) -> tuple[Path, Sweep
     previous = read_sweep(directory)
     if previous is None or previous.config != config:
         return None
-    return directory, summarize_dir(config, directory)
+    return directory, finished_only(summarize_dir(config, directory))
 
 
 def group_seconds(config: SweepConfig, directory: Path) -> dict[str, float]:

@@ -1100,6 +1100,8 @@ def render_markdown(rep: Reproduction) -> str:
                     if s.protocol != c.protocol
                     else ""
                 )
+                if out[-1]:  # a paragraph of its own after the previous sweep's figures
+                    out.append("")
                 out.append(
                     f"Sweep `{s.path}`{unfinished}: {s.finished} of {s.members} members finished"
                     + (

@@ -632,8 +632,22 @@ def read_member(
         status, error = "failed", (directory / ERROR_FILE).read_text().strip()[:2000]
     unique: list[tuple[int, float]] = []
     if directory.is_dir():
-        unique = read_unique_latents(directory / "metrics.jsonl") or read_unique_file(directory)
+        # A finished member's kept series first: what a clone of committed results reads too.
+        kept = read_unique_file(directory) if status == "succeeded" else []
+        unique = kept or read_unique_latents(directory / "metrics.jsonl")
     return member_record(group, seed, status, summary, unique, error=error)
+
+
+def finished_only(summary: SweepSummary) -> SweepSummary:
+    """The summary with the curves of finished members only: a report's view, which must not
+    depend on the partial runs (and uncommitted files) of a sweep still going on."""
+    members = [
+        m
+        if m.status == "succeeded"
+        else m.model_copy(update={"unique_latents": None, "return_curve": Curve()})
+        for m in summary.members
+    ]
+    return aggregate(summary.config, members, summary.status)
 
 
 def read_unique_file(directory: Path) -> list[tuple[int, float]]:

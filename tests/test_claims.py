@@ -30,7 +30,16 @@ from ilpo.claims import (
     table_reasons,
 )
 from ilpo.summary import CollapseVerdict
-from ilpo.sweep import MemberRecord, SweepConfig, SweepSummary, aggregate, read_sweep
+from ilpo.sweep import (
+    Curve,
+    MemberRecord,
+    SweepConfig,
+    SweepSummary,
+    UniqueLatents,
+    aggregate,
+    finished_only,
+    read_sweep,
+)
 from ilpo.testing import TINY_BUDGETS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -278,6 +287,17 @@ def test_reproduce_runs_a_claim_and_writes_the_report(tmp_path: Path) -> None:
     assert "| C10 | Stochastic environments do not change the collapse | Sec. 6.5, Fig. 9 |" in text
     assert "tiny: test: 1 seed x 1 remap" in text.replace("**", "")
 
+    # Regression: a clone of the committed results (no metrics.jsonl, no weights) rebuilds the
+    # same report; the unique-latent bands came from the local metrics.jsonl (every point)
+    # instead of the kept unique_latents.json (every 8th) and differed there.
+    for member in directory.glob("*/seed-*"):
+        for path in member.iterdir():
+            if path.name not in ("summary.json", "unique_latents.json"):
+                path.unlink()
+    clone = reproduce.build(results, [TINY], command="test")
+    assert clone.sweeps[0].unique_latents == rep.sweeps[0].unique_latents
+    assert clone.model_dump() == rep.model_dump()
+
     # --report-only on the same results with the real protocols: nothing of theirs ran
     assert reproduce.main(["--report-only", "--results", str(results), "--report", str(report),
                            "--data", str(data)]) == 0  # fmt: skip
@@ -311,3 +331,25 @@ def test_an_unfinished_better_protocol_does_not_hide_a_decided_verdict() -> None
         "Sweep `experiments/results/paper-lunarlander-v3` (paper protocol, unfinished: not "
         "judged yet): 24 of 48 members finished" in render_markdown(rep)
     )
+
+
+def test_a_report_reads_the_finished_members_only() -> None:
+    """Regression: the report's unique-latent bands of a group with no finished seed were the
+    partial curves of its running members (files a clone of the repository does not have)."""
+    running = summary_of(MC, {"ilpo-deterministic": [-200.0]})
+    curve = Curve(steps=[10, 20], values=[3.0, 2.0])
+    unique = UniqueLatents.model_validate(
+        {"points": 2, "final": 2.0, "mean": 2.5, "min": 2.0, "curve": curve.model_dump()}
+    )
+    done = running.members[0].model_copy(update={"unique_latents": unique, "return_curve": curve})
+    live = done.model_copy(update={"group": "ilpo-noisy", "expert": "noisy", "status": "running"})
+    summary = aggregate(MC, [done, live])
+    by_group = {g.group: g for g in summary.groups}
+    assert by_group["ilpo-noisy"].unique_latents.steps  # the live view shows the partial run
+    report = {g.group: g for g in finished_only(summary).groups}
+    assert report["ilpo-noisy"].unique_latents.steps == []
+    assert report["ilpo-noisy"].return_curve.steps == []
+    assert (
+        report["ilpo-deterministic"].unique_latents == by_group["ilpo-deterministic"].unique_latents
+    )
+    assert report["ilpo-noisy"].seeds == 1 and report["ilpo-noisy"].finished == 0
