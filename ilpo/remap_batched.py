@@ -252,9 +252,9 @@ class ArnStack(_Stack):
 
 GREEDY_CHUNK_BYTES = 48 * 2**20
 """Most ARN weight bytes whose greedy episodes are stepped together. Each greedy step reads
-every acting ARN's weights for one row each; 300 ARNs (83 MB) come from DRAM every step, half
-of them stay in cache from step to step: measured on this machine (12 x 25 MountainCar ARNs),
-two chunks of 150 take 0.7 of the time of one batch of 300."""
+every acting ARN's weights for one row each: 300 ARNs (83 MB) do not fit the cache and come
+from DRAM at every step, while 150 (41 MB) stay in it from step to step. Measured on this
+machine (12 x 25 MountainCar ARNs): two chunks of 150 take 0.7 of the time of one batch of 300."""
 
 
 @torch.no_grad()
