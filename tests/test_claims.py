@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from experiments import reproduce
+from experiments import export_sweep, reproduce
 from ilpo.claims import (
     CLAIMS,
     PAPER_TABLE1,
@@ -127,6 +127,15 @@ def test_the_committed_mountaincar_protocol_sweep_is_the_paper_protocols() -> No
     assert reproduce.sweep_dir(committed.parent, "quick", "MountainCar-v0", quick).name == (
         "quick-mountaincar-v0"
     )
+
+
+def test_the_committed_mountaincar_report_is_the_committed_sweeps() -> None:
+    # REPORT.md is written from sweep.json by export_sweep; it once said 24 of 72 members
+    # finished beside a sweep.json of all 72
+    committed = ROOT / "experiments" / "results" / "mountaincar-protocol"
+    summary = read_sweep(committed)
+    assert summary is not None
+    assert (committed / "REPORT.md").read_text() == export_sweep.report(summary)
 
 
 def verdict(claim_id: str, sweeps: dict[str, SweepSummary], tables: Any = ()) -> Any:
