@@ -4,6 +4,7 @@ its sweep is one group, the cheapest of the claims)."""
 
 from __future__ import annotations
 
+import shlex
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,7 @@ from ilpo.claims import (
     render_markdown,
     table_reasons,
 )
+from ilpo.cli import build_parser, sweep_config_from_args
 from ilpo.summary import CollapseVerdict
 from ilpo.sweep import (
     Curve,
@@ -43,6 +45,8 @@ from ilpo.sweep import (
 from ilpo.testing import TINY_BUDGETS
 
 ROOT = Path(__file__).resolve().parents[1]
+COMMITTED_MC = ROOT / "experiments" / "results" / "mountaincar-protocol"
+"""The committed paper-protocol MountainCar sweep (C2, C3)."""
 
 
 def collapse(collapsed: bool) -> CollapseVerdict:
@@ -118,13 +122,12 @@ def test_claims_that_read_one_environment_share_its_sweep() -> None:
 
 
 def test_the_committed_mountaincar_protocol_sweep_is_the_paper_protocols() -> None:
-    committed = ROOT / "experiments" / "results" / "mountaincar-protocol"
-    previous = read_sweep(committed)
+    previous = read_sweep(COMMITTED_MC)
     assert previous is not None
     assert previous.config == MC  # so run_sweep resumes it instead of refusing
-    assert reproduce.sweep_dir(committed.parent, "paper", "MountainCar-v0", MC) == committed
+    assert reproduce.sweep_dir(COMMITTED_MC.parent, "paper", "MountainCar-v0", MC) == COMMITTED_MC
     quick = env_sweep("MountainCar-v0", PROTOCOLS["quick"])
-    assert reproduce.sweep_dir(committed.parent, "quick", "MountainCar-v0", quick).name == (
+    assert reproduce.sweep_dir(COMMITTED_MC.parent, "quick", "MountainCar-v0", quick).name == (
         "quick-mountaincar-v0"
     )
 
@@ -132,10 +135,29 @@ def test_the_committed_mountaincar_protocol_sweep_is_the_paper_protocols() -> No
 def test_the_committed_mountaincar_report_is_the_committed_sweeps() -> None:
     # REPORT.md is written from sweep.json by export_sweep; it once said 24 of 72 members
     # finished beside a sweep.json of all 72
-    committed = ROOT / "experiments" / "results" / "mountaincar-protocol"
-    summary = read_sweep(committed)
+    summary = read_sweep(COMMITTED_MC)
     assert summary is not None
-    assert (committed / "REPORT.md").read_text() == export_sweep.report(summary)
+    assert (COMMITTED_MC / "REPORT.md").read_text() == export_sweep.report(summary)
+
+
+def _readme_command(start: str) -> list[str]:
+    """The README's shell command that starts with ``start``, continuation lines joined."""
+    lines = (ROOT / "README.md").read_text().splitlines()
+    first = next(i for i, line in enumerate(lines) if line.startswith(start))
+    text = lines[first]
+    while text.endswith("\\"):
+        first += 1
+        text = text[:-1] + " " + lines[first].strip()
+    return shlex.split(text)
+
+
+def test_the_readmes_protocol_command_resumes_the_committed_mountaincar_sweep() -> None:
+    # The committed sweep uses Table 2's |Z|; a command without --latents builds another sweep,
+    # which `ilpo sweep --out experiments/results/mountaincar-protocol` refuses to resume.
+    argv = _readme_command(".venv/bin/ilpo sweep --env MountainCar-v0")[1:]
+    committed = read_sweep(COMMITTED_MC)
+    assert committed is not None
+    assert sweep_config_from_args(build_parser().parse_args(argv)) == committed.config
 
 
 def verdict(claim_id: str, sweeps: dict[str, SweepSummary], tables: Any = ()) -> Any:

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import json
 import math
-import shlex
 from pathlib import Path
 
 import pytest
 from pydantic import ValidationError
 
-from ilpo.cli import EXIT_USAGE, build_parser, main, sweep_config_from_args
+from ilpo.cli import EXIT_USAGE, main
 from ilpo.summary import CollapseVerdict, CurvePoint, RemapRun, RunSummary
 from ilpo.sweep import (
     LOCK_FILE,
@@ -285,23 +284,3 @@ def test_cli_sweep_two_workers_succeeds(tmp_path: Path, capsys: pytest.CaptureFi
     assert [g.group for g in summary.groups] == ["ilpo-deterministic", "ilpo-mp-deterministic"]
     assert all(g.finished == 1 for g in summary.groups)
     assert "ilpo-mp-deterministic" in capsys.readouterr().out
-
-
-def _readme_command(start: str) -> list[str]:
-    """The README's shell command that starts with ``start``, continuation lines joined."""
-    lines = (Path(__file__).parents[1] / "README.md").read_text().splitlines()
-    first = next(i for i, line in enumerate(lines) if line.startswith(start))
-    text = lines[first]
-    while text.endswith("\\"):
-        first += 1
-        text = text[:-1] + " " + lines[first].strip()
-    return shlex.split(text)
-
-
-def test_the_readmes_protocol_command_resumes_the_committed_mountaincar_sweep() -> None:
-    # The committed sweep uses Table 2's |Z|; a command without --latents builds another sweep,
-    # which `ilpo sweep --out experiments/results/mountaincar-protocol` refuses to resume.
-    argv = _readme_command(".venv/bin/ilpo sweep --env MountainCar-v0")[1:]
-    committed = read_sweep(Path(__file__).parents[1] / "experiments/results/mountaincar-protocol")
-    assert committed is not None
-    assert sweep_config_from_args(build_parser().parse_args(argv)) == committed.config
