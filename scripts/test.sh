@@ -7,4 +7,6 @@ cd "$(dirname "$0")/.."
 scripts/setup.sh
 scripts/install-browser.sh
 scripts/install-postgres.sh
+# Ray and PostgreSQL are installed now: their tests fail, not skip, if either is missing.
+export ILPO_TEST_REQUIRE_SERVICES=1
 exec .venv/bin/python -m pytest "$@"

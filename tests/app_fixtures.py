@@ -21,7 +21,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import httpx
 import pytest
@@ -34,6 +34,18 @@ from app.settings import Settings
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
+REQUIRE_SERVICES_ENV = "ILPO_TEST_REQUIRE_SERVICES"
+"""Set to 1 by scripts/test.sh, which installs Ray and PostgreSQL: there a missing or broken
+one fails its tests instead of skipping them."""
+
+
+def missing_service(reason: str) -> NoReturn:
+    """Skips the test for lack of an optional service, or fails it where the service is
+    required (``REQUIRE_SERVICES_ENV``)."""
+    if os.environ.get(REQUIRE_SERVICES_ENV) == "1":
+        pytest.fail(f"{reason} ({REQUIRE_SERVICES_ENV}=1: scripts/test.sh installs it)")
+    pytest.skip(reason)
+
 
 TINY_RUN: dict[str, Any] = {
     "env": "CartPole-v1",

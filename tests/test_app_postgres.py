@@ -21,7 +21,14 @@ import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 from app_fixtures import *  # noqa: F403
-from app_fixtures import MINIMAL_RUN, FakeExecutor, ingest, make_settings, started
+from app_fixtures import (
+    MINIMAL_RUN,
+    FakeExecutor,
+    ingest,
+    make_settings,
+    missing_service,
+    started,
+)
 from fastapi.testclient import TestClient
 from postgres_server import PostgresServer, PostgresUnavailable
 from sqlalchemy import inspect
@@ -66,7 +73,7 @@ def pg() -> Iterator[PostgresServer]:
     try:
         server = PostgresServer.start()
     except PostgresUnavailable as exc:
-        pytest.skip(f"no PostgreSQL server: {exc}")
+        missing_service(f"no PostgreSQL server: {exc}")
     yield server
     server.stop()
 

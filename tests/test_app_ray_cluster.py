@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 from app_fixtures import *  # noqa: F403
-from app_fixtures import MINIMAL_RUN, REPO, TESTS, Server, free_port, wait_for
+from app_fixtures import MINIMAL_RUN, REPO, TESTS, Server, free_port, missing_service, wait_for
 
 pytest.importorskip("ray")
 
@@ -40,7 +40,7 @@ def cluster() -> Iterator[str]:
     """A one-node cluster with 2 CPUs on free loopback ports; stopped and removed at the end."""
     ray = _ray_cli()
     if ray is None:
-        pytest.skip("the `ray` command is not installed")
+        missing_service("the `ray` command is not installed")
     tmp = Path(tempfile.mkdtemp(prefix="rc", dir="/tmp"))  # short: socket path limits
     port = free_port()
     env = dict(os.environ)
@@ -62,7 +62,7 @@ def cluster() -> Iterator[str]:
     started = subprocess.run(args, env=env, capture_output=True, text=True, timeout=120)
     try:
         if started.returncode != 0:
-            pytest.skip(f"ray start failed: {(started.stdout + started.stderr)[-1500:]}")
+            missing_service(f"ray start failed: {(started.stdout + started.stderr)[-1500:]}")
         yield f"127.0.0.1:{port}"
     finally:
         _stop_cluster(tmp)
