@@ -31,6 +31,17 @@ machine loaded by two experiments; the same return curves and final returns), ab
 Chunking the ARN updates the same way gave nothing (118 to 126 ms a step for 1 to 12 chunks):
 that step is bound by the batched products' arithmetic and Adam's streaming.
 
+Then the greedy actions (greedy episodes and the acting step: one or two rows per ARN) went
+through ``ilpo.native``'s compiled loop, which reads each weight matrix once without packing it.
+Another machine (AMD EPYC with AVX2, effective cache below 10 MB, noisy neighbours): the batched
+engine's CPU time on these defaults, six A/B pairs in one process, alternating, identical
+results: median 32.6 s (torch) -> 30.4 s (compiled), 7% less; greedy episodes of 300 ARNs
+alone 1.87 -> 1.41 s. Ratio there: 8.4x before (batched 16,273 vs 1,929 env-steps per CPU s).
+Still short of 10x: more than half of the batched time (55% here, 64% at the paper's budget)
+is the ARN update: batched products at MKL's ~55 GFLOPS for these shapes (88 for a large
+square product) and Adam streaming ~580 MB a step at ~37 GB/s. torch.compile's C++ GEMM
+templates (max-autotune) were 3x faster on the |Z|-row products but slower on the whole step.
+
     .venv/bin/python bench/bench_remap.py [--env MountainCar-v0 CartPole-v1] [--steps 200]
 """
 
@@ -42,6 +53,7 @@ import time
 
 import torch
 
+from ilpo import native
 from ilpo.callbacks import Callback
 from ilpo.config import RemapConfig
 from ilpo.envs import env_info
@@ -169,7 +181,15 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print(f"torch {torch.__version__}, {args.threads} thread(s); load average {load()}")
+    compiled = (
+        "compiled (ilpo.native)"
+        if native.library() is not None
+        else "torch (ILPO_NATIVE=0 or no cc)"
+    )
+    print(
+        f"torch {torch.__version__}, {args.threads} thread(s); greedy passes: {compiled}; "
+        f"load average {load()}"
+    )
     torch.optim.Adam([torch.zeros(1, requires_grad=True)])  # the first optimizer imports a lot
     for env_id in args.env:
         bench_env(env_id, args)

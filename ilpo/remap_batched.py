@@ -13,7 +13,8 @@ algorithm of ``ilpo.remap.remap_actions``, run for run:
 - the frozen latent models are stacked too (``LatentStack``): acting and z* labelling of all
   runs are a few batched matrix products, each run using its own model's pi and G;
 - the greedy episodes (every ``eval_every`` steps, and the final ones) of all runs are stepped
-  together, a mask keeping the finished episodes' returns fixed.
+  together, a mask keeping the finished episodes' returns fixed; their actions and the acting
+  step's go through ``ilpo.native``'s compiled loop where it compiled (torch otherwise).
 
 So a run's trajectory (actions, z* counts, return curve) is the one ``remap_actions`` produces with
 the same seed, and its ARN weights agree up to float rounding: the stacked products (and the
@@ -32,6 +33,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ilpo import native
 from ilpo.callbacks import Callback, TrainingStopped
 from ilpo.config import RemapConfig
 from ilpo.envs import env_info
@@ -43,6 +45,12 @@ from ilpo.vecenv import make_vector_env
 
 Device = torch.device | str
 SLOPE = 0.2  # LeakyReLU's negative slope (ilpo.models.leaky)
+
+NATIVE_MAX_ROWS = 2
+"""Rows per network up to which ``ArnStack.greedy_actions`` uses the compiled loop: with more,
+a batched matrix product reuses each weight matrix enough to be faster. Measured on MountainCar
+ARNs (compiled vs torch): 300 x 1 row 4.6 vs 6.4 ms, 300 x 2 rows 5.6-7.0 vs 7.9-8.4 ms,
+50 x 10 rows 3.3 vs 1.8 ms."""
 
 
 def _leaky_(x: torch.Tensor) -> torch.Tensor:
@@ -175,6 +183,20 @@ class ArnStack(_Stack):
         one_hot = F.one_hot(latents, self.n_latents).to(states.dtype)
         x = torch.baddbmm(self._linear(h_state, "fc1"), one_hot, z_table)
         return self._linear(leaky(self._linear(leaky(x), "fc2")), "out")
+
+    @torch.no_grad()
+    def greedy_actions(
+        self, states: torch.Tensor, latents: torch.Tensor, z_table: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """argmax_a of ``__call__``: (N, B) actions. A few rows per network on the CPU go through
+        ``ilpo.native``'s loop (each weight matrix read once, no packing), where it compiled."""
+        if (
+            states.shape[1] <= NATIVE_MAX_ROWS
+            and states.device.type == "cpu"
+            and native.library() is not None
+        ):
+            return native.arn_greedy(self.params, states, latents, z_table)
+        return self(states, latents, z_table).argmax(dim=-1)
 
     @torch.no_grad()
     def loss_and_grads(
@@ -314,9 +336,8 @@ def _greedy_chunk(
             z = torch.zeros((latents.size, per_model), dtype=torch.int64, device=device)
             z[models] = lat.greedy(lat.encode(states.view(latents.size, per_model, -1)[models]))
             by_net = states.view(arns.size, per_arn, -1)[nets]
-            logits = net(by_net, z.view(arns.size, per_arn)[nets], z_table)
             actions = torch.zeros((arns.size, per_arn), dtype=torch.int64, device=device)
-            actions[nets] = logits.argmax(dim=-1)
+            actions[nets] = net.greedy_actions(by_net, z.view(arns.size, per_arn)[nets], z_table)
             actions = actions.reshape(n_rows).cpu().numpy()
             obs, rewards, terminated, truncated, _ = env.step(actions)
             returns[running] += rewards[running]
@@ -519,7 +540,7 @@ def _remap_group(
             code = latents.encode(s.view(n_models, repeats, obs_dim))
             with torch.no_grad():
                 z = latents.greedy(code).view(runs, 1)
-                greedy = arns(s[:, None], z).argmax(dim=-1).view(runs).cpu().numpy()
+                greedy = arns.greedy_actions(s[:, None], z).view(runs).cpu().numpy()
             actions = np.where(explore, random_action, greedy)
             next_obs, rewards, terminated, truncated, env_out = env.step(actions)
             done = terminated | truncated

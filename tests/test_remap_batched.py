@@ -10,6 +10,7 @@ import torch
 import torch.nn.functional as F
 
 import ilpo.remap_batched as remap_batched_module
+from ilpo import native
 from ilpo.callbacks import Callback, TrainingStopped
 from ilpo.config import RemapConfig
 from ilpo.models import ActionRemapper, LatentModel
@@ -57,17 +58,22 @@ def assert_same_run(batched: RemapResult, single: RemapResult) -> None:
 
 
 @pytest.mark.parametrize(
-    ("env_id", "obs_dim", "latents", "chunk_bytes"),
+    ("env_id", "obs_dim", "latents", "chunk_bytes", "compiled"),
     [
-        ("CartPole-v1", 4, [2, 3], None),  # the |Z| = 3 model is remapped in a group of its own
-        ("ilpo/MountainCarStochastic-v0", 2, [3], None),
-        ("CartPole-v1", 4, [2, 2, 2], 1),  # greedy episodes a model at a time
+        ("CartPole-v1", 4, [2, 3], None, True),  # the |Z| = 3 model is in a group of its own
+        ("ilpo/MountainCarStochastic-v0", 2, [3], None, True),
+        ("ilpo/MountainCarStochastic-v0", 2, [3], None, False),  # greedy passes in torch
+        ("CartPole-v1", 4, [2, 2, 2], 1, True),  # greedy episodes a model at a time
     ],
 )
 def test_batched_runs_equal_remap_actions_run_by_run(
-    env_id: str, obs_dim: int, latents: list[int], chunk_bytes: int | None,
-    monkeypatch: pytest.MonkeyPatch,
+    env_id: str, obs_dim: int, latents: list[int], chunk_bytes: int | None, compiled: bool,
+    monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest,
 ) -> None:  # fmt: skip
+    # ilpo.native's compiled greedy loop where cc is found, torch's passes without it
+    monkeypatch.setenv("ILPO_NATIVE", "1" if compiled else "0")
+    native.library.cache_clear()
+    request.addfinalizer(native.library.cache_clear)
     if chunk_bytes is not None:
         monkeypatch.setattr(remap_batched_module, "GREEDY_CHUNK_BYTES", chunk_bytes)
     models = latent_models(obs_dim, latents)

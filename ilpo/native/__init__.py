@@ -1,0 +1,169 @@
+"""Compiled loops for the batched remapping's greedy passes: a few rows per stacked network.
+
+Batched remapping steps 300 action remapping networks with one row each (a greedy episode, the
+acting step). A batched matrix product packs each network's weight matrix before using it once;
+``greedy.c`` streams each matrix once for all rows of its network, with the layers, the z
+lookup and the argmax in one call. On 300 MountainCar ARNs (one thread, AVX2): a greedy step of
+one row each 4.6 ms instead of torch's 6.4, the acting step (z term per row) 6.5 instead of
+9.6; a whole 12 x 25 remapping group 7% less CPU time (bench/bench_remap.py). With many rows
+per network a batched product reuses each matrix enough to win (``NATIVE_MAX_ROWS``).
+
+``greedy.c`` is compiled on first use with the system's C compiler (``$CC``, else ``cc``;
+``-O3 -march=native``) into ``$XDG_CACHE_HOME/ilpo-studio/native`` (``~/.cache`` by default),
+under a name that hashes the source, the compiler and the CPU. Where there is no compiler, it
+fails, or ``ILPO_NATIVE=0``, ``library()`` is None and the callers compute the same passes
+with torch. Both sum in their own order: the argmax can differ only at a near tie.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Mapping
+from functools import cache
+from pathlib import Path
+
+import torch
+
+log = logging.getLogger(__name__)
+SOURCE = Path(__file__).with_name("greedy.c")
+_FLAGS = (["-O3", "-march=native"], ["-O3"])  # -march=native is unknown to a few compilers
+
+_SIZE, _PTR = ctypes.c_long, ctypes.c_void_p
+
+
+def enabled() -> bool:
+    """False where ``ILPO_NATIVE=0``: torch computes the greedy passes."""
+    return os.environ.get("ILPO_NATIVE", "1") != "0"
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "ilpo-studio" / "native"
+
+
+def _cpu() -> str:
+    """What -march=native compiles for: the CPU's model and flags."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return platform.processor() or platform.machine()
+    keys = ("model name", "flags", "Features", "CPU part")
+    return "\n".join(sorted({line for line in lines if line.split(":")[0].strip() in keys}))
+
+
+def _compile(compiler: str, target: Path) -> bool:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    for flags in _FLAGS:
+        # Several workers may compile at once: each into its own file, then one atomic rename.
+        fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
+        os.close(fd)
+        cmd = [compiler, *flags, "-shared", "-fPIC", "-o", tmp, str(SOURCE), "-lm"]
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        if done.returncode == 0:
+            os.replace(tmp, target)
+            return True
+        os.unlink(tmp)
+        log.debug("%s failed: %s", " ".join(cmd), done.stderr.strip())
+    return False
+
+
+@cache
+def library() -> ctypes.CDLL | None:
+    """The compiled ``greedy.c`` (compiled on first use), or None: use torch."""
+    if not enabled():
+        return None
+    compiler = shutil.which(os.environ.get("CC", "cc"))
+    if compiler is None:
+        log.info("no C compiler: the batched greedy passes run in torch")
+        return None
+    try:
+        version = subprocess.run(
+            [compiler, "--version"], capture_output=True, text=True, timeout=30
+        ).stdout
+        key = hashlib.sha256("\0".join([SOURCE.read_text(), version, _cpu()]).encode())
+        target = _cache_dir() / f"greedy-{key.hexdigest()[:16]}.so"
+        if not target.exists() and not _compile(compiler, target):
+            log.warning("compiling %s failed: the batched greedy passes run in torch", SOURCE)
+            return None
+        lib = ctypes.CDLL(str(target))
+    except (OSError, subprocess.SubprocessError) as err:
+        log.warning("no compiled greedy passes (%s): they run in torch", err)
+        return None
+    lib.arn_greedy.restype = ctypes.c_int
+    lib.arn_greedy.argtypes = [_SIZE] * 9 + [_PTR] * 17
+    return lib
+
+
+def _ptr(t: torch.Tensor | None) -> int | None:
+    return None if t is None else t.data_ptr()
+
+
+def _tensor(
+    t: torch.Tensor, shape: tuple[int, ...], dtype: torch.dtype = torch.float32
+) -> torch.Tensor:
+    """``t`` as a contiguous CPU tensor of ``shape``: the C loops trust the sizes they get."""
+    if t.device.type != "cpu" or t.dtype != dtype or tuple(t.shape) != shape:
+        got = f"{t.dtype} {tuple(t.shape)} on {t.device}"
+        raise ValueError(f"expected a CPU {dtype} tensor of shape {shape}, got {got}")
+    return t.detach().contiguous()
+
+
+def _dense(
+    params: Mapping[str, torch.Tensor], name: str, size: int, fan_in: int
+) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """A stacked layer's (weight (size, in, out), bias (size, 1, out), out), checked."""
+    weight = params[f"{name}.weight"]
+    out = weight.shape[-1]
+    return (
+        _tensor(weight, (size, fan_in, out)),
+        _tensor(params[f"{name}.bias"], (size, 1, out)),
+        out,
+    )
+
+
+def arn_greedy(
+    params: Mapping[str, torch.Tensor],
+    states: torch.Tensor,
+    latents: torch.Tensor,
+    z_table: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """argmax_a ARN(s, z) for (N, R, D) states and (N, R) latents of N stacked ARNs
+    (``ArnStack``'s parameters): (N, R) int64. ``z_table``: the stack's ``z_table()`` while its
+    weights stay fixed (greedy episodes); without it each row's z term is computed."""
+    lib = library()
+    assert lib is not None, "check library() first"
+    n, r, d = states.shape
+    states = _tensor(states, (n, r, d))
+    w1, b1, h1 = _dense(params, "encoder.fc1", n, d)
+    w2, b2, h2 = _dense(params, "encoder.fc2", n, h1)
+    w3, b3, h3 = _dense(params, "fc1", n, h2)
+    w4, b4, h4 = _dense(params, "fc2", n, h3)
+    w5, b5, n_actions = _dense(params, "out", n, h4)
+    n_latents = params["z_embed.weight"].shape[1]
+    zw, zb = (
+        _tensor(params["z_embed.weight"], (n, n_latents, h2)),
+        _tensor(params["z_embed.bias"], (n, 1, h2)),
+    )
+    wz = _tensor(params["fc1.z.weight"], (n, h2, h3))
+    table = None if z_table is None else _tensor(z_table, (n, n_latents, h3))
+    latents = _tensor(latents, (n, r), torch.int64)
+    if latents.numel() and (int(latents.min()) < 0 or int(latents.max()) >= n_latents):
+        raise ValueError(f"latents must lie in [0, {n_latents})")
+    actions = torch.empty((n, r), dtype=torch.int64)
+    if actions.numel() == 0:
+        return actions
+    rc = lib.arn_greedy(
+        n, r, d, h1, h2, h3, h4, n_actions, n_latents, _ptr(states), _ptr(latents), _ptr(w1),
+        _ptr(b1), _ptr(w2), _ptr(b2), _ptr(w3), _ptr(b3), _ptr(table), _ptr(zw), _ptr(zb),
+        _ptr(wz), _ptr(w4), _ptr(b4), _ptr(w5), _ptr(b5), _ptr(actions),
+    )  # fmt: skip
+    if rc != 0:
+        raise MemoryError("arn_greedy: out of memory")
+    return actions
