@@ -2,9 +2,10 @@
  *
  * Stacked weights are (N, in, out) row-major and biases (N, 1, out), as ilpo.remap_batched
  * keeps them. With one row per network a batched GEMM packs each weight matrix before using it
- * once; these loops stream each matrix once for all rows of its network instead. Plain IEEE
- * float arithmetic (no -ffast-math): sums run k = 0, 1, ... per output, which may round
- * differently from a BLAS, never systematically. */
+ * once; these loops stream each matrix once for all rows of its network instead. IEEE float
+ * arithmetic without -ffast-math (products fused into FMAs where the CPU has them, as a BLAS
+ * does): sums run k = 0, 1, ... per output, which may round differently from a BLAS, never
+ * systematically. */
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
