@@ -26,6 +26,12 @@ On a quiet machine (load 0.6-0.9, the other core idle), defaults: latent learnin
 2.81x (ensemble 1,180-1,316 seed-steps/s, one by one 465-469), end to end 3.05x (run_group
 4.5 s, one by one 13.7 s).
 
+On another machine (AMD EPYC with AVX2 only, effective cache below 10 MB; 2026-12-22, idle,
+defaults) the targets were missed: latent learning 2.00x and 2.05x (ensemble 535-643
+seed-steps/s, one by one 261-321), end to end 2.74x and 2.92x (run_group 9.5-10.5 CPU s, one by
+one 25.9-30.5). There MKL's batched products run at ~24 GFLOPS on the (12, 32, 256) x
+(12, 256, 256) shape (half of the ensemble step is batched products, a ninth fused Adam).
+
     .venv/bin/python bench/bench_sweep.py [--seeds 12] [--steps 600] [--rounds 2] [--skip-e2e]
 """
 
