@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from app_fixtures import missing_service
 
 from ilpo import native
 from ilpo.models import ActionRemapper
@@ -23,7 +24,8 @@ def _fresh_library() -> Iterator[None]:
 
 def compiled() -> bool:
     if shutil.which("cc") is None:
-        pytest.skip("no C compiler (cc): the compiled loop is optional")
+        # optional for users; under scripts/test.sh (whose setup compiles box2d with it) a failure
+        missing_service("no C compiler (cc): the compiled loop is optional")
     assert native.library() is not None, "cc is there, so greedy.c must compile"
     return True
 
