@@ -62,6 +62,15 @@ def _leaky_grad(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
     return torch.ops.aten.leaky_relu_backward(grad, out, SLOPE, True)
 
 
+def _native(states: torch.Tensor) -> bool:
+    """Whether ``ilpo.native``'s loops take this pass: float32 on the CPU, where they compiled."""
+    return (
+        states.device.type == "cpu"
+        and states.dtype == torch.float32
+        and native.library() is not None
+    )
+
+
 class _Stack:
     """Per-member weights of several networks of one shape, stacked on dim 0 as (K, in, out)."""
 
@@ -190,11 +199,7 @@ class ArnStack(_Stack):
     ) -> torch.Tensor:
         """argmax_a of ``__call__``: (N, B) actions. A few rows per network on the CPU go through
         ``ilpo.native``'s loop (each weight matrix read once, no packing), where it compiled."""
-        if (
-            states.shape[1] <= NATIVE_MAX_ROWS
-            and states.device.type == "cpu"
-            and native.library() is not None
-        ):
+        if states.shape[1] <= NATIVE_MAX_ROWS and _native(states):
             return native.arn_greedy(self.params, states, latents, z_table)
         return self(states, latents, z_table).argmax(dim=-1)
 
@@ -208,9 +213,12 @@ class ArnStack(_Stack):
         ``__call__`` and autograd's backward of it, by hand: the gradient buffers are kept
         from step to step (300 ARNs' weight gradients are ~80 MB: freshly allocated, they
         page-fault on every step) and only each layer's output is kept (a LeakyReLU's output
-        has the sign of its input). Same arithmetic; sums may add in another order.
+        has the sign of its input). Same arithmetic; sums may add in another order. On the CPU
+        ``ilpo.native``'s loop computes it, where it compiled (network by network in cache).
         """
         p, g = self.params, self._grad_buffers()
+        if _native(states):
+            return native.arn_loss_grads(p, g, states, actions, latents)
         batch = latents.shape[1]
         a1 = _leaky_(torch.baddbmm(p["encoder.fc1.bias"], states, p["encoder.fc1.weight"]))
         hs = _leaky_(torch.baddbmm(p["encoder.fc2.bias"], a1, p["encoder.fc2.weight"]))

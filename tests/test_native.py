@@ -1,13 +1,16 @@
-"""The compiled greedy loop (ilpo.native) gives torch's greedy actions, and never is a must."""
+"""The compiled loops (ilpo.native) give torch's greedy actions and ARN gradients, and never
+are a must."""
 
 from __future__ import annotations
 
+import copy
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import torch
+import torch.nn.functional as F
 from app_fixtures import missing_service
 
 from ilpo import native
@@ -26,7 +29,7 @@ def compiled() -> bool:
     if shutil.which("cc") is None:
         # optional for users; under scripts/test.sh (whose setup compiles box2d with it) a failure
         missing_service("no C compiler (cc): the compiled loop is optional")
-    assert native.library() is not None, "cc is there, so greedy.c must compile"
+    assert native.library() is not None, "cc is there, so greedy.c and update.c must compile"
     return True
 
 
@@ -87,16 +90,104 @@ def test_bad_input_is_refused_before_the_c_loop_reads_it() -> None:
     assert empty.shape == (3, 0)
 
 
+def torch_loss_and_grads(
+    arns: ArnStack, states: torch.Tensor, actions: torch.Tensor, latents: torch.Tensor
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Autograd's answer: each network's mean cross-entropy, and the gradient of their sum."""
+    params = {name: p.detach().clone().requires_grad_(True) for name, p in arns.params.items()}
+    twin = copy.copy(arns)
+    twin.params = params
+    logits = twin(states, latents)
+    losses = F.cross_entropy(logits.transpose(1, 2), actions, reduction="none").mean(dim=1)
+    losses.sum().backward()
+    return losses.detach(), {name: p.grad for name, p in params.items()}  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    ("obs_dim", "n_latents", "n_actions", "batch"),
+    # the paper's MountainCar batch; rows, latents and actions off the kernel's blocks of 8 and
+    # 6; more than 8 latents and actions (their vector paths)
+    [(2, 3, 3, 32), (4, 2, 2, 7), (8, 5, 9, 13), (6, 11, 3, 1), (3, 9, 17, 40)],
+)
+@pytest.mark.parametrize("native_on", [True, False])  # the compiled loop, torch's by hand
+def test_the_update_gives_autograds_losses_and_gradients(
+    obs_dim: int, n_latents: int, n_actions: int, batch: int, native_on: bool,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    if native_on:
+        compiled()
+    else:
+        monkeypatch.setenv("ILPO_NATIVE", "0")
+        assert native.library() is None
+    arns = stack(5, obs_dim, n_latents, n_actions)
+    for p in arns.parameters():
+        p.requires_grad_(True)  # as during remapping
+    states = torch.randn(5, batch, obs_dim) * 3
+    actions = torch.randint(n_actions, (5, batch))
+    latents = torch.randint(n_latents, (5, batch))
+    expected, expected_grads = torch_loss_and_grads(arns, states, actions, latents)
+    losses = arns.loss_and_grads(states, actions, latents)
+    torch.testing.assert_close(losses, expected, rtol=1e-5, atol=1e-6)
+    for name, p in arns.params.items():
+        torch.testing.assert_close(p.grad, expected_grads[name], rtol=1e-4, atol=1e-6, msg=name)
+
+
+def test_bad_input_is_refused_before_the_compiled_update_reads_it() -> None:
+    compiled()
+    arns = stack(3, 4, 3, 2)
+    grads = {name: torch.zeros_like(p) for name, p in arns.params.items()}
+    states, actions, latents = torch.randn(3, 5, 4), torch.randint(2, (3, 5)), torch.ones(3, 5)
+    latents = latents.long()
+    with pytest.raises(ValueError, match="shape"):
+        native.arn_loss_grads(arns.params, grads, torch.randn(3, 5, 6), actions, latents)
+    with pytest.raises(ValueError, match=r"actions must lie in \[0, 2\)"):
+        native.arn_loss_grads(arns.params, grads, states, torch.full((3, 5), 2), latents)
+    with pytest.raises(ValueError, match=r"latents must lie in \[0, 3\)"):
+        native.arn_loss_grads(arns.params, grads, states, actions, latents - 2)
+    with pytest.raises(ValueError, match="int64"):
+        native.arn_loss_grads(arns.params, grads, states, actions.int(), latents)
+    with pytest.raises(ValueError, match=r"fc2\.weight's gradient"):
+        bad = dict(grads, **{"fc2.weight": grads["fc2.weight"].transpose(1, 2)})
+        native.arn_loss_grads(arns.params, bad, states, actions, latents)
+    with pytest.raises(ValueError, match="at least one row"):
+        empty = torch.zeros((3, 0), dtype=torch.int64)
+        native.arn_loss_grads(arns.params, grads, torch.randn(3, 0, 4), empty, empty)
+    assert all(not g.any() for g in grads.values())  # nothing was written
+
+
 def test_it_compiles_once_into_the_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     compiled()
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     native.library.cache_clear()
     assert native.library() is not None
-    (built,) = (tmp_path / "ilpo-studio" / "native").glob("greedy-*.so")
+    (built,) = (tmp_path / "ilpo-studio" / "native").glob("arn-*.so")
     stamp = built.stat().st_mtime_ns
     native.library.cache_clear()
     assert native.library() is not None
     assert built.stat().st_mtime_ns == stamp  # loaded, not compiled again
+
+
+def test_a_build_without_march_native_gives_the_same(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The fallback flags (plain -O3: SSE2 on x86-64, no FMA) build loops that agree too."""
+    compiled()
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setattr(native, "_FLAGS", (["-O3"],))
+    native.library.cache_clear()
+    assert native.library() is not None
+    arns = stack(4, 3, 9, 5)
+    for p in arns.parameters():
+        p.requires_grad_(True)
+    states, actions = torch.randn(4, 11, 3), torch.randint(5, (4, 11))
+    latents = torch.randint(9, (4, 11))
+    expected, expected_grads = torch_loss_and_grads(arns, states, actions, latents)
+    torch.testing.assert_close(arns.loss_and_grads(states, actions, latents), expected)
+    for name, p in arns.params.items():
+        torch.testing.assert_close(p.grad, expected_grads[name], rtol=1e-4, atol=1e-6, msg=name)
+    with torch.no_grad():
+        greedy = arns(states[:, :1], latents[:, :1]).argmax(dim=-1)
+    assert torch.equal(arns.greedy_actions(states[:, :1], latents[:, :1]), greedy)
 
 
 @pytest.mark.parametrize(

@@ -1,18 +1,24 @@
-"""Compiled loops for the batched remapping's greedy passes: a few rows per stacked network.
+"""Compiled loops for batched remapping: the greedy passes and the ARN update of stacked ARNs.
 
-Batched remapping steps 300 action remapping networks with one row each (a greedy episode, the
-acting step). A batched matrix product packs each network's weight matrix before using it once;
-``greedy.c`` streams each matrix once for all rows of its network, with the layers, the z
-lookup and the argmax in one call. On 300 MountainCar ARNs (one thread, AVX2): a greedy step of
-one row each 4.6 ms instead of torch's 6.4, the acting step (z term per row) 6.5 instead of
-9.6; a whole 12 x 25 remapping group 7% less CPU time (bench/bench_remap.py). With many rows
-per network a batched product reuses each matrix enough to win (``NATIVE_MAX_ROWS``).
+Batched remapping steps 300 action remapping networks at once (``ilpo.remap_batched``):
 
-``greedy.c`` is compiled on first use with the system's C compiler (``$CC``, else ``cc``;
-``-O3 -march=native``) into ``$XDG_CACHE_HOME/ilpo-studio/native`` (``~/.cache`` by default),
-under a name that hashes the source, the compiler and the CPU. Where there is no compiler, it
-fails, or ``ILPO_NATIVE=0``, ``library()`` is None and the callers compute the same passes
-with torch. Both sum in their own order: the argmax can differ only at a near tie.
+- ``greedy.c``: greedy actions with one row per network (a greedy episode, the acting step). A
+  batched matrix product packs each network's weight matrix before using it once; this loop
+  streams each matrix once for all rows of its network, with the layers, the z lookup and the
+  argmax in one call. On 300 MountainCar ARNs (one thread, AVX2): a greedy step of one row each
+  4.6 ms instead of torch's 6.4, the acting step (z term per row) 6.5 instead of 9.6. With many
+  rows per network a batched product reuses each matrix enough to win (``NATIVE_MAX_ROWS``).
+- ``update.c``: each ARN's cross-entropy and its gradient on its replay batch of 32 rows, one
+  network at a time while its weights and activations stay in the cache, all products through
+  one register-blocked kernel. On 300 MountainCar ARNs: 52 ms instead of torch's 84 to 110
+  (``ArnStack.loss_and_grads``); Adam stays torch's.
+
+Both are compiled on first use with the system's C compiler (``$CC``, else ``cc``; ``-O3
+-march=native``) into one library in ``$XDG_CACHE_HOME/ilpo-studio/native`` (``~/.cache`` by
+default), under a name that hashes the sources, the compiler and the CPU. Where there is no
+compiler, it fails, or ``ILPO_NATIVE=0``, ``library()`` is None and the callers compute the
+same with torch. Each sums in its own order: results agree to float rounding (an argmax can
+differ only at a near tie).
 """
 
 from __future__ import annotations
@@ -32,14 +38,15 @@ from pathlib import Path
 import torch
 
 log = logging.getLogger(__name__)
-SOURCE = Path(__file__).with_name("greedy.c")
+SOURCES = tuple(Path(__file__).with_name(name) for name in ("greedy.c", "update.c"))
+HEADERS = (Path(__file__).with_name("kernels.h"),)
 _FLAGS = (["-O3", "-march=native"], ["-O3"])  # -march=native is unknown to a few compilers
 
 _SIZE, _PTR = ctypes.c_long, ctypes.c_void_p
 
 
 def enabled() -> bool:
-    """False where ``ILPO_NATIVE=0``: torch computes the greedy passes."""
+    """False where ``ILPO_NATIVE=0``: torch computes the greedy passes and the ARN update."""
     return os.environ.get("ILPO_NATIVE", "1") != "0"
 
 
@@ -64,7 +71,7 @@ def _compile(compiler: str, target: Path) -> bool:
         # Several workers may compile at once: each into its own file, then one atomic rename.
         fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
         os.close(fd)
-        cmd = [compiler, *flags, "-shared", "-fPIC", "-o", tmp, str(SOURCE), "-lm"]
+        cmd = [compiler, *flags, "-shared", "-fPIC", "-o", tmp, *map(str, SOURCES), "-lm"]
         done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         if done.returncode == 0:
             os.replace(tmp, target)
@@ -76,28 +83,31 @@ def _compile(compiler: str, target: Path) -> bool:
 
 @cache
 def library() -> ctypes.CDLL | None:
-    """The compiled ``greedy.c`` (compiled on first use), or None: use torch."""
+    """The compiled ``greedy.c`` and ``update.c`` (compiled on first use), or None: use torch."""
     if not enabled():
         return None
     compiler = shutil.which(os.environ.get("CC", "cc"))
     if compiler is None:
-        log.info("no C compiler: the batched greedy passes run in torch")
+        log.info("no C compiler: batched remapping runs in torch")
         return None
     try:
         version = subprocess.run(
             [compiler, "--version"], capture_output=True, text=True, timeout=30
         ).stdout
-        key = hashlib.sha256("\0".join([SOURCE.read_text(), version, _cpu()]).encode())
-        target = _cache_dir() / f"greedy-{key.hexdigest()[:16]}.so"
+        texts = [source.read_text() for source in (*SOURCES, *HEADERS)]
+        key = hashlib.sha256("\0".join([*texts, version, _cpu()]).encode())
+        target = _cache_dir() / f"arn-{key.hexdigest()[:16]}.so"
         if not target.exists() and not _compile(compiler, target):
-            log.warning("compiling %s failed: the batched greedy passes run in torch", SOURCE)
+            log.warning("compiling %s failed: batched remapping runs in torch", SOURCES)
             return None
         lib = ctypes.CDLL(str(target))
     except (OSError, subprocess.SubprocessError) as err:
-        log.warning("no compiled greedy passes (%s): they run in torch", err)
+        log.warning("no compiled loops (%s): batched remapping runs in torch", err)
         return None
     lib.arn_greedy.restype = ctypes.c_int
     lib.arn_greedy.argtypes = [_SIZE] * 9 + [_PTR] * 17
+    lib.arn_loss_grads.restype = ctypes.c_int
+    lib.arn_loss_grads.argtypes = [_SIZE] * 9 + [_PTR] * 6
     return lib
 
 
@@ -167,3 +177,58 @@ def arn_greedy(
     if rc != 0:
         raise MemoryError("arn_greedy: out of memory")
     return actions
+
+
+# update.c's order of an ArnStack's parameters (its enum)
+UPDATE_ORDER = (
+    "encoder.fc1.weight", "encoder.fc1.bias", "encoder.fc2.weight", "encoder.fc2.bias",
+    "z_embed.weight", "z_embed.bias", "fc1.z.weight", "fc1.weight", "fc1.bias",
+    "fc2.weight", "fc2.bias", "out.weight", "out.bias",
+)  # fmt: skip
+
+
+def arn_loss_grads(
+    params: Mapping[str, torch.Tensor],
+    grads: Mapping[str, torch.Tensor],
+    states: torch.Tensor,
+    actions: torch.Tensor,
+    latents: torch.Tensor,
+) -> torch.Tensor:
+    """Each of N stacked ARNs' mean cross-entropy of pi(a | s, z) on its batch of (N, B, D)
+    states, (N, B) actions and latents: (N,); its gradient is written into ``grads``
+    (contiguous CPU tensors shaped as ``params``, as ``ArnStack.loss_and_grads`` fills them)."""
+    lib = library()
+    assert lib is not None, "check library() first"
+    n, b, d = states.shape
+    states = _tensor(states, (n, b, d))
+    _, _, h1 = _dense(params, "encoder.fc1", n, d)
+    _, _, h2 = _dense(params, "encoder.fc2", n, h1)
+    _, _, h3 = _dense(params, "fc1", n, h2)
+    _, _, h4 = _dense(params, "fc2", n, h3)
+    _, _, n_actions = _dense(params, "out", n, h4)
+    n_latents = params["z_embed.weight"].shape[1]
+    _tensor(params["z_embed.weight"], (n, n_latents, h2))
+    _tensor(params["z_embed.bias"], (n, 1, h2))
+    _tensor(params["fc1.z.weight"], (n, h2, h3))
+    checked = {name: params[name].detach().contiguous() for name in UPDATE_ORDER}
+    for name, p in checked.items():
+        g = grads[name]
+        if g.shape != p.shape or g.dtype != p.dtype or not g.is_contiguous() or g.is_cuda:
+            raise ValueError(f"{name}'s gradient must be a contiguous CPU tensor shaped as it")
+    for name, values, bound in (("actions", actions, n_actions), ("latents", latents, n_latents)):
+        values = _tensor(values, (n, b), torch.int64)
+        if values.numel() and (int(values.min()) < 0 or int(values.max()) >= bound):
+            raise ValueError(f"{name} must lie in [0, {bound})")
+    if b == 0:
+        raise ValueError("an ARN update needs a batch of at least one row")
+    actions, latents = actions.contiguous(), latents.contiguous()
+    losses = torch.empty(n)
+    rc = lib.arn_loss_grads(
+        n, b, d, h1, h2, h3, h4, n_actions, n_latents,
+        (_PTR * len(UPDATE_ORDER))(*[checked[name].data_ptr() for name in UPDATE_ORDER]),
+        (_PTR * len(UPDATE_ORDER))(*[grads[name].data_ptr() for name in UPDATE_ORDER]),
+        _ptr(states), _ptr(actions), _ptr(latents), _ptr(losses),
+    )  # fmt: skip
+    if rc != 0:
+        raise MemoryError("arn_loss_grads: out of memory")
+    return losses

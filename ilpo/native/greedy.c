@@ -11,29 +11,12 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define SLOPE 0.2f /* LeakyReLU's negative slope (ilpo.models.leaky) */
+#include "kernels.h"
 
-/* y (R, O) = x (R, K) @ W (K, O) + b (O). W streams by once, row k after row k - 1, for all
- * rows of x; each output sums k = 0, 1, ... */
+/* y (R, O) = x (R, K) @ W (K, O) + b (O) */
 static void dense(const float *x, long R, long K, const float *W, const float *b, long O,
                   float *y) {
-    memset(y, 0, (size_t)(R * O) * sizeof(float));
-    for (long k = 0; k < K; k++) {
-        const float *wk = W + k * O;
-        for (long r = 0; r < R; r++) {
-            const float xk = x[r * K + k];
-            float *yr = y + r * O;
-            for (long o = 0; o < O; o++) yr[o] += xk * wk[o];
-        }
-    }
-    for (long r = 0; r < R; r++) {
-        float *yr = y + r * O;
-        for (long o = 0; o < O; o++) yr[o] += b[o];
-    }
-}
-
-static void leaky(float *x, long n) {
-    for (long i = 0; i < n; i++) x[i] = x[i] > 0.0f ? x[i] : x[i] * SLOPE;
+    gemm(R, O, K, x, K, 1, W, O, b, y, O);
 }
 
 /* torch.argmax's choice: the first maximum, or the first NaN */

@@ -1,0 +1,184 @@
+/* Losses and gradients of stacked action remapping networks on their replay batches
+ * (ilpo.native.arn_loss_grads; ArnStack.loss_and_grads computes the same with torch).
+ *
+ * 300 ARNs with batches of 32 rows: torch's batched products pack each network's operands for
+ * products of 32 x 128 x 256 and run them one network after the other, reaching a third of the
+ * core's peak, and every LeakyReLU, bias and transpose is another pass over all 300 networks.
+ * Here one network at a time goes forward and backward while its weights and activations stay
+ * in the core's cache, every product through kernels.h's register-blocked kernel: x @ W and
+ * x^T @ d directly (A read through strides), d @ W^T as (W @ d^T)^T, with d transposed before
+ * and the result after (passes over batch x width values, against the product's batch x width
+ * x fan-in). */
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "kernels.h"
+
+/* dst (cols, rows) = src (rows, cols)^T, row strides lds and ldd: 8 x 8 blocks in registers
+ * (eight loads, 24 shuffles, eight stores), the edges one by one */
+static void transpose(const float *src, long rows, long cols, long lds, float *dst, long ldd) {
+    long r = 0;
+#if defined(__has_builtin)
+#if __has_builtin(__builtin_shufflevector)
+#define SHUF __builtin_shufflevector
+    for (; r + 8 <= rows; r += 8)
+        for (long c = 0; c + 8 <= cols; c += 8) {
+            v8 x[8], t[8], u[8];
+            for (int i = 0; i < 8; i++) x[i] = *(const v8 *)(src + (r + i) * lds + c);
+            for (int i = 0; i < 8; i += 2) {
+                t[i] = SHUF(x[i], x[i + 1], 0, 8, 1, 9, 4, 12, 5, 13);
+                t[i + 1] = SHUF(x[i], x[i + 1], 2, 10, 3, 11, 6, 14, 7, 15);
+            }
+            for (int i = 0; i < 8; i += 4)
+                for (int j = 0; j < 2; j++) {
+                    u[i + 2 * j] = SHUF(t[i + j], t[i + j + 2], 0, 1, 8, 9, 4, 5, 12, 13);
+                    u[i + 2 * j + 1] = SHUF(t[i + j], t[i + j + 2], 2, 3, 10, 11, 6, 7, 14, 15);
+                }
+            for (int i = 0; i < 4; i++) {
+                *(v8 *)(dst + (c + i) * ldd + r) = SHUF(u[i], u[i + 4], 0, 1, 2, 3, 8, 9, 10, 11);
+                *(v8 *)(dst + (c + i + 4) * ldd + r) =
+                    SHUF(u[i], u[i + 4], 4, 5, 6, 7, 12, 13, 14, 15);
+            }
+        }
+    /* the columns right of the last full block, for the rows done in blocks */
+    for (long c = cols - cols % 8; c < cols; c++)
+        for (long i = 0; i < r; i++) dst[c * ldd + i] = src[i * lds + c];
+#endif
+#endif
+    for (; r < rows; r++)
+        for (long c = 0; c < cols; c++) dst[c * ldd + r] = src[r * lds + c];
+}
+
+/* din (B, I) = d (B, O) @ W (I, O)^T, the gradient into a layer from the one above it, computed
+ * as (W @ d^T)^T: the product's kernel reads d^T by rows. dT and dinT: scratch of O and I rows
+ * of ld >= B floats, a multiple of 8 so that the kernel takes every column in vectors (the
+ * columns from B on are never read back). */
+static void back_through(long B, long ld, long I, long O, const float *d, const float *W,
+                         float *dT, float *dinT, float *din) {
+    transpose(d, B, O, O, dT, ld);
+    gemm(I, ld, O, W, O, 1, dT, ld, NULL, dinT, ld);
+    transpose(dinT, I, B, ld, din, I);
+}
+
+/* d (R, W) *= LeakyReLU'(out) where out (R, W) is the LeakyReLU's output (same sign as its
+ * input); bias_grad (W) = the sum of d's rows, row 0 first. */
+static void leaky_back(float *d, const float *out, long R, long W, float *bias_grad) {
+    const v8 zero = {0}, one = zero + 1.0f, slope = zero + SLOPE;
+    memset(bias_grad, 0, (size_t)W * sizeof(float));
+    for (long i = 0; i < R; i++) {
+        float *di = d + i * W;
+        const float *oi = out + i * W;
+        long w = 0;
+        for (; w + 8 <= W; w += 8) {
+            const v8 g = *(v8 *)(di + w) * pick(*(const v8 *)(oi + w) > zero, one, slope);
+            *(v8 *)(di + w) = g;
+            *(v8 *)(bias_grad + w) += g;
+        }
+        for (; w < W; w++) {
+            di[w] *= oi[w] > 0.0f ? 1.0f : SLOPE;
+            bias_grad[w] += di[w];
+        }
+    }
+}
+
+/* Parameters (and their gradients) of one ArnStack, in this order: stacked weights (N, in, out)
+ * and biases (N, 1, out), as ilpo.native passes them. */
+enum { W1, B1, W2, B2, ZW, ZB, WZ, W3, B3, W4, B4, W5, B5, N_PARAMS };
+
+/* For each of N networks n, its batch of B rows (states (N, B, D), actions and latents (N, B)):
+ * losses[n] = the mean cross-entropy of softmax(ARN_n(s, z)) on the actions, and the gradient
+ * of losses[n] with respect to network n's parameters, written into grads (shapes as params).
+ * Layers: D -> H1 -> H2 (state code), embed: Z -> H2, fc1: [code | embed] -> H3, fc2: H3 -> H4,
+ * out: H4 -> A. Returns 0, or -1 when out of memory. */
+int arn_loss_grads(long N, long B, long D, long H1, long H2, long H3, long H4, long A, long Z,
+                   const float *const *params, float *const *grads, const float *states,
+                   const int64_t *actions, const int64_t *latents, float *losses) {
+    const long per_row = 2 * H1 + 2 * H2 + 2 * H3 + 2 * H4 + A;
+    const long ld = (B + 7) / 8 * 8, ldz = (Z + 7) / 8 * 8; /* d^T's row strides */
+    long wide = H1 > H2 ? H1 : H2; /* the widest layer: rows of d^T */
+    wide = wide > H3 ? wide : H3;
+    wide = wide > H4 ? wide : H4;
+    wide = wide > A ? wide : A;
+    const long transposed = wide * (ld > ldz ? ld : ldz);
+    const size_t floats = (size_t)(B * per_row + Z * H2 + 2 * Z * H3 + 2 * transposed);
+    float *buf = calloc(floats, sizeof(float));
+    if (!buf) return -1;
+    float *a1 = buf, *hs = a1 + B * H1, *u = hs + B * H2, *v = u + B * H3, *d = v + B * H4;
+    float *dv = d + B * A, *du = dv + B * H4, *dhs = du + B * H3, *da1 = dhs + B * H2;
+    float *hz = da1 + B * H1, *zt = hz + Z * H2, *dtab = zt + Z * H3, *dT = dtab + Z * H3;
+    float *dinT = dT + transposed;
+    const long size[N_PARAMS] = {D * H1, H1, H1 * H2, H2, Z * H2, H2, H2 * H3,
+                                 H2 * H3, H3, H3 * H4, H4, H4 * A, A};
+    for (long n = 0; n < N; n++) {
+        const float *p[N_PARAMS];
+        float *g[N_PARAMS];
+        for (int k = 0; k < N_PARAMS; k++) {
+            p[k] = params[k] + n * size[k];
+            g[k] = grads[k] + n * size[k];
+        }
+        const float *s = states + n * B * D;
+        const int64_t *act = actions + n * B, *lat = latents + n * B;
+
+        /* forward: as ArnStack.__call__ */
+        gemm(B, H1, D, s, D, 1, p[W1], H1, p[B1], a1, H1);
+        leaky(a1, B * H1);
+        gemm(B, H2, H1, a1, H1, 1, p[W2], H2, p[B2], hs, H2);
+        leaky(hs, B * H2);
+        for (long z = 0; z < Z; z++)
+            for (long c = 0; c < H2; c++) hz[z * H2 + c] = p[ZW][z * H2 + c] + p[ZB][c];
+        leaky(hz, Z * H2);
+        gemm(Z, H3, H2, hz, H2, 1, p[WZ], H3, NULL, zt, H3); /* fc1's z block, per latent */
+        gemm(B, H3, H2, hs, H2, 1, p[W3], H3, p[B3], u, H3);
+        for (long i = 0; i < B; i++)
+            for (long o = 0; o < H3; o++) u[i * H3 + o] += zt[lat[i] * H3 + o];
+        leaky(u, B * H3);
+        gemm(B, H4, H3, u, H3, 1, p[W4], H4, p[B4], v, H4);
+        leaky(v, B * H4);
+        gemm(B, A, H4, v, H4, 1, p[W5], A, p[B5], d, A); /* logits */
+
+        /* cross-entropy of the batch mean; d (mean CE) / d logits = (softmax - one_hot(a)) / B */
+        float loss = 0.0f;
+        for (long i = 0; i < B; i++) {
+            float *row = d + i * A, top = row[0], sum = 0.0f;
+            for (long j = 1; j < A; j++) top = row[j] > top ? row[j] : top;
+            for (long j = 0; j < A; j++) sum += expf(row[j] - top);
+            const float lse = top + logf(sum);
+            loss += lse - row[act[i]];
+            for (long j = 0; j < A; j++) row[j] = expf(row[j] - lse);
+            row[act[i]] -= 1.0f;
+            for (long j = 0; j < A; j++) row[j] /= (float)B;
+        }
+        losses[n] = loss / (float)B;
+
+        /* backward, layer by layer from the logits: x^T @ d into each weight's gradient, then
+         * d @ W^T through the LeakyReLU below */
+        gemm(H4, A, B, v, 1, H4, d, A, NULL, g[W5], A);
+        memset(g[B5], 0, (size_t)A * sizeof(float));
+        for (long i = 0; i < B; i++)
+            for (long j = 0; j < A; j++) g[B5][j] += d[i * A + j];
+        back_through(B, ld, H4, A, d, p[W5], dT, dinT, dv);
+        leaky_back(dv, v, B, H4, g[B4]);
+        gemm(H3, H4, B, u, 1, H3, dv, H4, NULL, g[W4], H4);
+        back_through(B, ld, H3, H4, dv, p[W4], dT, dinT, du);
+        leaky_back(du, u, B, H3, g[B3]);
+        gemm(H2, H3, B, hs, 1, H2, du, H3, NULL, g[W3], H3);
+        /* the z branch: each latent's rows of du, through fc1's z block and the embedding */
+        memset(dtab, 0, (size_t)(Z * H3) * sizeof(float));
+        for (long i = 0; i < B; i++)
+            for (long o = 0; o < H3; o++) dtab[lat[i] * H3 + o] += du[i * H3 + o];
+        gemm(H2, H3, Z, hz, 1, H2, dtab, H3, NULL, g[WZ], H3);
+        back_through(Z, ldz, H2, H3, dtab, p[WZ], dT, dinT, g[ZW]);
+        leaky_back(g[ZW], hz, Z, H2, g[ZB]);
+        /* the state branch, down to the first layer */
+        back_through(B, ld, H2, H3, du, p[W3], dT, dinT, dhs);
+        leaky_back(dhs, hs, B, H2, g[B2]);
+        gemm(H1, H2, B, a1, 1, H1, dhs, H2, NULL, g[W2], H2);
+        back_through(B, ld, H1, H2, dhs, p[W2], dT, dinT, da1);
+        leaky_back(da1, a1, B, H1, g[B1]);
+        gemm(D, H1, B, s, 1, D, da1, H1, NULL, g[W1], H1);
+    }
+    free(buf);
+    return 0;
+}
