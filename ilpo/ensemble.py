@@ -29,6 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ilpo import native
 from ilpo.callbacks import Callback, stop_message
 from ilpo.config import CollapseConfig, LatentConfig, PretrainConfig
 from ilpo.data import Transitions
@@ -92,6 +93,15 @@ def _bias_grad(grad: torch.Tensor) -> torch.Tensor:
     return grad.sum(dim=1, keepdim=True)  # (S, R, out) -> (S, 1, out)
 
 
+def _native(states: torch.Tensor, params: Sequence[torch.Tensor]) -> bool:
+    """Whether ``ilpo.native``'s loops run the network: float32 on the CPU, where compiled."""
+    tensors = (states, *params)
+    return (
+        all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
+        and native.library() is not None
+    )
+
+
 class _EnsembleNet(torch.autograd.Function):
     """``LatentEnsemble.forward`` with a hand-written backward pass.
 
@@ -112,6 +122,11 @@ class _EnsembleNet(torch.autograd.Function):
         n_seeds, batch = states.shape[:2]
         n_latents = we.shape[1]
         x0 = states.flatten(2)
+        ctx.native = _native(x0, params)
+        if ctx.native:  # ilpo.native's loop: seed by seed in the cache
+            logits, out, saved = native.latent_forward(params, x0)
+            ctx.save_for_backward(x0, *saved, *params)
+            return logits, out.view(n_seeds, batch, n_latents, -1)
         a1 = _leaky_(torch.baddbmm(b1, x0, w1))  # encoder.fc1 + LeakyReLU
         h = _leaky_(torch.baddbmm(b2, a1, w2))  # leaky(state code): the input of both heads
         logits = torch.baddbmm(bp, h, wp)
@@ -126,6 +141,9 @@ class _EnsembleNet(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, d_logits: torch.Tensor | None, d_out: torch.Tensor | None):  # type: ignore[override]
+        if ctx.native:
+            x0, *saved = ctx.saved_tensors
+            return None, *native.latent_backward(saved[5:], x0, saved[:5], d_logits, d_out)
         x0, a1, h, hz, g1, g2, w2, wp, wa, wb, w3, w4 = ctx.saved_tensors
         n_seeds, batch = h.shape[:2]
         n_latents = hz.shape[1]

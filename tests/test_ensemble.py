@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from ilpo import native
 from ilpo.callbacks import Callback
 from ilpo.config import CollapseConfig, LatentConfig, PretrainConfig
 from ilpo.ensemble import (
@@ -120,6 +121,41 @@ def test_each_member_trains_as_the_single_run_with_its_seed(data, method: str) -
     assert {"latent/unique_latents", "latent/usage/2", "latent/min_wins/0"} <= keys
     assert ("latent/loss_pretrain" in keys) == (method == "guided")
     assert ("pretrain/label_accuracy" in keys) == (method != "ilpo")
+
+
+@pytest.mark.parametrize("native_on", [True, False])  # ilpo.native's loops, torch's products
+def test_in_float32_each_member_trains_as_the_single_run_to_float32_rounding(
+    data, native_on: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The float64 test above takes torch's path; ilpo.native's compiled forward and backward
+    are float32 only: the same comparison there, at float32's tolerance (120 steps of ILPO;
+    with guidance, seed 3 parts at a near tie after a few dozen steps, on either path)."""
+    monkeypatch.setenv("ILPO_NATIVE", "1" if native_on else "0")
+    native.library.cache_clear()
+    transitions, _ = data
+    singles, single_sinks = [], []
+    for seed in SEEDS:
+        model, sink = seeded_latent_model(seed, OBS, Z), MemorySink()
+        learn_latent_policy(
+            model, transitions, LATENT, COLLAPSE, seed=seed, sink=sink, callback=Callback(),
+            log_every=LOG_EVERY,
+        )  # fmt: skip
+        singles.append(model)
+        single_sinks.append(sink)
+    ensemble = LatentEnsemble.from_seeds(SEEDS, OBS, Z)
+    sinks = [MemorySink() for _ in SEEDS]
+    learn_latent_policy_ensemble(
+        ensemble, transitions, LATENT, COLLAPSE, seeds=SEEDS, sinks=sinks,
+        callbacks=[Callback()] * len(SEEDS), log_every=LOG_EVERY,
+    )  # fmt: skip
+    native.library.cache_clear()
+    for i in range(len(SEEDS)):
+        assert [s for s, _ in single_sinks[i].points] == [s for s, _ in sinks[i].points]
+        for (_, a), (_, b) in zip(single_sinks[i].points, sinks[i].points, strict=True):
+            np.testing.assert_allclose(list(b.values()), list(a.values()), rtol=1e-4, atol=1e-6)
+        for key, tensor in singles[i].state_dict().items():
+            drift = (ensemble.member(i).state_dict()[key] - tensor).abs().max()
+            assert drift <= 1e-4 * tensor.abs().max(), key  # measured: up to 3e-5 either way
 
 
 def _latent_weights(data_per_member, seeds: list[int]) -> list[dict[str, torch.Tensor]]:

@@ -76,7 +76,10 @@ def test_each_member_writes_what_its_single_run_writes(tmp_path: Path, method: s
         assert [s for s, _ in group_latent] == [s for s, _ in single_latent]
         for (_, a), (_, b) in zip(single_latent, group_latent, strict=True):
             assert list(a) == list(b)
-            np.testing.assert_allclose(list(b.values()), list(a.values()), rtol=1e-4, atol=1e-5)
+            # float32, and where ilpo.native compiled the group's products sum in another order
+            # than torch's: mode_separation divides by the batch's mean |delta| (MountainCar's
+            # deltas are ~1e-3), so its rounding shows at 1e-4
+            np.testing.assert_allclose(list(b.values()), list(a.values()), rtol=1e-3, atol=1e-5)
         # the saved weights load into the same state-dict layout
         for name in ("latent_model.pt", "arn.pt"):
             got = torch.load(member_dir / name, weights_only=True)

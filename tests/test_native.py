@@ -14,6 +14,7 @@ import torch.nn.functional as F
 from app_fixtures import missing_service
 
 from ilpo import native
+from ilpo.ensemble import LatentEnsemble
 from ilpo.models import ActionRemapper
 from ilpo.remap_batched import ArnStack
 
@@ -205,3 +206,34 @@ def test_without_the_compiled_loop_torch_gives_the_same_actions(
     with torch.no_grad():
         expected = arns(states, latents).argmax(dim=-1)
     assert torch.equal(arns.greedy_actions(states, latents), expected)
+
+
+@pytest.mark.parametrize(
+    ("obs_dim", "n_latents", "batch", "width"),
+    # the paper's batch; rows and latents off the kernel's blocks; more than 8 latents
+    [(2, 3, 32, 128), (4, 2, 7, 16), (8, 11, 13, 24)],
+)
+def test_compiled_latent_ensemble_gives_autograds_outputs_and_gradients(
+    obs_dim: int, n_latents: int, batch: int, width: int
+) -> None:
+    compiled()
+    ensemble = LatentEnsemble.from_seeds([0, 1, 2], obs_dim, n_latents, width=width)
+    params = [ensemble.params[name.replace(".", "__")].detach() for name in ensemble.names]
+    states = torch.randn(3, batch, obs_dim)
+    # the stacked layers through autograd (LatentEnsemble's encode and heads) as the reference
+    twin = copy.deepcopy(ensemble)
+    reference = [twin.params[name.replace(".", "__")] for name in ensemble.names]
+    code = twin.encode(states)
+    logits, deltas = twin.policy_logits(code), twin.predict_deltas(code)
+    weights = torch.randn_like(logits), torch.randn_like(deltas)
+    ((logits * weights[0]).sum() + (deltas * weights[1]).sum()).backward()
+    # the compiled loops, alone and behind LatentEnsemble.forward
+    out_logits, out, saved = native.latent_forward(params, states)
+    torch.testing.assert_close(out_logits, logits.detach(), rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(out.view_as(deltas), deltas.detach(), rtol=1e-5, atol=1e-5)
+    grads = native.latent_backward(params, states, saved, weights[0], weights[1])
+    for name, got, p in zip(ensemble.names, grads, reference, strict=True):
+        torch.testing.assert_close(got, p.grad, rtol=1e-4, atol=1e-5, msg=name)
+    # a loss of the logits alone reaches neither the embedding nor the generator
+    only_policy = native.latent_backward(params, states, saved, weights[0], None)
+    assert [g is None for g in only_policy] == [False] * 6 + [True] * 9

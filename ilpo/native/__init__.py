@@ -31,14 +31,14 @@ import platform
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from functools import cache
 from pathlib import Path
 
 import torch
 
 log = logging.getLogger(__name__)
-SOURCES = tuple(Path(__file__).with_name(name) for name in ("greedy.c", "update.c"))
+SOURCES = tuple(Path(__file__).with_name(n) for n in ("greedy.c", "update.c", "latent.c"))
 HEADERS = (Path(__file__).with_name("kernels.h"),)
 _FLAGS = (["-O3", "-march=native"], ["-O3"])  # -march=native is unknown to a few compilers
 
@@ -108,6 +108,9 @@ def library() -> ctypes.CDLL | None:
     lib.arn_greedy.argtypes = [_SIZE] * 9 + [_PTR] * 17
     lib.arn_loss_grads.restype = ctypes.c_int
     lib.arn_loss_grads.argtypes = [_SIZE] * 9 + [_PTR] * 6
+    lib.latent_forward.restype = lib.latent_backward.restype = ctypes.c_int
+    lib.latent_forward.argtypes = [_SIZE] * 8 + [_PTR] * 5
+    lib.latent_backward.argtypes = [_SIZE] * 8 + [_PTR] * 6
     return lib
 
 
@@ -232,3 +235,81 @@ def arn_loss_grads(
     if rc != 0:
         raise MemoryError("arn_loss_grads: out of memory")
     return losses
+
+
+def _pointers(tensors: Sequence[torch.Tensor]) -> ctypes.Array:
+    return (_PTR * len(tensors))(*[t.data_ptr() for t in tensors])
+
+
+def _latent_dims(params: Sequence[torch.Tensor], states: torch.Tensor) -> tuple[int, ...]:
+    """(S, B, D, H1, C, Z, G1, G2) of a latent ensemble's stacked parameters (in
+    ``ilpo.ensemble``'s ``_NET_PARAMS`` order) and (S, B, D) states, all checked."""
+    s, b, d = states.shape
+    h1, c, z = params[0].shape[-1], params[2].shape[-1], params[4].shape[-1]
+    g1, g2 = params[8].shape[-1], params[11].shape[-1]
+    shapes = [
+        (d, h1), (1, h1), (h1, c), (1, c), (c, z), (1, z), (z, c), (1, c), (c, g1), (c, g1),
+        (1, g1), (g1, g2), (1, g2), (g2, d), (1, d),
+    ]  # fmt: skip
+    if len(params) != len(shapes):
+        raise ValueError(f"expected {len(shapes)} stacked parameters, got {len(params)}")
+    for p, shape in zip(params, shapes, strict=True):
+        _tensor(p, (s, *shape))
+    return s, b, d, h1, c, z, g1, g2
+
+
+def latent_forward(
+    params: Sequence[torch.Tensor], states: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
+    """S stacked latent models (``_NET_PARAMS`` order) on (S, B, D) states: policy logits
+    (S, B, |Z|), predicted deltas (S, B |Z|, D) and what ``latent_backward`` needs (each
+    LeakyReLU's output)."""
+    lib = library()
+    assert lib is not None, "check library() first"
+    s, b, d, h1, c, z, g1, g2 = dims = _latent_dims(params, states)
+    params = [p.detach().contiguous() for p in params]
+    states = _tensor(states, (s, b, d))
+    saved = [torch.empty(s, *shape) for shape in ((b, h1), (b, c), (z, c), (b * z, g1))]
+    saved.append(torch.empty(s, b * z, g2))
+    logits, out = torch.empty(s, b, z), torch.empty(s, b * z, d)
+    rc = lib.latent_forward(
+        *dims, _pointers(params), _ptr(states), _pointers(saved), _ptr(logits), _ptr(out)
+    )
+    if rc != 0:
+        raise MemoryError("latent_forward: out of memory")
+    return logits, out, saved
+
+
+def latent_backward(
+    params: Sequence[torch.Tensor],
+    states: torch.Tensor,
+    saved: Sequence[torch.Tensor],
+    d_logits: torch.Tensor | None,
+    d_out: torch.Tensor | None,
+) -> list[torch.Tensor | None]:
+    """The parameters' gradients given those of ``latent_forward``'s outputs (None where no
+    loss reached an output: then so are the gradients of the parameters only it reaches)."""
+    lib = library()
+    assert lib is not None, "check library() first"
+    s, b, d, h1, c, z, g1, g2 = dims = _latent_dims(params, states)
+    params = [p.detach().contiguous() for p in params]
+    states = _tensor(states, (s, b, d))
+    shapes = ((b, h1), (b, c), (z, c), (b * z, g1), (b * z, g2))
+    saved = [_tensor(t, (s, *shape)) for t, shape in zip(saved, shapes, strict=True)]
+    if d_logits is not None:
+        d_logits = _tensor(d_logits.reshape(s, b, z), (s, b, z))
+    if d_out is not None:
+        d_out = _tensor(d_out.reshape(s, b * z, d), (s, b * z, d))
+    grads = [torch.empty_like(p) for p in params]  # latent_backward writes every one reached
+    rc = lib.latent_backward(
+        *dims, _pointers(params), _ptr(states), _pointers(saved), _ptr(d_logits), _ptr(d_out),
+        _pointers(grads),
+    )  # fmt: skip
+    if rc != 0:
+        raise MemoryError("latent_backward: out of memory")
+    reached = [True] * len(grads)
+    if d_logits is None:
+        reached[4] = reached[5] = False  # the policy head
+    if d_out is None:
+        reached[6:] = [False] * (len(grads) - 6)  # the embedding and the generator
+    return [g if r else None for g, r in zip(grads, reached, strict=True)]

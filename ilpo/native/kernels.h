@@ -1,5 +1,5 @@
-/* Kernels shared by greedy.c and update.c (ilpo.native): a register-blocked matrix product
- * and the LeakyReLU, on 8-float vectors.
+/* Kernels shared by greedy.c, update.c and latent.c (ilpo.native): a register-blocked matrix
+ * product, transposes, the LeakyReLU and its gradient, on 8-float vectors.
  *
  * IEEE float arithmetic without -ffast-math (products fused into FMAs where the CPU has them,
  * as a BLAS does); each output sums k = 0, 1, ...: results may round differently from torch's,
@@ -55,20 +55,49 @@ static inline __attribute__((always_inline)) void tile(const int mr, const int n
         }                                                                                  \
     } while (0)
 
-/* C (M, N) = A (M, K) @ B (K, N) (+ bias (N)): A's element (i, k) at A[i * ars + k * acs], B
- * and C row-major with row strides ldb and ldc. Columns beyond the last multiple of 8 (a layer
- * of a few actions) go one by one. */
-static void gemm(long M, long N, long K, const float *A, long ars, long acs, const float *B,
-                 long ldb, const float *bias, float *C, long ldc) {
-    long j = 0;
-    /* one or two rows (a greedy step): wider tiles, for 8 independent sums in flight */
-    for (; M == 1 && j + 64 <= N; j += 64)
-        tile(1, 8, K, A, ars, acs, B + j, ldb, bias ? bias + j : NULL, C + j, ldc);
-    for (; M == 2 && j + 32 <= N; j += 32)
-        tile(2, 4, K, A, ars, acs, B + j, ldb, bias ? bias + j : NULL, C + j, ldc);
-    for (; j + 16 <= N; j += 16) COLUMNS(2);
-    for (; j + 8 <= N; j += 8) COLUMNS(1);
-    for (; j < N; j++)
+static inline void gemm(long M, long N, long K, const float *A, long ars, long acs,
+                        const float *B, long ldb, const float *bias, float *C, long ldc);
+
+#define NARROW_MAX 256 /* longest side that narrow() takes through its stack buffers */
+
+/* gemm's last n < 8 columns (a layer of a few actions, latents or state dimensions). Where A's
+ * rows are contiguous, each output is a dot product over k in vectors, with those columns of B
+ * copied to rows first; where A is X^T for a row-major X, C^T = B^T @ X through gemm's tiles;
+ * else one by one. */
+static inline void narrow(long M, long n, long K, const float *A, long ars, long acs,
+                          const float *B, long ldb, const float *bias, float *C, long ldc) {
+    float buf[8 * NARROW_MAX];
+    if (acs == 1 && K <= NARROW_MAX) {
+        for (long j = 0; j < n; j++)
+            for (long k = 0; k < K; k++) buf[j * K + k] = B[k * ldb + j];
+        for (long i = 0; i < M; i++) {
+            const float *a = A + i * ars;
+            v8 acc[8];
+            long k = 0;
+            for (long j = 0; j < n; j++) acc[j] = (v8){0};
+            for (; k + 8 <= K; k += 8) {
+                const v8 x = *(const v8 *)(a + k);
+                for (long j = 0; j < n; j++) acc[j] += x * *(const v8 *)(buf + j * K + k);
+            }
+            for (long j = 0; j < n; j++) {
+                const v8 v = acc[j];
+                float s = ((v[0] + v[4]) + (v[1] + v[5])) + ((v[2] + v[6]) + (v[3] + v[7]));
+                for (long t = k; t < K; t++) s += a[t] * buf[j * K + t];
+                C[i * ldc + j] = bias ? bias[j] + s : s;
+            }
+        }
+        return;
+    }
+    if (ars == 1 && M >= 8 && M <= NARROW_MAX) {
+        gemm(n, M, K, B, 1, ldb, A, acs, NULL, buf, M);
+        for (long i = 0; i < M; i++)
+            for (long j = 0; j < n; j++) {
+                const float s = buf[j * M + i];
+                C[i * ldc + j] = bias ? bias[j] + s : s;
+            }
+        return;
+    }
+    for (long j = 0; j < n; j++)
         for (long i = 0; i < M; i++) {
             float s = bias ? bias[j] : 0.0f;
             for (long k = 0; k < K; k++) s += A[i * ars + k * acs] * B[k * ldb + j];
@@ -76,12 +105,57 @@ static void gemm(long M, long N, long K, const float *A, long ars, long acs, con
         }
 }
 
+/* Rows 0 .. mr of C, every column in vector tiles up to the last multiple of 8 (n8). */
+static inline __attribute__((always_inline)) void row_tiles(const int mr, long n8, long K,
+                                                            const float *A, long ars,
+                                                            long acs, const float *B,
+                                                            long ldb, const float *bias,
+                                                            float *C, long ldc) {
+    long j = 0;
+    for (; j + 16 <= n8; j += 16)
+        tile(mr, 2, K, A, ars, acs, B + j, ldb, bias ? bias + j : NULL, C + j, ldc);
+    if (j < n8) tile(mr, 1, K, A, ars, acs, B + j, ldb, bias ? bias + j : NULL, C + j, ldc);
+}
+
+/* C (M, N) = A (M, K) @ B (K, N) (+ bias (N)): A's element (i, k) at A[i * ars + k * acs], B
+ * and C row-major with row strides ldb and ldc. The larger operand is read once: a panel of B
+ * stays in L1 while every row tile of A passes (x @ W), or a row tile of A while every panel
+ * of B passes (W @ d^T, with many more rows than columns). */
+static inline void gemm(long M, long N, long K, const float *A, long ars, long acs,
+                        const float *B, long ldb, const float *bias, float *C, long ldc) {
+    long j = 0;
+    const long n8 = N - N % 8;
+    if (M > N && M > 2) {
+        long i = 0;
+        for (; i + MR <= M; i += MR)
+            row_tiles(MR, n8, K, A + i * ars, ars, acs, B, ldb, bias, C + i * ldc, ldc);
+        const float *ai = A + i * ars;
+        float *ci = C + i * ldc;
+        switch (M - i) {
+        case 5: row_tiles(5, n8, K, ai, ars, acs, B, ldb, bias, ci, ldc); break;
+        case 4: row_tiles(4, n8, K, ai, ars, acs, B, ldb, bias, ci, ldc); break;
+        case 3: row_tiles(3, n8, K, ai, ars, acs, B, ldb, bias, ci, ldc); break;
+        case 2: row_tiles(2, n8, K, ai, ars, acs, B, ldb, bias, ci, ldc); break;
+        case 1: row_tiles(1, n8, K, ai, ars, acs, B, ldb, bias, ci, ldc); break;
+        }
+        j = n8;
+    }
+    /* one or two rows (a greedy step): wider tiles, for 8 independent sums in flight */
+    for (; M == 1 && j + 64 <= N; j += 64)
+        tile(1, 8, K, A, ars, acs, B + j, ldb, bias ? bias + j : NULL, C + j, ldc);
+    for (; M == 2 && j + 32 <= N; j += 32)
+        tile(2, 4, K, A, ars, acs, B + j, ldb, bias ? bias + j : NULL, C + j, ldc);
+    for (; j + 16 <= N; j += 16) COLUMNS(2);
+    for (; j + 8 <= N; j += 8) COLUMNS(1);
+    if (j < N) narrow(M, N - j, K, A, ars, acs, B + j, ldb, bias ? bias + j : NULL, C + j, ldc);
+}
+
 typedef int v8i __attribute__((vector_size(32), aligned(4)));
 
 /* where mask (a comparison's all-ones or zero lanes) then a else b, bit for bit */
 static inline v8 pick(v8i mask, v8 a, v8 b) { return (v8)((mask & (v8i)a) | (~mask & (v8i)b)); }
 
-static void leaky(float *x, long n) {
+static inline void leaky(float *x, long n) {
     const v8 zero = {0};
     long i = 0;
     for (; i + 8 <= n; i += 8) {
@@ -89,6 +163,85 @@ static void leaky(float *x, long n) {
         *(v8 *)(x + i) = pick(v > zero, v, v * SLOPE);
     }
     for (; i < n; i++) x[i] = x[i] > 0.0f ? x[i] : x[i] * SLOPE;
+}
+
+/* dst (cols, rows) = src (rows, cols)^T, row strides lds and ldd: 8 x 8 blocks in registers
+ * (eight loads, 24 shuffles, eight stores), the edges one by one */
+static inline void transpose(const float *src, long rows, long cols, long lds, float *dst,
+                             long ldd) {
+    long r = 0;
+#if defined(__has_builtin)
+#if __has_builtin(__builtin_shufflevector)
+#define SHUF __builtin_shufflevector
+    for (; r + 8 <= rows; r += 8)
+        for (long c = 0; c + 8 <= cols; c += 8) {
+            v8 x[8], t[8], u[8];
+            for (int i = 0; i < 8; i++) x[i] = *(const v8 *)(src + (r + i) * lds + c);
+            for (int i = 0; i < 8; i += 2) {
+                t[i] = SHUF(x[i], x[i + 1], 0, 8, 1, 9, 4, 12, 5, 13);
+                t[i + 1] = SHUF(x[i], x[i + 1], 2, 10, 3, 11, 6, 14, 7, 15);
+            }
+            for (int i = 0; i < 8; i += 4)
+                for (int j = 0; j < 2; j++) {
+                    u[i + 2 * j] = SHUF(t[i + j], t[i + j + 2], 0, 1, 8, 9, 4, 5, 12, 13);
+                    u[i + 2 * j + 1] = SHUF(t[i + j], t[i + j + 2], 2, 3, 10, 11, 6, 7, 14, 15);
+                }
+            for (int i = 0; i < 4; i++) {
+                *(v8 *)(dst + (c + i) * ldd + r) = SHUF(u[i], u[i + 4], 0, 1, 2, 3, 8, 9, 10, 11);
+                *(v8 *)(dst + (c + i + 4) * ldd + r) =
+                    SHUF(u[i], u[i + 4], 4, 5, 6, 7, 12, 13, 14, 15);
+            }
+        }
+    /* the columns right of the last full block, for the rows done in blocks */
+    for (long c = cols - cols % 8; c < cols; c++)
+        for (long i = 0; i < r; i++) dst[c * ldd + i] = src[i * lds + c];
+#endif
+#endif
+    for (; r < rows; r++)
+        for (long c = 0; c < cols; c++) dst[c * ldd + r] = src[r * lds + c];
+}
+
+/* din (B, I) = d (B, O) @ W (I, O)^T, the gradient into a layer from the one above it, computed
+ * as (W @ d^T)^T: the product's kernel reads d^T by rows. dT and dinT: scratch of O and I rows
+ * of ld >= B floats, a multiple of 8 so that the kernel takes every column in vectors (the
+ * columns from B on are never read back). */
+static inline void back_through(long B, long ld, long I, long O, const float *d,
+                                const float *W, float *dT, float *dinT, float *din) {
+    transpose(d, B, O, O, dT, ld);
+    /* fewer than 8 rows (one per latent): narrow()'s dot products, not a padded vector */
+    gemm(I, B < 8 ? B : ld, O, W, O, 1, dT, ld, NULL, dinT, ld);
+    transpose(dinT, I, B, ld, din, I);
+}
+
+/* gW (I, O) = X (R, I)^T @ d (R, O), a layer's weight gradient from its input X and output
+ * gradient d. X is transposed into scratch (I x R floats) first: read in place, each of the
+ * kernel's broadcasts would walk down a column of X, a new cache line at every row. */
+static inline void weight_grad(long R, long I, long O, const float *X, const float *d,
+                               float *gW, float *scratch) {
+    transpose(X, R, I, I, scratch, R);
+    gemm(I, O, R, scratch, R, 1, d, O, NULL, gW, O);
+}
+
+/* d (R, W) *= LeakyReLU'(out) where out (R, W) is the LeakyReLU's output (same sign as its
+ * input); bias_grad (W) = the sum of d's rows, row 0 first. */
+static inline void leaky_back(float *d, const float *out, long R, long W,
+                              float *bias_grad) {
+    const v8 zero = {0}, one = zero + 1.0f, slope = zero + SLOPE;
+    memset(bias_grad, 0, (size_t)W * sizeof(float));
+    for (long i = 0; i < R; i++) {
+        float *di = d + i * W;
+        const float *oi = out + i * W;
+        long w = 0;
+        for (; w + 8 <= W; w += 8) {
+            const v8 g = *(v8 *)(di + w) * pick(*(const v8 *)(oi + w) > zero, one, slope);
+            *(v8 *)(di + w) = g;
+            *(v8 *)(bias_grad + w) += g;
+        }
+        for (; w < W; w++) {
+            di[w] *= oi[w] > 0.0f ? 1.0f : SLOPE;
+            bias_grad[w] += di[w];
+        }
+    }
 }
 
 #endif

@@ -16,73 +16,6 @@
 
 #include "kernels.h"
 
-/* dst (cols, rows) = src (rows, cols)^T, row strides lds and ldd: 8 x 8 blocks in registers
- * (eight loads, 24 shuffles, eight stores), the edges one by one */
-static void transpose(const float *src, long rows, long cols, long lds, float *dst, long ldd) {
-    long r = 0;
-#if defined(__has_builtin)
-#if __has_builtin(__builtin_shufflevector)
-#define SHUF __builtin_shufflevector
-    for (; r + 8 <= rows; r += 8)
-        for (long c = 0; c + 8 <= cols; c += 8) {
-            v8 x[8], t[8], u[8];
-            for (int i = 0; i < 8; i++) x[i] = *(const v8 *)(src + (r + i) * lds + c);
-            for (int i = 0; i < 8; i += 2) {
-                t[i] = SHUF(x[i], x[i + 1], 0, 8, 1, 9, 4, 12, 5, 13);
-                t[i + 1] = SHUF(x[i], x[i + 1], 2, 10, 3, 11, 6, 14, 7, 15);
-            }
-            for (int i = 0; i < 8; i += 4)
-                for (int j = 0; j < 2; j++) {
-                    u[i + 2 * j] = SHUF(t[i + j], t[i + j + 2], 0, 1, 8, 9, 4, 5, 12, 13);
-                    u[i + 2 * j + 1] = SHUF(t[i + j], t[i + j + 2], 2, 3, 10, 11, 6, 7, 14, 15);
-                }
-            for (int i = 0; i < 4; i++) {
-                *(v8 *)(dst + (c + i) * ldd + r) = SHUF(u[i], u[i + 4], 0, 1, 2, 3, 8, 9, 10, 11);
-                *(v8 *)(dst + (c + i + 4) * ldd + r) =
-                    SHUF(u[i], u[i + 4], 4, 5, 6, 7, 12, 13, 14, 15);
-            }
-        }
-    /* the columns right of the last full block, for the rows done in blocks */
-    for (long c = cols - cols % 8; c < cols; c++)
-        for (long i = 0; i < r; i++) dst[c * ldd + i] = src[i * lds + c];
-#endif
-#endif
-    for (; r < rows; r++)
-        for (long c = 0; c < cols; c++) dst[c * ldd + r] = src[r * lds + c];
-}
-
-/* din (B, I) = d (B, O) @ W (I, O)^T, the gradient into a layer from the one above it, computed
- * as (W @ d^T)^T: the product's kernel reads d^T by rows. dT and dinT: scratch of O and I rows
- * of ld >= B floats, a multiple of 8 so that the kernel takes every column in vectors (the
- * columns from B on are never read back). */
-static void back_through(long B, long ld, long I, long O, const float *d, const float *W,
-                         float *dT, float *dinT, float *din) {
-    transpose(d, B, O, O, dT, ld);
-    gemm(I, ld, O, W, O, 1, dT, ld, NULL, dinT, ld);
-    transpose(dinT, I, B, ld, din, I);
-}
-
-/* d (R, W) *= LeakyReLU'(out) where out (R, W) is the LeakyReLU's output (same sign as its
- * input); bias_grad (W) = the sum of d's rows, row 0 first. */
-static void leaky_back(float *d, const float *out, long R, long W, float *bias_grad) {
-    const v8 zero = {0}, one = zero + 1.0f, slope = zero + SLOPE;
-    memset(bias_grad, 0, (size_t)W * sizeof(float));
-    for (long i = 0; i < R; i++) {
-        float *di = d + i * W;
-        const float *oi = out + i * W;
-        long w = 0;
-        for (; w + 8 <= W; w += 8) {
-            const v8 g = *(v8 *)(di + w) * pick(*(const v8 *)(oi + w) > zero, one, slope);
-            *(v8 *)(di + w) = g;
-            *(v8 *)(bias_grad + w) += g;
-        }
-        for (; w < W; w++) {
-            di[w] *= oi[w] > 0.0f ? 1.0f : SLOPE;
-            bias_grad[w] += di[w];
-        }
-    }
-}
-
 /* Parameters (and their gradients) of one ArnStack, in this order: stacked weights (N, in, out)
  * and biases (N, 1, out), as ilpo.native passes them. */
 enum { W1, B1, W2, B2, ZW, ZB, WZ, W3, B3, W4, B4, W5, B5, N_PARAMS };
@@ -144,9 +77,11 @@ int arn_loss_grads(long N, long B, long D, long H1, long H2, long H3, long H4, l
             float *row = d + i * A, top = row[0], sum = 0.0f;
             for (long j = 1; j < A; j++) top = row[j] > top ? row[j] : top;
             for (long j = 0; j < A; j++) sum += expf(row[j] - top);
-            const float lse = top + logf(sum);
-            loss += lse - row[act[i]];
-            for (long j = 0; j < A; j++) row[j] = expf(row[j] - lse);
+            /* log_softmax as torch takes it, (x - max) - log(sum): a confident row's loss, near
+             * 0, keeps its digits (max + log(sum) - x_a would round at the scale of max) */
+            const float log_sum = logf(sum);
+            loss -= (row[act[i]] - top) - log_sum;
+            for (long j = 0; j < A; j++) row[j] = expf((row[j] - top) - log_sum);
             row[act[i]] -= 1.0f;
             for (long j = 0; j < A; j++) row[j] /= (float)B;
         }
@@ -163,7 +98,7 @@ int arn_loss_grads(long N, long B, long D, long H1, long H2, long H3, long H4, l
         gemm(H3, H4, B, u, 1, H3, dv, H4, NULL, g[W4], H4);
         back_through(B, ld, H3, H4, dv, p[W4], dT, dinT, du);
         leaky_back(du, u, B, H3, g[B3]);
-        gemm(H2, H3, B, hs, 1, H2, du, H3, NULL, g[W3], H3);
+        weight_grad(B, H2, H3, hs, du, g[W3], dT);
         /* the z branch: each latent's rows of du, through fc1's z block and the embedding */
         memset(dtab, 0, (size_t)(Z * H3) * sizeof(float));
         for (long i = 0; i < B; i++)
@@ -174,7 +109,7 @@ int arn_loss_grads(long N, long B, long D, long H1, long H2, long H3, long H4, l
         /* the state branch, down to the first layer */
         back_through(B, ld, H2, H3, du, p[W3], dT, dinT, dhs);
         leaky_back(dhs, hs, B, H2, g[B2]);
-        gemm(H1, H2, B, a1, 1, H1, dhs, H2, NULL, g[W2], H2);
+        weight_grad(B, H1, H2, a1, dhs, g[W2], dT);
         back_through(B, ld, H1, H2, dhs, p[W2], dT, dinT, da1);
         leaky_back(da1, a1, B, H1, g[B1]);
         gemm(D, H1, B, s, 1, D, da1, H1, NULL, g[W1], H1);
