@@ -15,7 +15,9 @@ The seeds stay independent, as if each were trained alone by ``ilpo.train``:
   callback that stops returns False for its member only (its weights are kept as they were).
 
 Tensors live on the ensemble's device ("cpu" or "cuda") and in its dtype (float32 unless
-converted, e.g. ``.double()`` for exact comparisons); ``member(i)`` is a CPU copy.
+converted, e.g. ``.double()`` for exact comparisons); ``member(i)`` is a CPU copy. In float32
+on the CPU the network's forward and backward run in ``ilpo.native``'s compiled loop, seed by
+seed, where it compiled (torch's batched products otherwise: the same function).
 """
 
 from __future__ import annotations

@@ -48,9 +48,9 @@ SLOPE = 0.2  # LeakyReLU's negative slope (ilpo.models.leaky)
 
 NATIVE_MAX_ROWS = 2
 """Rows per network up to which ``ArnStack.greedy_actions`` uses the compiled loop: with more,
-a batched matrix product reuses each weight matrix enough to be faster. Measured on MountainCar
-ARNs (compiled vs torch): 300 x 1 row 4.6 vs 6.4 ms, 300 x 2 rows 5.6-7.0 vs 7.9-8.4 ms,
-50 x 10 rows 3.3 vs 1.8 ms."""
+a batched matrix product reuses each weight matrix enough to be as fast. Measured on 150
+MountainCar ARNs (compiled vs torch, ms): 1 row 1.9 vs 3.3, 2 rows 2.6 vs 4.2, then within
+~15% either way (3 rows 4.2 vs 5.0, 4 rows 4.9 vs 4.2, 10 rows 6.2 vs 6.3)."""
 
 
 def _leaky_(x: torch.Tensor) -> torch.Tensor:

@@ -1,4 +1,5 @@
-"""Compiled loops for batched remapping: the greedy passes and the ARN update of stacked ARNs.
+"""Compiled loops for the batched engines: stacked ARNs' greedy passes and updates, stacked
+latent models' forward and backward.
 
 Batched remapping steps 300 action remapping networks at once (``ilpo.remap_batched``):
 
@@ -10,8 +11,14 @@ Batched remapping steps 300 action remapping networks at once (``ilpo.remap_batc
   rows per network a batched product reuses each matrix enough to win (``NATIVE_MAX_ROWS``).
 - ``update.c``: each ARN's cross-entropy and its gradient on its replay batch of 32 rows, one
   network at a time while its weights and activations stay in the cache, all products through
-  one register-blocked kernel. On 300 MountainCar ARNs: 52 ms instead of torch's 84 to 110
-  (``ArnStack.loss_and_grads``); Adam stays torch's.
+  one register-blocked kernel (``kernels.h``). On 300 MountainCar ARNs: 52 ms instead of
+  torch's 84 to 110 (``ArnStack.loss_and_grads``); Adam stays torch's.
+
+And for the latent phase's ensemble (``ilpo.ensemble``):
+
+- ``latent.c``: the forward and backward of S stacked latent models (``_EnsembleNet``), seed by
+  seed in the cache through the same kernel; the losses and Adam stay torch's. 12 MountainCar
+  models, batch 32: 10.6 ms instead of torch's 15.2 a step.
 
 Both are compiled on first use with the system's C compiler (``$CC``, else ``cc``; ``-O3
 -march=native``) into one library in ``$XDG_CACHE_HOME/ilpo-studio/native`` (``~/.cache`` by
@@ -46,7 +53,7 @@ _SIZE, _PTR = ctypes.c_long, ctypes.c_void_p
 
 
 def enabled() -> bool:
-    """False where ``ILPO_NATIVE=0``: torch computes the greedy passes and the ARN update."""
+    """False where ``ILPO_NATIVE=0``: torch computes everything these loops do."""
     return os.environ.get("ILPO_NATIVE", "1") != "0"
 
 
@@ -83,12 +90,12 @@ def _compile(compiler: str, target: Path) -> bool:
 
 @cache
 def library() -> ctypes.CDLL | None:
-    """The compiled ``greedy.c`` and ``update.c`` (compiled on first use), or None: use torch."""
+    """The compiled ``SOURCES`` (compiled on first use), or None: use torch."""
     if not enabled():
         return None
     compiler = shutil.which(os.environ.get("CC", "cc"))
     if compiler is None:
-        log.info("no C compiler: batched remapping runs in torch")
+        log.info("no C compiler: the batched engines run in torch")
         return None
     try:
         version = subprocess.run(
@@ -98,11 +105,11 @@ def library() -> ctypes.CDLL | None:
         key = hashlib.sha256("\0".join([*texts, version, _cpu()]).encode())
         target = _cache_dir() / f"arn-{key.hexdigest()[:16]}.so"
         if not target.exists() and not _compile(compiler, target):
-            log.warning("compiling %s failed: batched remapping runs in torch", SOURCES)
+            log.warning("compiling %s failed: the batched engines run in torch", SOURCES)
             return None
         lib = ctypes.CDLL(str(target))
     except (OSError, subprocess.SubprocessError) as err:
-        log.warning("no compiled loops (%s): batched remapping runs in torch", err)
+        log.warning("no compiled loops (%s): the batched engines run in torch", err)
         return None
     lib.arn_greedy.restype = ctypes.c_int
     lib.arn_greedy.argtypes = [_SIZE] * 9 + [_PTR] * 17
