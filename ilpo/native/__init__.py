@@ -148,6 +148,40 @@ def _dense(
     )
 
 
+# greedy.c's order of an ArnStack's parameters (the z table comes between fc1's bias and the rest)
+GREEDY_ORDER = (
+    "encoder.fc1.weight", "encoder.fc1.bias", "encoder.fc2.weight", "encoder.fc2.bias",
+    "fc1.weight", "fc1.bias", "z_embed.weight", "z_embed.bias", "fc1.z.weight",
+    "fc2.weight", "fc2.bias", "out.weight", "out.bias",
+)  # fmt: skip
+
+
+def _check_range(name: str, values: torch.Tensor, bound: int) -> None:
+    if values.numel() and (int(values.min()) < 0 or int(values.max()) >= bound):
+        raise ValueError(f"{name} must lie in [0, {bound})")
+
+
+def _arn_params(
+    params: Mapping[str, torch.Tensor], n: int, d: int
+) -> tuple[tuple[int, ...], dict[str, torch.Tensor]]:
+    """The layer sizes (D, H1, H2, H3, H4, actions, latents) of N stacked ARNs on D-dimensional
+    states (``ArnStack``'s parameters) and those parameters, each checked and contiguous."""
+    checked, size = {}, d
+    for name in ("encoder.fc1", "encoder.fc2", "fc1", "fc2", "out"):
+        weight, bias, out = _dense(params, name, n, size)
+        checked[f"{name}.weight"], checked[f"{name}.bias"] = weight, bias
+        size = out
+    h1, h2, h3, h4 = (
+        checked[f"{name}.weight"].shape[-1] for name in ("encoder.fc1", "encoder.fc2", "fc1", "fc2")
+    )
+    n_actions = size
+    n_latents = params["z_embed.weight"].shape[1]
+    checked["z_embed.weight"] = _tensor(params["z_embed.weight"], (n, n_latents, h2))
+    checked["z_embed.bias"] = _tensor(params["z_embed.bias"], (n, 1, h2))
+    checked["fc1.z.weight"] = _tensor(params["fc1.z.weight"], (n, h2, h3))
+    return (d, h1, h2, h3, h4, n_actions, n_latents), checked
+
+
 def arn_greedy(
     params: Mapping[str, torch.Tensor],
     states: torch.Tensor,
@@ -161,28 +195,18 @@ def arn_greedy(
     assert lib is not None, "check library() first"
     n, r, d = states.shape
     states = _tensor(states, (n, r, d))
-    w1, b1, h1 = _dense(params, "encoder.fc1", n, d)
-    w2, b2, h2 = _dense(params, "encoder.fc2", n, h1)
-    w3, b3, h3 = _dense(params, "fc1", n, h2)
-    w4, b4, h4 = _dense(params, "fc2", n, h3)
-    w5, b5, n_actions = _dense(params, "out", n, h4)
-    n_latents = params["z_embed.weight"].shape[1]
-    zw, zb = (
-        _tensor(params["z_embed.weight"], (n, n_latents, h2)),
-        _tensor(params["z_embed.bias"], (n, 1, h2)),
-    )
-    wz = _tensor(params["fc1.z.weight"], (n, h2, h3))
+    dims, p = _arn_params(params, n, d)
+    n_latents, h3 = dims[-1], dims[3]
     table = None if z_table is None else _tensor(z_table, (n, n_latents, h3))
     latents = _tensor(latents, (n, r), torch.int64)
-    if latents.numel() and (int(latents.min()) < 0 or int(latents.max()) >= n_latents):
-        raise ValueError(f"latents must lie in [0, {n_latents})")
+    _check_range("latents", latents, n_latents)
     actions = torch.empty((n, r), dtype=torch.int64)
     if actions.numel() == 0:
         return actions
+    before, after = GREEDY_ORDER[:6], GREEDY_ORDER[6:]  # greedy.c's order, the table between
     rc = lib.arn_greedy(
-        n, r, d, h1, h2, h3, h4, n_actions, n_latents, _ptr(states), _ptr(latents), _ptr(w1),
-        _ptr(b1), _ptr(w2), _ptr(b2), _ptr(w3), _ptr(b3), _ptr(table), _ptr(zw), _ptr(zb),
-        _ptr(wz), _ptr(w4), _ptr(b4), _ptr(w5), _ptr(b5), _ptr(actions),
+        n, r, *dims, _ptr(states), _ptr(latents), *[_ptr(p[name]) for name in before],
+        _ptr(table), *[_ptr(p[name]) for name in after], _ptr(actions),
     )  # fmt: skip
     if rc != 0:
         raise MemoryError("arn_greedy: out of memory")
@@ -211,32 +235,22 @@ def arn_loss_grads(
     assert lib is not None, "check library() first"
     n, b, d = states.shape
     states = _tensor(states, (n, b, d))
-    _, _, h1 = _dense(params, "encoder.fc1", n, d)
-    _, _, h2 = _dense(params, "encoder.fc2", n, h1)
-    _, _, h3 = _dense(params, "fc1", n, h2)
-    _, _, h4 = _dense(params, "fc2", n, h3)
-    _, _, n_actions = _dense(params, "out", n, h4)
-    n_latents = params["z_embed.weight"].shape[1]
-    _tensor(params["z_embed.weight"], (n, n_latents, h2))
-    _tensor(params["z_embed.bias"], (n, 1, h2))
-    _tensor(params["fc1.z.weight"], (n, h2, h3))
-    checked = {name: params[name].detach().contiguous() for name in UPDATE_ORDER}
+    dims, checked = _arn_params(params, n, d)
     for name, p in checked.items():
         g = grads[name]
         if g.shape != p.shape or g.dtype != p.dtype or not g.is_contiguous() or g.is_cuda:
             raise ValueError(f"{name}'s gradient must be a contiguous CPU tensor shaped as it")
-    for name, values, bound in (("actions", actions, n_actions), ("latents", latents, n_latents)):
-        values = _tensor(values, (n, b), torch.int64)
-        if values.numel() and (int(values.min()) < 0 or int(values.max()) >= bound):
-            raise ValueError(f"{name} must lie in [0, {bound})")
+    actions = _tensor(actions, (n, b), torch.int64)
+    latents = _tensor(latents, (n, b), torch.int64)
+    _check_range("actions", actions, dims[-2])
+    _check_range("latents", latents, dims[-1])
     if b == 0:
         raise ValueError("an ARN update needs a batch of at least one row")
-    actions, latents = actions.contiguous(), latents.contiguous()
     losses = torch.empty(n)
     rc = lib.arn_loss_grads(
-        n, b, d, h1, h2, h3, h4, n_actions, n_latents,
-        (_PTR * len(UPDATE_ORDER))(*[checked[name].data_ptr() for name in UPDATE_ORDER]),
-        (_PTR * len(UPDATE_ORDER))(*[grads[name].data_ptr() for name in UPDATE_ORDER]),
+        n, b, *dims,
+        _pointers([checked[name] for name in UPDATE_ORDER]),
+        _pointers([grads[name] for name in UPDATE_ORDER]),
         _ptr(states), _ptr(actions), _ptr(latents), _ptr(losses),
     )  # fmt: skip
     if rc != 0:

@@ -222,6 +222,23 @@ static inline void weight_grad(long R, long I, long O, const float *X, const flo
     gemm(I, O, R, scratch, R, 1, d, O, NULL, gW, O);
 }
 
+/* out (W) = the sum of the rows of d (R, W), row 0 first: a bias's gradient */
+static inline void column_sums(const float *d, long R, long W, float *out) {
+    memset(out, 0, (size_t)W * sizeof(float));
+    for (long i = 0; i < R; i++)
+        for (long w = 0; w < W; w++) out[w] += d[i * W + w];
+}
+
+/* p[k] and g[k] = network n's slices of the stacked params[k] and grads[k] (size[k] floats
+ * each), for k < count */
+static inline void network(long n, int count, const long *size, const float *const *params,
+                           float *const *grads, const float **p, float **g) {
+    for (int k = 0; k < count; k++) {
+        p[k] = params[k] + n * size[k];
+        g[k] = grads[k] + n * size[k];
+    }
+}
+
 /* d (R, W) *= LeakyReLU'(out) where out (R, W) is the LeakyReLU's output (same sign as its
  * input); bias_grad (W) = the sum of d's rows, row 0 first. */
 static inline void leaky_back(float *d, const float *out, long R, long W,

@@ -103,10 +103,7 @@ int latent_backward(long S, long B, long D, long H1, long C, long Z, long G1, lo
     for (long s = 0; s < S; s++) {
         const float *p[N_PARAMS];
         float *g[N_PARAMS];
-        for (int k = 0; k < N_PARAMS; k++) {
-            p[k] = params[k] + s * size[k];
-            g[k] = grads[k] + s * size[k];
-        }
+        network(s, N_PARAMS, size, params, grads, p, g);
         const float *a1 = saved[0] + s * saved_size(&m, 0), *h = saved[1] + s * saved_size(&m, 1);
         const float *hz = saved[2] + s * saved_size(&m, 2);
         const float *g1 = saved[3] + s * saved_size(&m, 3);
@@ -115,9 +112,7 @@ int latent_backward(long S, long B, long D, long H1, long C, long Z, long G1, lo
         if (d_out) {
             const float *d = d_out + s * R * D;
             gemm(G2, D, R, g2, 1, G2, d, D, NULL, g[W4], D);
-            memset(g[B4], 0, (size_t)D * sizeof(float));
-            for (long i = 0; i < R; i++)
-                for (long o = 0; o < D; o++) g[B4][o] += d[i * D + o];
+            column_sums(d, R, D, g[B4]);
             back_through(R, ld, G2, D, d, p[W4], dT, dinT, d_g2);
             leaky_back(d_g2, g2, R, G2, g[B3]);
             weight_grad(R, G1, G2, g1, d_g2, g[W3], dT);
@@ -142,9 +137,7 @@ int latent_backward(long S, long B, long D, long H1, long C, long Z, long G1, lo
         if (d_logits) {
             const float *d = d_logits + s * B * Z;
             gemm(C, Z, B, h, 1, C, d, Z, NULL, g[WP], Z);
-            memset(g[BP], 0, (size_t)Z * sizeof(float));
-            for (long i = 0; i < B; i++)
-                for (long z = 0; z < Z; z++) g[BP][z] += d[i * Z + z];
+            column_sums(d, B, Z, g[BP]);
             back_through(B, ldb, C, Z, d, p[WP], dT, dinT, d_x);
             for (long i = 0; i < B * C; i++) d_h[i] += d_x[i];
         }

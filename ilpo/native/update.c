@@ -47,10 +47,7 @@ int arn_loss_grads(long N, long B, long D, long H1, long H2, long H3, long H4, l
     for (long n = 0; n < N; n++) {
         const float *p[N_PARAMS];
         float *g[N_PARAMS];
-        for (int k = 0; k < N_PARAMS; k++) {
-            p[k] = params[k] + n * size[k];
-            g[k] = grads[k] + n * size[k];
-        }
+        network(n, N_PARAMS, size, params, grads, p, g);
         const float *s = states + n * B * D;
         const int64_t *act = actions + n * B, *lat = latents + n * B;
 
@@ -90,9 +87,7 @@ int arn_loss_grads(long N, long B, long D, long H1, long H2, long H3, long H4, l
         /* backward, layer by layer from the logits: x^T @ d into each weight's gradient, then
          * d @ W^T through the LeakyReLU below */
         gemm(H4, A, B, v, 1, H4, d, A, NULL, g[W5], A);
-        memset(g[B5], 0, (size_t)A * sizeof(float));
-        for (long i = 0; i < B; i++)
-            for (long j = 0; j < A; j++) g[B5][j] += d[i * A + j];
+        column_sums(d, B, A, g[B5]);
         back_through(B, ld, H4, A, d, p[W5], dT, dinT, dv);
         leaky_back(dv, v, B, H4, g[B4]);
         gemm(H3, H4, B, u, 1, H3, dv, H4, NULL, g[W4], H4);
