@@ -75,16 +75,25 @@ def _cpu() -> str:
 def _compile(compiler: str, target: Path) -> bool:
     target.parent.mkdir(parents=True, exist_ok=True)
     for flags in _FLAGS:
-        # Several workers may compile at once: each into its own file, then one atomic rename.
-        fd, tmp = tempfile.mkstemp(suffix=".so", dir=target.parent)
-        os.close(fd)
-        cmd = [compiler, *flags, "-shared", "-fPIC", "-o", tmp, *map(str, SOURCES), "-lm"]
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-        if done.returncode == 0:
-            os.replace(tmp, target)
-            return True
-        os.unlink(tmp)
-        log.debug("%s failed: %s", " ".join(cmd), done.stderr.strip())
+        # Several workers may compile at once: each in its own directory, then one atomic rename.
+        with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+            objects = [Path(tmp) / f"{source.stem}.o" for source in SOURCES]
+            commands = [
+                [compiler, *flags, "-fPIC", "-c", "-o", str(obj), str(source)]
+                for source, obj in zip(SOURCES, objects, strict=True)
+            ]
+            # the sources at once: a few seconds each
+            jobs = [subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True) for cmd in commands]
+            errors = [job.communicate(timeout=120)[1] for job in jobs]
+            if all(job.returncode == 0 for job in jobs):
+                library = Path(tmp) / target.name
+                cmd = [compiler, "-shared", "-o", str(library), *map(str, objects), "-lm"]
+                done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+                if done.returncode == 0:
+                    os.replace(library, target)
+                    return True
+                errors = [done.stderr]
+            log.debug("%s %s failed: %s", compiler, " ".join(flags), "".join(errors).strip())
     return False
 
 

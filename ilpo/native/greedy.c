@@ -59,9 +59,7 @@ int arn_greedy(long N, long R, long D, long H1, long H2, long H3, long H4, long 
             } else {
                 for (long k = 0; k < H2; k++) hz[k] = zw[(n * Z + z) * H2 + k] + zb[n * H2 + k];
                 leaky(hz, H2);
-                memset(t, 0, (size_t)H3 * sizeof(float));
-                for (long k = 0; k < H2; k++)
-                    for (long o = 0; o < H3; o++) t[o] += hz[k] * wz[(n * H2 + k) * H3 + o];
+                gemm(1, H3, H2, hz, H2, 1, wz + n * H2 * H3, H3, NULL, t, H3);
             }
             for (long o = 0; o < H3; o++) x[r * H3 + o] += row[o];
         }

@@ -17,6 +17,8 @@
 typedef float v8 __attribute__((vector_size(32), aligned(4)));
 #define MR 6 /* output rows per tile */
 
+#pragma GCC diagnostic ignored "-Wunused-function" /* each file uses some of these */
+
 /* C[0:mr, 0:8 nv] = A[0:mr, 0:K] @ B[0:K, 0:8 nv] (+ bias[0:8 nv]); A's element (i, k) lies at
  * A[i * ars + k * acs]. Inlined with constant mr and nv, the accumulators live in registers. */
 static inline __attribute__((always_inline)) void tile(const int mr, const int nv, long K,
@@ -37,26 +39,26 @@ static inline __attribute__((always_inline)) void tile(const int mr, const int n
         for (int v = 0; v < nv; v++) *(v8 *)(C + r * ldc + 8 * v) = c[r][v];
 }
 
-/* The columns j .. j + 8 nv of C, all rows, a tile of MR rows after another. */
-#define COLUMNS(nv)                                                                        \
-    do {                                                                                   \
-        const float *bj = bias ? bias + j : NULL;                                          \
-        long i = 0;                                                                        \
-        for (; i + MR <= M; i += MR)                                                       \
-            tile(MR, nv, K, A + i * ars, ars, acs, B + j, ldb, bj, C + i * ldc + j, ldc);  \
-        const float *ai = A + i * ars;                                                     \
-        float *ci = C + i * ldc + j;                                                       \
-        switch (M - i) {                                                                   \
-        case 5: tile(5, nv, K, ai, ars, acs, B + j, ldb, bj, ci, ldc); break;              \
-        case 4: tile(4, nv, K, ai, ars, acs, B + j, ldb, bj, ci, ldc); break;              \
-        case 3: tile(3, nv, K, ai, ars, acs, B + j, ldb, bj, ci, ldc); break;              \
-        case 2: tile(2, nv, K, ai, ars, acs, B + j, ldb, bj, ci, ldc); break;              \
-        case 1: tile(1, nv, K, ai, ars, acs, B + j, ldb, bj, ci, ldc); break;              \
-        }                                                                                  \
-    } while (0)
+/* tile() specialised, one function per shape: tiles[v][r] takes r rows (1 .. MR) and 8 (v + 1)
+ * columns, wide[r] one or two rows of 64 and 32 columns (8 sums in flight each) */
+typedef void tile_fn(long K, const float *A, long ars, long acs, const float *B, long ldb,
+                     const float *bias, float *C, long ldc);
+#define TILE(mr, nv)                                                                       \
+    static void tile_##mr##x##nv(long K, const float *A, long ars, long acs, const float *B, \
+                                 long ldb, const float *bias, float *C, long ldc) {        \
+        tile(mr, nv, K, A, ars, acs, B, ldb, bias, C, ldc);                                \
+    }
+TILE(1, 1) TILE(2, 1) TILE(3, 1) TILE(4, 1) TILE(5, 1) TILE(6, 1)
+TILE(1, 2) TILE(2, 2) TILE(3, 2) TILE(4, 2) TILE(5, 2) TILE(6, 2)
+TILE(1, 8) TILE(2, 4)
+static tile_fn *const tiles[2][MR + 1] = {
+    {NULL, tile_1x1, tile_2x1, tile_3x1, tile_4x1, tile_5x1, tile_6x1},
+    {NULL, tile_1x2, tile_2x2, tile_3x2, tile_4x2, tile_5x2, tile_6x2},
+};
+static tile_fn *const wide[3] = {NULL, tile_1x8, tile_2x4};
 
-static inline void gemm(long M, long N, long K, const float *A, long ars, long acs,
-                        const float *B, long ldb, const float *bias, float *C, long ldc);
+static void gemm(long M, long N, long K, const float *A, long ars, long acs, const float *B,
+                 long ldb, const float *bias, float *C, long ldc);
 
 #define NARROW_MAX 256 /* longest side that narrow() takes through its stack buffers */
 
@@ -64,8 +66,8 @@ static inline void gemm(long M, long N, long K, const float *A, long ars, long a
  * rows are contiguous, each output is a dot product over k in vectors, with those columns of B
  * copied to rows first; where A is X^T for a row-major X, C^T = B^T @ X through gemm's tiles;
  * else one by one. */
-static inline void narrow(long M, long n, long K, const float *A, long ars, long acs,
-                          const float *B, long ldb, const float *bias, float *C, long ldc) {
+static void narrow(long M, long n, long K, const float *A, long ars, long acs, const float *B,
+                   long ldb, const float *bias, float *C, long ldc) {
     float buf[8 * NARROW_MAX];
     if (acs == 1 && K <= NARROW_MAX) {
         for (long j = 0; j < n; j++)
@@ -105,48 +107,36 @@ static inline void narrow(long M, long n, long K, const float *A, long ars, long
         }
 }
 
-/* Rows 0 .. mr of C, every column in vector tiles up to the last multiple of 8 (n8). */
-static inline __attribute__((always_inline)) void row_tiles(const int mr, long n8, long K,
-                                                            const float *A, long ars,
-                                                            long acs, const float *B,
-                                                            long ldb, const float *bias,
-                                                            float *C, long ldc) {
-    long j = 0;
-    for (; j + 16 <= n8; j += 16)
-        tile(mr, 2, K, A, ars, acs, B + j, ldb, bias ? bias + j : NULL, C + j, ldc);
-    if (j < n8) tile(mr, 1, K, A, ars, acs, B + j, ldb, bias ? bias + j : NULL, C + j, ldc);
-}
-
 /* C (M, N) = A (M, K) @ B (K, N) (+ bias (N)): A's element (i, k) at A[i * ars + k * acs], B
  * and C row-major with row strides ldb and ldc. The larger operand is read once: a panel of B
  * stays in L1 while every row tile of A passes (x @ W), or a row tile of A while every panel
  * of B passes (W @ d^T, with many more rows than columns). */
-static inline void gemm(long M, long N, long K, const float *A, long ars, long acs,
-                        const float *B, long ldb, const float *bias, float *C, long ldc) {
-    long j = 0;
+static void gemm(long M, long N, long K, const float *A, long ars, long acs, const float *B,
+                 long ldb, const float *bias, float *C, long ldc) {
     const long n8 = N - N % 8;
-    if (M > N && M > 2) {
-        long i = 0;
-        for (; i + MR <= M; i += MR)
-            row_tiles(MR, n8, K, A + i * ars, ars, acs, B, ldb, bias, C + i * ldc, ldc);
-        const float *ai = A + i * ars;
-        float *ci = C + i * ldc;
-        switch (M - i) {
-        case 5: row_tiles(5, n8, K, ai, ars, acs, B, ldb, bias, ci, ldc); break;
-        case 4: row_tiles(4, n8, K, ai, ars, acs, B, ldb, bias, ci, ldc); break;
-        case 3: row_tiles(3, n8, K, ai, ars, acs, B, ldb, bias, ci, ldc); break;
-        case 2: row_tiles(2, n8, K, ai, ars, acs, B, ldb, bias, ci, ldc); break;
-        case 1: row_tiles(1, n8, K, ai, ars, acs, B, ldb, bias, ci, ldc); break;
+    long j = 0;
+    if (M > N && M > 2) { /* row tiles outer */
+        for (long i = 0; i < M; i += MR) {
+            tile_fn *const *row = tiles[1], *const *last = tiles[0];
+            const long mr = M - i < MR ? M - i : MR;
+            for (j = 0; j + 16 <= n8; j += 16)
+                row[mr](K, A + i * ars, ars, acs, B + j, ldb, bias ? bias + j : NULL,
+                        C + i * ldc + j, ldc);
+            if (j < n8)
+                last[mr](K, A + i * ars, ars, acs, B + j, ldb, bias ? bias + j : NULL,
+                         C + i * ldc + j, ldc);
         }
         j = n8;
     }
-    /* one or two rows (a greedy step): wider tiles, for 8 independent sums in flight */
-    for (; M == 1 && j + 64 <= N; j += 64)
-        tile(1, 8, K, A, ars, acs, B + j, ldb, bias ? bias + j : NULL, C + j, ldc);
-    for (; M == 2 && j + 32 <= N; j += 32)
-        tile(2, 4, K, A, ars, acs, B + j, ldb, bias ? bias + j : NULL, C + j, ldc);
-    for (; j + 16 <= N; j += 16) COLUMNS(2);
-    for (; j + 8 <= N; j += 8) COLUMNS(1);
+    for (; M >= 1 && M <= 2 && j + 64 / M <= N; j += 64 / M) /* one or two rows: a greedy step */
+        wide[M](K, A, ars, acs, B + j, ldb, bias ? bias + j : NULL, C + j, ldc);
+    for (; j + 8 <= n8; ) { /* column panels outer */
+        const int v = j + 16 <= n8;
+        for (long i = 0; i < M; i += MR)
+            tiles[v][M - i < MR ? M - i : MR](K, A + i * ars, ars, acs, B + j, ldb,
+                                              bias ? bias + j : NULL, C + i * ldc + j, ldc);
+        j += 8 * (v + 1);
+    }
     if (j < N) narrow(M, N - j, K, A, ars, acs, B + j, ldb, bias ? bias + j : NULL, C + j, ldc);
 }
 
