@@ -30,6 +30,7 @@ import {
   statusBadge,
 } from "./dom.js";
 import { confirmAction, notify, notifyError } from "./ui.js";
+import { plotPurge, plotReact } from "./plots.js";
 
 /** Table 1 of the paper (5,000 states), for reference next to the dataset's own values. */
 const PAPER_TABLE1 = {
@@ -929,7 +930,7 @@ export async function analysisPage(view, { params }) {
 
   return () => {
     stream.stop();
-    for (const el of view.querySelectorAll(".js-plotly-plot")) window.Plotly?.purge(el);
+    for (const el of view.querySelectorAll(".js-plotly-plot")) plotPurge(el);
   };
 }
 
@@ -967,7 +968,7 @@ function drawSelection(el, sel, threshold) {
     shapes.push(hline(threshold, "#94a3b8", "dot", 1));
     annotations.push(label(1, threshold, `clusterability threshold ${threshold}`, "#64748b"));
   }
-  window.Plotly.react(
+  plotReact(
     el,
     traces,
     baseLayout({
@@ -1090,7 +1091,7 @@ function drawReturnVsK(el, rvk, chosen, ks) {
     shapes.push(hline(y, "#94a3b8", "dot", 1));
     annotations.push(label(1, y, name, "#64748b"));
   }
-  window.Plotly.react(
+  plotReact(
     el,
     traces,
     baseLayout({
@@ -1149,8 +1150,8 @@ function drawPca(elA, elC, pca) {
         };
       });
   };
-  window.Plotly.react(elA, byLabel(pca.actions, "action"), layout(), PLOT_CONFIG);
-  window.Plotly.react(elC, byLabel(pca.clusters, "cluster"), layout(), PLOT_CONFIG);
+  plotReact(elA, byLabel(pca.actions, "action"), layout(), PLOT_CONFIG);
+  plotReact(elC, byLabel(pca.clusters, "cluster"), layout(), PLOT_CONFIG);
   elA.dataset.points = String(pca.x.length);
   elC.dataset.points = String(pca.x.length);
 }
@@ -1167,7 +1168,7 @@ function drawHeatmaps(els, dm) {
       el.append(h("p.muted", "not available (no actions)"));
       return;
     }
-    window.Plotly.react(
+    plotReact(
       el,
       [
         {

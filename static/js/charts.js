@@ -10,6 +10,7 @@
 import SHARED_COLORS from "./colors.json" with { type: "json" };
 import { debounce, figLink, h } from "./dom.js";
 import { ema } from "./series.js";
+import { plotExtend, plotPurge, plotReact } from "./plots.js";
 
 /** A palette for series without a colour of their own. */
 export const COLORS = SHARED_COLORS.palette;
@@ -259,7 +260,7 @@ export class SeriesChart {
       this.el.dataset.points = "0";
       this.el.dataset.traces = "0";
       if (this.renders) {
-        window.Plotly.purge(this.el);
+        plotPurge(this.el);
         this.renders = 0;
         this.bound = false;
       }
@@ -355,7 +356,7 @@ export class SeriesChart {
       shapes: spec.shapes ? spec.shapes(this.ctx, keys) : [],
       annotations: spec.annotations ? spec.annotations(this.ctx, keys) : [],
     });
-    window.Plotly.react(this.el, traces.map(prune), prune(layout), PLOT_CONFIG);
+    plotReact(this.el, traces.map(prune), prune(layout), PLOT_CONFIG);
     this.renders += 1;
     this.el.dataset.renders = String(this.renders);
     this.el.dataset.traces = String(traces.length);
@@ -415,7 +416,7 @@ export class SeriesChart {
       idx.push(entry.line);
     }
     if (!idx.length) return;
-    window.Plotly.extendTraces(this.el, { x: xs, y: ys }, idx);
+    plotExtend(this.el, { x: xs, y: ys }, idx);
     const n = this.countPoints();
     if (hasWebGL && !this.gl && !this.spec.stack && n / Math.max(1, this.map.size) > GL_MIN_POINTS * 1.5) this.render();
   }
@@ -466,7 +467,7 @@ export class SeriesChart {
 
   destroy() {
     this.onZoom.cancel();
-    if (this.renders && plotlyReady()) window.Plotly.purge(this.el);
+    if (this.renders && plotlyReady()) plotPurge(this.el);
   }
 }
 

@@ -40,6 +40,7 @@ import { applyEvent, applyProgress, collapseState, fmtScore, latentsOf, outcomeO
 import { SeriesStore } from "./store.js";
 import { RunFollower } from "./follow.js";
 import { notifyError } from "./ui.js";
+import { plotPurge, plotReact } from "./plots.js";
 
 // Kept for callers of the old module (the helper lives in series.js now).
 export { aggregate } from "./series.js";
@@ -553,12 +554,12 @@ export async function comparePage(view, { query }) {
         shapes: refs.shapes,
         annotations: refs.annotations,
       });
-      window.Plotly.react(plots.mean, meanTraces, retLayout, PLOT_CONFIG);
-      window.Plotly.react(plots.seeds, seedTraces, { ...retLayout, hovermode: "closest" }, PLOT_CONFIG);
+      plotReact(plots.mean, meanTraces, retLayout, PLOT_CONFIG);
+      plotReact(plots.seeds, seedTraces, { ...retLayout, hovermode: "closest" }, PLOT_CONFIG);
       const maxZ = Math.max(2, ...list.map((r) => latentsOf(r).n || 0));
       const uniqLayout = uniqueLatentsLayout(maxZ, "unique latent actions per batch");
-      window.Plotly.react(plots.unique, uniqTraces, uniqLayout, PLOT_CONFIG);
-      window.Plotly.react(
+      plotReact(plots.unique, uniqTraces, uniqLayout, PLOT_CONFIG);
+      plotReact(
         plots.final,
         finalTraces,
         baseLayout({
@@ -756,8 +757,7 @@ export async function comparePage(view, { query }) {
   return () => {
     draw.cancel();
     follower.stop();
-    if (plotlyReady())
-      for (const { plots } of envCards.values()) for (const p of Object.values(plots)) window.Plotly.purge(p);
+    if (plotlyReady()) for (const { plots } of envCards.values()) for (const p of Object.values(plots)) plotPurge(p);
   };
 }
 

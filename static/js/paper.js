@@ -7,6 +7,7 @@
 import { api } from "./api.js";
 import { COLORS, GROUP_COLORS, PLOT_CONFIG, baseLayout, plotlyMissing, plotlyReady, rgba } from "./charts.js";
 import { fmtReturn, h, methodLabel, replace } from "./dom.js";
+import { plotPurge, plotReact } from "./plots.js";
 
 const VERDICT_CLASS = {
   reproduced: "ok",
@@ -311,7 +312,7 @@ function drawBands(plot, ref, fig) {
     plot.closest(".plot-wrap").replaceWith(h("p.muted", fig.empty));
     return;
   }
-  window.Plotly.newPlot(
+  plotReact(
     plot,
     traces,
     baseLayout({ xaxis: { title: fig.xaxis }, yaxis: { title: fig.yaxis }, height: 300 }),
@@ -380,6 +381,6 @@ export async function paperPage(view, { query }) {
     }
   }
   return () => {
-    if (plotlyReady()) for (const s of sections) window.Plotly.purge(s.plot);
+    if (plotlyReady()) for (const s of sections) plotPurge(s.plot);
   };
 }

@@ -27,6 +27,7 @@ import {
 import { ACTIVE, badge, fmtAgo, fmtReturn, h, methodLabel, replace, throttle } from "./dom.js";
 import { aggregate } from "./series.js";
 import { notify, notifyError, confirmAction } from "./ui.js";
+import { plotPurge, plotReact } from "./plots.js";
 
 const KEYS = ["eval/return", "latent/unique_latents"];
 const METHODS = ["ilpo", "ilpo-mp", "guided"];
@@ -543,8 +544,8 @@ export async function sweepPage(view, { params }) {
     });
     const refs = references();
     const maxZ = Math.max(2, ...sweep.members.map((m) => m.latents || 0));
-    window.Plotly.react(uniqPlot, uniq, uniqueLatentsLayout(maxZ, "unique z per batch"), PLOT_CONFIG);
-    window.Plotly.react(
+    plotReact(uniqPlot, uniq, uniqueLatentsLayout(maxZ, "unique z per batch"), PLOT_CONFIG);
+    plotReact(
       retPlot,
       ret,
       baseLayout({
@@ -654,6 +655,6 @@ export async function sweepPage(view, { params }) {
     draw.cancel();
     refresh.cancel();
     follower.stop();
-    for (const p of [uniqPlot, retPlot]) if (plotlyReady()) window.Plotly.purge(p);
+    for (const p of [uniqPlot, retPlot]) if (plotlyReady()) plotPurge(p);
   };
 }
