@@ -46,10 +46,11 @@ Then each ARN's loss and gradient went through ``ilpo.native``'s update.c: netwo
 in the cache, one register-blocked kernel for every product (75-90 GFLOPS on these shapes where
 torch's batched products and the passes between them averaged ~30). The update of 300
 MountainCar ARNs: 84-110 ms (torch) -> 52 ms, plus Adam's ~19 ms either way. Same machine,
-2026-12-22, idle but for noisy neighbours: defaults 10.3x, 12.2x and 10.4x (batched 16,308-18,289
-env-steps per CPU s, one by one 1,505-1,771); CartPole 6.2x and 7.2x (short greedy episodes:
-the update is most of both sides); the paper's budget (``--steps 1000 --final-episodes 10``)
-14.5x (batched 136 s for 300 runs, 174 s before).
+2026-12-22, idle but for noisy neighbours, four runs of the defaults: 10.3x, 12.2x, 10.4x and
+15.5x (batched 14,612-18,291 env-steps per CPU s, one by one 940-1,771: the neighbours slow the
+one-by-one side most); CartPole 6.2x, 7.2x and 7.3x (short greedy episodes: the update is
+most of both sides); the paper's budget (``--steps 1000 --final-episodes 10``) 14.5x (batched
+136 s for 300 runs, 174 s before).
 
     .venv/bin/python bench/bench_remap.py [--env MountainCar-v0 CartPole-v1] [--steps 200]
 """

@@ -34,10 +34,10 @@ one 25.9-30.5). There MKL's batched products run at ~24 GFLOPS on the (12, 32, 2
 Then the ensemble's forward and backward went through ``ilpo.native``'s latent.c (seed by seed
 in the cache, 70-87 GFLOPS on these shapes): forward and backward of 12 MountainCar models
 15.2 -> 10.6 ms, the whole step ~19 -> ~15 ms; and the remapping's ARN updates through
-update.c. Same machine, same day, defaults, ``--rounds 3``: latent learning 2.78x median
-(2.71-2.91x; ensemble 722-842 seed-steps/s, one by one 257-311), end to end 3.44x (run_group
-7.5 s, one by one 25.6 s). The neighbours' noise is large there: an earlier run of the same
-code gave 2.49x and 2.95x (one by one 199-251 seed-steps/s).
+update.c. Same machine, same day, three runs of the defaults (the last two ``--rounds 3``):
+latent learning median 2.49x, 2.78x and 2.33x (ensemble 546-842 seed-steps/s, one by one
+199-326), end to end 2.95x, 3.44x and 3.38x (run_group 7.5-8.9 s, one by one 25.6-26.3 s).
+The neighbours' noise there moves a ratio by 20% from run to run.
 
     .venv/bin/python bench/bench_sweep.py [--seeds 12] [--steps 600] [--rounds 2] [--skip-e2e]
 """
