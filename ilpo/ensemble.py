@@ -95,15 +95,6 @@ def _bias_grad(grad: torch.Tensor) -> torch.Tensor:
     return grad.sum(dim=1, keepdim=True)  # (S, R, out) -> (S, 1, out)
 
 
-def _native(states: torch.Tensor, params: Sequence[torch.Tensor]) -> bool:
-    """Whether ``ilpo.native``'s loops run the network: float32 on the CPU, where compiled."""
-    tensors = (states, *params)
-    return (
-        all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
-        and native.library() is not None
-    )
-
-
 class _EnsembleNet(torch.autograd.Function):
     """``LatentEnsemble.forward`` with a hand-written backward pass.
 
@@ -124,7 +115,7 @@ class _EnsembleNet(torch.autograd.Function):
         n_seeds, batch = states.shape[:2]
         n_latents = we.shape[1]
         x0 = states.flatten(2)
-        ctx.native = _native(x0, params)
+        ctx.native = native.takes(x0, *params)
         if ctx.native:  # ilpo.native's loop: seed by seed in the cache
             logits, out, saved = native.latent_forward(params, x0)
             ctx.save_for_backward(x0, *saved, *params)

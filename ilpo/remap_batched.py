@@ -62,15 +62,6 @@ def _leaky_grad(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
     return torch.ops.aten.leaky_relu_backward(grad, out, SLOPE, True)
 
 
-def _native(states: torch.Tensor) -> bool:
-    """Whether ``ilpo.native``'s loops take this pass: float32 on the CPU, where they compiled."""
-    return (
-        states.device.type == "cpu"
-        and states.dtype == torch.float32
-        and native.library() is not None
-    )
-
-
 class _Stack:
     """Per-member weights of several networks of one shape, stacked on dim 0 as (K, in, out)."""
 
@@ -199,7 +190,7 @@ class ArnStack(_Stack):
     ) -> torch.Tensor:
         """argmax_a of ``__call__``: (N, B) actions. A few rows per network on the CPU go through
         ``ilpo.native``'s loop (each weight matrix read once, no packing), where it compiled."""
-        if states.shape[1] <= NATIVE_MAX_ROWS and _native(states):
+        if states.shape[1] <= NATIVE_MAX_ROWS and native.takes(states, *self.params.values()):
             return native.arn_greedy(self.params, states, latents, z_table)
         return self(states, latents, z_table).argmax(dim=-1)
 
@@ -217,7 +208,7 @@ class ArnStack(_Stack):
         ``ilpo.native``'s loop computes it, where it compiled (network by network in cache).
         """
         p, g = self.params, self._grad_buffers()
-        if _native(states):
+        if native.takes(states, *p.values()):
             return native.arn_loss_grads(p, g, states, actions, latents)
         batch = latents.shape[1]
         a1 = _leaky_(torch.baddbmm(p["encoder.fc1.bias"], states, p["encoder.fc1.weight"]))

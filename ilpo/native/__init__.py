@@ -57,6 +57,12 @@ def enabled() -> bool:
     return os.environ.get("ILPO_NATIVE", "1") != "0"
 
 
+def takes(*tensors: torch.Tensor) -> bool:
+    """Whether these loops take a pass over ``tensors``: all float32 on the CPU, and compiled."""
+    cpu32 = all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
+    return cpu32 and library() is not None
+
+
 def _cache_dir() -> Path:
     base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     return Path(base) / "ilpo-studio" / "native"
