@@ -16,8 +16,9 @@ The seeds stay independent, as if each were trained alone by ``ilpo.train``:
 
 Tensors live on the ensemble's device ("cpu" or "cuda") and in its dtype (float32 unless
 converted, e.g. ``.double()`` for exact comparisons); ``member(i)`` is a CPU copy. In float32
-on the CPU the network's forward and backward run in ``ilpo.native``'s compiled loop, seed by
-seed, where it compiled (torch's batched products otherwise: the same function).
+on the CPU a training step (forward, the losses of Eqs. 5, 6, 9, 10 and their gradients) runs
+in ``ilpo.native``'s compiled loop seed by seed, where it compiled (``compiled_step``); torch's
+batched products and autograd otherwise compute the same function.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from ilpo.diagnostics.collapse import (
 )
 from ilpo.diagnostics.probe import ActionProbe, probe_due
 from ilpo.diagnostics.signals import LatentWindow
-from ilpo.losses import guidance_weight, latent_loss_terms, pretrain_loss
+from ilpo.losses import LatentLossTerms, guidance_weight, latent_loss_terms, pretrain_loss
 from ilpo.memory import retain_freed_memory
 from ilpo.models import NGF, LatentModel, leaky, seeded_latent_model
 from ilpo.sinks import MetricsSink
@@ -115,11 +116,6 @@ class _EnsembleNet(torch.autograd.Function):
         n_seeds, batch = states.shape[:2]
         n_latents = we.shape[1]
         x0 = states.flatten(2)
-        ctx.native = native.takes(x0, *params)
-        if ctx.native:  # ilpo.native's loop: seed by seed in the cache
-            logits, out, saved = native.latent_forward(params, x0)
-            ctx.save_for_backward(x0, *saved, *params)
-            return logits, out.view(n_seeds, batch, n_latents, -1)
         a1 = _leaky_(torch.baddbmm(b1, x0, w1))  # encoder.fc1 + LeakyReLU
         h = _leaky_(torch.baddbmm(b2, a1, w2))  # leaky(state code): the input of both heads
         logits = torch.baddbmm(bp, h, wp)
@@ -134,9 +130,6 @@ class _EnsembleNet(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, d_logits: torch.Tensor | None, d_out: torch.Tensor | None):  # type: ignore[override]
-        if ctx.native:
-            x0, *saved = ctx.saved_tensors
-            return None, *native.latent_backward(saved[5:], x0, saved[:5], d_logits, d_out)
         x0, a1, h, hz, g1, g2, w2, wp, wa, wb, w3, w4 = ctx.saved_tensors
         n_seeds, batch = h.shape[:2]
         n_latents = hz.shape[1]
@@ -245,11 +238,33 @@ class LatentEnsemble(nn.Module):
         """(S, B, obs) -> (policy logits (S, B, |Z|), predicted deltas (S, B, |Z|, obs)).
 
         ``encode``, ``policy_logits`` and ``predict_deltas`` in one pass with a hand-written
-        backward (``_EnsembleNet``): the same function, with a cheaper backward.
+        backward (``_EnsembleNet``): the same function, with a cheaper backward. Without
+        gradients, in ``ilpo.native``'s compiled loop where it takes the pass.
         """
         params = [self._p(name) for name in _NET_PARAMS]
+        if not torch.is_grad_enabled() and native.takes(states, *params):
+            return native.latent_forward(params, states.flatten(2))
         logits, deltas = _EnsembleNet.apply(states, *params)
         return logits, deltas
+
+    def compiled_step(
+        self,
+        states: torch.Tensor,
+        deltas: torch.Tensor,
+        labels: torch.Tensor | None,
+        coefficients: tuple[float, float, float],
+    ) -> native.LatentStep | None:
+        """``ilpo.native.latent_step`` (forward, objective, backward, seed by seed in the
+        cache) with the gradients written into each parameter's ``.grad``; None where the
+        compiled loop does not take the pass (the caller goes through autograd)."""
+        params = [self._p(name) for name in _NET_PARAMS]
+        if not native.takes(states, deltas, *params):
+            return None
+        for p in params:
+            if p.grad is None:
+                p.grad = torch.empty_like(p)  # written in full every step, never zeroed
+        grads = [p.grad for p in params if p.grad is not None]
+        return native.latent_step(params, grads, states.flatten(2), deltas, labels, coefficients)
 
     def _member_state(self, i: int) -> dict[str, torch.Tensor]:
         if i in self._frozen:
@@ -353,6 +368,47 @@ def _not_run(ensemble: LatentEnsemble) -> list[PhaseOutcome]:
     return [PhaseOutcome({}, stopped=reason) for reason in ensemble.stopped]
 
 
+def _pretrain_objective(
+    ensemble: LatentEnsemble, s: torch.Tensor, delta: torch.Tensor, labels: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Eq. 9 per seed (the (S,) dynamics and policy terms) and the batch's policy logits; the
+    gradient of the seeds' summed loss is in each parameter's ``.grad``."""
+    step = ensemble.compiled_step(s, delta, labels, (0.0, 0.0, 1.0))
+    if step is not None:
+        return step.losses[:, 2], step.losses[:, 3], step.logits
+    logits, predictions = ensemble(s)
+    # the label picks the mode of G to train and is pi's target
+    loss_dyn, loss_pol = pretrain_loss(delta, predictions, labels, logits.softmax(dim=-1))
+    ensemble.zero_grad(set_to_none=True)
+    (loss_dyn + loss_pol).sum().backward()  # a sum of per-seed losses: each seed's own gradient
+    return loss_dyn.detach(), loss_pol.detach(), logits.detach()
+
+
+def _latent_objective(
+    ensemble: LatentEnsemble,
+    s: torch.Tensor,
+    delta: torch.Tensor,
+    guidance: tuple[torch.Tensor, float] | None,
+) -> tuple[LatentLossTerms, torch.Tensor, torch.Tensor]:
+    """Eqs. 5 + 6 (+ Eq. 10's weighted Eq. 9 when guided) per seed, the batch's policy probs
+    and predictions; the gradient of the seeds' summed loss is in each parameter's ``.grad``."""
+    labels, weight = (None, 0.0) if guidance is None else guidance
+    step = ensemble.compiled_step(s, delta, labels, (1.0, 1.0, weight))
+    if step is not None:
+        l_min, l_exp, dyn, pol = step.losses.t()
+        total = l_min + l_exp
+        if guidance is None:
+            return LatentLossTerms(total, l_min, l_exp, step.winners), step.probs, step.predictions
+        l_pre = dyn + pol
+        terms = LatentLossTerms(total + weight * l_pre, l_min, l_exp, step.winners, l_pre, weight)
+        return terms, step.probs, step.predictions
+    logits, predictions = ensemble(s)
+    terms = latent_loss_terms(delta, logits, predictions, guidance)
+    ensemble.zero_grad(set_to_none=True)
+    terms.total.sum().backward()  # a sum of per-seed losses: each seed's own gradient
+    return terms, logits.detach().softmax(dim=-1), predictions.detach()
+
+
 def pretrain_ensemble(
     ensemble: LatentEnsemble,
     data: Transitions | Sequence[Transitions],
@@ -387,17 +443,13 @@ def pretrain_ensemble(
             break
         for idx in _member_batches(generators, n, config.batch_size, device):
             s, delta, labels_b = states[rows, idx], deltas[rows, idx], z1[rows, idx]
-            logits, predictions = ensemble(s)
-            probs = logits.softmax(dim=-1)
-            # Eq. 9 per seed, (S,): the label picks the mode of G to train and is pi's target.
-            loss_dyn, loss_pol = pretrain_loss(delta, predictions, labels_b, probs)
+            # Eq. 9 per seed, (S,), each seed's gradient in .grad
+            loss_dyn, loss_pol, logits = _pretrain_objective(ensemble, s, delta, labels_b)
             loss = loss_dyn + loss_pol
-            optimizer.zero_grad(set_to_none=True)
-            loss.sum().backward()  # a sum of per-seed losses: each seed gets its own gradient
             optimizer.step()
 
             step += 1
-            choices = logits.detach().argmax(dim=-1)
+            choices = logits.argmax(dim=-1)
             hist = latent_histograms(choices, ensemble.n_latents)  # (S, |Z|)
             accuracy = (choices == labels_b).float().mean(dim=-1)
             unique = (hist > 0).sum(dim=-1).float()
@@ -480,16 +532,13 @@ def learn_latent_policy_ensemble(
         weight = guidance_weight(epoch, config.epochs)  # Eq. 10: 1 - e/N
         for idx in _member_batches(generators, n, config.batch_size, device):
             s, delta = states[rows, idx], deltas[rows, idx]
-            logits, predictions = ensemble(s)
             guidance = None if z1 is None else (z1[rows, idx], weight)
-            # Eqs. 5 + 6 (+ Eq. 10's weighted Eq. 9 when guided), per seed: (S,) losses.
-            terms = latent_loss_terms(delta, logits, predictions, guidance)
-            optimizer.zero_grad(set_to_none=True)
-            terms.total.sum().backward()  # a sum of per-seed losses: each seed's own gradient
+            # Eqs. 5 + 6 (+ Eq. 10's weighted Eq. 9 when guided), per seed: (S,) losses, each
+            # seed's gradient in .grad
+            terms, probs, predictions = _latent_objective(ensemble, s, delta, guidance)
             optimizer.step()
 
             step += 1
-            probs = logits.detach().softmax(dim=-1)
             choices = probs.argmax(dim=-1)
             usage = latent_histograms(choices, ensemble.n_latents)  # (S, |Z|)
             min_wins = latent_histograms(terms.winners, ensemble.n_latents)

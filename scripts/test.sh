@@ -9,4 +9,8 @@ scripts/install-browser.sh
 scripts/install-postgres.sh
 # Ray and PostgreSQL are installed now: their tests fail, not skip, if either is missing.
 export ILPO_TEST_REQUIRE_SERVICES=1
-exec .venv/bin/python -m pytest "$@"
+# One pytest worker per core, at most 4 (most tests wait on servers, browsers and workers);
+# the Ray tests share one worker (tests/conftest.py). `-n 0` as an argument runs serially.
+workers=$(nproc)
+((workers > 4)) && workers=4
+exec .venv/bin/python -m pytest -n "$workers" --dist loadgroup "$@"

@@ -37,3 +37,11 @@ def browser(_chromium: Any) -> Any:
     from chromium import reset
 
     return reset(_chromium)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    # Under pytest-xdist (scripts/test.sh runs one worker per core) the Ray tests share one
+    # worker: two local Ray instances at once would contend for the machine's two cores.
+    for item in items:
+        if item.get_closest_marker("ray"):
+            item.add_marker(pytest.mark.xdist_group("ray"))

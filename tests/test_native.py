@@ -15,6 +15,7 @@ from app_fixtures import missing_service
 
 from ilpo import native
 from ilpo.ensemble import LatentEnsemble
+from ilpo.losses import expectation_loss, min_loss, pretrain_loss
 from ilpo.models import ActionRemapper
 from ilpo.remap_batched import ArnStack
 
@@ -213,27 +214,49 @@ def test_without_the_compiled_loop_torch_gives_the_same_actions(
     # the paper's batch; rows and latents off the kernel's blocks; more than 8 latents
     [(2, 3, 32, 128), (4, 2, 7, 16), (8, 11, 13, 24)],
 )
-def test_compiled_latent_ensemble_gives_autograds_outputs_and_gradients(
-    obs_dim: int, n_latents: int, batch: int, width: int
+@pytest.mark.parametrize(
+    "objective",
+    ["latent", "guided", "pretrain"],  # Eqs. 5 + 6; + 0.7 x Eq. 9 (Eq. 10); Eq. 9 alone
+)
+def test_compiled_latent_step_gives_autograds_losses_and_gradients(
+    obs_dim: int, n_latents: int, batch: int, width: int, objective: str
 ) -> None:
     compiled()
     ensemble = LatentEnsemble.from_seeds([0, 1, 2], obs_dim, n_latents, width=width)
     params = [ensemble.params[name.replace(".", "__")].detach() for name in ensemble.names]
-    states = torch.randn(3, batch, obs_dim)
-    # the stacked layers through autograd (LatentEnsemble's encode and heads) as the reference
+    states, deltas = torch.randn(3, batch, obs_dim), torch.randn(3, batch, obs_dim)
+    labels = torch.randint(n_latents, (3, batch))
+    # the stacked layers through autograd (LatentEnsemble's encode and heads) and
+    # ilpo.losses as the reference
     twin = copy.deepcopy(ensemble)
-    reference = [twin.params[name.replace(".", "__")] for name in ensemble.names]
     code = twin.encode(states)
-    logits, deltas = twin.policy_logits(code), twin.predict_deltas(code)
-    weights = torch.randn_like(logits), torch.randn_like(deltas)
-    ((logits * weights[0]).sum() + (deltas * weights[1]).sum()).backward()
-    # the compiled loops, alone and behind LatentEnsemble.forward
-    out_logits, out, saved = native.latent_forward(params, states)
-    torch.testing.assert_close(out_logits, logits.detach(), rtol=1e-5, atol=1e-5)
-    torch.testing.assert_close(out.view_as(deltas), deltas.detach(), rtol=1e-5, atol=1e-5)
-    grads = native.latent_backward(params, states, saved, weights[0], weights[1])
-    for name, got, p in zip(ensemble.names, grads, reference, strict=True):
-        torch.testing.assert_close(got, p.grad, rtol=1e-4, atol=1e-5, msg=name)
-    # a loss of the logits alone reaches neither the embedding nor the generator
-    only_policy = native.latent_backward(params, states, saved, weights[0], None)
-    assert [g is None for g in only_policy] == [False] * 6 + [True] * 9
+    logits, predictions = twin.policy_logits(code), twin.predict_deltas(code)
+    probs = logits.softmax(dim=-1)
+    l_min, winners = min_loss(deltas, predictions)
+    l_exp = expectation_loss(deltas, probs, predictions)
+    dyn, pol = pretrain_loss(deltas, predictions, labels, probs)
+    coefficients = {"latent": (1.0, 1.0, 0.0), "guided": (1.0, 1.0, 0.7)}.get(
+        objective, (0.0, 0.0, 1.0)
+    )
+    c_min, c_exp, c_pre = coefficients
+    (c_min * l_min + c_exp * l_exp + c_pre * (dyn + pol)).sum().backward()
+    grads = [torch.full_like(p, float("nan")) for p in params]  # every element is written
+    step = native.latent_step(
+        params, grads, states, deltas, None if objective == "latent" else labels, coefficients
+    )
+    close = {"rtol": 1e-5, "atol": 1e-5}
+    torch.testing.assert_close(step.logits, logits.detach(), **close)
+    torch.testing.assert_close(step.probs, probs.detach(), **close)
+    torch.testing.assert_close(step.predictions, predictions.detach(), **close)
+    assert torch.equal(step.winners, winners)
+    terms = [l_min, l_exp] + ([dyn, pol] if objective != "latent" else [0 * dyn, 0 * pol])
+    expected = torch.stack([t.detach() for t in terms], dim=1).double()
+    torch.testing.assert_close(step.losses, expected, **close)
+    for name, got in zip(ensemble.names, grads, strict=True):
+        want = twin.params[name.replace(".", "__")].grad
+        torch.testing.assert_close(got, want, rtol=1e-4, atol=1e-5, msg=name)
+    # the forward alone, as LatentEnsemble.forward runs it without gradients
+    with torch.no_grad():
+        alone = ensemble(states)
+    torch.testing.assert_close(alone[0], logits.detach(), **close)
+    torch.testing.assert_close(alone[1], predictions.detach(), **close)

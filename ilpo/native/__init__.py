@@ -1,5 +1,5 @@
 """Compiled loops for the batched engines: stacked ARNs' greedy passes and updates, stacked
-latent models' forward and backward.
+latent models' training steps.
 
 Batched remapping steps 300 action remapping networks at once (``ilpo.remap_batched``):
 
@@ -16,11 +16,13 @@ Batched remapping steps 300 action remapping networks at once (``ilpo.remap_batc
 
 And for the latent phase's ensemble (``ilpo.ensemble``):
 
-- ``latent.c``: the forward and backward of S stacked latent models (``_EnsembleNet``), seed by
-  seed in the cache through the same kernel; the losses and Adam stay torch's. 12 MountainCar
-  models, batch 32: 10.6 ms instead of torch's 15.2 a step.
+- ``latent.c``: a training step of S stacked latent models (``LatentEnsemble.compiled_step``):
+  each seed's forward, its losses (Eqs. 5, 6, 9 and Eq. 10's weighting) and its backward in
+  one pass while its weights and activations stay in the cache, through the same kernel; Adam
+  stays torch's. 12 MountainCar models, batch 32: forward and backward 10.6 ms instead of
+  torch's 15.2; with the losses in the same pass the whole step ~13 ms instead of ~16.
 
-Both are compiled on first use with the system's C compiler (``$CC``, else ``cc``; ``-O3
+The three are compiled on first use with the system's C compiler (``$CC``, else ``cc``; ``-O3
 -march=native``) into one library in ``$XDG_CACHE_HOME/ilpo-studio/native`` (``~/.cache`` by
 default), under a name that hashes the sources, the compiler and the CPU. Where there is no
 compiler, it fails, or ``ILPO_NATIVE=0``, ``library()`` is None and the callers compute the
@@ -39,6 +41,7 @@ import shutil
 import subprocess
 import tempfile
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
@@ -130,9 +133,9 @@ def library() -> ctypes.CDLL | None:
     lib.arn_greedy.argtypes = [_SIZE] * 9 + [_PTR] * 17
     lib.arn_loss_grads.restype = ctypes.c_int
     lib.arn_loss_grads.argtypes = [_SIZE] * 9 + [_PTR] * 6
-    lib.latent_forward.restype = lib.latent_backward.restype = ctypes.c_int
-    lib.latent_forward.argtypes = [_SIZE] * 8 + [_PTR] * 5
-    lib.latent_backward.argtypes = [_SIZE] * 8 + [_PTR] * 6
+    lib.latent_forward.restype = lib.latent_step.restype = ctypes.c_int
+    lib.latent_forward.argtypes = [_SIZE] * 8 + [_PTR] * 4
+    lib.latent_step.argtypes = [_SIZE] * 8 + [_PTR] * 11
     return lib
 
 
@@ -296,56 +299,71 @@ def _latent_dims(params: Sequence[torch.Tensor], states: torch.Tensor) -> tuple[
 
 def latent_forward(
     params: Sequence[torch.Tensor], states: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
+) -> tuple[torch.Tensor, torch.Tensor]:
     """S stacked latent models (``_NET_PARAMS`` order) on (S, B, D) states: policy logits
-    (S, B, |Z|), predicted deltas (S, B |Z|, D) and what ``latent_backward`` needs (each
-    LeakyReLU's output)."""
+    (S, B, |Z|) and predicted deltas (S, B, |Z|, D)."""
     lib = library()
     assert lib is not None, "check library() first"
-    s, b, d, h1, c, z, g1, g2 = dims = _latent_dims(params, states)
+    s, b, d, _, _, z, _, _ = dims = _latent_dims(params, states)
     params = [p.detach().contiguous() for p in params]
     states = _tensor(states, (s, b, d))
-    saved = [torch.empty(s, *shape) for shape in ((b, h1), (b, c), (z, c), (b * z, g1))]
-    saved.append(torch.empty(s, b * z, g2))
-    logits, out = torch.empty(s, b, z), torch.empty(s, b * z, d)
-    rc = lib.latent_forward(
-        *dims, _pointers(params), _ptr(states), _pointers(saved), _ptr(logits), _ptr(out)
-    )
+    logits, out = torch.empty(s, b, z), torch.empty(s, b, z, d)
+    rc = lib.latent_forward(*dims, _pointers(params), _ptr(states), _ptr(logits), _ptr(out))
     if rc != 0:
         raise MemoryError("latent_forward: out of memory")
-    return logits, out, saved
+    return logits, out
 
 
-def latent_backward(
+@dataclass(frozen=True)
+class LatentStep:
+    """What ``latent_step`` computed for S seeds (its gradients are in the ``grads`` given)."""
+
+    logits: torch.Tensor
+    """(S, B, |Z|) policy logits"""
+    probs: torch.Tensor
+    """(S, B, |Z|) their softmax"""
+    predictions: torch.Tensor
+    """(S, B, |Z|, D) the generator's predicted deltas"""
+    winners: torch.Tensor
+    """(S, B) int64: the best prediction's z (Eq. 5)"""
+    losses: torch.Tensor
+    """(S, 4) float64 batch means: L_min (Eq. 5), L_exp (Eq. 6), and Eq. 9's dynamics and
+    policy terms (zero without labels)"""
+
+
+def latent_step(
     params: Sequence[torch.Tensor],
+    grads: Sequence[torch.Tensor],
     states: torch.Tensor,
-    saved: Sequence[torch.Tensor],
-    d_logits: torch.Tensor | None,
-    d_out: torch.Tensor | None,
-) -> list[torch.Tensor | None]:
-    """The parameters' gradients given those of ``latent_forward``'s outputs (None where no
-    loss reached an output: then so are the gradients of the parameters only it reaches)."""
+    deltas: torch.Tensor,
+    labels: torch.Tensor | None,
+    coefficients: tuple[float, float, float],
+) -> LatentStep:
+    """One training step's forward, objective and backward for S stacked latent models.
+
+    The objective of seed s is ``c_min L_min + c_exp L_exp + c_pre L_pre`` on its batch of
+    (S, B, D) states and deltas, with (S, B) cluster labels for L_pre (Eq. 9; guided ILPO-MP's
+    Eq. 10 is c_pre = 1 - e/N) or None. Each parameter's gradient is written into ``grads``
+    (same shapes), every element of it.
+    """
     lib = library()
     assert lib is not None, "check library() first"
-    s, b, d, h1, c, z, g1, g2 = dims = _latent_dims(params, states)
+    s, b, d, _, _, z, _, _ = dims = _latent_dims(params, states)
     params = [p.detach().contiguous() for p in params]
-    states = _tensor(states, (s, b, d))
-    shapes = ((b, h1), (b, c), (z, c), (b * z, g1), (b * z, g2))
-    saved = [_tensor(t, (s, *shape)) for t, shape in zip(saved, shapes, strict=True)]
-    if d_logits is not None:
-        d_logits = _tensor(d_logits.reshape(s, b, z), (s, b, z))
-    if d_out is not None:
-        d_out = _tensor(d_out.reshape(s, b * z, d), (s, b * z, d))
-    grads = [torch.empty_like(p) for p in params]  # latent_backward writes every one reached
-    rc = lib.latent_backward(
-        *dims, _pointers(params), _ptr(states), _pointers(saved), _ptr(d_logits), _ptr(d_out),
-        _pointers(grads),
+    for p, g in zip(params, grads, strict=True):
+        if g.shape != p.shape or not g.is_contiguous() or g.dtype != torch.float32:
+            raise ValueError(f"a gradient buffer of shape {tuple(g.shape)} for {tuple(p.shape)}")
+    states, deltas = _tensor(states, (s, b, d)), _tensor(deltas, (s, b, d))
+    if labels is not None:
+        labels = _tensor(labels, (s, b), torch.int64)
+        _check_range("labels", labels, z)
+    c = torch.tensor(coefficients, dtype=torch.float64)
+    logits, probs, out = torch.empty(s, b, z), torch.empty(s, b, z), torch.empty(s, b, z, d)
+    winners, losses = torch.empty(s, b, dtype=torch.int64), torch.empty(s, 4, dtype=torch.float64)
+    rc = lib.latent_step(
+        *dims, _pointers(params), _ptr(states), _ptr(deltas), _ptr(labels), _ptr(c),
+        _pointers(grads), _ptr(logits), _ptr(probs), _ptr(out), _ptr(winners), _ptr(losses),
     )  # fmt: skip
     if rc != 0:
-        raise MemoryError("latent_backward: out of memory")
-    reached = [True] * len(grads)
-    if d_logits is None:
-        reached[4] = reached[5] = False  # the policy head
-    if d_out is None:
-        reached[6:] = [False] * (len(grads) - 6)  # the embedding and the generator
-    return [g if r else None for g, r in zip(grads, reached, strict=True)]
+        raise MemoryError("latent_step: out of memory")
+    return LatentStep(logits, probs, out, winners, losses)
