@@ -38,6 +38,12 @@ update.c. Same machine, same day, three runs of the defaults (the last two ``--r
 latent learning median 2.49x, 2.78x and 2.33x (ensemble 546-842 seed-steps/s, one by one
 199-326), end to end 2.95x, 3.44x and 3.38x (run_group 7.5-8.9 s, one by one 25.6-26.3 s).
 The neighbours' noise there moves a ratio by 20% from run to run.
+Then each seed's whole step (forward, the losses of Eqs. 5, 6, 9, 10, backward) went into one
+pass of latent.c, so that a seed's activations stay in the cache from its forward to its
+backward and autograd is out of the loop: the ensemble step ~16 -> ~13 ms. Same machine,
+2026-12-22, idle, ``--rounds 3``: latent learning median 3.02x and 2.93x (rounds 2.86x to
+3.31x; ensemble 758-915 seed-steps/s, one by one 251-312), end to end 4.10x (run_group 6.4 s,
+one by one 26.2 s).
 
     .venv/bin/python bench/bench_sweep.py [--seeds 12] [--steps 600] [--rounds 2] [--skip-e2e]
 """
