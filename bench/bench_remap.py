@@ -50,7 +50,8 @@ MountainCar ARNs: 84-110 ms (torch) -> 52 ms, plus Adam's ~19 ms either way. Sam
 15.5x (batched 14,612-18,291 env-steps per CPU s, one by one 940-1,771: the neighbours slow the
 one-by-one side most); CartPole 6.2x, 7.2x and 7.3x (short greedy episodes: the update is
 most of both sides); the paper's budget (``--steps 1000 --final-episodes 10``) 14.5x (batched
-136 s for 300 runs, 174 s before).
+136 s for 300 runs, 174 s before). Same machine, 2026-12-22, defaults: MountainCar 14.5x
+(batched 16,594 env-steps/s, one by one 1,148), CartPole 8.4x.
 
     .venv/bin/python bench/bench_remap.py [--env MountainCar-v0 CartPole-v1] [--steps 200]
 """
