@@ -44,7 +44,13 @@ from ilpo.diagnostics.collapse import (
 )
 from ilpo.diagnostics.probe import ActionProbe, probe_due
 from ilpo.diagnostics.signals import LatentWindow
-from ilpo.losses import LatentLossTerms, guidance_weight, latent_loss_terms, pretrain_loss
+from ilpo.losses import (
+    LatentLossTerms,
+    combine_latent_terms,
+    guidance_weight,
+    latent_loss_terms,
+    pretrain_loss,
+)
 from ilpo.memory import retain_freed_memory
 from ilpo.models import NGF, LatentModel, leaky, seeded_latent_model
 from ilpo.sinks import MetricsSink
@@ -396,11 +402,8 @@ def _latent_objective(
     step = ensemble.compiled_step(s, delta, labels, (1.0, 1.0, weight))
     if step is not None:
         l_min, l_exp, dyn, pol = step.losses.t()
-        total = l_min + l_exp
-        if guidance is None:
-            return LatentLossTerms(total, l_min, l_exp, step.winners), step.probs, step.predictions
-        l_pre = dyn + pol
-        terms = LatentLossTerms(total + weight * l_pre, l_min, l_exp, step.winners, l_pre, weight)
+        pretrain = None if guidance is None else (dyn, pol)
+        terms = combine_latent_terms(l_min, l_exp, step.winners, pretrain, weight)
         return terms, step.probs, step.predictions
     logits, predictions = ensemble(s)
     terms = latent_loss_terms(delta, logits, predictions, guidance)

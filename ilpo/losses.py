@@ -119,14 +119,27 @@ def latent_loss_terms(
     probs = logits.softmax(dim=-1)
     l_min, winners = min_loss(delta, predictions)  # Eq. 5
     l_exp = expectation_loss(delta, probs, predictions)  # Eq. 6
-    total = l_min + l_exp
     if guidance is None:
-        return LatentLossTerms(total, l_min, l_exp, winners)
+        return combine_latent_terms(l_min, l_exp, winners)
     labels, weight = guidance
-    dyn, pol = pretrain_loss(delta, predictions, labels, probs)  # Eq. 9
-    l_pre = dyn + pol
-    total = total + weight * l_pre  # Eq. 10
-    return LatentLossTerms(total, l_min, l_exp, winners, l_pre, weight)
+    pretrain = pretrain_loss(delta, predictions, labels, probs)  # Eq. 9
+    return combine_latent_terms(l_min, l_exp, winners, pretrain, weight)
+
+
+def combine_latent_terms(
+    l_min: torch.Tensor,
+    l_exp: torch.Tensor,
+    winners: torch.Tensor,
+    pretrain: tuple[torch.Tensor, torch.Tensor] | None = None,
+    weight: float = 0.0,
+) -> LatentLossTerms:
+    """The objective from its terms: L_min + L_exp, plus ``weight`` x (Eq. 9's dynamics +
+    policy terms) when guided (Eq. 10). Shared with the compiled step (``ilpo.ensemble``)."""
+    total = l_min + l_exp
+    if pretrain is None:
+        return LatentLossTerms(total, l_min, l_exp, winners)
+    l_pre = pretrain[0] + pretrain[1]
+    return LatentLossTerms(total + weight * l_pre, l_min, l_exp, winners, l_pre, weight)  # Eq. 10
 
 
 def latent_losses(
