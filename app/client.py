@@ -1,6 +1,6 @@
 """Client side of the ingest path: what workers and external training scripts use.
 
-``StudioSink`` is an ``ilpo.sinks.MetricsSink``: ``write`` only appends to a buffer; a
+``StudioSink`` is an ``ilpo.training.sinks.MetricsSink``: ``write`` only appends to a buffer; a
 background thread posts batches every ``flush_interval`` (or sooner when ``max_batch`` points
 wait) and a heartbeat every ``heartbeat_interval`` when idle. Batches carry an increasing
 ``seq`` and are retried with the same seq until acknowledged, so a lost reply never duplicates

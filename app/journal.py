@@ -1,6 +1,6 @@
 """The worker's journal (``out/metrics.jsonl``) and the backfill it allows.
 
-Every point a run logs goes to its journal (``ilpo.sinks.JsonlSink``, written by the
+Every point a run logs goes to its journal (``ilpo.training.sinks.JsonlSink``, written by the
 pipeline) as well as to the server. Points the server never got (an outage longer than the
 worker's buffer, a report lost at the end) are still in the journal: when a job ends, or at
 start-up for a job whose worker is gone, the supervisor compares the journal with the stored

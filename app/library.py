@@ -1,6 +1,7 @@
 """The service's window on the ``ilpo`` library's catalog, without importing torch.
 
-The server imports ``ilpo.config``, ``ilpo.envs`` and ``ilpo.data`` (gymnasium and numpy,
+The server imports ``ilpo.config``, ``ilpo.environments.registry`` and ``ilpo.data.datasets``
+(gymnasium and numpy,
 never torch). Anything that needs torch runs in a worker.
 """
 
@@ -22,7 +23,7 @@ def shipped_experts() -> list[dict[str, Any]]:
 
 @lru_cache(maxsize=1)
 def env_infos() -> tuple[EnvPublic, ...]:
-    from ilpo.envs import paper_env_infos
+    from ilpo.environments.registry import paper_env_infos
 
     shipped = {m.get("env_id") for m in shipped_experts() if m.get("weights_present")}
     return tuple(
@@ -51,7 +52,7 @@ def validate_dataset_file(
     it holds is refused), then the values in chunks, so the server's memory does not grow with
     the dataset. Archives that would inflate past ``max_unpacked`` bytes are refused first.
     ``name`` is what messages call the file (never a temporary name)."""
-    from ilpo.data import DatasetError, inspect_dataset
+    from ilpo.data.datasets import DatasetError, inspect_dataset
 
     name = name or path.name
     try:
@@ -72,13 +73,13 @@ def validate_dataset_file(
 
 
 def cached_datasets(data_dir: Path) -> list[dict[str, Any]]:
-    from ilpo.data import list_cached
+    from ilpo.data.datasets import list_cached
 
     return list_cached(data_dir)
 
 
 def dataset_cache_dir(data_dir: Path) -> Path:
-    from ilpo.data import dataset_cache_dir as cache_dir
+    from ilpo.data.datasets import dataset_cache_dir as cache_dir
 
     return cache_dir(data_dir)
 

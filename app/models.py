@@ -41,7 +41,7 @@ class JobKind(StrEnum):
     run = "run"
     analysis = "analysis"
     group = "group"
-    """A sweep's group: one worker trains several member runs (``ilpo.group.run_group``)."""
+    """A sweep's group: one worker trains several member runs (``ilpo.running.group.run_group``)."""
 
 
 TERMINAL = frozenset(
@@ -473,6 +473,6 @@ class Sweep(SQLModel, table=True):
     name: str | None = Field(default=None, max_length=200)
     env: str = Field(max_length=100)
     config: dict[str, Any] = Field(default_factory=dict, sa_column=Column(JSON, nullable=False))
-    """The validated ``ilpo.sweep.SweepConfig``."""
+    """The validated ``ilpo.sweeps.runner.SweepConfig``."""
     created_at: float
     updated_at: float

@@ -215,7 +215,7 @@ class Studio:
         rel = str(path.relative_to(self.settings.data_dir.resolve()))
         record = dataset_queries.dataset_by_path(self.db, rel)
         if record is not None and record.meta.get("obs_shape") is not None:
-            from ilpo.envs import env_info
+            from ilpo.environments.registry import env_info
 
             if tuple(record.meta["obs_shape"]) != env_info(env_id).obs_shape:
                 raise Invalid(

@@ -43,7 +43,7 @@ def _default_static_dir() -> Path:
 
 
 def _default_reproduction_file() -> Path:
-    from ilpo.claims import REPRODUCTION_JSON
+    from ilpo.paper.claims import REPRODUCTION_JSON
 
     return REPRODUCTION_JSON
 
@@ -76,11 +76,11 @@ class Settings(BaseModel):
     """CPUs of a local Ray instance started by the server (ignored with an address)."""
     static_dir: Path = Field(default_factory=lambda: _default_static_dir())
     """The dashboard: the checkout's static/, or the copy a wheel installs under share/."""
-    pipeline: str = "ilpo.pipeline:run_pipeline"
+    pipeline: str = "ilpo.running.pipeline:run_pipeline"
     """Callable the workers run for a run; an operator setting, never taken from a request."""
     analysis: str = "ilpo.diagnostics.selection:run_analysis"
     """Callable the workers run for a dataset analysis."""
-    group: str = "ilpo.group:run_group"
+    group: str = "ilpo.running.group:run_group"
     """Callable the workers run for a sweep's group of seeds (``run_group``'s signature)."""
     max_queued: int = Field(10_000, ge=1)
     """Most runs and analyses waiting in the queue; a sweep that does not fit is refused."""

@@ -1,9 +1,9 @@
 """Sweeps in the service: create, view, cancel, resume, delete; a group's start and end.
 
-A sweep (``ilpo.sweep.SweepConfig``) is one ``sweep`` row, one *group job* per (method,
+A sweep (``ilpo.sweeps.runner.SweepConfig``) is one ``sweep`` row, one *group job* per (method,
 expert, |Z|) and one ordinary run per member, tagged with ``job.sweep_id`` and its group's
 ``job.group_id``. The supervisor starts a group job like any job (``WorkerSpec`` kind
-``group``); its worker trains every member with ``ilpo.group.run_group`` and reports each
+``group``); its worker trains every member with ``ilpo.running.group.run_group`` and reports each
 through that member run's own ingest endpoint, so a member has its metrics, events and
 downloads like any run. The group's end settles every member's status.
 
@@ -27,7 +27,7 @@ from app.queries import jobs as job_queries
 from app.queries import metric_reads
 from app.supervisor import out_dir
 from ilpo.summary import RunSummary
-from ilpo.sweep import (
+from ilpo.sweeps.runner import (
     CURVE_POINTS,
     GroupAggregate,
     MemberRecord,
@@ -77,7 +77,7 @@ class SweepPublic(SweepListItem):
     members: list[MemberRecord]
     groups: list[GroupAggregate]
     """Per (method, expert, |Z|): final return mean, std, 95% CI, normalized score, seeds
-    collapsed, mean +- std curves (``ilpo.sweep.GroupAggregate``)."""
+    collapsed, mean +- std curves (``ilpo.sweeps.runner.GroupAggregate``)."""
     group_jobs: list[int]
     """Ids of the sweep's group jobs, oldest first (a resume adds new ones)."""
 

@@ -36,7 +36,7 @@ from app.wire import WorkerError
 from ilpo.summary import RunSummary
 
 try:  # the library's Callback base, when importable (it always is in a worker)
-    from ilpo.callbacks import Callback as _CallbackBase
+    from ilpo.training.callbacks import Callback as _CallbackBase
 except ImportError:  # pragma: no cover
     _CallbackBase = object  # type: ignore[assignment,misc]
 
@@ -110,7 +110,7 @@ def _analysis(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) -> d
     recording = spec.config.get("recording")
     if recording:
         from ilpo.config import DatasetConfig
-        from ilpo.data import get_dataset
+        from ilpo.data.datasets import get_dataset
 
         callback.on_phase_start("dataset", 0)
         _, path, recorded = get_dataset(

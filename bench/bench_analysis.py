@@ -49,7 +49,7 @@ def child(kind: str, path: str) -> None:
     """Runs one measured part and prints a JSON line (wall time, peak RSS)."""
     import numpy as np
 
-    from ilpo.data import load_dataset
+    from ilpo.data.datasets import load_dataset
     from ilpo.diagnostics.selection import AnalysisConfig, run_analysis
     from ilpo.priors import Dendrogram
 
@@ -120,7 +120,7 @@ def main() -> int:
     from threadpoolctl import threadpool_limits
 
     from ilpo.config import DatasetConfig
-    from ilpo.data import data_dir, get_dataset
+    from ilpo.data.datasets import data_dir, get_dataset
     from ilpo.diagnostics.procrustes import (
         distance_label_disparity,
         distance_matrix,

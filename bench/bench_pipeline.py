@@ -21,8 +21,8 @@ import torch
 import torch.nn.functional as F
 
 from ilpo.losses import latent_losses
-from ilpo.models import LatentModel, leaky
-from ilpo.train import adam
+from ilpo.networks.vector import LatentModel, leaky
+from ilpo.training.single import adam
 
 
 def loop_predict_deltas(model: LatentModel, code: torch.Tensor) -> torch.Tensor:
@@ -76,8 +76,8 @@ def main() -> None:
     if args.skip_pipeline:
         return
     from ilpo.config import RunConfig
-    from ilpo.data import get_dataset
-    from ilpo.pipeline import format_summary, run_pipeline
+    from ilpo.data.datasets import get_dataset
+    from ilpo.running.pipeline import format_summary, run_pipeline
 
     config = RunConfig(env="CartPole-v1", method="ilpo-mp", seed=0, threads=args.threads)
     get_dataset(config.dataset_config())  # recording is cached; timed separately below

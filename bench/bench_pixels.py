@@ -1,8 +1,10 @@
 """Latent-learning speed of pixel Pong (64x64x2 frames, batch 32, |Z| = 6) vs. vector Pong.
 
-One latent-learning step is what ``ilpo.train.learn_latent_policy`` does per batch: forward
+One latent-learning step is what ``ilpo.training.single.learn_latent_policy`` does per batch:
+forward
 for all z, Eqs. 5 + 6, backward, Adam. The pixel steps take their batches from
-``ilpo.pixels.PixelBatches`` (uint8 frames of rendered random Pong states, scaled per batch);
+``ilpo.networks.pixel.PixelBatches`` (uint8 frames of rendered random Pong states, scaled per
+batch);
 the baseline, measured in the same run on the same device, is the vector Pong model
 (6-value states). Prints steps/s of each, the ratio, and what 50 epochs of 50,000
 transitions (78,150 steps, paper A.1) would take.
@@ -20,10 +22,10 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from ilpo.data.pixels import render_frames
 from ilpo.losses import latent_losses
-from ilpo.models import LatentModel
-from ilpo.pixel_data import render_frames
-from ilpo.pixels import PixelBatches, PixelLatentModel
+from ilpo.networks.pixel import PixelBatches, PixelLatentModel
+from ilpo.networks.vector import LatentModel
 
 N = 2048  # transitions held (rendered once); the batches are drawn from them
 EPOCH_STEPS = 50 * 1563  # 50 latent epochs of 50,000 transitions in batches of 32

@@ -65,14 +65,14 @@ import time
 import torch
 
 from ilpo import native
-from ilpo.callbacks import Callback
 from ilpo.config import RemapConfig
-from ilpo.envs import env_info
-from ilpo.models import LatentModel
-from ilpo.pipeline import REPEAT_SEED_STRIDE
-from ilpo.remap import RemapResult, final_evaluation, remap_actions
-from ilpo.remap_batched import final_evaluation_batched, remap_batched
-from ilpo.sinks import NullSink
+from ilpo.environments.registry import env_info
+from ilpo.networks.vector import LatentModel
+from ilpo.remapping.batched import final_evaluation_batched, remap_batched
+from ilpo.remapping.single import RemapResult, final_evaluation, remap_actions
+from ilpo.running.pipeline import REPEAT_SEED_STRIDE
+from ilpo.training.callbacks import Callback
+from ilpo.training.sinks import NullSink
 
 BENCH_ENVS = ("MountainCar-v0", "CartPole-v1")  # rewards of +-1 per step: length = |return|
 

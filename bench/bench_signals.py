@@ -1,6 +1,6 @@
 """Cost of the collapse signals in the latent-learning loop (docs/diagnostics.md).
 
-Times ``ilpo.train.learn_latent_policy`` (and the 12-seed ensemble loop) on CartPole-sized
+Times ``ilpo.training.single.learn_latent_policy`` (and the 12-seed ensemble loop) on CartPole-sized
 data at the paper's batch of 32, with the window signals and the ground-truth probe, against
 a baseline measured in the same run where ``LatentWindow`` is replaced by a no-op (no per-step
 accumulation, no window signals) and there is no probe. Prints steps per second and the
@@ -19,16 +19,16 @@ from typing import Any
 import numpy as np
 import torch
 
-import ilpo.ensemble
-import ilpo.train
-from ilpo.callbacks import Callback
+import ilpo.training.ensemble
+import ilpo.training.single
 from ilpo.config import CollapseConfig, LatentConfig
-from ilpo.data import Transitions
+from ilpo.data.datasets import Transitions
 from ilpo.diagnostics.probe import ActionProbe
 from ilpo.diagnostics.signals import LatentWindow
-from ilpo.ensemble import LatentEnsemble, learn_latent_policy_ensemble
-from ilpo.models import seeded_latent_model
-from ilpo.sinks import NullSink
+from ilpo.networks.vector import seeded_latent_model
+from ilpo.training.callbacks import Callback
+from ilpo.training.ensemble import LatentEnsemble, learn_latent_policy_ensemble
+from ilpo.training.sinks import NullSink
 
 
 class NoSignals:
@@ -58,8 +58,8 @@ def run(steps: int, log_every: int, signals: bool, seeds: int) -> float:
     config = LatentConfig(epochs=1)
     collapse = CollapseConfig()
     cls = LatentWindow if signals else NoSignals
-    ilpo.train.LatentWindow = cls  # type: ignore[misc,assignment]
-    ilpo.ensemble.LatentWindow = cls  # type: ignore[misc,assignment]
+    ilpo.training.single.LatentWindow = cls  # type: ignore[misc,assignment]
+    ilpo.training.ensemble.LatentWindow = cls  # type: ignore[misc,assignment]
     probe = None
     if signals:
         idx = np.arange(512)
@@ -69,7 +69,7 @@ def run(steps: int, log_every: int, signals: bool, seeds: int) -> float:
     start = time.perf_counter()
     if seeds == 1:
         model = seeded_latent_model(0, 4, 2)
-        ilpo.train.learn_latent_policy(
+        ilpo.training.single.learn_latent_policy(
             model, transitions, config, collapse, seed=0, sink=NullSink(), callback=Callback(),
             log_every=log_every, probe=probe,
         )  # fmt: skip

@@ -1,4 +1,5 @@
-"""Training the seeds of one group together (ilpo.ensemble, ilpo.group) vs one by one.
+"""Training the seeds of one group together (ilpo.training.ensemble, ilpo.running.group) vs one by
+one.
 
 For one 12-seed group (MountainCar-v0, ILPO, |Z| = 3, the deterministic expert's data) it
 measures in the same run, on one core (torch threads 1, one process):
@@ -15,7 +16,7 @@ and losses was measured too (torch 2.13 CPU, loaded machine): 160 s to compile a
 per step than eager, so it is not used.
 
 Measured with the defaults, the code before and after the hand-written ensemble backward and
-``ilpo.memory.retain_freed_memory`` run side by side on the same shared 2-core machine (two
+``ilpo.training.memory.retain_freed_memory`` run side by side on the same shared 2-core machine (two
 nice-0 experiments beside them, load average 5-12; per CPU second, the steadier figure):
 latent learning 2.78x -> 3.02x (ensemble 521-634 -> 542-716 seed-steps per CPU s, one by one
 184-233 in both), end to end 2.89x -> 3.15x (run_group 8.5 -> 7.8 CPU s, one by one 24.5 CPU s).
@@ -59,15 +60,15 @@ from pathlib import Path
 
 import torch
 
-from ilpo.callbacks import Callback
 from ilpo.config import CollapseConfig, LatentConfig, RunConfig
-from ilpo.data import Transitions, get_dataset
-from ilpo.ensemble import LatentEnsemble, learn_latent_policy_ensemble
-from ilpo.group import run_group
-from ilpo.models import seeded_latent_model
-from ilpo.pipeline import run_pipeline
-from ilpo.sinks import NullSink
-from ilpo.train import learn_latent_policy
+from ilpo.data.datasets import Transitions, get_dataset
+from ilpo.networks.vector import seeded_latent_model
+from ilpo.running.group import run_group
+from ilpo.running.pipeline import run_pipeline
+from ilpo.training.callbacks import Callback
+from ilpo.training.ensemble import LatentEnsemble, learn_latent_policy_ensemble
+from ilpo.training.single import learn_latent_policy
+from ilpo.training.sinks import NullSink
 
 ENV, LATENTS = "MountainCar-v0", 3
 

@@ -12,7 +12,7 @@ verdict, alerts and webhook) and draws them on the run page (docs/diagnostics.md
     ilpo serve &                                   # the studio, http://127.0.0.1:8000
     python examples/vq_latent_actions.py --steps 2000
 
-The dataset is recorded from a shipped expert (``ilpo.data``), nothing is downloaded;
+The dataset is recorded from a shipped expert (``ilpo.data.datasets``), nothing is downloaded;
 ``--dataset`` reads a state-only dataset file instead.
 """
 
@@ -28,7 +28,7 @@ from torch import nn
 
 from app.client import StudioClient
 from ilpo.config import DatasetConfig
-from ilpo.data import Dataset, load_dataset, record_dataset
+from ilpo.data.datasets import Dataset, load_dataset, record_dataset
 
 
 class VQLatentActions(nn.Module):

@@ -17,12 +17,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ilpo.claims import PAPER_TABLE1, PAPER_TABLE2
 from ilpo.config import DatasetConfig
-from ilpo.data import get_dataset
+from ilpo.data.datasets import get_dataset
 from ilpo.diagnostics.selection import AnalysisConfig, analyze_dataset
-from ilpo.envs import expert_key
+from ilpo.environments.registry import expert_key
 from ilpo.experts import expert_paths
+from ilpo.paper.claims import PAPER_TABLE1, PAPER_TABLE2
 
 DEFAULT_ENVS = ("CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3", "ilpo/Pong-v0")
 

@@ -3,7 +3,7 @@
 The protocol's runs (``ilpo sweep``) may predate the window signals; this trains the same
 configuration (MountainCar-v0, deterministic expert, 50,000 transitions, dataset seed 0,
 |Z| = 3 actions, paper optimizer) for the first ``--epochs`` latent epochs of several seeds
-as one batched group (``ilpo.group.run_group``), without remapping, so that
+as one batched group (``ilpo.running.group.run_group``), without remapping, so that
 ``experiments/collapse_lead.py`` can compare all signals with the unique-latent threshold:
 
     python experiments/collapse_signal_runs.py --seeds 0-5 --epochs 3 --out /tmp/mc-signals
@@ -17,7 +17,7 @@ import argparse
 from pathlib import Path
 
 from ilpo.config import RunConfig
-from ilpo.group import run_group
+from ilpo.running.group import run_group
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -17,7 +17,7 @@ import shutil
 from pathlib import Path
 
 from ilpo.summary import read_summary
-from ilpo.sweep import (
+from ilpo.sweeps.runner import (
     SWEEP_FILE,
     SweepSummary,
     read_sweep,

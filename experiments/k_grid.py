@@ -25,20 +25,20 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ilpo.claims import PAPER_TABLE2
 from ilpo.config import DatasetConfig
-from ilpo.data import get_dataset
+from ilpo.data.datasets import get_dataset
+from ilpo.data.pixels import prior_points
 from ilpo.diagnostics.selection import select_latents
-from ilpo.envs import env_info
-from ilpo.pixel_data import prior_points
-from ilpo.sweep import SweepConfig, finalize_sweep, read_sweep, run_sweep
+from ilpo.environments.registry import env_info
+from ilpo.paper.claims import PAPER_TABLE2
+from ilpo.sweeps.runner import SweepConfig, finalize_sweep, read_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parent / "results"
 GRID = (2, 3, 4, 6, 8, 12, 20)
 """The spread over 2..20 (LunarLander and CartPole, the first ones run, also have k = 16: a
 sweep keeps the k list it started with, read back from its sweep.json)."""
 #: The (env, expert) pairs of Table 2 that the grid covers, in run order (Pong noisy is left
-#: out: one Pong is enough at this cost); their k come from the paper's Table 2 (ilpo.claims).
+#: out: one Pong is enough at this cost); their k come from the paper's Table 2 (ilpo.paper.claims).
 PAPER_K: dict[tuple[str, str], int] = {
     key: PAPER_TABLE2[key]
     for key in (

@@ -44,7 +44,8 @@ sys.path.insert(0, str(HERE))
 from k_grid import GRID, PAPER_K, PROTOCOLS, slug  # noqa: E402
 
 from ilpo.config import DatasetConfig  # noqa: E402
-from ilpo.data import cached_dataset_path, load_dataset  # noqa: E402
+from ilpo.data.datasets import cached_dataset_path, load_dataset  # noqa: E402
+from ilpo.data.pixels import prior_points  # noqa: E402
 from ilpo.diagnostics import kcriteria  # noqa: E402
 from ilpo.diagnostics.kcriteria import (  # noqa: E402
     CRITERIA,
@@ -54,9 +55,8 @@ from ilpo.diagnostics.kcriteria import (  # noqa: E402
 from ilpo.diagnostics.kempirical import EmpiricalKConfig  # noqa: E402
 from ilpo.diagnostics.return_vs_k import ReturnAtK, ReturnVsK, ReturnVsKTable  # noqa: E402
 from ilpo.diagnostics.selection import sweep_disparities  # noqa: E402
-from ilpo.envs import env_info  # noqa: E402
-from ilpo.pixel_data import prior_points  # noqa: E402
-from ilpo.sweep import SweepSummary, read_sweep  # noqa: E402
+from ilpo.environments.registry import env_info  # noqa: E402
+from ilpo.sweeps.runner import SweepSummary, read_sweep  # noqa: E402
 
 REPO = HERE.parent
 BEGIN, END = "<!-- k-selection:begin -->", "<!-- k-selection:end -->"

@@ -23,12 +23,12 @@ from pathlib import Path
 from typing import Any
 
 from ilpo.config import RunConfig
-from ilpo.sinks import read_jsonl
 from ilpo.summary import read_summary
+from ilpo.training.sinks import read_jsonl
 
 
 def _run_one(job: dict[str, Any]) -> dict[str, Any]:
-    from ilpo.pipeline import run_pipeline
+    from ilpo.running.pipeline import run_pipeline
 
     config = RunConfig.model_validate(job["config"])
     out = Path(job["out"])
@@ -107,7 +107,7 @@ def main() -> None:
                 )
 
     # Record (and cache) each dataset once before the workers start, so they never race.
-    from ilpo.data import get_dataset
+    from ilpo.data.datasets import get_dataset
 
     for expert in args.experts:
         get_dataset(RunConfig(env=args.env, expert=expert).dataset_config())

@@ -20,12 +20,12 @@ from typing import Any
 def _remap(job: tuple[str, int]) -> dict[str, Any]:
     import torch
 
-    from ilpo.callbacks import Callback
     from ilpo.config import RunConfig
-    from ilpo.models import LatentModel
-    from ilpo.pipeline import evaluate_repeats, remap_repeats
-    from ilpo.sinks import NullSink
+    from ilpo.networks.vector import LatentModel
+    from ilpo.running.pipeline import evaluate_repeats, remap_repeats
     from ilpo.summary import read_summary
+    from ilpo.training.callbacks import Callback
+    from ilpo.training.sinks import NullSink
 
     run_dir, repeats = Path(job[0]), job[1]
     summary = read_summary((run_dir / "summary.json").read_text())

@@ -4,7 +4,8 @@
     python experiments/reproduce.py --claims C2 C3 --protocol paper  # 12 seeds x 25 remaps
     python experiments/reproduce.py --report-only                    # report what exists
 
-For each selected claim (``ilpo.claims.CLAIMS``) the sweeps it needs run with ``ilpo.sweep``
+For each selected claim (``ilpo.paper.claims.CLAIMS``) the sweeps it needs run with
+``ilpo.sweeps.runner``
 into ``experiments/results/<protocol>-<env>/``, one sweep per environment and protocol, shared
 by the claims that read it (C2 and C3: MountainCar). A sweep resumes what already finished
 (the paper-protocol MountainCar sweep reuses ``experiments/results/mountaincar-protocol`` when
@@ -29,7 +30,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # table_variants beside this file
 
-from ilpo.claims import (
+from ilpo.paper.claims import (
     CLAIMS,
     PROTOCOLS,
     REPRODUCTION_JSON,
@@ -51,7 +52,7 @@ from ilpo.claims import (
     table_reasons,
 )
 from ilpo.summary import read_summary
-from ilpo.sweep import (
+from ilpo.sweeps.runner import (
     Band,
     SweepConfig,
     SweepSummary,
@@ -197,7 +198,7 @@ def build(
 ) -> Reproduction:
     """Every claim's verdict from what ``results`` holds now: per claim, of the protocols in
     ``order`` with any finished member for it, the first whose results decide it
-    (``ilpo.claims.choose_result``)."""
+    (``ilpo.paper.claims.choose_result``)."""
     import table_variants
 
     tables = table_variants.read_rows(results / TABLES)

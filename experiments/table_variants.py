@@ -14,7 +14,7 @@ chosen k) on the paper's setting and on one change at a time:
 - CartPole: experts of PPO seeds 1 and 2 (RL Zoo's budget, about 20 s each on an idle core:
   the only expert cheap enough to retrain on this machine).
 
-Rows go to ``--out`` (``table_variants.json``: ``ilpo.claims.TableVariant`` rows, and
+Rows go to ``--out`` (``table_variants.json``: ``ilpo.paper.claims.TableVariant`` rows, and
 ``table_variants.md``); rows already there are kept (the script resumes).
 
     nice -n 10 python experiments/table_variants.py
@@ -33,10 +33,10 @@ from pathlib import Path
 import numpy as np
 from pydantic import TypeAdapter
 
-from ilpo.claims import PAPER_TABLE1, PAPER_TABLE2, TableVariant, table_reasons
 from ilpo.config import DatasetConfig, ExpertTrainConfig
-from ilpo.data import Dataset, Transitions, dataset_cache_dir, get_dataset, load_dataset
+from ilpo.data.datasets import Dataset, Transitions, dataset_cache_dir, get_dataset, load_dataset
 from ilpo.diagnostics.selection import AnalysisConfig, analyze_dataset
+from ilpo.paper.claims import PAPER_TABLE1, PAPER_TABLE2, TableVariant, table_reasons
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = ROOT / "experiments" / "results" / "tables"
@@ -126,7 +126,7 @@ def load(v: Variant, log: Callable[[str], None]) -> Dataset:
     config = DatasetConfig(env=v.data_env or v.env, expert=v.expert, size=SIZE, seed=0)  # type: ignore[arg-type]
     if v.expert_seed == 0:
         return get_dataset(config)[0]
-    from ilpo.data import record_dataset, save_dataset
+    from ilpo.data.datasets import record_dataset, save_dataset
 
     directory = other_expert(v.env, v.expert_seed, log)
     path = directory / config.cache_name()

@@ -171,8 +171,8 @@ class TqdmCallback:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from ilpo.callbacks import Callback
-    from ilpo.pipeline import format_summary, run_pipeline
+    from ilpo.running.pipeline import format_summary, run_pipeline
+    from ilpo.training.callbacks import Callback
 
     config = config_from_args(RunConfig, args)
     out = Path(args.out)
@@ -185,7 +185,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def sweep_config_from_args(args: argparse.Namespace) -> Any:
     """The sweep's config file, overridden by its own flags and by the dotted run flags."""
-    from ilpo.sweep import SweepConfig
+    from ilpo.sweeps.runner import SweepConfig
 
     values: dict[str, Any] = read_config_file(args.config) if args.config else {}
     for name in ("name", "env", "methods", "experts", "seeds", "remaps"):
@@ -212,7 +212,7 @@ def sweep_config_from_args(args: argparse.Namespace) -> Any:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from ilpo.sweep import SWEEP_FILE, SweepError, format_sweep, run_sweep
+    from ilpo.sweeps.runner import SWEEP_FILE, SweepError, format_sweep, run_sweep
 
     config = sweep_config_from_args(args)
     if args.workers < 1:
@@ -253,7 +253,7 @@ def cmd_expert_train(args: argparse.Namespace) -> int:
 
 
 def cmd_expert_eval(args: argparse.Namespace) -> int:
-    from ilpo.envs import check_env_id
+    from ilpo.environments.registry import check_env_id
     from ilpo.experts.policy import evaluate_expert
 
     check_env_id(args.env)
@@ -274,7 +274,7 @@ def cmd_expert_list(args: argparse.Namespace) -> int:
 
 
 def cmd_dataset_record(args: argparse.Namespace) -> int:
-    from ilpo.data import record_dataset, save_dataset
+    from ilpo.data.datasets import record_dataset, save_dataset
 
     config = config_from_args(DatasetConfig, args)
     dataset = record_dataset(config)
@@ -288,7 +288,7 @@ def cmd_dataset_record(args: argparse.Namespace) -> int:
 
 
 def cmd_dataset_list(args: argparse.Namespace) -> int:
-    from ilpo.data import dataset_cache_dir, list_cached
+    from ilpo.data.datasets import dataset_cache_dir, list_cached
 
     rows = list_cached()
     if not rows:
@@ -307,7 +307,7 @@ def cmd_dataset_list(args: argparse.Namespace) -> int:
 def cmd_dataset_info(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from ilpo.data import load_dataset
+    from ilpo.data.datasets import load_dataset
 
     dataset = load_dataset(args.file)
     print(json.dumps(asdict(dataset.metadata), indent=2, default=str))
@@ -315,8 +315,8 @@ def cmd_dataset_info(args: argparse.Namespace) -> int:
 
 
 def cmd_dataset_import_minari(args: argparse.Namespace) -> int:
-    from ilpo.data import save_dataset
-    from ilpo.minari_io import import_minari
+    from ilpo.data.datasets import save_dataset
+    from ilpo.data.minari import import_minari
 
     dataset = import_minari(args.source, Path(args.root) if args.root else None)
     path = save_dataset(dataset, Path(args.out))
@@ -329,8 +329,8 @@ def cmd_dataset_import_minari(args: argparse.Namespace) -> int:
 
 
 def cmd_dataset_export_minari(args: argparse.Namespace) -> int:
-    from ilpo.data import load_dataset
-    from ilpo.minari_io import export_minari
+    from ilpo.data.datasets import load_dataset
+    from ilpo.data.minari import export_minari
 
     dataset = load_dataset(args.file)
     path = export_minari(dataset, args.id, Path(args.root) if args.root else None)
@@ -339,7 +339,7 @@ def cmd_dataset_export_minari(args: argparse.Namespace) -> int:
 
 
 def cmd_envs(args: argparse.Namespace) -> int:
-    from ilpo.envs import paper_env_infos
+    from ilpo.environments.registry import paper_env_infos
 
     for info in paper_env_infos():
         print(
@@ -360,7 +360,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 def cmd_choose_k(args: argparse.Namespace) -> int:
     from ilpo.diagnostics.kempirical import EmpiricalKConfig, empirical_choice
     from ilpo.diagnostics.selection import format_evidence
-    from ilpo.sweep import SweepError, format_sweep
+    from ilpo.sweeps.runner import SweepError, format_sweep
 
     config = config_from_args(EmpiricalKConfig, args)
     print(
@@ -508,7 +508,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None, parser: argparse.ArgumentParser | None = None) -> int:
-    from ilpo.data import DatasetError
+    from ilpo.data.datasets import DatasetError
 
     parser = parser or build_parser()
     args = parser.parse_args(argv)

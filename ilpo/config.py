@@ -12,7 +12,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from ilpo.paper import paper_latents, paper_latents_envs
+from ilpo.paper.tables import paper_latents, paper_latents_envs
 
 Method = Literal["ilpo", "ilpo-mp", "guided"]
 ExpertKind = Literal["deterministic", "noisy"]
@@ -159,7 +159,7 @@ class DatasetConfig(FrozenConfig):
     @field_validator("env")
     @classmethod
     def _known_env(cls, value: str) -> str:
-        from ilpo.envs import check_env_id
+        from ilpo.environments.registry import check_env_id
 
         check_env_id(value, pixels=False)  # recordings are vector; pixel data is rendered
         return value
@@ -211,7 +211,7 @@ class RunConfig(FrozenConfig):
     @field_validator("env")
     @classmethod
     def _known_env(cls, value: str) -> str:
-        from ilpo.envs import check_env_id
+        from ilpo.environments.registry import check_env_id
 
         check_env_id(value)
         return value
@@ -259,8 +259,8 @@ class RunConfig(FrozenConfig):
 
     def dataset_config(self) -> DatasetConfig:
         """The recording this run needs when it uses no dataset file of its own (for a pixel
-        environment, the recording of its vector twin that ``ilpo.pixel_data`` renders)."""
-        from ilpo.envs import vector_twin
+        environment, the recording of its vector twin that ``ilpo.data.pixels`` renders)."""
+        from ilpo.environments.registry import vector_twin
 
         return DatasetConfig(
             env=vector_twin(self.env),
@@ -286,7 +286,7 @@ class ExpertTrainConfig(FrozenConfig):
     @field_validator("env")
     @classmethod
     def _known_env(cls, value: str) -> str:
-        from ilpo.envs import check_env_id
+        from ilpo.environments.registry import check_env_id
 
         check_env_id(value, pixels=False)  # PPO experts act on vector states
         return value

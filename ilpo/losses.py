@@ -5,7 +5,7 @@ over the batch. Each function returns tensors (to backpropagate) and a frozen da
 floats (to report).
 
 Shapes: every tensor may carry leading dimensions before the batch (an ensemble's seed axis,
-``ilpo.ensemble``): (..., B, D) deltas, (..., B, Z, D) predictions, (..., B, Z) probs. The
+``ilpo.training.ensemble``): (..., B, D) deltas, (..., B, Z, D) predictions, (..., B, Z) probs. The
 batch mean is then taken per leading index, so a loss of S seeds has shape (S,).
 """
 
@@ -134,7 +134,8 @@ def combine_latent_terms(
     weight: float = 0.0,
 ) -> LatentLossTerms:
     """The objective from its terms: L_min + L_exp, plus ``weight`` x (Eq. 9's dynamics +
-    policy terms) when guided (Eq. 10). Shared with the compiled step (``ilpo.ensemble``)."""
+    policy terms) when guided (Eq. 10). Shared with the compiled step
+    (``ilpo.training.ensemble``)."""
     total = l_min + l_exp
     if pretrain is None:
         return LatentLossTerms(total, l_min, l_exp, winners)

@@ -181,10 +181,10 @@ class RunSummary(BaseModel):
     timings: dict[str, float] | None = None
     """Wall seconds per phase; for a member of a group (``ensemble_size`` set), the group's."""
     ensemble_size: int | None = None
-    """Seeds trained together with this one by ``ilpo.group.run_group`` (None: alone)."""
+    """Seeds trained together with this one by ``ilpo.running.group.run_group`` (None: alone)."""
     frames: FramePreview | None = None
     """Pixel runs: G's predicted next frame per latent action beside the real one, for a few
-    dataset states, after latent learning (PNG artifacts; ``ilpo.frames``)."""
+    dataset states, after latent learning (PNG artifacts; ``ilpo.data.frames``)."""
 
 
 def normalized_score(

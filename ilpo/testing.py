@@ -8,8 +8,8 @@ import numpy as np
 import torch
 
 from ilpo.config import RunConfig
-from ilpo.data import Dataset, DatasetMetadata, Transitions
-from ilpo.models import LatentModel
+from ilpo.data.datasets import Dataset, DatasetMetadata, Transitions
+from ilpo.networks.vector import LatentModel
 
 TINY_BUDGETS: dict[str, Any] = {
     "dataset_size": 400,

@@ -1,4 +1,4 @@
-"""A stand-in for ``ilpo.pipeline.run_pipeline`` in the service's fault tests.
+"""A stand-in for ``ilpo.running.pipeline.run_pipeline`` in the service's fault tests.
 
 Standard library only, so a worker running it starts in a fraction of a second (the real
 pipeline imports torch). Used through ``ILPO_STUDIO_PIPELINE=app_fake_pipeline:fake_pipeline``.
@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ilpo.sinks import JsonlSink, MultiSink
+from ilpo.training.sinks import JsonlSink, MultiSink
 
 
 def fake_pipeline(

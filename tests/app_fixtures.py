@@ -5,7 +5,8 @@ sys.path). Holds:
 
 - ``settings`` / ``client``: a TestClient over ``create_app`` with a tmp database and data
   directory and a ``FakeExecutor`` the test drives (no processes);
-- ``fake_pipeline``: a stand-in for ``ilpo.pipeline.run_pipeline`` for fault tests (no torch,
+- ``fake_pipeline``: a stand-in for ``ilpo.running.pipeline.run_pipeline`` for fault tests (no
+  torch,
   deterministic timing); the end-to-end test runs the real pipeline;
 - ``Server``: a real ``ilpo serve`` process on a free loopback port.
 """

@@ -21,7 +21,7 @@ from fastapi.testclient import TestClient
 
 from app.main import create_app
 from ilpo.diagnostics.collapse import CollapseDetector
-from ilpo.figures import GROUP_COLORS, PALETTE
+from ilpo.paper.figures import GROUP_COLORS, PALETTE
 
 
 def test_health_reports_the_service(client: TestClient) -> None:

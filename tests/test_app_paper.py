@@ -11,7 +11,7 @@ from app_fixtures import FakeExecutor, make_settings
 from fastapi.testclient import TestClient
 
 from app.main import create_app
-from ilpo.claims import (
+from ilpo.paper.claims import (
     CLAIMS,
     Evidence,
     Reproduction,
@@ -20,7 +20,7 @@ from ilpo.claims import (
     render_figures,
     render_markdown,
 )
-from ilpo.sweep import SweepConfig
+from ilpo.sweeps.runner import SweepConfig
 from ilpo.testing import TINY_BUDGETS
 
 BODY: dict[str, Any] = {
@@ -71,7 +71,7 @@ def test_paper_serves_the_reproduction_and_links_the_matching_sweep(tmp_path: Pa
 
 def test_the_shipped_reproduction_is_the_report() -> None:
     """The data a fresh checkout serves reads, and REPRODUCTION.md is rendered from it."""
-    from ilpo.claims import REPRODUCTION_JSON, read_reproduction
+    from ilpo.paper.claims import REPRODUCTION_JSON, read_reproduction
 
     rep = read_reproduction(REPRODUCTION_JSON)
     assert [c.id for c in rep.claims] == [c.id for c in CLAIMS]

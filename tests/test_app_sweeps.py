@@ -74,7 +74,7 @@ def test_a_sweep_runs_as_groups_and_aggregates(client: TestClient, executor: Fak
     specs = [started(executor, g) for g in groups]
     assert executor.running() == groups  # groups, not single runs, take the two workers
     spec = specs[0]
-    assert spec.kind == "group" and spec.entry == "ilpo.group:run_group"
+    assert spec.kind == "group" and spec.entry == "ilpo.running.group:run_group"
     assert spec.config["run"]["method"] == "ilpo" and spec.config["run"]["remap"]["repeats"] == 2
     member_ids = [m["job_id"] for m in spec.config["members"]]
     assert [m["seed"] for m in spec.config["members"]] == [0, 1]

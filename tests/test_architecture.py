@@ -35,7 +35,10 @@ def test_no_ilpo_source_imports_the_service_layer() -> None:
 
 def test_config_and_envs_import_without_torch() -> None:
     # The service validates run configs in its own process, which must stay free of torch.
-    code = "import sys, ilpo.config, ilpo.envs, ilpo.data; print('torch' in sys.modules)"
+    code = (
+        "import sys, ilpo.config, ilpo.environments.registry, ilpo.data.datasets\n"
+        "print('torch' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
@@ -44,3 +47,53 @@ def test_expert_catalog_imports_without_torch() -> None:
     code = "import sys, ilpo.experts; ilpo.experts.shipped_experts(); print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_old_module_paths_resolve_to_the_moved_modules() -> None:
+    # For one release `import ilpo.models` etc. is the moved module itself, with a warning.
+    from ilpo._moved import MOVED
+
+    code = (
+        "import importlib, warnings\n"
+        "warnings.simplefilter('error')\n"
+        f"moved = {MOVED!r}\n"
+        "for old, new in moved.items():\n"
+        "    try:\n"
+        "        importlib.import_module(old)\n"
+        "        raise SystemExit(old + ' did not warn')\n"
+        "    except DeprecationWarning:\n"
+        "        pass\n"
+        "warnings.simplefilter('ignore')\n"
+        "for old, new in moved.items():\n"
+        "    assert importlib.import_module(old) is importlib.import_module(new), old\n"
+        "from ilpo.data import Transitions\n"
+        "from ilpo.data.datasets import Transitions as T\n"
+        "from ilpo.paper import PAPER_TABLE1\n"
+        "from ilpo.paper.tables import PAPER_TABLE1 as P\n"
+        "assert Transitions is T and PAPER_TABLE1 is P\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok"
+
+
+def test_the_project_imports_no_old_module_path() -> None:
+    from ilpo._moved import MOVED
+
+    root = ILPO.parent
+    names = "|".join(re.escape(old) for old in MOVED)
+    pattern = re.compile(
+        rf"^\s*(from|import)\s+({names})\b|^\s*from ilpo import .*\b("
+        + "|".join(old.split(".")[1] for old in MOVED)
+        + r")\b",
+        re.M,
+    )
+    sources = [
+        p
+        for folder in ("ilpo", "app", "tests", "bench", "experiments", "examples")
+        for p in (root / folder).rglob("*.py")
+        if p.name != "_moved.py"
+    ]
+    offenders = [str(p.relative_to(root)) for p in sources if pattern.search(p.read_text())]
+    assert offenders == []

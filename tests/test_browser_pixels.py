@@ -17,7 +17,7 @@ import pytest
 from test_browser import SHOTS, Page, _serve
 
 from ilpo.config import DatasetConfig
-from ilpo.data import record_dataset, save_dataset
+from ilpo.data.datasets import record_dataset, save_dataset
 from ilpo.testing import TINY_BUDGETS, TINY_PIXEL_BUDGETS
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]

@@ -105,7 +105,7 @@ def test_sweep_form_page_live_curves_and_compare(server: str, browser: Any) -> N
 def test_paper_page_links_claims_to_sweeps(
     server: str, browser: Any, reproduction_file: Path
 ) -> None:
-    from ilpo.claims import (
+    from ilpo.paper.claims import (
         CLAIMS,
         PROTOCOLS,
         Evidence,
@@ -115,7 +115,7 @@ def test_paper_page_links_claims_to_sweeps(
         env_sweep,
         judge,
     )  # fmt: skip
-    from ilpo.sweep import Band, SweepConfig
+    from ilpo.sweeps.runner import Band, SweepConfig
 
     sweeps = httpx.get(f"{server}/api/sweeps").json()["items"]
     if not sweeps:  # run alone: a sweep to link to (it need not finish)

@@ -1,4 +1,4 @@
-"""The claims registry (ilpo.claims): sweeps shared by claims, verdicts on constructed sweep
+"""The claims registry (ilpo.paper.claims): sweeps shared by claims, verdicts on constructed sweep
 summaries and table rows, and experiments/reproduce.py end to end on a tiny protocol (C10:
 its sweep is one group, the cheapest of the claims)."""
 
@@ -11,7 +11,8 @@ from typing import Any
 import pytest
 
 from experiments import export_sweep, reproduce
-from ilpo.claims import (
+from ilpo.cli import build_parser, sweep_config_from_args
+from ilpo.paper.claims import (
     CLAIMS,
     PAPER_TABLE1,
     PAPER_TABLE2,
@@ -30,9 +31,8 @@ from ilpo.claims import (
     render_markdown,
     table_reasons,
 )
-from ilpo.cli import build_parser, sweep_config_from_args
 from ilpo.summary import CollapseVerdict
-from ilpo.sweep import (
+from ilpo.sweeps.runner import (
     Curve,
     MemberRecord,
     SweepConfig,
@@ -272,7 +272,7 @@ def test_table_claims_and_their_reasons() -> None:
 
 
 def test_combine() -> None:
-    from ilpo.claims import Check
+    from ilpo.paper.claims import Check
 
     assert combine([])[0] == "not run"
     assert combine([Check(text="a", passed=True)]) == ("reproduced", "a")

@@ -9,8 +9,8 @@ import pytest
 
 from ilpo.config import CollapseConfig
 from ilpo.diagnostics.collapse import CollapseDetector
-from ilpo.group import run_group
-from ilpo.pipeline import run_pipeline
+from ilpo.running.group import run_group
+from ilpo.running.pipeline import run_pipeline
 from ilpo.testing import tiny_run_config
 
 CONFIG = CollapseConfig(threshold=1, window=20, patience=2, warmup=0, dead_after=5)

@@ -34,7 +34,7 @@ def test_latents_accepts_auto_and_integers_from_strings() -> None:
 
 
 def test_latents_paper_takes_table_2s_k_for_the_env_and_expert() -> None:
-    from ilpo.pipeline import resolve_latents
+    from ilpo.running.pipeline import resolve_latents
 
     def k(env: str, expert: str) -> tuple[int, str]:
         config = RunConfig.model_validate({"env": env, "expert": expert, "latents": "Paper"})

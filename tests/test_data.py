@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from ilpo.config import DatasetConfig
-from ilpo.data import (
+from ilpo.data.datasets import (
     DatasetError,
     get_dataset,
     list_cached,

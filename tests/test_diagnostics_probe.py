@@ -12,15 +12,15 @@ import pytest
 import torch
 
 from experiments.collapse_lead import replay
-from ilpo.callbacks import Callback
 from ilpo.config import CollapseConfig, LatentConfig
-from ilpo.data import Dataset
+from ilpo.data.datasets import Dataset
 from ilpo.diagnostics.probe import action_probe
-from ilpo.ensemble import LatentEnsemble, learn_latent_policy_ensemble
-from ilpo.models import seeded_latent_model
-from ilpo.sinks import MemorySink
+from ilpo.networks.vector import seeded_latent_model
 from ilpo.testing import synthetic_dataset
-from ilpo.train import learn_latent_policy
+from ilpo.training.callbacks import Callback
+from ilpo.training.ensemble import LatentEnsemble, learn_latent_policy_ensemble
+from ilpo.training.single import learn_latent_policy
+from ilpo.training.sinks import MemorySink
 
 SEEDS = [1, 0]
 OBS, Z = 4, 3

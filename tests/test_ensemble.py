@@ -1,4 +1,5 @@
-"""The ensemble trains each seed as the single-run loops of ilpo.train would, independently."""
+"""The ensemble trains each seed as the single-run loops of ilpo.training.single would,
+independently."""
 
 from __future__ import annotations
 
@@ -9,18 +10,18 @@ import pytest
 import torch
 
 from ilpo import native
-from ilpo.callbacks import Callback
 from ilpo.config import CollapseConfig, LatentConfig, PretrainConfig
-from ilpo.ensemble import (
+from ilpo.networks.vector import LatentModel, seeded_latent_model
+from ilpo.testing import synthetic_dataset
+from ilpo.training.callbacks import Callback
+from ilpo.training.ensemble import (
     LatentEnsemble,
     learn_latent_policy_ensemble,
     pretrain_ensemble,
     resolve_device,
 )
-from ilpo.models import LatentModel, seeded_latent_model
-from ilpo.sinks import MemorySink, NullSink
-from ilpo.testing import synthetic_dataset
-from ilpo.train import learn_latent_policy, pretrain
+from ilpo.training.single import learn_latent_policy, pretrain
+from ilpo.training.sinks import MemorySink, NullSink
 
 SEEDS = [3, 0]  # not in order: member i is seeds[i], whatever the order
 OBS, Z = 4, 3

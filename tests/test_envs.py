@@ -6,8 +6,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from ilpo.envs import PAPER_ENVS, check_env_id, env_info, make_env
-from ilpo.evaluate import run_episodes
+from ilpo.environments.registry import PAPER_ENVS, check_env_id, env_info, make_env
+from ilpo.remapping.evaluate import run_episodes
 
 
 def test_every_paper_environment_is_discrete_with_a_shipped_expert() -> None:

@@ -1,4 +1,5 @@
-"""REPRODUCTION.md's SVG figures (ilpo.figures): valid SVG, the data drawn where it belongs."""
+"""REPRODUCTION.md's SVG figures (ilpo.paper.figures): valid SVG, the data drawn where it
+belongs."""
 
 from __future__ import annotations
 
@@ -8,8 +9,8 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from ilpo.figures import Reference, Series, band_chart, group_series, nice_ticks
-from ilpo.sweep import Band
+from ilpo.paper.figures import Reference, Series, band_chart, group_series, nice_ticks
+from ilpo.sweeps.runner import Band
 
 SVG = "{http://www.w3.org/2000/svg}"
 

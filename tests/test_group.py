@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-from ilpo.callbacks import Callback
-from ilpo.group import run_group
-from ilpo.pipeline import run_pipeline
-from ilpo.sinks import MemorySink, read_jsonl
+from ilpo.running.group import run_group
+from ilpo.running.pipeline import run_pipeline
 from ilpo.summary import read_summary
 from ilpo.testing import tiny_run_config
+from ilpo.training.callbacks import Callback
+from ilpo.training.sinks import MemorySink, read_jsonl
 
 SEEDS = [4, 1]
 OUTPUTS = {"metrics.jsonl", "summary.json", "latent_model.pt", "arn.pt"}
@@ -125,10 +125,10 @@ def test_group_arguments_are_checked(tmp_path: Path) -> None:
 
 def test_the_group_remaps_all_members_as_remap_repeats_does_one_by_one() -> None:
     # Given two frozen latent policies and a run config with 2 remappings each
-    from ilpo.group import _evaluate_members, _remap_members, member_configs
-    from ilpo.models import LatentModel
-    from ilpo.pipeline import evaluate_repeats, remap_repeats
-    from ilpo.sinks import NullSink
+    from ilpo.networks.vector import LatentModel
+    from ilpo.running.group import _evaluate_members, _remap_members, member_configs
+    from ilpo.running.pipeline import evaluate_repeats, remap_repeats
+    from ilpo.training.sinks import NullSink
 
     config = tiny_run_config(remap={"steps": 60, "repeats": 2, "final_episodes": 2})
     configs = member_configs(config, [3, 4])
@@ -155,8 +155,8 @@ def test_the_group_remaps_all_members_as_remap_repeats_does_one_by_one() -> None
 
 
 def test_a_member_stopping_in_the_batched_remap_stops_alone() -> None:
-    from ilpo.group import _remap_members, member_configs
-    from ilpo.models import LatentModel
+    from ilpo.networks.vector import LatentModel
+    from ilpo.running.group import _remap_members, member_configs
 
     class StopAt(Callback):
         def on_step(self, phase: str, step: int, total: int) -> bool:

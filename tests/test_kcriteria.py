@@ -20,7 +20,7 @@ from ilpo.diagnostics.selection import (
     sweep_disparities,
 )
 from ilpo.priors import Dendrogram
-from ilpo.sweep import MemberRecord, SweepConfig, aggregate
+from ilpo.sweeps.runner import MemberRecord, SweepConfig, aggregate
 
 
 def simplex_blobs(k: int, per: int, seed: int = 0, spread: float = 0.05) -> np.ndarray:

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from ilpo.pipeline import run_pipeline
-from ilpo.sinks import MemorySink
+from ilpo.running.pipeline import run_pipeline
 from ilpo.testing import tiny_run_config
+from ilpo.training.sinks import MemorySink
 
 
 def test_ilpo_imitates_the_cartpole_expert_from_10000_transitions(tmp_path: Path) -> None:

@@ -12,7 +12,7 @@ from ilpo.losses import (
     min_loss,
     pretrain_loss,
 )
-from ilpo.models import LatentModel
+from ilpo.networks.vector import LatentModel
 
 DELTA = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
 # predictions[b, z]: sample 0 is explained exactly by z=0; sample 1 best by z=0 with error 1.

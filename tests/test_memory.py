@@ -8,9 +8,9 @@ import resource
 import pytest
 import torch
 
-from ilpo.ensemble import LatentEnsemble, _adam
 from ilpo.losses import latent_loss_terms
-from ilpo.memory import retain_freed_memory
+from ilpo.training.ensemble import LatentEnsemble, _adam
+from ilpo.training.memory import retain_freed_memory
 
 
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's malloc only")

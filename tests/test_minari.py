@@ -1,4 +1,4 @@
-"""Minari datasets in and out (ilpo.minari_io, ``ilpo dataset import-minari / export-minari``).
+"""Minari datasets in and out (ilpo.data.minari, ``ilpo dataset import-minari / export-minari``).
 
 Every Minari dataset here is made in the test, under a temp MINARI_DATASETS_PATH, with
 Minari's own DataCollector or from our format: nothing is downloaded.
@@ -19,7 +19,7 @@ from app_fixtures import REPO
 from fastapi.testclient import TestClient
 
 from ilpo.cli import main as ilpo_main
-from ilpo.data import (
+from ilpo.data.datasets import (
     Dataset,
     DatasetError,
     DatasetMetadata,
@@ -142,7 +142,7 @@ def test_continuous_actions_are_refused(minari_root: Path, tmp_path: Path) -> No
     collect("Pendulum-v1", "test/pendulum-random-v0", episodes=1)
     out = tmp_path / "x.npz"
     with pytest.raises(DatasetError, match="only discrete actions"):
-        from ilpo.minari_io import import_minari
+        from ilpo.data.minari import import_minari
 
         import_minari("test/pendulum-random-v0")
     assert (
@@ -167,13 +167,13 @@ def test_missing_dataset_and_actionless_export_exit_2(
 
 def test_without_minari_a_clear_message(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "minari", None)  # import minari -> ImportError
-    from ilpo.minari_io import import_minari
+    from ilpo.data.minari import import_minari
 
     with pytest.raises(DatasetError, match=r"Minari is not installed: pip install"):
         import_minari("any-v0")
     # and the library and the CLI never import it on their own
     code = (
-        "import sys, ilpo.data, ilpo.cli; ilpo.cli.build_parser(); "
+        "import sys, ilpo.data.datasets, ilpo.cli; ilpo.cli.build_parser(); "
         "assert 'minari' not in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO)
@@ -183,7 +183,7 @@ def test_the_dataset_list_shows_where_a_dataset_came_from(
     client: TestClient, minari_root: Path
 ) -> None:
     # given an imported Minari dataset and one recorded by our expert, both uploaded
-    from ilpo.minari_io import export_minari, import_minari
+    from ilpo.data.minari import export_minari, import_minari
 
     export_minari(ours([5, 5]), "ilpo/list-v0")
     for dataset in (import_minari("ilpo/list-v0"), ours([4])):

@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ilpo.models import ActionRemapper, LatentModel, leaky
+from ilpo.networks.vector import ActionRemapper, LatentModel, leaky
 
 
 def test_batched_generator_equals_concatenating_every_state_latent_pair() -> None:

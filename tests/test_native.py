@@ -14,10 +14,10 @@ import torch.nn.functional as F
 from app_fixtures import missing_service
 
 from ilpo import native
-from ilpo.ensemble import LatentEnsemble
 from ilpo.losses import expectation_loss, min_loss, pretrain_loss
-from ilpo.models import ActionRemapper
-from ilpo.remap_batched import ArnStack
+from ilpo.networks.vector import ActionRemapper
+from ilpo.remapping.batched import ArnStack
+from ilpo.training.ensemble import LatentEnsemble
 
 
 @pytest.fixture(autouse=True)

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import torch
 
-from ilpo.callbacks import Callback
 from ilpo.config import DatasetConfig
-from ilpo.data import Dataset, record_dataset, save_dataset
-from ilpo.pipeline import run_pipeline
-from ilpo.sinks import MemorySink, read_jsonl
+from ilpo.data.datasets import Dataset, record_dataset, save_dataset
+from ilpo.running.pipeline import run_pipeline
 from ilpo.testing import tiny_run_config
+from ilpo.training.callbacks import Callback
+from ilpo.training.sinks import MemorySink, read_jsonl
 
 
 @pytest.mark.parametrize("method", ["ilpo", "ilpo-mp", "guided"])
@@ -95,10 +95,10 @@ def _probe_keys(out: Path) -> bool:
 
 
 def test_latents_auto_uses_the_cluster_count_selection(tmp_path: Path) -> None:
-    from ilpo.data import load_dataset
+    from ilpo.data.datasets import load_dataset
+    from ilpo.data.pixels import prior_points
     from ilpo.diagnostics.kcriteria import DESCRIPTIONS
     from ilpo.diagnostics.selection import AnalysisConfig, choose_latents
-    from ilpo.pixel_data import prior_points
 
     config = tiny_run_config(method="ilpo-mp", latents="auto")
     events: list[str] = []

@@ -12,18 +12,18 @@ import numpy as np
 import pytest
 import torch
 
-from ilpo.callbacks import Callback
 from ilpo.cli import main
 from ilpo.config import DatasetConfig, ExpertTrainConfig, RemapConfig
-from ilpo.data import load_dataset, record_dataset, save_dataset
-from ilpo.frames import png_bytes, to_uint8
-from ilpo.group import run_group
-from ilpo.models import LatentModel
-from ilpo.pixel_data import get_pixel_dataset, render_pixel_dataset
-from ilpo.pixels import PixelLatentModel, scale_frames
-from ilpo.remap import remap_actions
-from ilpo.sinks import NullSink
+from ilpo.data.datasets import load_dataset, record_dataset, save_dataset
+from ilpo.data.frames import png_bytes, to_uint8
+from ilpo.data.pixels import get_pixel_dataset, render_pixel_dataset
+from ilpo.networks.pixel import PixelLatentModel, scale_frames
+from ilpo.networks.vector import LatentModel
+from ilpo.remapping.single import remap_actions
+from ilpo.running.group import run_group
 from ilpo.testing import TINY_PIXEL_BUDGETS, tiny_pixel_run_config
+from ilpo.training.callbacks import Callback
+from ilpo.training.sinks import NullSink
 
 TINY_FLAGS = [
     "--env", "ilpo/PongPixels-v0", "--dataset-size", "64", "--latents", "3",
@@ -34,7 +34,7 @@ TINY_FLAGS = [
 
 
 def read_png(data: bytes) -> np.ndarray:
-    """Decodes the 8-bit grey, filter-0 PNGs of ``ilpo.frames`` (independently of it)."""
+    """Decodes the 8-bit grey, filter-0 PNGs of ``ilpo.data.frames`` (independently of it)."""
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
     pos, idat, size = 8, b"", None
     while pos < len(data):

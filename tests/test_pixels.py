@@ -10,9 +10,8 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from ilpo import pong
 from ilpo.config import DatasetConfig
-from ilpo.data import (
+from ilpo.data.datasets import (
     Dataset,
     DatasetError,
     inspect_dataset,
@@ -20,10 +19,7 @@ from ilpo.data import (
     record_dataset,
     save_dataset,
 )
-from ilpo.envs import make_env
-from ilpo.losses import latent_losses, min_loss, pretrain_loss
-from ilpo.models import LatentModel
-from ilpo.pixel_data import (
+from ilpo.data.pixels import (
     PCA_COMPONENTS,
     pool_frames,
     prior_points,
@@ -31,7 +27,10 @@ from ilpo.pixel_data import (
     render_pixel_dataset,
     stack_indices,
 )
-from ilpo.pixels import (
+from ilpo.environments import pong
+from ilpo.environments.registry import make_env
+from ilpo.losses import latent_losses, min_loss, pretrain_loss
+from ilpo.networks.pixel import (
     PairDeconv,
     PixelActionRemapper,
     PixelBatches,
@@ -46,6 +45,7 @@ from ilpo.pixels import (
     scale_frames,
     transition_batches,
 )
+from ilpo.networks.vector import LatentModel
 
 SHAPE = (16, 16, 2)  # tiny images: 4 convs, 15-30-60-120 channels
 

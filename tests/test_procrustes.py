@@ -41,7 +41,7 @@ def random_points(n: int, d: int, seed: int) -> np.ndarray:
 def recorded(tmp_path_factory: pytest.TempPathFactory):
     """A real CartPole recording from the shipped expert (1,500 transitions, seconds)."""
     from ilpo.config import DatasetConfig
-    from ilpo.data import get_dataset
+    from ilpo.data.datasets import get_dataset
 
     root = tmp_path_factory.mktemp("data")
     dataset, _, _ = get_dataset(DatasetConfig(env="CartPole-v1", size=1500, seed=3), root=root)

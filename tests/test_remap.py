@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ilpo.callbacks import Callback
 from ilpo.config import RemapConfig
-from ilpo.models import LatentModel
-from ilpo.remap import label_latent, remap_actions
-from ilpo.sinks import MemorySink
+from ilpo.networks.vector import LatentModel
+from ilpo.remapping.single import label_latent, remap_actions
 from ilpo.testing import FixedDynamicsModel
+from ilpo.training.callbacks import Callback
+from ilpo.training.sinks import MemorySink
 
 
 def test_z_star_is_the_latent_whose_prediction_explains_the_transition() -> None:

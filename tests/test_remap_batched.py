@@ -9,21 +9,21 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-import ilpo.remap_batched as remap_batched_module
+import ilpo.remapping.batched as remap_batched_module
 from ilpo import native
-from ilpo.callbacks import Callback, TrainingStopped
 from ilpo.config import RemapConfig
-from ilpo.models import ActionRemapper, LatentModel
-from ilpo.remap import RemapResult, final_evaluation, remap_actions
-from ilpo.remap_batched import (
+from ilpo.environments.vector import ARRAY_ENVS
+from ilpo.networks.vector import ActionRemapper, LatentModel
+from ilpo.remapping.batched import (
     ArnStack,
     LatentStack,
     final_evaluation_batched,
     greedy_episodes,
     remap_batched,
 )
-from ilpo.sinks import MemorySink
-from ilpo.vecenv import ARRAY_ENVS
+from ilpo.remapping.single import RemapResult, final_evaluation, remap_actions
+from ilpo.training.callbacks import Callback, TrainingStopped
+from ilpo.training.sinks import MemorySink
 
 CONFIG = RemapConfig(steps=120, eval_every=40, batch_size=8, final_episodes=2)
 

@@ -12,7 +12,7 @@ from scipy.cluster.hierarchy import fcluster, linkage
 from sklearn.cluster import AgglomerativeClustering
 
 from ilpo.config import describe_fields
-from ilpo.data import Dataset, DatasetError, DatasetMetadata, Transitions, save_dataset
+from ilpo.data.datasets import Dataset, DatasetError, DatasetMetadata, Transitions, save_dataset
 from ilpo.diagnostics.selection import (
     AnalysisConfig,
     analyze_dataset,

@@ -1,4 +1,5 @@
-"""The sweep (ilpo.sweep, ``ilpo sweep``): config, groups, aggregates, resume, CLI errors."""
+"""The sweep (ilpo.sweeps.runner, ``ilpo sweep``): config, groups, aggregates, resume, CLI
+errors."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from pydantic import ValidationError
 
 from ilpo.cli import EXIT_USAGE, main
 from ilpo.summary import CollapseVerdict, CurvePoint, RemapRun, RunSummary
-from ilpo.sweep import (
+from ilpo.sweeps.runner import (
     LOCK_FILE,
     SweepConfig,
     SweepError,
@@ -194,7 +195,7 @@ def test_run_sweep_writes_sweep_json_and_resume_runs_only_unfinished(tmp_path: P
 
 def test_a_sweep_resumes_from_summaries_and_unique_latents_alone(tmp_path: Path) -> None:
     # Given a finished sweep whose members kept only what experiments/ commits
-    from ilpo.sweep import UNIQUE_FILE, write_unique_file
+    from ilpo.sweeps.runner import UNIQUE_FILE, write_unique_file
 
     config = tiny_sweep()
     out = tmp_path / "sweep"

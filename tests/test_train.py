@@ -5,12 +5,12 @@ from __future__ import annotations
 import pytest
 import torch
 
-from ilpo.callbacks import Callback, TrainingStopped
 from ilpo.config import CollapseConfig, LatentConfig, PretrainConfig
-from ilpo.models import LatentModel
-from ilpo.sinks import MemorySink
+from ilpo.networks.vector import LatentModel
 from ilpo.testing import synthetic_dataset
-from ilpo.train import learn_latent_policy, pretrain
+from ilpo.training.callbacks import Callback, TrainingStopped
+from ilpo.training.single import learn_latent_policy, pretrain
+from ilpo.training.sinks import MemorySink
 
 
 @pytest.fixture

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ilpo.envs import make_env
-from ilpo.vecenv import ARRAY_ENVS, ClassicControlVectorEnv, make_vector_env
+from ilpo.environments.registry import make_env
+from ilpo.environments.vector import ARRAY_ENVS, ClassicControlVectorEnv, make_vector_env
 
 SEEDS = [3, 11, 12, 40]
 

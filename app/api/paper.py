@@ -16,8 +16,8 @@ from sqlmodel import col, select
 from app.deps import StudioDep
 from app.errors import ERRORS
 from app.models import Sweep
-from ilpo.claims import Reproduction
-from ilpo.sweep import SweepConfig
+from ilpo.paper.claims import Reproduction
+from ilpo.sweeps.runner import SweepConfig
 
 router = APIRouter(prefix="/api/paper", tags=["paper"])
 

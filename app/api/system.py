@@ -19,7 +19,7 @@ from app.deps import StudioDep
 from app.errors import EVENT_STREAM
 from app.models import Health, JobStatus
 from app.queries import jobs as job_queries
-from ilpo.figures import COLORS_FILE
+from ilpo.paper.figures import COLORS_FILE
 
 router = APIRouter(tags=["system"])
 

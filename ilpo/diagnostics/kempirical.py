@@ -19,7 +19,7 @@ from pydantic import Field, field_validator
 
 from ilpo.config import ExpertKind, FrozenConfig
 from ilpo.diagnostics.kcriteria import KChoice, choice_from_scores
-from ilpo.sweep import SweepConfig, SweepSummary, run_sweep
+from ilpo.sweeps.runner import SweepConfig, SweepSummary, run_sweep
 
 #: Mean returns within this fraction of (expert - random) of each other count as flat.
 EMPIRICAL_FLAT = 0.05

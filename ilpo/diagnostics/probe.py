@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ilpo.data import Dataset
+from ilpo.data.datasets import Dataset
 
 
 def contingency(latents: np.ndarray, actions: np.ndarray) -> np.ndarray:

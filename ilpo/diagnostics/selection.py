@@ -34,7 +34,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from ilpo.config import FrozenConfig
-from ilpo.data import Dataset, load_dataset
+from ilpo.data.datasets import Dataset, load_dataset
 from ilpo.diagnostics.kcriteria import (
     CRITERIA,
     DEFAULT_CRITERION,
@@ -96,7 +96,7 @@ class AnalysisConfig(FrozenConfig):
     """Threads over distance tiles (useful only on idle cores)."""
     pixel_points: Literal["images", "vector"] = "images"
     """For pixel datasets: 'images' analyses the image transitions after the fixed reduction
-    of ilpo.pixel_data (4x4 mean pooling, PCA to 50 dimensions); 'vector' the underlying
+    of ilpo.data.pixels (4x4 mean pooling, PCA to 50 dimensions); 'vector' the underlying
     vector states kept in a rendered dataset for diagnostics."""
 
     @model_validator(mode="after")
@@ -579,7 +579,7 @@ def _analysis_points(
     dataset: Dataset, pixel_points: str, notes: list[str]
 ) -> tuple[np.ndarray, np.ndarray]:
     """(states, transitions) as (n, d) points; pixel data reduced, never n x 8192 floats."""
-    from ilpo.pixel_data import is_pixel_data, reduce_states, reduce_transitions
+    from ilpo.data.pixels import is_pixel_data, reduce_states, reduce_transitions
 
     tr = dataset.transitions
     if not is_pixel_data(tr):

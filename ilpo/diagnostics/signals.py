@@ -1,7 +1,8 @@
 """Collapse signals beyond the unique latents per batch, as pure tensor functions.
 
 Every function takes tensors whose last axes are the batch and/or the latent axis |Z| and
-accepts any leading axes (the seed axis of ``ilpo.ensemble``), so the single-run loop and the
+accepts any leading axes (the seed axis of ``ilpo.training.ensemble``), so the single-run loop and
+the
 batched ensemble compute the same numbers with the same code. ``LatentWindow`` accumulates a
 logging window of per-batch values (a few cheap ops per step on tensors the loop already has)
 and turns them into the window's signals at flush time.

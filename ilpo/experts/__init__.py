@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from ilpo.envs import expert_key
+from ilpo.environments.registry import expert_key
 
 ASSET_DIR = Path(__file__).resolve().parent.parent / "assets" / "experts"
 

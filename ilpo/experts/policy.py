@@ -12,9 +12,9 @@ import torch
 from torch import nn
 
 from ilpo.config import ExpertKind
-from ilpo.envs import env_info, expert_key
-from ilpo.evaluate import run_episodes
+from ilpo.environments.registry import env_info, expert_key
 from ilpo.experts import expert_paths
+from ilpo.remapping.evaluate import run_episodes
 
 
 class ExpertPolicy(nn.Module):

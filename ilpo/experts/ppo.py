@@ -13,10 +13,10 @@ import numpy as np
 import torch
 
 from ilpo.config import ExpertTrainConfig
-from ilpo.envs import env_info, expert_key
-from ilpo.evaluate import run_episodes
+from ilpo.environments.registry import env_info, expert_key
 from ilpo.experts import PPO_HYPERPARAMS, expert_paths
 from ilpo.experts.policy import ExpertPolicy
+from ilpo.remapping.evaluate import run_episodes
 
 
 def _schedule(value: Any) -> Any:

@@ -1,7 +1,7 @@
 """Compiled loops for the batched engines: stacked ARNs' greedy passes and updates, stacked
 latent models' training steps.
 
-Batched remapping steps 300 action remapping networks at once (``ilpo.remap_batched``):
+Batched remapping steps 300 action remapping networks at once (``ilpo.remapping.batched``):
 
 - ``greedy.c``: greedy actions with one row per network (a greedy episode, the acting step). A
   batched matrix product packs each network's weight matrix before using it once; this loop
@@ -14,7 +14,7 @@ Batched remapping steps 300 action remapping networks at once (``ilpo.remap_batc
   one register-blocked kernel (``kernels.h``). On 300 MountainCar ARNs: 52 ms instead of
   torch's 84 to 110 (``ArnStack.loss_and_grads``); Adam stays torch's.
 
-And for the latent phase's ensemble (``ilpo.ensemble``):
+And for the latent phase's ensemble (``ilpo.training.ensemble``):
 
 - ``latent.c``: a training step of S stacked latent models (``LatentEnsemble.compiled_step``):
   each seed's forward, its losses (Eqs. 5, 6, 9 and Eq. 10's weighting) and its backward in
@@ -282,7 +282,7 @@ def _pointers(tensors: Sequence[torch.Tensor]) -> ctypes.Array:
 
 def _latent_dims(params: Sequence[torch.Tensor], states: torch.Tensor) -> tuple[int, ...]:
     """(S, B, D, H1, C, Z, G1, G2) of a latent ensemble's stacked parameters (in
-    ``ilpo.ensemble``'s ``_NET_PARAMS`` order) and (S, B, D) states, all checked."""
+    ``ilpo.training.ensemble``'s ``_NET_PARAMS`` order) and (S, B, D) states, all checked."""
     s, b, d = states.shape
     h1, c, z = params[0].shape[-1], params[2].shape[-1], params[4].shape[-1]
     g1, g2 = params[8].shape[-1], params[11].shape[-1]

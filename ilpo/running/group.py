@@ -3,7 +3,8 @@
 ``run_group`` does what ``run_pipeline`` does for each seed, sharing what does not depend on
 the seed: the dataset and its Ward clustering run once (the paper uses the same data for
 every training seed: ``dataset_seed`` is shared), pre-training and latent learning run as one
-``LatentEnsemble`` (``ilpo.ensemble``: member i trains as the single run with seed i would),
+``LatentEnsemble`` (``ilpo.training.ensemble``: member i trains as the single run with seed i
+would),
 then every member is remapped and evaluated. Pixel environments (``ilpo/PongPixels-v0``) have
 no ensemble: their members run one by one through ``run_pipeline``. Each member's ``out_dir``
 gets what ``run_pipeline`` writes: metrics.jsonl, summary.json (``config.seed`` = that seed),
@@ -23,18 +24,13 @@ from typing import Any
 
 import torch
 
-from ilpo.callbacks import Callback, CallbackList, TrainingStopped, stop_message
 from ilpo.config import RunConfig
-from ilpo.ensemble import (
-    LatentEnsemble,
-    learn_latent_policy_ensemble,
-    pretrain_ensemble,
-    resolve_device,
-)
-from ilpo.envs import env_info
-from ilpo.evaluate import random_return
-from ilpo.models import LatentModel
-from ilpo.pipeline import (
+from ilpo.environments.registry import env_info
+from ilpo.networks.vector import LatentModel
+from ilpo.remapping.batched import final_evaluation_batched, remap_batched
+from ilpo.remapping.evaluate import random_return
+from ilpo.remapping.single import RemapResult
+from ilpo.running.pipeline import (
     PhaseTimer,
     expert_reference,
     prepare_data,
@@ -45,10 +41,15 @@ from ilpo.pipeline import (
     start_summary,
     write_summary,
 )
-from ilpo.remap import RemapResult
-from ilpo.remap_batched import final_evaluation_batched, remap_batched
-from ilpo.sinks import JsonlSink, MetricsSink, MultiSink
 from ilpo.summary import RunSummary
+from ilpo.training.callbacks import Callback, CallbackList, TrainingStopped, stop_message
+from ilpo.training.ensemble import (
+    LatentEnsemble,
+    learn_latent_policy_ensemble,
+    pretrain_ensemble,
+    resolve_device,
+)
+from ilpo.training.sinks import JsonlSink, MetricsSink, MultiSink
 
 
 @dataclass(frozen=True)
@@ -92,7 +93,7 @@ def _remap_members(
     device: torch.device,
 ) -> list[MemberRemap]:
     """The remapping stage of every member: all ``remap.repeats`` runs of all members at once
-    (``ilpo.remap_batched``: run for run what ``remap_actions`` does with the same seed)."""
+    (``ilpo.remapping.batched``: run for run what ``remap_actions`` does with the same seed)."""
     if not models:
         return []
     config = configs[0]

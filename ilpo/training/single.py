@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from ilpo.callbacks import Callback, TrainingStopped, check_step
 from ilpo.config import CollapseConfig, LatentConfig, PretrainConfig
-from ilpo.data import Transitions
+from ilpo.data.datasets import Transitions
+from ilpo.data.pixels import is_pixel_data
 from ilpo.diagnostics.collapse import (
     CollapseDetector,
     latent_histogram,
@@ -28,10 +28,10 @@ from ilpo.diagnostics.collapse import (
 from ilpo.diagnostics.probe import ActionProbe, probe_due
 from ilpo.diagnostics.signals import LatentWindow
 from ilpo.losses import guidance_weight, latent_losses, pretrain_loss
-from ilpo.models import LatentModel
-from ilpo.pixel_data import is_pixel_data
-from ilpo.pixels import PixelBatches, PixelLatentModel
-from ilpo.sinks import MetricsSink
+from ilpo.networks.pixel import PixelBatches, PixelLatentModel
+from ilpo.networks.vector import LatentModel
+from ilpo.training.callbacks import Callback, TrainingStopped, check_step
+from ilpo.training.sinks import MetricsSink
 
 log = logging.getLogger(__name__)
 

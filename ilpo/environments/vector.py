@@ -22,7 +22,8 @@ Semantics, the same for both kinds:
   ``obs`` is the first observation of the next episode, and the last observation of the ended
   one is ``info["final_obs"][i]`` (an object array, masked by ``info["_final_obs"]``).
 - The noise of a stochastic variant is drawn from the sub-environment's generator once per step,
-  before the dynamics, as ``ilpo.envs.ForceNoise`` (or Acrobot's own torque noise) does.
+  before the dynamics, as ``ilpo.environments.registry.ForceNoise`` (or Acrobot's own torque noise)
+  does.
 """
 
 from __future__ import annotations
@@ -39,8 +40,8 @@ from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ilpo import pong
-from ilpo.envs import make_env
+from ilpo.environments import pong
+from ilpo.environments.registry import make_env
 
 
 class ClassicControlVectorEnv(VectorEnv):
@@ -235,7 +236,8 @@ class AcrobotVectorEnv(ClassicControlVectorEnv):
 
 
 class PongVectorEnv(ClassicControlVectorEnv):
-    """ilpo/Pong-v0 (``ilpo.pong.PongEnv`` from its vector); ``noise``: the paddle-speed noise.
+    """ilpo/Pong-v0 (``ilpo.environments.pong.PongEnv`` from its vector); ``noise``: the
+    paddle-speed noise.
 
     Each sub-environment draws its opponent noise from its own generator, once per frame while
     its episode goes on, as ``PongEnv.step`` does; bounces off a paddle are computed one by one

@@ -3,7 +3,8 @@
 A claim is a typed, frozen record: the paper's statement, where it is made (section, figure,
 table), the sweeps it needs (environment, methods, experts, |Z|) or the expert-data analysis
 (Tables 1 and 2), and a verdict function. A verdict function turns the aggregates of
-``ilpo.sweep.SweepSummary`` (and the table rows) into *checks*, each one sentence of what was
+``ilpo.sweeps.runner.SweepSummary`` (and the table rows) into *checks*, each one sentence of what
+was
 compared and whether it held; ``combine`` makes the verdict from them:
 
 - ``reproduced``: every check held; ``not reproduced``: none did; ``partly``: some did;
@@ -28,12 +29,12 @@ from typing import Any, Literal, TypeVar
 from pydantic import BaseModel, ConfigDict, Field
 
 from ilpo.config import MODE_PRIOR_METHODS, ExpertKind, Method
-from ilpo.figures import Reference, band_chart, group_series
-from ilpo.paper import PAPER_TABLE1, PAPER_TABLE2, PIXEL_PONG
-from ilpo.sweep import Band, ExpertSpec, GroupAggregate, Latents, SweepConfig, SweepSummary
+from ilpo.paper.figures import Reference, band_chart, group_series
+from ilpo.paper.tables import PAPER_TABLE1, PAPER_TABLE2, PIXEL_PONG
+from ilpo.sweeps.runner import Band, ExpertSpec, GroupAggregate, Latents, SweepConfig, SweepSummary
 
 REPRODUCTION_VERSION = 1
-REPRODUCTION_JSON = Path(__file__).resolve().parent / "assets" / "reproduction.json"
+REPRODUCTION_JSON = Path(__file__).resolve().parents[1] / "assets" / "reproduction.json"
 """Where ``experiments/reproduce.py`` writes the data of REPRODUCTION.md: inside the package,
 so that a fresh checkout and an installed service both show the Paper page."""
 FIGURES = "experiments/results/figures"

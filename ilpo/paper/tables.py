@@ -1,6 +1,6 @@
 """The paper's published numbers that code needs (not only the report): Tables 1 and 2.
 
-Kept apart from ``ilpo.claims`` so that the run config can resolve ``latents='paper'``
+Kept apart from ``ilpo.paper.claims`` so that the run config can resolve ``latents='paper'``
 without importing the claim registry (which imports the sweep engine, which imports the
 config)."""
 

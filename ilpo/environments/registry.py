@@ -1,7 +1,8 @@
 """The paper's environments, their stochastic variants, and checks that an id can be trained.
 
 ILPO needs discrete actions and vector (or image) observations. The paper's tasks are the
-classic-control ones plus LunarLander and a two-player Pong (``ilpo.pong``). The stochastic
+classic-control ones plus LunarLander and a two-player Pong (``ilpo.environments.pong``). The
+stochastic
 variants (paper A.1, Sec. 6.5) put uniform noise on the force or torque an action applies
 (MountainCar, CartPole, Acrobot, Pong's paddle speed), or switch on LunarLander's own random
 wind and turbulence.
@@ -75,7 +76,7 @@ def _lunarlander_stochastic(**kwargs) -> gym.Env:
 
 
 def _pong_stochastic(**kwargs) -> gym.Env:
-    from ilpo import pong
+    from ilpo.environments import pong
 
     env = pong.PongEnv(paddle_noise=0.5, **kwargs)
     return gym.wrappers.TimeLimit(env, max_episode_steps=pong.MAX_EPISODE_STEPS)
@@ -114,8 +115,8 @@ PAPER_ENVS: tuple[str, ...] = (
     "ilpo/PongPixels-v0",
 )
 
-#: Image environments with an image latent model (``ilpo.pixels``) and rendered datasets
-#: (``ilpo.pixel_data``): the vector twin whose recordings are drawn as their frames.
+#: Image environments with an image latent model (``ilpo.networks.pixel``) and rendered datasets
+#: (``ilpo.data.pixels``): the vector twin whose recordings are drawn as their frames.
 PIXEL_ENVS: dict[str, str] = {"ilpo/PongPixels-v0": "ilpo/Pong-v0"}
 
 
@@ -124,7 +125,7 @@ def register_envs() -> None:
     for env_id, (entry, _) in _STOCHASTIC.items():
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=entry)
-    from ilpo import pong
+    from ilpo.environments import pong
 
     pong.register()
 

@@ -1,5 +1,5 @@
 """Mean +- std band charts as standalone SVG: REPRODUCTION.md's figures, drawn from the same
-data as the dashboard's Paper page (``ilpo.claims.SweepRef``'s bands), with no plotting
+data as the dashboard's Paper page (``ilpo.paper.claims.SweepRef``'s bands), with no plotting
 library and no browser, so that the report's command writes them wherever it runs.
 
 The output is a pure function of its input (fixed number formatting, no timestamps), so a
@@ -15,9 +15,9 @@ from dataclasses import dataclass
 from html import escape
 from pathlib import Path
 
-from ilpo.sweep import Band
+from ilpo.sweeps.runner import Band
 
-COLORS_FILE = Path(__file__).resolve().parent / "assets" / "colors.json"
+COLORS_FILE = Path(__file__).resolve().parents[1] / "assets" / "colors.json"
 """The colours of the figures and of the dashboard (served as /js/colors.json): the paper's per
 (method, expert), ILPO blue/orange (deterministic/noisy), ILPO-MP green/red, guided
 purple/brown, and a palette for anything else."""

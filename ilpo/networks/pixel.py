@@ -26,7 +26,7 @@ not depend on z (the skip's share of the transposed conv, and the state code's s
 bottleneck) is computed once for the B rows and broadcast, as ``PairLinear`` does in the
 vector model.
 
-Interface (the same calls as ``ilpo.models``, plus one for the skips):
+Interface (the same calls as ``ilpo.networks.vector``, plus one for the skips):
 
     logits, predictions = model(states)           # (B, |Z|), (B, |Z|, C*H*W)
     code = model.encode(states)                   # (B, 120): the state code (z* distances)
@@ -47,7 +47,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ilpo.models import ActionRemapper, LatentModel, leaky, xavier_init
+from ilpo.networks.vector import ActionRemapper, LatentModel, leaky, xavier_init
 
 BASE_CHANNELS = 15
 MAX_MULT = 8  # channels stop doubling at 8 x 15 = 120, as in pix2pix
@@ -79,7 +79,7 @@ def check_image_shape(obs_shape: tuple[int, ...]) -> tuple[int, int, int]:
     if len(obs_shape) != 3:
         raise ValueError(
             f"observations of shape {obs_shape} are not images (H, W, C): use the vector "
-            "LatentModel (ilpo.pixels.make_latent_model chooses)"
+            "LatentModel (ilpo.networks.pixel.make_latent_model chooses)"
         )
     h, w, c = (int(d) for d in obs_shape)
     if h != w:
@@ -327,7 +327,7 @@ def check_model_fits(model: nn.Module, obs_shape: tuple[int, ...], where: str = 
     if len(obs_shape) != 1:
         raise ValueError(
             f"a vector {type(model).__name__} cannot take the image observations "
-            f"{obs_shape}{at}: build the image model (ilpo.pixels.make_latent_model)"
+            f"{obs_shape}{at}: build the image model (ilpo.networks.pixel.make_latent_model)"
         )
     dim = getattr(model, "obs_dim", None)
     if dim is not None and dim != obs_shape[0]:
@@ -371,7 +371,8 @@ class PixelBatches:
 
 
 class VectorBatches:
-    """The vector counterpart of ``PixelBatches`` (what ``ilpo.train.as_tensors`` holds)."""
+    """The vector counterpart of ``PixelBatches`` (what ``ilpo.training.single.as_tensors``
+    holds)."""
 
     def __init__(
         self, states: np.ndarray, next_states: np.ndarray, device: torch.device | str = "cpu"

@@ -7,9 +7,9 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from ilpo.envs import env_info, make_env
-from ilpo.models import ActionRemapper, LatentModel
-from ilpo.pixels import PixelActionRemapper, PixelLatentModel
+from ilpo.environments.registry import env_info, make_env
+from ilpo.networks.pixel import PixelActionRemapper, PixelLatentModel
+from ilpo.networks.vector import ActionRemapper, LatentModel
 
 Policy = Callable[[np.ndarray], int]
 

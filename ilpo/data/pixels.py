@@ -2,8 +2,8 @@
 
 The paper's Pong from pixels uses "the same expert dataset as the vector Pong experiment,
 but now observations are in pixel space" (Sec. 6.1). So a pixel dataset is never recorded
-by a pixel expert: ``render_pixel_dataset`` takes a vector recording (``ilpo.data``) and
-draws every state with the environment's own renderer (``ilpo.pong.render_state``):
+by a pixel expert: ``render_pixel_dataset`` takes a vector recording (``ilpo.data.datasets``) and
+draws every state with the environment's own renderer (``ilpo.environments.pong.render_state``):
 
 - frames are 64x64 grey uint8 (the size ``ilpo/PongPixels-v0`` observes: the 2x2 ball stays
   visible, and a conv step costs a quarter of 128x128); an observation is a stack of the
@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ilpo.config import DatasetConfig
-from ilpo.data import (
+from ilpo.data.datasets import (
     Dataset,
     DatasetError,
     Transitions,
@@ -40,7 +40,7 @@ from ilpo.data import (
     load_dataset,
     save_dataset,
 )
-from ilpo.envs import env_info
+from ilpo.environments.registry import env_info
 
 #: The image environment of each vector environment whose recordings can be rendered.
 PIXEL_TWINS: dict[str, str] = {"ilpo/Pong-v0": "ilpo/PongPixels-v0"}
@@ -54,7 +54,7 @@ CHUNK = 2048
 
 def _renderer(vector_env: str) -> Callable[[np.ndarray], np.ndarray]:
     if vector_env == "ilpo/Pong-v0":
-        from ilpo.pong import render_state
+        from ilpo.environments.pong import render_state
 
         return render_state
     raise ValueError(

@@ -6,7 +6,7 @@ of S models (every weight as (S, in, out), every bias as (S, 1, out)) and evalua
 them with one ``torch.baddbmm`` per layer, so S seeds share that overhead
 (shared/reference/ensembles-notes.md: ``torch.func.vmap`` gave ~1.1x, this ~2.5x at S = 12).
 
-The seeds stay independent, as if each were trained alone by ``ilpo.train``:
+The seeds stay independent, as if each were trained alone by ``ilpo.training.single``:
 - member i starts bit-identical to the model ``run_pipeline`` builds with seed i;
 - member i draws the same batches (its own ``torch.Generator``, its own permutation per epoch);
 - the loss is the sum over seeds of each seed's batch mean, so each seed's gradient is its own;
@@ -33,9 +33,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from ilpo import native
-from ilpo.callbacks import Callback, stop_message
 from ilpo.config import CollapseConfig, LatentConfig, PretrainConfig
-from ilpo.data import Transitions
+from ilpo.data.datasets import Transitions
 from ilpo.diagnostics.collapse import (
     CollapseDetector,
     latent_histograms,
@@ -51,16 +50,17 @@ from ilpo.losses import (
     latent_loss_terms,
     pretrain_loss,
 )
-from ilpo.memory import retain_freed_memory
-from ilpo.models import NGF, LatentModel, leaky, seeded_latent_model
-from ilpo.sinks import MetricsSink
-from ilpo.train import (
+from ilpo.networks.vector import NGF, LatentModel, leaky, seeded_latent_model
+from ilpo.training.callbacks import Callback, stop_message
+from ilpo.training.memory import retain_freed_memory
+from ilpo.training.single import (
     MetricWindow,
     as_tensors,
     report_collapse_event,
     steps_per_epoch,
     window_signals,
 )
+from ilpo.training.sinks import MetricsSink
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +79,7 @@ def _key(name: str) -> str:
     return name.replace(".", "__")  # ParameterDict keys cannot hold dots
 
 
-SLOPE = 0.2  # LeakyReLU's negative slope (ilpo.models.leaky)
+SLOPE = 0.2  # LeakyReLU's negative slope (ilpo.networks.vector.leaky)
 # The stacked parameters in the order _EnsembleNet takes them (LatentModel.named_parameters()).
 _NET_PARAMS = (
     "encoder.fc1.weight", "encoder.fc1.bias", "encoder.fc2.weight", "encoder.fc2.bias",
@@ -423,7 +423,8 @@ def pretrain_ensemble(
     callbacks: Sequence[Callback],
     log_every: int,
 ) -> list[PhaseOutcome]:
-    """``ilpo.train.pretrain`` (Eq. 9) for every member at once; one outcome per member."""
+    """``ilpo.training.single.pretrain`` (Eq. 9) for every member at once; one outcome per
+    member."""
     _check(ensemble, seeds, sinks, callbacks)
     retain_freed_memory()  # the stacked tensors would page-fault in again every step
     device, size = ensemble.device, ensemble.size
@@ -503,7 +504,8 @@ def learn_latent_policy_ensemble(
     guidance_labels: np.ndarray | Sequence[np.ndarray] | None = None,
     probe: ActionProbe | None = None,
 ) -> list[PhaseOutcome]:
-    """``ilpo.train.learn_latent_policy`` (Eqs. 5, 6; guided: Eq. 10) for every member at once.
+    """``ilpo.training.single.learn_latent_policy`` (Eqs. 5, 6; guided: Eq. 10) for every member at
+    once.
 
     Each member's outcome has its last metrics window and its collapse detector; the window
     signals (and the diagnostics-only ``probe``) are computed for all members at once.

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ilpo.data import Transitions
-from ilpo.pixels import PixelLatentModel, scale_frames
+from ilpo.data.datasets import Transitions
+from ilpo.networks.pixel import PixelLatentModel, scale_frames
 from ilpo.summary import FramePreview, FrameRow
 
 PREVIEW_STATES = 3

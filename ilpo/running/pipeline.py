@@ -1,11 +1,11 @@
 """The whole pipeline of one run: data, (mode prior, pre-training), latent learning, remapping,
 evaluation. ``ilpo run`` and the service's workers both call ``run_pipeline``;
-``ilpo.group.run_group`` runs the same phases, built from the same pieces (``prepare_data``,
+``ilpo.running.group.run_group`` runs the same phases, built from the same pieces (``prepare_data``,
 ``remap_repeats``, ``evaluate_repeats``, ``start_summary``, ``write_summary``), for several
 seeds at once.
 
 Output directory:
-- ``metrics.jsonl``: every metric point (see ``ilpo.sinks``)
+- ``metrics.jsonl``: every metric point (see ``ilpo.training.sinks``)
 - ``latent_model.pt``, ``arn.pt``: trained weights (state dicts; load with weights_only=True)
 - ``summary.json``: final return, return curve, reference returns, collapse verdict, timings
 """
@@ -25,20 +25,18 @@ from typing import Any
 import numpy as np
 import torch
 
-from ilpo.callbacks import Callback, CallbackList, TrainingStopped
 from ilpo.config import RunConfig
-from ilpo.data import Dataset, Transitions, get_dataset, load_dataset
+from ilpo.data.datasets import Dataset, Transitions, get_dataset, load_dataset
+from ilpo.data.frames import write_frame_previews
+from ilpo.data.pixels import is_pixel_data, prior_points
 from ilpo.diagnostics.probe import ActionProbe, action_probe
-from ilpo.envs import env_info, vector_twin
-from ilpo.evaluate import random_return, run_episodes
-from ilpo.frames import write_frame_previews
-from ilpo.models import LatentModel, seeded_latent_model
-from ilpo.paper import paper_latents
-from ilpo.pixel_data import is_pixel_data, prior_points
-from ilpo.pixels import PixelLatentModel, check_model_fits, make_latent_model
+from ilpo.environments.registry import env_info, vector_twin
+from ilpo.networks.pixel import PixelLatentModel, check_model_fits, make_latent_model
+from ilpo.networks.vector import LatentModel, seeded_latent_model
+from ilpo.paper.tables import paper_latents
 from ilpo.priors import Dendrogram
-from ilpo.remap import RemapResult, final_evaluation, remap_actions
-from ilpo.sinks import JsonlSink, MetricsSink, MultiSink, NullSink
+from ilpo.remapping.evaluate import random_return, run_episodes
+from ilpo.remapping.single import RemapResult, final_evaluation, remap_actions
 from ilpo.summary import (
     CurvePoint,
     DatasetSummary,
@@ -46,7 +44,9 @@ from ilpo.summary import (
     RunSummary,
     normalized_score,
 )
-from ilpo.train import CollapseStop, learn_latent_policy, pretrain
+from ilpo.training.callbacks import Callback, CallbackList, TrainingStopped
+from ilpo.training.single import CollapseStop, learn_latent_policy, pretrain
+from ilpo.training.sinks import JsonlSink, MetricsSink, MultiSink, NullSink
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +116,7 @@ def load_run_dataset(
     info = env_info(config.env)
     if info.pixels:
         # The paper's Pong from pixels: the vector expert's recording, drawn as frames.
-        from ilpo.pixel_data import get_pixel_dataset
+        from ilpo.data.pixels import get_pixel_dataset
 
         recording = config.dataset_config()  # of the vector twin
         dataset, path, rendered = get_pixel_dataset(recording, info.obs_shape[2], root=data_root)
@@ -180,7 +180,7 @@ def prepare_data(
     """The dataset and clustering phases: the data, |Z| and (mode prior) the cluster labels.
 
     They depend on the data settings only, never on the training seed: a group of seeds
-    (``ilpo.group``) runs them once.
+    (``ilpo.running.group``) runs them once.
     """
     with timer.phase("dataset"):
         callback.on_phase_start("dataset", 0)
@@ -202,7 +202,7 @@ def prepare_data(
             callback.on_phase_start("clustering", 0)
             # Algorithm 1, line 2: one Ward dendrogram of the transitions serves the
             # cluster-count selection and the pseudo-labels. Images are clustered after the
-            # fixed pooled-PCA reduction of ilpo.pixel_data (vectors: the raw deltas).
+            # fixed pooled-PCA reduction of ilpo.data.pixels (vectors: the raw deltas).
             points = prior_points(data)
             dendrogram = Dendrogram(points)
             n_latents, source = resolve_latents(config, points, n_actions, dendrogram, callback)

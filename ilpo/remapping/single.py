@@ -15,13 +15,18 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ilpo.callbacks import Callback, check_step
 from ilpo.config import RemapConfig
-from ilpo.envs import env_info, make_env
-from ilpo.evaluate import LatentAgent, obs_tensor, run_episodes
-from ilpo.models import ActionRemapper, LatentModel
-from ilpo.pixels import PixelActionRemapper, PixelLatentModel, check_model_fits, latent_errors
-from ilpo.sinks import MetricsSink
+from ilpo.environments.registry import env_info, make_env
+from ilpo.networks.pixel import (
+    PixelActionRemapper,
+    PixelLatentModel,
+    check_model_fits,
+    latent_errors,
+)
+from ilpo.networks.vector import ActionRemapper, LatentModel
+from ilpo.remapping.evaluate import LatentAgent, obs_tensor, run_episodes
+from ilpo.training.callbacks import Callback, check_step
+from ilpo.training.sinks import MetricsSink
 
 EVAL_SEED_OFFSET = 1_000_000  # greedy evaluation episodes never reuse training seeds
 

@@ -125,7 +125,7 @@ def seeded_latent_model(seed: int, obs_dim: int, n_latents: int, width: int = NG
 
     torch's global RNG is reseeded right before the layers are built, so the initialisation
     depends on the seed alone, not on what consumed the RNG before (loading the shipped
-    expert to record a dataset builds layers too). ``ilpo.ensemble`` relies on this.
+    expert to record a dataset builds layers too). ``ilpo.training.ensemble`` relies on this.
     """
     torch.manual_seed(seed)
     return LatentModel(obs_dim, n_latents, width)

@@ -11,7 +11,7 @@ File format (documented in docs/dataset-format.md): one ``.npz`` archive, loaded
   (Table 1, labels-vs-actions) only; training never sees them
 - ``metadata``     a 0-d unicode array holding a JSON object (see ``DatasetMetadata``)
 - ``vector_states``, ``vector_next_states``  float32 (N, d), optional: the underlying vector
-  states of a pixel dataset rendered from a vector recording (``ilpo.pixel_data``), for
+  states of a pixel dataset rendered from a vector recording (``ilpo.data.pixels``), for
   diagnostics only
 
 Pixel datasets (an image environment, ``EnvInfo.pixels``) hold uint8 frames (H, W, stack),
@@ -35,7 +35,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ilpo.config import DatasetConfig
-from ilpo.envs import env_info, make_env
+from ilpo.environments.registry import env_info, make_env
 from ilpo.paths import data_dir
 
 __all__ = ["Dataset", "DatasetError", "Transitions", "data_dir", "load_dataset", "save_dataset"]
@@ -258,7 +258,7 @@ def _check_pixel_fit(
         raise DatasetError(
             f"{name}: observations of shape {shape} are not images; {env_id} observes "
             f"{env_shape} uint8 frames (render a vector recording with "
-            "ilpo.pixel_data.render_pixel_dataset)"
+            "ilpo.data.pixels.render_pixel_dataset)"
         )
     if shape[:2] == env_shape[:2] and shape[2] != env_shape[2]:
         raise DatasetError(

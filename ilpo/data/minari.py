@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ilpo.data import Dataset, DatasetError, DatasetMetadata, Transitions
+from ilpo.data.datasets import Dataset, DatasetError, DatasetMetadata, Transitions
 
 MISSING = (
     "Minari is not installed: pip install 'ilpo-studio[minari]' (or pip install 'minari[hdf5]')"

@@ -2,9 +2,10 @@
 
 The paper's protocol remaps each latent policy 25 times (12 seeds x 25 = 300 runs of 1,000
 environment steps plus greedy episodes). ``remap_batched`` runs all of them at once with the
-algorithm of ``ilpo.remap.remap_actions``, run for run:
+algorithm of ``ilpo.remapping.single.remap_actions``, run for run:
 
-- run (m, r) is sub-environment n = m * R + r of one vector environment (``ilpo.vecenv``), reset
+- run (m, r) is sub-environment n = m * R + r of one vector environment
+  (``ilpo.environments.vector``), reset
   with the run's seed, and its ARN is slice n of stacked weights (``ArnStack``), initialised as
   ``remap_actions`` initialises it (``torch.manual_seed(seed)`` then ``ActionRemapper(...)``);
 - each run draws its exploration, random actions and replay batches from its own
@@ -34,17 +35,17 @@ import torch
 import torch.nn.functional as F
 
 from ilpo import native
-from ilpo.callbacks import Callback, TrainingStopped
 from ilpo.config import RemapConfig
-from ilpo.envs import env_info
-from ilpo.memory import retain_freed_memory
-from ilpo.models import ActionRemapper, LatentModel, VectorEncoder, leaky
-from ilpo.remap import RemapResult, eval_episode_seed, final_episode_seed, freeze
-from ilpo.sinks import MetricsSink, NullSink
-from ilpo.vecenv import make_vector_env
+from ilpo.environments.registry import env_info
+from ilpo.environments.vector import make_vector_env
+from ilpo.networks.vector import ActionRemapper, LatentModel, VectorEncoder, leaky
+from ilpo.remapping.single import RemapResult, eval_episode_seed, final_episode_seed, freeze
+from ilpo.training.callbacks import Callback, TrainingStopped
+from ilpo.training.memory import retain_freed_memory
+from ilpo.training.sinks import MetricsSink, NullSink
 
 Device = torch.device | str
-SLOPE = 0.2  # LeakyReLU's negative slope (ilpo.models.leaky)
+SLOPE = 0.2  # LeakyReLU's negative slope (ilpo.networks.vector.leaky)
 
 NATIVE_MAX_ROWS = 2
 """Rows per network up to which ``ArnStack.greedy_actions`` uses the compiled loop: with more,

@@ -2,7 +2,7 @@
 
 A sweep is an environment, a set of methods, expert kinds (with noise), seeds, remaps per
 latent policy and the run-config overrides they share. It expands into *groups*, one per
-(method, expert, |Z|): a ``RunConfig`` and the seeds that run it (``ilpo.group.run_group``
+(method, expert, |Z|): a ``RunConfig`` and the seeds that run it (``ilpo.running.group.run_group``
 trains a group at once). ``aggregate`` turns the members' records into the figures of the
 paper: mean, std and 95% t-interval of the final return, the normalized score, the number
 of seeds collapsed, and mean +- std curves of the return against environment steps and of
@@ -132,7 +132,7 @@ class SweepConfig(FrozenConfig):
     @field_validator("env")
     @classmethod
     def _known_env(cls, value: str) -> str:
-        from ilpo.envs import check_env_id
+        from ilpo.environments.registry import check_env_id
 
         check_env_id(value)
         return value
@@ -200,7 +200,7 @@ class SweepConfig(FrozenConfig):
             if isinstance(values, list) and not values:
                 raise ValueError(f"latents: the list of {method} is empty")
         if self.run.get("dataset") is None:
-            from ilpo.envs import expert_key
+            from ilpo.environments.registry import expert_key
 
             if expert_key(self.env) is None:
                 needs = [m for m in self.methods if m in MODE_PRIOR_METHODS]
@@ -704,7 +704,7 @@ def _run_group_task(
     config_json: str, seeds: list[int], out_dirs: list[str], data_root: str | None
 ) -> list[str | None]:
     """In a pool process: one group (or part of one); the error of each member, if any."""
-    from ilpo.group import run_group
+    from ilpo.running.group import run_group
 
     config = RunConfig.model_validate_json(config_json)
     dirs = [Path(d) for d in out_dirs]

@@ -1,0 +1,20 @@
+"""The paper: its published numbers (``tables``), the claim registry, checks and the report of
+REPRODUCTION.md (``claims``) and the figures (``figures``).
+
+``ilpo.paper`` was the tables' module before the subpackages; its names still resolve here for
+one release (``from ilpo.paper import PAPER_TABLE1``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+
+def __getattr__(name: str) -> Any:
+    if name.startswith("__"):
+        raise AttributeError(name)
+    try:
+        return getattr(importlib.import_module("ilpo.paper.tables"), name)
+    except AttributeError:
+        raise AttributeError(f"module 'ilpo.paper' has no attribute {name!r}") from None
