@@ -67,6 +67,9 @@ class Settings(BaseModel):
     executor: ExecutorName = "local"
     max_workers: int = Field(2, ge=1, le=1024)
     """Training runs at once."""
+    worker_nice: int = Field(10, ge=0, le=19)
+    """How much lower than the server's the training workers' CPU priority is (``os.nice`` in
+    the worker): the dashboard stays quick while trainings use every core. 0: the same."""
     max_analysis_workers: int = Field(1, ge=1, le=64)
     """Dataset analyses at once, in their own lane beside the runs' ``max_workers``."""
     public_url: str | None = None

@@ -367,6 +367,7 @@ class Supervisor:
             flush_interval=self.settings.flush_interval,
             ship_logs=self.executor.name != "local",
             report_timeout=self.settings.report_timeout,
+            nice=self.settings.worker_nice,
         )
         try:
             if not self._warm:

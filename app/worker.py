@@ -133,8 +133,17 @@ def _analysis(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) -> d
     return result
 
 
+def lower_priority(increment: int) -> None:
+    """The calling thread's niceness raised by ``increment``, before torch starts its threads
+    (they inherit it): training yields the CPU to the server the dashboard talks to."""
+    if increment > 0 and hasattr(os, "nice"):
+        with contextlib.suppress(OSError):
+            os.nice(increment)
+
+
 def run_job(spec: WorkerSpec, install_signals: bool = True) -> int:
     """Runs the job of ``spec``; returns the exit code (0 success or clean stop, 1 error)."""
+    lower_priority(spec.nice)
     # Heavy imports (torch) come before the heartbeat thread starts: loading libtorch can hold
     # the GIL for seconds on a busy machine, which would look like a dead worker. A failing
     # import is reported below, once the sink runs.

@@ -52,6 +52,20 @@ def test_kill_9_worker_is_crashed_and_others_go_on(servers: Callable[..., Server
     assert server.wait(other["id"], ("succeeded", "failed", "crashed"))["status"] == "succeeded"
 
 
+def test_workers_train_at_a_lower_cpu_priority_than_the_server(
+    servers: Callable[..., Server],
+) -> None:
+    # issue 29 (1): trainings on every core must not starve the server the dashboard reads
+    server = servers(fake=True).start()
+    run = reporting(server, server.submit(long_run(2000))["id"])
+    assert server.proc is not None
+    server_nice = os.getpriority(os.PRIO_PROCESS, server.proc.pid)
+    worker_nice = os.getpriority(os.PRIO_PROCESS, pid_of(run))
+    assert worker_nice >= min(server_nice + 10, 19)  # 19: the lowest priority there is
+    assert worker_nice > server_nice or server_nice == 19
+    server.http.post(f"/api/runs/{run['id']}/cancel")
+
+
 def test_a_failing_pipeline_is_failed_with_its_traceback(servers: Callable[..., Server]) -> None:
     server = servers(fake=True).start()
     run = server.submit(long_run(20, seed=13))

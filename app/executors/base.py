@@ -36,6 +36,8 @@ class WorkerSpec:
     report_timeout: float = 120.0
     """How long the worker keeps retrying its last points and its result while the server is
     unreachable. Detached Ray workers wait out a server restart (days)."""
+    nice: int = 0
+    """Added to the worker's niceness before it imports torch (``Settings.worker_nice``)."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
