@@ -65,8 +65,9 @@ class PretrainConfig(OptimizerConfig):
 class LatentConfig(OptimizerConfig):
     """Latent policy learning (Eqs. 5, 6; guided: Eq. 10)."""
 
-    epochs: Annotated[int, Field(ge=0, le=10_000)] = 50
-    """Latent policy learning passes over the dataset (ILPO-MP paper: 50, original ILPO: 100)."""
+    epochs: Annotated[int, Field(ge=1, le=10_000)] = 50
+    """Latent policy learning passes over the dataset (ILPO-MP paper: 50, original ILPO: 100).
+    At least 1: without latent learning there is no policy to remap or collapse to judge."""
 
 
 class RemapConfig(FrozenConfig):

@@ -61,6 +61,8 @@ def test_invalid_configs_get_422_with_field_and_reason(client: TestClient) -> No
         ({**MINIMAL_RUN, "method": "bc"}, "method", "ilpo"),
         ({**MINIMAL_RUN, "seed": -1}, "seed", "greater than or equal"),
         ({**MINIMAL_RUN, "latent": {"epochs": "many"}}, "epochs", "integer"),
+        # issue 29 (15): no latent learning, no run ("succeeded" with verdict not-run)
+        ({**MINIMAL_RUN, "latent": {"epochs": 0}}, "epochs", "greater than or equal to 1"),
         ({**MINIMAL_RUN, "surprise": 1}, "surprise", "Extra inputs"),
     ]
     for body, field, reason in cases:

@@ -152,11 +152,12 @@ def test_repeated_remapping_reports_the_mean_over_independent_runs(tmp_path: Pat
 def test_initialisation_does_not_depend_on_whether_the_dataset_was_recorded(tmp_path: Path) -> None:
     # Given a fresh data directory: the first run records the dataset (loading the expert
     # builds layers from torch's global RNG), the second reads it from the cache
-    config = tiny_run_config(latent={"epochs": 0}, remap={"steps": 1, "eval_every": 1})
+    config = tiny_run_config(latent={"epochs": 1}, remap={"steps": 1, "eval_every": 1})
     recorded = run_pipeline(config, tmp_path / "first", data_root=tmp_path / "data")
     cached = run_pipeline(config, tmp_path / "second", data_root=tmp_path / "data")
     assert recorded.status == cached.status == "succeeded"
-    # Then both start from the same latent model: the seed alone decides the initialisation
+    # Then both end with the same latent model (one epoch from the same start): the seed
+    # alone decides the initialisation
     first, second = (
         _weights(tmp_path / "first" / "latent_model.pt"),
         _weights(tmp_path / "second" / "latent_model.pt"),
