@@ -17,13 +17,15 @@ from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
 
 from app import __version__, compression
-from app.api import analyses, catalog, dashboard, ingest, paper, runs, sweeps, system
+from app.api import analyses, assets, catalog, dashboard, ingest, paper, runs, sweeps, system
+from app.assets import AssetStore
 from app.errors import ErrorMessage, SafeJSONResponse, document_common_errors
 from app.executors import Executor
 from app.security import GuardMiddleware
 from app.service import Conflict, Invalid, Studio
 from app.settings import Settings
 from app.wire import IngestBatch
+from ilpo.figures import COLORS_FILE
 
 DESCRIPTION = """Train, watch and diagnose imitation learning from observations with latent
 policies (ILPO, ILPO-MP, guided ILPO-MP). See docs/api.md for the SSE and ingest formats."""
@@ -95,6 +97,12 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
 
     static = settings.static_dir
     if (static / "index.html").is_file():
+        # index.html and the versioned files first; the mount keeps the plain paths working
+        extra = {"js/colors.json": COLORS_FILE}
+        if (plotly := system.plotly_js()) is not None:
+            extra["vendor/plotly.min.js"] = plotly
+        app.state.assets = AssetStore(static, extra)
+        app.include_router(assets.router)
         app.mount("/", StaticFiles(directory=static, html=True), name="static")
     else:
         app.add_api_route("/", system.placeholder, include_in_schema=False)

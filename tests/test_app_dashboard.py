@@ -4,6 +4,8 @@ plotly.js, the analyses' own lane, run names and tags, and a dry-run validation.
 from __future__ import annotations
 
 import gzip
+import re
+import shutil
 from pathlib import Path
 
 from app_fixtures import *  # noqa: F403
@@ -114,3 +116,73 @@ def test_metrics_digits_round_values_for_display(
     short = client.get(url, params={"digits": 6}).json()["series"]["latent/loss_min"]
     assert full["values"] == [0.123456789123]
     assert short["values"] == [0.123457]
+
+
+# ----------------------------------------------------------------------------- issue 29 (1)
+
+_REF = re.compile(r'(?:src|href)="(/[^"]+)"')
+_IMPORT = re.compile(r'(?:import|export)\s[^;]*?from\s+"(\./[^"]+)"|import\("(\./[^"]+)"\)')
+
+
+def _page_refs(html: str) -> list[str]:
+    return [r for r in _REF.findall(html) if not r.startswith("/docs")]
+
+
+def test_dashboard_files_are_versioned_and_cached_for_good(tmp_path: Path) -> None:
+    # issue 29 (1): 34 modules without Cache-Control were revalidated on every visit
+    settings = make_settings(tmp_path, static_dir=STATIC)
+    with TestClient(create_app(settings, FakeExecutor())) as client:
+        page = client.get("/", headers={"Accept-Encoding": "gzip"})
+        assert page.status_code == 200 and page.headers["cache-control"] == "no-cache"
+        assert client.get("/", headers={"If-None-Match": page.headers["etag"]}).status_code == 304
+        refs = _page_refs(page.text)
+        # every file the page names lives under one version, the modules all preloaded
+        versions = {m.group(1) for r in refs if (m := re.match(r"/assets/([0-9a-f]{8,})/", r))}
+        assert len(versions) == 1 and len(refs) >= 3, refs
+        assert all(r.startswith("/assets/") for r in refs), refs
+        base = f"/assets/{versions.pop()}"
+        modules = sorted(p.relative_to(STATIC).as_posix() for p in (STATIC / "js").glob("*.js"))
+        preloaded = re.findall(r'<link rel="modulepreload" href="([^"]+)"', page.text)
+        assert sorted(preloaded) == [f"{base}/{m}" for m in modules]
+        # each of them, and every file a module imports, is immutable for a year and gzipped
+        wanted = set(refs)
+        for module in modules:
+            for a, b in _IMPORT.findall((STATIC / module).read_text()):
+                wanted.add(f"{base}/js/{(a or b).removeprefix('./')}")
+        assert f"{base}/js/colors.json" in wanted
+        for url in sorted(wanted):
+            resp = client.get(url, headers={"Accept-Encoding": "gzip"})
+            assert resp.status_code == 200, url
+            assert "immutable" in resp.headers["cache-control"], url
+            assert "max-age=31536000" in resp.headers["cache-control"], url
+            if len(resp.content) > 2048:
+                assert resp.headers.get("content-encoding") == "gzip", url
+        # plotly.js is the installed package's, never a CDN's
+        from app.api.system import plotly_js
+
+        plotly = plotly_js()
+        assert plotly is not None and f"{base}/vendor/plotly.min.js" in refs
+        assert client.get(f"{base}/vendor/plotly.min.js").content == plotly.read_bytes()
+        assert not re.search(r'(?:src|href)="(?:https?:)?//', page.text)  # nothing elsewhere
+
+
+def test_a_changed_dashboard_file_gets_a_new_version(tmp_path: Path) -> None:
+    static = tmp_path / "static"
+    shutil.copytree(STATIC, static)
+    settings = make_settings(tmp_path, static_dir=static)
+    with TestClient(create_app(settings, FakeExecutor())) as client:
+        first = re.search(r"/assets/(\w+)/js/app.js", client.get("/").text)
+        assert first is not None
+        module = static / "js" / "format.js"
+        module.write_text(module.read_text() + "\n// changed\n")
+        second = re.search(r"/assets/(\w+)/js/app.js", client.get("/").text)
+        assert second is not None and second.group(1) != first.group(1)
+        new = client.get(f"/assets/{second.group(1)}/js/format.js")
+        assert new.text.endswith("// changed\n") and "immutable" in new.headers["cache-control"]
+        # a page opened before the change still finds its own version's files
+        old = client.get(f"/assets/{first.group(1)}/js/format.js")
+        assert old.status_code == 200 and not old.text.endswith("// changed\n")
+        assert client.get("/assets/0000000000000000/js/format.js").headers["cache-control"] == (
+            "no-cache"
+        )
+        assert client.get(f"/assets/{second.group(1)}/js/nope.js").status_code == 404
