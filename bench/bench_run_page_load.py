@@ -110,6 +110,7 @@ class Side:
         self.rid = _paper_run(self.url)
         self.busy = _start_trainings(self.url, trainings) if trainings else []
         self.driver = new_driver(root / "profile")
+        self.driver.set_page_load_timeout(300)  # a first visit on a machine at full load
         stack.callback(self.driver.quit)
         stack.callback(self.resume)
         self.driver.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": DRAW_TIMES})

@@ -7,6 +7,7 @@ import math
 import pytest
 import torch
 
+from ilpo.config import CollapseConfig
 from ilpo.diagnostics.collapse import (
     CollapseDetector,
     latent_histogram,
@@ -85,3 +86,34 @@ def test_healthy_verdict_reports_the_mean_of_the_last_window() -> None:
     verdict = detector.verdict()
     assert verdict.state == "healthy" and verdict.mean_unique_latents_end == pytest.approx(3.0)
     assert verdict.final_unique_latents == 4
+
+
+def test_the_alarm_does_not_flap_while_a_signal_hovers_at_its_rule() -> None:
+    # issue 29 (10): collapse, recovered, collapse, recovered, collapse within seconds
+    config = CollapseConfig(window=10_000, quorum=2, patience=2, warmup=0)
+    detector = CollapseDetector.from_config(config, n_latents=4)
+    events = []
+    step = 0
+    # perplexity and mutual information at their rules, with one window in three just above
+    for w in range(30):
+        hover = w % 3 == 2
+        signals = {
+            "perplexity": 0.5 if hover else 0.3,  # x4 latents: 2.0 (not flagged) or 1.2
+            "mutual_information": 0.0,
+        }
+        for _ in range(5):
+            step += 1
+            events.append(detector.update(step, 1 if not hover else 2))
+        events.append(detector.observe(step, signals))
+    raised = [e for e in events if e is not None]
+    assert raised == ["collapse"], raised
+    assert detector.alarm and detector.alarm_step is not None
+    # then healthy for `patience` windows in a row: recovered once, and only then
+    for w in range(3):
+        for _ in range(5):
+            step += 1
+            assert detector.update(step, 3) is None
+        event = detector.observe(step, {"perplexity": 0.9, "mutual_information": 1.0})
+        assert event == (None if w < config.patience - 1 else "recovered"), (w, event)
+        if event:
+            break

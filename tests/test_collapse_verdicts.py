@@ -83,9 +83,10 @@ def test_recovering_run() -> None:
     detector, events = replay([(30, 3, HEALTHY), (70, 1, COLLAPSED), (50, 3, HEALTHY)])
     verdict = detector.verdict()
     assert verdict.state == "recovered" and verdict.ever_collapsed and not verdict.collapsed
-    assert events == [(40, "collapse"), (105, "recovered")]
-    # the unique latents recover at step 101 but two signals still vote collapse until the
-    # window at 105 clears them
+    assert events == [(40, "collapse"), (115, "recovered")]
+    # the unique latents recover at step 101 but two signals still vote collapse until they
+    # miss their rules for `patience` (2) windows, at 110; the alarm then waits as many
+    # windows without a collapse (issue 29 item 10: no flapping), to 115
     assert not any(e.flagged for e in verdict.evidence)
 
 

@@ -79,12 +79,20 @@ class SignalFlag:
     flagged: bool = False
     first_flagged_step: int | None = None
     value: float | None = None
+    misses: int = 0
+    """Windows in a row a flagged signal has not met its rule: it clears at ``patience``, as
+    it took ``patience`` to raise it (one window above the rule is no recovery)."""
 
     def observe(self, step: int, value: float) -> None:
         self.value = value
         if not self.test(value):
-            self.streak, self.streak_start, self.flagged = 0, None, False
+            if self.flagged:
+                self.misses += 1
+                if self.misses < self.patience:
+                    return
+            self.streak, self.streak_start, self.flagged, self.misses = 0, None, False, 0
             return
+        self.misses = 0
         if self.streak == 0:
             self.streak_start = step
         self.streak += 1
@@ -178,6 +186,12 @@ class CollapseDetector:
     alarm: bool = False
     """The combined state: collapsed by the unique latents or by a quorum of signals."""
     alarm_step: int | None = None
+    recover_windows: int = 0
+    """Logging windows in a row without a collapse before a raised alarm is "recovered"
+    (``from_config``: the signals' patience). 0: at the first batch without one. A signal
+    hovering at its rule would otherwise raise and clear the alarm every window."""
+    healthy_windows: int = 0
+    """Logging windows in a row, up to now, without a collapse."""
 
     @classmethod
     def from_config(cls, config: CollapseConfig, n_latents: int) -> CollapseDetector:
@@ -187,6 +201,7 @@ class CollapseDetector:
             flags=signal_flags(config, n_latents),
             quorum=config.quorum,
             warmup=config.warmup,
+            recover_windows=config.patience,
         )
 
     def observe(self, step: int, signals: Mapping[str, float]) -> str | None:
@@ -196,6 +211,8 @@ class CollapseDetector:
                 flag = self.flags.get(name)
                 if flag is not None and math.isfinite(value):
                     flag.observe(step, value)
+        if not self._raw():
+            self.healthy_windows += 1
         return self._transition(step)
 
     def voting_flagged(self) -> list[str]:
@@ -208,10 +225,17 @@ class CollapseDetector:
         usage = any(name in USAGE_SIGNALS for name in flagged)
         return self.quorum > 0 and usage and len(flagged) >= self.quorum
 
+    def _raw(self) -> bool:
+        return self.collapsed_now or self._quorum_met()
+
     def _transition(self, step: int) -> str | None:
-        now = self.collapsed_now or self._quorum_met()
+        now = self._raw()
+        if now:
+            self.healthy_windows = 0
         if now == self.alarm:
             return None
+        if not now and self.healthy_windows < self.recover_windows:
+            return None  # not yet healthy for long enough: the alarm stays up
         self.alarm = now
         if now:
             self.alarm_step = step if self.alarm_step is None else self.alarm_step
