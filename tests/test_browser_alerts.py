@@ -85,8 +85,8 @@ def test_collapse_alert_notification_mode_prior_form_and_stop(server: str, brows
         20,
         "the mode-prior link with the analysis' k",
     )
-    assert query["method"] == "ilpo-mp" and query["env"] == "MountainCar-v0"
-    assert query["dataset_size"] == "600" and query["expert"] == "deterministic"
+    # issue 29 (3): the form is filled from the collapsed run itself, budgets and all
+    assert query == {"from": str(run["id"]), "method": "ilpo-mp", "latents": str(k)}
     link = p.find("[data-action='try-mode-prior']")
     assert f"k = {k}" in link.text
     # the signals that raised it are drawn live
@@ -118,4 +118,10 @@ def test_collapse_alert_notification_mode_prior_form_and_stop(server: str, brows
     assert p.js("return document.querySelector('#f-latents-n').value") == str(k)
     assert p.js("return document.querySelector('[name=env]').value") == "MountainCar-v0"
     assert p.js("return document.querySelector('[name=dataset_size]').value") == "600"
+    # like for like: the collapsed run's budgets, not the paper defaults (latent.epochs 50)
+    budgets = p.js(
+        "return ['latent.epochs', 'remap.steps', 'collapse.window', 'log_every']"
+        ".map(n => document.querySelector(`[name='${n}']`)?.value)"
+    )
+    assert budgets == ["200", "60", "40", "5"], budgets
     p.shot("alert-02-mode-prior-form")

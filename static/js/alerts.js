@@ -41,17 +41,6 @@ export function notifyPermissionButton(onDone) {
   );
 }
 
-/** The run's data settings, for a New-run form on the same dataset. */
-function dataSettings(run) {
-  const c = run.config || {};
-  const out = { env: c.env || run.env };
-  if (c.dataset) out.dataset = c.dataset;
-  else
-    for (const key of ["expert", "noise", "dataset_size", "dataset_seed"])
-      if (c[key] !== undefined && c[key] !== null) out[key] = c[key];
-  return out;
-}
-
 /** |Z| for the mode prior: a finished analysis of this dataset's chosen k, else "auto" (the run
  *  does the same cluster-count selection, Sec. 6.3, on its own data). */
 export async function modePriorK(run) {
@@ -87,10 +76,21 @@ export async function modePriorK(run) {
   return fallback;
 }
 
+/** The New-run form for `method` with |Z| = k, filled from the collapsed run itself (`from`):
+ *  its data, seed and every budget, so the two runs differ in the method alone (like for
+ *  like, never 5x the compute of the paper defaults). */
 export function modePriorLink(run, method, k) {
-  const cfg = { ...dataSettings(run), method, latents: k };
-  if (run.config?.seed !== undefined) cfg.seed = run.config.seed;
-  return `#/new?${new URLSearchParams(Object.entries(cfg).map(([key, v]) => [key, String(v)]))}`;
+  const q = new URLSearchParams({ from: String(run.id), method, latents: String(k) });
+  return `#/new?${q}`;
+}
+
+/** The alert's sentence after its bold "Mode collapse": the event's message without its own
+ *  leading "mode collapse" ("Mode collapse mode collapse at step 560" read it twice). */
+export function collapseAlertText(message) {
+  const text = String(message || "")
+    .replace(/^\s*mode collapse\b[:,]?\s*/i, "")
+    .trim();
+  return text ? ` ${text}` : "";
 }
 
 /** The alert card: the collapse message, its evidence, and the actions. */
@@ -129,7 +129,7 @@ export function renderCollapseAlert(el, run, alert, { onStop, k }) {
   replace(
     el,
     h("strong", "Mode collapse"),
-    h("span.collapse-alert-text", ` ${alert.message}`),
+    h("span.collapse-alert-text", collapseAlertText(alert.message)),
     evidence.length
       ? h(
           "ul.collapse-evidence",

@@ -12,8 +12,10 @@ import { confirmAction, notify, notifyError } from "./ui.js";
  * @param {object} run
  * @param {number|null} Z  |Z| as the charts know it
  * @param {(run: object) => void} onRun  takes the run a button's request returned
+ * @param {{collapsed?: boolean}} opts  collapsed: the run has collapsed (no "Notify me on
+ *   collapse" for a collapse that has already happened)
  */
-export function renderHead(els, run, Z, onRun) {
+export function renderHead(els, run, Z, onRun, opts = {}) {
   const id = run.id;
   els.titleEl.textContent = run.name ? `${run.name}` : `Run #${id}`;
   document.title = `${run.name || `Run #${id}`} · ${STATUS_TEXT[run.status] || run.status} · ILPO Studio`;
@@ -32,7 +34,7 @@ export function renderHead(els, run, Z, onRun) {
         run.cancel_requested ? "Cancelling…" : "Cancel run",
       ),
     );
-    const ask = notifyPermissionButton(() => renderHead(els, run, Z, onRun));
+    const ask = opts.collapsed ? null : notifyPermissionButton(() => renderHead(els, run, Z, onRun, opts));
     if (ask) buttons.push(ask);
   }
   if (!run.external)

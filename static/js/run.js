@@ -38,7 +38,8 @@ export async function runPage(view, { params, query = {} }) {
     live.discardPending();
     charts.render(ctx());
   };
-  const head = () => renderHead(els, run, ctx().Z, applyRun);
+  let collapsedSeen = false; // the alert has been shown: nothing left to notify about
+  const head = () => renderHead(els, run, ctx().Z, applyRun, { collapsed: collapsedSeen });
   const verdict = () => renderVerdict(els.verdictEl, runVerdict(run, verdictSignals(store, log.events)));
   // The collapse alert: the last collapse event not followed by a recovery, or the verdict.
   let kChoice = null; // |Z| for "Try the mode prior", once looked up
@@ -47,6 +48,10 @@ export async function runPage(view, { params, query = {} }) {
     const last = flips.at(-1);
     const state = run.summary?.collapse;
     const shown = last?.kind === "collapse" ? last : state?.state === "collapsed" ? { message: state.verdict } : null;
+    if ((shown || state?.ever_collapsed) && !collapsedSeen) {
+      collapsedSeen = true;
+      head();
+    }
     if (shown && kChoice === null && run.config?.method === "ilpo") {
       kChoice = { k: "auto", source: "" };
       modePriorK(run).then((k) => {
