@@ -1,5 +1,6 @@
-"""The paper: its published numbers (``tables``), the claim registry, checks and the report of
-REPRODUCTION.md (``claims``) and the figures (``figures``).
+"""The paper: its published numbers (``tables``), the claim registry and verdicts (``claims``),
+the checks they rest on (``checks``), Tables 1 and 2 under other settings (``variants``), the
+report of REPRODUCTION.md (``report``) and its figures (``figures``).
 
 ``ilpo.paper`` was the tables' module before the subpackages; its names still resolve here for
 one release (``from ilpo.paper import PAPER_TABLE1``).
