@@ -1,0 +1,263 @@
+"""A sweep's config and its expansion into groups (Sec. 5, Figs. 5, 8).
+
+This module owns ``SweepConfig`` (an environment, methods, expert kinds with their noise, seeds,
+remaps per latent policy and the run-config overrides they share), ``ExpertSpec`` and the
+*groups* a sweep expands into, one per (method, expert, |Z|): a ``RunConfig`` and the seeds that
+run it (``ilpo.running.group.run_group`` trains a group at once).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from ilpo.config import (
+    MODE_PRIOR_METHODS,
+    ExpertKind,
+    FrozenConfig,
+    Latents,
+    Method,
+    RunConfig,
+)
+
+DEFAULT_LATENTS: dict[str, Latents] = {"ilpo": None, "ilpo-mp": "auto", "guided": "auto"}
+"""|Z| per method as in the paper: the number of actions for ILPO, the selected k otherwise."""
+
+OWNED_FIELDS = ("env", "method", "expert", "noise", "seed", "latents")
+"""RunConfig fields the sweep sets itself (not allowed in its ``run`` overrides)."""
+
+DEFAULT_NOISE = 0.2
+
+
+# ----------------------------------------------------------------------------- config
+
+
+class ExpertSpec(FrozenConfig):
+    """One kind of demonstrations: the expert's mode, or the noisy expert with its noise."""
+
+    kind: ExpertKind
+    """deterministic: the mode of the shipped expert's policy; noisy: a uniform random action
+    with probability ``noise``."""
+    noise: Annotated[float, Field(ge=0, le=1)] = DEFAULT_NOISE
+    """Random-action probability of the noisy expert (ignored for the deterministic one)."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _parse(cls, value: Any) -> Any:
+        # "noisy", "noisy:0.3" or "deterministic" (the CLI's words)
+        if isinstance(value, str):
+            kind, _, noise = value.strip().partition(":")
+            out: dict[str, Any] = {"kind": kind}
+            if noise:
+                try:
+                    out["noise"] = float(noise)
+                except ValueError:
+                    raise ValueError(f"expert {value!r}: noise must be a number") from None
+            return out
+        return value
+
+    @property
+    def label(self) -> str:
+        """Directory and table name: deterministic, noisy, or noisy0.3 for another noise."""
+        if self.kind == "deterministic" or self.noise == DEFAULT_NOISE:
+            return self.kind
+        return f"noisy{self.noise:g}"
+
+
+class SweepConfig(FrozenConfig):
+    """A whole protocol: every (method, expert, |Z|) group over the same seeds."""
+
+    name: Annotated[str, Field(max_length=200)] | None = None
+    """Display name."""
+    env: str = "CartPole-v1"
+    """Gymnasium environment id of every member."""
+    methods: Annotated[list[Method], Field(min_length=1)] = Field(
+        default_factory=lambda: ["ilpo", "ilpo-mp"]
+    )
+    """Methods to compare (ilpo, ilpo-mp, guided)."""
+    experts: Annotated[list[ExpertSpec], Field(min_length=1)] = Field(
+        default_factory=lambda: [ExpertSpec(kind="deterministic"), ExpertSpec(kind="noisy")]
+    )
+    """Expert kinds of the demonstrations: 'deterministic', 'noisy' or 'noisy:<noise>'."""
+    seeds: int | list[int] = 12
+    """A count (seeds 0 .. n-1; the paper ran 12) or an explicit list of training seeds."""
+    remaps: Annotated[int, Field(ge=1, le=100)] = 25
+    """Independent remappings per latent policy (``remap.repeats``; the paper ran 25)."""
+    latents: dict[Method, Latents | list[Latents]] = Field(default_factory=dict)
+    """|Z| per method (a value or a list: one group each); a method not named takes the
+    paper's: the number of actions for ILPO, the selected k ('auto') for ILPO-MP and guided."""
+    run: dict[str, Any] = Field(default_factory=dict)
+    """The RunConfig fields every member shares (budgets, dataset size, ...), nested as in a
+    run's config; env, method, expert, noise, seed, latents and remap.repeats are the sweep's."""
+
+    @field_validator("env")
+    @classmethod
+    def _known_env(cls, value: str) -> str:
+        from ilpo.environments.registry import check_env_id
+
+        check_env_id(value)
+        return value
+
+    @field_validator("methods")
+    @classmethod
+    def _unique_methods(cls, value: list[str]) -> list[str]:
+        if len(set(value)) != len(value):
+            raise ValueError("a method is listed twice")
+        return value
+
+    @field_validator("experts")
+    @classmethod
+    def _unique_experts(cls, value: list[ExpertSpec]) -> list[ExpertSpec]:
+        labels = [e.label for e in value]
+        if len(set(labels)) != len(labels):
+            raise ValueError("an expert is listed twice")
+        return value
+
+    @field_validator("seeds", mode="before")
+    @classmethod
+    def _parse_seeds(cls, value: Any) -> Any:
+        # "12" is a count; "0,3,5" a list (the CLI's and the form's words)
+        if isinstance(value, str):
+            text = value.strip()
+            try:
+                if "," in text:
+                    return [int(s) for s in text.split(",") if s.strip()]
+                return int(text)
+            except ValueError:
+                raise ValueError("a count or a comma-separated list of integers") from None
+        return value
+
+    @field_validator("seeds")
+    @classmethod
+    def _unique_seeds(cls, value: int | list[int]) -> int | list[int]:
+        if isinstance(value, int) and not 1 <= value <= 1000:
+            raise ValueError("the number of seeds must be between 1 and 1000")
+        if isinstance(value, list):
+            if any(not 0 <= s <= 2**31 - 1 for s in value):
+                raise ValueError("a seed must be between 0 and 2**31 - 1")
+            if not value:
+                raise ValueError("the list of seeds is empty")
+            if len(set(value)) != len(value):
+                raise ValueError("a seed is listed twice")
+        return value
+
+    @field_validator("latents", mode="before")
+    @classmethod
+    def _parse_latents(cls, value: Any) -> Any:
+        if isinstance(value, dict):  # the empty string of a form means the method's default
+            return {k: (None if v == "" else v) for k, v in value.items()}
+        return value
+
+    @model_validator(mode="after")
+    def _check(self) -> SweepConfig:
+        owned = [k for k in OWNED_FIELDS if k in self.run]
+        if owned:
+            raise ValueError(f"run: {', '.join(owned)} are set by the sweep, not by its overrides")
+        if isinstance(self.run.get("remap"), dict) and "repeats" in self.run["remap"]:
+            raise ValueError("run: remap.repeats is the sweep's 'remaps'")
+        for method, values in self.latents.items():
+            if method not in self.methods:
+                raise ValueError(f"latents: {method} is not one of the sweep's methods")
+            if isinstance(values, list) and not values:
+                raise ValueError(f"latents: the list of {method} is empty")
+        if self.run.get("dataset") is None:
+            from ilpo.environments.registry import expert_key
+
+            if expert_key(self.env) is None:
+                needs = [m for m in self.methods if m in MODE_PRIOR_METHODS]
+                what = (
+                    f"{', '.join(needs)} need{'s' if len(needs) == 1 else ''} data for the mode "
+                    "prior"
+                    if needs
+                    else "every method needs demonstrations"
+                )
+                raise ValueError(
+                    f"{self.env} has no shipped expert to record demonstrations from and no "
+                    f"run.dataset is given: {what}"
+                )
+        # Every group's RunConfig must validate: bad overrides fail here, not in a worker.
+        self.groups()
+        return self
+
+    # ------------------------------------------------------------------ expansion
+
+    @property
+    def seed_list(self) -> list[int]:
+        return list(range(self.seeds)) if isinstance(self.seeds, int) else list(self.seeds)
+
+    def latents_of(self, method: str) -> list[Latents]:
+        value = self.latents.get(method, DEFAULT_LATENTS[method])  # type: ignore[call-overload]
+        return list(value) if isinstance(value, list) else [value]
+
+    def groups(self) -> list[Group]:
+        """One group per (method, expert, |Z|), in the order of the lists."""
+        out = []
+        for method in self.methods:
+            zs = self.latents_of(method)
+            for expert in self.experts:
+                for z in zs:
+                    key = f"{method}-{expert.label}" + (
+                        f"-z{z or 'actions'}" if len(zs) > 1 else ""
+                    )
+                    out.append(
+                        Group(
+                            key=key,
+                            method=method,
+                            expert=expert,
+                            latents=z,
+                            config=self.run_config(method, expert, z),
+                            seeds=self.seed_list,
+                        )
+                    )
+        return out
+
+    def run_config(self, method: str, expert: ExpertSpec, latents: Latents) -> RunConfig:
+        values: dict[str, Any] = json.loads(json.dumps(self.run))  # a deep copy
+        values.update(
+            env=self.env,
+            method=method,
+            expert=expert.kind,
+            noise=expert.noise,
+            latents=latents,
+            seed=0,
+        )
+        values.setdefault("remap", {})
+        values["remap"]["repeats"] = self.remaps
+        try:
+            return RunConfig.model_validate(values)
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            loc = ".".join(str(p) for p in first["loc"])
+            msg = str(first["msg"]).removeprefix("Value error, ")
+            raise ValueError(f"run.{loc}: {msg}" if loc else msg) from None
+
+    @property
+    def n_members(self) -> int:
+        return len(self.groups()) * len(self.seed_list)
+
+
+class Group(BaseModel):
+    """The members of one (method, expert, |Z|): one RunConfig (seed 0), several seeds."""
+
+    model_config = ConfigDict(frozen=True)
+
+    key: str
+    """Its directory and table name: ``<method>-<expert>`` (``-z<k>`` with several |Z|)."""
+    method: Method
+    expert: ExpertSpec
+    latents: Latents
+    config: RunConfig
+    seeds: list[int]
+
+    def member_config(self, seed: int) -> RunConfig:
+        return self.config.model_copy(update={"seed": int(seed)})
+
+    def member_dir(self, root: Path, seed: int) -> Path:
+        return Path(root) / self.key / f"seed-{seed}"
+
+
+def groups(config: SweepConfig) -> list[Group]:
+    return config.groups()
