@@ -26,6 +26,7 @@ from app.models import ACTIVE, TERMINAL, Job, JobKind, JobStatus, Page, Sweep
 from app.queries import jobs as job_queries
 from app.queries import metric_reads
 from app.supervisor import out_dir
+from ilpo.stats import STATS_VERSION, Comparison
 from ilpo.summary import RunSummary
 from ilpo.sweeps.runner import (
     CURVE_POINTS,
@@ -77,7 +78,13 @@ class SweepPublic(SweepListItem):
     members: list[MemberRecord]
     groups: list[GroupAggregate]
     """Per (method, expert, |Z|): final return mean, std, 95% CI, normalized score, seeds
-    collapsed, mean +- std curves (``ilpo.sweeps.runner.GroupAggregate``)."""
+    collapsed, mean +- std curves, and the seed-level ``returns`` / ``scores`` with mean,
+    median and IQM and their bootstrap intervals (``ilpo.sweeps.runner.GroupAggregate``)."""
+    comparisons: list[Comparison] = []
+    """Every pair of groups with finished seeds: difference of means, Welch's test and
+    P(a > b) with intervals (``ilpo.sweeps.aggregation.SweepSummary.comparisons``)."""
+    stats_version: int = STATS_VERSION
+    """Version of ``ilpo.stats``'s definitions behind the seed-level numbers."""
     group_jobs: list[int]
     """Ids of the sweep's group jobs, oldest first (a resume adds new ones)."""
 
@@ -215,6 +222,8 @@ def view(db: Any, row: Sweep) -> SweepPublic:
         config=config,
         members=summary.members,
         groups=summary.groups,
+        comparisons=summary.comparisons,
+        stats_version=summary.stats_version,
         group_jobs=[j.id for j in jobs if j.kind == JobKind.group.value],  # type: ignore[misc]
     )
 

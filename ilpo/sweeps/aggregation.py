@@ -15,15 +15,18 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterable, Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ModelWrapValidatorHandler, model_validator
 
+from ilpo.stats import STATS_VERSION, Comparison, SeedStats, compare, seed_stats
 from ilpo.summary import CollapseVerdict, RunSummary, normalized_score
 from ilpo.sweeps.config import Group, SweepConfig
 
-SWEEP_VERSION = 1
+SWEEP_VERSION = 2
+"""2: the groups' seed-level statistics (``GroupAggregate.returns`` / ``scores``) and the
+pairwise ``SweepSummary.comparisons``; a version-1 file gains them from its members on reading."""
 CURVE_POINTS = 200
 """Most points a member's unique-latents curve keeps in sweep.json (bucket means)."""
 
@@ -131,6 +134,11 @@ class GroupAggregate(BaseModel):
     """Finished members whose latent policy was still collapsed at the end."""
     return_curve: Band = Band()
     unique_latents: Band = Band()
+    returns: SeedStats | None = None
+    """The finished seeds' final returns: each seed's value, and the mean, median and IQM with
+    their 95 % stratified bootstrap intervals (``ilpo.stats``)."""
+    scores: SeedStats | None = None
+    """The same of the seeds' normalized scores (each against its own expert and random)."""
 
 
 SweepStatus = Literal["queued", "running", "succeeded", "failed", "cancelled", "crashed"]
@@ -146,7 +154,35 @@ class SweepSummary(BaseModel):
     config: SweepConfig
     members: list[MemberRecord]
     groups: list[GroupAggregate]
+    comparisons: list[Comparison] = []
+    """Every pair of groups with a finished seed (``a`` before ``b`` in the groups' order): the
+    difference of mean final returns, Welch's test and P(a > b), with intervals."""
+    stats_version: int = STATS_VERSION
+    """Version of ``ilpo.stats``'s definitions behind ``returns``, ``scores``, ``comparisons``."""
     updated_at: float = Field(default_factory=time.time)
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _upgrade(cls, data: Any, handler: ModelWrapValidatorHandler[SweepSummary]) -> SweepSummary:
+        # A version-1 sweep.json (the committed results) has no seed-level statistics: they
+        # come from its members, the rest of the file is kept as it was written.
+        summary = handler(data)
+        if summary.version >= 2:
+            return summary
+        by_group: dict[str, list[MemberRecord]] = {}
+        for m in summary.members:
+            by_group.setdefault(m.group, []).append(m)
+        groups = [
+            g.model_copy(update=seed_level(by_group.get(g.group, []))) for g in summary.groups
+        ]
+        return summary.model_copy(
+            update={
+                "version": SWEEP_VERSION,
+                "groups": groups,
+                "comparisons": comparisons(groups),
+                "stats_version": STATS_VERSION,
+            }
+        )
 
 
 # ----------------------------------------------------------------------------- statistics
@@ -255,6 +291,28 @@ def _mean(values: Iterable[float | None]) -> float | None:
     return float(np.mean(xs)) if xs else None
 
 
+def seed_level(members: Sequence[MemberRecord]) -> dict[str, SeedStats | None]:
+    """``returns`` and ``scores`` of a group from its members (the finished ones count)."""
+    done = [m for m in members if m.status == "succeeded" and m.final_return is not None]
+    return {
+        "returns": seed_stats([m.final_return for m in done]),
+        "scores": seed_stats([m.normalized_score for m in done]),
+    }
+
+
+def comparisons(groups: Sequence[GroupAggregate]) -> list[Comparison]:
+    """Every pair of groups with finished seeds, in the groups' order."""
+    out = []
+    for i, a in enumerate(groups):
+        for b in groups[i + 1 :]:
+            if a.returns is None or b.returns is None:
+                continue
+            c = compare(a.group, a.returns.values, b.group, b.returns.values)
+            if c is not None:
+                out.append(c)
+    return out
+
+
 def aggregate_group(group: Group, members: Sequence[MemberRecord]) -> GroupAggregate:
     done = [m for m in members if m.status == "succeeded"]
     final = stat([m.final_return for m in done if m.final_return is not None])
@@ -276,6 +334,7 @@ def aggregate_group(group: Group, members: Sequence[MemberRecord]) -> GroupAggre
         # Live curves come from every member that has points, finished or not.
         return_curve=band(m.return_curve for m in members if m.return_curve.steps),
         unique_latents=band(m.unique_latents.curve for m in members if m.unique_latents),
+        **seed_level(done),
     )
 
 
@@ -314,6 +373,7 @@ def aggregate(
         config=config,
         members=ordered,
         groups=aggregates,
+        comparisons=comparisons(aggregates),
     )
 
 
