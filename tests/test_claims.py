@@ -179,7 +179,7 @@ def test_c2_verdicts_follow_the_groups_and_their_intervals() -> None:
     ilpo = next(n for n in result.numbers if n.group == "ilpo-deterministic")
     assert ilpo.seeds_collapsed == 9 and ilpo.finished == 12 and ilpo.std is not None
 
-    # ILPO-MP higher but within ILPO's interval: the third check fails -> partly
+    # ILPO-MP higher, but the difference is not significant: the third check fails -> partly
     mp_close = [-185.0, -200.0, -175.0, -200.0]
     result = verdict(
         "C2",
@@ -188,7 +188,8 @@ def test_c2_verdicts_follow_the_groups_and_their_intervals() -> None:
                                       {"ilpo-deterministic": 9})},
     )  # fmt: skip
     assert result.verdict == "partly"
-    assert "overlap" in result.reason and "ILPO-MP deterministic above" in result.reason
+    assert "higher, but not significantly" in result.reason
+    assert "ILPO-MP deterministic above" in result.reason
 
     # ILPO neither random nor collapsed, ILPO-MP below it: nothing held
     result = verdict(
@@ -211,13 +212,15 @@ def test_c2_verdicts_follow_the_groups_and_their_intervals() -> None:
 
 
 def test_c3_needs_the_best_group_above_its_own_noisy_expert() -> None:
+    # four seeds a group: "best" is now "above every other group" (Welch's test and the
+    # bootstrap interval of each difference), which two seeds a group cannot show
     finals = {
-        "ilpo-deterministic": [-200.0, -199.0],
-        "ilpo-noisy": [-190.0, -185.0],
-        "ilpo-mp-deterministic": [-170.0, -160.0],
-        "ilpo-mp-noisy": [-120.0, -125.0],
-        "guided-deterministic": [-175.0, -165.0],
-        "guided-noisy": [-150.0, -140.0],
+        "ilpo-deterministic": [-200.0, -199.0, -200.0, -198.0],
+        "ilpo-noisy": [-190.0, -185.0, -188.0, -186.0],
+        "ilpo-mp-deterministic": [-170.0, -160.0, -165.0, -168.0],
+        "ilpo-mp-noisy": [-120.0, -125.0, -122.0, -118.0],
+        "guided-deterministic": [-175.0, -165.0, -170.0, -172.0],
+        "guided-noisy": [-150.0, -140.0, -145.0, -148.0],
     }
     sweeps = {"MountainCar-v0": summary_of(MC, finals, expert=-139.0)}
     assert verdict("C3", sweeps).verdict == "reproduced"

@@ -2,8 +2,20 @@
 
 Each check function compares the aggregates of ``ilpo.sweeps.runner.GroupAggregate`` (one or two
 groups, or a group and a reference return) and returns a ``Check``: one sentence of what was
-compared and whether it held (None: the data it needs is missing). ``combine`` makes a claim's
-verdict from its checks. The verdict functions of the claims (``ilpo.paper.claims``) call these.
+compared, with the numbers it used, and whether it held (None: the data it needs is missing).
+``combine`` makes a claim's verdict from its checks. The verdict functions of the claims
+(``ilpo.paper.claims``) call these.
+
+The statistical checks read the seed-level values (``ilpo.stats``):
+
+- *above* (``better``): the 95% stratified bootstrap interval of the difference of means
+  excludes 0 and Welch's two-sided p is below ``ALPHA``;
+- *on par* (``similar``): an equivalence test (TOST) within ``EQUIVALENCE_MARGIN`` of the
+  expert-random range, else 'inconclusive' (or 'they differ'), never overlap alone;
+- *about random*, *good*, *near*, *above a reference*: the mean's bootstrap interval on the
+  right side of the threshold, with a one-sided t-test;
+- ``holm_checks``: Holm's correction across a claim's tests, so a claim of several
+  comparisons keeps its family-wise error at ``ALPHA``.
 """
 
 from __future__ import annotations
@@ -12,9 +24,21 @@ import math
 from collections.abc import Sequence
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 from ilpo.config import ExpertKind, Method
+from ilpo.stats import (
+    ALPHA,
+    Comparison,
+    Welch,
+    compare,
+    detectable_difference,
+    equivalence,
+    holm,
+    one_sample_p,
+    seed_stats,
+)
 from ilpo.sweeps.runner import GroupAggregate, SweepSummary
 
 Verdict = Literal["reproduced", "partly", "not reproduced", "not run"]
@@ -25,6 +49,8 @@ ABOUT_RANDOM = 0.2
 """Normalized score at or below which a method counts as 'about random'."""
 NEAR = 0.8
 """Fraction of a reference's margin over random that counts as 'near' / 'almost' it."""
+EQUIVALENCE_MARGIN = 0.1
+"""Fraction of the expert-random range within which two groups count as on par (TOST)."""
 
 
 class _Frozen(BaseModel):
@@ -37,6 +63,12 @@ class Check(_Frozen):
     text: str
     passed: bool | None
     """None: the data it needs is missing (the claim is then 'not run')."""
+    p: float | None = None
+    """The p-value of its statistical test, if it has one."""
+    p_holm: float | None = None
+    """That p-value after Holm's correction across the claim's tests."""
+    detectable: str | None = None
+    """The smallest difference its seeds could detect (two-sided ALPHA, POWER), in words."""
 
 
 def _fmt(value: float | None, digits: int = 2) -> str:
@@ -67,19 +99,6 @@ def _missing(what: str, why: str = "no finished seed yet") -> Check:
     return Check(text=f"{what}: {why}", passed=None)
 
 
-def about_random(g: GroupAggregate | None, what: str) -> Check:
-    if not _ready(g):
-        return _missing(what)
-    assert g is not None and g.final_return is not None
-    ok = g.normalized_score is not None and g.normalized_score <= ABOUT_RANDOM
-    return Check(
-        text=f"{_name(g)} about random: normalized {_fmt(g.normalized_score)} "
-        f"({'<=' if ok else '>'} {ABOUT_RANDOM}), return {_fmt(g.final_return.mean, 1)} vs "
-        f"random {_fmt(g.random_return, 1)}",
-        passed=ok,
-    )
-
-
 def mostly_collapsed(g: GroupAggregate | None, what: str) -> Check:
     if not _ready(g):
         return _missing(what)
@@ -98,46 +117,6 @@ def none_collapsed(g: GroupAggregate | None, what: str) -> Check:
     return Check(
         text=f"{_name(g)} never collapsed: {g.seeds_collapsed} of {g.finished} seeds collapsed",
         passed=g.seeds_collapsed == 0,
-    )
-
-
-def better(a: GroupAggregate | None, b: GroupAggregate | None, what: str) -> Check:
-    """a above b with non-overlapping 95% intervals (means only where a group has one seed)."""
-    if not _ready(a) or not _ready(b):
-        return _missing(what)
-    assert a is not None and b is not None and a.final_return and b.final_return
-    fa, fb = a.final_return, b.final_return
-    if fa.ci95 is not None and fb.ci95 is not None:
-        ok = fa.ci95[0] > fb.ci95[1]
-        how = (
-            "95% intervals separate"
-            if ok
-            else ("higher, but the 95% intervals overlap" if fa.mean > fb.mean else "not higher")
-        )
-        text = (
-            f"{_name(a)} above {_name(b)}: {_fmt(fa.mean, 1)} [{_fmt(fa.ci95[0], 1)}, "
-            f"{_fmt(fa.ci95[1], 1)}] vs {_fmt(fb.mean, 1)} [{_fmt(fb.ci95[0], 1)}, "
-            f"{_fmt(fb.ci95[1], 1)}]: {how}"
-        )
-    else:
-        ok = fa.mean > fb.mean
-        text = f"{_name(a)} above {_name(b)}: {_fmt(fa.mean, 1)} vs {_fmt(fb.mean, 1)} (one seed)"
-    return Check(text=text, passed=ok)
-
-
-def similar(a: GroupAggregate | None, b: GroupAggregate | None, what: str) -> Check:
-    """a on par with b: their 95% intervals overlap."""
-    if not _ready(a) or not _ready(b):
-        return _missing(what)
-    assert a is not None and b is not None and a.final_return and b.final_return
-    fa, fb = a.final_return, b.final_return
-    if fa.ci95 is None or fb.ci95 is None:
-        return Check(text=f"{_name(a)} on par with {_name(b)}: one seed, cannot tell", passed=None)
-    ok = fa.ci95[0] <= fb.ci95[1] and fb.ci95[0] <= fa.ci95[1]
-    return Check(
-        text=f"{_name(a)} on par with {_name(b)}: {_fmt(fa.mean, 1)} vs {_fmt(fb.mean, 1)}, "
-        f"95% intervals {'overlap' if ok else 'separate'}",
-        passed=ok,
     )
 
 
@@ -160,45 +139,285 @@ def solved(
     )
 
 
+# ----------------------------------------------------------------------------- statistical checks
+
+
+def _values(g: GroupAggregate) -> list[float]:
+    return list(g.returns.values) if g.returns is not None else []
+
+
+def _scores(g: GroupAggregate) -> list[float]:
+    return list(g.scores.values) if g.scores is not None else []
+
+
+def _p(p: float | None) -> str:
+    """'= 0.058' or '< 0.001': what follows a 'p' in a sentence."""
+    if p is None or not math.isfinite(p):
+        return "= -"
+    return "< 0.001" if p < 0.001 else f"= {p:.3f}"
+
+
+def _ci(ci: tuple[float, float] | None, digits: int = 1) -> str:
+    return "[-]" if ci is None else f"[{_fmt(ci[0], digits)}, {_fmt(ci[1], digits)}]"
+
+
+def _sd(values: Sequence[float]) -> float:
+    return float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+
+
+def _detect_two(a: Sequence[float], b: Sequence[float], unit: str, label: str) -> str | None:
+    d = detectable_difference(_sd(a), len(a), _sd(b), len(b))
+    return None if d is None else f"{label}: {_fmt(d, 1 if unit == 'return' else 2)} {unit}"
+
+
+def _detect_one(values: Sequence[float], unit: str, label: str) -> str | None:
+    d = detectable_difference(_sd(values), len(values))
+    return None if d is None else f"{label}: {_fmt(d, 1 if unit == 'return' else 2)} {unit}"
+
+
+def _one_seed(a: GroupAggregate, b: GroupAggregate | None = None) -> bool:
+    return len(_values(a)) < 2 or (b is not None and len(_values(b)) < 2)
+
+
+def _pair(a: GroupAggregate, b: GroupAggregate) -> tuple[Comparison, Welch] | None:
+    c = compare(a.group, _values(a), b.group, _values(b))
+    if c is None or c.welch is None or c.difference.ci95 is None:
+        return None
+    return c, c.welch
+
+
+def _pair_text(c: Comparison, w: Welch) -> str:
+    return (
+        f"difference {c.difference.value:+.1f} {_ci(c.difference.ci95)} (95% bootstrap), "
+        f"Welch t = {_fmt(w.t)}, df = {_fmt(w.df, 1)}, p {_p(w.p)}; P(X > Y) = "
+        f"{_fmt(c.improvement.value)} {_ci(c.improvement.ci95, 2)}"
+    )
+
+
+def better(a: GroupAggregate | None, b: GroupAggregate | None, what: str) -> Check:
+    """a above b: the 95% bootstrap interval of mean(a) - mean(b) lies above 0 and Welch's
+    two-sided p is below ALPHA (Holm-adjusted across the claim's tests by ``holm_checks``)."""
+    if not _ready(a) or not _ready(b):
+        return _missing(what)
+    assert a is not None and b is not None
+    head = f"{_name(a)} above {_name(b)}"
+    pair = None if _one_seed(a, b) else _pair(a, b)
+    if pair is None:
+        return Check(
+            text=f"{head}: {_fmt(_mean(a), 1)} vs {_fmt(_mean(b), 1)}, one seed on a side: "
+            "no interval, cannot tell",
+            passed=False,
+        )
+    c, w = pair
+    lo = c.difference.ci95[0]  # type: ignore[index]
+    ok = lo > 0 and w.p < ALPHA
+    how = (
+        "the difference's interval excludes 0"
+        if ok
+        else ("higher, but not significantly" if c.difference.value > 0 else "not higher")
+    )
+    return Check(
+        text=f"{head}: {_fmt(_mean(a), 1)} vs {_fmt(_mean(b), 1)}, {_pair_text(c, w)}: {how}",
+        passed=ok,
+        p=w.p,
+        detectable=_detect_two(_values(a), _values(b), "return", f"{_name(a)} vs {_name(b)}"),
+    )
+
+
+def similar(a: GroupAggregate | None, b: GroupAggregate | None, what: str) -> Check:
+    """a on par with b: an equivalence test (TOST, two one-sided Welch tests) of
+    |mean(a) - mean(b)| < EQUIVALENCE_MARGIN of the expert-random range. Overlapping intervals
+    are no evidence of equality: without equivalence the check fails, as 'inconclusive' or,
+    where the difference is significant, 'they differ'."""
+    if not _ready(a) or not _ready(b):
+        return _missing(what)
+    assert a is not None and b is not None
+    head = f"{_name(a)} on par with {_name(b)}"
+    if a.expert_return is None or a.random_return is None:
+        return _missing(what, "no expert and random returns for the margin")
+    margin = EQUIVALENCE_MARGIN * abs(a.expert_return - a.random_return)
+    eq = None if _one_seed(a, b) else equivalence(_values(a), _values(b), margin)
+    pair = None if _one_seed(a, b) else _pair(a, b)
+    if eq is None or pair is None:
+        return Check(
+            text=f"{head}: {_fmt(_mean(a), 1)} vs {_fmt(_mean(b), 1)}, one seed on a side: "
+            "cannot tell",
+            passed=False,
+        )
+    c, w = pair
+    ok = eq.p < ALPHA
+    differ = (
+        w.p < ALPHA
+        and c.difference.ci95 is not None
+        and not (c.difference.ci95[0] <= 0 <= c.difference.ci95[1])
+    )
+    how = "equivalent" if ok else ("they differ" if differ else "inconclusive")
+    return Check(
+        text=f"{head} within +-{_fmt(margin, 1)} ({EQUIVALENCE_MARGIN:g} of the expert-random "
+        f"range): difference {eq.difference:+.1f}, 90% interval {_ci(eq.ci90)}, TOST p = "
+        f"{_p(eq.p)}; Welch p {_p(w.p)}: {how}",
+        passed=ok,
+        p=eq.p,
+        detectable=_detect_two(_values(a), _values(b), "return", f"{_name(a)} vs {_name(b)}"),
+    )
+
+
+def _mean(g: GroupAggregate) -> float | None:
+    return None if g.final_return is None else g.final_return.mean
+
+
+def _threshold(
+    g: GroupAggregate,
+    values: Sequence[float],
+    threshold: float,
+    side: Literal["at most", "at least"],
+    head: str,
+    unit: str,
+    short: str,
+) -> Check:
+    """The mean of ``values`` against ``threshold``: 'at most' holds when the mean's 95%
+    bootstrap interval lies below it and a one-sided t-test says mean < threshold; 'at least'
+    the mirror image."""
+    stats = seed_stats(values)
+    if stats is None:
+        return Check(text=f"{head}: no value", passed=False)
+    mean = stats.mean
+    if mean.ci95 is None:
+        return Check(
+            text=f"{head}: {_fmt(mean.value)} {unit}, one seed: no interval, cannot tell",
+            passed=False,
+        )
+    lo, hi = mean.ci95
+    p = one_sample_p(values, threshold, "less" if side == "at most" else "greater")
+    tol = 1e-9 * max(1.0, abs(threshold))  # rounding of a mean of equal values
+    inside = hi < threshold - tol if side == "at most" else lo > threshold + tol
+    ok = inside and p is not None and p < ALPHA
+    word = "below" if side == "at most" else "above"
+    return Check(
+        text=f"{head}: mean {unit} {_fmt(mean.value)} {_ci(mean.ci95, 2)} (95% bootstrap; IQM "
+        f"{_fmt(stats.iqm.value)}), need the interval {word} {_fmt(threshold)}: "
+        f"{'it is' if inside else 'it is not'}, one-sided t-test p {_p(p)}",
+        passed=ok,
+        p=p,
+        detectable=_detect_one(values, unit, short),
+    )
+
+
+def about_random(g: GroupAggregate | None, what: str) -> Check:
+    """The normalized score's interval below ABOUT_RANDOM."""
+    if not _ready(g):
+        return _missing(what)
+    assert g is not None
+    return _threshold(
+        g,
+        _scores(g),
+        ABOUT_RANDOM,
+        "at most",
+        f"{_name(g)} about random (return {_fmt(_mean(g), 1)} vs random "
+        f"{_fmt(g.random_return, 1)})",
+        "normalized",
+        f"{_name(g)} against {ABOUT_RANDOM:g} normalized",
+    )
+
+
+def good(g: GroupAggregate | None, what: str) -> Check:
+    """The normalized score's interval above NEAR (of the group's own expert)."""
+    if not _ready(g):
+        return _missing(what)
+    assert g is not None
+    head = f"{_name(g)} good"
+    return _threshold(
+        g, _scores(g), NEAR, "at least", head, "normalized", f"{head}, against {NEAR:g}"
+    )
+
+
 def near(
     g: GroupAggregate | None, target: float | None, random: float | None, label: str, what: str
 ) -> Check:
-    """g's mean reaches NEAR of the target's margin over random (target - random)."""
+    """The seeds' share of the target's margin over random, (x - random) / (target - random):
+    its mean's interval above NEAR."""
     if not _ready(g) or target is None or random is None:
         return _missing(what)
-    assert g is not None and g.final_return is not None
+    assert g is not None
     margin = target - random
-    score = (g.final_return.mean - random) / margin if margin else None
-    ok = score is not None and score >= NEAR
-    return Check(
-        text=f"{_name(g)} near {label}: {_fmt(g.final_return.mean, 1)} vs {_fmt(target, 1)} "
-        f"({_fmt(score)} of its margin over random, need {NEAR})",
-        passed=ok,
+    if not margin:
+        return _missing(what, "the target equals random")
+    shares = [(x - random) / margin for x in _values(g)]
+    return _threshold(
+        g,
+        shares,
+        NEAR,
+        "at least",
+        f"{_name(g)} near {label} ({_fmt(_mean(g), 1)} vs {_fmt(target, 1)})",
+        "share of its margin over random",
+        f"{_name(g)} near {label}, against {NEAR:g}",
     )
 
 
 def best_of(g: GroupAggregate | None, groups: Sequence[GroupAggregate], what: str) -> Check:
+    """g above every other group (each as ``better``); the p-value of the whole is the largest
+    of the pairs' (an intersection-union test needs no correction among them)."""
     if not _ready(g) or any(not _ready(o) for o in groups):
         return _missing(what)
-    assert g is not None and g.final_return is not None
-    top = max(groups, key=lambda o: o.final_return.mean if o.final_return else -math.inf)
-    ok = top.group == g.group
+    assert g is not None
+    others = [o for o in groups if o.group != g.group]
+    head = f"{_name(g)} best of {len(groups)} groups ({_fmt(_mean(g), 1)})"
+    parts, ps, ok = [], [], True
+    for o in others:
+        pair = None if _one_seed(g, o) else _pair(g, o)
+        if pair is None:
+            parts.append(f"vs {_name(o)} {_fmt(_mean(o), 1)}: one seed, cannot tell")
+            ok = False
+            continue
+        c, w = pair
+        above = c.difference.ci95[0] > 0 and w.p < ALPHA  # type: ignore[index]
+        ok = ok and above
+        ps.append(w.p)
+        parts.append(
+            f"vs {_name(o)} {_fmt(_mean(o), 1)}: {c.difference.value:+.1f} "
+            f"{_ci(c.difference.ci95)}, p {_p(w.p)}{'' if above else ' (not above)'}"
+        )
+    top = max(groups, key=lambda o: _mean(o) if _mean(o) is not None else -math.inf)
+    if top.group != g.group:
+        parts.append(f"best mean is {_name(top)} at {_fmt(_mean(top), 1)}")
     return Check(
-        text=f"{_name(g)} best of {len(groups)} groups: {_fmt(g.final_return.mean, 1)}"
-        + ("" if ok else f"; best is {_name(top)} at {_fmt(top.final_return.mean, 1)}"),  # type: ignore[union-attr]
-        passed=ok,
+        text=f"{head}: " + "; ".join(parts),
+        passed=ok and bool(others),
+        p=max(ps) if ps and len(ps) == len(others) else None,
     )
 
 
 def above(g: GroupAggregate | None, reference: float | None, label: str, what: str) -> Check:
+    """g's mean return above a fixed reference: its interval above it."""
     if not _ready(g) or reference is None:
         return _missing(what)
-    assert g is not None and g.final_return is not None
-    ok = g.final_return.mean > reference
-    return Check(
-        text=f"{_name(g)} above {label}: {_fmt(g.final_return.mean, 1)} vs {_fmt(reference, 1)}",
-        passed=ok,
+    assert g is not None
+    return _threshold(
+        g,
+        _values(g),
+        reference,
+        "at least",
+        f"{_name(g)} above {label} ({_fmt(reference, 1)})",
+        "return",
+        f"{_name(g)} against {label}",
     )
+
+
+def holm_checks(checks: Sequence[Check]) -> list[Check]:
+    """Holm's correction across the checks that carry a p-value: each keeps its outcome only
+    if its adjusted p is below ALPHA too; the sentence says the adjusted p."""
+    tested = [i for i, c in enumerate(checks) if c.p is not None and c.passed is not None]
+    if len(tested) < 2:
+        return list(checks)
+    adjusted = holm([checks[i].p for i in tested])  # type: ignore[misc]
+    out = list(checks)
+    for i, p_holm in zip(tested, adjusted, strict=True):
+        c = checks[i]
+        passed = bool(c.passed) and p_holm < ALPHA
+        note = f" (Holm-adjusted p {_p(p_holm)} over {len(tested)} tests"
+        note += ": not significant after the correction)" if c.passed and not passed else ")"
+        out[i] = c.model_copy(update={"text": c.text + note, "passed": passed, "p_holm": p_holm})
+    return out
 
 
 def combine(checks: Sequence[Check]) -> tuple[Verdict, str]:

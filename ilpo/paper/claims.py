@@ -29,6 +29,7 @@ from typing import Any, TypeVar
 from ilpo.config import MODE_PRIOR_METHODS, ExpertKind, Method
 from ilpo.paper.checks import (  # noqa: F401  (re-exported: the claims' names before the split)
     ABOUT_RANDOM,
+    EQUIVALENCE_MARGIN,
     EXPERT_ORDER,
     METHOD_NAMES,
     METHOD_ORDER,
@@ -45,6 +46,8 @@ from ilpo.paper.checks import (  # noqa: F401  (re-exported: the claims' names b
     best_of,
     better,
     combine,
+    good,
+    holm_checks,
     method_label,
     mostly_collapsed,
     near,
@@ -447,18 +450,7 @@ def _c6(ev: Evidence) -> list[Check]:
 def _c7(ev: Evidence) -> list[Check]:
     env = "Acrobot-v1"
     ilpo, mp = ev.group(env, "ilpo", "deterministic"), ev.group(env, "ilpo-mp", "deterministic")
-    checks = []
-    if not _ready(ilpo):
-        checks.append(_missing("ilpo deterministic"))
-    else:
-        assert ilpo is not None
-        score = ilpo.normalized_score
-        checks.append(
-            Check(
-                text=f"ILPO deterministic good: normalized {_fmt(score)} (need {NEAR})",
-                passed=score is not None and score >= NEAR,
-            )
-        )
+    checks = [good(ilpo, "ilpo deterministic")]
     checks.append(better(ilpo, mp, "ilpo vs ilpo-mp, deterministic"))
     row = ev.row(env, "samples-50k") or ev.row(env)
     if row is None:
@@ -542,7 +534,7 @@ def judge(
     sweep_keys: Sequence[str] = (),
 ) -> ClaimResult:
     """The claim's verdict on this evidence, with the numbers of the groups it read."""
-    checks = VERDICTS[claim.id](evidence)
+    checks = holm_checks(VERDICTS[claim.id](evidence))
     verdict, reason = combine(checks)
     numbers = []
     for need in claim.needs:
@@ -567,6 +559,7 @@ def judge(
         sweeps=list(sweep_keys),
         numbers=numbers,
         checks=checks,
+        detectable=[c.detectable for c in checks if c.detectable],
     )
 
 

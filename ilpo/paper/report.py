@@ -42,6 +42,12 @@ class GroupNumbers(_Frozen):
     seeds_collapsed: int = 0
     expert_return: float | None = None
     random_return: float | None = None
+    iqm: float | None = None
+    """Interquartile mean of the seeds' final returns (``ilpo.stats``)."""
+    iqm_ci95: tuple[float, float] | None = None
+    """Its 95% stratified bootstrap interval."""
+    normalized_iqm: float | None = None
+    normalized_iqm_ci95: tuple[float, float] | None = None
 
     @classmethod
     def of(cls, env: str, g: GroupAggregate) -> GroupNumbers:
@@ -60,6 +66,10 @@ class GroupNumbers(_Frozen):
             seeds_collapsed=g.seeds_collapsed,
             expert_return=g.expert_return,
             random_return=g.random_return,
+            iqm=None if g.returns is None else g.returns.iqm.value,
+            iqm_ci95=None if g.returns is None else g.returns.iqm.ci95,
+            normalized_iqm=None if g.scores is None else g.scores.iqm.value,
+            normalized_iqm_ci95=None if g.scores is None else g.scores.iqm.ci95,
         )
 
 
@@ -97,6 +107,9 @@ class ClaimResult(_Frozen):
     """Keys of the SweepRefs it read."""
     numbers: list[GroupNumbers] = []
     checks: list[Check] = []
+    detectable: list[str] = []
+    """Per statistical check, the smallest difference its seeds could detect (two-sided
+    alpha 0.05, 80% power), in the check's units."""
 
 
 class Reproduction(_Frozen):
@@ -127,6 +140,14 @@ def _ret(n: GroupNumbers) -> str:
     if n.mean is None:
         return "–"
     return f"{n.mean:.1f} ± {n.std or 0:.1f}"
+
+
+def _interval(value: float | None, ci: tuple[float, float] | None, digits: int) -> str:
+    if value is None:
+        return "–"
+    if ci is None:
+        return _fmt(value, digits)
+    return f"{_fmt(value, digits)} [{_fmt(ci[0], digits)}, {_fmt(ci[1], digits)}]"
 
 
 def _figure_names(key: str) -> tuple[str, str]:
@@ -175,6 +196,14 @@ def render_markdown(rep: Reproduction) -> str:
         "by hand (the data is in `ilpo/assets/reproduction.json`, which the dashboard's Paper "
         "page shows). Verdicts: *reproduced* (every check held), *partly*, *not reproduced* "
         "(none held), *not run* (results missing).",
+        "",
+        "How the checks decide (`ilpo/stats.py`, after Agarwal et al. 2021): *above* = the 95% "
+        "stratified bootstrap interval of the difference of mean final returns excludes 0 and "
+        "Welch's p < 0.05; *on par* = an equivalence test (TOST, two one-sided Welch tests) "
+        "within 0.1 of the expert-random range, else *inconclusive*; *about random*, *good*, "
+        "*near* and *above a reference* = the mean's bootstrap interval on the right side of "
+        "the threshold, with a one-sided t-test; p-values Holm-adjusted across each claim's "
+        "tests. Bootstrap: 2,000 seeded replicates over seeds.",
         "",
         "Protocols used:",
         "",
@@ -227,22 +256,30 @@ def render_markdown(rep: Reproduction) -> str:
         if c.numbers:
             out += [
                 "",
-                "| env | method | expert | seeds done | final return (mean ± std) | 95% interval "
-                "| normalized | seeds collapsed | expert / random |",
-                "|---|---|---|---|---|---|---|---|---|",
+                "| env | method | expert | seeds done | final return (mean ± std) | 95% t-interval "
+                "| IQM [95% bootstrap] | normalized | normalized IQM [95% bootstrap] "
+                "| seeds collapsed | expert / random |",
+                "|---|---|---|---|---|---|---|---|---|---|---|",
             ]
             for n in c.numbers:
                 ci = "–" if n.ci95 is None else f"{n.ci95[0]:.1f} .. {n.ci95[1]:.1f}"
                 refs = f"{_fmt(n.expert_return, 1)} / {_fmt(n.random_return, 1)}"
                 out.append(
                     f"| {n.env} | {n.method} | {n.expert} | {n.finished}/{n.seeds} | {_ret(n)} "
-                    f"| {ci} | {_fmt(n.normalized_score)} | {n.seeds_collapsed} of {n.finished} "
-                    f"| {refs} |"
+                    f"| {ci} | {_interval(n.iqm, n.iqm_ci95, 1)} | {_fmt(n.normalized_score)} "
+                    f"| {_interval(n.normalized_iqm, n.normalized_iqm_ci95, 2)} "
+                    f"| {n.seeds_collapsed} of {n.finished} | {refs} |"
                 )
         out += ["", "Checks:", ""]
         for ch in c.checks:
             mark = {True: "held", False: "failed", None: "not run"}[ch.passed]
             out.append(f"- {mark}: {ch.text}")
+        if c.detectable:
+            out += [
+                "",
+                "Smallest true differences these seeds could detect (two-sided test at 0.05, "
+                "80% power): " + "; ".join(c.detectable) + ".",
+            ]
     out += _tables_markdown(rep)
     return "\n".join(out) + "\n"
 
