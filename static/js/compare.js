@@ -41,6 +41,8 @@ import { SeriesStore } from "./store.js";
 import { RunFollower } from "./follow.js";
 import { notifyError } from "./ui.js";
 import { plotPurge, plotReact } from "./plots.js";
+import { seedStatsCard } from "./seed-stats.js";
+import { fromCompareView } from "./seed-stats-data.js";
 
 // Kept for callers of the old module (the helper lives in series.js now).
 export { aggregate } from "./series.js";
@@ -143,6 +145,8 @@ export async function comparePage(view, { query }) {
   );
   const envsEl = h("div.compare-envs");
   const groupBody = h("tbody");
+  const seedStats = seedStatsCard(); // per-seed strips, IQM, profiles, P(X > Y) (seed-stats.js)
+  page.seedStats = seedStats;
   const tableBody = h("tbody");
   const diffEl = h("div.config-diff");
   const note = h("p.muted.small.compare-note");
@@ -279,6 +283,7 @@ export async function comparePage(view, { query }) {
             ),
           ),
         ),
+        seedStats.el,
         h("section.card", { "data-card": "config-diff" }, h("h2.card-title", "Config diff"), diffEl),
         h(
           "section.card",
@@ -634,6 +639,7 @@ export async function comparePage(view, { query }) {
       }
     }
     replace(groupBody, grows);
+    seedStats.update(fromCompareView(viewData, (r) => outcomeOf(r).score));
     replace(tableBody, rows);
     renderDiff();
     const list = [...runs.values()];
@@ -758,6 +764,7 @@ export async function comparePage(view, { query }) {
     draw.cancel();
     follower.stop();
     if (plotlyReady()) for (const { plots } of envCards.values()) for (const p of Object.values(plots)) plotPurge(p);
+    seedStats.dispose();
   };
 }
 

@@ -28,6 +28,8 @@ import { ACTIVE, badge, fmtAgo, fmtReturn, h, methodLabel, replace, throttle } f
 import { aggregate } from "./series.js";
 import { notify, notifyError, confirmAction } from "./ui.js";
 import { plotPurge, plotReact } from "./plots.js";
+import { seedStatsCard } from "./seed-stats.js";
+import { fromSweep } from "./seed-stats-data.js";
 
 const KEYS = ["eval/return", "latent/unique_latents"];
 const METHODS = ["ilpo", "ilpo-mp", "guided"];
@@ -307,6 +309,8 @@ export async function sweepPage(view, { params }) {
   const actions = h("div.page-actions");
   const groupBody = h("tbody");
   const memberBody = h("tbody");
+  const seedStats = seedStatsCard(); // per-seed strips, IQM, profiles, P(X > Y) (seed-stats.js)
+  page.seedStats = seedStats;
   const card = (title, plot, caption) =>
     h(
       "section.card.chart-card",
@@ -360,6 +364,7 @@ export async function sweepPage(view, { params }) {
           ),
         ),
       ),
+      seedStats.el,
       h(
         "section.card",
         h("h2.card-title", "Members"),
@@ -409,6 +414,7 @@ export async function sweepPage(view, { params }) {
   }
 
   function renderTables() {
+    seedStats.update(fromSweep(sweep, groupName, groupColor));
     replace(
       groupBody,
       sweep.groups.map((g, i) => {
@@ -656,5 +662,6 @@ export async function sweepPage(view, { params }) {
     refresh.cancel();
     follower.stop();
     for (const p of [uniqPlot, retPlot]) if (plotlyReady()) plotPurge(p);
+    seedStats.dispose();
   };
 }

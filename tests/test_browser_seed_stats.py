@@ -1,0 +1,99 @@
+"""The seed-level results of a sweep in a real headless Chromium against a real ``ilpo serve``.
+
+A CartPole sweep of two groups (ILPO and ILPO-MP, deterministic expert, two seeds each; ILPO-MP
+pre-trains, so its group finishes later): while ILPO-MP still trains, the per-seed strip plot
+and the performance profiles already show ILPO's two seeds; when the sweep is done they show
+all four, the IQM table its intervals and the probability-of-improvement matrix its cells, as
+``GET /api/sweeps/{id}`` computes them. Compare, opened from the sweep, draws the same seeds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from test_browser import Page, _serve
+
+pytestmark = [pytest.mark.browser, pytest.mark.timeout(360)]
+
+SWEEP = {
+    "env": "CartPole-v1",
+    "methods": ["ilpo", "ilpo-mp"],
+    "experts": ["deterministic"],
+    "seeds": 2,
+    "remaps": 1,
+    # ILPO does not pre-train: the ILPO-MP group's 40 pre-training epochs keep it training
+    # after the ILPO group has finished
+    "run": {
+        "dataset_size": 600,
+        "pretrain": {"epochs": 40},
+        "latent": {"epochs": 4},
+        "remap": {"steps": 120, "eval_every": 30, "final_episodes": 1},
+        "log_every": 5,
+    },
+}
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    with _serve(Path(tmp_path_factory.mktemp("seed-stats"))) as url:
+        yield url
+
+
+def seeds(p: Page, chart: str) -> int:
+    return int(
+        p.js(
+            "const e = document.querySelector(`[data-chart='${arguments[0]}']`);"
+            "return e ? Number(e.dataset.seeds) : -1;",
+            chart,
+        )
+    )
+
+
+def test_strip_plot_and_profile_gain_seeds_live(server: str, browser: Any) -> None:
+    created = httpx.post(f"{server}/api/sweeps", json=SWEEP, timeout=30)
+    assert created.status_code in (200, 201, 202), created.text
+    sweep_id = created.json()["id"]
+    p = Page(browser, server)
+    p.d.get(f"{server}/#/sweeps/{sweep_id}")
+    p.wait(lambda: p.js("return window.__studio.page && window.__studio.page.name") == "sweep",
+           20, "the sweep page")  # fmt: skip
+    assert seeds(p, "seed-strip") == 0 and seeds(p, "seed-profile") == 0
+
+    status = lambda: p.js("return window.__studio.page.sweep.status")  # noqa: E731
+    # the ILPO group done, ILPO-MP still training: its two seeds are drawn already
+    p.wait(lambda: seeds(p, "seed-strip") == 2 and status() == "running", 240,
+           "the strip plot to show the first group's seeds while the sweep runs")  # fmt: skip
+    assert seeds(p, "seed-profile") == 2
+    assert "2" in p.row_text(".seed-stats-table [data-group='ilpo-deterministic']")
+    assert "Needs two groups" in p.find(".poi-matrix").text
+    p.shot("seed-stats-running")
+    p.wait(lambda: status() == "succeeded", 240, "the sweep to succeed")
+    p.wait(lambda: seeds(p, "seed-strip") == 4 and seeds(p, "seed-profile") == 4, 30,
+           "every seed in the strip plot and the profiles")  # fmt: skip
+
+    api = httpx.get(f"{server}/api/sweeps/{sweep_id}").json()
+    ilpo = next(g for g in api["groups"] if g["group"] == "ilpo-deterministic")
+    assert ilpo["returns"]["n"] == 2 and len(ilpo["returns"]["values"]) == 2
+    assert ilpo["returns"]["iqm"]["ci95"] is not None
+    (pair,) = api["comparisons"]
+    assert (pair["a"], pair["b"]) == ("ilpo-deterministic", "ilpo-mp-deterministic")
+    cell = p.find("[data-poi='ilpo-deterministic|ilpo-mp-deterministic']").text
+    assert cell.startswith(f"{pair['improvement']['value']:.2f}")
+    mirror = p.find("[data-poi='ilpo-mp-deterministic|ilpo-deterministic']").text
+    assert mirror.startswith(f"{1 - pair['improvement']['value']:.2f}")
+    row = p.row_text(".seed-stats-table [data-group='ilpo-deterministic']")
+    assert row.count("[") == 3, row  # mean, IQM and normalized IQM, each with its interval
+    p.shot("seed-stats-done")
+
+    # Compare, opened from the sweep, computes the same seeds' statistics itself
+    p.click("#sweep-compare")
+    p.wait(lambda: p.js("return window.__studio.page && window.__studio.page.name") == "compare",
+           20, "the compare page")  # fmt: skip
+    p.wait(lambda: seeds(p, "seed-strip") == 4, 30, "the seeds on Compare")
+    assert p.finds(".poi-table [data-poi]")
+    errors = p.js("return window.__studio.errors")
+    assert errors == [], errors
