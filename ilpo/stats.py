@@ -36,6 +36,8 @@ BOOTSTRAP_SAMPLES = 2000
 BOOTSTRAP_SEED = 0
 """Every interval is seeded: a sweep.json and a report read the same numbers each time."""
 
+Values = Sequence[float] | Sequence[float | None] | np.ndarray
+"""Seed-level values: a list (None and non-finite values are dropped) or an array."""
 Statistic = Callable[[Sequence[np.ndarray]], np.ndarray]
 """Replicates of every stratum (each ``(reps, n_i)``) -> the statistic per replicate."""
 
@@ -92,11 +94,11 @@ class Comparison(BaseModel):
 # ----------------------------------------------------------------------------- aggregates
 
 
-def _clean(values: Sequence[float | None]) -> np.ndarray:
+def _clean(values: Values) -> np.ndarray:
     return np.array([float(v) for v in values if v is not None and math.isfinite(v)], dtype=float)
 
 
-def iqm(values: Sequence[float] | np.ndarray) -> float:
+def iqm(values: Values) -> float:
     """The interquartile mean: the mean without the ``floor(n / 4)`` lowest and highest."""
     x = np.sort(np.asarray(values, dtype=float))
     if x.size == 0:
@@ -125,7 +127,7 @@ def _improvement_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return wins + 0.5 * ties
 
 
-def probability_of_improvement(a: Sequence[float], b: Sequence[float]) -> float:
+def probability_of_improvement(a: Values, b: Values) -> float:
     """P(X > Y) + P(X = Y) / 2 over every pair of a seed of ``a`` and a seed of ``b``."""
     x, y = _clean(a), _clean(b)
     if x.size == 0 or y.size == 0:
@@ -163,7 +165,7 @@ def _estimate(strata: list[np.ndarray], statistic: Statistic, seed: int) -> Esti
     return Estimate(value=value, ci95=bootstrap_interval(strata, statistic, seed=seed))
 
 
-def seed_stats(values: Sequence[float | None], seed: int = BOOTSTRAP_SEED) -> SeedStats | None:
+def seed_stats(values: Values, seed: int = BOOTSTRAP_SEED) -> SeedStats | None:
     """Mean, median and IQM of one group's seed-level values, each with its interval."""
     x = _clean(values)
     if x.size == 0:
@@ -206,7 +208,7 @@ def _welch_se_df(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return se, float(df)
 
 
-def welch(a: Sequence[float], b: Sequence[float]) -> Welch | None:
+def welch(a: Values, b: Values) -> Welch | None:
     """Welch's two-sided t-test of mean(a) = mean(b); None below two seeds on either side.
     Two groups without spread differ for certain when their means differ (p = 0)."""
     from scipy.stats import t as student
@@ -222,7 +224,7 @@ def welch(a: Sequence[float], b: Sequence[float]) -> Welch | None:
     return Welch(t=stat, df=df, p=float(2 * student.sf(abs(stat), df)))
 
 
-def one_sample_p(values: Sequence[float], threshold: float, alternative: str) -> float | None:
+def one_sample_p(values: Values, threshold: float, alternative: str) -> float | None:
     """One-sided t-test p of the mean against ``threshold``: 'less' tests mean < threshold,
     'greater' mean > threshold. None below two seeds; without spread, 0 or 1."""
     from scipy.stats import t as student
@@ -251,7 +253,7 @@ class Equivalence(BaseModel):
     """The difference's 90 % Welch interval: inside (-margin, margin) exactly when p < 0.05."""
 
 
-def equivalence(a: Sequence[float], b: Sequence[float], margin: float) -> Equivalence | None:
+def equivalence(a: Values, b: Values, margin: float) -> Equivalence | None:
     """Two one-sided Welch tests (Schuirmann's TOST) of -margin < mean(a) - mean(b) < margin;
     None below two seeds on either side."""
     from scipy.stats import t as student
@@ -271,7 +273,7 @@ def equivalence(a: Sequence[float], b: Sequence[float], margin: float) -> Equiva
 
 
 def compare(
-    a_name: str, a: Sequence[float], b_name: str, b: Sequence[float], seed: int = BOOTSTRAP_SEED
+    a_name: str, a: Values, b_name: str, b: Values, seed: int = BOOTSTRAP_SEED
 ) -> Comparison | None:
     """Difference of means (bootstrap interval, Welch's test) and P(a > b) with its interval."""
     x, y = _clean(a), _clean(b)

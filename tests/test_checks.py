@@ -76,6 +76,11 @@ def test_above_needs_the_difference_interval_above_zero_and_welchs_test() -> Non
     g = groups({A: [-120.0, -200.0, -150.0, -199.0], B: [-170.0, -180.0, -160.0, -175.0]})
     c = better(g[A], g[B], "x")
     assert c.passed is False and "higher, but not significantly" in c.text
+    # a tight group inside a wide one: a's lower bound above b's lower bound, no difference
+    g = groups({A: [-160.0, -150.0, -170.0, -155.0], B: [-200.0, -120.0, -190.0, -130.0]})
+    assert g[A].returns and g[B].returns and g[A].returns.mean.ci95 and g[B].returns.mean.ci95
+    assert g[A].returns.mean.ci95[0] > g[B].returns.mean.ci95[0]
+    assert better(g[A], g[B], "x").passed is False
     # below: failed
     c = better(g[B], groups({A: [-100.0, -101.0, -99.0]})[A], "x")
     assert c.passed is False and "not higher" in c.text

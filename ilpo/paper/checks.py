@@ -377,7 +377,7 @@ def best_of(g: GroupAggregate | None, groups: Sequence[GroupAggregate], what: st
             f"vs {_name(o)} {_fmt(_mean(o), 1)}: {c.difference.value:+.1f} "
             f"{_ci(c.difference.ci95)}, p {_p(w.p)}{'' if above else ' (not above)'}"
         )
-    top = max(groups, key=lambda o: _mean(o) if _mean(o) is not None else -math.inf)
+    top = max(groups, key=lambda o: m if (m := _mean(o)) is not None else -math.inf)
     if top.group != g.group:
         parts.append(f"best mean is {_name(top)} at {_fmt(_mean(top), 1)}")
     return Check(
