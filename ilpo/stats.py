@@ -113,14 +113,6 @@ def _iqm_rows(x: np.ndarray) -> np.ndarray:
     return s[..., cut : s.shape[-1] - cut].mean(axis=-1)
 
 
-def _mean_rows(x: np.ndarray) -> np.ndarray:
-    return x.mean(axis=-1)
-
-
-def _median_rows(x: np.ndarray) -> np.ndarray:
-    return np.median(x, axis=-1)
-
-
 def _improvement_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     wins = (a[..., :, None] > b[..., None, :]).mean(axis=(-2, -1))
     ties = (a[..., :, None] == b[..., None, :]).mean(axis=(-2, -1))
@@ -135,6 +127,38 @@ def probability_of_improvement(a: Values, b: Values) -> float:
     return float(_improvement_rows(x, y))
 
 
+def _resample(
+    strata: Sequence[Sequence[float] | np.ndarray], reps: int, seed: int
+) -> list[np.ndarray]:
+    """``reps`` stratified bootstrap replicates: each stratum ``(reps, n_i)``, resampled with
+    replacement on its own (its size kept)."""
+    arrays = [np.asarray(stratum, dtype=float) for stratum in strata]
+    if any(x.size == 0 for x in arrays):
+        raise ValueError("a bootstrap stratum without values")
+    return [
+        x[i] for x, i in zip(arrays, _indices([x.size for x in arrays], reps, seed), strict=True)
+    ]
+
+
+def _indices(sizes: Sequence[int], reps: int, seed: int) -> list[np.ndarray]:
+    """The replicates' draws: per stratum ``(reps, n_i)`` indices into its values."""
+    rng = np.random.default_rng(seed)
+    return [rng.integers(0, n, size=(reps, n)) for n in sizes]
+
+
+def _counts(index: np.ndarray, n: int) -> np.ndarray:
+    """How often each value is drawn in each replicate: ``(reps, n)``."""
+    reps = index.shape[0]
+    flat = (np.arange(reps)[:, None] * n + index).ravel()
+    return np.bincount(flat, minlength=reps * n).reshape(reps, n).astype(float)
+
+
+def _percentile(replicates: np.ndarray, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    tail = (1 - confidence) / 2
+    lo, hi = np.quantile(replicates, [tail, 1 - tail])
+    return float(lo), float(hi)
+
+
 def bootstrap_interval(
     strata: Sequence[Sequence[float] | np.ndarray],
     statistic: Statistic,
@@ -145,37 +169,39 @@ def bootstrap_interval(
 ) -> tuple[float, float]:
     """The percentile interval of ``statistic`` over ``reps`` stratified bootstrap replicates:
     each stratum resampled with replacement on its own (its size kept)."""
-    rng = np.random.default_rng(seed)
-    samples = []
-    for stratum in strata:
-        x = np.asarray(stratum, dtype=float)
-        if x.size == 0:
-            raise ValueError("a bootstrap stratum without values")
-        samples.append(x[rng.integers(0, x.size, size=(reps, x.size))])
-    replicates = np.asarray(statistic(samples), dtype=float)
-    tail = (1 - confidence) / 2
-    lo, hi = np.quantile(replicates, [tail, 1 - tail])
-    return float(lo), float(hi)
+    replicates = np.asarray(statistic(_resample(strata, reps, seed)), dtype=float)
+    return _percentile(replicates, confidence)
 
 
-def _estimate(strata: list[np.ndarray], statistic: Statistic, seed: int) -> Estimate:
-    value = float(statistic([s[None, :] for s in strata])[0])
-    if min(s.size for s in strata) < 2:
-        return Estimate(value=value)
-    return Estimate(value=value, ci95=bootstrap_interval(strata, statistic, seed=seed))
+def _sorted_rows_median(s: np.ndarray) -> np.ndarray:
+    n = s.shape[-1]
+    mid = n // 2
+    return s[..., mid] if n % 2 else (s[..., mid - 1] + s[..., mid]) / 2
 
 
 def seed_stats(values: Values, seed: int = BOOTSTRAP_SEED) -> SeedStats | None:
-    """Mean, median and IQM of one group's seed-level values, each with its interval."""
+    """Mean, median and IQM of one group's seed-level values, each with its interval (read
+    from the same replicates, sorted once)."""
     x = _clean(values)
     if x.size == 0:
         return None
+    cut = x.size // 4
+
+    def three(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = np.sort(rows, axis=-1)
+        return s.mean(axis=-1), _sorted_rows_median(s), s[..., cut : x.size - cut].mean(axis=-1)
+
+    values_ = [float(v[0]) for v in three(x[None, :])]
+    if x.size < 2:
+        mean, median, iqm_ = (Estimate(value=v) for v in values_)
+    else:
+        (sample,) = _resample([x], BOOTSTRAP_SAMPLES, seed)
+        mean, median, iqm_ = (
+            Estimate(value=v, ci95=_percentile(r))
+            for v, r in zip(values_, three(sample), strict=True)
+        )
     return SeedStats(
-        n=int(x.size),
-        values=[float(v) for v in x],
-        mean=_estimate([x], lambda s: _mean_rows(s[0]), seed),
-        median=_estimate([x], lambda s: _median_rows(s[0]), seed),
-        iqm=_estimate([x], lambda s: _iqm_rows(s[0]), seed),
+        n=int(x.size), values=[float(v) for v in x], mean=mean, median=median, iqm=iqm_
     )
 
 
@@ -279,14 +305,27 @@ def compare(
     x, y = _clean(a), _clean(b)
     if x.size == 0 or y.size == 0:
         return None
+    d = float(x.mean() - y.mean())
+    p = float(_improvement_rows(x, y))
+    difference, improvement = Estimate(value=d), Estimate(value=p)
+    if x.size > 1 and y.size > 1:
+        ia, ib = _indices([x.size, y.size], BOOTSTRAP_SAMPLES, seed)
+        difference = Estimate(value=d, ci95=_percentile(x[ia].mean(axis=1) - y[ib].mean(axis=1)))
+        # P(a > b) of each replicate from the draws' multiplicities: counts_a . W . counts_b,
+        # W the wins (1) and ties (1/2) of every pair of values; the same as comparing the
+        # resampled values pairwise, without a (reps, n, m) array
+        wins = (x[:, None] > y[None, :]) + 0.5 * (x[:, None] == y[None, :])
+        ca, cb = _counts(ia, x.size), _counts(ib, y.size)
+        share = ((ca @ wins) * cb).sum(axis=1) / (x.size * y.size)
+        improvement = Estimate(value=p, ci95=_percentile(share))
     return Comparison(
         a=a_name,
         b=b_name,
         n_a=int(x.size),
         n_b=int(y.size),
-        difference=_estimate([x, y], lambda s: _mean_rows(s[0]) - _mean_rows(s[1]), seed),
+        difference=difference,
         welch=welch(x, y),
-        improvement=_estimate([x, y], lambda s: _improvement_rows(s[0], s[1]), seed),
+        improvement=improvement,
     )
 
 
