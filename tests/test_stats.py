@@ -211,3 +211,15 @@ def test_every_committed_sweep_json_loads_with_seed_level_statistics() -> None:
         assert len(summary.comparisons) == len(with_seeds) * (len(with_seeds) - 1) // 2
         again = SweepSummary.model_validate_json(summary.model_dump_json())
         assert again == summary  # a version-2 file reads back as written
+
+
+def test_the_terminal_summary_shows_the_iqm_and_its_interval() -> None:
+    from ilpo.sweeps.runner import format_sweep, read_sweep
+
+    summary = read_sweep(
+        Path(__file__).resolve().parents[1] / "experiments/results/mountaincar-protocol"
+    )
+    assert summary is not None
+    line = next(x for x in format_sweep(summary).splitlines() if x.startswith("ilpo-deterministic"))
+    # 9 of 12 seeds at -200: the IQM says so, where the mean (-197.8) does not
+    assert "return -197.8" in line and "IQM -200.0 [-200.0, -198.9]" in line

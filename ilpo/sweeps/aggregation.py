@@ -397,6 +397,9 @@ def format_sweep(summary: SweepSummary) -> str:
         text = "no finished seed" if f is None else f"return {f.mean:.1f}"
         if f is not None and f.std is not None and f.ci95 is not None:
             text += f" +- {f.std:.1f} (95% CI {f.ci95[0]:.1f} .. {f.ci95[1]:.1f})"
+        iqm = g.returns.iqm if g.returns is not None else None
+        if iqm is not None and iqm.ci95 is not None:
+            text += f", IQM {iqm.value:.1f} [{iqm.ci95[0]:.1f}, {iqm.ci95[1]:.1f}]"
         score = "" if g.normalized_score is None else f", normalized {g.normalized_score:.2f}"
         lines.append(
             f"{g.group:<28} {g.finished}/{g.seeds} seeds  {text}{score}, "
