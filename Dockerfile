@@ -5,7 +5,7 @@
 # ILPO_STUDIO_TOKEN (or ILPO_STUDIO_INSECURE_NO_TOKEN=1), so that only token holders can start
 # or delete runs. Reached by another name than localhost? List it: ILPO_STUDIO_ALLOWED_HOSTS.
 
-# ---- build: compilers for box2d-py (gymnasium[box2d]) stay in this stage
+# ---- build: compilers for box2d-py (gymnasium[box2d]) and ilpo.native's loops stay in this stage
 FROM python:3.11-slim AS build
 RUN apt-get update \
  && apt-get install -y --no-install-recommends build-essential swig \
@@ -22,7 +22,10 @@ COPY ilpo ./ilpo
 COPY app ./app
 COPY static ./static
 ARG EXTRAS=""
-RUN pip install ".${EXTRAS:+[$EXTRAS]}"
+RUN pip install ".[service,experts${EXTRAS:+,$EXTRAS}]"
+# ilpo.native's loops, every variant of this architecture (the runtime picks by its CPU's
+# flags), into the installed package's prebuilt/: the runtime stage has no compiler.
+RUN python -m ilpo.native build
 
 # ---- runtime
 FROM python:3.11-slim

@@ -1,15 +1,44 @@
 """The ``ilpo`` console script: ``ilpo serve`` here, every other subcommand in ``ilpo.cli``.
 
 ``ilpo serve`` does not import ``ilpo.cli`` (nor torch), so the service is up in about a second.
+Nothing here imports the service at module level: on a core install (no ``[service]`` extra)
+the library's subcommands work and one that needs an extra says which, in one line (exit 2).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 from collections.abc import Sequence
 
 SERVE_HELP = "start the studio service (REST API, dashboard, workers)"
+EXIT_USAGE = 2
+
+# subcommand (its leading words) -> (the extra that provides it, the modules it imports)
+EXTRAS: dict[tuple[str, ...], tuple[str, tuple[str, ...]]] = {
+    ("serve",): (
+        "service",
+        ("fastapi", "uvicorn", "sqlmodel", "sqlalchemy", "alembic", "httpx", "pydantic_settings"),
+    ),
+    ("expert", "train"): ("experts", ("stable_baselines3",)),
+    ("dataset", "import-minari"): ("minari", ("minari",)),
+    ("dataset", "export-minari"): ("minari", ("minari",)),
+}
+
+
+def missing_extra(args: Sequence[str]) -> str | None:
+    """The one-line refusal of a subcommand whose extra is not installed, or None."""
+    for words, (extra, modules) in EXTRAS.items():
+        if tuple(args[: len(words)]) != words:
+            continue
+        missing = [m for m in modules if importlib.util.find_spec(m) is None]
+        if missing:
+            return (
+                f"ilpo {' '.join(words)}: needs the [{extra}] extra "
+                f"(pip install 'ilpo-studio[{extra}]'; missing: {', '.join(missing)})"
+            )
+    return None
 
 
 def add_serve_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -126,6 +155,10 @@ def full_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
+    refusal = None if "-h" in args or "--help" in args else missing_extra(args)
+    if refusal is not None:
+        print(refusal, file=sys.stderr)
+        return EXIT_USAGE
     if args and args[0] == "serve":
         return serve(args[1:])
     try:

@@ -140,6 +140,24 @@ class FramePreview(BaseModel):
     rows: list[FrameRow]
 
 
+class NativeReport(BaseModel):
+    """Which path a run's batched loops took (``ilpo.native.report``): the two differ at float
+    rounding, so a run names its path, and the build it loaded."""
+
+    model_config = ConfigDict(frozen=True)
+
+    path: Literal["native", "torch"]
+    """``native``: ``ilpo.native``'s compiled loops where they take the pass; ``torch``: none."""
+    reason: str | None = None
+    """Why ``torch``: no library, ILPO_NATIVE=0, more than one torch thread, a GPU."""
+    variant: str | None = None
+    """The library's build (``avx2``, ``x86-64``, ``generic``), when one was loaded."""
+    sha256: str | None = None
+    """The loaded library file's hash (16 hex digits)."""
+    origin: str | None = None
+    """``prebuilt`` (built ahead of time or cached) or ``compiled`` (by this run's process)."""
+
+
 class RunSummary(BaseModel):
     """``summary.json``. Every field is optional: a stopped run has fewer, and external
     training scripts send what they have (their extra fields are kept)."""
@@ -182,6 +200,8 @@ class RunSummary(BaseModel):
     """Wall seconds per phase; for a member of a group (``ensemble_size`` set), the group's."""
     ensemble_size: int | None = None
     """Seeds trained together with this one by ``ilpo.running.group.run_group`` (None: alone)."""
+    native: NativeReport | None = None
+    """The path the run's batched loops took (absent from summaries written before it)."""
     frames: FramePreview | None = None
     """Pixel runs: G's predicted next frame per latent action beside the real one, for a few
     dataset states, after latent learning (PNG artifacts; ``ilpo.data.frames``)."""

@@ -1,20 +1,21 @@
 #!/usr/bin/env bash
 # Sets up .venv at the repository root: torch's CPU build first (a bare torch requirement
-# would pull a multi-GB CUDA build), then the project with its dev, Ray, Minari and PostgreSQL extras.
+# would pull a multi-GB CUDA build), then the project with every extra: the service, expert
+# training, dev, Ray, Minari and PostgreSQL.
 # Idempotent: a stamp of the inputs skips the installs when nothing changed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 TORCH_SPEC=${TORCH_SPEC:-torch==2.13.0}
 pick_python() {
-  for candidate in "${PYTHON:-}" python3.11 python3.12 python3.10 python3; do
+  for candidate in "${PYTHON:-}" python3.11 python3.12 python3; do
     [ -n "$candidate" ] || continue
     if command -v "$candidate" >/dev/null 2>&1 &&
-      "$candidate" -c 'import sys; sys.exit(0 if (3, 10) <= sys.version_info[:2] <= (3, 12) else 1)'; then
+      "$candidate" -c 'import sys; sys.exit(0 if (3, 11) <= sys.version_info[:2] <= (3, 12) else 1)'; then
       echo "$candidate"; return 0
     fi
   done
-  echo "setup: needs Python 3.10-3.12 (set PYTHON=...)" >&2
+  echo "setup: needs Python 3.11-3.12 (set PYTHON=...)" >&2
   return 1
 }
 
@@ -31,7 +32,7 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   else
     pip_install "$TORCH_SPEC"
   fi
-  pip_install -e ".[dev,ray,minari,postgres]"
+  pip_install -e ".[service,experts,dev,ray,minari,postgres]"
   echo "$want" >"$stamp"
 fi
 

@@ -4,7 +4,14 @@ are a must."""
 from __future__ import annotations
 
 import copy
+import ctypes
+import json
+import os
+import platform
+import shlex
 import shutil
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -23,8 +30,18 @@ from ilpo.training.ensemble import LatentEnsemble
 @pytest.fixture(autouse=True)
 def _fresh_library() -> Iterator[None]:
     native.library.cache_clear()  # each test sees its own environment variables
+    # the loops serve one torch thread only (native.takes): the tests here check them
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
     yield
+    torch.set_num_threads(threads)
     native.library.cache_clear()
+
+
+def no_prebuilt(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """Nothing built ahead of time is found: library() compiles (or not) into the cache."""
+    monkeypatch.delenv("ILPO_NATIVE_PATH", raising=False)
+    monkeypatch.setattr(native, "PREBUILT_DIR", tmp_path / "no-prebuilt")
 
 
 def compiled() -> bool:
@@ -159,25 +176,32 @@ def test_bad_input_is_refused_before_the_compiled_update_reads_it() -> None:
 
 def test_it_compiles_once_into_the_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     compiled()
+    no_prebuilt(monkeypatch, tmp_path)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     native.library.cache_clear()
     assert native.library() is not None
-    (built,) = (tmp_path / "ilpo-studio" / "native").glob("arn-*.so")
+    (built,) = (tmp_path / "ilpo-studio" / "native").glob("ilpo-native-*.so")
+    loaded = native.loaded()
+    assert loaded is not None and loaded.origin == "compiled" and loaded.path == built
     stamp = built.stat().st_mtime_ns
     native.library.cache_clear()
     assert native.library() is not None
     assert built.stat().st_mtime_ns == stamp  # loaded, not compiled again
+    assert native.loaded().origin == "prebuilt"  # type: ignore[union-attr]
 
 
 def test_a_build_without_march_native_gives_the_same(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The fallback flags (plain -O3: SSE2 on x86-64, no FMA) build loops that agree too."""
+    """The baseline variant (x86-64: SSE2, no FMA), which any CPU of the architecture runs,
+    builds loops that agree too: a CPU without AVX2 and FMA loads it."""
     compiled()
+    no_prebuilt(monkeypatch, tmp_path)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    monkeypatch.setattr(native, "_FLAGS", (["-O3"],))
+    monkeypatch.setattr(native, "cpu_flags", frozenset)  # a CPU with no extension at all
     native.library.cache_clear()
     assert native.library() is not None
+    assert native.loaded().variant == native.variants()[-1].name  # type: ignore[union-attr]
     arns = stack(4, 3, 9, 5)
     for p in arns.parameters():
         p.requires_grad_(True)
@@ -199,9 +223,11 @@ def test_a_build_without_march_native_gives_the_same(
 def test_without_the_compiled_loop_torch_gives_the_same_actions(
     variable: str, value: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    no_prebuilt(monkeypatch, tmp_path)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # nothing compiled before
     monkeypatch.setenv(variable, value)
     assert native.library() is None
+    assert native.report().path == "torch"
     arns = stack(5, 4, 3, 2)
     states, latents = torch.randn(5, 1, 4), torch.randint(3, (5, 1))
     with torch.no_grad():
@@ -260,3 +286,192 @@ def test_compiled_latent_step_gives_autograds_losses_and_gradients(
         alone = ensemble(states)
     torch.testing.assert_close(alone[0], logits.detach(), **close)
     torch.testing.assert_close(alone[1], predictions.detach(), **close)
+
+
+# ---------------------------------------------------------------- built ahead of time
+
+REPO = Path(__file__).resolve().parents[1]
+GREEDY_CHECK = """
+import sys, torch
+torch.set_num_threads(1)
+from ilpo import native
+from ilpo.networks.vector import ActionRemapper
+from ilpo.remapping.batched import ArnStack
+torch.manual_seed(0)
+arns = ArnStack([ActionRemapper(4, 3, 2) for _ in range(5)])
+states, latents = torch.randn(5, 1, 4), torch.randint(3, (5, 1))
+with torch.no_grad():
+    expected = arns(states, latents).argmax(dim=-1)
+if native.library() is not None:
+    assert torch.equal(native.arn_greedy(arns.params, states, latents), expected)
+assert torch.equal(arns.greedy_actions(states, latents), expected)
+print(native.report().model_dump_json())
+"""
+
+
+def without_compiler(tmp_path: Path, prebuilt: Path) -> dict[str, str]:
+    """An environment whose PATH has no C compiler, an empty cache, and ``prebuilt`` on the
+    library's search path."""
+    bare = tmp_path / "bin"  # nothing on PATH: no cc, gcc, clang (python runs by its path)
+    bare.mkdir(exist_ok=True)
+    return {
+        **os.environ,
+        "PATH": str(bare),
+        "CC": "cc",
+        "XDG_CACHE_HOME": str(tmp_path / "empty-cache"),
+        "ILPO_NATIVE_PATH": str(prebuilt),
+        "PYTHONPATH": str(REPO),
+    }
+
+
+def load_without_compiler(tmp_path: Path, prebuilt: Path) -> dict[str, str]:
+    env = without_compiler(tmp_path, prebuilt)
+    done = subprocess.run(
+        [sys.executable, "-c", GREEDY_CHECK],
+        env=env, capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def test_a_prebuilt_library_loads_with_no_compiler_on_path(tmp_path: Path) -> None:
+    compiled()
+    built = native.loaded()
+    assert built is not None
+    prebuilt = tmp_path / "prebuilt"
+    prebuilt.mkdir()
+    shutil.copy(built.path, prebuilt / built.path.name)  # as `build` names it
+    report = load_without_compiler(tmp_path, prebuilt)
+    assert report["path"] == "native" and report["origin"] == "prebuilt"
+    assert report["sha256"] == built.sha256 and report["variant"] == built.variant
+    # and without it, the same environment takes torch's path (nothing to compile with)
+    report = load_without_compiler(tmp_path, tmp_path / "nothing-here")
+    assert report["path"] == "torch"
+    assert report["reason"] == "no prebuilt library and no C compiler"
+
+
+def test_the_cpu_picks_the_variant_and_never_one_it_cannot_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Both variants found: AVX2 + FMA loads the AVX2 one, a CPU without them the baseline
+    (the files are empty: a load attempt of the wrong one would fail, not silently pass)."""
+    no_prebuilt(monkeypatch, tmp_path)
+    monkeypatch.setattr(platform, "machine", lambda: "x86_64")
+    prebuilt = tmp_path / "prebuilt"
+    prebuilt.mkdir()
+    for variant in native.X86_64:
+        (prebuilt / native.file_name(variant)).write_bytes(b"")
+    monkeypatch.setenv("ILPO_NATIVE_PATH", str(prebuilt))
+    monkeypatch.setenv("CC", "no-such-compiler")
+    opened: list[str] = []
+
+    def fake_open(path: Path, variant: native.Variant, origin: str) -> native.Loaded:
+        opened.append(variant.name)
+        return native.Loaded(ctypes.CDLL(None), path, variant.name, origin, "0" * 16)
+
+    monkeypatch.setattr(native, "_open", fake_open)
+    for flags, expected in [
+        ("fpu sse2 avx avx2 fma bmi2", "avx2"),
+        ("fpu sse2 avx fma", "x86-64"),  # FMA without AVX2 (e.g. some AMD parts)
+        ("fpu sse2", "x86-64"),
+    ]:
+        monkeypatch.setattr(native, "cpu_flags", lambda f=flags: frozenset(f.split()))
+        native.library.cache_clear()
+        assert native.loaded().variant == expected  # type: ignore[union-attr]
+    assert opened == ["avx2", "x86-64", "x86-64"]
+
+
+def test_cpu_flags_are_the_kernels_own() -> None:
+    flags = native.cpu_flags()
+    if platform.machine() == "x86_64":
+        assert "sse2" in flags  # every x86-64 CPU has it
+    assert native.runnable(native.variants()[-1])  # the baseline runs everywhere
+
+
+def test_the_loops_serve_one_thread_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    compiled()
+    x = torch.zeros(2, 2)
+    assert native.takes(x) and native.report().path == "native"
+    torch.set_num_threads(2)
+    assert not native.takes(x)
+    report = native.report()
+    assert report.path == "torch" and report.reason == "2 torch threads"
+    assert report.sha256 == native.loaded().sha256  # type: ignore[union-attr]
+    torch.set_num_threads(1)
+    assert native.report("cuda").path == "torch"
+
+
+def dockerfile_build_command() -> list[str]:
+    """The build stage's `RUN python -m ilpo.native build ...` line, as argv."""
+    text = (REPO / "Dockerfile").read_text()
+    build_stage = text.split("FROM ", 2)[1]  # the first stage, up to the runtime's FROM
+    (line,) = [x for x in build_stage.splitlines() if "-m ilpo.native build" in x]
+    return shlex.split(line.removeprefix("RUN "))
+
+
+def test_the_docker_build_stage_compiles_the_kernels_where_the_runtime_looks() -> None:
+    argv = dockerfile_build_command()
+    assert argv[:4] == ["python", "-m", "ilpo.native", "build"]
+    # no DIR: the installed package's prebuilt/, inside the venv the runtime stage copies
+    assert argv[4:] == []
+    text = (REPO / "Dockerfile").read_text()
+    assert "COPY --from=build /opt/venv /opt/venv" in text
+    assert native.PREBUILT_DIR in native.search_path()
+
+
+@pytest.mark.slow
+def test_the_docker_build_command_builds_what_loads_without_a_compiler(tmp_path: Path) -> None:
+    """The Dockerfile's build command itself (DIR given, not to write into the checkout),
+    then a process with no compiler loads its result."""
+    compiled()
+    argv = [sys.executable, *dockerfile_build_command()[1:], str(tmp_path / "prebuilt")]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stderr
+    built = sorted(Path(p).name for p in done.stdout.split())
+    assert built == sorted(native.file_name(v) for v in native.variants())
+    report = load_without_compiler(tmp_path, tmp_path / "prebuilt")
+    assert report["path"] == "native" and report["origin"] == "prebuilt"
+
+
+@pytest.mark.slow
+def test_the_native_tests_pass_under_address_and_undefined_behaviour_sanitizers(
+    tmp_path: Path,
+) -> None:
+    """Every variant built with -fsanitize=address,undefined (any report aborts), then this
+    file's tests run on them in a child pytest (ASan's runtime preloaded: python is not built
+    with it)."""
+    compiled()
+    compiler = shutil.which(os.environ.get("CC", "cc"))
+    assert compiler is not None
+    runtime = subprocess.run(
+        [compiler, "-print-file-name=libasan.so"], capture_output=True, text=True, check=True
+    ).stdout.strip()
+    if not Path(runtime).is_file():
+        missing_service(f"{compiler} has no AddressSanitizer runtime")
+    flags = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"]
+    sanitized = tmp_path / "sanitized"
+    native.build(sanitized, extra_flags=flags)
+    env = {
+        **os.environ,
+        "PYTHONPATH": str(REPO),
+        "ILPO_NATIVE_PATH": str(sanitized),
+        "LD_PRELOAD": runtime,
+        # python and torch leak by design at exit, and torch's own code is not instrumented
+        "ASAN_OPTIONS": "detect_leaks=0:abort_on_error=1:halt_on_error=1",
+        "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1",
+    }
+    check = subprocess.run(
+        [sys.executable, "-c", "from ilpo import native; print(native.loaded().path)"],
+        env=env, capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert check.returncode == 0, check.stderr
+    assert Path(check.stdout.strip()).parent == sanitized
+    done = subprocess.run(
+        [
+            sys.executable, "-m", "pytest", "-q", "-x", "-n", "0", "-p", "no:cacheprovider",
+            str(Path(__file__)), "-m", "not slow",
+        ],
+        env=env, capture_output=True, text=True, timeout=900, check=False, cwd=REPO,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-4000:]
+    assert "passed" in done.stdout and " failed" not in done.stdout

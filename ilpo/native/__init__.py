@@ -22,12 +22,20 @@ And for the latent phase's ensemble (``ilpo.training.ensemble``):
   stays torch's. 12 MountainCar models, batch 32: forward and backward 10.6 ms instead of
   torch's 15.2; with the losses in the same pass the whole step ~13 ms instead of ~16.
 
-The three are compiled on first use with the system's C compiler (``$CC``, else ``cc``; ``-O3
--march=native``) into one library in ``$XDG_CACHE_HOME/ilpo-studio/native`` (``~/.cache`` by
-default), under a name that hashes the sources, the compiler and the CPU. Where there is no
-compiler, it fails, or ``ILPO_NATIVE=0``, ``library()`` is None and the callers compute the
-same with torch. Each sums in its own order: results agree to float rounding (an argmax can
-differ only at a near tie).
+Built ahead of time (``python -m ilpo.native build [DIR]``: at installation, or in the Docker
+image's build stage) or on first use with the system's C compiler (``$CC``, else ``cc``) into
+``$XDG_CACHE_HOME/ilpo-studio/native`` (``~/.cache`` by default). Two variants on x86-64: the
+baseline ISA (``-march=x86-64``: any x86-64 CPU) and AVX2 with FMA; at run time the CPU's flags
+pick the best one it can run, so a library built on one CPU never crashes on another (no
+``-march=native``). ``library()`` looks for a built variant (``$ILPO_NATIVE_PATH``, the
+package's ``prebuilt/`` directory, the cache) before it needs a compiler: a prebuilt library
+loads without one. Files are named by the sources' hash, so a stale build is never loaded.
+
+Where nothing is built and there is no compiler, it fails, or ``ILPO_NATIVE=0``, ``library()``
+is None and the callers compute the same with torch; they take these loops only when torch
+runs on one thread (``takes``: with more, torch's products use them and the loops would not).
+Each sums in its own order: results agree to float rounding (an argmax can differ only at a
+near tie), so a run records the path it took (``report()``, ``RunSummary.native``).
 """
 
 from __future__ import annotations
@@ -44,15 +52,69 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
+
+if TYPE_CHECKING:
+    from ilpo.summary import NativeReport
 
 log = logging.getLogger(__name__)
 SOURCES = tuple(Path(__file__).with_name(n) for n in ("greedy.c", "update.c", "latent.c"))
 HEADERS = (Path(__file__).with_name("kernels.h"),)
-_FLAGS = (["-O3", "-march=native"], ["-O3"])  # -march=native is unknown to a few compilers
+PREBUILT_DIR = Path(__file__).with_name("prebuilt")
+"""Where ``python -m ilpo.native build`` puts the variants by default (inside the package)."""
 
 _SIZE, _PTR = ctypes.c_long, ctypes.c_void_p
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One build of the sources: its compiler flags and the CPU flags it needs to run."""
+
+    name: str
+    flags: tuple[str, ...]
+    needs: frozenset[str] = frozenset()
+
+
+X86_64 = (
+    Variant("avx2", ("-O3", "-mavx2", "-mfma"), frozenset({"avx", "avx2", "fma"})),
+    Variant("x86-64", ("-O3", "-march=x86-64", "-mtune=generic")),
+)
+GENERIC = (Variant("generic", ("-O3",)),)
+
+
+def variants() -> tuple[Variant, ...]:
+    """The variants for this machine's architecture, best first."""
+    x86 = platform.machine().lower() in ("x86_64", "amd64")
+    return X86_64 if x86 else GENERIC
+
+
+def cpu_flags() -> frozenset[str]:
+    """The CPU's feature flags as Linux reports them (only those the OS enabled, e.g. AVX
+    state); empty where /proc/cpuinfo is absent, so only the baseline variant runs there."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return frozenset()
+    for line in lines:
+        key, _, value = line.partition(":")
+        if key.strip() in ("flags", "Features"):
+            return frozenset(value.split())
+    return frozenset()
+
+
+def runnable(variant: Variant, flags: frozenset[str] | None = None) -> bool:
+    return variant.needs <= (cpu_flags() if flags is None else flags)
+
+
+def sources_hash() -> str:
+    texts = [source.read_text() for source in (*SOURCES, *HEADERS)]
+    return hashlib.sha256("\0".join(texts).encode()).hexdigest()[:16]
+
+
+def file_name(variant: Variant) -> str:
+    return f"ilpo-native-{sources_hash()}-{variant.name}.so"
 
 
 def enabled() -> bool:
@@ -61,9 +123,11 @@ def enabled() -> bool:
 
 
 def takes(*tensors: torch.Tensor) -> bool:
-    """Whether these loops take a pass over ``tensors``: all float32 on the CPU, and compiled."""
+    """Whether these loops take a pass over ``tensors``: all float32 on the CPU, torch on one
+    thread (the loops are single-threaded: with more threads torch's products get them), and
+    compiled."""
     cpu32 = all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
-    return cpu32 and library() is not None
+    return cpu32 and torch.get_num_threads() == 1 and library() is not None
 
 
 def _cache_dir() -> Path:
@@ -71,64 +135,81 @@ def _cache_dir() -> Path:
     return Path(base) / "ilpo-studio" / "native"
 
 
-def _cpu() -> str:
-    """What -march=native compiles for: the CPU's model and flags."""
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        return platform.processor() or platform.machine()
-    keys = ("model name", "flags", "Features", "CPU part")
-    return "\n".join(sorted({line for line in lines if line.split(":")[0].strip() in keys}))
+def search_path() -> list[Path]:
+    """Where ``library()`` looks for a built variant, in order: ``$ILPO_NATIVE_PATH``
+    (directories separated by ``os.pathsep``), the package's ``prebuilt/``, the cache."""
+    extra = [Path(d) for d in os.environ.get("ILPO_NATIVE_PATH", "").split(os.pathsep) if d]
+    return [*extra, PREBUILT_DIR, _cache_dir()]
 
 
-def _compile(compiler: str, target: Path) -> bool:
+def _compile(compiler: str, flags: Sequence[str], target: Path) -> bool:
     target.parent.mkdir(parents=True, exist_ok=True)
-    for flags in _FLAGS:
-        # Several workers may compile at once: each in its own directory, then one atomic rename.
-        with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
-            objects = [Path(tmp) / f"{source.stem}.o" for source in SOURCES]
-            commands = [
-                [compiler, *flags, "-fPIC", "-c", "-o", str(obj), str(source)]
-                for source, obj in zip(SOURCES, objects, strict=True)
-            ]
-            # the sources at once: a few seconds each
-            jobs = [subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True) for cmd in commands]
-            errors = [job.communicate(timeout=120)[1] for job in jobs]
-            if all(job.returncode == 0 for job in jobs):
-                library = Path(tmp) / target.name
-                cmd = [compiler, "-shared", "-o", str(library), *map(str, objects), "-lm"]
-                done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-                if done.returncode == 0:
-                    os.replace(library, target)
-                    return True
-                errors = [done.stderr]
-            log.debug("%s %s failed: %s", compiler, " ".join(flags), "".join(errors).strip())
+    # Several workers may compile at once: each in its own directory, then one atomic rename.
+    with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+        objects = [Path(tmp) / f"{source.stem}.o" for source in SOURCES]
+        commands = [
+            [compiler, *flags, "-fPIC", "-c", "-o", str(obj), str(source)]
+            for source, obj in zip(SOURCES, objects, strict=True)
+        ]
+        # the sources at once: a few seconds each
+        jobs = [subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True) for cmd in commands]
+        errors = [job.communicate(timeout=300)[1] for job in jobs]
+        if all(job.returncode == 0 for job in jobs):
+            library = Path(tmp) / target.name
+            cmd = [compiler, *flags, "-shared", "-o", str(library), *map(str, objects), "-lm"]
+            done = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+            if done.returncode == 0:
+                os.replace(library, target)
+                return True
+            errors = [done.stderr]
+        log.debug("%s %s failed: %s", compiler, " ".join(flags), "".join(errors).strip())
     return False
 
 
-@cache
-def library() -> ctypes.CDLL | None:
-    """The compiled ``SOURCES`` (compiled on first use), or None: use torch."""
-    if not enabled():
-        return None
-    compiler = shutil.which(os.environ.get("CC", "cc"))
+def _compiler() -> str | None:
+    return shutil.which(os.environ.get("CC", "cc"))
+
+
+def build(directory: Path | str = PREBUILT_DIR, extra_flags: Sequence[str] = ()) -> list[Path]:
+    """Compiles every variant of this architecture into ``directory`` (those the compiler
+    accepts; the CPU building them need not run them): the built files. ``extra_flags``
+    (e.g. sanitizers) go to every compile and link. RuntimeError without a compiler or when
+    the baseline variant fails."""
+    compiler = _compiler()
     if compiler is None:
-        log.info("no C compiler: the batched engines run in torch")
-        return None
-    try:
-        version = subprocess.run(
-            [compiler, "--version"], capture_output=True, text=True, timeout=30
-        ).stdout
-        texts = [source.read_text() for source in (*SOURCES, *HEADERS)]
-        key = hashlib.sha256("\0".join([*texts, version, _cpu()]).encode())
-        target = _cache_dir() / f"arn-{key.hexdigest()[:16]}.so"
-        if not target.exists() and not _compile(compiler, target):
-            log.warning("compiling %s failed: the batched engines run in torch", SOURCES)
-            return None
-        lib = ctypes.CDLL(str(target))
-    except (OSError, subprocess.SubprocessError) as err:
-        log.warning("no compiled loops (%s): the batched engines run in torch", err)
-        return None
+        raise RuntimeError(f"no C compiler ({os.environ.get('CC', 'cc')}) on PATH")
+    built = []
+    for variant in variants():
+        target = Path(directory) / file_name(variant)
+        if _compile(compiler, [*variant.flags, *extra_flags], target):
+            built.append(target)
+        elif not variant.needs:
+            raise RuntimeError(f"{compiler} failed to build the {variant.name} variant")
+        else:
+            log.warning("%s cannot build the %s variant: skipped", compiler, variant.name)
+    return built
+
+
+@dataclass(frozen=True)
+class Loaded:
+    """The library ``library()`` loaded, and where it came from."""
+
+    lib: ctypes.CDLL
+    path: Path
+    variant: str
+    origin: str
+    """``prebuilt`` (found on the search path) or ``compiled`` (just now, into the cache)."""
+    sha256: str
+    """The loaded file's hash (16 hex digits): which build a run used."""
+
+
+_loaded: Loaded | None = None
+_why_not = ""
+"""Why ``library()`` is None (for ``report``)."""
+
+
+def _open(path: Path, variant: Variant, origin: str) -> Loaded:
+    lib = ctypes.CDLL(str(path))
     lib.arn_greedy.restype = ctypes.c_int
     lib.arn_greedy.argtypes = [_SIZE] * 9 + [_PTR] * 17
     lib.arn_loss_grads.restype = ctypes.c_int
@@ -136,7 +217,68 @@ def library() -> ctypes.CDLL | None:
     lib.latent_forward.restype = lib.latent_step.restype = ctypes.c_int
     lib.latent_forward.argtypes = [_SIZE] * 8 + [_PTR] * 4
     lib.latent_step.argtypes = [_SIZE] * 8 + [_PTR] * 11
-    return lib
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    return Loaded(lib, path, variant.name, origin, digest)
+
+
+def _find_or_compile() -> Loaded | None:
+    global _why_not
+    candidates = [v for v in variants() if runnable(v)]
+    for variant in candidates:  # the best variant this CPU runs, wherever it was built
+        for directory in search_path():
+            path = directory / file_name(variant)
+            if path.is_file():
+                try:
+                    return _open(path, variant, "prebuilt")
+                except (OSError, AttributeError) as err:
+                    log.warning("cannot load %s (%s): skipped", path, err)
+    compiler = _compiler()
+    if compiler is None:
+        log.info("no C compiler and no prebuilt library: the batched engines run in torch")
+        _why_not = "no prebuilt library and no C compiler"
+        return None
+    for variant in candidates:
+        target = _cache_dir() / file_name(variant)
+        try:
+            if _compile(compiler, variant.flags, target):
+                return _open(target, variant, "compiled")
+        except (OSError, AttributeError, subprocess.SubprocessError) as err:
+            log.warning("no compiled loops (%s)", err)
+    log.warning("compiling %s failed: the batched engines run in torch", SOURCES)
+    _why_not = f"{compiler} failed to compile the loops"
+    return None
+
+
+@cache
+def library() -> ctypes.CDLL | None:
+    """The compiled ``SOURCES`` (found prebuilt or compiled on first use), or None: use torch."""
+    global _loaded, _why_not
+    _why_not = "ILPO_NATIVE=0"
+    _loaded = _find_or_compile() if enabled() else None
+    return None if _loaded is None else _loaded.lib
+
+
+def loaded() -> Loaded | None:
+    """What ``library()`` loaded (None: torch)."""
+    library()
+    return _loaded
+
+
+def report(device: str | torch.device = "cpu") -> NativeReport:
+    """The path a run on ``device`` with torch's current thread count takes: ``native`` (which
+    build) or ``torch`` (and why)."""
+    from ilpo.summary import NativeReport
+
+    found = loaded()
+    if found is None:
+        return NativeReport(path="torch", reason=_why_not)
+    built = {"variant": found.variant, "sha256": found.sha256, "origin": found.origin}
+    if torch.device(device).type != "cpu":
+        return NativeReport(path="torch", reason=f"device {device}", **built)
+    threads = torch.get_num_threads()
+    if threads != 1:
+        return NativeReport(path="torch", reason=f"{threads} torch threads", **built)
+    return NativeReport(path="native", **built)
 
 
 def _ptr(t: torch.Tensor | None) -> int | None:

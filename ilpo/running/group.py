@@ -24,6 +24,7 @@ from typing import Any
 
 import torch
 
+from ilpo import native
 from ilpo.config import RunConfig
 from ilpo.environments.registry import env_info
 from ilpo.networks.vector import LatentModel
@@ -205,7 +206,8 @@ def run_group(
     ]
     torch.set_num_threads(config.threads)
     timer = PhaseTimer()
-    summaries = [{**start_summary(c), "ensemble_size": n} for c in configs]
+    path = native.report(dev)  # after set_num_threads: one thread or torch's products
+    summaries = [{**start_summary(c), "ensemble_size": n, "native": path} for c in configs]
     started = time.perf_counter()
     try:
         _run_group(configs, outs, metrics, cbs, summaries, timer, data_root, dev)

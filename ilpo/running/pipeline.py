@@ -40,6 +40,7 @@ from ilpo.remapping.single import RemapResult, final_evaluation, remap_actions
 from ilpo.summary import (
     CurvePoint,
     DatasetSummary,
+    NativeReport,
     RemapRun,
     RunSummary,
     normalized_score,
@@ -404,6 +405,8 @@ def run_pipeline(
     timer = PhaseTimer()
     # The RunSummary's fields as the phases produce them; validated once at the end.
     summary = start_summary(config)
+    # a single run's phases are torch's (ilpo.native's loops serve stacked seeds: run_group)
+    summary["native"] = NativeReport(path="torch", reason="a single run: no stacked seeds")
     started = time.perf_counter()
     try:
         run_data = prepare_data(config, data_root, callback, timer)
