@@ -27,12 +27,19 @@ EXTRAS: dict[tuple[str, ...], tuple[str, tuple[str, ...]]] = {
 }
 
 
+def _installed(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):  # a finder refusing it: as good as absent
+        return False
+
+
 def missing_extra(args: Sequence[str]) -> str | None:
     """The one-line refusal of a subcommand whose extra is not installed, or None."""
     for words, (extra, modules) in EXTRAS.items():
         if tuple(args[: len(words)]) != words:
             continue
-        missing = [m for m in modules if importlib.util.find_spec(m) is None]
+        missing = [m for m in modules if not _installed(m)]
         if missing:
             return (
                 f"ilpo {' '.join(words)}: needs the [{extra}] extra "

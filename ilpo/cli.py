@@ -173,13 +173,18 @@ class TqdmCallback:
 def cmd_run(args: argparse.Namespace) -> int:
     from ilpo.running.pipeline import format_summary, run_pipeline
     from ilpo.training.callbacks import Callback
+    from ilpo.training.sinks import MultiSink, make_sink
 
     config = config_from_args(RunConfig, args)
     out = Path(args.out)
     callback: Any = Callback() if args.quiet else TqdmCallback()
-    summary = run_pipeline(config, out, callback=callback)
+    # beside out/metrics.jsonl, which every run writes
+    sinks = MultiSink(make_sink(kind, path) for kind, path in args.sink or [])
+    summary = run_pipeline(config, out, sink=sinks, callback=callback)
     print(format_summary(summary))
     print(f"wrote {out / 'summary.json'} and {out / 'metrics.jsonl'}")
+    for kind, path in args.sink or []:
+        print(f"wrote {kind} metrics to {path}")
     return 0 if summary.status == "succeeded" else 1
 
 
@@ -390,6 +395,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--config", help="JSON or TOML file with RunConfig fields")
     run.add_argument("--out", required=True, help="output directory")
     run.add_argument("--quiet", action="store_true", help="no progress bars")
+    run.add_argument(
+        "--sink", nargs=2, action="append", metavar=("KIND", "PATH"),
+        help="also write every metric point to PATH: jsonl or csv (a file), tensorboard (a "
+        "directory of event files); repeatable",
+    )  # fmt: skip
     add_config_arguments(run, RunConfig)
     run.set_defaults(func=cmd_run)
 

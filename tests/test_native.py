@@ -320,7 +320,7 @@ def without_compiler(tmp_path: Path, prebuilt: Path) -> dict[str, str]:
         "CC": "cc",
         "XDG_CACHE_HOME": str(tmp_path / "empty-cache"),
         "ILPO_NATIVE_PATH": str(prebuilt),
-        "PYTHONPATH": str(REPO),
+        "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
     }
 
 
@@ -420,6 +420,7 @@ def test_the_docker_build_stage_compiles_the_kernels_where_the_runtime_looks() -
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_the_docker_build_command_builds_what_loads_without_a_compiler(tmp_path: Path) -> None:
     """The Dockerfile's build command itself (DIR given, not to write into the checkout),
     then a process with no compiler loads its result."""
@@ -434,6 +435,7 @@ def test_the_docker_build_command_builds_what_loads_without_a_compiler(tmp_path:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1800)  # two sanitized builds, then this file's tests at ASan's pace
 def test_the_native_tests_pass_under_address_and_undefined_behaviour_sanitizers(
     tmp_path: Path,
 ) -> None:
@@ -453,7 +455,7 @@ def test_the_native_tests_pass_under_address_and_undefined_behaviour_sanitizers(
     native.build(sanitized, extra_flags=flags)
     env = {
         **os.environ,
-        "PYTHONPATH": str(REPO),
+        "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
         "ILPO_NATIVE_PATH": str(sanitized),
         "LD_PRELOAD": runtime,
         # python and torch leak by design at exit, and torch's own code is not instrumented
@@ -471,7 +473,7 @@ def test_the_native_tests_pass_under_address_and_undefined_behaviour_sanitizers(
             sys.executable, "-m", "pytest", "-q", "-x", "-n", "0", "-p", "no:cacheprovider",
             str(Path(__file__)), "-m", "not slow",
         ],
-        env=env, capture_output=True, text=True, timeout=900, check=False, cwd=REPO,
+        env=env, capture_output=True, text=True, timeout=1500, check=False, cwd=REPO,
     )  # fmt: skip
     assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-4000:]
     assert "passed" in done.stdout and " failed" not in done.stdout

@@ -2,7 +2,9 @@
 
 A sink receives ``write(step, metrics)`` with a flat dict of floats whose names are namespaced
 by phase (``pretrain/...``, ``latent/...``, ``remap/...``, ``eval/...``) and ``close()`` once.
-The service supplies its own sink that batches points to its database.
+The service supplies its own sink that batches points to its database. ``make_sink`` builds
+one from a kind and a path (``ilpo run --sink KIND PATH``): ``jsonl``, ``csv`` or
+``tensorboard`` (event files in a directory, ``ilpo.training.tensorboard``).
 """
 
 from __future__ import annotations
@@ -131,6 +133,22 @@ class MultiSink:
     def close(self) -> None:
         for sink in self.sinks:
             sink.close()
+
+
+SINK_KINDS = ("jsonl", "csv", "tensorboard")
+
+
+def make_sink(kind: str, path: str | Path) -> MetricsSink:
+    """A sink of ``kind`` (``SINK_KINDS``) writing to ``path`` (a directory for tensorboard)."""
+    if kind == "jsonl":
+        return JsonlSink(path)
+    if kind == "csv":
+        return CsvSink(path)
+    if kind == "tensorboard":
+        from ilpo.training.tensorboard import TensorBoardSink
+
+        return TensorBoardSink(path)
+    raise ValueError(f"unknown sink {kind!r}: one of {', '.join(SINK_KINDS)}")
 
 
 def read_jsonl(path: str | Path) -> list[dict[str, float | int | None]]:
