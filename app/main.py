@@ -66,7 +66,9 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     )
     app.state.studio = studio
     app.state.settings = settings
-    app.add_middleware(GuardMiddleware, token=settings.token, trusted_hosts=settings.trusted_hosts)
+    app.add_middleware(
+        GuardMiddleware, token=settings.token_value, trusted_hosts=settings.trusted_hosts
+    )
     compression.install(app)  # outermost: compresses what the guard lets through
     # The service's own errors, translated once for every route.
     app.add_exception_handler(Conflict, _conflict)  # type: ignore[arg-type]

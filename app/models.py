@@ -32,7 +32,7 @@ from app.wire import (  # noqa: F401  (the wire models, re-exported for the serv
     WorkerError,
 )
 from ilpo.config import DatasetConfig, RunConfig
-from ilpo.summary import RunSummary
+from ilpo.summary import NativeReport, RunSummary
 
 RunCreate = RunConfig  # the CLI's config is the REST request schema
 
@@ -459,6 +459,9 @@ class Health(BaseModel):
     queued: int
     database: str
     uptime_s: float
+    native: NativeReport | None = None
+    """The build of ``ilpo.native``'s loops this machine's workers load (runs on one torch
+    thread take it), or ``torch`` and why: nothing loaded or compiled to answer."""
 
 
 # ----------------------------------------------------------------------------- sweeps

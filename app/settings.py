@@ -1,20 +1,31 @@
-"""Service settings: one frozen model, read from the environment, overridable by the CLI.
+"""Service settings: one frozen pydantic-settings model, read from the environment,
+overridable by the CLI.
 
 Every field has an environment variable (``ILPO_STUDIO_<FIELD>``, except ``DATABASE_URL``,
-``ILPO_DATA_DIR``, ``ILPO_STUDIO_TOKEN`` and ``RAY_ADDRESS``, which keep their conventional
-names). ``Settings.from_env(**overrides)`` is what ``ilpo serve`` and the tests use.
+``ILPO_DATA_DIR`` and ``RAY_ADDRESS``, which keep their conventional names); an empty one
+counts as unset. ``Settings.from_env(**overrides)`` is what ``ilpo serve`` and the tests use.
+The token is a ``SecretStr``: its repr, the logs and every reply show ``**********``; only
+the guard reads it (``token_value``).
 """
 
 from __future__ import annotations
 
 import ipaddress
-import os
 import sys
+from collections.abc import Mapping
+from contextvars import ContextVar
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 from urllib.parse import urlsplit
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, SecretStr, field_validator
+from pydantic_settings import (
+    BaseSettings,
+    EnvSettingsSource,
+    NoDecode,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+)
 
 from ilpo.paths import data_dir
 
@@ -48,17 +59,41 @@ def _default_reproduction_file() -> Path:
     return REPRODUCTION_JSON
 
 
-class Settings(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+# ``from_env(env=...)``'s mapping, read instead of os.environ while it builds the settings
+_ENVIRON: ContextVar[Mapping[str, str] | None] = ContextVar("settings_environ", default=None)
+
+
+class _Environ(EnvSettingsSource):
+    """The environment variables: os.environ, or the mapping ``from_env`` was given."""
+
+    def _load_env_vars(self) -> Mapping[str, str | None]:
+        given = _ENVIRON.get()
+        if given is None:
+            return super()._load_env_vars()
+        return {
+            (k if self.case_sensitive else k.lower()): v
+            for k, v in given.items()
+            if v or not self.env_ignore_empty
+        }
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(
+        env_prefix="ILPO_STUDIO_",
+        env_ignore_empty=True,  # VAR= is unset, as before pydantic-settings
+        frozen=True,
+        extra="forbid",
+        populate_by_name=True,  # overrides by field name beside the env aliases
+    )
 
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=0, le=65535)
-    data_dir: Path = Field(default_factory=data_dir)
-    database_url: str | None = None
+    data_dir: Path = Field(default_factory=data_dir, validation_alias="ILPO_DATA_DIR")
+    database_url: str | None = Field(None, validation_alias="DATABASE_URL")
     """SQLAlchemy URL; None means ``sqlite:///<data_dir>/studio.db``."""
-    token: str | None = None
+    token: SecretStr | None = None
     """ILPO_STUDIO_TOKEN: when set, every mutating request must carry it."""
-    allowed_hosts: tuple[str, ...] = ()
+    allowed_hosts: Annotated[tuple[str, ...], NoDecode] = ()
     """Host names requests may address (the ``Host`` header) and mutating requests may come
     from (``Origin``); comma-separated in ILPO_STUDIO_ALLOWED_HOSTS, ``*`` for any. Empty:
     the loopback names, the bind address and ``public_url``'s host."""
@@ -71,7 +106,7 @@ class Settings(BaseModel):
     """Dataset analyses at once, in their own lane beside the runs' ``max_workers``."""
     public_url: str | None = None
     """URL workers use to reach the ingest endpoint; None means http://<host>:<port>."""
-    ray_address: str | None = None
+    ray_address: str | None = Field(None, validation_alias="RAY_ADDRESS")
     ray_num_cpus: int | None = None
     """CPUs of a local Ray instance started by the server (ignored with an address)."""
     static_dir: Path = Field(default_factory=lambda: _default_static_dir())
@@ -116,12 +151,35 @@ class Settings(BaseModel):
     """The Paper page's data: what ``experiments/reproduce.py`` writes (shipped in the
     package, ``ilpo/assets/reproduction.json``)."""
 
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        # overrides, then the environment (no .env file, no secrets directory: as before)
+        return init_settings, _Environ(settings_cls)
+
     @field_validator("allowed_hosts", mode="before")
     @classmethod
     def _split_hosts(cls, value: Any) -> Any:
         if isinstance(value, str):
             return tuple(h.strip() for h in value.split(",") if h.strip())
         return value
+
+    @field_validator("token", mode="before")
+    @classmethod
+    def _no_empty_token(cls, value: Any) -> Any:
+        raw = value.get_secret_value() if isinstance(value, SecretStr) else value
+        return None if raw == "" else value
+
+    @property
+    def token_value(self) -> str | None:
+        """The token itself, for the guard's comparison: never log or return it."""
+        return None if self.token is None else self.token.get_secret_value()
 
     @property
     def trusted_hosts(self) -> frozenset[str]:
@@ -165,19 +223,11 @@ class Settings(BaseModel):
         return f"http://{host}:{self.port}"
 
     @classmethod
-    def from_env(cls, env: dict[str, str] | None = None, **overrides: Any) -> Settings:
-        """Settings from environment variables, then ``overrides`` (None values are ignored)."""
-        env = dict(os.environ if env is None else env)
-        values: dict[str, Any] = {}
-        named = {
-            "database_url": "DATABASE_URL",
-            "data_dir": "ILPO_DATA_DIR",
-            "token": "ILPO_STUDIO_TOKEN",
-            "ray_address": "RAY_ADDRESS",
-        }
-        for name in cls.model_fields:
-            var = named.get(name, f"ILPO_STUDIO_{name.upper()}")
-            if env.get(var):
-                values[name] = env[var]
-        values.update({k: v for k, v in overrides.items() if v is not None})
-        return cls.model_validate(values)
+    def from_env(cls, env: Mapping[str, str] | None = None, **overrides: Any) -> Settings:
+        """Settings from environment variables (``env``, default os.environ), then
+        ``overrides`` by field name (None values are ignored)."""
+        given = _ENVIRON.set(None if env is None else dict(env))
+        try:
+            return cls(**{k: v for k, v in overrides.items() if v is not None})
+        finally:
+            _ENVIRON.reset(given)

@@ -68,7 +68,7 @@ def test_settings_from_environment(tmp_path) -> None:  # type: ignore[no-untyped
         "RAY_ADDRESS": "ray://head:10001",
     }
     s = Settings.from_env(env=env, host="0.0.0.0")
-    assert s.data_dir == tmp_path and s.token == "t" and s.max_workers == 5
+    assert s.data_dir == tmp_path and s.token_value == "t" and s.max_workers == 5
     assert s.resolved_database_url.startswith("postgresql")
     assert s.ray_address == "ray://head:10001"
     assert s.worker_url == "http://127.0.0.1:8000"  # a wildcard bind is reached on loopback

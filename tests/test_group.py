@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from ilpo import native
 from ilpo.running.group import run_group
 from ilpo.running.pipeline import run_pipeline
 from ilpo.summary import read_summary
@@ -48,6 +49,9 @@ def test_each_member_writes_what_its_single_run_writes(tmp_path: Path, method: s
         assert summary.config is not None and summary.config["seed"] == seed
         assert summary.ensemble_size == 2
         single = singles[i]
+        # the path each took: a single run torch's, the group its stacked loops' (or torch's)
+        assert single.native is not None and single.native.path == "torch"
+        assert summary.native == native.report()
         # the same fields are filled (timings and ensemble_size describe the group)
         filled = {k for k, v in summary.model_dump().items() if v is not None}
         assert filled == {k for k, v in single.model_dump().items() if v is not None} | {

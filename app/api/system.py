@@ -19,6 +19,7 @@ from app.deps import StudioDep
 from app.errors import EVENT_STREAM
 from app.models import Health, JobStatus
 from app.queries import jobs as job_queries
+from ilpo import native
 from ilpo.paper.figures import COLORS_FILE
 
 router = APIRouter(tags=["system"])
@@ -36,6 +37,7 @@ def health(studio: StudioDep) -> Health:
         queued=counts.get(JobStatus.queued.value, 0),
         database=studio.db.dialect,
         uptime_s=round(time.time() - studio.started_at, 3),
+        native=native.probe(),
     )
 
 

@@ -48,16 +48,13 @@ import platform
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Any
 
-import torch
-
-if TYPE_CHECKING:
-    from ilpo.summary import NativeReport
+from ilpo.summary import NativeReport
 
 log = logging.getLogger(__name__)
 SOURCES = tuple(Path(__file__).with_name(n) for n in ("greedy.c", "update.c", "latent.c"))
@@ -120,14 +117,6 @@ def file_name(variant: Variant) -> str:
 def enabled() -> bool:
     """False where ``ILPO_NATIVE=0``: torch computes everything these loops do."""
     return os.environ.get("ILPO_NATIVE", "1") != "0"
-
-
-def takes(*tensors: torch.Tensor) -> bool:
-    """Whether these loops take a pass over ``tensors``: all float32 on the CPU, torch on one
-    thread (the loops are single-threaded: with more threads torch's products get them), and
-    compiled."""
-    cpu32 = all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
-    return cpu32 and torch.get_num_threads() == 1 and library() is not None
 
 
 def _cache_dir() -> Path:
@@ -264,248 +253,36 @@ def loaded() -> Loaded | None:
     return _loaded
 
 
-def report(device: str | torch.device = "cpu") -> NativeReport:
-    """The path a run on ``device`` with torch's current thread count takes: ``native`` (which
-    build) or ``torch`` (and why)."""
-    from ilpo.summary import NativeReport
-
-    found = loaded()
-    if found is None:
-        return NativeReport(path="torch", reason=_why_not)
-    built = {"variant": found.variant, "sha256": found.sha256, "origin": found.origin}
-    if torch.device(device).type != "cpu":
-        return NativeReport(path="torch", reason=f"device {device}", **built)
-    threads = torch.get_num_threads()
-    if threads != 1:
-        return NativeReport(path="torch", reason=f"{threads} torch threads", **built)
-    return NativeReport(path="native", **built)
-
-
-def _ptr(t: torch.Tensor | None) -> int | None:
-    return None if t is None else t.data_ptr()
+def probe() -> NativeReport:
+    """What a run's process would load, without loading or compiling anything (and without
+    torch: the service's ``/api/health`` asks): the best runnable variant found built, or a
+    compile on first use, or torch and why."""
+    if not enabled():
+        return NativeReport(path="torch", reason="ILPO_NATIVE=0")
+    for variant in (v for v in variants() if runnable(v)):
+        for directory in search_path():
+            path = directory / file_name(variant)
+            if path.is_file():
+                digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+                return NativeReport(
+                    path="native", variant=variant.name, sha256=digest, origin="prebuilt"
+                )
+    if _compiler() is None:
+        return NativeReport(path="torch", reason="no prebuilt library and no C compiler")
+    return NativeReport(path="native", origin="compiled on first use")
 
 
-def _tensor(
-    t: torch.Tensor, shape: tuple[int, ...], dtype: torch.dtype = torch.float32
-) -> torch.Tensor:
-    """``t`` as a contiguous CPU tensor of ``shape``: the C loops trust the sizes they get."""
-    if t.device.type != "cpu" or t.dtype != dtype or tuple(t.shape) != shape:
-        got = f"{t.dtype} {tuple(t.shape)} on {t.device}"
-        raise ValueError(f"expected a CPU {dtype} tensor of shape {shape}, got {got}")
-    return t.detach().contiguous()
-
-
-def _dense(
-    params: Mapping[str, torch.Tensor], name: str, size: int, fan_in: int
-) -> tuple[torch.Tensor, torch.Tensor, int]:
-    """A stacked layer's (weight (size, in, out), bias (size, 1, out), out), checked."""
-    weight = params[f"{name}.weight"]
-    out = weight.shape[-1]
-    return (
-        _tensor(weight, (size, fan_in, out)),
-        _tensor(params[f"{name}.bias"], (size, 1, out)),
-        out,
-    )
-
-
-# greedy.c's order of an ArnStack's parameters (the z table comes between fc1's bias and the rest)
-GREEDY_ORDER = (
-    "encoder.fc1.weight", "encoder.fc1.bias", "encoder.fc2.weight", "encoder.fc2.bias",
-    "fc1.weight", "fc1.bias", "z_embed.weight", "z_embed.bias", "fc1.z.weight",
-    "fc2.weight", "fc2.bias", "out.weight", "out.bias",
+# The loops themselves (torch tensors in, torch tensors out) live in ``ops``: importing this
+# package costs no torch import, so the service can ``probe()``.
+_OPS = (
+    "takes", "report", "arn_greedy", "arn_loss_grads", "latent_forward", "latent_step",
+    "LatentStep", "GREEDY_ORDER", "UPDATE_ORDER",
 )  # fmt: skip
 
 
-def _check_range(name: str, values: torch.Tensor, bound: int) -> None:
-    if values.numel() and (int(values.min()) < 0 or int(values.max()) >= bound):
-        raise ValueError(f"{name} must lie in [0, {bound})")
+def __getattr__(name: str) -> Any:
+    if name in _OPS:
+        from ilpo.native import ops
 
-
-def _arn_params(
-    params: Mapping[str, torch.Tensor], n: int, d: int
-) -> tuple[tuple[int, ...], dict[str, torch.Tensor]]:
-    """The layer sizes (D, H1, H2, H3, H4, actions, latents) of N stacked ARNs on D-dimensional
-    states (``ArnStack``'s parameters) and those parameters, each checked and contiguous."""
-    checked, size = {}, d
-    for name in ("encoder.fc1", "encoder.fc2", "fc1", "fc2", "out"):
-        weight, bias, out = _dense(params, name, n, size)
-        checked[f"{name}.weight"], checked[f"{name}.bias"] = weight, bias
-        size = out
-    h1, h2, h3, h4 = (
-        checked[f"{name}.weight"].shape[-1] for name in ("encoder.fc1", "encoder.fc2", "fc1", "fc2")
-    )
-    n_actions = size
-    n_latents = params["z_embed.weight"].shape[1]
-    checked["z_embed.weight"] = _tensor(params["z_embed.weight"], (n, n_latents, h2))
-    checked["z_embed.bias"] = _tensor(params["z_embed.bias"], (n, 1, h2))
-    checked["fc1.z.weight"] = _tensor(params["fc1.z.weight"], (n, h2, h3))
-    return (d, h1, h2, h3, h4, n_actions, n_latents), checked
-
-
-def arn_greedy(
-    params: Mapping[str, torch.Tensor],
-    states: torch.Tensor,
-    latents: torch.Tensor,
-    z_table: torch.Tensor | None = None,
-) -> torch.Tensor:
-    """argmax_a ARN(s, z) for (N, R, D) states and (N, R) latents of N stacked ARNs
-    (``ArnStack``'s parameters): (N, R) int64. ``z_table``: the stack's ``z_table()`` while its
-    weights stay fixed (greedy episodes); without it each row's z term is computed."""
-    lib = library()
-    assert lib is not None, "check library() first"
-    n, r, d = states.shape
-    states = _tensor(states, (n, r, d))
-    dims, p = _arn_params(params, n, d)
-    n_latents, h3 = dims[-1], dims[3]
-    table = None if z_table is None else _tensor(z_table, (n, n_latents, h3))
-    latents = _tensor(latents, (n, r), torch.int64)
-    _check_range("latents", latents, n_latents)
-    actions = torch.empty((n, r), dtype=torch.int64)
-    if actions.numel() == 0:
-        return actions
-    before, after = GREEDY_ORDER[:6], GREEDY_ORDER[6:]  # greedy.c's order, the table between
-    rc = lib.arn_greedy(
-        n, r, *dims, _ptr(states), _ptr(latents), *[_ptr(p[name]) for name in before],
-        _ptr(table), *[_ptr(p[name]) for name in after], _ptr(actions),
-    )  # fmt: skip
-    if rc != 0:
-        raise MemoryError("arn_greedy: out of memory")
-    return actions
-
-
-# update.c's order of an ArnStack's parameters (its enum)
-UPDATE_ORDER = (
-    "encoder.fc1.weight", "encoder.fc1.bias", "encoder.fc2.weight", "encoder.fc2.bias",
-    "z_embed.weight", "z_embed.bias", "fc1.z.weight", "fc1.weight", "fc1.bias",
-    "fc2.weight", "fc2.bias", "out.weight", "out.bias",
-)  # fmt: skip
-
-
-def arn_loss_grads(
-    params: Mapping[str, torch.Tensor],
-    grads: Mapping[str, torch.Tensor],
-    states: torch.Tensor,
-    actions: torch.Tensor,
-    latents: torch.Tensor,
-) -> torch.Tensor:
-    """Each of N stacked ARNs' mean cross-entropy of pi(a | s, z) on its batch of (N, B, D)
-    states, (N, B) actions and latents: (N,); its gradient is written into ``grads``
-    (contiguous CPU tensors shaped as ``params``, as ``ArnStack.loss_and_grads`` fills them)."""
-    lib = library()
-    assert lib is not None, "check library() first"
-    n, b, d = states.shape
-    states = _tensor(states, (n, b, d))
-    dims, checked = _arn_params(params, n, d)
-    for name, p in checked.items():
-        g = grads[name]
-        if g.shape != p.shape or g.dtype != p.dtype or not g.is_contiguous() or g.is_cuda:
-            raise ValueError(f"{name}'s gradient must be a contiguous CPU tensor shaped as it")
-    actions = _tensor(actions, (n, b), torch.int64)
-    latents = _tensor(latents, (n, b), torch.int64)
-    _check_range("actions", actions, dims[-2])
-    _check_range("latents", latents, dims[-1])
-    if b == 0:
-        raise ValueError("an ARN update needs a batch of at least one row")
-    losses = torch.empty(n)
-    rc = lib.arn_loss_grads(
-        n, b, *dims,
-        _pointers([checked[name] for name in UPDATE_ORDER]),
-        _pointers([grads[name] for name in UPDATE_ORDER]),
-        _ptr(states), _ptr(actions), _ptr(latents), _ptr(losses),
-    )  # fmt: skip
-    if rc != 0:
-        raise MemoryError("arn_loss_grads: out of memory")
-    return losses
-
-
-def _pointers(tensors: Sequence[torch.Tensor]) -> ctypes.Array:
-    return (_PTR * len(tensors))(*[t.data_ptr() for t in tensors])
-
-
-def _latent_dims(params: Sequence[torch.Tensor], states: torch.Tensor) -> tuple[int, ...]:
-    """(S, B, D, H1, C, Z, G1, G2) of a latent ensemble's stacked parameters (in
-    ``ilpo.training.ensemble``'s ``_NET_PARAMS`` order) and (S, B, D) states, all checked."""
-    s, b, d = states.shape
-    h1, c, z = params[0].shape[-1], params[2].shape[-1], params[4].shape[-1]
-    g1, g2 = params[8].shape[-1], params[11].shape[-1]
-    shapes = [
-        (d, h1), (1, h1), (h1, c), (1, c), (c, z), (1, z), (z, c), (1, c), (c, g1), (c, g1),
-        (1, g1), (g1, g2), (1, g2), (g2, d), (1, d),
-    ]  # fmt: skip
-    if len(params) != len(shapes):
-        raise ValueError(f"expected {len(shapes)} stacked parameters, got {len(params)}")
-    for p, shape in zip(params, shapes, strict=True):
-        _tensor(p, (s, *shape))
-    return s, b, d, h1, c, z, g1, g2
-
-
-def latent_forward(
-    params: Sequence[torch.Tensor], states: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """S stacked latent models (``_NET_PARAMS`` order) on (S, B, D) states: policy logits
-    (S, B, |Z|) and predicted deltas (S, B, |Z|, D)."""
-    lib = library()
-    assert lib is not None, "check library() first"
-    s, b, d, _, _, z, _, _ = dims = _latent_dims(params, states)
-    params = [p.detach().contiguous() for p in params]
-    states = _tensor(states, (s, b, d))
-    logits, out = torch.empty(s, b, z), torch.empty(s, b, z, d)
-    rc = lib.latent_forward(*dims, _pointers(params), _ptr(states), _ptr(logits), _ptr(out))
-    if rc != 0:
-        raise MemoryError("latent_forward: out of memory")
-    return logits, out
-
-
-@dataclass(frozen=True)
-class LatentStep:
-    """What ``latent_step`` computed for S seeds (its gradients are in the ``grads`` given)."""
-
-    logits: torch.Tensor
-    """(S, B, |Z|) policy logits"""
-    probs: torch.Tensor
-    """(S, B, |Z|) their softmax"""
-    predictions: torch.Tensor
-    """(S, B, |Z|, D) the generator's predicted deltas"""
-    winners: torch.Tensor
-    """(S, B) int64: the best prediction's z (Eq. 5)"""
-    losses: torch.Tensor
-    """(S, 4) float64 batch means: L_min (Eq. 5), L_exp (Eq. 6), and Eq. 9's dynamics and
-    policy terms (zero without labels)"""
-
-
-def latent_step(
-    params: Sequence[torch.Tensor],
-    grads: Sequence[torch.Tensor],
-    states: torch.Tensor,
-    deltas: torch.Tensor,
-    labels: torch.Tensor | None,
-    coefficients: tuple[float, float, float],
-) -> LatentStep:
-    """One training step's forward, objective and backward for S stacked latent models.
-
-    The objective of seed s is ``c_min L_min + c_exp L_exp + c_pre L_pre`` on its batch of
-    (S, B, D) states and deltas, with (S, B) cluster labels for L_pre (Eq. 9; guided ILPO-MP's
-    Eq. 10 is c_pre = 1 - e/N) or None. Each parameter's gradient is written into ``grads``
-    (same shapes), every element of it.
-    """
-    lib = library()
-    assert lib is not None, "check library() first"
-    s, b, d, _, _, z, _, _ = dims = _latent_dims(params, states)
-    params = [p.detach().contiguous() for p in params]
-    for p, g in zip(params, grads, strict=True):
-        if g.shape != p.shape or not g.is_contiguous() or g.dtype != torch.float32:
-            raise ValueError(f"a gradient buffer of shape {tuple(g.shape)} for {tuple(p.shape)}")
-    states, deltas = _tensor(states, (s, b, d)), _tensor(deltas, (s, b, d))
-    if labels is not None:
-        labels = _tensor(labels, (s, b), torch.int64)
-        _check_range("labels", labels, z)
-    c = torch.tensor(coefficients, dtype=torch.float64)
-    logits, probs, out = torch.empty(s, b, z), torch.empty(s, b, z), torch.empty(s, b, z, d)
-    winners, losses = torch.empty(s, b, dtype=torch.int64), torch.empty(s, 4, dtype=torch.float64)
-    rc = lib.latent_step(
-        *dims, _pointers(params), _ptr(states), _ptr(deltas), _ptr(labels), _ptr(c),
-        _pointers(grads), _ptr(logits), _ptr(probs), _ptr(out), _ptr(winners), _ptr(losses),
-    )  # fmt: skip
-    if rc != 0:
-        raise MemoryError("latent_step: out of memory")
-    return LatentStep(logits, probs, out, winners, losses)
+        return getattr(ops, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

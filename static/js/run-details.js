@@ -93,8 +93,16 @@ export function renderSummary(el, run) {
         .map(([k, v]) => `${k} ${fmtDuration(v)}`)
         .join(" · "),
     );
+  if (s.native)
+    add("Loops", nativePath(s.native), "ilpo.native's compiled loops or torch's (they differ at float rounding)");
   if (s.stopped) add("Stopped", s.stopped);
   replace(el, h("table.kv", h("tbody", rows)));
+}
+
+/** A run's ``native`` record in a few words: "native · avx2 · e3e0cc45…" or "torch (why)". */
+export function nativePath(n) {
+  if (n.path === "native") return ["native", n.variant, n.sha256].filter(Boolean).join(" · ");
+  return n.reason ? `torch (${n.reason})` : "torch";
 }
 
 export function renderConfig(el, run, defaults) {
