@@ -149,7 +149,9 @@ class NativeReport(BaseModel):
     path: Literal["native", "torch"]
     """``native``: ``ilpo.native``'s compiled loops where they take the pass; ``torch``: none."""
     reason: str | None = None
-    """Why ``torch``: no library, ILPO_NATIVE=0, more than one torch thread, a GPU."""
+    """Why ``torch``: no library, ILPO_NATIVE=0, a GPU, a single run (no stacked seeds)."""
+    threads: int | None = None
+    """``native``: the threads the stacked seeds are split over (the run's torch threads)."""
     variant: str | None = None
     """The library's build (``avx2``, ``x86-64``, ``generic``), when one was loaded."""
     sha256: str | None = None

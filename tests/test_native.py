@@ -388,16 +388,38 @@ def test_cpu_flags_are_the_kernels_own() -> None:
     assert native.runnable(native.variants()[-1])  # the baseline runs everywhere
 
 
-def test_the_loops_serve_one_thread_only(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("threads", [2, 3, 8])  # 8 > 5 networks: one span each
+def test_with_more_threads_the_seeds_are_split_and_the_bits_stay(threads: int) -> None:
+    """Parallel over seeds: each span's networks compute as in one call, to the bit."""
     compiled()
-    x = torch.zeros(2, 2)
-    assert native.takes(x) and native.report().path == "native"
-    torch.set_num_threads(2)
-    assert not native.takes(x)
-    report = native.report()
-    assert report.path == "torch" and report.reason == "2 torch threads"
-    assert report.sha256 == native.loaded().sha256  # type: ignore[union-attr]
+    arns = stack(5, 4, 3, 2)
+    states, actions, latents = (
+        torch.randn(5, 7, 4),
+        torch.randint(2, (5, 7)),
+        torch.randint(3, (5, 7)),
+    )
+    model = LatentEnsemble.from_seeds([0, 1, 2, 3, 4], 4, 3, width=16)
+    params = [model.params[name.replace(".", "__")].detach() for name in model.names]
+    deltas, labels = torch.randn(5, 7, 4), torch.randint(3, (5, 7))
+    results = []
+    for n in (1, threads):
+        torch.set_num_threads(n)
+        assert native.takes(states) and native.report().path == "native"
+        assert native.report().threads == n
+        assert len(native.spans(5)) == min(n, 5)
+        grads = {k: torch.zeros_like(v) for k, v in arns.params.items()}
+        losses = native.arn_loss_grads(arns.params, grads, states, actions, latents)
+        greedy = native.arn_greedy(arns.params, states, latents)
+        latent_grads = [torch.zeros_like(p) for p in params]
+        step = native.latent_step(params, latent_grads, states, deltas, labels, (1.0, 0.5, 0.25))
+        results.append((losses, grads, greedy, latent_grads, step))
     torch.set_num_threads(1)
+    (l1, g1, a1, lg1, s1), (l2, g2, a2, lg2, s2) = results
+    assert torch.equal(l1, l2) and torch.equal(a1, a2)
+    assert all(torch.equal(g1[k], g2[k]) for k in g1)
+    assert all(torch.equal(x, y) for x, y in zip(lg1, lg2, strict=True))
+    for name in ("logits", "probs", "predictions", "winners", "losses"):
+        assert torch.equal(getattr(s1, name), getattr(s2, name)), name
     assert native.report("cuda").path == "torch"
 
 

@@ -32,10 +32,10 @@ package's ``prebuilt/`` directory, the cache) before it needs a compiler: a preb
 loads without one. Files are named by the sources' hash, so a stale build is never loaded.
 
 Where nothing is built and there is no compiler, it fails, or ``ILPO_NATIVE=0``, ``library()``
-is None and the callers compute the same with torch; they take these loops only when torch
-runs on one thread (``takes``: with more, torch's products use them and the loops would not).
-Each sums in its own order: results agree to float rounding (an argmax can differ only at a
-near tie), so a run records the path it took (``report()``, ``RunSummary.native``).
+is None and the callers compute the same with torch. With more than one torch thread the
+stacked networks are split over that many threads (``ops``: parallel over seeds). Each sums
+in its own order: results agree to float rounding (an argmax can differ only at a near tie),
+so a run records the path it took (``report()``, ``RunSummary.native``).
 """
 
 from __future__ import annotations
@@ -276,7 +276,7 @@ def probe() -> NativeReport:
 # package costs no torch import, so the service can ``probe()``.
 _OPS = (
     "takes", "report", "arn_greedy", "arn_loss_grads", "latent_forward", "latent_step",
-    "LatentStep", "GREEDY_ORDER", "UPDATE_ORDER",
+    "LatentStep", "GREEDY_ORDER", "UPDATE_ORDER", "spans",
 )  # fmt: skip
 
 

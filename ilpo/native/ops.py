@@ -1,11 +1,20 @@
 """``ilpo.native``'s loops on torch tensors: the checks before a C loop reads them, the
-calls, and whether a pass takes them (``takes``) or which path a run took (``report``)."""
+calls, and whether a pass takes them (``takes``) or which path a run took (``report``).
+
+Each loop is single-threaded and goes network by network (seed by seed), each independent of
+the others: with T torch threads the stacked networks are split into T contiguous spans, one
+call per span, on a pool of threads (ctypes lets go of the GIL during a call). The results are
+the same bits as one call's: each network's arithmetic does not depend on the split.
+"""
 
 from __future__ import annotations
 
 import ctypes
-from collections.abc import Mapping, Sequence
+import threading
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from itertools import pairwise
 
 import torch
 
@@ -14,11 +23,35 @@ from ilpo.native import _PTR, NativeReport, library, loaded
 
 
 def takes(*tensors: torch.Tensor) -> bool:
-    """Whether these loops take a pass over ``tensors``: all float32 on the CPU, torch on one
-    thread (the loops are single-threaded: with more threads torch's products get them), and
-    compiled."""
+    """Whether these loops take a pass over ``tensors``: all float32 on the CPU, and compiled."""
     cpu32 = all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
-    return cpu32 and torch.get_num_threads() == 1 and library() is not None
+    return cpu32 and library() is not None
+
+
+_pool: ThreadPoolExecutor | None = None
+_pool_lock = threading.Lock()
+
+
+def spans(n: int, threads: int | None = None) -> list[tuple[int, int]]:
+    """``n`` stacked networks in at most ``threads`` (torch's count) contiguous spans."""
+    k = max(1, min(torch.get_num_threads() if threads is None else threads, n))
+    bounds = [round(i * n / k) for i in range(k + 1)]
+    return [(a, b) for a, b in pairwise(bounds) if b > a]
+
+
+def _over_spans(n: int, call: Callable[[int, int], int]) -> int:
+    """``call(a, b)`` (a C loop over networks a..b-1, its return code) for each span, in
+    parallel where there are several; the first nonzero return code, else 0."""
+    global _pool
+    parts = spans(n)
+    if len(parts) == 1:
+        return call(*parts[0])
+    with _pool_lock:
+        if _pool is None or _pool._max_workers < len(parts):
+            _pool = ThreadPoolExecutor(len(parts), thread_name_prefix="ilpo-native")
+        pool = _pool
+    codes = list(pool.map(lambda span: call(*span), parts))
+    return next((rc for rc in codes if rc != 0), 0)
 
 
 def report(device: str | torch.device = "cpu") -> NativeReport:
@@ -30,10 +63,7 @@ def report(device: str | torch.device = "cpu") -> NativeReport:
     built = {"variant": found.variant, "sha256": found.sha256, "origin": found.origin}
     if torch.device(device).type != "cpu":
         return NativeReport(path="torch", reason=f"device {device}", **built)
-    threads = torch.get_num_threads()
-    if threads != 1:
-        return NativeReport(path="torch", reason=f"{threads} torch threads", **built)
-    return NativeReport(path="native", **built)
+    return NativeReport(path="native", threads=torch.get_num_threads(), **built)
 
 
 def _ptr(t: torch.Tensor | None) -> int | None:
@@ -119,10 +149,11 @@ def arn_greedy(
     if actions.numel() == 0:
         return actions
     before, after = GREEDY_ORDER[:6], GREEDY_ORDER[6:]  # greedy.c's order, the table between
-    rc = lib.arn_greedy(
-        n, r, *dims, _ptr(states), _ptr(latents), *[_ptr(p[name]) for name in before],
-        _ptr(table), *[_ptr(p[name]) for name in after], _ptr(actions),
-    )  # fmt: skip
+    rc = _over_spans(n, lambda i, j: lib.arn_greedy(
+        j - i, r, *dims, _ptr(states[i:j]), _ptr(latents[i:j]),
+        *[_ptr(p[name][i:j]) for name in before], None if table is None else _ptr(table[i:j]),
+        *[_ptr(p[name][i:j]) for name in after], _ptr(actions[i:j]),
+    ))  # fmt: skip
     if rc != 0:
         raise MemoryError("arn_greedy: out of memory")
     return actions
@@ -162,12 +193,12 @@ def arn_loss_grads(
     if b == 0:
         raise ValueError("an ARN update needs a batch of at least one row")
     losses = torch.empty(n)
-    rc = lib.arn_loss_grads(
-        n, b, *dims,
-        _pointers([checked[name] for name in UPDATE_ORDER]),
-        _pointers([grads[name] for name in UPDATE_ORDER]),
-        _ptr(states), _ptr(actions), _ptr(latents), _ptr(losses),
-    )  # fmt: skip
+    rc = _over_spans(n, lambda i, j: lib.arn_loss_grads(
+        j - i, b, *dims,
+        _pointers([checked[name][i:j] for name in UPDATE_ORDER]),
+        _pointers([grads[name][i:j] for name in UPDATE_ORDER]),
+        _ptr(states[i:j]), _ptr(actions[i:j]), _ptr(latents[i:j]), _ptr(losses[i:j]),
+    ))  # fmt: skip
     if rc != 0:
         raise MemoryError("arn_loss_grads: out of memory")
     return losses
@@ -205,7 +236,10 @@ def latent_forward(
     params = [p.detach().contiguous() for p in params]
     states = _tensor(states, (s, b, d))
     logits, out = torch.empty(s, b, z), torch.empty(s, b, z, d)
-    rc = lib.latent_forward(*dims, _pointers(params), _ptr(states), _ptr(logits), _ptr(out))
+    rc = _over_spans(s, lambda i, j: lib.latent_forward(
+        j - i, *dims[1:], _pointers([p[i:j] for p in params]), _ptr(states[i:j]),
+        _ptr(logits[i:j]), _ptr(out[i:j]),
+    ))  # fmt: skip
     if rc != 0:
         raise MemoryError("latent_forward: out of memory")
     return logits, out
@@ -257,10 +291,12 @@ def latent_step(
     c = torch.tensor(coefficients, dtype=torch.float64)
     logits, probs, out = torch.empty(s, b, z), torch.empty(s, b, z), torch.empty(s, b, z, d)
     winners, losses = torch.empty(s, b, dtype=torch.int64), torch.empty(s, 4, dtype=torch.float64)
-    rc = lib.latent_step(
-        *dims, _pointers(params), _ptr(states), _ptr(deltas), _ptr(labels), _ptr(c),
-        _pointers(grads), _ptr(logits), _ptr(probs), _ptr(out), _ptr(winners), _ptr(losses),
-    )  # fmt: skip
+    rc = _over_spans(s, lambda i, j: lib.latent_step(
+        j - i, *dims[1:], _pointers([p[i:j] for p in params]), _ptr(states[i:j]),
+        _ptr(deltas[i:j]), None if labels is None else _ptr(labels[i:j]), _ptr(c),
+        _pointers([g[i:j] for g in grads]), _ptr(logits[i:j]), _ptr(probs[i:j]),
+        _ptr(out[i:j]), _ptr(winners[i:j]), _ptr(losses[i:j]),
+    ))  # fmt: skip
     if rc != 0:
         raise MemoryError("latent_step: out of memory")
     return LatentStep(logits, probs, out, winners, losses)
