@@ -81,6 +81,7 @@ def test_every_paper_environment_has_a_stochastic_variant() -> None:
         "Acrobot-v1",
         "LunarLander-v3",
         "ilpo/Pong-v0",
+        "ilpo/Wimblepong-v0",
     }
 
 

@@ -43,7 +43,10 @@ from ilpo.data.datasets import (
 from ilpo.environments.registry import env_info
 
 #: The image environment of each vector environment whose recordings can be rendered.
-PIXEL_TWINS: dict[str, str] = {"ilpo/Pong-v0": "ilpo/PongPixels-v0"}
+PIXEL_TWINS: dict[str, str] = {
+    "ilpo/Pong-v0": "ilpo/PongPixels-v0",
+    "ilpo/Wimblepong-v0": "ilpo/WimblepongPixels-v0",
+}
 POOL = 4
 """Side of the mean-pooling window of the prior's reduction (64x64 -> 16x16)."""
 PCA_COMPONENTS = 50
@@ -57,6 +60,10 @@ def _renderer(vector_env: str) -> Callable[[np.ndarray], np.ndarray]:
         from ilpo.environments.pong import render_state
 
         return render_state
+    if vector_env == "ilpo/Wimblepong-v0":
+        from ilpo.environments.wimblepong import render_state as render_wimblepong
+
+        return render_wimblepong
     raise ValueError(
         f"no renderer for {vector_env!r}: pixel datasets are rendered from {', '.join(PIXEL_TWINS)}"
     )

@@ -90,6 +90,9 @@ _STOCHASTIC = {
     "ilpo/PongStochastic-v0": (_pong_stochastic, "ilpo/Pong-v0"),
 }
 
+#: Registered by ``ilpo.environments.wimblepong`` itself: the stochastic variant and its base.
+_WIMBLEPONG_STOCHASTIC = {"ilpo/WimblepongStochastic-v0": "ilpo/Wimblepong-v0"}
+
 _DESCRIPTIONS = {
     "CartPole-v1": "Balance a pole on a cart; 2 actions, solved at 500.",
     "MountainCar-v0": "Drive an underpowered car up a hill; 3 actions, sparse -1 per step.",
@@ -100,8 +103,19 @@ _DESCRIPTIONS = {
     "ilpo/AcrobotStochastic-v1": "Acrobot with uniform torque noise of +-0.5.",
     "ilpo/LunarLanderStochastic-v3": "LunarLander with random wind (10) and turbulence (1).",
     "ilpo/PongStochastic-v0": "Pong with +-50% uniform noise on the own paddle's speed.",
-    "ilpo/Pong-v0": "Two-player Pong from a 6-value vector against a scripted opponent.",
-    "ilpo/PongPixels-v0": "The same Pong from 64x64 grey pixels (previous and current frame).",
+    "ilpo/Pong-v0": (
+        "Our own two-player Pong variant (not the paper's: a taller paddle, a slower opponent, "
+        "a constant ball speed) from a 6-value vector."
+    ),
+    "ilpo/PongPixels-v0": "Our Pong variant from 64x64 grey pixels (previous and current frame).",
+    "ilpo/Wimblepong-v0": (
+        "The paper's two-player Pong (Wimblepong rules) from a 6-value vector against the "
+        "scripted opponent; no step limit."
+    ),
+    "ilpo/WimblepongPixels-v0": (
+        "The paper's Pong from pixels: its 200x200 frame as 64x64 grey (previous and current)."
+    ),
+    "ilpo/WimblepongStochastic-v0": "The paper's Pong with +-50% noise on the own paddle's speed.",
 }
 
 #: Environments with a shipped expert, in the order the UI lists them.
@@ -111,13 +125,19 @@ PAPER_ENVS: tuple[str, ...] = (
     "Acrobot-v1",
     "LunarLander-v3",
     "ilpo/Pong-v0",
+    "ilpo/Wimblepong-v0",
     *_STOCHASTIC,
+    *_WIMBLEPONG_STOCHASTIC,
     "ilpo/PongPixels-v0",
+    "ilpo/WimblepongPixels-v0",
 )
 
 #: Image environments with an image latent model (``ilpo.networks.pixel``) and rendered datasets
 #: (``ilpo.data.pixels``): the vector twin whose recordings are drawn as their frames.
-PIXEL_ENVS: dict[str, str] = {"ilpo/PongPixels-v0": "ilpo/Pong-v0"}
+PIXEL_ENVS: dict[str, str] = {
+    "ilpo/PongPixels-v0": "ilpo/Pong-v0",
+    "ilpo/WimblepongPixels-v0": "ilpo/Wimblepong-v0",
+}
 
 
 def register_envs() -> None:
@@ -125,9 +145,10 @@ def register_envs() -> None:
     for env_id, (entry, _) in _STOCHASTIC.items():
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=entry)
-    from ilpo.environments import pong
+    from ilpo.environments import pong, wimblepong
 
     pong.register()
+    wimblepong.register()
 
 
 register_envs()
@@ -137,6 +158,8 @@ def expert_key(env_id: str) -> str | None:
     """The shipped expert for an environment, or None."""
     if env_id in _STOCHASTIC:
         return _STOCHASTIC[env_id][1]
+    if env_id in _WIMBLEPONG_STOCHASTIC:
+        return _WIMBLEPONG_STOCHASTIC[env_id]
     if env_id in PIXEL_ENVS:
         return PIXEL_ENVS[env_id]  # pixel Pong is recorded from the vector expert, rendered
     if env_id in PAPER_ENVS:

@@ -3,9 +3,9 @@
 ``make_vector_env(env_id, num_envs)`` returns a gymnasium ``VectorEnv`` with same-step
 autoreset (``AutoresetMode.SAME_STEP``), for every environment id the studio knows:
 
-- CartPole-v1, MountainCar-v0, Acrobot-v1, vector Pong and their stochastic variants run as
-  numpy arrays (``CartPoleVectorEnv`` etc.): the dynamics written for (N,) arrays, operation for
-  operation, so each sub-environment reproduces ``make_env(env_id)`` exactly (the tests check it
+- CartPole-v1, MountainCar-v0, Acrobot-v1, vector Pong, Wimblepong and their stochastic variants
+  run as numpy arrays (``CartPoleVectorEnv`` etc.): the dynamics written for (N,) arrays, operation
+  for operation, so each sub-environment reproduces ``make_env(env_id)`` exactly (the tests check it
   step by step). gymnasium's own ``CartPoleVectorEnv`` draws all sub-environments from one
   generator; here each has its own, as a list of separate environments would.
 - Anything else (LunarLander, pixel Pong) is a ``SyncVectorEnv`` of ``make_env`` with the same
@@ -40,7 +40,7 @@ from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ilpo.environments import pong
+from ilpo.environments import pong, wimblepong
 from ilpo.environments.registry import make_env
 
 
@@ -305,6 +305,87 @@ class PongVectorEnv(ClassicControlVectorEnv):
         return self._reward
 
 
+class WimblepongVectorEnv(ClassicControlVectorEnv):
+    """ilpo/Wimblepong-v0 (``ilpo.environments.wimblepong``) on (N, 10) states; ``noise``: the
+    agent's paddle-speed noise of the stochastic variant.
+
+    Each sub-environment draws from its own generator what ``WimblepongEnv`` draws, in its order:
+    the serve at a reset, the paddle noise once per step, the opponent's aim once per frame while
+    its episode goes on. Paddles, the ball's flight, goals and walls run on arrays; a hit (rare)
+    is reflected one sub-environment at a time with the scalar ``wimblepong.reflect``. Episodes
+    have no step limit, as the single environment's.
+    """
+
+    gym_env = wimblepong.WimblepongEnv
+    max_episode_steps = 2**62  # no limit: rallies end by the ball's speed-up
+    state_size = wimblepong.STATE_SIZE
+
+    def _initial_states(self, rngs: list[np.random.Generator]) -> tuple[np.ndarray, np.ndarray]:
+        states = np.array([wimblepong.initial_state(rng) for rng in rngs]).reshape(-1, 10)
+        return states, wimblepong.observe(states).reshape(-1, 6)
+
+    def _advance(self, actions: np.ndarray, noise: np.ndarray | None) -> np.ndarray:
+        w = wimblepong
+        speed = np.full(self.num_envs, w.PADDLE_SPEED)
+        if noise is not None:
+            speed = speed * (1.0 + noise)
+        move = np.select([actions == 1, actions == 2], [-speed, speed], 0.0)
+        self._reward = np.zeros(self.num_envs)
+        done = np.zeros(self.num_envs, dtype=bool)
+        lo, hi = w.PADDLE_H / 2, w.HEIGHT - w.PADDLE_H / 2
+        for _ in range(w.FRAME_SKIP):
+            on = np.flatnonzero(~done)  # an ended episode takes no more frames (nor draws)
+            if on.size == 0:
+                break
+            x = self.state[on]
+            aim = np.array([self._rngs[i].random() for i in on]) * 2 * w.AI_NOISE - w.AI_NOISE
+            new = x[:, w.AGENT] + move[on]
+            x[:, w.AGENT] = np.where((lo <= new) & (new <= hi), new, x[:, w.AGENT])
+            diff = x[:, w.OPP] - (x[:, w.BY] + aim)
+            step = np.where(np.abs(diff) < w.AI_DEAD_ZONE, 0.0, w.PADDLE_SPEED)
+            step = np.where(diff > 0, -step, step)
+            new = x[:, w.OPP] + step
+            x[:, w.OPP] = np.where((lo <= new) & (new <= hi), new, x[:, w.OPP])
+            reach_x = (w.PADDLE_W + w.BALL_SIZE) / 2
+            reach_y = (w.PADDLE_H + w.BALL_SIZE) / 2
+            for who, px, col, away in (
+                (1.0, w.AGENT_X, w.AGENT, 1.0),
+                (2.0, w.OPPONENT_X, w.OPP, -1.0),
+            ):
+                hit = (
+                    (x[:, w.LAST] != who)
+                    & (np.abs(x[:, w.BX] - px) < reach_x)
+                    & (np.abs(x[:, w.BY] - x[:, col]) < reach_y)
+                )
+                for j in np.flatnonzero(hit):
+                    x[j, w.VX], x[j, w.VY] = w.reflect(x[j, col], x[j, w.BY], away, x[j, w.SPEED])
+                    x[j, w.SPEED] += w.SPEED_UP
+                    x[j, w.LAST] = who
+            x[:, w.PBX], x[:, w.PBY] = x[:, w.BX], x[:, w.BY]
+            x[:, w.BX] += x[:, w.VX]
+            x[:, w.BY] += x[:, w.VY]
+            reward = np.where(
+                x[:, w.BX] <= w.LEFT_GOAL,
+                -w.REWARD,
+                np.where(x[:, w.BX] >= w.RIGHT_GOAL, w.REWARD, 0.0),
+            )
+            vy, by, half = x[:, w.VY], x[:, w.BY], w.BALL_SIZE // 2
+            wall = ((vy < 0) & (by - half - np.abs(vy) <= 0)) | (
+                (vy > 0) & (by + half + np.abs(vy) >= w.HEIGHT)
+            )
+            x[:, w.VY] = np.where(wall & (reward == 0), -vy, vy)
+            self.state[on] = x
+            self._reward[on] = reward
+            done[on] = reward != 0
+        return done
+
+    def _observe(self) -> np.ndarray:
+        return wimblepong.observe(self.state).reshape(-1, 6)
+
+    def _rewards(self, terminated: np.ndarray) -> np.ndarray:
+        return self._reward
+
+
 def _acrobot_obs(s: np.ndarray) -> np.ndarray:
     columns = [np.cos(s[:, 0]), np.sin(s[:, 0]), np.cos(s[:, 1]), np.sin(s[:, 1]), s[:, 2], s[:, 3]]
     return np.stack(columns, axis=1).astype(np.float32)
@@ -374,6 +455,8 @@ ARRAY_ENVS: dict[str, tuple[type[ClassicControlVectorEnv], float]] = {
     "ilpo/AcrobotStochastic-v1": (AcrobotVectorEnv, 0.5),
     "ilpo/Pong-v0": (PongVectorEnv, 0.0),
     "ilpo/PongStochastic-v0": (PongVectorEnv, 0.5),
+    "ilpo/Wimblepong-v0": (WimblepongVectorEnv, 0.0),
+    "ilpo/WimblepongStochastic-v0": (WimblepongVectorEnv, wimblepong.STOCHASTIC_PADDLE_NOISE),
 }
 
 
