@@ -26,6 +26,13 @@ CollapseSignal = Literal[
 ]
 """Window signals of ``ilpo.diagnostics.signals`` that a collapse rule can watch."""
 
+ObservationSpace = Literal["raw", "expert", "standardized"]
+"""The space of every state a run's models see (``ilpo.environments.observation``)."""
+PriorFeatures = Literal["raw", "standardized", "no-binary"]
+"""What the mode prior clusters (``ilpo.priors.prior_features``)."""
+RemapProtocol = Literal["separate-eval", "original"]
+"""How remapping evaluates (``ilpo.remapping.single``)."""
+
 #: Methods that need the clustering mode prior (Sec. 4.2, 4.3).
 MODE_PRIOR_METHODS: frozenset[str] = frozenset({"ilpo-mp", "guided"})
 Latents = int | Literal["auto", "paper"] | None
@@ -89,6 +96,10 @@ class RemapConfig(FrozenConfig):
     repeats: Annotated[int, Field(ge=1, le=100)] = 1
     """Independent remapping runs of the one latent policy, each with a fresh ARN (the paper
     ran 25 per latent policy); the final return is the mean over all of them."""
+    protocol: RemapProtocol = "separate-eval"
+    """separate-eval: evaluate in an environment of its own, reset the training one at episode
+    ends; original: as the original ILPO's code, evaluate and then restart the training
+    environment, so the ARN learns from segments of at most eval_every steps."""
 
 
 class CollapseConfig(FrozenConfig):
@@ -195,6 +206,13 @@ class RunConfig(FrozenConfig):
     """Seed of the recorded dataset (the same data across training seeds, as in the paper)."""
     dataset: str | None = None
     """Path of a user's own state-only dataset file instead of recording one."""
+    observation: ObservationSpace = "raw"
+    """The space of every state the dataset, the latent model, the ARN and evaluation see: raw;
+    expert (the expert's own frozen VecNormalize statistics, MountainCar and Acrobot); or
+    standardized (the dataset's per-dimension mean and std)."""
+    prior_features: PriorFeatures = "raw"
+    """What the mode prior clusters: raw deltas s' - s; standardized deltas (per dimension);
+    or no-binary (standardized deltas without the 0/1 dimensions, e.g. LunarLander's legs)."""
     pretrain: PretrainConfig = PretrainConfig()
     """Pre-training (ILPO-MP and guided only)."""
     latent: LatentConfig = LatentConfig()
@@ -242,6 +260,20 @@ class RunConfig(FrozenConfig):
     def _dataset_path(self) -> RunConfig:
         if self.dataset is not None and not self.dataset.strip():
             raise ValueError("dataset: empty path")
+        return self
+
+    @model_validator(mode="after")
+    def _observation_space(self) -> RunConfig:
+        from ilpo.environments.observation import check_observation_space
+
+        from ilpo.environments.registry import env_info
+
+        check_observation_space(self.observation, self.env)
+        if self.prior_features != "raw" and env_info(self.env).pixels:
+            raise ValueError(
+                f"prior_features {self.prior_features!r}: image environments ({self.env}) "
+                "cluster their fixed pooled-PCA reduction; use 'raw'"
+            )
         return self
 
     @model_validator(mode="after")

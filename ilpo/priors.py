@@ -136,3 +136,37 @@ def cluster_labels(deltas: np.ndarray, k: int) -> np.ndarray:
     points = as_points(deltas, "deltas")
     _check_k(k, points.shape[0])
     return Dendrogram(points).cut(k)
+
+
+def binary_dimensions(states: np.ndarray) -> np.ndarray:
+    """Indices of the state dimensions that only take the values 0 and 1 (contact flags)."""
+    flat = np.asarray(states).reshape(len(states), -1)
+    return np.flatnonzero(np.all((flat == 0) | (flat == 1), axis=0))
+
+
+def prior_features(
+    points: np.ndarray, features: str = "raw", states: np.ndarray | None = None
+) -> np.ndarray:
+    """What the mode prior clusters, from the prior's points (vector deltas s' - s).
+
+    ``raw``: the points as they are (Alg. 1); ``standardized``: each dimension divided by its
+    standard deviation (on raw MountainCar deltas the action barely moves the Ward clusters);
+    ``no-binary``: standardized, without the dimensions whose states are 0/1 (``states``
+    given; LunarLander's leg flags make junk clusters).
+    """
+    if features == "raw":
+        return points
+    if features not in ("standardized", "no-binary"):
+        raise ValueError(
+            f"unknown prior features {features!r}; one of raw, standardized, no-binary"
+        )
+    x = np.asarray(points, dtype=np.float64).reshape(len(points), -1)
+    if features == "no-binary":
+        if states is None:
+            raise ValueError("prior features 'no-binary' need the states to find 0/1 dimensions")
+        keep = np.setdiff1d(np.arange(x.shape[1]), binary_dimensions(states))
+        if keep.size == 0:
+            raise ValueError("prior features 'no-binary': every dimension is binary")
+        x = x[:, keep]
+    std = x.std(axis=0)
+    return (x - x.mean(axis=0)) / np.where(std > 0, std, 1.0)

@@ -1,4 +1,9 @@
-"""A two-player Pong against a scripted opponent, from a state vector or from pixels.
+"""Our own two-player Pong variant against a scripted opponent, from a state vector or pixels.
+
+This is not the paper's Pong (that is ``ilpo/Wimblepong-v0``, ``ilpo.environments.wimblepong``):
+here the paddles are twice as tall, the opponent is slower than the ball, the ball's speed is
+constant, bounces reach 60 degrees and episodes stop at 1,000 steps, so a ball-tracking
+heuristic wins almost every point. It stays as a second, easier Pong.
 
 Follows the design of the ILPO-MP authors' group's public environment (reference notes):
 actions stay/up/down, frame-skip 3, a 6-value observation in [-1, 1] (own paddle y, opponent

@@ -12,9 +12,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import numpy as np
+
+if TYPE_CHECKING:
+    from ilpo.environments.observation import ObservationMap
 
 
 @dataclass(frozen=True)
@@ -225,11 +229,20 @@ def vector_twin(env_id: str) -> str:
     return PIXEL_ENVS.get(env_id, env_id)
 
 
-def make_env(env_id: str, seed: int | None = None) -> gym.Env:
-    """Creates an environment, seeding its action space for reproducible random actions."""
+def make_env(
+    env_id: str, seed: int | None = None, observation: ObservationMap | None = None
+) -> gym.Env:
+    """Creates an environment, seeding its action space for reproducible random actions.
+
+    ``observation``: the run's observation map (``ilpo.environments.observation``), applied to
+    everything it observes; None for raw observations."""
     env = gym.make(env_id)
     if seed is not None:
         env.action_space.seed(seed)
+    if observation is not None:
+        from ilpo.environments.observation import ObservedEnv
+
+        env = ObservedEnv(env, observation)
     return env
 
 

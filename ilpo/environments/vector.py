@@ -41,6 +41,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ilpo.environments import pong, wimblepong
+from ilpo.environments.observation import ObservationMap, ObservedVectorEnv
 from ilpo.environments.registry import make_env
 
 
@@ -460,12 +461,18 @@ ARRAY_ENVS: dict[str, tuple[type[ClassicControlVectorEnv], float]] = {
 }
 
 
-def make_vector_env(env_id: str, num_envs: int) -> VectorEnv:
-    """``num_envs`` copies of ``env_id`` with same-step autoreset (see the module docstring)."""
+def make_vector_env(
+    env_id: str, num_envs: int, observation: ObservationMap | None = None
+) -> VectorEnv:
+    """``num_envs`` copies of ``env_id`` with same-step autoreset (see the module docstring);
+    ``observation``: the run's observation map, as ``make_env`` applies it."""
+    env: VectorEnv
     if env_id in ARRAY_ENVS:
         cls, noise = ARRAY_ENVS[env_id]
-        return cls(num_envs, noise=noise)
-    return SyncVectorEnv(
-        [partial(make_env, env_id) for _ in range(num_envs)],
-        autoreset_mode=AutoresetMode.SAME_STEP,
-    )
+        env = cls(num_envs, noise=noise)
+    else:
+        env = SyncVectorEnv(
+            [partial(make_env, env_id) for _ in range(num_envs)],
+            autoreset_mode=AutoresetMode.SAME_STEP,
+        )
+    return env if observation is None else ObservedVectorEnv(env, observation)

@@ -36,10 +36,17 @@ import torch.nn.functional as F
 
 from ilpo import native
 from ilpo.config import RemapConfig
+from ilpo.environments.observation import ObservationMap
 from ilpo.environments.registry import env_info
 from ilpo.environments.vector import make_vector_env
 from ilpo.networks.vector import ActionRemapper, LatentModel, VectorEncoder, leaky
-from ilpo.remapping.single import RemapResult, eval_episode_seed, final_episode_seed, freeze
+from ilpo.remapping.single import (
+    RemapResult,
+    eval_episode_seed,
+    final_episode_seed,
+    freeze,
+    restart_seed,
+)
 from ilpo.training.callbacks import Callback, TrainingStopped
 from ilpo.training.memory import retain_freed_memory
 from ilpo.training.sinks import MetricsSink, NullSink
@@ -281,7 +288,12 @@ machine (12 x 25 MountainCar ARNs): two chunks of 150 take 0.7 of the time of on
 
 @torch.no_grad()
 def greedy_episodes(
-    env_id: str, latents: LatentStack, arns: ArnStack, seeds: Sequence[int], device: Device = "cpu"
+    env_id: str,
+    latents: LatentStack,
+    arns: ArnStack,
+    seeds: Sequence[int],
+    device: Device = "cpu",
+    observation: ObservationMap | None = None,
 ) -> np.ndarray:
     """One greedy episode per seed, all at once: a = argmax_a ARN(s, argmax_z pi(z|s)).
 
@@ -294,7 +306,7 @@ def greedy_episodes(
     model_bytes = per_model * sum(p[0].numel() * p.element_size() for p in arns.params.values())
     chunk = max(1, GREEDY_CHUNK_BYTES // model_bytes)
     if chunk >= latents.size or torch.device(device).type != "cpu":  # a CPU cache's concern
-        return _greedy_chunk(env_id, latents, arns, seeds, device)
+        return _greedy_chunk(env_id, latents, arns, seeds, device, observation)
     rows = len(seeds) // latents.size  # episodes per model
     returns = []
     for first in range(0, latents.size, chunk):
@@ -302,13 +314,20 @@ def greedy_episodes(
         nets = torch.arange(first * per_model, (first + len(models)) * per_model, device=device)
         part = seeds[first * rows : (first + len(models)) * rows]
         returns.append(
-            _greedy_chunk(env_id, latents.select(models), arns.select(nets), part, device)
+            _greedy_chunk(
+                env_id, latents.select(models), arns.select(nets), part, device, observation
+            )
         )
     return np.concatenate(returns)
 
 
 def _greedy_chunk(
-    env_id: str, latents: LatentStack, arns: ArnStack, seeds: Sequence[int], device: Device
+    env_id: str,
+    latents: LatentStack,
+    arns: ArnStack,
+    seeds: Sequence[int],
+    device: Device,
+    observation: ObservationMap | None = None,
 ) -> np.ndarray:
     """``greedy_episodes`` of one chunk. Finished episodes keep their return while the others go
     on (their sub-environments autoreset, their steps are ignored); once half the networks have
@@ -316,7 +335,7 @@ def _greedy_chunk(
     batches."""
     n_rows, per_arn = len(seeds), len(seeds) // arns.size
     per_model = n_rows // latents.size
-    env = make_vector_env(env_id, n_rows)
+    env = make_vector_env(env_id, n_rows, observation)
     try:
         obs, _ = env.reset(seed=list(seeds))
         returns = np.zeros(n_rows)
@@ -388,6 +407,7 @@ def remap_batched(
     callbacks: list[Callback] | None = None,
     log_every: int = 20,
     device: Device = "cpu",
+    observation: ObservationMap | None = None,
 ) -> list[list[RemapResult]]:
     """``remap_actions`` for every (model m, seed ``seeds[m][r]``) at once: results[m][r].
 
@@ -405,6 +425,7 @@ def remap_batched(
         out = _remap_group(
             [models[m] for m in group], env_id, config, [seeds[m] for m in group],
             [sinks[m] for m in group], [callbacks[m] for m in group], log_every, device,
+            observation,
         )  # fmt: skip
         for m, runs in zip(group, out, strict=True):
             results[m] = runs
@@ -491,6 +512,7 @@ def _remap_group(
     callbacks: list[Callback],
     log_every: int,
     device: Device,
+    observation: ObservationMap | None = None,
 ) -> list[list[RemapResult]]:
     """The loop of ``remap_actions`` for M models x R seeds of one architecture."""
     retain_freed_memory()  # the stacked tensors would page-fault in again every step
@@ -520,9 +542,8 @@ def _remap_group(
         return torch.as_tensor(obs, dtype=torch.float32, device=device).reshape(runs, obs_dim)
 
     def evaluate(step: int) -> None:
-        returns = greedy_episodes(
-            env_id, latents, arns, [eval_episode_seed(s, step) for s in run_seeds], device
-        )
+        eval_seeds = [eval_episode_seed(s, step) for s in run_seeds]
+        returns = greedy_episodes(env_id, latents, arns, eval_seeds, device, observation)
         for n, ret in enumerate(returns):
             curves[n].append((step, float(ret)))
         for n, sink in streamed.items():
@@ -530,7 +551,7 @@ def _remap_group(
 
     for cb in callbacks:
         cb.on_phase_start("remap", config.steps)
-    env = make_vector_env(env_id, runs)
+    env = make_vector_env(env_id, runs, observation)
     obs, _ = env.reset(seed=run_seeds)
     evaluate(0)
     try:
@@ -573,6 +594,9 @@ def _remap_group(
                 window_loss.clear()
             if step % config.eval_every == 0:
                 evaluate(step)
+                if config.protocol == "original":  # as remap_actions: restart after evaluating
+                    obs, _ = env.reset(seed=[restart_seed(s, step) for s in run_seeds])
+                    episode_return[:] = 0.0
             _check_callbacks(callbacks, "remap", step, config.steps)
     finally:
         env.close()
@@ -596,6 +620,7 @@ def final_evaluation_batched(
     seeds: list[list[int]],
     callbacks: list[Callback] | None = None,
     device: Device = "cpu",
+    observation: ObservationMap | None = None,
 ) -> list[list[list[float]]]:
     """``final_evaluation`` of every (model m, ARN ``arns[m][r]`` of seed ``seeds[m][r]``) at once.
 
@@ -615,8 +640,9 @@ def final_evaluation_batched(
         stack = ArnStack([arn for m in group for arn in arns[m]], device)
         episode_seeds = [final_episode_seed(seed, k) for seed in run_seeds for k in range(episodes)]
         flat = greedy_episodes(
-            env_id, LatentStack([models[m] for m in group], device), stack, episode_seeds, device
-        )
+            env_id, LatentStack([models[m] for m in group], device), stack, episode_seeds, device,
+            observation,
+        )  # fmt: skip
         per_run = flat.reshape(len(run_seeds), episodes).tolist()
         for m in group:
             returns[m], per_run = per_run[: len(seeds[m])], per_run[len(seeds[m]) :]

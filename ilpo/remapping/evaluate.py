@@ -7,6 +7,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
+from ilpo.environments.observation import ObservationMap
 from ilpo.environments.registry import env_info, make_env
 from ilpo.networks.pixel import PixelActionRemapper, PixelLatentModel
 from ilpo.networks.vector import ActionRemapper, LatentModel
@@ -14,9 +15,17 @@ from ilpo.networks.vector import ActionRemapper, LatentModel
 Policy = Callable[[np.ndarray], int]
 
 
-def run_episodes(env_id: str, act: Policy, episodes: int, seed: int) -> list[float]:
-    """Returns of ``episodes`` episodes; episode k is reset with seed ``seed + k``."""
-    env = make_env(env_id, seed=seed)
+def run_episodes(
+    env_id: str,
+    act: Policy,
+    episodes: int,
+    seed: int,
+    observation: ObservationMap | None = None,
+) -> list[float]:
+    """Returns of ``episodes`` episodes; episode k is reset with seed ``seed + k``.
+
+    ``observation``: the run's observation map, applied to what ``act`` sees."""
+    env = make_env(env_id, seed=seed, observation=observation)
     returns = []
     try:
         for k in range(episodes):

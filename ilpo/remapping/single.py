@@ -5,6 +5,13 @@ a = argmax_a ARN(s, argmax_z pi(z|s)), observes s', labels the transition with t
 action that explains it best, z* = argmin_z ||s' - (s + G(s, z))||, stores (s, a, z*) and
 takes one Adam step of cross-entropy on a replay batch. Every ``eval_every`` steps one greedy
 episode (not counted in the budget, not stored) gives a point of the return curve.
+
+``RemapConfig.protocol``: ``separate-eval`` evaluates in its own environment and resets the
+training one only at episode ends; ``original`` does as the original ILPO's loop, which
+evaluates in its training environment and then restarts it, so the ARN learns from segments of
+at most ``eval_every`` steps from fresh starts: after each evaluation the training environment
+is reset with ``restart_seed`` (the evaluation episode itself is reset with its own seed, so
+playing it in the training environment or in a copy is the same episode).
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from ilpo.config import RemapConfig
+from ilpo.environments.observation import ObservationMap
 from ilpo.environments.registry import env_info, make_env
 from ilpo.networks.pixel import (
     PixelActionRemapper,
@@ -34,6 +42,11 @@ EVAL_SEED_OFFSET = 1_000_000  # greedy evaluation episodes never reuse training 
 def eval_episode_seed(seed: int, step: int) -> int:
     """Reset seed of the greedy episode after ``step`` steps of remapping run ``seed``."""
     return EVAL_SEED_OFFSET + seed * 10_007 + step
+
+
+def restart_seed(seed: int, step: int) -> int:
+    """Reset seed of the training environment after the evaluation at ``step`` (``original``)."""
+    return 3 * EVAL_SEED_OFFSET + seed * 10_007 + step
 
 
 def final_episode_seed(seed: int, episode: int) -> int:
@@ -77,8 +90,11 @@ def remap_actions(
     sink: MetricsSink,
     callback: Callback,
     log_every: int,
+    observation: ObservationMap | None = None,
 ) -> RemapResult:
-    """Learns the ARN with ``config.steps`` environment steps; returns it and the curve."""
+    """Learns the ARN with ``config.steps`` environment steps; returns it and the curve.
+
+    ``observation``: the run's observation map, applied in training and evaluation alike."""
     info = env_info(env_id)
     check_model_fits(model, info.obs_shape, env_id)
     freeze(model)
@@ -111,13 +127,15 @@ def remap_actions(
 
     def evaluate(step: int) -> None:
         arn.eval()
-        (ret,) = run_episodes(env_id, agent, 1, seed=eval_episode_seed(seed, step))
+        (ret,) = run_episodes(
+            env_id, agent, 1, seed=eval_episode_seed(seed, step), observation=observation
+        )
         arn.train()
         curve.append((step, ret))
         sink.write(step, {"eval/return": ret})
 
     callback.on_phase_start("remap", config.steps)
-    env = make_env(env_id, seed=seed)
+    env = make_env(env_id, seed=seed, observation=observation)
     obs, _ = env.reset(seed=seed)
     episode_return = 0.0
     evaluate(0)
@@ -166,6 +184,9 @@ def remap_actions(
                 window_loss.clear()
             if step % config.eval_every == 0:
                 evaluate(step)
+                if config.protocol == "original":  # the cut segment is no episode return
+                    obs, _ = env.reset(seed=restart_seed(seed, step))
+                    episode_return = 0.0
             check_step(callback, "remap", step, config.steps)
     finally:
         env.close()
@@ -182,13 +203,15 @@ def final_evaluation(
     *,
     seed: int,
     callback: Callback,
+    observation: ObservationMap | None = None,
 ) -> list[float]:
     """The greedy returns after the budget; their mean is the run's final return."""
     callback.on_phase_start("eval", episodes)
     agent = LatentAgent(model, arn)
     returns = []
     for k in range(episodes):
-        returns.extend(run_episodes(env_id, agent, 1, seed=final_episode_seed(seed, k)))
+        episode_seed = final_episode_seed(seed, k)
+        returns.extend(run_episodes(env_id, agent, 1, episode_seed, observation=observation))
         check_step(callback, "eval", k + 1, episodes)
     callback.on_phase_end("eval")
     return returns

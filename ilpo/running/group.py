@@ -25,6 +25,7 @@ from typing import Any
 import torch
 
 from ilpo.config import RunConfig
+from ilpo.environments.observation import ObservationMap
 from ilpo.environments.registry import env_info
 from ilpo.networks.vector import LatentModel
 from ilpo.remapping.batched import final_evaluation_batched, remap_batched
@@ -91,6 +92,7 @@ def _remap_members(
     sinks: Sequence[MetricsSink],
     callbacks: Sequence[Callback],
     device: torch.device,
+    observation: ObservationMap | None = None,
 ) -> list[MemberRemap]:
     """The remapping stage of every member: all ``remap.repeats`` runs of all members at once
     (``ilpo.remapping.batched``: run for run what ``remap_actions`` does with the same seed)."""
@@ -104,6 +106,7 @@ def _remap_members(
         results = remap_batched(
             list(models), config.env, config.remap, seeds, sinks=list(sinks),
             callbacks=list(wrapped), log_every=config.log_every, device=device,
+            observation=observation,
         )  # fmt: skip
     except TrainingStopped as stop:  # every member asked to stop
         return [MemberRemap([], [], latch.stopped or str(stop)) for latch in latches]
@@ -120,6 +123,7 @@ def _evaluate_members(
     sinks: Sequence[MetricsSink],
     callbacks: Sequence[Callback],
     device: torch.device,
+    observation: ObservationMap | None = None,
 ) -> list[dict[str, Any] | str]:
     """The final greedy episodes of every remapped member, all at once: its ``RunSummary``
     fields, or why it stopped."""
@@ -132,7 +136,7 @@ def _evaluate_members(
         returns = final_evaluation_batched(
             list(models), [[r.arn for r in remap.results] for remap in remaps], config.env,
             config.remap.final_episodes, seeds=[remap.seeds for remap in remaps],
-            callbacks=list(wrapped), device=device,
+            callbacks=list(wrapped), device=device, observation=observation,
         )  # fmt: skip
     except TrainingStopped as stop:
         return [latch.stopped or str(stop) for latch in latches]
@@ -283,7 +287,7 @@ def _run_group(
     with timer.phase("remap"):
         remaps = _remap_members(
             [models[i] for i in live], pick(configs, live), pick(metrics, live),
-            pick(cbs, live), device,
+            pick(cbs, live), device, run_data.observation,
         )  # fmt: skip
     remapped = []
     for i, remap in zip(live, remaps, strict=True):
@@ -297,7 +301,7 @@ def _run_group(
         done = [i for i, _ in remapped]
         evaluated = _evaluate_members(
             [models[i] for i in done], pick(configs, done), [r for _, r in remapped],
-            pick(metrics, done), pick(cbs, done), device,
+            pick(metrics, done), pick(cbs, done), device, run_data.observation,
         )  # fmt: skip
         episodes = config.remap.final_episodes
         random = random_return(config.env, episodes) if done else 0.0  # the same for all seeds

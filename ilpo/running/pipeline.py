@@ -18,7 +18,7 @@ import random
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -30,11 +30,12 @@ from ilpo.data.datasets import Dataset, Transitions, get_dataset, load_dataset
 from ilpo.data.frames import write_frame_previews
 from ilpo.data.pixels import is_pixel_data, prior_points
 from ilpo.diagnostics.probe import ActionProbe, action_probe
+from ilpo.environments.observation import ObservationMap, observation_map, observe_transitions
 from ilpo.environments.registry import env_info, vector_twin
 from ilpo.networks.pixel import PixelLatentModel, check_model_fits, make_latent_model
 from ilpo.networks.vector import LatentModel, seeded_latent_model
 from ilpo.paper.tables import paper_latents
-from ilpo.priors import Dendrogram
+from ilpo.priors import Dendrogram, prior_features
 from ilpo.remapping.evaluate import random_return, run_episodes
 from ilpo.remapping.single import RemapResult, final_evaluation, remap_actions
 from ilpo.summary import (
@@ -141,6 +142,9 @@ class RunData:
     """Cluster pseudo-labels z^1 (Algorithm 1, line 2) for the methods with the mode prior."""
     probe: ActionProbe | None = None
     """The ground-truth probe (diagnostics only, never fed to training), when actions exist."""
+    observation: ObservationMap | None = None
+    """The run's observation map (``RunConfig.observation``): ``transitions`` are already in its
+    space, and remapping and evaluation apply it to every observation (None: raw)."""
 
     @property
     def obs_dim(self) -> int:
@@ -186,7 +190,9 @@ def prepare_data(
         callback.on_phase_start("dataset", 0)
         dataset, dataset_path = load_run_dataset(config, data_root, callback)
         callback.on_phase_end("dataset")
-    data = dataset.transitions
+    # One observation map for everything the models see (ilpo.environments.observation).
+    obs_map = observation_map(config.observation, config.env, dataset.transitions.states)
+    data = observe_transitions(dataset.transitions, obs_map)
     summary = DatasetSummary(
         path=dataset_path,
         size=len(dataset),
@@ -203,7 +209,7 @@ def prepare_data(
             # Algorithm 1, line 2: one Ward dendrogram of the transitions serves the
             # cluster-count selection and the pseudo-labels. Images are clustered after the
             # fixed pooled-PCA reduction of ilpo.data.pixels (vectors: the raw deltas).
-            points = prior_points(data)
+            points = prior_features(prior_points(data), config.prior_features, data.states)
             dendrogram = Dendrogram(points)
             n_latents, source = resolve_latents(config, points, n_actions, dendrogram, callback)
             callback.on_phase_end("clustering")
@@ -214,8 +220,9 @@ def prepare_data(
         assert dendrogram is not None
         labels = dendrogram.cut(n_latents)
     # Diagnostics only: the probe keeps its slice of the expert's actions to itself.
-    probe = action_probe(dataset, config.collapse.probe_size)
-    return RunData(data, summary, n_latents, source, labels, probe)
+    # (its states in the run's observation space, as the model sees them).
+    probe = action_probe(replace(dataset, transitions=data), config.collapse.probe_size)
+    return RunData(data, summary, n_latents, source, labels, probe, obs_map)
 
 
 def resolve_latents(
@@ -275,7 +282,11 @@ def repeat_seeds(config: RunConfig) -> list[int]:
 
 
 def remap_repeats(
-    model: LatentModel, config: RunConfig, metrics: MetricsSink, callback: Callback
+    model: LatentModel,
+    config: RunConfig,
+    metrics: MetricsSink,
+    callback: Callback,
+    observation: ObservationMap | None = None,
 ) -> tuple[list[RemapResult], list[int]]:
     """``config.remap.repeats`` independent remappings of the frozen latent policy.
 
@@ -289,7 +300,7 @@ def remap_repeats(
         phase = RepeatedPhase(callback, r, repeats)
         result = remap_actions(
             model, config.env, config.remap, seed=seed, sink=sink, callback=phase,
-            log_every=config.log_every,
+            log_every=config.log_every, observation=observation,
         )  # fmt: skip
         results.append(result)
     return results, seeds
@@ -302,6 +313,7 @@ def evaluate_repeats(
     seeds: list[int],
     metrics: MetricsSink,
     callback: Callback,
+    observation: ObservationMap | None = None,
 ) -> dict[str, Any]:
     """``RunSummary`` fields from greedy episodes after each remapping.
 
@@ -311,9 +323,11 @@ def evaluate_repeats(
     for r, (result, seed) in enumerate(zip(results, seeds, strict=True)):
         phase = RepeatedPhase(callback, r, len(results))
         episodes = config.remap.final_episodes
-        returns.append(
-            final_evaluation(model, result.arn, config.env, episodes, seed=seed, callback=phase)
-        )
+        agent_returns = final_evaluation(
+            model, result.arn, config.env, episodes, seed=seed, callback=phase,
+            observation=observation,
+        )  # fmt: skip
+        returns.append(agent_returns)
     return repeat_fields(config, results, seeds, returns, metrics)
 
 
@@ -432,11 +446,15 @@ def run_pipeline(
             summary["frames"] = write_frame_previews(model, data, out)
 
         with timer.phase("remap"):
-            results, seeds = remap_repeats(model, config, metrics, callback)
+            results, seeds = remap_repeats(model, config, metrics, callback, run_data.observation)
         torch.save(results[0].arn.state_dict(), out / "arn.pt")
 
         with timer.phase("eval"):
-            summary.update(evaluate_repeats(model, config, results, seeds, metrics, callback))
+            summary.update(
+                evaluate_repeats(
+                    model, config, results, seeds, metrics, callback, run_data.observation
+                )
+            )
             expert = expert_reference(config, config.remap.final_episodes)
             random = random_return(vector_twin(config.env), config.remap.final_episodes)
         summary.update(score_fields(summary["final_return"], expert, random))
