@@ -264,6 +264,38 @@ def cmd_expert_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_expert_calibrate(args: argparse.Namespace) -> int:
+    from ilpo.experts.references import SHIPPED_CALIBRATIONS, calibrated_noise, check_paper_noise
+
+    try:
+        check_paper_noise(args.env)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    root = SHIPPED_CALIBRATIONS.parent if args.ship else None
+    cal = calibrated_noise(args.env, episodes=args.episodes, seed=args.seed, root=root)
+    for noise, mean in cal.steps:
+        print(f"  noise {noise:.4f}: {mean:.1f}")
+    print(
+        f"{args.env}: noise {cal.noise:.4f} scores {cal.mean:.1f} +- {cal.ci95:.1f} (95 %) over "
+        f"{cal.episodes} episodes; the paper's noisy expert {cal.target:g}"
+    )
+    return 0
+
+
+def cmd_expert_references(args: argparse.Namespace) -> int:
+    from ilpo.environments.registry import check_env_id
+    from ilpo.experts.references import reference
+
+    check_env_id(args.env)
+    for policy in ("deterministic", "noisy", "random"):
+        ref = reference(args.env, policy, noise=args.noise, episodes=args.episodes)
+        label = f"noisy ({ref.noise:g})" if policy == "noisy" else policy
+        print(
+            f"{args.env} {label}: {ref.mean:.1f} +- {ref.ci95:.1f} (95 %, {ref.episodes} episodes)"
+        )
+    return 0
+
+
 def cmd_expert_list(args: argparse.Namespace) -> int:
     from ilpo.experts import shipped_experts
 
@@ -447,6 +479,21 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=int, default=20)
     ev.add_argument("--noise", type=float, default=0.2)
     ev.set_defaults(func=cmd_expert_eval)
+    cal = expert.add_parser(
+        "calibrate", help="the noise at which the expert scores the paper's noisy return"
+    )
+    cal.add_argument("--env", required=True)
+    cal.add_argument("--episodes", type=int, default=100)
+    cal.add_argument("--seed", type=int, default=40_000)
+    cal.add_argument("--ship", action="store_true", help="write it to the shipped calibrations")
+    cal.set_defaults(func=cmd_expert_calibrate)
+    refs = expert.add_parser(
+        "references", help="expert, noisy expert and random returns with 95 % intervals (cached)"
+    )
+    refs.add_argument("--env", required=True)
+    refs.add_argument("--episodes", type=int, default=100)
+    refs.add_argument("--noise", type=float, default=0.2)
+    refs.set_defaults(func=cmd_expert_references)
     expert.add_parser("list", help="shipped experts").set_defaults(func=cmd_expert_list)
 
     dataset = sub.add_parser("dataset", help="state-only datasets").add_subparsers(

@@ -192,8 +192,9 @@ class RunConfig(FrozenConfig):
     guided: ILPO-MP plus the decaying pre-training term during latent learning (Eq. 10)."""
     expert: ExpertKind = "deterministic"
     """Kind of expert demonstrations recorded from the shipped expert."""
-    noise: Annotated[float, Field(ge=0, le=1)] = 0.2
-    """Random-action probability of the noisy expert."""
+    noise: Annotated[float, Field(ge=0, le=1)] | Literal["paper"] = 0.2
+    """Random-action probability of the noisy expert, or 'paper': the level at which our
+    expert scores the paper's noisy return (MountainCar: -186; ilpo.experts.references)."""
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
     """Seed of network initialisation, batching, remapping and evaluation."""
     latents: Latents = None
@@ -263,9 +264,25 @@ class RunConfig(FrozenConfig):
         return self
 
     @model_validator(mode="after")
+    def _paper_noise(self) -> RunConfig:
+        if self.noise == "paper":
+            from ilpo.experts.references import check_paper_noise
+
+            check_paper_noise(self.env)
+        return self
+
+    @property
+    def resolved_noise(self) -> float:
+        """The noisy expert's random-action probability (``noise='paper'`` calibrated, cached)."""
+        if self.noise == "paper":
+            from ilpo.experts.references import calibrated_noise
+
+            return calibrated_noise(self.env).noise
+        return self.noise
+
+    @model_validator(mode="after")
     def _observation_space(self) -> RunConfig:
         from ilpo.environments.observation import check_observation_space
-
         from ilpo.environments.registry import env_info
 
         check_observation_space(self.observation, self.env)
@@ -297,7 +314,8 @@ class RunConfig(FrozenConfig):
         return DatasetConfig(
             env=vector_twin(self.env),
             expert=self.expert,
-            noise=self.noise,
+            # (a deterministic recording ignores the noise: no calibration for it)
+            noise=self.resolved_noise if self.expert == "noisy" else 0.0,
             size=self.dataset_size,
             seed=self.dataset_seed,
         )

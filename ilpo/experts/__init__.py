@@ -41,9 +41,10 @@ PPO_HYPERPARAMS: dict[str, dict[str, Any]] = {
         n_envs=8, n_timesteps=500_000, n_steps=256, batch_size=256, gae_lambda=0.95,
         gamma=0.99, n_epochs=10, ent_coef=0.01, learning_rate=3e-4,
     ),
-    # Not in the zoo: the paper's Pong, the settings of ours (a budget of ~20 min on one core).
+    # Not in the zoo: the paper's Pong with the settings of ours, at a budget that fits a few
+    # minutes of one core (the studio's 2-core machine is shared).
     "ilpo/Wimblepong-v0": dict(
-        n_envs=8, n_timesteps=1_500_000, n_steps=256, batch_size=256, gae_lambda=0.95,
+        n_envs=8, n_timesteps=500_000, n_steps=256, batch_size=256, gae_lambda=0.95,
         gamma=0.99, n_epochs=10, ent_coef=0.01, learning_rate=3e-4,
     ),
 }  # fmt: skip

@@ -270,7 +270,8 @@ def expert_reference(config: RunConfig, episodes: int) -> float | None:
     except (ValueError, FileNotFoundError):
         return None
     rng = np.random.default_rng(config.seed + 31_337)
-    act = expert.actor(config.expert, config.noise, rng, env_info(config.env).n_actions)
+    noise = config.resolved_noise if config.expert == "noisy" else 0.0
+    act = expert.actor(config.expert, noise, rng, env_info(config.env).n_actions)
     # The expert acts on vector states: a pixel env's reference is its vector twin's, the
     # same game with the same seeds.
     return float(np.mean(run_episodes(vector_twin(config.env), act, episodes, seed=30_000)))
