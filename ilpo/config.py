@@ -26,6 +26,13 @@ CollapseSignal = Literal[
 ]
 """Window signals of ``ilpo.diagnostics.signals`` that a collapse rule can watch."""
 
+ObservationSpace = Literal["raw", "expert", "standardized"]
+"""The space of every state a run's models see (``ilpo.environments.observation``)."""
+PriorFeatures = Literal["raw", "standardized", "no-binary"]
+"""What the mode prior clusters (``ilpo.priors.prior_features``)."""
+RemapProtocol = Literal["separate-eval", "original"]
+"""How remapping evaluates (``ilpo.remapping.single``)."""
+
 #: Methods that need the clustering mode prior (Sec. 4.2, 4.3).
 MODE_PRIOR_METHODS: frozenset[str] = frozenset({"ilpo-mp", "guided"})
 Latents = int | Literal["auto", "paper"] | None
@@ -90,6 +97,10 @@ class RemapConfig(FrozenConfig):
     repeats: Annotated[int, Field(ge=1, le=100)] = 1
     """Independent remapping runs of the one latent policy, each with a fresh ARN (the paper
     ran 25 per latent policy); the final return is the mean over all of them."""
+    protocol: RemapProtocol = "separate-eval"
+    """separate-eval: evaluate in an environment of its own, reset the training one at episode
+    ends; original: as the original ILPO's code, evaluate and then restart the training
+    environment, so the ARN learns from segments of at most eval_every steps."""
 
 
 class CollapseConfig(FrozenConfig):
@@ -182,8 +193,9 @@ class RunConfig(FrozenConfig):
     guided: ILPO-MP plus the decaying pre-training term during latent learning (Eq. 10)."""
     expert: ExpertKind = "deterministic"
     """Kind of expert demonstrations recorded from the shipped expert."""
-    noise: Annotated[float, Field(ge=0, le=1)] = 0.2
-    """Random-action probability of the noisy expert."""
+    noise: Annotated[float, Field(ge=0, le=1)] | Literal["paper"] = 0.2
+    """Random-action probability of the noisy expert, or 'paper': the level at which our
+    expert scores the paper's noisy return (MountainCar: -186; ilpo.experts.references)."""
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
     """Seed of network initialisation, batching, remapping and evaluation."""
     latents: Latents = None
@@ -196,6 +208,13 @@ class RunConfig(FrozenConfig):
     """Seed of the recorded dataset (the same data across training seeds, as in the paper)."""
     dataset: str | None = None
     """Path of a user's own state-only dataset file instead of recording one."""
+    observation: ObservationSpace = "raw"
+    """The space of every state the dataset, the latent model, the ARN and evaluation see: raw;
+    expert (the expert's own frozen VecNormalize statistics, MountainCar and Acrobot); or
+    standardized (the dataset's per-dimension mean and std)."""
+    prior_features: PriorFeatures = "raw"
+    """What the mode prior clusters: raw deltas s' - s; standardized deltas (per dimension);
+    or no-binary (standardized deltas without the 0/1 dimensions, e.g. LunarLander's legs)."""
     pretrain: PretrainConfig = PretrainConfig()
     """Pre-training (ILPO-MP and guided only)."""
     latent: LatentConfig = LatentConfig()
@@ -246,6 +265,36 @@ class RunConfig(FrozenConfig):
         return self
 
     @model_validator(mode="after")
+    def _paper_noise(self) -> RunConfig:
+        if self.noise == "paper":
+            from ilpo.experts.references import check_paper_noise
+
+            check_paper_noise(self.env)
+        return self
+
+    @property
+    def resolved_noise(self) -> float:
+        """The noisy expert's random-action probability (``noise='paper'`` calibrated, cached)."""
+        if self.noise == "paper":
+            from ilpo.experts.references import calibrated_noise
+
+            return calibrated_noise(self.env).noise
+        return self.noise
+
+    @model_validator(mode="after")
+    def _observation_space(self) -> RunConfig:
+        from ilpo.environments.observation import check_observation_space
+        from ilpo.environments.registry import env_info
+
+        check_observation_space(self.observation, self.env)
+        if self.prior_features != "raw" and env_info(self.env).pixels:
+            raise ValueError(
+                f"prior_features {self.prior_features!r}: image environments ({self.env}) "
+                "cluster their fixed pooled-PCA reduction; use 'raw'"
+            )
+        return self
+
+    @model_validator(mode="after")
     def _paper_latents(self) -> RunConfig:
         if self.latents == "paper" and paper_latents(self.env, self.expert) is None:
             raise ValueError(
@@ -266,7 +315,8 @@ class RunConfig(FrozenConfig):
         return DatasetConfig(
             env=vector_twin(self.env),
             expert=self.expert,
-            noise=self.noise,
+            # (a deterministic recording ignores the noise: no calibration for it)
+            noise=self.resolved_noise if self.expert == "noisy" else 0.0,
             size=self.dataset_size,
             seed=self.dataset_seed,
         )
