@@ -61,8 +61,11 @@ def _free_port() -> int:
 
 
 @contextlib.contextmanager
-def _serve(root: Path, token: str | None = None) -> Iterator[str]:
-    """``python -m app.cli serve`` (uvicorn) on a free loopback port, fresh data dir and DB."""
+def _serve(
+    root: Path, token: str | None = None, env_extra: dict[str, str] | None = None
+) -> Iterator[str]:
+    """``python -m app.cli serve`` (uvicorn) on a free loopback port, fresh data dir and DB;
+    ``env_extra`` adds server settings (tests/ is importable, e.g. for a test pipeline)."""
     data = root / "data"
     port = _free_port()
     url = f"http://127.0.0.1:{port}"
@@ -71,7 +74,8 @@ def _serve(root: Path, token: str | None = None) -> Iterator[str]:
     if token:
         env["ILPO_STUDIO_TOKEN"] = token
     env["ILPO_DATA_DIR"] = str(data)
-    env["PYTHONPATH"] = str(REPO)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), str(REPO / "tests")])
+    env.update(env_extra or {})
     log_path = root / "server.log"
     args = [
         sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--data-dir", str(data),

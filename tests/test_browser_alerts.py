@@ -2,11 +2,18 @@
 MountainCar ILPO run (deterministic expert) collapses while the run page is open; the page
 raises a browser notification and shows the alert card; "Try the mode prior" opens the
 New-run form filled in for ILPO-MP with k from the dataset's analysis; "Stop the run" stops it.
+
+The page notifies only for a *live* collapse event, so the order matters: the run's worker
+waits at a gate (tests/gated_pipeline.py) until the page's stream is subscribed, the test
+then waits on the run's stored collapse event (failing with the reason when the run ends its
+latent phase without one) and only then on the page, which by then has had the event sent.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qsl, urlsplit
 
@@ -41,13 +48,51 @@ window.Notification = class {
 """
 
 
+TERMINAL = {"succeeded", "failed", "cancelled", "stopped", "crashed", "incomplete"}
+
+
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    with _serve(tmp_path_factory.mktemp("alerts")) as url:
+def gate(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The file whose creation lets the server's runs start training."""
+    return tmp_path_factory.mktemp("gate") / "open"
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory, gate: Path) -> Iterator[str]:
+    env = {"ILPO_STUDIO_PIPELINE": "gated_pipeline:gated_pipeline", "ILPO_TEST_GATE": str(gate)}
+    with _serve(tmp_path_factory.mktemp("alerts"), env_extra=env) as url:
         yield url
 
 
-def test_collapse_alert_notification_mode_prior_form_and_stop(server: str, browser: Any) -> None:
+def collapse_event(api: httpx.Client, run_id: int, timeout: float) -> dict[str, Any]:
+    """The run's first stored ``collapse`` event. Fails with the reason as soon as the run can
+    no longer collapse (its latent phase finished, or the run ended); ``timeout`` only guards
+    against a run that stops making progress."""
+    deadline = time.monotonic() + timeout
+    while True:
+        run = api.get(f"/api/runs/{run_id}").json()
+        events = api.get(f"/api/runs/{run_id}/events").json()  # read after the status
+        hit = [e for e in events if e["kind"] == "collapse"]
+        if hit:
+            return hit[0]
+        if any(e["kind"] == "phase" and e["message"] == "latent finished" for e in events):
+            pytest.fail(f"run #{run_id} did not collapse: its latent phase finished without it")
+        if run["status"] in TERMINAL:
+            pytest.fail(
+                f"run #{run_id} did not collapse: it ended {run['status']} "
+                f"({run.get('error') or 'no error'}) before any collapse event"
+            )
+        if time.monotonic() > deadline:
+            pytest.fail(
+                f"run #{run_id} did not collapse in {timeout} s: status {run['status']}, "
+                f"progress {run.get('progress')}"
+            )
+        time.sleep(0.2)
+
+
+def test_collapse_alert_notification_mode_prior_form_and_stop(
+    server: str, gate: Path, browser: Any
+) -> None:
     p = Page(browser, server)
     api = httpx.Client(base_url=server, timeout=10)
     # the dataset's analysis: its cluster-count selection gives k for the mode prior
@@ -68,8 +113,17 @@ def test_collapse_alert_notification_mode_prior_form_and_stop(server: str, brows
         "Page.removeScriptToEvaluateOnNewDocument", {"identifier": spy["identifier"]}
     )
     p.wait(lambda: p.find(".run-page"), 20, "the run page")
-    # the live collapse event: a notification and the alert card with its evidence
-    p.wait(lambda: p.js("return window.__notifications.length"), 120, "a browser notification")
+    # the page is subscribed to the run's stream and has read its log (events already in the
+    # log are not "live"): only now may the run start training
+    p.wait(lambda: p.finds(".conn[data-conn=live]"), 20, "the run's stream connected")
+    p.wait(lambda: p.js("return document.querySelector('pre.log').textContent"), 20, "the log")
+    assert api.get(f"/api/runs/{run['id']}").json()["status"] in ("queued", "running")
+    gate.touch()
+    # the run's collapse event, stored by the server (and sent on the stream the page holds)
+    event = collapse_event(api, run["id"], 180)
+    assert "mode collapse at latent step" in event["message"]
+    # the live collapse event on the page: a notification and the alert card with its evidence
+    p.wait(lambda: p.js("return window.__notifications.length"), 20, "a browser notification")
     note = p.js("return window.__notifications[0]")
     assert note["title"] == f"ILPO Studio: run #{run['id']} collapsed"
     assert "mode collapse at latent step" in note["body"]
