@@ -29,6 +29,11 @@ def fake_pipeline(
     pipeline it journals every point to ``out_dir/metrics.jsonl``. seed 13 raises;
     seed 7 ignores stop requests and SIGTERM (to test the forced kill). Writes
     ``FAKE_MARKS/<pid>.json`` with start/end times when ``FAKE_MARKS`` is set.
+
+    Orderings a test sets by event, not by timing: with ``FAKE_PEERS=n`` (and ``FAKE_MARKS``)
+    a worker starts its steps only once n workers have started (it proves n run at once);
+    with ``FAKE_HOLD=<dir>`` it holds after its last step until ``<dir>/release-<seed>``
+    exists (the run stays active as long as the test needs).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -37,6 +42,11 @@ def fake_pipeline(
     start = time.time()
     if config.seed == 7:
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if marks and os.environ.get("FAKE_PEERS"):
+        Path(marks).mkdir(parents=True, exist_ok=True)
+        (Path(marks) / f"{os.getpid()}.start").touch()
+        peers = int(os.environ["FAKE_PEERS"])
+        _wait_until(lambda: len(list(Path(marks).glob("*.start"))) >= peers)
     delay = float(os.environ.get("FAKE_STEP_SLEEP", "0.01"))
     steps = config.remap.steps
     status = "succeeded"
@@ -50,6 +60,8 @@ def fake_pipeline(
         if not callback.on_step("latent", step, steps) and config.seed != 7:
             status = "stopped"
             break
+    if os.environ.get("FAKE_HOLD"):
+        _wait_until((Path(os.environ["FAKE_HOLD"]) / f"release-{config.seed}").exists)
     callback.on_phase_end("latent")
     summary = {"status": status, "final_return": 42.0, "latents": 2, "steps": step}
     if status == "succeeded":
@@ -60,3 +72,10 @@ def fake_pipeline(
         Path(marks).mkdir(parents=True, exist_ok=True)
         (Path(marks) / f"{os.getpid()}.json").write_text(json.dumps([start, time.time()]))
     return summary
+
+
+def _wait_until(ready: Any, timeout: float = 120.0) -> None:
+    """Polls ``ready()``; gives up after ``timeout`` (the test's own assertion then fails)."""
+    deadline = time.monotonic() + timeout
+    while not ready() and time.monotonic() < deadline:
+        time.sleep(0.01)

@@ -1,4 +1,10 @@
-"""Fault tests with real server and worker processes (the fake pipeline: fast, no torch)."""
+"""Fault tests with real server and worker processes (the fake pipeline: fast, no torch).
+
+What must happen in an order is ordered by events, not by wall-clock deadlines a loaded
+machine breaks: a run that must still be active when the test acts is held at its end
+(``FAKE_HOLD``) until the test releases it; parallel workers meet at a start barrier
+(``FAKE_PEERS``); waits have generous timeouts that only catch a hang.
+"""
 
 from __future__ import annotations
 
@@ -31,24 +37,32 @@ def pid_of(run: dict[str, Any]) -> int:
     return int(run["worker_ref"].split(":")[1])
 
 
-def test_kill_9_worker_is_crashed_and_others_go_on(servers: Callable[..., Server]) -> None:
-    # given two runs training at once
-    server = servers(max_workers=2, fake=True).start()
+def test_kill_9_worker_is_crashed_and_others_go_on(
+    servers: Callable[..., Server], tmp_path: Path
+) -> None:
+    # given two runs training at once (both held at their end: active until released)
+    hold = tmp_path / "hold"
+    hold.mkdir()
+    server = servers(max_workers=2, fake=True, env={"FAKE_HOLD": str(hold)}).start()
     victim = server.submit(long_run(2000))
     other = server.submit(long_run(150, seed=1))
     running_victim = reporting(server, victim["id"], points=20)
     reporting(server, other["id"])
     # when the victim's worker is killed with SIGKILL
     os.kill(pid_of(running_victim), signal.SIGKILL)
-    # then it is marked crashed within seconds, with what it printed last
-    crashed = server.wait(victim["id"], ("crashed", "failed", "succeeded"), timeout=5)
+    # then it is marked crashed from its exit (SIGKILL; not from a heartbeat timeout, 30 s
+    # here), with what it printed last
+    crashed = server.wait(victim["id"], ("crashed", "failed", "succeeded"))
     assert crashed["status"] == "crashed"
     assert "SIGKILL" in crashed["error"]
+    assert "heartbeat" not in crashed["error"]
     assert "fake pipeline: 2000 steps" in crashed["log_tail"]
     # and its metrics so far are kept
     kept = server.http.get(f"/api/runs/{victim['id']}/metrics", params={"keys": "latent/loss_min"})
     assert len(kept.json()["series"]["latent/loss_min"]["steps"]) >= 10
     # and the other run goes on to succeed
+    assert server.run(other["id"])["status"] == "running"
+    (hold / "release-1").touch()
     assert server.wait(other["id"], ("succeeded", "failed", "crashed"))["status"] == "succeeded"
 
 
@@ -62,44 +76,52 @@ def test_a_failing_pipeline_is_failed_with_its_traceback(servers: Callable[..., 
 
 
 def test_cancel_stops_gracefully(servers: Callable[..., Server]) -> None:
-    server = servers(fake=True).start()
-    run = server.submit(long_run(5000))
+    # a grace no loaded machine runs out of: the worker must stop itself, never be killed
+    server = servers(fake=True, env={"ILPO_STUDIO_CANCEL_GRACE": "60"}).start()
+    run = server.submit(long_run(50_000))
     live = reporting(server, run["id"], points=10)
     resp = server.http.post(f"/api/runs/{run['id']}/cancel")
     assert resp.status_code == 202 and resp.json()["cancel_requested"] is True
-    done = server.wait(run["id"], ("cancelled", "crashed", "failed", "succeeded"), timeout=10)
+    done = server.wait(run["id"], ("cancelled", "crashed", "failed", "succeeded"))
     assert done["status"] == "cancelled"
     assert done["summary"]["status"] == "stopped"  # the pipeline ended itself cleanly
     events = server.http.get(f"/api/runs/{run['id']}/events").json()
     assert not any("killed" in e["message"] for e in events)
-    wait_for(lambda: not is_worker(pid_of(live)), timeout=5)
+    assert done["summary"]["steps"] < 50_000
+    wait_for(lambda: not is_worker(pid_of(live)), timeout=30)
 
 
 def test_cancel_kills_a_worker_that_ignores_it(servers: Callable[..., Server]) -> None:
     server = servers(fake=True, env={"ILPO_STUDIO_CANCEL_GRACE": "1"}).start()
-    run = server.submit(long_run(5000, seed=7))  # seed 7: ignores stop and SIGTERM
+    run = server.submit(long_run(50_000, seed=7))  # seed 7: ignores stop and SIGTERM
     live = reporting(server, run["id"], points=10)
     server.http.post(f"/api/runs/{run['id']}/cancel")
-    done = server.wait(run["id"], ("cancelled", "crashed", "failed", "succeeded"), timeout=10)
+    done = server.wait(run["id"], ("cancelled", "crashed", "failed", "succeeded"))
     assert done["status"] == "cancelled"
     events = server.http.get(f"/api/runs/{run['id']}/events").json()
     assert any("killed" in e["message"] for e in events)
-    wait_for(lambda: not is_worker(pid_of(live)), timeout=5)
+    wait_for(lambda: not is_worker(pid_of(live)), timeout=30)
 
 
-def test_server_restart_mid_run_adopts_the_worker(servers: Callable[..., Server]) -> None:
-    # given a run in progress
+def test_server_restart_mid_run_adopts_the_worker(
+    servers: Callable[..., Server], tmp_path: Path
+) -> None:
+    # given a run in progress (held at its end: it outlasts however slow the restart is)
     port = free_port()
-    first = servers(port=port, fake=True).start()
+    hold = tmp_path / "hold"
+    hold.mkdir()
+    env = {"FAKE_HOLD": str(hold)}
+    first = servers(port=port, fake=True, env=env).start()
     run = first.submit(long_run(400))
     live = reporting(first, run["id"], points=20)
     # when the server dies (kill -9) and a new one starts on the same data directory
     first.stop(signal.SIGKILL)
-    second = servers(port=port, fake=True).start()
+    second = servers(port=port, fake=True, env=env).start()
     # then the run is reconciled: its worker is adopted and finishes, no point lost or doubled
     adopted = second.run(run["id"])
     assert adopted["status"] == "running" and adopted["worker_ref"] == live["worker_ref"]
-    done = second.wait(run["id"], ("succeeded", "crashed", "failed"), timeout=30)
+    (hold / "release-0").touch()
+    done = second.wait(run["id"], ("succeeded", "crashed", "failed"))
     assert done["status"] == "succeeded", done
     assert done["metric_points"] == 2 * 400 + 1
     events = second.http.get(f"/api/runs/{run['id']}/events").json()
@@ -115,7 +137,7 @@ def test_server_restart_after_the_worker_died_marks_it_crashed(
     live = reporting(first, run["id"], points=5)
     first.stop(signal.SIGKILL)
     os.killpg(pid_of(live), signal.SIGKILL)
-    wait_for(lambda: not is_worker(pid_of(live)), timeout=5)
+    wait_for(lambda: not is_worker(pid_of(live)), timeout=30)
     second = servers(port=port, fake=True).start()
     done = second.run(run["id"])
     assert done["status"] == "crashed" and "server restarted" in done["error"]
@@ -125,9 +147,11 @@ def test_server_restart_after_the_worker_died_marks_it_crashed(
 def test_sixteen_submissions_all_finish_bounded(
     servers: Callable[..., Server], tmp_path: Path
 ) -> None:
-    # given a server running at most 3 workers
+    # given a server running at most 3 workers (each starts its steps once 2 have started:
+    # a 0.3 s run overlaps another however slowly the machine starts workers)
     marks = tmp_path / "marks"
-    server = servers(max_workers=3, fake=True, env={"FAKE_MARKS": str(marks)}).start()
+    env = {"FAKE_MARKS": str(marks), "FAKE_PEERS": "2"}
+    server = servers(max_workers=3, fake=True, env=env).start()
     # when 16 runs are submitted at once
     ids: list[int] = []
     lock = threading.Lock()
@@ -159,7 +183,8 @@ def test_sixteen_submissions_all_finish_bounded(
         return best
 
     assert max_overlap([(d["started_at"], d["finished_at"]) for d in done]) <= 3
-    worker_clock = [tuple(json.loads(p.read_text())) for p in marks.iterdir()]
+    assert len(list(marks.glob("*.start"))) == 16
+    worker_clock = [tuple(json.loads(p.read_text())) for p in marks.glob("*.json")]
     assert len(worker_clock) == 16
     assert 2 <= max_overlap(worker_clock) <= 3  # parallel, and bounded
 
