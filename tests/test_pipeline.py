@@ -13,6 +13,7 @@ import torch
 from ilpo.callbacks import Callback
 from ilpo.config import DatasetConfig
 from ilpo.data import Dataset, record_dataset, save_dataset
+from ilpo.evaluate import random_return
 from ilpo.pipeline import run_pipeline
 from ilpo.sinks import MemorySink, read_jsonl
 from ilpo.testing import tiny_run_config
@@ -20,7 +21,7 @@ from ilpo.testing import tiny_run_config
 
 @pytest.mark.parametrize("method", ["ilpo", "ilpo-mp", "guided"])
 def test_each_method_runs_end_to_end_on_cartpole(tmp_path: Path, method: str) -> None:
-    config = tiny_run_config(method=method)
+    config = tiny_run_config(method=method, remap={"final_episodes": 3})
     sink = MemorySink()
     summary = run_pipeline(config, tmp_path, sink=sink)
     assert summary.status == "succeeded"
@@ -30,6 +31,15 @@ def test_each_method_runs_end_to_end_on_cartpole(tmp_path: Path, method: str) ->
     assert written["final_return"] == summary.final_return > 0
     assert written["latents"] == 2
     assert written["expert_return"] == pytest.approx(500.0)
+    # even this tiny budget imitates: at least 1.5x the random policy's return (measured: 53
+    # to 141 against 26.7 on seeds 0-2 of every method), where an agent acting at random
+    # averages 22 and three random episodes exceed 40 about once in a hundred
+    assert written["random_return"] == pytest.approx(random_return("CartPole-v1", 3))
+    assert written["final_return"] > 1.5 * written["random_return"]
+    score = (written["final_return"] - written["random_return"]) / (
+        written["expert_return"] - written["random_return"]
+    )
+    assert written["normalized_score"] == pytest.approx(score)
     assert [p["step"] for p in written["return_curve"]] == [0, 30, 60]
     assert isinstance(written["collapse"]["collapsed"], bool)
     rows = read_jsonl(tmp_path / "metrics.jsonl")
