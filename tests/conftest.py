@@ -1,13 +1,30 @@
 """Shared fixtures: every test gets its own data directory; the browser tests share one
-Chromium session (tests/chromium.py)."""
+Chromium session (tests/chromium.py). One torch thread per test process."""
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
+
+# pytest-xdist runs one worker per core (scripts/test.sh): a second torch (OpenMP) thread per
+# worker only spins against the other worker and the servers' processes, which made the
+# model tests several times slower (tests/test_train.py: 142 s with 2 threads, 21 s with 1,
+# on a busy 2-core machine). Set before torch is imported; the servers and workers the tests
+# start inherit it (runs set their own ``threads`` anyway). An explicit setting is kept.
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if "torch" in sys.modules:  # imported before this file (a plugin): the env came too late
+        import torch
+
+        torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
 
 
 @pytest.fixture(autouse=True)
