@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
 from ilpo.callbacks import Callback, TrainingStopped
 from ilpo.config import CollapseConfig, LatentConfig, PretrainConfig
+from ilpo.data import Transitions
 from ilpo.models import LatentModel
 from ilpo.sinks import MemorySink
-from ilpo.testing import synthetic_dataset
+from ilpo.testing import FixedDynamicsModel, synthetic_dataset
 from ilpo.train import learn_latent_policy, pretrain
 
 
@@ -29,7 +31,11 @@ def test_pretraining_on_true_modes_learns_the_labels(data) -> None:
         callback=Callback(), log_every=10,
     )  # fmt: skip
     accuracy = sink.series("pretrain/label_accuracy")
-    assert accuracy[-1][1] > 0.9 > accuracy[0][1] - 0.5
+    # the first window (steps 1-10) is still far from the labels (0.55-0.65 on seeds 0-3,
+    # chance 1/3); 6 epochs later pi picks the labelled mode of more than 90% of samples
+    assert accuracy[0][1] < 0.75
+    assert accuracy[-1][1] > 0.9
+    assert accuracy[-1][1] > accuracy[0][1] + 0.2
     assert last["pretrain/loss_dynamics"] < sink.series("pretrain/loss_dynamics")[0][1]
     assert {
         "pretrain/loss_policy",
@@ -74,6 +80,35 @@ def test_guided_latent_learning_adds_a_decaying_pretrain_term(data) -> None:
     weights = [w for _, w in sink.series("latent/guidance_weight")]
     assert weights == pytest.approx([1.0, 0.75, 0.5, 0.25])
     assert "latent/loss_pretrain" in sink.metric_keys()
+
+
+def test_latent_learning_reports_eqs_5_and_6_by_value() -> None:
+    """A hand-computed case: G predicts [1, 0] for z = 0 and [0, 0] for z = 1 whatever the
+    state, pi is uniform (and barely moves at lr 1e-9), half the deltas are [1, 0] and half
+    [0, 1], one batch per epoch.
+    Eq. 5, min_z ||Delta - G(s, z)||^2: [1, 0] -> min(0, 1) = 0, [0, 1] -> min(2, 1) = 1;
+    L_min = 0.5 (the max would give 1.5). Eq. 6, ||Delta - (0.5 G_0 + 0.5 G_1)||^2 with the
+    expectation [0.5, 0]: 0.25 and 1.25; L_exp = 0.75."""
+    n = 64
+    rng = np.random.default_rng(0)
+    states = rng.normal(size=(n, 2)).astype(np.float32)
+    deltas = np.array([[1.0, 0.0], [0.0, 1.0]], dtype=np.float32)[np.arange(n) % 2]
+    transitions = Transitions(states, states + deltas, np.zeros(n, dtype=np.int32))
+    torch.manual_seed(0)
+    model = FixedDynamicsModel(np.array([[1.0, 0.0], [0.0, 0.0]]))
+    with torch.no_grad():
+        model.policy_head.weight.zero_()
+        model.policy_head.bias.zero_()
+    sink = MemorySink()
+    learn_latent_policy(
+        model, transitions, LatentConfig(epochs=3, batch_size=n, lr=1e-9), CollapseConfig(),
+        seed=0, sink=sink, callback=Callback(), log_every=1,
+    )  # fmt: skip
+    assert [v for _, v in sink.series("latent/loss_min")] == pytest.approx([0.5] * 3)
+    assert [v for _, v in sink.series("latent/loss_exp")] == pytest.approx([0.75] * 3, abs=1e-6)
+    assert [v for _, v in sink.series("latent/loss_total")] == pytest.approx([1.25] * 3, abs=1e-6)
+    # each z wins the min for its half of the deltas
+    assert sink.series("latent/min_wins/0")[0][1] == pytest.approx(0.5)
 
 
 class StopAt(Callback):
