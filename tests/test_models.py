@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -47,6 +48,17 @@ def test_weights_are_xavier_uniform_and_biases_zero() -> None:
     assert w.abs().max() > 0.9 * bound
     fc1_bound = math.sqrt(6 / (4 + 128))
     assert model.encoder.fc1.weight.abs().max() <= fc1_bound
+    # every Linear layer, the encoders' included: uniform on [-bound, bound] (a layer of
+    # zeros, or one left at PyTorch's default Kaiming bound, fails), its std bound / sqrt(3)
+    for net in (model, arn):
+        for name, m in net.named_modules():
+            if not isinstance(m, nn.Linear):
+                continue
+            fan_out, fan_in = m.weight.shape
+            bound = math.sqrt(6 / (fan_in + fan_out))
+            assert m.weight.abs().max() <= bound, name
+            assert m.weight.abs().max() > 0.9 * bound, name
+            assert m.weight.std().item() == pytest.approx(bound / math.sqrt(3), rel=0.2), name
 
 
 def test_reference_layer_sizes() -> None:
