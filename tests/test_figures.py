@@ -19,13 +19,24 @@ def _points(element: ET.Element, attribute: str = "points") -> list[tuple[float,
 
 
 @pytest.mark.parametrize(
-    ("low", "high"), [(-200.0, -106.7), (0.0, 1000.0), (1.0, 5.0), (0.013, 0.9), (3.0, 3.0)]
+    ("low", "high", "expected"),
+    [
+        (-200.0, -106.7, [-200, -150, -100]),
+        (0.0, 1000.0, [0, 500, 1000]),
+        (1.0, 5.0, [1, 2, 3, 4, 5]),
+        (0.013, 0.9, [0.0, 0.5, 1.0]),
+        (3.0, 3.0, [3.0]),
+    ],
 )
-def test_ticks_are_round_and_cover_the_range(low: float, high: float) -> None:
+def test_ticks_are_round_and_cover_the_range(
+    low: float, high: float, expected: list[float]
+) -> None:
     ticks = nice_ticks(low, high)
+    assert ticks == expected
     assert ticks[0] <= low and ticks[-1] >= high
     steps = {round(b - a, 9) for a, b in itertools.pairwise(ticks)}
     assert len(steps) <= 1  # evenly spaced
+    assert len(steps) == (0 if low == high else 1)  # a range gets at least two ticks
     for step in steps:
         mantissa = step / 10 ** math.floor(math.log10(step))
         assert round(mantissa, 6) in (1, 2, 5, 10)
