@@ -85,3 +85,22 @@ def test_healthy_verdict_reports_the_mean_of_the_last_window() -> None:
     verdict = detector.verdict()
     assert verdict.state == "healthy" and verdict.mean_unique_latents_end == pytest.approx(3.0)
     assert verdict.final_unique_latents == 4
+
+
+@pytest.mark.parametrize("n_latents", [2, 3, 8])
+def test_the_default_detector_flags_one_latent_for_500_batches_and_never_two(
+    n_latents: int,
+) -> None:
+    """The defaults of every run (CollapseConfig: threshold 1, window 500; paper Fig. 1b's
+    line at one latent), by behaviour: a run's detector built from the default config."""
+    from ilpo.config import CollapseConfig
+
+    assert (CollapseConfig().threshold, CollapseConfig().window) == (1, 500)
+    for detector in (CollapseDetector.from_config(CollapseConfig(), n_latents), CollapseDetector()):
+        # two latents per batch, however long: healthy
+        assert all(detector.update(step, 2) is None for step in range(1, 2001))
+        # one latent per batch: flagged on the 500th batch in a row, not before
+        events = [detector.update(step, 1) for step in range(2001, 2501)]
+        assert events == [None] * 499 + ["collapse"]
+        assert detector.verdict().first_collapse_step == 2001
+        assert detector.update(2501, 2) == "recovered"
