@@ -25,7 +25,7 @@ from app.security import GuardMiddleware
 from app.service import Conflict, Invalid, Studio
 from app.settings import Settings
 from app.wire import IngestBatch
-from ilpo.figures import COLORS_FILE
+from ilpo.paper.figures import COLORS_FILE
 
 DESCRIPTION = """Train, watch and diagnose imitation learning from observations with latent
 policies (ILPO, ILPO-MP, guided ILPO-MP). See docs/api.md for the SSE and ingest formats."""
