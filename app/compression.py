@@ -29,6 +29,11 @@ def install(app: FastAPI) -> None:
     app.add_middleware(GZipMiddleware, minimum_size=MIN_SIZE, compresslevel=6)
 
 
+def accepts_gzip(request: Request) -> bool:
+    """The client takes gzip (``Accept-Encoding``, as the gzip middleware reads it)."""
+    return "gzip" in request.headers.get("accept-encoding", "").lower()
+
+
 @dataclass(frozen=True)
 class Precompressed:
     raw: bytes

@@ -14,16 +14,18 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import OperationalError
 from starlette.concurrency import run_in_threadpool
 
 from app import __version__, compression
 from app.api import analyses, catalog, dashboard, ingest, paper, runs, sweeps, system
 from app.errors import ErrorMessage, SafeJSONResponse, document_common_errors
 from app.executors import Executor
+from app.limits import BodyLimitMiddleware, route_limit
 from app.security import GuardMiddleware
 from app.service import Conflict, Invalid, Studio
 from app.settings import Settings
-from app.wire import IngestBatch
+from app.wire import IngestBatch, json_problem
 
 DESCRIPTION = """Train, watch and diagnose imitation learning from observations with latent
 policies (ILPO, ILPO-MP, guided ILPO-MP). See docs/api.md for the SSE and ingest formats."""
@@ -41,8 +43,43 @@ def _invalid(_: Request, exc: Invalid) -> SafeJSONResponse:
 
 
 def _request_invalid(_: Request, exc: RequestValidationError) -> SafeJSONResponse:
-    """FastAPI's 422, rendered without failing on a non-finite input it echoes back."""
-    return SafeJSONResponse({"detail": jsonable_encoder(exc.errors())}, status_code=422)
+    """FastAPI's 422, rendered without failing on a non-finite input it echoes back. An
+    echoed input that is a container or text UTF-8 cannot hold is left out: echoing a body
+    nested thousands deep (or 1 MiB of it) back would cost what refusing it saved."""
+    errors = []
+    for error in exc.errors()[:20]:
+        echo = error.get("input")
+        if isinstance(echo, dict | list) or (isinstance(echo, str) and json_problem(echo)):
+            error = {k: v for k, v in error.items() if k != "input"}
+        errors.append(error)
+    return SafeJSONResponse({"detail": jsonable_encoder(errors)}, status_code=422)
+
+
+def _not_utf8(_: Request, exc: UnicodeEncodeError) -> SafeJSONResponse:
+    """Text UTF-8 cannot hold (a lone surrogate, ``"\\ud800"`` in JSON) that reached the
+    database or a reply through a field no validator guards: the request's fault, not a 500.
+    Nothing is stored: the database refuses the text before its transaction commits."""
+    msg = f"the request holds text that is not valid UTF-8 (a lone surrogate): {exc.reason}"
+    return SafeJSONResponse(
+        {"detail": [{"loc": ["body"], "msg": msg, "type": "value_error"}]}, status_code=422
+    )
+
+
+BUSY_RETRY_AFTER_S = 1
+
+
+def _database_busy(_: Request, exc: OperationalError) -> SafeJSONResponse:
+    """The database stayed locked past its busy timeout (another process writes to it):
+    503 with ``Retry-After``, which workers and ``StudioSink`` retry; any other
+    operational error stays a 500."""
+    text = str(exc.orig if exc.orig is not None else exc).lower()
+    if "locked" not in text and "busy" not in text:
+        raise exc
+    return SafeJSONResponse(
+        {"detail": "the database is busy (locked by another writer): retry shortly"},
+        status_code=503,
+        headers={"Retry-After": str(BUSY_RETRY_AFTER_S)},
+    )
 
 
 def create_app(settings: Settings | None = None, executor: Executor | None = None) -> FastAPI:
@@ -66,12 +103,16 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     )
     app.state.studio = studio
     app.state.settings = settings
+    # Inside the guard: a refused request is not read at all; an admitted one is counted.
+    app.add_middleware(BodyLimitMiddleware, limit=route_limit(settings))
     app.add_middleware(GuardMiddleware, token=settings.token, trusted_hosts=settings.trusted_hosts)
     compression.install(app)  # outermost: compresses what the guard lets through
     # The service's own errors, translated once for every route.
     app.add_exception_handler(Conflict, _conflict)  # type: ignore[arg-type]
     app.add_exception_handler(Invalid, _invalid)  # type: ignore[arg-type]
     app.add_exception_handler(RequestValidationError, _request_invalid)  # type: ignore[arg-type]
+    app.add_exception_handler(UnicodeEncodeError, _not_utf8)  # type: ignore[arg-type]
+    app.add_exception_handler(OperationalError, _database_busy)  # type: ignore[arg-type]
     for module in (dashboard, runs, sweeps, analyses, ingest, catalog, paper, system):
         app.include_router(module.router)
 

@@ -29,6 +29,7 @@ from app.wire import (  # noqa: F401  (the wire models, re-exported for the serv
     IngestProgress,
     IngestResponse,
     JobStatus,
+    PlainText,
     WorkerError,
 )
 from ilpo.config import DatasetConfig, RunConfig
@@ -323,9 +324,9 @@ class ExternalRunCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    name: str = PField(min_length=1, max_length=200)
-    env: str | None = PField(default=None, max_length=100)
-    method: str | None = PField(default=None, max_length=32)
+    name: PlainText = PField(min_length=1, max_length=200)
+    env: PlainText | None = PField(default=None, max_length=100)
+    method: PlainText | None = PField(default=None, max_length=32)
     config: FiniteJSON = PField(default_factory=dict)
 
 
@@ -341,8 +342,8 @@ class AnalysisCreate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    name: str | None = PField(default=None, max_length=200)
-    dataset_id: int | None = None
+    name: PlainText | None = PField(default=None, max_length=200)
+    dataset_id: int | None = PField(default=None, ge=1, le=2**63 - 1)
     recording: DatasetConfig | None = None
     config: FiniteJSON = PField(default_factory=dict)
     """Options of the library's AnalysisConfig (validated by the worker when the library's

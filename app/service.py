@@ -46,6 +46,7 @@ from app.queries import metric_reads, metric_writes
 from app.security import OutsideDataDir, confine
 from app.settings import Settings
 from app.supervisor import Supervisor, job_dir
+from app.wire import json_problem
 from ilpo.config import CollapseConfig, RunConfig
 
 if TYPE_CHECKING:
@@ -74,6 +75,25 @@ class Invalid(ValueError):
 def public(job: Job) -> JobPublic:
     """The API view of a job without its live flags (see ``Studio.view``)."""
     return RunPublic.of(job) if job.kind == JobKind.run.value else AnalysisPublic.of(job)
+
+
+LIST_CONFIG_BYTES = 16 * 1024
+"""Largest config a listing shows in full (a managed run's is about 2 KiB)."""
+
+
+def shown_config(job: Job, brief: bool) -> dict[str, Any]:
+    """What a view shows of a job's config: a stored one no reader could serialise (too
+    deep, not UTF-8: rows written before those were refused) is replaced by why, so one
+    bad row never fails the listings; ``brief``: an oversized one is replaced by its size."""
+    config = job.config if isinstance(job.config, dict) else {}
+    problem = json_problem(config)
+    if problem is not None:
+        return {"unreadable": f"this config cannot be shown: {problem}"}
+    if brief:
+        size = len(dumps(config))
+        if size > LIST_CONFIG_BYTES:
+            return {"omitted": f"a config of {size} bytes: GET /api/runs/{job.id} shows it"}
+    return config
 
 
 def digest(result: dict[str, Any], limit: int = 2000) -> dict[str, Any]:
@@ -142,9 +162,11 @@ class Studio:
         """The API view of a job; a run's with its live flags (one small query)."""
         return self.views([job])[0]
 
-    def views(self, jobs: list[Job]) -> list[JobPublic]:
+    def views(self, jobs: list[Job], brief: bool = False) -> list[JobPublic]:
         """API views of many jobs; the runs' live flags in one query for all of them. Paths
-        inside the data directory are shown relative to it (``uploads/x.npz``)."""
+        inside the data directory are shown relative to it (``uploads/x.npz``). ``brief``
+        (the listings): a config over ``LIST_CONFIG_BYTES`` is named, not served, so a page
+        of runs stays small whatever one external run stored."""
         for j in jobs:  # heartbeats are held in memory: show the newest one
             heard = self.supervisor.last_heard(j.id)  # type: ignore[arg-type]
             if heard is not None and (j.last_heartbeat or 0) < heard:
@@ -156,8 +178,9 @@ class Studio:
             view = RunPublic.of(j, live.get(j.id)) if j.kind == JobKind.run.value else public(j)  # type: ignore[arg-type]
             update = {
                 field: self.relative(getattr(view, field))
-                for field in ("config", "summary", "error", "log_tail")
+                for field in ("summary", "error", "log_tail")
             }
+            update["config"] = self.relative(shown_config(j, brief))
             out.append(view.model_copy(update=update))
         return out
 
@@ -229,6 +252,9 @@ class Studio:
             raise Invalid("dataset", str(exc)) from None
 
     def create_external_run(self, body: ExternalRunCreate) -> tuple[Job, str]:
+        # What the server itself reads of the free-form config is checked now, not when the
+        # first latents batch arrives (then every later batch would fail on it).
+        external_collapse(body.config)
         token = secrets.token_urlsafe(32)
         job = job_queries.create_job(
             self.db,
@@ -325,6 +351,22 @@ class Studio:
     ) -> bytes | None:
         """A reply of ``read_metrics`` checked moments ago: no thread, no query (hot path)."""
         return self.reads.fresh((job_id, tuple(patterns), after, before, n, digits))
+
+    def gzipped_metrics(
+        self,
+        job_id: int,
+        patterns: list[str],
+        after: int | None,
+        before: int | None,
+        n: int,
+        digits: int | None,
+        reply: bytes,
+        compute: bool = True,
+    ) -> bytes | None:
+        """``reply`` of that read gzipped, compressed once while the reply is cached
+        (``compute=False``: None unless that was done already)."""
+        key = (job_id, tuple(patterns), after, before, n, digits)
+        return self.reads.gzipped(key, reply, compute)
 
     def read_metrics(
         self,
@@ -485,12 +527,7 @@ class Studio:
         monitor = entry[0] if entry is not None else None
         for item in batch.latents:
             if monitor is None or monitor.n_latents != item.n_latents:
-                collapse = (job.config or {}).get("collapse") or {}
-                log_every = int((job.config or {}).get("log_every") or 10)
-                try:
-                    config = CollapseConfig.model_validate(collapse)
-                except ValueError as exc:  # pydantic's ValidationError is a ValueError
-                    raise Invalid("config.collapse", str(exc)) from exc
+                config, log_every = external_collapse(job.config or {})
                 monitor = LatentMonitor(item.n_latents, config, log_every)
             try:
                 window, happened = monitor.add(
@@ -572,6 +609,26 @@ class Studio:
                 dataset_queries.add_dataset(self.db, record)
             except Exception:  # a concurrent listing registered it first
                 log.debug("dataset %s already registered", rel)
+
+
+MAX_LOG_EVERY = 1_000_000
+
+
+def external_collapse(config: dict[str, Any]) -> tuple[CollapseConfig, int]:
+    """The collapse detector's settings of an external run's config (``collapse`` and
+    ``log_every``), or ``Invalid`` naming the field."""
+    try:
+        collapse = CollapseConfig.model_validate(config.get("collapse") or {})
+    except ValueError as exc:  # pydantic's ValidationError is a ValueError
+        raise Invalid("config.collapse", str(exc)) from None
+    log_every = config.get("log_every")
+    if log_every is None:
+        return collapse, 10
+    if isinstance(log_every, bool) or not isinstance(log_every, int):
+        raise Invalid("config.log_every", "log_every must be an integer (batches per window)")
+    if not 1 <= log_every <= MAX_LOG_EVERY:
+        raise Invalid("config.log_every", f"log_every must be between 1 and {MAX_LOG_EVERY}")
+    return collapse, log_every
 
 
 def _is_heartbeat(batch: IngestBatch) -> bool:

@@ -88,6 +88,9 @@ class Settings(BaseModel):
     """Largest dataset upload in bytes (larger: 413)."""
     ingest_limit: int = Field(32 * 1024 * 1024, ge=1024)
     """Largest ingest request body in bytes."""
+    body_limit: int = Field(1024 * 1024, ge=1024)
+    """Largest request body of every other route (run, sweep, analysis, external-run
+    requests) in bytes; counted as it streams in (larger: 413, see ``app.limits``)."""
     heartbeat_interval: float = Field(1.0, gt=0)
     """Seconds between a worker's heartbeats (empty ingest batches)."""
     heartbeat_timeout: float = Field(30.0, gt=0)

@@ -322,27 +322,32 @@ def cancel(studio: Studio, row: Sweep) -> int:
 
 
 def resume(studio: Studio, row: Sweep) -> list[Job]:
-    """New group jobs for the members that did not succeed; finished members are kept."""
+    """New group jobs for the members that did not succeed; finished members are kept.
+
+    The check (nothing active, something left) and the inserts are one transaction under
+    the writer lock: of concurrent resumes one creates the runs, the others find them
+    queued and are refused (409), never a second copy of every member."""
     from app.service import Conflict
 
     config = SweepConfig.model_validate(row.config)
-    jobs = jobs_of(studio.db, row.id)  # type: ignore[arg-type]
-    if any(j.status in ACTIVE for j in jobs):
-        raise Conflict(f"sweep {row.id} is still running: cancel it or let it finish first")
-    members = current_members(config, jobs)
-    todo = []
-    for group in config.groups():
-        seeds = [
-            s
-            for s in group.seeds
-            if (group.key, s) not in members
-            or members[(group.key, s)].status != JobStatus.succeeded.value
-        ]
-        if seeds:
-            todo.append((group, seeds))
-    if not todo:
-        raise Conflict(f"sweep {row.id} has nothing to resume: every member succeeded")
     with studio.db.write() as s:
+        stmt = select(Job).where(col(Job.sweep_id) == row.id).order_by(col(Job.id))
+        jobs = list(s.exec(stmt).all())
+        if any(j.status in ACTIVE for j in jobs):
+            raise Conflict(f"sweep {row.id} is still running: cancel it or let it finish first")
+        members = current_members(config, jobs)
+        todo = []
+        for group in config.groups():
+            seeds = [
+                seed
+                for seed in group.seeds
+                if (group.key, seed) not in members
+                or members[(group.key, seed)].status != JobStatus.succeeded.value
+            ]
+            if seeds:
+                todo.append((group, seeds))
+        if not todo:
+            raise Conflict(f"sweep {row.id} has nothing to resume: every member succeeded")
         created = _add_groups(s, studio, row, config, todo, row.name or f"sweep {row.id}")
         fresh = s.get(Sweep, row.id)
         if fresh is not None:

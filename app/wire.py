@@ -46,7 +46,11 @@ Int64 = Annotated[int, Field(ge=INT64_MIN, le=INT64_MAX)]
 """An integer the database can store (SQLite and Postgres BIGINT)."""
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 """A float that JSON can carry: NaN and +-Infinity are refused."""
-MetricKey = Annotated[str, StringConstraints(min_length=1, max_length=MAX_KEY_LENGTH)]
+MetricKey = Annotated[
+    str,
+    StringConstraints(min_length=1, max_length=MAX_KEY_LENGTH),
+    AfterValidator(lambda key: _plain_text(key)),
+]
 
 
 class JobStatus(StrEnum):
@@ -58,29 +62,106 @@ class JobStatus(StrEnum):
     crashed = "crashed"
 
 
+MAX_JSON_DEPTH = 32
+"""Deepest nesting of a free-form JSON value (configs, results): a deeper one is refused
+before anything is stored, since every later reader (the reply's serializer, a walk like
+this one) would have to recurse as deep."""
+MAX_TEXT = 10_000
+"""Characters kept of a worker's error message and of one shipped log line."""
+MAX_TRACEBACK = 100_000
+"""Characters kept of a worker's traceback (its head and its tail)."""
+
+
+def _lone_surrogate(text: str) -> bool:
+    # JSON's \ud800 escapes decode to lone surrogates, which UTF-8 (the database, the
+    # reply) cannot encode; only then does encoding fail, so the fast path is the encode.
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return True
+    return False
+
+
+def json_problem(value: Any, max_depth: int = MAX_JSON_DEPTH) -> str | None:
+    """What makes a free-form JSON value unstorable, or None: a NaN or +-Infinity, a string
+    or key with a lone surrogate, nesting deeper than ``max_depth``. Iterative, so a value
+    nested 100,000 deep costs a loop, not a RecursionError."""
+    stack: list[tuple[Any, tuple[Any, ...]]] = [(value, ())]
+    while stack:
+        item, path = stack.pop()
+        if isinstance(item, float):
+            if not math.isfinite(item):
+                at = ".".join(str(p) for p in path) or "the value"
+                return f"non-finite number (NaN or Infinity) at {at}: send null instead"
+        elif isinstance(item, str):
+            if _lone_surrogate(item):
+                at = ".".join(str(p) for p in path) or "the value"
+                return f"a string at {at} holds a lone UTF-16 surrogate (not valid UTF-8)"
+        elif isinstance(item, dict | list | tuple):
+            if len(path) >= max_depth:
+                at = ".".join(str(p) for p in path[:5])
+                return f"nested deeper than {max_depth} levels (at {at}...)"
+            if isinstance(item, dict):
+                for k, v in item.items():
+                    if isinstance(k, str) and _lone_surrogate(k):
+                        at = ".".join(str(p) for p in path) or "the top"
+                        return f"a key at {at} holds a lone UTF-16 surrogate (not valid UTF-8)"
+                    stack.append((v, (*path, k)))
+            else:
+                stack.extend((v, (*path, i)) for i, v in enumerate(item))
+    return None
+
+
 def non_finite_path(value: Any, path: tuple[Any, ...] = ()) -> tuple[Any, ...] | None:
     """Where (keys/indexes) a free-form JSON value holds NaN or +-Infinity; None if nowhere."""
-    if isinstance(value, float):
-        return None if math.isfinite(value) else path
-    if isinstance(value, dict):
-        for k, v in value.items():
-            found = non_finite_path(v, (*path, k))
-            if found is not None:
-                return found
-    elif isinstance(value, list | tuple):
-        for i, v in enumerate(value):
-            found = non_finite_path(v, (*path, i))
-            if found is not None:
-                return found
+    stack: list[tuple[Any, tuple[Any, ...]]] = [(value, path)]
+    while stack:
+        item, at = stack.pop()
+        if isinstance(item, float):
+            if not math.isfinite(item):
+                return at
+        elif isinstance(item, dict):
+            stack.extend((v, (*at, k)) for k, v in reversed(item.items()))
+        elif isinstance(item, list | tuple):
+            stack.extend((v, (*at, i)) for i, v in reversed(list(enumerate(item))))
     return None
 
 
 def _finite_json(value: Any) -> Any:
-    where = non_finite_path(value)
-    if where is not None:
-        at = ".".join(str(p) for p in where) or "the value"
-        raise ValueError(f"non-finite number (NaN or Infinity) at {at}: send null instead")
+    problem = json_problem(value)
+    if problem is not None:
+        raise ValueError(problem)
     return value
+
+
+def _plain_text(value: str) -> str:
+    if _lone_surrogate(value):
+        raise ValueError("the text holds a lone UTF-16 surrogate (not valid UTF-8)")
+    return value
+
+
+PlainText = Annotated[str, AfterValidator(_plain_text)]
+"""A string the database and a UTF-8 reply can hold (no lone surrogate)."""
+
+
+def _clip(limit: int) -> Any:
+    """Keeps the head and the tail of a text over ``limit`` characters (what a reader needs
+    of a huge message), and replaces what UTF-8 cannot encode."""
+
+    def clip(value: str) -> str:
+        if _lone_surrogate(value):
+            value = value.encode("utf-8", "replace").decode("utf-8")
+        if len(value) <= limit:
+            return value
+        cut = len(value) - limit
+        half = limit // 2
+        return f"{value[:half]}\n[... {cut} characters cut ...]\n{value[-half:]}"
+
+    return AfterValidator(clip)
+
+
+ClippedText = Annotated[str, _clip(MAX_TEXT)]
+ClippedTraceback = Annotated[str, _clip(MAX_TRACEBACK)]
 
 
 FiniteJSON = Annotated[dict[str, Any], AfterValidator(_finite_json)]
@@ -94,8 +175,8 @@ class IngestPoint(BaseModel):
 
 
 class IngestEvent(BaseModel):
-    kind: str = Field(max_length=32)
-    message: str = Field(max_length=10_000)
+    kind: PlainText = Field(max_length=32)
+    message: PlainText = Field(max_length=10_000)
     time: FiniteFloat | None = None
     """Seconds since the epoch; null: the server's time of arrival."""
 
@@ -124,14 +205,16 @@ class IngestLatents(BaseModel):
 
 
 class IngestProgress(BaseModel):
-    phase: str = Field(max_length=32)
+    phase: PlainText = Field(max_length=32)
     step: Int64 | None = None
     total: Int64 | None = None
 
 
 class WorkerError(BaseModel):
-    message: str
-    traceback: str | None = None
+    """Clipped, not refused: a worker must always be able to report how it ended."""
+
+    message: ClippedText
+    traceback: ClippedTraceback | None = None
 
 
 class IngestBatch(BaseModel):
@@ -144,7 +227,7 @@ class IngestBatch(BaseModel):
     events: list[IngestEvent] = Field(default_factory=list, max_length=MAX_EVENTS)
     latents: list[IngestLatents] = Field(default_factory=list, max_length=10_000)
     """Per-batch latent choices of an external latent-action model (``StudioSink.latents``)."""
-    logs: list[str] = Field(default_factory=list, max_length=MAX_LOG_LINES)
+    logs: list[ClippedText] = Field(default_factory=list, max_length=MAX_LOG_LINES)
     """Lines the worker printed (remote workers); appended to the job's log."""
     progress: IngestProgress | None = None
     result: FiniteJSON | None = None

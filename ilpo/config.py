@@ -91,12 +91,16 @@ class RemapConfig(FrozenConfig):
     ran 25 per latent policy); the final return is the mean over all of them."""
 
 
+COLLAPSE_STEPS_MAX = 10**9
+"""Bound of the detector's step counts: far beyond any run, well inside 64 bits."""
+
+
 class CollapseConfig(FrozenConfig):
     """Mode-collapse detector on the unique latent actions per batch (paper Fig. 1b)."""
 
-    threshold: Annotated[int, Field(ge=1)] = 1
+    threshold: Annotated[int, Field(ge=1, le=4096)] = 1  # |Z| is at most 4096
     """A batch counts as collapsed when the latent policy picks at most this many latents."""
-    window: Annotated[int, Field(ge=1)] = 500
+    window: Annotated[int, Field(ge=1, le=COLLAPSE_STEPS_MAX)] = 500
     """Consecutive collapsed batches after which the run is flagged."""
     on_collapse: Literal["continue", "stop"] = "continue"
     """What a flagged collapse does to the run: continue training, or stop it early."""
@@ -111,17 +115,17 @@ class CollapseConfig(FrozenConfig):
     """Voting signals flagged together that make a collapse (0: the unique latents alone)."""
     patience: Annotated[int, Field(ge=1, le=100_000)] = 5
     """Consecutive logging windows a signal must meet its rule before it is flagged."""
-    warmup: Annotated[int, Field(ge=0)] = 200
+    warmup: Annotated[int, Field(ge=0, le=COLLAPSE_STEPS_MAX)] = 200
     """Latent steps before the window signals may flag (the policy starts uniform)."""
-    effective_latents_below: Annotated[float, Field(ge=1)] = 1.5
+    effective_latents_below: Annotated[float, Field(ge=1, le=4096)] = 1.5
     """The perplexity signal flags when the effective number of latents in use, exp(H) (the
     normalized perplexity exp(H)/|Z| times |Z|), is at or below this: 1 is one latent."""
-    dead_after: Annotated[int, Field(ge=1)] = 100
+    dead_after: Annotated[int, Field(ge=1, le=COLLAPSE_STEPS_MAX)] = 100
     """Steps without being chosen after which a latent counts as dead; flagged when at most
     ``threshold`` latents are alive."""
     mi_below: Annotated[float, Field(ge=0, le=1)] = 0.05
     """Mutual-information proxy, as a fraction of log |Z|, at or below which pi is flagged."""
-    separation_below: Annotated[float, Field(ge=0)] = 0.05
+    separation_below: Annotated[float, Field(ge=0, le=1000)] = 0.05
     """Generator mode separation (pairwise delta distance / mean |delta|) flagged at or below."""
     gap_above: Annotated[float, Field(ge=0, le=1)] = 0.5
     """Total variation between choices and Eq. 5 min-winners flagged at or above (a warning)."""
@@ -129,7 +133,7 @@ class CollapseConfig(FrozenConfig):
     """Ground-truth probe NMI flagged at or below (diverse but useless latents)."""
     probe_size: Annotated[int, Field(ge=0, le=100_000)] = 256
     """States of the fixed slice the ground-truth probe scores (0: no probe); diagnostics only."""
-    probe_every: Annotated[int, Field(ge=1)] = 100
+    probe_every: Annotated[int, Field(ge=1, le=COLLAPSE_STEPS_MAX)] = 100
     """Latent steps between two probe scores (at the logging window that reaches them)."""
 
     @field_validator("signals", mode="before")

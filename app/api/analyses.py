@@ -49,7 +49,7 @@ def list_analyses(
         studio.db, JobKind.analysis, statuses=parse_statuses(status), env=env, limit=limit,
         offset=offset, newest_first=order == "newest",
     )  # fmt: skip
-    return Page(items=studio.views(items), total=total, limit=limit, offset=offset)  # type: ignore[arg-type]
+    return Page(items=studio.views(items, brief=True), total=total, limit=limit, offset=offset)  # type: ignore[arg-type]
 
 
 # Before "/{analysis_id}": a literal segment must win over the id.

@@ -14,12 +14,12 @@ from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from app.deps import RunDep, StudioDep
-from app.models import RunCreate, RunPublic
+from app.models import PlainText, RunCreate, RunPublic
 from app.queries import jobs as job_queries
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
-Tag = Annotated[str, Field(min_length=1, max_length=40)]
+Tag = Annotated[PlainText, Field(min_length=1, max_length=40)]
 
 
 class RunLabels(BaseModel):
@@ -27,7 +27,7 @@ class RunLabels(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    name: str | None = Field(default=None, max_length=200)
+    name: PlainText | None = Field(default=None, max_length=200)
     tags: list[Tag] | None = Field(default=None, max_length=20)
 
     @field_validator("tags")

@@ -13,7 +13,7 @@ from fastapi import APIRouter, HTTPException, Query, Request, Response
 from fastapi.responses import FileResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
-from app import deps
+from app import compression, deps
 from app.api.jobs import (
     MAX_ID,
     MAX_IDS,
@@ -122,7 +122,7 @@ def list_runs(
         offset=offset,
         newest_first=order == "newest",
     )
-    return Page(items=studio.views(items), total=total, limit=limit, offset=offset)  # type: ignore[arg-type]
+    return Page(items=studio.views(items, brief=True), total=total, limit=limit, offset=offset)  # type: ignore[arg-type]
 
 
 @router.get("/{run_id}", response_model=RunPublic, summary="One run")
@@ -158,6 +158,7 @@ def metric_keys(run: RunDep, studio: StudioDep) -> list[SeriesInfo]:
 async def metrics(
     run_id: JobId,
     studio: StudioDep,
+    request: Request,
     keys: Keys = None,
     after: Annotated[Step | None, Query(description="Only steps > after")] = None,
     before: Annotated[Step | None, Query(description="Only steps <= before")] = None,
@@ -177,7 +178,16 @@ async def metrics(
         body = await run_in_threadpool(
             _read_metrics, studio, run_id, patterns, after, before, max_points, digits
         )
-    return Response(body, media_type="application/json")
+    if len(body) >= compression.MIN_SIZE and compression.accepts_gzip(request):
+        # Compressed here, once per cached reply (the gzip middleware passes it through).
+        args = (run_id, patterns, after, before, max_points, digits, body)
+        gz = studio.gzipped_metrics(*args, compute=False)
+        if gz is None:
+            gz = await run_in_threadpool(studio.gzipped_metrics, *args)
+        assert gz is not None
+        headers = {"Content-Encoding": "gzip", "Vary": "Accept-Encoding"}
+        return Response(gz, media_type="application/json", headers=headers)
+    return Response(body, media_type="application/json", headers={"Vary": "Accept-Encoding"})
 
 
 def _read_metrics(

@@ -97,7 +97,7 @@ def sweep_runs(sweep_id: SweepId, studio: StudioDep) -> list[RunPublic]:
     """Every run of the sweep, older attempts included, oldest first."""
     row = _get(studio, sweep_id)
     jobs = sweeps.jobs_of(studio.db, row.id, JobKind.run)  # type: ignore[arg-type]
-    return studio.views(jobs)  # type: ignore[return-value]
+    return studio.views(jobs, brief=True)  # type: ignore[return-value]
 
 
 @router.delete(

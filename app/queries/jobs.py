@@ -76,7 +76,11 @@ def create_job(
     )
     with db.write() as s:
         s.add(job)
-        s.flush()
+        s.flush()  # where a database locked by another process makes us wait
+        if external:
+            # Heard from now, not before the wait: a run created after a 40 s lock must
+            # not be found silent (and crashed) the moment it is committed.
+            job.started_at = job.last_heartbeat = now()
         _add_event(s, job.id, "status", job.status, t)  # type: ignore[arg-type]
     return job
 

@@ -7,6 +7,7 @@ range queries, so it never scans a series' history.
 from __future__ import annotations
 
 import fnmatch
+import gzip
 import itertools
 import threading
 import time
@@ -228,7 +229,10 @@ class ReadCache:
     def __init__(self, max_bytes: int, fresh_s: float = 0.5) -> None:
         self.max_bytes = max_bytes
         self.fresh_s = fresh_s
-        self._data: OrderedDict[Hashable, tuple[float, Hashable, bytes]] = OrderedDict()
+        self._data: OrderedDict[Hashable, tuple[float, Hashable, bytes, bytes | None]] = (
+            OrderedDict()
+        )
+        """key -> (checked at, version, reply, the reply gzipped once asked for)"""
         self._writes: dict[int, float] = {}
         """job id -> when its series last changed (entries checked before are not fresh)."""
         self._size = 0
@@ -256,7 +260,7 @@ class ReadCache:
         with self._lock:
             hit = self._data.get(key)
             if hit is not None and hit[1] == version:
-                self._data[key] = (checked_at, version, hit[2])
+                self._data[key] = (checked_at, version, hit[2], hit[3])
                 self._data.move_to_end(key)
                 return hit[2]
             flight = self._flights.setdefault(key, threading.Lock())
@@ -274,16 +278,39 @@ class ReadCache:
                 self._flights.pop(key, None)
                 old = self._data.pop(key, None)
                 if old is not None:
-                    self._size -= len(old[2])
+                    self._size -= _held(old)
                 if len(value) <= self.max_bytes // 4:
-                    self._data[key] = (checked_at, version, value)
+                    self._data[key] = (checked_at, version, value, None)
                     self._size += len(value)
-                    while self._size > self.max_bytes:
-                        _, dropped = self._data.popitem(last=False)
-                        self._size -= len(dropped[2])
+                    self._evict()
         finally:
             flight.release()
         return value
+
+    def gzipped(self, key: Hashable, reply: bytes, compute: bool = True) -> bytes | None:
+        """``reply`` (what ``get`` or ``fresh`` returned for ``key``) gzipped: compressed
+        once per reply and kept beside it, so a hundred clients polling one series cost one
+        compression, not a hundred (gzip of a 2 MB reply takes 50-300 ms, serving it 3 ms).
+        ``compute=False``: None unless it is compressed already."""
+        with self._lock:
+            hit = self._data.get(key)
+            if hit is not None and hit[2] is reply and hit[3] is not None:
+                return hit[3]
+        if not compute:  # the event loop's question: only what is ready
+            return None
+        gz = gzip.compress(reply, compresslevel=GZIP_LEVEL, mtime=0)
+        with self._lock:
+            hit = self._data.get(key)
+            if hit is not None and hit[2] is reply and hit[3] is None:
+                self._data[key] = (*hit[:3], gz)
+                self._size += len(gz)
+                self._evict()
+        return gz
+
+    def _evict(self) -> None:
+        while self._size > self.max_bytes and self._data:
+            _, dropped = self._data.popitem(last=False)
+            self._size -= _held(dropped)
 
     def touch(self, job_id: int) -> None:
         """The job's series changed: its entries need a version check before they are used."""
@@ -294,7 +321,14 @@ class ReadCache:
         with self._lock:
             self._writes.pop(job_id, None)
             for key in [k for k in self._data if isinstance(k, tuple) and k[0] == job_id]:
-                self._size -= len(self._data.pop(key)[2])
+                self._size -= _held(self._data.pop(key))
+
+
+GZIP_LEVEL = 6
+
+
+def _held(entry: tuple[float, Hashable, bytes, bytes | None]) -> int:
+    return len(entry[2]) + len(entry[3] or b"")
 
 
 def series_version(row: MetricSeries) -> tuple[int, int, int | None, int | None]:
