@@ -33,6 +33,7 @@ _WHY = {
     409: "The job or dataset is in a state that does not allow this",
     413: "Request body over the limit",
     415: "Unsupported request content type",
+    503: "The database is locked by another writer: retry after ``Retry-After`` seconds",
 }
 
 
@@ -99,18 +100,29 @@ JSON_FILE = {200: {"description": "The JSON file", "content": {"application/json
 _ERROR_REF = "#/components/schemas/ErrorMessage"
 
 
+MUTATING = frozenset({"post", "put", "patch", "delete"})
+
+
 def document_common_errors(schema: dict[str, Any]) -> None:
     """Statuses many routes share, documented here once (a route added later is covered too):
-    404 for every operation with a path parameter (it names something that may not exist),
-    400 for every JSON body (FastAPI's answer to a body that is not UTF-8)."""
+    400 for every operation (a ``Host`` this studio does not answer to; for a JSON body also
+    a body that is not UTF-8), 404 for every operation with a path parameter (it names
+    something that may not exist), 401 and 403 for every mutating one (the guard), 413 for
+    every body (``app.limits``), 503 with ``Retry-After`` for every mutating one (the
+    database locked past its busy timeout)."""
     error = {"application/json": {"schema": {"$ref": _ERROR_REF}}}
+    retry = {"Retry-After": {"description": "Seconds to wait", "schema": {"type": "integer"}}}
     for path, operations in schema.get("paths", {}).items():
-        for operation in operations.values():
+        for method, operation in operations.items():
             responses = operation.setdefault("responses", {})
+            responses.setdefault("400", {"description": _WHY[400], "content": error})
             if "{" in path:
                 responses.setdefault("404", {"description": _WHY[404], "content": error})
-            body = operation.get("requestBody", {}).get("content", {})
-            if "application/json" in body:
+            if method in MUTATING:
+                for code in (401, 403):
+                    responses.setdefault(str(code), {"description": _WHY[code], "content": error})
                 responses.setdefault(
-                    "400", {"description": "The body is not UTF-8 text", "content": error}
+                    "503", {"description": _WHY[503], "content": error, "headers": retry}
                 )
+            if "requestBody" in operation:
+                responses.setdefault("413", {"description": _WHY[413], "content": error})

@@ -112,7 +112,7 @@ def digest(result: dict[str, Any], limit: int = 2000) -> dict[str, Any]:
 class Studio:
     def __init__(self, settings: Settings, executor: Executor | None = None) -> None:
         self.settings = settings
-        self.db = Database(settings.resolved_database_url)
+        self.db = Database(settings.resolved_database_url, settings.db_busy_timeout)
         self.broker = Broker()
         self.all_progress = Throttle(self.broker, ALL, ALL_PROGRESS_INTERVAL)
         self.writer = metric_writes.MetricWriter(self.db, settings.max_series_per_job)

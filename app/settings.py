@@ -56,6 +56,9 @@ class Settings(BaseModel):
     data_dir: Path = Field(default_factory=data_dir)
     database_url: str | None = None
     """SQLAlchemy URL; None means ``sqlite:///<data_dir>/studio.db``."""
+    db_busy_timeout: float = Field(30.0, gt=0, le=3600)
+    """Seconds a write waits for a lock another process holds on the SQLite file; then the
+    request is answered 503 with ``Retry-After`` (workers retry it)."""
     token: str | None = None
     """ILPO_STUDIO_TOKEN: when set, every mutating request must carry it."""
     allowed_hosts: tuple[str, ...] = ()

@@ -15,6 +15,7 @@ from sqlalchemy import and_, delete, func, or_, update
 from sqlmodel import Session, col, select
 
 from app.db import Database, executemany, in_chunks
+from app.errors import dumps
 from app.models import (
     LIVE_KEYS,
     IngestBatch,
@@ -70,6 +71,8 @@ _UPDATE_SERIES = (
 )
 
 
+MAX_RESULT_BYTES = 1024 * 1024
+"""Largest result (a run summary, an analysis headline) a job row keeps."""
 CHUNK_VALUES = 2_000
 """Metric values stored per transaction: a large batch is split so that no transaction holds
 the write lock for more than a fraction of a second (issue 9: 10,000 new series in one
@@ -224,6 +227,11 @@ class MetricWriter:
     def ingest(self, job_id: int, batch: IngestBatch) -> IngestOutcome:
         """Stores a batch the caller has authorised (the route's ``authorised_job``)."""
         if batch.result is not None:
+            size = len(dumps(batch.result))
+            if size > MAX_RESULT_BYTES:  # the row keeps it and every view serves it
+                raise IngestRejected(
+                    422, f"result of {size} bytes: at most {MAX_RESULT_BYTES} are stored"
+                )
             with self.db.read() as s:
                 job = self._open_job(s, job_id)
             if job.kind == JobKind.run.value:
