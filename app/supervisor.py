@@ -455,7 +455,10 @@ class Supervisor:
             from app import sweeps
 
             group = done or job
-            for member in sweeps.settle_members(self.db, self.settings, group, status, error):
+            settled = sweeps.settle_members(
+                self.db, self.settings, group, status, error, backfill=self._backfill
+            )
+            for member in settled:
                 self.publish_status(member)
 
     def _backfill(self, job: Job) -> int | None:

@@ -15,7 +15,7 @@ are written in one transaction: a sweep that does not fit is refused and nothing
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel
@@ -406,10 +406,16 @@ def start_group(db: Any, group: Job, token_hash: str, executor: str) -> list[dic
 
 
 def settle_members(
-    db: Any, settings: Any, group: Job, status: JobStatus, error: str | None
+    db: Any,
+    settings: Any,
+    group: Job,
+    status: JobStatus,
+    error: str | None,
+    backfill: Callable[[Job], int | None] | None = None,
 ) -> list[Job]:
     """The group ended: every member not final yet gets its own final status, from its
-    report (or its summary on disk), its cancel request, else the group's ending."""
+    report (or its summary on disk), its cancel request, else the group's ending. Each is
+    first ``backfill``-ed from its own journal, as a single run is (``missing_points``)."""
     import json
 
     done = []
@@ -440,9 +446,11 @@ def settle_members(
         else:
             final = JobStatus.failed
             member_error = f"its group (job {group.id}) ended without a result for this run"
+        missing = backfill(member) if backfill is not None else None
         ended = job_queries.finish_job(
             db, member.id, final, error=member_error,  # type: ignore[arg-type]
             summary=summary if final == JobStatus.succeeded else None,
+            missing_points=missing,
         )  # fmt: skip
         if ended is not None:
             done.append(ended)

@@ -25,7 +25,7 @@ import httpx
 import numpy as np
 import pytest
 from app_fixtures import *  # noqa: F403
-from app_fixtures import FakeExecutor, Server, ingest, make_settings, wait_for
+from app_fixtures import FakeExecutor, Server, ingest, make_settings, started, wait_for
 from fastapi.testclient import TestClient
 from pydantic import ValidationError
 from starlette.middleware import gzip as starlette_gzip
@@ -34,6 +34,7 @@ from test_app_security import dataset_bytes, upload
 from app.library import MAX_MEMBERS, UploadRejected, validate_dataset_file
 from app.main import create_app
 from app.models import Job
+from app.supervisor import out_dir
 from app.wire import MAX_JSON_DEPTH, MAX_TEXT
 from ilpo.config import CollapseConfig
 from ilpo.sweep import SweepConfig
@@ -463,3 +464,36 @@ def test_body_limit_settings_are_per_route(tmp_path: Path) -> None:
     assert limit("POST", "/api/runs/external")[0] == 2048
     assert limit("POST", "/api/datasets")[0] == 256 * 1024 * 1024
     assert limit("POST", "/api/ingest/3")[0] == 32 * 1024 * 1024
+
+
+# ----------------------------------------------------------------------------- item 9
+
+
+def test_sweep_members_are_backfilled_from_their_journals(tmp_path: Path) -> None:
+    settings = make_settings(tmp_path)
+    sweep = {
+        "env": "CartPole-v1", "methods": ["ilpo"], "experts": ["deterministic"], "seeds": 2,
+        "remaps": 1,
+    }  # fmt: skip
+    first = FakeExecutor()
+    with TestClient(create_app(settings, first)) as client:
+        created = client.post("/api/sweeps", json=sweep).json()
+        spec = started(first, created["group_jobs"][0])
+        member = spec.config["members"][0]["job_id"]
+        # the server got 2 of the 6 points the member's worker journaled
+        sent = [{"step": s, "metrics": {"latent/loss": float(s)}} for s in (1, 2)]
+        assert ingest(client, member, spec.token, {"seq": 0, "points": sent}).is_success
+        journal = out_dir(settings, member) / "metrics.jsonl"
+        journal.parent.mkdir(parents=True, exist_ok=True)
+        journal.write_text("".join(json.dumps({"step": s, "latent/loss": float(s)}) + "\n"
+                                   for s in range(1, 7)))  # fmt: skip
+    # when the server restarts without the group's worker (kill -9 of both)
+    with TestClient(create_app(settings, FakeExecutor())) as client:
+        run = wait_for(
+            lambda: (r := client.get(f"/api/runs/{member}").json())["status"] == "crashed" and r
+        )
+        # then the member has its journal's points, and says it is complete
+        assert run["metric_points"] == 6
+        assert run["missing_points"] == 0 and run["incomplete"] is False
+        keys = client.get(f"/api/runs/{member}/metrics/keys").json()
+        assert keys[0]["count"] == 6
