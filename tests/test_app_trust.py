@@ -497,3 +497,27 @@ def test_sweep_members_are_backfilled_from_their_journals(tmp_path: Path) -> Non
         assert run["missing_points"] == 0 and run["incomplete"] is False
         keys = client.get(f"/api/runs/{member}/metrics/keys").json()
         assert keys[0]["count"] == 6
+
+
+# ----------------------------------------------------------------------------- item 10
+
+
+def test_every_64_bit_step_that_is_stored_can_be_read(client: TestClient) -> None:
+    run_id, token = external_run(client)
+    steps = [-(2**63), -(2**62) - 1, 0, 2**62 + 1, 2**63 - 1]
+    points = [{"step": s, "metrics": {"a": float(i)}} for i, s in enumerate(steps)]
+    assert ingest(client, run_id, token, {"seq": 0, "points": points}).status_code == 200
+    url = f"/api/runs/{run_id}/metrics"
+    assert client.get(f"/api/runs/{run_id}/metrics/keys").json()[0]["count"] == 5
+    assert client.get(url).json()["series"]["a"]["steps"] == steps
+    # the bounds are a 64-bit after (exclusive) and before (inclusive)
+    page = client.get(url, params={"after": -(2**63), "before": 2**62 + 1}).json()
+    assert page["series"]["a"]["steps"] == steps[1:4]
+    assert client.get(url, params={"after": 2**63 - 1}).json()["series"]["a"]["steps"] == []
+    # downsampled reads see them too
+    many = [{"step": s, "metrics": {"b": 1.0}} for s in range(-(2**63), -(2**63) + 3000)]
+    many += [{"step": 2**63 - 1, "metrics": {"b": 2.0}}]
+    assert ingest(client, run_id, token, {"seq": 1, "points": many}).status_code == 200
+    data = client.get(url, params={"keys": "b", "max_points": 100}).json()["series"]["b"]
+    assert data["downsampled"] and data["count"] == 3001
+    assert data["steps"][-1] == 2**63 - 1

@@ -21,6 +21,7 @@ from sqlmodel import col, select
 from app.db import Database, in_chunks
 from app.models import LIVE_KEYS, LiveFlags, MetricSeries, SeriesData, SeriesInfo, live_flags
 from app.rollup import LEVELS, Unit, bucketize
+from app.wire import INT64_MAX, INT64_MIN
 
 
 def series_infos(db: Database, job_id: int) -> list[SeriesInfo]:
@@ -87,14 +88,18 @@ def read_series(
     before: int | None = None,
     max_points: int = 2000,
 ) -> SeriesData:
-    """Points with after < step <= before, downsampled in the database to <= max_points."""
-    lo = after if after is not None else -(2**62)
-    hi = before if before is not None else 2**62
+    """Points with after < step <= before, downsampled in the database to <= max_points.
+    Any 64-bit step can be read: the range is made inclusive here, [after + 1, before],
+    so no sentinel hides the steps beyond it (nor -2**63 behind an exclusive bound)."""
+    if after is not None and after >= INT64_MAX:
+        return SeriesData(steps=[], values=[], count=0, downsampled=False)
+    lo = after + 1 if after is not None else INT64_MIN
+    hi = before if before is not None else INT64_MAX
     with db.read() as s:
         conn = s.connection()
         raw = _rows(
             conn,
-            "SELECT step, value FROM metric_point WHERE series_id = :sid AND step > :lo "
+            "SELECT step, value FROM metric_point WHERE series_id = :sid AND step >= :lo "
             "AND step <= :hi ORDER BY step, id LIMIT :lim",
             {"sid": series_id, "lo": lo, "hi": hi, "lim": max_points + 1},
         )
@@ -115,11 +120,11 @@ def read_series(
 
 _BLOCKS = (
     "SELECT n, step_lo, step_hi, last, vmin, vmax FROM metric_rollup WHERE series_id = :sid "
-    "AND level = :lvl AND step_lo > :lo AND step_hi <= :hi ORDER BY block"
+    "AND level = :lvl AND step_lo >= :lo AND step_hi <= :hi ORDER BY block"
 )
 _RAW_UNITS = (
     "SELECT 1, step, step, value, value, value FROM metric_point WHERE series_id = :sid "
-    "AND step > :lo AND step <= :hi ORDER BY step, id"
+    "AND step >= :lo AND step <= :hi ORDER BY step, id"
 )
 
 
@@ -129,27 +134,27 @@ def _raw_units(conn: Any, sid: int, lo: int, hi: int) -> list[Unit]:
 
 def _exact_cover(conn: Any, units: list[Unit], sid: int, lo: int, hi: int) -> bool:
     """True when ``units`` (in arrival order) tile the step range without overlap and hold
-    exactly the points of (lo, hi]: always so for steps logged in ascending order."""
+    exactly the points of [lo, hi]: always so for steps logged in ascending order."""
     for a, b in itertools.pairwise(units):
         if a[2] > b[1]:
             return False
     held = sum(u[0] for u in units)
     count = _rows(
         conn,
-        "SELECT count(*) FROM metric_point WHERE series_id = :sid AND step > :lo AND step <= :hi",
+        "SELECT count(*) FROM metric_point WHERE series_id = :sid AND step >= :lo AND step <= :hi",
         {"sid": sid, "lo": lo, "hi": hi},
     )[0][0]
     return bool(held == count)
 
 
 def _cover(conn: Any, sid: int, lo: int, hi: int, max_points: int) -> list[Unit]:
-    """Rollup blocks and raw edge points that together hold the points of (lo, hi]."""
+    """Rollup blocks and raw edge points that together hold the points of [lo, hi]."""
     level = None
     for lvl in range(LEVELS, 0, -1):
         n = _rows(
             conn,
             "SELECT count(*) FROM metric_rollup WHERE series_id = :sid AND level = :lvl "
-            "AND step_lo > :lo AND step_hi <= :hi",
+            "AND step_lo >= :lo AND step_hi <= :hi",
             {"sid": sid, "lvl": lvl, "lo": lo, "hi": hi},
         )[0][0]
         if n >= max_points:
@@ -162,14 +167,26 @@ def _cover(conn: Any, sid: int, lo: int, hi: int, max_points: int) -> list[Unit]
     span_lo, span_hi = units[0][1], units[-1][2]
     for lvl in range(level - 1, 0, -1):
         left = _rows(conn, _BLOCKS, {"sid": sid, "lvl": lvl, "lo": lo, "hi": min(hi, span_lo)})
-        right = _rows(conn, _BLOCKS, {"sid": sid, "lvl": lvl, "lo": max(lo, span_hi), "hi": hi})
+        right = (
+            _rows(conn, _BLOCKS, {"sid": sid, "lvl": lvl, "lo": max(lo, span_hi + 1), "hi": hi})
+            if span_hi < INT64_MAX
+            else []
+        )
         # A block between the edges and the span is inside the span: keep only real edges.
         left = [r for r in left if r[2] <= span_lo and r[1] < span_lo]
         right = [r for r in right if r[1] >= span_hi and r[2] > span_hi]
         units = left + units + right
         span_lo, span_hi = units[0][1], units[-1][2]
-    raw_left = _rows(conn, _RAW_UNITS, {"sid": sid, "lo": lo, "hi": span_lo - 1})
-    raw_right = _rows(conn, _RAW_UNITS, {"sid": sid, "lo": span_hi, "hi": hi})
+    raw_left = (
+        _rows(conn, _RAW_UNITS, {"sid": sid, "lo": lo, "hi": span_lo - 1})
+        if span_lo > INT64_MIN
+        else []
+    )
+    raw_right = (
+        _rows(conn, _RAW_UNITS, {"sid": sid, "lo": span_hi + 1, "hi": hi})
+        if span_hi < INT64_MAX
+        else []
+    )
     return raw_left + units + raw_right
 
 
