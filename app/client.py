@@ -106,6 +106,10 @@ class StudioSink:
         self.max_batch = min(max_batch, MAX_VALUES - MAX_KEYS)
         self.max_buffer = max_buffer
         self.close_timeout = close_timeout
+        self._report_by: float | None = None
+        """When the end's budget runs out: set by the first ``close`` or ``finish``, so the
+        pipeline's close, the final report and the shutdown share one budget."""
+        self._owns_client = client is None  # a shared client is closed by its owner
         self._client = client or httpx.Client(timeout=timeout)
         self._headers = {"Authorization": f"Bearer {token}", "Content-Type": "application/json"}
         self._points: collections.deque[tuple[int, dict[str, float | None]]] = collections.deque()
@@ -164,18 +168,20 @@ class StudioSink:
 
     def close(self) -> None:
         """Flushes what is buffered (bounded wait). The pipeline calls this when it ends; the
-        connection stays open for ``finish`` (``shutdown`` releases it)."""
-        self.flush(timeout=self.close_timeout)
+        connection stays open for ``finish`` (``shutdown`` releases it). Starts the end's
+        budget (``close_timeout``): ``finish`` and ``shutdown`` get what is left of it."""
+        self.flush(timeout=self._budget(self.close_timeout))
 
     def shutdown(self, timeout: float = 30.0) -> None:
         """Flushes, stops the thread and closes the connection; nothing can be sent after."""
-        self.flush(timeout=timeout)
+        self.flush(timeout=min(timeout, self._budget(timeout)))
         with self._cond:
             self._closing = True
             self._cond.notify()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
-        self._client.close()
+        if self._owns_client:
+            self._client.close()
 
     # ---------------------------------------------------------------- extras
 
@@ -233,10 +239,13 @@ class StudioSink:
 
     def flush(self, timeout: float = 30.0) -> bool:
         """Blocks until everything written so far is acknowledged (True) or ``timeout``."""
-        if self._thread is None:
-            self._send_all(deadline=time.monotonic() + timeout)
-            return not self._has_pending()
         deadline = time.monotonic() + timeout
+        if self._thread is None:
+            self._send_all(deadline=deadline)
+            with self._cond:  # a batch another thread (a group's pump) is sending
+                while self._in_flight and time.monotonic() < deadline:
+                    self._cond.wait(0.05)
+            return not self._has_pending()
         with self._cond:
             self._cond.notify()
             while (self._has_pending() or self._in_flight) and not self.gone:
@@ -255,8 +264,12 @@ class StudioSink:
         final: str | None = None,
         timeout: float = 60.0,
     ) -> bool:
-        """Sends the points still buffered, then the result/error/final status, with retries."""
+        """Sends the points still buffered, then the result/error/final status, with retries;
+        all of it within ``timeout`` (counted from ``close`` when the pipeline closed first)."""
+        timeout = self._budget(timeout)
+        start = time.monotonic()
         self.flush(timeout=timeout)
+        timeout = max(0.0, timeout - (time.monotonic() - start))
         body: dict[str, Any] = {}
         if result is not None:
             body["result"] = json_safe(result)
@@ -271,6 +284,13 @@ class StudioSink:
         return self._post_with_retry(body, deadline=time.monotonic() + timeout)
 
     # ---------------------------------------------------------------- internals
+
+    def _budget(self, timeout: float) -> float:
+        """Seconds left of the end's budget (started now with ``timeout`` if not yet)."""
+        now = time.monotonic()
+        if self._report_by is None:
+            self._report_by = now + timeout
+        return max(0.0, min(timeout, self._report_by - now))
 
     def _has_pending(self) -> bool:
         return bool(self._points or self._events or self._logs or self._latents) or (
@@ -325,6 +345,33 @@ class StudioSink:
                 with self._cond:
                     self._in_flight = False
                     self._cond.notify_all()
+
+    def pump(self, heartbeat: bool = False, beat_timeout: float = 5.0) -> bool:
+        """What the thread of ``start`` does once, on the caller's thread (a group worker's
+        one thread for all its members): sends what is due (retrying while the server is
+        away), or an empty batch when ``heartbeat``; True when something was sent."""
+        with self._cond:
+            if self._closing or self.gone:
+                return False
+            now = time.monotonic()
+            due = self._has_pending() and now - self._last_sent >= self.flush_interval
+            full = self._n_values >= self.max_batch
+            if not (due or full or heartbeat):
+                return False
+            body = self._take_locked()
+            self._in_flight = True
+        try:
+            empty = not any(v for k, v in body.items() if k != "points") and not body["points"]
+            self._post_with_retry(body, deadline=time.monotonic() + beat_timeout if empty else None)
+        finally:
+            with self._cond:
+                self._in_flight = False
+                self._cond.notify_all()
+        return True
+
+    @property
+    def started(self) -> bool:
+        return self._thread is not None
 
     def _send_all(self, deadline: float) -> None:
         while self._has_pending() and not self.gone and time.monotonic() < deadline:

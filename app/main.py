@@ -22,6 +22,7 @@ from app.api import analyses, catalog, dashboard, ingest, paper, runs, sweeps, s
 from app.errors import ErrorMessage, SafeJSONResponse, document_common_errors
 from app.executors import Executor
 from app.limits import BodyLimitMiddleware, route_limit
+from app.methods import MethodsMiddleware
 from app.security import GuardMiddleware
 from app.service import Conflict, Invalid, Studio
 from app.settings import Settings
@@ -105,6 +106,7 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     app.state.settings = settings
     # Inside the guard: a refused request is not read at all; an admitted one is counted.
     app.add_middleware(BodyLimitMiddleware, limit=route_limit(settings))
+    app.add_middleware(MethodsMiddleware, openapi=lambda: app.openapi())  # OPTIONS, 405 + Allow
     app.add_middleware(GuardMiddleware, token=settings.token, trusted_hosts=settings.trusted_hosts)
     compression.install(app)  # outermost: compresses what the guard lets through
     # The service's own errors, translated once for every route.

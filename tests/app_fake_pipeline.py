@@ -60,3 +60,35 @@ def fake_pipeline(
         Path(marks).mkdir(parents=True, exist_ok=True)
         (Path(marks) / f"{os.getpid()}.json").write_text(json.dumps([start, time.time()]))
     return summary
+
+
+def fake_group(
+    config: Any,
+    seeds: Any,
+    out_dirs: Any,
+    *,
+    sinks: Any = None,
+    callbacks: Any = None,
+    data_root: Path | None = None,
+) -> list[dict[str, Any]]:
+    """Stands in for ``ilpo.group.run_group``: every member steps together through
+    ``config.remap.steps`` steps of ``FAKE_STEP_SLEEP`` seconds, one point each per step."""
+    delay = float(os.environ.get("FAKE_STEP_SLEEP", "0.01"))
+    steps = config.remap.steps
+    for callback in callbacks:
+        callback.on_phase_start("latent", steps)
+    active = list(range(len(seeds)))
+    for step in range(1, steps + 1):
+        time.sleep(delay)
+        for i in list(active):
+            sinks[i].write(step, {"latent/unique_latents": 2.0})
+            if not callbacks[i].on_step("latent", step, steps):
+                active.remove(i)
+    summaries = []
+    for i, directory in enumerate(out_dirs):
+        summary = {"status": "succeeded" if i in active else "stopped", "final_return": 42.0,
+                   "latents": 2, "steps": steps}  # fmt: skip
+        Path(directory).mkdir(parents=True, exist_ok=True)
+        (Path(directory) / "summary.json").write_text(json.dumps(summary))
+        summaries.append(summary)
+    return summaries

@@ -11,6 +11,7 @@ from __future__ import annotations
 import gzip
 import io
 import json
+import signal
 import sqlite3
 import struct
 import threading
@@ -25,7 +26,15 @@ import httpx
 import numpy as np
 import pytest
 from app_fixtures import *  # noqa: F403
-from app_fixtures import FakeExecutor, Server, ingest, make_settings, started, wait_for
+from app_fixtures import (
+    MINIMAL_RUN,
+    FakeExecutor,
+    Server,
+    ingest,
+    make_settings,
+    started,
+    wait_for,
+)
 from fastapi.testclient import TestClient
 from pydantic import ValidationError
 from starlette.middleware import gzip as starlette_gzip
@@ -521,3 +530,124 @@ def test_every_64_bit_step_that_is_stored_can_be_read(client: TestClient) -> Non
     data = client.get(url, params={"keys": "b", "max_points": 100}).json()["series"]["b"]
     assert data["downsampled"] and data["count"] == 3001
     assert data["steps"][-1] == 2**63 - 1
+
+
+# ----------------------------------------------------------------------------- item 13
+
+
+def worker_of(server: Server) -> int | None:
+    """The pid of the server's (one) worker process, from /proc."""
+    assert server.proc is not None
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+            cmdline = (entry / "cmdline").read_bytes()
+        except OSError:
+            continue
+        ppid = int(stat.rsplit(")", 1)[1].split()[1])
+        if ppid == server.proc.pid and b"app.worker" in cmdline:
+            return int(entry.name)
+    return None
+
+
+def test_a_group_worker_has_one_sink_thread_for_all_its_members(servers: Any) -> None:
+    server: Server = servers(
+        env={
+            "ILPO_STUDIO_GROUP": "app_fake_pipeline:fake_group",
+            "FAKE_STEP_SLEEP": "0.05",
+        }
+    ).start()
+    sweep = {
+        "env": "CartPole-v1", "methods": ["ilpo"], "experts": ["deterministic"], "seeds": 40,
+        "remaps": 1, "run": {"remap": {"steps": 120}},
+    }  # fmt: skip
+    resp = server.http.post("/api/sweeps", json=sweep)
+    assert resp.status_code == 201, resp.text
+    sweep_id = resp.json()["id"]
+    pid = wait_for(lambda: worker_of(server), timeout=30)
+
+    def members_reporting() -> bool:
+        runs = server.http.get(f"/api/sweeps/{sweep_id}/runs").json()
+        return all(r["metric_points"] > 0 for r in runs)
+
+    wait_for(members_reporting, timeout=30, interval=0.1)
+    threads = len(list(Path(f"/proc/{pid}/task").iterdir()))
+    sockets = sum(1 for fd in Path(f"/proc/{pid}/fd").iterdir() if "socket" in str(fd.readlink()))
+    # 40 members: before, 40 sink threads (and connections) beside the group's own
+    assert threads < 15, threads
+    assert sockets < 8, sockets
+    # and every member still gets all its points and its result
+    done = wait_for(
+        lambda: (
+            (b := server.http.get(f"/api/sweeps/{sweep_id}").json())["status"]
+            in ("succeeded", "failed", "crashed")
+            and b
+        ),
+        timeout=60,
+        interval=0.2,
+    )
+    assert done["status"] == "succeeded", done["counts"]
+    runs = server.http.get(f"/api/sweeps/{sweep_id}/runs").json()
+    assert {r["metric_points"] for r in runs} == {120}
+
+
+# ----------------------------------------------------------------------------- item 12
+
+
+def test_a_worker_that_cannot_report_exits_within_its_report_budget(
+    servers: Any, tmp_path: Path
+) -> None:
+    marks = tmp_path / "marks"
+    budget = 6.0
+    server: Server = servers(
+        fake=True,
+        env={"ILPO_STUDIO_REPORT_TIMEOUT": str(budget), "FAKE_MARKS": str(marks)},
+    ).start()
+    run = server.submit({**MINIMAL_RUN, "remap": {"steps": 300}})  # about 3 s of training
+    running = wait_for(
+        lambda: (r := server.run(run["id"]))["status"] == "running" and r["worker_ref"] and r,
+        timeout=30,
+    )
+    pid = int(running["worker_ref"].split(":")[1])
+    server.stop(signal.SIGKILL)  # the server is gone for good: nothing can be reported
+    start = time.time()
+    wait_for(lambda: not Path(f"/proc/{pid}").exists() or b"app.worker" not in
+             Path(f"/proc/{pid}/cmdline").read_bytes(), timeout=90, interval=0.1)  # fmt: skip
+    exited = time.time()
+    # the training ended (about 3 s after the kill); then close, the final report and the
+    # shutdown shared one budget: before, each had its own (4 x 6 s)
+    trained = start + 3.0
+    assert exited - trained < budget + 6.0, exited - trained
+
+
+# ----------------------------------------------------------------------------- item 14
+
+
+def test_options_and_wrong_methods_answer_with_allow(client: TestClient) -> None:
+    resp = client.options("/api/runs")
+    assert resp.status_code == 204 and resp.headers["allow"] == "GET, OPTIONS, POST"
+    assert client.options("/api/runs/7").headers["allow"] == "DELETE, GET, OPTIONS, PATCH"
+    # a literal path is its own, though a parameter route matches it too
+    for method, url, allow in (
+        ("PATCH", "/api/runs/external", "OPTIONS, POST"),
+        ("DELETE", "/api/analyses/return-vs-k", "GET, OPTIONS"),
+        ("PUT", "/api/runs/7", "DELETE, GET, OPTIONS, PATCH"),
+    ):
+        resp = client.request(method, url)
+        assert resp.status_code == 405, (method, url, resp.status_code)
+        assert resp.headers["allow"] == allow
+    assert client.options("/api/nothing").status_code == 404
+
+
+def test_openapi_documents_the_guard_and_limit_statuses(client: TestClient) -> None:
+    paths = client.get("/openapi.json").json()["paths"]
+    for path, operations in paths.items():
+        for method, operation in operations.items():
+            codes = operation["responses"]
+            assert "400" in codes, (method, path)  # a Host this studio does not answer to
+            if method in ("post", "put", "patch", "delete"):
+                assert {"401", "403", "503"} <= codes.keys(), (method, path)
+            if "requestBody" in operation:
+                assert "413" in codes, (method, path)
