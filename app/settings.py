@@ -91,6 +91,9 @@ class Settings(BaseSettings):
     data_dir: Path = Field(default_factory=data_dir, validation_alias="ILPO_DATA_DIR")
     database_url: str | None = Field(None, validation_alias="DATABASE_URL")
     """SQLAlchemy URL; None means ``sqlite:///<data_dir>/studio.db``."""
+    db_busy_timeout: float = Field(30.0, gt=0, le=3600)
+    """Seconds a write waits for a lock another process holds on the SQLite file; then the
+    request is answered 503 with ``Retry-After`` (workers retry it)."""
     token: SecretStr | None = None
     """ILPO_STUDIO_TOKEN: when set, every mutating request must carry it."""
     allowed_hosts: Annotated[tuple[str, ...], NoDecode] = ()
@@ -126,6 +129,9 @@ class Settings(BaseSettings):
     """Largest dataset upload in bytes (larger: 413)."""
     ingest_limit: int = Field(32 * 1024 * 1024, ge=1024)
     """Largest ingest request body in bytes."""
+    body_limit: int = Field(1024 * 1024, ge=1024)
+    """Largest request body of every other route (run, sweep, analysis, external-run
+    requests) in bytes; counted as it streams in (larger: 413, see ``app.limits``)."""
     heartbeat_interval: float = Field(1.0, gt=0)
     """Seconds between a worker's heartbeats (empty ingest batches)."""
     heartbeat_timeout: float = Field(30.0, gt=0)

@@ -15,7 +15,7 @@ are written in one transaction: a sweep that does not fit is refused and nothing
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel
@@ -331,27 +331,32 @@ def cancel(studio: Studio, row: Sweep) -> int:
 
 
 def resume(studio: Studio, row: Sweep) -> list[Job]:
-    """New group jobs for the members that did not succeed; finished members are kept."""
+    """New group jobs for the members that did not succeed; finished members are kept.
+
+    The check (nothing active, something left) and the inserts are one transaction under
+    the writer lock: of concurrent resumes one creates the runs, the others find them
+    queued and are refused (409), never a second copy of every member."""
     from app.service import Conflict
 
     config = SweepConfig.model_validate(row.config)
-    jobs = jobs_of(studio.db, row.id)  # type: ignore[arg-type]
-    if any(j.status in ACTIVE for j in jobs):
-        raise Conflict(f"sweep {row.id} is still running: cancel it or let it finish first")
-    members = current_members(config, jobs)
-    todo = []
-    for group in config.groups():
-        seeds = [
-            s
-            for s in group.seeds
-            if (group.key, s) not in members
-            or members[(group.key, s)].status != JobStatus.succeeded.value
-        ]
-        if seeds:
-            todo.append((group, seeds))
-    if not todo:
-        raise Conflict(f"sweep {row.id} has nothing to resume: every member succeeded")
     with studio.db.write() as s:
+        stmt = select(Job).where(col(Job.sweep_id) == row.id).order_by(col(Job.id))
+        jobs = list(s.exec(stmt).all())
+        if any(j.status in ACTIVE for j in jobs):
+            raise Conflict(f"sweep {row.id} is still running: cancel it or let it finish first")
+        members = current_members(config, jobs)
+        todo = []
+        for group in config.groups():
+            seeds = [
+                seed
+                for seed in group.seeds
+                if (group.key, seed) not in members
+                or members[(group.key, seed)].status != JobStatus.succeeded.value
+            ]
+            if seeds:
+                todo.append((group, seeds))
+        if not todo:
+            raise Conflict(f"sweep {row.id} has nothing to resume: every member succeeded")
         created = _add_groups(s, studio, row, config, todo, row.name or f"sweep {row.id}")
         fresh = s.get(Sweep, row.id)
         if fresh is not None:
@@ -410,10 +415,16 @@ def start_group(db: Any, group: Job, token_hash: str, executor: str) -> list[dic
 
 
 def settle_members(
-    db: Any, settings: Any, group: Job, status: JobStatus, error: str | None
+    db: Any,
+    settings: Any,
+    group: Job,
+    status: JobStatus,
+    error: str | None,
+    backfill: Callable[[Job], int | None] | None = None,
 ) -> list[Job]:
     """The group ended: every member not final yet gets its own final status, from its
-    report (or its summary on disk), its cancel request, else the group's ending."""
+    report (or its summary on disk), its cancel request, else the group's ending. Each is
+    first ``backfill``-ed from its own journal, as a single run is (``missing_points``)."""
     import json
 
     done = []
@@ -444,9 +455,11 @@ def settle_members(
         else:
             final = JobStatus.failed
             member_error = f"its group (job {group.id}) ended without a result for this run"
+        missing = backfill(member) if backfill is not None else None
         ended = job_queries.finish_job(
             db, member.id, final, error=member_error,  # type: ignore[arg-type]
             summary=summary if final == JobStatus.succeeded else None,
+            missing_points=missing,
         )  # fmt: skip
         if ended is not None:
             done.append(ended)

@@ -31,6 +31,11 @@ OWNED_FIELDS = ("env", "method", "expert", "noise", "seed", "latents")
 
 DEFAULT_NOISE = 0.2
 
+MAX_GROUPS = 1_000
+"""Most (method, expert, |Z|) groups of one sweep (the paper's protocol has a few dozen)."""
+MAX_MEMBERS = 20_000
+"""Most member runs of one sweep (groups x seeds)."""
+
 
 # ----------------------------------------------------------------------------- config
 
