@@ -23,7 +23,7 @@ from pydantic import BaseModel
 
 from app.client import StudioSink
 from app.executors.base import WorkerSpec
-from app.worker import StudioCallback, resolve_entry
+from app.worker_runtime import StudioCallback, resolve_entry
 
 
 class MemberCallback(StudioCallback):

@@ -27,6 +27,7 @@ counted in ``missing_points`` (the run is ``incomplete``).
 from __future__ import annotations
 
 import hmac
+import json
 import logging
 import secrets
 import threading
@@ -42,8 +43,9 @@ from pydantic import ValidationError
 from app.db import Database
 from app.executors.base import Executor, WorkerExit, WorkerSpec
 from app.journal import backfill
-from app.models import Job, JobKind, JobStatus
+from app.models import TERMINAL, Job, JobKind, JobStatus
 from app.queries import jobs as job_queries
+from app.queries import sweeps as sweep_queries
 from app.queries.metric_writes import MetricWriter
 from app.settings import Settings
 from ilpo.summary import RunSummary, read_summary
@@ -386,9 +388,7 @@ class Supervisor:
 
     def _start_group(self, group: Job, token: str) -> dict[str, Any]:
         """A sweep's group: its queued members start now, reporting with the group's token."""
-        from app import sweeps
-
-        members = sweeps.start_group(
+        members = sweep_queries.start_members(
             self.db, group, job_queries.hash_token(token), self.executor.name
         )
         for member in members:
@@ -453,14 +453,51 @@ class Supervisor:
             log.info("job %s: %s%s", job_id, status.value, f" ({error})" if error else "")
             self.publish_status(done)
         if job.kind == JobKind.group.value:  # the group's end settles every member
-            from app import sweeps
-
-            group = done or job
-            settled = sweeps.settle_members(
-                self.db, self.settings, group, status, error, backfill=self._backfill
-            )
-            for member in settled:
+            for member in self._settle_members(done or job, status, error):
                 self.publish_status(member)
+
+    def _settle_members(self, group: Job, status: JobStatus, error: str | None) -> list[Job]:
+        """The group ended: every member not final yet gets its own final status, from its
+        report (or its summary on disk), its cancel request, else the group's ending. Each is
+        first backfilled from its own journal, as a single run is (``missing_points``)."""
+        done = []
+        cancelled_group = group.cancel_requested_at is not None
+        for member in sweep_queries.members_of(self.db, group.id):  # type: ignore[arg-type]
+            if member.status in TERMINAL:
+                continue
+            summary = None
+            reported = member.result_status
+            if reported is None:
+                try:
+                    path = out_dir(self.settings, member.id) / "summary.json"  # type: ignore[arg-type]
+                    summary = json.loads(path.read_text())
+                    reported = summary.get("status")
+                except (OSError, ValueError):
+                    summary = None
+            member_error = None
+            if reported == "succeeded":
+                final = JobStatus.succeeded
+            elif member.cancel_requested_at is not None or cancelled_group or reported == "stopped":
+                final = JobStatus.cancelled
+            elif reported == "error":
+                final = JobStatus.failed
+            elif status in (JobStatus.crashed, JobStatus.failed, JobStatus.cancelled):
+                final, member_error = (
+                    status,
+                    f"its group (job {group.id}) {status.value}" + (f": {error}" if error else ""),
+                )
+            else:
+                final = JobStatus.failed
+                member_error = f"its group (job {group.id}) ended without a result for this run"
+            missing = self._backfill(member)
+            ended = job_queries.finish_job(
+                self.db, member.id, final, error=member_error,  # type: ignore[arg-type]
+                summary=summary if final == JobStatus.succeeded else None,
+                missing_points=missing,
+            )  # fmt: skip
+            if ended is not None:
+                done.append(ended)
+        return done
 
     def _backfill(self, job: Job) -> int | None:
         """Stores what the worker's journal has and the database lacks; the points still

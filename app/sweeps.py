@@ -1,4 +1,5 @@
-"""Sweeps in the service: create, view, cancel, resume, delete; a group's start and end.
+"""Sweeps in the service: create, view, cancel, resume, delete (their rows are read by
+``app.queries.sweeps``; a group starts and ends in the supervisor, as every job does).
 
 A sweep (``ilpo.sweeps.runner.SweepConfig``) is one ``sweep`` row, one *group job* per (method,
 expert, |Z|) and one ordinary run per member, tagged with ``job.sweep_id`` and its group's
@@ -15,17 +16,17 @@ are written in one transaction: a sweep that does not fit is refused and nothing
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel
 from sqlalchemy import func
 from sqlmodel import Session, col, select
 
-from app.models import ACTIVE, TERMINAL, Job, JobKind, JobStatus, Page, Sweep
+from app.models import ACTIVE, Job, JobKind, JobStatus, Page, Sweep
 from app.queries import jobs as job_queries
 from app.queries import metric_reads
-from app.supervisor import out_dir
+from app.queries.sweeps import jobs_of
 from ilpo.stats import STATS_VERSION, Comparison
 from ilpo.summary import RunSummary
 from ilpo.sweeps.runner import (
@@ -95,28 +96,6 @@ class SweepCreate(SweepConfig):
 
 class QueueFull(Exception):
     """The sweep does not fit the queue (409); nothing was created."""
-
-
-# ----------------------------------------------------------------------------- reads
-
-
-def get_sweep(db: Any, sweep_id: int) -> Sweep | None:
-    with db.read() as s:
-        return s.get(Sweep, sweep_id)
-
-
-def jobs_of(db: Any, sweep_id: int, kind: JobKind | None = None) -> list[Job]:
-    with db.read() as s:
-        stmt = select(Job).where(col(Job.sweep_id) == sweep_id)
-        if kind is not None:
-            stmt = stmt.where(col(Job.kind) == kind.value)
-        return list(s.exec(stmt.order_by(col(Job.id))).all())
-
-
-def members_of(db: Any, group_id: int) -> list[Job]:
-    with db.read() as s:
-        stmt = select(Job).where(col(Job.group_id) == group_id).order_by(col(Job.id))
-        return list(s.exec(stmt).all())
 
 
 def current_members(config: SweepConfig, jobs: Iterable[Job]) -> dict[tuple[str, int], Job]:
@@ -386,81 +365,3 @@ def _touch(studio: Studio, row: Sweep) -> None:
         if fresh is not None:
             fresh.updated_at = time.time()
             s.add(fresh)
-
-
-# ----------------------------------------------------------------------------- supervisor
-
-
-def start_group(db: Any, group: Job, token_hash: str, executor: str) -> list[dict[str, Any]]:
-    """The group's members still queued -> running, with the group's ingest token (one worker
-    reports for all of them). Returns ``[{job_id, seed, out_dir}]`` for the worker (filled in
-    by the supervisor), empty when every member was cancelled meanwhile."""
-    t = time.time()
-    out: list[dict[str, Any]] = []
-    with db.write() as s:
-        for member_id in group.config.get("members", []):
-            member = s.get(Job, member_id)
-            if member is None or member.status != JobStatus.queued.value:
-                continue
-            member.status = JobStatus.running.value
-            member.started_at = member.updated_at = t
-            member.token_hash = token_hash
-            member.executor = executor
-            member.attempt += 1
-            member.worker_ref = f"group:{group.id}"
-            s.add(member)
-            job_queries._add_event(s, member_id, "status", JobStatus.running.value, t)
-            out.append({"job_id": member_id, "seed": int(member.config.get("seed", 0))})
-    return out
-
-
-def settle_members(
-    db: Any,
-    settings: Any,
-    group: Job,
-    status: JobStatus,
-    error: str | None,
-    backfill: Callable[[Job], int | None] | None = None,
-) -> list[Job]:
-    """The group ended: every member not final yet gets its own final status, from its
-    report (or its summary on disk), its cancel request, else the group's ending. Each is
-    first ``backfill``-ed from its own journal, as a single run is (``missing_points``)."""
-    import json
-
-    done = []
-    cancelled_group = group.cancel_requested_at is not None
-    for member in members_of(db, group.id):  # type: ignore[arg-type]
-        if member.status in TERMINAL:
-            continue
-        summary = None
-        reported = member.result_status
-        if reported is None:
-            try:
-                summary = json.loads((out_dir(settings, member.id) / "summary.json").read_text())  # type: ignore[arg-type]
-                reported = summary.get("status")
-            except (OSError, ValueError):
-                summary = None
-        member_error = None
-        if reported == "succeeded":
-            final = JobStatus.succeeded
-        elif member.cancel_requested_at is not None or cancelled_group or reported == "stopped":
-            final = JobStatus.cancelled
-        elif reported == "error":
-            final = JobStatus.failed
-        elif status in (JobStatus.crashed, JobStatus.failed, JobStatus.cancelled):
-            final, member_error = (
-                status,
-                f"its group (job {group.id}) {status.value}" + (f": {error}" if error else ""),
-            )
-        else:
-            final = JobStatus.failed
-            member_error = f"its group (job {group.id}) ended without a result for this run"
-        missing = backfill(member) if backfill is not None else None
-        ended = job_queries.finish_job(
-            db, member.id, final, error=member_error,  # type: ignore[arg-type]
-            summary=summary if final == JobStatus.succeeded else None,
-            missing_points=missing,
-        )  # fmt: skip
-        if ended is not None:
-            done.append(ended)
-    return done

@@ -16,7 +16,6 @@ This module imports no torch itself: the pipeline does, in the worker process on
 from __future__ import annotations
 
 import contextlib
-import importlib
 import io
 import json
 import os
@@ -32,46 +31,10 @@ from pydantic import BaseModel
 
 from app.client import StudioSink, json_safe
 from app.executors.base import WorkerSpec
+from app.group_worker import run_group_job
 from app.wire import WorkerError
+from app.worker_runtime import StudioCallback, resolve_entry
 from ilpo.summary import RunSummary
-
-try:  # the library's Callback base, when importable (it always is in a worker)
-    from ilpo.training.callbacks import Callback as _CallbackBase
-except ImportError:  # pragma: no cover
-    _CallbackBase = object  # type: ignore[assignment,misc]
-
-
-def resolve_entry(entry: str) -> Callable[..., Any]:
-    """'package.module:function' -> the function (from the operator's settings only)."""
-    module_name, _, attr = entry.partition(":")
-    if not module_name or not attr:
-        raise ValueError(f"entry point must look like 'module:function', got {entry!r}")
-    fn = getattr(importlib.import_module(module_name), attr)
-    if not callable(fn):
-        raise TypeError(f"{entry} is not callable")
-    return fn
-
-
-class StudioCallback(_CallbackBase):  # type: ignore[misc,valid-type]
-    """Progress and events to the sink; stops when the server or a signal asks."""
-
-    def __init__(self, sink: StudioSink, stop: threading.Event) -> None:
-        self.sink = sink
-        self.stop = stop
-
-    def on_phase_start(self, phase: str, total: int) -> None:
-        self.sink.progress(phase, 0, total or None)
-        self.sink.event("phase", f"{phase} started")
-
-    def on_step(self, phase: str, step: int, total: int) -> bool:
-        self.sink.progress(phase, step, total or None)
-        return not (self.stop.is_set() or self.sink.stop_requested.is_set())
-
-    def on_phase_end(self, phase: str) -> None:
-        self.sink.event("phase", f"{phase} finished")
-
-    def on_event(self, kind: str, message: str) -> None:
-        self.sink.event(kind, message)
 
 
 class _Tee(io.TextIOBase):
@@ -167,10 +130,13 @@ def run_job(spec: WorkerSpec, install_signals: bool = True) -> int:
     print(f"[worker] job {spec.job_id} ({spec.kind}) pid {os.getpid()}", flush=True)
     try:
         Path(spec.out_dir).mkdir(parents=True, exist_ok=True)
-        if spec.kind == "group":  # a sweep's group: its members report on their own runs
-            from app.group_worker import run_group_job as runner
-        else:
-            runner = _run if spec.kind == "run" else _analysis
+        # a sweep's group: its members report on their own runs
+        runners: dict[str, Callable[[WorkerSpec, StudioSink, StudioCallback], Any]] = {
+            "run": _run,
+            "analysis": _analysis,
+            "group": run_group_job,
+        }
+        runner = runners[spec.kind]
         result = runner(spec, sink, callback)
         # A run returns its RunSummary; an analysis returns its result (no status of its own).
         status = result.status if isinstance(result, RunSummary) else "done"

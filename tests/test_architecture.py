@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ILPO = Path(__file__).resolve().parents[1] / "ilpo"
 SERVICE_MODULES = ("fastapi", "sqlmodel", "starlette", "uvicorn", "sqlalchemy", "app")
 
@@ -97,3 +99,59 @@ def test_the_project_imports_no_old_module_path() -> None:
     ]
     offenders = [str(p.relative_to(root)) for p in sources if pattern.search(p.read_text())]
     assert offenders == []
+
+
+def _imports(path: Path, modules: set[str]) -> set[str]:
+    """The project modules ``path`` imports, at the top or inside functions (an import in a
+    function is still a dependency), but not under ``if TYPE_CHECKING:``."""
+    import ast
+
+    tree = ast.parse(path.read_text())
+    typing_only = {
+        id(inner)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+        for inner in ast.walk(node)
+    }
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module)
+            found.update(f"{node.module}.{alias.name}" for alias in node.names)
+    return found & modules
+
+
+@pytest.mark.parametrize("package", ["ilpo", "app"])
+def test_no_import_cycles_inside_a_package(package: str) -> None:
+    root = ILPO.parent
+    paths = {
+        ".".join(p.relative_to(root).with_suffix("").parts).removesuffix(".__init__"): p
+        for p in (root / package).rglob("*.py")
+    }
+    modules = set(paths)
+    # a module importing its own package (``from ilpo import native`` in ilpo.native.ops) is
+    # the package's __init__, loaded first anyway: not an edge of a cycle
+    graph = {
+        m: {d for d in _imports(p, modules) if d != m and not m.startswith(d + ".")}
+        for m, p in paths.items()
+    }
+    cycles = []
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+
+    def visit(m: str, path: list[str]) -> None:
+        state[m] = 1
+        for d in sorted(graph[m]):
+            if state.get(d) == 1:
+                cycles.append([*path[path.index(d) :], d])
+            elif d not in state:
+                visit(d, [*path, d])
+        state[m] = 2
+
+    for m in sorted(graph):
+        if m not in state:
+            visit(m, [m])
+    assert cycles == [], "\n".join(" -> ".join(c) for c in cycles)

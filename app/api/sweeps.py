@@ -12,6 +12,7 @@ from app.api.jobs import Offset
 from app.deps import StudioDep
 from app.errors import ERRORS
 from app.models import JobKind, Page, RunPublic, Sweep
+from app.queries import sweeps as sweep_queries
 from app.service import Conflict, Studio
 from app.sweeps import SweepCreate, SweepListItem, SweepPublic
 
@@ -21,7 +22,7 @@ SweepId = Annotated[int, Path(ge=1, le=2**62, description="Sweep id")]
 
 
 def _get(studio: Studio, sweep_id: int) -> Sweep:
-    row = sweeps.get_sweep(studio.db, sweep_id)
+    row = sweep_queries.get_sweep(studio.db, sweep_id)
     if row is None:
         raise HTTPException(404, f"sweep {sweep_id} not found")
     return row
@@ -96,7 +97,7 @@ def resume_sweep(sweep_id: SweepId, studio: StudioDep) -> SweepPublic:
 def sweep_runs(sweep_id: SweepId, studio: StudioDep) -> list[RunPublic]:
     """Every run of the sweep, older attempts included, oldest first."""
     row = _get(studio, sweep_id)
-    jobs = sweeps.jobs_of(studio.db, row.id, JobKind.run)  # type: ignore[arg-type]
+    jobs = sweep_queries.jobs_of(studio.db, row.id, JobKind.run)  # type: ignore[arg-type]
     return studio.views(jobs, brief=True)  # type: ignore[return-value]
 
 

@@ -1,5 +1,8 @@
 """Job rows and their events: create, claim, finish, cancel, list, heartbeat, delete.
 
+Every queued -> running transition goes through ``start_in``; sweeps' rows are read by
+``app.queries.sweeps``.
+
 Functions take the ``Database`` and return table objects or plain data; they know nothing
 about HTTP.
 """
@@ -148,29 +151,48 @@ def count_status(db: Database) -> dict[str, int]:
     return {status: int(n) for status, n in rows}
 
 
+def start_in(
+    s: Session,
+    job_id: int,
+    token_hash: str,
+    executor: str,
+    t: float,
+    worker_ref: str | None = None,
+) -> bool:
+    """queued -> running for one job inside the transaction ``s``, atomically (a cancel may
+    have won the race): the one transition every start takes, a single job's claim and a
+    group's members alike. What an earlier attempt left (heartbeat, reported status, error,
+    log tail) is cleared, so that the supervisor judges this attempt on its own reports."""
+    values: dict[str, Any] = {
+        "status": JobStatus.running.value,
+        "started_at": t,
+        "updated_at": t,
+        "last_heartbeat": None,  # set by the worker's first report
+        "token_hash": token_hash,
+        "executor": executor,
+        "attempt": Job.attempt + 1,
+        "result_status": None,
+        "error": None,
+        "log_tail": None,
+    }
+    if worker_ref is not None:
+        values["worker_ref"] = worker_ref
+    result = s.execute(
+        update(Job)
+        .where(col(Job.id) == job_id, col(Job.status) == JobStatus.queued.value)
+        .values(**values)
+    )
+    if result.rowcount != 1:  # type: ignore[attr-defined]
+        return False
+    _add_event(s, job_id, "status", JobStatus.running.value, t)
+    return True
+
+
 def claim_job(db: Database, job_id: int, token_hash: str, executor: str) -> Job | None:
-    """queued -> running, atomically (a cancel may have won the race)."""
-    t = now()
+    """queued -> running (``start_in``); None when the job is no longer queued."""
     with db.write() as s:
-        result = s.execute(
-            update(Job)
-            .where(col(Job.id) == job_id, col(Job.status) == JobStatus.queued.value)
-            .values(
-                status=JobStatus.running.value,
-                started_at=t,
-                updated_at=t,
-                last_heartbeat=None,  # set by the worker's first report
-                token_hash=token_hash,
-                executor=executor,
-                attempt=Job.attempt + 1,
-                result_status=None,
-                error=None,
-                log_tail=None,
-            )
-        )
-        if result.rowcount != 1:  # type: ignore[attr-defined]
+        if not start_in(s, job_id, token_hash, executor, now()):
             return None
-        _add_event(s, job_id, "status", JobStatus.running.value, t)
         return s.get(Job, job_id)
 
 
