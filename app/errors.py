@@ -76,7 +76,8 @@ class SafeJSONResponse(JSONResponse):
 EVENT_STREAM = {
     200: {
         "description": "Server-Sent Events (see docs/api.md, *SSE*)",
-        "content": {"text/event-stream": {"schema": {"type": "string"}}},
+        # each message is one of SseMessage's (app.sse): ``event: <name>``, ``data: <JSON>``
+        "content": {"text/event-stream": {"schema": {"$ref": "#/components/schemas/SseMessage"}}},
     }
 }
 EXPORT = {

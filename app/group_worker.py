@@ -22,7 +22,7 @@ import httpx
 from pydantic import BaseModel
 
 from app.client import StudioSink
-from app.executors.base import WorkerSpec
+from app.executors.base import GroupJob, WorkerSpec
 from app.worker_runtime import StudioCallback, resolve_entry
 
 
@@ -77,45 +77,44 @@ class MemberPump:
 
 
 def run_group_job(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) -> dict[str, Any]:
-    from ilpo.config import RunConfig
-
-    config = RunConfig.model_validate(spec.config["run"])
-    members: list[dict[str, Any]] = spec.config["members"]
+    job = spec.job
+    assert isinstance(job, GroupJob)
+    config, members = job.run, job.members
     run_group = resolve_entry(spec.entry)
     # One pool for all members: as many connections as requests in flight (one), not one
     # kept open per member.
     shared = httpx.Client(timeout=10.0, limits=httpx.Limits(max_keepalive_connections=2))
     member_sinks = [
         StudioSink(
-            spec.server_url, int(m["job_id"]), spec.token, client=shared,
+            spec.server_url, m.job_id, spec.token, client=shared,
             flush_interval=spec.flush_interval, heartbeat_interval=spec.heartbeat_interval,
         )
         for m in members
     ]  # fmt: skip
     pump = MemberPump(member_sinks, spec.flush_interval, spec.heartbeat_interval).start()
     callbacks = [MemberCallback(s, callback.stop, sink) for s in member_sinks]
-    out_dirs = [Path(m["out_dir"]) for m in members]
+    out_dirs = [Path(m.out_dir) for m in members]
     n = len(members)
     callback.on_phase_start("group", n)
-    print(f"[worker] group {spec.config.get('group')}: {n} members", flush=True)
+    print(f"[worker] group {job.group}: {n} members", flush=True)
     statuses: dict[str, str] = {}
     try:
         summaries = run_group(
-            config, [int(m["seed"]) for m in members], out_dirs,
+            config, [m.seed for m in members], out_dirs,
             sinks=member_sinks, callbacks=callbacks, data_root=Path(spec.data_dir),
         )  # fmt: skip
         for i, (member, msink, summary) in enumerate(
             zip(members, member_sinks, summaries, strict=True)
         ):
             result = summary.model_dump(mode="json") if isinstance(summary, BaseModel) else summary
-            statuses[str(member["job_id"])] = str(result.get("status"))
+            statuses[str(member.job_id)] = str(result.get("status"))
             msink.finish(result=result)
             callback.on_step("group", i + 1, n)
     except BaseException as exc:
         # Members that finished keep their result; the others report the group's error.
         message = f"{type(exc).__name__}: {exc}"
         for member, msink, directory in zip(members, member_sinks, out_dirs, strict=True):
-            key = str(member["job_id"])
+            key = str(member.job_id)
             if key in statuses:
                 continue
             done = _summary_on_disk(directory)

@@ -17,7 +17,7 @@ from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
 from starlette.concurrency import run_in_threadpool
 
-from app import __version__, compression
+from app import __version__, compression, sse
 from app.api import analyses, assets, catalog, dashboard, ingest, paper, runs, sweeps, system
 from app.assets import AssetStore
 from app.errors import ErrorMessage, SafeJSONResponse, document_common_errors
@@ -134,6 +134,8 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
         components.update(batch.pop("$defs", {}))
         components["IngestBatch"] = batch
         components["ErrorMessage"] = ErrorMessage.model_json_schema()
+        for name, component in sse.openapi_components().items():  # the SSE messages
+            components.setdefault(name, component)
         document_common_errors(schema)
         app.openapi_schema = schema
         return schema

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 from sqlalchemy.exc import IntegrityError
 
+from app import sse
 from app.alerts import CollapseAlert, WebhookSender
 from app.broker import ALL, Broker, Throttle
 from app.compression import round_series
@@ -153,8 +154,8 @@ class Studio:
     def publish_status(self, job: Job) -> None:
         if job.status in TERMINAL:  # no throttled progress may follow the final status
             self.all_progress.forget(job.id)  # type: ignore[arg-type]
-        data = self.view(job).model_dump(mode="json")
-        self.broker.publish(job.id, {"event": "status", "data": data})  # type: ignore[arg-type]
+        message = sse.SseStatus(data=self.view(job)).published()  # type: ignore[arg-type]
+        self.broker.publish(job.id, message)  # type: ignore[arg-type]
 
     # ---------------------------------------------------------------- API views
 
@@ -458,11 +459,10 @@ class Studio:
                 self._append_logs(job_id, batch.logs)
         job = outcome.job
         if outcome.series:
-            self.broker.publish(
-                job_id, {"event": "metrics", "data": {"job_id": job_id, "series": outcome.series}}
-            )
+            metrics = sse.MetricsData(job_id=job_id, series=outcome.series)
+            self.broker.publish(job_id, sse.SseMetrics(data=metrics).published())
         for ev in outcome.events:
-            message = {"event": "event", "data": {"job_id": job_id, **ev}}
+            message = sse.SseEvent(data=sse.EventData(job_id=job_id, **ev)).published()
             self.broker.publish(job_id, message)
             if ev["kind"] in ALL_EVENT_KINDS:
                 self.broker.publish(ALL, message)
@@ -472,20 +472,20 @@ class Studio:
             fraction = None
             if job.phase_total and job.phase_step is not None:
                 fraction = min(1.0, job.phase_step / job.phase_total)
-            data = {
-                "job_id": job_id,
-                "phase": job.phase,
-                "step": job.phase_step,
-                "total": job.phase_total,
-                "fraction": fraction,
-            }
-            self.broker.publish(job_id, {"event": "progress", "data": data})
+            data = sse.ProgressData(
+                job_id=job_id,
+                phase=job.phase,
+                step=job.phase_step,
+                total=job.phase_total,
+                fraction=fraction,
+            )
+            self.broker.publish(job_id, sse.SseProgress(data=data).published())
             # The all-jobs stream: ~2 per second per job (phase changes at once), with the
             # live flags the writer holds in memory (the runs table's collapse column).
             if outcome.live is not None:
-                data = {**data, "live": outcome.live}
+                data = sse.LiveProgressData(**data.model_dump(), live=outcome.live)
             self.all_progress.offer(
-                job_id, {"event": "progress", "data": data}, force=outcome.phase_changed
+                job_id, sse.SseProgress(data=data).published(), force=outcome.phase_changed
             )
         if batch.final is not None and job.external:
             done = job_queries.finish_job(self.db, job_id, JobStatus(batch.final))

@@ -30,7 +30,7 @@ from typing import Any
 from pydantic import BaseModel
 
 from app.client import StudioSink, json_safe
-from app.executors.base import WorkerSpec
+from app.executors.base import AnalysisJob, RunJob, WorkerSpec
 from app.group_worker import run_group_job
 from app.wire import WorkerError
 from app.worker_runtime import StudioCallback, resolve_entry
@@ -58,34 +58,31 @@ class _Tee(io.TextIOBase):
 
 
 def _run(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) -> Any:
-    from ilpo.config import RunConfig
-
-    config = RunConfig.model_validate(spec.config)
+    assert isinstance(spec.job, RunJob)
     pipeline = resolve_entry(spec.entry)
     return pipeline(
-        config, Path(spec.out_dir), sink=sink, callback=callback, data_root=Path(spec.data_dir)
-    )
+        spec.job.config, Path(spec.out_dir), sink=sink, callback=callback,
+        data_root=Path(spec.data_dir),
+    )  # fmt: skip
 
 
 def _analysis(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) -> dict[str, Any]:
+    job = spec.job
+    assert isinstance(job, AnalysisJob)
     analyze = resolve_entry(spec.entry)
-    dataset_path = spec.config.get("dataset_path")
-    recording = spec.config.get("recording")
-    if recording:
-        from ilpo.config import DatasetConfig
+    dataset_path = job.dataset_path
+    if job.recording is not None:
         from ilpo.data.datasets import get_dataset
 
         callback.on_phase_start("dataset", 0)
-        _, path, recorded = get_dataset(
-            DatasetConfig.model_validate(recording), Path(spec.data_dir)
-        )
+        _, path, recorded = get_dataset(job.recording, Path(spec.data_dir))
         if recorded:
             callback.on_event("info", f"recorded {path.name}")
         callback.on_phase_end("dataset")
         dataset_path = str(path)
     if not dataset_path:
         raise ValueError("the analysis has neither a dataset nor a recording")
-    options = spec.config.get("options") or {}
+    options = job.options
     from app.library import config_model_of
 
     config_cls = config_model_of(analyze)

@@ -14,6 +14,7 @@ sys.path). Holds:
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import socket
@@ -345,3 +346,15 @@ __all__ = [
     "wait_for",
     "wait_status",
 ]
+
+
+def read_sse(text: str) -> list[tuple[str, Any]]:
+    """(event, data) of each SSE message in ``text`` (comments and keepalives skipped)."""
+    out = []
+    for block in text.split("\n\n"):
+        lines = [ln for ln in block.splitlines() if not ln.startswith(":")]
+        name = next((ln[7:] for ln in lines if ln.startswith("event: ")), None)
+        data = next((ln[6:] for ln in lines if ln.startswith("data: ")), None)
+        if name:
+            out.append((name, json.loads(data) if data else None))
+    return out

@@ -85,3 +85,41 @@ def test_a_member_no_longer_queued_is_not_started(tmp_path: Path) -> None:
     assert group is not None
     assert sweep_queries.start_members(db, group, "h", "local") == []
     assert _started_fields(db, member)["status"] == JobStatus.cancelled.value
+
+
+def test_the_worker_spec_is_typed_by_its_kind() -> None:
+    import pytest
+    from pydantic import ValidationError
+
+    from app.executors.base import AnalysisJob, GroupJob, RunJob, WorkerSpec
+    from ilpo.config import RunConfig
+
+    common = {
+        "job_id": 7, "out_dir": "o", "data_dir": "d", "log_path": "l",
+        "server_url": "http://127.0.0.1:1", "token": "t", "entry": "m:f",
+    }  # fmt: skip
+    run = WorkerSpec(**common, kind="run", config={"env": "CartPole-v1", "seed": 3})
+    assert isinstance(run.job, RunJob) and isinstance(run.job.config, RunConfig)
+    assert run.job.config.seed == 3 and run.config["seed"] == 3
+    group = WorkerSpec(
+        **common,
+        kind="group",
+        config={
+            "group": "ilpo-deterministic", "run": {"env": "CartPole-v1"},
+            "members": [
+                {"job_id": 8, "seed": 0, "out_dir": "a"}, {"job_id": 9, "seed": 1, "out_dir": "b"},
+            ],
+        },
+    )  # fmt: skip
+    assert isinstance(group.job, GroupJob)
+    assert [(m.job_id, m.seed) for m in group.job.members] == [(8, 0), (9, 1)]
+    analysis = WorkerSpec(**common, kind="analysis", config={"options": {}, "dataset_path": "x"})
+    assert isinstance(analysis.job, AnalysisJob) and analysis.job.dataset_path == "x"
+    for spec in (run, group, analysis):  # what travels to a worker comes back equal
+        assert WorkerSpec.from_dict(spec.to_dict()) == spec
+    with pytest.raises(ValidationError, match="seed"):  # a member without its seed
+        WorkerSpec(**common, kind="group", config={
+            "group": "g", "run": {"env": "CartPole-v1"}, "members": [{"job_id": 8, "out_dir": "a"}],
+        })  # fmt: skip
+    with pytest.raises(ValidationError):  # no such kind
+        WorkerSpec(**common, kind="train", config={})

@@ -4,14 +4,21 @@ metrics of followed jobs)."""
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 from collections.abc import Callable
 from typing import Any
 
 from app_fixtures import *  # noqa: F403
-from app_fixtures import MINIMAL_RUN, FakeExecutor, ingest, started, wait_for, wait_status
+from app_fixtures import (
+    MINIMAL_RUN,
+    FakeExecutor,
+    ingest,
+    read_sse,
+    started,
+    wait_for,
+    wait_status,
+)
 from fastapi.testclient import TestClient
 from sqlalchemy import event
 
@@ -22,17 +29,6 @@ from app.service import ALL_PROGRESS_INTERVAL
 def running(client: TestClient, executor: FakeExecutor, seed: int = 0) -> tuple[int, str]:
     run = client.post("/api/runs", json={**MINIMAL_RUN, "seed": seed}).json()
     return run["id"], started(executor, run["id"]).token
-
-
-def read_sse(text: str) -> list[tuple[str, Any]]:
-    out = []
-    for block in text.split("\n\n"):
-        lines = [ln for ln in block.splitlines() if not ln.startswith(":")]
-        name = next((ln[7:] for ln in lines if ln.startswith("event: ")), None)
-        data = next((ln[6:] for ln in lines if ln.startswith("data: ")), None)
-        if name:
-            out.append((name, json.loads(data) if data else None))
-    return out
 
 
 def all_stream(

@@ -16,6 +16,7 @@ from app.models import TERMINAL, EventPublic, Job, JobStatus, LogsPublic
 from app.queries import jobs as job_queries
 from app.queries import metric_reads
 from app.service import Studio
+from app.sse import EndData, HelloData, ResyncData, SseEnd, SseHello, SseResync
 from app.supervisor import log_path
 
 KEEPALIVE_S = 15.0
@@ -118,7 +119,9 @@ async def relay(
         prefix = ""
         if sub.overflowed:  # the client missed messages: it must re-read what it shows
             sub.overflowed = False
-            prefix = sse("resync", {"job_id": sub.topic} if sub.topic != ALL else {})
+            prefix = SseResync(
+                data=ResyncData(job_id=None if sub.topic == ALL else sub.topic)
+            ).frame()
         if transform is not None:
             message = transform(message)
             if message is None:
@@ -139,24 +142,19 @@ def stream_job(studio: Studio, job: Job, request: Request) -> StreamingResponse:
             fresh = await run_in_threadpool(job_queries.get_job, studio.db, job_id) or job
             infos = await run_in_threadpool(metric_reads.series_infos, studio.db, job_id)
             yield "retry: 3000\n\n"
-            yield sse(
-                "hello",
-                {
-                    "job": studio.view(fresh).model_dump(mode="json"),
-                    "series": [i.model_dump(mode="json") for i in infos],
-                },
-            )
+            yield SseHello(data=HelloData(job=studio.view(fresh), series=infos)).frame()
             if fresh.status in TERMINAL:
-                yield sse("end", {"job_id": job_id, "status": fresh.status})
+                yield SseEnd(data=EndData(job_id=job_id, status=fresh.status)).frame()
                 return
             async for text, message in relay(sub, request):
                 if message is not None and message["event"] == "shutdown":
-                    yield sse("end", {"job_id": job_id, "status": None, "reason": "shutdown"})
+                    end = EndData(job_id=job_id, status=None, reason="shutdown")
+                    yield SseEnd(data=end).frame()
                     return
                 yield text
                 status = message["data"].get("status") if message else None
                 if message and message["event"] == "status" and status in TERMINAL:
-                    yield sse("end", {"job_id": job_id, "status": status})
+                    yield SseEnd(data=EndData(job_id=job_id, status=status)).frame()
                     return
         finally:
             studio.broker.unsubscribe(sub)

@@ -9,19 +9,63 @@ from __future__ import annotations
 
 import json
 from abc import ABC, abstractmethod
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from ilpo.config import DatasetConfig, RunConfig
 
 
-@dataclass(frozen=True)
-class WorkerSpec:
+class _Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class GroupMember(_Frozen):
+    """One member run of a sweep's group: its own job (ingest endpoint) and output folder."""
+
+    job_id: int
+    seed: int
+    out_dir: str
+
+
+class RunJob(_Frozen):
+    """A training run: its validated run config."""
+
+    kind: Literal["run"] = "run"
+    config: RunConfig
+
+
+class AnalysisJob(_Frozen):
+    """A dataset analysis: a stored dataset (id and path) or a recording to make first, and
+    the options of the library's AnalysisConfig (validated by the worker)."""
+
+    kind: Literal["analysis"] = "analysis"
+    options: dict[str, Any] = Field(default_factory=dict)
+    dataset_id: int | None = None
+    dataset_path: str | None = None
+    recording: DatasetConfig | None = None
+
+
+class GroupJob(_Frozen):
+    """A sweep's group: the run config its members share and the members, each with its seed."""
+
+    kind: Literal["group"] = "group"
+    group: str
+    run: RunConfig
+    members: list[GroupMember]
+
+
+JobPayload = Annotated[RunJob | AnalysisJob | GroupJob, Field(discriminator="kind")]
+
+
+class WorkerSpec(_Frozen):
     """Everything a worker needs; JSON-serialisable (it travels to Ray workers)."""
 
     job_id: int
-    kind: str
-    """run | analysis"""
-    config: dict[str, Any]
+    job: JobPayload
+    """What to run, typed by its ``kind``: run, analysis or group."""
     out_dir: str
     data_dir: str
     log_path: str
@@ -39,8 +83,32 @@ class WorkerSpec:
     nice: int = 0
     """Added to the worker's niceness before it imports torch (``Settings.worker_nice``)."""
 
+    @model_validator(mode="before")
+    @classmethod
+    def _from_job_row(cls, data: Any) -> Any:
+        # ``kind`` + ``config`` as a job row stores them: a run's config is its RunConfig, an
+        # analysis' and a group's config holds their payload's fields
+        if isinstance(data, dict) and "job" not in data and "kind" in data:
+            data = dict(data)
+            kind, config = data.pop("kind"), data.pop("config", {})
+            data["job"] = {"kind": kind, "config": config} if kind == "run" else {
+                "kind": kind, **config
+            }  # fmt: skip
+        return data
+
+    @property
+    def kind(self) -> str:
+        return self.job.kind
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """The payload as the job row stores it (the inverse of ``kind`` + ``config``)."""
+        if isinstance(self.job, RunJob):
+            return self.job.config.model_dump(mode="json")
+        return self.job.model_dump(mode="json", exclude={"kind"})
+
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        return self.model_dump(mode="json")
 
     def save(self, path: Path) -> None:
         # The token is not written to disk: local workers get it from their environment.
@@ -50,7 +118,7 @@ class WorkerSpec:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> WorkerSpec:
-        return cls(**data)
+        return cls.model_validate(data)
 
 
 @dataclass(frozen=True)
