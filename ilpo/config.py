@@ -222,6 +222,10 @@ class RunConfig(FrozenConfig):
     """Action remapping and evaluation."""
     collapse: CollapseConfig = CollapseConfig()
     """Mode-collapse detector."""
+    reference_episodes: Annotated[int, Field(ge=1, le=100_000)] | None = None
+    """Episodes of the expert and random reference returns, computed once per (env, expert
+    weights, kind, noise) and cached under the data directory (100 or more give intervals of a
+    few percent); empty: remap.final_episodes fresh episodes, as before."""
     log_every: Annotated[int, Field(ge=1, le=1_000_000)] = 10
     """Training steps per metrics point (losses are averaged over the window)."""
     threads: Annotated[int, Field(ge=1, le=256)] = 1

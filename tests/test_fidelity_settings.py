@@ -136,3 +136,19 @@ def test_prior_features_standardise_and_drop_binary_dimensions() -> None:
     assert dropped.shape == (50, 2) and np.allclose(dropped, std[:, :2])
     with pytest.raises(ValueError, match="unknown prior features"):
         prior_features(deltas, "pca")
+
+
+def test_runs_reuse_the_cached_references(tmp_path: Path, monkeypatch) -> None:
+    from ilpo.running.pipeline import run_pipeline
+    from ilpo.testing import tiny_run_config
+
+    config = tiny_run_config(reference_episodes=3)
+    first = run_pipeline(config, tmp_path / "a", data_root=tmp_path / "data")
+    expert = references.reference("CartPole-v1", "deterministic", 0.0, 3, root=tmp_path / "data")
+    rand = references.reference("CartPole-v1", "random", episodes=3, root=tmp_path / "data")
+    assert (first.expert_return, first.random_return) == (expert.mean, rand.mean)
+    monkeypatch.setattr(references, "_play", lambda *a: (_ for _ in ()).throw(AssertionError))
+    second = run_pipeline(
+        config.model_copy(update={"seed": 1}), tmp_path / "b", data_root=tmp_path / "data"
+    )
+    assert (second.expert_return, second.random_return) == (expert.mean, rand.mean)

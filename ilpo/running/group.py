@@ -33,6 +33,7 @@ from ilpo.remapping.evaluate import random_return
 from ilpo.remapping.single import RemapResult
 from ilpo.running.pipeline import (
     PhaseTimer,
+    cached_references,
     expert_reference,
     prepare_data,
     repeat_fields,
@@ -305,6 +306,8 @@ def _run_group(
         )  # fmt: skip
         episodes = config.remap.final_episodes
         random = random_return(config.env, episodes) if done else 0.0  # the same for all seeds
+        if done and config.reference_episodes is not None:  # cached references instead
+            random = cached_references(config, data_root, expert=False)[1] or 0.0
         experts: dict[int | None, float | None] = {}
         for i, fields in zip(done, evaluated, strict=True):
             if isinstance(fields, str):
@@ -312,7 +315,9 @@ def _run_group(
                 continue
             # The deterministic expert's return does not depend on the seed: computed once.
             key = None if configs[i].expert == "deterministic" else i
-            if key not in experts:
+            if key not in experts and configs[i].reference_episodes is not None:
+                experts[key] = cached_references(configs[i], data_root, random=False)[0]
+            elif key not in experts:
                 experts[key] = expert_reference(configs[i], episodes)
             summaries[i].update(fields)
             summaries[i].update(score_fields(fields["final_return"], experts[key], random))

@@ -31,7 +31,7 @@ from ilpo.data.frames import write_frame_previews
 from ilpo.data.pixels import is_pixel_data, prior_points
 from ilpo.diagnostics.probe import ActionProbe, action_probe
 from ilpo.environments.observation import ObservationMap, observation_map, observe_transitions
-from ilpo.environments.registry import env_info, vector_twin
+from ilpo.environments.registry import env_info, expert_key, vector_twin
 from ilpo.networks.pixel import PixelLatentModel, check_model_fits, make_latent_model
 from ilpo.networks.vector import LatentModel, seeded_latent_model
 from ilpo.paper.tables import paper_latents
@@ -277,6 +277,25 @@ def expert_reference(config: RunConfig, episodes: int) -> float | None:
     return float(np.mean(run_episodes(vector_twin(config.env), act, episodes, seed=30_000)))
 
 
+def cached_references(
+    config: RunConfig, data_root: Path | None, expert: bool = True, random: bool = True
+) -> tuple[float | None, float | None]:
+    """(expert, random) means from ``config.reference_episodes`` cached episodes
+    (``ilpo.experts.references``); the expert's is None without a shipped expert."""
+    from ilpo.experts.references import reference
+
+    assert config.reference_episodes is not None
+    n = config.reference_episodes
+    expert_mean = None
+    if expert and expert_key(config.env) is not None:
+        noise = config.resolved_noise if config.expert == "noisy" else 0.0
+        expert_mean = reference(config.env, config.expert, noise, n, root=data_root).mean
+    random_mean = (
+        reference(config.env, "random", episodes=n, root=data_root).mean if random else None
+    )
+    return expert_mean, random_mean
+
+
 def repeat_seeds(config: RunConfig) -> list[int]:
     """Seeds of a run's ``remap.repeats`` remappings (the first is the run's own seed)."""
     return [config.seed + REPEAT_SEED_STRIDE * r for r in range(config.remap.repeats)]
@@ -456,8 +475,13 @@ def run_pipeline(
                     model, config, results, seeds, metrics, callback, run_data.observation
                 )
             )
-            expert = expert_reference(config, config.remap.final_episodes)
-            random = random_return(vector_twin(config.env), config.remap.final_episodes)
+            if config.reference_episodes is not None:  # computed once, then read back
+                expert, random_mean = cached_references(config, data_root)
+                assert random_mean is not None
+                random = random_mean
+            else:
+                expert = expert_reference(config, config.remap.final_episodes)
+                random = random_return(vector_twin(config.env), config.remap.final_episodes)
         summary.update(score_fields(summary["final_return"], expert, random))
         summary["status"] = "succeeded"
     except TrainingStopped as stop:
