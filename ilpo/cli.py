@@ -384,6 +384,12 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     from ilpo.diagnostics.selection import AnalysisConfig, format_report, run_analysis
 
     config = config_from_args(AnalysisConfig, args)
+    if args.all_settings:  # Table 1/2 under every observation space and prior features
+        from ilpo.data.datasets import load_dataset
+        from ilpo.diagnostics.selection import format_settings_table, settings_table
+
+        print(format_settings_table(settings_table(load_dataset(args.dataset), config)))
+        return 0
     result = run_analysis(args.dataset, args.out, config)
     print(format_report(result))
     return 0
@@ -532,6 +538,11 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.add_argument("dataset", help="dataset .npz file")
     analyze.add_argument("--out", required=True, help="output directory")
     analyze.add_argument("--config", help="JSON or TOML file with the fields below")
+    analyze.add_argument(
+        "--all-settings", action="store_true",
+        help="print Table 1 and the chosen k under every observation space and prior features "
+        "(no files are written)",
+    )  # fmt: skip
     try:
         from ilpo.diagnostics.selection import AnalysisConfig
 

@@ -152,3 +152,42 @@ def test_runs_reuse_the_cached_references(tmp_path: Path, monkeypatch) -> None:
         config.model_copy(update={"seed": 1}), tmp_path / "b", data_root=tmp_path / "data"
     )
     assert (second.expert_return, second.random_return) == (expert.mean, rand.mean)
+
+
+def test_analyze_under_each_setting_equals_analysing_mapped_data(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from ilpo.config import DatasetConfig
+    from ilpo.data.datasets import record_dataset
+    from ilpo.diagnostics.selection import (
+        AnalysisConfig,
+        analyze_dataset,
+        format_settings_table,
+        settings_table,
+    )
+    from ilpo.environments.observation import observation_map, observe_transitions
+
+    ds = record_dataset(DatasetConfig(env="MountainCar-v0", size=300, seed=1))
+    base = AnalysisConfig(k_max=4, heatmap_samples=0, pca_samples=0)
+    m = observation_map("expert", "MountainCar-v0")
+    mapped = replace(ds, transitions=observe_transitions(ds.transitions, m))
+    ours = analyze_dataset(ds, base.model_copy(update={"observation": "expert"}))
+    theirs = analyze_dataset(mapped, base)
+    assert ours["table1"]["state_action"] == pytest.approx(theirs["table1"]["state_action"])
+    assert ours["table1"]["transition_action"] == pytest.approx(
+        theirs["table1"]["transition_action"], abs=1e-6
+    )
+    assert ours["selection"]["chosen_k"] == theirs["selection"]["chosen_k"]
+    rows = settings_table(ds, base)
+    assert [(r["observation"], r["prior_features"]) for r in rows] == [
+        (o, f)
+        for o in ("raw", "expert", "standardized")
+        for f in ("raw", "standardized", "no-binary")
+    ]
+    raw = analyze_dataset(ds, base)["table1"]
+    assert rows[0]["transition_action"] == pytest.approx(raw["transition_action"])
+    assert rows[1]["transition_action"] != pytest.approx(raw["transition_action"])
+    assert "expert" in format_settings_table(rows)
+    cartpole = record_dataset(DatasetConfig(env="CartPole-v1", size=200, seed=1))
+    skipped = [r for r in settings_table(cartpole, base) if "skipped" in r]
+    assert len(skipped) == 1 and "no observation statistics" in skipped[0]["skipped"]

@@ -33,7 +33,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from ilpo.config import FrozenConfig
+from ilpo.config import FrozenConfig, ObservationSpace, PriorFeatures
 from ilpo.data.datasets import Dataset, load_dataset
 from ilpo.diagnostics.kcriteria import (
     CRITERIA,
@@ -98,6 +98,13 @@ class AnalysisConfig(FrozenConfig):
     """For pixel datasets: 'images' analyses the image transitions after the fixed reduction
     of ilpo.data.pixels (4x4 mean pooling, PCA to 50 dimensions); 'vector' the underlying
     vector states kept in a rendered dataset for diagnostics."""
+
+    observation: ObservationSpace = "raw"
+    """The space of the states analysed, as a run's ``observation`` setting: raw, expert (the
+    expert's VecNormalize statistics) or standardized (the dataset's mean and std)."""
+    prior_features: PriorFeatures = "raw"
+    """What is clustered, as a run's ``prior_features``: raw deltas, standardized deltas, or
+    no-binary (standardized, without 0/1 state dimensions)."""
 
     @model_validator(mode="after")
     def _k_range(self) -> AnalysisConfig:
@@ -370,6 +377,8 @@ def analyze_dataset(dataset: Dataset, config: AnalysisConfig | None = None) -> d
     n_total = len(tr)
     notes: list[str] = []
     states_all, deltas_all = _analysis_points(dataset, config.pixel_points, notes)
+    if config.observation != "raw" or config.prior_features != "raw":
+        states_all, deltas_all = _setting_points(dataset, states_all, deltas_all, config, notes)
     actions_all = dataset.ground_truth_actions()
 
     idx = _subset(n_total, config.max_samples or n_total, config.seed)
@@ -599,6 +608,85 @@ def _analysis_points(
         f"states {red_s.explained_variance_ratio:.3f})"
     )
     return states, deltas
+
+
+def _setting_points(
+    dataset: Dataset,
+    states: np.ndarray,
+    deltas: np.ndarray,
+    config: AnalysisConfig,
+    notes: list[str],
+) -> tuple[np.ndarray, np.ndarray]:
+    """(states, transitions) in the run settings' space: the observation map on s and s', then
+    the prior features of the deltas (what a run with these settings clusters)."""
+    from ilpo.data.pixels import is_pixel_data
+    from ilpo.environments.observation import observation_map
+    from ilpo.priors import prior_features
+
+    if is_pixel_data(dataset.transitions) and config.pixel_points == "images":
+        raise ValueError("observation and prior_features settings apply to vector data only")
+    env_id = dataset.metadata.env_id
+    if config.observation != "raw" and env_id is None:
+        raise ValueError("observation settings need the dataset's environment id")
+    raw_states = states
+    obs_map = observation_map(config.observation, env_id or "", states)
+    if obs_map is not None:
+        mapped = obs_map.apply(states)
+        deltas = (obs_map.apply(states + deltas) - mapped).astype(np.float32)
+        states = mapped
+    points = prior_features(deltas, config.prior_features, raw_states)
+    notes.append(
+        f"settings: observation {config.observation}, prior features {config.prior_features}"
+    )
+    return states, np.asarray(points, dtype=np.float64)
+
+
+def settings_table(dataset: Dataset, config: AnalysisConfig | None = None) -> list[dict[str, Any]]:
+    """Table 1 (state-action, transition-action disparities) and the chosen k (Table 2) under
+    every observation space and prior-feature setting that applies to the dataset."""
+    from ilpo.environments.observation import check_observation_space
+
+    config = config or AnalysisConfig()
+    rows = []
+    for observation in ("raw", "expert", "standardized"):
+        try:
+            check_observation_space(observation, dataset.metadata.env_id or "")
+        except ValueError as exc:
+            rows.append({"observation": observation, "prior_features": "-", "skipped": str(exc)})
+            continue
+        for features in ("raw", "standardized", "no-binary"):
+            setting = config.model_copy(
+                update={"observation": observation, "prior_features": features,
+                        "heatmap_samples": 0, "pca_samples": 0}
+            )  # fmt: skip
+            result = analyze_dataset(dataset, setting)
+            table1 = result["table1"] or {}
+            rows.append(
+                {
+                    "observation": observation,
+                    "prior_features": features,
+                    "state_action": table1.get("state_action"),
+                    "transition_action": table1.get("transition_action"),
+                    "chosen_k": result["selection"]["chosen_k"],
+                }
+            )
+    return rows
+
+
+def format_settings_table(rows: list[dict[str, Any]]) -> str:
+    lines = ["observation   prior features  state-action  transition-action  k"]
+    for row in rows:
+        if "skipped" in row:
+            lines.append(f"{row['observation']:<13} (skipped: {row['skipped']})")
+            continue
+        sa, ta = row["state_action"], row["transition_action"]
+        sa_text = "-" if sa is None else f"{sa:.3f}"
+        ta_text = "-" if ta is None else f"{ta:.3f}"
+        lines.append(
+            f"{row['observation']:<13} {row['prior_features']:<15} {sa_text:>12}  "
+            f"{ta_text:>17}  {row['chosen_k']}"
+        )
+    return "\n".join(lines)
 
 
 def _subset(n: int, size: int, seed: int) -> np.ndarray:
