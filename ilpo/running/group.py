@@ -305,9 +305,13 @@ def _run_group(
             pick(metrics, done), pick(cbs, done), device, run_data.observation,
         )  # fmt: skip
         episodes = config.remap.final_episodes
-        random = random_return(config.env, episodes) if done else 0.0  # the same for all seeds
+        random = 0.0  # the same for all seeds
         if done and config.reference_episodes is not None:  # cached references instead
-            random = cached_references(config, data_root, expert=False)[1] or 0.0
+            cached = cached_references(config, data_root, expert=False)[1]
+            assert cached is not None
+            random = cached
+        elif done:
+            random = random_return(config.env, episodes)
         experts: dict[int | None, float | None] = {}
         for i, fields in zip(done, evaluated, strict=True):
             if isinstance(fields, str):
