@@ -152,6 +152,12 @@ def test_runs_reuse_the_cached_references(tmp_path: Path, monkeypatch) -> None:
         config.model_copy(update={"seed": 1}), tmp_path / "b", data_root=tmp_path / "data"
     )
     assert (second.expert_return, second.random_return) == (expert.mean, rand.mean)
+    from ilpo.running.group import run_group
+
+    group = run_group(
+        config, [2, 3], [tmp_path / "g2", tmp_path / "g3"], data_root=tmp_path / "data"
+    )
+    assert [(s.expert_return, s.random_return) for s in group] == [(expert.mean, rand.mean)] * 2
 
 
 def test_analyze_under_each_setting_equals_analysing_mapped_data(tmp_path: Path) -> None:
