@@ -59,10 +59,6 @@ class ObservationMap:
         bound = np.float32(self.clip) if self.clip is not None else np.inf
         return gym.spaces.Box(-bound, bound, space.shape, np.float32)
 
-    def describe(self) -> dict[str, Any]:
-        return {"space": self.space, "mean": list(self.mean), "scale": list(self.scale),
-                "clip": self.clip}  # fmt: skip
-
 
 def expert_statistics(env_id: str) -> tuple[list[float], list[float], float] | None:
     """(mean, var, clip_obs) of the shipped expert's VecNormalize, or None if it has none.
