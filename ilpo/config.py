@@ -12,6 +12,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from ilpo.environments.observation import ObservationSpace
 from ilpo.paper.tables import paper_latents, paper_latents_envs
 
 Method = Literal["ilpo", "ilpo-mp", "guided"]
@@ -26,8 +27,6 @@ CollapseSignal = Literal[
 ]
 """Window signals of ``ilpo.diagnostics.signals`` that a collapse rule can watch."""
 
-ObservationSpace = Literal["raw", "expert", "standardized"]
-"""The space of every state a run's models see (``ilpo.environments.observation``)."""
 PriorFeatures = Literal["raw", "standardized", "no-binary"]
 """What the mode prior clusters (``ilpo.priors.prior_features``)."""
 RemapProtocol = Literal["separate-eval", "original"]
@@ -291,8 +290,8 @@ class RunConfig(FrozenConfig):
 
     @model_validator(mode="after")
     def _observation_space(self) -> RunConfig:
-        from ilpo.environments.observation import check_observation_space
         from ilpo.environments.registry import env_info
+        from ilpo.experts.normalization import check_observation_space
 
         check_observation_space(self.observation, self.env)
         if self.prior_features != "raw" and env_info(self.env).pixels:

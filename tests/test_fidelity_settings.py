@@ -171,7 +171,8 @@ def test_analyze_under_each_setting_equals_analysing_mapped_data(tmp_path: Path)
         format_settings_table,
         settings_table,
     )
-    from ilpo.environments.observation import observation_map, observe_transitions
+    from ilpo.environments.observation import observe_transitions
+    from ilpo.experts.normalization import observation_map
 
     ds = record_dataset(DatasetConfig(env="MountainCar-v0", size=300, seed=1))
     base = AnalysisConfig(k_max=4, heatmap_samples=0, pca_samples=0)

@@ -13,9 +13,10 @@ import ilpo.remapping.batched as batched
 import ilpo.remapping.evaluate as evaluate
 import ilpo.remapping.single as single
 from ilpo.config import RunConfig
-from ilpo.environments.observation import ObservationMap, observation_map
+from ilpo.environments.observation import ObservationMap
 from ilpo.environments.registry import make_env
 from ilpo.environments.vector import make_vector_env
+from ilpo.experts.normalization import observation_map
 from ilpo.running.pipeline import run_pipeline
 from ilpo.testing import tiny_run_config
 

@@ -10,7 +10,7 @@ import torch
 
 import ilpo.remapping.single as single
 from ilpo.config import RemapConfig
-from ilpo.environments.observation import observation_map
+from ilpo.experts.normalization import observation_map
 from ilpo.networks.vector import LatentModel
 from ilpo.remapping.batched import final_evaluation_batched, remap_batched
 from ilpo.remapping.single import final_evaluation, remap_actions, restart_seed

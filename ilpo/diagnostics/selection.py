@@ -620,7 +620,7 @@ def _setting_points(
     """(states, transitions) in the run settings' space: the observation map on s and s', then
     the prior features of the deltas (what a run with these settings clusters)."""
     from ilpo.data.pixels import is_pixel_data
-    from ilpo.environments.observation import observation_map
+    from ilpo.experts.normalization import observation_map
     from ilpo.priors import prior_features
 
     if is_pixel_data(dataset.transitions) and config.pixel_points == "images":
@@ -644,7 +644,7 @@ def _setting_points(
 def settings_table(dataset: Dataset, config: AnalysisConfig | None = None) -> list[dict[str, Any]]:
     """Table 1 (state-action, transition-action disparities) and the chosen k (Table 2) under
     every observation space and prior-feature setting that applies to the dataset."""
-    from ilpo.environments.observation import check_observation_space
+    from ilpo.experts.normalization import check_observation_space
 
     config = config or AnalysisConfig()
     rows = []
