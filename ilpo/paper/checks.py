@@ -254,7 +254,7 @@ def similar(a: GroupAggregate | None, b: GroupAggregate | None, what: str) -> Ch
     how = "equivalent" if ok else ("they differ" if differ else "inconclusive")
     return Check(
         text=f"{head} within +-{_fmt(margin, 1)} ({EQUIVALENCE_MARGIN:g} of the expert-random "
-        f"range): difference {eq.difference:+.1f}, 90% interval {_ci(eq.ci90)}, TOST p = "
+        f"range): difference {eq.difference:+.1f}, 90% interval {_ci(eq.ci90)}, TOST p "
         f"{_p(eq.p)}; Welch p {_p(w.p)}: {how}",
         passed=ok,
         p=eq.p,
