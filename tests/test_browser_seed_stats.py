@@ -9,6 +9,7 @@ all four, the IQM table its intervals and the probability-of-improvement matrix 
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -40,7 +41,15 @@ SWEEP = {
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     with _serve(Path(tmp_path_factory.mktemp("seed-stats"))) as url:
-        yield url
+        try:
+            yield url
+        finally:
+            # a failed test must not leave its sweep's group workers training (they outlive
+            # the server by design, and _serve's cleanup stops runs, not groups)
+            with contextlib.suppress(httpx.HTTPError, ValueError, KeyError):
+                for s in httpx.get(f"{url}/api/sweeps", timeout=10).json()["items"]:
+                    if s["status"] in ("queued", "running"):
+                        httpx.post(f"{url}/api/sweeps/{s['id']}/cancel", timeout=30)
 
 
 def seeds(p: Page, chart: str) -> int:
