@@ -90,7 +90,7 @@ def test_the_bootstrap_is_reproducible_from_its_seed() -> None:
 
 def test_the_bootstrap_interval_covers_the_true_mean_at_about_its_nominal_rate() -> None:
     rng = np.random.default_rng(2021)
-    draws, n, hits = 300, 20, 0
+    draws, n, hits = 400, 30, 0
 
     def mean(s: list[np.ndarray]) -> np.ndarray:
         return s[0].mean(axis=-1)
@@ -100,9 +100,10 @@ def test_the_bootstrap_interval_covers_the_true_mean_at_about_its_nominal_rate()
         lo, hi = bootstrap_interval([sample], mean, reps=1000, seed=i)
         hits += lo <= 3.0 <= hi
     coverage = hits / draws
-    # nominal 0.95; the percentile bootstrap runs a little short at n = 20 (about 0.93), and
-    # 300 draws put about +-0.025 of sampling noise on the rate
-    assert 0.89 <= coverage <= 0.985, coverage
+    # nominal 0.95; the percentile bootstrap runs a little short at n = 30 (about 0.935: it
+    # is a z-interval with the ddof-0 spread), and 400 draws put about +-0.012 of sampling
+    # noise on the rate (this seeded run: 0.92). A 90 % interval in its place covers 0.87.
+    assert 0.90 <= coverage <= 0.98, coverage
 
 
 def test_seed_stats_and_their_intervals() -> None:
