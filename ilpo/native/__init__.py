@@ -50,7 +50,7 @@ import subprocess
 import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -87,6 +87,7 @@ def variants() -> tuple[Variant, ...]:
     return X86_64 if x86 else GENERIC
 
 
+@cache  # the CPU does not change under a process
 def cpu_flags() -> frozenset[str]:
     """The CPU's feature flags as Linux reports them (only those the OS enabled, e.g. AVX
     state); empty where /proc/cpuinfo is absent, so only the baseline variant runs there."""
@@ -253,6 +254,11 @@ def loaded() -> Loaded | None:
     return _loaded
 
 
+@lru_cache(maxsize=8)  # /api/health asks every few seconds; a rebuilt file is a new key
+def _file_hash(path: Path, mtime_ns: int, size: int) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+
+
 def probe() -> NativeReport:
     """What a run's process would load, without loading or compiling anything (and without
     torch: the service's ``/api/health`` asks): the best runnable variant found built, or a
@@ -263,7 +269,8 @@ def probe() -> NativeReport:
         for directory in search_path():
             path = directory / file_name(variant)
             if path.is_file():
-                digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+                stat = path.stat()
+                digest = _file_hash(path, stat.st_mtime_ns, stat.st_size)
                 return NativeReport(
                     path="native", variant=variant.name, sha256=digest, origin="prebuilt"
                 )
