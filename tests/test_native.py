@@ -499,3 +499,15 @@ def test_the_native_tests_pass_under_address_and_undefined_behaviour_sanitizers(
     )  # fmt: skip
     assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-4000:]
     assert "passed" in done.stdout and " failed" not in done.stdout
+
+
+def test_summaries_name_the_path_and_old_ones_still_read() -> None:
+    from ilpo.summary import SUMMARY_VERSION, read_summary
+
+    old = read_summary('{"version": 2, "status": "succeeded", "final_return": 9.5}')
+    assert old.native is None and old.final_return == 9.5  # written before the field
+    torch.set_num_threads(1)
+    new = read_summary(
+        f'{{"version": {SUMMARY_VERSION}, "native": {native.report().model_dump_json()}}}'
+    )
+    assert new.native == native.report()
