@@ -1,7 +1,9 @@
 """Results of learning at small but honest budgets (paper Sec. 5.1).
 
-CartPole learns in seconds and runs by default. MountainCar's collapse needs the full
-50,000-transition recording and some epochs: ``scripts/test.sh -m slow``.
+CartPole learns in seconds and runs by default. MountainCar's collapse (paper Fig. 1b) runs
+by default on 2,000 transitions and three seeds trained together (the sweeps' group path);
+its contrast with the mode prior needs the full 50,000-transition recording and some epochs:
+``scripts/test.sh -m slow``.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from ilpo.group import run_group
 from ilpo.pipeline import run_pipeline
 from ilpo.sinks import MemorySink
 from ilpo.testing import tiny_run_config
@@ -21,7 +24,8 @@ def test_ilpo_imitates_the_cartpole_expert_from_10000_transitions(tmp_path: Path
     config = tiny_run_config(
         dataset_size=10_000,
         latent={"epochs": 5},
-        remap={"steps": 1000, "eval_every": 50, "final_episodes": 10},
+        # evaluation episodes do not touch training: two curve points, the same final returns
+        remap={"steps": 1000, "eval_every": 500, "final_episodes": 10},
         log_every=20,
     )
     # When ILPO learns a latent policy and remaps it with 1,000 environment steps
@@ -30,6 +34,37 @@ def test_ilpo_imitates_the_cartpole_expert_from_10000_transitions(tmp_path: Path
     assert summary.random_return is not None and summary.random_return < 40
     assert summary.final_return is not None and summary.final_return >= 300
     assert summary.collapse is not None and summary.collapse.collapsed is False
+
+
+def test_ilpo_collapses_on_deterministic_mountaincar(tmp_path: Path) -> None:
+    """The paper's headline failure at a small budget: 2,000 transitions, 40 epochs (2,520
+    latent steps), the default detector (one latent for 500 batches in a row). Measured on
+    seeds 0-5 with this budget: all six collapsed and stayed collapsed (first collapse at steps
+    66-807 of 2,520), in groups of 6 and of 3 (whose float rounding differs); at 20 epochs one
+    seed of three had not."""
+    # Given the deterministic MountainCar expert's state-only data
+    config = tiny_run_config(
+        env="MountainCar-v0",
+        method="ilpo",
+        dataset_size=2000,
+        latent={"epochs": 40},
+        remap={"steps": 1, "eval_every": 1, "final_episodes": 1},
+        log_every=20,
+    )
+    seeds = [0, 1, 2]
+    sinks = [MemorySink() for _ in seeds]
+    # When ILPO learns a latent policy from it with each seed
+    summaries = run_group(config, seeds, [tmp_path / str(s) for s in seeds], sinks=sinks)
+    # Then every seed collapses to one latent action and is still collapsed at the end
+    for seed, summary, sink in zip(seeds, summaries, sinks, strict=True):
+        assert summary.latents == 3
+        assert summary.collapse is not None, seed
+        assert summary.collapse.collapsed is True, (seed, summary.collapse)
+        unique = [v for _, v in sink.series("latent/unique_latents")]
+        assert len(unique) == 2520 // 20  # 63 batches x 40 epochs, logged every 20
+        # the last 500 batches (25 logged windows of 20) all picked one latent of 3
+        assert unique[-25:] == [1.0] * 25, seed
+        assert summary.collapse.longest_streak >= 500, seed
 
 
 def _mountaincar(tmp_path: Path, method: str, pretrain_epochs: int) -> tuple[dict, MemorySink]:
