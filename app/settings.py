@@ -21,6 +21,7 @@ from ilpo.paths import data_dir
 ExecutorName = Literal["local", "ray"]
 LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
 WILDCARD_HOSTS = ("0.0.0.0", "::", "")
+MIN_TOKEN_LENGTH = 12
 
 
 def is_loopback(host: str) -> bool:
@@ -121,6 +122,26 @@ class Settings(BaseModel):
     reproduction_file: Path = Field(default_factory=lambda: _default_reproduction_file())
     """The Paper page's data: what ``experiments/reproduce.py`` writes (shipped in the
     package, ``ilpo/assets/reproduction.json``)."""
+
+    @field_validator("host")
+    @classmethod
+    def _bare_host(cls, value: str) -> str:
+        # "[::1]" is a URL's spelling; the socket binds "::1" (worker_url adds the brackets)
+        value = value.strip()
+        if value.startswith("[") and value.endswith("]"):
+            return value[1:-1]
+        return value
+
+    @field_validator("token")
+    @classmethod
+    def _long_token(cls, value: str | None) -> str | None:
+        if value is not None and len(value) < MIN_TOKEN_LENGTH:
+            raise ValueError(
+                f"ILPO_STUDIO_TOKEN must be at least {MIN_TOKEN_LENGTH} characters (a guessable "
+                "token guards nothing); e.g. python -c 'import secrets; "
+                "print(secrets.token_urlsafe(24))'"
+            )
+        return value
 
     @field_validator("allowed_hosts", mode="before")
     @classmethod

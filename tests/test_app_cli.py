@@ -63,12 +63,12 @@ def test_settings_from_environment(tmp_path) -> None:  # type: ignore[no-untyped
     env = {
         "ILPO_DATA_DIR": str(tmp_path),
         "DATABASE_URL": "postgresql+psycopg://u@h/db",
-        "ILPO_STUDIO_TOKEN": "t",
+        "ILPO_STUDIO_TOKEN": "a-long-enough-token",
         "ILPO_STUDIO_MAX_WORKERS": "5",
         "RAY_ADDRESS": "ray://head:10001",
     }
     s = Settings.from_env(env=env, host="0.0.0.0")
-    assert s.data_dir == tmp_path and s.token == "t" and s.max_workers == 5
+    assert s.data_dir == tmp_path and s.token == "a-long-enough-token" and s.max_workers == 5
     assert s.resolved_database_url.startswith("postgresql")
     assert s.ray_address == "ray://head:10001"
     assert s.worker_url == "http://127.0.0.1:8000"  # a wildcard bind is reached on loopback

@@ -430,7 +430,7 @@ def test_non_loopback_bind_without_token_refuses_to_start(
     # explicit opt-ins pass the check (flag or environment), as does a token
     Settings.from_env(env={}, host="0.0.0.0", insecure_no_token=True).check_exposure()
     Settings.from_env(env={"ILPO_STUDIO_INSECURE_NO_TOKEN": "1"}, host="::").check_exposure()
-    Settings.from_env(env={"ILPO_STUDIO_TOKEN": "t"}, host="0.0.0.0").check_exposure()
+    Settings.from_env(env={"ILPO_STUDIO_TOKEN": "t" * 12}, host="0.0.0.0").check_exposure()
     Settings.from_env(env={}, host="::1").check_exposure()
 
 

@@ -61,9 +61,11 @@ def test_paper_serves_the_reproduction_and_links_the_matching_sweep(tmp_path: Pa
         other = client.post("/api/sweeps", json={**BODY, "seeds": 2})  # another config
         same = client.post("/api/sweeps", json={**BODY, "name": "mine"})  # the same, named
         assert other.status_code == 201 and same.status_code == 201
-        page = client.get("/api/paper").json()
+        resp = client.get("/api/paper")
+        page = resp.json()
         assert page["sweeps"][0]["sweep_id"] == same.json()["id"]
-        assert page["source"] == str(data)
+        assert page["source"] == data.name  # not the install path (issue 30)
+        assert str(tmp_path) not in resp.text
 
         data.write_text("{}")  # not reproduction data: a clear 404, never a 500
         assert client.get("/api/paper").status_code == 404

@@ -49,6 +49,8 @@ from ilpo.config import CollapseConfig
 from ilpo.sweep import SweepConfig
 
 SURROGATE = "a\ud800b"
+STARTUP_S = 60.0
+"""A server's start-up allowance: a loaded 2-core machine takes more than the default 15 s."""
 
 
 def nested(depth: int) -> dict[str, Any]:
@@ -117,7 +119,9 @@ def test_a_stored_unreadable_config_does_not_break_the_listings(lenient: TestCli
 def test_json_routes_have_a_body_limit_counted_as_the_body_streams(
     servers: Any,
 ) -> None:
-    server: Server = servers(fake=True, env={"ILPO_STUDIO_BODY_LIMIT": "65536"}).start()
+    server: Server = servers(fake=True, env={"ILPO_STUDIO_BODY_LIMIT": "65536"}).start(
+        timeout=STARTUP_S
+    )
     body = json.dumps({"name": "big", "config": {"blob": "x" * 200_000}}).encode()
 
     def chunks() -> Iterator[bytes]:  # no Content-Length: the limit must count
@@ -232,7 +236,7 @@ def test_concurrent_resumes_create_the_missing_members_once(servers: Any) -> Non
     # a group entry point that cannot be imported: every group fails at once, no training
     server: Server = servers(
         max_workers=1, env={"ILPO_STUDIO_GROUP": "app_fake_pipeline:no_such_group"}
-    ).start()
+    ).start(timeout=STARTUP_S)
     sweep = {
         "env": "CartPole-v1", "methods": ["ilpo", "ilpo-mp"], "experts": ["deterministic"],
         "seeds": 2, "remaps": 1,
@@ -406,7 +410,7 @@ def test_an_external_run_created_behind_a_locked_database_is_not_crashed(
     server: Server = servers(
         fake=True,
         env={"ILPO_STUDIO_HEARTBEAT_TIMEOUT": "1.5", "ILPO_STUDIO_SUPERVISOR_INTERVAL": "0.05"},
-    ).start()
+    ).start(timeout=STARTUP_S)
     ready = threading.Event()
     locker = threading.Thread(
         target=hold_write_lock, args=(server.data_dir / "studio.db", 4.0, ready)
@@ -426,7 +430,9 @@ def test_an_external_run_created_behind_a_locked_database_is_not_crashed(
 def test_a_database_locked_past_its_busy_timeout_is_503_with_retry_after(
     servers: Any,
 ) -> None:
-    server: Server = servers(fake=True, env={"ILPO_STUDIO_DB_BUSY_TIMEOUT": "0.5"}).start()
+    server: Server = servers(fake=True, env={"ILPO_STUDIO_DB_BUSY_TIMEOUT": "0.5"}).start(
+        timeout=STARTUP_S
+    )
     run_id, token = external_run(server.http)
     ready = threading.Event()
     locker = threading.Thread(
@@ -558,7 +564,7 @@ def test_a_group_worker_has_one_sink_thread_for_all_its_members(servers: Any) ->
             "ILPO_STUDIO_GROUP": "app_fake_pipeline:fake_group",
             "FAKE_STEP_SLEEP": "0.05",
         }
-    ).start()
+    ).start(timeout=STARTUP_S)
     sweep = {
         "env": "CartPole-v1", "methods": ["ilpo"], "experts": ["deterministic"], "seeds": 40,
         "remaps": 1, "run": {"remap": {"steps": 120}},
@@ -596,15 +602,11 @@ def test_a_group_worker_has_one_sink_thread_for_all_its_members(servers: Any) ->
 # ----------------------------------------------------------------------------- item 12
 
 
-def test_a_worker_that_cannot_report_exits_within_its_report_budget(
-    servers: Any, tmp_path: Path
-) -> None:
-    marks = tmp_path / "marks"
+def test_a_worker_that_cannot_report_exits_within_its_report_budget(servers: Any) -> None:
     budget = 6.0
-    server: Server = servers(
-        fake=True,
-        env={"ILPO_STUDIO_REPORT_TIMEOUT": str(budget), "FAKE_MARKS": str(marks)},
-    ).start()
+    server: Server = servers(fake=True, env={"ILPO_STUDIO_REPORT_TIMEOUT": str(budget)}).start(
+        timeout=STARTUP_S
+    )
     run = server.submit({**MINIMAL_RUN, "remap": {"steps": 300}})  # about 3 s of training
     running = wait_for(
         lambda: (r := server.run(run["id"]))["status"] == "running" and r["worker_ref"] and r,
@@ -612,14 +614,20 @@ def test_a_worker_that_cannot_report_exits_within_its_report_budget(
     )
     pid = int(running["worker_ref"].split(":")[1])
     server.stop(signal.SIGKILL)  # the server is gone for good: nothing can be reported
-    start = time.time()
-    wait_for(lambda: not Path(f"/proc/{pid}").exists() or b"app.worker" not in
-             Path(f"/proc/{pid}/cmdline").read_bytes(), timeout=90, interval=0.1)  # fmt: skip
+    journal = server.data_dir / "jobs" / str(run["id"]) / "out" / "metrics.jsonl"
+
+    def gone() -> bool:
+        try:
+            return b"app.worker" not in Path(f"/proc/{pid}/cmdline").read_bytes()
+        except OSError:
+            return True
+
+    wait_for(gone, timeout=120, interval=0.1)
     exited = time.time()
-    # the training ended (about 3 s after the kill); then close, the final report and the
-    # shutdown shared one budget: before, each had its own (4 x 6 s)
-    trained = start + 3.0
-    assert exited - trained < budget + 6.0, exited - trained
+    # the journal's last point is the training's end; then the pipeline's close, the final
+    # report and the shutdown share one budget (before, each had its own: 3 x 6 s and more)
+    trained = journal.stat().st_mtime
+    assert exited - trained < budget + 4.0, exited - trained
 
 
 # ----------------------------------------------------------------------------- item 14
@@ -651,3 +659,45 @@ def test_openapi_documents_the_guard_and_limit_statuses(client: TestClient) -> N
                 assert {"401", "403", "503"} <= codes.keys(), (method, path)
             if "requestBody" in operation:
                 assert "413" in codes, (method, path)
+
+
+# ----------------------------------------------------------------------------- item 16
+
+
+def test_csv_export_keeps_formulas_out_of_spreadsheets(client: TestClient) -> None:
+    run_id, token = external_run(client)
+    keys = ['=HYPERLINK("http://evil")', "+1+1", "-2", "@SUM(A1)", "latent/loss"]
+    body = {"seq": 0, "points": [{"step": 1, "metrics": dict.fromkeys(keys, 1.0)}]}
+    assert ingest(client, run_id, token, body).status_code == 200
+    text = client.get(f"/api/runs/{run_id}/metrics/export").text
+    cells = [line.split(",", 2)[1] for line in text.splitlines()[1:] if line]
+    for cell in cells:
+        assert not cell.lstrip('"').startswith(("=", "+", "-", "@")), cell
+    assert "latent/loss" in cells
+
+
+def test_a_short_token_and_a_bracketed_host_are_settled_at_start(tmp_path: Path) -> None:
+    from app.settings import MIN_TOKEN_LENGTH, Settings
+
+    with pytest.raises(ValidationError, match="at least"):
+        Settings.from_env(env={"ILPO_STUDIO_TOKEN": "x" * (MIN_TOKEN_LENGTH - 1)})
+    assert Settings.from_env(env={"ILPO_STUDIO_TOKEN": "x" * MIN_TOKEN_LENGTH}).token
+    ipv6 = Settings.from_env(env={}, host="[::1]")
+    assert ipv6.host == "::1" and ipv6.worker_url.startswith("http://[::1]:")
+    ipv6.check_exposure()  # loopback, and a socket can bind it (the brackets are gone)
+
+
+def test_serve_binds_a_bracketed_ipv6_loopback(servers: Any) -> None:
+    import socket
+
+    with socket.socket(socket.AF_INET6) as probe:
+        try:
+            probe.bind(("::1", 0))
+        except OSError:
+            pytest.skip("no IPv6 loopback here")
+    server: Server = servers(fake=True)
+    server.args += ["--host", "[::1]"]
+    server.url = f"http://[::1]:{server.port}"
+    server.http = httpx.Client(base_url=server.url, timeout=10.0)
+    server.start(timeout=STARTUP_S)
+    assert server.http.get("/api/health").status_code == 200

@@ -55,7 +55,7 @@ def read(path: Path) -> Reproduction:
     except OSError:
         raise HTTPException(
             404,
-            f"no reproduction data at {path}: run `python experiments/reproduce.py "
+            f"no reproduction data at {path.name}: run `python experiments/reproduce.py "
             "--report-only` (or set ILPO_STUDIO_REPRODUCTION_FILE)",
         ) from None
     hit = _cache.get(path)
@@ -64,7 +64,9 @@ def read(path: Path) -> Reproduction:
     try:
         rep = Reproduction.model_validate_json(path.read_bytes())
     except (OSError, ValidationError, ValueError) as exc:
-        raise HTTPException(404, f"{path} is not reproduction data: {str(exc)[:300]}") from None
+        raise HTTPException(
+            404, f"{path.name} is not reproduction data: {str(exc)[:300]}"
+        ) from None
     _cache[path] = (mtime, rep)
     return rep
 
@@ -94,7 +96,7 @@ def get_paper(studio: StudioDep) -> PaperPage:
             if key not in found and config == want and row.id is not None:
                 found[key] = row.id
     return PaperPage(
-        source=str(path),
+        source=path.name,  # never where the studio is installed
         reproduction=rep,
         sweeps=[
             PaperSweep(

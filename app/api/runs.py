@@ -232,13 +232,22 @@ def export_metrics(
     )
 
 
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+
+
+def cell(text: str) -> str:
+    """A text cell a spreadsheet shows as text: one starting like a formula (``=HYPERLINK``,
+    ``+``, ``-``, ``@``) gets a leading apostrophe (OWASP's CSV-injection rule)."""
+    return "'" + text if text.startswith(FORMULA_START) else text
+
+
 def _csv(points: Iterator[tuple[str, int, float | None]]) -> Iterator[str]:
     buf = io.StringIO()
     writer = csv.writer(buf)
     writer.writerow(["step", "key", "value"])
     for n, (key, step, value) in enumerate(points, 1):
         writer.writerow(
-            [step, key, "" if value is None or not math.isfinite(value) else repr(value)]
+            [step, cell(key), "" if value is None or not math.isfinite(value) else repr(value)]
         )
         if n % 5000 == 0:
             yield buf.getvalue()
