@@ -73,8 +73,10 @@ class GuardMiddleware:
             await _reject(send, 403, f"cross-origin request refused (Origin: {origin[:100]})")
             return
         if self.token and not scope["path"].startswith(INGEST_PREFIX):
-            given = bearer(headers)
-            if given is None or not hmac.compare_digest(given.encode(), self.token.encode()):
+            # Either header may carry it (a client can send a job's ingest token as Bearer
+            # and the studio token as X-ILPO-Token at once).
+            given = [t for t in (bearer(headers), headers.get(TOKEN_HEADER)) if t]
+            if not any(hmac.compare_digest(t.encode(), self.token.encode()) for t in given):
                 await _reject(send, 401, "this studio requires its token (ILPO_STUDIO_TOKEN)")
                 return
         await self.app(scope, receive, send)

@@ -21,6 +21,7 @@ standard library only: no torch).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import io
 import json
 import os
@@ -238,23 +239,27 @@ def bench_readers(code: Path, tmp: Path, clients: int, seconds: float) -> dict[s
 
         b = trained()
         t0 = time.monotonic()
+        cpu0 = server.cpu_s()
         threads = [threading.Thread(target=reader) for _ in range(clients)]
         for t in threads:
             t.start()
         for t in threads:
             t.join()
         busy_rate = (trained() - b) / (time.monotonic() - t0)
+        cpu_per_read = (server.cpu_s() - cpu0) / max(1, len(latencies))
         for r in training:
             http.post(f"/api/runs/{r}/cancel")
         q = statistics.quantiles(latencies, n=100, method="inclusive")
         out = {
             "p50": statistics.median(latencies), "p99": q[98],
             "rps": len(latencies) / seconds, "slowdown": 1 - busy_rate / max(idle_rate, 1e-9),
+            "cpu_per_read": cpu_per_read,
         }  # fmt: skip
         print(
             f"  {clients} gzip readers of a {size / MIB:.1f} MB reply: {out['rps']:.0f} req/s, "
             f"p50 {out['p50'] * 1000:.0f} ms, p99 {out['p99'] * 1000:.0f} ms; training "
-            f"{idle_rate:.0f} -> {busy_rate:.0f} points/s ({out['slowdown'] * 100:+.0f} % slower)",
+            f"{idle_rate:.0f} -> {busy_rate:.0f} points/s ({out['slowdown'] * 100:+.0f} % slower); "
+            f"server CPU {cpu_per_read * 1000:.0f} ms per read",
             flush=True,
         )
         time.sleep(3)
@@ -282,12 +287,19 @@ def bench_group(code: Path, tmp: Path, members: int, seconds: float) -> dict[str
             if all(r["status"] == "running" for r in runs):
                 break
             time.sleep(1)
-        time.sleep(5)
-        worker = next(
-            (int(p.name) for p in Path("/proc").iterdir() if p.name.isdigit()
-             and _parent(p) == server.proc.pid and b"app.worker" in _cmdline(p)), None,
-        )  # fmt: skip
-        threads = len(list(Path(f"/proc/{worker}/task").iterdir())) if worker else -1
+        worker = None
+        while worker is None and time.monotonic() < deadline:
+            worker = next(
+                (int(p.name) for p in Path("/proc").iterdir() if p.name.isdigit()
+                 and _parent(p) == server.proc.pid and b"app.worker" in _cmdline(p)), None,
+            )  # fmt: skip
+            time.sleep(0.5)
+        threads, stable = -1, 0
+        while stable < 5 and time.monotonic() < deadline:  # the worker has set up its sinks
+            now = len(list(Path(f"/proc/{worker}/task").iterdir())) if worker else -1
+            stable = stable + 1 if now == threads else 0
+            threads = now
+            time.sleep(1)
         c0, t0 = server.cpu_s(), time.monotonic()
         h0 = time.perf_counter()
         health = []
@@ -301,7 +313,8 @@ def bench_group(code: Path, tmp: Path, members: int, seconds: float) -> dict[str
         http.post(f"/api/sweeps/{sweep_id}/cancel")
         cancel = time.perf_counter() - t1
         if worker:  # the fake group sleeps 30 s a step: not worth waiting for its stop
-            os.killpg(worker, signal.SIGKILL)
+            with contextlib.suppress(OSError):
+                os.kill(worker, signal.SIGKILL)
         print(
             f"  {members}-member group: server CPU {cpu * 100:.0f} % (idle {idle * 100:.0f} %), "
             f"worker threads {threads}, /api/health max {max(health) * 1000:.0f} ms, "
@@ -367,6 +380,9 @@ def main() -> None:
             print(f"readers: p99 {new['p99']:.2f} s vs {base['p99']:.2f} s (x{ratio:.1f}); "
                   f"training slowed {slowed:.0f} % vs {was:.0f} % (targets p99 <= 1 s, "
                   "<= 10 %)")  # fmt: skip
+            cpu_ratio = base["cpu_per_read"] / new["cpu_per_read"]
+            print(f"readers: server CPU per read {new['cpu_per_read'] * 1000:.0f} ms vs "
+                  f"{base['cpu_per_read'] * 1000:.0f} ms (x{cpu_ratio:.1f})")  # fmt: skip
         if "group" in results:
             new, base = results["group"]["new"], results["group"]["old"]
             print(f"group: server CPU {new['cpu'] * 100:.0f} % vs {base['cpu'] * 100:.0f} %, "

@@ -33,15 +33,20 @@ CHECKS = (
 pytestmark = pytest.mark.skipif(not SCHEMATHESIS.exists(), reason="schemathesis not installed")
 
 
-def fuzz(servers: Any, tmp_path: Path, *args: str) -> dict[str, Any]:
-    server: Server = servers(
-        fake=True,
-        max_workers=1,
-        env={"ILPO_STUDIO_CANCEL_GRACE": "3600", "FAKE_STEP_SLEEP": "1"},
-    ).start()
+def fuzz(
+    servers: Any, tmp_path: Path, *args: str, token: str | None = None, checks: str = CHECKS
+) -> dict[str, Any]:
+    env = {"ILPO_STUDIO_CANCEL_GRACE": "3600", "FAKE_STEP_SLEEP": "1"}
+    if token is not None:  # the token server: every mutating request carries X-ILPO-Token
+        env["ILPO_STUDIO_TOKEN"] = token
+    server: Server = servers(fake=True, max_workers=1, env=env).start(timeout=60)
+    if token is not None:
+        server.http.headers["X-ILPO-Token"] = token
     blocker = server.submit({**MINIMAL_RUN, "seed": 7, "remap": {"steps": 100_000}})
     wait_for(lambda: server.run(blocker["id"])["status"] == "running", timeout=60)
     created = server.http.post("/api/runs/external", json={"name": "fuzzed ingest"}).json()
+    if token is not None:
+        args = (*args, "--header", f"X-ILPO-Token: {token}")
     config = tmp_path / "schemathesis.toml"
     config.write_text(
         "[[operations]]\n"
@@ -51,7 +56,7 @@ def fuzz(servers: Any, tmp_path: Path, *args: str) -> dict[str, Any]:
     report = tmp_path / "report.json"
     cmd = [
         str(SCHEMATHESIS), "--config-file", str(config), "--no-color", "run",
-        f"{server.url}/openapi.json", "--checks", CHECKS,
+        f"{server.url}/openapi.json", "--checks", checks,
         "--exclude-path-regex", "stream$", "--workers", "1", "--seed", "9",
         "--header", f"Authorization: Bearer {created['ingest_token']}",
         "--request-timeout", "30", "--report-json-path", str(report), *args,
@@ -86,3 +91,13 @@ def test_schemathesis_thorough(servers: Any, tmp_path: Path) -> None:
         servers, tmp_path, "--phases", "examples,coverage,fuzzing", "--max-examples", "30"
     )
     assert result["test_cases"]["generated"] > 1000
+
+
+@pytest.mark.slow
+def test_schemathesis_all_checks_on_the_token_server(servers: Any, tmp_path: Path) -> None:
+    """Every check schemathesis has (auth ignored, unsupported methods, negative data
+    rejected, positive data accepted, ...) against a server that requires its token."""
+    fuzz(
+        servers, tmp_path, "--phases", "examples,fuzzing", "--max-examples", "10",
+        token="fuzzing-studio-token", checks="all",
+    )  # fmt: skip
