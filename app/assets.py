@@ -58,7 +58,10 @@ def _asset(raw: bytes, path: str) -> Asset:
     media = _media_type(path)
     compressible = media.startswith(("text/", "application/json", "image/svg"))
     small = len(raw) < MIN_GZIP
-    gz = None if small or not compressible else gzip.compress(raw, compresslevel=9, mtime=0)
+    # level 6 for plotly.js (4.8 MB): a few percent larger, several times faster on a busy
+    # machine, where the first visit waits for it
+    level = 9 if len(raw) < 1_000_000 else 6
+    gz = None if small or not compressible else gzip.compress(raw, compresslevel=level, mtime=0)
     return Asset(raw, gz, media, '"' + hashlib.sha256(raw).hexdigest()[:32] + '"')
 
 

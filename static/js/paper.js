@@ -381,6 +381,7 @@ export async function paperPage(view, { query }) {
     }
   }
   return () => {
-    if (plotlyReady()) for (const s of sections) plotPurge(s.plot);
+    // each section holds its figures in `plots` (issue 29 item 7: `s.plot` threw here)
+    if (plotlyReady()) for (const s of sections) for (const { plot } of s.plots) plotPurge(plot);
   };
 }

@@ -1,0 +1,145 @@
+"""Issue 29's dashboard defects in a real headless Chromium against a real ``ilpo serve``
+(one server for the module, external runs written through the ingest API: no training).
+
+- (1) a repeat visit asks the server for no dashboard file: every module, the stylesheet
+  and plotly.js come from one versioned URL, from the browser's cache;
+- (7) leaving the Paper page frees its charts without a console error;
+- (10) a run that has collapsed offers no "Notify me on collapse", and its alert says "Mode
+  collapse" once.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import httpx
+import pytest
+from test_browser import Page, _serve
+
+pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    with _serve(tmp_path_factory.mktemp("issue29")) as url:
+        yield url
+
+
+def _external(
+    url: str, name: str, stop: threading.Event, events: list[dict[str, str]] | None = None
+) -> int:
+    """A running external ILPO run with a few points (and ``events``; collapsed with them),
+    kept alive by heartbeats until ``stop`` is set."""
+    created = httpx.post(
+        f"{url}/api/runs/external",
+        json={"name": name, "env": "CartPole-v1", "method": "ilpo", "config": {"seed": 0}},
+        timeout=30,
+    ).json()
+    run_id = int(created["run"]["id"])
+    headers = {"Authorization": f"Bearer {created['ingest_token']}"}
+    unique = 1.0 if events else 3.0
+    points = [
+        {"step": s, "metrics": {"latent/unique_latents": unique, "latent/collapsed": unique < 2}}
+        for s in range(0, 100, 5)
+    ]
+    body = {"seq": 0, "points": points, "events": events or []}
+    resp = httpx.post(f"{url}/api/ingest/{run_id}", json=body, headers=headers, timeout=30)
+    assert resp.status_code == 200, resp.text
+
+    def beat() -> None:  # an empty batch is a heartbeat: the run stays "running"
+        while not stop.wait(3):
+            with contextlib.suppress(httpx.HTTPError):
+                httpx.post(f"{url}/api/ingest/{run_id}", json={}, headers=headers, timeout=30)
+
+    threading.Thread(target=beat, daemon=True).start()
+    return run_id
+
+
+def _studio_page(p: Page, name: str, timeout: float = 30) -> None:
+    p.wait(lambda: p.js("return window.__studio.page && window.__studio.page.name") == name,
+           timeout, f"the {name} page")  # fmt: skip
+
+
+def test_repeat_visit_asks_for_no_dashboard_file(server: str, browser: Any) -> None:
+    p = Page(browser, server)
+    p.d.set_page_load_timeout(180)  # the first visit on a machine at full load
+    for _ in range(2):  # the first visit fills the cache, the second is the repeat visit
+        p.d.get("about:blank")
+        p.d.get(f"{server}/#/runs")
+        p.wait(lambda: p.js("return typeof window.Plotly") == "object", 60, "plotly.js")
+        time.sleep(0.5)
+    files = p.js("""
+        return performance.getEntriesByType('resource')
+          .filter(r => new URL(r.name).origin === location.origin)
+          .filter(r => !new URL(r.name).pathname.startsWith('/api/'))
+          .map(r => ({path: new URL(r.name).pathname, transfer: r.transferSize}));""")
+    paths = [f["path"] for f in files]
+    assert any(path.endswith("/js/app.js") for path in paths), paths
+    assert any(path.endswith("/vendor/plotly.min.js") for path in paths), paths
+    # every file under one version; none went to the server again (not even a 304)
+    assert all(path.startswith("/assets/") for path in paths), paths
+    assert len({path.split("/")[2] for path in paths}) == 1, paths
+    fetched = [f for f in files if f["transfer"] > 0]
+    p.d.set_page_load_timeout(30)
+    assert fetched == [], fetched
+
+
+def test_leaving_the_paper_page_frees_its_charts(server: str, browser: Any) -> None:
+    p = Page(browser, server)
+    p.d.get(f"{server}/#/paper")
+    _studio_page(p, "paper")
+    p.wait(lambda: p.js("return document.querySelectorAll('.js-plotly-plot').length") > 0, 60,
+           "the Paper page's charts")  # fmt: skip
+    drawn = p.js(
+        "window.__paperPlots = [...document.querySelectorAll('.js-plotly-plot')];"
+        " window.__studio.errors.length = 0; return window.__paperPlots.length"
+    )
+    p.read_console()
+    p.console.clear()
+    p.d.execute_script("location.hash = '#/runs'")
+    p.wait(lambda: p.js("return window.__studio.page && window.__studio.page.name") == "runs",
+           30, "the runs page")  # fmt: skip
+    # purged: Plotly drops a chart's layout and data (the old cleanup threw on `s.plot`)
+    p.wait(
+        lambda: p.js("return window.__paperPlots.every(el => !el._fullLayout && !el.data)"),
+        10,
+        "every Paper chart purged",
+    )
+    assert drawn >= 3
+    errors = [e["message"] for e in p.read_console() if e.get("level") == "SEVERE"]
+    assert errors == [] and p.js("return window.__studio.errors") == [], errors
+
+
+def test_a_collapsed_run_offers_no_collapse_notification(
+    server: str, browser: Any, request: pytest.FixtureRequest
+) -> None:
+    p = Page(browser, server)
+    stop = threading.Event()
+    request.addfinalizer(stop.set)
+    # a run that has not collapsed, for the contrast
+    healthy = _external(server, "still-training", stop)
+    collapsed = _external(
+        server,
+        "collapsed",
+        stop,
+        events=[{"kind": "collapse", "message": "mode collapse at step 60: flagged signals"}],
+    )
+    p.d.get("about:blank")
+    p.d.get(f"{server}/#/runs/{healthy}")
+    p.wait(lambda: p.finds(".run-page"), 30, "the run page")
+    # headless Chromium has the Notification API with the permission still to be asked
+    permission = p.js("return window.Notification ? Notification.permission : 'none'")
+    if permission == "default":
+        p.wait(lambda: p.finds("[data-action='notify-permission']"), 10, "Notify me (healthy)")
+    p.d.get("about:blank")
+    p.d.get(f"{server}/#/runs/{collapsed}")
+    p.wait(lambda: p.finds(".collapse-alert:not([hidden])"), 30, "the collapse alert")
+    text = p.find(".collapse-alert").text
+    assert text.startswith("Mode collapse at step 60"), text
+    assert "mode collapse mode collapse" not in text.lower()
+    time.sleep(0.5)
+    assert p.finds("[data-action='notify-permission']") == []
