@@ -275,3 +275,27 @@ def test_out_dir_that_is_a_file_is_refused(tmp_path: Path) -> None:
     (tmp_path / "out").write_text("not a directory")
     with pytest.raises(ValueError, match="not a directory"):
         run_analysis(path, tmp_path / "out", AnalysisConfig(k_max=5))
+
+
+def test_the_verdict_names_the_criterion_that_chose_k_and_its_confidence() -> None:
+    # issue 29 (2): "disparity 0.277 at k=3 is below 0.9; ... with 19 latent actions" read as
+    # one argument; the deciding criterion and its low confidence went unsaid
+    from ilpo.diagnostics.kcriteria import KChoice
+
+    ks = list(range(2, 21))
+    curve = [0.5, 0.277] + [0.3 + 0.01 * i for i in range(len(ks) - 2)]
+    evidence = KChoice(
+        criterion="calinski_harabasz", description="", k=19, runner_up=4, ks=ks,
+        scores=[1.0] * len(ks), better="higher", margin=0.02, flat=False, ambiguous=True,
+    )  # fmt: skip
+    verdict = clusterability(ks, curve, 0.9, 19, evidence)
+    assert verdict["clusterable"] and verdict["best_k"] == 19
+    assert verdict["confidence"] == "low" and verdict["criterion"] == "calinski_harabasz"
+    assert verdict["min_disparity_k"] == 3
+    message = verdict["message"]
+    assert "the Calinski-Harabasz index chooses k=19 with low confidence" in message
+    assert "runner-up k=4" in message and "(at k=3)" in message
+    confident = clusterability(ks, curve, 0.9, 3, evidence.model_copy(update={
+        "criterion": "argmin", "k": 3, "ambiguous": False, "margin": 0.4}))  # fmt: skip
+    assert confident["confidence"] == "high" and "low confidence" not in confident["message"]
+    assert "the lowest transitions-vs-clusters disparity chooses k=3" in confident["message"]

@@ -265,23 +265,52 @@ def choose_latents(
     return sweep.choose(config.criterion, points, config.seed)
 
 
+#: The criteria as a sentence names them (the verdict's message).
+CRITERION_NAMES: dict[str, str] = {
+    "argmin": "the lowest transitions-vs-clusters disparity",
+    "first_local_min": "the first local minimum of the transitions-vs-clusters disparity",
+    "knee": "the knee of the transitions-vs-clusters disparity",
+    "stability": "the most stable Ward cut under subsampling",
+    "calinski_harabasz": "the Calinski-Harabasz index",
+    "silhouette": "the silhouette score",
+    "gap": "the gap statistic",
+    "empirical": "the best measured remapping return",
+}
+
+
 def clusterability(
     ks: list[int],
     transitions_vs_clusters: list[float],
     threshold: float = CLUSTERABILITY_THRESHOLD,
     chosen: int | None = None,
+    evidence: KChoice | None = None,
 ) -> dict[str, Any]:
     """Verdict on whether a mode prior can help: no k brings the disparity below ``threshold``.
-    ``chosen``: the k the recommendation names (default: the argmin)."""
+    ``chosen``: the k the recommendation names (default: the argmin); ``evidence``: the choice
+    of the criterion that named it, whose name and confidence the message states (the lowest
+    disparity and the chosen k are two facts, not one: issue 29 item 2)."""
     best = choose_k(ks, transitions_vs_clusters) if chosen is None else int(chosen)
+    if evidence is not None:
+        best = evidence.k
     low = float(min(transitions_vs_clusters))
     low_k = choose_k(ks, transitions_vs_clusters)
     ok = low < threshold
     span = f"k={ks[0]}..{ks[-1]}"
+    uncertain = evidence is not None and (evidence.ambiguous or evidence.flat)
+    if evidence is None:
+        decided = f"the lowest disparity is at k={low_k}"
+    else:
+        name = CRITERION_NAMES.get(evidence.criterion, evidence.criterion.replace("_", " "))
+        decided = f"{name} chooses k={best}"
+        if uncertain:
+            runner = "" if evidence.runner_up is None else f", runner-up k={evidence.runner_up}"
+            decided += f" with low confidence (margin {evidence.margin:.2f}{runner})"
     if ok:
         message = (
-            f"transitions cluster: disparity {low:.3f} at k={low_k} is below {threshold:g}; "
-            f"a mode prior (ILPO-MP) with {best} latent actions is expected to help"
+            f"transitions cluster: the transitions-vs-clusters disparity falls to {low:.3f} "
+            f"(at k={low_k}), below {threshold:g}; {decided}; a mode prior (ILPO-MP) with "
+            f"{best} latent actions is expected to help"
+            + (", though another k may do as well" if uncertain else "")
         )
     else:
         message = (
@@ -293,7 +322,10 @@ def clusterability(
         "clusterable": ok,
         "threshold": float(threshold),
         "min_disparity": low,
+        "min_disparity_k": low_k,
         "best_k": best,
+        "criterion": None if evidence is None else evidence.criterion,
+        "confidence": "low" if uncertain else "high",
         "recommendation": "ilpo-mp" if ok else "ilpo",
         "message": message,
     }
@@ -417,7 +449,7 @@ def analyze_dataset(dataset: Dataset, config: AnalysisConfig | None = None) -> d
         )
     chosen = evidence.k
     verdict = clusterability(
-        sweep.ks, sweep.transitions_vs_clusters, config.clusterability_threshold, chosen
+        sweep.ks, sweep.transitions_vs_clusters, config.clusterability_threshold, chosen, evidence
     )
     chosen_labels = sweep.labels(chosen)
 

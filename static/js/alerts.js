@@ -4,6 +4,7 @@
 // selection of the run's dataset; docs/diagnostics.md).
 import { api } from "./api.js";
 import { ACTIVE, h, replace } from "./dom.js";
+import { kSource } from "./k-verdict.js";
 
 /** Shows a system notification (asks for the permission once); false when the browser has none. */
 export async function browserNotify(title, body, tag) {
@@ -67,8 +68,8 @@ export async function modePriorK(run) {
   try {
     const list = await api.analyses({ status: "succeeded", env: run.env || undefined, limit: 200 });
     for (const a of list.items || []) {
-      const k = a.summary?.selection?.chosen_k;
-      if (k && same(a)) return { k, source: `analysis #${a.id}'s cluster-count selection` };
+      const sel = a.summary?.selection;
+      if (sel?.chosen_k && same(a)) return kSource(a.id, sel);
     }
   } catch {
     // no analyses readable: the run's own selection
@@ -117,7 +118,7 @@ export function renderCollapseAlert(el, run, alert, { onStop, k }) {
       h(
         "a.btn.btn-primary",
         { href: modePriorLink(run, "ilpo-mp", kText), "data-action": "try-mode-prior", title: k?.source || "" },
-        `Try the mode prior (ILPO-MP, k = ${kText})`,
+        `Try the mode prior (ILPO-MP, k = ${kText}${k?.low ? ", uncertain" : ""})`,
       ),
       h(
         "a.btn.btn-ghost",

@@ -7,6 +7,7 @@ import { LiveStream } from "./sse.js";
 import {
   COLORS,
   PLOT_CONFIG,
+  axis,
   baseLayout,
   hasWebGL,
   plotlyMissing,
@@ -31,6 +32,7 @@ import {
 } from "./dom.js";
 import { confirmAction, notify, notifyError } from "./ui.js";
 import { plotPurge, plotReact } from "./plots.js";
+import { CRITERION_SHORT, criterionLabel, kVerdict } from "./k-verdict.js";
 
 /** Table 1 of the paper (5,000 states), for reference next to the dataset's own values. */
 const PAPER_TABLE1 = {
@@ -663,7 +665,8 @@ export async function analysisPage(view, { params }) {
     const startError = h("div.field-error");
 
     // verdict + the button that starts ILPO-MP with the chosen k (paper budgets; or review them first)
-    verdictEl.dataset.verdict = cl.clusterable ? "ok" : "warn";
+    const kv = kVerdict(sel, cl);
+    verdictEl.dataset.verdict = kv.level;
     const mpCfg = runConfig("ilpo-mp", k);
     const ilpoCfg = runConfig("ilpo", null);
     // The buttons open the New-run form filled in (method, |Z| = k, this dataset): the budgets
@@ -675,7 +678,7 @@ export async function analysisPage(view, { params }) {
         "data-action": "start-ilpo-mp",
         title: "Opens the New-run form with ILPO-MP, k latent actions and this dataset",
       },
-      `Start ILPO-MP with k = ${k}…`,
+      kv.button,
     );
     const ilpoBtn = h(
       "a.btn",
@@ -689,20 +692,15 @@ export async function analysisPage(view, { params }) {
     const review = h("span.muted.small", "Opens the New-run form filled in: review the budgets, then start.");
     replace(
       verdictEl,
-      h("span.verdict-icon", { "aria-hidden": "true" }, cl.clusterable ? "✓" : "≈"),
+      h("span.verdict-icon", { "aria-hidden": "true" }, kv.icon),
       h(
         "div.verdict-main",
-        h(
-          "strong.verdict-head",
-          cl.clusterable
-            ? `The transitions cluster: a mode prior with ${k} latent actions should help`
-            : "The transitions do not cluster: plain ILPO is recommended",
-        ),
+        h("strong.verdict-head", kv.head),
         h("p.verdict-text", capital(cl.message || "")),
         h(
           "p.verdict-text.muted.small",
           cl.clusterable
-            ? `The chosen k is the ${sel.criterion || "argmin of transitions_vs_clusters"} (Sec. 6.3, Fig. 7; the evidence is below the curves); ILPO-MP pre-trains on these ${k} clusters (Algorithm 1).`
+            ? `${capital(kv.why)} (its scores are the green curve of the chart below, on the right axis; every criterion's choice is listed under it); ILPO-MP pre-trains on these ${k} clusters (Algorithm 1).${kv.low ? " With a low confidence, compare a run at the runner-up k before trusting either." : ""}`
             : "If no number of clusters brings the transitions-vs-clusters disparity well below 1, the clusters are no useful prior (the paper's Acrobot, Sec. 6.2).",
         ),
       ),
@@ -922,7 +920,7 @@ export async function analysisPage(view, { params }) {
       body.prepend(plotlyMissing());
       return;
     }
-    drawSelection(selPlot, sel, r.config?.clusterability_threshold ?? cl.threshold);
+    drawSelection(selPlot, sel, r.config?.clusterability_threshold ?? cl.threshold, r.evidence);
     if (rvk) drawReturnVsK(rvkPlot, rvk, k, sel.k);
     if (pca) drawPca(pcaA, pcaC, pca);
     if (dm) drawHeatmaps(hm, dm);
@@ -934,7 +932,7 @@ export async function analysisPage(view, { params }) {
   };
 }
 
-function drawSelection(el, sel, threshold) {
+function drawSelection(el, sel, threshold, evidence) {
   const traces = [];
   const line = (y, name, color, dash) => ({
     type: "scatter",
@@ -949,6 +947,19 @@ function drawSelection(el, sel, threshold) {
   if (sel.states_vs_clusters) traces.push(line(sel.states_vs_clusters, "states vs clusters", SEL_COLORS.states));
   if (sel.clusters_vs_actions)
     traces.push(line(sel.clusters_vs_actions, "clusters vs actions", SEL_COLORS.actions, "dot"));
+  // The criterion that decided k, on its own axis (its scale is not a disparity's): the
+  // chosen k is its best score, whatever the disparity curves do.
+  const deciding = evidence?.scores?.length && evidence.criterion !== "argmin" ? evidence : null;
+  if (deciding)
+    traces.push({
+      ...line(
+        deciding.scores,
+        `${CRITERION_SHORT[deciding.criterion] || deciding.criterion} (decides k, right axis)`,
+        "#15803d",
+      ),
+      x: deciding.ks,
+      yaxis: "y2",
+    });
   const shapes = [vline(sel.chosen_k, "#dc2626", "dash", 2)];
   const annotations = [
     {
@@ -974,15 +985,26 @@ function drawSelection(el, sel, threshold) {
     baseLayout({
       xaxis: { title: "number of clusters k", dtick: 1 },
       yaxis: { title: "Procrustes disparity", range: [-0.02, 1.05] },
+      ...(deciding
+        ? {
+            yaxis2: axis({
+              title: `${CRITERION_SHORT[deciding.criterion] || deciding.criterion} (${deciding.better} is better)`,
+              overlaying: "y",
+              side: "right",
+              showgrid: false,
+            }),
+          }
+        : {}),
       hovermode: "x unified",
       shapes,
       annotations,
-      margin: { l: 60, r: 20, t: 30, b: 48 },
+      margin: { l: 60, r: deciding ? 64 : 20, t: 30, b: 48 },
     }),
     PLOT_CONFIG,
   );
   el.dataset.points = String(traces.reduce((a, t) => a + t.x.length, 0));
   el.dataset.chosenK = String(sel.chosen_k);
+  el.dataset.deciding = deciding ? deciding.criterion : "argmin";
 }
 
 /** Chosen k, runner-up, confidence and warnings; every criterion's k (analysis.json v2). */
@@ -992,7 +1014,7 @@ function evidenceBlock(ev, criteria) {
     h(
       name === ev.criterion ? "tr.row-current" : "tr",
       { "data-criterion": name },
-      h("th", name === ev.criterion ? `${name} (used)` : name),
+      h("th", name === ev.criterion ? `${CRITERION_SHORT[name] || name} (used)` : CRITERION_SHORT[name] || name),
       h("td.num", String(c.k)),
       h("td.num", c.runner_up ?? "–"),
       h("td.num", c.margin.toFixed(2)),
@@ -1005,7 +1027,7 @@ function evidenceBlock(ev, criteria) {
     h(
       "p",
       h("strong", `Recommendation: k = ${ev.k}`),
-      ` by ${ev.criterion} — runner-up ${ev.runner_up ?? "none"}, margin ${ev.margin.toFixed(2)} of the score range (confidence ${ev.ambiguous ? "low" : "high"}).`,
+      ` by ${criterionLabel(ev.criterion)} — runner-up ${ev.runner_up ?? "none"}, margin ${ev.margin.toFixed(2)} of the score range (confidence ${ev.ambiguous ? "low" : "high"}).`,
     ),
     ...(ev.warnings || []).map((w) => h("p.callout.callout-warn.small", { "data-warning": "" }, capital(w))),
     rows.length
