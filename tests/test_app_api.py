@@ -280,6 +280,12 @@ def test_envs_experts_schema(client: TestClient) -> None:
     run_schema = client.get("/api/schema/run").json()
     assert run_schema["defaults"]["latent"]["epochs"] == 50
     assert "latents" in run_schema["schema"]["properties"]
+    # issue 29 (9): the New-run form starts each method at the |Z| a sweep gives it
+    from ilpo.sweep import SweepConfig
+
+    by_method = run_schema["latents_by_method"]
+    assert by_method == {"ilpo": None, "ilpo-mp": "auto", "guided": "auto"}
+    assert all(SweepConfig().latents_of(m) == [z] for m, z in by_method.items())
     analysis = client.get("/api/schema/analysis").json()
     assert analysis["defaults"]["k_max"] == 20
     assert client.get("/api/schema/nope").status_code == 404

@@ -29,6 +29,14 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         yield url
 
 
+@pytest.fixture(autouse=True)
+def patient(browser: Any) -> Iterator[None]:
+    """A first visit on a machine at full load takes more than the default 30 s."""
+    browser.set_page_load_timeout(180)
+    yield
+    browser.set_page_load_timeout(30)
+
+
 def _external(
     url: str, name: str, stop: threading.Event, events: list[dict[str, str]] | None = None
 ) -> int:
@@ -66,7 +74,6 @@ def _studio_page(p: Page, name: str, timeout: float = 30) -> None:
 
 def test_repeat_visit_asks_for_no_dashboard_file(server: str, browser: Any) -> None:
     p = Page(browser, server)
-    p.d.set_page_load_timeout(180)  # the first visit on a machine at full load
     for _ in range(2):  # the first visit fills the cache, the second is the repeat visit
         p.d.get("about:blank")
         p.d.get(f"{server}/#/runs")
@@ -84,7 +91,6 @@ def test_repeat_visit_asks_for_no_dashboard_file(server: str, browser: Any) -> N
     assert all(path.startswith("/assets/") for path in paths), paths
     assert len({path.split("/")[2] for path in paths}) == 1, paths
     fetched = [f for f in files if f["transfer"] > 0]
-    p.d.set_page_load_timeout(30)
     assert fetched == [], fetched
 
 
@@ -143,3 +149,19 @@ def test_a_collapsed_run_offers_no_collapse_notification(
     assert "mode collapse mode collapse" not in text.lower()
     time.sleep(0.5)
     assert p.finds("[data-action='notify-permission']") == []
+
+
+def test_new_run_form_starts_ilpo_mp_at_the_sweeps_latents(server: str, browser: Any) -> None:
+    # issue 29 (9): |Z| was the number of actions on New run and `auto` on Sweeps
+    p = Page(browser, server)
+    p.d.get(f"{server}/#/new")
+    p.wait(lambda: p.finds("#f-latents-mode"), 30, "the New-run form")
+    mode = "return document.querySelector('#f-latents-mode').value"
+    for method, expected in (("ilpo-mp", "auto"), ("guided", "auto"), ("ilpo", "default")):
+        p.click(f"label.radio-card[data-value='{method}']")
+        p.wait(lambda m=expected: p.js(mode) == m, 5, f"|Z| {expected} for {method}")
+    # chosen by hand, it stays
+    p.js("const s = document.querySelector('#f-latents-mode'); s.value = 'custom';"
+         " s.dispatchEvent(new Event('change', {bubbles: true}))")  # fmt: skip
+    p.click("label.radio-card[data-value='ilpo-mp']")
+    assert p.js(mode) == "custom"

@@ -38,10 +38,13 @@ def schema(model: str, studio: StudioDep) -> dict[str, Any]:
     """``run``: RunConfig (for forms); ``analysis``: the analysis options."""
     if model == "run":
         from ilpo.config import RunConfig
+        from ilpo.sweep import DEFAULT_LATENTS
 
         return {
             "schema": RunConfig.model_json_schema(),
             "defaults": RunConfig().model_dump(mode="json"),
+            # the |Z| a method starts from, in the New-run form as in a sweep (issue 29.9)
+            "latents_by_method": DEFAULT_LATENTS,
         }
     if model == "analysis":
         from app.library import analysis_config_model

@@ -297,6 +297,7 @@ export async function newRunPage(view, { query }) {
   });
   methodRadios.el.addEventListener("change", () => {
     clearError("method");
+    methodLatents();
     syncVisibility();
   });
 
@@ -333,7 +334,17 @@ export async function newRunPage(view, { query }) {
     wrap: latentsField.wrap,
     err: latentsField.err,
   });
+  // |Z| follows the method (the paper's: the number of actions for ILPO, the selected k for
+  // ILPO-MP and guided; the same table as a sweep's) until it is chosen by hand or filled in.
+  let latentsChosen = false;
+  const methodLatents = () => {
+    if (latentsChosen) return;
+    const z = schemaResp.latents_by_method?.[methodRadios.get()];
+    latentMode.value = z === "auto" || z === "paper" ? z : "default";
+  };
+  methodLatents();
   latentMode.addEventListener("change", () => {
+    latentsChosen = true;
     clearError("latents");
     syncVisibility();
   });
@@ -522,6 +533,7 @@ export async function newRunPage(view, { query }) {
     if (f.set) f.set(value);
     else if (f.kind === "bool") f.input.checked = value === true || value === "true";
     else if (f.kind === "latents") {
+      latentsChosen = true;
       if (value === null || value === undefined || value === "" || value === "default") latentMode.value = "default";
       else if (String(value) === "auto" || String(value) === "paper") latentMode.value = String(value);
       else {
