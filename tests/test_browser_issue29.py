@@ -165,3 +165,34 @@ def test_new_run_form_starts_ilpo_mp_at_the_sweeps_latents(server: str, browser:
          " s.dispatchEvent(new Event('change', {bubbles: true}))")  # fmt: skip
     p.click("label.radio-card[data-value='ilpo-mp']")
     assert p.js(mode) == "custom"
+
+
+def test_pages_fit_the_screen_at_390_and_1400_px(server: str, browser: Any) -> None:
+    # issue 29 (12): the Paper page was 821 px wide on a 390 px phone; at 1,400 px the runs
+    # table hid Created and the actions behind a scrollbar
+    p = Page(browser, server)
+    stop = threading.Event()
+    try:
+        for i in range(3):
+            _external(server, f"a-fairly-long-run-name-{i}", stop)
+        browser.set_window_size(390, 900)
+        p.d.get("about:blank")
+        p.d.get(f"{server}/#/paper")
+        _studio_page(p, "paper")
+        time.sleep(1)
+        wide = p.js("return document.documentElement.scrollWidth - window.innerWidth")
+        assert wide <= 0, f"the Paper page is {wide} px wider than a 390 px screen"
+        browser.set_window_size(1400, 900)
+        p.d.get("about:blank")
+        p.d.get(f"{server}/#/runs")
+        p.wait(lambda: len(p.finds(".runs-table tbody tr")) >= 3, 30, "the runs table")
+        hidden = p.js("""
+            const t = document.querySelector('.runs-table');
+            let el = t; let worst = 0;
+            for (; el && el !== document.body; el = el.parentElement)
+              worst = Math.max(worst, el.scrollWidth - el.clientWidth);
+            return worst;""")
+        assert hidden <= 1, f"{hidden} px of the runs table hidden behind a scrollbar"
+    finally:
+        stop.set()
+        browser.set_window_size(1280, 900)

@@ -22,7 +22,7 @@ export const BUILTIN = [
   { id: "seed", label: "Seed", value: (r) => cfg(r).seed ?? null, num: true },
   {
     id: "latents",
-    label: "Latent actions",
+    label: "|Z|",
     title: "Number of latent actions |Z|",
     value: (r) => latentsOf(r).n,
     text: (r) => latentsOf(r).text,
