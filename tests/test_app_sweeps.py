@@ -244,3 +244,18 @@ def test_after_a_restart_a_lost_group_crashes_its_members_and_resume_reruns_them
         resumed = client.post(f"/api/sweeps/{sweep['id']}/resume").json()
         spec2 = started(second, resumed["group_jobs"][-1])
         assert [m["seed"] for m in spec2.config["members"]] == [1]
+
+
+def test_health_counts_a_sweeps_runs_once(tmp_path: Path) -> None:
+    # issue 29 (11): the header read "8 running" with 2 workers (groups and members both)
+    executor = FakeExecutor()
+    with TestClient(create_app(make_settings(tmp_path), executor)) as client:
+        body = {"env": "CartPole-v1", "methods": ["ilpo", "ilpo-mp"],
+                "experts": ["deterministic"], "seeds": 3, "remaps": 1}  # fmt: skip
+        assert client.post("/api/sweeps", json=body).status_code == 201
+        wait_for(lambda: len(executor.running()) == 2)  # one group job a worker
+        runs = client.get("/api/runs", params={"limit": 100}).json()
+        health = client.get("/api/health").json()
+        assert runs["total"] == 6
+        active = sum(r["status"] in ("running", "queued") for r in runs["items"])
+        assert health["running"] + health["queued"] == active == 6

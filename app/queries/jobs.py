@@ -139,8 +139,14 @@ def next_queued_of(db: Database, kinds: Sequence[str], limit: int) -> list[Job]:
 
 
 def count_status(db: Database) -> dict[str, int]:
+    """Runs and analyses per status. A sweep's group job is not counted: its member runs are
+    (a group and its members counted both read "8 running" with 2 workers)."""
     with db.read() as s:
-        rows = s.exec(select(Job.status, func.count()).group_by(col(Job.status))).all()
+        rows = s.exec(
+            select(Job.status, func.count())
+            .where(col(Job.kind) != JobKind.group.value)
+            .group_by(col(Job.status))
+        ).all()
     return {status: int(n) for status, n in rows}
 
 
