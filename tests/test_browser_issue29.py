@@ -196,3 +196,20 @@ def test_pages_fit_the_screen_at_390_and_1400_px(server: str, browser: Any) -> N
     finally:
         stop.set()
         browser.set_window_size(1280, 900)
+
+
+def test_sweep_page_states_its_budgets(server: str, browser: Any) -> None:
+    # issue 29 (13): the sweep page never said what its members trained with
+    body = {"env": "CartPole-v1", "methods": ["ilpo"], "experts": ["deterministic"],
+            "seeds": 1, "remaps": 1,
+            "run": {"dataset_size": 300, "latent": {"epochs": 2}}}  # fmt: skip
+    sweep = httpx.post(f"{server}/api/sweeps", json=body, timeout=30).json()
+    p = Page(browser, server)
+    p.d.get("about:blank")
+    p.d.get(f"{server}/#/sweeps/{sweep['id']}")
+    _studio_page(p, "sweep")
+    p.wait(lambda: "latent learning 2 epochs" in p.row_text("[data-budgets]"), 30, "budgets")
+    text = p.row_text("[data-budgets]")
+    assert "300 transitions" in text and "remapping 1,000 steps" in text, text
+    assert p.js("return window.__studio.errors") == []
+    httpx.post(f"{server}/api/sweeps/{sweep['id']}/cancel", timeout=30)

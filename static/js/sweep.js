@@ -28,6 +28,7 @@ import { ACTIVE, badge, fmtAgo, fmtReturn, h, methodLabel, replace, throttle } f
 import { aggregate } from "./series.js";
 import { notify, notifyError, confirmAction } from "./ui.js";
 import { plotPurge, plotReact } from "./plots.js";
+import { budgetLine, fewSeedsWarning } from "./sweep-notes.js";
 
 const KEYS = ["eval/return", "latent/unique_latents"];
 const METHODS = ["ilpo", "ilpo-mp", "guided"];
@@ -307,6 +308,15 @@ export async function sweepPage(view, { params }) {
   const actions = h("div.page-actions");
   const groupBody = h("tbody");
   const memberBody = h("tbody");
+  const fewSeeds = h("p.callout.callout-warn.small", { "data-warning": "few-seeds", hidden: true });
+  let runDefaults = {};
+  api
+    .runSchema()
+    .then((s) => {
+      runDefaults = s.defaults || {};
+      renderHead();
+    })
+    .catch(() => {});
   const card = (title, plot, caption) =>
     h(
       "section.card.chart-card",
@@ -359,6 +369,7 @@ export async function sweepPage(view, { params }) {
             groupBody,
           ),
         ),
+        fewSeeds,
       ),
       h(
         "section.card",
@@ -393,6 +404,7 @@ export async function sweepPage(view, { params }) {
         "p.lede",
         `${sweep.env} · ${sweep.methods.map(methodLabel).join(", ")} · experts ${sweep.experts.join(", ")} · ${sweep.seeds} seeds · ${sweep.remaps} remaps per latent policy · ${c.succeeded}/${c.total} runs succeeded${c.running ? `, ${c.running} running` : ""}${c.queued ? `, ${c.queued} queued` : ""}`,
       ),
+      h("p.muted.small", { "data-budgets": "" }, budgetLine(sweep.config?.run || {}, runDefaults)),
     );
     const active = ACTIVE.has(sweep.status);
     replace(
@@ -409,6 +421,8 @@ export async function sweepPage(view, { params }) {
   }
 
   function renderTables() {
+    fewSeeds.textContent = fewSeedsWarning(sweep.groups);
+    fewSeeds.hidden = !fewSeeds.textContent;
     replace(
       groupBody,
       sweep.groups.map((g, i) => {

@@ -1,0 +1,32 @@
+// What the sweep page states beside its numbers (issue 29 item 13): the budgets every member
+// trained with, and a warning where an interval rests on too few seeds. Pure: unit-tested.
+
+/** Fewer finished seeds than this: the 95 % interval is flagged as unreliable. */
+export const FEW_SEEDS = 5;
+
+const get = (obj, path) => path.split(".").reduce((o, k) => (o == null ? undefined : o[k]), obj);
+
+/**
+ * The members' budgets: the sweep's own `run` settings over the run defaults.
+ * @param {object} run  the sweep config's `run` (what it sets)
+ * @param {object} defaults  RunConfig's defaults (/api/schema/run)
+ */
+export function budgetLine(run = {}, defaults = {}) {
+  const v = (path) => get(run, path) ?? get(defaults, path);
+  const parts = [
+    [v("dataset_size"), (n) => `${Number(n).toLocaleString("en")} transitions`],
+    [v("pretrain.epochs"), (n) => `pre-training ${n} epoch${n === 1 ? "" : "s"} (ILPO-MP, guided)`],
+    [v("latent.epochs"), (n) => `latent learning ${n} epoch${n === 1 ? "" : "s"}`],
+    [v("remap.steps"), (n) => `remapping ${Number(n).toLocaleString("en")} steps`],
+  ];
+  const shown = parts.filter(([n]) => n !== undefined && n !== null).map(([n, f]) => f(n));
+  return shown.length ? `Budgets of every member: ${shown.join(" · ")}.` : "";
+}
+
+/** The warning under the groups table when a group's interval rests on few seeds; "" if none. */
+export function fewSeedsWarning(groups = []) {
+  const few = groups.filter((g) => g.final_return?.ci95 && g.finished < FEW_SEEDS);
+  if (!few.length) return "";
+  const ns = [...new Set(few.map((g) => g.finished))].sort((a, b) => a - b).join(", ");
+  return `95% intervals from n = ${ns} finished seeds are very wide and unreliable (a t-interval with n − 1 degrees of freedom): read them as rough until at least ${FEW_SEEDS} seeds have finished.`;
+}
