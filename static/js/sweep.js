@@ -30,6 +30,7 @@ import { notify, notifyError, confirmAction } from "./ui.js";
 import { plotPurge, plotReact } from "./plots.js";
 import { seedStatsCard } from "./seed-stats.js";
 import { fromSweep } from "./seed-stats-data.js";
+import { budgetLine, fewSeedsWarning } from "./sweep-notes.js";
 
 const KEYS = ["eval/return", "latent/unique_latents"];
 const METHODS = ["ilpo", "ilpo-mp", "guided"];
@@ -311,6 +312,15 @@ export async function sweepPage(view, { params }) {
   const memberBody = h("tbody");
   const seedStats = seedStatsCard(); // per-seed strips, IQM, profiles, P(X > Y) (seed-stats.js)
   page.seedStats = seedStats;
+  const fewSeeds = h("p.callout.callout-warn.small", { "data-warning": "few-seeds", hidden: true });
+  let runDefaults = {};
+  api
+    .runSchema()
+    .then((s) => {
+      runDefaults = s.defaults || {};
+      renderHead();
+    })
+    .catch(() => {});
   const card = (title, plot, caption) =>
     h(
       "section.card.chart-card",
@@ -363,6 +373,7 @@ export async function sweepPage(view, { params }) {
             groupBody,
           ),
         ),
+        fewSeeds,
       ),
       seedStats.el,
       h(
@@ -398,6 +409,7 @@ export async function sweepPage(view, { params }) {
         "p.lede",
         `${sweep.env} · ${sweep.methods.map(methodLabel).join(", ")} · experts ${sweep.experts.join(", ")} · ${sweep.seeds} seeds · ${sweep.remaps} remaps per latent policy · ${c.succeeded}/${c.total} runs succeeded${c.running ? `, ${c.running} running` : ""}${c.queued ? `, ${c.queued} queued` : ""}`,
       ),
+      h("p.muted.small", { "data-budgets": "" }, budgetLine(sweep.config?.run || {}, runDefaults)),
     );
     const active = ACTIVE.has(sweep.status);
     replace(
@@ -415,6 +427,8 @@ export async function sweepPage(view, { params }) {
 
   function renderTables() {
     seedStats.update(fromSweep(sweep, groupName, groupColor));
+    fewSeeds.textContent = fewSeedsWarning(sweep.groups);
+    fewSeeds.hidden = !fewSeeds.textContent;
     replace(
       groupBody,
       sweep.groups.map((g, i) => {
