@@ -11,7 +11,6 @@ many members have finished; the supervisor settles every member when the group e
 from __future__ import annotations
 
 import contextlib
-import json
 import threading
 from pathlib import Path
 from typing import Any
@@ -21,6 +20,7 @@ from pydantic import BaseModel
 from app.client import StudioSink
 from app.executors.base import WorkerSpec
 from app.worker import StudioCallback, resolve_entry
+from ilpo.summary import summary_on_disk
 
 
 class MemberCallback(StudioCallback):
@@ -74,10 +74,10 @@ def run_group_job(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) 
             key = str(member["job_id"])
             if key in statuses:
                 continue
-            done = _summary_on_disk(directory)
+            done = summary_on_disk(directory)
             if done is not None:
-                statuses[key] = str(done.get("status"))
-                msink.finish(result=done)
+                statuses[key] = str(done.status)
+                msink.finish(result=done.model_dump(mode="json"))
             else:
                 statuses[key] = "error"
                 msink.finish(error={"message": message})
@@ -90,11 +90,3 @@ def run_group_job(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) 
     # The members carry their own outcomes; the group itself stopped only when asked to.
     stopped = callback.stop.is_set() or sink.stop_requested.is_set()
     return {"status": "stopped" if stopped else "succeeded", "members": statuses}
-
-
-def _summary_on_disk(directory: Path) -> dict[str, Any] | None:
-    try:
-        data = json.loads((directory / "summary.json").read_text())
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None

@@ -37,8 +37,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
-
 from app.db import Database
 from app.executors.base import Executor, WorkerExit, WorkerSpec
 from app.journal import backfill
@@ -46,7 +44,7 @@ from app.models import Job, JobKind, JobStatus
 from app.queries import jobs as job_queries
 from app.queries.metric_writes import MetricWriter
 from app.settings import Settings
-from ilpo.summary import RunSummary, read_summary
+from ilpo.summary import RunSummary, summary_on_disk
 
 LANE_OF = {
     JobKind.run.value: "training",
@@ -244,10 +242,7 @@ class Supervisor:
     def _summary_on_disk(self, job: Job) -> RunSummary | None:
         if job.kind != JobKind.run.value:
             return None
-        try:
-            return read_summary((out_dir(self.settings, job.id) / "summary.json").read_text())  # type: ignore[arg-type]
-        except (OSError, ValidationError):
-            return None
+        return summary_on_disk(out_dir(self.settings, job.id))  # type: ignore[arg-type]
 
     def _note(self, job_id: int, kind: str, message: str) -> None:
         """An event that only informs: a failed write must not stop the decision it reports."""

@@ -26,7 +26,7 @@ from app.models import ACTIVE, TERMINAL, Job, JobKind, JobStatus, Page, Sweep
 from app.queries import jobs as job_queries
 from app.queries import metric_reads
 from app.supervisor import out_dir
-from ilpo.summary import RunSummary
+from ilpo.summary import RunSummary, summary_on_disk
 from ilpo.sweeps.runner import (
     CURVE_POINTS,
     GroupAggregate,
@@ -405,7 +405,6 @@ def settle_members(
 ) -> list[Job]:
     """The group ended: every member not final yet gets its own final status, from its
     report (or its summary on disk), its cancel request, else the group's ending."""
-    import json
 
     done = []
     cancelled_group = group.cancel_requested_at is not None
@@ -415,11 +414,10 @@ def settle_members(
         summary = None
         reported = member.result_status
         if reported is None:
-            try:
-                summary = json.loads((out_dir(settings, member.id) / "summary.json").read_text())  # type: ignore[arg-type]
-                reported = summary.get("status")
-            except (OSError, ValueError):
-                summary = None
+            on_disk = summary_on_disk(out_dir(settings, member.id))  # type: ignore[arg-type]
+            if on_disk is not None:
+                summary = on_disk.model_dump(mode="json")
+                reported = on_disk.status
         member_error = None
         if reported == "succeeded":
             final = JobStatus.succeeded

@@ -172,6 +172,7 @@ class TqdmCallback:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from ilpo.running.pipeline import format_summary, run_pipeline
+    from ilpo.summary import SUMMARY_FILE
     from ilpo.training.callbacks import Callback
 
     config = config_from_args(RunConfig, args)
@@ -179,7 +180,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     callback: Any = Callback() if args.quiet else TqdmCallback()
     summary = run_pipeline(config, out, callback=callback)
     print(format_summary(summary))
-    print(f"wrote {out / 'summary.json'} and {out / 'metrics.jsonl'}")
+    print(f"wrote {out / SUMMARY_FILE} and {out / 'metrics.jsonl'}")
     return 0 if summary.status == "succeeded" else 1
 
 

@@ -11,9 +11,12 @@ once, from every batch of the latent phase, never from the last batch alone.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
+
+from ilpo.atomic import write_atomic
 
 SUMMARY_VERSION = 2
 
@@ -199,3 +202,20 @@ def normalized_score(
 def read_summary(text: str) -> RunSummary:
     """A ``summary.json``'s text as a ``RunSummary`` (pydantic.ValidationError if malformed)."""
     return RunSummary.model_validate_json(text)
+
+
+SUMMARY_FILE = "summary.json"
+"""A run directory's summary: written once, when the run ends, so it marks a finished run."""
+
+
+def summary_on_disk(directory: Path) -> RunSummary | None:
+    """The summary in a run directory, None while there is none (or it is not a summary)."""
+    try:
+        return read_summary((Path(directory) / SUMMARY_FILE).read_text())
+    except (OSError, ValueError):  # pydantic's ValidationError is a ValueError
+        return None
+
+
+def write_summary_file(summary: RunSummary, directory: Path) -> None:
+    """Writes ``summary.json`` atomically: readers see no file or the whole one, never a part."""
+    write_atomic(Path(directory) / SUMMARY_FILE, summary.model_dump_json(indent=2) + "\n")

@@ -43,6 +43,7 @@ from ilpo.summary import (
     RemapRun,
     RunSummary,
     normalized_score,
+    write_summary_file,
 )
 from ilpo.training.callbacks import Callback, CallbackList, TrainingStopped
 from ilpo.training.single import CollapseStop, learn_latent_policy, pretrain
@@ -380,7 +381,7 @@ def write_summary(summary: dict[str, Any], out: Path) -> RunSummary:
     """Validates the summary once; a finished run (not ``running``) gets its summary.json."""
     result = RunSummary(**summary)
     if result.status != "running":
-        (out / "summary.json").write_text(result.model_dump_json(indent=2) + "\n")
+        write_summary_file(result, out)
     return result
 
 

@@ -35,6 +35,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from ilpo.atomic import write_atomic
 from ilpo.config import (
     MODE_PRIOR_METHODS,
     ExpertKind,
@@ -43,7 +44,13 @@ from ilpo.config import (
     Method,
     RunConfig,
 )
-from ilpo.summary import CollapseVerdict, RunSummary, normalized_score, read_summary
+from ilpo.summary import (
+    SUMMARY_FILE,
+    CollapseVerdict,
+    RunSummary,
+    normalized_score,
+    summary_on_disk,
+)
 
 log = logging.getLogger(__name__)
 
@@ -620,12 +627,8 @@ def read_member(
 ) -> MemberRecord:
     """A member's record from its directory: summary.json, metrics.jsonl, error.txt."""
     directory = group.member_dir(root, seed)
-    summary = None
     error = None
-    try:
-        summary = read_summary((directory / "summary.json").read_text())
-    except (OSError, ValidationError, ValueError):
-        summary = None
+    summary = summary_on_disk(directory)
     if summary is not None and summary.status in ("succeeded", "stopped", "failed"):
         status = summary.status  # type: ignore[assignment]
     elif (directory / ERROR_FILE).is_file():
@@ -667,17 +670,8 @@ def write_unique_file(directory: Path, every: int = 1) -> int:
 
 
 def finished_on_disk(group: Group, seed: int, root: Path) -> bool:
-    try:
-        summary = read_summary((group.member_dir(root, seed) / "summary.json").read_text())
-    except (OSError, ValidationError, ValueError):
-        return False
-    return summary.status == "succeeded"
-
-
-def write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    summary = summary_on_disk(group.member_dir(root, seed))
+    return summary is not None and summary.status == "succeeded"
 
 
 def read_sweep(root: Path) -> SweepSummary | None:
@@ -715,7 +709,7 @@ def _run_group_task(
         log.exception("group %s seeds %s failed", config.method, seeds)
         errors: list[str | None] = []
         for d in dirs:
-            if not (d / "summary.json").is_file():
+            if not (d / SUMMARY_FILE).is_file():
                 d.mkdir(parents=True, exist_ok=True)
                 (d / ERROR_FILE).write_text(message + "\n")
                 errors.append(message)
