@@ -27,7 +27,6 @@ counted in ``missing_points`` (the run is ``incomplete``).
 from __future__ import annotations
 
 import hmac
-import json
 import logging
 import secrets
 import threading
@@ -48,7 +47,7 @@ from app.queries import jobs as job_queries
 from app.queries import sweeps as sweep_queries
 from app.queries.metric_writes import MetricWriter
 from app.settings import Settings
-from ilpo.summary import RunSummary, read_summary
+from ilpo.summary import RunSummary, summary_on_disk
 
 LANE_OF = {
     JobKind.run.value: "training",
@@ -246,10 +245,7 @@ class Supervisor:
     def _summary_on_disk(self, job: Job) -> RunSummary | None:
         if job.kind != JobKind.run.value:
             return None
-        try:
-            return read_summary((out_dir(self.settings, job.id) / "summary.json").read_text())  # type: ignore[arg-type]
-        except (OSError, ValidationError):
-            return None
+        return summary_on_disk(out_dir(self.settings, job.id))  # type: ignore[arg-type]
 
     def _note(self, job_id: int, kind: str, message: str) -> None:
         """An event that only informs: a failed write must not stop the decision it reports."""
@@ -473,12 +469,10 @@ class Supervisor:
             summary = None
             reported = member.result_status
             if reported is None:
-                try:
-                    path = out_dir(self.settings, member.id) / "summary.json"  # type: ignore[arg-type]
-                    summary = json.loads(path.read_text())
-                    reported = summary.get("status")
-                except (OSError, ValueError):
-                    summary = None
+                on_disk = self._summary_on_disk(member)
+                if on_disk is not None:
+                    summary = on_disk.model_dump(mode="json")
+                    reported = on_disk.status
             member_error = None
             if reported == "succeeded":
                 final = JobStatus.succeeded

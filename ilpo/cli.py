@@ -172,6 +172,7 @@ class TqdmCallback:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from ilpo.running.pipeline import format_summary, run_pipeline
+    from ilpo.summary import SUMMARY_FILE
     from ilpo.training.callbacks import Callback
     from ilpo.training.sinks import MultiSink, make_sink
 
@@ -182,7 +183,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     sinks = MultiSink(make_sink(kind, path) for kind, path in args.sink or [])
     summary = run_pipeline(config, out, sink=sinks, callback=callback)
     print(format_summary(summary))
-    print(f"wrote {out / 'summary.json'} and {out / 'metrics.jsonl'}")
+    print(f"wrote {out / SUMMARY_FILE} and {out / 'metrics.jsonl'}")
     for kind, path in args.sink or []:
         print(f"wrote {kind} metrics to {path}")
     return 0 if summary.status == "succeeded" else 1

@@ -281,7 +281,7 @@ def test_envs_experts_schema(client: TestClient) -> None:
     assert run_schema["defaults"]["latent"]["epochs"] == 50
     assert "latents" in run_schema["schema"]["properties"]
     # issue 29 (9): the New-run form starts each method at the |Z| a sweep gives it
-    from ilpo.sweep import SweepConfig
+    from ilpo.sweeps.runner import SweepConfig
 
     by_method = run_schema["latents_by_method"]
     assert by_method == {"ilpo": None, "ilpo-mp": "auto", "guided": "auto"}

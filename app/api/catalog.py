@@ -38,7 +38,7 @@ def schema(model: str, studio: StudioDep) -> dict[str, Any]:
     """``run``: RunConfig (for forms); ``analysis``: the analysis options."""
     if model == "run":
         from ilpo.config import RunConfig
-        from ilpo.sweep import DEFAULT_LATENTS
+        from ilpo.sweeps.runner import DEFAULT_LATENTS
 
         return {
             "schema": RunConfig.model_json_schema(),

@@ -25,8 +25,12 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
+from ilpo.atomic import write_atomic
 from ilpo.config import Latents, RunConfig  # noqa: F401  (re-exported)
-from ilpo.summary import read_summary
+from ilpo.summary import (
+    SUMMARY_FILE,
+    summary_on_disk,
+)
 from ilpo.sweeps.aggregation import (  # noqa: F401  (re-exported: the names before the split)
     CURVE_POINTS,
     SWEEP_VERSION,
@@ -104,12 +108,8 @@ def read_member(
 ) -> MemberRecord:
     """A member's record from its directory: summary.json, metrics.jsonl, error.txt."""
     directory = group.member_dir(root, seed)
-    summary = None
     error = None
-    try:
-        summary = read_summary((directory / "summary.json").read_text())
-    except (OSError, ValidationError, ValueError):
-        summary = None
+    summary = summary_on_disk(directory)
     if summary is not None and summary.status in ("succeeded", "stopped", "failed"):
         status = summary.status  # type: ignore[assignment]
     elif (directory / ERROR_FILE).is_file():
@@ -139,17 +139,8 @@ def write_unique_file(directory: Path, every: int = 1) -> int:
 
 
 def finished_on_disk(group: Group, seed: int, root: Path) -> bool:
-    try:
-        summary = read_summary((group.member_dir(root, seed) / "summary.json").read_text())
-    except (OSError, ValidationError, ValueError):
-        return False
-    return summary.status == "succeeded"
-
-
-def write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    summary = summary_on_disk(group.member_dir(root, seed))
+    return summary is not None and summary.status == "succeeded"
 
 
 def read_sweep(root: Path) -> SweepSummary | None:
@@ -187,7 +178,7 @@ def _run_group_task(
         log.exception("group %s seeds %s failed", config.method, seeds)
         errors: list[str | None] = []
         for d in dirs:
-            if not (d / "summary.json").is_file():
+            if not (d / SUMMARY_FILE).is_file():
                 d.mkdir(parents=True, exist_ok=True)
                 (d / ERROR_FILE).write_text(message + "\n")
                 errors.append(message)
