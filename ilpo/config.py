@@ -3,7 +3,7 @@
 The CLI flags (``ilpo.cli``), the REST schema of the service and the stored run record are all
 generated from these models, so a default changes in exactly one place. Each field's docstring
 is its help text (``use_attribute_docstrings``). Defaults follow the ILPO-MP paper (A.1) and
-the original ILPO (see ``shared/reference/ilpo-reference.md``).
+the original ILPO (Edwards et al. 2019).
 """
 
 from __future__ import annotations
@@ -89,6 +89,46 @@ class RemapConfig(FrozenConfig):
     repeats: Annotated[int, Field(ge=1, le=100)] = 1
     """Independent remapping runs of the one latent policy, each with a fresh ARN (the paper
     ran 25 per latent policy); the final return is the mean over all of them."""
+    arn_width: Annotated[int, Field(ge=8, le=1024)] = 128
+    """Hidden width of the vector ARN's own state encoder (its code is twice as wide)."""
+    arn_encoder_layers: Annotated[int, Field(ge=1, le=4)] = 1
+    """Hidden layers of the vector ARN's state encoder before its code layer."""
+    arn_hidden: tuple[Annotated[int, Field(ge=1, le=1024)], ...] = (64, 32)
+    """Widths of the vector ARN's layers on [code, embed(z)] before its action logits
+    (the original ILPO: 64, 32); the compiled loops implement two such layers."""
+
+    @field_validator("arn_hidden", mode="before")
+    @classmethod
+    def _split_arn_hidden(cls, value: Any) -> Any:
+        return _split_widths(value)
+
+    @field_validator("arn_hidden")
+    @classmethod
+    def _some_layers(cls, value: tuple[int, ...]) -> tuple[int, ...]:
+        if not 1 <= len(value) <= 4:
+            raise ValueError("give 1 to 4 hidden widths")
+        return value
+
+
+def _split_widths(value: Any) -> Any:
+    # CLI flags and form fields give "64,32"
+    if isinstance(value, str):
+        return tuple(int(part) for part in value.split(",") if part.strip())
+    return value
+
+
+class NetworkConfig(FrozenConfig):
+    """Shape of the vector latent model (Edwards et al.'s ILPO: width 128, one hidden layer in
+    the encoder and in the generator). The compiled loops (``ilpo.native``) implement one
+    hidden layer each, of any width; other shapes train in torch. The fields are
+    ``ilpo.networks.vector.LatentModel``'s keyword arguments."""
+
+    width: Annotated[int, Field(ge=8, le=1024)] = 128
+    """Hidden width of the encoder and the generator; the state code is twice as wide."""
+    encoder_layers: Annotated[int, Field(ge=1, le=4)] = 1
+    """Hidden layers of the state encoder before its code layer."""
+    generator_layers: Annotated[int, Field(ge=1, le=4)] = 1
+    """Hidden layers of the latent dynamics G after the layer on [code, embed(z)]."""
 
 
 class CollapseConfig(FrozenConfig):
@@ -195,6 +235,8 @@ class RunConfig(FrozenConfig):
     """Seed of the recorded dataset (the same data across training seeds, as in the paper)."""
     dataset: str | None = None
     """Path of a user's own state-only dataset file instead of recording one."""
+    network: NetworkConfig = NetworkConfig()
+    """Shape of the latent model."""
     pretrain: PretrainConfig = PretrainConfig()
     """Pre-training (ILPO-MP and guided only)."""
     latent: LatentConfig = LatentConfig()

@@ -7,8 +7,9 @@ Batched remapping steps 300 action remapping networks at once (``ilpo.remapping.
   batched matrix product packs each network's weight matrix before using it once; this loop
   streams each matrix once for all rows of its network, with the layers, the z lookup and the
   argmax in one call. On 300 MountainCar ARNs (one thread, AVX2): a greedy step of one row each
-  4.6 ms instead of torch's 6.4, the acting step (z term per row) 6.5 instead of 9.6. With many
-  rows per network a batched product reuses each matrix enough to win (``NATIVE_MAX_ROWS``).
+  4.6 ms instead of torch's 6.4, the acting step (z term per row) 6.5 instead of 9.6. With
+  more rows per network (final episodes) it was measured within ~15% of a batched product, and
+  it takes every greedy pass it can.
 - ``update.c``: each ARN's cross-entropy and its gradient on its replay batch of 32 rows, one
   network at a time while its weights and activations stay in the cache, all products through
   one register-blocked kernel (``kernels.h``). On 300 MountainCar ARNs: 52 ms instead of
@@ -22,7 +23,9 @@ And for the latent phase's ensemble (``ilpo.training.ensemble``):
   stays torch's. 12 MountainCar models, batch 32: forward and backward 10.6 ms instead of
   torch's 15.2; with the losses in the same pass the whole step ~13 ms instead of ~16.
 
-The three are compiled on first use with the system's C compiler (``$CC``, else ``cc``; ``-O3
+Each is an accelerator for the architecture it implements (``knows_latent_model``,
+``knows_arn``: the paper's layers, any widths); the stacked modules
+(``ilpo.networks.stacked``) compute every other in torch. The three are compiled on first use with the system's C compiler (``$CC``, else ``cc``; ``-O3
 -march=native``) into one library in ``$XDG_CACHE_HOME/ilpo-studio/native`` (``~/.cache`` by
 default), under a name that hashes the sources, the compiler and the CPU. Where there is no
 compiler, it fails, or ``ILPO_NATIVE=0``, ``library()`` is None and the callers compute the
@@ -46,6 +49,16 @@ from functools import cache
 from pathlib import Path
 
 import torch
+from torch import nn
+
+from ilpo.networks.vector import (
+    ARN_HIDDEN,
+    LEAKY_SLOPE,
+    ActionRemapper,
+    LatentModel,
+    PairLinear,
+    VectorEncoder,
+)
 
 log = logging.getLogger(__name__)
 SOURCES = tuple(Path(__file__).with_name(n) for n in ("greedy.c", "update.c", "latent.c"))
@@ -53,6 +66,12 @@ HEADERS = (Path(__file__).with_name("kernels.h"),)
 _FLAGS = (["-O3", "-march=native"], ["-O3"])  # -march=native is unknown to a few compilers
 
 _SIZE, _PTR = ctypes.c_long, ctypes.c_void_p
+
+
+def _defines() -> list[str]:
+    """What the sources take from Python: the networks' LeakyReLU slope, from its one
+    definition."""
+    return [f"-DLEAKY_SLOPE={LEAKY_SLOPE!r}f"]
 
 
 def enabled() -> bool:
@@ -64,6 +83,37 @@ def takes(*tensors: torch.Tensor) -> bool:
     """Whether these loops take a pass over ``tensors``: all float32 on the CPU, and compiled."""
     cpu32 = all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
     return cpu32 and library() is not None
+
+
+def knows_latent_model(model: nn.Module) -> bool:
+    """Whether latent.c implements ``model``'s architecture: a ``LatentModel`` (not a subclass)
+    with one hidden encoder layer and one hidden generator layer (the paper's, of any widths).
+    For any other, the ensemble computes in torch."""
+    return (
+        type(model) is LatentModel
+        and len(model.encoder.layers) == 2
+        and model.generator == ("gen_fc2", "gen_out")
+        and _linear_only(model)
+    )
+
+
+def knows_arn(arn: nn.Module) -> bool:
+    """Whether greedy.c and update.c implement ``arn``'s architecture: an ``ActionRemapper``
+    (not a subclass) with one hidden encoder layer and two layers before its output (the
+    paper's, of any widths)."""
+    return (
+        type(arn) is ActionRemapper
+        and len(arn.encoder.layers) == 2
+        and len(arn.head) == len(ARN_HIDDEN) + 1
+        and _linear_only(arn)
+    )
+
+
+def _linear_only(module: nn.Module) -> bool:
+    """No layers but the linear ones the sources know (the LeakyReLUs are ``leaky``'s, of
+    ``LEAKY_SLOPE``, which the sources are compiled with)."""
+    known = (nn.Linear, PairLinear, VectorEncoder, LatentModel, ActionRemapper)
+    return all(isinstance(m, known) for m in module.modules())
 
 
 def _cache_dir() -> Path:
@@ -88,7 +138,7 @@ def _compile(compiler: str, target: Path) -> bool:
         with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
             objects = [Path(tmp) / f"{source.stem}.o" for source in SOURCES]
             commands = [
-                [compiler, *flags, "-fPIC", "-c", "-o", str(obj), str(source)]
+                [compiler, *flags, *_defines(), "-fPIC", "-c", "-o", str(obj), str(source)]
                 for source, obj in zip(SOURCES, objects, strict=True)
             ]
             # the sources at once: a few seconds each
@@ -120,7 +170,7 @@ def library() -> ctypes.CDLL | None:
             [compiler, "--version"], capture_output=True, text=True, timeout=30
         ).stdout
         texts = [source.read_text() for source in (*SOURCES, *HEADERS)]
-        key = hashlib.sha256("\0".join([*texts, version, _cpu()]).encode())
+        key = hashlib.sha256("\0".join([*texts, *_defines(), version, _cpu()]).encode())
         target = _cache_dir() / f"arn-{key.hexdigest()[:16]}.so"
         if not target.exists() and not _compile(compiler, target):
             log.warning("compiling %s failed: the batched engines run in torch", SOURCES)
@@ -166,10 +216,12 @@ def _dense(
     )
 
 
-# greedy.c's order of an ArnStack's parameters (the z table comes between fc1's bias and the rest)
+# greedy.c's order of an ArnStack's parameters (the z table comes between fc1's bias and the
+# rest); "fc1.state" and "fc1.z" are fc1's two row blocks (S, H2, H3) of its (S, 2 H2, H3)
+# weight, [state code | embed(z)], which the sources read in place
 GREEDY_ORDER = (
     "encoder.fc1.weight", "encoder.fc1.bias", "encoder.fc2.weight", "encoder.fc2.bias",
-    "fc1.weight", "fc1.bias", "z_embed.weight", "z_embed.bias", "fc1.z.weight",
+    "fc1.state", "fc1.bias", "z_embed.weight", "z_embed.bias", "fc1.z",
     "fc2.weight", "fc2.bias", "out.weight", "out.bias",
 )  # fmt: skip
 
@@ -186,7 +238,8 @@ def _arn_params(
     states (``ArnStack``'s parameters) and those parameters, each checked and contiguous."""
     checked, size = {}, d
     for name in ("encoder.fc1", "encoder.fc2", "fc1", "fc2", "out"):
-        weight, bias, out = _dense(params, name, n, size)
+        # fc1 takes [code, embed(z)]: twice the code's width
+        weight, bias, out = _dense(params, name, n, 2 * size if name == "fc1" else size)
         checked[f"{name}.weight"], checked[f"{name}.bias"] = weight, bias
         size = out
     h1, h2, h3, h4 = (
@@ -196,8 +249,13 @@ def _arn_params(
     n_latents = params["z_embed.weight"].shape[1]
     checked["z_embed.weight"] = _tensor(params["z_embed.weight"], (n, n_latents, h2))
     checked["z_embed.bias"] = _tensor(params["z_embed.bias"], (n, 1, h2))
-    checked["fc1.z.weight"] = _tensor(params["fc1.z.weight"], (n, h2, h3))
     return (d, h1, h2, h3, h4, n_actions, n_latents), checked
+
+
+def _blocks(tensors: Mapping[str, torch.Tensor], h2: int) -> dict[str, torch.Tensor]:
+    """``tensors`` with fc1's weight (or its gradient) also as its two row blocks, views."""
+    fc1 = tensors["fc1.weight"]
+    return {**tensors, "fc1.state": fc1[:, :h2], "fc1.z": fc1[:, h2:]}
 
 
 def arn_greedy(
@@ -222,6 +280,7 @@ def arn_greedy(
     if actions.numel() == 0:
         return actions
     before, after = GREEDY_ORDER[:6], GREEDY_ORDER[6:]  # greedy.c's order, the table between
+    p = _blocks(p, dims[2])
     rc = lib.arn_greedy(
         n, r, *dims, _ptr(states), _ptr(latents), *[_ptr(p[name]) for name in before],
         _ptr(table), *[_ptr(p[name]) for name in after], _ptr(actions),
@@ -231,10 +290,10 @@ def arn_greedy(
     return actions
 
 
-# update.c's order of an ArnStack's parameters (its enum)
+# update.c's order of an ArnStack's parameters (its enum; fc1's blocks as in GREEDY_ORDER)
 UPDATE_ORDER = (
     "encoder.fc1.weight", "encoder.fc1.bias", "encoder.fc2.weight", "encoder.fc2.bias",
-    "z_embed.weight", "z_embed.bias", "fc1.z.weight", "fc1.weight", "fc1.bias",
+    "z_embed.weight", "z_embed.bias", "fc1.z", "fc1.state", "fc1.bias",
     "fc2.weight", "fc2.bias", "out.weight", "out.bias",
 )  # fmt: skip
 
@@ -265,6 +324,7 @@ def arn_loss_grads(
     if b == 0:
         raise ValueError("an ARN update needs a batch of at least one row")
     losses = torch.empty(n)
+    checked, grads = _blocks(checked, dims[2]), _blocks(grads, dims[2])
     rc = lib.arn_loss_grads(
         n, b, *dims,
         _pointers([checked[name] for name in UPDATE_ORDER]),
@@ -282,7 +342,7 @@ def _pointers(tensors: Sequence[torch.Tensor]) -> ctypes.Array:
 
 def _latent_dims(params: Sequence[torch.Tensor], states: torch.Tensor) -> tuple[int, ...]:
     """(S, B, D, H1, C, Z, G1, G2) of a latent ensemble's stacked parameters (in
-    ``ilpo.training.ensemble``'s ``_NET_PARAMS`` order) and (S, B, D) states, all checked."""
+    ``LatentModel.named_parameters`` order) and (S, B, D) states, all checked."""
     s, b, d = states.shape
     h1, c, z = params[0].shape[-1], params[2].shape[-1], params[4].shape[-1]
     g1, g2 = params[8].shape[-1], params[11].shape[-1]
@@ -300,8 +360,8 @@ def _latent_dims(params: Sequence[torch.Tensor], states: torch.Tensor) -> tuple[
 def latent_forward(
     params: Sequence[torch.Tensor], states: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """S stacked latent models (``_NET_PARAMS`` order) on (S, B, D) states: policy logits
-    (S, B, |Z|) and predicted deltas (S, B, |Z|, D)."""
+    """S stacked latent models (``LatentModel.named_parameters`` order) on (S, B, D) states:
+    policy logits (S, B, |Z|) and predicted deltas (S, B, |Z|, D)."""
     lib = library()
     assert lib is not None, "check library() first"
     s, b, d, _, _, z, _, _ = dims = _latent_dims(params, states)

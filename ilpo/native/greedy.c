@@ -1,6 +1,6 @@
 /* Greedy actions of stacked action remapping networks, a few rows each (ilpo.native).
  *
- * Stacked weights are (N, in, out) row-major and biases (N, 1, out), as ilpo.remap_batched
+ * Stacked weights are (N, in, out) row-major and biases (N, 1, out), as ilpo.networks.stacked
  * keeps them. With one row per network a batched GEMM packs each weight matrix before using it
  * once; these loops stream each matrix once for all rows of its network instead. IEEE float
  * arithmetic without -ffast-math (products fused into FMAs where the CPU has them, as a BLAS
@@ -33,7 +33,9 @@ static int64_t argmax(const float *v, long n) {
  * h = leaky(enc2(leaky(enc1(s)))), x = leaky(fc1(h) + t_z), logits = out(leaky(fc2(x))), where
  * t_z is fc1's z block applied to leaky(embed(z)): row z of ``table`` (N, Z, H3), a stack's
  * ArnStack.z_table(), or, where table is NULL, computed from the embedding's weights ``zw``
- * (N, Z, H2) and ``zb`` (N, 1, H2) and fc1's z block ``wz`` (N, H2, H3) for each row.
+ * (N, Z, H2) and ``zb`` (N, 1, H2) and fc1's z block ``wz`` for each row. fc1's weight is
+ * (N, 2 H2, H3), its rows [state code | embed(z)]: ``w3`` points at the first block, ``wz``
+ * at the second (so both step 2 H2 H3 floats from network to network).
  * Returns 0, or -1 when out of memory. */
 int arn_greedy(long N, long R, long D, long H1, long H2, long H3, long H4, long A, long Z,
                const float *states, const int64_t *latents, const float *w1, const float *b1,
@@ -50,7 +52,7 @@ int arn_greedy(long N, long R, long D, long H1, long H2, long H3, long H4, long 
         leaky(a, R * H1);
         dense(a, R, H1, w2 + n * H1 * H2, b2 + n * H2, H2, h);
         leaky(h, R * H2);
-        dense(h, R, H2, w3 + n * H2 * H3, b3 + n * H3, H3, x);
+        dense(h, R, H2, w3 + n * 2 * H2 * H3, b3 + n * H3, H3, x);
         for (long r = 0; r < R; r++) {
             const int64_t z = latents[n * R + r];
             const float *row = t;
@@ -59,7 +61,7 @@ int arn_greedy(long N, long R, long D, long H1, long H2, long H3, long H4, long 
             } else {
                 for (long k = 0; k < H2; k++) hz[k] = zw[(n * Z + z) * H2 + k] + zb[n * H2 + k];
                 leaky(hz, H2);
-                gemm(1, H3, H2, hz, H2, 1, wz + n * H2 * H3, H3, NULL, t, H3);
+                gemm(1, H3, H2, hz, H2, 1, wz + n * 2 * H2 * H3, H3, NULL, t, H3);
             }
             for (long o = 0; o < H3; o++) x[r * H3 + o] += row[o];
         }

@@ -10,7 +10,12 @@
 #include <stddef.h>
 #include <string.h>
 
-#define SLOPE 0.2f /* LeakyReLU's negative slope (ilpo.models.leaky) */
+/* LeakyReLU's negative slope: ilpo.native compiles the sources with -DLEAKY_SLOPE from
+ * ilpo.networks.vector.LEAKY_SLOPE, its one definition */
+#ifndef LEAKY_SLOPE
+#error "compile with -DLEAKY_SLOPE=<slope>f (ilpo.native does)"
+#endif
+#define SLOPE LEAKY_SLOPE
 
 /* 8 floats, loaded and stored unaligned (GCC and Clang vector extensions: AVX's ymm registers
  * with -march=native on x86-64, pairs of SSE or NEON registers elsewhere) */

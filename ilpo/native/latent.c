@@ -1,5 +1,5 @@
 /* The latent models of an ensemble: forward (ilpo.native.latent_forward) and one training
- * step's losses and gradients (ilpo.native.latent_step); ilpo.ensemble computes the same with
+ * step's losses and gradients (ilpo.native.latent_step); ilpo.training.ensemble computes the same with
  * torch where these do not take a pass.
  *
  * S seeds with batches of 32: torch's batched products run at a third of the core's peak on
@@ -10,7 +10,7 @@
  *
  * Layers (LatentModel): encoder D -> H1 -> C, policy head C -> Z, embed Z -> C, gen_fc1 on
  * [leaky(code), leaky(embed(z))] -> G1 for every (row, z) pair, gen_fc2 G1 -> G2, gen_out
- * G2 -> D. Parameters in ilpo.ensemble's _NET_PARAMS order, weights (S, in, out), biases
+ * G2 -> D. Parameters in LatentModel.named_parameters() order, weights (S, in, out), biases
  * (S, 1, out). */
 #include <math.h>
 #include <stdint.h>

@@ -1,5 +1,5 @@
 /* Losses and gradients of stacked action remapping networks on their replay batches
- * (ilpo.native.arn_loss_grads; ArnStack.loss_and_grads computes the same with torch).
+ * (ilpo.native.arn_loss_grads; ArnStack.loss_and_grads computes the same with torch's autograd).
  *
  * 300 ARNs with batches of 32 rows: torch's batched products pack each network's operands for
  * products of 32 x 128 x 256 and run them one network after the other, reaching a third of the
@@ -17,7 +17,8 @@
 #include "kernels.h"
 
 /* Parameters (and their gradients) of one ArnStack, in this order: stacked weights (N, in, out)
- * and biases (N, 1, out), as ilpo.native passes them. */
+ * and biases (N, 1, out), as ilpo.native passes them; WZ and W3 point at the z and state
+ * row blocks of fc1's (N, 2 H2, H3) weight (and its gradient's). */
 enum { W1, B1, W2, B2, ZW, ZB, WZ, W3, B3, W4, B4, W5, B5, N_PARAMS };
 
 /* For each of N networks n, its batch of B rows (states (N, B, D), actions and latents (N, B)):
@@ -42,8 +43,9 @@ int arn_loss_grads(long N, long B, long D, long H1, long H2, long H3, long H4, l
     float *dv = d + B * A, *du = dv + B * H4, *dhs = du + B * H3, *da1 = dhs + B * H2;
     float *hz = da1 + B * H1, *zt = hz + Z * H2, *dtab = zt + Z * H3, *dT = dtab + Z * H3;
     float *dinT = dT + transposed;
-    const long size[N_PARAMS] = {D * H1, H1, H1 * H2, H2, Z * H2, H2, H2 * H3,
-                                 H2 * H3, H3, H3 * H4, H4, H4 * A, A};
+    /* WZ and W3 are the two row blocks of one (2 H2, H3) weight per network */
+    const long size[N_PARAMS] = {D * H1, H1, H1 * H2, H2, Z * H2, H2, 2 * H2 * H3,
+                                 2 * H2 * H3, H3, H3 * H4, H4, H4 * A, A};
     for (long n = 0; n < N; n++) {
         const float *p[N_PARAMS];
         float *g[N_PARAMS];

@@ -6,9 +6,16 @@
 
 Every linear layer is Xavier-uniform with zero bias (paper A.1: the initialisation matters).
 The encoder is a separate module so that an image encoder can take its place.
+
+Each forward pass is written once, here, against ``Weights``: the module's own layers by
+default (``ModuleWeights``), or S modules' weights stacked on a leading dimension
+(``ilpo.networks.stacked.StackedWeights``), which is how the ensemble and batched remapping
+evaluate S seeds in one pass. Every op below broadcasts over leading dimensions for that.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -16,6 +23,9 @@ from torch import nn
 
 NGF = 128  # width of the original ILPO networks
 CODE = 2 * NGF  # width of the state code
+ARN_HIDDEN = (64, 32)  # the ARN's layers after [code, embed(z)] (the original ILPO's)
+LEAKY_SLOPE = 0.2
+"""The negative slope of every LeakyReLU of these networks; ``ilpo.native`` is compiled with it."""
 
 
 def xavier_init(module: nn.Module) -> None:
@@ -26,6 +36,85 @@ def xavier_init(module: nn.Module) -> None:
             nn.init.zeros_(m.bias)
         elif isinstance(m, PairLinear):
             m.reset_parameters()
+
+
+def leaky(x: torch.Tensor) -> torch.Tensor:
+    return F.leaky_relu(x, LEAKY_SLOPE)
+
+
+class Weights:
+    """The parameters a forward pass reads, by name (as in ``named_parameters``): a
+    subclass says where a parameter is (``param``) and how a layer applies (``apply``,
+    ``table``) in its layout."""
+
+    def param(self, name: str) -> torch.Tensor:
+        raise NotImplementedError
+
+    def apply(
+        self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None
+    ) -> torch.Tensor:
+        """x (..., in) through a linear map of this layout's ``weight`` and ``bias``."""
+        raise NotImplementedError
+
+    def table(self, layer: str) -> torch.Tensor:
+        """``layer`` applied to every one-hot input, (..., in, out): its weight's columns plus
+        its bias (a one-hot through a linear layer selects a weight column)."""
+        raise NotImplementedError
+
+    def linear(
+        self,
+        x: torch.Tensor,
+        layer: str,
+        *,
+        weight: str = "weight",
+        bias: str | None = "bias",
+        inputs: slice | None = None,
+    ) -> torch.Tensor:
+        """``layer`` (a linear map, its weight ``weight`` restricted to the input features
+        ``inputs``, plus ``bias``) on x (..., in) -> (..., out)."""
+        w = self.param(_name(layer, weight))
+        if inputs is not None:
+            w = w[:, inputs]  # the input axis: (out, in) alone, (S, in, out) stacked
+        return self.apply(x, w, self.param(_name(layer, bias)) if bias else None)
+
+
+class ModuleWeights(Weights):
+    """``Weights`` of one module: its own layers, weights (out, in)."""
+
+    def __init__(self, module: nn.Module) -> None:
+        self.module = module
+
+    def param(self, name: str) -> torch.Tensor:
+        return self.module.get_parameter(name)
+
+    def apply(
+        self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None
+    ) -> torch.Tensor:
+        return F.linear(x, weight, bias)
+
+    def table(self, layer: str) -> torch.Tensor:
+        return self.param(_name(layer, "weight")).t() + self.param(_name(layer, "bias"))
+
+
+def _own(module: nn.Module, weights: Weights | None) -> Weights:
+    return ModuleWeights(module) if weights is None else weights
+
+
+def _name(prefix: str, layer: str) -> str:
+    return f"{prefix}.{layer}" if prefix else layer
+
+
+def chain(weights: Weights, layers: Sequence[str], x: torch.Tensor) -> torch.Tensor:
+    """The linear ``layers`` in turn with a LeakyReLU between each two: these networks' MLPs."""
+    for i, layer in enumerate(layers):
+        x = weights.linear(x if i == 0 else leaky(x), layer)
+    return x
+
+
+def pair_linear(weights: Weights, layer: str, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``PairLinear`` ``layer`` on (..., B, in_a) and (..., Z, in_b) -> (..., B, Z, out)."""
+    rows = weights.linear(a, layer, weight="weight_a", bias=None)
+    return rows[..., :, None, :] + weights.linear(b, layer, weight="weight_b")[..., None, :, :]
 
 
 class PairLinear(nn.Module):
@@ -55,57 +144,87 @@ class PairLinear(nn.Module):
 
     def forward(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         """(B, in_a) and (Z, in_b) -> (B, Z, out)."""
-        return F.linear(a, self.weight_a)[:, None, :] + F.linear(b, self.weight_b, self.bias)[None]
-
-
-def leaky(x: torch.Tensor) -> torch.Tensor:
-    return F.leaky_relu(x, 0.2)
+        return pair_linear(ModuleWeights(self), "", a, b)
 
 
 class VectorEncoder(nn.Module):
-    """Linear(obs -> 128), LeakyReLU(0.2), Linear(128 -> 256): the state code."""
+    """Linear(obs -> 128), LeakyReLU(0.2), Linear(128 -> 256): the state code.
 
-    def __init__(self, obs_dim: int, width: int = NGF) -> None:
+    ``hidden_layers`` layers of ``width`` before the code layer of 2 x ``width`` (ILPO: one).
+    """
+
+    def __init__(self, obs_dim: int, width: int = NGF, hidden_layers: int = 1) -> None:
         super().__init__()
-        self.fc1 = nn.Linear(obs_dim, width)
-        self.fc2 = nn.Linear(width, 2 * width)
+        if hidden_layers < 1:
+            raise ValueError("a vector encoder needs at least one hidden layer")
+        widths = [obs_dim] + [width] * hidden_layers + [2 * width]
+        self.layers = tuple(f"fc{i}" for i in range(1, len(widths)))
+        for name, fan_in, fan_out in zip(self.layers, widths, widths[1:], strict=False):
+            setattr(self, name, nn.Linear(fan_in, fan_out))
         self.out_dim = 2 * width
 
+    def code(
+        self, states: torch.Tensor, weights: Weights | None = None, prefix: str = ""
+    ) -> torch.Tensor:
+        """(..., obs) states -> (..., 2 x width) codes, this encoder's layers named under
+        ``prefix`` in ``weights`` (those of the module that holds it)."""
+        return chain(_own(self, weights), [_name(prefix, n) for n in self.layers], states)
+
     def forward(self, states: torch.Tensor) -> torch.Tensor:
-        return self.fc2(leaky(self.fc1(states.flatten(1))))
+        return self.code(states.flatten(1))
 
 
 class LatentModel(nn.Module):
-    """Latent policy pi(z|s) and latent dynamics G(s, z) on one shared encoder."""
+    """Latent policy pi(z|s) and latent dynamics G(s, z) on one shared encoder.
 
-    def __init__(self, obs_dim: int, n_latents: int, width: int = NGF) -> None:
+    ``generator_layers`` hidden layers of ``width`` between G's pair layer and its output
+    (ILPO: one, ``gen_fc2``), named ``gen_fc2``, ``gen_fc3``, ...
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        n_latents: int,
+        width: int = NGF,
+        *,
+        encoder_layers: int = 1,
+        generator_layers: int = 1,
+    ) -> None:
         super().__init__()
         if n_latents < 2:
             raise ValueError("a latent model needs at least 2 latent actions")
+        if generator_layers < 1:
+            raise ValueError("the generator needs at least one hidden layer")
         self.obs_dim = obs_dim
         self.n_latents = n_latents
-        self.encoder = VectorEncoder(obs_dim, width)
+        self.encoder = VectorEncoder(obs_dim, width, encoder_layers)
         code = self.encoder.out_dim
         self.policy_head = nn.Linear(code, n_latents)
         self.z_embed = nn.Linear(n_latents, code)  # one-hot z -> 256
         self.gen_fc1 = PairLinear(code, code, code)  # [LeakyReLU(code), LeakyReLU(embed(z))] -> 256
-        self.gen_fc2 = nn.Linear(code, width)
+        hidden = [f"gen_fc{i}" for i in range(2, generator_layers + 2)]
+        for i, name in enumerate(hidden):
+            setattr(self, name, nn.Linear(code if i == 0 else width, width))
         self.gen_out = nn.Linear(width, obs_dim)
+        self.generator = (*hidden, "gen_out")
+        """G's layers after its pair layer, in order."""
         xavier_init(self)
 
-    def encode(self, states: torch.Tensor) -> torch.Tensor:
-        return self.encoder(states)
+    def encode(self, states: torch.Tensor, weights: Weights | None = None) -> torch.Tensor:
+        """(..., B, obs) states -> (..., B, 256) codes."""
+        if weights is None:
+            states = states.flatten(1)
+        return self.encoder.code(states, _own(self, weights), "encoder")
 
-    def policy_logits(self, code: torch.Tensor) -> torch.Tensor:
-        return self.policy_head(leaky(code))
+    def policy_logits(self, code: torch.Tensor, weights: Weights | None = None) -> torch.Tensor:
+        return _own(self, weights).linear(leaky(code), "policy_head")
 
-    def predict_deltas(self, code: torch.Tensor) -> torch.Tensor:
-        """G(s, z) for every z in one batched pass: (B, 256) codes -> (B, |Z|, obs_dim)."""
+    def predict_deltas(self, code: torch.Tensor, weights: Weights | None = None) -> torch.Tensor:
+        """G(s, z) for every z in one batched pass: (..., B, 256) codes -> (..., B, |Z|, obs)."""
+        w = _own(self, weights)
         h_state = leaky(code)  # (B, 256)
-        # A one-hot through a linear layer selects a weight column: embed(z) for all z at once.
-        h_z = leaky(self.z_embed.weight.t() + self.z_embed.bias)  # (|Z|, 256)
-        x = leaky(self.gen_fc2(leaky(self.gen_fc1(h_state, h_z))))
-        return self.gen_out(x)  # (B, |Z|, obs_dim)
+        h_z = leaky(w.table("z_embed"))  # embed(z) for all z at once: (|Z|, 256)
+        return chain(w, self.generator, leaky(pair_linear(w, "gen_fc1", h_state, h_z)))
 
     def forward(self, states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Returns (policy logits (B, |Z|), predicted deltas (B, |Z|, obs_dim))."""
@@ -120,7 +239,15 @@ class LatentModel(nn.Module):
         return self.policy_logits(self.encode(states)).argmax(dim=1)
 
 
-def seeded_latent_model(seed: int, obs_dim: int, n_latents: int, width: int = NGF) -> LatentModel:
+def seeded_latent_model(
+    seed: int,
+    obs_dim: int,
+    n_latents: int,
+    width: int = NGF,
+    *,
+    encoder_layers: int = 1,
+    generator_layers: int = 1,
+) -> LatentModel:
     """The initial ``LatentModel`` of training seed ``seed``.
 
     torch's global RNG is reseeded right before the layers are built, so the initialisation
@@ -128,26 +255,57 @@ def seeded_latent_model(seed: int, obs_dim: int, n_latents: int, width: int = NG
     expert to record a dataset builds layers too). ``ilpo.training.ensemble`` relies on this.
     """
     torch.manual_seed(seed)
-    return LatentModel(obs_dim, n_latents, width)
+    return LatentModel(
+        obs_dim, n_latents, width, encoder_layers=encoder_layers, generator_layers=generator_layers
+    )
 
 
 class ActionRemapper(nn.Module):
-    """ARN pi(a | s, z): its own encoder, z one-hot -> 256, then 64, 32, n_actions."""
+    """ARN pi(a | s, z): its own encoder, z one-hot -> 256, then 64, 32, n_actions.
 
-    def __init__(self, obs_dim: int, n_latents: int, n_actions: int, width: int = NGF) -> None:
+    ``hidden``: the widths after [code, embed(z)] (ILPO: 64, 32), layers ``fc1``, ``fc2``, ...
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        n_latents: int,
+        n_actions: int,
+        width: int = NGF,
+        *,
+        encoder_layers: int = 1,
+        hidden: Sequence[int] = ARN_HIDDEN,
+    ) -> None:
         super().__init__()
+        if not hidden:
+            raise ValueError("an action remapper needs at least one hidden layer")
         self.n_latents = n_latents
-        self.encoder = VectorEncoder(obs_dim, width)
+        self.encoder = VectorEncoder(obs_dim, width, encoder_layers)
         code = self.encoder.out_dim
         self.z_embed = nn.Linear(n_latents, code)
-        self.fc1 = nn.Linear(2 * code, 64)
-        self.fc2 = nn.Linear(64, 32)
-        self.out = nn.Linear(32, n_actions)
+        widths = [2 * code, *hidden]
+        names = [f"fc{i}" for i in range(1, len(widths))]
+        for name, fan_in, fan_out in zip(names, widths, widths[1:], strict=False):
+            setattr(self, name, nn.Linear(fan_in, fan_out))
+        self.out = nn.Linear(widths[-1], n_actions)
+        self.head = (*names, "out")
+        """The layers on [code, embed(z)], in order."""
         xavier_init(self)
 
-    def forward(self, states: torch.Tensor, latents: torch.Tensor) -> torch.Tensor:
-        """Action logits for states (B, obs) and integer latents (B,)."""
-        h_state = leaky(self.encoder(states))
-        h_z = leaky(self.z_embed(F.one_hot(latents, self.n_latents).to(states.dtype)))
-        x = leaky(self.fc1(torch.cat([h_state, h_z], dim=1)))
-        return self.out(leaky(self.fc2(x)))
+    def forward(
+        self, states: torch.Tensor, latents: torch.Tensor, weights: Weights | None = None
+    ) -> torch.Tensor:
+        """Action logits for states (..., B, obs) and integer latents (..., B)."""
+        w = _own(self, weights)
+        if weights is None:
+            states = states.flatten(1)
+        h_state = leaky(self.encoder.code(states, w, "encoder"))
+        h_z = leaky(w.linear(F.one_hot(latents, self.n_latents).to(states.dtype), "z_embed"))
+        return chain(w, self.head, torch.cat([h_state, h_z], dim=-1))
+
+    def z_table(self, weights: Weights | None = None) -> torch.Tensor:
+        """fc1's z block applied to embed(z) for every z, (..., |Z|, fc1's width): a row's z
+        term, looked up instead of computed where the weights stay fixed (``ilpo.native``)."""
+        w = _own(self, weights)
+        code = self.encoder.out_dim
+        return w.linear(leaky(w.table("z_embed")), "fc1", bias=None, inputs=slice(code, None))

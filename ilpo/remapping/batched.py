@@ -15,7 +15,8 @@ algorithm of ``ilpo.remapping.single.remap_actions``, run for run:
   runs are a few batched matrix products, each run using its own model's pi and G;
 - the greedy episodes (every ``eval_every`` steps, and the final ones) of all runs are stepped
   together, a mask keeping the finished episodes' returns fixed; their actions and the acting
-  step's go through ``ilpo.native``'s compiled loop where it compiled (torch otherwise).
+  step's go through ``ilpo.native``'s compiled loop where it compiled and knows the
+  architecture (torch otherwise).
 
 So a run's trajectory (actions, z* counts, return curve) is the one ``remap_actions`` produces with
 the same seed, and its ARN weights agree up to float rounding: the stacked products (and the
@@ -26,9 +27,7 @@ fused Adam kernel) add in another order, which could only change a trajectory wh
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
-from typing import Self
 
 import numpy as np
 import torch
@@ -38,238 +37,122 @@ from ilpo import native
 from ilpo.config import RemapConfig
 from ilpo.environments.registry import env_info
 from ilpo.environments.vector import make_vector_env
-from ilpo.networks.vector import ActionRemapper, LatentModel, VectorEncoder, leaky
-from ilpo.remapping.single import RemapResult, eval_episode_seed, final_episode_seed, freeze
+from ilpo.networks.stacked import Stack, StackedWeights
+from ilpo.networks.vector import ActionRemapper, LatentModel
+from ilpo.remapping.single import (
+    RemapResult,
+    eval_episode_seed,
+    final_episode_seed,
+    freeze,
+    vector_arn,
+    window_point,
+)
 from ilpo.training.callbacks import Callback, TrainingStopped
 from ilpo.training.memory import retain_freed_memory
 from ilpo.training.sinks import MetricsSink, NullSink
 
 Device = torch.device | str
-SLOPE = 0.2  # LeakyReLU's negative slope (ilpo.networks.vector.leaky)
-
-NATIVE_MAX_ROWS = 2
-"""Rows per network up to which ``ArnStack.greedy_actions`` uses the compiled loop: with more,
-a batched matrix product reuses each weight matrix enough to be as fast. Measured on 150
-MountainCar ARNs (compiled vs torch, ms): 1 row 1.9 vs 3.3, 2 rows 2.6 vs 4.2, then within
-~15% either way (3 rows 4.2 vs 5.0, 4 rows 4.9 vs 4.2, 10 rows 6.2 vs 6.3)."""
 
 
-def _leaky_(x: torch.Tensor) -> torch.Tensor:
-    return F.leaky_relu_(x, SLOPE)
-
-
-def _leaky_grad(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
-    """Gradient through a LeakyReLU given its output (same sign as its input, slope > 0)."""
-    return torch.ops.aten.leaky_relu_backward(grad, out, SLOPE, True)
-
-
-class _Stack:
-    """Per-member weights of several networks of one shape, stacked on dim 0 as (K, in, out)."""
-
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self.params: dict[str, torch.Tensor] = {}
-
-    def _add_linear(
-        self, name: str, weights: Sequence[torch.Tensor], biases: Sequence[torch.Tensor] | None,
-        device: Device,
-    ) -> None:  # fmt: skip
-        """nn.Linear weights (out, in) -> (K, in, out) for ``baddbmm``; biases -> (K, 1, out)."""
-        self.params[f"{name}.weight"] = torch.stack([w.detach().t() for w in weights]).to(device)
-        if biases is not None:
-            bias = torch.stack([b.detach() for b in biases])[:, None, :]
-            self.params[f"{name}.bias"] = bias.to(device).contiguous()
-
-    def _linear(self, x: torch.Tensor, name: str) -> torch.Tensor:
-        return torch.baddbmm(self.params[f"{name}.bias"], x, self.params[f"{name}.weight"])
-
-    def select(self, idx: torch.Tensor) -> Self:
-        """The stack of members ``idx`` only (a copy, for the ones still acting)."""
-        sub = copy.copy(self)
-        sub.params = {name: p.detach()[idx] for name, p in self.params.items()}
-        sub.size = len(idx)
-        return sub
-
-
-class LatentStack(_Stack):
-    """M frozen latent models of one architecture, stacked: pi and G on (M, B, D) states."""
+class LatentStack(Stack):
+    """M frozen latent models of one architecture, stacked: pi and G on (M, B, D) states,
+    through ``LatentModel``'s own forward pass (``ilpo.networks.stacked``), or
+    ``ilpo.native``'s compiled loop where it knows the architecture."""
 
     def __init__(self, models: Sequence[LatentModel], device: Device = "cpu") -> None:
-        super().__init__(len(models))
         for model in models:
-            if not isinstance(model.encoder, VectorEncoder):
-                raise ValueError("batched remapping needs vector-state latent models")
+            if type(model) is not LatentModel:  # the stacked pass is LatentModel's own
+                raise ValueError("batched remapping needs vector-state latent models (plain)")
             freeze(model)  # as remap_actions does: the latent model is fixed from here on
+        super().__init__(models, device)
         self.n_latents = models[0].n_latents
-        for name in ("encoder.fc1", "encoder.fc2", "policy_head", "gen_fc2", "gen_out"):
-            layers = [model.get_submodule(name) for model in models]
-            self._add_linear(name, [x.weight for x in layers], [x.bias for x in layers], device)
-        self._add_linear("gen_fc1.state", [m.gen_fc1.weight_a for m in models], None, device)
-        with torch.no_grad():
-            # G's z branch does not depend on the state: predict_deltas' h_z through gen_fc1's
-            # z block (with its bias), for every z, once per model: (M, |Z|, 256).
-            gen_z = []
-            for m in models:
-                h_z = leaky(m.z_embed.weight.t() + m.z_embed.bias)
-                gen_z.append(F.linear(h_z, m.gen_fc1.weight_b, m.gen_fc1.bias))
-            self.params["gen_fc1.z_rows"] = torch.stack(gen_z).to(device)
+        self.native = native.knows_latent_model(models[0])
 
     @torch.no_grad()
-    def encode(self, states: torch.Tensor) -> torch.Tensor:
-        """(M, B, D) states -> (M, B, 256) codes (VectorEncoder)."""
-        return self._linear(leaky(self._linear(states, "encoder.fc1")), "encoder.fc2")
+    def greedy(self, states: torch.Tensor) -> torch.Tensor:
+        """argmax_z pi(z|s) for (M, B, D) states: (M, B)."""
+        t, w = self.template, self.weights
+        return t.policy_logits(t.encode(states, w), w).argmax(dim=-1)
 
     @torch.no_grad()
-    def greedy(self, code: torch.Tensor) -> torch.Tensor:
-        """argmax_z pi(z|s): (M, B)."""
-        return self._linear(leaky(code), "policy_head").argmax(dim=-1)
+    def __call__(self, states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Policy logits (M, B, |Z|) and predicted deltas (M, B, |Z|, D) for (M, B, D) states."""
+        params = self.parameters()
+        if self.native and native.takes(states, *params):
+            return native.latent_forward(params, states)
+        t, w = self.template, self.weights
+        code = t.encode(states, w)
+        return t.policy_logits(code, w), t.predict_deltas(code, w)
 
-    @torch.no_grad()
+    @staticmethod
     def label(
-        self, states: torch.Tensor, next_states: torch.Tensor, code: torch.Tensor
+        states: torch.Tensor, next_states: torch.Tensor, deltas: torch.Tensor
     ) -> torch.Tensor:
-        """z* = argmin_z ||s' - (s + G(s, z))||_2 for (M, B) transitions (as ``label_latent``)."""
-        m, b, _ = code.shape
-        h = torch.bmm(leaky(code), self.params["gen_fc1.state.weight"])[:, :, None, :]
-        h = leaky(h + self.params["gen_fc1.z_rows"][:, None])  # (M, B, |Z|, 256)
-        h = leaky(self._linear(h.reshape(m, b * self.n_latents, -1), "gen_fc2"))
-        deltas = self._linear(h, "gen_out").reshape(m, b, self.n_latents, -1)
+        """z* = argmin_z ||s' - (s + G(s, z))||_2 for (M, B) transitions (as ``label_latent``),
+        from the predicted ``deltas`` of ``__call__``."""
         errors = (next_states - states)[:, :, None, :].sub(deltas).pow(2).sum(dim=-1)
         return errors.argmin(dim=-1)
 
 
-class ArnStack(_Stack):
-    """N action remapping networks of one shape as stacked leaf tensors (N, in, out).
-
-    ``__call__`` computes each ``ActionRemapper.forward``; its z branch is evaluated once per
-    latent instead of once per row (a one-hot through ``z_embed`` selects a weight column), so
-    the z block of ``fc1`` becomes an (N, |Z|, 64) table that the one-hot rows pick from.
-    """
-
-    _LAYERS = ("encoder.fc1", "encoder.fc2", "z_embed", "fc2", "out")
+class ArnStack(Stack):
+    """N action remapping networks of one architecture as stacked tensors (N, in, out),
+    through ``ActionRemapper``'s own forward pass (``ilpo.networks.stacked``), or
+    ``ilpo.native``'s compiled loops where they know the architecture."""
 
     def __init__(
         self, arns: Sequence[ActionRemapper], device: Device = "cpu", trainable: bool = False
     ) -> None:
-        super().__init__(len(arns))
+        super().__init__(arns, device, trainable)
         self.n_latents = arns[0].n_latents
-        for name in self._LAYERS:
-            layers = [arn.get_submodule(name) for arn in arns]
-            self._add_linear(name, [x.weight for x in layers], [x.bias for x in layers], device)
-        code = arns[0].encoder.out_dim
-        fc1 = [arn.fc1.weight for arn in arns]  # (64, 2 * code): [state block | z block]
-        self._add_linear("fc1", [w[:, :code] for w in fc1], [arn.fc1.bias for arn in arns], device)
-        self._add_linear("fc1.z", [w[:, code:] for w in fc1], None, device)
-        for p in self.params.values():
-            p.requires_grad_(trainable)
-
-    def parameters(self) -> list[torch.Tensor]:
-        return list(self.params.values())
+        self.native = native.knows_arn(arns[0])
 
     def z_table(self) -> torch.Tensor:
-        """fc1's z block applied to embed(z) for every z: (N, |Z|, 64)."""
-        h_z = leaky(self.params["z_embed.weight"] + self.params["z_embed.bias"])  # (N, |Z|, 256)
-        return torch.bmm(h_z, self.params["fc1.z.weight"])
+        """fc1's z block applied to embed(z) for every z: (N, |Z|, fc1's width)."""
+        return self.template.z_table(self.weights)
 
-    def __call__(
-        self, states: torch.Tensor, latents: torch.Tensor, z_table: torch.Tensor | None = None
-    ) -> torch.Tensor:
-        """Action logits (N, B, n_actions) for states (N, B, D) and integer latents (N, B).
-
-        ``z_table``: this stack's ``z_table()``, computed once while the weights do not change.
-        """
-        h_state = leaky(self._linear(leaky(self._linear(states, "encoder.fc1")), "encoder.fc2"))
-        if z_table is None:
-            z_table = self.z_table()
-        one_hot = F.one_hot(latents, self.n_latents).to(states.dtype)
-        x = torch.baddbmm(self._linear(h_state, "fc1"), one_hot, z_table)
-        return self._linear(leaky(self._linear(leaky(x), "fc2")), "out")
+    def __call__(self, states: torch.Tensor, latents: torch.Tensor) -> torch.Tensor:
+        """Action logits (N, B, n_actions) for states (N, B, D) and integer latents (N, B)."""
+        return self.template(states, latents, self.weights)
 
     @torch.no_grad()
     def greedy_actions(
         self, states: torch.Tensor, latents: torch.Tensor, z_table: torch.Tensor | None = None
     ) -> torch.Tensor:
-        """argmax_a of ``__call__``: (N, B) actions. A few rows per network on the CPU go through
-        ``ilpo.native``'s loop (each weight matrix read once, no packing), where it compiled."""
-        if states.shape[1] <= NATIVE_MAX_ROWS and native.takes(states, *self.params.values()):
+        """argmax_a of ``__call__``: (N, B) actions. On the CPU through ``ilpo.native``'s loop
+        (each weight matrix read once for all rows, no packing), where it takes the pass;
+        ``z_table``: this stack's ``z_table()``, which that loop can look rows up in while the
+        weights stay fixed."""
+        if self.native and native.takes(states, *self.params.values()):
             return native.arn_greedy(self.params, states, latents, z_table)
-        return self(states, latents, z_table).argmax(dim=-1)
+        return self(states, latents).argmax(dim=-1)
 
-    @torch.no_grad()
     def loss_and_grads(
         self, states: torch.Tensor, actions: torch.Tensor, latents: torch.Tensor
     ) -> torch.Tensor:
         """Each run's mean cross-entropy of pi(a | s, z) on its batch, (N,); its gradient
         (of the sum over runs: each run's own) is written into the parameters' ``.grad``.
 
-        ``__call__`` and autograd's backward of it, by hand: the gradient buffers are kept
-        from step to step (300 ARNs' weight gradients are ~80 MB: freshly allocated, they
-        page-fault on every step) and only each layer's output is kept (a LeakyReLU's output
-        has the sign of its input). Same arithmetic; sums may add in another order. On the CPU
-        ``ilpo.native``'s loop computes it, where it compiled (network by network in cache).
+        The gradient buffers are kept from step to step (300 ARNs' weight gradients are
+        ~80 MB: freshly allocated, they page-fault on every step). On the CPU ``ilpo.native``'s
+        loop computes it, network by network in cache, where it takes the pass; else autograd.
         """
-        p, g = self.params, self._grad_buffers()
-        if native.takes(states, *p.values()):
-            return native.arn_loss_grads(p, g, states, actions, latents)
-        batch = latents.shape[1]
-        a1 = _leaky_(torch.baddbmm(p["encoder.fc1.bias"], states, p["encoder.fc1.weight"]))
-        hs = _leaky_(torch.baddbmm(p["encoder.fc2.bias"], a1, p["encoder.fc2.weight"]))
-        hz = _leaky_(p["z_embed.weight"] + p["z_embed.bias"])  # (N, |Z|, 256)
-        z_table = torch.bmm(hz, p["fc1.z.weight"])
-        one_hot = F.one_hot(latents, self.n_latents).to(states.dtype)
-        u = torch.baddbmm(torch.baddbmm(p["fc1.bias"], hs, p["fc1.weight"]), one_hot, z_table)
-        u = _leaky_(u)
-        v = _leaky_(torch.baddbmm(p["fc2.bias"], u, p["fc2.weight"]))
-        log_p = torch.baddbmm(p["out.bias"], v, p["out.weight"]).log_softmax(dim=-1)
-        target = actions[..., None]
-        losses = -log_p.gather(-1, target)[..., 0].mean(dim=1)  # cross-entropy, batch mean
-        # d(mean CE)/d logits = (softmax - one_hot(a)) / B
-        d = log_p.exp_().scatter_add_(-1, target, torch.full_like(target, -1, dtype=log_p.dtype))
-        d.div_(batch)
-        torch.bmm(v.transpose(1, 2), d, out=g["out.weight"])
-        torch.sum(d, dim=1, keepdim=True, out=g["out.bias"])
-        d = _leaky_grad(torch.bmm(d, p["out.weight"].transpose(1, 2)), v)
-        d = self._layer_backward(d, u, "fc2", g)
-        torch.bmm(hs.transpose(1, 2), d, out=g["fc1.weight"])
-        torch.sum(d, dim=1, keepdim=True, out=g["fc1.bias"])
-        d_table = torch.bmm(one_hot.transpose(1, 2), d)  # (N, |Z|, 64)
-        torch.bmm(hz.transpose(1, 2), d_table, out=g["fc1.z.weight"])
-        d_hz = _leaky_grad(torch.bmm(d_table, p["fc1.z.weight"].transpose(1, 2)), hz)
-        g["z_embed.weight"].copy_(d_hz)
-        torch.sum(d_hz, dim=1, keepdim=True, out=g["z_embed.bias"])
-        d = _leaky_grad(torch.bmm(d, p["fc1.weight"].transpose(1, 2)), hs)
-        d = self._layer_backward(d, a1, "encoder.fc2", g)
-        torch.bmm(states.transpose(1, 2), d, out=g["encoder.fc1.weight"])
-        torch.sum(d, dim=1, keepdim=True, out=g["encoder.fc1.bias"])
-        return losses
-
-    def _layer_backward(
-        self, d: torch.Tensor, x: torch.Tensor, layer: str, g: dict[str, torch.Tensor]
-    ) -> torch.Tensor:
-        """``x @ W + b`` seen from its output gradient ``d``, where ``x`` is a LeakyReLU's
-        output: writes W's and b's gradients into the kept buffers ``g`` and returns the
-        gradient before that LeakyReLU."""
-        torch.bmm(x.transpose(1, 2), d, out=g[f"{layer}.weight"])
-        torch.sum(d, dim=1, keepdim=True, out=g[f"{layer}.bias"])
-        weight = self.params[f"{layer}.weight"]
-        return _leaky_grad(torch.bmm(d, weight.transpose(1, 2)), x)
+        grads = self._grad_buffers()
+        if self.native and native.takes(states, *self.params.values()):
+            return native.arn_loss_grads(self.params, grads, states, actions, latents)
+        with torch.enable_grad():
+            leaves = {name: p.detach().requires_grad_(True) for name, p in self.params.items()}
+            logits = self.template(states, latents, StackedWeights(leaves))
+            losses = F.cross_entropy(logits.transpose(1, 2), actions, reduction="none").mean(1)
+            found = torch.autograd.grad(losses.sum(), list(leaves.values()))
+        for buffer, grad in zip(grads.values(), found, strict=True):
+            buffer.copy_(grad)
+        return losses.detach()
 
     def _grad_buffers(self) -> dict[str, torch.Tensor]:
         for t in self.params.values():
             if t.grad is None:
                 t.grad = torch.empty_like(t)
         return {name: t.grad for name, t in self.params.items()}  # type: ignore[misc]
-
-    @torch.no_grad()
-    def copy_to(self, arns: Sequence[ActionRemapper]) -> None:
-        """Writes member n back into ``arns[n]`` (ordinary, unstacked modules)."""
-        p = {name: t.detach().cpu() for name, t in self.params.items()}
-        for n, arn in enumerate(arns):
-            for name in self._LAYERS:
-                arn.get_submodule(name).weight.copy_(p[f"{name}.weight"][n].t())
-                arn.get_submodule(name).bias.copy_(p[f"{name}.bias"][n, 0])
-            arn.fc1.weight.copy_(torch.cat([p["fc1.weight"][n].t(), p["fc1.z.weight"][n].t()], 1))
-            arn.fc1.bias.copy_(p["fc1.bias"][n, 0])
 
 
 GREEDY_CHUNK_BYTES = 48 * 2**20
@@ -334,7 +217,7 @@ def _greedy_chunk(
                 lat = latents.select(models)
             states = torch.as_tensor(obs, dtype=torch.float32, device=device).reshape(n_rows, -1)
             z = torch.zeros((latents.size, per_model), dtype=torch.int64, device=device)
-            z[models] = lat.greedy(lat.encode(states.view(latents.size, per_model, -1)[models]))
+            z[models] = lat.greedy(states.view(latents.size, per_model, -1)[models])
             by_net = states.view(arns.size, per_arn, -1)[nets]
             actions = torch.zeros((arns.size, per_arn), dtype=torch.int64, device=device)
             actions[nets] = net.greedy_actions(by_net, z.view(arns.size, per_arn)[nets], z_table)
@@ -432,12 +315,12 @@ class _Replay:
 
 
 def _new_arns(
-    seeds: Sequence[int], obs_dim: int, n_latents: int, n_actions: int
+    seeds: Sequence[int], obs_dim: int, n_latents: int, n_actions: int, config: RemapConfig
 ) -> list[ActionRemapper]:
     arns = []
     for seed in seeds:
         torch.manual_seed(seed)  # the ARN's initialisation belongs to its run, as in remap_actions
-        arns.append(ActionRemapper(obs_dim, n_latents, n_actions))
+        arns.append(vector_arn(obs_dim, n_latents, n_actions, config))
     return arns
 
 
@@ -471,17 +354,6 @@ def _arn_update(
     return losses.cpu().numpy()
 
 
-def _window_point(
-    window_z: np.ndarray, window_loss: list[float], step: int, steps: int
-) -> dict[str, float]:
-    """remap_actions' metrics point for one run's last ``log_every`` steps."""
-    point = {f"remap/zstar/{z}": c / window_z.sum() for z, c in enumerate(window_z)}
-    if window_loss:
-        point["remap/loss"] = float(np.mean(window_loss))
-    point["remap/progress"] = step / steps
-    return point
-
-
 def _remap_group(
     models: list[LatentModel],
     env_id: str,
@@ -502,7 +374,7 @@ def _remap_group(
     streamed = {m * repeats: sinks[m] for m in range(n_models)}  # the first run of each model
 
     latents = LatentStack(models, device)
-    arn_list = _new_arns(run_seeds, obs_dim, n_latents, info.n_actions)
+    arn_list = _new_arns(run_seeds, obs_dim, n_latents, info.n_actions, config)
     arns = ArnStack(arn_list, device, trainable=True)
     fused = torch.device(device).type in ("cpu", "cuda")  # one kernel over the stacked tensors
     optimizer = torch.optim.Adam(arns.parameters(), lr=config.lr, fused=fused)
@@ -537,9 +409,10 @@ def _remap_group(
         for step in range(1, config.steps + 1):
             s = as_states(obs)
             explore, random_action = _explore(rngs, config.epsilon, info.n_actions)
-            code = latents.encode(s.view(n_models, repeats, obs_dim))
+            # pi's greedy z to act with, and G's deltas for every z to label the transition
+            logits, predicted = latents(s.view(n_models, repeats, obs_dim))
             with torch.no_grad():
-                z = latents.greedy(code).view(runs, 1)
+                z = logits.argmax(dim=-1).view(runs, 1)
                 greedy = arns.greedy_actions(s[:, None], z).view(runs).cpu().numpy()
             actions = np.where(explore, random_action, greedy)
             next_obs, rewards, terminated, truncated, env_out = env.step(actions)
@@ -548,7 +421,7 @@ def _remap_group(
             for n in np.flatnonzero(done):
                 reached[n] = env_out["final_obs"][n]
             s_next = as_states(reached).view(n_models, repeats, obs_dim)
-            z_star = latents.label(s.view(n_models, repeats, obs_dim), s_next, code).view(runs)
+            z_star = latents.label(s.view(n_models, repeats, obs_dim), s_next, predicted).view(runs)
             replay.add(step, s, torch.as_tensor(actions, device=device), z_star)
             z_np = z_star.cpu().numpy()
             zstar_counts[np.arange(runs), z_np] += 1
@@ -568,7 +441,7 @@ def _remap_group(
             if step % log_every == 0 or step == config.steps:
                 for n, sink in streamed.items():
                     losses = [float(w[n]) for w in window_loss]
-                    sink.write(step, _window_point(window_z[n], losses, step, config.steps))
+                    sink.write(step, window_point(window_z[n], losses, step, config.steps))
                 window_z[:] = 0
                 window_loss.clear()
             if step % config.eval_every == 0:

@@ -62,6 +62,30 @@ def label_latent(
     return int(errors.argmin())
 
 
+def vector_arn(obs_dim: int, n_latents: int, n_actions: int, config: RemapConfig) -> ActionRemapper:
+    """A fresh vector ARN of the configured shape (its initialisation draws from torch's RNG)."""
+    return ActionRemapper(
+        obs_dim,
+        n_latents,
+        n_actions,
+        config.arn_width,
+        encoder_layers=config.arn_encoder_layers,
+        hidden=config.arn_hidden,
+    )
+
+
+def window_point(
+    window_z: np.ndarray, window_loss: list[float], step: int, steps: int
+) -> dict[str, float]:
+    """A remapping run's metrics point for its last ``log_every`` steps: the z* shares, the
+    mean ARN loss (once it trains) and the progress."""
+    point = {f"remap/zstar/{z}": c / window_z.sum() for z, c in enumerate(window_z)}
+    if window_loss:
+        point["remap/loss"] = float(np.mean(window_loss))
+    point["remap/progress"] = step / steps
+    return point
+
+
 def freeze(model: torch.nn.Module) -> None:
     model.eval()
     for p in model.parameters():
@@ -88,7 +112,7 @@ def remap_actions(
     if info.pixels:
         arn = PixelActionRemapper(info.obs_shape, model.n_latents, info.n_actions)
     else:
-        arn = ActionRemapper(obs_dim, model.n_latents, info.n_actions)
+        arn = vector_arn(obs_dim, model.n_latents, info.n_actions, config)
     optimizer = torch.optim.Adam(arn.parameters(), lr=config.lr)
     agent = LatentAgent(model, arn)
     rng = np.random.default_rng(seed)
@@ -157,11 +181,7 @@ def remap_actions(
                 obs = next_obs
 
             if step % log_every == 0 or step == config.steps:
-                point = {f"remap/zstar/{z}": c / window_z.sum() for z, c in enumerate(window_z)}
-                if window_loss:
-                    point["remap/loss"] = float(np.mean(window_loss))
-                point["remap/progress"] = step / config.steps
-                sink.write(step, point)
+                sink.write(step, window_point(window_z, window_loss, step, config.steps))
                 window_z[:] = 0
                 window_loss.clear()
             if step % config.eval_every == 0:

@@ -236,7 +236,9 @@ def _run_group(
     for summary in summaries:
         summary.update(run_data.summary_fields())
     data, labels = run_data.transitions, run_data.labels
-    ensemble = LatentEnsemble.from_seeds(seeds, run_data.obs_dim, run_data.n_latents, device=device)
+    ensemble = LatentEnsemble.from_seeds(
+        seeds, run_data.obs_dim, run_data.n_latents, device=device, **config.network.model_dump()
+    )
 
     def stop(i: int, reason: str) -> None:
         summaries[i].update(status="stopped", stopped=reason)

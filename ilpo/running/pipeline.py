@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ilpo.config import RunConfig
+from ilpo.config import NetworkConfig, RunConfig
 from ilpo.data.datasets import Dataset, Transitions, get_dataset, load_dataset
 from ilpo.data.frames import write_frame_previews
 from ilpo.data.pixels import is_pixel_data, prior_points
@@ -150,16 +150,20 @@ class RunData:
     def pixels(self) -> bool:
         return is_pixel_data(self.transitions)
 
-    def initial_model(self, seed: int, env_id: str) -> LatentModel | PixelLatentModel:
-        """The untrained latent model of training seed ``seed`` for this data, checked
-        against the environment it will act in (clear messages when they do not fit)."""
+    def initial_model(
+        self, seed: int, env_id: str, network: NetworkConfig | None = None
+    ) -> LatentModel | PixelLatentModel:
+        """The untrained latent model of training seed ``seed`` for this data (a vector one of
+        the shape ``network``), checked against the environment it will act in (clear
+        messages when they do not fit)."""
         if self.pixels:
             torch.manual_seed(seed)  # as seeded_latent_model: the seed alone sets the init
             model: LatentModel | PixelLatentModel = make_latent_model(
                 self.transitions.obs_shape, self.n_latents
             )
         else:
-            model = seeded_latent_model(seed, self.obs_dim, self.n_latents)
+            shape = (network or NetworkConfig()).model_dump()  # LatentModel's own argument names
+            model = seeded_latent_model(seed, self.obs_dim, self.n_latents, **shape)
         check_model_fits(model, env_info(env_id).obs_shape, env_id)
         return model
 
@@ -409,7 +413,7 @@ def run_pipeline(
         run_data = prepare_data(config, data_root, callback, timer)
         summary.update(run_data.summary_fields())
         data, labels = run_data.transitions, run_data.labels
-        model = run_data.initial_model(config.seed, config.env)
+        model = run_data.initial_model(config.seed, config.env, config.network)
 
         if labels is not None:
             with timer.phase("pretrain"):

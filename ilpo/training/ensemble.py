@@ -1,10 +1,11 @@
-"""Training the S seeds of one group at once: a hand-batched ensemble of ``LatentModel``s.
+"""Training the S seeds of one group at once: an ensemble of stacked ``LatentModel``s.
 
 At the paper's batch of 32 a training step is mostly fixed per-call overhead (op dispatch,
 autograd bookkeeping, the optimizer), not arithmetic. ``LatentEnsemble`` stacks the parameters
-of S models (every weight as (S, in, out), every bias as (S, 1, out)) and evaluates all of
-them with one ``torch.baddbmm`` per layer, so S seeds share that overhead
-(shared/reference/ensembles-notes.md: ``torch.func.vmap`` gave ~1.1x, this ~2.5x at S = 12).
+of S models (``ilpo.networks.stacked``: every weight as (S, in, out), every bias as
+(S, 1, out)) and evaluates all of them with ``LatentModel``'s own forward pass, one
+``torch.baddbmm`` per layer, so S seeds share that overhead (``torch.func.vmap`` was measured
+at ~1.1x, this ~2.5x at S = 12).
 
 The seeds stay independent, as if each were trained alone by ``ilpo.training.single``:
 - member i starts bit-identical to the model ``run_pipeline`` builds with seed i;
@@ -17,19 +18,19 @@ The seeds stay independent, as if each were trained alone by ``ilpo.training.sin
 Tensors live on the ensemble's device ("cpu" or "cuda") and in its dtype (float32 unless
 converted, e.g. ``.double()`` for exact comparisons); ``member(i)`` is a CPU copy. In float32
 on the CPU a training step (forward, the losses of Eqs. 5, 6, 9, 10 and their gradients) runs
-in ``ilpo.native``'s compiled loop seed by seed, where it compiled (``compiled_step``); torch's
-batched products and autograd otherwise compute the same function.
+in ``ilpo.native``'s compiled loop seed by seed, where it compiled and knows the architecture
+(``compiled_step``); torch's batched products and autograd otherwise compute the same function.
 """
 
 from __future__ import annotations
 
+import copy
 import logging
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from ilpo import native
@@ -50,7 +51,8 @@ from ilpo.losses import (
     latent_loss_terms,
     pretrain_loss,
 )
-from ilpo.networks.vector import NGF, LatentModel, leaky, seeded_latent_model
+from ilpo.networks.stacked import StackedWeights, member_state, stack_parameters
+from ilpo.networks.vector import NGF, LatentModel, seeded_latent_model
 from ilpo.training.callbacks import Callback, stop_message
 from ilpo.training.memory import retain_freed_memory
 from ilpo.training.single import (
@@ -79,97 +81,14 @@ def _key(name: str) -> str:
     return name.replace(".", "__")  # ParameterDict keys cannot hold dots
 
 
-SLOPE = 0.2  # LeakyReLU's negative slope (ilpo.networks.vector.leaky)
-# The stacked parameters in the order _EnsembleNet takes them (LatentModel.named_parameters()).
-_NET_PARAMS = (
-    "encoder.fc1.weight", "encoder.fc1.bias", "encoder.fc2.weight", "encoder.fc2.bias",
-    "policy_head.weight", "policy_head.bias", "z_embed.weight", "z_embed.bias",
-    "gen_fc1.weight_a", "gen_fc1.weight_b", "gen_fc1.bias", "gen_fc2.weight", "gen_fc2.bias",
-    "gen_out.weight", "gen_out.bias",
-)  # fmt: skip
-
-
-def _leaky_(x: torch.Tensor) -> torch.Tensor:
-    return F.leaky_relu_(x, SLOPE)
-
-
-def _leaky_grad(grad: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
-    """Gradient through a LeakyReLU given its output (same sign as its input, slope > 0)."""
-    return torch.ops.aten.leaky_relu_backward(grad, out, SLOPE, True)
-
-
-def _bias_grad(grad: torch.Tensor) -> torch.Tensor:
-    return grad.sum(dim=1, keepdim=True)  # (S, R, out) -> (S, 1, out)
-
-
-class _EnsembleNet(torch.autograd.Function):
-    """``LatentEnsemble.forward`` with a hand-written backward pass.
-
-    Autograd's backward of the layer-by-layer forward keeps every pre-activation, runs
-    leaky(code) and its backward twice (policy and generator head), allocates a tensor per
-    elementwise step and goes through the broadcast add's generic reductions. This keeps only
-    each layer's output (a LeakyReLU's output has the sign of its input, so it gives the
-    derivative), applies the activations in place and sums the two gradients of the shared
-    code before its one LeakyReLU backward: a 12-member MountainCar step (batch 32, one
-    thread) went from ~20 to ~17 ms of CPU time on the loaded 2-core machine. The arithmetic
-    is the same; only the order of additions may differ (float rounding), which
-    tests/test_ensemble.py bounds in float64.
-    """
-
-    @staticmethod
-    def forward(ctx, states: torch.Tensor, *params: torch.Tensor):  # type: ignore[override]
-        w1, b1, w2, b2, wp, bp, we, be, wa, wb, bg, w3, b3, w4, b4 = params
-        n_seeds, batch = states.shape[:2]
-        n_latents = we.shape[1]
-        x0 = states.flatten(2)
-        a1 = _leaky_(torch.baddbmm(b1, x0, w1))  # encoder.fc1 + LeakyReLU
-        h = _leaky_(torch.baddbmm(b2, a1, w2))  # leaky(state code): the input of both heads
-        logits = torch.baddbmm(bp, h, wp)
-        hz = _leaky_(we + be)  # embed(z) for all |Z| one-hots: (S, |Z|, 256)
-        a = torch.bmm(h, wa)  # gen_fc1's state block: (S, B, 256)
-        b = torch.baddbmm(bg, hz, wb)  # its z block with the bias: (S, |Z|, 256)
-        g1 = _leaky_(a[:, :, None, :] + b[:, None, :, :]).view(n_seeds, batch * n_latents, -1)
-        g2 = _leaky_(torch.baddbmm(b3, g1, w3))  # gen_fc2 + LeakyReLU
-        out = torch.baddbmm(b4, g2, w4)  # gen_out: (S, B * |Z|, obs)
-        ctx.save_for_backward(x0, a1, h, hz, g1, g2, w2, wp, wa, wb, w3, w4)
-        return logits, out.view(n_seeds, batch, n_latents, -1)
-
-    @staticmethod
-    def backward(ctx, d_logits: torch.Tensor | None, d_out: torch.Tensor | None):  # type: ignore[override]
-        x0, a1, h, hz, g1, g2, w2, wp, wa, wb, w3, w4 = ctx.saved_tensors
-        n_seeds, batch = h.shape[:2]
-        n_latents = hz.shape[1]
-        # in _NET_PARAMS order; None where no loss reached the parameter (as autograd leaves it)
-        grads: list[torch.Tensor | None] = [None] * len(_NET_PARAMS)
-        d_h = torch.zeros_like(h)
-        if d_out is not None:
-            d_out = d_out.reshape(n_seeds, batch * n_latents, -1)
-            grads[13], grads[14] = torch.bmm(g2.transpose(1, 2), d_out), _bias_grad(d_out)
-            d_g2 = _leaky_grad(torch.bmm(d_out, w4.transpose(1, 2)), g2)
-            grads[11], grads[12] = torch.bmm(g1.transpose(1, 2), d_g2), _bias_grad(d_g2)
-            d_g1 = _leaky_grad(torch.bmm(d_g2, w3.transpose(1, 2)), g1)
-            d_g1 = d_g1.view(n_seeds, batch, n_latents, -1)
-            d_a, d_b = d_g1.sum(dim=2), d_g1.sum(dim=1)  # the broadcast add's two operands
-            grads[8] = torch.bmm(h.transpose(1, 2), d_a)
-            grads[9], grads[10] = torch.bmm(hz.transpose(1, 2), d_b), _bias_grad(d_b)
-            d_e = _leaky_grad(torch.bmm(d_b, wb.transpose(1, 2)), hz)
-            grads[6], grads[7] = d_e, _bias_grad(d_e)
-            d_h = torch.bmm(d_a, wa.transpose(1, 2))
-        if d_logits is not None:
-            grads[4], grads[5] = torch.bmm(h.transpose(1, 2), d_logits), _bias_grad(d_logits)
-            d_h = torch.baddbmm(d_h, d_logits, wp.transpose(1, 2))
-        d_code = _leaky_grad(d_h, h)
-        grads[2], grads[3] = torch.bmm(a1.transpose(1, 2), d_code), _bias_grad(d_code)
-        d_a1 = _leaky_grad(torch.bmm(d_code, w2.transpose(1, 2)), a1)
-        grads[0], grads[1] = torch.bmm(x0.transpose(1, 2), d_a1), _bias_grad(d_a1)
-        return None, *grads
-
-
 class LatentEnsemble(nn.Module):
-    """S ``LatentModel``s with stacked parameters, evaluated together.
+    """S ``LatentModel``s of one architecture with stacked parameters, evaluated together.
 
-    A 2-D parameter of the model, (out, in), is stacked transposed as (S, in, out); a bias
-    (out,) as (S, 1, out), so that every linear layer is ``baddbmm(bias, x, weight)``.
+    The parameters are ``ilpo.networks.stacked``'s layout (a weight as (S, in, out), a bias as
+    (S, 1, out)) and the forward pass is ``LatentModel``'s own on them (``StackedWeights``:
+    one ``baddbmm`` per layer), with autograd's backward. Where ``ilpo.native`` knows the
+    architecture (``knows_latent_model``: the paper's) and the tensors are float32 on the CPU,
+    its compiled loop computes the same function.
     """
 
     def __init__(self, models: Sequence[LatentModel]) -> None:
@@ -177,22 +96,18 @@ class LatentEnsemble(nn.Module):
         if not models:
             raise ValueError("an ensemble needs at least one model")
         if any(type(m) is not LatentModel for m in models):
-            # its forward pass is LatentModel's, layer by layer: a subclass would be ignored
+            # the stacked pass is LatentModel's own: a subclass's overrides would be ignored
             raise TypeError("an ensemble stacks plain LatentModels (vector encoder) only")
         first = models[0]
         self.obs_dim, self.n_latents = first.obs_dim, first.n_latents
-        self.width = first.encoder.fc1.out_features
+        with torch.random.fork_rng(devices=[]):  # a copy for its structure; it moves no RNG
+            template = copy.deepcopy(first).requires_grad_(False)
+        self._template = [template]  # in a list: not a submodule (its weights are not ours)
         self.names = [name for name, _ in first.named_parameters()]
-        assert tuple(self.names) == _NET_PARAMS, self.names  # _EnsembleNet's argument order
-        self._matrix = {name: p.dim() == 2 for name, p in first.named_parameters()}
-        stacked = {}
-        for name in self.names:
-            slices = [dict(m.named_parameters())[name].detach() for m in models]
-            if self._matrix[name]:
-                stacked[_key(name)] = torch.stack([w.t() for w in slices])  # (S, in, out)
-            else:
-                stacked[_key(name)] = torch.stack(slices)[:, None, :]  # (S, 1, out)
-        self.params = nn.ParameterDict({k: nn.Parameter(v.clone()) for k, v in stacked.items()})
+        stacked = stack_parameters(models)
+        self.params = nn.ParameterDict({_key(k): nn.Parameter(v) for k, v in stacked.items()})
+        self.native = native.knows_latent_model(first)
+        """Whether ``ilpo.native``'s loops implement this architecture."""
         self.size = len(models)
         self.stopped: list[str | None] = [None] * self.size
         """Why each member stopped early (its callback returned False), or None."""
@@ -206,52 +121,47 @@ class LatentEnsemble(nn.Module):
         n_latents: int,
         *,
         width: int = NGF,
+        encoder_layers: int = 1,
+        generator_layers: int = 1,
         device: str | torch.device = "cpu",
     ) -> LatentEnsemble:
         """Member i is initialised exactly as the single run with ``seeds[i]`` is."""
-        models = [seeded_latent_model(seed, obs_dim, n_latents, width) for seed in seeds]
+        shape = {"encoder_layers": encoder_layers, "generator_layers": generator_layers}
+        models = [seeded_latent_model(s, obs_dim, n_latents, width, **shape) for s in seeds]
         return cls(models).to(resolve_device(device))
 
-    def _p(self, name: str) -> torch.Tensor:
-        return self.params[_key(name)]
+    @property
+    def template(self) -> LatentModel:
+        """A model of the members' architecture (for its structure; its weights are unused)."""
+        return self._template[0]
 
-    def _linear(self, x: torch.Tensor, layer: str) -> torch.Tensor:
-        """(S, R, in) -> (S, R, out): each seed's slice through its own layer."""
-        return torch.baddbmm(self._p(f"{layer}.bias"), x, self._p(f"{layer}.weight"))
+    def _stacked(self) -> dict[str, torch.Tensor]:
+        return {name: self.params[_key(name)] for name in self.names}
+
+    def _weights(self) -> StackedWeights:
+        return StackedWeights(self._stacked())
 
     def encode(self, states: torch.Tensor) -> torch.Tensor:
         """(S, B, *obs) states -> (S, B, 256) state codes."""
-        x = states.flatten(2)
-        return self._linear(leaky(self._linear(x, "encoder.fc1")), "encoder.fc2")
+        return self.template.encode(states.flatten(2), self._weights())
 
     def policy_logits(self, code: torch.Tensor) -> torch.Tensor:
-        return self._linear(leaky(code), "policy_head")
+        return self.template.policy_logits(code, self._weights())
 
     def predict_deltas(self, code: torch.Tensor) -> torch.Tensor:
         """G(s, z) for every seed, state and z: (S, B, 256) -> (S, B, |Z|, obs_dim)."""
-        n_seeds, batch = code.shape[:2]
-        h_state = leaky(code)
-        # One-hot z through z_embed selects a weight column: all |Z| embeddings at once.
-        h_z = leaky(self._p("z_embed.weight") + self._p("z_embed.bias"))  # (S, |Z|, 256)
-        # gen_fc1 on [h(s), h(z)] as its two column blocks, broadcast over (B, |Z|) pairs.
-        a = torch.bmm(h_state, self._p("gen_fc1.weight_a"))  # (S, B, 256)
-        b = torch.baddbmm(self._p("gen_fc1.bias"), h_z, self._p("gen_fc1.weight_b"))
-        x = leaky(a[:, :, None, :] + b[:, None, :, :]).reshape(n_seeds, batch * self.n_latents, -1)
-        x = self._linear(leaky(self._linear(x, "gen_fc2")), "gen_out")
-        return x.reshape(n_seeds, batch, self.n_latents, self.obs_dim)
+        return self.template.predict_deltas(code, self._weights())
 
     def forward(self, states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(S, B, obs) -> (policy logits (S, B, |Z|), predicted deltas (S, B, |Z|, obs)).
 
-        ``encode``, ``policy_logits`` and ``predict_deltas`` in one pass with a hand-written
-        backward (``_EnsembleNet``): the same function, with a cheaper backward. Without
-        gradients, in ``ilpo.native``'s compiled loop where it takes the pass.
+        Without gradients, in ``ilpo.native``'s compiled loop where it takes the pass.
         """
-        params = [self._p(name) for name in _NET_PARAMS]
-        if not torch.is_grad_enabled() and native.takes(states, *params):
+        params = list(self._stacked().values())
+        if not torch.is_grad_enabled() and self.native and native.takes(states, *params):
             return native.latent_forward(params, states.flatten(2))
-        logits, deltas = _EnsembleNet.apply(states, *params)
-        return logits, deltas
+        code = self.encode(states)
+        return self.policy_logits(code), self.predict_deltas(code)
 
     def compiled_step(
         self,
@@ -263,8 +173,8 @@ class LatentEnsemble(nn.Module):
         """``ilpo.native.latent_step`` (forward, objective, backward, seed by seed in the
         cache) with the gradients written into each parameter's ``.grad``; None where the
         compiled loop does not take the pass (the caller goes through autograd)."""
-        params = [self._p(name) for name in _NET_PARAMS]
-        if not native.takes(states, deltas, *params):
+        params = list(self._stacked().values())
+        if not self.native or not native.takes(states, deltas, *params):
             return None
         for p in params:
             if p.grad is None:
@@ -275,12 +185,7 @@ class LatentEnsemble(nn.Module):
     def _member_state(self, i: int) -> dict[str, torch.Tensor]:
         if i in self._frozen:
             return self._frozen[i]
-        state = {}
-        for name in self.names:
-            p = self._p(name)[i].detach()
-            p = p.t() if self._matrix[name] else p[0]  # back to (out, in) and (out,)
-            state[name] = p.cpu().contiguous().clone()
-        return state
+        return member_state(self._stacked(), i, self.template)
 
     def member(self, i: int) -> LatentModel:
         """Member i as a plain ``LatentModel`` on the CPU (same state-dict keys and layout).
@@ -289,8 +194,7 @@ class LatentEnsemble(nn.Module):
         """
         if not 0 <= i < self.size:
             raise IndexError(f"member {i} of an ensemble of {self.size}")
-        with torch.random.fork_rng(devices=[]):  # building layers must not move the global RNG
-            model = LatentModel(self.obs_dim, self.n_latents, self.width).to(self.dtype)
+        model = copy.deepcopy(self.template).cpu().to(self.dtype).requires_grad_(True)
         model.load_state_dict(self._member_state(i))
         return model
 
