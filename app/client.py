@@ -29,7 +29,7 @@ import sys
 import threading
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import httpx
@@ -70,18 +70,6 @@ def json_safe(obj: Any) -> Any:
         except (TypeError, ValueError):
             pass
     return str(obj)
-
-
-class IngestGone(Exception):
-    """The server refuses this job's data for good (finished, deleted, bad token)."""
-
-
-@dataclass
-class _Pending:
-    points: list[dict[str, Any]] = field(default_factory=list)
-    n_values: int = 0
-    events: list[dict[str, Any]] = field(default_factory=list)
-    logs: list[str] = field(default_factory=list)
 
 
 class StudioSink:

@@ -37,13 +37,6 @@ class LatentLossMetrics(LossMetrics):
     guidance_weight: float | None = None
 
 
-@dataclass(frozen=True)
-class PretrainLossMetrics(LossMetrics):
-    loss_dynamics: float
-    loss_policy: float
-    loss_total: float
-
-
 def squared_error(delta: torch.Tensor, predictions: torch.Tensor) -> torch.Tensor:
     """||Delta_b - G(s_b, z)||^2 for every z: (B, D) and (B, Z, D) -> (B, Z)."""
     return (predictions - delta[..., None, :]).pow(2).sum(dim=-1)

@@ -231,25 +231,6 @@ def request_cancel(db: Database, job_id: int) -> Job | None:
         return job
 
 
-def touch_heartbeat(db: Database, job_id: int, t: float) -> None:
-    with db.write() as s:
-        s.execute(update(Job).where(col(Job.id) == job_id).values(last_heartbeat=t, updated_at=t))
-
-
-def store_result(db: Database, job_id: int, summary: dict[str, Any], result_status: str) -> None:
-    with db.write() as s:
-        s.execute(
-            update(Job)
-            .where(col(Job.id) == job_id)
-            .values(
-                summary=summary,
-                result_status=result_status,
-                final_return=final_return(summary),
-                updated_at=now(),
-            )
-        )
-
-
 def delete_job(db: Database, job_id: int) -> None:
     """Removes a job and everything recorded about it (metrics, events)."""
     with db.write() as s:

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import gymnasium as gym
-import numpy as np
 
 
 @dataclass(frozen=True)
@@ -212,8 +211,3 @@ def make_env(env_id: str, seed: int | None = None) -> gym.Env:
 
 def paper_env_infos() -> list[EnvInfo]:
     return [env_info(env_id) for env_id in PAPER_ENVS]
-
-
-def as_float_obs(obs: np.ndarray) -> np.ndarray:
-    """Observations as the float32 the models take (pixels keep their uint8 range here)."""
-    return np.asarray(obs, dtype=np.float32)

@@ -7,10 +7,8 @@ The service supplies its own sink that batches points to its database.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
-import sys
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import IO, Protocol, runtime_checkable
@@ -72,50 +70,6 @@ class JsonlSink:
     def close(self) -> None:
         if not self._fh.closed:
             self._fh.close()
-
-
-class CsvSink:
-    """Long format ``step,key,value``: keys differ between phases, so no fixed columns."""
-
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        new = not self.path.exists() or self.path.stat().st_size == 0
-        self._fh: IO[str] = open(self.path, "a", newline="", encoding="utf-8")  # noqa: SIM115
-        self._writer = csv.writer(self._fh)
-        if new:
-            self._writer.writerow(["step", "key", "value"])
-
-    def write(self, step: int, metrics: Mapping[str, float]) -> None:
-        for key, value in metrics.items():
-            self._writer.writerow([int(step), key, repr(float(value))])
-
-    def close(self) -> None:
-        if not self._fh.closed:
-            self._fh.close()
-
-
-class StdoutSink:
-    """Prints every ``every``-th point of each phase, compactly."""
-
-    def __init__(self, every: int = 100, stream: IO[str] | None = None) -> None:
-        self.every = every
-        self.stream = stream or sys.stdout
-        self._count: dict[str, int] = {}
-
-    def write(self, step: int, metrics: Mapping[str, float]) -> None:
-        if not metrics:
-            return
-        phase = next(iter(metrics)).split("/", 1)[0]
-        n = self._count.get(phase, 0)
-        self._count[phase] = n + 1
-        if n % self.every:
-            return
-        body = " ".join(f"{k}={v:.4g}" for k, v in metrics.items())
-        print(f"[{step}] {body}", file=self.stream)
-
-    def close(self) -> None:
-        self.stream.flush()
 
 
 class MultiSink:
