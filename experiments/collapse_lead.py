@@ -13,7 +13,7 @@ normalized), the choice/min-winner gap from ``usage`` vs ``min_wins`` (exact), t
 at window granularity (a latent is chosen in a window when its usage there is > 0; marked
 ``~``). The mutual information, mode separation and probe need the new metrics.
 
-    python experiments/collapse_lead.py /work/runs/mc-protocol/ilpo-deterministic/seed-*/
+    python experiments/collapse_lead.py RUNS/mc-protocol/ilpo-deterministic/seed-*/
     python experiments/collapse_lead.py runs/*/metrics.jsonl --json lead.json
 """
 

@@ -23,7 +23,7 @@ experiments/results/k-selection.json and the return-vs-k table the analysis page
 ilpo/assets/return_vs_k.json. Works on partial results: environments without a sweep are
 listed as pending; groups still running are left out.
 
-    .venv/bin/python experiments/k_selection.py [--results /work/main/experiments/results]
+    .venv/bin/python experiments/k_selection.py [--results experiments/results]
 """
 
 from __future__ import annotations

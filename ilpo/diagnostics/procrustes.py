@@ -10,7 +10,7 @@ Distances are the 2-norm for states and transitions; for actions or cluster labe
 inequality matrix (1 where the labels differ). The paper's equality matrix gives the same
 disparity: 1 1^T is removed by the centring and the sign by the rotation.
 
-Two paths (see docs/analysis.md and shared/reference/procrustes-notes.md):
+Two paths (see docs/analysis.md):
 
 - dense, for small n: builds both n x n matrices and an n x n SVD, like scipy (O(n^3));
 - low rank, exact, for any n: when one side is a label matrix B = 1 1^T - Y Y^T, then
