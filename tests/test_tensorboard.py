@@ -138,3 +138,25 @@ def test_an_unknown_sink_is_a_usage_error(tmp_path: Path, capsys: pytest.Capture
     argv = ["run", "--env", "CartPole-v1", "--out", str(tmp_path), "--sink", "wandb", "x"]
     assert main(argv) == 2
     assert "unknown sink 'wandb'" in capsys.readouterr().err
+
+
+def test_the_csv_sink_writes_long_format_rows(tmp_path: Path) -> None:
+    # `--sink csv PATH`: one step,key,value row per metric, the header once across reopenings
+    import csv
+
+    from ilpo.training.sinks import make_sink
+
+    path = tmp_path / "m.csv"
+    sink = make_sink("csv", path)
+    sink.write(1, {"latent/loss_min": 0.5, "latent/unique_latents": 3.0})
+    sink.close()
+    again = make_sink("csv", path)
+    again.write(2, {"eval/return": -200.0})
+    again.close()
+    rows = list(csv.reader(path.open()))
+    assert rows == [
+        ["step", "key", "value"],
+        ["1", "latent/loss_min", "0.5"],
+        ["1", "latent/unique_latents", "3.0"],
+        ["2", "eval/return", "-200.0"],
+    ]

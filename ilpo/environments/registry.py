@@ -15,7 +15,6 @@ from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import gymnasium as gym
-import numpy as np
 
 if TYPE_CHECKING:
     from ilpo.environments.observation import ObservationMap
@@ -248,8 +247,3 @@ def make_env(
 
 def paper_env_infos() -> list[EnvInfo]:
     return [env_info(env_id) for env_id in PAPER_ENVS]
-
-
-def as_float_obs(obs: np.ndarray) -> np.ndarray:
-    """Observations as the float32 the models take (pixels keep their uint8 range here)."""
-    return np.asarray(obs, dtype=np.float32)

@@ -7,8 +7,9 @@ Batched remapping steps 300 action remapping networks at once (``ilpo.remapping.
   batched matrix product packs each network's weight matrix before using it once; this loop
   streams each matrix once for all rows of its network, with the layers, the z lookup and the
   argmax in one call. On 300 MountainCar ARNs (one thread, AVX2): a greedy step of one row each
-  4.6 ms instead of torch's 6.4, the acting step (z term per row) 6.5 instead of 9.6. With many
-  rows per network a batched product reuses each matrix enough to win (``NATIVE_MAX_ROWS``).
+  4.6 ms instead of torch's 6.4, the acting step (z term per row) 6.5 instead of 9.6. With
+  more rows per network (final episodes) it was measured within ~15% of a batched product, and
+  it takes every greedy pass it can.
 - ``update.c``: each ARN's cross-entropy and its gradient on its replay batch of 32 rows, one
   network at a time while its weights and activations stay in the cache, all products through
   one register-blocked kernel (``kernels.h``). On 300 MountainCar ARNs: 52 ms instead of
@@ -30,6 +31,10 @@ pick the best one it can run, so a library built on one CPU never crashes on ano
 ``-march=native``). ``library()`` looks for a built variant (``$ILPO_NATIVE_PATH``, the
 package's ``prebuilt/`` directory, the cache) before it needs a compiler: a prebuilt library
 loads without one. Files are named by the sources' hash, so a stale build is never loaded.
+
+Each loop is an accelerator for the architecture it implements (``knows_latent_model``,
+``knows_arn``: the paper's layers, any widths); the stacked modules (``ilpo.networks.stacked``)
+compute every other in torch.
 
 Where nothing is built and there is no compiler, it fails, or ``ILPO_NATIVE=0``, ``library()``
 is None and the callers compute the same with torch. With more than one torch thread the
@@ -54,6 +59,7 @@ from functools import cache, lru_cache
 from pathlib import Path
 from typing import Any
 
+from ilpo.networks import LEAKY_SLOPE
 from ilpo.summary import NativeReport
 
 log = logging.getLogger(__name__)
@@ -106,8 +112,14 @@ def runnable(variant: Variant, flags: frozenset[str] | None = None) -> bool:
     return variant.needs <= (cpu_flags() if flags is None else flags)
 
 
+def _defines() -> list[str]:
+    """What the sources take from Python: the networks' LeakyReLU slope, from its one
+    definition (``ilpo.networks.LEAKY_SLOPE``)."""
+    return [f"-DLEAKY_SLOPE={LEAKY_SLOPE!r}f"]
+
+
 def sources_hash() -> str:
-    texts = [source.read_text() for source in (*SOURCES, *HEADERS)]
+    texts = [source.read_text() for source in (*SOURCES, *HEADERS)] + _defines()
     return hashlib.sha256("\0".join(texts).encode()).hexdigest()[:16]
 
 
@@ -138,7 +150,7 @@ def _compile(compiler: str, flags: Sequence[str], target: Path) -> bool:
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         objects = [Path(tmp) / f"{source.stem}.o" for source in SOURCES]
         commands = [
-            [compiler, *flags, "-fPIC", "-c", "-o", str(obj), str(source)]
+            [compiler, *flags, *_defines(), "-fPIC", "-c", "-o", str(obj), str(source)]
             for source, obj in zip(SOURCES, objects, strict=True)
         ]
         # the sources at once: a few seconds each
@@ -282,8 +294,8 @@ def probe() -> NativeReport:
 # The loops themselves (torch tensors in, torch tensors out) live in ``ops``: importing this
 # package costs no torch import, so the service can ``probe()``.
 _OPS = (
-    "takes", "report", "arn_greedy", "arn_loss_grads", "latent_forward", "latent_step",
-    "LatentStep", "GREEDY_ORDER", "UPDATE_ORDER", "spans",
+    "takes", "report", "knows_latent_model", "knows_arn", "arn_greedy", "arn_loss_grads",
+    "latent_forward", "latent_step", "LatentStep", "GREEDY_ORDER", "UPDATE_ORDER", "spans",
 )  # fmt: skip
 
 

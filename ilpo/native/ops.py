@@ -17,9 +17,17 @@ from dataclasses import dataclass
 from itertools import pairwise
 
 import torch
+from torch import nn
 
 from ilpo import native as _loader
 from ilpo.native import _PTR, NativeReport, library, loaded
+from ilpo.networks.vector import (
+    ARN_HIDDEN,
+    ActionRemapper,
+    LatentModel,
+    PairLinear,
+    VectorEncoder,
+)
 
 
 def takes(*tensors: torch.Tensor) -> bool:
@@ -30,6 +38,37 @@ def takes(*tensors: torch.Tensor) -> bool:
 
 _pool: ThreadPoolExecutor | None = None
 _pool_lock = threading.Lock()
+
+
+def knows_latent_model(model: nn.Module) -> bool:
+    """Whether latent.c implements ``model``'s architecture: a ``LatentModel`` (not a subclass)
+    with one hidden encoder layer and one hidden generator layer (the paper's, of any widths).
+    For any other, the ensemble computes in torch."""
+    return (
+        type(model) is LatentModel
+        and len(model.encoder.layers) == 2
+        and model.generator == ("gen_fc2", "gen_out")
+        and _linear_only(model)
+    )
+
+
+def knows_arn(arn: nn.Module) -> bool:
+    """Whether greedy.c and update.c implement ``arn``'s architecture: an ``ActionRemapper``
+    (not a subclass) with one hidden encoder layer and two layers before its output (the
+    paper's, of any widths)."""
+    return (
+        type(arn) is ActionRemapper
+        and len(arn.encoder.layers) == 2
+        and len(arn.head) == len(ARN_HIDDEN) + 1
+        and _linear_only(arn)
+    )
+
+
+def _linear_only(module: nn.Module) -> bool:
+    """No layers but the linear ones the sources know (the LeakyReLUs are ``leaky``'s, of
+    ``LEAKY_SLOPE``, which the sources are compiled with)."""
+    known = (nn.Linear, PairLinear, VectorEncoder, LatentModel, ActionRemapper)
+    return all(isinstance(m, known) for m in module.modules())
 
 
 def spans(n: int, threads: int | None = None) -> list[tuple[int, int]]:
@@ -93,10 +132,12 @@ def _dense(
     )
 
 
-# greedy.c's order of an ArnStack's parameters (the z table comes between fc1's bias and the rest)
+# greedy.c's order of an ArnStack's parameters (the z table comes between fc1's bias and the
+# rest); "fc1.state" and "fc1.z" are fc1's two row blocks (S, H2, H3) of its (S, 2 H2, H3)
+# weight, [state code | embed(z)], which the sources read in place
 GREEDY_ORDER = (
     "encoder.fc1.weight", "encoder.fc1.bias", "encoder.fc2.weight", "encoder.fc2.bias",
-    "fc1.weight", "fc1.bias", "z_embed.weight", "z_embed.bias", "fc1.z.weight",
+    "fc1.state", "fc1.bias", "z_embed.weight", "z_embed.bias", "fc1.z",
     "fc2.weight", "fc2.bias", "out.weight", "out.bias",
 )  # fmt: skip
 
@@ -113,7 +154,8 @@ def _arn_params(
     states (``ArnStack``'s parameters) and those parameters, each checked and contiguous."""
     checked, size = {}, d
     for name in ("encoder.fc1", "encoder.fc2", "fc1", "fc2", "out"):
-        weight, bias, out = _dense(params, name, n, size)
+        # fc1 takes [code, embed(z)]: twice the code's width
+        weight, bias, out = _dense(params, name, n, 2 * size if name == "fc1" else size)
         checked[f"{name}.weight"], checked[f"{name}.bias"] = weight, bias
         size = out
     h1, h2, h3, h4 = (
@@ -123,8 +165,13 @@ def _arn_params(
     n_latents = params["z_embed.weight"].shape[1]
     checked["z_embed.weight"] = _tensor(params["z_embed.weight"], (n, n_latents, h2))
     checked["z_embed.bias"] = _tensor(params["z_embed.bias"], (n, 1, h2))
-    checked["fc1.z.weight"] = _tensor(params["fc1.z.weight"], (n, h2, h3))
     return (d, h1, h2, h3, h4, n_actions, n_latents), checked
+
+
+def _blocks(tensors: Mapping[str, torch.Tensor], h2: int) -> dict[str, torch.Tensor]:
+    """``tensors`` with fc1's weight (or its gradient) also as its two row blocks, views."""
+    fc1 = tensors["fc1.weight"]
+    return {**tensors, "fc1.state": fc1[:, :h2], "fc1.z": fc1[:, h2:]}
 
 
 def arn_greedy(
@@ -149,6 +196,7 @@ def arn_greedy(
     if actions.numel() == 0:
         return actions
     before, after = GREEDY_ORDER[:6], GREEDY_ORDER[6:]  # greedy.c's order, the table between
+    p = _blocks(p, dims[2])
     rc = _over_spans(n, lambda i, j: lib.arn_greedy(
         j - i, r, *dims, _ptr(states[i:j]), _ptr(latents[i:j]),
         *[_ptr(p[name][i:j]) for name in before], None if table is None else _ptr(table[i:j]),
@@ -159,10 +207,10 @@ def arn_greedy(
     return actions
 
 
-# update.c's order of an ArnStack's parameters (its enum)
+# update.c's order of an ArnStack's parameters (its enum; fc1's blocks as in GREEDY_ORDER)
 UPDATE_ORDER = (
     "encoder.fc1.weight", "encoder.fc1.bias", "encoder.fc2.weight", "encoder.fc2.bias",
-    "z_embed.weight", "z_embed.bias", "fc1.z.weight", "fc1.weight", "fc1.bias",
+    "z_embed.weight", "z_embed.bias", "fc1.z", "fc1.state", "fc1.bias",
     "fc2.weight", "fc2.bias", "out.weight", "out.bias",
 )  # fmt: skip
 
@@ -193,6 +241,7 @@ def arn_loss_grads(
     if b == 0:
         raise ValueError("an ARN update needs a batch of at least one row")
     losses = torch.empty(n)
+    checked, grads = _blocks(checked, dims[2]), _blocks(grads, dims[2])
     rc = _over_spans(n, lambda i, j: lib.arn_loss_grads(
         j - i, b, *dims,
         _pointers([checked[name][i:j] for name in UPDATE_ORDER]),
@@ -210,7 +259,7 @@ def _pointers(tensors: Sequence[torch.Tensor]) -> ctypes.Array:
 
 def _latent_dims(params: Sequence[torch.Tensor], states: torch.Tensor) -> tuple[int, ...]:
     """(S, B, D, H1, C, Z, G1, G2) of a latent ensemble's stacked parameters (in
-    ``ilpo.training.ensemble``'s ``_NET_PARAMS`` order) and (S, B, D) states, all checked."""
+    ``LatentModel.named_parameters`` order) and (S, B, D) states, all checked."""
     s, b, d = states.shape
     h1, c, z = params[0].shape[-1], params[2].shape[-1], params[4].shape[-1]
     g1, g2 = params[8].shape[-1], params[11].shape[-1]
@@ -228,8 +277,8 @@ def _latent_dims(params: Sequence[torch.Tensor], states: torch.Tensor) -> tuple[
 def latent_forward(
     params: Sequence[torch.Tensor], states: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """S stacked latent models (``_NET_PARAMS`` order) on (S, B, D) states: policy logits
-    (S, B, |Z|) and predicted deltas (S, B, |Z|, D)."""
+    """S stacked latent models (``LatentModel.named_parameters`` order) on (S, B, D) states:
+    policy logits (S, B, |Z|) and predicted deltas (S, B, |Z|, D)."""
     lib = library()
     assert lib is not None, "check library() first"
     s, b, d, _, _, z, _, _ = dims = _latent_dims(params, states)

@@ -12,7 +12,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import sys
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import IO, Protocol, runtime_checkable
@@ -95,29 +94,6 @@ class CsvSink:
     def close(self) -> None:
         if not self._fh.closed:
             self._fh.close()
-
-
-class StdoutSink:
-    """Prints every ``every``-th point of each phase, compactly."""
-
-    def __init__(self, every: int = 100, stream: IO[str] | None = None) -> None:
-        self.every = every
-        self.stream = stream or sys.stdout
-        self._count: dict[str, int] = {}
-
-    def write(self, step: int, metrics: Mapping[str, float]) -> None:
-        if not metrics:
-            return
-        phase = next(iter(metrics)).split("/", 1)[0]
-        n = self._count.get(phase, 0)
-        self._count[phase] = n + 1
-        if n % self.every:
-            return
-        body = " ".join(f"{k}={v:.4g}" for k, v in metrics.items())
-        print(f"[{step}] {body}", file=self.stream)
-
-    def close(self) -> None:
-        self.stream.flush()
 
 
 class MultiSink:
