@@ -33,6 +33,17 @@ FRAME_STACK = 2
 MAX_EPISODE_STEPS = 1000
 
 
+def paddle_spaces(pixels: bool, frame_stack: int) -> tuple[spaces.Discrete, spaces.Box]:
+    """The action and observation spaces of a two-paddle Pong (ours and Wimblepong): up, stay,
+    down; 6 floats in [-1, 1], or ``frame_stack`` 64x64 grey frames, oldest first."""
+    if frame_stack < 1:
+        raise ValueError(f"frame_stack must be at least 1, got {frame_stack}")
+    if pixels:
+        shape = (IMAGE_SIZE, IMAGE_SIZE, frame_stack)  # oldest frame first, channels last
+        return spaces.Discrete(3), spaces.Box(0, 255, shape, np.uint8)
+    return spaces.Discrete(3), spaces.Box(-1.0, 1.0, (6,), np.float32)
+
+
 class PongEnv(gym.Env):
     """Agent paddle on the left (x = -0.9), scripted opponent on the right (x = +0.9)."""
 
@@ -45,19 +56,12 @@ class PongEnv(gym.Env):
         paddle_noise: float = 0.0,
         frame_stack: int = FRAME_STACK,
     ) -> None:
-        if frame_stack < 1:
-            raise ValueError(f"frame_stack must be at least 1, got {frame_stack}")
+        self.action_space, self.observation_space = paddle_spaces(pixels, frame_stack)
         self.pixels = pixels
         self.frame_stack = frame_stack
         self.paddle_noise = paddle_noise
         """Uniform relative noise on the own paddle's speed per step (the stochastic variant)."""
         self.render_mode = render_mode
-        self.action_space = spaces.Discrete(3)
-        if pixels:
-            shape = (IMAGE_SIZE, IMAGE_SIZE, frame_stack)  # oldest frame first, channels last
-            self.observation_space = spaces.Box(0, 255, shape, np.uint8)
-        else:
-            self.observation_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
         self._state = np.zeros(8, dtype=np.float64)  # own, opp, bx, by, pbx, pby, vx, vy
         self._frames: list[np.ndarray] = []  # the last frame_stack frames, oldest first
 

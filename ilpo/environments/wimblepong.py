@@ -48,7 +48,8 @@ from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
+
+from ilpo.environments.pong import IMAGE_SIZE, paddle_spaces
 
 WIDTH = HEIGHT = 200
 PADDLE_W, PADDLE_H = 5.0, 20.0
@@ -66,7 +67,6 @@ AI_DEAD_ZONE = 2.0
 """The opponent stays while its centre is within this many px of its aim."""
 FRAME_SKIP = 3
 REWARD = 10.0
-IMAGE_SIZE = 64
 FRAME_STACK = 2
 STOCHASTIC_PADDLE_NOISE = 0.5
 
@@ -193,18 +193,11 @@ class WimblepongEnv(gym.Env):
         paddle_noise: float = 0.0,
         frame_stack: int = FRAME_STACK,
     ) -> None:
-        if frame_stack < 1:
-            raise ValueError(f"frame_stack must be at least 1, got {frame_stack}")
+        self.action_space, self.observation_space = paddle_spaces(pixels, frame_stack)
         self.pixels = pixels
         self.frame_stack = frame_stack
         self.paddle_noise = paddle_noise
         self.render_mode = render_mode
-        self.action_space = spaces.Discrete(3)
-        if pixels:
-            shape = (IMAGE_SIZE, IMAGE_SIZE, frame_stack)  # oldest frame first, channels last
-            self.observation_space = spaces.Box(0, 255, shape, np.uint8)
-        else:
-            self.observation_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
         self.state: list[float] = [0.0] * STATE_SIZE
         self._frames: list[np.ndarray] = []
 
