@@ -24,11 +24,12 @@ def test_ilpo_imitates_the_cartpole_expert_from_10000_transitions(tmp_path: Path
     config = tiny_run_config(
         dataset_size=10_000,
         latent={"epochs": 5},
-        # evaluation episodes do not touch training: two curve points, the same final returns
-        remap={"steps": 1000, "eval_every": 500, "final_episodes": 10},
+        # 300 remapping steps: seed 0 scores 491.4 as with 1,000, seed 1 462.0; the greedy
+        # evaluation episodes do not touch training (two curve points, the same returns)
+        remap={"steps": 300, "eval_every": 150, "final_episodes": 10},
         log_every=20,
     )
-    # When ILPO learns a latent policy and remaps it with 1,000 environment steps
+    # When ILPO learns a latent policy and remaps it with 300 environment steps
     summary = run_pipeline(config, tmp_path)
     # Then it balances the pole far beyond a random policy, without collapse (Sec. 5.1)
     assert summary.random_return is not None and summary.random_return < 40
