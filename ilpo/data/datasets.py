@@ -142,7 +142,8 @@ def save_dataset(dataset: Dataset, path: Path) -> Path:
     os.close(fd)
     try:
         with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+            # numpy's stub types ``**kwds`` as if a key could be ``allow_pickle``
+            np.savez_compressed(fh, **arrays)  # type: ignore[arg-type]
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -201,7 +201,7 @@ def _fit_pca(
     scatter: np.ndarray | None = None
     for a in _chunks(n):
         x = pooled_chunk(a, min(a + CHUNK, n)).astype(np.float64)
-        if total is None:
+        if total is None or scatter is None:
             total, scatter = np.zeros(x.shape[1]), np.zeros((x.shape[1], x.shape[1]))
         total += x.sum(axis=0)
         scatter += x.T @ x

@@ -19,7 +19,12 @@ from dataclasses import dataclass, field
 import torch
 
 from ilpo.config import CollapseConfig
-from ilpo.summary import INTERMITTENT_FRACTION, CollapseEvidence, CollapseVerdict
+from ilpo.summary import (
+    INTERMITTENT_FRACTION,
+    CollapseEvidence,
+    CollapseState,
+    CollapseVerdict,
+)
 
 USAGE_SIGNALS = ("perplexity", "dead_latents")
 """Signals of the latent usage itself: a quorum is a collapse only with one of them."""
@@ -266,6 +271,7 @@ class CollapseDetector:
         useless = [
             name for name in USELESS_SIGNALS if name in self.flags and self.flags[name].flagged
         ]
+        state: CollapseState
         if self.steps == 0:
             state, text = "not-run", "no latent learning steps were run"
         elif self.collapsed_now:

@@ -111,7 +111,7 @@ def _local_optima(scores: np.ndarray, sign: float) -> list[int]:
 def choice_from_scores(
     criterion: str,
     ks: Sequence[int],
-    scores: Sequence[float],
+    scores: Sequence[float] | np.ndarray,
     better: Literal["lower", "higher"],
     flat_tol: float,
     *,

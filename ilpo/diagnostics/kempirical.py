@@ -19,7 +19,7 @@ from pydantic import Field, field_validator
 
 from ilpo.config import ExpertKind, FrozenConfig
 from ilpo.diagnostics.kcriteria import KChoice, choice_from_scores
-from ilpo.sweeps.runner import SweepConfig, SweepSummary, run_sweep
+from ilpo.sweeps.runner import ExpertSpec, SweepConfig, SweepSummary, run_sweep
 
 #: Mean returns within this fraction of (expert - random) of each other count as flat.
 EMPIRICAL_FLAT = 0.05
@@ -72,7 +72,7 @@ class EmpiricalKConfig(FrozenConfig):
             name=f"choose k: ILPO-MP, {self.env} {self.expert}, k in {self.candidates}",
             env=self.env,
             methods=["ilpo-mp"],
-            experts=[expert],
+            experts=[ExpertSpec.model_validate(expert)],
             seeds=self.seeds,
             remaps=self.remaps,
             latents={"ilpo-mp": list(self.candidates)},

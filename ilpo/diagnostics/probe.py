@@ -81,8 +81,9 @@ class ActionProbe:
             else self.states.to(device, dtype)
         )
         with torch.no_grad():
-            if hasattr(model, "size"):  # a LatentEnsemble: (S, P, obs)
-                x = states.expand(model.size, *states.shape)  # type: ignore[attr-defined]
+            size = getattr(model, "size", None)
+            if isinstance(size, int):  # a LatentEnsemble: (S, P, obs)
+                x = states.expand(size, *states.shape)
                 logits = model.policy_logits(model.encode(x))  # type: ignore[operator]
             else:
                 logits = model.policy_logits(model.encode(states))  # type: ignore[operator]

@@ -31,7 +31,8 @@ MAX_EPISODE_STEPS = 1000
 class PongEnv(gym.Env):
     """Agent paddle on the left (x = -0.9), scripted opponent on the right (x = +0.9)."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
+    # gymnasium annotates Env.metadata as an instance variable; it is the class's
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}  # type: ignore[misc]
 
     def __init__(
         self,
@@ -161,11 +162,12 @@ def render_state(vector: np.ndarray) -> np.ndarray:
 
 def register() -> None:
     if "ilpo/Pong-v0" not in gym.registry:
-        gym.register(id="ilpo/Pong-v0", entry_point=PongEnv, max_episode_steps=MAX_EPISODE_STEPS)
+        # gymnasium's EnvCreator protocol takes **kwargs only, not a class's named parameters
+        gym.register(id="ilpo/Pong-v0", entry_point=PongEnv, max_episode_steps=MAX_EPISODE_STEPS)  # type: ignore[arg-type]
     if "ilpo/PongPixels-v0" not in gym.registry:
         gym.register(
             id="ilpo/PongPixels-v0",
-            entry_point=PongEnv,
+            entry_point=PongEnv,  # type: ignore[arg-type]
             kwargs={"pixels": True},
             max_episode_steps=MAX_EPISODE_STEPS,
         )

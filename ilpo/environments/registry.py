@@ -15,6 +15,7 @@ from functools import lru_cache
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.classic_control.acrobot import AcrobotEnv
 
 
 @dataclass(frozen=True)
@@ -47,7 +48,7 @@ class ForceNoise(gym.Wrapper):
         self.scale = scale
         self.base_value = float(getattr(env.unwrapped, attribute))
 
-    def step(self, action):  # type: ignore[override]
+    def step(self, action):
         factor = 1.0 + self.env.unwrapped.np_random.uniform(-self.scale, self.scale)
         setattr(self.env.unwrapped, self.attribute, self.base_value * factor)
         return self.env.step(action)
@@ -63,7 +64,9 @@ def _cartpole_stochastic(**kwargs) -> gym.Env:
 
 def _acrobot_stochastic(**kwargs) -> gym.Env:
     env = gym.make("Acrobot-v1", **kwargs)
-    env.unwrapped.torque_noise_max = 0.5  # Acrobot's own uniform torque noise, off by default
+    acrobot = env.unwrapped
+    assert isinstance(acrobot, AcrobotEnv)
+    acrobot.torque_noise_max = 0.5  # Acrobot's own uniform torque noise, off by default
     return env
 
 

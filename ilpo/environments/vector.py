@@ -71,7 +71,9 @@ class ClassicControlVectorEnv(VectorEnv):
         self._rngs = [np.random.default_rng() for _ in range(num_envs)]
         self._elapsed = np.zeros(num_envs, dtype=np.int64)
         self.state = np.zeros((num_envs, self.state_size), dtype=np.float64)
-        self._obs = np.zeros((num_envs, *single.observation_space.shape), dtype=np.float32)
+        obs_shape = single.observation_space.shape
+        assert obs_shape is not None  # a Box
+        self._obs = np.zeros((num_envs, *obs_shape), dtype=np.float32)
 
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None

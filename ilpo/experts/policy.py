@@ -20,6 +20,9 @@ from ilpo.remapping.evaluate import run_episodes
 class ExpertPolicy(nn.Module):
     """The actor of an SB3 ``MlpPolicy``: normalise, tanh MLP, action logits."""
 
+    obs_mean: torch.Tensor  # buffers (register_buffer)
+    obs_std: torch.Tensor
+
     def __init__(
         self,
         obs_dim: int,

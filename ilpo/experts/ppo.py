@@ -34,6 +34,7 @@ def train_expert(
     """Trains a PPO expert with RL Zoo hyperparameters and writes the shipped format."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
     from stable_baselines3.common.vec_env import VecNormalize
 
     key = expert_key(config.env)
@@ -80,8 +81,10 @@ def train_expert(
     }
     if normalize:
         assert isinstance(venv, VecNormalize)
-        meta["obs_mean"] = venv.obs_rms.mean.tolist()
-        meta["obs_var"] = venv.obs_rms.var.tolist()
+        obs_rms = venv.obs_rms
+        assert isinstance(obs_rms, RunningMeanStd)  # a Box observation, not a dict of them
+        meta["obs_mean"] = obs_rms.mean.tolist()
+        meta["obs_var"] = obs_rms.var.tolist()
         meta["clip_obs"] = float(venv.clip_obs)
     sb3_state = model.policy.state_dict()
     actor_state = {

@@ -102,7 +102,7 @@ class LatentStack(_Stack):
             freeze(model)  # as remap_actions does: the latent model is fixed from here on
         self.n_latents = models[0].n_latents
         for name in ("encoder.fc1", "encoder.fc2", "policy_head", "gen_fc2", "gen_out"):
-            layers = [model.get_submodule(name) for model in models]
+            layers = [_linear(model, name) for model in models]
             self._add_linear(name, [x.weight for x in layers], [x.bias for x in layers], device)
         self._add_linear("gen_fc1.state", [m.gen_fc1.weight_a for m in models], None, device)
         with torch.no_grad():
@@ -154,7 +154,7 @@ class ArnStack(_Stack):
         super().__init__(len(arns))
         self.n_latents = arns[0].n_latents
         for name in self._LAYERS:
-            layers = [arn.get_submodule(name) for arn in arns]
+            layers = [_linear(arn, name) for arn in arns]
             self._add_linear(name, [x.weight for x in layers], [x.bias for x in layers], device)
         code = arns[0].encoder.out_dim
         fc1 = [arn.fc1.weight for arn in arns]  # (64, 2 * code): [state block | z block]
@@ -266,8 +266,8 @@ class ArnStack(_Stack):
         p = {name: t.detach().cpu() for name, t in self.params.items()}
         for n, arn in enumerate(arns):
             for name in self._LAYERS:
-                arn.get_submodule(name).weight.copy_(p[f"{name}.weight"][n].t())
-                arn.get_submodule(name).bias.copy_(p[f"{name}.bias"][n, 0])
+                _linear(arn, name).weight.copy_(p[f"{name}.weight"][n].t())
+                _linear(arn, name).bias.copy_(p[f"{name}.bias"][n, 0])
             arn.fc1.weight.copy_(torch.cat([p["fc1.weight"][n].t(), p["fc1.z.weight"][n].t()], 1))
             arn.fc1.bias.copy_(p["fc1.bias"][n, 0])
 
@@ -318,7 +318,8 @@ def _greedy_chunk(
     per_model = n_rows // latents.size
     env = make_vector_env(env_id, n_rows)
     try:
-        obs, _ = env.reset(seed=list(seeds))
+        # gymnasium types VectorEnv.reset's seed as one int; its vector envs take one per copy
+        obs, _ = env.reset(seed=list(seeds))  # type: ignore[arg-type]
         returns = np.zeros(n_rows)
         running = np.ones(n_rows, dtype=bool)
         # The members still acting; each stack shrinks once half of its members are done.
@@ -338,8 +339,7 @@ def _greedy_chunk(
             by_net = states.view(arns.size, per_arn, -1)[nets]
             actions = torch.zeros((arns.size, per_arn), dtype=torch.int64, device=device)
             actions[nets] = net.greedy_actions(by_net, z.view(arns.size, per_arn)[nets], z_table)
-            actions = actions.reshape(n_rows).cpu().numpy()
-            obs, rewards, terminated, truncated, _ = env.step(actions)
+            obs, rewards, terminated, truncated, _ = env.step(actions.reshape(n_rows).cpu().numpy())
             returns[running] += rewards[running]
             running &= ~(terminated | truncated)
     finally:
@@ -531,7 +531,7 @@ def _remap_group(
     for cb in callbacks:
         cb.on_phase_start("remap", config.steps)
     env = make_vector_env(env_id, runs)
-    obs, _ = env.reset(seed=run_seeds)
+    obs, _ = env.reset(seed=run_seeds)  # type: ignore[arg-type]  # one seed per copy
     evaluate(0)
     try:
         for step in range(1, config.steps + 1):
@@ -545,7 +545,7 @@ def _remap_group(
             next_obs, rewards, terminated, truncated, env_out = env.step(actions)
             done = terminated | truncated
             reached = next_obs.copy()  # s' of this transition: the final observation where reset
-            for n in np.flatnonzero(done):
+            for n in np.flatnonzero(done).tolist():
                 reached[n] = env_out["final_obs"][n]
             s_next = as_states(reached).view(n_models, repeats, obs_dim)
             z_star = latents.label(s.view(n_models, repeats, obs_dim), s_next, code).view(runs)
@@ -558,7 +558,7 @@ def _remap_group(
                 window_loss.append(_arn_update(arns, optimizer, replay, rngs, config.batch_size))
 
             episode_return += rewards
-            for n in np.flatnonzero(done):
+            for n in np.flatnonzero(done).tolist():
                 train_returns[n].append(float(episode_return[n]))
                 if n in streamed:
                     streamed[n].write(step, {"remap/episode_return": float(episode_return[n])})
@@ -624,3 +624,10 @@ def final_evaluation_batched(
     for cb in callbacks:
         cb.on_phase_end("eval")
     return returns
+
+
+def _linear(module: torch.nn.Module, name: str) -> torch.nn.Linear:
+    """The linear layer ``name`` of ``module`` (every stacked layer is one)."""
+    layer = module.get_submodule(name)
+    assert isinstance(layer, torch.nn.Linear), name
+    return layer

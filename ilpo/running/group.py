@@ -20,13 +20,13 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import torch
 
 from ilpo.config import RunConfig
 from ilpo.environments.registry import env_info
-from ilpo.networks.vector import LatentModel
+from ilpo.networks.vector import ActionRemapper, LatentModel
 from ilpo.remapping.batched import final_evaluation_batched, remap_batched
 from ilpo.remapping.evaluate import random_return
 from ilpo.remapping.single import RemapResult
@@ -67,7 +67,8 @@ class _StopLatch(Callback):
     only when every member has asked to."""
 
     def __init__(self, inner: Callback, latches: list[_StopLatch]) -> None:
-        self.inner, self.latches, self.stopped = inner, latches, None
+        self.inner, self.latches = inner, latches
+        self.stopped: str | None = None
         latches.append(self)
 
     def on_phase_start(self, phase: str, total: int) -> None:
@@ -129,8 +130,10 @@ def _evaluate_members(
     latches: list[_StopLatch] = []
     wrapped = [_StopLatch(cb, latches) for cb in callbacks]
     try:
+        # vector models (see above), so their remappers are ActionRemappers
+        arns = [[cast(ActionRemapper, r.arn) for r in remap.results] for remap in remaps]
         returns = final_evaluation_batched(
-            list(models), [[r.arn for r in remap.results] for remap in remaps], config.env,
+            list(models), arns, config.env,
             config.remap.final_episodes, seeds=[remap.seeds for remap in remaps],
             callbacks=list(wrapped), device=device,
         )  # fmt: skip

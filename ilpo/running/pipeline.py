@@ -276,7 +276,10 @@ def repeat_seeds(config: RunConfig) -> list[int]:
 
 
 def remap_repeats(
-    model: LatentModel, config: RunConfig, metrics: MetricsSink, callback: Callback
+    model: LatentModel | PixelLatentModel,
+    config: RunConfig,
+    metrics: MetricsSink,
+    callback: Callback,
 ) -> tuple[list[RemapResult], list[int]]:
     """``config.remap.repeats`` independent remappings of the frozen latent policy.
 
@@ -297,7 +300,7 @@ def remap_repeats(
 
 
 def evaluate_repeats(
-    model: LatentModel,
+    model: LatentModel | PixelLatentModel,
     config: RunConfig,
     results: list[RemapResult],
     seeds: list[int],
@@ -352,7 +355,8 @@ def repeat_fields(
 
 
 def curve_points(curve: list[tuple[int, float]]) -> list[CurvePoint]:
-    return [CurvePoint(step=step, value=value) for step, value in curve]
+    # by its JSON key: the type checker sees the alias ("return") as the only keyword
+    return [CurvePoint.model_validate({"step": step, "return": value}) for step, value in curve]
 
 
 def start_summary(config: RunConfig) -> dict[str, Any]:

@@ -66,6 +66,8 @@ OWNED_FIELDS = ("env", "method", "expert", "noise", "seed", "latents")
 """RunConfig fields the sweep sets itself (not allowed in its ``run`` overrides)."""
 
 DEFAULT_NOISE = 0.2
+DEFAULT_METHODS: tuple[Method, ...] = ("ilpo", "ilpo-mp")
+"""The methods a sweep compares unless told otherwise."""
 
 LOCK_FILE = ".sweep.lock"
 """Held (``flock``) by the process running a sweep directory; the kernel drops it on exit."""
@@ -118,7 +120,7 @@ class SweepConfig(FrozenConfig):
     env: str = "CartPole-v1"
     """Gymnasium environment id of every member."""
     methods: Annotated[list[Method], Field(min_length=1)] = Field(
-        default_factory=lambda: ["ilpo", "ilpo-mp"]
+        default_factory=lambda: list(DEFAULT_METHODS)
     )
     """Methods to compare (ilpo, ilpo-mp, guided)."""
     experts: Annotated[list[ExpertSpec], Field(min_length=1)] = Field(
@@ -630,7 +632,7 @@ def read_member(
     error = None
     summary = summary_on_disk(directory)
     if summary is not None and summary.status in ("succeeded", "stopped", "failed"):
-        status = summary.status  # type: ignore[assignment]
+        status = summary.status
     elif (directory / ERROR_FILE).is_file():
         status, error = "failed", (directory / ERROR_FILE).read_text().strip()[:2000]
     unique: list[tuple[int, float]] = []

@@ -117,7 +117,7 @@ class _EnsembleNet(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, states: torch.Tensor, *params: torch.Tensor):  # type: ignore[override]
+    def forward(ctx, states: torch.Tensor, *params: torch.Tensor):
         w1, b1, w2, b2, wp, bp, we, be, wa, wb, bg, w3, b3, w4, b4 = params
         n_seeds, batch = states.shape[:2]
         n_latents = we.shape[1]
@@ -135,7 +135,7 @@ class _EnsembleNet(torch.autograd.Function):
         return logits, out.view(n_seeds, batch, n_latents, -1)
 
     @staticmethod
-    def backward(ctx, d_logits: torch.Tensor | None, d_out: torch.Tensor | None):  # type: ignore[override]
+    def backward(ctx, d_logits: torch.Tensor | None, d_out: torch.Tensor | None):
         x0, a1, h, hz, g1, g2, w2, wp, wa, wb, w3, w4 = ctx.saved_tensors
         n_seeds, batch = h.shape[:2]
         n_latents = hz.shape[1]
@@ -526,8 +526,7 @@ def learn_latent_policy_ensemble(
     signals = LatentWindow(ensemble.n_latents, collapse.dead_after, (size,), device)
     outcomes = _not_run(ensemble)
     for i in ensemble.active:
-        detector = CollapseDetector.from_config(collapse, ensemble.n_latents)
-        outcomes[i].detector = detector
+        outcomes[i].detector = CollapseDetector.from_config(collapse, ensemble.n_latents)
         callbacks[i].on_phase_start("latent", total)
     ensemble.train()
     step = 0
