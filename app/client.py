@@ -356,6 +356,7 @@ class StudioSink:
         delay = 0.1
         warned = False
         while True:
+            error: httpx.HTTPError | None
             try:
                 resp = self._client.post(
                     f"{self.url}/api/ingest/{self.job_id}", content=data, headers=self._headers

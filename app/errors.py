@@ -72,13 +72,13 @@ class SafeJSONResponse(JSONResponse):
         return dumps(content, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
 
 
-EVENT_STREAM = {
+EVENT_STREAM: dict[int | str, dict[str, Any]] = {
     200: {
         "description": "Server-Sent Events (see docs/api.md, *SSE*)",
         "content": {"text/event-stream": {"schema": {"type": "string"}}},
     }
 }
-EXPORT = {
+EXPORT: dict[int | str, dict[str, Any]] = {
     200: {
         "description": "CSV ``step,key,value`` rows, or JSON ``{run_id, series}``",
         "content": {
@@ -87,13 +87,15 @@ EXPORT = {
         },
     }
 }
-BINARY = {
+BINARY: dict[int | str, dict[str, Any]] = {
     200: {
         "description": "The file",
         "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
     }
 }
-JSON_FILE = {200: {"description": "The JSON file", "content": {"application/json": {}}}}
+JSON_FILE: dict[int | str, dict[str, Any]] = {
+    200: {"description": "The JSON file", "content": {"application/json": {}}}
+}
 
 
 _ERROR_REF = "#/components/schemas/ErrorMessage"

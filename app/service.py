@@ -430,7 +430,7 @@ class Studio:
             fraction = None
             if job.phase_total and job.phase_step is not None:
                 fraction = min(1.0, job.phase_step / job.phase_total)
-            data = {
+            data: dict[str, Any] = {
                 "job_id": job_id,
                 "phase": job.phase,
                 "step": job.phase_step,
@@ -500,7 +500,7 @@ class Studio:
             except ValueError as exc:
                 raise Invalid("latents", str(exc)) from exc
             if window is not None:
-                points.append(IngestPoint(step=item.step, metrics=window))
+                points.append(IngestPoint(step=item.step, metrics=dict(window)))
             events.extend(IngestEvent(kind=k, message=m, time=time.time()) for k, m in happened)
         assert monitor is not None
         self.monitors[job_id] = (monitor, seq)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 from pydantic import BaseModel
 from sqlalchemy import func
@@ -31,6 +31,7 @@ from ilpo.sweeps.runner import (
     CURVE_POINTS,
     GroupAggregate,
     MemberRecord,
+    MemberStatus,
     SweepConfig,
     SweepStatus,
     aggregate,
@@ -168,7 +169,7 @@ def list_sweeps(db: Any, limit: int, offset: int) -> Page[SweepListItem]:
     items = []
     for row in rows:
         config = SweepConfig.model_validate(row.config)
-        members = current_members(config, jobs_of(db, row.id))  # type: ignore[arg-type]
+        members = current_members(config, jobs_of(db, row.id))
         items.append(SweepListItem(**_item(row, config, _statuses(config, members))))
     return Page(items=items, total=int(total), limit=limit, offset=offset)
 
@@ -202,19 +203,19 @@ def view(db: Any, row: Sweep) -> SweepPublic:
                 member_record(
                     group,
                     seed,
-                    job.status,
+                    cast(MemberStatus, job.status),  # a JobStatus value, stored as text
                     summary,
-                    _unique_points(db, job),  # type: ignore[arg-type]
+                    _unique_points(db, job),
                     run_id=job.id,
                     error=job.error.splitlines()[0] if job.error else None,
                 )
             )
-    summary = aggregate(config, records)
+    aggregated = aggregate(config, records)
     return SweepPublic(
-        **_item(row, config, [m.status for m in summary.members]),
+        **_item(row, config, [m.status for m in aggregated.members]),
         config=config,
-        members=summary.members,
-        groups=summary.groups,
+        members=aggregated.members,
+        groups=aggregated.groups,
         group_jobs=[j.id for j in jobs if j.kind == JobKind.group.value],  # type: ignore[misc]
     )
 

@@ -52,7 +52,7 @@ def resolve_entry(entry: str) -> Callable[..., Any]:
     return fn
 
 
-class StudioCallback(_CallbackBase):  # type: ignore[misc,valid-type]
+class StudioCallback(_CallbackBase):
     """Progress and events to the sink; stops when the server or a signal asks."""
 
     def __init__(self, sink: StudioSink, stop: threading.Event) -> None:
@@ -153,7 +153,7 @@ def run_job(spec: WorkerSpec, install_signals: bool = True) -> int:
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
     saved = sys.stdout, sys.stderr
     if spec.ship_logs:
-        sys.stdout, sys.stderr = _Tee(sys.stdout, sink), _Tee(sys.stderr, sink)  # type: ignore[assignment]
+        sys.stdout, sys.stderr = _Tee(sys.stdout, sink), _Tee(sys.stderr, sink)
     callback = StudioCallback(sink, stop)
     print(f"[worker] job {spec.job_id} ({spec.kind}) pid {os.getpid()}", flush=True)
     try:

@@ -209,7 +209,8 @@ def export_metrics(
 ) -> StreamingResponse:
     """Every raw point, streamed: CSV ``step,key,value`` or JSON
     ``{"run_id": 1, "series": {"key": [[step, value], ...]}}``."""
-    selected = metric_reads.select_series(studio.db, run.id, split_keys(keys))  # type: ignore[arg-type]
+    assert run.id is not None  # a stored row
+    selected = metric_reads.select_series(studio.db, run.id, split_keys(keys))
     points = metric_reads.iter_points(studio.db, selected)
     name = f"run-{run.id}-metrics.{format}"
     headers = {"Content-Disposition": f'attachment; filename="{name}"'}
@@ -218,7 +219,7 @@ def export_metrics(
     return StreamingResponse(
         _json(run.id, points),
         media_type="application/json",
-        headers=headers,  # type: ignore[arg-type]
+        headers=headers,
     )
 
 

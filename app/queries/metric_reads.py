@@ -178,7 +178,7 @@ def _rows(conn: Any, sql: str, params: dict[str, Any]) -> list[Any]:
     if conn.dialect.name == "sqlite":
         cursor = conn.connection.driver_connection.cursor()
         try:
-            return cursor.execute(sql, params).fetchall()  # type: ignore[no-any-return]
+            return cursor.execute(sql, params).fetchall()
         finally:
             cursor.close()
     return [tuple(r) for r in conn.execute(text(sql), params)]

@@ -154,7 +154,7 @@ class MetricWriter:
             executemany(s, _INSERT_SERIES, [(job_id, k) for k in new])
             for chunk in in_chunks(new):
                 for sid, key in s.execute(
-                    select(MetricSeries.id, MetricSeries.key).where(  # type: ignore[call-overload]
+                    select(MetricSeries.id, MetricSeries.key).where(
                         col(MetricSeries.job_id) == job_id, col(MetricSeries.key).in_(chunk)
                     )
                 ).all():
