@@ -73,14 +73,14 @@ class SafeJSONResponse(JSONResponse):
         return dumps(content, ensure_ascii=False, separators=(",", ":")).encode("utf-8")
 
 
-EVENT_STREAM = {
+EVENT_STREAM: dict[int | str, dict[str, Any]] = {
     200: {
         "description": "Server-Sent Events (see docs/api.md, *SSE*)",
         # each message is one of SseMessage's (app.sse): ``event: <name>``, ``data: <JSON>``
         "content": {"text/event-stream": {"schema": {"$ref": "#/components/schemas/SseMessage"}}},
     }
 }
-EXPORT = {
+EXPORT: dict[int | str, dict[str, Any]] = {
     200: {
         "description": "CSV ``step,key,value`` rows, or JSON ``{run_id, series}``",
         "content": {
@@ -89,13 +89,15 @@ EXPORT = {
         },
     }
 }
-BINARY = {
+BINARY: dict[int | str, dict[str, Any]] = {
     200: {
         "description": "The file",
         "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
     }
 }
-JSON_FILE = {200: {"description": "The JSON file", "content": {"application/json": {}}}}
+JSON_FILE: dict[int | str, dict[str, Any]] = {
+    200: {"description": "The JSON file", "content": {"application/json": {}}}
+}
 
 
 _ERROR_REF = "#/components/schemas/ErrorMessage"

@@ -537,7 +537,7 @@ class Studio:
             except ValueError as exc:
                 raise Invalid("latents", str(exc)) from exc
             if window is not None:
-                points.append(IngestPoint(step=item.step, metrics=window))
+                points.append(IngestPoint(step=item.step, metrics=dict(window)))
             events.extend(IngestEvent(kind=k, message=m, time=time.time()) for k, m in happened)
         assert monitor is not None
         self.monitors[job_id] = (monitor, seq)

@@ -22,6 +22,9 @@ if TYPE_CHECKING:  # an annotation only: ilpo.config validates through this pack
 class ExpertPolicy(nn.Module):
     """The actor of an SB3 ``MlpPolicy``: normalise, tanh MLP, action logits."""
 
+    obs_mean: torch.Tensor  # buffers (register_buffer)
+    obs_std: torch.Tensor
+
     def __init__(
         self,
         obs_dim: int,

@@ -215,7 +215,8 @@ def _greedy_chunk(
     per_model = n_rows // latents.size
     env = make_vector_env(env_id, n_rows, observation)
     try:
-        obs, _ = env.reset(seed=list(seeds))
+        # gymnasium types VectorEnv.reset's seed as one int; its vector envs take one per copy
+        obs, _ = env.reset(seed=list(seeds))  # type: ignore[arg-type]
         returns = np.zeros(n_rows)
         running = np.ones(n_rows, dtype=bool)
         # The members still acting; each stack shrinks once half of its members are done.
@@ -235,8 +236,7 @@ def _greedy_chunk(
             by_net = states.view(arns.size, per_arn, -1)[nets]
             actions = torch.zeros((arns.size, per_arn), dtype=torch.int64, device=device)
             actions[nets] = net.greedy_actions(by_net, z.view(arns.size, per_arn)[nets], z_table)
-            actions = actions.reshape(n_rows).cpu().numpy()
-            obs, rewards, terminated, truncated, _ = env.step(actions)
+            obs, rewards, terminated, truncated, _ = env.step(actions.reshape(n_rows).cpu().numpy())
             returns[running] += rewards[running]
             running &= ~(terminated | truncated)
     finally:
@@ -419,7 +419,7 @@ def _remap_group(
     for cb in callbacks:
         cb.on_phase_start("remap", config.steps)
     env = make_vector_env(env_id, runs, observation)
-    obs, _ = env.reset(seed=run_seeds)
+    obs, _ = env.reset(seed=run_seeds)  # type: ignore[arg-type]  # one seed per copy
     evaluate(0)
     try:
         for step in range(1, config.steps + 1):
@@ -434,7 +434,7 @@ def _remap_group(
             next_obs, rewards, terminated, truncated, env_out = env.step(actions)
             done = terminated | truncated
             reached = next_obs.copy()  # s' of this transition: the final observation where reset
-            for n in np.flatnonzero(done):
+            for n in np.flatnonzero(done).tolist():
                 reached[n] = env_out["final_obs"][n]
             s_next = as_states(reached).view(n_models, repeats, obs_dim)
             z_star = latents.label(s.view(n_models, repeats, obs_dim), s_next, predicted).view(runs)
@@ -447,7 +447,7 @@ def _remap_group(
                 window_loss.append(_arn_update(arns, optimizer, replay, rngs, config.batch_size))
 
             episode_return += rewards
-            for n in np.flatnonzero(done):
+            for n in np.flatnonzero(done).tolist():
                 train_returns[n].append(float(episode_return[n]))
                 if n in streamed:
                     streamed[n].write(step, {"remap/episode_return": float(episode_return[n])})
@@ -518,3 +518,10 @@ def final_evaluation_batched(
     for cb in callbacks:
         cb.on_phase_end("eval")
     return returns
+
+
+def _linear(module: torch.nn.Module, name: str) -> torch.nn.Linear:
+    """The linear layer ``name`` of ``module`` (every stacked layer is one)."""
+    layer = module.get_submodule(name)
+    assert isinstance(layer, torch.nn.Linear), name
+    return layer

@@ -111,7 +111,7 @@ def read_member(
     error = None
     summary = summary_on_disk(directory)
     if summary is not None and summary.status in ("succeeded", "stopped", "failed"):
-        status = summary.status  # type: ignore[assignment]
+        status = summary.status
     elif (directory / ERROR_FILE).is_file():
         status, error = "failed", (directory / ERROR_FILE).read_text().strip()[:2000]
     unique: list[tuple[int, float]] = []

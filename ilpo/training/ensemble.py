@@ -430,8 +430,7 @@ def learn_latent_policy_ensemble(
     signals = LatentWindow(ensemble.n_latents, collapse.dead_after, (size,), device)
     outcomes = _not_run(ensemble)
     for i in ensemble.active:
-        detector = CollapseDetector.from_config(collapse, ensemble.n_latents)
-        outcomes[i].detector = detector
+        outcomes[i].detector = CollapseDetector.from_config(collapse, ensemble.n_latents)
         callbacks[i].on_phase_start("latent", total)
     ensemble.train()
     step = 0
