@@ -4,6 +4,10 @@ the compiled loops of ilpo.native know the paper's shape only)."""
 
 from __future__ import annotations
 
+import os
+import shutil
+from pathlib import Path
+
 import pytest
 import torch
 from pydantic import ValidationError
@@ -13,6 +17,7 @@ from test_remap_batched import _one_thread, assert_same_run  # noqa: F401 (autou
 from ilpo import native
 from ilpo.cli import build_parser, config_from_args
 from ilpo.config import CollapseConfig, LatentConfig, NetworkConfig, RemapConfig, RunConfig
+from ilpo.networks import vector
 from ilpo.networks.vector import ActionRemapper, LatentModel, seeded_latent_model
 from ilpo.remapping.batched import ArnStack, LatentStack, final_evaluation_batched, remap_batched
 from ilpo.remapping.single import final_evaluation, remap_actions, vector_arn
@@ -126,3 +131,34 @@ def test_a_variant_remaps_batched_as_single_runs() -> None:
         want_logits, want_deltas = model(states[m])
         torch.testing.assert_close(logits[m], want_logits)
         torch.testing.assert_close(deltas[m], want_deltas)
+
+
+@pytest.mark.slow  # compiles the C sources once more (seconds to a minute)
+def test_the_compiled_loops_take_the_slope_from_its_one_definition(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest
+) -> None:
+    """Another LeakyReLU slope in ilpo.networks.vector reaches the C loops too (they are
+    compiled with it), so the compiled and the torch passes still agree."""
+    if shutil.which(os.environ.get("CC", "cc")) is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # a build of its own
+    monkeypatch.setattr(vector, "LEAKY_SLOPE", 0.05)
+    monkeypatch.setattr(native, "LEAKY_SLOPE", 0.05)
+    native.library.cache_clear()
+    request.addfinalizer(native.library.cache_clear)
+    assert native.library() is not None
+    ensemble = LatentEnsemble.from_seeds([0, 1], OBS, Z)
+    states = torch.randn(2, 6, OBS) * 3
+    with torch.no_grad():
+        compiled = ensemble(states)  # ilpo.native.latent_forward
+        code = ensemble.encode(states)
+        logits, deltas = ensemble.policy_logits(code), ensemble.predict_deltas(code)
+    torch.testing.assert_close(compiled[0], logits, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(compiled[1], deltas, rtol=1e-5, atol=1e-5)
+    torch.manual_seed(0)
+    arns = ArnStack([ActionRemapper(OBS, Z, 5) for _ in range(4)])
+    states, latents = torch.randn(4, 3, OBS) * 3, torch.randint(Z, (4, 3))
+    with torch.no_grad():
+        logits = arns(states, latents)
+    assert logits.topk(2, dim=-1).values.diff(dim=-1).abs().min() > 1e-5  # no near tie
+    assert torch.equal(arns.greedy_actions(states, latents), logits.argmax(dim=-1))

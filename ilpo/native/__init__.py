@@ -25,9 +25,11 @@ And for the latent phase's ensemble (``ilpo.training.ensemble``):
 
 Each is an accelerator for the architecture it implements (``knows_latent_model``,
 ``knows_arn``: the paper's layers, any widths); the stacked modules
-(``ilpo.networks.stacked``) compute every other in torch. The three are compiled on first use with the system's C compiler (``$CC``, else ``cc``; ``-O3
--march=native``) into one library in ``$XDG_CACHE_HOME/ilpo-studio/native`` (``~/.cache`` by
-default), under a name that hashes the sources, the compiler and the CPU. Where there is no
+(``ilpo.networks.stacked``) compute every other in torch. The three are compiled on first use
+with the system's C compiler (``$CC``, else ``cc``; ``-O3 -march=native``, and
+``-DLEAKY_SLOPE`` from ``ilpo.networks.vector.LEAKY_SLOPE``) into one library in
+``$XDG_CACHE_HOME/ilpo-studio/native`` (``~/.cache`` by default), under a name that hashes the
+sources, the flags, the compiler and the CPU. Where there is no
 compiler, it fails, or ``ILPO_NATIVE=0``, ``library()`` is None and the callers compute the
 same with torch. Each sums in its own order: results agree to float rounding (an argmax can
 differ only at a near tie).

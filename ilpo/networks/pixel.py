@@ -47,7 +47,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ilpo.networks.vector import ActionRemapper, LatentModel, leaky, xavier_init
+from ilpo.networks.vector import (
+    ActionRemapper,
+    LatentModel,
+    ModuleWeights,
+    leaky,
+    remap_head,
+    xavier_init,
+)
 
 BASE_CHANNELS = 15
 MAX_MULT = 8  # channels stop doubling at 8 x 15 = 120, as in pix2pix
@@ -225,7 +232,7 @@ class PixelLatentModel(nn.Module):
                 "model.encode_features(states), not the bare code of model.encode"
             )
         code = features.code[:, :, None, None]  # (B, code, 1, 1)
-        h_z = leaky(self.z_embed.weight.t() + self.z_embed.bias)  # (|Z|, code): all one-hots
+        h_z = leaky(ModuleWeights(self).table("z_embed"))  # (|Z|, code): all one-hots
         x = self.decoder[0](h_z[None, :, :, None, None], leaky(code))  # (B, |Z|, c, 2, 2)
         for layer, skip in zip(self.decoder[1:], reversed(features.skips), strict=True):
             # U-Net: relu(concat(decoder, skip)) = concat(relu(decoder), relu(skip)).
@@ -272,6 +279,7 @@ class PixelActionRemapper(nn.Module):
         self.fc1 = nn.Linear(2 * code, 64)
         self.fc2 = nn.Linear(64, 32)
         self.out = nn.Linear(32, n_actions)
+        self.head = ("fc1", "fc2", "out")
         xavier_init(self)
         normal_init(self)
 
@@ -279,9 +287,7 @@ class PixelActionRemapper(nn.Module):
         """Action logits for raw observations (B, H, W, C) and integer latents (B,)."""
         check_frames(self.obs_shape, states, "PixelActionRemapper")
         code = self.encoder(scale_frames(states))[-1].flatten(1)
-        h_z = leaky(self.z_embed(F.one_hot(latents, self.n_latents).to(code.dtype)))
-        x = leaky(self.fc1(torch.cat([leaky(code), h_z], dim=1)))
-        return self.out(leaky(self.fc2(x)))
+        return remap_head(ModuleWeights(self), self.head, self.n_latents, code, latents)
 
 
 # ------------------------------------------------------------------------ choosing the model

@@ -16,7 +16,7 @@ parameter (out,) as (S, 1, out), so that a layer is ``baddbmm(bias, x, weight)``
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Self
 
 import torch
@@ -71,14 +71,31 @@ def member_state(
     return state
 
 
+class _Layer(Mapping[str, torch.Tensor]):
+    """The stacked parameters of one layer, by their own names."""
+
+    def __init__(self, params: Mapping[str, torch.Tensor], layer: str) -> None:
+        self.params, self.prefix = params, f"{layer}." if layer else ""
+
+    def __getitem__(self, key: str) -> torch.Tensor:
+        return self.params[self.prefix + key]
+
+    def __iter__(self) -> Iterator[str]:
+        n = len(self.prefix)
+        return (k[n:] for k in self.params if k.startswith(self.prefix) and "." not in k[n:])
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
+
+
 class StackedWeights(Weights):
     """``ilpo.networks.vector.Weights`` of S stacked networks: x is (S, ..., in)."""
 
     def __init__(self, params: Mapping[str, torch.Tensor]) -> None:
         self.params = params
 
-    def param(self, name: str) -> torch.Tensor:
-        return self.params[name]
+    def layer(self, name: str) -> Mapping[str, torch.Tensor]:
+        return _Layer(self.params, name)
 
     def apply(
         self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None

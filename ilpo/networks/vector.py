@@ -15,7 +15,7 @@ evaluate S seeds in one pass. Every op below broadcasts over leading dimensions 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -43,11 +43,12 @@ def leaky(x: torch.Tensor) -> torch.Tensor:
 
 
 class Weights:
-    """The parameters a forward pass reads, by name (as in ``named_parameters``): a
-    subclass says where a parameter is (``param``) and how a layer applies (``apply``,
-    ``table``) in its layout."""
+    """The parameters a forward pass reads, by layer name (as in ``named_parameters``): a
+    subclass says where a layer's parameters are (``layer``) and how a layer applies
+    (``apply``, ``table``) in its layout."""
 
-    def param(self, name: str) -> torch.Tensor:
+    def layer(self, name: str) -> Mapping[str, torch.Tensor]:
+        """The parameters of layer ``name`` by their own names (``weight``, ``bias``, ...)."""
         raise NotImplementedError
 
     def apply(
@@ -72,10 +73,11 @@ class Weights:
     ) -> torch.Tensor:
         """``layer`` (a linear map, its weight ``weight`` restricted to the input features
         ``inputs``, plus ``bias``) on x (..., in) -> (..., out)."""
-        w = self.param(_name(layer, weight))
+        p = self.layer(layer)
+        w = p[weight]
         if inputs is not None:
             w = w[:, inputs]  # the input axis: (out, in) alone, (S, in, out) stacked
-        return self.apply(x, w, self.param(_name(layer, bias)) if bias else None)
+        return self.apply(x, w, p[bias] if bias else None)
 
 
 class ModuleWeights(Weights):
@@ -84,8 +86,11 @@ class ModuleWeights(Weights):
     def __init__(self, module: nn.Module) -> None:
         self.module = module
 
-    def param(self, name: str) -> torch.Tensor:
-        return self.module.get_parameter(name)
+    def layer(self, name: str) -> Mapping[str, torch.Tensor]:
+        module = self.module
+        for atom in name.split(".") if name else ():
+            module = module._modules[atom]  # type: ignore[assignment]  # no __getattr__: hot
+        return module._parameters  # type: ignore[return-value]
 
     def apply(
         self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None
@@ -93,7 +98,8 @@ class ModuleWeights(Weights):
         return F.linear(x, weight, bias)
 
     def table(self, layer: str) -> torch.Tensor:
-        return self.param(_name(layer, "weight")).t() + self.param(_name(layer, "bias"))
+        p = self.layer(layer)
+        return p["weight"].t() + p["bias"]
 
 
 def _own(module: nn.Module, weights: Weights | None) -> Weights:
@@ -260,6 +266,20 @@ def seeded_latent_model(
     )
 
 
+def remap_head(
+    weights: Weights,
+    head: Sequence[str],
+    n_latents: int,
+    code: torch.Tensor,
+    latents: torch.Tensor,
+) -> torch.Tensor:
+    """An ARN on its state codes (..., B, code) and integer latents (..., B): the ``head``
+    layers on [leaky(code), leaky(embed(z))] (``z_embed``: one-hot -> code); action logits."""
+    one_hot = F.one_hot(latents, n_latents).to(code.dtype)
+    h_z = leaky(weights.linear(one_hot, "z_embed"))
+    return chain(weights, head, torch.cat([leaky(code), h_z], dim=-1))
+
+
 class ActionRemapper(nn.Module):
     """ARN pi(a | s, z): its own encoder, z one-hot -> 256, then 64, 32, n_actions.
 
@@ -299,9 +319,8 @@ class ActionRemapper(nn.Module):
         w = _own(self, weights)
         if weights is None:
             states = states.flatten(1)
-        h_state = leaky(self.encoder.code(states, w, "encoder"))
-        h_z = leaky(w.linear(F.one_hot(latents, self.n_latents).to(states.dtype), "z_embed"))
-        return chain(w, self.head, torch.cat([h_state, h_z], dim=-1))
+        code = self.encoder.code(states, w, "encoder")
+        return remap_head(w, self.head, self.n_latents, code, latents)
 
     def z_table(self, weights: Weights | None = None) -> torch.Tensor:
         """fc1's z block applied to embed(z) for every z, (..., |Z|, fc1's width): a row's z
