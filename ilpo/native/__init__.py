@@ -34,7 +34,8 @@ loads without one. Files are named by the sources' hash, so a stale build is nev
 
 Each loop is an accelerator for the architecture it implements (``knows_latent_model``,
 ``knows_arn``: the paper's layers, any widths); the stacked modules (``ilpo.networks.stacked``)
-compute every other in torch.
+compute every other in torch. The sources are compiled with ``-DLEAKY_SLOPE`` from
+``ilpo.networks.LEAKY_SLOPE``, and the slope is part of the files' hash.
 
 Where nothing is built and there is no compiler, it fails, or ``ILPO_NATIVE=0``, ``library()``
 is None and the callers compute the same with torch. With more than one torch thread the
