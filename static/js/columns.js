@@ -220,6 +220,22 @@ export function comparator(col, dir = "asc") {
 }
 
 /** The text a search box matches: id, name, tags, env, method. */
+/** What the runs page's search box matches: id, name, tags, env, method (id and label), the
+ *  expert, the status and the collapse verdict ("collapsed", "collapsing", "no collapse"). */
 export function searchText(r) {
-  return `#${r.id} ${r.name || ""} ${(r.tags || []).join(" ")} ${r.env || ""} ${r.method || ""}`.toLowerCase();
+  const c = cfg(r);
+  const expert = c.expert ? (c.expert === "noisy" ? "noisy" : "deterministic") : "";
+  return [
+    `#${r.id}`,
+    r.name || "",
+    (r.tags || []).join(" "),
+    r.env || "",
+    r.method || "",
+    r.method ? methodLabel(r.method) : "",
+    expert,
+    r.status || "",
+    collapseState(r).text || "",
+  ]
+    .join(" ")
+    .toLowerCase();
 }

@@ -197,3 +197,26 @@ test("series: ema is debiased, aggregate counts each curve in its range, points 
   assert.equal(pointsFor(50), 200);
   assert.equal(pointsFor(99999), 2000);
 });
+
+test("searchText finds runs by collapse verdict, expert and method (issue 29 item 16)", () => {
+  const collapsed = {
+    id: 4,
+    method: "ilpo",
+    status: "succeeded",
+    config: { expert: "deterministic" },
+    summary: { collapse: { state: "collapsed", verdict: "mode collapse" } },
+  };
+  const healthy = {
+    id: 5,
+    method: "ilpo-mp",
+    status: "succeeded",
+    config: { expert: "noisy", noise: 0.2 },
+    summary: { collapse: { state: "healthy", verdict: "no mode collapse" } },
+  };
+  const hits = (q) => [collapsed, healthy].filter((r) => searchText(r).includes(q)).map((r) => r.id);
+  assert.deepEqual(hits("collapsed"), [4]);
+  assert.deepEqual(hits("no collapse"), [5]);
+  assert.deepEqual(hits("noisy"), [5]);
+  assert.deepEqual(hits("deterministic"), [4]);
+  assert.deepEqual(hits("ilpo-mp"), [5]);
+});
