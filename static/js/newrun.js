@@ -1,6 +1,7 @@
 // New run: a form built from the run config's JSON schema (GET /api/schema/run) and the
 // environments (GET /api/envs). Defaults are the paper's and are shown next to each budget;
 // the server validates (422 errors appear next to their field); submitting opens the run.
+import { fieldLabel } from "./labels.js";
 import { api } from "./api.js";
 import { fmtBytes, h, methodLabel, replace } from "./dom.js";
 import { notify, notifyError } from "./ui.js";
@@ -180,7 +181,7 @@ export async function newRunPage(view, { query }) {
       kind = "string";
       input = h("input.input", { type: "text", name: path, value: def ?? "" });
     }
-    const { wrap, err } = wrapField(path, prop.title || path, input, { help: plain(prop.description), def });
+    const { wrap, err } = wrapField(path, fieldLabel(path, prop.title), input, { help: plain(prop.description), def });
     register(path, input, kind, def, wrap, err);
     return wrap;
   }

@@ -226,7 +226,8 @@ export function chartSpecs() {
           ? {
               legend: SIGNALS_LEGEND,
               yaxis: { rangemode: "tozero" },
-              yaxis2: y2("dead latents · separation"),
+              // counts and distances: never below 0 (negative ticks read as nonsense)
+              yaxis2: { ...y2("dead latents · separation"), rangemode: "nonnegative" },
               margin: { l: 56, r: 56, t: 30, b: 44 },
             }
           : { legend: SIGNALS_LEGEND, yaxis: { rangemode: "tozero" } },
