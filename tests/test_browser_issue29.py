@@ -213,3 +213,22 @@ def test_sweep_page_states_its_budgets(server: str, browser: Any) -> None:
     assert "300 transitions" in text and "remapping 1,000 steps" in text, text
     assert p.js("return window.__studio.errors") == []
     httpx.post(f"{server}/api/sweeps/{sweep['id']}/cancel", timeout=30)
+
+
+def test_sweep_form_counts_runs_shows_defaults_and_asks_first(server: str, browser: Any) -> None:
+    # issue 29 (8): the defaults queued 48 paper-budget runs in one click, budgets blank
+    p = Page(browser, server)
+    p.d.get("about:blank")
+    p.d.get(f"{server}/#/sweeps/new")
+    _studio_page(p, "new-sweep")
+    p.wait(lambda: p.row_text("#sw-run-count") == "48 runs", 20, "the run count")
+    assert p.js("return document.querySelector('#sw-latent-epochs').placeholder") == "default 50"
+    before = httpx.get(f"{server}/api/sweeps", timeout=30).json()["total"]
+    p.js("window.__asked = []; window.confirm = (m) => { window.__asked.push(m); return false; }")
+    p.click("#sw-submit")
+    p.wait(lambda: p.js("return window.__asked.length"), 10, "the confirmation")
+    assert p.js("return window.__asked[0]").startswith("This sweep queues 48 runs")
+    time.sleep(1)
+    assert httpx.get(f"{server}/api/sweeps", timeout=30).json()["total"] == before
+    p.set_input("sw-seeds", "1")
+    p.wait(lambda: p.row_text("#sw-run-count") == "4 runs", 10, "the count follows the form")

@@ -30,3 +30,31 @@ export function fewSeedsWarning(groups = []) {
   const ns = [...new Set(few.map((g) => g.finished))].sort((a, b) => a - b).join(", ");
   return `95% intervals from n = ${ns} finished seeds are very wide and unreliable (a t-interval with n − 1 degrees of freedom): read them as rough until at least ${FEW_SEEDS} seeds have finished.`;
 }
+
+/** Above this many runs the sweep form asks before it queues them (issue 29 item 8). */
+export const CONFIRM_RUNS = 12;
+
+/** How many runs a sweep request queues: methods × experts × |Z| values × seeds. */
+export function sweepRunCount(body) {
+  const seeds = String(body.seeds ?? "").trim();
+  const nSeeds = /^\d+$/.test(seeds) ? Number(seeds) : seeds.split(",").filter((s) => s.trim()).length;
+  let groups = 0;
+  for (const m of body.methods || []) {
+    const z = body.latents?.[m];
+    groups +=
+      z === undefined || z === null || z === ""
+        ? 1
+        : String(z)
+            .split(",")
+            .filter((s) => s.trim()).length;
+  }
+  return groups * (body.experts || []).length * nSeeds;
+}
+
+/** The form's confirmation for a large sweep, or "" below the threshold. */
+export function sweepConfirmText(body, defaults = {}) {
+  const n = sweepRunCount(body);
+  if (n <= CONFIRM_RUNS) return "";
+  const budgets = budgetLine(body.run || {}, defaults).replace("Budgets of every member: ", "");
+  return `This sweep queues ${n} runs (${budgets.replace(/\.$/, "")}). Start them?`;
+}

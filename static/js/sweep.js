@@ -28,7 +28,7 @@ import { ACTIVE, badge, fmtAgo, fmtReturn, h, methodLabel, replace, throttle } f
 import { aggregate } from "./series.js";
 import { notify, notifyError, confirmAction } from "./ui.js";
 import { plotPurge, plotReact } from "./plots.js";
-import { budgetLine, fewSeedsWarning } from "./sweep-notes.js";
+import { budgetLine, fewSeedsWarning, sweepConfirmText, sweepRunCount } from "./sweep-notes.js";
 
 const KEYS = ["eval/return", "latent/unique_latents"];
 const METHODS = ["ilpo", "ilpo-mp", "guided"];
@@ -135,6 +135,7 @@ export async function newSweepPage(view, { query }) {
   const envs = await api.envs().catch(() => []);
   window.__studio.page = { name: "new-sweep" };
   const err = h("p.callout.callout-bad", { hidden: true, id: "sw-error" });
+  const runCount = h("span.muted.sweep-run-count", { id: "sw-run-count", "aria-live": "polite" });
   const check = (name, value, checked, text) =>
     h("label.check", h("input", { type: "checkbox", name, value, checked, id: `sw-${name}-${value}` }), ` ${text}`);
   const input = (id, attrs = {}) => h("input.input", { id, ...attrs });
@@ -208,8 +209,30 @@ export async function newSweepPage(view, { query }) {
       RUN_FIELDS.map(([path, text]) => field(fieldId(path), text, input(fieldId(path), { inputmode: "numeric" }))),
     ),
     err,
-    h("div.form-actions", h("button.btn.btn-primary", { type: "submit", id: "sw-submit" }, "Start sweep")),
+    h("div.form-actions", h("button.btn.btn-primary", { type: "submit", id: "sw-submit" }, "Start sweep"), runCount),
   );
+  // the budgets' defaults shown in their empty fields, the runs counted as the form changes
+  const schema = await api.runSchema().catch(() => ({ defaults: {} }));
+  const defaultOf = (path) => path.split(".").reduce((o, k) => (o == null ? undefined : o[k]), schema.defaults);
+  for (const [path] of RUN_FIELDS) {
+    const d = defaultOf(path);
+    if (d !== undefined) form.querySelector(`#${fieldId(path)}`).placeholder = `default ${d}`;
+  }
+  const formBody = () => ({
+    methods: [...form.querySelectorAll("input[name=method]:checked")].map((x) => x.value),
+    experts: [...form.querySelectorAll("input[name=expert]:checked")],
+    seeds: form.querySelector("#sw-seeds").value,
+    latents: Object.fromEntries(
+      [...form.querySelectorAll("[id^=sw-latents-]")].map((el) => [el.id.replace("sw-latents-", ""), el.value.trim()]),
+    ),
+  });
+  const countRuns = () => {
+    const n = sweepRunCount(formBody());
+    runCount.textContent = `${n} run${n === 1 ? "" : "s"}`;
+  };
+  form.addEventListener("input", countRuns);
+  form.addEventListener("change", countRuns);
+  countRuns();
   replace(
     view,
     h(
@@ -266,6 +289,8 @@ export async function newSweepPage(view, { query }) {
       latents,
       run,
     };
+    const ask = sweepConfirmText(body, schema.defaults);
+    if (ask && !(await confirmAction(ask))) return;
     try {
       const sweep = await sweepApi.create(body);
       notify(`Sweep #${sweep.id}: ${sweep.counts.total} runs queued`, "ok");

@@ -21,3 +21,18 @@ test("fewSeedsWarning: an interval of n = 2 is flagged, n = 12 is not", () => {
   assert.equal(fewSeedsWarning([twelve]), "");
   assert.equal(fewSeedsWarning([{ finished: 1, final_return: { ci95: null } }]), "");
 });
+
+test("sweepRunCount: methods x experts x |Z| values x seeds; a confirmation above 12", async () => {
+  const { sweepRunCount, sweepConfirmText } = await import("../../static/js/sweep-notes.js");
+  // the form's defaults: 2 methods x 2 experts x 12 seeds = 48 paper-budget runs (issue 29.8)
+  const defaults = {
+    methods: ["ilpo", "ilpo-mp"],
+    experts: [{ kind: "deterministic" }, { kind: "noisy" }],
+    seeds: "12",
+  };
+  assert.equal(sweepRunCount(defaults), 48);
+  assert.match(sweepConfirmText(defaults, DEFAULTS), /^This sweep queues 48 runs \(50,000 transitions/);
+  assert.equal(sweepRunCount({ ...defaults, latents: { "ilpo-mp": "2, 4" } }), 72);
+  assert.equal(sweepRunCount({ methods: ["ilpo"], experts: [{}], seeds: "0, 3" }), 2);
+  assert.equal(sweepConfirmText({ methods: ["ilpo"], experts: [{}], seeds: "2" }, DEFAULTS), "");
+});
