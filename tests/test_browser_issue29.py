@@ -147,6 +147,9 @@ def test_a_collapsed_run_offers_no_collapse_notification(
     text = p.find(".collapse-alert").text
     assert text.startswith("Mode collapse at step 60"), text
     assert "mode collapse mode collapse" not in text.lower()
+    # one red box: the verdict card defers to the alert while the run trains
+    p.wait(lambda: p.js("return document.querySelector('.verdict').dataset.verdict") != "bad",
+           10, "the verdict card not red under the alert")  # fmt: skip
     time.sleep(0.5)
     assert p.finds("[data-action='notify-permission']") == []
 

@@ -117,7 +117,7 @@ export function collapseRank(run) {
 }
 
 /** The run page's verdict card: outcome first, then the collapse verdict of the whole phase. */
-export function runVerdict(run, { lastUnique = null, flagged = false } = {}) {
+export function runVerdict(run, { lastUnique = null, flagged = false, alerted = false } = {}) {
   const out = outcomeOf(run);
   const col = collapseState(run);
   const c = run.summary?.collapse;
@@ -143,6 +143,14 @@ export function runVerdict(run, { lastUnique = null, flagged = false } = {}) {
     };
   }
   if (c) return { level: col.level, head: cap(col.text), text: `${cap(c.verdict)}.` };
+  if (flagged && alerted) {
+    // the red collapse alert above says it (one red box, not two: issue 29 item 10)
+    return {
+      level: "warn",
+      head: "Outcome pending",
+      text: "The collapse alert above has the live verdict; the score and the collapse verdict of the whole phase appear when the run is evaluated.",
+    };
+  }
   if (flagged) {
     return {
       level: "bad",

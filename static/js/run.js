@@ -40,7 +40,11 @@ export async function runPage(view, { params, query = {} }) {
   };
   let collapsedSeen = false; // the alert has been shown: nothing left to notify about
   const head = () => renderHead(els, run, ctx().Z, applyRun, { collapsed: collapsedSeen });
-  const verdict = () => renderVerdict(els.verdictEl, runVerdict(run, verdictSignals(store, log.events)));
+  const verdict = () =>
+    renderVerdict(
+      els.verdictEl,
+      runVerdict(run, { ...verdictSignals(store, log.events), alerted: !els.alertEl.hidden }),
+    );
   // The collapse alert: the last collapse event not followed by a recovery, or the verdict.
   let kChoice = null; // |Z| for "Try the mode prior", once looked up
   const alert = () => {
@@ -59,7 +63,9 @@ export async function runPage(view, { params, query = {} }) {
         alert();
       });
     }
+    const wasHidden = els.alertEl.hidden;
     renderCollapseAlert(els.alertEl, run, shown, { onStop: () => cancel(id, applyRun), k: kChoice });
+    if (els.alertEl.hidden !== wasHidden) verdict(); // one red box: the verdict defers to the alert
   };
   const cards = () => {
     head();

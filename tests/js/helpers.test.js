@@ -220,3 +220,11 @@ test("searchText finds runs by collapse verdict, expert and method (issue 29 ite
   assert.deepEqual(hits("deterministic"), [4]);
   assert.deepEqual(hits("ilpo-mp"), [5]);
 });
+
+test("runVerdict: a live collapse under the red alert is not a second red box (issue 29.10)", () => {
+  const run = { id: 1, status: "running", config: {} };
+  assert.equal(runVerdict(run, { flagged: true }).level, "bad");
+  const under = runVerdict(run, { flagged: true, alerted: true });
+  assert.notEqual(under.level, "bad");
+  assert.doesNotMatch(under.head, /mode collapse/i);
+});
