@@ -48,7 +48,7 @@ def test_config_file_values_are_overridden_by_flags(tmp_path: Path) -> None:
         (["--env", "MountainCarContinuous-v0"], "discrete action space"),
         (["--latents", "1"], "between 2 and 256"),
         (["--latents", "many"], "integer >= 2, 'auto'"),
-        (["--latent.epochs", "-3"], "--latent.epochs: Input should be greater than or equal to 0"),
+        (["--latent.epochs", "-3"], "--latent.epochs: Input should be greater than or equal to 1"),
         (["--remap.steps", "-1"], "--remap.steps"),
         (["--dataset", "/no/such/file.npz"], "does not exist"),
     ],

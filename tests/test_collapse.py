@@ -135,4 +135,11 @@ def test_the_default_detector_flags_one_latent_for_500_batches_and_never_two(
         events = [detector.update(step, 1) for step in range(2001, 2501)]
         assert events == [None] * 499 + ["collapse"]
         assert detector.verdict().first_collapse_step == 2001
-        assert detector.update(2501, 2) == "recovered"
+        # healthy again: the bare detector recovers at once, a run's (from_config) after
+        # `patience` logging windows without a collapse (no flapping alarm, issue 29.10)
+        if detector.recover_windows == 0:
+            assert detector.update(2501, 2) == "recovered"
+        else:
+            assert detector.update(2501, 2) is None
+            windows = [detector.observe(2501 + w, {}) for w in range(detector.recover_windows)]
+            assert windows == [None] * (detector.recover_windows - 1) + ["recovered"]

@@ -19,7 +19,6 @@ reply (``stop: true``); ``kill`` is ``ray.cancel(force=True)`` or ``ray.kill``.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import hashlib
 import logging
 import os
@@ -137,7 +136,7 @@ class RayExecutor(Executor):
     def _start_actor(self, spec: WorkerSpec) -> str:
         studio = hashlib.sha256(spec.data_dir.encode()).hexdigest()[:8]
         name = f"ilpo-job-{studio}-{spec.job_id}-{secrets.token_hex(3)}"
-        spec = dataclasses.replace(spec, report_timeout=DETACHED_REPORT_TIMEOUT)
+        spec = spec.model_copy(update={"report_timeout": DETACHED_REPORT_TIMEOUT})
         actor = self._actor_cls.options(name=name, namespace=NAMESPACE, lifetime="detached").remote(
             spec.to_dict()
         )

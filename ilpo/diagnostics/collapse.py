@@ -159,8 +159,9 @@ def signal_flags(config: CollapseConfig, n_latents: int) -> dict[str, SignalFlag
 class CollapseDetector:
     """Flags a collapse after ``window`` consecutive batches with <= ``threshold`` latents.
 
-    ``update`` returns ``"collapse"`` on the step the window fills, ``"recovered"`` on the
-    first healthy batch after a flagged collapse, and None otherwise. It also counts, over the
+    ``update`` returns ``"collapse"`` on the step the window fills, ``"recovered"`` once the
+    alarm has been down for ``recover_windows`` logging windows (``observe``; 0: on the first
+    healthy batch), and None otherwise. It also counts, over the
     whole phase, the batches at the threshold and those inside a flagged collapse, so that the
     verdict describes the phase and not its last batch.
     """

@@ -183,6 +183,12 @@ class SweepConfig(FrozenConfig):
                     f"{self.env} has no shipped expert to record demonstrations from and no "
                     f"run.dataset is given: {what}"
                 )
+        # Counted before anything is expanded: a few KiB of lists must not build millions.
+        if self.n_groups > MAX_GROUPS or self.n_members > MAX_MEMBERS:
+            raise ValueError(
+                f"the sweep has {self.n_groups} groups and {self.n_members} members: at most "
+                f"{MAX_GROUPS} groups and {MAX_MEMBERS} members"
+            )
         # Every group's RunConfig must validate: bad overrides fail here, not in a worker.
         self.groups()
         return self
@@ -240,8 +246,15 @@ class SweepConfig(FrozenConfig):
             raise ValueError(f"run.{loc}: {msg}" if loc else msg) from None
 
     @property
+    def n_groups(self) -> int:
+        """Groups of the expansion, counted without expanding."""
+        return len(self.experts) * sum(len(self.latents_of(m)) for m in self.methods)
+
+    @property
     def n_members(self) -> int:
-        return len(self.groups()) * len(self.seed_list)
+        """Member runs of the expansion, counted without expanding."""
+        seeds = self.seeds if isinstance(self.seeds, int) else len(self.seeds)
+        return self.n_groups * seeds
 
 
 class Group(BaseModel):
