@@ -154,7 +154,7 @@ class Studio:
     def publish_status(self, job: Job) -> None:
         if job.status in TERMINAL:  # no throttled progress may follow the final status
             self.all_progress.forget(job.id)  # type: ignore[arg-type]
-        message = sse.SseStatus(data=self.view(job)).published()  # type: ignore[arg-type]
+        message = sse.SseStatus(data=self.view(job)).published()
         self.broker.publish(job.id, message)  # type: ignore[arg-type]
 
     # ---------------------------------------------------------------- API views

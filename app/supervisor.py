@@ -352,21 +352,24 @@ class Supervisor:
                 self._final(claimed, JobStatus.cancelled, None)
                 return
         try:
-            spec = WorkerSpec(
-                job_id=job_id,
-                kind=claimed.kind,
-                config=config,
-                out_dir=str(out_dir(self.settings, job_id)),
-                data_dir=str(self.settings.data_dir),
-                log_path=str(log_path(self.settings, job_id)),
-                server_url=self.settings.worker_url,
-                token=token,
-                entry=entry,
-                heartbeat_interval=self.settings.heartbeat_interval,
-                flush_interval=self.settings.flush_interval,
-                ship_logs=self.executor.name != "local",
-                report_timeout=self.settings.report_timeout,
-                nice=self.settings.worker_nice,
+            # kind + config as the job row stores them: the spec types them (app.executors.base)
+            spec = WorkerSpec.model_validate(
+                {
+                    "job_id": job_id,
+                    "kind": claimed.kind,
+                    "config": config,
+                    "out_dir": str(out_dir(self.settings, job_id)),
+                    "data_dir": str(self.settings.data_dir),
+                    "log_path": str(log_path(self.settings, job_id)),
+                    "server_url": self.settings.worker_url,
+                    "token": token,
+                    "entry": entry,
+                    "heartbeat_interval": self.settings.heartbeat_interval,
+                    "flush_interval": self.settings.flush_interval,
+                    "ship_logs": self.executor.name != "local",
+                    "report_timeout": self.settings.report_timeout,
+                    "nice": self.settings.worker_nice,
+                }
             )
         except ValidationError as exc:  # the typed payload refuses what a worker could not run
             log.warning("job %s: its stored config is not a %s job: %s", job_id, claimed.kind, exc)

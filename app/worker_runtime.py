@@ -31,7 +31,7 @@ def resolve_entry(entry: str) -> Callable[..., Any]:
     return fn
 
 
-class StudioCallback(_CallbackBase):  # type: ignore[misc,valid-type]
+class StudioCallback(_CallbackBase):
     """Progress and events to the sink; stops when the server or a signal asks."""
 
     def __init__(self, sink: StudioSink, stop: threading.Event) -> None:

@@ -9,7 +9,7 @@ import torch
 
 from ilpo.config import RunConfig
 from ilpo.data.datasets import Dataset, DatasetMetadata, Transitions
-from ilpo.networks.vector import LatentModel
+from ilpo.networks.vector import LatentModel, Weights
 
 TINY_BUDGETS: dict[str, Any] = {
     "dataset_size": 400,
@@ -94,5 +94,5 @@ class FixedDynamicsModel(LatentModel):
         super().__init__(obs_dim, n_latents)
         self.fixed = torch.as_tensor(deltas, dtype=torch.float32)
 
-    def predict_deltas(self, code: torch.Tensor) -> torch.Tensor:
+    def predict_deltas(self, code: torch.Tensor, weights: Weights | None = None) -> torch.Tensor:
         return self.fixed.expand(code.shape[0], -1, -1)

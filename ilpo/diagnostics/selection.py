@@ -679,7 +679,7 @@ def settings_table(dataset: Dataset, config: AnalysisConfig | None = None) -> li
     from ilpo.experts.normalization import check_observation_space
 
     config = config or AnalysisConfig()
-    rows = []
+    rows: list[dict[str, Any]] = []
     for observation in ("raw", "expert", "standardized"):
         try:
             check_observation_space(observation, dataset.metadata.env_id or "")

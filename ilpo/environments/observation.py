@@ -79,6 +79,7 @@ class ObservedVectorEnv(VectorWrapper):
     def __init__(self, env: VectorEnv, obs_map: ObservationMap) -> None:
         super().__init__(env)
         self.obs_map = obs_map
+        assert isinstance(env.single_observation_space, gym.spaces.Box)
         self.single_observation_space = obs_map.box(env.single_observation_space)
         self.observation_space = gym.vector.utils.batch_space(
             self.single_observation_space, env.num_envs

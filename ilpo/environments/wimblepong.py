@@ -184,7 +184,8 @@ def observe_one(s: list[float]) -> np.ndarray:
 class WimblepongEnv(gym.Env):
     """The agent plays the left paddle against the scripted opponent (see the module docstring)."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
+    # gymnasium declares metadata on instances; a class-level dict is how its envs set it
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}  # type: ignore[misc]
 
     def __init__(
         self,
@@ -333,4 +334,5 @@ def register() -> None:
         ("ilpo/WimblepongStochastic-v0", {"paddle_noise": STOCHASTIC_PADDLE_NOISE}),
     ):
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=WimblepongEnv, kwargs=kwargs)
+            # gymnasium's EnvCreator protocol takes **kwargs only; a class is what it calls
+            gym.register(id=env_id, entry_point=WimblepongEnv, kwargs=kwargs)  # type: ignore[arg-type]

@@ -99,10 +99,12 @@ def report(device: str | torch.device = "cpu") -> NativeReport:
     found = loaded()
     if found is None:
         return NativeReport(path="torch", reason=_loader._why_not)
-    built = {"variant": found.variant, "sha256": found.sha256, "origin": found.origin}
+    built = NativeReport(
+        path="native", variant=found.variant, sha256=found.sha256, origin=found.origin
+    )
     if torch.device(device).type != "cpu":
-        return NativeReport(path="torch", reason=f"device {device}", **built)
-    return NativeReport(path="native", threads=torch.get_num_threads(), **built)
+        return built.model_copy(update={"path": "torch", "reason": f"device {device}"})
+    return built.model_copy(update={"threads": torch.get_num_threads()})
 
 
 def _ptr(t: torch.Tensor | None) -> int | None:

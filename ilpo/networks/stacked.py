@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Iterator, Mapping, Sequence
-from typing import Self
+from typing import Generic, Self, TypeVar
 
 import torch
 from torch import nn
@@ -108,13 +108,16 @@ class StackedWeights(Weights):
         return self.params[f"{layer}.weight"] + self.params[f"{layer}.bias"]
 
 
-class Stack:
+M = TypeVar("M", bound=nn.Module)
+
+
+class Stack(Generic[M]):
     """S networks of one architecture as plain stacked tensors (``params``, this module's
     layout), evaluated through the module ``template``'s own forward pass."""
 
     def __init__(
         self,
-        modules: Sequence[nn.Module],
+        modules: Sequence[M],
         device: torch.device | str = "cpu",
         trainable: bool = False,
     ) -> None:
@@ -122,7 +125,7 @@ class Stack:
         for p in self.params.values():
             p.requires_grad_(trainable)
         with torch.random.fork_rng(devices=[]):  # a copy for its structure; it moves no RNG
-            self.template = copy.deepcopy(modules[0]).requires_grad_(False)
+            self.template: M = copy.deepcopy(modules[0]).requires_grad_(False)
         self.size = len(modules)
 
     @property

@@ -56,7 +56,7 @@ from ilpo.training.sinks import MetricsSink, NullSink
 Device = torch.device | str
 
 
-class LatentStack(Stack):
+class LatentStack(Stack[LatentModel]):
     """M frozen latent models of one architecture, stacked: pi and G on (M, B, D) states,
     through ``LatentModel``'s own forward pass (``ilpo.networks.stacked``), or
     ``ilpo.native``'s compiled loop where it knows the architecture."""
@@ -96,7 +96,7 @@ class LatentStack(Stack):
         return errors.argmin(dim=-1)
 
 
-class ArnStack(Stack):
+class ArnStack(Stack[ActionRemapper]):
     """N action remapping networks of one architecture as stacked tensors (N, in, out),
     through ``ActionRemapper``'s own forward pass (``ilpo.networks.stacked``), or
     ``ilpo.native``'s compiled loops where they know the architecture."""
@@ -463,7 +463,8 @@ def _remap_group(
             if step % config.eval_every == 0:
                 evaluate(step)
                 if config.protocol == "original":  # as remap_actions: restart after evaluating
-                    obs, _ = env.reset(seed=[restart_seed(s, step) for s in run_seeds])
+                    restarts = [restart_seed(s, step) for s in run_seeds]
+                    obs, _ = env.reset(seed=restarts)  # type: ignore[arg-type]  # one seed per copy
                     episode_return[:] = 0.0
             _check_callbacks(callbacks, "remap", step, config.steps)
     finally:

@@ -30,6 +30,8 @@ OWNED_FIELDS = ("env", "method", "expert", "noise", "seed", "latents")
 """RunConfig fields the sweep sets itself (not allowed in its ``run`` overrides)."""
 
 DEFAULT_NOISE = 0.2
+DEFAULT_METHODS: tuple[Method, ...] = ("ilpo", "ilpo-mp")
+"""The methods a sweep compares unless told otherwise."""
 
 MAX_GROUPS = 1_000
 """Most (method, expert, |Z|) groups of one sweep (the paper's protocol has a few dozen)."""
@@ -80,7 +82,7 @@ class SweepConfig(FrozenConfig):
     env: str = "CartPole-v1"
     """Gymnasium environment id of every member."""
     methods: Annotated[list[Method], Field(min_length=1)] = Field(
-        default_factory=lambda: ["ilpo", "ilpo-mp"]
+        default_factory=lambda: list(DEFAULT_METHODS)
     )
     """Methods to compare (ilpo, ilpo-mp, guided)."""
     experts: Annotated[list[ExpertSpec], Field(min_length=1)] = Field(
