@@ -13,10 +13,10 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from ilpo.environments.observation import ObservationSpace
+from ilpo.experts import ExpertKind
 from ilpo.paper.tables import paper_latents, paper_latents_envs
 
 Method = Literal["ilpo", "ilpo-mp", "guided"]
-ExpertKind = Literal["deterministic", "noisy"]
 CollapseSignal = Literal[
     "perplexity",
     "dead_latents",

@@ -102,21 +102,12 @@ def test_the_project_imports_no_old_module_path() -> None:
 
 
 def _imports(path: Path, modules: set[str]) -> set[str]:
-    """The project modules ``path`` imports, at the top or inside functions (an import in a
-    function is still a dependency), but not under ``if TYPE_CHECKING:``."""
+    """The project modules ``path`` imports, at the top, inside functions or under
+    ``if TYPE_CHECKING:`` (each is a dependency a reader follows)."""
     import ast
 
-    tree = ast.parse(path.read_text())
-    typing_only = {
-        id(inner)
-        for node in ast.walk(tree)
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
-        for inner in ast.walk(node)
-    }
     found: set[str] = set()
-    for node in ast.walk(tree):
-        if id(node) in typing_only:
-            continue
+    for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             found.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:

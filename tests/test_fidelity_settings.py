@@ -164,14 +164,13 @@ def test_analyze_under_each_setting_equals_analysing_mapped_data(tmp_path: Path)
     from dataclasses import replace
 
     from ilpo.config import DatasetConfig
-    from ilpo.data.datasets import record_dataset
+    from ilpo.data.datasets import observe_transitions, record_dataset
     from ilpo.diagnostics.selection import (
         AnalysisConfig,
         analyze_dataset,
         format_settings_table,
         settings_table,
     )
-    from ilpo.environments.observation import observe_transitions
     from ilpo.experts.normalization import observation_map
 
     ds = record_dataset(DatasetConfig(env="MountainCar-v0", size=300, seed=1))

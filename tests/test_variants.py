@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from app_fixtures import missing_service
 from pydantic import ValidationError
 from test_ensemble import assert_same_points, assert_same_weights
 from test_remap_batched import _one_thread, assert_same_run  # noqa: F401 (autouse)
@@ -140,7 +141,7 @@ def test_the_compiled_loops_take_the_slope_from_its_one_definition(
     """Another LeakyReLU slope in ilpo.networks.vector reaches the C loops too (they are
     compiled with it), so the compiled and the torch passes still agree."""
     if shutil.which(os.environ.get("CC", "cc")) is None:
-        pytest.skip("no C compiler")
+        missing_service("no C compiler (cc): the compiled loops are optional")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # a build of its own
     monkeypatch.setattr(vector, "LEAKY_SLOPE", 0.05)
     monkeypatch.setattr(native, "LEAKY_SLOPE", 0.05)

@@ -27,9 +27,9 @@ import os
 import tempfile
 import time
 import zipfile
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -37,6 +37,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from ilpo.config import DatasetConfig
 from ilpo.environments.registry import env_info, make_env
 from ilpo.paths import data_dir
+
+if TYPE_CHECKING:
+    from ilpo.environments.observation import ObservationMap
 
 __all__ = ["Dataset", "DatasetError", "Transitions", "data_dir", "load_dataset", "save_dataset"]
 
@@ -613,3 +616,15 @@ def list_cached(root: Path | None = None) -> list[dict[str, Any]]:
         meta["bytes"] = path.stat().st_size
         out.append(meta)
     return out
+
+
+def observe_transitions(transitions: Transitions, obs_map: ObservationMap | None) -> Transitions:
+    """Recorded transitions in the run's space: states and next states through the one map
+    (unchanged for ``raw``)."""
+    if obs_map is None:
+        return transitions
+    return replace(
+        transitions,
+        states=obs_map.apply(transitions.states),
+        next_states=obs_map.apply(transitions.next_states),
+    )

@@ -11,24 +11,22 @@ section 2). A run's ``observation`` setting (``ilpo.config.RunConfig``) picks th
   dimension is left centred, not divided).
 
 The map is one ``ObservationMap`` (built by ``ilpo.experts.normalization.observation_map``,
-which knows the experts' statistics). ``observe_dataset`` applies it to the recorded states and next
-states (recordings stay raw on disk; the expert acts on raw states through its own
-normalisation); ``ObservedEnv`` and ``ObservedVectorEnv`` apply the same ``ObservationMap.apply``
-to every observation an environment returns (``make_env`` / ``make_vector_env`` take it), so
-the dataset, the latent model, the ARN and every evaluation see one space.
+which knows the experts' statistics). ``ilpo.data.datasets.observe_transitions`` applies it
+to the recorded states and next states (recordings stay raw on disk; the expert acts on raw
+states through its own normalisation); ``ObservedEnv`` and ``ObservedVectorEnv`` apply the
+same ``ObservationMap.apply`` to every observation an environment returns (``make_env`` /
+``make_vector_env`` take it), so the dataset, the latent model, the ARN and every evaluation
+see one space.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any, Literal, get_args
+from dataclasses import dataclass
+from typing import Any, Literal, get_args
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import VectorEnv, VectorWrapper
-
-if TYPE_CHECKING:
-    from ilpo.data.datasets import Transitions
 
 ObservationSpace = Literal["raw", "expert", "standardized"]
 """The names of a run's observation setting (``RunConfig.observation``)."""
@@ -97,15 +95,3 @@ class ObservedVectorEnv(VectorWrapper):
                 final[i] = self.obs_map.apply(final[i])
             info = {**info, "final_obs": final}
         return self.obs_map.apply(obs), rewards, terminated, truncated, info
-
-
-def observe_transitions(transitions: Transitions, obs_map: ObservationMap | None) -> Transitions:
-    """Recorded transitions in the run's space: states and next states through the one map
-    (unchanged for ``raw``)."""
-    if obs_map is None:
-        return transitions
-    return replace(
-        transitions,
-        states=obs_map.apply(transitions.states),
-        next_states=obs_map.apply(transitions.next_states),
-    )

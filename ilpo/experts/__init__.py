@@ -12,9 +12,13 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from ilpo.environments.registry import expert_key
+
+ExpertKind = Literal["deterministic", "noisy"]
+"""deterministic: the mode of the shipped expert's policy; noisy: a uniform random action with
+probability ``noise`` (``RunConfig.expert``)."""
 
 ASSET_DIR = Path(__file__).resolve().parent.parent / "assets" / "experts"
 

@@ -5,18 +5,15 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
 from ilpo.environments.registry import env_info, expert_key
-from ilpo.experts import expert_paths
+from ilpo.experts import ExpertKind, expert_paths
 from ilpo.remapping.evaluate import run_episodes
-
-if TYPE_CHECKING:  # an annotation only: ilpo.config validates through this package
-    from ilpo.config import ExpertKind
 
 
 class ExpertPolicy(nn.Module):

@@ -26,11 +26,11 @@ import numpy as np
 import torch
 
 from ilpo.config import NetworkConfig, RunConfig
-from ilpo.data.datasets import Dataset, Transitions, get_dataset, load_dataset
+from ilpo.data.datasets import Dataset, Transitions, get_dataset, load_dataset, observe_transitions
 from ilpo.data.frames import write_frame_previews
 from ilpo.data.pixels import is_pixel_data, prior_points
 from ilpo.diagnostics.probe import ActionProbe, action_probe
-from ilpo.environments.observation import ObservationMap, observe_transitions
+from ilpo.environments.observation import ObservationMap
 from ilpo.environments.registry import env_info, expert_key, vector_twin
 from ilpo.experts.normalization import observation_map
 from ilpo.networks.pixel import PixelLatentModel, check_model_fits, make_latent_model
