@@ -1,0 +1,211 @@
+"""The factor ablation of issue 27: what each difference between our setup and the paper's
+most likely one does to the MountainCar claims (C2, C3), one factor at a time.
+
+Each factor is one resumable ``ilpo sweep`` under ``experiments/results/fidelity/<factor>/``
+at the paper's budgets (50,000 transitions, 20 pre-training and 50 latent epochs, Table 2's
+|Z|) with fewer seeds and remaps for screening (4 x 5). The baseline is the committed paper
+protocol (``experiments/results/mountaincar-protocol-native``: 12 seeds x 25 remaps, the same
+budgets): a seed's value is the mean of its remaps either way, so the two estimate the same
+seed-level mean, the screening one with fewer seeds (its interval says how much less).
+
+For each factor's group: the change in mean final return against the baseline group of the
+same method and expert kind (a stratified bootstrap 95 % interval and Welch's test,
+``ilpo.stats.compare``), and the verdicts of C2 and C3 with that group in place of the
+baseline's (every other group the baseline's). ``REPORT.md`` beside the sweeps is rewritten
+after every finished sweep; a stopped run resumes where it stopped.
+
+    .venv/bin/python experiments/fidelity.py [--only observation-expert] [--report-only]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ilpo.paper.claims import CLAIMS, Evidence, judge
+from ilpo.stats import compare
+from ilpo.sweeps.aggregation import GroupAggregate, SweepSummary
+from ilpo.sweeps.runner import SweepConfig, read_sweep, run_sweep
+
+RESULTS = Path(__file__).resolve().parent / "results"
+ROOT = RESULTS / "fidelity"
+BASELINE = RESULTS / "mountaincar-protocol-native"
+ENV = "MountainCar-v0"
+CLAIM_IDS = ("C2", "C3")
+SCREEN: dict[str, Any] = {"seeds": 4, "remaps": 5}
+REFERENCE_EPISODES = 100
+
+
+@dataclass(frozen=True)
+class Factor:
+    """One difference from the paper's likely setup, as a sweep over the groups it touches."""
+
+    name: str
+    """Directory under ``experiments/results/fidelity``."""
+    what: str
+    """The setting, as the CLI writes it."""
+    methods: list[str]
+    experts: list[str]
+    run: dict[str, Any] = field(default_factory=dict)
+    """RunConfig fields beside the paper budgets (nested as in a run's config)."""
+
+
+FACTORS: tuple[Factor, ...] = (
+    Factor(
+        "observation-expert",
+        "--observation expert (the expert's VecNormalize statistics on every state)",
+        ["ilpo", "ilpo-mp"],
+        ["deterministic", "noisy"],
+        {"observation": "expert"},
+    ),
+    Factor(
+        "prior-standardized",
+        "--prior-features standardized (the mode prior clusters standardised deltas)",
+        ["ilpo-mp"],
+        ["deterministic", "noisy"],
+        {"prior_features": "standardized"},
+    ),
+    Factor(
+        "noise-paper",
+        "noisy:0.4531 (the noise at which our expert scores the paper's -186)",
+        ["ilpo", "ilpo-mp"],
+        ["noisy:0.4531"],
+    ),
+    Factor(
+        "remap-original",
+        "--remap.protocol original (evaluate in the training env, then restart it)",
+        ["ilpo", "ilpo-mp"],
+        ["deterministic", "noisy"],
+        {"remap": {"protocol": "original"}},
+    ),
+)
+
+
+def sweep_config(factor: Factor) -> SweepConfig:
+    return SweepConfig.model_validate(
+        {
+            "name": f"fidelity {factor.name}",
+            "env": ENV,
+            "methods": factor.methods,
+            "experts": factor.experts,
+            "latents": {m: "paper" for m in factor.methods if m != "ilpo"},
+            "run": {**factor.run, "reference_episodes": REFERENCE_EPISODES},
+            **SCREEN,
+        }
+    )
+
+
+def _fmt(x: float | None, digits: int = 1) -> str:
+    return "-" if x is None else f"{x:+.{digits}f}" if digits else f"{x:.0f}"
+
+
+def _ci(ci: tuple[float, float] | None) -> str:
+    return "" if ci is None else f" [{ci[0]:+.1f}, {ci[1]:+.1f}]"
+
+
+def _values(g: GroupAggregate) -> list[float]:
+    return [] if g.returns is None else list(g.returns.values)
+
+
+def _verdicts(baseline: SweepSummary, replace: GroupAggregate | None) -> dict[str, str]:
+    groups = list(baseline.groups)
+    if replace is not None:
+        groups = [
+            replace if (g.method, g.expert_kind) == (replace.method, replace.expert_kind) else g
+            for g in groups
+        ]
+    evidence = Evidence({ENV: baseline.model_copy(update={"groups": groups})})
+    return {c.id: judge(c, evidence).verdict for c in CLAIMS if c.id in CLAIM_IDS}
+
+
+def report(baseline: SweepSummary) -> str:
+    before = _verdicts(baseline, None)
+    lines = [
+        "# Factor ablation on MountainCar (issue 27)",
+        "",
+        "Written by `experiments/fidelity.py` (do not edit). Each factor: a sweep at the paper's",
+        f"budgets, {SCREEN['seeds']} seeds x {SCREEN['remaps']} remaps (screening), references "
+        f"from {REFERENCE_EPISODES} episodes.",
+        "Baseline: `mountaincar-protocol-native` (12 seeds x 25 remaps, the same budgets). "
+        "Change: mean(factor) - mean(baseline) over seeds, 95 % stratified bootstrap interval, "
+        "Welch's p; verdicts with that one group in place of the baseline's.",
+        "",
+        "Baseline verdicts: " + ", ".join(f"{k} {v}" for k, v in before.items()),
+        "",
+        "| factor | group | seeds | final return | baseline | change [95 %] | Welch p "
+        "| collapsed | " + " | ".join(CLAIM_IDS) + " |",
+        "|---|---|---|---|---|---|---|---|" + "---|" * len(CLAIM_IDS),
+    ]
+    for factor in FACTORS:
+        summary = read_sweep(ROOT / factor.name)
+        if summary is None:
+            lines.append(f"| {factor.what} | not run yet | | | | | | |" + " |" * len(CLAIM_IDS))
+            continue
+        for g in summary.groups:
+            base = next(
+                (
+                    b
+                    for b in baseline.groups
+                    if (b.method, b.expert_kind) == (g.method, g.expert_kind)
+                ),
+                None,
+            )
+            mine = None if g.final_return is None else g.final_return.mean
+            theirs = None if base is None or base.final_return is None else base.final_return.mean
+            c = None if base is None else compare(g.group, _values(g), base.group, _values(base))
+            change = "-" if c is None else _fmt(c.difference.value) + _ci(c.difference.ci95)
+            p = "-" if c is None or c.welch is None else f"{c.welch.p:.3f}"
+            done = g.finished == g.seeds
+            after = _verdicts(baseline, g) if done else {}
+            cells = [
+                (before[k] if after.get(k) == before[k] else f"{before[k]} -> {after[k]}")
+                if done
+                else "(unfinished)"
+                for k in CLAIM_IDS
+            ]
+            lines.append(
+                f"| {factor.what} | {g.group} | {g.finished}/{g.seeds} | {_fmt(mine)} "
+                f"| {_fmt(theirs)} | {change} | {p} | {g.seeds_collapsed}/{g.finished} | "
+                + " | ".join(cells)
+                + " |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", nargs="*", default=None, help="factor names to run")
+    parser.add_argument("--report-only", action="store_true")
+    parser.add_argument("--workers", type=int, default=1)
+    args = parser.parse_args(argv)
+    baseline = read_sweep(BASELINE)
+    if baseline is None:
+        print(f"no baseline sweep at {BASELINE}", file=sys.stderr)
+        return 2
+    known = {f.name for f in FACTORS}
+    unknown = set(args.only or ()) - known
+    if unknown:
+        print(f"unknown factor(s) {sorted(unknown)}; known: {sorted(known)}", file=sys.stderr)
+        return 2
+    ROOT.mkdir(parents=True, exist_ok=True)
+    if not args.report_only:
+        for factor in FACTORS:
+            if args.only is not None and factor.name not in args.only:
+                continue
+            start = time.monotonic()
+            print(f"== {factor.name}: {factor.what}", flush=True)
+            run_sweep(sweep_config(factor), ROOT / factor.name, workers=args.workers)
+            print(f"== {factor.name} done in {time.monotonic() - start:.0f} s", flush=True)
+            (ROOT / "REPORT.md").write_text(report(baseline))
+    text = report(baseline)
+    (ROOT / "REPORT.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
