@@ -12,7 +12,8 @@ For each factor's group: the change in mean final return against the baseline gr
 same method and expert kind (a stratified bootstrap 95 % interval and Welch's test,
 ``ilpo.stats.compare``), and the verdicts of C2 and C3 with that group in place of the
 baseline's (every other group the baseline's). ``REPORT.md`` beside the sweeps is rewritten
-after every finished sweep; a stopped run resumes where it stopped.
+after every finished sweep, with ``ablation.json`` (``ilpo.paper.ablation``), which
+``experiments/reproduce.py`` puts in REPRODUCTION.md; a stopped run resumes where it stopped.
 
     .venv/bin/python experiments/fidelity.py [--only observation-expert] [--report-only]
 """
@@ -26,9 +27,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ilpo.paper.claims import CLAIMS, Evidence, judge
-from ilpo.stats import compare
-from ilpo.sweeps.aggregation import GroupAggregate, SweepSummary
+from ilpo.atomic import write_atomic
+from ilpo.paper.ablation import Ablation, FactorRun, render_ablation
+from ilpo.paper.factors import ablation
+from ilpo.sweeps.aggregation import SweepSummary
 from ilpo.sweeps.runner import SweepConfig, read_sweep, run_sweep
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -57,27 +59,27 @@ class Factor:
 FACTORS: tuple[Factor, ...] = (
     Factor(
         "observation-expert",
-        "--observation expert (the expert's VecNormalize statistics on every state)",
+        "--observation expert",  # the expert's VecNormalize statistics on every state
         ["ilpo", "ilpo-mp"],
         ["deterministic", "noisy"],
         {"observation": "expert"},
     ),
     Factor(
         "prior-standardized",
-        "--prior-features standardized (the mode prior clusters standardised deltas)",
+        "--prior-features standardized",  # the mode prior clusters standardised deltas
         ["ilpo-mp"],
         ["deterministic", "noisy"],
         {"prior_features": "standardized"},
     ),
     Factor(
         "noise-paper",
-        "noisy:0.4531 (the noise at which our expert scores the paper's -186)",
+        "--experts noisy:0.4531",  # the noise at which our expert scores the paper's -186
         ["ilpo", "ilpo-mp"],
         ["noisy:0.4531"],
     ),
     Factor(
         "remap-original",
-        "--remap.protocol original (evaluate in the training env, then restart it)",
+        "--remap.protocol original",  # evaluate in the training env, then restart it
         ["ilpo", "ilpo-mp"],
         ["deterministic", "noisy"],
         {"remap": {"protocol": "original"}},
@@ -99,81 +101,28 @@ def sweep_config(factor: Factor) -> SweepConfig:
     )
 
 
-def _fmt(x: float | None, digits: int = 1) -> str:
-    return "-" if x is None else f"{x:+.{digits}f}" if digits else f"{x:.0f}"
-
-
-def _ci(ci: tuple[float, float] | None) -> str:
-    return "" if ci is None else f" [{ci[0]:+.1f}, {ci[1]:+.1f}]"
-
-
-def _values(g: GroupAggregate) -> list[float]:
-    return [] if g.returns is None else list(g.returns.values)
-
-
-def _verdicts(baseline: SweepSummary, replace: GroupAggregate | None) -> dict[str, str]:
-    groups = list(baseline.groups)
-    if replace is not None:
-        groups = [
-            replace if (g.method, g.expert_kind) == (replace.method, replace.expert_kind) else g
-            for g in groups
-        ]
-    evidence = Evidence({ENV: baseline.model_copy(update={"groups": groups})})
-    return {c.id: judge(c, evidence).verdict for c in CLAIMS if c.id in CLAIM_IDS}
-
-
-def report(baseline: SweepSummary) -> str:
-    before = _verdicts(baseline, None)
-    lines = [
-        "# Factor ablation on MountainCar (issue 27)",
-        "",
-        "Written by `experiments/fidelity.py` (do not edit). Each factor: a sweep at the paper's",
-        f"budgets, {SCREEN['seeds']} seeds x {SCREEN['remaps']} remaps (screening), references "
-        f"from {REFERENCE_EPISODES} episodes.",
-        "Baseline: `mountaincar-protocol-native` (12 seeds x 25 remaps, the same budgets). "
-        "Change: mean(factor) - mean(baseline) over seeds, 95 % stratified bootstrap interval, "
-        "Welch's p; verdicts with that one group in place of the baseline's.",
-        "",
-        "Baseline verdicts: " + ", ".join(f"{k} {v}" for k, v in before.items()),
-        "",
-        "| factor | group | seeds | final return | baseline | change [95 %] | Welch p "
-        "| collapsed | " + " | ".join(CLAIM_IDS) + " |",
-        "|---|---|---|---|---|---|---|---|" + "---|" * len(CLAIM_IDS),
+def ablation_now(baseline: SweepSummary) -> Ablation:
+    runs = [
+        FactorRun(name=f.name, setting=f.what, sweep=read_sweep(ROOT / f.name)) for f in FACTORS
     ]
-    for factor in FACTORS:
-        summary = read_sweep(ROOT / factor.name)
-        if summary is None:
-            lines.append(f"| {factor.what} | not run yet | | | | | | |" + " |" * len(CLAIM_IDS))
-            continue
-        for g in summary.groups:
-            base = next(
-                (
-                    b
-                    for b in baseline.groups
-                    if (b.method, b.expert_kind) == (g.method, g.expert_kind)
-                ),
-                None,
-            )
-            mine = None if g.final_return is None else g.final_return.mean
-            theirs = None if base is None or base.final_return is None else base.final_return.mean
-            c = None if base is None else compare(g.group, _values(g), base.group, _values(base))
-            change = "-" if c is None else _fmt(c.difference.value) + _ci(c.difference.ci95)
-            p = "-" if c is None or c.welch is None else f"{c.welch.p:.3f}"
-            done = g.finished == g.seeds
-            after = _verdicts(baseline, g) if done else {}
-            cells = [
-                (before[k] if after.get(k) == before[k] else f"{before[k]} -> {after[k]}")
-                if done
-                else "(unfinished)"
-                for k in CLAIM_IDS
-            ]
-            lines.append(
-                f"| {factor.what} | {g.group} | {g.finished}/{g.seeds} | {_fmt(mine)} "
-                f"| {_fmt(theirs)} | {change} | {p} | {g.seeds_collapsed}/{g.finished} | "
-                + " | ".join(cells)
-                + " |"
-            )
-    return "\n".join(lines) + "\n"
+    return ablation(
+        ENV,
+        baseline,
+        "`mountaincar-protocol-native` (the paper's budgets, 12 seeds x 25 remaps)",
+        f"a sweep at the paper's budgets, {SCREEN['seeds']} seeds x {SCREEN['remaps']} remaps "
+        f"(screening), references from {REFERENCE_EPISODES} episodes",
+        CLAIM_IDS,
+        runs,
+    )
+
+
+def write(baseline: SweepSummary) -> str:
+    """ablation.json (read by experiments/reproduce.py) and REPORT.md beside the sweeps."""
+    result = ablation_now(baseline)
+    write_atomic(ROOT / "ablation.json", result.model_dump_json(indent=1) + "\n")
+    text = "\n".join(render_ablation(result)).lstrip("\n") + "\n"
+    write_atomic(ROOT / "REPORT.md", text)
+    return text
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -200,10 +149,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"== {factor.name}: {factor.what}", flush=True)
             run_sweep(sweep_config(factor), ROOT / factor.name, workers=args.workers)
             print(f"== {factor.name} done in {time.monotonic() - start:.0f} s", flush=True)
-            (ROOT / "REPORT.md").write_text(report(baseline))
-    text = report(baseline)
-    (ROOT / "REPORT.md").write_text(text)
-    print(text)
+            write(baseline)
+    print(write(baseline))
     return 0
 
 

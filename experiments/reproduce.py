@@ -30,6 +30,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # table_variants beside this file
 
+from ilpo.paper.ablation import Ablation
 from ilpo.paper.claims import (
     CLAIMS,
     PROTOCOLS,
@@ -70,6 +71,14 @@ RESULTS = ROOT / "experiments" / "results"
 REPORT = ROOT / "REPRODUCTION.md"
 TABLES = "tables"
 REPORT_ORDER = ("paper", "quick")
+ABLATION = RESULTS / "fidelity" / "ablation.json"
+"""The factor ablation's rows, written by ``experiments/fidelity.py``."""
+
+
+def read_ablation(path: Path = ABLATION) -> Ablation | None:
+    return Ablation.model_validate_json(path.read_text()) if path.exists() else None
+
+
 """Protocols the report looks in, best first."""
 LEGACY_DIRS = {("paper", "MountainCar-v0"): "mountaincar-protocol"}
 """Sweeps committed before this runner, reused when their config is the protocol's."""
@@ -241,6 +250,7 @@ def build(
         sweeps=list(refs.values()),
         tables=tables,
         table_reasons=table_reasons(tables),
+        ablation=read_ablation(),
     )
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from pydantic import Field
 
+from ilpo.paper.ablation import Ablation, render_ablation
 from ilpo.paper.checks import Check, Verdict, _fmt, _Frozen, method_label
 from ilpo.paper.figures import Reference, band_chart, group_series
 from ilpo.paper.tables import PAPER_TABLE1, PAPER_TABLE2
@@ -127,6 +128,8 @@ class Reproduction(_Frozen):
     paper_table2: list[tuple[str, str, int]] = Field(
         default_factory=lambda: [(e, x, k) for (e, x), k in PAPER_TABLE2.items()]
     )
+    ablation: Ablation | None = None
+    """The factor ablation (``experiments/fidelity.py``), when it has been run."""
 
 
 def read_reproduction(path: Path = REPRODUCTION_JSON) -> Reproduction:
@@ -281,6 +284,8 @@ def render_markdown(rep: Reproduction) -> str:
                 "80% power): " + "; ".join(c.detectable) + ".",
             ]
     out += _tables_markdown(rep)
+    if rep.ablation is not None:
+        out += render_ablation(rep.ablation)
     return "\n".join(out) + "\n"
 
 

@@ -1,0 +1,106 @@
+"""The factor ablation (issue 27) as data: what one difference from the paper's likely setup
+does to a group's final return and to the claims that read it.
+
+Each factor is a sweep over the groups it touches; the baseline is a sweep of the same
+environment at the same budgets. A row compares one factor group with the baseline group of
+the same method and expert kind (``ilpo.stats.compare``: the difference of mean final returns
+over seeds, its stratified bootstrap interval and Welch's test) and judges the claims again
+with that one group in place of the baseline's. ``experiments/fidelity.py`` writes
+``Ablation`` as JSON (computed by ``ilpo.paper.factors``); REPRODUCTION.md and the Paper page
+show it.
+"""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from ilpo.paper.checks import Verdict, _Frozen
+from ilpo.stats import Estimate
+from ilpo.sweeps.aggregation import SweepSummary
+
+
+class FactorRun(_Frozen):
+    """One factor: its name, its setting as the CLI writes it, its sweep (None: not run)."""
+
+    name: str
+    setting: str
+    sweep: SweepSummary | None = None
+
+
+class AblationRow(_Frozen):
+    factor: str
+    setting: str
+    group: str
+    """The factor sweep's group (method-expert label)."""
+    finished: int
+    seeds: int
+    final_return: float | None = None
+    """Mean over the finished seeds (each seed the mean of its remaps)."""
+    baseline_return: float | None = None
+    change: Estimate | None = None
+    """mean(factor) - mean(baseline) with its 95 % stratified bootstrap interval."""
+    welch_p: float | None = None
+    seeds_collapsed: int = 0
+    verdicts: dict[str, Verdict] = Field(default_factory=dict)
+    """Claim id -> its verdict with this group in place of the baseline's (finished groups)."""
+
+
+class Ablation(_Frozen):
+    env: str
+    baseline: str
+    """What the baseline is (its sweep and protocol)."""
+    screening: str
+    """The factor sweeps' protocol."""
+    claims: list[str]
+    baseline_verdicts: dict[str, Verdict]
+    factors: list[FactorRun]
+    rows: list[AblationRow]
+
+
+def _signed(x: float | None) -> str:
+    return "–" if x is None else f"{x:+.1f}"
+
+
+def render_ablation(a: Ablation) -> list[str]:
+    """The ablation's section of REPRODUCTION.md (Markdown lines)."""
+    out = [
+        "",
+        f"## Factor ablation: what each difference from the paper's setup does ({a.env})",
+        "",
+        f"Baseline: {a.baseline}. Each factor: {a.screening}. Change: mean(factor) - "
+        "mean(baseline) over seeds with its 95 % stratified bootstrap interval and Welch's p; "
+        "the claims judged again with that one group in place of the baseline's. Baseline "
+        "verdicts: " + ", ".join(f"{k} {v}" for k, v in a.baseline_verdicts.items()) + ".",
+        "",
+        "| factor | group | seeds done | final return | baseline | change [95 %] | Welch p "
+        "| seeds collapsed | " + " | ".join(a.claims) + " |",
+        "|---|---|---|---|---|---|---|---|" + "---|" * len(a.claims),
+    ]
+    ran = {r.factor for r in a.rows}
+    for f in a.factors:
+        if f.name not in ran:
+            out.append(f"| `{f.setting}` | not run yet |" + " |" * (6 + len(a.claims)))
+    for r in a.rows:
+        change = "–"
+        if r.change is not None:
+            ci = r.change.ci95
+            change = _signed(r.change.value) + (
+                "" if ci is None else f" [{ci[0]:+.1f}, {ci[1]:+.1f}]"
+            )
+        cells = []
+        for k in a.claims:
+            after, before = r.verdicts.get(k), a.baseline_verdicts[k]
+            cells.append(
+                "(unfinished)"
+                if after is None
+                else before
+                if after == before
+                else f"{before} → **{after}**"
+            )
+        p = "–" if r.welch_p is None else f"{r.welch_p:.3f}"
+        out.append(
+            f"| `{r.setting}` | {r.group} | {r.finished}/{r.seeds} | {_signed(r.final_return)} "
+            f"| {_signed(r.baseline_return)} | {change} | {p} "
+            f"| {r.seeds_collapsed} of {r.finished} | " + " | ".join(cells) + " |"
+        )
+    return out

@@ -1,0 +1,79 @@
+"""The factor ablation's rows computed from the sweeps (``ilpo.paper.ablation`` is the data
+and its Markdown; this module judges the claims, which the report must not import)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from ilpo.paper.ablation import Ablation, AblationRow, FactorRun
+from ilpo.paper.checks import Verdict
+from ilpo.paper.claims import CLAIMS, Evidence, judge
+from ilpo.stats import compare
+from ilpo.sweeps.aggregation import GroupAggregate, SweepSummary
+
+
+def _values(g: GroupAggregate) -> list[float]:
+    return [] if g.returns is None else list(g.returns.values)
+
+
+def verdicts(
+    env: str, baseline: SweepSummary, claims: Sequence[str], replace: GroupAggregate | None = None
+) -> dict[str, Verdict]:
+    """The claims' verdicts on the baseline, with ``replace`` in place of its group."""
+    groups = list(baseline.groups)
+    if replace is not None:
+        key = (replace.method, replace.expert_kind)
+        groups = [replace if (g.method, g.expert_kind) == key else g for g in groups]
+    evidence = Evidence({env: baseline.model_copy(update={"groups": groups})})
+    return {c.id: judge(c, evidence).verdict for c in CLAIMS if c.id in claims}
+
+
+def ablation(
+    env: str,
+    baseline: SweepSummary,
+    baseline_label: str,
+    screening: str,
+    claims: Sequence[str],
+    factors: Sequence[FactorRun],
+) -> Ablation:
+    rows = []
+    for factor in factors:
+        for g in [] if factor.sweep is None else factor.sweep.groups:
+            base = next(
+                (
+                    b
+                    for b in baseline.groups
+                    if (b.method, b.expert_kind) == (g.method, g.expert_kind)
+                ),
+                None,
+            )
+            c = None if base is None else compare(g.group, _values(g), base.group, _values(base))
+            done = g.finished == g.seeds
+            rows.append(
+                AblationRow(
+                    factor=factor.name,
+                    setting=factor.setting,
+                    group=g.group,
+                    finished=g.finished,
+                    seeds=g.seeds,
+                    final_return=None if g.final_return is None else g.final_return.mean,
+                    baseline_return=(
+                        None
+                        if base is None or base.final_return is None
+                        else base.final_return.mean
+                    ),
+                    change=None if c is None else c.difference,
+                    welch_p=None if c is None or c.welch is None else c.welch.p,
+                    seeds_collapsed=g.seeds_collapsed,
+                    verdicts=verdicts(env, baseline, claims, g) if done else {},
+                )
+            )
+    return Ablation(
+        env=env,
+        baseline=baseline_label,
+        screening=screening,
+        claims=list(claims),
+        baseline_verdicts=verdicts(env, baseline, claims),
+        factors=[f.model_copy(update={"sweep": None}) for f in factors],
+        rows=rows,
+    )

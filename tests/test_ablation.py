@@ -1,0 +1,64 @@
+"""The factor ablation (issue 27): a factor group swapped into the baseline changes the
+claims' verdicts exactly as judging that evidence directly does, the change in return is
+``ilpo.stats.compare``'s, and REPRODUCTION.md shows the rows."""
+
+from __future__ import annotations
+
+from test_claims import MC, summary_of, verdict
+
+from ilpo.paper.ablation import FactorRun, render_ablation
+from ilpo.paper.factors import ablation
+from ilpo.paper.report import Reproduction, render_markdown
+from ilpo.stats import compare
+from ilpo.sweeps.config import SweepConfig
+
+BASE = {
+    "ilpo-deterministic": [-200.0] * 10 + [-180.0, -190.0],
+    "ilpo-mp-deterministic": [-185.0, -200.0, -175.0, -200.0],
+}
+COLLAPSED = {"ilpo-deterministic": 9}
+FACTOR = SweepConfig(env="MountainCar-v0", methods=["ilpo-mp"], experts=["deterministic"], seeds=6)
+BETTER = [-150.0, -140.0, -160.0, -145.0, -155.0, -150.0]
+
+
+def test_a_factor_group_in_place_of_the_baselines_changes_the_verdict() -> None:
+    baseline = summary_of(MC, BASE, COLLAPSED)
+    factor = summary_of(FACTOR, {"ilpo-mp-deterministic": BETTER})
+    two = summary_of(FACTOR, {"ilpo-mp-deterministic": BETTER[:2]})
+    pending = two.model_copy(  # 2 of its 6 seeds done
+        update={"groups": [g.model_copy(update={"seeds": 6}) for g in two.groups]}
+    )
+    result = ablation(
+        "MountainCar-v0",
+        baseline,
+        "the baseline",
+        "screening",
+        ["C2"],
+        [
+            FactorRun(name="std-prior", setting="--prior-features standardized", sweep=factor),
+            FactorRun(name="half", setting="--observation expert", sweep=pending),
+            FactorRun(name="later", setting="--remap.protocol original"),
+        ],
+    )
+    # the baseline's verdict is judge's on the baseline; the row's, judge's on the swap
+    assert result.baseline_verdicts == {"C2": verdict("C2", {"MountainCar-v0": baseline}).verdict}
+    assert result.baseline_verdicts["C2"] == "partly"
+    swapped = summary_of(MC, {**BASE, "ilpo-mp-deterministic": BETTER}, COLLAPSED)
+    row, unfinished = result.rows
+    assert row.verdicts == {"C2": verdict("C2", {"MountainCar-v0": swapped}).verdict}
+    assert row.verdicts["C2"] == "reproduced"
+    assert unfinished.finished == 2 and unfinished.verdicts == {}  # not judged before it ends
+    # the change is the difference of seed-level means with compare's interval and Welch p
+    want = compare("a", BETTER, "b", BASE["ilpo-mp-deterministic"])
+    assert want is not None and want.welch is not None
+    assert row.change == want.difference and row.welch_p == want.welch.p
+    assert row.final_return == sum(BETTER) / 6 and row.baseline_return == -190.0
+    # Markdown: one row per group, the unrun factor named, the verdict change shown
+    lines = render_ablation(result)
+    assert any("`--remap.protocol original` | not run yet" in line for line in lines)
+    (line,) = [x for x in lines if x.startswith("| `--prior-features standardized`")]
+    assert "| 6/6 |" in line and "partly → **reproduced**" in line
+    assert f"{want.difference.value:+.1f}" in line
+    rep = Reproduction(command="test", protocols={}, claims=[], ablation=result)
+    assert "## Factor ablation" in render_markdown(rep)
+    assert "## Factor ablation" not in render_markdown(rep.model_copy(update={"ablation": None}))
