@@ -13,4 +13,4 @@ export ILPO_TEST_REQUIRE_SERVICES=1
 # the Ray tests share one worker (tests/conftest.py). `-n 0` as an argument runs serially.
 workers=$(nproc)
 ((workers > 4)) && workers=4
-exec .venv/bin/python -m pytest -n "$workers" --dist loadgroup "$@"
+exec .venv/bin/python -m pytest -n "$workers" --dist loadgroup --no-loadscope-reorder "$@"

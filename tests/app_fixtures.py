@@ -13,6 +13,7 @@ sys.path). Holds:
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import json
 import os
@@ -358,3 +359,31 @@ def read_sse(text: str) -> list[tuple[str, Any]]:
         if name:
             out.append((name, json.loads(data) if data else None))
     return out
+
+
+def check_buckets(
+    got: Mapping[str, Any],
+    points: list[tuple[int, float]],
+    max_points: int,
+    after: int = -(2**62),
+) -> None:
+    """A downsampled read of ``points`` (the series' points inside the read's range, in
+    arrival order) partitions (after, last step] into consecutive buckets (prev step, step],
+    each reporting exactly the last value, min and max of its own points."""
+    ordered = sorted(points, key=lambda p: p[0])  # stable: equal steps keep arrival order
+    steps = [s for s, _ in ordered]
+    assert got["downsampled"] is True
+    assert got["count"] == len(points)
+    assert len(got["steps"]) <= max_points
+    prev = after
+    for step, value, vmin, vmax in zip(
+        got["steps"], got["values"], got["min"], got["max"], strict=True
+    ):
+        bucket = [
+            v
+            for _, v in ordered[bisect.bisect_right(steps, prev) : bisect.bisect_right(steps, step)]
+        ]
+        assert bucket, (prev, step)
+        assert (value, vmin, vmax) == (bucket[-1], min(bucket), max(bucket))
+        prev = step
+    assert prev == steps[-1]

@@ -56,9 +56,37 @@ def browser(_chromium: Any) -> Any:
     return reset(_chromium)
 
 
+# Modules whose tests share an expensive module fixture (a server that trains runs, a real
+# PostgreSQL, a browser session's pages) or hold the suite's longest tests: scheduled first so
+# the two workers finish together, not one waiting on the last long module.
+_FIRST = (
+    "test_browser",
+    "test_types",
+    "test_app_ray",
+    "test_app_postgres",
+    "test_app_faults",
+    "test_app_trust",
+    "test_learning",
+    "test_native",
+)
+
+
+def _module(item: pytest.Item) -> str:
+    return item.nodeid.split("::", 1)[0]
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    # Under pytest-xdist (scripts/test.sh runs one worker per core) the Ray tests share one
-    # worker: two local Ray instances at once would contend for the machine's two cores.
+    # Under pytest-xdist (scripts/test.sh: one worker per core, --dist loadgroup) every module
+    # is one work unit, so a module-scoped fixture (a server, its trained runs) is built once,
+    # not once per worker that happens to receive one of its tests. The Ray tests share one
+    # unit: two local Ray instances at once would contend for the machine's two cores.
     for item in items:
-        if item.get_closest_marker("ray"):
-            item.add_marker(pytest.mark.xdist_group("ray"))
+        if item.get_closest_marker("xdist_group") is None:
+            group = "ray" if item.get_closest_marker("ray") else _module(item)
+            item.add_marker(pytest.mark.xdist_group(group))
+    stem = [Path(_module(item)).stem for item in items]
+    rank = {
+        id(item): next((i for i, p in enumerate(_FIRST) if s.startswith(p)), len(_FIRST))
+        for item, s in zip(items, stem, strict=True)
+    }
+    items.sort(key=lambda item: rank[id(item)])  # stable: collection order within a rank

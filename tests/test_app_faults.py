@@ -158,7 +158,7 @@ def test_server_restart_after_the_worker_died_marks_it_crashed(
     assert done["metric_points"] >= 5
 
 
-def test_sixteen_submissions_all_finish_bounded(
+def test_eight_concurrent_submissions_all_finish_bounded(
     servers: Callable[..., Server], tmp_path: Path
 ) -> None:
     # given a server running at most 3 workers (each starts its steps once 2 have started:
@@ -166,7 +166,7 @@ def test_sixteen_submissions_all_finish_bounded(
     marks = tmp_path / "marks"
     env = {"FAKE_MARKS": str(marks), "FAKE_PEERS": "2"}
     server = servers(max_workers=3, fake=True, env=env).start()
-    # when 16 runs are submitted at once
+    # when 8 runs are submitted at once (more than twice the limit: some must queue)
     ids: list[int] = []
     lock = threading.Lock()
 
@@ -175,17 +175,17 @@ def test_sixteen_submissions_all_finish_bounded(
         with lock:
             ids.append(run["id"])
 
-    threads = [threading.Thread(target=submit, args=(i,)) for i in range(16)]
+    threads = [threading.Thread(target=submit, args=(i,)) for i in range(8)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    assert len(set(ids)) == 16
+    assert len(set(ids)) == 8
     # then all finish
     done = [
         server.wait(i, ("succeeded", "failed", "crashed", "cancelled"), timeout=90) for i in ids
     ]
-    assert [d["status"] for d in done] == ["succeeded"] * 16
+    assert [d["status"] for d in done] == ["succeeded"] * 8
 
     # and at most 3 ever ran together: by the server's records and by the workers' own clocks
     def max_overlap(intervals: list[tuple[float, float]]) -> int:
@@ -197,9 +197,9 @@ def test_sixteen_submissions_all_finish_bounded(
         return best
 
     assert max_overlap([(d["started_at"], d["finished_at"]) for d in done]) <= 3
-    assert len(list(marks.glob("*.start"))) == 16
+    assert len(list(marks.glob("*.start"))) == 8
     worker_clock = [tuple(json.loads(p.read_text())) for p in marks.glob("*.json")]
-    assert len(worker_clock) == 16
+    assert len(worker_clock) == 8
     assert 2 <= max_overlap(worker_clock) <= 3  # parallel, and bounded
 
 

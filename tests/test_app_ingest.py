@@ -14,6 +14,7 @@ from app_fixtures import *  # noqa: F403
 from app_fixtures import (
     MINIMAL_RUN,
     FakeExecutor,
+    check_buckets,
     ingest,
     make_settings,
     started,
@@ -145,21 +146,21 @@ def test_raw_reads_with_after_before_and_globs(client: TestClient, executor: Fak
 
 
 def test_downsampled_reads_are_exact_per_bucket(client: TestClient, executor: FakeExecutor) -> None:
-    # given a 30,000-point series sent in uneven batches
+    # given a 10,000-point series sent in uneven batches
     run_id, token = running(client, executor)
     rng = random.Random(0)
-    series = [(s * 3, rng.uniform(-1, 1)) for s in range(30_000)]
+    series = [(s * 3, rng.uniform(-1, 1)) for s in range(10_000)]
     i, seq = 0, 0
     while i < len(series):
-        n = rng.randint(1, 4000)
+        n = rng.randint(1, 1500)
         seq += 1
         chunk = [{"step": s, "metrics": {"x": v}} for s, v in series[i : i + n]]
         ingest(client, run_id, token, {"seq": seq, "points": chunk})
         i += n
     # when read with several ranges and resolutions, then every bucket is exact
     for after, before, max_points in [
-        (None, None, 1000), (None, None, 37), (1234, None, 500), (-5, 45_001, 250),
-        (60_000, 60_500, 100), (89_000, None, 20),
+        (None, None, 1000), (None, None, 37), (1234, None, 500), (-5, 15_001, 250),
+        (20_000, 20_500, 100), (29_000, None, 20),
     ]:  # fmt: skip
         params: dict[str, Any] = {"keys": "x", "max_points": max_points}
         if after is not None:
@@ -175,19 +176,8 @@ def test_downsampled_reads_are_exact_per_bucket(client: TestClient, executor: Fa
             continue
         # buckets partition the range into consecutive step intervals (prev step, step]:
         # each reports exactly the last value, min and max of its own points
-        assert got["downsampled"] is True
         assert max_points // 3 <= len(got["steps"]) <= max_points, len(got["steps"])
-        assert got["count"] == n_inside
-        inside = [(s, v) for s, v in series if lo < s <= hi]
-        assert got["steps"][-1] == inside[-1][0]
-        prev = lo
-        for step, value, vmin, vmax in zip(
-            got["steps"], got["values"], got["min"], got["max"], strict=True
-        ):
-            bucket = [v for s, v in inside if prev < s <= step]
-            assert bucket, (prev, step)
-            assert (value, vmin, vmax) == (bucket[-1], min(bucket), max(bucket))
-            prev = step
+        check_buckets(got, [(s, v) for s, v in series if lo < s <= hi], max_points, lo)
 
 
 def test_rollup_blocks_equal_their_points() -> None:

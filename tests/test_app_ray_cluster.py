@@ -24,8 +24,10 @@ from app_fixtures import MINIMAL_RUN, REPO, TESTS, Server, free_port, missing_se
 
 pytest.importorskip("ray")
 
-# ~75 s on a loaded 2-core machine (ray start alone ~25 s): over the default suite's budget.
-pytestmark = pytest.mark.ray
+# ~27 s on an idle 2-core machine, ~75 s on a loaded one (ray start alone ~25 s): over the
+# default suite's budget, so `-m slow` (docs/service.md); tests/test_app_ray.py keeps a real
+# Ray run in the default suite, tests/test_app_faults.py the adoption after a restart.
+pytestmark = [pytest.mark.ray, pytest.mark.slow]
 
 
 def _ray_cli() -> str | None:

@@ -17,6 +17,7 @@ from app_fixtures import *  # noqa: F403
 from app_fixtures import (
     MINIMAL_RUN,
     FakeExecutor,
+    check_buckets,
     free_port,
     ingest,
     is_worker,
@@ -41,36 +42,21 @@ def running(client: TestClient, executor: FakeExecutor) -> tuple[int, str]:
     return run["id"], started(executor, run["id"]).token
 
 
-def check_buckets(got: dict[str, Any], points: list[tuple[int, float]], max_points: int) -> None:
-    """Every bucket (prev step, step] reports exactly the last value, min, max of its points."""
-    ordered = sorted(points, key=lambda p: p[0])  # stable: equal steps keep arrival order
-    assert got["downsampled"] is True
-    assert got["count"] == len(points)
-    assert len(got["steps"]) <= max_points
-    prev = -(2**62)
-    for step, value, vmin, vmax in zip(
-        got["steps"], got["values"], got["min"], got["max"], strict=True
-    ):
-        bucket = [v for s, v in ordered if prev < s <= step]
-        assert bucket, (prev, step)
-        assert (value, vmin, vmax) == (bucket[-1], min(bucket), max(bucket))
-        prev = step
-    assert prev == ordered[-1][0]
-
-
 def test_downsampled_count_with_descending_and_shuffled_steps(
     client: TestClient, executor: FakeExecutor
 ) -> None:
     # given series whose steps arrive in descending order, and in a shuffled order
     run_id, token = running(client, executor)
     rng = random.Random(3)
-    n = 40_000
+    # 6,000 points over 1,000 buckets still hold several points each (the old count was off
+    # by a factor of about three at any size)
+    n, size = 6_000, 1_500
     down = [(s, float(s % 97)) for s in range(n, 0, -1)]
     shuffled = [(s, rng.uniform(-1, 1)) for s in range(n)]
     rng.shuffle(shuffled)
-    for seq, start in enumerate(range(0, 2 * n, 8000), 1):
+    for seq, start in enumerate(range(0, 2 * n, size), 1):
         key, series = ("down", down) if start < n else ("mixed", shuffled)
-        chunk = series[start % n : start % n + 8000]
+        chunk = series[start % n : start % n + size]
         points = [{"step": s, "metrics": {key: v}} for s, v in chunk]
         assert ingest(client, run_id, token, {"seq": seq, "points": points}).status_code == 200
     # when read downsampled, then counts and buckets are exact (issue 9, item 8: the

@@ -722,6 +722,8 @@ class _BiDiFirefox:
 FIREFOX = shutil.which("firefox-esr") or shutil.which("firefox")
 
 
+# The Chromium test's assertions again in a second engine: `-m slow` (12 s idle, 40 s loaded).
+@pytest.mark.slow
 @pytest.mark.skipif(
     FIREFOX is None, reason="Firefox is not installed (optional: apt-get install firefox-esr)"
 )

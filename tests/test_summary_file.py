@@ -45,10 +45,11 @@ def test_a_writer_killed_mid_write_leaves_the_old_file_or_none(tmp_path: Path, o
         f"""
         import resource, signal, sys
         from pathlib import Path
-        from ilpo.running.pipeline import write_summary
+        from ilpo.summary import RunSummary, write_summary_file  # the writer, without torch
+        summary = RunSummary(**{_summary(20_000)!r})
         signal.signal(signal.SIGXFSZ, signal.SIG_DFL)
         resource.setrlimit(resource.RLIMIT_FSIZE, ({limit}, {limit}))
-        write_summary({_summary(20_000)!r}, Path(sys.argv[1]))
+        write_summary_file(summary, Path(sys.argv[1]))
         """
     )
     proc = subprocess.run(
