@@ -44,8 +44,10 @@ def paddle_spaces(pixels: bool, frame_stack: int) -> tuple[spaces.Discrete, spac
     return spaces.Discrete(3), spaces.Box(-1.0, 1.0, (6,), np.float32)
 
 
-class PongEnv(gym.Env):
-    """Agent paddle on the left (x = -0.9), scripted opponent on the right (x = +0.9)."""
+class PaddleEnv(gym.Env):
+    """What both Pongs share: their spaces, the paddle-speed noise of the stochastic variants
+    and the pixel view's stack of frames. A subclass keeps the state and draws it
+    (``_vector``, ``render_frame``)."""
 
     # gymnasium annotates Env.metadata as an instance variable; it is the class's
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}  # type: ignore[misc]
@@ -63,8 +65,44 @@ class PongEnv(gym.Env):
         self.paddle_noise = paddle_noise
         """Uniform relative noise on the own paddle's speed per step (the stochastic variant)."""
         self.render_mode = render_mode
-        self._state = np.zeros(8, dtype=np.float64)  # own, opp, bx, by, pbx, pby, vx, vy
         self._frames: list[np.ndarray] = []  # the last frame_stack frames, oldest first
+
+    def _vector(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def render_frame(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _speed_factor(self) -> float:
+        """This step's factor on the own paddle's speed (one draw, only when noisy)."""
+        if not self.paddle_noise:
+            return 1.0
+        return 1.0 + float(self.np_random.uniform(-self.paddle_noise, self.paddle_noise))
+
+    def _first_frames(self) -> None:
+        if self.pixels:  # the stack starts as copies of the first frame
+            self._frames = [self.render_frame()] * self.frame_stack
+
+    def _next_frame(self) -> None:
+        if self.pixels:
+            self._frames = [*self._frames[1:], self.render_frame()]
+
+    def _observation(self) -> np.ndarray:
+        return np.concatenate(self._frames, axis=2) if self.pixels else self._vector()
+
+
+class PongEnv(PaddleEnv):
+    """Agent paddle on the left (x = -0.9), scripted opponent on the right (x = +0.9)."""
+
+    def __init__(
+        self,
+        pixels: bool = False,
+        render_mode: str | None = None,
+        paddle_noise: float = 0.0,
+        frame_stack: int = FRAME_STACK,
+    ) -> None:
+        super().__init__(pixels, render_mode, paddle_noise, frame_stack)
+        self._state = np.zeros(8, dtype=np.float64)  # own, opp, bx, by, pbx, pby, vx, vy
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -74,15 +112,12 @@ class PongEnv(gym.Env):
         vx, vy = direction * BALL_SPEED * np.cos(angle), BALL_SPEED * np.sin(angle)
         by = rng.uniform(-0.5, 0.5)
         self._state[:] = (0.0, 0.0, 0.0, by, 0.0, by, vx, vy)
-        if self.pixels:  # the stack starts as copies of the first frame
-            self._frames = [self.render_frame()] * self.frame_stack
+        self._first_frames()
         return self._observation(), {}
 
     def step(self, action):
         assert self.action_space.contains(action), f"{action!r} invalid"
-        move = (0.0, PADDLE_SPEED, -PADDLE_SPEED)[int(action)]
-        if self.paddle_noise:
-            move *= 1.0 + self.np_random.uniform(-self.paddle_noise, self.paddle_noise)
+        move = (0.0, PADDLE_SPEED, -PADDLE_SPEED)[int(action)] * self._speed_factor()
         reward = 0.0
         terminated = False
         s = self._state
@@ -114,15 +149,11 @@ class PongEnv(gym.Env):
             if terminated:
                 break
         np.clip(s[2:6], -1.0, 1.0, out=s[2:6])
-        if self.pixels:
-            self._frames = [*self._frames[1:], self.render_frame()]
+        self._next_frame()
         return self._observation(), reward, terminated, False, {}
 
     def _vector(self) -> np.ndarray:
         return self._state[:6].astype(np.float32)
-
-    def _observation(self) -> np.ndarray:
-        return np.concatenate(self._frames, axis=2) if self.pixels else self._vector()
 
     def render_frame(self) -> np.ndarray:
         """The current state as one 64x64x1 uint8 image: paddles and ball in white on black.

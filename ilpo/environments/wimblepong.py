@@ -44,12 +44,11 @@ once per step, drawn before the frames from the environment's generator.
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 
-from ilpo.environments.pong import IMAGE_SIZE, paddle_spaces
+from ilpo.environments.pong import IMAGE_SIZE, PaddleEnv
 
 WIDTH = HEIGHT = 200
 PADDLE_W, PADDLE_H = 5.0, 20.0
@@ -181,11 +180,8 @@ def observe_one(s: list[float]) -> np.ndarray:
     )
 
 
-class WimblepongEnv(gym.Env):
+class WimblepongEnv(PaddleEnv):
     """The agent plays the left paddle against the scripted opponent (see the module docstring)."""
-
-    # gymnasium declares metadata on instances; a class-level dict is how its envs set it
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}  # type: ignore[misc]
 
     def __init__(
         self,
@@ -194,27 +190,19 @@ class WimblepongEnv(gym.Env):
         paddle_noise: float = 0.0,
         frame_stack: int = FRAME_STACK,
     ) -> None:
-        self.action_space, self.observation_space = paddle_spaces(pixels, frame_stack)
-        self.pixels = pixels
-        self.frame_stack = frame_stack
-        self.paddle_noise = paddle_noise
-        self.render_mode = render_mode
+        super().__init__(pixels, render_mode, paddle_noise, frame_stack)
         self.state: list[float] = [0.0] * STATE_SIZE
-        self._frames: list[np.ndarray] = []
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self.state = initial_state(self.np_random).tolist()
-        if self.pixels:  # the stack starts as copies of the first frame
-            self._frames = [self.render_frame()] * self.frame_stack
+        self._first_frames()
         return self._observation(), {}
 
     def step(self, action):
         if action not in (0, 1, 2):
             raise ValueError(f"{action!r} invalid: actions are 0 stay, 1 up, 2 down")
-        speed = PADDLE_SPEED
-        if self.paddle_noise:
-            speed *= 1.0 + self.np_random.uniform(-self.paddle_noise, self.paddle_noise)
+        speed = PADDLE_SPEED * self._speed_factor()
         move = (0.0, -speed, speed)[int(action)]  # stay, up, down
         reward = 0.0
         for _ in range(FRAME_SKIP):
@@ -222,13 +210,10 @@ class WimblepongEnv(gym.Env):
             reward = frame(self.state, move, noise)
             if reward:
                 break
-        if self.pixels:
-            self._frames = [*self._frames[1:], self.render_frame()]
+        self._next_frame()
         return self._observation(), reward, bool(reward), False, {}
 
-    def _observation(self) -> np.ndarray:
-        if self.pixels:
-            return np.concatenate(self._frames, axis=2)
+    def _vector(self) -> np.ndarray:
         return observe_one(self.state)
 
     def render_frame(self) -> np.ndarray:
