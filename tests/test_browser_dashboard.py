@@ -180,7 +180,13 @@ def _wait_done(api: httpx.Client, ids: list[int], timeout: float = 240) -> None:
 
 @pytest.fixture(scope="module")
 def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
-    with _serve(tmp_path_factory.mktemp("dash")) as url:
+    # Runs start through the gate (tests/gated_pipeline.py), open unless a test closes it:
+    # runs that only need to hold the worker slots then wait without using the CPU.
+    root = tmp_path_factory.mktemp("dash")
+    gate = root / "gate"
+    gate.touch()
+    env = {"ILPO_STUDIO_PIPELINE": "gated_pipeline:gated_pipeline", "ILPO_TEST_GATE": str(gate)}
+    with _serve(root, env_extra=env) as url:
         api = httpx.Client(base_url=url, timeout=30)
         ids = {}
         ids["a"] = api.post(
@@ -197,7 +203,7 @@ def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]
         ids["paper"] = _paper_run(url)
         ids["acrobot"] = _random_level_run(url)
         _wait_done(api, [ids["a"], ids["b"], ids["c"], ids["mc"]])
-        yield {"url": url, "api": api, "ids": ids}
+        yield {"url": url, "api": api, "ids": ids, "gate": gate}
 
 
 @pytest.fixture
@@ -562,6 +568,7 @@ def test_analysis_lane_form_link_and_table1_reasons(page: Page, studio: dict[str
     says why its values differ from the paper's."""
     p = page
     api = studio["api"]
+    studio["gate"].unlink()  # the training runs hold both slots, waiting at the gate
     busy = [
         api.post("/api/runs", json={**TINY_CONFIG, "seed": s, "latent": {"epochs": 200}}).json()[
             "id"
@@ -595,6 +602,7 @@ def test_analysis_lane_form_link_and_table1_reasons(page: Page, studio: dict[str
     finally:
         for i in busy:
             api.post(f"/api/runs/{i}/cancel")
+        studio["gate"].touch()
     p.wait(lambda: p.points("selection") >= 5, 20, "the selection curve")
     why = p.row_text(".table1-why")
     assert "Why the values differ" in why and "600 samples" in why, why
