@@ -381,6 +381,7 @@ def test_runs_table_clock_keeps_buttons_columns_names_tags(
     p = page
     api = studio["api"]
     script = p.d.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": FAST_TIMERS})
+    studio["gate"].unlink()  # the running row waits at the gate, using no CPU
     try:
         # a running row, for Cancel and the elapsed clock
         slow = api.post(
@@ -421,6 +422,7 @@ def test_runs_table_clock_keeps_buttons_columns_names_tags(
             lambda: api.get(f"/api/runs/{slow}").json()["cancel_requested"], 10, "cancel requested"
         )
     finally:
+        studio["gate"].touch()
         p.d.execute_cdp_cmd(
             "Page.removeScriptToEvaluateOnNewDocument", {"identifier": script["identifier"]}
         )
