@@ -5,12 +5,17 @@
   and plotly.js come from one versioned URL, from the browser's cache;
 - (7) leaving the Paper page frees its charts without a console error;
 - (10) a run that has collapsed offers no "Notify me on collapse", and its alert says "Mode
-  collapse" once.
+  collapse" once;
+- (5) an external run's own metrics are drawn, a panel per namespace, with no ILPO
+  placeholder or ticked phase; a panel the user adds is kept in the address;
+- (6) ILPO-MP's pre-training leads the first screen, live, until latent learning starts;
+  (10) a collapsed run's page quotes one onset step; (14) blocked notifications get a hint.
 """
 
 from __future__ import annotations
 
 import contextlib
+import re
 import threading
 import time
 from collections.abc import Iterator
@@ -235,3 +240,134 @@ def test_sweep_form_counts_runs_shows_defaults_and_asks_first(server: str, brows
     assert httpx.get(f"{server}/api/sweeps", timeout=30).json()["total"] == before
     p.set_input("sw-seeds", "1")
     p.wait(lambda: p.row_text("#sw-run-count") == "4 runs", 10, "the count follows the form")
+
+
+def _run(url: str, create: dict[str, Any], *batches: dict[str, Any]) -> tuple[int, Any]:
+    """An external run written through the ingest API; returns its id and a poster of more
+    batches (seq numbered on)."""
+    created = httpx.post(f"{url}/api/runs/external", json=create, timeout=30).json()
+    run_id = int(created["run"]["id"])
+    headers = {"Authorization": f"Bearer {created['ingest_token']}"}
+    seq = iter(range(10_000))
+
+    def post(body: dict[str, Any]) -> None:
+        resp = httpx.post(f"{url}/api/ingest/{run_id}", json={"seq": next(seq), **body},
+                          headers=headers, timeout=30)  # fmt: skip
+        assert resp.status_code == 200, resp.text
+
+    for body in batches:
+        post(body)
+    return run_id, post
+
+
+def _card_top(p: Page, card: str) -> float:
+    return float(p.js(f"return document.querySelector(\"[data-card='{card}']\")"
+                      ".getBoundingClientRect().top"))  # fmt: skip
+
+
+def test_run_page_draws_external_metrics_and_keeps_added_panels(server: str, browser: Any) -> None:
+    # issue 29 (5): train/loss and train/lr were stored, listed, and never drawn; the page
+    # showed ILPO's placeholders and ticked every phase green
+    p = Page(browser, server)
+    points = [{"step": s, "metrics": {"train/loss": 2.0 / (1 + s), "train/lr": 3e-4}}
+              for s in range(0, 50, 5)]  # fmt: skip
+    rid, post = _run(
+        server,
+        {"name": "own-script", "env": "CartPole-v1", "method": "ppo", "config": {}},
+        {"points": points},
+    )
+    p.d.get("about:blank")
+    p.d.get(f"{server}/#/runs/{rid}")
+    p.wait(lambda: p.points("ns-train") >= 20, 30, "the train/ panel drawn")
+    assert p.js("return document.querySelector('#plot-ns-train').data.map(t => t.name)") == [
+        "loss", "lr"]  # fmt: skip
+    # no ILPO placeholder, no phase checklist, nothing ticked
+    shown = p.js("return [...document.querySelectorAll('[data-card]')]"
+                 ".filter(c => !c.hidden).map(c => c.dataset.card)")  # fmt: skip
+    assert shown == ["ns-train"], shown
+    assert p.finds(".stepper .step-done") == [] and p.finds(".stepper:not([hidden]) .step") == []
+    assert "latent actions" not in p.row_text(".meta-chips")
+    # live: a new point arrives over the stream
+    post({"points": [{"step": 60, "metrics": {"train/loss": 0.01}}]})
+    p.wait(lambda: p.points("ns-train") >= 21, 15, "the live point drawn")
+    # a panel of the user's own: kept in the address, drawn again after a reload
+    p.click("[data-action='add-panel']")
+    p.click(".panel-picker input[data-key='train/lr']")
+    p.click("[data-action='add-panel-ok']")
+    p.wait(lambda: "panels=train/lr" in p.hash(), 5, "the panel in the address")
+    p.d.refresh()
+    p.wait(lambda: p.finds("[data-user] .plot[data-points='10']"), 30, "the panel after a reload")
+    assert p.row_text("[data-user] .card-title") == "train/lr"
+    assert p.js("return window.__studio.errors") == []
+
+
+def test_run_page_leads_with_pretraining_and_quotes_one_onset(
+    server: str, browser: Any, request: pytest.FixtureRequest
+) -> None:
+    # issue 29 (6): for ILPO-MP's first minutes the only live chart was the 7th card
+    p = Page(browser, server)
+    pre = [
+        {"step": s, "metrics": {"pretrain/loss_total": 1 / (1 + s), "pretrain/label_accuracy": 0.5}}
+        for s in range(0, 40, 10)
+    ]
+    rid, post = _run(
+        server,
+        {"name": "mp", "env": "CartPole-v1", "method": "ilpo-mp", "config": {"latents": 2}},
+        {"points": pre, "progress": {"phase": "pretrain", "step": 40, "total": 400}},
+    )
+    browser.set_window_size(1400, 900)
+    request.addfinalizer(lambda: browser.set_window_size(1280, 900))
+    # (14) notifications blocked in the browser's settings: a hint, not a vanished button
+    origin = server.rstrip("/")
+    p.d.execute_cdp_cmd("Browser.setPermission", {"permission": {"name": "notifications"},
+                        "setting": "denied", "origin": origin})  # fmt: skip
+    request.addfinalizer(lambda: p.d.execute_cdp_cmd("Browser.resetPermissions", {}))
+    p.d.get("about:blank")
+    p.d.get(f"{server}/#/runs/{rid}")
+    p.wait(lambda: p.points("pretrain-loss") >= 4, 30, "the pre-training chart")
+    height = p.js("return window.innerHeight")
+    top = _card_top(p, "pretrain-loss")
+    assert top + 300 < height, f"the pre-training chart starts at {top} px of {height}"
+    assert "Now: pre-training step 40 of 400" in p.row_text(".chart-now")
+    assert "blocked" in p.row_text("[data-notify='blocked']")
+    # live, then replaced by latent learning's diagnostics when it starts
+    post({"points": [{"step": 50, "metrics": {"pretrain/loss_total": 0.02}}]})
+    p.wait(lambda: p.points("pretrain-loss") >= 5, 15, "the live pre-training point")
+    latent = [{"step": s, "metrics": {"latent/unique_latents": 2.0}} for s in range(0, 30, 10)]
+    post({"points": latent, "progress": {"phase": "latent", "step": 30, "total": 300}})
+    p.wait(lambda: _card_top(p, "unique") < _card_top(p, "pretrain-loss"), 15, "latent first")
+    p.wait(lambda: p.points("unique") >= 3, 15, "latent learning's points")
+    assert not p.js("return document.querySelector('.chart-now').offsetParent")
+
+    # (10) a collapsed run's page quotes one onset step, the verdict's
+    flagged = (("unique_latents", 498), ("perplexity", 350), ("mutual_information", 520))
+    ev = [
+        {"signal": name, "rule": "r", "votes": True, "flagged": True, "value": 0.1, "since": since}
+        for name, since in flagged
+    ]
+    collapse = {
+        "state": "collapsed", "collapsed": True, "ever_collapsed": True,
+        "first_collapse_step": 350, "alarm_step": 250, "collapsed_fraction": 0.5,
+        "flagged_fraction": 0.45, "longest_streak": 502, "final_unique_latents": 1,
+        "mean_unique_latents_end": 1.0, "steps": 1000, "threshold": 1, "window": 100,
+        "verdict": "mode collapse: the latent policy used <= 1 latent action(s) per batch for"
+        " the last 502 batches (since step 498); 45% of all batches were in a collapse",
+        "evidence": ev,
+    }  # fmt: skip
+    done, _ = _run(
+        server,
+        {"name": "collapsed-done", "env": "CartPole-v1", "method": "ilpo", "config": {}},
+        {
+            "points": latent,
+            "events": [{"kind": "collapse", "message": "mode collapse at step 560"}],
+        },
+        {"result": {"final_return": 22.0, "collapse": collapse}, "final": "succeeded"},
+    )
+    p.js(f"location.hash = '#/runs/{done}'")  # the router's page change: no document reload
+    p.wait(lambda: "step 498" in p.row_text(".collapse-alert"), 30, "the alert with the onset")
+    p.wait(lambda: p.finds(".events .event"), 10, "the events")
+    # what the page shows (the evidence folded away, as it opens): every onset it quotes
+    text = p.js("return document.querySelector('.run-page').innerText")
+    onsets = set(re.findall(r"(?:since|from|collapse at|onset)\s+step (\d+)", text))
+    assert onsets == {"498"}, onsets
+    assert p.js("return window.__studio.errors") == []

@@ -5,6 +5,7 @@
 import { api } from "./api.js";
 import { ACTIVE, h, replace } from "./dom.js";
 import { kSource } from "./k-verdict.js";
+import { collapseAlertSentence, evidenceLines } from "./outcome.js";
 
 /** Shows a system notification (asks for the permission once); false when the browser has none. */
 export async function browserNotify(title, body, tag) {
@@ -26,10 +27,33 @@ export async function browserNotify(title, body, tag) {
   }
 }
 
-/** "Notify me on collapse": browsers grant the notification permission on a click, so the
- *  run page offers one while the permission is still to be asked (null otherwise). */
-export function notifyPermissionButton(onDone) {
-  if (typeof window.Notification !== "function" || window.Notification.permission !== "default") return null;
+/** What the header offers for collapse notifications: "ask" (a button: browsers grant the
+ *  permission on a click), "blocked" (a hint: the user blocked them, only the browser's site
+ *  settings can allow them again), or null (granted, no Notification API, or nothing left to
+ *  notify about: the run has collapsed). Pure: unit-tested. */
+export function notifyOffer(permission, { collapsed = false } = {}) {
+  if (collapsed || !permission) return null;
+  if (permission === "default") return "ask";
+  if (permission === "denied") return "blocked";
+  return null;
+}
+
+/** "Notify me on collapse" while the permission is still to be asked, a hint when the
+ *  browser blocks notifications (the button used to vanish without a word), null otherwise. */
+export function notifyPermissionButton(onDone, { collapsed = false } = {}) {
+  const permission = typeof window.Notification === "function" ? window.Notification.permission : null;
+  const offer = notifyOffer(permission, { collapsed });
+  if (offer === "blocked")
+    return h(
+      "span.notify-blocked.muted.small",
+      {
+        "data-notify": "blocked",
+        title:
+          "Allow notifications for this site in the browser's settings (the padlock or site icon beside the address), then reload",
+      },
+      "Collapse notifications are blocked in this browser's settings",
+    );
+  if (offer !== "ask") return null;
   return h(
     "button.btn.btn-ghost",
     {
@@ -88,13 +112,11 @@ export function modePriorLink(run, method, k) {
 /** The alert's sentence after its bold "Mode collapse": the event's message without its own
  *  leading "mode collapse" ("Mode collapse mode collapse at step 560" read it twice). */
 export function collapseAlertText(message) {
-  const text = String(message || "")
-    .replace(/^\s*mode collapse\b[:,]?\s*/i, "")
-    .trim();
-  return text ? ` ${text}` : "";
+  return collapseAlertSentence({}, message);
 }
 
-/** The alert card: the collapse message, its evidence, and the actions. */
+/** The alert card: the collapse (the verdict's onset once there is one), the evidence, the
+ *  actions. */
 export function renderCollapseAlert(el, run, alert, { onStop, k }) {
   if (!alert) {
     el.hidden = true;
@@ -102,7 +124,7 @@ export function renderCollapseAlert(el, run, alert, { onStop, k }) {
     return;
   }
   el.hidden = false;
-  const evidence = (run.summary?.collapse?.evidence || []).filter((e) => e.flagged);
+  const evidence = evidenceLines(run.summary?.collapse);
   const actions = [];
   if (ACTIVE.has(run.status) && !run.external)
     actions.push(
@@ -130,15 +152,17 @@ export function renderCollapseAlert(el, run, alert, { onStop, k }) {
   replace(
     el,
     h("strong", "Mode collapse"),
-    h("span.collapse-alert-text", collapseAlertText(alert.message)),
+    h("span.collapse-alert-text", collapseAlertSentence(run, alert.message)),
     evidence.length
       ? h(
-          "ul.collapse-evidence",
-          evidence.map((e) =>
-            h(
-              "li",
-              `${e.signal}: ${e.value === null || e.value === undefined ? "–" : Number(e.value).toPrecision(3)} (${e.rule}${e.since ? `, since step ${e.since}` : ""})`,
-            ),
+          "details.collapse-evidence",
+          h(
+            "summary",
+            `Evidence: ${evidence.length} signal${evidence.length === 1 ? "" : "s"} flagged at the end of latent learning`,
+          ),
+          h(
+            "ul",
+            evidence.map((line) => h("li", line)),
           ),
         )
       : null,

@@ -251,6 +251,7 @@ export class SeriesChart {
     if (!plotlyReady()) return;
     const keys = this.keys();
     const spec = this.spec;
+    spec.prepare?.(keys, this.ctx);
     this.map = new Map();
     this.emaState = new Map();
     if (!keys.length) {

@@ -32,6 +32,11 @@ const NAMES = {
   on_collapse: "On collapse",
   signals: "Voting signals",
   noise: "Expert noise",
+  // the collapse detector's signals (the run page's alert and verdict)
+  probe_nmi: "Probe NMI (expert actions)",
+  choice_winner_gap: "Choice–winner gap (TV)",
+  mode_separation: "Mode separation of G",
+  unique_latents: "Unique latent actions per batch",
 };
 
 /** The label of config field `path` ("latent.lr"); the schema's own title otherwise. */

@@ -2,6 +2,7 @@
 // (expert − random) with the raw return, then the collapse verdict the server computed once
 // from the whole latent phase (ilpo.summary.CollapseVerdict). Pure: no DOM, unit-tested.
 import { TERMINAL, fmtNum, fmtReturn } from "./format.js";
+import { fieldLabel } from "./labels.js";
 
 const cfg = (run) => run.config || {};
 
@@ -111,17 +112,144 @@ export function collapseState(run, live = run.live) {
   return { level: "none", text: "–", title: "", state: null };
 }
 
+/**
+ * The one collapse onset step the run page quotes: the step the verdict's own sentence names
+ * (ilpo.diagnostics.collapse.CollapseDetector.verdict). A collapsed run: the start of its
+ * current streak at the line (the unique latents' `since`) or, collapsed by a quorum of
+ * signals, the earliest `since` of the flagged voting signals; a recovered run: its first
+ * collapse (`first_collapse_step`, else `alarm_step`). Summaries without those fields: the
+ * step in the verdict's sentence. Null without a collapse. The other steps a summary holds
+ * (each signal's `since` and `first_flagged_step`, `alarm_step`) are evidence, not onsets.
+ * @param {object | null | undefined} c  `summary.collapse`
+ * @returns {number | null}
+ */
+export function collapseOnset(c) {
+  if (!c || (c.state !== "collapsed" && c.state !== "recovered")) return null;
+  const ev = c.evidence || [];
+  if (c.state === "collapsed") {
+    const unique = ev.find((e) => e.signal === "unique_latents");
+    if (unique?.flagged && Number.isFinite(unique.since)) return unique.since;
+    const since = ev
+      .filter((e) => e.signal !== "unique_latents" && e.votes && e.flagged && Number.isFinite(e.since))
+      .map((e) => e.since);
+    if (since.length) return Math.min(...since);
+  } else {
+    const first = c.first_collapse_step || c.alarm_step;
+    if (Number.isFinite(first)) return first;
+  }
+  const m = /(?:since|from) step (\d+)/.exec(c.verdict || "");
+  return m ? Number(m[1]) : null;
+}
+
+/** The collapse detector's signal identifiers, as the server's sentences name them. */
+const SIGNALS = [
+  "unique_latents",
+  "perplexity",
+  "dead_latents",
+  "mutual_information",
+  "mode_separation",
+  "choice_winner_gap",
+  "probe_nmi",
+];
+const SIGNAL_RE = new RegExp(`\\b(${SIGNALS.join("|")})\\b`, "g");
+
+/** A signal's name in words ("mutual_information" → "Mutual information"). */
+export function signalLabel(id) {
+  return fieldLabel(id);
+}
+
+/** A server sentence with the signals' identifiers in words (issue 29 item 14). */
+export function inWords(text) {
+  return String(text ?? "").replace(SIGNAL_RE, (id) => {
+    const label = signalLabel(id);
+    return label[0].toLowerCase() + label.slice(1);
+  });
+}
+
+/** The summary's collapse rows: [label, value, title]; the onset is the verdict's one step,
+ *  never `first_collapse_step` or `alarm_step` beside it (issue 29 item 10). */
+export function collapseRows(c) {
+  if (!c) return [];
+  const rows = [["Collapse", `${c.state}: ${inWords(c.verdict)}`, "the collapse verdict of the whole latent phase"]];
+  const onset = collapseOnset(c);
+  if (onset !== null)
+    rows.push([
+      "Collapse onset",
+      `step ${onset}`,
+      c.state === "recovered"
+        ? "the first collapse (it recovered after)"
+        : "the start of the collapse the run ended in",
+    ]);
+  rows.push([
+    "Batches at the line",
+    `${Math.round((c.collapsed_fraction ?? 0) * 100)}% of ${fmtNum(c.steps)}`,
+    "share of latent batches with at most the threshold of unique latent actions",
+  ]);
+  return rows;
+}
+
+/** The alert's sentence after its bold "Mode collapse": the verdict's onset once the run has
+ *  a verdict, else the live event's message (without its own "mode collapse"). */
+export function collapseAlertSentence(run, message) {
+  const c = run.summary?.collapse;
+  const onset = collapseOnset(c);
+  if (c?.state === "collapsed" && onset !== null) {
+    const share =
+      typeof c.flagged_fraction === "number"
+        ? `; ${Math.round(c.flagged_fraction * 100)}% of the latent batches were in a collapse`
+        : "";
+    return ` since step ${onset}${share} (the verdict of the whole latent phase).`;
+  }
+  const text = inWords(message)
+    .replace(/^\s*mode collapse\b[:,]?\s*/i, "")
+    .trim();
+  return text ? ` ${text}` : "";
+}
+
+/** The alert's evidence: each flagged signal with its own streak, labelled as evidence (the
+ *  onset is the verdict's, above). */
+export function evidenceLines(c) {
+  return (c?.evidence || [])
+    .filter((e) => e.flagged)
+    .map((e) => {
+      const value = e.value === null || e.value === undefined ? "–" : Number(e.value).toPrecision(3);
+      const since = Number.isFinite(e.since) ? `; evidence: flagged since step ${e.since}` : "";
+      return `${signalLabel(e.signal)} ${value} (rule ${e.rule}${since})`;
+    });
+}
+
+/** An event as the events card lists it: a collapse event is the live alarm (its step is when
+ *  the alarm fired, not the collapse's onset, which is the verdict's). */
+export function eventWords(ev) {
+  if (ev.kind === "collapse")
+    return {
+      kind: "alarm",
+      message: inWords(ev.message).replace(/^\s*mode collapse at\b/i, "alarm raised at"),
+    };
+  if (ev.kind === "recovered") return { kind: ev.kind, message: inWords(ev.message) };
+  return { kind: ev.kind, message: ev.message };
+}
+
 export function collapseRank(run) {
   const state = collapseState(run).state;
   return { collapsed: 5, uninformative: 4, recovered: 3, intermittent: 2, healthy: 1 }[state] || 0;
 }
 
 /** The run page's verdict card: outcome first, then the collapse verdict of the whole phase. */
-export function runVerdict(run, { lastUnique = null, flagged = false, alerted = false } = {}) {
+export function runVerdict(run, { lastUnique = null, flagged = false, alerted = false, ilpo = true } = {}) {
   const out = outcomeOf(run);
   const col = collapseState(run);
   const c = run.summary?.collapse;
   const cap = (t) => (t ? t[0].toUpperCase() + t.slice(1) : t);
+  if (!ilpo && out.score === null && !c) {
+    // an external run of another method: no ILPO outcome or collapse verdict to wait for
+    return {
+      level: "none",
+      head: "External run",
+      text: `${run.method ? `Method ${run.method}, logged` : "Logged"} by its own script: its metrics are drawn below, one panel per namespace. A normalized score appears if its summary reports its final, expert and random returns.`,
+      plain: true,
+    };
+  }
   if (out.score !== null) {
     const head =
       out.level === "ok"
@@ -139,10 +267,10 @@ export function runVerdict(run, { lastUnique = null, flagged = false, alerted = 
     return {
       level,
       head: `${head}: score ${fmtScore(out.score)}`,
-      text: `Return ${fmtReturn(out.ret)} against the expert's ${fmtReturn(run.summary.expert_return)} and a random policy's ${fmtReturn(run.summary.random_return)} (score 1 = expert, 0 = random).${why}${c ? ` ${cap(c.verdict)}.` : ""}`,
+      text: `Return ${fmtReturn(out.ret)} against the expert's ${fmtReturn(run.summary.expert_return)} and a random policy's ${fmtReturn(run.summary.random_return)} (score 1 = expert, 0 = random).${why}${c ? ` ${cap(verdictWords(c, why))}.` : ""}`,
     };
   }
-  if (c) return { level: col.level, head: cap(col.text), text: `${cap(c.verdict)}.` };
+  if (c) return { level: col.level, head: cap(col.text), text: `${cap(inWords(c.verdict))}.` };
   if (flagged && alerted) {
     // the red collapse alert above says it (one red box, not two: issue 29 item 10)
     return {
@@ -172,6 +300,13 @@ export function runVerdict(run, { lastUnique = null, flagged = false, alerted = 
     head: "Outcome pending",
     text: "The score (return against expert and random) and the collapse verdict appear when the run is evaluated.",
   };
+}
+
+/** The verdict's sentence in words, without a leading "mode collapse:" after "Mode collapse
+ *  explains it:" (it read "Mode collapse explains it: Mode collapse: the latent ..."). */
+function verdictWords(c, why) {
+  const text = inWords(c.verdict);
+  return /mode collapse/i.test(why) ? text.replace(/^\s*mode collapse\b[:,]?\s*/i, "") : text;
 }
 
 /** Applies an all-jobs stream `progress` message to a run; false when it does not apply. */

@@ -1,8 +1,23 @@
 // The run page's charts: what each one selects, how it is styled and what its caption says
 // (the paper figure it mirrors), and `buildCharts()` which puts one card per spec on the page.
 import { COLORS, chartCard, hline, label, SeriesChart } from "./charts.js";
+import { h } from "./dom.js";
 import { DrawQueue } from "./draw-queue.js";
 import { fmtReturn } from "./format.js";
+import {
+  chartOrder,
+  countAxis,
+  isIlpoRun,
+  keyLabel,
+  leadChart,
+  namespaceOf,
+  namespacePanels,
+  nsPanelTitle,
+  phaseNow,
+  rightAxisKeys,
+  signalAxes,
+  userPanelTitle,
+} from "./run-panels-data.js";
 
 const LOSS_LABELS = {
   "latent/loss_min": "L_min (Eq. 5)",
@@ -39,6 +54,7 @@ const zOf = (key) => Number(key.split("/").pop());
 function y2(title, range) {
   return {
     overlaying: "y",
+    tickmode: "auto", // its own ticks, not the left axis' positions (plotly 4's "sync")
     side: "right",
     showgrid: false,
     zeroline: false,
@@ -69,6 +85,28 @@ const SIGNAL_LABELS = {
   "latent/dead_latents": "dead latents",
   "latent/mode_separation": "mode separation of G",
 };
+
+const DEAD = "latent/dead_latents";
+const SEP = "latent/mode_separation";
+let signalAxis = {}; // the signals chart's axes of its last draw (signalAxes)
+
+/** The collapse signals' layout (signalAxes): whole-number ticks from 0 for the dead latents,
+ * never below 0 for the mode separation (issue 29 item 14). */
+export function signalsLayout(ctx, keys) {
+  const axes = signalAxes(keys);
+  const out = { legend: SIGNALS_LEGEND, yaxis: { rangemode: "tozero" } };
+  const right = Object.values(axes).filter((a) => a !== "y");
+  if (!axes[DEAD] && !axes[SEP]) return out;
+  const name = (a) => (a === "y" ? "yaxis" : `yaxis${a.slice(1)}`);
+  const axis = (a, title, extra) =>
+    a === "y"
+      ? { title, ...extra }
+      : { ...y2(title), ...(a === "y3" ? { anchor: "free", position: 1, shift: 44 } : {}), ...extra };
+  if (axes[DEAD]) out[name(axes[DEAD])] = axis(axes[DEAD], "dead latents", countAxis(ctx.Z));
+  if (axes[SEP]) out[name(axes[SEP])] = axis(axes[SEP], "separation of G", { rangemode: "nonnegative" });
+  if (right.length) out.margin = { l: 56, r: right.length > 1 ? 104 : 56, t: 30, b: 44 };
+  return out;
+}
 
 export function chartSpecs() {
   return [
@@ -211,26 +249,22 @@ export function chartSpecs() {
       zoom: true,
       log: false,
       caption:
-        "Per logging window (docs/diagnostics.md): normalized perplexity of latent usage exp(H)/|Z| (1 uniform, 1/|Z| collapsed), how often the policy's choice is the L_min winner (agreement), the total-variation gap between the two, the mutual-information proxy H(mean π) − mean H(π) in nats (at most log |Z|), and the expert-action probe's NMI (datasets with actions; diagnostics only). Dead latents and the generator's mode separation are on the right axis.",
+        "Per logging window (docs/diagnostics.md): normalized perplexity of latent usage exp(H)/|Z| (1 uniform, 1/|Z| collapsed), how often the policy's choice is the L_min winner (agreement), the total-variation gap between the two, the mutual-information proxy H(mean π) − mean H(π) in nats (at most log |Z|), and the expert-action probe's NMI (datasets with actions; diagnostics only). Dead latents (a whole number from 0) and the generator's mode separation (a distance) have axes of their own on the right.",
       match: (k) => Object.hasOwn(SIGNAL_LABELS, k),
       order: (a, b) => Object.keys(SIGNAL_LABELS).indexOf(a) - Object.keys(SIGNAL_LABELS).indexOf(b),
+      // dead latents (a count) and the generator's mode separation (a distance) on axes of
+      // their own: signalAxes
+      prepare: (keys) => {
+        signalAxis = signalAxes(keys);
+      },
       style: (k) => ({
         name: SIGNAL_LABELS[k],
-        yaxis: k === "latent/dead_latents" || k === "latent/mode_separation" ? "y2" : undefined,
-        dash: k === "latent/dead_latents" || k === "latent/mode_separation" ? "dot" : undefined,
+        yaxis: signalAxis[k] === "y" ? undefined : signalAxis[k],
+        dash: k === DEAD || k === SEP ? "dot" : undefined,
       }),
       yTitle: "fraction · nats",
       xTitle: "latent learning step",
-      layout: (_ctx, keys) =>
-        keys.some((k) => k === "latent/dead_latents" || k === "latent/mode_separation")
-          ? {
-              legend: SIGNALS_LEGEND,
-              yaxis: { rangemode: "tozero" },
-              // counts and distances: never below 0 (negative ticks read as nonsense)
-              yaxis2: { ...y2("dead latents · separation"), rangemode: "nonnegative" },
-              margin: { l: 56, r: 56, t: 30, b: 44 },
-            }
-          : { legend: SIGNALS_LEGEND, yaxis: { rangemode: "tozero" } },
+      layout: (ctx, keys) => signalsLayout(ctx, keys),
       emptyText: "Appears when latent policy learning starts.",
     },
     {
@@ -312,35 +346,237 @@ export function chartSpecs() {
   ];
 }
 
-/** The run page's charts: one card and SeriesChart per spec, drawn with one shared context.
+/** A panel of any keys: a namespace's keys that ILPO's panels do not draw, or the user's own.
+ *  Keys far smaller than the others (a learning rate beside a loss) go on the right axis. */
+function genericSpec({ id, title, caption, match, ns = null, store }) {
+  let right = new Set();
+  return {
+    id,
+    title,
+    caption,
+    zoom: true,
+    generic: true,
+    match,
+    prepare: (keys) => {
+      right = rightAxisKeys(Object.fromEntries(keys.map((k) => [k, store.get(k)?.values || []])));
+    },
+    style: (k) => ({
+      name: keyLabel(k, ns ?? ""),
+      yaxis: right.has(k) ? "y2" : undefined,
+      dash: right.has(k) ? "dot" : undefined,
+    }),
+    yTitle: "value",
+    xTitle: "step",
+    layout: (_ctx, keys) => {
+      const names = keys.filter((k) => right.has(k)).map((k) => keyLabel(k, ns ?? ""));
+      // plain numbers (0.0003), not SI prefixes ("300µ") nobody expects of a learning rate
+      const plain = { tickformat: "~g" };
+      return names.length
+        ? {
+            yaxis: plain,
+            yaxis2: { ...y2(`${names.join(" · ")} (dotted)`), ...plain },
+            margin: { l: 56, r: 56, t: 30, b: 44 },
+          }
+        : { yaxis: plain };
+    },
+    emptyText: "No points of these keys yet.",
+  };
+}
+
+/** The run page's charts: ILPO's (one card and SeriesChart per spec), then the user's panels,
+ * then one per namespace of the keys ILPO's do not draw, all drawn with one shared context.
  * A full draw goes through a DrawQueue: the charts on screen first, the others one per task. */
 export class RunCharts {
-  /** Appends the cards to `grid`; the usage chart gets the kind select. */
-  constructor(grid, store, usageSel) {
-    this.list = chartSpecs().map((spec) => {
-      const { card, plot, empty } = chartCard({
-        id: spec.id,
-        title: spec.title,
-        caption: spec.caption,
-        fig: spec.fig,
-        figNote: spec.figNote,
-        controls: spec.id === "usage" ? [usageSel] : [],
-      });
-      grid.append(card);
-      const chart = new SeriesChart(plot, empty, store, spec);
-      chart.card = card;
-      return chart;
-    });
+  /**
+   * Appends the cards to `grid`; the usage chart gets the kind select.
+   * @param {HTMLElement} grid
+   * @param {import("./store.js").SeriesStore} store
+   * @param {HTMLElement} usageSel
+   * @param {{run?: () => object, panels?: string[][], onPanels?: (panels: string[][]) => void}} opts
+   *   the run now (which panels lead, whether it is ILPO's), the user's panels (from the URL)
+   *   and what to do when they change (write the URL)
+   */
+  constructor(grid, store, usageSel, { run = () => ({}), panels = [], onPanels = () => {} } = {}) {
+    this.grid = grid;
+    this.store = store;
+    this.run = run;
+    this.onPanels = onPanels;
+    this.ilpoList = chartSpecs().map((spec) => this._card(spec, spec.id === "usage" ? [usageSel] : []));
+    this.list = [...this.ilpoList];
     this.byId = Object.fromEntries(this.list.map((c) => [c.spec.id, c]));
+    this.user = [];
+    this.ns = [];
+    this.userSeq = 0;
+    this.order = "";
+    this.now = h("p.chart-now", { hidden: true, "aria-live": "polite" });
     this.queue = new DrawQueue(
       (c) => c.card.getBoundingClientRect(),
       (c) => c.render(),
     );
+    for (const keys of panels) this._addUser(keys);
+    this.arrange();
   }
 
-  /** Pixels across the first chart (how many points to read per series). */
+  _card(spec, controls = []) {
+    const { card, plot, empty } = chartCard({
+      id: spec.id,
+      title: spec.title,
+      caption: spec.caption,
+      fig: spec.fig,
+      figNote: spec.figNote,
+      controls,
+    });
+    if (spec.generic) card.classList.add("chart-card-generic");
+    this.grid.append(card);
+    const chart = new SeriesChart(plot, empty, this.store, spec);
+    chart.card = card;
+    // a chart made after the controls were set draws as the others do
+    const first = this.ilpoList?.[0];
+    if (first) {
+      chart.smoothing = first.smoothing;
+      chart.logY = first.logY;
+      chart.ctx = { ...first.ctx };
+    }
+    return chart;
+  }
+
+  /** Whether an ILPO panel draws `key` (under either usage measure of the usage chart). */
+  drawnByIlpo(key) {
+    return this.ilpoList.some((c) =>
+      c.spec.id === "usage"
+        ? c.spec.match(key, { usageKind: "usage" }) || c.spec.match(key, { usageKind: "min_wins" })
+        : c.spec.match(key, c.ctx),
+    );
+  }
+
+  /** The user's panels: each one's keys (what the URL keeps). */
+  userPanels() {
+    return this.user.map((c) => c.panelKeys);
+  }
+
+  /** Adds a panel of `keys` (the user's choice), draws it and reports the panels. */
+  addUser(keys) {
+    const chart = this._addUser(keys);
+    if (!chart) return null;
+    this.arrange();
+    this.onPanels(this.userPanels());
+    chart.render();
+    return chart;
+  }
+
+  _addUser(keys) {
+    keys = [...new Set(keys)].filter(Boolean);
+    if (!keys.length) return null;
+    const same = this.user.find((c) => JSON.stringify(c.panelKeys) === JSON.stringify(keys));
+    if (same) return same;
+    const id = `user-${(this.userSeq += 1)}`;
+    const remove = h(
+      "button.btn.btn-ghost.btn-small",
+      { type: "button", "data-action": "remove-panel", title: "Remove this panel (and from the page's address)" },
+      "Remove",
+    );
+    const spec = genericSpec({
+      id,
+      title: userPanelTitle(keys),
+      caption: "Your panel: kept in this page's address, so a reload or a shared link shows it again.",
+      match: (k) => keys.includes(k),
+      store: this.store,
+    });
+    spec.order = (a, b) => keys.indexOf(a) - keys.indexOf(b);
+    const chart = this._card(spec, [remove]);
+    chart.panelKeys = keys;
+    chart.card.dataset.user = "1";
+    remove.addEventListener("click", () => this.removeUser(chart));
+    this.user.push(chart);
+    this.list.push(chart);
+    this.byId[id] = chart;
+    return chart;
+  }
+
+  removeUser(chart) {
+    this.user = this.user.filter((c) => c !== chart);
+    // in place: the controls (run-controls.js) hold this very list
+    this.list.splice(this.list.indexOf(chart), 1);
+    delete this.byId[chart.spec.id];
+    this.queue.pending?.delete?.(chart);
+    chart.destroy();
+    chart.card.remove();
+    this.onPanels(this.userPanels());
+  }
+
+  /** Makes the namespace panels the store's keys call for; returns the new charts. */
+  sync() {
+    const run = this.run();
+    const ilpo = isIlpoRun(run, this.store.keys());
+    const made = [];
+    for (const p of namespacePanels(this.store.keys(), (k) => this.drawnByIlpo(k))) {
+      if (this.byId[p.id]) continue;
+      const ns = p.ns;
+      const spec = genericSpec({
+        id: p.id,
+        title: nsPanelTitle(ns, ilpo),
+        caption:
+          ilpo && ["pretrain", "latent", "remap", "eval"].includes(ns)
+            ? `What the run logged under ${ns}/ that the panels above do not draw: bookkeeping (epochs, progress), flags and extra signals.`
+            : `Every key the run logged under ${ns ? `${ns}/` : "no namespace"}, as logged. “Add panel” draws any keys together.`,
+        match: (k) => namespaceOf(k) === ns && !this.drawnByIlpo(k),
+        ns,
+        store: this.store,
+      });
+      const chart = this._card(spec);
+      chart.card.dataset.namespace = ns;
+      this.ns.push(chart);
+      this.list.push(chart);
+      this.byId[p.id] = chart;
+      made.push(chart);
+    }
+    if (made.length) this.arrange();
+    return made;
+  }
+
+  /**
+   * Puts the cards in page order: ILPO's (the leading one first while ILPO-MP clusters and
+   * pre-trains), the user's, the namespaces'. An external run of another method shows no
+   * empty ILPO card. Also writes the leading chart's "now" line.
+   */
+  arrange() {
+    const run = this.run();
+    const keys = this.store.keys();
+    const ilpo = isIlpoRun(run, keys);
+    for (const c of this.ilpoList) c.card.hidden = !ilpo && !c.keys().length;
+    const lead = leadChart(run, keys);
+    const ids = chartOrder(
+      this.ilpoList.map((c) => c.spec.id),
+      lead,
+    );
+    const cards = [...ids.map((id) => this.byId[id]), ...this.user, ...this.ns];
+    const order = cards.map((c) => c.spec.id).join(" ");
+    if (order !== this.order) {
+      this.order = order;
+      for (const c of cards) this.grid.append(c.card);
+    }
+    this.grid.dataset.lead = lead || "";
+    this.tick();
+    return lead;
+  }
+
+  /** The leading pre-training chart's line: the phase now and the last loss (item 6). */
+  tick() {
+    const text = phaseNow(this.run(), this.store);
+    const card = this.byId["pretrain-loss"]?.card;
+    if (!text || !card) {
+      this.now.hidden = true;
+      return;
+    }
+    if (this.now.parentElement !== card) card.querySelector(".card-head").after(this.now);
+    this.now.hidden = false;
+    this.now.textContent = text;
+  }
+
+  /** Pixels across the first chart on the page (how many points to read per series). */
   width() {
-    return this.list[0]?.el.clientWidth;
+    const shown = this.list.find((c) => !c.card.hidden && c.el.clientWidth);
+    return shown ? shown.el.clientWidth : this.grid.clientWidth / 2;
   }
 
   setContext(ctx) {
@@ -349,6 +585,8 @@ export class RunCharts {
 
   /** Draws the charts (every one, or those of `ids`) again from the store. */
   render(ctx, ids = null) {
+    this.sync();
+    this.arrange();
     this.setContext(ctx);
     this.queue.add(ids ? this.list.filter((c) => ids.includes(c.spec.id)) : this.list);
   }
@@ -356,13 +594,19 @@ export class RunCharts {
   /** Adds a batch of new points; true when |Z| changed with it and every chart was redrawn. */
   extend(batch, ctx) {
     const zBefore = this.list[0].ctx.Z; // |Z| known only from the usage keys: rescale when it appears
+    const made = this.sync(); // a key of a namespace not drawn yet: its panel
+    const hidden = this.ilpoList.filter((c) => c.card.hidden);
+    this.arrange();
     this.setContext(ctx);
     if (this.list[0].ctx.Z !== zBefore) {
       this.queue.add(this.list);
       return true;
     }
+    // new cards and ILPO cards shown by these points are drawn whole (a card hidden so far)
+    const fresh = [...made, ...hidden.filter((c) => !c.card.hidden)];
+    if (fresh.length) this.queue.add(fresh);
     // a chart waiting in the queue draws these points from the store when its turn comes
-    for (const c of this.list) if (!this.queue.has(c)) c.extend(batch);
+    for (const c of this.list) if (!this.queue.has(c) && !c.card.hidden) c.extend(batch);
     return false;
   }
 

@@ -1,6 +1,8 @@
 // The run page's chart controls: EMA smoothing, log scale, reset zoom, the usage chart's
 // kind. Smoothing is kept in the URL (?smooth=0.6, shareable) and in this browser across
-// reloads; the URL state's parse / serialize below are pure (unit-tested under node).
+// reloads; the URL state's parse / serialize below are pure (unit-tested under node). The
+// user's panels share the address (`?panels=`, run-panels-data.js).
+import { panelsParam } from "./run-panels-data.js";
 
 const SMOOTH_KEY = "ilpoStudioSmoothing";
 const MAX_SMOOTHING = 0.99;
@@ -17,9 +19,13 @@ export function parseSmoothing(fromUrl, stored) {
   return Number.isFinite(s) ? clampSmoothing(s) : 0;
 }
 
-/** The run page's address with this smoothing (none when off). */
-export function runHash(id, smoothing) {
-  return `#/runs/${id}${smoothing ? `?smooth=${smoothing}` : ""}`;
+/** The run page's address with this smoothing (none when off) and the user's panels (each a
+ *  list of metric keys; run-panels-data.js writes and reads them). */
+export function runHash(id, smoothing, panels = []) {
+  const q = [];
+  if (smoothing) q.push(`smooth=${smoothing}`);
+  if (panels.length) q.push(`panels=${panelsParam(panels)}`);
+  return `#/runs/${id}${q.length ? `?${q.join("&")}` : ""}`;
 }
 
 export function smoothingLabel(a) {
@@ -47,15 +53,17 @@ function saveSmoothing(a) {
  * @param {{smoothInput, smoothValue, logInput, resetZoom, usageSel}} els  from runSkeleton
  * @param {import("./charts.js").SeriesChart[]} charts
  */
-export function bindControls(els, charts, { id, query, redraw }) {
+export function bindControls(els, charts, { id, query, redraw, panels = () => [] }) {
   const { smoothInput, smoothValue, logInput, resetZoom, usageSel } = els;
+  let smoothing = 0;
   const setSmoothing = (a, save) => {
+    smoothing = a;
     smoothInput.value = String(a);
     smoothValue.textContent = smoothingLabel(a);
     for (const c of charts) if (!c.spec.stack) c.smoothing = a;
     if (!save) return;
     saveSmoothing(a);
-    history.replaceState(null, "", runHash(id, a));
+    history.replaceState(null, "", runHash(id, a, panels()));
   };
   setSmoothing(parseSmoothing(query.smooth, storedSmoothing()), false);
   smoothInput.addEventListener("input", () => {
@@ -72,4 +80,8 @@ export function bindControls(els, charts, { id, query, redraw }) {
   usageSel.addEventListener("change", () => {
     charts.find((c) => c.spec.id === "usage")?.setContext({ usageKind: usageSel.value });
   });
+  return {
+    /** Writes the page's address again (the user's panels changed). */
+    writeUrl: () => history.replaceState(null, "", runHash(id, smoothing, panels())),
+  };
 }

@@ -10,11 +10,11 @@ import {
   h,
   methodLabel,
   PHASE_LABEL,
-  PHASES,
   progressBar,
   replace,
 } from "./dom.js";
-import { fmtScore, latentsOf, outcomeOf } from "./outcome.js";
+import { collapseRows, eventWords, fmtScore, latentsOf, outcomeOf } from "./outcome.js";
+import { phaseSteps } from "./run-panels-data.js";
 
 export function renderError(el, run) {
   if (!run.error) {
@@ -77,20 +77,12 @@ export function renderSummary(el, run) {
       "Dataset",
       `${fmtNum(s.dataset.size)} transitions, ${s.dataset.episodes ?? "?"} episode(s), ${s.dataset.expert || "?"} expert`,
     );
-  if (s.collapse) {
-    const c = s.collapse;
-    add("Collapse", `${c.state}: ${c.verdict}`);
-    add(
-      "Batches at the line",
-      `${Math.round((c.collapsed_fraction ?? 0) * 100)}% of ${fmtNum(c.steps)}${c.first_collapse_step !== null && c.first_collapse_step !== undefined ? ` · first collapse at step ${fmtNum(c.first_collapse_step)}` : ""}`,
-      "share of latent batches with at most the threshold of unique latent actions",
-    );
-  }
+  for (const [k, v, title] of collapseRows(s.collapse)) add(k, v, title);
   if (s.timings)
     add(
       "Timings",
       Object.entries(s.timings)
-        .map(([k, v]) => `${k} ${fmtDuration(v)}`)
+        .map(([k, v]) => `${PHASE_LABEL[k] || k} ${fmtDuration(v)}`)
         .join(" · "),
     );
   if (s.native)
@@ -146,8 +138,8 @@ export function renderEvents(el, events) {
           h(
             `li.event.event-${e.kind}`,
             h("span.event-time.mono", new Date(e.time * 1000).toLocaleTimeString()),
-            h("span.event-kind", e.kind),
-            h("span.event-msg", e.message),
+            h("span.event-kind", eventWords(e).kind),
+            h("span.event-msg", eventWords(e).message),
           ),
         )
       : h("li.muted", "No events yet."),
@@ -255,8 +247,9 @@ export function renderFrames(card, el, run) {
   );
 }
 
-/** The chips under the title; `zKnown` is |Z| read from the usage series when not in the config. */
-export function renderMeta(el, run, zKnown) {
+/** The chips under the title; `zKnown` is |Z| read from the usage series when not in the config;
+ *  `ilpo`: the run has ILPO's phases (an external run of another method has no |Z| chip). */
+export function renderMeta(el, run, zKnown, ilpo = true) {
   const cfg = run.config || {};
   const z = latentsOf(run);
   if (z.n === null && zKnown) z.text = `${zKnown} (= actions)`;
@@ -270,7 +263,8 @@ export function renderMeta(el, run, zKnown) {
       ? h("span.chip-static", cfg.expert === "noisy" ? `noisy expert (${cfg.noise})` : "deterministic expert")
       : null,
     cfg.seed !== undefined ? h("span.chip-static", `seed ${cfg.seed}`) : null,
-    h("span.chip-static", { title: z.title }, `latent actions: ${z.text}`),
+    ilpo ? h("span.chip-static", { title: z.title }, `latent actions: ${z.text}`) : null,
+    ilpo ? null : h("span.chip-static", { title: "logged through the ingest API by its own script" }, "external run"),
     cfg.dataset
       ? h("span.chip-static", { title: cfg.dataset }, "own dataset")
       : cfg.dataset_size
@@ -284,27 +278,28 @@ export function renderMeta(el, run, zKnown) {
   );
 }
 
-export function renderStepper(el, run) {
-  const phases = PHASES.filter((p) => (run.method === "ilpo" ? p !== "clustering" && p !== "pretrain" : true));
-  const p = run.progress || {};
-  const current = phases.indexOf(p.phase);
+/** The phase checklist (run-panels-data.js's phaseSteps): hidden for a run without ILPO's
+ *  phases, a phase never reported is never ticked. */
+export function renderStepper(el, run, keys = []) {
+  const steps = phaseSteps(run, keys);
+  el.hidden = !steps;
+  if (!steps) {
+    replace(el);
+    return;
+  }
   replace(
     el,
-    phases.map((ph, i) => {
-      let st = "pending";
-      if (run.status === "succeeded" || (current >= 0 && i < current)) st = "done";
-      else if (i === current) st = ACTIVE.has(run.status) ? "current" : "stopped";
-      const frac =
-        i === current && p.fraction !== null && p.fraction !== undefined && st === "current"
-          ? ` ${Math.round(p.fraction * 100)}%`
-          : "";
-      return h(
-        `li.step.step-${st}`,
-        { "data-phase": ph },
+    steps.map((st) =>
+      h(
+        `li.step.step-${st.state}`,
+        {
+          "data-phase": st.phase,
+          title: st.state === "unreported" ? "this external run reported nothing of this phase" : null,
+        },
         h("span.step-dot"),
-        h("span.step-name", PHASE_LABEL[ph] + frac),
-      );
-    }),
+        h("span.step-name", st.label + (st.fraction !== null ? ` ${Math.round(st.fraction * 100)}%` : "")),
+      ),
+    ),
   );
 }
 
@@ -321,12 +316,14 @@ export function renderVerdict(el, v) {
       "div",
       h("strong.verdict-head", v.head),
       h("span.verdict-text", ` ${v.text}`),
-      h(
-        "span.verdict-ref",
-        " What collapse looks like: ",
-        h("a.figlink", { href: "#/guide?fig=Fig.%201b" }, "Fig. 1b"),
-        ".",
-      ),
+      v.plain
+        ? null
+        : h(
+            "span.verdict-ref",
+            " What collapse looks like: ",
+            h("a.figlink", { href: "#/guide?fig=Fig.%201b" }, "Fig. 1b"),
+            ".",
+          ),
     ),
   );
 }
@@ -354,6 +351,17 @@ export function runSkeleton(view, id) {
   });
   const smoothValue = h("span.mono", "off");
   const logInput = h("input", { type: "checkbox", "aria-label": "Log-scale losses" });
+  const addPanelBtn = h(
+    "button.btn.btn-ghost.btn-small",
+    {
+      type: "button",
+      "data-action": "add-panel",
+      "aria-expanded": "false",
+      title: "Draw any of the run's logged metrics in a panel of your own (kept in the page's address)",
+    },
+    "Add panel…",
+  );
+  const pickerEl = h("section.card.panel-picker", { hidden: true });
   const resetZoom = h(
     "button.btn.btn-ghost.btn-small",
     { type: "button", title: "Show every step again (double-click a chart does the same)" },
@@ -397,10 +405,12 @@ export function runSkeleton(view, id) {
         h("label.control", h("span", "Smoothing (EMA)"), smoothInput, smoothValue),
         h("label.control", logInput, h("span", "Log-scale losses")),
         resetZoom,
+        addPanelBtn,
         h("span.spacer"),
         h("span.muted.small", "Drag on a chart to zoom: finer points are read from the server."),
         connEl,
       ),
+      pickerEl,
       grid,
       h(
         "div.detail-grid",
@@ -432,6 +442,8 @@ export function runSkeleton(view, id) {
     smoothValue,
     logInput,
     resetZoom,
+    addPanelBtn,
+    pickerEl,
     usageSel,
     grid,
     summaryEl,

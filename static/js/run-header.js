@@ -12,8 +12,9 @@ import { confirmAction, notify, notifyError } from "./ui.js";
  * @param {object} run
  * @param {number|null} Z  |Z| as the charts know it
  * @param {(run: object) => void} onRun  takes the run a button's request returned
- * @param {{collapsed?: boolean}} opts  collapsed: the run has collapsed (no "Notify me on
- *   collapse" for a collapse that has already happened)
+ * @param {{collapsed?: boolean, ilpo?: boolean}} opts  collapsed: the run has collapsed (no
+ *   "Notify me on collapse" for a collapse that has already happened); ilpo: false for an
+ *   external run of another method (no |Z| chip, nothing to notify about)
  */
 export function renderHead(els, run, Z, onRun, opts = {}) {
   const id = run.id;
@@ -24,7 +25,8 @@ export function renderHead(els, run, Z, onRun, opts = {}) {
     statusBadge(run.status),
     run.cancel_requested && ACTIVE.has(run.status) ? h("span.tag", "cancel requested") : null,
   );
-  renderMeta(els.metaEl, run, Z);
+  const ilpo = opts.ilpo !== false;
+  renderMeta(els.metaEl, run, Z, ilpo);
   const buttons = [];
   if (ACTIVE.has(run.status)) {
     buttons.push(
@@ -34,7 +36,9 @@ export function renderHead(els, run, Z, onRun, opts = {}) {
         run.cancel_requested ? "Cancelling…" : "Cancel run",
       ),
     );
-    const ask = opts.collapsed ? null : notifyPermissionButton(() => renderHead(els, run, Z, onRun, opts));
+    const ask = ilpo
+      ? notifyPermissionButton(() => renderHead(els, run, Z, onRun, opts), { collapsed: opts.collapsed })
+      : null;
     if (ask) buttons.push(ask);
   }
   if (!run.external)
@@ -67,12 +71,17 @@ export function renderHead(els, run, Z, onRun, opts = {}) {
   replace(els.actionsEl, buttons);
 }
 
-export function renderProgress(els, run) {
+/** The phase checklist and the progress bar; `keys`: the run's metric keys (which phases an
+ *  external run reported). */
+export function renderProgress(els, run, keys = []) {
   const { stepper, overallBar, progressText } = els;
-  renderStepper(stepper, run);
+  renderStepper(stepper, run, keys);
   setProgress(overallBar, run.status === "queued" ? 0 : overallFraction(run));
   overallBar.className = `progress progress-large progress-${run.status}${overallBar.classList.contains("indeterminate") ? " indeterminate" : ""}`;
-  let text = progressLabel(run);
+  // an external run of another method: no ILPO phases to count (the stepper is hidden)
+  const phases = !stepper.hidden || run.progress?.phase;
+  overallBar.hidden = !phases && !TERMINAL.has(run.status);
+  let text = phases ? progressLabel(run) : run.status === "queued" ? "waiting" : "external run";
   if (run.status === "running" && run.started_at) text += ` · running for ${fmtElapsed(run)}`;
   else if (TERMINAL.has(run.status) && run.finished_at && run.started_at)
     text = `${STATUS_TEXT[run.status]} after ${fmtElapsed(run)}`;
@@ -80,8 +89,8 @@ export function renderProgress(els, run) {
 }
 
 /** Once a second: the running clock and the "created ... ago" chip. */
-export function tickHead(els, run) {
-  if (run.status === "running") renderProgress(els, run);
+export function tickHead(els, run, keys = []) {
+  if (run.status === "running") renderProgress(els, run, keys);
   const ago = els.metaEl.querySelector(".created-ago");
   if (ago) ago.textContent = `created ${fmtAgo(run.created_at)}`;
 }

@@ -13,6 +13,8 @@ import { renderConfig, renderDetails, renderVerdict, runSkeleton } from "./run-d
 import { cancel, renderConn, renderHead, renderProgress, tickHead } from "./run-header.js";
 import { RunLive } from "./run-live.js";
 import { RunLog } from "./run-log.js";
+import { bindPanelPicker } from "./run-panels.js";
+import { isIlpoRun, parsePanels } from "./run-panels-data.js";
 import { chartContext, verdictSignals } from "./run-state.js";
 import { SeriesStore } from "./store.js";
 import { notifyError } from "./ui.js";
@@ -25,7 +27,12 @@ export async function runPage(view, { params, query = {} }) {
   const store = new SeriesStore(id);
   const els = runSkeleton(view, id);
   if (!plotlyReady()) els.grid.append(plotlyMissing());
-  const charts = new RunCharts(els.grid, store, els.usageSel);
+  // ILPO's panels, the user's (from the address) and one per namespace of the other keys
+  const charts = new RunCharts(els.grid, store, els.usageSel, {
+    run: () => run,
+    panels: parsePanels(query.panels),
+    onPanels: () => controls.writeUrl(),
+  });
   const page = { name: "run", id, store, charts: charts.byId, run };
   window.__studio.page = page;
   let defaults = null;
@@ -39,11 +46,17 @@ export async function runPage(view, { params, query = {} }) {
     charts.render(ctx());
   };
   let collapsedSeen = false; // the alert has been shown: nothing left to notify about
-  const head = () => renderHead(els, run, ctx().Z, applyRun, { collapsed: collapsedSeen });
+  const head = () =>
+    renderHead(els, run, ctx().Z, applyRun, { collapsed: collapsedSeen, ilpo: isIlpoRun(run, store.keys()) });
+  const progress = () => renderProgress(els, run, store.keys());
   const verdict = () =>
     renderVerdict(
       els.verdictEl,
-      runVerdict(run, { ...verdictSignals(store, log.events), alerted: !els.alertEl.hidden }),
+      runVerdict(run, {
+        ...verdictSignals(store, log.events),
+        alerted: !els.alertEl.hidden,
+        ilpo: isIlpoRun(run, store.keys()),
+      }),
     );
   // The collapse alert: the last collapse event not followed by a recovery, or the verdict.
   let kChoice = null; // |Z| for "Try the mode prior", once looked up
@@ -51,7 +64,15 @@ export async function runPage(view, { params, query = {} }) {
     const flips = log.events.filter((e) => e.kind === "collapse" || e.kind === "recovered");
     const last = flips.at(-1);
     const state = run.summary?.collapse;
-    const shown = last?.kind === "collapse" ? last : state?.state === "collapsed" ? { message: state.verdict } : null;
+    // the verdict of the whole latent phase, once there is one, has the last word (its onset
+    // is the one the page quotes); before it, the last live flip
+    const shown = state
+      ? state.state === "collapsed"
+        ? { message: state.verdict }
+        : null
+      : last?.kind === "collapse"
+        ? last
+        : null;
     if ((shown || state?.ever_collapsed) && !collapsedSeen) {
       collapsedSeen = true;
       head();
@@ -69,7 +90,7 @@ export async function runPage(view, { params, query = {} }) {
   };
   const cards = () => {
     head();
-    renderProgress(els, run);
+    progress();
     renderDetails(els, run, defaults);
     verdict();
     alert();
@@ -82,6 +103,7 @@ export async function runPage(view, { params, query = {} }) {
     run = next;
     page.run = run;
     cards();
+    charts.arrange();
     // the charts draw from the store and the context (|Z|, reference returns): a new copy
     // of the run redraws them only when it changes what they show
     if (live.ready && JSON.stringify(ctx()) !== prevCtx) renderAll();
@@ -114,7 +136,10 @@ export async function runPage(view, { params, query = {} }) {
   );
   const on = {
     points: (batch) => {
-      if (charts.extend(batch, ctx())) head(); // |Z| appeared: the meta line shows it
+      const ilpo = isIlpoRun(run, store.keys());
+      if (charts.extend(batch, ctx()) || ilpo !== page.ilpo) head(); // |Z| appeared: the meta line shows it
+      page.ilpo = ilpo;
+      if (run.external) progress(); // the phases an external run has reported
       verdict();
     },
     redraw: () => {
@@ -124,7 +149,8 @@ export async function runPage(view, { params, query = {} }) {
     run: applyRun,
     progress: (d) => {
       run = { ...run, progress: { phase: d.phase, step: d.step, total: d.total, fraction: d.fraction } };
-      renderProgress(els, run);
+      progress();
+      charts.arrange(); // pre-training leads until latent learning starts
     },
     event: (d) => log.addEvent(d, true),
     end: finish,
@@ -132,7 +158,16 @@ export async function runPage(view, { params, query = {} }) {
   };
   const live = new RunLive(id, store, on, { chartWidth: () => charts.width(), status: () => run.status });
   Object.assign(page, { live: live.batches, stream: live.stream });
-  bindControls(els, charts.list, { id, query, redraw: renderAll });
+  const controls = bindControls(els, charts.list, {
+    id,
+    query,
+    redraw: renderAll,
+    panels: () => charts.userPanels(),
+  });
+  bindPanelPicker(els, {
+    keys: () => store.keys(),
+    add: (keys) => charts.addUser(keys)?.card.scrollIntoView({ block: "nearest" }),
+  });
   optional(api.runSchema(), (s) => {
     defaults = s.defaults;
     renderConfig(els.configEl, run, defaults);
@@ -148,7 +183,10 @@ export async function runPage(view, { params, query = {} }) {
   log.start();
   cards();
   log.render();
-  const tickTimer = setInterval(() => tickHead(els, run), 1000);
+  const tickTimer = setInterval(() => {
+    tickHead(els, run, store.keys());
+    charts.tick();
+  }, 1000);
 
   return () => {
     live.stop();
