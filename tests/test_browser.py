@@ -35,6 +35,9 @@ from chromium import HEIGHT, WIDTH
 
 REPO = Path(__file__).resolve().parents[1]
 SHOTS = REPO / "artifacts" / "screenshots"
+SCREENSHOTS = os.environ.get("ILPO_TEST_SCREENSHOTS", "") not in ("", "0")
+"""Whether the tests save their pages' screenshots (``ILPO_TEST_SCREENSHOTS=1``): about a
+second each on a busy machine, and nobody looks at them in CI. A failure's is always saved."""
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(240)]
 
@@ -229,8 +232,11 @@ class Page:
 
     def shot(self, name: str, full: bool = True) -> Path:
         """A PNG of the viewport, or of the whole page (up to 7,000 px) captured beyond the
-        viewport: no window resize, so no chart redraws at another size and no wait."""
+        viewport: no window resize, so no chart redraws at another size and no wait. Only
+        with ``SCREENSHOTS`` on, or for a failure."""
         path = SHOTS / f"{name}.png"
+        if not SCREENSHOTS and name != "failure":
+            return path
         if not full:
             self.d.save_screenshot(str(path))
             return path

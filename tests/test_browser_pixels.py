@@ -14,7 +14,7 @@ from typing import Any
 
 import httpx
 import pytest
-from test_browser import SHOTS, Page, _serve
+from test_browser import SCREENSHOTS, SHOTS, Page, _serve
 
 from ilpo.config import DatasetConfig
 from ilpo.data.datasets import record_dataset, save_dataset
@@ -98,7 +98,8 @@ def test_pixel_run_page_shows_predicted_frames_per_latent(
     )
     assert "π" in picked
     p.shot("pixel-run-frames")
-    assert (SHOTS / "pixel-run-frames.png").exists()
+    if SCREENSHOTS:
+        assert (SHOTS / "pixel-run-frames.png").exists()
 
 
 def test_vector_run_pages_have_no_frames_card(studio: tuple[str, Path, int], browser: Any) -> None:
