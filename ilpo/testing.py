@@ -10,6 +10,9 @@ import torch
 from ilpo.config import RunConfig
 from ilpo.data.datasets import Dataset, DatasetMetadata, Transitions
 from ilpo.networks.vector import LatentModel, Weights
+from ilpo.summary import CollapseVerdict
+from ilpo.sweeps.aggregation import MemberRecord, SweepSummary, aggregate
+from ilpo.sweeps.config import SweepConfig
 
 TINY_BUDGETS: dict[str, Any] = {
     "dataset_size": 400,
@@ -96,3 +99,53 @@ class FixedDynamicsModel(LatentModel):
 
     def predict_deltas(self, code: torch.Tensor, weights: Weights | None = None) -> torch.Tensor:
         return self.fixed.expand(code.shape[0], -1, -1)
+
+
+def collapse(collapsed: bool) -> CollapseVerdict:
+    """A collapse verdict that is collapsed or healthy, and nothing more."""
+    return CollapseVerdict(
+        state="collapsed" if collapsed else "healthy",
+        collapsed=collapsed,
+        ever_collapsed=collapsed,
+        collapsed_fraction=0.9 if collapsed else 0.0,
+        flagged_fraction=0.9 if collapsed else 0.0,
+        longest_streak=100 if collapsed else 0,
+        final_unique_latents=1 if collapsed else 3,
+        mean_unique_latents_end=1.0 if collapsed else 3.0,
+        steps=1000,
+        threshold=1,
+        window=500,
+        verdict="test",
+    )
+
+
+def summary_of(
+    config: SweepConfig,
+    finals: dict[str, list[float]],
+    collapsed: dict[str, int] | None = None,
+    expert: float = -110.0,
+    random: float = -200.0,
+) -> SweepSummary:
+    """A sweep whose group ``key`` finished with these final returns (one per seed, each its
+    remaps' mean); the first ``collapsed[key]`` seeds collapsed. Groups not named did not
+    run. For tests of what reads sweeps: checks, claims, reports."""
+    members = []
+    for group in config.groups():
+        for i, value in enumerate(finals.get(group.key, [])):
+            members.append(
+                MemberRecord(
+                    group=group.key,
+                    method=group.method,
+                    expert=group.expert.label,
+                    seed=i,
+                    status="succeeded",
+                    latents=3,
+                    final_return=value,
+                    final_returns=[value],
+                    expert_return=expert,
+                    random_return=random,
+                    normalized_score=(value - random) / (expert - random),
+                    collapse=collapse(i < (collapsed or {}).get(group.key, 0)),
+                )
+            )
+    return aggregate(config, members)

@@ -4,13 +4,14 @@ claims' verdicts exactly as judging that evidence directly does, the change in r
 
 from __future__ import annotations
 
-from test_claims import MC, summary_of, verdict
+from test_claims import MC, verdict
 
 from ilpo.paper.ablation import FactorRun, render_ablation
 from ilpo.paper.factors import ablation
 from ilpo.paper.report import Reproduction, render_markdown
 from ilpo.stats import compare
 from ilpo.sweeps.config import SweepConfig
+from ilpo.testing import summary_of
 
 BASE = {
     "ilpo-deterministic": [-200.0] * 10 + [-180.0, -190.0],

@@ -30,7 +30,8 @@ from ilpo.paper.claims import (
     get_claims,
     judge,
 )
-from ilpo.sweeps.runner import GroupAggregate, MemberRecord, aggregate, finished_only, read_sweep
+from ilpo.sweeps.runner import GroupAggregate, finished_only, read_sweep
+from ilpo.testing import summary_of
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "experiments" / "results"
@@ -41,24 +42,7 @@ def groups(
     finals: dict[str, list[float]], expert: float = -100.0, random: float = -200.0
 ) -> dict[str, GroupAggregate]:
     """The MountainCar sweep's groups with these seed-level final returns."""
-    members = []
-    for group in MC.groups():
-        for i, value in enumerate(finals.get(group.key, [])):
-            members.append(
-                MemberRecord(
-                    group=group.key,
-                    method=group.method,
-                    expert=group.expert.label,
-                    seed=i,
-                    status="succeeded",
-                    final_return=value,
-                    final_returns=[value],
-                    expert_return=expert,
-                    random_return=random,
-                    normalized_score=(value - random) / (expert - random),
-                )
-            )
-    return {g.group: g for g in aggregate(MC, members).groups}
+    return {g.group: g for g in summary_of(MC, finals, expert=expert, random=random).groups}
 
 
 A, B = "ilpo-mp-deterministic", "ilpo-deterministic"

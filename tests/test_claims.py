@@ -31,70 +31,19 @@ from ilpo.paper.claims import (
     render_markdown,
     table_reasons,
 )
-from ilpo.summary import CollapseVerdict
 from ilpo.sweeps.runner import (
     Curve,
-    MemberRecord,
-    SweepConfig,
     SweepSummary,
     UniqueLatents,
     aggregate,
     finished_only,
     read_sweep,
 )
-from ilpo.testing import TINY_BUDGETS
+from ilpo.testing import TINY_BUDGETS, summary_of
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMITTED_MC = ROOT / "experiments" / "results" / "mountaincar-protocol"
 """The committed paper-protocol MountainCar sweep (C2, C3)."""
-
-
-def collapse(collapsed: bool) -> CollapseVerdict:
-    return CollapseVerdict(
-        state="collapsed" if collapsed else "healthy",
-        collapsed=collapsed,
-        ever_collapsed=collapsed,
-        collapsed_fraction=0.9 if collapsed else 0.0,
-        flagged_fraction=0.9 if collapsed else 0.0,
-        longest_streak=100 if collapsed else 0,
-        final_unique_latents=1 if collapsed else 3,
-        mean_unique_latents_end=1.0 if collapsed else 3.0,
-        steps=1000,
-        threshold=1,
-        window=500,
-        verdict="test",
-    )
-
-
-def summary_of(
-    config: SweepConfig,
-    finals: dict[str, list[float]],
-    collapsed: dict[str, int] | None = None,
-    expert: float = -110.0,
-    random: float = -200.0,
-) -> SweepSummary:
-    """A sweep whose group ``key`` finished with these final returns (one per seed); the
-    first ``collapsed[key]`` seeds collapsed. Groups not named did not run."""
-    members = []
-    for group in config.groups():
-        for i, value in enumerate(finals.get(group.key, [])):
-            members.append(
-                MemberRecord(
-                    group=group.key,
-                    method=group.method,
-                    expert=group.expert.label,
-                    seed=i,
-                    status="succeeded",
-                    latents=3,
-                    final_return=value,
-                    final_returns=[value],
-                    expert_return=expert,
-                    random_return=random,
-                    normalized_score=(value - random) / (expert - random),
-                    collapse=collapse(i < (collapsed or {}).get(group.key, 0)),
-                )
-            )
-    return aggregate(config, members)
 
 
 MC = env_sweep("MountainCar-v0", PROTOCOLS["paper"])
