@@ -18,7 +18,18 @@ from sqlalchemy.exc import OperationalError
 from starlette.concurrency import run_in_threadpool
 
 from app import __version__, compression, sse
-from app.api import analyses, assets, catalog, dashboard, ingest, paper, runs, sweeps, system
+from app.api import (
+    analyses,
+    assets,
+    catalog,
+    dashboard,
+    estimate,
+    ingest,
+    paper,
+    runs,
+    sweeps,
+    system,
+)
 from app.assets import AssetStore
 from app.errors import ErrorMessage, SafeJSONResponse, document_common_errors
 from app.executors import Executor
@@ -119,7 +130,7 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     app.add_exception_handler(RequestValidationError, _request_invalid)  # type: ignore[arg-type]
     app.add_exception_handler(UnicodeEncodeError, _not_utf8)  # type: ignore[arg-type]
     app.add_exception_handler(OperationalError, _database_busy)  # type: ignore[arg-type]
-    for module in (dashboard, runs, sweeps, analyses, ingest, catalog, paper, system):
+    for module in (dashboard, runs, sweeps, analyses, ingest, catalog, paper, system, estimate):
         app.include_router(module.router)
 
     def openapi() -> dict[str, Any]:
