@@ -370,4 +370,56 @@ def test_run_page_leads_with_pretraining_and_quotes_one_onset(
     text = p.js("return document.querySelector('.run-page').innerText")
     onsets = set(re.findall(r"(?:since|from|collapse at|onset)\s+step (\d+)", text))
     assert onsets == {"498"}, onsets
+
+
+def test_forms_estimate_the_cost_live_and_ask_above_the_threshold(
+    server: str, browser: Any
+) -> None:
+    # issue 29 (Also build): a cost estimate before a run or sweep starts (members,
+    # worker-hours from measured throughput), and a confirmation above a threshold
+    p = Page(browser, server)
+    runs_before = httpx.get(f"{server}/api/runs", timeout=30).json()["total"]
+    p.d.get("about:blank")
+    p.d.get(f"{server}/#/new")
+    _studio_page(p, "new")
+    line = "#run-estimate .estimate-line"
+    p.wait(lambda: p.row_text(line).startswith("Estimate: 1 run: about "), 20, "the estimate")
+    # no finished run of CartPole on this server: the default calibration, said so
+    assert "default calibration" in p.row_text(line)
+    assert p.js("return document.querySelector('#run-estimate').dataset.basedOn") == "0"
+    assert p.finds("#run-estimate [data-phase='latent']")  # the phases, under "per phase"
+    # it follows the form: 20 seeds are 20 runs, above the 12 that need a confirmation
+    p.set_input("f-seed", "0-19")
+    p.wait(lambda: p.row_text(line).startswith("Estimate: 20 runs:"), 10, "20 runs estimated")
+    p.js("window.__asked = []; window.confirm = (m) => { window.__asked.push(m); return false; }")
+    p.click('[data-action="submit-run"]')
+    p.wait(lambda: p.js("return window.__asked.length"), 10, "the confirmation")
+    assert p.js("return window.__asked[0]").startswith("This starts 20 runs: about ")
+    # one run of 5,000 latent epochs is hours of a worker: asked too
+    p.set_input("f-seed", "0")
+    p.set_input("f-latent.epochs", "5000")
+    p.wait(lambda: p.js("return +document.querySelector('#run-estimate').dataset.workerHours") > 1,
+           10, "over an hour estimated")  # fmt: skip
+    p.click('[data-action="submit-run"]')
+    p.wait(lambda: p.js("return window.__asked.length") == 2, 10, "the second confirmation")
+    asked = p.js("return window.__asked[1]")
+    assert asked.startswith("This starts 1 run: about ") and "worker-hours" in asked, asked
+    time.sleep(0.5)
+    assert httpx.get(f"{server}/api/runs", timeout=30).json()["total"] == runs_before
+    # the sweep form: its default is 48 paper-budget runs in 4 groups, hours of a worker
+    p.d.get("about:blank")
+    p.d.get(f"{server}/#/sweeps/new")
+    _studio_page(p, "new-sweep")
+    sweep_line = "#sw-estimate .estimate-line"
+    p.wait(lambda: p.row_text(sweep_line).startswith("Estimate: 48 runs in 4 groups: about "),
+           20, "the sweep's estimate")  # fmt: skip
+    assert "on 2 workers" in p.row_text(sweep_line)
+    p.js("window.__asked = []; window.confirm = (m) => { window.__asked.push(m); return false; }")
+    p.click("#sw-submit")
+    p.wait(lambda: p.js("return window.__asked.length"), 10, "the sweep's confirmation")
+    asked = p.js("return window.__asked[0]")
+    assert asked.startswith("This sweep queues 48 runs (") and "worker-hours" in asked, asked
+    p.set_input("sw-seeds", "2")
+    p.wait(lambda: p.row_text(sweep_line).startswith("Estimate: 8 runs in 4 groups"), 10,
+           "the estimate follows the sweep form")  # fmt: skip
     assert p.js("return window.__studio.errors") == []

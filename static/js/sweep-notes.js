@@ -51,10 +51,15 @@ export function sweepRunCount(body) {
   return groups * (body.experts || []).length * nSeeds;
 }
 
-/** The form's confirmation for a large sweep, or "" below the threshold. */
-export function sweepConfirmText(body, defaults = {}) {
+/**
+ * The form's confirmation for a large sweep, or "" below the threshold: more than
+ * CONFIRM_RUNS runs, or an `estimate` (POST /api/estimate) above its own threshold (worker-hours
+ * or runs), whose cost the question then states.
+ */
+export function sweepConfirmText(body, defaults = {}, estimate = null) {
   const n = sweepRunCount(body);
-  if (n <= CONFIRM_RUNS) return "";
+  if (n <= CONFIRM_RUNS && !estimate?.confirm) return "";
   const budgets = budgetLine(body.run || {}, defaults).replace("Budgets of every member: ", "");
-  return `This sweep queues ${n} runs (${budgets.replace(/\.$/, "")}). Start them?`;
+  const cost = estimate?.summary ? `: ${estimate.summary.replace(/^[^:]*: /, "").replace(/\.$/, "")}` : "";
+  return `This sweep queues ${n} run${n === 1 ? "" : "s"} (${budgets.replace(/\.$/, "")})${cost}. Start them?`;
 }
