@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import Depends, HTTPException, Path, Request
 
+from app.ids import not_found
 from app.models import Job, JobKind
 from app.queries import jobs as job_queries
 from app.service import Studio
@@ -19,18 +20,20 @@ StudioDep = Annotated[Studio, Depends(get_studio)]
 JobId = Annotated[int, Path(ge=1, le=2**62, description="Job id")]
 
 
-def get_run(run_id: JobId, studio: StudioDep) -> Job:
-    job = job_queries.get_job(studio.db, run_id, JobKind.run)
-    if job is None:
-        raise HTTPException(404, f"run {run_id} not found")
+def get_kind(studio: Studio, job_id: int, kind: JobKind) -> Job:
+    """The job of that id and kind; 404 otherwise, saying what the id is (``app.ids``)."""
+    job = job_queries.get_job(studio.db, job_id)
+    if job is None or job.kind != kind.value:
+        raise HTTPException(404, not_found(kind, job_id, job))
     return job
+
+
+def get_run(run_id: JobId, studio: StudioDep) -> Job:
+    return get_kind(studio, run_id, JobKind.run)
 
 
 def get_analysis(analysis_id: JobId, studio: StudioDep) -> Job:
-    job = job_queries.get_job(studio.db, analysis_id, JobKind.analysis)
-    if job is None:
-        raise HTTPException(404, f"analysis {analysis_id} not found")
-    return job
+    return get_kind(studio, analysis_id, JobKind.analysis)
 
 
 RunDep = Annotated[Job, Depends(get_run)]

@@ -182,8 +182,10 @@ class Estimate(BaseModel):
     """Above a threshold: the forms ask before starting."""
     confirm_worker_hours: float = CONFIRM_WORKER_HOURS
     confirm_members: int = CONFIRM_MEMBERS
+    notes: list[str] = []
+    """Caveats (e.g. a pixel environment estimated from the vector calibration)."""
     summary: str
-    """The estimate in one sentence."""
+    """The estimate in one sentence (and its notes)."""
 
 
 # ----------------------------------------------------------------------------- work
@@ -354,7 +356,10 @@ def estimate(
     *,
     workers: int,
     ahead: int = 0,
+    pixels: bool = False,
 ) -> Estimate:
+    """The cost of ``jobs`` from ``history``; ``pixels``: an image environment (the default
+    calibration is a vector one: said so where it is used)."""
     job_estimates: list[JobEstimate] = []
     totals: dict[Phase, dict[str, Any]] = {}
     used: set[int] = set()
@@ -428,6 +433,15 @@ def estimate(
     wall = schedule([j.seconds for j in job_estimates], workers)
     hours = worker_seconds / 3600
     confirm = hours > CONFIRM_WORKER_HOURS or members > CONFIRM_MEMBERS
+    notes = []
+    if pixels and defaults:
+        notes.append(
+            "The default calibration is CartPole's: image environments train far slower, so "
+            "this is a lower bound until a run of this environment has finished here."
+        )
+    text = summary_text(
+        kind, members, len(jobs), worker_seconds, wall, workers, ahead, len(used), defaults, jobs
+    )
     return Estimate(
         kind=kind,
         members=members,
@@ -442,18 +456,8 @@ def estimate(
         phases=phase_totals,
         job_estimates=job_estimates,
         confirm=confirm,
-        summary=summary_text(
-            kind,
-            members,
-            len(jobs),
-            worker_seconds,
-            wall,
-            workers,
-            ahead,
-            len(used),
-            defaults,
-            jobs,
-        ),
+        notes=notes,
+        summary=" ".join([text, *notes]),
     )
 
 

@@ -24,6 +24,7 @@ from app.api import (
     catalog,
     dashboard,
     estimate,
+    ids,
     ingest,
     paper,
     runs,
@@ -130,7 +131,9 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     app.add_exception_handler(RequestValidationError, _request_invalid)  # type: ignore[arg-type]
     app.add_exception_handler(UnicodeEncodeError, _not_utf8)  # type: ignore[arg-type]
     app.add_exception_handler(OperationalError, _database_busy)  # type: ignore[arg-type]
-    for module in (dashboard, runs, sweeps, analyses, ingest, catalog, paper, system, estimate):
+    for module in (
+        dashboard, runs, sweeps, analyses, ingest, catalog, paper, system, estimate, ids,
+    ):  # fmt: skip
         app.include_router(module.router)
 
     def openapi() -> dict[str, Any]:

@@ -181,3 +181,18 @@ def test_confirmation_thresholds_and_schedule() -> None:
     paper = estimate("run", plan_run(RunConfig(method="ilpo-mp"), 1), [], workers=2)
     assert paper.worker_hours < 1 and not paper.confirm
     assert math.isfinite(paper.wall_seconds)
+
+
+def test_a_pixel_environment_from_the_default_says_it_is_a_lower_bound() -> None:
+    jobs = plan_run(RunConfig(env="ilpo/PongPixels-v0"), 1)
+    out = estimate("run", jobs, [], workers=1, pixels=True)
+    assert out.notes and "lower bound" in out.summary
+    measured_env = [measured(env="ilpo/PongPixels-v0", method="ilpo", **FIRST)]
+    no_default = estimate(
+        "run",
+        plan_run(RunConfig(env="ilpo/PongPixels-v0"), 1),
+        measured_env,
+        workers=1,
+        pixels=True,
+    )
+    assert no_default.default_phases == [] and no_default.notes == []

@@ -76,4 +76,5 @@ def estimate_cost(body: EstimateRequest, studio: StudioDep) -> Estimate:
         history,
         workers=studio.settings.max_workers,
         ahead=throughput.active_jobs(studio.db),
+        pixels=env_info(env).pixels,
     )
