@@ -25,7 +25,9 @@ recording record it once (the first); the others find it cached.
 **Rates** are work per second pooled over the matching finished runs (sum of work over sum of
 seconds, so long runs weigh more than tiny ones, whose fixed costs dominate). A phase takes
 the first level that has measured runs: the same environment, method and engine (single or
-batched); the same environment and engine, any method; the same environment, any engine.
+batched); the same environment and engine, any method; the same environment, any engine
+(scaled by the calibration's speed-up of that engine over the other: a batched group of S
+seeds trains about twice as fast per seed as S single runs).
 Without any it falls back to ``DEFAULT_RATES`` (a calibration of this project's development
 machine, ``bench/calibrate_estimate.py``), and the reply says so. Each phase's ``basis`` and
 ``runs`` say where its rate came from. Every other environment's throughput differs (obs
@@ -83,7 +85,7 @@ DEFAULT_RATES: dict[Engine, dict[Phase, float]] = {
         "latent": 285.0,
         "remap": 165.0,
         "eval": 8.5,
-        "overhead": 0.25,
+        "overhead": 0.1,
     },
     "batched": {
         "dataset": 7000.0,
@@ -92,16 +94,18 @@ DEFAULT_RATES: dict[Engine, dict[Phase, float]] = {
         "latent": 580.0,
         "remap": 280.0,
         "eval": 12.0,
-        "overhead": 0.25,
+        "overhead": 0.1,
     },
 }
 """Work per second where no finished run of the environment measured a phase: a calibration
 of the development machine (2 shared CPU cores at a load of 4-5) by
 ``bench/calibrate_estimate.py``: CartPole ILPO-MP, 5,000 transitions, 4 + 6 epochs, 1,000
-remapping steps; a single run, then a group of 4 seeds. ``overhead`` is jobs per second: 4 s
-a job (a worker's start and imports, measured 3 s, and its final report). Evaluation depends
-on episode lengths (a good CartPole policy plays 500 steps), so a real run's history is
-better than these wherever there is one."""
+remapping steps; a single run, then a group of 4 seeds. ``overhead`` is jobs per second: 10 s a
+job outside its phases (a worker's start and imports took 3 s at that load, 14-17 s through
+the service at a load of 12-16). The machine's load moves every rate (2-3x slower at a load of
+12-16), and evaluation depends on episode lengths (a good CartPole policy plays 500 steps):
+the history of finished runs, which measured this machine as it is, replaces these wherever
+there is one."""
 
 CONFIRM_WORKER_HOURS = 1.0
 """The forms ask before starting what costs more worker time than this..."""
@@ -319,6 +323,9 @@ def rate_for(
         found = pooled_rate(records, phase)
         if found is not None:
             value, ids = found
+            if basis == "other-engine":  # the calibration's batched-vs-single speed-up
+                other: Engine = "single" if engine == "batched" else "batched"
+                value *= DEFAULT_RATES[engine][phase] / DEFAULT_RATES[other][phase]
             return Rate(value, basis, len(ids), ids)
     return Rate(DEFAULT_RATES[engine][phase], "default", 0)
 

@@ -141,7 +141,9 @@ def test_a_sweep_from_single_runs_and_the_default() -> None:
     first = out.job_estimates[0]
     by_phase = {p.phase: p for p in first.phases}
     assert by_phase["latent"].basis == "other-engine"
-    assert by_phase["latent"].seconds == pytest.approx(3 * 128 / 100)
+    # single runs' 100 steps/s, times the calibration's batched speed-up
+    speedup = DEFAULT_RATES["batched"]["latent"] / DEFAULT_RATES["single"]["latent"]
+    assert by_phase["latent"].seconds == pytest.approx(3 * 128 / (100 * speedup))
     assert by_phase["dataset"].basis == "other-methods"  # the recording: any engine
     assert by_phase["pretrain"].basis == "none" and by_phase["pretrain"].seconds == 0
     mp = {p.phase: p for p in out.job_estimates[2].phases}
