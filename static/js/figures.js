@@ -12,7 +12,7 @@ export const FIGURES = [
     paper:
       "MountainCar return of ILPO learned from deterministic (blue) and noisy (orange) expert demonstrations while the latent policy is remapped to real actions; dashed lines are the experts' returns. From deterministic data ILPO performs like a random policy (−200): the task is not learned.",
     dashboard:
-      "Run page, “Remapping return”: the greedy evaluation return every eval_every environment steps of remapping, the ε-greedy training episodes as faint dots, the final return (mean of final_episodes greedy episodes) as a star, and the expert's and a random policy's returns as dashed reference lines.",
+      "Run page, “Remapping return”: the greedy evaluation return every eval_every environment steps of remapping, the ε-greedy training episodes as faint dots, the final return (mean of final_episodes greedy episodes) as a star, the expert's return as a dashed and a random policy's as a dotted reference line. The verdict card above the charts says first what the run achieved: its normalized score (return − random) / (expert − random), 1 at the expert's level, 0 at a random policy's. A sweep's page draws the same curve per (method, expert) as a mean ± std band across seeds.",
     where: "#/runs",
   },
   {
@@ -21,7 +21,7 @@ export const FIGURES = [
     paper:
       "Number of unique latent actions the latent policy picks in a batch during the first 17% of latent policy learning. With deterministic demonstrations it drops to 1 early and never recovers: the forward model explains every transition with one latent action, which cannot be remapped to several real actions.",
     dashboard:
-      "Run page, “Unique latent actions per batch”: the same signal, live. The red line at 1 is the collapse line; the collapse detector flags the run when a window of consecutive batches (collapse.window, 500 by default) stays at or below collapse.threshold.",
+      "Run page, “Unique latent actions per batch”: the same signal, live, with the red collapse line at collapse.threshold (1) and a dotted line at |Z|. The detector raises a collapse when a whole window of consecutive batches (collapse.window, 500) stays at the line, or when a quorum (collapse.quorum, 2) of the window signals on “Collapse signals” (perplexity, dead latents, mutual information, mode separation) is flagged for collapse.patience windows; the alert card then shows the evidence and offers to stop the run or to start ILPO-MP instead. The verdict card judges the whole latent phase (healthy, intermittent, recovered, collapsed), never the last batch alone. Compare and a sweep's page draw the same curve for every run or seed.",
     where: "#/runs",
   },
   {
@@ -30,7 +30,7 @@ export const FIGURES = [
     paper:
       "Procrustes disparity between the distance matrix of expert states (or transitions s' − s) and the action-inequality matrix, 5,000 states: 0 means the same structure, 1 unrelated. Transitions are much closer to the actions than states everywhere except Acrobot (0.94).",
     dashboard:
-      "Analysis page, “Table 1”, for the dataset analysed (needs ground-truth actions, which only the diagnostics read).",
+      "Analysis page, “State–action vs transition–action disparity”: the two disparities of the dataset analysed beside the paper's for the same environment, and why they differ (sample count, the shipped expert, one recording seed). It needs ground-truth actions, which only the diagnostics read.",
     where: "#/datasets",
   },
   {
@@ -38,7 +38,8 @@ export const FIGURES = [
     title: "Distance matrices of states, transitions and actions",
     paper:
       "Pairwise distances of the first 200 LunarLander samples: states (left), transitions (middle) and expert actions (right, 1 where actions differ). The transition matrix resembles the action matrix; the state matrix does not.",
-    dashboard: "Analysis page, the three heatmaps (first heatmap_samples samples).",
+    dashboard:
+      "Analysis page, “Distance matrices: states, transitions, actions”: the three heatmaps of the first heatmap_samples (200) samples.",
     where: "#/datasets",
   },
   {
@@ -46,7 +47,8 @@ export const FIGURES = [
     title: "Transitions cluster by action",
     paper:
       "Pong: transitions Δ = s' − s projected on two principal components, coloured by expert action, and the agglomerative clustering with 6 clusters. Clusters of similar transitions share an action, so the cluster labels are a good initialisation (the mode prior of ILPO-MP).",
-    dashboard: "Analysis page, “Transitions PCA”: the same projection coloured by action and by the chosen clustering.",
+    dashboard:
+      "Analysis page, “Transitions PCA, by action and by cluster”: the same projection coloured by expert action and by the clustering at the chosen k.",
     where: "#/datasets",
   },
   {
@@ -55,7 +57,7 @@ export const FIGURES = [
     paper:
       "LunarLander, Pong and Pong-from-pixels returns of ILPO, ILPO-MP and guided ILPO-MP from deterministic and noisy experts: mean across seeds with a spread band.",
     dashboard:
-      "Compare page, “Return by method”: runs grouped by method and expert kind, mean and ±1 std band across seeds, in the paper's colours (ILPO blue/orange, ILPO-MP green/red).",
+      "Compare page, “Return by group (mean ± std across seeds)”: one chart per environment, runs grouped by method and expert kind in the paper's colours (ILPO blue/orange, ILPO-MP green/red) or by any config field (Group by), mean and ±1 std band across seeds. A sweep's page draws the same per (method, expert), with its table of final returns and the seed-level card (every seed's final return, IQM, performance profiles, P(X > Y)).",
     where: "#/compare",
   },
   {
@@ -64,7 +66,7 @@ export const FIGURES = [
     paper:
       "Procrustes disparity for 2–20 Ward clusters of the transitions: transitions vs clusters (dark red), states vs clusters (light blue) and clusters vs true actions (purple). The chosen number of clusters minimises the transitions-vs-clusters disparity (dashed red line); it needs no expert actions. If the curve stays near 1 for every k the data do not cluster (Acrobot, Sec. 6.2).",
     dashboard:
-      "Analysis page, “Cluster-count selection”, with the chosen k marked and a button that starts ILPO-MP with that |Z|.",
+      "Analysis page, “Cluster-count selection”: the disparity curves against k with the chosen k marked and the deciding criterion's scores on the right axis, beside ILPO-MP's measured final return against k for that environment. “Start ILPO-MP with k = N” opens the New-run form filled in (method, |Z|, dataset); it starts nothing.",
     where: "#/datasets",
   },
   {
@@ -72,7 +74,8 @@ export const FIGURES = [
     title: "Per-seed performance: initialisation matters",
     paper:
       "MountainCar return for every seed. ILPO from deterministic data succeeds for one seed only, from noisy data for a few; ILPO-MP prevents the catastrophic failures.",
-    dashboard: "Compare page, “Return per seed”: one line per run.",
+    dashboard:
+      "Compare page, “Return per run”: one line per run; “Final return per run” shows every run's final return. A sweep's page draws one thin line per seed under each band, and its seed-level card every seed's final return.",
     where: "#/compare",
   },
 ];
@@ -93,6 +96,40 @@ export const TERMS = [
     "Remapping",
     "A small network learns P(a | z) from a few environment steps with ε-greedy exploration; the return is measured with greedy episodes.",
   ],
+  [
+    "Normalized score",
+    "(return − random) / (expert − random): 1 at the expert's level, 0 at a random policy's. Green from 0.8, red up to 0.2. A run that did not collapse but scores at random level failed elsewhere (remapping, data).",
+  ],
+  [
+    "Collapse verdict",
+    "Computed once from every batch of the latent phase: healthy, intermittent (often at the line, never a whole window), recovered (flagged, healthy again at the end), collapsed (still collapsed at the end), uninformative (diverse latents that carry nothing) or not-run.",
+  ],
+  [
+    "IQM, performance profile, P(X > Y)",
+    "Seed-level statistics of a sweep or Compare: the interquartile mean (mean of the middle 50 % of seeds), the fraction of seeds above each normalized score, and the chance that a seed of one group ends above a seed of another (0.5: no difference), each with a 95 % bootstrap interval.",
+  ],
+];
+
+/** The pages, in the order of the header, and what each is for. */
+export const PAGES = [
+  [
+    "#/runs",
+    "Runs",
+    "Every run, live: outcome (score · return), collapse verdict, progress; filter, sort, choose columns, compare.",
+  ],
+  [
+    "#/new",
+    "New run",
+    "A run (one per seed) from the paper's defaults or a preset; the cost estimate under the form follows every change and the form asks before starting more than an hour of worker time or more than 12 runs.",
+  ],
+  ["#/datasets", "Datasets", "Recordings and uploads; analyse one (Table 1, Figs. 3, 4, 7) or train on it."],
+  ["#/compare", "Compare", "Runs side by side, one environment per chart: groups, seeds, config diff, smoothing, CSV."],
+  [
+    "#/sweeps",
+    "Sweeps",
+    "The paper's protocol as one object (methods × experts × seeds); its page aggregates the seeds live (Figs. 1b, 5, 8). The form counts the runs and estimates their cost before anything is queued.",
+  ],
+  ["#/paper", "Paper", "Every claim of the paper with our verdict and the sweep it rests on."],
 ];
 
 export function figure(id) {

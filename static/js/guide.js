@@ -1,6 +1,7 @@
-// Guide: what each chart means and which figure of the paper it mirrors.
+// Guide: the pages, the terms, and what each chart means and which figure of the paper it
+// mirrors (figures.js holds the texts, shared with the charts' captions).
 import { h, replace } from "./dom.js";
-import { FIGURES, PAPER, TERMS } from "./figures.js";
+import { FIGURES, PAGES, PAPER, TERMS } from "./figures.js";
 
 export async function guidePage(view, { query }) {
   const slug = (id) => id.toLowerCase().replace(/[^a-z0-9]+/g, "-");
@@ -18,6 +19,14 @@ export async function guidePage(view, { query }) {
             "ILPO learns a latent policy π(z|s) and a latent forward model G(s' | s, z) from expert state observations alone, then maps latent to real actions with a few environment steps. It fails when the model collapses to a single latent action — mode collapse. ILPO-MP prevents it with a mode prior: clusters of the expert transitions used to pre-train both networks.",
           ),
           h("p.muted", "The charts mirror the figures of ", h("em", PAPER), "."),
+        ),
+      ),
+      h(
+        "section.card.guide-pages",
+        h("h2.card-title", "Pages"),
+        h(
+          "dl",
+          PAGES.map(([href, name, text]) => [h("dt", h("a", { href }, name)), h("dd", text)]),
         ),
       ),
       h(
