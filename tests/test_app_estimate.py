@@ -121,20 +121,18 @@ def test_a_sweeps_estimate_counts_its_group_once_and_asks_above_the_threshold(
     assert client.get("/api/sweeps").json()["total"] == 1  # nothing created
 
 
-@pytest.mark.parametrize(
-    ("body", "loc"),
-    [
-        ({}, ["body"]),
-        ({"run": RUN, "sweep": {"env": "CartPole-v1"}}, ["body"]),
-        ({"run": {**RUN, "latent": {"epochs": 0}}}, ["body", "run", "latent", "epochs"]),
-        ({"sweep": {"seeds": 0}}, ["body", "sweep", "seeds"]),
-        ({"run": RUN, "runs": 0}, ["body", "runs"]),
-    ],
-)
-def test_a_bad_estimate_request_is_422_at_its_field(
-    client: TestClient, body: dict[str, Any], loc: list[str]
-) -> None:
-    resp = client.post("/api/estimate", json=body)
-    assert resp.status_code == 422, resp.text
-    locs = [e["loc"] for e in resp.json()["detail"]]
-    assert any(list(map(str, loc_))[: len(loc)] == loc for loc_ in locs), locs
+BAD: list[tuple[dict[str, Any], list[str]]] = [
+    ({}, ["body"]),
+    ({"run": RUN, "sweep": {"env": "CartPole-v1"}}, ["body"]),
+    ({"run": {**RUN, "latent": {"epochs": 0}}}, ["body", "run", "latent", "epochs"]),
+    ({"sweep": {"seeds": 0}}, ["body", "sweep", "seeds"]),
+    ({"run": RUN, "runs": 0}, ["body", "runs"]),
+]
+
+
+def test_a_bad_estimate_request_is_422_at_its_field(client: TestClient) -> None:
+    for body, loc in BAD:
+        resp = client.post("/api/estimate", json=body)
+        assert resp.status_code == 422, resp.text
+        locs = [[str(p) for p in e["loc"]] for e in resp.json()["detail"]]
+        assert any(found[: len(loc)] == loc for found in locs), (body, locs)

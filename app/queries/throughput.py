@@ -9,8 +9,10 @@ event) and its overhead, the job's wall time outside the timed phases.
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
+from sqlalchemy import func
 from sqlmodel import col, select
 
 from app.db import Database, in_chunks
@@ -69,20 +71,43 @@ def _record(job: Job, members: list[Job], recorded: bool) -> Measured | None:
     )
 
 
+_cache: dict[tuple[str, str, int], tuple[tuple[Any, ...], list[Measured]]] = {}
+_cache_lock = threading.Lock()
+
+
+def _finished(env: str) -> list[Any]:
+    return [
+        col(Job.kind) == JobKind.run.value,
+        col(Job.env) == env,
+        col(Job.status) == JobStatus.succeeded.value,
+        col(Job.external).is_(False),
+    ]
+
+
 def measured(db: Database, env: str, limit: int = HISTORY_LIMIT) -> list[Measured]:
-    """The finished runs of ``env`` as measured jobs, newest first."""
+    """The finished runs of ``env`` as measured jobs, newest first. Cached until a run of
+    ``env`` finishes or is deleted (the forms ask again at every edit; summaries are large)."""
     with db.read() as s:
-        stmt = (
-            select(Job)
-            .where(
-                col(Job.kind) == JobKind.run.value,
-                col(Job.env) == env,
-                col(Job.status) == JobStatus.succeeded.value,
-                col(Job.external).is_(False),
-            )
-            .order_by(col(Job.id).desc())
-            .limit(limit)
-        )
+        version = tuple(
+            s.exec(
+                select(func.count(col(Job.id)), func.max(col(Job.id)), func.max(Job.finished_at))
+                .where(*_finished(env))
+            ).one()
+        )  # fmt: skip
+    key = (db.url, env, limit)
+    with _cache_lock:
+        hit = _cache.get(key)
+    if hit is not None and hit[0] == version:
+        return hit[1]
+    out = _read(db, env, limit)
+    with _cache_lock:
+        _cache[key] = (version, out)
+    return out
+
+
+def _read(db: Database, env: str, limit: int) -> list[Measured]:
+    with db.read() as s:
+        stmt = select(Job).where(*_finished(env)).order_by(col(Job.id).desc()).limit(limit)
         jobs = list(s.exec(stmt).all())
     recorded = _recorded(db, [int(j.id) for j in jobs if j.id is not None])
     # a group's members share one measurement: keep one record per (group, timings)
