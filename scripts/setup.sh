@@ -36,7 +36,7 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   echo "$want" >"$stamp"
 fi
 
-# The dashboard's JS tooling (biome, pinned in package-lock.json), when node is present.
-if command -v npm >/dev/null 2>&1 && [ ! -x node_modules/.bin/biome ]; then
+# The dashboard's JS tooling (biome, typescript: pinned in package-lock.json), when node is present.
+if command -v npm >/dev/null 2>&1 && { [ ! -x node_modules/.bin/biome ] || [ ! -x node_modules/.bin/tsc ]; }; then
   npm ci --no-audit --no-fund --loglevel=error
 fi

@@ -1,4 +1,5 @@
-"""The dashboard's JavaScript: biome (formatter and linter, pinned in package.json) and the
+"""The dashboard's JavaScript: biome (formatter and linter, pinned in package.json), the
+TypeScript checker over the `// @ts-check` modules (tsc, pinned too; tsconfig.json) and the
 pure helpers' unit tests under node's built-in test runner. Skipped only without node."""
 
 from __future__ import annotations
@@ -18,9 +19,9 @@ pytestmark = pytest.mark.skipif(
 )
 
 
-def _biome() -> Path:
-    biome = REPO / "node_modules" / ".bin" / "biome"
-    if not biome.exists():  # a fresh clone: install exactly what package-lock.json pins
+def _tool(name: str) -> Path:
+    tool = REPO / "node_modules" / ".bin" / name
+    if not tool.exists():  # a fresh clone: install exactly what package-lock.json pins
         done = subprocess.run(
             [str(NPM), "ci", "--no-audit", "--no-fund"],
             cwd=REPO,
@@ -29,7 +30,11 @@ def _biome() -> Path:
             timeout=300,
         )
         assert done.returncode == 0, f"npm ci failed:\n{done.stdout}\n{done.stderr}"
-    return biome
+    return tool
+
+
+def _biome() -> Path:
+    return _tool("biome")
 
 
 def test_biome_formats_and_lints_the_dashboard() -> None:
@@ -41,6 +46,19 @@ def test_biome_formats_and_lints_the_dashboard() -> None:
         timeout=120,
     )
     assert done.returncode == 0, f"biome ci static/js tests/js:\n{done.stdout}\n{done.stderr}"
+
+
+def test_tsc_type_checks_the_checked_modules() -> None:
+    """`tsc --noEmit -p .`: every module with `// @ts-check` against the API types generated
+    from the OpenAPI schema (static/types/api.d.ts) and the ambient ones (globals.d.ts)."""
+    done = subprocess.run(
+        [str(_tool("tsc")), "--noEmit", "--pretty", "false", "-p", "."],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert done.returncode == 0, f"tsc --noEmit -p .:\n{done.stdout}\n{done.stderr}"
 
 
 def test_pure_helpers_under_node_test() -> None:
