@@ -527,7 +527,8 @@ def test_compare_one_env_per_axis_seeds_diff_smoothing_x_export(
     rows = p.js("""return [...document.querySelectorAll('.groups-table tbody tr')]
         .map(r => [...r.children].map(c => c.textContent))""")
     cart = [r for r in rows if r[0] == "CartPole-v1"]
-    assert cart and cart[0][3] == "2 (3 runs)", rows  # seeds 0, 0, 1: two seeds
+    # like for like: a and b (seed 0 twice: one seed), c on its own (another latent.epochs)
+    assert len(cart) == 2 and cart[0][3] == "1 (2 runs)", rows
     diff = p.js(
         "return [...document.querySelectorAll('.diff-table tbody tr')].map(r => r.dataset.path)"
     )

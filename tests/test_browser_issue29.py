@@ -3,6 +3,8 @@
 
 - (1) a repeat visit asks the server for no dashboard file: every module, the stylesheet
   and plotly.js come from one versioned URL, from the browser's cache;
+- (4) Compare groups like for like by default (runs of another budget or |Z| are another
+  group), a group's mean stops at its shortest run, a coarser grouping is flagged as mixed;
 - (7) leaving the Paper page frees its charts without a console error;
 - (10) a run that has collapsed offers no "Notify me on collapse", and its alert says "Mode
   collapse" once;
@@ -370,4 +372,47 @@ def test_run_page_leads_with_pretraining_and_quotes_one_onset(
     text = p.js("return document.querySelector('.run-page').innerText")
     onsets = set(re.findall(r"(?:since|from|collapse at|onset)\s+step (\d+)", text))
     assert onsets == {"498"}, onsets
+
+
+def _finished(url: str, name: str, config: dict[str, Any], last: int) -> int:
+    """A finished external CartPole ILPO-MP run of ``config`` with eval/return up to ``last``."""
+    created = httpx.post(
+        f"{url}/api/runs/external",
+        json={"name": name, "env": "CartPole-v1", "method": "ilpo-mp", "config": config},
+        timeout=30,
+    ).json()
+    run_id = int(created["run"]["id"])
+    points = [{"step": s, "metrics": {"eval/return": 10.0 + s}} for s in range(0, last + 1, 10)]
+    body = {"seq": 0, "points": points, "final": "succeeded"}
+    headers = {"Authorization": f"Bearer {created['ingest_token']}"}
+    resp = httpx.post(f"{url}/api/ingest/{run_id}", json=body, headers=headers, timeout=30)
+    assert resp.status_code == 200, resp.text
+    return run_id
+
+
+def test_compare_groups_like_for_like_by_default(server: str, browser: Any) -> None:
+    # issue 29 (4): the default group mixed budgets and |Z| ("329.1 +- 150.1, n = 3 runs"),
+    # and past the shortest run the "mean" was one run drawn without a band
+    base = {"seed": 0, "expert": "deterministic", "latents": 3, "latent": {"epochs": 5}}
+    ids = [
+        _finished(server, "like-a", base, 100),
+        _finished(server, "like-b", {**base, "seed": 1}, 50),  # the same config: one group
+        _finished(server, "like-epochs", {**base, "latent": {"epochs": 10}}, 100),
+        _finished(server, "like-z", {**base, "latents": 4}, 100),
+    ]
+    p = Page(browser, server)
+    p.d.get("about:blank")
+    p.d.get(f"{server}/#/compare?ids={','.join(map(str, ids))}")
+    _studio_page(p, "compare")
+    groups = "return window.__studio.page.view?.envs[0].groups.map(g => [g.members.map(r => r.id), g.mixed.length, g.mean && g.mean.steps.at(-1)])"  # noqa: E501
+    p.wait(lambda: p.js(groups) and len(p.js(groups)) == 3, 20, "the groups")
+    assert p.js(groups) == [[ids[:2], 0, 50], [[ids[2]], 0, 100], [[ids[3]], 0, 100]]
+    assert p.finds(".mixed-flag") == [] and not p.find(".mixed-note").is_displayed()
+    # the paper's coarser grouping keeps them together, flagged
+    p.js("const s = document.querySelector('select[name=group]'); s.value = 'paper';"
+         " s.dispatchEvent(new Event('change'));")  # fmt: skip
+    p.wait(lambda: len(p.js(groups)) == 1, 5, "one paper group")
+    assert p.js(groups) == [[ids, 2, 50]]
+    assert len(p.finds(".groups-table .mixed-flag")) == 1 and p.find(".mixed-note").is_displayed()
+    assert "latent.epochs 5 / 10, latents 3 / 4" in p.row_text(".mixed-note")
     assert p.js("return window.__studio.errors") == []

@@ -1,3 +1,4 @@
+// @ts-check
 // The runs table's columns: built-in ones, then any config field (`config:latent.epochs`), any
 // final metric of the summary (`summary:latent.loss_min`) and any other top-level field of a
 // run (`run:sweep_id` once the server sends it). Pure: the page draws the cells; this module
@@ -5,9 +6,29 @@
 import { fmtAgo, fmtElapsed, fmtNum, methodLabel, overallFraction } from "./format.js";
 import { collapseRank, collapseState, latentsOf, outcomeOf } from "./outcome.js";
 
+/** @typedef {import("./api.js").Run} Run */
+/**
+ * A column of the runs table.
+ * @typedef {object} Column
+ * @property {string} id
+ * @property {string} label
+ * @property {string} [title]
+ * @property {(r: Run) => unknown} value  what it sorts by (null: no value, sorted last)
+ * @property {(r: Run) => string} [text]  what the cell shows (else the value)
+ * @property {boolean} [num]  right-aligned
+ * @property {string} [cell]  a renderer of the page (id, status, method, progress, outcome, collapse, tags)
+ * @property {boolean} [fixed]  always shown (not in the picker)
+ * @property {boolean} [live]  a clock: its text changes with time
+ * @property {"config" | "summary" | "run"} [dynamic]  a field column: where it reads
+ */
+
+/** @param {Run} r */
 const cfg = (r) => r.config || {};
 
-/** `cell` names a special renderer of the page; the others are plain text. */
+/**
+ * `cell` names a special renderer of the page; the others are plain text.
+ * @type {Column[]}
+ */
 export const BUILTIN = [
   { id: "id", label: "Run", value: (r) => r.id, num: true, cell: "id", fixed: true },
   { id: "status", label: "Status", value: (r) => r.status, cell: "status" },
@@ -117,8 +138,14 @@ const SKIP_FIELDS = new Set([
   "external",
 ]);
 
-/** Leaves of a nested object as [path, value] (arrays count as leaves). */
+/**
+ * Leaves of a nested object as [path, value] (arrays count as leaves).
+ * @param {unknown} obj
+ * @param {string} [prefix]
+ * @returns {[string, unknown][]}
+ */
 export function leaves(obj, prefix = "") {
+  /** @type {[string, unknown][]} */
   const out = [];
   for (const [k, v] of Object.entries(obj || {})) {
     const path = prefix + k;
@@ -128,15 +155,22 @@ export function leaves(obj, prefix = "") {
   return out;
 }
 
+/**
+ * The value at a dotted path ("remap.steps"), undefined where the path leaves the object.
+ * @param {unknown} obj
+ * @param {string} path
+ * @returns {unknown}
+ */
 export function getPath(obj, path) {
   let o = obj;
   for (const p of path.split(".")) {
     if (o === null || o === undefined || typeof o !== "object") return undefined;
-    o = o[p];
+    o = /** @type {Record<string, unknown>} */ (o)[p];
   }
   return o;
 }
 
+/** @param {unknown} v */
 function scalarText(v) {
   if (v === null || v === undefined) return "–";
   if (typeof v === "number") return fmtNum(v);
@@ -144,17 +178,23 @@ function scalarText(v) {
   return String(v);
 }
 
-/** A column for `config:<path>`, `summary:<path>` or `run:<field>`; null if malformed. */
+/**
+ * A column for `config:<path>`, `summary:<path>` or `run:<field>`; null if malformed.
+ * @param {string} id
+ * @returns {Column | null}
+ */
 export function dynamicColumn(id) {
   const m = /^(config|summary|run):(.+)$/.exec(id);
   if (!m) return null;
-  const [, where, path] = m;
+  const where = /** @type {"config" | "summary" | "run"} */ (m[1]);
+  const path = m[2];
+  /** @type {(r: Run) => unknown} */
   const read =
     where === "config"
       ? (r) => getPath(cfg(r), path)
       : where === "summary"
         ? (r) => getPath(r.summary || {}, path)
-        : (r) => r[path];
+        : (r) => /** @type {Record<string, unknown>} */ (r)[path];
   return {
     id,
     label: path,
@@ -169,11 +209,19 @@ export function dynamicColumn(id) {
   };
 }
 
+/**
+ * @param {string} id
+ * @returns {Column | null}
+ */
 export function columnById(id) {
   return BUILTIN.find((c) => c.id === id) || dynamicColumn(id);
 }
 
-/** Every column the runs offer: built-ins, then config fields, final metrics, other fields. */
+/**
+ * Every column the runs offer: built-ins, then config fields, final metrics, other fields.
+ * @param {Run[]} runs
+ * @returns {Column[]}
+ */
 export function availableColumns(runs) {
   const config = new Set();
   const summary = new Set();
@@ -185,16 +233,23 @@ export function availableColumns(runs) {
     for (const [k, v] of Object.entries(r))
       if (!SKIP_FIELDS.has(k) && (v === null || typeof v !== "object")) fields.add(k);
   }
+  /** @param {Set<string>} s */
   const sorted = (s) => [...s].sort();
+  /** @param {string} id */
+  const column = (id) => /** @type {Column} */ (dynamicColumn(id)); // well-formed: never null
   return [
     ...BUILTIN,
-    ...sorted(fields).map((f) => dynamicColumn(`run:${f}`)),
-    ...sorted(config).map((p) => dynamicColumn(`config:${p}`)),
-    ...sorted(summary).map((p) => dynamicColumn(`summary:${p}`)),
+    ...sorted(fields).map((f) => column(`run:${f}`)),
+    ...sorted(config).map((p) => column(`config:${p}`)),
+    ...sorted(summary).map((p) => column(`summary:${p}`)),
   ];
 }
 
-/** Column ids from a URL / localStorage value: known or well-formed ones, `id` always first. */
+/**
+ * Column ids from a URL / localStorage value: known or well-formed ones, `id` always first.
+ * @param {string | null | undefined} text
+ * @returns {string[]}
+ */
 export function parseColumns(text) {
   const ids = String(text || "")
     .split(",")
@@ -205,12 +260,17 @@ export function parseColumns(text) {
   return ["id", ...unique.filter((c) => c !== "id")];
 }
 
-/** A comparator for a column: nulls last whichever the direction, ties by newest id. */
+/**
+ * A comparator for a column: nulls last whichever the direction, ties by newest id.
+ * @param {Column} col
+ * @param {"asc" | "desc"} [dir]
+ * @returns {(a: Run, b: Run) => number}
+ */
 export function comparator(col, dir = "asc") {
   const sign = dir === "asc" ? 1 : -1;
   return (a, b) => {
-    const x = col.value(a);
-    const y = col.value(b);
+    const x = /** @type {any} */ (col.value(a)); // numbers or strings, compared as JS does
+    const y = /** @type {any} */ (col.value(b));
     const xn = x === null || x === undefined || x === "";
     const yn = y === null || y === undefined || y === "";
     if (xn !== yn) return xn ? 1 : -1;
@@ -219,9 +279,11 @@ export function comparator(col, dir = "asc") {
   };
 }
 
-/** The text a search box matches: id, name, tags, env, method. */
-/** What the runs page's search box matches: id, name, tags, env, method (id and label), the
- *  expert, the status and the collapse verdict ("collapsed", "collapsing", "no collapse"). */
+/**
+ * What the runs page's search box matches: id, name, tags, env, method (id and label), the
+ * expert, the status and the collapse verdict ("collapsed", "collapsing", "no collapse").
+ * @param {Run} r
+ */
 export function searchText(r) {
   const c = cfg(r);
   const expert = c.expert ? (c.expert === "noisy" ? "noisy" : "deterministic") : "";

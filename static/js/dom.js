@@ -1,10 +1,22 @@
+// @ts-check
 // Small DOM and formatting helpers. Text always goes through textContent (run names, log lines
 // and server messages are user data): no innerHTML with anything that came from the server.
 
-/** h("div.card#id", {attrs}, ...children): create an element. */
+/** A child of `h` (globals.d.ts): an element, a text, nothing (null, undefined, false) or a list of them. @typedef {DomChild} Child */
+/** Attributes of `h`: `class`, `dataset`, `style` (an object), `on<event>` handlers, the rest as attributes (true: present, false/null: absent). @typedef {Record<string, unknown>} Attrs */
+
+/**
+ * h("div.card#id", {attrs}, ...children): create an element (`h("select")` is typed an
+ * HTMLSelectElement, from the tag before its classes).
+ * @template {string} T
+ * @param {T} tag
+ * @param {Attrs | Child} [attrs]
+ * @param {...Child} children
+ * @returns {TagElement<T>}
+ */
 export function h(tag, attrs, ...children) {
   const [name, ...rest] = tag.split(/(?=[.#])/);
-  const el = document.createElement(name || "div");
+  const el = /** @type {TagElement<T>} */ (document.createElement(name || "div"));
   for (const part of rest) {
     if (part[0] === ".") el.classList.add(part.slice(1));
     else if (part[0] === "#") el.id = part.slice(1);
@@ -15,15 +27,16 @@ export function h(tag, attrs, ...children) {
     attrs !== false &&
     (typeof attrs !== "object" || attrs instanceof Node || Array.isArray(attrs))
   ) {
-    children.unshift(attrs);
+    children.unshift(/** @type {Child} */ (attrs));
     attrs = null;
   }
-  for (const [key, value] of Object.entries(attrs || {})) {
+  for (const [key, value] of Object.entries(/** @type {Attrs | null | undefined | false} */ (attrs) || {})) {
     if (value === undefined || value === null || value === false) continue;
     if (key === "class") el.className += (el.className ? " " : "") + value;
     else if (key === "dataset") Object.assign(el.dataset, value);
     else if (key === "style" && typeof value === "object") Object.assign(el.style, value);
-    else if (key.startsWith("on") && typeof value === "function") el.addEventListener(key.slice(2), value);
+    else if (key.startsWith("on") && typeof value === "function")
+      el.addEventListener(key.slice(2), /** @type {EventListener} */ (value));
     else if (value === true) el.setAttribute(key, "");
     else el.setAttribute(key, String(value));
   }
@@ -31,19 +44,37 @@ export function h(tag, attrs, ...children) {
   return el;
 }
 
+/**
+ * @template {Element} E
+ * @param {E} el
+ * @param {Child[]} children
+ * @returns {E}
+ */
 export function append(el, children) {
-  for (const child of children.flat(Infinity)) {
+  for (const child of /** @type {unknown[]} */ (children).flat(Infinity)) {
     if (child === null || child === undefined || child === false) continue;
     el.append(child instanceof Node ? child : document.createTextNode(String(child)));
   }
   return el;
 }
 
+/**
+ * @template {Node} E
+ * @param {E} el
+ * @returns {E}
+ */
 export function clear(el) {
   while (el.firstChild) el.removeChild(el.firstChild);
   return el;
 }
 
+/**
+ * The element's children replaced by `children`.
+ * @template {Element} E
+ * @param {E} el
+ * @param {...Child} children
+ * @returns {E}
+ */
 export function replace(el, ...children) {
   clear(el);
   return append(el, children);
@@ -56,6 +87,10 @@ import { STATUS_TEXT, STATUS_TITLE } from "./format.js";
 
 // ----------------------------------------------------------------------------- widgets
 
+/**
+ * @param {string | null | undefined} status
+ * @param {Child} [extra]
+ */
 export function badge(status, extra) {
   return h(
     `span.badge.badge-${status || "unknown"}`,
@@ -65,7 +100,11 @@ export function badge(status, extra) {
   );
 }
 
-/** A progress bar; fraction null means indeterminate. */
+/**
+ * A progress bar; fraction null means indeterminate.
+ * @param {number | null | undefined} fraction
+ * @param {string} [label]
+ */
 export function progressBar(fraction, label) {
   const bar = h("div.progress", { role: "progressbar", "aria-valuemin": 0, "aria-valuemax": 100 });
   const fill = h("div.progress-fill");
@@ -75,8 +114,12 @@ export function progressBar(fraction, label) {
   return bar;
 }
 
+/**
+ * @param {HTMLElement} bar  a progressBar
+ * @param {number | null | undefined} fraction  null: indeterminate
+ */
 export function setProgress(bar, fraction) {
-  const fill = bar.querySelector(".progress-fill");
+  const fill = /** @type {HTMLElement} */ (bar.querySelector(".progress-fill"));
   if (fraction === null || fraction === undefined) {
     bar.classList.add("indeterminate");
     bar.removeAttribute("aria-valuenow");
@@ -84,20 +127,30 @@ export function setProgress(bar, fraction) {
   } else {
     bar.classList.remove("indeterminate");
     const pct = Math.round(Math.max(0, Math.min(1, fraction)) * 100);
-    bar.setAttribute("aria-valuenow", pct);
+    bar.setAttribute("aria-valuenow", String(pct));
     fill.style.width = `${pct}%`;
   }
 }
 
+/** @param {string} id */
 export function el(id) {
   return document.getElementById(id);
 }
 
+/**
+ * @param {string} href
+ * @param {Child} text
+ * @param {Attrs} [attrs]
+ */
 export function link(href, text, attrs = {}) {
   return h("a", { href, ...attrs }, text);
 }
 
-/** "Fig. 1b" link to the in-app guide section of that figure. */
+/**
+ * "Fig. 1b" link to the in-app guide section of that figure.
+ * @param {string} fig
+ * @param {string} [text]
+ */
 export function figLink(fig, text) {
   return h(
     "a.figlink",
@@ -106,7 +159,10 @@ export function figLink(fig, text) {
   );
 }
 
-/** A status badge that says what the status means ("finished", not "succeeded"). */
+/**
+ * A status badge that says what the status means ("finished", not "succeeded").
+ * @param {string} status
+ */
 export function statusBadge(status) {
   const b = badge(status);
   b.textContent = STATUS_TEXT[status] || status;
@@ -114,7 +170,10 @@ export function statusBadge(status) {
   return b;
 }
 
-/** A coloured flag: {level: ok|warn|bad|none, text, title}. */
+/**
+ * A coloured flag: {level: ok|warn|bad|none, text, title}.
+ * @param {{ level: string, text: string, title?: string }} state
+ */
 export function flag(state) {
   return h(`span.flag.flag-${state.level}`, { title: state.title || "" }, state.text);
 }

@@ -1,3 +1,4 @@
+// @ts-check
 // Live curves of several runs (the compare and sweep pages): one `/api/stream` that follows
 // the runs still active, their points appended to each run's SeriesStore.
 //
@@ -11,6 +12,21 @@ import { TERMINAL } from "./dom.js";
 import { LiveStream } from "./sse.js";
 import { notifyError } from "./ui.js";
 
+/** @typedef {import("./api.js").Run} Run */
+/** @typedef {import("./store.js").SeriesMap} SeriesMap */
+/** @typedef {import("./sse.js").SseHandlers} SseHandlers */
+/** @template {import("./sse.js").SseEventName} E @typedef {import("./sse.js").SseData<E>} SseData */
+
+/**
+ * A followed run's new record: a status message holds a run (the stream follows runs only);
+ * anything else is not a run.
+ * @param {SseData<"status">} job
+ * @returns {job is Run}
+ */
+export function isRun(job) {
+  return job.kind === "run" && "config" in job;
+}
+
 export class RunFollower {
   /**
    * @param {number[]} ids  the runs to follow
@@ -20,17 +36,26 @@ export class RunFollower {
    * @param {(id: number) => Promise<void>} opts.readNew  reads what a run logged after its last held step
    * @param {() => void} opts.draw
    * @param {{metrics: number, status: number, fills: number}} opts.stats  counters (the browser tests read them)
-   * @param {(job: object) => void} [opts.status]  a run's new record
+   * @param {(job: Run) => void} [opts.status]  a run's new record
    * @param {() => Promise<void> | void} [opts.resume]  what to read again after a (re)connect, before the gaps
-   * @param {object} [opts.handlers]  more stream messages (progress, event)
+   * @param {Pick<SseHandlers, "progress" | "event">} [opts.handlers]  more stream messages
    */
   constructor(ids, keys, stores, { readNew, draw, stats, status, resume, handlers = {} }) {
-    Object.assign(this, { ids, keys, stores, readNew, draw, stats });
+    this.ids = ids;
+    this.keys = keys;
+    this.stores = stores;
+    this.readNew = readNew;
+    this.draw = draw;
+    this.stats = stats;
     this.on = { status, resume, handlers };
-    this.filling = new Map(); // run -> live series maps held while its gap is read
+    /** @type {Map<number, SeriesMap[]>} run -> live series maps held while its gap is read */
+    this.filling = new Map();
+    /** @type {Set<number>} */
     this.refill = new Set();
+    /** @type {Set<number>} */
     this.reloading = new Set();
     this.disposed = false;
+    /** @type {LiveStream | null} */
     this.stream = null;
   }
 
@@ -42,7 +67,7 @@ export class RunFollower {
       {
         metrics: (d) => this._metrics(d),
         status: (job) => {
-          if (!this.stores.has(job.id)) return;
+          if (!this.stores.has(job.id) || !isRun(job)) return;
           this.stats.status += 1;
           if (TERMINAL.has(job.status)) this.fill(job.id); // whatever the last batch held
           this.on.status?.(job);
@@ -69,6 +94,10 @@ export class RunFollower {
     await Promise.all(this.ids.map((id) => this.fill(id)));
   }
 
+  /**
+   * Reads a run's gap, its live points held meanwhile, then appends them.
+   * @param {number} id
+   */
   async fill(id) {
     if (this.filling.has(id)) {
       this.refill.add(id);
@@ -81,7 +110,7 @@ export class RunFollower {
     } catch (err) {
       if (!this.disposed) notifyError(err, `Metrics of run #${id}`);
     } finally {
-      const held = this.filling.get(id);
+      const held = this.filling.get(id) || [];
       this.filling.delete(id);
       const store = this.stores.get(id);
       if (store) for (const series of held) store.append(series, "live");
@@ -90,23 +119,28 @@ export class RunFollower {
     }
   }
 
+  /** @param {SseData<"metrics">} d */
   _metrics(d) {
     const store = this.stores.get(d.job_id);
     if (!store) return;
     this.stats.metrics += 1;
-    if (this.filling.has(d.job_id)) {
-      this.filling.get(d.job_id).push(d.series);
+    // the schema says lists by key; they are the {steps, values} of store.js
+    const series = /** @type {SeriesMap} */ (/** @type {unknown} */ (d.series));
+    const held = this.filling.get(d.job_id);
+    if (held) {
+      held.push(series);
       return;
     }
-    store.append(d.series, "live");
+    store.append(series, "live");
     this._capped(d.job_id);
     this.draw();
   }
 
+  /** @param {number} id */
   async _capped(id) {
     const store = this.stores.get(id);
     const over = store ? store.overCap() : [];
-    if (!over.length || this.reloading.has(id)) return;
+    if (!store || !over.length || this.reloading.has(id)) return;
     this.reloading.add(id);
     try {
       await store.reload(over);

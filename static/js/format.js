@@ -1,6 +1,16 @@
+// @ts-check
 // Pure helpers shared by every page: formatting, job states, progress. No DOM, no fetch:
 // unit-tested with node's built-in test runner (tests/js/).
 
+/**
+ * A job as the progress helpers read it: its status, times, progress and config's method.
+ * @typedef {{ status: string, started_at?: number | null, finished_at?: number | null, progress?: { phase?: string | null, step?: number | null, total?: number | null, fraction?: number | null } | null, config?: { method?: unknown } | null }} JobLike
+ */
+
+/**
+ * @param {unknown} value
+ * @param {number} [digits]
+ */
 export function fmtNum(value, digits = 3) {
   if (value === null || value === undefined || Number.isNaN(value)) return "–";
   if (typeof value !== "number") return String(value);
@@ -10,11 +20,13 @@ export function fmtNum(value, digits = 3) {
   return Number(value.toPrecision(digits + 1)).toLocaleString("en-US", { maximumFractionDigits: 4 });
 }
 
+/** @param {number | null | undefined} value */
 export function fmtReturn(value) {
   if (value === null || value === undefined) return "–";
   return value.toLocaleString("en-US", { maximumFractionDigits: 1, minimumFractionDigits: 1 });
 }
 
+/** @param {number | null | undefined} n */
 export function fmtBytes(n) {
   if (n === null || n === undefined) return "–";
   const units = ["B", "KiB", "MiB", "GiB"];
@@ -26,6 +38,7 @@ export function fmtBytes(n) {
   return `${n.toFixed(i ? 1 : 0)} ${units[i]}`;
 }
 
+/** @param {number | null | undefined} seconds */
 export function fmtDuration(seconds) {
   if (seconds === null || seconds === undefined || seconds < 0) return "–";
   if (seconds < 60) return `${seconds.toFixed(seconds < 10 ? 1 : 0)} s`;
@@ -35,6 +48,10 @@ export function fmtDuration(seconds) {
   return `${Math.floor(m / 60)} h ${m % 60} min`;
 }
 
+/**
+ * @param {number | null | undefined} t  unix seconds
+ * @param {number} [now]
+ */
 export function fmtAgo(t, now = Date.now() / 1000) {
   if (!t) return "–";
   const s = now - t;
@@ -45,12 +62,15 @@ export function fmtAgo(t, now = Date.now() / 1000) {
   return new Date(t * 1000).toLocaleDateString();
 }
 
+/** @param {number | null | undefined} t */
 export function fmtTime(t) {
   return t ? new Date(t * 1000).toLocaleString() : "–";
 }
 
+/** @type {Record<string, string>} */
 export const METHOD_LABEL = { ilpo: "ILPO", "ilpo-mp": "ILPO-MP", guided: "Guided ILPO-MP" };
 export const PHASES = ["dataset", "clustering", "pretrain", "latent", "remap", "eval"];
+/** @type {Record<string, string>} */
 export const PHASE_LABEL = {
   dataset: "dataset",
   clustering: "clustering",
@@ -60,13 +80,17 @@ export const PHASE_LABEL = {
   eval: "evaluation",
   analysis: "analysis",
 };
+/** @type {Set<string>} */
 export const TERMINAL = new Set(["succeeded", "failed", "cancelled", "crashed"]);
+/** @type {Set<string>} */
 export const ACTIVE = new Set(["queued", "running"]);
 
+/** @param {string | null | undefined} m */
 export function methodLabel(m) {
-  return METHOD_LABEL[m] || m || "–";
+  return (m && METHOD_LABEL[m]) || m || "–";
 }
 
+/** @param {JobLike} job */
 export function jobProgressText(job) {
   const p = job.progress || {};
   if (job.status === "queued") return "queued";
@@ -80,7 +104,11 @@ export function jobProgressText(job) {
   return name;
 }
 
-/** Overall fraction of a run across its phases (approximate: equal weight per phase). */
+/**
+ * Overall fraction of a run across its phases (approximate: equal weight per phase).
+ * @param {JobLike} job
+ * @returns {number | null}
+ */
 export function overallFraction(job) {
   if (job.status === "succeeded") return 1;
   const p = job.progress || {};
@@ -92,9 +120,15 @@ export function overallFraction(job) {
   return (i + (p.fraction ?? 0)) / phases.length;
 }
 
+/**
+ * @template {unknown[]} A
+ * @param {(...args: A) => void} fn
+ * @param {number} ms
+ */
 export function debounce(fn, ms) {
-  let t = null;
-  const wrapped = (...args) => {
+  /** @type {ReturnType<typeof setTimeout> | undefined} */
+  let t;
+  const wrapped = (/** @type {A} */ ...args) => {
     clearTimeout(t);
     t = setTimeout(() => fn(...args), ms);
   };
@@ -102,10 +136,16 @@ export function debounce(fn, ms) {
   return wrapped;
 }
 
-/** Calls fn at most every `ms` (trailing call guaranteed). Works in background tabs. */
+/**
+ * Calls fn at most every `ms` (trailing call guaranteed). Works in background tabs.
+ * @param {() => void} fn
+ * @param {number} ms
+ * @returns {(() => void) & { cancel: () => void }}
+ */
 export function throttle(fn, ms) {
-  let timer = null,
-    pending = false;
+  /** @type {ReturnType<typeof setTimeout> | null} */
+  let timer = null;
+  let pending = false;
   const run = () => {
     timer = null;
     if (pending) {
@@ -119,27 +159,39 @@ export function throttle(fn, ms) {
     if (!timer) run();
   };
   wrapped.cancel = () => {
-    clearTimeout(timer);
+    if (timer !== null) clearTimeout(timer);
     timer = null;
     pending = false;
   };
   return wrapped;
 }
 
+/**
+ * @param {string | undefined} qs
+ * @returns {Record<string, string>}
+ */
 export function parseQuery(qs) {
+  /** @type {Record<string, string>} */
   const out = {};
   for (const [k, v] of new URLSearchParams(qs || "")) out[k] = v;
   return out;
 }
 
-/** Time a job has been running (running rows) or ran (finished ones); "–" before it starts. */
+/**
+ * Time a job has been running (running rows) or ran (finished ones); "–" before it starts.
+ * @param {JobLike} job
+ * @param {number} [now]
+ */
 export function fmtElapsed(job, now = Date.now() / 1000) {
   if (!job.started_at) return "–";
   const end = job.finished_at || (job.status === "running" ? now : null);
   return end ? fmtDuration(Math.max(0, end - job.started_at)) : "–";
 }
 
-/** What the bar beside it shows, said in words: the whole run's share and the phase's step. */
+/**
+ * What the bar beside it shows, said in words: the whole run's share and the phase's step.
+ * @param {JobLike} job
+ */
 export function progressLabel(job) {
   if (job.status === "queued") return "waiting for a worker";
   const overall = overallFraction(job);
@@ -152,7 +204,10 @@ export function progressLabel(job) {
   return [pct, phase].filter(Boolean).join(" · ");
 }
 
-/** A status word that says what it means: "succeeded" is only the process's clean exit. */
+/**
+ * A status word that says what it means: "succeeded" is only the process's clean exit.
+ * @type {Record<string, string>}
+ */
 export const STATUS_TEXT = {
   queued: "queued",
   running: "running",
@@ -161,6 +216,7 @@ export const STATUS_TEXT = {
   cancelled: "cancelled",
   crashed: "crashed",
 };
+/** @type {Record<string, string>} */
 export const STATUS_TITLE = {
   succeeded:
     "The worker finished every phase and exited cleanly; the outcome (score, collapse) says whether imitation worked.",
@@ -172,7 +228,9 @@ export const STATUS_TITLE = {
 };
 
 /** Rows (arrays of cells) as RFC 4180 CSV: cells with commas, quotes or newlines are quoted. */
+/** @param {unknown[][]} rows */
 export function toCSV(rows) {
+  /** @param {unknown} v */
   const cell = (v) => {
     if (v === null || v === undefined) return "";
     const s = typeof v === "number" ? (Number.isFinite(v) ? String(v) : "") : String(v);
@@ -181,7 +239,11 @@ export function toCSV(rows) {
   return rows.map((r) => r.map(cell).join(",")).join("\r\n") + "\r\n";
 }
 
-/** The live stream's state in words (LiveStream's onState). */
+/**
+ * The live stream's state in words (LiveStream's onState).
+ * @param {string} state
+ * @param {{ delay?: number } | null} [info]
+ */
 export function connText(state, info) {
   if (state === "live") return "live";
   if (state === "reconnecting")

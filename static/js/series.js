@@ -1,7 +1,17 @@
+// @ts-check
 // Pure series helpers (no DOM): smoothing, interpolation, mean ± std across runs, chart-width
 // point budgets. Unit-tested in tests/js/.
 
-/** Debiased exponential moving average (TensorBoard's smoothing); nulls pass through. */
+/** A series: steps and their values (null: no value at that step). @typedef {{ steps: number[], values: (number | null)[] }} Series */
+/** Mean, sample std and count across curves at each step. @typedef {{ steps: number[], mean: number[], std: number[], n: number[] }} Aggregate */
+
+/**
+ * Debiased exponential moving average (TensorBoard's smoothing); nulls pass through.
+ * @param {(number | null | undefined)[]} values
+ * @param {number} alpha
+ * @param {{ last: number, n: number }} [state]  carried over from the previous call (live points)
+ * @returns {(number | null)[]}
+ */
 export function ema(values, alpha, state = { last: 0, n: 0 }) {
   const out = new Array(values.length);
   for (let i = 0; i < values.length; i += 1) {
@@ -17,7 +27,13 @@ export function ema(values, alpha, state = { last: 0, n: 0 }) {
   return out;
 }
 
-/** Linear interpolation of (xs, ys) at x; null outside [xs[0], xs[last]]. */
+/**
+ * Linear interpolation of (xs, ys) at x; null outside [xs[0], xs[last]].
+ * @param {number[]} xs
+ * @param {(number | null)[]} ys
+ * @param {number} x
+ * @returns {number | null}
+ */
 export function interp(xs, ys, x) {
   if (!xs.length || x < xs[0] || x > xs[xs.length - 1]) return null;
   let lo = 0;
@@ -35,8 +51,12 @@ export function interp(xs, ys, x) {
   return a + ((b - a) * (x - xs[lo])) / (xs[hi] - xs[lo]);
 }
 
-/** Mean, sample std and count across curves ({steps, values}) on the union of their steps;
- *  each curve counts only within its own range. */
+/**
+ * Mean, sample std and count across curves ({steps, values}) on the union of their steps;
+ * each curve counts only within its own range.
+ * @param {Series[]} curves
+ * @returns {Aggregate}
+ */
 export function aggregate(curves) {
   const all = new Set();
   for (const c of curves) for (const s of c.steps) all.add(s);
@@ -62,7 +82,11 @@ export function aggregate(curves) {
   return { steps: outSteps, mean, std, n };
 }
 
-/** Points worth reading for a chart `width` px wide: ~1 per pixel, within [min, max]. */
+/**
+ * Points worth reading for a chart `width` px wide: ~1 per pixel, within [min, max].
+ * @param {number} width
+ * @param {{ min?: number, max?: number }} [bounds]
+ */
 export function pointsFor(width, { min = 200, max = 2000 } = {}) {
   const w = Number.isFinite(width) && width > 0 ? Math.round(width) : 600;
   return Math.max(min, Math.min(max, w));

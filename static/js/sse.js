@@ -1,3 +1,4 @@
+// @ts-check
 // A Server-Sent-Events stream that survives lost connections.
 //
 // EventSource reconnects by itself only while the server keeps answering; on a refused
@@ -6,24 +7,44 @@
 // (re)connect the server sends `hello` again: the page then fills the gap with
 // `/metrics?after=<last step it holds>` (see run.js / store.js). `end` closes for good.
 
+// The messages and their data are typed from the server's OpenAPI schema (SseMessage).
+
+/** @typedef {import("../types/api").SseMessage} SseMessage */
+/** @typedef {SseMessage["event"]} SseEventName */
+/**
+ * The data of the message named `E`.
+ * @template {SseEventName} E
+ * @typedef {Extract<SseMessage, { event: E }>["data"]} SseData
+ */
+/**
+ * A handler per message name, called with its data and the stream.
+ * @typedef {{ [E in SseEventName]?: (data: SseData<E>, stream: LiveStream) => void }} SseHandlers
+ */
+/** @typedef {"idle" | "connecting" | "live" | "reconnecting" | "ended" | "stopped"} StreamState */
+/** @typedef {(state: StreamState, info?: unknown) => void} StateListener */
+
+/** @type {SseEventName[]} */
 const EVENTS = ["hello", "metrics", "progress", "event", "status", "resync", "end"];
 
 export class LiveStream {
   /**
    * @param {string} url  e.g. /api/runs/3/stream
-   * @param {object} handlers  {hello, metrics, progress, event, status, resync, end}: fn(data, stream)
-   * @param {(state: string, info?: object) => void} onState  "connecting" | "live" | "reconnecting" | "ended" | "stopped"
+   * @param {SseHandlers} handlers
+   * @param {StateListener} [onState]
    */
   constructor(url, handlers, onState = () => {}) {
     this.url = url;
     this.handlers = handlers;
     this.onState = onState;
+    /** @type {EventSource | null} */
     this.es = null;
     this.attempt = 0;
     this.connects = 0;
-    this.timer = null;
+    /** @type {ReturnType<typeof setTimeout> | undefined} */
+    this.timer = undefined;
     this.ended = false;
     this.stopped = false;
+    /** @type {StreamState} */
     this.state = "idle";
   }
 
@@ -32,6 +53,10 @@ export class LiveStream {
     return this;
   }
 
+  /**
+   * @param {StreamState} state
+   * @param {unknown} [info]
+   */
   _set(state, info) {
     this.state = state;
     this.onState(state, info);
@@ -49,7 +74,7 @@ export class LiveStream {
       this._set("live", { reconnected: this.connects > 1 });
     };
     for (const name of EVENTS) {
-      es.addEventListener(name, (e) => {
+      es.addEventListener(name, (/** @type {MessageEvent} */ e) => {
         if (this.es !== es) return;
         let data = null;
         try {
@@ -62,7 +87,7 @@ export class LiveStream {
           es.close();
           this._set("ended", data);
         }
-        const fn = this.handlers[name];
+        const fn = /** @type {((data: unknown, stream: LiveStream) => void) | undefined} */ (this.handlers[name]);
         if (fn) {
           try {
             fn(data, this);

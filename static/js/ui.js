@@ -1,16 +1,25 @@
+// @ts-check
 // Toasts (server errors are shown, never swallowed) and a small modal dialog.
 import { h } from "./dom.js";
 
-const recent = new Map(); // message -> time, to fold repeats (a poller failing every 3 s)
+/** @type {Map<string, { time: number, count: number, node: HTMLElement, counter: HTMLElement }>} message -> time, to fold repeats (a poller failing every 3 s) */
+const recent = new Map();
 
-/** Shows a toast. kind: "error" | "ok" | "info". Errors stay until dismissed. */
+/**
+ * Shows a toast. Errors stay until dismissed.
+ * @param {unknown} message
+ * @param {"error" | "ok" | "info" | "warn"} [kind]
+ * @param {{ timeout?: number, key?: string }} [opts]  ms before it goes (0: stays); one toast per key
+ */
 export function notify(message, kind = "info", { timeout, key } = {}) {
   const box = document.getElementById("toasts");
   if (!box) return null;
   const text = String(message);
   const now = Date.now();
   // One toast per key (a run's collapse flips): the newer message replaces the older one.
-  if (key) for (const old of box.querySelectorAll(".toast")) if (old.dataset.key === key) old.remove();
+  if (key)
+    for (const old of box.querySelectorAll(".toast"))
+      if (old instanceof HTMLElement && old.dataset.key === key) old.remove();
   const seen = recent.get(text);
   if (seen && now - seen.time < 15000 && seen.node.isConnected) {
     seen.count += 1;
@@ -33,24 +42,36 @@ export function notify(message, kind = "info", { timeout, key } = {}) {
   recent.set(text, { time: now, count: 1, node, counter });
   const ms = timeout ?? (kind === "error" ? 0 : 4000);
   if (ms) setTimeout(() => node.remove(), ms);
-  while (box.children.length > 5) box.firstChild.remove();
+  while (box.children.length > 5) box.children[0].remove();
   return node;
 }
 
-/** Removes the toasts whose text contains `text` (e.g. "unreachable" once the server is back). */
+/**
+ * Removes the toasts whose text contains `text` (e.g. "unreachable" once the server is back).
+ * @param {string} text
+ */
 export function dismissMatching(text) {
   for (const node of document.querySelectorAll("#toasts .toast")) {
-    if (node.textContent.includes(text)) node.remove();
+    if (node.textContent?.includes(text)) node.remove();
   }
 }
 
+/**
+ * An error as a toast (and in the console), with what was being done.
+ * @param {unknown} err
+ * @param {string} [context]
+ */
 export function notifyError(err, context) {
-  const msg = err?.message ? err.message : String(err);
+  const msg = err instanceof Error && err.message ? err.message : String(err);
   console.warn(context ? `${context}: ${msg}` : msg, err);
   return notify(context ? `${context}: ${msg}` : msg, "error");
 }
 
-/** A modal with a text input; resolves with the value or null when cancelled. */
+/**
+ * A modal with a text input; resolves with the value or null when cancelled.
+ * @param {{ title: string, text?: string, label?: string, type?: string, value?: string, submit?: string }} opts
+ * @returns {Promise<string | null>}
+ */
 export function promptModal({ title, text, label, type = "text", value = "", submit = "OK" }) {
   return new Promise((resolve) => {
     const input = h("input.input", { type, value, autocomplete: "off", "aria-label": label || title });
@@ -67,6 +88,7 @@ export function promptModal({ title, text, label, type = "text", value = "", sub
       ),
     );
     const backdrop = h("div.backdrop", form);
+    /** @param {string | null} v */
     const done = (v) => {
       backdrop.remove();
       resolve(v);
@@ -75,7 +97,7 @@ export function promptModal({ title, text, label, type = "text", value = "", sub
       e.preventDefault();
       done(input.value);
     });
-    form.querySelector("[data-action=cancel]").addEventListener("click", () => done(null));
+    form.querySelector("[data-action=cancel]")?.addEventListener("click", () => done(null));
     backdrop.addEventListener("keydown", (e) => {
       if (e.key === "Escape") done(null);
     });
@@ -84,11 +106,16 @@ export function promptModal({ title, text, label, type = "text", value = "", sub
   });
 }
 
+/** @param {string} message */
 export function confirmAction(message) {
   return window.confirm(message);
 }
 
-/** Name and tags of a run; resolves with {name, tags} or null when cancelled. */
+/**
+ * Name and tags of a run; resolves with {name, tags} or null when cancelled.
+ * @param {{ name?: string, tags?: string[] }} [current]
+ * @returns {Promise<{ name: string, tags: string[] } | null>}
+ */
 export function labelModal({ name = "", tags = [] } = {}) {
   return new Promise((resolve) => {
     const nameInput = h("input.input", {
@@ -118,6 +145,7 @@ export function labelModal({ name = "", tags = [] } = {}) {
       ),
     );
     const backdrop = h("div.backdrop", form);
+    /** @param {{ name: string, tags: string[] } | null} v */
     const done = (v) => {
       backdrop.remove();
       resolve(v);
@@ -130,7 +158,7 @@ export function labelModal({ name = "", tags = [] } = {}) {
         .filter(Boolean);
       done({ name: nameInput.value.trim(), tags: list });
     });
-    form.querySelector("[data-action=cancel]").addEventListener("click", () => done(null));
+    form.querySelector("[data-action=cancel]")?.addEventListener("click", () => done(null));
     backdrop.addEventListener("keydown", (e) => {
       if (e.key === "Escape") done(null);
     });

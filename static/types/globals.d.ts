@@ -37,3 +37,7 @@ type TagName<T extends string> = T extends `${infer N}.${string}`
 type TagElement<T extends string> = TagName<T> extends keyof HTMLElementTagNameMap
   ? HTMLElementTagNameMap[TagName<T>]
   : HTMLElement;
+
+/** A child of dom.js's `h`: an element, a text (numbers and the like become text), nothing
+ *  (null, undefined, false: skipped) or a list of them. */
+type DomChild = Node | string | number | boolean | null | undefined | DomChild[];

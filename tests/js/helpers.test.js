@@ -15,6 +15,7 @@ import {
   curveOf,
   groupCurve,
   groupRuns,
+  PAPER_GROUP,
   reducedBudgets,
   seedsOf,
 } from "../../static/js/compare-data.js";
@@ -155,7 +156,7 @@ test("compare: one environment per axis, distinct seeds, config diff, reduced bu
   const a = run(1);
   const b = run(2, { config: { ...run(2).config, latent: { epochs: 2 } } });
   const c = run(3, { env: "MountainCar-v0" });
-  const grouped = groupRuns([c, b, a]);
+  const grouped = groupRuns([c, b, a], PAPER_GROUP);
   assert.deepEqual([...grouped.keys()], ["CartPole-v1", "MountainCar-v0"]);
   const members = [...grouped.get("CartPole-v1").values()][0];
   assert.deepEqual(seedsOf(members), { n: 1, runs: 2, repeats: 1 });
