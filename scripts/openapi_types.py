@@ -17,7 +17,9 @@ a union; ``allOf`` -> an intersection; ``enum``/``const`` -> literals; ``integer
 ``number``; ``prefixItems`` -> a tuple; an object's ``additionalProperties: true`` (or an
 object with no properties) -> ``[key: string]: unknown``. A property is optional when the
 schema neither requires it nor gives it a default: a field with a default is always in the
-server's replies (openapi-typescript's ``defaultNonNullable``).
+server's replies (openapi-typescript's ``defaultNonNullable``), except in the schemas a
+request body reaches (``RunConfig``, ``SweepCreate``, ...), where the server fills it in.
+``requests["POST /api/runs"]`` is each route's JSON request body.
 """
 
 from __future__ import annotations
@@ -91,8 +93,9 @@ def _array_of(item: str) -> str:
     return f"({item})[]" if (" | " in item or " & " in item) else f"{item}[]"
 
 
-def ts_type(schema: Any, indent: str = "") -> str:
-    """The TypeScript type of one JSON schema; nested objects indented under ``indent``."""
+def ts_type(schema: Any, indent: str = "", request: bool = False) -> str:
+    """The TypeScript type of one JSON schema; nested objects indented under ``indent``;
+    ``request``: a request body's (a field with a default may be left out)."""
     if schema is True or schema == {}:
         return "unknown"
     if schema is False:
@@ -108,13 +111,13 @@ def ts_type(schema: Any, indent: str = "") -> str:
         return _union([_literal(v) for v in schema["enum"]])
     for combinator in ("anyOf", "oneOf"):
         if combinator in schema:
-            return _union([ts_type(s, indent) for s in schema[combinator]])
+            return _union([ts_type(s, indent, request) for s in schema[combinator]])
     if "allOf" in schema:
-        parts = [ts_type(s, indent) for s in schema["allOf"]]
+        parts = [ts_type(s, indent, request) for s in schema["allOf"]]
         return parts[0] if len(parts) == 1 else " & ".join(f"({p})" for p in parts)
     kind = schema.get("type")
     if isinstance(kind, list):
-        return _union([ts_type({**schema, "type": k}, indent) for k in kind])
+        return _union([ts_type({**schema, "type": k}, indent, request) for k in kind])
     if kind in ("integer", "number"):
         return "number"
     if kind == "string":
@@ -125,30 +128,31 @@ def ts_type(schema: Any, indent: str = "") -> str:
         return "null"
     if kind == "array":
         if "prefixItems" in schema:
-            items = [ts_type(s, indent) for s in schema["prefixItems"]]
+            items = [ts_type(s, indent, request) for s in schema["prefixItems"]]
             return f"[{', '.join(items)}]"
-        return _array_of(ts_type(schema.get("items", {}), indent))
+        return _array_of(ts_type(schema.get("items", {}), indent, request))
     if kind == "object" or "properties" in schema:
-        return _object(schema, indent)
+        return _object(schema, indent, request)
     return "unknown"
 
 
-def _object(schema: dict[str, Any], indent: str) -> str:
+def _object(schema: dict[str, Any], indent: str, request: bool = False) -> str:
     props: dict[str, Any] = schema.get("properties") or {}
     required = set(schema.get("required") or [])
     extra = schema.get("additionalProperties")
     inner = indent + "  "
     lines: list[str] = []
     for name, prop in props.items():
-        optional = name not in required and not (isinstance(prop, dict) and "default" in prop)
+        defaulted = isinstance(prop, dict) and "default" in prop and not request
+        optional = name not in required and not defaulted
         doc = _comment(prop, inner) if isinstance(prop, dict) else ""
         lines.append(
-            f"{doc}{inner}{_key(name)}{'?' if optional else ''}: {ts_type(prop, inner)};\n"
+            f"{doc}{inner}{_key(name)}{'?' if optional else ''}: {ts_type(prop, inner, request)};\n"
         )
     if extra is True or (extra is None and not props and "properties" not in schema):
         lines.append(f"{inner}[key: string]: unknown;\n")
     elif isinstance(extra, dict):
-        value = ts_type(extra, inner) if not props else "unknown"
+        value = ts_type(extra, inner, request) if not props else "unknown"
         lines.append(f"{inner}[key: string]: {value};\n")
     if not lines:
         return "Record<string, never>"
@@ -167,12 +171,47 @@ def _success_body(operation: dict[str, Any]) -> Any:
     return None
 
 
+def _request_body(operation: dict[str, Any]) -> Any:
+    """The JSON schema of an operation's request body, or None."""
+    content = (operation.get("requestBody") or {}).get("content") or {}
+    return content.get("application/json", {}).get("schema")
+
+
+def _refs(schema: Any) -> set[str]:
+    """The schema names ``schema`` refers to directly."""
+    if isinstance(schema, dict):
+        own = {schema["$ref"].rsplit("/", 1)[-1]} if isinstance(schema.get("$ref"), str) else set()
+        return own.union(*(_refs(v) for v in schema.values()))
+    if isinstance(schema, list):
+        return set().union(*(_refs(v) for v in schema))
+    return set()
+
+
+def request_schemas(spec: dict[str, Any]) -> set[str]:
+    """The schemas a request body reaches (their defaults are the server's to fill in)."""
+    schemas = spec.get("components", {}).get("schemas", {})
+    todo = [
+        ref
+        for operations in spec.get("paths", {}).values()
+        for operation in operations.values()
+        for ref in _refs(_request_body(operation))
+    ]
+    seen: set[str] = set()
+    while todo:
+        name = todo.pop()
+        if name not in seen:
+            seen.add(name)
+            todo.extend(_refs(schemas.get(name, {})))
+    return seen
+
+
 def render(spec: dict[str, Any]) -> str:
     schemas: dict[str, Any] = spec.get("components", {}).get("schemas", {})
+    requests = request_schemas(spec)
     out = [HEADER, "\nexport interface components {\n  schemas: {\n"]
     for name, schema in schemas.items():
         out.append(_comment(schema, "    "))
-        out.append(f"    {_key(name)}: {ts_type(schema, '    ')};\n")
+        out.append(f"    {_key(name)}: {ts_type(schema, '    ', name in requests)};\n")
     out.append("  };\n}\n\n")
     for name in schemas:
         if IDENT.match(name):
@@ -186,6 +225,14 @@ def render(spec: dict[str, Any]) -> str:
             body = _success_body(operation)
             if body is not None:
                 out.append(f"  {json.dumps(f'{method.upper()} {path}')}: {ts_type(body, '  ')};\n")
+    out.append("}\n\n/** The JSON body of each route's request, by `METHOD /path`. */\n")
+    out.append("export interface requests {\n")
+    for path, operations in spec.get("paths", {}).items():
+        for method, operation in operations.items():
+            body = _request_body(operation)
+            if body is not None:
+                route = json.dumps(f"{method.upper()} {path}")
+                out.append(f"  {route}: {ts_type(body, '  ', True)};\n")
     out.append("}\n")
     return "".join(out)
 

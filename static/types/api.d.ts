@@ -73,41 +73,41 @@ export interface components {
     /** Mode-collapse detector on the unique latent actions per batch (paper Fig. 1b). */
     CollapseConfig: {
       /** A batch counts as collapsed when the latent policy picks at most this many latents. */
-      threshold: number;
+      threshold?: number;
       /** Consecutive collapsed batches after which the run is flagged. */
-      window: number;
+      window?: number;
       /** What a flagged collapse does to the run: continue training, or stop it early. */
-      on_collapse: "continue" | "stop";
+      on_collapse?: "continue" | "stop";
       /** Window signals that vote for a collapse besides the unique latents (docs/diagnostics.md). */
-      signals: ("perplexity" | "dead_latents" | "mutual_information" | "mode_separation" | "choice_winner_gap" | "probe_nmi")[];
+      signals?: ("perplexity" | "dead_latents" | "mutual_information" | "mode_separation" | "choice_winner_gap" | "probe_nmi")[];
       /** Voting signals flagged together that make a collapse (0: the unique latents alone). */
-      quorum: number;
+      quorum?: number;
       /** Consecutive logging windows a signal must meet its rule before it is flagged. */
-      patience: number;
+      patience?: number;
       /** Latent steps before the window signals may flag (the policy starts uniform). */
-      warmup: number;
+      warmup?: number;
       /**
        * The perplexity signal flags when the effective number of latents in use, exp(H) (the
        * normalized perplexity exp(H)/|Z| times |Z|), is at or below this: 1 is one latent.
        */
-      effective_latents_below: number;
+      effective_latents_below?: number;
       /**
        * Steps without being chosen after which a latent counts as dead; flagged when at most
        * ``threshold`` latents are alive.
        */
-      dead_after: number;
+      dead_after?: number;
       /** Mutual-information proxy, as a fraction of log |Z|, at or below which pi is flagged. */
-      mi_below: number;
+      mi_below?: number;
       /** Generator mode separation (pairwise delta distance / mean |delta|) flagged at or below. */
-      separation_below: number;
+      separation_below?: number;
       /** Total variation between choices and Eq. 5 min-winners flagged at or above (a warning). */
-      gap_above: number;
+      gap_above?: number;
       /** Ground-truth probe NMI flagged at or below (diverse but useless latents). */
-      probe_nmi_below: number;
+      probe_nmi_below?: number;
       /** States of the fixed slice the ground-truth probe scores (0: no probe); diagnostics only. */
-      probe_size: number;
+      probe_size?: number;
       /** Latent steps between two probe scores (at the logging window that reaches them). */
-      probe_every: number;
+      probe_every?: number;
     };
     /** One signal's part in a collapse verdict: its rule, its last value, since when flagged. */
     CollapseEvidence: {
@@ -159,18 +159,18 @@ export interface components {
     /** Recording a state-only dataset from a shipped expert (paper A.1). */
     DatasetConfig: {
       /** Gymnasium environment id (discrete actions). */
-      env: string;
+      env?: string;
       /**
        * deterministic: the mode of the expert policy; noisy: a uniform random action with
        * probability ``noise``.
        */
-      expert: "deterministic" | "noisy";
+      expert?: "deterministic" | "noisy";
       /** Probability of a uniform random action for the noisy expert. */
-      noise: number;
+      noise?: number;
       /** Number of (s, s') transitions. */
-      size: number;
+      size?: number;
       /** Seed of the recording episodes and of the action noise. */
-      seed: number;
+      seed?: number;
     };
     DatasetPublic: {
       id: number;
@@ -230,7 +230,7 @@ export interface components {
        */
       kind: "deterministic" | "noisy";
       /** Random-action probability of the noisy expert (ignored for the deterministic one). */
-      noise: number;
+      noise?: number;
     };
     /** A run trained by the caller's own script, which logs through the ingest endpoint. */
     ExternalRunCreate: {
@@ -328,13 +328,13 @@ export interface components {
        * Latent policy learning passes over the dataset (ILPO-MP paper: 50, original ILPO: 100).
        * At least 1: without latent learning there is no policy to remap or collapse to judge.
        */
-      epochs: number;
+      epochs?: number;
       /** Transitions per gradient step. */
-      batch_size: number;
+      batch_size?: number;
       /** Adam learning rate. */
-      lr: number;
+      lr?: number;
       /** Adam beta1. */
-      beta1: number;
+      beta1?: number;
     };
     /** The collapse signal of a run from its series summaries (no point is read). */
     LiveFlags: {
@@ -396,11 +396,11 @@ export interface components {
      */
     NetworkConfig: {
       /** Hidden width of the encoder and the generator; the state code is twice as wide. */
-      width: number;
+      width?: number;
       /** Hidden layers of the state encoder before its code layer. */
-      encoder_layers: number;
+      encoder_layers?: number;
       /** Hidden layers of the latent dynamics G after the layer on [code, embed(z)]. */
-      generator_layers: number;
+      generator_layers?: number;
     };
     Page_AnalysisPublic_: {
       items: components["schemas"]["AnalysisPublic"][];
@@ -436,13 +436,13 @@ export interface components {
     /** ILPO-MP pre-training on cluster pseudo-labels (Algorithm 1, Eq. 9). */
     PretrainConfig: {
       /** Pre-training passes over the dataset (paper: 20 for the vector tasks, 30 for Pong). */
-      epochs: number;
+      epochs?: number;
       /** Transitions per gradient step. */
-      batch_size: number;
+      batch_size?: number;
       /** Adam learning rate. */
-      lr: number;
+      lr?: number;
       /** Adam beta1. */
-      beta1: number;
+      beta1?: number;
     };
     Progress: {
       phase?: string | null;
@@ -453,39 +453,39 @@ export interface components {
     /** Action remapping with environment interaction (Edwards et al., Sec. 3.2). */
     RemapConfig: {
       /** Environment steps of the remapping budget. */
-      steps: number;
+      steps?: number;
       /** Constant epsilon of the epsilon-greedy exploration. */
-      epsilon: number;
+      epsilon?: number;
       /** Adam learning rate of the action remapping network. */
-      lr: number;
+      lr?: number;
       /** Replay batch per environment step (training starts once this many samples exist). */
-      batch_size: number;
+      batch_size?: number;
       /** Capacity of the (s, a, z*) replay buffer. */
-      replay_size: number;
+      replay_size?: number;
       /** A greedy evaluation episode every this many environment steps (not counted in the budget). */
-      eval_every: number;
+      eval_every?: number;
       /** Greedy episodes after the budget whose mean return is the run's final return. */
-      final_episodes: number;
+      final_episodes?: number;
       /**
        * Independent remapping runs of the one latent policy, each with a fresh ARN (the paper
        * ran 25 per latent policy); the final return is the mean over all of them.
        */
-      repeats: number;
+      repeats?: number;
       /**
        * separate-eval: evaluate in an environment of its own, reset the training one at episode
        * ends; original: as the original ILPO's code, evaluate and then restart the training
        * environment, so the ARN learns from segments of at most eval_every steps.
        */
-      protocol: "separate-eval" | "original";
+      protocol?: "separate-eval" | "original";
       /** Hidden width of the vector ARN's own state encoder (its code is twice as wide). */
-      arn_width: number;
+      arn_width?: number;
       /** Hidden layers of the vector ARN's state encoder before its code layer. */
-      arn_encoder_layers: number;
+      arn_encoder_layers?: number;
       /**
        * Widths of the vector ARN's layers on [code, embed(z)] before its action logits
        * (the original ILPO: 64, 32); the compiled loops implement two such layers.
        */
-      arn_hidden: number[];
+      arn_hidden?: number[];
     };
     /** One of the ``remap.repeats`` independent remappings of the frozen latent policy. */
     RemapRun: {
@@ -543,21 +543,21 @@ export interface components {
     /** A whole ILPO / ILPO-MP / guided ILPO-MP run: data, training, remapping, evaluation. */
     RunConfig: {
       /** Gymnasium environment id (discrete actions); remapping and evaluation act in it. */
-      env: string;
+      env?: string;
       /**
        * ilpo: Edwards et al.; ilpo-mp: clustering mode prior and pre-training (Sec. 4.2);
        * guided: ILPO-MP plus the decaying pre-training term during latent learning (Eq. 10).
        */
-      method: "ilpo" | "ilpo-mp" | "guided";
+      method?: "ilpo" | "ilpo-mp" | "guided";
       /** Kind of expert demonstrations recorded from the shipped expert. */
-      expert: "deterministic" | "noisy";
+      expert?: "deterministic" | "noisy";
       /**
        * Random-action probability of the noisy expert, or 'paper': the level at which our
        * expert scores the paper's noisy return (MountainCar: -186; ilpo.experts.references).
        */
-      noise: number | "paper";
+      noise?: number | "paper";
       /** Seed of network initialisation, batching, remapping and evaluation. */
-      seed: number;
+      seed?: number;
       /**
        * Number of latent actions |Z|: an integer >= 2, 'auto' for the cluster-count selection of
        * Sec. 6.3, 'paper' for the |Z| of the paper's Table 2 (its ILPO-MP experiments), or empty
@@ -565,9 +565,9 @@ export interface components {
        */
       latents?: number | "auto" | "paper" | null;
       /** Transitions recorded from the expert (ignored with ``dataset``). */
-      dataset_size: number;
+      dataset_size?: number;
       /** Seed of the recorded dataset (the same data across training seeds, as in the paper). */
-      dataset_seed: number;
+      dataset_seed?: number;
       /** Path of a user's own state-only dataset file instead of recording one. */
       dataset?: string | null;
       /**
@@ -575,22 +575,22 @@ export interface components {
        * expert (the expert's own frozen VecNormalize statistics, MountainCar and Acrobot); or
        * standardized (the dataset's per-dimension mean and std).
        */
-      observation: "raw" | "expert" | "standardized";
+      observation?: "raw" | "expert" | "standardized";
       /**
        * What the mode prior clusters: raw deltas s' - s; standardized deltas (per dimension);
        * or no-binary (standardized deltas without the 0/1 dimensions, e.g. LunarLander's legs).
        */
-      prior_features: "raw" | "standardized" | "no-binary";
+      prior_features?: "raw" | "standardized" | "no-binary";
       /** Shape of the latent model. */
-      network: components["schemas"]["NetworkConfig"];
+      network?: components["schemas"]["NetworkConfig"];
       /** Pre-training (ILPO-MP and guided only). */
-      pretrain: components["schemas"]["PretrainConfig"];
+      pretrain?: components["schemas"]["PretrainConfig"];
       /** Latent policy learning. */
-      latent: components["schemas"]["LatentConfig"];
+      latent?: components["schemas"]["LatentConfig"];
       /** Action remapping and evaluation. */
-      remap: components["schemas"]["RemapConfig"];
+      remap?: components["schemas"]["RemapConfig"];
       /** Mode-collapse detector. */
-      collapse: components["schemas"]["CollapseConfig"];
+      collapse?: components["schemas"]["CollapseConfig"];
       /**
        * Episodes of the expert and random reference returns, computed once per (env, expert
        * weights, kind, noise) and cached under the data directory (100 or more give intervals of a
@@ -598,9 +598,9 @@ export interface components {
        */
       reference_episodes?: number | null;
       /** Training steps per metrics point (losses are averaged over the window). */
-      log_every: number;
+      log_every?: number;
       /** torch CPU threads (the networks are small: one thread is usually fastest). */
-      threads: number;
+      threads?: number;
     };
     /** Omitted fields stay as they are; ``name: ""`` clears the name. */
     RunLabels: {
@@ -758,15 +758,15 @@ export interface components {
       /** Display name. */
       name?: string | null;
       /** Gymnasium environment id of every member. */
-      env: string;
+      env?: string;
       /** Methods to compare (ilpo, ilpo-mp, guided). */
       methods?: ("ilpo" | "ilpo-mp" | "guided")[];
       /** Expert kinds of the demonstrations: 'deterministic', 'noisy' or 'noisy:<noise>'. */
       experts?: components["schemas"]["ExpertSpec"][];
       /** A count (seeds 0 .. n-1; the paper ran 12) or an explicit list of training seeds. */
-      seeds: number | number[];
+      seeds?: number | number[];
       /** Independent remappings per latent policy (``remap.repeats``; the paper ran 25). */
-      remaps: number;
+      remaps?: number;
       /**
        * |Z| per method (a value or a list: one group each); a method not named takes the
        * paper's: the number of actions for ILPO, the selected k ('auto') for ILPO-MP and guided.
@@ -886,7 +886,7 @@ export interface components {
     IngestEvent: {
       kind: string;
       message: string;
-      time: number | null;
+      time?: number | null;
     };
     /**
      * One training batch of any latent-action model: the codes it chose (or their counts).
@@ -895,10 +895,10 @@ export interface components {
     IngestLatents: {
       step: number;
       n_latents: number;
-      choices: number[] | null;
-      counts: number[] | null;
-      winners: number[] | null;
-      probs: number[][] | null;
+      choices?: number[] | null;
+      counts?: number[] | null;
+      winners?: number[] | null;
+      probs?: number[][] | null;
     };
     IngestPoint: {
       step: number;
@@ -908,30 +908,30 @@ export interface components {
     };
     IngestProgress: {
       phase: string;
-      step: number | null;
-      total: number | null;
+      step?: number | null;
+      total?: number | null;
     };
     /** Clipped, not refused: a worker must always be able to report how it ended. */
     WorkerError: {
       message: string;
-      traceback: string | null;
+      traceback?: string | null;
     };
     /**
      * One batch from a worker or an external script. Every field is optional: an empty
      * batch is a heartbeat.
      */
     IngestBatch: {
-      seq: number | null;
+      seq?: number | null;
       points?: components["schemas"]["IngestPoint"][];
       events?: components["schemas"]["IngestEvent"][];
       latents?: components["schemas"]["IngestLatents"][];
       logs?: string[];
-      progress: components["schemas"]["IngestProgress"] | null;
-      result: {
+      progress?: components["schemas"]["IngestProgress"] | null;
+      result?: {
         [key: string]: unknown;
       } | null;
-      error: components["schemas"]["WorkerError"] | null;
-      final: "succeeded" | "failed" | "cancelled" | null;
+      error?: components["schemas"]["WorkerError"] | null;
+      final?: "succeeded" | "failed" | "cancelled" | null;
     };
     EndData: {
       job_id: number;
@@ -1175,4 +1175,15 @@ export interface responses {
   "GET /api/datasets/{dataset_id}": components["schemas"]["DatasetPublic"];
   "GET /api/paper": components["schemas"]["PaperPage"];
   "GET /api/health": components["schemas"]["Health"];
+}
+
+/** The JSON body of each route's request, by `METHOD /path`. */
+export interface requests {
+  "POST /api/runs/validate": components["schemas"]["RunConfig"];
+  "PATCH /api/runs/{run_id}": components["schemas"]["RunLabels"];
+  "POST /api/runs": components["schemas"]["RunConfig"];
+  "POST /api/runs/external": components["schemas"]["ExternalRunCreate"];
+  "POST /api/sweeps": components["schemas"]["SweepCreate"];
+  "POST /api/analyses": components["schemas"]["AnalysisCreate"];
+  "POST /api/ingest/{job_id}": components["schemas"]["IngestBatch"];
 }
