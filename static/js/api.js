@@ -301,6 +301,7 @@ export const api = {
   /** @param {number} id */
   artifacts: (id) => typed("GET /api/runs/{run_id}/artifacts", api.get(`/api/runs/${id}/artifacts`)),
 
+  paper: () => typed("GET /api/paper", api.get("/api/paper")),
   /** @param {number} id */
   sweep: (id) => typed("GET /api/sweeps/{sweep_id}", api.get(`/api/sweeps/${id}`)),
 

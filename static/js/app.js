@@ -1,3 +1,4 @@
+// @ts-check
 // Entry point: routes, header (navigation, server health, token) and global error display.
 import { api, getToken, setToken } from "./api.js";
 import { Router } from "./router.js";
@@ -11,6 +12,16 @@ import { datasetsPage } from "./datasets.js";
 import { guidePage } from "./guide.js";
 import { newSweepPage, sweepPage, sweepsPage } from "./sweep.js";
 import { paperPage } from "./paper.js";
+
+/**
+ * An element of index.html's shell (the header, the view): there, or the page cannot start.
+ * @param {string} id
+ */
+function shell(id) {
+  const el = document.getElementById(id);
+  if (!el) throw new Error(`index.html has no #${id}`);
+  return el;
+}
 
 // Hooks for debugging and the browser test (the current page registers itself here).
 window.__studio = window.__studio || { page: null, errors: [] };
@@ -26,6 +37,7 @@ window.addEventListener("unhandledrejection", (e) => {
   notify(msg, "error");
 });
 
+/** @type {import("./router.js").RouteSpec[]} */
 const routes = [
   ["/runs", runsPage, "runs"],
   ["/runs/:id", runPage, "runs"],
@@ -40,8 +52,10 @@ const routes = [
   ["/guide", guidePage, "guide"],
 ];
 
+/** @param {string | null} nav */
 function highlight(nav) {
   for (const a of document.querySelectorAll(".mainnav a")) {
+    if (!(a instanceof HTMLElement)) continue;
     a.classList.toggle("active", a.dataset.nav === nav);
     if (a.dataset.nav === nav) a.setAttribute("aria-current", "page");
     else a.removeAttribute("aria-current");
@@ -49,8 +63,8 @@ function highlight(nav) {
 }
 
 // Phones: the nav is a menu behind a toggle; choosing a page closes it.
-const topbar = document.querySelector(".topbar");
-const navToggle = document.getElementById("nav-toggle");
+const topbar = /** @type {HTMLElement} */ (document.querySelector(".topbar"));
+const navToggle = shell("nav-toggle");
 navToggle.addEventListener("click", () => {
   const open = !topbar.classList.contains("nav-open");
   topbar.classList.toggle("nav-open", open);
@@ -61,12 +75,12 @@ window.addEventListener("hashchange", () => {
   navToggle.setAttribute("aria-expanded", "false");
 });
 
-const router = new Router(document.getElementById("view"), routes, { onRoute: highlight });
+const router = new Router(shell("view"), routes, { onRoute: highlight });
 window.__studio.router = router;
 
 // ----------------------------------------------------------------------------- health
 
-const healthEl = document.getElementById("health");
+const healthEl = shell("health");
 let healthFailures = 0;
 async function pollHealth() {
   try {
@@ -83,7 +97,7 @@ async function pollHealth() {
     healthFailures += 1;
     healthEl.className = "health bad";
     healthEl.textContent = "server unreachable";
-    healthEl.title = err.message;
+    healthEl.title = err instanceof Error ? err.message : String(err);
     if (healthFailures === 2) notifyError(err, "Lost the server");
   }
 }
@@ -92,7 +106,7 @@ setInterval(pollHealth, 5000);
 
 // ----------------------------------------------------------------------------- token
 
-const tokenButton = document.getElementById("token-button");
+const tokenButton = shell("token-button");
 function showToken() {
   tokenButton.hidden = !getToken();
   tokenButton.textContent = "Token ✓";

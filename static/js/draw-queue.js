@@ -1,3 +1,4 @@
+// @ts-check
 // When a page's charts are drawn: the ones on screen at once, then the others one per task,
 // nearest to the screen first. Plotly takes tens of milliseconds a chart (more on a busy
 // machine); drawing ten in one task kept the first screen blank until the last was done.
@@ -12,22 +13,26 @@
  * @returns {{visible: number[], later: number[]}}  indexes into `boxes`
  */
 export function drawOrder(boxes, height) {
+  /** @type {number[]} */
   const visible = [];
+  /** @type {number[]} */
   const later = [];
   boxes.forEach((b, i) => {
     if (b.bottom > 0 && b.top < height) visible.push(i);
     else later.push(i);
   });
+  /** @param {{top: number, bottom: number}} b */
   const distance = (b) => (b.top >= height ? b.top - height : -b.bottom);
   later.sort((a, b) => distance(boxes[a]) - distance(boxes[b]) || a - b);
   return { visible, later };
 }
 
+/** @template T  what is drawn (a chart) */
 export class DrawQueue {
   /**
-   * @param {(item: any) => {top: number, bottom: number}} box  where an item stands now
-   * @param {(item: any) => void} draw
-   * @param {{height?: () => number, later?: (fn: () => void) => any, cancel?: (handle: any) => void}} timers
+   * @param {(item: T) => {top: number, bottom: number}} box  where an item stands now
+   * @param {(item: T) => void} draw
+   * @param {{height?: () => number, later?: (fn: () => void) => any, cancel?: (handle: any) => void}} [timers]
    */
   constructor(box, draw, timers = {}) {
     this.box = box;
@@ -37,12 +42,17 @@ export class DrawQueue {
     // animation frames, which never come in a background tab)
     this.later = timers.later || ((fn) => setTimeout(fn, 0));
     this.cancelTimer = timers.cancel || ((handle) => clearTimeout(handle));
+    /** @type {Set<T>} */
     this.pending = new Set();
+    /** @type {any} the timer of the next draw */
     this.handle = null;
     this.stopped = false;
   }
 
-  /** Draws the items on screen now, the others later; an item asked for twice is drawn once. */
+  /**
+   * Draws the items on screen now, the others later; an item asked for twice is drawn once.
+   * @param {Iterable<T>} items
+   */
   add(items) {
     for (const item of items) this.pending.add(item);
     const list = [...this.pending];
@@ -51,6 +61,7 @@ export class DrawQueue {
     this._next();
   }
 
+  /** @param {T} item */
   has(item) {
     return this.pending.has(item);
   }
@@ -67,6 +78,7 @@ export class DrawQueue {
     this.handle = null;
   }
 
+  /** @param {T} item */
   _drawOne(item) {
     this.pending.delete(item);
     this.draw(item);

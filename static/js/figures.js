@@ -1,3 +1,4 @@
+// @ts-check
 // What each chart shows and which figure of the paper it mirrors (Struckmeier & Kyrki,
 // "ILPO-MP: Mode Priors Prevent Mode Collapse when Imitating Latent Policies from
 // Observations"). Used by the chart captions and the Guide page.
@@ -95,6 +96,7 @@ export const TERMS = [
   ],
 ];
 
+/** @param {string} id */
 export function figure(id) {
   return FIGURES.find((f) => f.id === id) || null;
 }

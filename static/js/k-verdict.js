@@ -1,8 +1,10 @@
+// @ts-check
 // What the analysis page and the collapse alert say about the chosen k (issue 29 item 2): the
 // criterion that decided it by name, and its confidence. A low-confidence k never gets the
 // green check, and every button that uses it says so. Pure: unit-tested in tests/js/.
 
 /** The cluster-count criteria by name, as a reader knows them. */
+/** @type {Record<string, string>} */
 export const CRITERION_LABELS = {
   argmin: "the argmin of the transitions-vs-clusters disparity",
   first_local_min: "the first local minimum of the transitions-vs-clusters disparity",
@@ -14,6 +16,7 @@ export const CRITERION_LABELS = {
 };
 
 /** Short names, for a chart legend or a button. */
+/** @type {Record<string, string>} */
 export const CRITERION_SHORT = {
   argmin: "disparity argmin",
   first_local_min: "first local minimum",
@@ -24,8 +27,9 @@ export const CRITERION_SHORT = {
   gap: "gap statistic",
 };
 
+/** @param {string | null | undefined} name */
 export function criterionLabel(name) {
-  return CRITERION_LABELS[name] || String(name || "the configured criterion").replaceAll("_", " ");
+  return (name && CRITERION_LABELS[name]) || String(name || "the configured criterion").replaceAll("_", " ");
 }
 
 /**
@@ -68,8 +72,12 @@ export function kVerdict(sel, cl) {
   };
 }
 
-/** Where the mode prior's k comes from, for the collapse alert: the analysis, its criterion
- *  and its confidence (an uncertain k is never used silently). */
+/**
+ * Where the mode prior's k comes from, for the collapse alert: the analysis, its criterion
+ * and its confidence (an uncertain k is never used silently).
+ * @param {number} analysisId
+ * @param {{chosen_k: number, criterion_name?: string, runner_up?: number|null, ambiguous?: boolean, flat?: boolean}} sel
+ */
 export function kSource(analysisId, sel) {
   const v = kVerdict(sel, { clusterable: true });
   return { k: sel.chosen_k, low: v.low, source: `analysis #${analysisId}: ${v.why}` };

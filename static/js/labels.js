@@ -1,6 +1,8 @@
+// @ts-check
 // Form labels for config fields (issue 29 item 14): words a researcher reads, not pydantic's
 // title-cased identifiers ("Lr", "Mi Below"). Pure: unit-tested in tests/js/.
 
+/** @type {Record<string, string>} */
 const NAMES = {
   lr: "Learning rate",
   beta1: "Adam β1",
@@ -39,9 +41,13 @@ const NAMES = {
   unique_latents: "Unique latent actions per batch",
 };
 
-/** The label of config field `path` ("latent.lr"); the schema's own title otherwise. */
+/**
+ * The label of config field `path` ("latent.lr"); the schema's own title otherwise.
+ * @param {string} path
+ * @param {string | null} [title]
+ */
 export function fieldLabel(path, title) {
-  const name = String(path).split(".").pop();
+  const name = String(path).split(".").pop() || "";
   if (NAMES[name]) return NAMES[name];
   const text = String(title || name).replaceAll("_", " ");
   return text ? text[0].toUpperCase() + text.slice(1).toLowerCase() : text;

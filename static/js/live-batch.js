@@ -1,3 +1,4 @@
+// @ts-check
 // Pure: how the run page batches live points before drawing them (no DOM, no fetch).
 //
 // - `PointBuffer` merges the `{key: {steps, values, fresh?}}` maps that the store returns
@@ -9,12 +10,23 @@
 export const MIN_FLUSH_MS = 250;
 export const MAX_FLUSH_MS = 4000;
 
-/** Milliseconds to wait before drawing the next batch, given what drawing the last one cost. */
+/** @typedef {import("./store.js").Added} Added */
+/** @typedef {import("./store.js").SeriesMap} SeriesMap */
+
+/**
+ * Milliseconds to wait before drawing the next batch, given what drawing the last one cost.
+ * @param {number | null | undefined} lastCostMs
+ */
 export function flushDelay(lastCostMs) {
   return Math.max(MIN_FLUSH_MS, Math.min(MAX_FLUSH_MS, (lastCostMs || 0) * 4));
 }
 
-/** Appends `added` ({key: {steps, values, fresh?}}) to `batch` in place; returns `batch`. */
+/**
+ * Appends `added` ({key: {steps, values, fresh?}}) to `batch` in place; returns `batch`.
+ * @param {Added} batch
+ * @param {Added | null | undefined} added
+ * @returns {Added}
+ */
 export function mergePoints(batch, added) {
   for (const [key, pts] of Object.entries(added || {})) {
     const p = batch[key] || (batch[key] = { steps: [], values: [] });
@@ -25,19 +37,27 @@ export function mergePoints(batch, added) {
   return batch;
 }
 
-/** Points in a batch, over every key. */
+/**
+ * Points in a batch, over every key.
+ * @param {Added} batch
+ */
 export function pointCount(batch) {
   return Object.values(batch).reduce((a, p) => a + p.steps.length, 0);
 }
 
 export class PointBuffer {
   constructor() {
-    this.pending = {}; // points added to the store, not drawn yet
-    this.held = []; // raw SSE series maps that arrived while a fetch was in flight
+    /** @type {Added} points added to the store, not drawn yet */
+    this.pending = {};
+    /** @type {SeriesMap[]} raw SSE series maps that arrived while a fetch was in flight */
+    this.held = [];
     this.fills = 0; // fetches in flight
   }
 
-  /** Queues points the store has taken. */
+  /**
+   * Queues points the store has taken.
+   * @param {Added} added
+   */
   add(added) {
     mergePoints(this.pending, added);
   }
@@ -58,7 +78,10 @@ export class PointBuffer {
     return this.fills > 0;
   }
 
-  /** Keeps a raw message for later when a fetch is in flight; false when it can go in now. */
+  /**
+   * Keeps a raw message for later when a fetch is in flight; false when it can go in now.
+   * @param {SeriesMap} series
+   */
   holdBack(series) {
     if (!this.fills) return false;
     this.held.push(series);

@@ -1,3 +1,4 @@
+// @ts-check
 // Paper: every claim of Struckmeier & Kyrki with our verdict, the sweeps behind it, and
 // Table 1 / Table 2 beside the paper's values with the measured reasons they differ.
 //
@@ -9,6 +10,15 @@ import { COLORS, GROUP_COLORS, PLOT_CONFIG, baseLayout, plotlyMissing, plotlyRea
 import { fmtReturn, h, methodLabel, replace } from "./dom.js";
 import { plotPurge, plotReact } from "./plots.js";
 
+/** @typedef {import("../types/api").Reproduction} Reproduction */
+/** @typedef {import("../types/api").ClaimResult} ClaimResult */
+/** @typedef {import("../types/api").PaperSweep} PaperSweep */
+/** @typedef {import("../types/api").SweepRef} SweepRef */
+/** @typedef {import("../types/api").GroupNumbers} GroupNumbers */
+/** @typedef {Map<string, PaperSweep>} SweepsByKey */
+/** @typedef {Record<string, unknown>} Trace */
+
+/** @type {Record<string, string>} */
 const VERDICT_CLASS = {
   reproduced: "ok",
   partly: "warn",
@@ -16,12 +26,21 @@ const VERDICT_CLASS = {
   "not run": "none",
 };
 
+/**
+ * @param {number | null | undefined} v
+ * @param {number} [digits]
+ */
 const num = (v, digits = 3) => (v === null || v === undefined ? "–" : Number(v).toFixed(digits));
 
+/** @param {string} verdict */
 function verdictChip(verdict) {
   return h("span.verdict-chip", { "data-verdict": VERDICT_CLASS[verdict] || "none" }, verdict);
 }
 
+/**
+ * @param {ClaimResult} claim
+ * @param {SweepsByKey} byKey
+ */
 function sweepLinks(claim, byKey) {
   return claim.sweeps.map((key) => {
     const s = byKey.get(key);
@@ -39,6 +58,10 @@ function sweepLinks(claim, byKey) {
   });
 }
 
+/**
+ * @param {Reproduction} rep
+ * @param {SweepsByKey} byKey
+ */
 function claimsTable(rep, byKey) {
   return h(
     "table.table.paper-claims",
@@ -74,7 +97,9 @@ function claimsTable(rep, byKey) {
   );
 }
 
+/** @param {Reproduction} rep */
 function table1(rep) {
+  /** @param {string} env */
   const paperRow = (env) => rep.tables.find((r) => r.env === env && r.variant === "paper");
   return h(
     "table.table.paper-table1",
@@ -92,7 +117,7 @@ function table1(rep) {
     ),
     h(
       "tbody",
-      Object.entries(rep.paper_table1).map(([env, [sa, ta]]) => {
+      Object.entries(rep.paper_table1 || {}).map(([env, [sa, ta]]) => {
         const r = paperRow(env);
         return h(
           "tr",
@@ -109,7 +134,13 @@ function table1(rep) {
   );
 }
 
+/** @param {Reproduction} rep */
 function table2(rep) {
+  /**
+   * @param {string} env
+   * @param {string} expert
+   * @param {string[]} variants
+   */
   const find = (env, expert, variants) =>
     rep.tables.find((r) => r.env === env && r.expert === expert && variants.includes(r.variant));
   return h(
@@ -127,7 +158,7 @@ function table2(rep) {
     ),
     h(
       "tbody",
-      rep.paper_table2.map(([env, expert, k]) => {
+      (rep.paper_table2 || []).map(([env, expert, k]) => {
         const full = find(env, expert, ["samples-50k", "noisy-50k"]);
         const sub = find(env, expert, ["paper", "noisy"]);
         return h(
@@ -144,6 +175,7 @@ function table2(rep) {
   );
 }
 
+/** @param {Reproduction} rep */
 function variantsTable(rep) {
   return h(
     "details.paper-variants",
@@ -185,11 +217,18 @@ function variantsTable(rep) {
   );
 }
 
+/**
+ * @param {GroupNumbers} g
+ * @param {number} i
+ */
 function groupColor(g, i) {
   return GROUP_COLORS[`${g.method}|${g.expert}`] || COLORS[i % COLORS.length];
 }
 
-/** The two figures of a sweep: what each draws from the reproduction data. */
+/**
+ * The two figures of a sweep: what each draws from the reproduction data.
+ * @type {{ id: string, bands: "return_curves" | "unique_latents", label: string, xaxis: string, yaxis: string, empty: string, caption: string }[]}
+ */
 const FIGURES = [
   {
     id: "return",
@@ -211,6 +250,10 @@ const FIGURES = [
   },
 ];
 
+/**
+ * @param {SweepRef} ref
+ * @param {PaperSweep | undefined} link  the service's sweep of the same config, if any
+ */
 function sweepSection(ref, link) {
   const plots = FIGURES.map((fig) => ({
     fig,
@@ -274,7 +317,13 @@ function sweepSection(ref, link) {
   return { section, plots };
 }
 
+/**
+ * @param {HTMLElement} plot
+ * @param {SweepRef} ref
+ * @param {(typeof FIGURES)[number]} fig
+ */
 function drawBands(plot, ref, fig) {
+  /** @type {Trace[]} */
   const traces = [];
   let points = 0;
   ref.groups.forEach((g, i) => {
@@ -309,7 +358,7 @@ function drawBands(plot, ref, fig) {
   });
   plot.dataset.points = String(points);
   if (!points) {
-    plot.closest(".plot-wrap").replaceWith(h("p.muted", fig.empty));
+    plot.closest(".plot-wrap")?.replaceWith(h("p.muted", fig.empty));
     return;
   }
   plotReact(
@@ -320,10 +369,16 @@ function drawBands(plot, ref, fig) {
   );
 }
 
+/**
+ * @param {HTMLElement} view
+ * @param {{ query: Record<string, string | undefined> }} route
+ */
 export async function paperPage(view, { query }) {
-  const data = await api.get("/api/paper");
+  const data = await api.paper();
   const rep = data.reproduction;
+  /** @type {SweepsByKey} */
   const byKey = new Map(data.sweeps.map((s) => [s.key, s]));
+  /** @type {Record<string, number>} */
   const counts = {};
   for (const c of rep.claims) counts[c.verdict] = (counts[c.verdict] || 0) + 1;
   window.__studio.page = { name: "paper", claims: rep.claims.length, verdicts: counts, sweeps: data.sweeps };

@@ -1,3 +1,4 @@
+// @ts-check
 // Seed-level results beside the means (issue 28; Agarwal et al. 2021): per group a strip plot
 // of every seed's final return beside the bar of the mean, with the IQM and its 95 %
 // bootstrap interval; the performance profiles (the fraction of seeds above each normalized
@@ -10,13 +11,33 @@ import { fmtReturn, h, replace } from "./dom.js";
 import { plotPurge, plotReact } from "./plots.js";
 import { profile, profileGrid } from "./seed-stats-data.js";
 
+/** @typedef {import("./seed-stats-data.js").SeedGroup} SeedGroup */
+/** @typedef {import("./seed-stats-data.js").SeedModel} SeedModel */
+/** @typedef {import("./seed-stats-data.js").Estimate} Estimate */
+/** @typedef {(v: number) => string} Fmt */
+/** @typedef {Record<string, unknown>} Trace */
+
+/**
+ * @param {[number, number] | null | undefined} ci
+ * @param {Fmt} fmt
+ */
 const fmtCI = (ci, fmt) => (ci ? `[${fmt(ci[0])}, ${fmt(ci[1])}]` : "");
+/** @param {number | null | undefined} v */
 const fmt2 = (v) => (v === null || v === undefined ? "–" : v.toFixed(2));
+/**
+ * @param {Estimate | null} e
+ * @param {Fmt} fmt
+ */
 const est = (e, fmt) => (e ? `${fmt(e.value)} ${fmtCI(e.ci95, fmt)}`.trim() : "–");
 
-// A seed's horizontal place in its group's strip: spread evenly, the same at every redraw.
+/**
+ * A seed's horizontal place in its group's strip: spread evenly, the same at every redraw.
+ * @param {number} i
+ * @param {number} n
+ */
 const jitter = (i, n) => (n < 2 ? 0 : -0.25 + (0.5 * i) / (n - 1));
 
+/** The seed-level card: its element, `update(model)` and `dispose()`. */
 export function seedStatsCard() {
   const strip = h("div.plot", { "data-chart": "seed-strip", "data-seeds": "0" });
   const prof = h("div.plot", { "data-chart": "seed-profile", "data-seeds": "0" });
@@ -70,8 +91,10 @@ export function seedStatsCard() {
     poi,
   );
 
+  /** @param {SeedGroup[]} groups */
   function drawStrip(groups) {
     const x = groups.map((g) => g.name);
+    /** @type {Trace[]} */
     const traces = [
       {
         type: "bar",
@@ -97,18 +120,18 @@ export function seedStatsCard() {
         hovertemplate: `${g.name}: %{y:.1f}<extra>seed</extra>`,
       });
     });
-    const withIqm = groups.map((g, gi) => ({ g, gi })).filter(({ g }) => g.iqm);
+    const withIqm = groups.flatMap((g, gi) => (g.iqm ? [{ gi, iqm: g.iqm }] : []));
     traces.push({
       type: "scatter",
       mode: "markers",
       name: "IQM",
       x: withIqm.map(({ gi }) => gi),
-      y: withIqm.map(({ g }) => g.iqm.value),
+      y: withIqm.map(({ iqm }) => iqm.value),
       error_y: {
         type: "data",
         symmetric: false,
-        array: withIqm.map(({ g }) => (g.iqm.ci95 ? g.iqm.ci95[1] - g.iqm.value : 0)),
-        arrayminus: withIqm.map(({ g }) => (g.iqm.ci95 ? g.iqm.value - g.iqm.ci95[0] : 0)),
+        array: withIqm.map(({ iqm }) => (iqm.ci95 ? iqm.ci95[1] - iqm.value : 0)),
+        arrayminus: withIqm.map(({ iqm }) => (iqm.ci95 ? iqm.value - iqm.ci95[0] : 0)),
         color: "#0f172a",
         thickness: 1.5,
       },
@@ -132,6 +155,7 @@ export function seedStatsCard() {
     );
   }
 
+  /** @param {SeedGroup[]} groups */
   function drawProfile(groups) {
     const shown = groups.filter((g) => g.scores.length);
     const taus = profileGrid(shown);
@@ -155,6 +179,10 @@ export function seedStatsCard() {
     );
   }
 
+  /**
+   * @param {SeedGroup[]} groups
+   * @param {Map<string, Estimate>} matrix
+   */
   function drawTables(groups, matrix) {
     replace(
       tableBody,
@@ -175,6 +203,10 @@ export function seedStatsCard() {
       replace(poi, h("p.muted", "Needs two groups with a finished seed."));
       return;
     }
+    /**
+     * @param {SeedGroup} a
+     * @param {SeedGroup} b
+     */
     const cell = (a, b) => {
       if (a === b) return h("td.num.muted", "–");
       const e = matrix.get(`${a.key}|${b.key}`);
@@ -215,6 +247,7 @@ export function seedStatsCard() {
     );
   }
 
+  /** @param {SeedModel} model */
   function update(model) {
     const { groups, poi: matrix } = model;
     drawTables(groups, matrix);

@@ -1,18 +1,26 @@
+// @ts-check
 // What the sweep page states beside its numbers (issue 29 item 13): the budgets every member
 // trained with, and a warning where an interval rests on too few seeds. Pure: unit-tested.
 
 /** Fewer finished seeds than this: the 95 % interval is flagged as unreliable. */
 export const FEW_SEEDS = 5;
 
-const get = (obj, path) => path.split(".").reduce((o, k) => (o == null ? undefined : o[k]), obj);
+/**
+ * @param {unknown} obj
+ * @param {string} path
+ * @returns {unknown}
+ */
+const get = (obj, path) => path.split(".").reduce((/** @type {any} */ o, k) => (o == null ? undefined : o[k]), obj);
 
 /**
  * The members' budgets: the sweep's own `run` settings over the run defaults.
- * @param {object} run  the sweep config's `run` (what it sets)
- * @param {object} defaults  RunConfig's defaults (/api/schema/run)
+ * @param {object} [run]  the sweep config's `run` (what it sets)
+ * @param {object} [defaults]  RunConfig's defaults (/api/schema/run)
  */
 export function budgetLine(run = {}, defaults = {}) {
+  /** @param {string} path */
   const v = (path) => get(run, path) ?? get(defaults, path);
+  /** @type {[unknown, (n: any) => string][]} */
   const parts = [
     [v("dataset_size"), (n) => `${Number(n).toLocaleString("en")} transitions`],
     [v("pretrain.epochs"), (n) => `pre-training ${n} epoch${n === 1 ? "" : "s"} (ILPO-MP, guided)`],
@@ -23,7 +31,10 @@ export function budgetLine(run = {}, defaults = {}) {
   return shown.length ? `Budgets of every member: ${shown.join(" · ")}.` : "";
 }
 
-/** The warning under the groups table when a group's interval rests on few seeds; "" if none. */
+/**
+ * The warning under the groups table when a group's interval rests on few seeds; "" if none.
+ * @param {{ finished: number, final_return?: { ci95?: unknown } | null }[]} [groups]
+ */
 export function fewSeedsWarning(groups = []) {
   const few = groups.filter((g) => g.final_return?.ci95 && g.finished < FEW_SEEDS);
   if (!few.length) return "";
@@ -34,7 +45,15 @@ export function fewSeedsWarning(groups = []) {
 /** Above this many runs the sweep form asks before it queues them (issue 29 item 8). */
 export const CONFIRM_RUNS = 12;
 
-/** How many runs a sweep request queues: methods × experts × |Z| values × seeds. */
+/**
+ * What the sweep form sends, as far as the count and the confirmation read it.
+ * @typedef {{ seeds?: unknown, methods?: string[], experts?: string[], latents?: Record<string, unknown> | null, run?: object }} SweepBody
+ */
+
+/**
+ * How many runs a sweep request queues: methods × experts × |Z| values × seeds.
+ * @param {SweepBody} body
+ */
 export function sweepRunCount(body) {
   const seeds = String(body.seeds ?? "").trim();
   const nSeeds = /^\d+$/.test(seeds) ? Number(seeds) : seeds.split(",").filter((s) => s.trim()).length;
@@ -51,7 +70,11 @@ export function sweepRunCount(body) {
   return groups * (body.experts || []).length * nSeeds;
 }
 
-/** The form's confirmation for a large sweep, or "" below the threshold. */
+/**
+ * The form's confirmation for a large sweep, or "" below the threshold.
+ * @param {SweepBody} body
+ * @param {object} [defaults]
+ */
 export function sweepConfirmText(body, defaults = {}) {
   const n = sweepRunCount(body);
   if (n <= CONFIRM_RUNS) return "";

@@ -28,16 +28,16 @@ interface Window {
   __studio: StudioHooks;
 }
 
-/** The element `h(tag)` makes: `h("select.input")` is an HTMLSelectElement. */
+/** The element `h(tag)` makes: `h("select.input")` is an HTMLSelectElement, `h("div#x")` an
+ *  HTMLDivElement, a tag only known at run time an HTMLElement. */
 type TagName<T extends string> = T extends `${infer N}.${string}`
   ? TagName<N>
   : T extends `${infer N}#${string}`
     ? N
     : T;
-type TagElement<T extends string> = TagName<T> extends keyof HTMLElementTagNameMap
-  ? HTMLElementTagNameMap[TagName<T>]
-  : HTMLElement;
+type TagElement<T extends string> =
+  TagName<T> extends keyof HTMLElementTagNameMap ? HTMLElementTagNameMap[TagName<T>] : HTMLElement;
 
 /** A child of dom.js's `h`: an element, a text (numbers and the like become text), nothing
  *  (null, undefined, false: skipped) or a list of them. */
-type DomChild = Node | string | number | boolean | null | undefined | DomChild[];
+type DomChild = Node | string | number | boolean | null | undefined | readonly DomChild[];
