@@ -18,8 +18,8 @@ import { notifyError } from "./ui.js";
 /** @typedef {import("./analysis-data.js").AnalysisResult} AnalysisResult */
 /** @typedef {import("./analysis-data.js").AnalysedDataset} AnalysedDataset */
 
-// The datasets page lived here: kept for callers of the old module.
-export { datasetsPage } from "./datasets.js";
+// Kept for callers of the old module (the helper lives in analysis-data.js; the datasets
+// page, once here too, is datasets.js: pages never import each other).
 export { table1Why } from "./analysis-data.js";
 
 /** @param {unknown} err */
