@@ -4,6 +4,32 @@
 
 export interface components {
   schemas: {
+    Ablation: {
+      env: string;
+      baseline: string;
+      screening: string;
+      claims: string[];
+      baseline_verdicts: {
+        [key: string]: "reproduced" | "partly" | "not reproduced" | "not run";
+      };
+      factors: components["schemas"]["FactorRun"][];
+      rows: components["schemas"]["AblationRow"][];
+    };
+    AblationRow: {
+      factor: string;
+      setting: string;
+      group: string;
+      finished: number;
+      seeds: number;
+      final_return?: number | null;
+      baseline_return?: number | null;
+      change?: components["schemas"]["Estimate"] | null;
+      welch_p?: number | null;
+      seeds_collapsed: number;
+      verdicts?: {
+        [key: string]: "reproduced" | "partly" | "not reproduced" | "not run";
+      };
+    };
     /** A dataset analysis: an uploaded/cached dataset by id, or a recording to make first. */
     AnalysisCreate: {
       name?: string | null;
@@ -245,6 +271,12 @@ export interface components {
       run: components["schemas"]["RunPublic"];
       ingest_url: string;
       ingest_token: string;
+    };
+    /** One factor: its name, its setting as the CLI writes it, its sweep (None: not run). */
+    FactorRun: {
+      name: string;
+      setting: string;
+      sweep?: components["schemas"]["SweepSummary"] | null;
     };
     /** Predicted next frames of a pixel run; all z alike is the picture of mode collapse. */
     FramePreview: {
@@ -510,6 +542,7 @@ export interface components {
         [key: string]: [number, number];
       };
       paper_table2?: [string, string, number][];
+      ablation?: components["schemas"]["Ablation"] | null;
     };
     /** ILPO-MP's final return at one k, over seeds (each seed: the mean over its remaps). */
     ReturnAtK: {
@@ -835,6 +868,17 @@ export interface components {
         [key: string]: number;
       };
     };
+    /** ``sweep.json``: every member and the aggregates per (method, expert, |Z|). */
+    SweepSummary: {
+      version: number;
+      status: "queued" | "running" | "succeeded" | "failed" | "cancelled" | "crashed";
+      config: components["schemas"]["SweepConfig"];
+      members: components["schemas"]["MemberRecord"][];
+      groups: components["schemas"]["GroupAggregate"][];
+      comparisons: components["schemas"]["Comparison"][];
+      stats_version: number;
+      updated_at?: number;
+    };
     /** One measured row of Table 1 / Table 2 under one analysis setting (a variant). */
     TableVariant: {
       env: string;
@@ -1040,6 +1084,8 @@ export interface components {
   };
 }
 
+export type Ablation = components["schemas"]["Ablation"];
+export type AblationRow = components["schemas"]["AblationRow"];
 export type AnalysisCreate = components["schemas"]["AnalysisCreate"];
 export type AnalysisPublic = components["schemas"]["AnalysisPublic"];
 export type Band = components["schemas"]["Band"];
@@ -1061,6 +1107,7 @@ export type EventPublic = components["schemas"]["EventPublic"];
 export type ExpertSpec = components["schemas"]["ExpertSpec"];
 export type ExternalRunCreate = components["schemas"]["ExternalRunCreate"];
 export type ExternalRunCreated = components["schemas"]["ExternalRunCreated"];
+export type FactorRun = components["schemas"]["FactorRun"];
 export type FramePreview = components["schemas"]["FramePreview"];
 export type FrameRow = components["schemas"]["FrameRow"];
 export type GroupAggregate = components["schemas"]["GroupAggregate"];
@@ -1104,6 +1151,7 @@ export type SweepCreate = components["schemas"]["SweepCreate"];
 export type SweepListItem = components["schemas"]["SweepListItem"];
 export type SweepPublic = components["schemas"]["SweepPublic"];
 export type SweepRef = components["schemas"]["SweepRef"];
+export type SweepSummary = components["schemas"]["SweepSummary"];
 export type TableVariant = components["schemas"]["TableVariant"];
 export type UniqueLatents = components["schemas"]["UniqueLatents"];
 export type Validated = components["schemas"]["Validated"];
