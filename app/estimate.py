@@ -2,7 +2,7 @@
 predicted from the measured throughput of the finished runs on this server.
 
 Pure: ``estimate`` takes the planned jobs and the history (``Measured`` records, read by
-``app.queries.throughput``) and returns an ``Estimate``; the route (``app.api.estimate``)
+``app.queries.throughput``) and returns a ``CostEstimate``; the route (``app.api.estimate``)
 plans the jobs from the request. The request and reply models are shared by the route, the
 dashboard's forms and the tests.
 
@@ -162,7 +162,7 @@ class JobEstimate(BaseModel):
     phases: list[PhaseEstimate]
 
 
-class Estimate(BaseModel):
+class CostEstimate(BaseModel):
     kind: Literal["run", "sweep"]
     members: int
     """Runs the request creates."""
@@ -364,7 +364,7 @@ def estimate(
     workers: int,
     ahead: int = 0,
     pixels: bool = False,
-) -> Estimate:
+) -> CostEstimate:
     """The cost of ``jobs`` from ``history``; ``pixels``: an image environment (the default
     calibration is a vector one: said so where it is used)."""
     job_estimates: list[JobEstimate] = []
@@ -449,7 +449,7 @@ def estimate(
     text = summary_text(
         kind, members, len(jobs), worker_seconds, wall, workers, ahead, len(used), defaults, jobs
     )
-    return Estimate(
+    return CostEstimate(
         kind=kind,
         members=members,
         jobs=len(jobs),

@@ -11,7 +11,7 @@ from app_fixtures import *  # noqa: F403
 from app_fixtures import FakeExecutor, ingest, started, wait_for
 from fastapi.testclient import TestClient
 
-from app.estimate import DEFAULT_RATES, Estimate, EstimateRequest
+from app.estimate import DEFAULT_RATES, CostEstimate, EstimateRequest
 
 RUN: dict[str, Any] = {
     "env": "CartPole-v1",
@@ -45,11 +45,11 @@ def finish(
     assert ingest(client, job_id, token, body).status_code == 200
 
 
-def post(client: TestClient, body: dict[str, Any]) -> Estimate:
+def post(client: TestClient, body: dict[str, Any]) -> CostEstimate:
     # the request is the model the route takes, the reply the model it returns
     resp = client.post("/api/estimate", json=EstimateRequest.model_validate(body).model_dump())
     assert resp.status_code == 200, resp.text
-    return Estimate.model_validate(resp.json())
+    return CostEstimate.model_validate(resp.json())
 
 
 def test_estimate_rests_on_this_servers_finished_runs(

@@ -12,7 +12,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from app.deps import StudioDep
-from app.estimate import Estimate, EstimateRequest, PlannedJob, estimate, plan_run, plan_sweep
+from app.estimate import CostEstimate, EstimateRequest, PlannedJob, estimate, plan_run, plan_sweep
 from app.queries import datasets as dataset_queries
 from app.queries import throughput
 from app.service import Studio
@@ -44,8 +44,8 @@ def _file_size(studio: Studio, dataset: str | None) -> int | None:
     return record.size if record is not None else None
 
 
-@router.post("/estimate", response_model=Estimate, summary="Estimate a run's or sweep's cost")
-def estimate_cost(body: EstimateRequest, studio: StudioDep) -> Estimate:
+@router.post("/estimate", response_model=CostEstimate, summary="Estimate a run's or sweep's cost")
+def estimate_cost(body: EstimateRequest, studio: StudioDep) -> CostEstimate:
     """Worker time per phase (dataset, clustering, pre-training, latent learning,
     remapping, evaluation, overhead), the worker-hours and the wall time on this server's
     workers, from the measured throughput of its finished runs of the same environment (and

@@ -6,7 +6,7 @@ import { ApiError, getToken } from "./api.js";
 import { h, replace } from "./dom.js";
 import { DEBOUNCE_MS, headline, phaseRows, sameRequest, unavailableText } from "./estimate-data.js";
 
-/** POST /api/estimate; resolves with the Estimate, throws an ApiError. */
+/** POST /api/estimate; resolves with the CostEstimate, throws an ApiError. */
 export async function fetchEstimate(body, signal) {
   const headers = { "Content-Type": "application/json" };
   const token = getToken();

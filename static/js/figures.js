@@ -1,3 +1,4 @@
+// @ts-check
 // What each chart shows and which figure of the paper it mirrors (Struckmeier & Kyrki,
 // "ILPO-MP: Mode Priors Prevent Mode Collapse when Imitating Latent Policies from
 // Observations"). Used by the chart captions and the Guide page.
@@ -132,6 +133,7 @@ export const PAGES = [
   ["#/paper", "Paper", "Every claim of the paper with our verdict and the sweep it rests on."],
 ];
 
+/** @param {string} id */
 export function figure(id) {
   return FIGURES.find((f) => f.id === id) || null;
 }
