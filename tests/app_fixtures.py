@@ -230,7 +230,9 @@ class Server:
         self.startup_s: float | None = None
         self.seen_pids: set[int] = set()
 
-    def start(self, timeout: float = 15.0) -> Server:
+    def start(self, timeout: float = 90.0) -> Server:
+        # a generous deadline: it only guards a hang (an exit fails at once); a loaded
+        # 2-core machine has taken over 15 s to import the app
         t0 = time.monotonic()
         with open(self.log, "ab") as log:
             self.proc = subprocess.Popen(

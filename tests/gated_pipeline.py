@@ -4,7 +4,8 @@ A browser test that must see a *live* event (the collapse notification) has to h
 page subscribed before the run can produce it. The worker imports the real pipeline, then
 waits for the file named by ``ILPO_TEST_GATE`` before running it unchanged, so the order of
 "page subscribed" and "run collapses" is set by the test, not by the machine's load. Used
-through ``ILPO_STUDIO_PIPELINE=gated_pipeline:gated_pipeline``.
+through ``ILPO_STUDIO_PIPELINE=gated_pipeline:gated_pipeline``, and for a sweep's groups
+through ``ILPO_STUDIO_GROUP=gated_pipeline:gated_group``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,15 @@ from ilpo.running.pipeline import run_pipeline
 GATE_TIMEOUT_S = 300.0
 
 
+def _wait_for_the_gate() -> None:
+    gate = Path(os.environ["ILPO_TEST_GATE"])
+    deadline = time.monotonic() + GATE_TIMEOUT_S
+    while not gate.exists():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"the test never opened {gate}")
+        time.sleep(0.05)
+
+
 def gated_pipeline(
     config: Any,
     out_dir: Path,
@@ -27,10 +37,13 @@ def gated_pipeline(
     callback: Any = None,
     data_root: Path | None = None,
 ) -> Any:
-    gate = Path(os.environ["ILPO_TEST_GATE"])
-    deadline = time.monotonic() + GATE_TIMEOUT_S
-    while not gate.exists():
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"the test never opened {gate}")
-        time.sleep(0.05)
+    _wait_for_the_gate()
     return run_pipeline(config, out_dir, sink=sink, callback=callback, data_root=data_root)
+
+
+def gated_group(*args: Any, **kwargs: Any) -> Any:
+    """``ilpo.running.group.run_group`` once the gate is open."""
+    from ilpo.running.group import run_group
+
+    _wait_for_the_gate()
+    return run_group(*args, **kwargs)

@@ -163,7 +163,7 @@ def _points(seed: int, n: int) -> list[tuple[int, float]]:
 
 def test_concurrent_ingest_into_a_real_server(servers: Any, pg_url: str, tmp_path: Path) -> None:
     # given a real server on PostgreSQL with 4 running external runs
-    server = servers(env={"DATABASE_URL": pg_url}).start(timeout=30)
+    server = servers(env={"DATABASE_URL": pg_url}).start()
     created = [
         server.http.post("/api/runs/external", json={"name": f"ext{i}"}).json() for i in range(4)
     ]

@@ -345,6 +345,16 @@ def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: An
         "entropy",
     ]
     samples: list[tuple[float, str, int]] = []
+    # the page samples itself every 100 ms too: on a loaded machine one round trip of the
+    # driver can take longer than the whole latent phase of this tiny run
+    p.js("""
+        window.__pointSamples = [];
+        window.__pointSampler = setInterval(() => {
+          const b = document.querySelector('.badge-slot .badge');
+          const pts = [...document.querySelectorAll('.run-page [data-chart]')]
+            .reduce((a, e) => a + Number(e.dataset.points || 0), 0);
+          window.__pointSamples.push([b ? b.dataset.status : '', pts]);
+        }, 100);""")
     live_shot = False
     dropped = None
     deadline = time.monotonic() + 150
@@ -377,10 +387,12 @@ def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: An
     live = p.js("return window.__studio.page.live")
     live_running = [e for e in live if e["status"] == "running" and e["points"] > 0]
     assert live_running, f"no points arrived over SSE while the run trained: {live}"
+    in_page = p.js("clearInterval(window.__pointSampler); return window.__pointSamples")
     running = [t for _, s, t in samples if s == "running"]
-    assert any(b > a for a, b in itertools.pairwise(running)), (
-        f"the charts did not gain points while the run was running: {samples}"
-    )
+    running_in_page = [int(t) for s, t in in_page if s == "running"]
+    assert any(b > a for a, b in itertools.pairwise(running)) or any(
+        b > a for a, b in itertools.pairwise(running_in_page)
+    ), f"the charts did not gain points while the run was running: {samples}"
     assert p.js("return window.__studio.page.store.stats.reloads") == 0
 
     # every point exactly once (history + live + the gap filled after the dropped stream)
