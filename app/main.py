@@ -24,6 +24,7 @@ from app.errors import ErrorMessage, SafeJSONResponse, document_common_errors
 from app.executors import Executor
 from app.limits import BodyLimitMiddleware, route_limit
 from app.methods import MethodsMiddleware
+from app.models import AnalysisCreate
 from app.security import GuardMiddleware
 from app.service import Conflict, Invalid, Studio
 from app.settings import Settings
@@ -128,11 +129,14 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
         schema = get_openapi(
             title=app.title, version=app.version, description=app.description, routes=app.routes
         )
-        # The ingest body is parsed by pydantic's JSON path, so FastAPI does not see the model.
         components = schema.setdefault("components", {}).setdefault("schemas", {})
-        batch = IngestBatch.model_json_schema(ref_template="#/components/schemas/{model}")
-        components.update(batch.pop("$defs", {}))
-        components["IngestBatch"] = batch
+        # The ingest body is parsed by pydantic's JSON path, so FastAPI does not see the model;
+        # AnalysisCreate's 64-bit id bound would reach the document as a float (2**63, FastAPI's
+        # OpenAPI model holds bounds as floats): both come as pydantic writes them.
+        for model in (IngestBatch, AnalysisCreate):
+            exact = model.model_json_schema(ref_template="#/components/schemas/{model}")
+            components.update(exact.pop("$defs", {}))
+            components[model.__name__] = exact
         components["ErrorMessage"] = ErrorMessage.model_json_schema()
         for name, component in sse.openapi_components().items():  # the SSE messages
             components.setdefault(name, component)

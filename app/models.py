@@ -14,7 +14,7 @@ downsampled read of a long series touches O(max_points) rows; see ``app.rollup``
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import Any, Generic, Literal, TypeVar
+from typing import Annotated, Any, Generic, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, computed_field
 from pydantic import Field as PField
@@ -29,10 +29,12 @@ from app.wire import (  # noqa: F401  (the wire models, re-exported for the serv
     IngestProgress,
     IngestResponse,
     JobStatus,
+    NotBool,
     PlainText,
     WorkerError,
+    exactly_one,
 )
-from ilpo.config import DatasetConfig, RunConfig
+from ilpo.config import CollapseConfig, DatasetConfig, RunConfig
 from ilpo.summary import NativeReport, RunSummary
 
 RunCreate = RunConfig  # the CLI's config is the REST request schema
@@ -319,6 +321,23 @@ class RunPublic(JobPublic):
         )
 
 
+MAX_LOG_EVERY = 1_000_000
+"""Largest ``log_every`` of an external run's config (batches per collapse window)."""
+
+
+def _external_config(schema: dict[str, Any]) -> None:
+    """What the server reads of an external run's free-form config, as JSON Schema: the
+    collapse detector's settings (``CollapseConfig``) and ``log_every`` (``external_collapse``
+    in app.service checks them when the run is created)."""
+    collapse = CollapseConfig.model_json_schema()
+    collapse.pop("title", None)
+    schema["properties"] = {
+        "collapse": {"anyOf": [collapse, {"type": "null"}]},
+        "log_every": {"anyOf": [{"type": "integer", "minimum": 1, "maximum": MAX_LOG_EVERY},
+                                {"type": "null"}]},
+    }  # fmt: skip
+
+
 class ExternalRunCreate(BaseModel):
     """A run trained by the caller's own script, which logs through the ingest endpoint."""
 
@@ -327,7 +346,9 @@ class ExternalRunCreate(BaseModel):
     name: PlainText = PField(min_length=1, max_length=200)
     env: PlainText | None = PField(default=None, max_length=100)
     method: PlainText | None = PField(default=None, max_length=32)
-    config: FiniteJSON = PField(default_factory=dict)
+    config: FiniteJSON = PField(default_factory=dict, json_schema_extra=_external_config)
+    """Any JSON object; ``collapse`` and ``log_every`` set the server's collapse detector for
+    the run's latent batches."""
 
 
 class ExternalRunCreated(BaseModel):
@@ -340,10 +361,13 @@ class ExternalRunCreated(BaseModel):
 class AnalysisCreate(BaseModel):
     """A dataset analysis: an uploaded/cached dataset by id, or a recording to make first."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(
+        extra="forbid", json_schema_extra=exactly_one("dataset_id", "recording")
+    )
+    """Exactly one of ``dataset_id`` and ``recording`` (``Studio.submit_analysis``)."""
 
     name: PlainText | None = PField(default=None, max_length=200)
-    dataset_id: int | None = PField(default=None, ge=1, le=2**63 - 1)
+    dataset_id: Annotated[int, PField(ge=1, le=2**63 - 1), NotBool] | None = None
     recording: DatasetConfig | None = None
     config: FiniteJSON = PField(default_factory=dict)
     """Options of the library's AnalysisConfig (validated by the worker when the library's

@@ -25,6 +25,7 @@ from app.db import Database
 from app.errors import dumps
 from app.executors import Executor, make_executor
 from app.models import (
+    MAX_LOG_EVERY,
     TERMINAL,
     AnalysisCreate,
     AnalysisPublic,
@@ -611,14 +612,14 @@ class Studio:
                 log.debug("dataset %s already registered", rel)
 
 
-MAX_LOG_EVERY = 1_000_000
 
 
 def external_collapse(config: dict[str, Any]) -> tuple[CollapseConfig, int]:
     """The collapse detector's settings of an external run's config (``collapse`` and
     ``log_every``), or ``Invalid`` naming the field."""
     try:
-        collapse = CollapseConfig.model_validate(config.get("collapse") or {})
+        given = config.get("collapse")
+        collapse = CollapseConfig.model_validate({} if given is None else given)
     except ValueError as exc:  # pydantic's ValidationError is a ValueError
         raise Invalid("config.collapse", str(exc)) from None
     log_every = config.get("log_every")

@@ -24,6 +24,7 @@ from typing import Annotated, Any, Literal
 from pydantic import (
     AfterValidator,
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
     StringConstraints,
@@ -42,10 +43,20 @@ MAX_EVENTS = 1_000
 MAX_LOG_LINES = 10_000
 MAX_KEY_LENGTH = 200
 
-Int64 = Annotated[int, Field(ge=INT64_MIN, le=INT64_MAX)]
+
+def _not_bool(value: Any) -> Any:
+    # pydantic's lax mode reads true as 1; no JSON boolean is a number (as in ilpo.config)
+    if isinstance(value, bool):
+        raise ValueError("a boolean is not a number")
+    return value
+
+
+NotBool = BeforeValidator(_not_bool)
+"""After a number's ``Field`` constraints (so they stay JSON Schema's minimum/maximum)."""
+Int64 = Annotated[int, Field(ge=INT64_MIN, le=INT64_MAX), NotBool]
 """An integer the database can store (SQLite and Postgres BIGINT)."""
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-"""A float that JSON can carry: NaN and +-Infinity are refused."""
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False), NotBool]
+"""A float that JSON can carry: NaN and +-Infinity are refused (and booleans)."""
 MetricKey = Annotated[
     str,
     StringConstraints(min_length=1, max_length=MAX_KEY_LENGTH),
@@ -181,18 +192,37 @@ class IngestEvent(BaseModel):
     """Seconds since the epoch; null: the server's time of arrival."""
 
 
+def exactly_one(a: str, b: str) -> Any:
+    """A model's ``json_schema_extra``: exactly one of the optional fields ``a`` and ``b`` is
+    given (not null), each branch with that field's own schema (its bounds included)."""
+
+    def given(field: dict[str, Any]) -> dict[str, Any]:
+        return next(s for s in field.get("anyOf", [field]) if s.get("type") != "null")
+
+    def extra(schema: dict[str, Any]) -> None:
+        fields = schema["properties"]
+        schema["oneOf"] = [
+            {"properties": {kept: given(fields[kept]), other: {"type": "null"}}, "required": [kept]}
+            for kept, other in ((a, b), (b, a))
+        ]
+
+    return extra
+
+
 class IngestLatents(BaseModel):
     """One training batch of any latent-action model: the codes it chose (or their counts).
     The server computes the collapse signals from them (``ilpo.diagnostics.monitor``)."""
 
+    model_config = ConfigDict(json_schema_extra=exactly_one("choices", "counts"))
+
     step: Int64
-    n_latents: int = Field(ge=2, le=4096)
+    n_latents: Annotated[int, Field(ge=2, le=4096), NotBool]
     """|Z|: the codebook size or the number of latent actions."""
-    choices: list[int] | None = Field(default=None, max_length=65_536)
+    choices: list[Annotated[int, NotBool]] | None = Field(default=None, max_length=65_536)
     """The latent (code) chosen for each sample of the batch."""
-    counts: list[int] | None = Field(default=None, max_length=4096)
+    counts: list[Annotated[int, NotBool]] | None = Field(default=None, max_length=4096)
     """Instead of ``choices``: how many samples chose each latent."""
-    winners: list[int] | None = Field(default=None, max_length=65_536)
+    winners: list[Annotated[int, NotBool]] | None = Field(default=None, max_length=65_536)
     """Optional second assignment per sample (ILPO: the min-winner of Eq. 5)."""
     probs: list[list[FiniteFloat]] | None = Field(default=None, max_length=4096)
     """Optional per-sample distributions over the latents (the mutual-information proxy)."""

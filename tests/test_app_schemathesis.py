@@ -9,20 +9,27 @@ test_app_ingest.py).
 Workers never run: the server has one slot, held by a run that ignores stop requests (the
 fake pipeline's seed 7) with a long cancel grace, so the runs and analyses the fuzzer
 submits stay queued and cost no CPU. The ingest operation gets an external run's id and
-token, so its validation is reached too.
+token, so its validation is reached too, and the reads of a run that run (with 3,000 points).
+
+The server requires its token and every request carries it; ``--checks all``, with the
+run-time checks the document cannot state (an environment the registry decides, a file that
+exists, ...) excused by name in schemathesis_hooks.py, each one counted in the summary.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import pytest
 from app_fixtures import *  # noqa: F403
-from app_fixtures import MINIMAL_RUN, Server, wait_for
+from app_fixtures import MINIMAL_RUN, TESTS, Server, wait_for
+from schemathesis_hooks import EXCUSED_LOG
 
 SCHEMATHESIS = Path(sys.executable).with_name("schemathesis")
 CHECKS = (
@@ -48,10 +55,23 @@ def fuzz(
     if token is not None:
         args = (*args, "--header", f"X-ILPO-Token: {token}")
     config = tmp_path / "schemathesis.toml"
+    run_id = created["run"]["id"]
+    points = [{"step": step, "metrics": {"latent/loss_min": 1 / (step + 1), "eval/return": step}}
+              for step in range(3000)]  # fmt: skip
+    ingested = server.http.post(
+        f"/api/ingest/{run_id}", json={"seq": 0, "points": points},
+        headers={"Authorization": f"Bearer {created['ingest_token']}"},
+    )  # fmt: skip
+    assert ingested.status_code == 200, ingested.text
     config.write_text(
         "[[operations]]\n"
         'include-name = "POST /api/ingest/{job_id}"\n'
-        f'parameters = {{ "path.job_id" = {created["run"]["id"]} }}\n'
+        f'parameters = {{ "path.job_id" = {run_id} }}\n'
+        # the reads of a run get one that exists (its metrics are what the fuzzer ingested)
+        "[[operations]]\n"
+        'include-method = "GET"\n'
+        'include-path-regex = "^/api/runs/\\\\{run_id\\\\}/"\n'
+        f'parameters = {{ "path.run_id" = {run_id} }}\n'
     )
     report = tmp_path / "report.json"
     cmd = [
@@ -61,13 +81,24 @@ def fuzz(
         "--header", f"Authorization: Bearer {created['ingest_token']}",
         "--request-timeout", "30", "--report-json-path", str(report), *args,
     ]  # fmt: skip
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    # the run-time checks the document cannot state, excused by name (schemathesis_hooks.py)
+    excused = tmp_path / "excused.jsonl"
+    hooks = {
+        "SCHEMATHESIS_HOOKS": "schemathesis_hooks",
+        "PYTHONPATH": str(TESTS),
+        EXCUSED_LOG: str(excused),
+    }
+    out = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=1400, cwd=tmp_path, env={**os.environ, **hooks}
+    )
     assert report.is_file(), out.stdout[-3000:] + out.stderr[-3000:]
     result = json.loads(report.read_text())
+    lines = excused.read_text().splitlines() if excused.is_file() else []
+    why = Counter((row["check"], row["operation"], row["why"]) for row in map(json.loads, lines))
     summary = (
         f"{result['operations']['tested']} operations, "
         f"{result['test_cases']['generated']} requests, failures: {result['failures']}, "
-        f"errors: {result['errors']}"
+        f"errors: {result['errors']}, excused: {len(lines)} {dict(why)}"
     )
     print(f"schemathesis: {summary}")
     assert out.returncode == 0 and not result["failures"] and not result["errors"], (
@@ -79,29 +110,27 @@ def fuzz(
     return result
 
 
+TOKEN = "fuzzing-studio-token"
+
+
 def test_schemathesis_fast(servers: Any, tmp_path: Path) -> None:
-    """Bounded: a few generated requests per operation (about 20 s)."""
-    fuzz(servers, tmp_path, "--phases", "examples,fuzzing", "--max-examples", "4")
-
-
-@pytest.mark.slow
-def test_schemathesis_thorough(servers: Any, tmp_path: Path) -> None:
-    """Boundary values of every parameter (coverage phase) and more random requests."""
-    result = fuzz(
-        servers, tmp_path, "--phases", "examples,coverage,fuzzing", "--max-examples", "30"
-    )
-    assert result["test_cases"]["generated"] > 1000
-
-
-@pytest.mark.slow
-def test_schemathesis_all_checks_on_the_token_server(servers: Any, tmp_path: Path) -> None:
-    """Every check schemathesis has (unsupported methods and their Allow, negative data
-    rejected, missing headers, ...) against a server that requires its token, but one:
-    positive_data_acceptance still finds the schema looser than validation (issue 30 item
-    14: a known env id, seeds 1-1000, a dataset that exists are checked by validators the
-    JSON schema does not express)."""
+    """Every check, bounded: a few generated requests per operation (about 20 s)."""
     fuzz(
-        servers, tmp_path, "--phases", "examples,fuzzing", "--max-examples", "10",
-        "--exclude-checks", "positive_data_acceptance",
-        token="fuzzing-studio-token", checks="all",
+        servers, tmp_path, "--phases", "examples,fuzzing", "--max-examples", "4",
+        token=TOKEN, checks="all",
     )  # fmt: skip
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1500)
+def test_schemathesis_thorough(servers: Any, tmp_path: Path) -> None:
+    """Every check schemathesis has (the document's statuses, content types and schemas;
+    schema-valid requests accepted and invalid ones refused; unsupported methods and their
+    Allow; missing headers; ...) against a server that requires its token, with boundary
+    values of every parameter (coverage phase) and more random requests: 0 failures (the
+    run-time checks the document cannot state are excused by name: schemathesis_hooks.py)."""
+    result = fuzz(
+        servers, tmp_path, "--phases", "examples,coverage,fuzzing", "--max-examples", "30",
+        token=TOKEN, checks="all",
+    )  # fmt: skip
+    assert result["test_cases"]["generated"] > 1000

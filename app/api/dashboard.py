@@ -16,10 +16,14 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from app.deps import RunDep, StudioDep
 from app.models import PlainText, RunCreate, RunPublic
 from app.queries import jobs as job_queries
+from ilpo.patterns import BLANK, NOT_BLANK
 
 router = APIRouter(prefix="/api/runs", tags=["runs"])
 
-Tag = Annotated[PlainText, Field(min_length=1, max_length=40)]
+Tag = Annotated[
+    PlainText, Field(min_length=1, max_length=40, json_schema_extra={"pattern": NOT_BLANK})
+]
+"""A tag: not blank (``NOT_BLANK``); the ASCII white space around it is dropped."""
 
 
 class RunLabels(BaseModel):
@@ -36,7 +40,7 @@ class RunLabels(BaseModel):
         if tags is None:
             return None
         out: list[str] = []
-        for tag in (t.strip() for t in tags):
+        for tag in (t.strip(BLANK) for t in tags):
             if not tag:
                 raise ValueError("a tag cannot be blank")
             if tag not in out:

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import asyncio
+import re
 from collections.abc import AsyncIterator, Callable
 from typing import Annotated, Any
 
 from fastapi import HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
+from pydantic import WithJsonSchema
 from starlette.concurrency import run_in_threadpool
 
 from app.broker import ALL, Subscription
@@ -18,72 +20,82 @@ from app.queries import metric_reads
 from app.service import Studio
 from app.sse import EndData, HelloData, ResyncData, SseEnd, SseHello, SseResync
 from app.supervisor import log_path
+from ilpo.patterns import comma_list, decimal_upto, items
 
 KEEPALIVE_S = 15.0
 LOG_WINDOW = 65_536
 MAX_IDS = 500
 MAX_ID = 2**63 - 1  # the database's integer
 
+
+ID_LIST = comma_list(decimal_upto(MAX_ID))
+"""What one ``ids=`` (``follow=``) value may hold: positive 64-bit ids, comma-separated. The
+OpenAPI document states it and ``parse_ids`` checks it, so the two cannot disagree."""
+STATUS_LIST = comma_list("|".join(JobStatus), empty=True)
+"""What one ``status=`` value may hold: job statuses, comma-separated (empty: no filter)."""
+
+
+def _listed(pattern: str, what: str) -> Any:
+    """A query value's schema: a string of ``pattern`` (checked in code, with its message)."""
+    return WithJsonSchema({"type": "string", "pattern": pattern, "description": what})
+
+
+IdList = Annotated[str, _listed(ID_LIST, "ids, comma-separated")]
+"""One ``ids=`` / ``follow=`` value (``parse_ids`` reads the repeated ones)."""
 Limit = Annotated[int, Query(ge=1, le=500, description="Page size")]
 IdsFilter = Annotated[
-    list[str] | None,
-    Query(description=f"Only these ids; repeat or comma-separate (1,2,3; at most {MAX_IDS})"),
+    list[IdList] | None,
+    Query(
+        max_length=MAX_IDS,
+        description=f"Only these ids; repeat or comma-separate (1,2,3; at most {MAX_IDS})",
+    ),
 ]
 Offset = Annotated[int, Query(ge=0, le=MAX_ID, description="Items to skip")]
 Step = Annotated[int, Query(ge=-MAX_ID - 1, le=MAX_ID)]
 """A metric step bound: a 64-bit integer like the stored steps."""
 StatusFilter = Annotated[
-    list[str] | None,
+    list[Annotated[str, _listed(STATUS_LIST, "statuses, comma-separated")]] | None,
     Query(description="Status filter; repeat or comma-separate (queued,running,...)"),
 ]
 
 
+def _refuse(name: str, msg: str) -> HTTPException:
+    return HTTPException(422, [{"loc": ["query", name], "msg": msg, "type": "value_error"}])
+
+
+def _first_bad(value: str, item: str) -> str:
+    """The first comma-separated part of ``value`` that is not an ``item`` (for messages)."""
+    parts = [part.strip(" ") for part in value.split(",")]
+    return next((p for p in parts if re.fullmatch(item, p) is None), value)
+
+
 def parse_statuses(values: list[str] | None) -> list[str]:
+    """``running,queued`` (repeated or comma-separated; ``STATUS_LIST``) -> the statuses."""
     out: list[str] = []
     for value in values or []:
-        for item in value.split(","):
-            item = item.strip()
-            if not item:
-                continue
-            if item not in JobStatus.__members__:
-                raise HTTPException(
-                    422,
-                    [
-                        {
-                            "loc": ["query", "status"],
-                            "msg": f"unknown status {item!r}; one of {', '.join(JobStatus)}",
-                            "type": "value_error",
-                        }
-                    ],
-                )
-            out.append(item)
+        if re.fullmatch(STATUS_LIST, value) is None:
+            bad = _first_bad(value, "|".join(JobStatus))
+            raise _refuse("status", f"unknown status {bad!r}; one of {', '.join(JobStatus)}")
+        out.extend(items(value))
     return out
 
 
 def parse_ids(values: list[str] | None, name: str = "ids") -> list[int] | None:
-    """``1,2,3`` (repeated or comma-separated) -> [1, 2, 3]; None when not given; 422 when
-    an item is not a positive integer, when none is given, or when there are too many."""
+    """``1,2,3`` (repeated or comma-separated; ``ID_LIST``) -> [1, 2, 3]; None when not
+    given; 422 when an item is not a positive 64-bit integer, or for more than ``MAX_IDS``."""
     if values is None:
         return None
-
-    def refuse(msg: str) -> HTTPException:
-        return HTTPException(422, [{"loc": ["query", name], "msg": msg, "type": "value_error"}])
-
-    out: list[int] = []
+    out: dict[int, None] = {}
     for value in values:
-        for item in value.split(","):
-            item = item.strip()
-            if not item:
-                continue
-            if not item.isascii() or not item.isdigit() or not 1 <= int(item) <= MAX_ID:
-                raise refuse(f"not an id (a positive 64-bit integer): {item[:40]!r}")
-            if int(item) not in out:
-                out.append(int(item))
-            if len(out) > MAX_IDS:
-                raise refuse(f"at most {MAX_IDS} ids")
-    if not out:
-        raise refuse("give at least one id")
-    return out
+        if not value.strip(" "):
+            raise _refuse(name, "give at least one id")
+        if re.fullmatch(ID_LIST, value) is None:
+            bad = _first_bad(value, decimal_upto(MAX_ID))
+            raise _refuse(name, f"not an id (a positive 64-bit integer): {bad[:40]!r}")
+        out.update(dict.fromkeys(int(item) for item in items(value)))
+        if len(out) > MAX_IDS:
+            raise _refuse(name, f"at most {MAX_IDS} ids")
+    return list(out)
 
 
 def sse(event: str, data: Any) -> str:

@@ -51,8 +51,11 @@ async def stream_all(
     studio: StudioDep,
     request: Request,
     follow: Annotated[
-        list[str] | None,
-        Query(description="Also the metrics of these jobs (1,2,3; at most 500)"),
+        list[jobs.IdList] | None,
+        Query(
+            max_length=jobs.MAX_IDS,
+            description=f"Also the metrics of these jobs (1,2,3; at most {jobs.MAX_IDS})",
+        ),
     ] = None,
     keys: Annotated[
         list[str] | None,

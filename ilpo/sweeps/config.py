@@ -9,19 +9,31 @@ run it (``ilpo.running.group.run_group`` trains a group at once).
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    WithJsonSchema,
+    field_validator,
+    model_validator,
+)
 
 from ilpo.config import (
     MODE_PRIOR_METHODS,
+    NOT_BOOL,
     ExpertKind,
     FrozenConfig,
+    Int,
     Latents,
     Method,
     RunConfig,
 )
+from ilpo.patterns import comma_list, decimal_upto, items
 
 DEFAULT_LATENTS: dict[str, Latents] = {"ilpo": None, "ilpo-mp": "auto", "guided": "auto"}
 """|Z| per method as in the paper: the number of actions for ILPO, the selected k otherwise."""
@@ -37,6 +49,39 @@ MAX_GROUPS = 1_000
 """Most (method, expert, |Z|) groups of one sweep (the paper's protocol has a few dozen)."""
 MAX_MEMBERS = 20_000
 """Most member runs of one sweep (groups x seeds)."""
+MAX_SEEDS = 1000
+"""Most seeds of a sweep given as a count."""
+SEED_MAX = 2**31 - 1
+
+SEEDS_COUNT_TEXT = f"^ *0*{decimal_upto(MAX_SEEDS)} *$"  # int() reads leading zeros
+SEEDS_LIST_TEXT = comma_list(decimal_upto(SEED_MAX, low=0), least=2)
+"""``seeds`` as text (the CLI's and the form's words): a count, or two or more seeds."""
+SEEDS_SCHEMA = {
+    "anyOf": [
+        {"type": "integer", "minimum": 1, "maximum": MAX_SEEDS},
+        {
+            "type": "array",
+            "items": {"type": "integer", "minimum": 0, "maximum": SEED_MAX},
+            "minItems": 1,
+            "uniqueItems": True,
+        },
+        {"type": "string", "pattern": SEEDS_COUNT_TEXT},
+        {"type": "string", "pattern": SEEDS_LIST_TEXT},
+    ]
+}
+"""What ``SweepConfig.seeds`` accepts (its validators say why a value is refused)."""
+
+
+def _methods_named(schema: dict[str, Any]) -> None:
+    """``latents`` names only methods of the sweep (``methods``, default DEFAULT_METHODS)."""
+    rules = []
+    for method in get_args(Method):
+        then: dict[str, Any] = {"properties": {"methods": {"contains": {"const": method}}}}
+        if method not in DEFAULT_METHODS:
+            then["required"] = ["methods"]
+        latents = {"properties": {"latents": {"required": [method]}}, "required": ["latents"]}
+        rules.append({"if": latents, "then": then})
+    schema["allOf"] = rules
 
 
 # ----------------------------------------------------------------------------- config
@@ -48,7 +93,7 @@ class ExpertSpec(FrozenConfig):
     kind: ExpertKind
     """deterministic: the mode of the shipped expert's policy; noisy: a uniform random action
     with probability ``noise``."""
-    noise: Annotated[float, Field(ge=0, le=1)] = DEFAULT_NOISE
+    noise: Annotated[float, Field(ge=0, le=1), NOT_BOOL] = DEFAULT_NOISE
     """Random-action probability of the noisy expert (ignored for the deterministic one)."""
 
     @model_validator(mode="before")
@@ -77,23 +122,27 @@ class ExpertSpec(FrozenConfig):
 class SweepConfig(FrozenConfig):
     """A whole protocol: every (method, expert, |Z|) group over the same seeds."""
 
+    model_config = ConfigDict(json_schema_extra=_methods_named)
+
     name: Annotated[str, Field(max_length=200)] | None = None
     """Display name."""
     env: str = "CartPole-v1"
     """Gymnasium environment id of every member."""
-    methods: Annotated[list[Method], Field(min_length=1)] = Field(
-        default_factory=lambda: list(DEFAULT_METHODS)
-    )
+    methods: Annotated[
+        list[Method], Field(min_length=1, json_schema_extra={"uniqueItems": True})
+    ] = Field(default_factory=lambda: list(DEFAULT_METHODS))
     """Methods to compare (ilpo, ilpo-mp, guided)."""
     experts: Annotated[list[ExpertSpec], Field(min_length=1)] = Field(
         default_factory=lambda: [ExpertSpec(kind="deterministic"), ExpertSpec(kind="noisy")]
     )
     """Expert kinds of the demonstrations: 'deterministic', 'noisy' or 'noisy:<noise>'."""
-    seeds: int | list[int] = 12
+    seeds: Annotated[Int | list[Int], WithJsonSchema(SEEDS_SCHEMA)] = 12
     """A count (seeds 0 .. n-1; the paper ran 12) or an explicit list of training seeds."""
-    remaps: Annotated[int, Field(ge=1, le=100)] = 25
+    remaps: Annotated[int, Field(ge=1, le=100), NOT_BOOL] = 25
     """Independent remappings per latent policy (``remap.repeats``; the paper ran 25)."""
-    latents: dict[Method, Latents | list[Latents]] = Field(default_factory=dict)
+    latents: dict[Method, Latents | Annotated[list[Latents], Field(min_length=1)]] = Field(
+        default_factory=dict, json_schema_extra={"propertyNames": {"enum": list(get_args(Method))}}
+    )
     """|Z| per method (a value or a list: one group each); a method not named takes the
     paper's: the number of actions for ILPO, the selected k ('auto') for ILPO-MP and guided."""
     run: dict[str, Any] = Field(default_factory=dict)
@@ -128,34 +177,25 @@ class SweepConfig(FrozenConfig):
     def _parse_seeds(cls, value: Any) -> Any:
         # "12" is a count; "0,3,5" a list (the CLI's and the form's words)
         if isinstance(value, str):
-            text = value.strip()
-            try:
-                if "," in text:
-                    return [int(s) for s in text.split(",") if s.strip()]
-                return int(text)
-            except ValueError:
-                raise ValueError("a count or a comma-separated list of integers") from None
+            if re.fullmatch(SEEDS_LIST_TEXT, value):
+                return [int(seed) for seed in items(value)]
+            if value.strip(" ").isascii() and value.strip(" ").isdigit():
+                return int(value)  # its range is checked as a number's
+            raise ValueError("a count or a comma-separated list of seeds")
         return value
 
     @field_validator("seeds")
     @classmethod
     def _unique_seeds(cls, value: int | list[int]) -> int | list[int]:
-        if isinstance(value, int) and not 1 <= value <= 1000:
-            raise ValueError("the number of seeds must be between 1 and 1000")
+        if isinstance(value, int) and not 1 <= value <= MAX_SEEDS:
+            raise ValueError(f"the number of seeds must be between 1 and {MAX_SEEDS}")
         if isinstance(value, list):
-            if any(not 0 <= s <= 2**31 - 1 for s in value):
+            if any(not 0 <= s <= SEED_MAX for s in value):
                 raise ValueError("a seed must be between 0 and 2**31 - 1")
             if not value:
                 raise ValueError("the list of seeds is empty")
             if len(set(value)) != len(value):
                 raise ValueError("a seed is listed twice")
-        return value
-
-    @field_validator("latents", mode="before")
-    @classmethod
-    def _parse_latents(cls, value: Any) -> Any:
-        if isinstance(value, dict):  # the empty string of a form means the method's default
-            return {k: (None if v == "" else v) for k, v in value.items()}
         return value
 
     @model_validator(mode="after")
