@@ -1,9 +1,11 @@
-"""Smaller responses: gzip for the dashboard's files and the JSON API, a precompressed plotly.js.
+"""Smaller responses: gzip for the dashboard's files and the JSON API, precompressed replies.
 
 ``GZipMiddleware`` compresses every response of at least ``MIN_SIZE`` bytes for clients that
 accept gzip; Starlette excludes ``text/event-stream`` from it, so SSE frames are never buffered
-(the test checks it). plotly.min.js (4.8 MB) is compressed once per process and served with a
-strong ETag and a day of caching, instead of being compressed again on every request.
+(the test checks it). What is served many times as it is is compressed once (``Encoded``) and
+served with its ETag (``serve``: 304 on ``If-None-Match``): plotly.min.js (4.8 MB, once per
+process, a day of caching) and the cached metric replies (``app.queries.metric_reads``, once
+per reply, revalidated on every use).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import hashlib
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Protocol
 
 from fastapi import FastAPI, Request
 from fastapi.responses import Response
@@ -35,30 +38,66 @@ def accepts_gzip(request: Request) -> bool:
 
 
 @dataclass(frozen=True)
-class Precompressed:
+class Encoded:
+    """A body as it is served many times: itself, gzipped once (None below ``MIN_SIZE``,
+    which is sent as it is) and its ETag, weak: one validator for both encodings (a 304
+    answers ``If-None-Match`` whichever the client took; ``Vary`` keeps caches apart)."""
+
     raw: bytes
-    gz: bytes
+    gz: bytes | None
     etag: str
+
+    @classmethod
+    def of(cls, raw: bytes, level: int = 6) -> Encoded:
+        gz = gzip.compress(raw, compresslevel=level, mtime=0) if len(raw) >= MIN_SIZE else None
+        return cls(raw, gz, f'W/"{hashlib.blake2b(raw, digest_size=16).hexdigest()}"')
+
+    @property
+    def size(self) -> int:
+        return len(self.raw) + len(self.gz or b"")
+
+
+def not_modified(request: Request, etag: str) -> bool:
+    """``If-None-Match`` names ``etag`` (weak comparison, as RFC 9110 asks for it) or is *."""
+    given = request.headers.get("if-none-match")
+    if not given:
+        return False
+    tags = {tag.strip().removeprefix("W/") for tag in given.split(",")}
+    return "*" in tags or etag.removeprefix("W/") in tags
+
+
+class Servable(Protocol):
+    """What ``serve`` sends: ``Encoded``, a dashboard file (``app.assets.Asset``)."""
+
+    @property
+    def raw(self) -> bytes: ...
+    @property
+    def gz(self) -> bytes | None: ...
+    @property
+    def etag(self) -> str: ...
+
+
+def serve(request: Request, body: Servable, media_type: str, cache_control: str) -> Response:
+    """``body`` gzipped when the client takes it, or 304 when the client holds it already."""
+    headers = {"Cache-Control": cache_control, "ETag": body.etag, "Vary": "Accept-Encoding"}
+    if not_modified(request, body.etag):
+        return Response(status_code=304, headers=headers)
+    if body.gz is not None and accepts_gzip(request):
+        # Content-Encoding set: the gzip middleware passes it through as it is
+        headers["Content-Encoding"] = "gzip"
+        return Response(body.gz, media_type=media_type, headers=headers)
+    return Response(body.raw, media_type=media_type, headers=headers)
 
 
 @lru_cache(maxsize=4)
-def precompressed(path: Path, mtime_ns: int) -> Precompressed:
+def precompressed(path: Path, mtime_ns: int) -> Encoded:
     """``path`` read and gzipped once (the cache key includes its mtime)."""
-    raw = path.read_bytes()
-    etag = '"' + hashlib.sha256(raw).hexdigest()[:32] + '"'
-    return Precompressed(raw=raw, gz=gzip.compress(raw, compresslevel=9, mtime=0), etag=etag)
+    return Encoded.of(path.read_bytes(), level=9)
 
 
 def static_file(request: Request, path: Path, media_type: str) -> Response:
     """A large, rarely changing file: gzip when accepted, 304 on a matching ETag."""
-    blob = precompressed(path, path.stat().st_mtime_ns)
-    headers = {"Cache-Control": CACHE_CONTROL, "ETag": blob.etag, "Vary": "Accept-Encoding"}
-    if request.headers.get("if-none-match") == blob.etag:
-        return Response(status_code=304, headers=headers)
-    if "gzip" in request.headers.get("accept-encoding", "").lower():
-        headers["Content-Encoding"] = "gzip"
-        return Response(blob.gz, media_type=media_type, headers=headers)
-    return Response(blob.raw, media_type=media_type, headers=headers)
+    return serve(request, precompressed(path, path.stat().st_mtime_ns), media_type, CACHE_CONTROL)
 
 
 def _round(values: list[float | None] | None, digits: int) -> list[float | None] | None:

@@ -20,7 +20,7 @@ from sqlalchemy.exc import IntegrityError
 from app import sse
 from app.alerts import CollapseAlert, WebhookSender
 from app.broker import ALL, Broker, Throttle
-from app.compression import round_series
+from app.compression import Encoded, round_series
 from app.db import Database
 from app.errors import dumps
 from app.executors import Executor, make_executor
@@ -342,50 +342,16 @@ class Studio:
 
     # ---------------------------------------------------------------- metric reads
 
-    def cached_metrics(
-        self,
-        job_id: int,
-        patterns: list[str],
-        after: int | None,
-        before: int | None,
-        n: int,
-        digits: int | None,
-    ) -> bytes | None:
-        """A reply of ``read_metrics`` checked moments ago: no thread, no query (hot path)."""
-        return self.reads.fresh((job_id, tuple(patterns), after, before, n, digits))
+    def cached_metrics(self, query: metric_reads.MetricsQuery) -> Encoded | None:
+        """The reply of ``read_metrics`` checked moments ago: no thread, no query (hot path)."""
+        return self.reads.fresh(query)
 
-    def gzipped_metrics(
-        self,
-        job_id: int,
-        patterns: list[str],
-        after: int | None,
-        before: int | None,
-        n: int,
-        digits: int | None,
-        reply: bytes,
-        compute: bool = True,
-    ) -> bytes | None:
-        """``reply`` of that read gzipped, compressed once while the reply is cached
-        (``compute=False``: None unless that was done already)."""
-        key = (job_id, tuple(patterns), after, before, n, digits)
-        return self.reads.gzipped(key, reply, compute)
-
-    def read_metrics(
-        self,
-        job_id: int,
-        patterns: list[str],
-        *,
-        after: int | None,
-        before: int | None,
-        max_points: int,
-        digits: int | None = None,
-    ) -> bytes:
-        """The encoded ``MetricsResponse`` of a downsampled read: one small query for the
-        series' versions, then the cached reply when none of them changed. ``digits`` rounds
-        the values for display."""
+    def read_metrics(self, query: metric_reads.MetricsQuery) -> Encoded:
+        """The encoded ``MetricsResponse`` of a downsampled read (gzipped, with its ETag): one
+        small query for the series' versions, then the cached reply when none of them
+        changed. ``query.digits`` rounds the values for display."""
         checked_at = time.monotonic()  # before the versions: a later write makes it stale
-        selected = metric_reads.select_series(self.db, job_id, patterns)
-        key = (job_id, tuple(patterns), after, before, max_points, digits)
+        selected = metric_reads.select_series(self.db, query.job_id, query.keys)
         version = tuple(map(metric_reads.series_version, selected))
 
         def read() -> bytes:
@@ -393,18 +359,18 @@ class Studio:
                 s.key: metric_reads.read_series(
                     self.db,
                     s.id,  # type: ignore[arg-type]
-                    after=after,
-                    before=before,
-                    max_points=max_points,
+                    after=query.after,
+                    before=query.before,
+                    max_points=query.max_points,
                 )
                 for s in selected
             }
-            if digits is not None:
-                series = {k: round_series(data, digits) for k, data in series.items()}
-            reply = MetricsResponse(job_id=job_id, max_points=max_points, series=series)
+            if query.digits is not None:
+                series = {k: round_series(data, query.digits) for k, data in series.items()}
+            reply = MetricsResponse(job_id=query.job_id, max_points=query.max_points, series=series)
             return reply.model_dump_json().encode()
 
-        return self.reads.get(key, version, checked_at, read)
+        return self.reads.get(query, version, checked_at, read)
 
     # ---------------------------------------------------------------- ingest
 
@@ -610,8 +576,6 @@ class Studio:
                 dataset_queries.add_dataset(self.db, record)
             except Exception:  # a concurrent listing registered it first
                 log.debug("dataset %s already registered", rel)
-
-
 
 
 def external_collapse(config: dict[str, Any]) -> tuple[CollapseConfig, int]:

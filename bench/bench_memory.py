@@ -12,8 +12,10 @@ standard library only: no torch).
   4 concurrent reads of that run, a 30 MB upload whose zip directory holds 600,000 entries,
   the issue's 5.3 KB sweep (50 noises x 255 |Z| x 1,000 seeds).   target: <= 256 MiB each
 - readers: ``--clients`` concurrent gzip readers of 1-2 MB metric replies while two runs
-  train: p50/p99 latency, and the training runs' points per second against the same two
-  runs without readers.                        target: p99 <= 1 s, training slowed <= 10 %
+  train: p50/p99 latency, the server's CPU per read, and the training runs' points per
+  second against the same two runs without readers (``--revalidate``: each reader sends the
+  last reply's ETag back, as a browser's cache does: unchanged data answers 304).
+                                               target: p99 <= 1 s, training slowed <= 10 %
 - group: a 300-member sweep group idling in the fake group: the server's CPU seconds per
   second and the worker's threads.              target: one sink's heartbeats, not 300
 """
@@ -199,7 +201,9 @@ def bench_rss(code: Path, tmp: Path) -> dict[str, float]:
     return out
 
 
-def bench_readers(code: Path, tmp: Path, clients: int, seconds: float) -> dict[str, float]:
+def bench_readers(
+    code: Path, tmp: Path, clients: int, seconds: float, revalidate: bool = False
+) -> dict[str, float]:
     server = Server(code, tmp / "data", FAKE_STEP_SLEEP="0.002")
     try:
         http = server.http
@@ -219,9 +223,10 @@ def bench_readers(code: Path, tmp: Path, clients: int, seconds: float) -> dict[s
         def trained() -> int:
             return sum(http.get(f"/api/runs/{r}").json()["metric_points"] for r in training)
 
-        a = trained()
+        a, cpu_a = trained(), server.cpu_s()
         time.sleep(seconds / 2)
         idle_rate = (trained() - a) / (seconds / 2)
+        idle_cpu = (server.cpu_s() - cpu_a) / (seconds / 2)  # the training runs' ingest
         url = f"/api/runs/{run_id}/metrics"
         params = {"max_points": 5000}
         size = len(http.get(url, params=params, headers={"Accept-Encoding": "identity"}).content)
@@ -229,13 +234,19 @@ def bench_readers(code: Path, tmp: Path, clients: int, seconds: float) -> dict[s
         stop = time.monotonic() + seconds
         lock = threading.Lock()
 
+        unchanged = [0]
+
         def reader() -> None:
+            etag = None  # a browser's cache: the last reply's ETag, sent back (--revalidate)
             with httpx.Client(base_url=server.url, timeout=60) as h:  # sends Accept-Encoding
                 while time.monotonic() < stop:
                     t0 = time.perf_counter()
-                    h.get(url, params=params)
+                    sent = {"If-None-Match": etag} if revalidate and etag else {}
+                    resp = h.get(url, params=params, headers=sent)
+                    etag = resp.headers.get("etag", etag)
                     with lock:
                         latencies.append(time.perf_counter() - t0)
+                        unchanged[0] += resp.status_code == 304
 
         b = trained()
         t0 = time.monotonic()
@@ -245,21 +256,27 @@ def bench_readers(code: Path, tmp: Path, clients: int, seconds: float) -> dict[s
             t.start()
         for t in threads:
             t.join()
-        busy_rate = (trained() - b) / (time.monotonic() - t0)
-        cpu_per_read = (server.cpu_s() - cpu0) / max(1, len(latencies))
+        busy = time.monotonic() - t0
+        busy_rate = (trained() - b) / busy
+        # the server's CPU for the reads: beyond what the training runs' ingest took (its CPU
+        # per point as measured without readers, times the points stored meanwhile)
+        ingest_cpu = idle_cpu / max(idle_rate, 1e-9) * busy_rate * busy
+        cpu_per_read = (server.cpu_s() - cpu0 - ingest_cpu) / max(1, len(latencies))
         for r in training:
             http.post(f"/api/runs/{r}/cancel")
         q = statistics.quantiles(latencies, n=100, method="inclusive")
         out = {
             "p50": statistics.median(latencies), "p99": q[98],
             "rps": len(latencies) / seconds, "slowdown": 1 - busy_rate / max(idle_rate, 1e-9),
-            "cpu_per_read": cpu_per_read,
+            "cpu_per_read": cpu_per_read, "not_modified": unchanged[0] / max(1, len(latencies)),
         }  # fmt: skip
         print(
             f"  {clients} gzip readers of a {size / MIB:.1f} MB reply: {out['rps']:.0f} req/s, "
             f"p50 {out['p50'] * 1000:.0f} ms, p99 {out['p99'] * 1000:.0f} ms; training "
             f"{idle_rate:.0f} -> {busy_rate:.0f} points/s ({out['slowdown'] * 100:+.0f} % slower); "
-            f"server CPU {cpu_per_read * 1000:.0f} ms per read",
+            f"server CPU {cpu_per_read * 1000:.1f} ms per read"
+            + (f"; {out['not_modified'] * 100:.0f} % answered 304" if revalidate else "")
+            + f"; load average {os.getloadavg()[0]:.1f}",
             flush=True,
         )
         time.sleep(3)
@@ -347,6 +364,11 @@ def main() -> None:
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--members", type=int, default=300)
+    parser.add_argument(
+        "--revalidate",
+        action="store_true",
+        help="readers send the last reply's ETag back (If-None-Match), as a browser's cache does",
+    )
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-memory-"))
     old = tmp / "old"
@@ -366,7 +388,9 @@ def main() -> None:
                 if name == "rss":
                     results[name][label] = bench_rss(code, work)
                 elif name == "readers":
-                    results[name][label] = bench_readers(code, work, args.clients, args.seconds)
+                    results[name][label] = bench_readers(
+                        code, work, args.clients, args.seconds, args.revalidate
+                    )
                 elif name == "group":
                     results[name][label] = bench_group(code, work, args.members, args.seconds)
         if "rss" in results:
@@ -381,8 +405,8 @@ def main() -> None:
                   f"training slowed {slowed:.0f} % vs {was:.0f} % (targets p99 <= 1 s, "
                   "<= 10 %)")  # fmt: skip
             cpu_ratio = base["cpu_per_read"] / new["cpu_per_read"]
-            print(f"readers: server CPU per read {new['cpu_per_read'] * 1000:.0f} ms vs "
-                  f"{base['cpu_per_read'] * 1000:.0f} ms (x{cpu_ratio:.1f})")  # fmt: skip
+            print(f"readers: server CPU per read {new['cpu_per_read'] * 1000:.1f} ms vs "
+                  f"{base['cpu_per_read'] * 1000:.1f} ms (x{cpu_ratio:.1f})")  # fmt: skip
         if "group" in results:
             new, base = results["group"]["new"], results["group"]["old"]
             print(f"group: server CPU {new['cpu'] * 100:.0f} % vs {base['cpu'] * 100:.0f} %, "

@@ -31,7 +31,7 @@ from fastapi.testclient import TestClient
 from app.executors.local import LocalExecutor
 from app.main import create_app
 from app.queries import jobs as job_queries
-from app.queries.metric_reads import ReadCache
+from app.queries.metric_reads import MetricsQuery, ReadCache
 from app.service import Studio
 from ilpo.config import RunConfig
 
@@ -227,9 +227,10 @@ def test_read_cache_serves_many_readers_from_one_read_and_never_a_stale_one() ->
         return b"v1"
 
     # concurrent misses of one reply compute it once
+    k = MetricsQuery(1, ())
     results: list[bytes] = []
     threads = [
-        threading.Thread(target=lambda: results.append(cache.get("k", 1, 0.0, compute)))
+        threading.Thread(target=lambda: results.append(cache.get(k, 1, 0.0, compute).raw))
         for _ in range(20)
     ]
     for t in threads:
@@ -239,15 +240,15 @@ def test_read_cache_serves_many_readers_from_one_read_and_never_a_stale_one() ->
         t.join()
     assert results == [b"v1"] * 20 and calls["n"] == 1
     # a checked reply is served without a query; a write to its job makes it need a check
-    key = (7, ("x",), None, None, 1000)
+    key = MetricsQuery(7, ("x",), None, None, 1000)
     cache.get(key, ("v", 1), time.monotonic(), lambda: b"one")
-    assert cache.fresh(key) == b"one"
+    assert (hit := cache.fresh(key)) is not None and hit.raw == b"one"
     cache.touch(7)
     assert cache.fresh(key) is None
-    assert cache.get(key, ("v", 2), time.monotonic(), lambda: b"two") == b"two"
-    assert cache.fresh(key) == b"two"
+    assert cache.get(key, ("v", 2), time.monotonic(), lambda: b"two").raw == b"two"
+    assert (hit := cache.fresh(key)) is not None and hit.raw == b"two"
     cache.forget_job(7)
     assert cache.fresh(key) is None
     # off: every read computes
     off = ReadCache(0)
-    assert off.get("k", 1, 0.0, lambda: b"a") == b"a" and off.fresh("k") is None
+    assert off.get(k, 1, 0.0, lambda: b"a").raw == b"a" and off.fresh(k) is None

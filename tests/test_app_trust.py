@@ -310,6 +310,66 @@ def test_a_cached_metric_reply_is_compressed_once(
     assert compressions == 2, compressions
 
 
+def test_concurrent_gzip_readers_of_a_new_reply_compress_it_once(
+    client: TestClient, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The 50 readers of issue 30's bench: a reply made while many clients wait for it is
+    gzipped once, not once per client that arrived before the first compression ended."""
+    run_id, token = external_run(client)
+    points = [{"step": i, "metrics": {"latent/loss": 1.0 / (i + 1)}} for i in range(3000)]
+    assert ingest(client, run_id, token, {"seq": 0, "points": points}).status_code == 200
+    compressions = 0
+    real_gzip = gzip.compress
+
+    def slow_gzip(data: bytes, *args: Any, **kwargs: Any) -> bytes:
+        nonlocal compressions
+        compressions += 1
+        time.sleep(0.3)  # a 2 MB reply's compression: every reader arrives while it runs
+        return real_gzip(data, *args, **kwargs)
+
+    monkeypatch.setattr(gzip, "compress", slow_gzip)
+    url = f"/api/runs/{run_id}/metrics?keys=latent/loss&max_points=5000"
+    bodies: list[bytes] = []
+
+    def read() -> None:
+        resp = client.get(url, headers={"Accept-Encoding": "gzip"})
+        assert resp.status_code == 200 and resp.headers["content-encoding"] == "gzip"
+        bodies.append(resp.content)
+
+    readers = [threading.Thread(target=read) for _ in range(12)]
+    for reader in readers:
+        reader.start()
+    for reader in readers:
+        reader.join()
+    assert len(bodies) == 12 and len(set(bodies)) == 1
+    assert compressions == 1, compressions
+
+
+def test_a_metric_reply_answers_304_while_its_data_is_unchanged(client: TestClient) -> None:
+    run_id, token = external_run(client)
+    points = [{"step": i, "metrics": {"a": float(i)}} for i in range(2000)]
+    assert ingest(client, run_id, token, {"seq": 0, "points": points}).status_code == 200
+    url = f"/api/runs/{run_id}/metrics?max_points=500"
+    first = client.get(url, headers={"Accept-Encoding": "gzip"})
+    etag = first.headers["etag"]
+    assert first.status_code == 200 and first.headers["cache-control"] == "no-cache"
+    # one validator for either encoding; no body while unchanged
+    plain = client.get(url, headers={"Accept-Encoding": "identity"})
+    assert plain.headers["etag"] == etag and plain.json() == first.json()
+    for sent in (etag, etag.removeprefix("W/"), f'"other", {etag}', "*"):
+        again = client.get(url, headers={"If-None-Match": sent, "Accept-Encoding": "gzip"})
+        assert again.status_code == 304 and again.content == b"", sent
+        assert again.headers["etag"] == etag
+    assert client.get(url, headers={"If-None-Match": '"other"'}).status_code == 200
+    # a new point: a new reply, a new validator
+    more = {"seq": 1, "points": [{"step": 5000, "metrics": {"a": -1.0}}]}
+    assert ingest(client, run_id, token, more).status_code == 200
+    fresh = wait_for(
+        lambda: (r := client.get(url, headers={"If-None-Match": etag})).status_code == 200 and r
+    )
+    assert fresh.headers["etag"] != etag and fresh.json()["series"]["a"]["count"] == 2001
+
+
 def test_gzip_of_a_reply_is_what_the_identity_reply_holds(client: TestClient) -> None:
     run_id, token = external_run(client)
     points = [{"step": i, "metrics": {"a": float(i)}} for i in range(500)]

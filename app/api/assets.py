@@ -10,6 +10,7 @@ from __future__ import annotations
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import Response
 
+from app import compression
 from app.assets import IMMUTABLE, REVALIDATE, Asset, AssetStore
 
 router = APIRouter(include_in_schema=False)
@@ -22,13 +23,7 @@ def store_of(request: Request) -> AssetStore:
 
 def respond(request: Request, asset: Asset, cache_control: str) -> Response:
     """``asset`` gzipped when the client accepts it; 304 on a matching ETag."""
-    headers = {"Cache-Control": cache_control, "ETag": asset.etag, "Vary": "Accept-Encoding"}
-    if request.headers.get("if-none-match") == asset.etag:
-        return Response(status_code=304, headers=headers)
-    if asset.gz is not None and "gzip" in request.headers.get("accept-encoding", "").lower():
-        headers["Content-Encoding"] = "gzip"
-        return Response(asset.gz, media_type=asset.media_type, headers=headers)
-    return Response(asset.raw, media_type=asset.media_type, headers=headers)
+    return compression.serve(request, asset, asset.media_type, cache_control)
 
 
 @router.get("/")

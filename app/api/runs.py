@@ -43,6 +43,7 @@ from app.models import (
 )
 from app.queries import jobs as job_queries
 from app.queries import metric_reads
+from app.queries.metric_reads import MetricsQuery
 from app.service import Studio
 from app.supervisor import out_dir
 
@@ -154,7 +155,12 @@ def metric_keys(run: RunDep, studio: StudioDep) -> list[SeriesInfo]:
     return metric_reads.series_infos(studio.db, run.id)  # type: ignore[arg-type]
 
 
-@router.get("/{run_id}/metrics", response_model=MetricsResponse, summary="Metric series data")
+@router.get(
+    "/{run_id}/metrics",
+    response_model=MetricsResponse,
+    summary="Metric series data",
+    responses={304: {"description": "Not modified: ``If-None-Match`` names the reply's ETag"}},
+)
 async def metrics(
     run_id: JobId,
     studio: StudioDep,
@@ -170,39 +176,20 @@ async def metrics(
 ) -> Response:
     """Each series downsampled in the database to at most ``max_points`` buckets (last value,
     min and max per bucket) when it holds more points in the range; raw points otherwise.
-    ``digits`` rounds the values for display (the dashboard asks 6: half the JSON)."""
-    patterns = split_keys(keys)
-    # Many clients poll the same series: a reply checked moments ago needs no thread.
-    body = studio.cached_metrics(run_id, patterns, after, before, max_points, digits)
-    if body is None:
-        body = await run_in_threadpool(
-            _read_metrics, studio, run_id, patterns, after, before, max_points, digits
-        )
-    if len(body) >= compression.MIN_SIZE and compression.accepts_gzip(request):
-        # Compressed here, once per cached reply (the gzip middleware passes it through).
-        args = (run_id, patterns, after, before, max_points, digits, body)
-        gz = studio.gzipped_metrics(*args, compute=False)
-        if gz is None:
-            gz = await run_in_threadpool(studio.gzipped_metrics, *args)
-        assert gz is not None
-        headers = {"Content-Encoding": "gzip", "Vary": "Accept-Encoding"}
-        return Response(gz, media_type="application/json", headers=headers)
-    return Response(body, media_type="application/json", headers={"Vary": "Accept-Encoding"})
+    ``digits`` rounds the values for display (the dashboard asks 6: half the JSON). The reply
+    carries an ``ETag``: ``If-None-Match`` with it answers 304 while the data is unchanged."""
+    query = MetricsQuery(run_id, tuple(split_keys(keys)), after, before, max_points, digits)
+    # Many clients poll the same series: a reply checked moments ago needs no thread, and it
+    # was gzipped when it was made (the gzip middleware passes it through).
+    reply = studio.cached_metrics(query)
+    if reply is None:
+        reply = await run_in_threadpool(_read_metrics, studio, query)
+    return compression.serve(request, reply, "application/json", "no-cache")
 
 
-def _read_metrics(
-    studio: Studio,
-    run_id: int,
-    patterns: list[str],
-    after: int | None,
-    before: int | None,
-    max_points: int,
-    digits: int | None,
-) -> bytes:
-    deps.get_run(run_id, studio)  # 404 for no such run
-    return studio.read_metrics(
-        run_id, patterns, after=after, before=before, max_points=max_points, digits=digits
-    )
+def _read_metrics(studio: Studio, query: MetricsQuery) -> compression.Encoded:
+    deps.get_run(query.job_id, studio)  # 404 for no such run
+    return studio.read_metrics(query)
 
 
 @router.get(

@@ -7,17 +7,18 @@ range queries, so it never scans a series' history.
 from __future__ import annotations
 
 import fnmatch
-import gzip
 import itertools
 import threading
 import time
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import text
 from sqlmodel import col, select
 
+from app.compression import Encoded
 from app.db import Database, in_chunks
 from app.models import LIVE_KEYS, LiveFlags, MetricSeries, SeriesData, SeriesInfo, live_flags
 from app.rollup import LEVELS, Unit, bucketize
@@ -230,54 +231,71 @@ def iter_points(
                 break
 
 
+@dataclass(frozen=True)
+class MetricsQuery:
+    """One downsampled read of a job's series: the key of its cached reply."""
+
+    job_id: int
+    keys: tuple[str, ...]
+    """Exact keys and globs (``latent/usage/*``); empty: every series."""
+    after: int | None = None
+    before: int | None = None
+    max_points: int = 2000
+    digits: int | None = None
+
+
 class ReadCache:
     """Encoded replies of metric reads, for many clients polling the same series.
 
-    An entry is keyed by the request (job, keys, range, resolution) and holds the versions of
-    the series it was read from (point count, first and last step). Within ``fresh_s`` of
-    its last check, and while no write to its job happened since (``touch``), it is served
-    as it is, without a query; otherwise one small query compares the versions and only
-    then is it read again. A finished run is thus read once, a training one once per ingest
-    commit, however many clients poll it. Concurrent misses of one entry compute it once;
-    while one reader makes a newer reply the others get the previous one (a reader alone
-    always gets the current one). Bounded by ``max_bytes`` (least recently used out); 0 turns
-    it off (every read queries the database)."""
+    An entry is keyed by the request (``MetricsQuery``) and holds the versions of the series
+    it was read from (point count, first and last step) and its reply (``Encoded``: the
+    body, gzipped in the same step that made it (a hundred gzip clients of a 2 MB reply cost one
+    compression, 50-300 ms, not a hundred, and its ETag). Within ``fresh_s`` of its last
+    check, and while no write to its job happened since (``touch``), it is served as it is,
+    without a query; otherwise one small query compares the versions and only then is it
+    read again. A finished run is thus read once, a training one once per ingest commit,
+    however many clients poll it. Concurrent misses of one entry compute it once; while one
+    reader makes a newer reply the others get the previous one (a reader alone always gets
+    the current one). Bounded by ``max_bytes`` (least recently used out); 0 turns it off
+    (every read queries the database and compresses)."""
 
     def __init__(self, max_bytes: int, fresh_s: float = 0.5) -> None:
         self.max_bytes = max_bytes
         self.fresh_s = fresh_s
-        self._data: OrderedDict[Hashable, tuple[float, Hashable, bytes, bytes | None]] = (
-            OrderedDict()
-        )
-        """key -> (checked at, version, reply, the reply gzipped once asked for)"""
+        self._data: OrderedDict[MetricsQuery, tuple[float, Hashable, Encoded]] = OrderedDict()
+        """query -> (checked at, version, reply)"""
         self._writes: dict[int, float] = {}
         """job id -> when its series last changed (entries checked before are not fresh)."""
         self._size = 0
         self._lock = threading.Lock()
-        self._flights: dict[Hashable, threading.Lock] = {}
+        self._flights: dict[MetricsQuery, threading.Lock] = {}
 
-    def fresh(self, key: Hashable) -> bytes | None:
+    def fresh(self, key: MetricsQuery) -> Encoded | None:
         """The entry when checked less than ``fresh_s`` ago (no database query)."""
         with self._lock:
             hit = self._data.get(key)
             if hit is None or time.monotonic() - hit[0] > self.fresh_s:
                 return None
-            if isinstance(key, tuple) and self._writes.get(key[0], 0.0) >= hit[0]:
+            if self._writes.get(key.job_id, 0.0) >= hit[0]:
                 return None
             self._data.move_to_end(key)
             return hit[2]
 
     def get(
-        self, key: Hashable, version: Hashable, checked_at: float, compute: Callable[[], bytes]
-    ) -> bytes:
+        self,
+        key: MetricsQuery,
+        version: Hashable,
+        checked_at: float,
+        compute: Callable[[], bytes],
+    ) -> Encoded:
         """The entry of ``key`` when read from ``version`` (as of ``checked_at``, a monotonic
-        time taken before the versions were read), else ``compute()`` (once)."""
+        time taken before the versions were read), else ``Encoded.of(compute())`` (once)."""
         if self.max_bytes <= 0:
-            return compute()
+            return Encoded.of(compute())
         with self._lock:
             hit = self._data.get(key)
             if hit is not None and hit[1] == version:
-                self._data[key] = (checked_at, version, hit[2], hit[3])
+                self._data[key] = (checked_at, version, hit[2])
                 self._data.move_to_end(key)
                 return hit[2]
             flight = self._flights.setdefault(key, threading.Lock())
@@ -290,44 +308,24 @@ class ReadCache:
                 hit = self._data.get(key)
             if hit is not None and hit[1] == version:
                 return hit[2]
-            value = compute()
+            reply = Encoded.of(compute())
             with self._lock:
                 self._flights.pop(key, None)
                 old = self._data.pop(key, None)
                 if old is not None:
-                    self._size -= _held(old)
-                if len(value) <= self.max_bytes // 4:
-                    self._data[key] = (checked_at, version, value, None)
-                    self._size += len(value)
+                    self._size -= old[2].size
+                if reply.size <= self.max_bytes // 4:
+                    self._data[key] = (checked_at, version, reply)
+                    self._size += reply.size
                     self._evict()
         finally:
             flight.release()
-        return value
-
-    def gzipped(self, key: Hashable, reply: bytes, compute: bool = True) -> bytes | None:
-        """``reply`` (what ``get`` or ``fresh`` returned for ``key``) gzipped: compressed
-        once per reply and kept beside it, so a hundred clients polling one series cost one
-        compression, not a hundred (gzip of a 2 MB reply takes 50-300 ms, serving it 3 ms).
-        ``compute=False``: None unless it is compressed already."""
-        with self._lock:
-            hit = self._data.get(key)
-            if hit is not None and hit[2] is reply and hit[3] is not None:
-                return hit[3]
-        if not compute:  # the event loop's question: only what is ready
-            return None
-        gz = gzip.compress(reply, compresslevel=GZIP_LEVEL, mtime=0)
-        with self._lock:
-            hit = self._data.get(key)
-            if hit is not None and hit[2] is reply and hit[3] is None:
-                self._data[key] = (*hit[:3], gz)
-                self._size += len(gz)
-                self._evict()
-        return gz
+        return reply
 
     def _evict(self) -> None:
         while self._size > self.max_bytes and self._data:
             _, dropped = self._data.popitem(last=False)
-            self._size -= _held(dropped)
+            self._size -= dropped[2].size
 
     def touch(self, job_id: int) -> None:
         """The job's series changed: its entries need a version check before they are used."""
@@ -337,15 +335,8 @@ class ReadCache:
         """Drops a deleted job's replies (series ids may be reused)."""
         with self._lock:
             self._writes.pop(job_id, None)
-            for key in [k for k in self._data if isinstance(k, tuple) and k[0] == job_id]:
-                self._size -= _held(self._data.pop(key))
-
-
-GZIP_LEVEL = 6
-
-
-def _held(entry: tuple[float, Hashable, bytes, bytes | None]) -> int:
-    return len(entry[2]) + len(entry[3] or b"")
+            for key in [k for k in self._data if k.job_id == job_id]:
+                self._size -= self._data.pop(key)[2].size
 
 
 def series_version(row: MetricSeries) -> tuple[int, int, int | None, int | None]:
