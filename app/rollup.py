@@ -11,6 +11,7 @@ a point counted twice at a block edge (equal steps) never changes a bucket's val
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from operator import itemgetter
 
 FANOUT_BITS = 4
 FANOUT = 1 << FANOUT_BITS
@@ -147,31 +148,89 @@ def bucketize(
     """Merges step-ordered units into at most ``max_points`` buckets of equal step width.
 
     Returns (steps, last values, minima, maxima, point count); a bucket's step is the last
-    step it holds."""
+    step it holds. One pass, the open bucket kept in locals (a read of 5,000 buckets from
+    320,000 raw points spends its time here)."""
     if not units:
         return [], [], [], [], 0
-    units = sorted(units, key=lambda u: u[2])
-    lo = min(u[1] for u in units)
+    units = sorted(units, key=itemgetter(2))
+    lo = min(map(itemgetter(1), units))
     hi = units[-1][2]
     width = (hi - lo + 1) / max_points
+    top = max_points - 1
     steps: list[int] = []
     lasts: list[float | None] = []
     mins: list[float | None] = []
     maxs: list[float | None] = []
     count = 0
     current = -1
-    for n, _s_lo, s_hi, last, u_min, u_max in units:
+    step = 0
+    last: float | None = None
+    low: float | None = None
+    high: float | None = None
+    for n, _s_lo, s_hi, u_last, u_min, u_max in units:
         count += n
-        bucket = min(max_points - 1, int((s_hi - lo) / width))
+        bucket = int((s_hi - lo) / width)
+        if bucket > top:
+            bucket = top
         if bucket != current:
-            steps.append(s_hi)
-            lasts.append(last)
-            mins.append(u_min)
-            maxs.append(u_max)
-            current = bucket
-        else:
-            steps[-1] = s_hi
-            lasts[-1] = last
-            mins[-1] = _min(mins[-1], u_min)
-            maxs[-1] = _max(maxs[-1], u_max)
+            if current >= 0:
+                steps.append(step)
+                lasts.append(last)
+                mins.append(low)
+                maxs.append(high)
+            current, step, last, low, high = bucket, s_hi, u_last, u_min, u_max
+            continue
+        step, last = s_hi, u_last
+        if u_min is not None and (low is None or u_min < low):
+            low = u_min
+        if u_max is not None and (high is None or u_max > high):
+            high = u_max
+    steps.append(step)
+    lasts.append(last)
+    mins.append(low)
+    maxs.append(high)
     return steps, lasts, mins, maxs, count
+
+
+def bucketize_points(
+    points: list[tuple[int, float | None]], max_points: int
+) -> tuple[list[int], list[float | None], list[float | None], list[float | None], int]:
+    """``bucketize`` of raw (step, value) points in step order (each one a unit of its own):
+    the same buckets, without building a unit per point."""
+    if not points:
+        return [], [], [], [], 0
+    lo = points[0][0]
+    width = (points[-1][0] - lo + 1) / max_points
+    top = max_points - 1
+    steps: list[int] = []
+    lasts: list[float | None] = []
+    mins: list[float | None] = []
+    maxs: list[float | None] = []
+    current = -1
+    step = 0
+    last: float | None = None
+    low: float | None = None
+    high: float | None = None
+    for s_hi, value in points:
+        bucket = int((s_hi - lo) / width)
+        if bucket > top:
+            bucket = top
+        if bucket != current:
+            if current >= 0:
+                steps.append(step)
+                lasts.append(last)
+                mins.append(low)
+                maxs.append(high)
+            current, step, last, low, high = bucket, s_hi, value, value, value
+            continue
+        step, last = s_hi, value
+        if value is not None:
+            if low is None or value < low:
+                low = value
+            if high is None or value > high:
+                high = value
+    steps.append(step)
+    lasts.append(last)
+    mins.append(low)
+    maxs.append(high)
+    return steps, lasts, mins, maxs, len(points)

@@ -21,9 +21,11 @@ from app_fixtures import (
     wait_status,
 )
 from fastapi.testclient import TestClient
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from app.main import create_app
-from app.rollup import SeriesState, add_points, bucketize
+from app.rollup import SeriesState, add_points, bucketize, bucketize_points
 
 
 def running(client: TestClient, executor: FakeExecutor) -> tuple[int, str]:
@@ -222,6 +224,30 @@ def test_bucketize_merges_units_by_step() -> None:
     assert steps == [1, 3, 5, 7, 9] and values == [1.0, 3.0, 5.0, 7.0, 9.0]
     assert mins == [0.0, 2.0, 4.0, 6.0, 8.0] and maxs == values and count == 10
     assert bucketize([], 5) == ([], [], [], [], 0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.integers(-(2**63), 2**63 - 1),
+    st.lists(
+        st.tuples(st.integers(0, 40), st.one_of(st.none(), st.floats(-9, 9), st.just(-0.0))),
+        min_size=1,
+        max_size=300,
+    ),
+    st.integers(2, 50),
+)
+def test_bucketize_points_is_bucketize_of_single_point_units(
+    start: int, gaps: list[tuple[int, float | None]], max_points: int
+) -> None:
+    """The raw-point path of a downsampled read (no unit per point) gives the same buckets."""
+    points, step = [], start
+    for gap, value in gaps:
+        step += gap
+        if step > 2**63 - 1:
+            break
+        points.append((step, value))
+    units = [(1, s, s, v, v, v) for s, v in points]
+    assert repr(bucketize_points(points, max_points)) == repr(bucketize(units, max_points))
 
 
 def read_sse(text: str) -> list[tuple[str, Any]]:

@@ -21,7 +21,7 @@ from sqlmodel import col, select
 from app.compression import Encoded
 from app.db import Database, in_chunks
 from app.models import LIVE_KEYS, LiveFlags, MetricSeries, SeriesData, SeriesInfo, live_flags
-from app.rollup import LEVELS, Unit, bucketize
+from app.rollup import LEVELS, Unit, bucketize, bucketize_points
 from app.wire import INT64_MAX, INT64_MIN
 
 
@@ -110,12 +110,18 @@ def read_series(
                 downsampled=False,
             )  # fmt: skip
         units = _cover(conn, series_id, lo, hi, max_points)
-        if not _exact_cover(conn, units, series_id, lo, hi):
-            # Steps that did not arrive in ascending order (descending, interleaved,
-            # backfilled): rollup blocks are in arrival order and overlap in steps, so only
-            # the raw points of the range give exact buckets.
-            units = _raw_units(conn, series_id, lo, hi)
-    steps, values, mins, maxs, count = bucketize(units, max_points)
+        from_points = units is None or not _exact_cover(conn, units, series_id, lo, hi)
+        if from_points:
+            # Few blocks in the range (its raw points are the cover), or steps that did not
+            # arrive in ascending order (descending, interleaved, backfilled): rollup blocks
+            # are in arrival order and overlap in steps, so only the raw points of the range
+            # give exact buckets.
+            points = _rows(conn, _RAW_POINTS, {"sid": series_id, "lo": lo, "hi": hi})
+    if from_points:
+        steps, values, mins, maxs, count = bucketize_points(points, max_points)
+    else:
+        assert units is not None
+        steps, values, mins, maxs, count = bucketize(units, max_points)
     return SeriesData(steps=steps, values=values, min=mins, max=maxs, count=count, downsampled=True)
 
 
@@ -123,14 +129,14 @@ _BLOCKS = (
     "SELECT n, step_lo, step_hi, last, vmin, vmax FROM metric_rollup WHERE series_id = :sid "
     "AND level = :lvl AND step_lo >= :lo AND step_hi <= :hi ORDER BY block"
 )
+_RAW_POINTS = (
+    "SELECT step, value FROM metric_point WHERE series_id = :sid AND step >= :lo "
+    "AND step <= :hi ORDER BY step, id"
+)
 _RAW_UNITS = (
     "SELECT 1, step, step, value, value, value FROM metric_point WHERE series_id = :sid "
     "AND step >= :lo AND step <= :hi ORDER BY step, id"
 )
-
-
-def _raw_units(conn: Any, sid: int, lo: int, hi: int) -> list[Unit]:
-    return _rows(conn, _RAW_UNITS, {"sid": sid, "lo": lo, "hi": hi})
 
 
 def _exact_cover(conn: Any, units: list[Unit], sid: int, lo: int, hi: int) -> bool:
@@ -148,8 +154,10 @@ def _exact_cover(conn: Any, units: list[Unit], sid: int, lo: int, hi: int) -> bo
     return bool(held == count)
 
 
-def _cover(conn: Any, sid: int, lo: int, hi: int, max_points: int) -> list[Unit]:
-    """Rollup blocks and raw edge points that together hold the points of [lo, hi]."""
+def _cover(conn: Any, sid: int, lo: int, hi: int, max_points: int) -> list[Unit] | None:
+    """Rollup blocks and raw edge points that together hold the points of [lo, hi]; None
+    when the range holds fewer than ``max_points`` 16-point blocks (at most ~16 *
+    max_points raw points: they are the cover)."""
     level = None
     for lvl in range(LEVELS, 0, -1):
         n = _rows(
@@ -162,8 +170,7 @@ def _cover(conn: Any, sid: int, lo: int, hi: int, max_points: int) -> list[Unit]
             level = lvl
             break
     if level is None:
-        # Fewer than max_points 16-point blocks: at most ~16 * max_points raw points.
-        return _raw_units(conn, sid, lo, hi)
+        return None
     units: list[Unit] = _rows(conn, _BLOCKS, {"sid": sid, "lvl": level, "lo": lo, "hi": hi})
     span_lo, span_hi = units[0][1], units[-1][2]
     for lvl in range(level - 1, 0, -1):
