@@ -223,60 +223,75 @@ def bench_readers(
         def trained() -> int:
             return sum(http.get(f"/api/runs/{r}").json()["metric_points"] for r in training)
 
-        a, cpu_a = trained(), server.cpu_s()
+        a = trained()
         time.sleep(seconds / 2)
         idle_rate = (trained() - a) / (seconds / 2)
-        idle_cpu = (server.cpu_s() - cpu_a) / (seconds / 2)  # the training runs' ingest
         url = f"/api/runs/{run_id}/metrics"
         params = {"max_points": 5000}
         size = len(http.get(url, params=params, headers={"Accept-Encoding": "identity"}).content)
-        latencies: list[float] = []
-        stop = time.monotonic() + seconds
-        lock = threading.Lock()
 
-        unchanged = [0]
+        def readers(duration: float) -> tuple[list[float], int, int]:
+            """(latencies, replies 304, errors) of ``clients`` readers for ``duration``."""
+            latencies: list[float] = []
+            counts = [0, 0]
+            stop = time.monotonic() + duration
+            lock = threading.Lock()
 
-        def reader() -> None:
-            etag = None  # a browser's cache: the last reply's ETag, sent back (--revalidate)
-            with httpx.Client(base_url=server.url, timeout=60) as h:  # sends Accept-Encoding
-                while time.monotonic() < stop:
-                    t0 = time.perf_counter()
-                    sent = {"If-None-Match": etag} if revalidate and etag else {}
-                    resp = h.get(url, params=params, headers=sent)
-                    etag = resp.headers.get("etag", etag)
-                    with lock:
-                        latencies.append(time.perf_counter() - t0)
-                        unchanged[0] += resp.status_code == 304
+            def reader() -> None:
+                etag = None  # a browser's cache: the last reply's ETag, sent back (--revalidate)
+                with httpx.Client(base_url=server.url, timeout=60) as h:  # sends Accept-Encoding
+                    while time.monotonic() < stop:
+                        t0 = time.perf_counter()
+                        sent = {"If-None-Match": etag} if revalidate and etag else {}
+                        try:
+                            resp = h.get(url, params=params, headers=sent)
+                        except httpx.HTTPError:
+                            with lock:
+                                counts[1] += 1
+                            continue
+                        etag = resp.headers.get("etag", etag)
+                        with lock:
+                            latencies.append(time.perf_counter() - t0)
+                            counts[0] += resp.status_code == 304
 
-        b = trained()
-        t0 = time.monotonic()
-        cpu0 = server.cpu_s()
-        threads = [threading.Thread(target=reader) for _ in range(clients)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
+            threads = [threading.Thread(target=reader) for _ in range(clients)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            return latencies, counts[0], counts[1]
+
+        b, cpu0, t0 = trained(), server.cpu_s(), time.monotonic()
+        latencies, unchanged, errors = readers(seconds)
         busy = time.monotonic() - t0
         busy_rate = (trained() - b) / busy
-        # the server's CPU for the reads: beyond what the training runs' ingest took (its CPU
-        # per point as measured without readers, times the points stored meanwhile)
-        ingest_cpu = idle_cpu / max(idle_rate, 1e-9) * busy_rate * busy
-        cpu_per_read = (server.cpu_s() - cpu0 - ingest_cpu) / max(1, len(latencies))
+        cpu_per_read = (server.cpu_s() - cpu0) / max(1, len(latencies))
         for r in training:
             http.post(f"/api/runs/{r}/cancel")
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and any(
+            http.get(f"/api/runs/{r}").json()["status"] == "running" for r in training
+        ):
+            time.sleep(0.5)
+        # the reads alone (no run trains): the server's CPU per read, less load-sensitive
+        cpu1 = server.cpu_s()
+        quiet, _, _ = readers(seconds / 2)
+        quiet_cpu = (server.cpu_s() - cpu1) / max(1, len(quiet))
         q = statistics.quantiles(latencies, n=100, method="inclusive")
         out = {
             "p50": statistics.median(latencies), "p99": q[98],
             "rps": len(latencies) / seconds, "slowdown": 1 - busy_rate / max(idle_rate, 1e-9),
-            "cpu_per_read": cpu_per_read, "not_modified": unchanged[0] / max(1, len(latencies)),
+            "cpu_per_read": cpu_per_read, "quiet_cpu_per_read": quiet_cpu,
+            "not_modified": unchanged / max(1, len(latencies)), "errors": errors,
         }  # fmt: skip
         print(
             f"  {clients} gzip readers of a {size / MIB:.1f} MB reply: {out['rps']:.0f} req/s, "
-            f"p50 {out['p50'] * 1000:.0f} ms, p99 {out['p99'] * 1000:.0f} ms; training "
-            f"{idle_rate:.0f} -> {busy_rate:.0f} points/s ({out['slowdown'] * 100:+.0f} % slower); "
-            f"server CPU {cpu_per_read * 1000:.1f} ms per read"
-            + (f"; {out['not_modified'] * 100:.0f} % answered 304" if revalidate else "")
-            + f"; load average {os.getloadavg()[0]:.1f}",
+            f"p50 {out['p50'] * 1000:.0f} ms, p99 {out['p99'] * 1000:.0f} ms"
+            + (f", {out['not_modified'] * 100:.0f} % answered 304" if revalidate else "")
+            + f", {errors} errors; training {idle_rate:.0f} -> {busy_rate:.0f} points/s "
+            f"({out['slowdown'] * 100:+.0f} % slower); server CPU {cpu_per_read * 1000:.1f} ms "
+            f"per read (ingest included), {quiet_cpu * 1000:.1f} ms per read alone "
+            f"({len(quiet) / (seconds / 2):.0f} req/s); load average {os.getloadavg()[0]:.1f}",
             flush=True,
         )
         time.sleep(3)
@@ -404,9 +419,11 @@ def main() -> None:
             print(f"readers: p99 {new['p99']:.2f} s vs {base['p99']:.2f} s (x{ratio:.1f}); "
                   f"training slowed {slowed:.0f} % vs {was:.0f} % (targets p99 <= 1 s, "
                   "<= 10 %)")  # fmt: skip
-            cpu_ratio = base["cpu_per_read"] / new["cpu_per_read"]
-            print(f"readers: server CPU per read {new['cpu_per_read'] * 1000:.1f} ms vs "
-                  f"{base['cpu_per_read'] * 1000:.1f} ms (x{cpu_ratio:.1f})")  # fmt: skip
+            for key, what in (("cpu_per_read", "while two runs train"),
+                              ("quiet_cpu_per_read", "alone")):  # fmt: skip
+                ratio = base[key] / max(new[key], 1e-9)
+                print(f"readers: server CPU per read {what} {new[key] * 1000:.1f} ms vs "
+                      f"{base[key] * 1000:.1f} ms (x{ratio:.1f})")  # fmt: skip
         if "group" in results:
             new, base = results["group"]["new"], results["group"]["old"]
             print(f"group: server CPU {new['cpu'] * 100:.0f} % vs {base['cpu'] * 100:.0f} %, "
