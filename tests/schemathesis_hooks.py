@@ -154,7 +154,8 @@ def filter_failure(context: Any, failure: Any, case: Any, response: Any) -> bool
     positive = kind == "RejectedPositiveData" and response.status_code == 422
     if positive and excused_422(case.operation.label, response.text):
         errors = _errors(response.text) or [{}]
-        where = ".".join(str(part) for part in errors[0].get("loc", []))
+        loc = [str(part) for part in errors[0].get("loc", [])]
+        where = ".".join(loc[:2] if loc[1:2] == ["config"] else loc)  # not the fuzzed keys
         return _excused(kind, case, f"run-time check at {where}")
     if kind == "AcceptedNegativeData":
         if decimal_text_only(case):
