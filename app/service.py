@@ -20,11 +20,12 @@ from sqlalchemy.exc import IntegrityError
 from app import sse
 from app.alerts import CollapseAlert, WebhookSender
 from app.broker import ALL, Broker, Throttle
-from app.compression import round_series
+from app.compression import Encoded, round_series
 from app.db import Database
 from app.errors import dumps
 from app.executors import Executor, make_executor
 from app.models import (
+    MAX_LOG_EVERY,
     TERMINAL,
     AnalysisCreate,
     AnalysisPublic,
@@ -341,50 +342,16 @@ class Studio:
 
     # ---------------------------------------------------------------- metric reads
 
-    def cached_metrics(
-        self,
-        job_id: int,
-        patterns: list[str],
-        after: int | None,
-        before: int | None,
-        n: int,
-        digits: int | None,
-    ) -> bytes | None:
-        """A reply of ``read_metrics`` checked moments ago: no thread, no query (hot path)."""
-        return self.reads.fresh((job_id, tuple(patterns), after, before, n, digits))
+    def cached_metrics(self, query: metric_reads.MetricsQuery) -> Encoded | None:
+        """The reply of ``read_metrics`` checked moments ago: no thread, no query (hot path)."""
+        return self.reads.fresh(query)
 
-    def gzipped_metrics(
-        self,
-        job_id: int,
-        patterns: list[str],
-        after: int | None,
-        before: int | None,
-        n: int,
-        digits: int | None,
-        reply: bytes,
-        compute: bool = True,
-    ) -> bytes | None:
-        """``reply`` of that read gzipped, compressed once while the reply is cached
-        (``compute=False``: None unless that was done already)."""
-        key = (job_id, tuple(patterns), after, before, n, digits)
-        return self.reads.gzipped(key, reply, compute)
-
-    def read_metrics(
-        self,
-        job_id: int,
-        patterns: list[str],
-        *,
-        after: int | None,
-        before: int | None,
-        max_points: int,
-        digits: int | None = None,
-    ) -> bytes:
-        """The encoded ``MetricsResponse`` of a downsampled read: one small query for the
-        series' versions, then the cached reply when none of them changed. ``digits`` rounds
-        the values for display."""
+    def read_metrics(self, query: metric_reads.MetricsQuery) -> Encoded:
+        """The encoded ``MetricsResponse`` of a downsampled read (gzipped, with its ETag): one
+        small query for the series' versions, then the cached reply when none of them
+        changed. ``query.digits`` rounds the values for display."""
         checked_at = time.monotonic()  # before the versions: a later write makes it stale
-        selected = metric_reads.select_series(self.db, job_id, patterns)
-        key = (job_id, tuple(patterns), after, before, max_points, digits)
+        selected = metric_reads.select_series(self.db, query.job_id, query.keys)
         version = tuple(map(metric_reads.series_version, selected))
 
         def read() -> bytes:
@@ -392,18 +359,18 @@ class Studio:
                 s.key: metric_reads.read_series(
                     self.db,
                     s.id,  # type: ignore[arg-type]
-                    after=after,
-                    before=before,
-                    max_points=max_points,
+                    after=query.after,
+                    before=query.before,
+                    max_points=query.max_points,
                 )
                 for s in selected
             }
-            if digits is not None:
-                series = {k: round_series(data, digits) for k, data in series.items()}
-            reply = MetricsResponse(job_id=job_id, max_points=max_points, series=series)
+            if query.digits is not None:
+                series = {k: round_series(data, query.digits) for k, data in series.items()}
+            reply = MetricsResponse(job_id=query.job_id, max_points=query.max_points, series=series)
             return reply.model_dump_json().encode()
 
-        return self.reads.get(key, version, checked_at, read)
+        return self.reads.get(query, version, checked_at, read)
 
     # ---------------------------------------------------------------- ingest
 
@@ -611,14 +578,12 @@ class Studio:
                 log.debug("dataset %s already registered", rel)
 
 
-MAX_LOG_EVERY = 1_000_000
-
-
 def external_collapse(config: dict[str, Any]) -> tuple[CollapseConfig, int]:
     """The collapse detector's settings of an external run's config (``collapse`` and
     ``log_every``), or ``Invalid`` naming the field."""
     try:
-        collapse = CollapseConfig.model_validate(config.get("collapse") or {})
+        given = config.get("collapse")
+        collapse = CollapseConfig.model_validate({} if given is None else given)
     except ValueError as exc:  # pydantic's ValidationError is a ValueError
         raise Invalid("config.collapse", str(exc)) from None
     log_every = config.get("log_every")
