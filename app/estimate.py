@@ -47,6 +47,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from app.wire import exactly_one
 from ilpo.config import MODE_PRIOR_METHODS, RunConfig
 from ilpo.sweeps.config import SweepConfig
 
@@ -123,7 +124,7 @@ class EstimateRequest(BaseModel):
     """One of ``run`` (with ``runs``: one run per seed, as the New-run form submits them) or
     ``sweep`` (a ``POST /api/sweeps`` body)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra=exactly_one("run", "sweep"))
 
     run: RunConfig | None = None
     runs: Annotated[int, Field(ge=1, le=100)] = 1

@@ -109,11 +109,23 @@ def ts_type(schema: Any, indent: str = "", request: bool = False) -> str:
         return _literal(schema["const"])
     if "enum" in schema:
         return _union([_literal(v) for v in schema["enum"]])
+    # if/then rules between fields are validation only: no type of their own
+    all_of = [s for s in schema.get("allOf", []) if not _conditional(s)]
+    if "properties" in schema and ("anyOf" in schema or "oneOf" in schema or all_of):
+        # an object with constraints over its fields (exactly one of two, ...): its own
+        # fields, intersected with each constraint's shape
+        base = {k: v for k, v in schema.items() if k not in ("anyOf", "oneOf", "allOf")}
+        parts = [_object(base, indent, request)]
+        for combinator in ("anyOf", "oneOf"):
+            if combinator in schema:
+                parts.append(_union([ts_type(s, indent, request) for s in schema[combinator]]))
+        parts += [ts_type(s, indent, request) for s in all_of]
+        return " & ".join(f"({p})" for p in parts) if len(parts) > 1 else parts[0]
     for combinator in ("anyOf", "oneOf"):
         if combinator in schema:
             return _union([ts_type(s, indent, request) for s in schema[combinator]])
-    if "allOf" in schema:
-        parts = [ts_type(s, indent, request) for s in schema["allOf"]]
+    if all_of:
+        parts = [ts_type(s, indent, request) for s in all_of]
         return parts[0] if len(parts) == 1 else " & ".join(f"({p})" for p in parts)
     kind = schema.get("type")
     if isinstance(kind, list):
@@ -134,6 +146,10 @@ def ts_type(schema: Any, indent: str = "", request: bool = False) -> str:
     if kind == "object" or "properties" in schema:
         return _object(schema, indent, request)
     return "unknown"
+
+
+def _conditional(schema: Any) -> bool:
+    return isinstance(schema, dict) and bool(schema) and set(schema) <= {"if", "then", "else"}
 
 
 def _object(schema: dict[str, Any], indent: str, request: bool = False) -> str:

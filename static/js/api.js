@@ -180,7 +180,9 @@ export async function request(method, path, opts = {}) {
   const target = url(path, opts.query);
   let resp;
   try {
-    resp = await fetch(target, { method, headers, body, signal: opts.signal, cache: "no-store" });
+    // no-cache: always asked again, but with the stored ETag, so an unchanged metrics reply
+    // comes back as a 304 instead of megabytes
+    resp = await fetch(target, { method, headers, body, signal: opts.signal, cache: "no-cache" });
   } catch (err) {
     if (err instanceof Error && err.name === "AbortError") throw err;
     throw new ApiError(0, (err instanceof Error && err.message) || "network error", target);

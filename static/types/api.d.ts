@@ -31,14 +31,20 @@ export interface components {
       };
     };
     /** A dataset analysis: an uploaded/cached dataset by id, or a recording to make first. */
-    AnalysisCreate: {
+    AnalysisCreate: ({
       name?: string | null;
       dataset_id?: number | null;
       recording?: components["schemas"]["DatasetConfig"] | null;
       config?: {
         [key: string]: unknown;
       };
-    };
+    }) & ({
+      dataset_id: number;
+      recording?: null;
+    } | {
+      recording: components["schemas"]["DatasetConfig"];
+      dataset_id?: null;
+    });
     AnalysisPublic: {
       id: number;
       kind: components["schemas"]["JobKind"];
@@ -265,11 +271,17 @@ export interface components {
      * One of ``run`` (with ``runs``: one run per seed, as the New-run form submits them) or
      * ``sweep`` (a ``POST /api/sweeps`` body).
      */
-    EstimateRequest: {
+    EstimateRequest: ({
       run?: components["schemas"]["RunConfig"] | null;
       runs?: number;
       sweep?: components["schemas"]["SweepConfig"] | null;
-    };
+    }) & ({
+      run: components["schemas"]["RunConfig"];
+      sweep?: null;
+    } | {
+      sweep: components["schemas"]["SweepConfig"];
+      run?: null;
+    });
     EventPublic: {
       id: number;
       time: number;
@@ -292,6 +304,45 @@ export interface components {
       env?: string | null;
       method?: string | null;
       config?: {
+        collapse?: {
+          /** A batch counts as collapsed when the latent policy picks at most this many latents. */
+          threshold?: number;
+          /** Consecutive collapsed batches after which the run is flagged. */
+          window?: number;
+          /** What a flagged collapse does to the run: continue training, or stop it early. */
+          on_collapse?: "continue" | "stop";
+          /** Window signals that vote for a collapse besides the unique latents (docs/diagnostics.md). */
+          signals?: ("perplexity" | "dead_latents" | "mutual_information" | "mode_separation" | "choice_winner_gap" | "probe_nmi")[];
+          /** Voting signals flagged together that make a collapse (0: the unique latents alone). */
+          quorum?: number;
+          /** Consecutive logging windows a signal must meet its rule before it is flagged. */
+          patience?: number;
+          /** Latent steps before the window signals may flag (the policy starts uniform). */
+          warmup?: number;
+          /**
+           * The perplexity signal flags when the effective number of latents in use, exp(H) (the
+           * normalized perplexity exp(H)/|Z| times |Z|), is at or below this: 1 is one latent.
+           */
+          effective_latents_below?: number;
+          /**
+           * Steps without being chosen after which a latent counts as dead; flagged when at most
+           * ``threshold`` latents are alive.
+           */
+          dead_after?: number;
+          /** Mutual-information proxy, as a fraction of log |Z|, at or below which pi is flagged. */
+          mi_below?: number;
+          /** Generator mode separation (pairwise delta distance / mean |delta|) flagged at or below. */
+          separation_below?: number;
+          /** Total variation between choices and Eq. 5 min-winners flagged at or above (a warning). */
+          gap_above?: number;
+          /** Ground-truth probe NMI flagged at or below (diverse but useless latents). */
+          probe_nmi_below?: number;
+          /** States of the fixed slice the ground-truth probe scores (0: no probe); diagnostics only. */
+          probe_size?: number;
+          /** Latent steps between two probe scores (at the logging window that reaches them). */
+          probe_every?: number;
+        } | null;
+        log_every?: number | null;
         [key: string]: unknown;
       };
     };
@@ -653,7 +704,7 @@ export interface components {
        * Sec. 6.3, 'paper' for the |Z| of the paper's Table 2 (its ILPO-MP experiments), or empty
        * for the number of real actions (ILPO's default).
        */
-      latents?: number | "auto" | "paper" | null;
+      latents?: number | "auto" | "paper" | null | string;
       /** Transitions recorded from the expert (ignored with ``dataset``). */
       dataset_size?: number;
       /** Seed of the recorded dataset (the same data across training seeds, as in the paper). */
@@ -815,7 +866,7 @@ export interface components {
       /** Expert kinds of the demonstrations: 'deterministic', 'noisy' or 'noisy:<noise>'. */
       experts?: components["schemas"]["ExpertSpec"][];
       /** A count (seeds 0 .. n-1; the paper ran 12) or an explicit list of training seeds. */
-      seeds?: number | number[];
+      seeds?: number | number[] | string;
       /** Independent remappings per latent policy (``remap.repeats``; the paper ran 25). */
       remaps?: number;
       /**
@@ -823,7 +874,7 @@ export interface components {
        * paper's: the number of actions for ILPO, the selected k ('auto') for ILPO-MP and guided.
        */
       latents?: {
-        [key: string]: number | "auto" | "paper" | (number | "auto" | "paper" | null)[] | null;
+        [key: string]: number | "auto" | "paper" | null | string | (number | "auto" | "paper" | null | string)[];
       };
       /**
        * The RunConfig fields every member shares (budgets, dataset size, ...), nested as in a
@@ -854,7 +905,7 @@ export interface components {
       /** Expert kinds of the demonstrations: 'deterministic', 'noisy' or 'noisy:<noise>'. */
       experts?: components["schemas"]["ExpertSpec"][];
       /** A count (seeds 0 .. n-1; the paper ran 12) or an explicit list of training seeds. */
-      seeds?: number | number[];
+      seeds?: number | number[] | string;
       /** Independent remappings per latent policy (``remap.repeats``; the paper ran 25). */
       remaps?: number;
       /**
@@ -862,7 +913,7 @@ export interface components {
        * paper's: the number of actions for ILPO, the selected k ('auto') for ILPO-MP and guided.
        */
       latents?: {
-        [key: string]: number | "auto" | "paper" | (number | "auto" | "paper" | null)[] | null;
+        [key: string]: number | "auto" | "paper" | null | string | (number | "auto" | "paper" | null | string)[];
       };
       /**
        * The RunConfig fields every member shares (budgets, dataset size, ...), nested as in a
@@ -993,14 +1044,20 @@ export interface components {
      * One training batch of any latent-action model: the codes it chose (or their counts).
      * The server computes the collapse signals from them (``ilpo.diagnostics.monitor``).
      */
-    IngestLatents: {
+    IngestLatents: ({
       step: number;
       n_latents: number;
       choices?: number[] | null;
       counts?: number[] | null;
       winners?: number[] | null;
       probs?: number[][] | null;
-    };
+    }) & ({
+      choices: number[];
+      counts?: null;
+    } | {
+      counts: number[];
+      choices?: null;
+    });
     IngestPoint: {
       step: number;
       metrics: {
