@@ -83,6 +83,11 @@ class CollapseVerdict(BaseModel):
     """The verdict in one sentence."""
     alarm_step: int | None = None
     """First step the combined detector raised a collapse (unique latents or a quorum)."""
+    onset_step: int | None = None
+    """The one collapse onset the verdict's sentence names: a collapsed run's start of its current
+    streak at the line (or, collapsed by a quorum, the earliest start of the voting signals'
+    streaks), a recovered run's first collapse; None without a collapse. Summaries written
+    before this field lack it (the dashboard then derives it, static/js/outcome.js)."""
     evidence: list[CollapseEvidence] = Field(default_factory=list)
     """Every watched signal (the unique latents first), flagged or not."""
 

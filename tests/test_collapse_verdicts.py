@@ -140,3 +140,39 @@ def test_on_collapse_continue_is_the_default(tmp_path: Path) -> None:
     summary = run_pipeline(tiny_run_config(latents=2, collapse=collapse), tmp_path)
     assert summary.status == "succeeded" and summary.collapse is not None
     assert summary.collapse.state == "collapsed"
+
+
+def page_onset(verdict) -> int | None:
+    """What the run page derived before `onset_step` (static/js/outcome.js `collapseOnset`)."""
+    if verdict.state not in ("collapsed", "recovered"):
+        return None
+    if verdict.state == "recovered":
+        return verdict.first_collapse_step or verdict.alarm_step
+    unique = evidence(verdict, "unique_latents")
+    if unique.flagged and unique.since is not None:
+        return unique.since
+    since = [
+        e.since
+        for e in verdict.evidence
+        if e.signal != "unique_latents" and e.votes and e.flagged and e.since is not None
+    ]
+    return min(since) if since else None
+
+
+@pytest.mark.parametrize(
+    ("phases", "state", "onset"),
+    [
+        ([(30, 3, HEALTHY), (70, 1, COLLAPSED)], "collapsed", 31),
+        # a quorum's collapse: the signals vote, the unique latents never fill a window
+        ([(30, 3, HEALTHY), (15, 1, COLLAPSED), (10, 3, COLLAPSED)], "collapsed", 35),
+        ([(30, 3, HEALTHY), (70, 1, COLLAPSED), (50, 3, HEALTHY)], "recovered", 31),
+        ([(100, 3, HEALTHY)], "healthy", None),
+        ([(100, 3, USELESS)], "uninformative", None),
+    ],
+)
+def test_onset_step_is_the_step_the_page_showed(phases, state, onset) -> None:
+    verdict = replay(phases)[0].verdict()
+    assert verdict.state == state
+    assert verdict.onset_step == onset == page_onset(verdict)
+    if onset is not None:
+        assert f"step {onset}" in verdict.verdict

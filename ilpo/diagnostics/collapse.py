@@ -297,18 +297,21 @@ class CollapseDetector:
             name for name in USELESS_SIGNALS if name in self.flags and self.flags[name].flagged
         ]
         state: CollapseState
+        onset: int | None = None
         if self.steps == 0:
             state, text = "not-run", "no latent learning steps were run"
         elif self.collapsed_now:
             state = "collapsed"
+            onset = self.step_of_streak_start() + 1
             text = (
                 f"mode collapse: the latent policy used {at} per batch for the last "
-                f"{self.streak} batches (since step {self.step_of_streak_start() + 1}); "
+                f"{self.streak} batches (since step {onset}); "
                 f"{flagged:.0%} of all batches were in a collapse"
             )
         elif self._quorum_met():
             state = "collapsed"
             since = min(s for s in (self.flags[v].streak_start for v in voting) if s is not None)
+            onset = since
             text = (
                 f"mode collapse by {len(voting)} signals ({', '.join(voting)}) since step "
                 f"{since}, though not {self.window} batches at {at} in a row"
@@ -316,6 +319,7 @@ class CollapseDetector:
         elif self.first_collapse_step is not None or self.alarm_step is not None:
             state = "recovered"
             first = self.first_collapse_step or self.alarm_step
+            onset = first
             text = (
                 f"collapsed from step {first} ({max(self.collapses, 1)} time(s), "
                 f"{flagged:.0%} of batches), then recovered: {end:.1f} unique latent actions "
@@ -359,6 +363,7 @@ class CollapseDetector:
             window=self.window,
             verdict=text,
             alarm_step=self.alarm_step,
+            onset_step=onset if state in ("collapsed", "recovered") else None,
             evidence=[self._unique_evidence()] + [f.evidence() for f in self.flags.values()],
         )
 

@@ -114,7 +114,8 @@ export function collapseState(run, live = run.live) {
 
 /**
  * The one collapse onset step the run page quotes: the step the verdict's own sentence names
- * (ilpo.diagnostics.collapse.CollapseDetector.verdict). A collapsed run: the start of its
+ * (ilpo.diagnostics.collapse.CollapseDetector.verdict), as the server sends it
+ * (`onset_step`). Older summaries without that field: a collapsed run: the start of its
  * current streak at the line (the unique latents' `since`) or, collapsed by a quorum of
  * signals, the earliest `since` of the flagged voting signals; a recovered run: its first
  * collapse (`first_collapse_step`, else `alarm_step`). Summaries without those fields: the
@@ -125,6 +126,9 @@ export function collapseState(run, live = run.live) {
  */
 export function collapseOnset(c) {
   if (!c || (c.state !== "collapsed" && c.state !== "recovered")) return null;
+  // The server's own onset (CollapseVerdict.onset_step). What follows derives the same step
+  // for summaries written before the field existed; keep it only for those.
+  if (Number.isFinite(c.onset_step)) return c.onset_step;
   const ev = c.evidence || [];
   if (c.state === "collapsed") {
     const unique = ev.find((e) => e.signal === "unique_latents");

@@ -161,6 +161,7 @@ export interface components {
       window: number;
       verdict: string;
       alarm_step?: number | null;
+      onset_step?: number | null;
       evidence?: components["schemas"]["CollapseEvidence"][];
     };
     /** Group ``a`` against group ``b`` on their seed-level final returns. */

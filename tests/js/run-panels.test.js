@@ -217,6 +217,18 @@ test("item 10: the onset of a recovered run, a quorum's collapse and an old summ
   );
 });
 
+test("the onset is the server's onset_step when the summary has it; older ones derive it", () => {
+  // the server's step wins over the evidence the page would otherwise derive it from
+  assert.equal(collapseOnset({ ...COLLAPSED, onset_step: 480 }), 480);
+  assert.equal(collapseOnset({ state: "recovered", onset_step: 290, first_collapse_step: 300 }), 290);
+  assert.ok(collapseRows({ ...COLLAPSED, onset_step: 480 }).some(([l, v]) => l === "Collapse onset" && v === "step 480"));
+  // null (no collapse) or missing (an older summary): the derived step, as before
+  assert.equal(collapseOnset({ ...COLLAPSED, onset_step: null }), 498);
+  assert.equal(collapseOnset(COLLAPSED), 498);
+  // never an onset without a collapse, whatever the field says
+  assert.equal(collapseOnset({ state: "healthy", onset_step: 12 }), null);
+});
+
 test("item 14: a hint when the browser blocks notifications, none after the collapse", () => {
   assert.equal(notifyOffer("default"), "ask");
   assert.equal(notifyOffer("denied"), "blocked");
