@@ -216,7 +216,7 @@ export async function request(method, path, opts = {}) {
  * @param {Promise<any>} reply
  * @returns {Promise<Responses[K]>}
  */
-const typed = (_route, reply) => reply;
+export const typed = (_route, reply) => reply;
 
 /**
  * A run reply with its config typed (RunPublic's config is any JSON object in the schema).

@@ -1,9 +1,15 @@
+// @ts-check
 // Guide: the pages, the terms, and what each chart means and which figure of the paper it
 // mirrors (figures.js holds the texts, shared with the charts' captions).
 import { h, replace } from "./dom.js";
 import { FIGURES, PAGES, PAPER, TERMS } from "./figures.js";
 
+/**
+ * @param {HTMLElement} view
+ * @param {{ query: Record<string, string | undefined> }} route
+ */
 export async function guidePage(view, { query }) {
+  /** @param {string} id */
   const slug = (id) => id.toLowerCase().replace(/[^a-z0-9]+/g, "-");
   replace(
     view,

@@ -1,3 +1,4 @@
+// @ts-check
 // The run page's "Add panel" picker: any of the run's metric keys (what the metric-keys
 // endpoint lists, held in the page's store), drawn together in a panel of the user's own.
 // run.js keeps the user's panels in the page's address (run-panels-data.js).
@@ -17,6 +18,7 @@ export function bindPanelPicker(els, on) {
   };
   const open = () => {
     const groups = pickerGroups(on.keys());
+    /** @type {HTMLInputElement[]} */
     const boxes = [];
     const filter = h("input.input.input-small", {
       type: "search",
@@ -47,7 +49,7 @@ export function bindPanelPicker(els, on) {
       : h("p.muted.small", "This run has logged no metric yet.");
     filter.addEventListener("input", () => {
       const q = filter.value.trim().toLowerCase();
-      for (const b of boxes) b.parentElement.hidden = Boolean(q) && !b.value.toLowerCase().includes(q);
+      for (const b of boxes) if (b.parentElement) b.parentElement.hidden = Boolean(q) && !b.value.toLowerCase().includes(q);
     });
     ok.addEventListener("click", () => {
       const keys = boxes.filter((b) => b.checked).map((b) => b.value);

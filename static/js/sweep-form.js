@@ -3,7 +3,7 @@
 // runs and estimates their cost as it changes (POST /api/estimate), asks before queueing a
 // large sweep (sweep-notes.js: more than 12 runs, or the estimate's threshold) and shows a
 // 422 next to its field.
-import { api } from "./api.js";
+import { api, typed } from "./api.js";
 import { h, methodLabel, replace } from "./dom.js";
 import { EstimateBox } from "./estimate.js";
 import { METHODS, RUN_FIELDS, fieldId, getPath, sweepRequest } from "./sweep-data.js";
@@ -11,11 +11,17 @@ import { sweepConfirmText, sweepRunCount } from "./sweep-notes.js";
 import { confirmAction, notify } from "./ui.js";
 
 export const sweepApi = {
-  list: (query) => api.get("/api/sweeps", query),
-  get: (id) => api.get(`/api/sweeps/${id}`),
-  create: (body) => api.post("/api/sweeps", body),
-  cancel: (id) => api.post(`/api/sweeps/${id}/cancel`),
-  resume: (id) => api.post(`/api/sweeps/${id}/resume`),
+  /** @param {import("./api.js").Query} [query] */
+  list: (query) => typed("GET /api/sweeps", api.get("/api/sweeps", query)),
+  /** @param {number | string} id */
+  get: (id) => typed("GET /api/sweeps/{sweep_id}", api.get(`/api/sweeps/${id}`)),
+  /** @param {import("../types/api").SweepCreate | Record<string, unknown>} body */
+  create: (body) => typed("POST /api/sweeps", api.post("/api/sweeps", body)),
+  /** @param {number | string} id */
+  cancel: (id) => typed("POST /api/sweeps/{sweep_id}/cancel", api.post(`/api/sweeps/${id}/cancel`)),
+  /** @param {number | string} id */
+  resume: (id) => typed("POST /api/sweeps/{sweep_id}/resume", api.post(`/api/sweeps/${id}/resume`)),
+  /** @param {number | string} id */
   del: (id) => api.del(`/api/sweeps/${id}`),
 };
 

@@ -1,3 +1,4 @@
+// @ts-check
 // Sweeps: the paper's protocol as one object (docs/api.md, /api/sweeps). This module is the
 // list (#/sweeps) and the routes' entry: the form is sweep-form.js (#/sweeps/new: counts the
 // runs, estimates their cost, asks before a large sweep), one sweep's live page sweep-view.js
@@ -11,6 +12,7 @@ export { sweepPage } from "./sweep-view.js";
 
 // ----------------------------------------------------------------------------- list
 
+/** @param {HTMLElement} view */
 export async function sweepsPage(view) {
   const page = await sweepApi.list({ limit: 200 });
   window.__studio.page = { name: "sweeps" };
