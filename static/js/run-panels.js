@@ -49,7 +49,8 @@ export function bindPanelPicker(els, on) {
       : h("p.muted.small", "This run has logged no metric yet.");
     filter.addEventListener("input", () => {
       const q = filter.value.trim().toLowerCase();
-      for (const b of boxes) if (b.parentElement) b.parentElement.hidden = Boolean(q) && !b.value.toLowerCase().includes(q);
+      for (const b of boxes)
+        if (b.parentElement) b.parentElement.hidden = Boolean(q) && !b.value.toLowerCase().includes(q);
     });
     ok.addEventListener("click", () => {
       const keys = boxes.filter((b) => b.checked).map((b) => b.value);

@@ -221,7 +221,9 @@ test("the onset is the server's onset_step when the summary has it; older ones d
   // the server's step wins over the evidence the page would otherwise derive it from
   assert.equal(collapseOnset({ ...COLLAPSED, onset_step: 480 }), 480);
   assert.equal(collapseOnset({ state: "recovered", onset_step: 290, first_collapse_step: 300 }), 290);
-  assert.ok(collapseRows({ ...COLLAPSED, onset_step: 480 }).some(([l, v]) => l === "Collapse onset" && v === "step 480"));
+  assert.ok(
+    collapseRows({ ...COLLAPSED, onset_step: 480 }).some(([l, v]) => l === "Collapse onset" && v === "step 480"),
+  );
   // null (no collapse) or missing (an older summary): the derived step, as before
   assert.equal(collapseOnset({ ...COLLAPSED, onset_step: null }), 498);
   assert.equal(collapseOnset(COLLAPSED), 498);
