@@ -1,3 +1,4 @@
+// @ts-check
 // The run page's chart controls: EMA smoothing, log scale, reset zoom, the usage chart's
 // kind. Smoothing is kept in the URL (?smooth=0.6, shareable) and in this browser across
 // reloads; the URL state's parse / serialize below are pure (unit-tested under node). The
@@ -7,11 +8,15 @@ import { panelsParam } from "./run-panels-data.js";
 const SMOOTH_KEY = "ilpoStudioSmoothing";
 const MAX_SMOOTHING = 0.99;
 
+/** @param {number} a */
 export function clampSmoothing(a) {
   return Math.max(0, Math.min(MAX_SMOOTHING, a));
 }
 
-/** The smoothing to start with: the URL's `smooth` when it is a number, else the stored one, else off. */
+/** The smoothing to start with: the URL's `smooth` when it is a number, else the stored one, else off.
+ * @param {string | undefined} fromUrl
+ * @param {string | null | undefined} stored
+ */
 export function parseSmoothing(fromUrl, stored) {
   const u = Number(fromUrl);
   if (fromUrl !== undefined && Number.isFinite(u)) return clampSmoothing(u);
@@ -20,7 +25,11 @@ export function parseSmoothing(fromUrl, stored) {
 }
 
 /** The run page's address with this smoothing (none when off) and the user's panels (each a
- *  list of metric keys; run-panels-data.js writes and reads them). */
+ *  list of metric keys; run-panels-data.js writes and reads them).
+ * @param {number | string} id
+ * @param {number} smoothing
+ * @param {string[][]} [panels]
+ */
 export function runHash(id, smoothing, panels = []) {
   const q = [];
   if (smoothing) q.push(`smooth=${smoothing}`);
@@ -28,6 +37,7 @@ export function runHash(id, smoothing, panels = []) {
   return `#/runs/${id}${q.length ? `?${q.join("&")}` : ""}`;
 }
 
+/** @param {number} a */
 export function smoothingLabel(a) {
   return a ? a.toFixed(2) : "off";
 }
@@ -40,6 +50,7 @@ function storedSmoothing() {
   }
 }
 
+/** @param {number} a */
 function saveSmoothing(a) {
   try {
     localStorage.setItem(SMOOTH_KEY, String(a));
@@ -50,12 +61,15 @@ function saveSmoothing(a) {
 
 /**
  * Wires the controls to the charts. `redraw()` draws every chart again from the store.
- * @param {{smoothInput, smoothValue, logInput, resetZoom, usageSel}} els  from runSkeleton
+ * @param {{smoothInput: HTMLInputElement, smoothValue: HTMLElement, logInput: HTMLInputElement, resetZoom: HTMLElement, usageSel: HTMLSelectElement}} els
+ *   from runSkeleton
  * @param {import("./charts.js").SeriesChart[]} charts
+ * @param {{id: number, query: Record<string, string | undefined>, redraw: () => void, panels?: () => string[][]}} opts
  */
 export function bindControls(els, charts, { id, query, redraw, panels = () => [] }) {
   const { smoothInput, smoothValue, logInput, resetZoom, usageSel } = els;
   let smoothing = 0;
+  /** @param {number} a @param {boolean} save */
   const setSmoothing = (a, save) => {
     smoothing = a;
     smoothInput.value = String(a);

@@ -1,3 +1,4 @@
+// @ts-check
 // What a run wrote, on its page: the log (the tail once, then followed by offset every 2 s
 // while the run is active), the events (collapse flips toast), the files to download.
 import { browserNotify } from "./alerts.js";
@@ -12,17 +13,22 @@ const FOLLOW_MS = 2000;
 export class RunLog {
   /**
    * @param {number} id  the run
-   * @param {object} els  runSkeleton's elements (logEl, eventsEl, downloadsEl) and the page's view
-   * @param {{run: () => object, onFlip: () => void}} on  the run now; called after a collapse flip
+   * @param {{logEl: HTMLElement, eventsEl: HTMLElement, downloadsEl: HTMLElement, view: HTMLElement}} els
+   *   runSkeleton's elements and the page's view
+   * @param {{run: () => import("./api.js").Run, onFlip: () => void}} on  the run now; called after a
+   *   collapse flip
    */
   constructor(id, els, on) {
     this.id = id;
     this.els = els;
     this.on = on;
+    /** @type {import("./run-state.js").RunEvent[]} */
     this.events = [];
+    /** @type {number | null} */
     this.offset = null; // where the next read starts; null: read the tail
     this.text = "";
-    this.timer = null;
+    /** @type {ReturnType<typeof setInterval> | undefined} */
+    this.timer = undefined;
   }
 
   active() {
@@ -57,11 +63,13 @@ export class RunLog {
       const size = view.querySelector(".log-size");
       if (size) size.textContent = resp.size ? fmtBytes(resp.size) : ""; // gone if the page was left
     } catch (err) {
-      if (err.name !== "AbortError") notifyError(err, "Reading the log");
+      if (!(err instanceof Error && err.name === "AbortError")) notifyError(err, "Reading the log");
     }
   }
 
-  /** An event from the log or, `live`, from the stream. */
+  /** An event from the log or, `live`, from the stream.
+   * @param {import("./run-state.js").RunEvent} ev
+   */
   addEvent(ev, live = false) {
     if (!addEventTo(this.events, ev)) return;
     this.render();
@@ -82,6 +90,7 @@ export class RunLog {
   }
 
   async files() {
+    /** @type {Awaited<ReturnType<typeof api.artifacts>>} */
     let files = [];
     try {
       files = await api.artifacts(this.id);
