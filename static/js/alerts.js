@@ -1,3 +1,4 @@
+// @ts-check
 // Collapse alerts on the run page: a browser notification when a live "collapse" event
 // arrives, and an alert card with what to do about it: stop the run, or try the mode prior
 // (the New-run form filled in for ILPO-MP or guided ILPO-MP, |Z| = k from the cluster-count
@@ -7,7 +8,18 @@ import { ACTIVE, h, replace } from "./dom.js";
 import { kSource } from "./k-verdict.js";
 import { collapseAlertSentence, evidenceLines } from "./outcome.js";
 
-/** Shows a system notification (asks for the permission once); false when the browser has none. */
+/** @typedef {import("./api.js").Run} Run */
+/** The mode prior's k and where it came from (kSource's, or the run's own selection).
+ *  @typedef {{ k: number | string, source: string, low?: boolean }} ModePriorK */
+/** What the alerts read of an analysis (its config and summary are the worker's, any JSON).
+ *  @typedef {{ recording?: { env?: string, expert?: string, size?: number, seed?: number, noise?: number }, dataset_path?: string }} AnalysisConfigLike */
+/** @typedef {{ selection?: Parameters<typeof kSource>[1] }} AnalysisSummaryLike */
+
+/** Shows a system notification (asks for the permission once); false when the browser has none.
+ * @param {string} title
+ * @param {string} body
+ * @param {string} tag
+ */
 export async function browserNotify(title, body, tag) {
   if (typeof window.Notification !== "function") return false;
   let permission = window.Notification.permission;
@@ -30,7 +42,11 @@ export async function browserNotify(title, body, tag) {
 /** What the header offers for collapse notifications: "ask" (a button: browsers grant the
  *  permission on a click), "blocked" (a hint: the user blocked them, only the browser's site
  *  settings can allow them again), or null (granted, no Notification API, or nothing left to
- *  notify about: the run has collapsed). Pure: unit-tested. */
+ *  notify about: the run has collapsed). Pure: unit-tested.
+ * @param {NotificationPermission | null | undefined} permission
+ * @param {{ collapsed?: boolean }} [opts]
+ * @returns {"ask" | "blocked" | null}
+ */
 export function notifyOffer(permission, { collapsed = false } = {}) {
   if (collapsed || !permission) return null;
   if (permission === "default") return "ask";
@@ -39,7 +55,10 @@ export function notifyOffer(permission, { collapsed = false } = {}) {
 }
 
 /** "Notify me on collapse" while the permission is still to be asked, a hint when the
- *  browser blocks notifications (the button used to vanish without a word), null otherwise. */
+ *  browser blocks notifications (the button used to vanish without a word), null otherwise.
+ * @param {() => void} onDone  called once the browser answered
+ * @param {{ collapsed?: boolean }} [opts]
+ */
 export function notifyPermissionButton(onDone, { collapsed = false } = {}) {
   const permission = typeof window.Notification === "function" ? window.Notification.permission : null;
   const offer = notifyOffer(permission, { collapsed });
@@ -67,16 +86,21 @@ export function notifyPermissionButton(onDone, { collapsed = false } = {}) {
 }
 
 /** |Z| for the mode prior: a finished analysis of this dataset's chosen k, else "auto" (the run
- *  does the same cluster-count selection, Sec. 6.3, on its own data). */
+ *  does the same cluster-count selection, Sec. 6.3, on its own data).
+ * @param {Run} run
+ * @returns {Promise<ModePriorK>}
+ */
 export async function modePriorK(run) {
   const fallback = { k: "auto", source: "the run's own cluster-count selection (latents = auto)" };
   const c = run.config || {};
+  /** @param {unknown} p */
   const base = (p) =>
     String(p || "")
       .split("/")
       .pop();
   const path = c.dataset || run.summary?.dataset?.path;
   // An analysis is of this run's data when it read the same file or made the same recording.
+  /** @param {{ config: AnalysisConfigLike }} a */
   const same = (a) => {
     const rec = a.config?.recording;
     if (rec && !c.dataset)
@@ -92,7 +116,7 @@ export async function modePriorK(run) {
   try {
     const list = await api.analyses({ status: "succeeded", env: run.env || undefined, limit: 200 });
     for (const a of list.items || []) {
-      const sel = a.summary?.selection;
+      const sel = /** @type {AnalysisSummaryLike | null} */ (a.summary)?.selection;
       if (sel?.chosen_k && same(a)) return kSource(a.id, sel);
     }
   } catch {
@@ -103,20 +127,31 @@ export async function modePriorK(run) {
 
 /** The New-run form for `method` with |Z| = k, filled from the collapsed run itself (`from`):
  *  its data, seed and every budget, so the two runs differ in the method alone (like for
- *  like, never 5x the compute of the paper defaults). */
+ *  like, never 5x the compute of the paper defaults).
+ * @param {{ id: number }} run
+ * @param {string} method
+ * @param {number | string} k
+ */
 export function modePriorLink(run, method, k) {
   const q = new URLSearchParams({ from: String(run.id), method, latents: String(k) });
   return `#/new?${q}`;
 }
 
 /** The alert's sentence after its bold "Mode collapse": the event's message without its own
- *  leading "mode collapse" ("Mode collapse mode collapse at step 560" read it twice). */
+ *  leading "mode collapse" ("Mode collapse mode collapse at step 560" read it twice).
+ * @param {string} message
+ */
 export function collapseAlertText(message) {
   return collapseAlertSentence({}, message);
 }
 
 /** The alert card: the collapse (the verdict's onset once there is one), the evidence, the
- *  actions. */
+ *  actions.
+ * @param {HTMLElement} el
+ * @param {Run} run
+ * @param {{ message: string } | null | undefined} alert  the live collapse event, none: no alert
+ * @param {{ onStop: () => void, k?: ModePriorK | null }} opts
+ */
 export function renderCollapseAlert(el, run, alert, { onStop, k }) {
   if (!alert) {
     el.hidden = true;
@@ -125,6 +160,7 @@ export function renderCollapseAlert(el, run, alert, { onStop, k }) {
   }
   el.hidden = false;
   const evidence = evidenceLines(run.summary?.collapse);
+  /** @type {HTMLElement[]} */
   const actions = [];
   if (ACTIVE.has(run.status) && !run.external)
     actions.push(

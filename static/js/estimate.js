@@ -1,3 +1,4 @@
+// @ts-check
 // The cost estimate under the New-run and Sweep forms (POST /api/estimate, docs/api.md): the
 // server's sentence and its phases, re-read DEBOUNCE_MS after the last edit (a newer request
 // aborts the one in flight). Its own small fetch: a missing token never prompts here (the
@@ -6,8 +7,16 @@ import { ApiError, getToken } from "./api.js";
 import { h, replace } from "./dom.js";
 import { DEBOUNCE_MS, headline, phaseRows, sameRequest, unavailableText } from "./estimate-data.js";
 
-/** POST /api/estimate; resolves with the CostEstimate, throws an ApiError. */
+/** @typedef {import("../types/api").CostEstimate} CostEstimate */
+
+/**
+ * POST /api/estimate; resolves with the CostEstimate, throws an ApiError.
+ * @param {unknown} body  the EstimateRequest
+ * @param {AbortSignal} [signal]
+ * @returns {Promise<CostEstimate>}
+ */
 export async function fetchEstimate(body, signal) {
+  /** @type {Record<string, string>} */
   const headers = { "Content-Type": "application/json" };
   const token = getToken();
   if (token) headers.Authorization = `Bearer ${token}`;
@@ -15,8 +24,10 @@ export async function fetchEstimate(body, signal) {
   try {
     resp = await fetch("/api/estimate", { method: "POST", headers, body: JSON.stringify(body), signal });
   } catch (err) {
-    if (err.name === "AbortError") throw err;
-    throw new ApiError(0, err.message || "network error", "/api/estimate");
+    // fetch rejects with a DOMException (aborted) or a TypeError (no answer)
+    const e = /** @type {Error} */ (err);
+    if (e.name === "AbortError") throw err;
+    throw new ApiError(0, e.message || "network error", "/api/estimate");
   }
   const data = await resp.json().catch(() => null);
   if (!resp.ok) throw new ApiError(resp.status, data?.detail, "/api/estimate");
@@ -36,15 +47,24 @@ export class EstimateBox {
       this.line,
       h("details.estimate-more", h("summary.small", "per phase"), this.details),
     );
-    this.timer = null;
+    /** @type {ReturnType<typeof setTimeout> | undefined} */
+    this.timer = undefined;
+    /** @type {AbortController | null} */
     this.controller = null;
+    /** @type {unknown} */
     this.body = null; // the request of `estimate`
+    /** @type {CostEstimate | null} */
     this.estimate = null;
+    /** @type {ApiError | null} */
     this.error = null;
+    /** @type {Promise<CostEstimate | null> | null} */
     this.pending = null;
   }
 
-  /** Asks again for `makeBody()` (null: nothing to estimate) after the debounce delay. */
+  /** Asks again for `makeBody()` (null: nothing to estimate) after the debounce delay.
+   * @param {() => unknown} makeBody
+   * @returns {Promise<CostEstimate | null>}
+   */
   update(makeBody) {
     clearTimeout(this.timer);
     this.el.dataset.estimate = "pending";
@@ -54,13 +74,19 @@ export class EstimateBox {
     return this.pending;
   }
 
-  /** The estimate of `body` now: the one shown when it is of the same request, else read. */
+  /** The estimate of `body` now: the one shown when it is of the same request, else read.
+   * @param {unknown} body
+   */
   async settle(body) {
     clearTimeout(this.timer);
     if (this.estimate && sameRequest(this.body, body)) return this.estimate;
     return this.read(body);
   }
 
+  /**
+   * @param {unknown} body  null: nothing to estimate
+   * @returns {Promise<CostEstimate | null>}
+   */
   async read(body) {
     this.controller?.abort();
     if (body === null) return this.show(null, null, null);
@@ -70,13 +96,18 @@ export class EstimateBox {
       const estimate = await this.fetch(body, controller.signal);
       return this.show(body, estimate, null);
     } catch (err) {
-      if (err.name === "AbortError") return null;
-      return this.show(body, null, err);
+      if (/** @type {Error} */ (err).name === "AbortError") return null;
+      return this.show(body, null, /** @type {ApiError} */ (err));
     } finally {
       if (this.controller === controller) this.controller = null;
     }
   }
 
+  /**
+   * @param {unknown} body
+   * @param {CostEstimate | null} estimate
+   * @param {ApiError | null} error
+   */
   show(body, estimate, error) {
     this.body = body;
     this.estimate = estimate;
@@ -98,7 +129,8 @@ export class EstimateBox {
       this.line.textContent = unavailableText(error);
       replace(this.details);
     }
-    this.el.querySelector("details").hidden = !estimate;
+    const more = this.el.querySelector("details");
+    if (more) more.hidden = !estimate;
     return estimate;
   }
 

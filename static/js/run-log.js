@@ -63,7 +63,7 @@ export class RunLog {
       const size = view.querySelector(".log-size");
       if (size) size.textContent = resp.size ? fmtBytes(resp.size) : ""; // gone if the page was left
     } catch (err) {
-      if (!(err instanceof Error && err.name === "AbortError")) notifyError(err, "Reading the log");
+      if (/** @type {Error} */ (err).name !== "AbortError") notifyError(err, "Reading the log");
     }
   }
 
