@@ -1,9 +1,19 @@
+// @ts-check
 // One sweep's page without its data: the skeleton (charts, tables, cards), the header with
 // its actions and the tables of groups and members, each redrawn from `GET /api/sweeps/{id}`.
 import { ACTIVE, badge, fmtReturn, h, methodLabel, replace } from "./dom.js";
 import { groupName } from "./sweep-data.js";
 import { budgetLine, fewSeedsWarning } from "./sweep-notes.js";
 
+/** @typedef {import("../types/api").SweepPublic} SweepPublic */
+/** @typedef {import("../types/api").GroupAggregate} GroupAggregate */
+/** @typedef {ReturnType<typeof sweepSkeleton>} SweepElements */
+
+/**
+ * @param {string} title
+ * @param {HTMLElement} plot
+ * @param {string} caption
+ */
 const card = (title, plot, caption) =>
   h(
     "section.card.chart-card",
@@ -12,6 +22,11 @@ const card = (title, plot, caption) =>
     h("p.caption", caption),
   );
 
+/**
+ * @param {string} cls
+ * @param {string[]} columns
+ * @param {HTMLElement} body
+ */
 const table = (cls, columns, body) =>
   h(
     "div.table-wrap",
@@ -28,9 +43,11 @@ const table = (cls, columns, body) =>
     ),
   );
 
-/** The page's elements; `seedStats`: the seed-level card's element (seed-stats.js). */
+/** The page's elements; `seedStats`: the seed-level card's element (seed-stats.js).
+ * @param {DomChild} seedStats
+ */
 export function sweepSkeleton(seedStats) {
-  const el = {
+  const parts = {
     uniqPlot: h("div.plot", { "data-chart": "sweep-unique", "data-points": "0" }),
     retPlot: h("div.plot", { "data-chart": "sweep-return", "data-points": "0" }),
     head: h("div"),
@@ -39,19 +56,19 @@ export function sweepSkeleton(seedStats) {
     memberBody: h("tbody"),
     fewSeeds: h("p.callout.callout-warn.small", { "data-warning": "few-seeds", hidden: true }),
   };
-  el.root = h(
+  const root = h(
     "section.page.page-wide.sweep-page",
-    h("header.page-head", el.head, el.actions),
+    h("header.page-head", parts.head, parts.actions),
     h(
       "div.chart-grid",
       card(
         "Unique latent actions per batch (mean ± std across seeds)",
-        el.uniqPlot,
+        parts.uniqPlot,
         "Each (method, expert): the mean over its seeds with a ±1 std band, and one thin line per seed. Curves that fall to the red line at 1 and stay there are collapsed seeds (Fig. 1b).",
       ),
       card(
         "Return against environment steps (mean ± std across seeds)",
-        el.retPlot,
+        parts.retPlot,
         "Greedy evaluation return during remapping (Figs. 5, 8): band = ±1 std across seeds, thin lines = seeds. Dashed: expert, dotted: random policy.",
       ),
     ),
@@ -71,9 +88,9 @@ export function sweepSkeleton(seedStats) {
           "Random",
           "Collapsed",
         ],
-        el.groupBody,
+        parts.groupBody,
       ),
-      el.fewSeeds,
+      parts.fewSeeds,
     ),
     seedStats,
     h(
@@ -82,14 +99,19 @@ export function sweepSkeleton(seedStats) {
       table(
         "sweep-members",
         ["Run", "Group", "Seed", "Status", "Final return", "Final returns per remap", "Collapse"],
-        el.memberBody,
+        parts.memberBody,
       ),
     ),
   );
-  return el;
+  return { ...parts, root };
 }
 
-/** Title, status, counts and budgets; the actions a sweep in its state offers. */
+/** Title, status, counts and budgets; the actions a sweep in its state offers.
+ * @param {SweepElements} el
+ * @param {SweepPublic} sweep
+ * @param {Parameters<typeof budgetLine>[1]} runDefaults
+ * @param {{ onCancel: () => void, onResume: () => void, onDelete: () => void }} on
+ */
 export function renderHead(el, sweep, runDefaults, { onCancel, onResume, onDelete }) {
   const c = sweep.counts;
   replace(
@@ -115,7 +137,11 @@ export function renderHead(el, sweep, runDefaults, { onCancel, onResume, onDelet
   );
 }
 
-/** The groups' final returns (with the few-seeds warning) and the members. */
+/** The groups' final returns (with the few-seeds warning) and the members.
+ * @param {SweepElements} el
+ * @param {SweepPublic} sweep
+ * @param {(g: GroupAggregate, i: number) => string} colorOf
+ */
 export function renderTables(el, sweep, colorOf) {
   el.fewSeeds.textContent = fewSeedsWarning(sweep.groups);
   el.fewSeeds.hidden = !el.fewSeeds.textContent;
@@ -131,7 +157,7 @@ export function renderTables(el, sweep, colorOf) {
         h("td.num", `${g.finished}/${g.seeds}`),
         h("td.num.col-return", f ? `${fmtReturn(f.mean)}${f.std !== null ? ` ± ${fmtReturn(f.std)}` : ""}` : "–"),
         h("td.num", f?.ci95 ? `${fmtReturn(f.ci95[0])} … ${fmtReturn(f.ci95[1])}` : "–"),
-        h("td.num", g.normalized_score === null ? "–" : g.normalized_score.toFixed(2)),
+        h("td.num", typeof g.normalized_score !== "number" ? "–" : g.normalized_score.toFixed(2)),
         h("td.num", fmtReturn(g.expert_return)),
         h("td.num", fmtReturn(g.random_return)),
         h("td.collapsed-cell", `${g.seeds_collapsed} of ${g.seeds} seeds collapsed`),

@@ -1,3 +1,4 @@
+// @ts-check
 // #/sweeps/{id}: one sweep, live. Aggregated curves (mean ± std band per (method, expert) and
 // one thin line per seed) of unique latent actions per batch and of the return against
 // environment steps, the table of final returns with the expert and random references and
@@ -29,19 +30,39 @@ import { sweepApi } from "./sweep-form.js";
 import { renderHead, renderTables, sweepSkeleton } from "./sweep-tables.js";
 import { confirmAction, notify, notifyError } from "./ui.js";
 
+/** @typedef {import("../types/api").GroupAggregate} GroupAggregate */
+
+/** @param {Pick<GroupAggregate, "method" | "expert_kind">} g @param {number} i */
 const groupColor = (g, i) => GROUP_COLORS[`${g.method}|${g.expert_kind}`] || COLORS[i % COLORS.length];
 
+/**
+ * @param {HTMLElement} view
+ * @param {{ params: Record<string, string> }} route
+ */
 export async function sweepPage(view, { params }) {
   const id = Number(params.id);
   let sweep = await sweepApi.get(id);
+  /** @type {Map<number, SeriesStore>} */
   const stores = new Map();
+  /** @type {Map<number, { status: string, group: string, seed: number }>} */
   const runs = new Map(); // run id -> {status, group, seed}
-  const page = { name: "sweep", id, stores, stats: { metrics: 0, status: 0, fills: 0, refreshes: 0 }, sweep };
-  window.__studio.page = page;
   const seedStats = seedStatsCard(); // per-seed strips, IQM, profiles, P(X > Y) (seed-stats.js)
+  const page = {
+    name: "sweep",
+    id,
+    stores,
+    stats: { metrics: 0, status: 0, fills: 0, refreshes: 0 },
+    sweep,
+    /** @type {ReturnType<typeof seedStatsCard> | undefined} */
+    seedStats: undefined,
+    /** @type {RunFollower["stream"] | undefined} */
+    stream: undefined,
+  };
+  window.__studio.page = page;
   page.seedStats = seedStats;
   const el = sweepSkeleton(seedStats.el);
   const handlers = { onCancel, onResume, onDelete };
+  /** @type {Record<string, any>} */
   let runDefaults = {};
   const head = () => renderHead(el, sweep, runDefaults, handlers);
   api
@@ -52,7 +73,7 @@ export async function sweepPage(view, { params }) {
     })
     .catch(() => {});
   replace(view, el.root);
-  if (!plotlyReady()) view.querySelector(".chart-grid").prepend(plotlyMissing());
+  if (!plotlyReady()) view.querySelector(".chart-grid")?.prepend(plotlyMissing());
 
   function tables() {
     seedStats.update(fromSweep(sweep, groupName, groupColor));
@@ -69,22 +90,33 @@ export async function sweepPage(view, { params }) {
     }
   }
 
-  /** Reads what a member logged after the last step held for each key. */
+  /** Reads what a member logged after the last step held for each key.
+   * @param {number} rid
+   */
   async function readNew(rid) {
-    await stores.get(rid).readNew(KEYS, 2000);
+    await stores.get(rid)?.readNew(KEYS, 2000);
   }
 
-  /** One key's traces of every group, and how many points they hold. */
+  /** One key's traces of every group, and how many points they hold.
+   * @param {string} key
+   */
   function traces(key) {
+    /** @type {PlotlyObject[]} */
     const out = [];
     let points = 0;
     sweep.groups.forEach((g, gi) => {
       const color = groupColor(g, gi);
       const curves = sweep.members
         .filter((m) => m.group === g.group && m.run_id && stores.has(m.run_id))
-        .map((m) => ({ runId: m.run_id, seed: m.seed, ...stores.get(m.run_id).get(key) }))
+        .map((m) => ({ runId: m.run_id ?? 0, seed: m.seed, ...stores.get(m.run_id ?? 0)?.get(key) }))
         .filter((c) => c.steps?.length);
-      const drawn = groupTraces(curves, { color, fill: rgba(color, 0.18), name: groupName(g), group: g.group });
+      // held series all have their steps and values (SeriesStore)
+      const drawn = groupTraces(/** @type {import("./sweep-data.js").MemberCurve[]} */ (curves), {
+        color,
+        fill: rgba(color, 0.18),
+        name: groupName(g),
+        group: g.group,
+      });
       out.push(...drawn.traces);
       points += drawn.points;
     });
@@ -146,7 +178,7 @@ export async function sweepPage(view, { params }) {
     try {
       await sweepApi.resume(id);
       notify("Resumed: the unfinished members are queued again", "ok");
-      window.__studio.router.go(`#/sweeps/${id}`);
+      window.__studio.router?.go(`#/sweeps/${id}`);
     } catch (err) {
       notifyError(err, "Resume");
     }
@@ -177,7 +209,8 @@ export async function sweepPage(view, { params }) {
     draw,
     stats: page.stats,
     status: (job) => {
-      runs.get(job.id).status = job.status;
+      const r = runs.get(job.id);
+      if (r) r.status = job.status;
       refresh();
     },
     resume: () => refresh(),

@@ -19,7 +19,8 @@ interface PlotlyStatic {
 interface StudioHooks {
   page: { name: string; [key: string]: unknown } | null;
   errors: string[];
-  router?: unknown;
+  /** The hash router (app.js). */
+  router?: { go(hash: string): void };
   [key: string]: unknown;
 }
 
