@@ -1,3 +1,4 @@
+// @ts-check
 // #/sweeps/new: the sweep form (environment, methods, experts with noise, seeds, remaps, |Z|
 // per method and the run budgets every member shares, their defaults shown). It counts the
 // runs and estimates their cost as it changes (POST /api/estimate), asks before queueing a
@@ -25,10 +26,27 @@ export const sweepApi = {
   del: (id) => api.del(`/api/sweeps/${id}`),
 };
 
+/**
+ * @param {import("../types/api").EnvPublic[]} envs
+ * @param {Record<string, string | undefined>} query
+ */
 function controls(envs, query) {
+  /**
+   * @param {string} name
+   * @param {string} value
+   * @param {boolean} checked
+   * @param {string} text
+   */
   const check = (name, value, checked, text) =>
     h("label.check", h("input", { type: "checkbox", name, value, checked, id: `sw-${name}-${value}` }), ` ${text}`);
+  /** @param {string} id @param {Record<string, unknown>} [attrs] */
   const input = (id, attrs = {}) => h("input.input", { id, ...attrs });
+  /**
+   * @param {string} id
+   * @param {string} text
+   * @param {HTMLElement} control
+   * @param {string} [help]
+   */
   const field = (id, text, control, help) =>
     h(
       "div.field",
@@ -100,16 +118,19 @@ function controls(envs, query) {
   ];
 }
 
-/** A 422's errors next to their fields; returns how many found one. */
+/** A 422's errors next to their fields; returns how many found one.
+ * @param {HTMLElement} form
+ * @param {unknown} error  an ApiError (others have no field errors)
+ */
 function showFieldErrors(form, error) {
   let shown = 0;
-  for (const fe of error.fieldErrors || []) {
+  for (const fe of /** @type {{ fieldErrors?: import("./api.js").FieldError[] }} */ (error).fieldErrors || []) {
     const key = fe.loc[0] === "run" ? fieldId(fe.loc.slice(1).join(".")) : fe.loc[0] ? `sw-${fe.loc[0]}` : null;
     const box =
       key &&
       (form.querySelector(`[data-field='${key}'] .field-error`) ||
         form.querySelector(`[data-field='${fe.loc[0]}'] .field-error`));
-    if (box) {
+    if (box instanceof HTMLElement) {
       box.hidden = false;
       box.textContent = fe.msg;
       shown += 1;
@@ -118,9 +139,16 @@ function showFieldErrors(form, error) {
   return shown;
 }
 
+/**
+ * @param {HTMLElement} view
+ * @param {{ query: Record<string, string | undefined> }} route
+ */
 export async function newSweepPage(view, { query }) {
+  /** @type {import("../types/api").EnvPublic[]} */
   const envs = await api.envs().catch(() => []);
-  window.__studio.page = { name: "new-sweep" };
+  /** @type {{ name: string, estimate?: EstimateBox, lastError?: string }} */
+  const page = { name: "new-sweep" };
+  window.__studio.page = page;
   const err = h("p.callout.callout-bad", { hidden: true, id: "sw-error" });
   const runCount = h("span.muted.sweep-run-count", { id: "sw-run-count", "aria-live": "polite" });
   const estimate = new EstimateBox({ id: "sw-estimate" });
@@ -131,15 +159,20 @@ export async function newSweepPage(view, { query }) {
     h("div.form-actions", h("button.btn.btn-primary", { type: "submit", id: "sw-submit" }, "Start sweep"), runCount),
     estimate.el, // below the button: its changing text never moves what is clicked
   );
-  window.__studio.page.estimate = estimate;
+  page.estimate = estimate;
   // the budgets' defaults shown in their empty fields, the runs counted as the form changes
+  /** @type {{ defaults: Record<string, any> }} */
   const schema = await api.runSchema().catch(() => ({ defaults: {} }));
   for (const [path] of RUN_FIELDS) {
     const d = getPath(schema.defaults, path);
-    if (d !== undefined) form.querySelector(`#${fieldId(path)}`).placeholder = `default ${d}`;
+    const box = /** @type {HTMLInputElement} */ (form.querySelector(`#${fieldId(path)}`));
+    if (d !== undefined) box.placeholder = `default ${d}`;
   }
-  const val = (id) => form.querySelector(`#${id}`).value;
-  const checked = (name) => [...form.querySelectorAll(`input[name=${name}]:checked`)].map((x) => x.value);
+  /** The form's own controls (controls() made them all). @param {string} id */
+  const val = (id) => /** @type {HTMLInputElement | HTMLSelectElement} */ (form.querySelector(`#${id}`)).value;
+  /** @param {string} name */
+  const checked = (name) =>
+    [...form.querySelectorAll(`input[name=${name}]:checked`)].map((x) => /** @type {HTMLInputElement} */ (x).value);
   const body = () =>
     sweepRequest({
       name: val("sw-name"),
@@ -181,7 +214,7 @@ export async function newSweepPage(view, { query }) {
 
   form.addEventListener("submit", async (e) => {
     e.preventDefault();
-    for (const el of form.querySelectorAll(".field-error")) {
+    for (const el of /** @type {NodeListOf<HTMLElement>} */ (form.querySelectorAll(".field-error"))) {
       el.hidden = true;
       el.textContent = "";
     }
@@ -197,8 +230,9 @@ export async function newSweepPage(view, { query }) {
     } catch (error) {
       showFieldErrors(form, error);
       err.hidden = false;
-      err.textContent = error.message;
-      window.__studio.page.lastError = error.message;
+      const message = /** @type {Error} */ (error).message;
+      err.textContent = message;
+      page.lastError = message;
     }
   });
   return () => estimate.dispose();

@@ -47,7 +47,7 @@ export const CONFIRM_RUNS = 12;
 
 /**
  * What the sweep form sends, as far as the count and the confirmation read it.
- * @typedef {{ seeds?: unknown, methods?: string[], experts?: string[], latents?: Record<string, unknown> | null, run?: object }} SweepBody
+ * @typedef {{ seeds?: unknown, methods?: string[], experts?: unknown[], latents?: Record<string, unknown> | null, run?: object }} SweepBody
  */
 
 /**
