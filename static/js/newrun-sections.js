@@ -1,10 +1,30 @@
+// @ts-check
 // The New-run form's sections: what to imitate (environment, expert, demonstrations), how to
 // learn (method, |Z|, seeds) and the budgets (every object of the run schema, generically,
 // with presets), each a card whose controls are registered in the form's FieldSet.
 import { fmtBytes, h, methodLabel, replace } from "./dom.js";
 import { GROUP_TEXT, METHOD_TEXT, PRESETS, SPECIAL, plain, prettyGroup, resolveRef } from "./newrun-data.js";
 
-/** Environment, expert kind (+ noise) and the demonstrations (a recording or a file). */
+/** @typedef {import("./newrun-fields.js").FieldSet} FieldSet */
+/** @typedef {import("./api.js").JsonSchemaProperty} JsonSchemaProperty */
+/**
+ * The run schema as the sections read it (GET /api/schema/run) and what the form offers.
+ * @typedef {object} FormSchema
+ * @property {Record<string, JsonSchemaProperty>} props  the schema's properties
+ * @property {Record<string, any>} defaults
+ * @property {Record<string, any>} [defs]  the schema's `$defs`
+ * @property {import("../types/api").EnvPublic[]} [envs]
+ * @property {import("../types/api").DatasetPublic[]} [datasets]
+ */
+
+/** A schema enum's values as the options of a control. @param {JsonSchemaProperty} prop */
+const options = (prop) => /** @type {string[]} */ (prop.enum);
+
+/**
+ * Environment, expert kind (+ noise) and the demonstrations (a recording or a file).
+ * @param {FieldSet} fs
+ * @param {Required<Pick<FormSchema, "envs" | "datasets">> & FormSchema} schema
+ */
 export function imitateSection(fs, { props, defaults, envs, datasets }) {
   const envSelect = h(
     "select.input",
@@ -23,11 +43,13 @@ export function imitateSection(fs, { props, defaults, envs, datasets }) {
   envField.wrap.insertBefore(envDesc, envField.err);
   fs.add("env", { input: envSelect, kind: "enum", def: defaults.env, ...envField });
 
-  const expert = fs.radioGroup("expert", props.expert.enum, defaults.expert, {
+  const expert = fs.radioGroup("expert", options(props.expert), defaults.expert, {
     deterministic: ["Deterministic", "the mode of the shipped PPO expert's policy: the hard case for ILPO"],
     noisy: ["Noisy", "a uniform random action with probability noise (paper: 0.2)"],
   });
-  const expertField = fs.wrap("expert", "Expert demonstrations", expert.el, { help: plain(props.expert.description) });
+  const expertField = fs.wrap("expert", "Expert demonstrations", expert.el, {
+    help: plain(/** @type {string | undefined} */ (props.expert.description)),
+  });
   fs.add(
     "expert",
     { input: expert.el, kind: "radio", def: defaults.expert, ...expertField, get: expert.get, set: expert.set },
@@ -45,7 +67,9 @@ export function imitateSection(fs, { props, defaults, envs, datasets }) {
   });
   fs.add("dataset", { input: datasetSelect, kind: "dataset", def: null, ...datasetField }, { listen: false });
   datasetSelect.addEventListener("change", () => fs.clearError("dataset"));
-  /** The datasets of the chosen environment (and `selected`, even when it is not listed). */
+  /** The datasets of the chosen environment (and `selected`, even when it is not listed).
+   * @param {string | null | undefined} selected
+   */
   function fillDatasets(selected) {
     const env = envSelect.value;
     const fits = datasets.filter((d) => !d.env_id || d.env_id === env);
@@ -87,13 +111,17 @@ export function imitateSection(fs, { props, defaults, envs, datasets }) {
   return { card, envSelect, envDesc, expert, recordRadio, fileRadio, recordBox, fileBox, datasetSelect, fillDatasets };
 }
 
-/** Method (cards), |Z| (a mode and a number) and the seeds. */
+/**
+ * Method (cards), |Z| (a mode and a number) and the seeds.
+ * @param {FieldSet} fs
+ * @param {FormSchema} schema
+ */
 export function learnSection(fs, { props, defaults }) {
   const method = fs.radioGroup(
     "method",
-    props.method.enum,
+    options(props.method),
     defaults.method,
-    Object.fromEntries(props.method.enum.map((m) => [m, [methodLabel(m), METHOD_TEXT[m] || ""]])),
+    Object.fromEntries(options(props.method).map((m) => [m, [methodLabel(m), METHOD_TEXT[m] || ""]])),
     true,
   );
   const methodField = fs.wrap("method", "Method", method.el, {});
@@ -123,8 +151,10 @@ export function learnSection(fs, { props, defaults }) {
   });
   const latentsBox = h("div.inline", latentMode, latentNum);
   latentsBox.id = "f-latents";
-  const latentsField = fs.wrap("latents", "Latent actions |Z|", latentsBox, { help: plain(props.latents.description) });
-  latentsField.wrap.querySelector("label").setAttribute("for", "f-latents-mode");
+  const latentsField = fs.wrap("latents", "Latent actions |Z|", latentsBox, {
+    help: plain(/** @type {string | undefined} */ (props.latents.description)),
+  });
+  latentsField.wrap.querySelector("label")?.setAttribute("for", "f-latents-mode");
   latentMode.id = "f-latents-mode";
   fs.add("latents", { input: latentMode, kind: "latents", def: null, ...latentsField }, { listen: false });
   latentNum.addEventListener("input", () => fs.clearError("latents"));
@@ -152,18 +182,23 @@ export function learnSection(fs, { props, defaults }) {
   return { card, method, latentMode, latentNum, seedsInput };
 }
 
-/** Every object-valued schema property as a group of fields, the rest under Advanced. */
-export function budgetSection(fs, { props, defaults, defs }, applyPreset) {
+/** Every object-valued schema property as a group of fields, the rest under Advanced.
+ * @param {FieldSet} fs
+ * @param {FormSchema} schema
+ * @param {(id: string) => void} applyPreset
+ */
+export function budgetSection(fs, { props, defaults, defs = {} }, applyPreset) {
+  /** @type {HTMLElement[]} */
   const groups = [];
+  /** @type {HTMLElement[]} */
   const advanced = [];
   for (const [name, prop] of Object.entries(props)) {
     if (SPECIAL.has(name)) continue;
     const target = resolveRef(prop, defs);
     if (target && target.type === "object" && target.properties) {
       const groupDefaults = defaults[name] || {};
-      const inputs = Object.entries(target.properties).map(([sub, sp]) =>
-        fs.generic(`${name}.${sub}`, sp, groupDefaults[sub]),
-      );
+      const subProps = /** @type {Record<string, JsonSchemaProperty>} */ (target.properties);
+      const inputs = Object.entries(subProps).map(([sub, sp]) => fs.generic(`${name}.${sub}`, sp, groupDefaults[sub]));
       groups.push(
         h(
           "fieldset.group",

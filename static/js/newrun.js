@@ -1,3 +1,4 @@
+// @ts-check
 // New run: a form built from the run config's JSON schema (GET /api/schema/run) and the
 // environments (GET /api/envs). Defaults are the paper's and are shown next to each budget;
 // the server validates (422 errors appear next to their field); the cost estimate under the
@@ -30,13 +31,21 @@ import { confirmAction, notify, notifyError } from "./ui.js";
 
 export { parseSeeds } from "./newrun-data.js";
 
+/** @typedef {import("./api.js").FieldError} FieldError */
+/** The run request the form makes (the server validates it); `emptyErrors` (not enumerable):
+ *  the emptied number fields. @typedef {Record<string, any> & { emptyErrors: FieldError[] }} RunBody */
+
+/**
+ * @param {HTMLElement} view
+ * @param {{ query: Record<string, string | undefined> }} route
+ */
 export async function newRunPage(view, { query }) {
   const [schemaResp, envs, datasets] = await Promise.all([
     api.runSchema(),
     api.envs(),
     api.datasets().catch((err) => {
       notifyError(err, "Listing datasets");
-      return [];
+      return /** @type {import("../types/api").DatasetPublic[]} */ ([]);
     }),
   ]);
   const { schema, defaults } = schemaResp;
@@ -88,7 +97,7 @@ export async function newRunPage(view, { query }) {
   let latentsChosen = false;
   const methodLatents = () => {
     if (latentsChosen) return;
-    const z = schemaResp.latents_by_method?.[method.get()];
+    const z = /** @type {Record<string, unknown> | undefined} */ (schemaResp.latents_by_method)?.[method.get() ?? ""];
     latentMode.value = z === "auto" || z === "paper" ? z : "default";
   };
 
@@ -96,32 +105,37 @@ export async function newRunPage(view, { query }) {
     const env = envById.get(envSelect.value);
     imitate.envDesc.textContent = env ? env.description : "";
     latentMode.options[0].textContent = env ? `number of real actions (${env.n_actions})` : "number of real actions";
-    fs.get("noise").wrap.hidden = expert.get() !== "noisy";
+    const noise = fs.get("noise");
+    if (noise) noise.wrap.hidden = expert.get() !== "noisy";
     imitate.recordBox.hidden = fileRadio.checked;
     imitate.fileBox.hidden = !fileRadio.checked;
     latentNum.hidden = latentMode.value !== "custom";
     const pre = form.querySelector('[data-group="pretrain"]');
-    if (pre) {
+    const help = pre?.querySelector(".group-help");
+    if (pre && help) {
       const ilpo = method.get() === "ilpo";
       pre.classList.toggle("inactive", ilpo);
-      pre.querySelector(".group-help").textContent = ilpo
-        ? "Not used by ILPO (pre-training is ILPO-MP's mode prior)."
-        : GROUP_TEXT.pretrain;
+      help.textContent = ilpo ? "Not used by ILPO (pre-training is ILPO-MP's mode prior)." : GROUP_TEXT.pretrain;
     }
     submitBtn.textContent = submitLabel(seedCount(seedsInput.value));
   }
 
+  /** @param {string} id  a key of PRESETS */
   function applyPreset(id) {
     const values = PRESETS[id].values;
     for (const [path, f] of fs.fields) {
       if (!isBudget(path) || f.def === undefined) continue;
       setValue(path, path in values ? values[path] : f.def);
     }
-    for (const b of budgets.presetBar.querySelectorAll("[data-preset]"))
+    for (const b of /** @type {NodeListOf<HTMLElement>} */ (budgets.presetBar.querySelectorAll("[data-preset]")))
       b.classList.toggle("active", b.dataset.preset === id);
     changed();
   }
 
+  /**
+   * @param {string} path
+   * @param {unknown} value
+   */
   function setValue(path, value) {
     const f = fs.get(path);
     if (!f) return false;
@@ -140,9 +154,12 @@ export async function newRunPage(view, { query }) {
     return true;
   }
 
-  /** The request body (without the seed); `emptyErrors`: the emptied number fields. */
+  /** The request body (without the seed); `emptyErrors`: the emptied number fields.
+   * @returns {RunBody}
+   */
   function collect() {
-    const body = {};
+    const body = /** @type {RunBody} */ ({});
+    /** @type {FieldError[]} */
     const empty = [];
     for (const [path, f] of fs.fields) {
       if (OWN_CONTROLS.has(path)) continue;
@@ -186,8 +203,9 @@ export async function newRunPage(view, { query }) {
     latentsChosen = true;
     fs.clearError("latents");
   });
-  envSelect.addEventListener("change", () => fillDatasets());
+  envSelect.addEventListener("change", () => fillDatasets(undefined));
 
+  /** @param {FieldError[]} list */
   function showErrors(list) {
     const general = fs.showErrors(list);
     if (general.length) {
@@ -203,27 +221,32 @@ export async function newRunPage(view, { query }) {
     fs.clearErrors();
     formError.hidden = true;
     formError.textContent = "";
+    /** @type {FieldError[]} */
     const mine = [];
+    /** @type {number[] | null} */
     let seeds = null;
     try {
       seeds = parseSeeds(seedsInput.value);
     } catch (err) {
-      mine.push({ loc: ["seed"], path: "seed", msg: err.message });
+      mine.push({ loc: ["seed"], path: "seed", msg: /** @type {Error} */ (err).message });
     }
     const body = collect();
     mine.push(...body.emptyErrors);
     const name = budgets.nameInput.value.trim() || undefined;
     submitBtn.disabled = true;
     submitBtn.classList.add("busy");
+    /** @type {import("./api.js").Run[]} */
     const created = [];
     try {
-      if (mine.length) {
+      if (mine.length || !seeds) {
+        /** @type {FieldError[]} */
         let server = [];
         try {
           await api.validateRun({ ...body, seed: seeds ? seeds[0] : 0 });
         } catch (err) {
-          if (!err.fieldErrors?.length) throw err;
-          server = err.fieldErrors.filter((x) => !mine.some((m) => m.path === x.path));
+          const fieldErrors = /** @type {{ fieldErrors?: FieldError[] }} */ (err).fieldErrors;
+          if (!fieldErrors?.length) throw err;
+          server = fieldErrors.filter((x) => !mine.some((m) => m.path === x.path));
         }
         showErrors([...mine, ...server]);
         return;
@@ -234,17 +257,18 @@ export async function newRunPage(view, { query }) {
       if (ask && !(await confirmAction(ask))) return;
       for (const seed of seeds) created.push(await api.submitRun({ ...body, seed }, runName(name, seed, seeds.length)));
     } catch (err) {
-      if (err.fieldErrors?.length) showErrors(err.fieldErrors);
+      const fieldErrors = /** @type {{ fieldErrors?: FieldError[] }} */ (err).fieldErrors;
+      if (fieldErrors?.length) showErrors(fieldErrors);
       else {
         formError.hidden = false;
-        formError.textContent = err.message;
+        formError.textContent = /** @type {Error} */ (err).message;
         notifyError(err, "Could not start the run");
       }
     } finally {
       submitBtn.disabled = false;
       submitBtn.classList.remove("busy");
     }
-    if (!created.length) return;
+    if (!created.length || !seeds) return;
     if (created.length < seeds.length) notify(`Started ${created.length} of ${seeds.length} runs`, "error");
     else notify(created.length === 1 ? `Run #${created[0].id} queued` : `${created.length} runs queued`, "ok");
     location.hash =
@@ -254,10 +278,10 @@ export async function newRunPage(view, { query }) {
   // ------------------------------------------------------------------ prefill
 
   methodLatents();
-  fillDatasets();
+  fillDatasets(undefined);
   if (query.from) {
     try {
-      const run = await api.run(query.from);
+      const run = await api.run(Number(query.from));
       prefill(flatten(run.config || {}));
       budgets.nameInput.value = run.name ? `${run.name}-copy` : "";
       notify(`Form filled from run #${run.id}`, "info");
@@ -274,13 +298,17 @@ export async function newRunPage(view, { query }) {
   prefill(Object.entries(flat), flat.dataset);
   changed();
 
+  /**
+   * @param {[string, unknown][]} entries  [path, value]
+   * @param {string} [dataset]  the dataset to select once the environment is set
+   */
   function prefill(entries, dataset) {
     for (const [path, v] of entries) {
       if (path === "seed") {
         seedsInput.value = String(v);
         continue;
       }
-      if (path === "env" && !envById.has(v)) envSelect.append(h("option", { value: v }, v));
+      if (path === "env" && !envById.has(String(v))) envSelect.append(h("option", { value: v }, String(v)));
       if (fs.has(path)) setValue(path, v);
       if (path === "env") fillDatasets(dataset);
     }
