@@ -1,3 +1,4 @@
+// @ts-check
 // The run page's header: title, status badge, meta line, the action buttons (and what they
 // do), the phase stepper and the overall progress bar.
 import { notifyPermissionButton } from "./alerts.js";
@@ -7,11 +8,14 @@ import { connText, fmtElapsed, progressLabel, STATUS_TEXT } from "./format.js";
 import { renderMeta, renderStepper } from "./run-details.js";
 import { confirmAction, notify, notifyError } from "./ui.js";
 
+/** @typedef {import("./api.js").Run} Run */
+/** runSkeleton's elements. @typedef {ReturnType<typeof import("./run-details.js").runSkeleton>} RunElements */
+
 /**
- * @param {object} els  runSkeleton's elements
- * @param {object} run
+ * @param {Pick<RunElements, "titleEl" | "badgeSlot" | "metaEl" | "actionsEl">} els  runSkeleton's elements
+ * @param {Run} run
  * @param {number|null} Z  |Z| as the charts know it
- * @param {(run: object) => void} onRun  takes the run a button's request returned
+ * @param {(run: Run) => void} onRun  takes the run a button's request returned
  * @param {{collapsed?: boolean, ilpo?: boolean}} opts  collapsed: the run has collapsed (no
  *   "Notify me on collapse" for a collapse that has already happened); ilpo: false for an
  *   external run of another method (no |Z| chip, nothing to notify about)
@@ -27,6 +31,7 @@ export function renderHead(els, run, Z, onRun, opts = {}) {
   );
   const ilpo = opts.ilpo !== false;
   renderMeta(els.metaEl, run, Z, ilpo);
+  /** @type {HTMLElement[]} */
   const buttons = [];
   if (ACTIVE.has(run.status)) {
     buttons.push(
@@ -72,7 +77,11 @@ export function renderHead(els, run, Z, onRun, opts = {}) {
 }
 
 /** The phase checklist and the progress bar; `keys`: the run's metric keys (which phases an
- *  external run reported). */
+ *  external run reported).
+ * @param {Pick<RunElements, "stepper" | "overallBar" | "progressText">} els
+ * @param {Run} run
+ * @param {string[]} [keys]
+ */
 export function renderProgress(els, run, keys = []) {
   const { stepper, overallBar, progressText } = els;
   renderStepper(stepper, run, keys);
@@ -88,13 +97,21 @@ export function renderProgress(els, run, keys = []) {
   progressText.textContent = text;
 }
 
-/** Once a second: the running clock and the "created ... ago" chip. */
+/** Once a second: the running clock and the "created ... ago" chip.
+ * @param {Pick<RunElements, "stepper" | "overallBar" | "progressText" | "metaEl">} els
+ * @param {Run} run
+ * @param {string[]} [keys]
+ */
 export function tickHead(els, run, keys = []) {
   if (run.status === "running") renderProgress(els, run, keys);
   const ago = els.metaEl.querySelector(".created-ago");
   if (ago) ago.textContent = `created ${fmtAgo(run.created_at)}`;
 }
 
+/**
+ * @param {number} id
+ * @param {(run: Run) => void} onRun
+ */
 export async function cancel(id, onRun) {
   if (!confirmAction(`Cancel run #${id}? Its training stops; what it logged stays.`)) return;
   try {
@@ -105,6 +122,7 @@ export async function cancel(id, onRun) {
   }
 }
 
+/** @param {number} id */
 async function remove(id) {
   if (!confirmAction(`Delete run #${id}, its metrics, logs and files?`)) return;
   try {
@@ -116,9 +134,13 @@ async function remove(id) {
   }
 }
 
-/** The stream's state chip ("live", "reconnecting in 4 s", ...). */
+/** The stream's state chip ("live", "reconnecting in 4 s", ...).
+ * @param {HTMLElement} el
+ * @param {import("./sse.js").StreamState} state
+ * @param {unknown} [info]  LiveStream's: `{ delay }` while it reconnects
+ */
 export function renderConn(el, state, info) {
   el.dataset.conn = state;
-  el.textContent = connText(state, info);
+  el.textContent = connText(state, /** @type {{ delay?: number } | null | undefined} */ (info));
   el.title = state === "live" ? "New points arrive over Server-Sent Events" : "";
 }

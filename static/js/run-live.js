@@ -1,3 +1,4 @@
+// @ts-check
 // The live data of one run page: the SSE subscription, the points waiting to be drawn and
 // when they are drawn. The page hands it the run's SeriesStore and a few callbacks; it calls
 // `points(batch)` with each batch of new points (already in the store), `redraw()` when the
@@ -8,14 +9,28 @@ import { pointsFor } from "./series.js";
 import { LiveStream } from "./sse.js";
 import { notifyError } from "./ui.js";
 
+/** @typedef {import("./store.js").Added} Added */
+/** @template {import("./sse.js").SseEventName} E @typedef {import("./sse.js").SseData<E>} SseData */
+/**
+ * What the page does with the stream.
+ * @typedef {object} RunLiveHandlers
+ * @property {(batch: Added) => void} points  new points, already in the store
+ * @property {() => void} redraw  the store was read afresh
+ * @property {(job: SseData<"hello">["job"] | SseData<"status">) => void} run  the run's new record
+ * @property {(p: SseData<"progress">) => void} progress
+ * @property {(ev: SseData<"event">) => void} event
+ * @property {() => void} end
+ * @property {import("./sse.js").StateListener} [conn]
+ */
+
 const BATCH_LOG = 500; // drawn batches kept in `batches` (the browser tests read them)
 
 export class RunLive {
   /**
    * @param {number} id  the run
    * @param {import("./store.js").SeriesStore} store
-   * @param {object} on  {points(batch), redraw(), run(job), progress(p), event(ev), end(), conn(state, info)}
-   * @param {{chartWidth?: () => number, status?: () => string}} opts  the first chart's width
+   * @param {RunLiveHandlers} on
+   * @param {{chartWidth?: () => number | undefined, status?: () => string}} opts  the first chart's width
    *   (how many points to read), the run's status (logged with each batch)
    */
   constructor(id, store, on, { chartWidth = () => undefined, status = () => "" } = {}) {
@@ -26,9 +41,12 @@ export class RunLive {
     this.status = status;
     this.buffer = new PointBuffer();
     this.ready = false; // history loaded and drawn: batches may be drawn from now on
+    /** @type {Promise<void> | null} */
     this.loading = null; // the preloaded first read, until the stream's hello
+    /** @type {{ t: number, status: string, points: number, keys: number }[]} */
     this.batches = [];
     this.abort = new AbortController();
+    /** @type {ReturnType<typeof setTimeout> | null} */
     this.timer = null;
     this.cost = 0; // ms the last batch took to draw
     this.stopped = false;
@@ -37,7 +55,9 @@ export class RunLive {
       {
         hello: (d) => this._hello(d),
         metrics: (d) => {
-          if (!this.buffer.holdBack(d.series)) this._queue(store.append(d.series));
+          // the schema's series are any JSON arrays: steps and values, as the store holds them
+          const series = /** @type {import("./store.js").SeriesMap} */ (/** @type {unknown} */ (d.series));
+          if (!this.buffer.holdBack(series)) this._queue(store.append(series));
         },
         progress: (d) => on.progress(d),
         event: (d) => on.event(d),
@@ -58,6 +78,7 @@ export class RunLive {
 
   /** `preload`: read the series now, not after the stream's hello (a finished run: nothing
    * is logged between the read and the subscription). */
+  /** @param {{ preload?: boolean }} [opts] */
   start({ preload = false } = {}) {
     if (preload) this.loading = this._load();
     this.stream.start();
@@ -68,7 +89,7 @@ export class RunLive {
     this.stopped = true;
     this.abort.abort();
     this.stream.stop();
-    clearTimeout(this.timer);
+    if (this.timer !== null) clearTimeout(this.timer);
     this.timer = null;
   }
 
@@ -81,15 +102,17 @@ export class RunLive {
   async _load() {
     try {
       // About one point per pixel of a chart: a finished paper run reads ~10x less JSON.
-      this.store.maxPoints = pointsFor(this.chartWidth());
+      // (no width yet: pointsFor's default)
+      this.store.maxPoints = pointsFor(/** @type {number} */ (this.chartWidth()));
       await this._guarded(() => this.store.load(this.signal));
       this.ready = true;
       this.on.redraw();
     } catch (err) {
-      if (err.name !== "AbortError") notifyError(err, `Reading the metrics of run #${this.id}`);
+      if (/** @type {Error} */ (err).name !== "AbortError") notifyError(err, `Reading the metrics of run #${this.id}`);
     }
   }
 
+  /** @param {SseData<"hello">} d */
   async _hello(d) {
     this.on.run(d.job);
     try {
@@ -102,11 +125,15 @@ export class RunLive {
         this._queue(await this._guarded(() => this.store.fillGaps(d.series, this.signal)));
       }
     } catch (err) {
-      if (err.name !== "AbortError") notifyError(err, `Reading the metrics of run #${this.id}`);
+      if (/** @type {Error} */ (err).name !== "AbortError") notifyError(err, `Reading the metrics of run #${this.id}`);
     }
   }
 
-  /** Runs a fetch with live points held back until it (and every other one) is done. */
+  /** Runs a fetch with live points held back until it (and every other one) is done.
+   * @template T
+   * @param {() => Promise<T>} fn
+   * @returns {Promise<T>}
+   */
   async _guarded(fn) {
     this.buffer.hold();
     try {
@@ -116,10 +143,12 @@ export class RunLive {
     }
   }
 
+  /** @param {import("./store.js").SeriesMap[]} held */
   _drain(held) {
     for (const series of held) this._queue(this.store.append(series));
   }
 
+  /** @param {Added} added */
   _queue(added) {
     this.buffer.add(added);
     this._schedule();
