@@ -1,3 +1,4 @@
+// @ts-check
 // The run page's cards below the charts and its header pieces, as render functions of the
 // run they show: the page controller (run.js) calls them whenever the run changes.
 import {
@@ -16,6 +17,13 @@ import {
 import { collapseRows, eventWords, fmtScore, latentsOf, outcomeOf } from "./outcome.js";
 import { phaseSteps } from "./run-panels-data.js";
 
+/** @typedef {import("./api.js").Run} Run */
+/** @typedef {import("../types/api").NativeReport} NativeReport */
+
+/**
+ * @param {HTMLElement} el
+ * @param {Pick<Run, "error" | "status">} run
+ */
 export function renderError(el, run) {
   if (!run.error) {
     el.hidden = true;
@@ -34,6 +42,10 @@ export function renderError(el, run) {
   );
 }
 
+/**
+ * @param {HTMLElement} el
+ * @param {Run} run
+ */
 export function renderSummary(el, run) {
   const s = run.summary;
   if (!s) {
@@ -48,7 +60,13 @@ export function renderSummary(el, run) {
     );
     return;
   }
+  /** @type {HTMLElement[]} */
   const rows = [];
+  /**
+   * @param {string} k
+   * @param {DomChild} v
+   * @param {string} [title]
+   */
   const add = (k, v, title) => rows.push(h("tr", h("th", { title: title || null }, k), h("td", v)));
   const o = outcomeOf(run);
   if (o.score !== null)
@@ -91,15 +109,28 @@ export function renderSummary(el, run) {
   replace(el, h("table.kv", h("tbody", rows)));
 }
 
-/** A run's ``native`` record in a few words: "native · avx2 · e3e0cc45…" or "torch (why)". */
+/** A run's ``native`` record in a few words: "native · avx2 · e3e0cc45…" or "torch (why)".
+ * @param {Pick<NativeReport, "path"> & { variant?: string | null, sha256?: string | null, reason?: string | null }} n
+ */
 export function nativePath(n) {
   if (n.path === "native") return ["native", n.variant, n.sha256].filter(Boolean).join(" · ");
   return n.reason ? `torch (${n.reason})` : "torch";
 }
 
+/**
+ * @param {HTMLElement} el
+ * @param {Pick<Run, "config">} run
+ * @param {Record<string, any> | null | undefined} defaults  RunConfig's (/api/schema/run)
+ */
 export function renderConfig(el, run, defaults) {
   const cfg = run.config || {};
+  /** @type {HTMLElement[]} */
   const rows = [];
+  /**
+   * @param {object} obj
+   * @param {string} prefix
+   * @param {Record<string, any> | null | undefined} def
+   */
   const walk = (obj, prefix, def) => {
     for (const [k, v] of Object.entries(obj)) {
       const path = prefix + k;
@@ -129,6 +160,10 @@ export function renderConfig(el, run, defaults) {
   );
 }
 
+/**
+ * @param {HTMLElement} el
+ * @param {import("./run-state.js").RunEvent[]} events
+ */
 export function renderEvents(el, events) {
   const shown = events.slice(-200);
   replace(
@@ -147,6 +182,12 @@ export function renderEvents(el, events) {
   el.scrollTop = el.scrollHeight;
 }
 
+/**
+ * @param {HTMLElement} el
+ * @param {number} id
+ * @param {Record<string, number | string>[]} files  GET /api/runs/{id}/artifacts: {name, bytes, ...}
+ * @param {boolean} active
+ */
 export function renderDownloads(el, id, files, active) {
   const links = [
     h(
@@ -172,7 +213,7 @@ export function renderDownloads(el, id, files, active) {
               h("a", { href: `/api/runs/${id}/artifacts/${encodeURIComponent(f.name)}`, download: f.name }, f.name),
               h(
                 "span.muted.small",
-                ` ${fmtBytes(f.bytes)}${/\.pt$/.test(f.name) ? " · state dict: torch.load(..., weights_only=True)" : ""}`,
+                ` ${fmtBytes(Number(f.bytes))}${/\.pt$/.test(String(f.name)) ? " · state dict: torch.load(..., weights_only=True)" : ""}`,
               ),
             ),
           ),
@@ -189,12 +230,16 @@ export function renderDownloads(el, id, files, active) {
 /**
  * Pixel runs: G's predicted next frame for each latent action beside the real one, for a few
  * dataset states (summary.frames, PNG artifacts). All z alike is the picture of mode collapse.
+ * @param {HTMLElement} card
+ * @param {HTMLElement} el
+ * @param {Run} run
  */
 export function renderFrames(card, el, run) {
   const f = run.summary?.frames;
   card.hidden = !f;
   if (!f) return;
-  const src = (name) => `/api/runs/${run.id}/artifacts/${encodeURIComponent(name)}`;
+  const src = (/** @type {string} */ name) => `/api/runs/${run.id}/artifacts/${encodeURIComponent(name)}`;
+  /** @param {string} name @param {string} alt */
   const img = (name, alt) => h("img.frame", { src: src(name), alt, width: 128, height: 128 });
   const zs = Array.from({ length: f.latents }, (_, z) => z);
   replace(
@@ -249,6 +294,12 @@ export function renderFrames(card, el, run) {
 
 /** The chips under the title; `zKnown` is |Z| read from the usage series when not in the config;
  *  `ilpo`: the run has ILPO's phases (an external run of another method has no |Z| chip). */
+/**
+ * @param {HTMLElement} el
+ * @param {Run} run
+ * @param {number | null | undefined} zKnown
+ * @param {boolean} [ilpo]
+ */
 export function renderMeta(el, run, zKnown, ilpo = true) {
   const cfg = run.config || {};
   const z = latentsOf(run);
@@ -279,7 +330,11 @@ export function renderMeta(el, run, zKnown, ilpo = true) {
 }
 
 /** The phase checklist (run-panels-data.js's phaseSteps): hidden for a run without ILPO's
- *  phases, a phase never reported is never ticked. */
+ *  phases, a phase never reported is never ticked.
+ * @param {HTMLElement} el
+ * @param {import("./run-panels-data.js").PanelRun} run
+ * @param {string[]} [keys]
+ */
 export function renderStepper(el, run, keys = []) {
   const steps = phaseSteps(run, keys);
   el.hidden = !steps;
@@ -303,6 +358,10 @@ export function renderStepper(el, run, keys = []) {
   );
 }
 
+/**
+ * @param {HTMLElement} el
+ * @param {ReturnType<typeof import("./outcome.js").runVerdict>} v
+ */
 export function renderVerdict(el, v) {
   el.dataset.verdict = v.level;
   replace(
@@ -328,7 +387,10 @@ export function renderVerdict(el, v) {
   );
 }
 
-/** The run page's elements, built once; the controller fills them. */
+/** The run page's elements, built once; the controller fills them.
+ * @param {HTMLElement} view
+ * @param {number} id
+ */
 export function runSkeleton(view, id) {
   const titleEl = h("h1.run-title");
   const badgeSlot = h("span.badge-slot");
@@ -457,7 +519,11 @@ export function runSkeleton(view, id) {
   };
 }
 
-/** The cards below the charts that follow the run record: error, summary, frames, config. */
+/** The cards below the charts that follow the run record: error, summary, frames, config.
+ * @param {Pick<ReturnType<typeof runSkeleton>, "errorEl" | "summaryEl" | "framesCard" | "framesEl" | "configEl">} els
+ * @param {Run} run
+ * @param {Record<string, any> | null | undefined} defaults
+ */
 export function renderDetails(els, run, defaults) {
   renderError(els.errorEl, run);
   renderSummary(els.summaryEl, run);
