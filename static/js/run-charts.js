@@ -392,7 +392,7 @@ export class RunCharts {
    * @param {HTMLElement} grid
    * @param {import("./store.js").SeriesStore} store
    * @param {HTMLElement} usageSel
-   * @param {{run?: () => object, panels?: string[][], onPanels?: (panels: string[][]) => void}} opts
+   * @param {{run?: () => import("./api.js").Run | object, panels?: string[][], onPanels?: (panels: string[][]) => void}} [opts]
    *   the run now (which panels lead, whether it is ILPO's), the user's panels (from the URL)
    *   and what to do when they change (write the URL)
    */
@@ -583,7 +583,11 @@ export class RunCharts {
     for (const c of this.list) c.ctx = { ...c.ctx, ...ctx };
   }
 
-  /** Draws the charts (every one, or those of `ids`) again from the store. */
+  /**
+   * Draws the charts (every one, or those of `ids`) again from the store.
+   * @param {import("./run-state.js").ChartContext} ctx
+   * @param {string[] | null} [ids]
+   */
   render(ctx, ids = null) {
     this.sync();
     this.arrange();

@@ -56,14 +56,14 @@ export function chartContext(run, keys = [], shippedExpert = undefined) {
   return ctx;
 }
 
-/** @param {{values: number[]} | undefined} s */
+/** @param {{values: (number | null)[]} | undefined} s */
 const last = (s) => (s?.values.length ? s.values[s.values.length - 1] : null);
 
 /**
  * What the verdict card adds to the stored summary while a run trains: the last
  * `latent/unique_latents` value and whether the run is flagged collapsed now (the last
  * `latent/collapsed` point, or the last collapse / recovered event).
- * @param {{get(key: string): {values: number[]} | undefined}} series  the SeriesStore (or a Map)
+ * @param {{get(key: string): {values: (number | null)[]} | undefined}} series  the SeriesStore (or a Map)
  * @param {RunEvent[]} events
  */
 export function verdictSignals(series, events) {

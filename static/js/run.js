@@ -1,3 +1,4 @@
+// @ts-check
 // Run page controller: wires the pieces together. The skeleton and cards: run-details.js;
 // the charts: run-charts.js; the header: run-header.js; the live points: run-live.js; the
 // chart controls: run-controls.js; log, events, files: run-log.js; what is derived from the
@@ -19,11 +20,18 @@ import { chartContext, verdictSignals } from "./run-state.js";
 import { SeriesStore } from "./store.js";
 import { notifyError } from "./ui.js";
 
+/** @typedef {import("./api.js").Run} Run */
+
+/**
+ * @param {HTMLElement} view
+ * @param {{ params: Record<string, string>, query?: Record<string, string | undefined> }} route
+ */
 export async function runPage(view, { params, query = {} }) {
   const id = Number(params.id);
   if (!Number.isInteger(id)) throw new Error(`"${params.id}" is not a run id`);
-  let run = await loadRun(view, id, params.id);
-  if (!run) return null;
+  const first = await loadRun(view, id, params.id);
+  if (!first) return null;
+  let run = first;
   const store = new SeriesStore(id);
   const els = runSkeleton(view, id);
   if (!plotlyReady()) els.grid.append(plotlyMissing());
@@ -33,8 +41,19 @@ export async function runPage(view, { params, query = {} }) {
     panels: parsePanels(query.panels),
     onPanels: () => controls.writeUrl(),
   });
-  const page = { name: "run", id, store, charts: charts.byId, run };
+  const page = {
+    name: "run",
+    id,
+    store,
+    charts: charts.byId,
+    run,
+    /** @type {number | undefined} the shipped expert's return on this env */
+    shippedExpert: undefined,
+    /** @type {boolean | undefined} */
+    ilpo: undefined,
+  };
   window.__studio.page = page;
+  /** @type {Record<string, any> | null} */
   let defaults = null;
   // a run finished before the page opened: its log and files are read once, at the start
   let finished = TERMINAL.has(run.status);
@@ -59,6 +78,7 @@ export async function runPage(view, { params, query = {} }) {
       }),
     );
   // The collapse alert: the last collapse event not followed by a recovery, or the verdict.
+  /** @type {import("./alerts.js").ModePriorK | null} */
   let kChoice = null; // |Z| for "Try the mode prior", once looked up
   const alert = () => {
     const flips = log.events.filter((e) => e.kind === "collapse" || e.kind === "recovered");
@@ -96,6 +116,7 @@ export async function runPage(view, { params, query = {} }) {
     alert();
   };
 
+  /** @param {Run | null | undefined} next */
   function applyRun(next) {
     if (!next || next.id !== id) return;
     const prevStatus = run.status;
@@ -134,6 +155,7 @@ export async function runPage(view, { params, query = {} }) {
       },
     },
   );
+  /** @type {import("./run-live.js").RunLiveHandlers} */
   const on = {
     points: (batch) => {
       const ilpo = isIlpoRun(run, store.keys());
@@ -146,7 +168,8 @@ export async function runPage(view, { params, query = {} }) {
       renderAll();
       verdict();
     },
-    run: applyRun,
+    // the run stream's jobs are this run's records
+    run: (job) => applyRun(/** @type {Run} */ (job)),
     progress: (d) => {
       run = { ...run, progress: { phase: d.phase, step: d.step, total: d.total, fraction: d.fraction } };
       progress();
@@ -198,17 +221,32 @@ export async function runPage(view, { params, query = {} }) {
 }
 
 /** Extras the page works without (the paper defaults, the shipped expert): errors stay quiet. */
+/**
+ * @template T
+ * @param {Promise<T>} promise
+ * @param {(value: T) => void} then
+ */
 function optional(promise, then) {
   promise.then(then).catch(() => {});
 }
 
 /** The shipped expert's deterministic return on this env, when there is one. */
+/**
+ * @param {string | null} env
+ * @returns {Promise<number | undefined>}
+ */
 async function shippedExpertReturn(env) {
   const e = (await api.experts()).find((x) => x.env_id === env);
-  return e?.deterministic_return?.mean;
+  // GET /api/experts is any JSON per expert: {env_id, deterministic_return: {mean, ...}, ...}
+  return /** @type {{ deterministic_return?: { mean?: number } } | undefined} */ (e)?.deterministic_return?.mean;
 }
 
 /** The run record, or null after showing why it could not be read. */
+/**
+ * @param {HTMLElement} view
+ * @param {number} id
+ * @param {string} rawId
+ */
 async function loadRun(view, id, rawId) {
   try {
     return await api.run(id);
@@ -218,15 +256,18 @@ async function loadRun(view, id, rawId) {
   }
 }
 
+/**
+ * @param {string} rawId
+ * @param {unknown} err  an ApiError, or what fetch threw
+ */
 function loadError(rawId, err) {
+  const { status, message } = /** @type {{ status?: number, message?: string }} */ (err);
   return h(
     "section.page",
     h("h1", `Run #${rawId}`),
     h(
       "p.callout.callout-bad",
-      err.status === 404
-        ? `There is no run #${rawId} (${err.message}).`
-        : `Could not load run #${rawId}: ${err.message}`,
+      status === 404 ? `There is no run #${rawId} (${message}).` : `Could not load run #${rawId}: ${message}`,
     ),
     h("p", h("a", { href: "#/runs" }, "← All runs")),
   );
