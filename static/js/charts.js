@@ -1,3 +1,4 @@
+// @ts-check
 // Plotly helpers and the live series chart.
 //
 // SeriesChart draws the series of a SeriesStore whose keys a spec selects. New points arrive
@@ -19,6 +20,32 @@ export const COLORS = SHARED_COLORS.palette;
 export const GROUP_COLORS = SHARED_COLORS.groups;
 
 export const GL_MIN_POINTS = 1500;
+
+/** A plot element once plotly.js drew into it: its traces and its event hook. */
+/** @typedef {HTMLElement & { data?: { x?: unknown[] }[], on?: (event: string, fn: (ev: Record<string, any>) => void) => void }} PlotElement */
+/** A held series as a chart reads it. @typedef {{ steps: number[], values: (number | null)[], min?: (number | null)[] | null, max?: (number | null)[] | null, downsampled?: boolean }} ChartSeries */
+/** A series' trace style. @typedef {{ color?: string, name?: string, yaxis?: string, smooth?: boolean, mode?: string, dash?: string, marker?: object, width?: number, shape?: string, opacity?: number }} TraceStyle */
+/**
+ * What a SeriesChart draws and how.
+ * @typedef {object} ChartSpec
+ * @property {string} [id]
+ * @property {(key: string, ctx: Record<string, any>) => boolean} match
+ * @property {(a: string, b: string) => number} [order]
+ * @property {(key: string, i: number, ctx: Record<string, any>) => TraceStyle} [style]
+ * @property {(key: string) => string} [label]
+ * @property {(keys: string[], ctx: Record<string, any>) => void} [prepare]
+ * @property {boolean} [stack]
+ * @property {boolean} [smooth]
+ * @property {boolean} [bands]
+ * @property {boolean} [log]
+ * @property {boolean} [zoom]
+ * @property {string} [yTitle]
+ * @property {string} [xTitle]
+ * @property {(ctx: Record<string, any>, keys: string[]) => Record<string, any>} [layout]
+ * @property {(ctx: Record<string, any>, keys: string[]) => object[]} [shapes]
+ * @property {(ctx: Record<string, any>, keys: string[]) => object[]} [annotations]
+ * @property {string | ((ctx: Record<string, any>) => string)} [emptyText]
+ */
 
 export const hasWebGL = (() => {
   try {
@@ -63,6 +90,7 @@ export const PLOT_CONFIG = {
 
 const FONT = "Inter, ui-sans-serif, system-ui, -apple-system, 'Segoe UI', Roboto, Helvetica, Arial, sans-serif";
 
+/** @param {Record<string, any>} [extra] */
 export function axis(extra = {}) {
   return {
     gridcolor: "#edf0f5",
@@ -80,6 +108,7 @@ export function axis(extra = {}) {
   };
 }
 
+/** @param {Record<string, any>} [extra] */
 export function baseLayout(extra = {}) {
   const { xaxis, yaxis, ...rest } = extra;
   return {
@@ -107,6 +136,7 @@ export function baseLayout(extra = {}) {
   };
 }
 
+/** @param {string} hex @param {number} alpha */
 export function rgba(hex, alpha) {
   const n = parseInt(hex.replace("#", ""), 16);
   return `rgba(${(n >> 16) & 255},${(n >> 8) & 255},${n & 255},${alpha})`;
@@ -114,6 +144,7 @@ export function rgba(hex, alpha) {
 
 export { ema } from "./series.js";
 
+/** @param {number} y @param {string} color @param {string} [dash] @param {number} [width] */
 export function hline(y, color, dash = "dash", width = 1.5) {
   return {
     type: "line",
@@ -128,6 +159,7 @@ export function hline(y, color, dash = "dash", width = 1.5) {
   };
 }
 
+/** @param {number} x @param {string} color @param {string} [dash] @param {number} [width] */
 export function vline(x, color, dash = "dash", width = 1.5) {
   return {
     type: "line",
@@ -142,6 +174,13 @@ export function vline(x, color, dash = "dash", width = 1.5) {
   };
 }
 
+/**
+ * @param {number} x
+ * @param {number} y
+ * @param {string} text
+ * @param {string} color
+ * @param {{ xref?: string, yref?: string, xanchor?: string, yanchor?: string }} [opts]
+ */
 export function label(x, y, text, color, opts = {}) {
   return {
     x,
@@ -158,7 +197,10 @@ export function label(x, y, text, color, opts = {}) {
 }
 
 /** The layout of a unique-latents chart across runs (compare, sweep): 0 to |Z| and the
- * collapse line at 1. */
+ * collapse line at 1.
+ * @param {number} maxZ
+ * @param {string} yTitle
+ */
 export function uniqueLatentsLayout(maxZ, yTitle) {
   return baseLayout({
     xaxis: { title: "latent learning step" },
@@ -169,7 +211,9 @@ export function uniqueLatentsLayout(maxZ, yTitle) {
   });
 }
 
-/** A card with a title, a caption (what you see, what collapse looks like, the paper figure). */
+/** A card with a title, a caption (what you see, what collapse looks like, the paper figure).
+ * @param {{ title: string, caption?: DomChild, fig?: string, figNote?: string, controls?: DomChild, tall?: boolean, id?: string }} opts
+ */
 export function chartCard({ title, caption, fig, figNote, controls, tall, id }) {
   // An accessible name for each chart: screen readers announce what it shows.
   const plot = h("div.plot", {
@@ -205,6 +249,10 @@ export class SeriesChart {
    * spec: {id, match(key) -> bool, order?(a, b), style?(key, i) -> trace props, stack?, smooth?,
    *        yTitle, xTitle, layout?(ctx) -> partial layout, shapes?(ctx), annotations?(ctx),
    *        emptyText, bands? (draw min/max of downsampled buckets, default true)}
+   * @param {PlotElement} plotEl
+   * @param {HTMLElement} emptyEl
+   * @param {import("./store.js").SeriesStore} store
+   * @param {ChartSpec} spec
    */
   constructor(plotEl, emptyEl, store, spec) {
     this.el = plotEl;
@@ -213,15 +261,19 @@ export class SeriesChart {
     this.spec = spec;
     this.smoothing = 0;
     this.logY = false;
+    /** @type {{ x0: number, x1: number, data: Record<string, ChartSeries> } | null} */
     this.zoom = null;
+    /** @type {Record<string, any>} */
     this.ctx = {};
+    /** @type {Map<string, { lo?: number, hi?: number, raw?: number, line?: number }>} key -> its traces' indices */
     this.map = new Map();
+    /** @type {Map<string, { last: number, n: number }>} */
     this.emaState = new Map();
     this.renders = 0;
     this.gl = false;
     this.bound = false;
     this.zoomSeq = 0;
-    this.onZoom = debounce((x0, x1) => this.fetchZoom(x0, x1), 300);
+    this.onZoom = debounce((/** @type {number} */ x0, /** @type {number} */ x1) => this.fetchZoom(x0, x1), 300);
   }
 
   keys() {
@@ -229,19 +281,26 @@ export class SeriesChart {
     return keys.sort(this.spec.order || naturalOrder);
   }
 
+  /** @param {Record<string, any>} ctx */
   setContext(ctx) {
     this.ctx = { ...this.ctx, ...ctx };
     this.render();
   }
+  /** @param {number} alpha */
   setSmoothing(alpha) {
     this.smoothing = alpha;
     this.render();
   }
+  /** @param {boolean} on */
   setLogY(on) {
     this.logY = on;
     this.render();
   }
 
+  /**
+   * @param {string} key
+   * @returns {ChartSeries | undefined}
+   */
   source(key) {
     if (this.zoom?.data[key]) return this.zoom.data[key];
     return this.store.get(key);
@@ -272,13 +331,15 @@ export class SeriesChart {
     for (const k of keys) total += this.source(k)?.steps.length || 0;
     this.gl = hasWebGL && !spec.stack && total / keys.length > GL_MIN_POINTS;
     const type = this.gl ? "scattergl" : "scatter";
+    /** @type {PlotlyObject[]} */
     const traces = [];
     const smooth = spec.smooth !== false && this.smoothing > 0 && !spec.stack;
     keys.forEach((key, i) => {
-      const s = this.source(key);
+      const s = /** @type {ChartSeries} */ (this.source(key)); // a held key
       const style = spec.style ? spec.style(key, i, this.ctx) : {};
       const color = style.color || COLORS[i % COLORS.length];
       const name = style.name || (spec.label ? spec.label(key) : key);
+      /** @type {{ lo?: number, hi?: number, raw?: number, line?: number }} */
       const entry = {};
       const base = { type, x: s.steps.slice(), legendgroup: key, yaxis: style.yaxis };
       if (spec.bands !== false && !spec.stack && s.downsampled && s.min && s.max) {
@@ -372,14 +433,16 @@ export class SeriesChart {
   countPoints() {
     let n = 0;
     for (const entry of this.map.values()) {
-      const t = this.el.data?.[entry.line];
+      const t = entry.line === undefined ? undefined : this.el.data?.[entry.line];
       if (t?.x) n += t.x.length;
     }
     this.el.dataset.points = String(n);
     return n;
   }
 
-  /** New live points: {key: {steps, values}}. */
+  /** New live points: {key: {steps, values}}.
+   * @param {import("./store.js").Added} added
+   */
   extend(added) {
     if (!plotlyReady()) return;
     const keys = Object.keys(added).filter((k) => this.spec.match(k, this.ctx));
@@ -388,13 +451,16 @@ export class SeriesChart {
       this.render();
       return;
     }
-    const xs = [],
-      ys = [],
-      idx = [];
+    /** @type {number[][]} */
+    const xs = [];
+    /** @type {(number | null)[][]} */
+    const ys = [];
+    /** @type {number[]} */
+    const idx = [];
     for (const key of keys) {
       const { steps, values } = added[key];
       if (!steps.length) continue;
-      const entry = this.map.get(key);
+      const entry = /** @type {{ lo?: number, hi?: number, raw?: number, line?: number }} */ (this.map.get(key));
       if (this.zoom?.data[key]) {
         const z = this.zoom.data[key];
         for (let i = 0; i < steps.length; i += 1) {
@@ -404,17 +470,18 @@ export class SeriesChart {
           if (z.max) z.max.push(values[i]);
         }
       }
-      for (const which of ["lo", "hi", "raw"]) {
-        if (entry[which] !== undefined) {
+      for (const which of /** @type {const} */ (["lo", "hi", "raw"])) {
+        const at = entry[which];
+        if (at !== undefined) {
           xs.push(steps);
           ys.push(values);
-          idx.push(entry[which]);
+          idx.push(at);
         }
       }
       const state = this.emaState.get(key);
       xs.push(steps);
       ys.push(state ? ema(values, this.smoothing, state) : values);
-      idx.push(entry.line);
+      idx.push(/** @type {number} */ (entry.line));
     }
     if (!idx.length) return;
     plotExtend(this.el, { x: xs, y: ys }, idx);
@@ -422,6 +489,7 @@ export class SeriesChart {
     if (hasWebGL && !this.gl && !this.spec.stack && n / Math.max(1, this.map.size) > GL_MIN_POINTS * 1.5) this.render();
   }
 
+  /** @param {Record<string, any>} ev  plotly_relayout's */
   relayout(ev) {
     if (!this.spec.zoom) return;
     if (ev["xaxis.autorange"]) {
@@ -442,12 +510,14 @@ export class SeriesChart {
     this.onZoom(Number(x0), Number(x1));
   }
 
+  /** @param {number} x0 @param {number} x1 */
   async fetchZoom(x0, x1) {
     const seq = ++this.zoomSeq;
     const keys = [...this.map.keys()];
     try {
       const resp = await this.store.window(keys, Math.max(0, x0), x1, this.store.maxPoints);
       if (seq !== this.zoomSeq) return;
+      /** @type {Record<string, ChartSeries>} */
       const data = {};
       for (const [k, s] of Object.entries(resp.series)) {
         data[k] = { steps: s.steps, values: s.values, min: s.min, max: s.max, downsampled: s.downsampled };
@@ -463,7 +533,7 @@ export class SeriesChart {
   resetZoom() {
     if (!this.renders) return;
     // relayout fires plotly_relayout with xaxis.autorange, which drops the zoom data above
-    window.Plotly.relayout(this.el, { "xaxis.autorange": true, "yaxis.autorange": true });
+    window.Plotly?.relayout(this.el, { "xaxis.autorange": true, "yaxis.autorange": true });
   }
 
   destroy() {
@@ -473,16 +543,23 @@ export class SeriesChart {
 }
 
 /** Drops undefined values (plotly.js treats a present-but-undefined `marker` as an object). */
+/**
+ * @template T
+ * @param {T} obj
+ * @returns {T}
+ */
 export function prune(obj) {
   if (Array.isArray(obj) || obj === null || typeof obj !== "object") return obj;
+  /** @type {Record<string, unknown>} */
   const out = {};
   for (const [k, v] of Object.entries(obj)) {
     if (v === undefined) continue;
     out[k] = v !== null && typeof v === "object" && !Array.isArray(v) ? prune(v) : v;
   }
-  return out;
+  return /** @type {T} */ (out);
 }
 
+/** @param {string} a @param {string} b */
 export function naturalOrder(a, b) {
   return a.localeCompare(b, "en", { numeric: true });
 }
