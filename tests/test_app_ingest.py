@@ -22,7 +22,8 @@ from app_fixtures import (
     wait_status,
 )
 from fastapi.testclient import TestClient
-from hypothesis import given, settings
+from hypothesis import given
+from hypothesis import settings as examples
 from hypothesis import strategies as st
 
 from app.main import create_app
@@ -216,7 +217,7 @@ def test_bucketize_merges_units_by_step() -> None:
     assert bucketize([], 5) == ([], [], [], [], 0)
 
 
-@settings(max_examples=200, deadline=None)
+@examples(max_examples=200, deadline=None)  # hypothesis; `settings` is the fixture
 @given(
     st.integers(-(2**63), 2**63 - 1),
     st.lists(

@@ -57,10 +57,8 @@ def _external(
     run_id = int(created["run"]["id"])
     headers = {"Authorization": f"Bearer {created['ingest_token']}"}
     unique = 1.0 if events else 3.0
-    points = [
-        {"step": s, "metrics": {"latent/unique_latents": unique, "latent/collapsed": unique < 2}}
-        for s in range(0, 100, 5)
-    ]
+    metrics = {"latent/unique_latents": unique, "latent/collapsed": float(unique < 2)}
+    points = [{"step": s, "metrics": metrics} for s in range(0, 100, 5)]
     body = {"seq": 0, "points": points, "events": events or []}
     resp = httpx.post(f"{url}/api/ingest/{run_id}", json=body, headers=headers, timeout=30)
     assert resp.status_code == 200, resp.text
