@@ -142,8 +142,20 @@ def test_paper_page_links_claims_to_sweeps(
                          unique_latents={"ilpo-deterministic": unique})  # fmt: skip
     keys = {"C1": [live.key], "C2": [committed.key]}
     claims = [judge(c, Evidence({}), None, keys.get(c.id, [])) for c in CLAIMS]
+    from ilpo.paper.ablation import Ablation, AblationRow, FactorRun
+    from ilpo.stats import Estimate
+
+    row = AblationRow(factor="obs", setting="--observation expert", group="ilpo-deterministic",
+                      finished=4, seeds=4, final_return=-130.6, baseline_return=-193.5,
+                      change=Estimate(value=62.9, ci95=(30.2, 82.9)), welch_p=0.027,
+                      verdicts={"C2": "not reproduced"})  # fmt: skip
+    ablation = Ablation(env="MountainCar-v0", baseline="the protocol", screening="4 x 5",
+                        claims=["C2"], baseline_verdicts={"C2": "partly"},
+                        factors=[FactorRun(name="obs", setting="--observation expert"),
+                                 FactorRun(name="later", setting="--remap.protocol original")],
+                        rows=[row])  # fmt: skip
     rep = Reproduction(command="test", protocols={"quick": "test"}, claims=claims,
-                       sweeps=[live, committed])  # fmt: skip
+                       sweeps=[live, committed], ablation=ablation)  # fmt: skip
     reproduction_file.write_text(rep.model_dump_json())
 
     p = Page(browser, server)
@@ -158,6 +170,10 @@ def test_paper_page_links_claims_to_sweeps(
         .endswith(f"#/sweeps/{sweep_id}")
     )
     assert len(p.finds(".paper-table1 tbody tr")) == 5  # Table 1 beside the paper's values
+    # the factor ablation (issue 27): each group's change and verdicts, the factors not run yet
+    done = p.row_text(".paper-ablation [data-factor='obs']")
+    assert "+62.9 [+30.2, +82.9]" in done and "partly → not reproduced" in done, done
+    assert "not run yet" in p.row_text(".paper-ablation [data-factor='later']")
     assert "0.003" in p.row_text(".paper-table1 [data-env='CartPole-v1']")
     p.click("[data-claim='C2'] a.paper-sweep-link")  # a committed result: drawn on this page
     p.wait(lambda: p.hash() == "#/paper?sweep=mountaincar-protocol", 10, "the committed sweep")

@@ -15,6 +15,7 @@ import { plotPurge, plotReact } from "./plots.js";
 /** @typedef {import("../types/api").PaperSweep} PaperSweep */
 /** @typedef {import("../types/api").SweepRef} SweepRef */
 /** @typedef {import("../types/api").GroupNumbers} GroupNumbers */
+/** @typedef {import("../types/api").Ablation} Ablation */
 /** @typedef {Map<string, PaperSweep>} SweepsByKey */
 /** @typedef {Record<string, unknown>} Trace */
 
@@ -210,6 +211,78 @@ function variantsTable(rep) {
             h("td.num", String(r.chosen_k)),
             h("td.num", num(r.min_transitions_vs_clusters, 2)),
             h("td.num", fmtReturn(r.expert_return)),
+          ),
+        ),
+      ),
+    ),
+  );
+}
+
+/** @param {number | null | undefined} v */
+const signed = (v) => (v === null || v === undefined ? "–" : `${v >= 0 ? "+" : ""}${v.toFixed(1)}`);
+
+/**
+ * The factor ablation (experiments/fidelity.py): what each difference from the paper's likely
+ * setup does to a group's return and to the claims, beside the baseline.
+ * @param {Ablation} a
+ */
+function ablationCard(a) {
+  const ran = new Set(a.rows.map((r) => r.factor));
+  const pending = a.factors.filter((f) => !ran.has(f.name));
+  /** @param {string} before @param {string | undefined} after */
+  const verdict = (before, after) =>
+    after === undefined ? "(unfinished)" : after === before ? before : `${before} → ${after}`;
+  return h(
+    "section.card.paper-ablation",
+    h("h2.card-title", `Factor ablation (${a.env})`),
+    h(
+      "p.small.muted",
+      `Baseline: ${a.baseline}. Each factor: ${a.screening}. Change: mean(factor) − mean(baseline) ` +
+        "with its 95 % stratified bootstrap interval and Welch's p; the claims judged again with " +
+        "that one group in place of the baseline's. Baseline: " +
+        Object.entries(a.baseline_verdicts)
+          .map(([k, v]) => `${k} ${v}`)
+          .join(", ") +
+        ".",
+    ),
+    h(
+      "div.table-wrap",
+      h(
+        "table.table",
+        h(
+          "thead",
+          h(
+            "tr",
+            h("th", "Factor"),
+            h("th", "Group"),
+            h("th.num", "Seeds"),
+            h("th.num", "Return"),
+            h("th.num", "Baseline"),
+            h("th.num", "Change [95 %]"),
+            h("th.num", "Welch p"),
+            a.claims.map((c) => h("th", c)),
+          ),
+        ),
+        h(
+          "tbody",
+          a.rows.map((r) => {
+            const ci = r.change?.ci95;
+            const change = `${signed(r.change?.value)}${ci ? ` [${signed(ci[0])}, ${signed(ci[1])}]` : ""}`;
+            return h(
+              "tr",
+              { "data-factor": r.factor, "data-group": r.group },
+              h("td", h("code", r.setting)),
+              h("td", r.group),
+              h("td.num", `${r.finished}/${r.seeds}`),
+              h("td.num", signed(r.final_return)),
+              h("td.num", signed(r.baseline_return)),
+              h("td.num", r.change ? change : "–"),
+              h("td.num", num(r.welch_p)),
+              a.claims.map((c) => h("td", verdict(a.baseline_verdicts[c], r.verdicts?.[c]))),
+            );
+          }),
+          pending.map((f) =>
+            h("tr", { "data-factor": f.name }, h("td", h("code", f.setting)), h("td.muted", "not run yet")),
           ),
         ),
       ),
@@ -420,6 +493,7 @@ export async function paperPage(view, { query }) {
         h("div.table-wrap", table2(rep)),
         variantsTable(rep),
       ),
+      rep.ablation ? ablationCard(rep.ablation) : null,
       sections.map((s) => s.section),
     ),
   );
