@@ -4,8 +4,7 @@ A browser test that must see a *live* event (the collapse notification) has to h
 page subscribed before the run can produce it. The worker imports the real pipeline, then
 waits for the file named by ``ILPO_TEST_GATE`` before running it unchanged, so the order of
 "page subscribed" and "run collapses" is set by the test, not by the machine's load. Used
-through ``ILPO_STUDIO_PIPELINE=gated_pipeline:gated_pipeline``, and for a sweep's groups
-through ``ILPO_STUDIO_GROUP=gated_pipeline:gated_group``.
+through ``ILPO_STUDIO_PIPELINE=gated_pipeline:gated_pipeline``.
 """
 
 from __future__ import annotations
@@ -39,11 +38,3 @@ def gated_pipeline(
 ) -> Any:
     _wait_for_the_gate()
     return run_pipeline(config, out_dir, sink=sink, callback=callback, data_root=data_root)
-
-
-def gated_group(*args: Any, **kwargs: Any) -> Any:
-    """``ilpo.running.group.run_group`` once the gate is open."""
-    from ilpo.running.group import run_group
-
-    _wait_for_the_gate()
-    return run_group(*args, **kwargs)

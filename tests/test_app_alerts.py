@@ -31,6 +31,10 @@ class Receiver:
             def do_POST(self) -> None:
                 length = int(self.headers["Content-Length"])
                 body = json.loads(self.rfile.read(length))
+                if self.path != "/hook":  # a stray worker of another test, on a reused port
+                    self.send_response(404)
+                    self.end_headers()
+                    return
                 receiver.attempts += 1
                 if receiver.attempts <= receiver.fail:
                     self.send_response(500)
