@@ -66,6 +66,11 @@ class PaddleEnv(gym.Env):
         """Uniform relative noise on the own paddle's speed per step (the stochastic variant)."""
         self.render_mode = render_mode
         self._frames: list[np.ndarray] = []  # the last frame_stack frames, oldest first
+        self._init_state()
+
+    def _init_state(self) -> None:
+        """The subclass's state before the first reset."""
+        raise NotImplementedError
 
     def _vector(self) -> np.ndarray:
         raise NotImplementedError
@@ -94,14 +99,7 @@ class PaddleEnv(gym.Env):
 class PongEnv(PaddleEnv):
     """Agent paddle on the left (x = -0.9), scripted opponent on the right (x = +0.9)."""
 
-    def __init__(
-        self,
-        pixels: bool = False,
-        render_mode: str | None = None,
-        paddle_noise: float = 0.0,
-        frame_stack: int = FRAME_STACK,
-    ) -> None:
-        super().__init__(pixels, render_mode, paddle_noise, frame_stack)
+    def _init_state(self) -> None:
         self._state = np.zeros(8, dtype=np.float64)  # own, opp, bx, by, pbx, pby, vx, vy
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

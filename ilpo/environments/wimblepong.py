@@ -183,14 +183,7 @@ def observe_one(s: list[float]) -> np.ndarray:
 class WimblepongEnv(PaddleEnv):
     """The agent plays the left paddle against the scripted opponent (see the module docstring)."""
 
-    def __init__(
-        self,
-        pixels: bool = False,
-        render_mode: str | None = None,
-        paddle_noise: float = 0.0,
-        frame_stack: int = FRAME_STACK,
-    ) -> None:
-        super().__init__(pixels, render_mode, paddle_noise, frame_stack)
+    def _init_state(self) -> None:
         self.state: list[float] = [0.0] * STATE_SIZE
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
