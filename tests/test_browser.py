@@ -65,7 +65,10 @@ def _free_port() -> int:
 
 @contextlib.contextmanager
 def _serve(
-    root: Path, token: str | None = None, env_extra: dict[str, str] | None = None
+    root: Path,
+    token: str | None = None,
+    env_extra: dict[str, str] | None = None,
+    max_workers: int = 2,
 ) -> Iterator[str]:
     """``python -m app.cli serve`` (uvicorn) on a free loopback port, fresh data dir and DB;
     ``env_extra`` adds server settings (tests/ is importable, e.g. for a test pipeline)."""
@@ -82,7 +85,7 @@ def _serve(
     log_path = root / "server.log"
     args = [
         sys.executable, "-m", "app.cli", "serve", "--port", str(port), "--data-dir", str(data),
-        "--database-url", f"sqlite:///{root / 'studio.db'}", "--max-workers", "2",
+        "--database-url", f"sqlite:///{root / 'studio.db'}", "--max-workers", str(max_workers),
         "--log-level", "warning",
     ]  # fmt: skip
     with open(log_path, "wb") as log:

@@ -40,7 +40,10 @@ SWEEP = {
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    with _serve(Path(tmp_path_factory.mktemp("seed-stats"))) as url:
+    # one worker: the groups train one after the other, so the first group's seeds are on
+    # the page for the whole of the second group's training (with two workers both groups
+    # ended within seconds of each other and a loaded browser missed the moment)
+    with _serve(Path(tmp_path_factory.mktemp("seed-stats")), max_workers=1) as url:
         try:
             yield url
         finally:
