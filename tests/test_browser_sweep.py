@@ -52,6 +52,8 @@ def test_sweep_form_page_live_curves_and_compare(server: str, browser: Any) -> N
     p.d.get(f"{server}/#/sweeps/new")
     p.wait(lambda: p.js("return window.__studio.page && window.__studio.page.name") == "new-sweep",
            20, "the sweep form")  # fmt: skip
+    # the fields come with the form's defaults (a fetch): on a loaded machine after the page
+    p.wait(lambda: p.finds("#sw-method-ilpo-mp") and p.finds("#sw-submit"), 30, "the fields")
     # only ILPO from the deterministic expert
     for box in ("sw-method-ilpo-mp", "sw-expert-noisy"):
         if p.by_id(box).is_selected():
