@@ -55,7 +55,7 @@ def _default_static_dir() -> Path:
 
 
 def _default_reproduction_file() -> Path:
-    from ilpo.paper.claims import REPRODUCTION_JSON
+    from ilpo.paths import REPRODUCTION_JSON  # not ilpo.paper: a second of imports at start
 
     return REPRODUCTION_JSON
 

@@ -118,6 +118,7 @@ class Supervisor:
         self.settings = settings
         self.db = db
         self.executor = executor
+        executor.on_exit = self.wake
         self.publish_status = publish_status
         self.writer = writer or MetricWriter(db, settings.max_series_per_job)
         self._wake = threading.Event()

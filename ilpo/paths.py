@@ -13,3 +13,7 @@ def data_dir() -> Path:
         return Path(env).expanduser()
     base = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
     return Path(base) / "ilpo-studio"
+
+
+# The committed report of the paper's claims (experiments/reproduce.py writes it).
+REPRODUCTION_JSON = Path(__file__).resolve().parent / "assets" / "reproduction.json"

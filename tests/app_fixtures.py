@@ -110,6 +110,7 @@ class FakeExecutor(Executor):
     def kill(self, ref: str) -> None:
         self.killed.append(ref)
         self.exits[ref] = WorkerExit(-9, "the worker was killed by SIGKILL", crashed=True)
+        self._exited()
 
     def adopt(self, ref: str, job_id: int) -> bool:
         if ref in self.adoptable:
@@ -123,13 +124,18 @@ class FakeExecutor(Executor):
 
     def exit(self, job_id: int, code: int = 0, crashed: bool = False) -> None:
         self.exits[f"fake:{job_id}"] = WorkerExit(code, f"exited with code {code}", crashed=crashed)
+        self._exited()
+
+    def _exited(self) -> None:
+        if self.on_exit is not None:  # as a real executor's waiting thread does
+            self.on_exit()
 
 
 def make_settings(tmp_path: Path, **overrides: Any) -> Settings:
     values: dict[str, Any] = dict(
         data_dir=tmp_path / "data",
         database_url=f"sqlite:///{tmp_path / 'studio.db'}",
-        supervisor_interval=0.02,
+        supervisor_interval=0.25,  # the default: exits, submissions and cancels wake it
         heartbeat_timeout=30.0,
         cancel_grace=0.5,
         max_workers=2,
@@ -221,7 +227,6 @@ class Server:
         # the product default: a loaded CI machine can delay a heartbeat by seconds
         self.env.setdefault("ILPO_STUDIO_HEARTBEAT_TIMEOUT", "30")
         self.env.setdefault("ILPO_STUDIO_CANCEL_GRACE", "2")
-        self.env.setdefault("ILPO_STUDIO_SUPERVISOR_INTERVAL", "0.05")
         if fake:
             self.env["ILPO_STUDIO_PIPELINE"] = "app_fake_pipeline:fake_pipeline"
         self.env.update(env or {})

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -136,6 +137,9 @@ class Executor(ABC):
     name: str = "abstract"
     workers_outlive_server: bool = False
     """True when a worker keeps running across a server restart and can be adopted."""
+    on_exit: Callable[[], None] | None = None
+    """Set by the supervisor (its wake-up): an executor that learns of an exit as it happens
+    calls it, from any thread, so the job's end is seen at once rather than at the next tick."""
 
     @abstractmethod
     def start(self, spec: WorkerSpec) -> str:

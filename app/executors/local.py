@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 from app.executors.base import Executor, WorkerExit, WorkerSpec
@@ -94,7 +95,17 @@ class LocalExecutor(Executor):
             )
         ref = f"pid:{proc.pid}:{_start_time(proc.pid) or ''}"
         self._procs[ref] = proc
+        threading.Thread(
+            target=self._wait, args=(proc,), name=f"wait-{proc.pid}", daemon=True
+        ).start()
         return ref
+
+    def _wait(self, proc: subprocess.Popen[bytes]) -> None:
+        # One waiting thread per child: its exit wakes the supervisor (``poll`` then reads the
+        # code), so a finished job is settled and the next one started without polling fast.
+        proc.wait()
+        if self.on_exit is not None:
+            self.on_exit()
 
     def poll(self, ref: str) -> WorkerExit | None:
         proc = self._procs.get(ref)

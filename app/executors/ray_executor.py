@@ -120,8 +120,7 @@ class RayExecutor(Executor):
                 self._started_ray = True
             self._remote = ray.remote(num_cpus=1, max_retries=0)(_ray_entry)
             # max_concurrency: ``exit_code`` is answered while the job's thread trains
-            # ray's overloads of ``remote`` list the task options only, not an actor's
-            remote = ray.remote(num_cpus=1, max_restarts=0, max_concurrency=4)  # type: ignore[call-overload]
+            remote = ray.remote(num_cpus=1, max_restarts=0, max_concurrency=4)
             self._actor_cls = remote(JobActor)
 
     def start(self, spec: WorkerSpec) -> str:

@@ -17,10 +17,10 @@ from ilpo.paper.checks import Check, Verdict, _fmt, _Frozen, method_label
 from ilpo.paper.figures import Reference, band_chart, group_series
 from ilpo.paper.tables import PAPER_TABLE1, PAPER_TABLE2
 from ilpo.paper.variants import TableVariant
+from ilpo.paths import REPRODUCTION_JSON
 from ilpo.sweeps.runner import Band, GroupAggregate, SweepConfig
 
 REPRODUCTION_VERSION = 1
-REPRODUCTION_JSON = Path(__file__).resolve().parents[1] / "assets" / "reproduction.json"
 """Where ``experiments/reproduce.py`` writes the data of REPRODUCTION.md: inside the package,
 so that a fresh checkout and an installed service both show the Paper page."""
 FIGURES = "experiments/results/figures"
