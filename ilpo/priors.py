@@ -1,7 +1,8 @@
 """The ILPO-MP mode prior: agglomerative Ward clustering of transitions Delta = s' - s (Sec. 4.2).
 
-The dendrogram is built once with ``fastcluster.linkage_vector`` (exact Ward via the
-nearest-neighbour chain, O(n d) memory: no n x n matrix) and then cut at any number of clusters.
+The dendrogram is built once (``ilpo.ward.ward_linkage``: exact Ward by reciprocal nearest
+neighbours on a k-d tree from 8,192 points on, ``fastcluster.linkage_vector`` below; O(n d)
+memory, no n x n matrix) and then cut at any number of clusters.
 A cut at k undoes the last k - 1 merges, so it has exactly k clusters even when merge heights
 tie (``scipy``'s ``fcluster(..., 'maxclust')`` may return fewer then). Cuts at k = 2..K are
 nested: each one splits one cluster of the previous, which is what lets the Procrustes sweep
@@ -15,8 +16,9 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-import fastcluster
 import numpy as np
+
+from ilpo.ward import ward_linkage
 
 
 def as_points(data: np.ndarray, name: str = "data") -> np.ndarray:
@@ -61,7 +63,7 @@ class Dendrogram:
         if points.shape[0] < 2:
             raise ValueError(f"clustering needs at least 2 samples, got {points.shape[0]}")
         self.n: int = int(points.shape[0])
-        self.linkage: np.ndarray = fastcluster.linkage_vector(points, method="ward")
+        self.linkage: np.ndarray = ward_linkage(points)
         # Children of merge i (node n + i) as Python ints: the top-down walk below is a loop.
         self._children: np.ndarray = self.linkage[:, :2].astype(np.int64)
 

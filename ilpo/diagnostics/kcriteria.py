@@ -241,8 +241,6 @@ def stability_k(
     Known bias: small k are often trivially stable (any two halves split alike), so a high
     score at k_min alone is weak evidence; the margin and the runner-up say how distinct it is.
     """
-    from sklearn.metrics import adjusted_rand_score  # lazily: the server imports this module
-
     x = as_points(points, "transitions")
     rng = np.random.default_rng(seed)
     base = x[_subset(len(x), samples, rng)]
@@ -258,19 +256,72 @@ def stability_k(
         cuts_a, cuts_b = _nested_labels(base[a], ks), _nested_labels(base[b], ks)
         pos_a, pos_b = np.searchsorted(a, common), np.searchsorted(b, common)
         for j, k in enumerate(ks):
-            ari[p, j] = adjusted_rand_score(cuts_a[k][pos_a], cuts_b[k][pos_b])
+            ari[p, j] = adjusted_rand_index(cuts_a[k][pos_a], cuts_b[k][pos_b])
     return choice_from_scores("stability", ks, ari.mean(axis=0), "higher", 0.02)
 
 
 def calinski_harabasz_k(points: np.ndarray, labels: dict[int, np.ndarray]) -> KChoice:
     """Calinski-Harabasz index tr(B)/(k-1) / (tr(W)/(n-k)) of each Ward cut, on all points
     (linear time). Flat when it varies by less than 5% of its largest value."""
-    from sklearn.metrics import calinski_harabasz_score
-
     x = as_points(points, "transitions")
     ks = sorted(labels)
-    ch = np.array([calinski_harabasz_score(x, labels[k]) for k in ks])
+    ch = np.array(calinski_harabasz_scores(x, [labels[k] for k in ks]))
     return choice_from_scores("calinski_harabasz", ks, ch, "higher", 0.05 * float(np.abs(ch).max()))
+
+
+def calinski_harabasz_scores(x: np.ndarray, partitions: Sequence[np.ndarray]) -> list[float]:
+    """scikit-learn's ``calinski_harabasz_score(x, labels)`` for each partition (equal to
+    rounding), from the statistics of the finest partition when the others are unions of
+    its clusters (Ward cuts are): count, mean and within sum of squares of each fine cluster,
+    combined as ``W_K = sum_j W_j + n_j |m_j - m_K|^2`` (no pass over the points per cut)."""
+    n = x.shape[0]
+    codes = [_codes(lab) for lab in partitions]
+    fine, g = max(codes, key=lambda c: c[1])
+    sizes = np.bincount(fine, minlength=g).astype(np.float64)
+    onehot = np.zeros((n, g))
+    onehot[np.arange(n), fine] = 1.0
+    means = (onehot.T @ x) / sizes[:, None]
+    resid = x - means[fine]
+    within = np.bincount(fine, weights=np.einsum("ij,ij->i", resid, resid), minlength=g)
+    mean = x.mean(axis=0)
+    scores = []
+    for coarse, k in codes:
+        pairs = np.flatnonzero(np.bincount(fine * k + coarse, minlength=g * k))
+        if pairs.size != g:  # not a union of fine clusters: the direct computation
+            scores.append(_calinski_harabasz_direct(x, coarse))
+            continue
+        of_fine = np.empty(g, dtype=np.int64)
+        of_fine[pairs // k] = pairs % k
+        merge = np.zeros((g, k))
+        merge[np.arange(g), of_fine] = 1.0
+        n_k = sizes @ merge
+        mean_k = (merge.T @ (means * sizes[:, None])) / n_k[:, None]
+        spread = means - mean_k[of_fine]
+        intra = float(np.sum(within + sizes * np.einsum("ij,ij->i", spread, spread)))
+        dev = mean_k - mean
+        extra = float(np.sum(n_k * np.einsum("ij,ij->i", dev, dev)))
+        scores.append(_ch_ratio(extra, intra, n, k))
+    return scores
+
+
+def _calinski_harabasz_direct(x: np.ndarray, labels: np.ndarray) -> float:
+    k = int(labels.max()) + 1
+    mean = x.mean(axis=0)
+    extra = intra = 0.0
+    for c in range(k):
+        members = x[labels == c]
+        mean_c = members.mean(axis=0)
+        extra += members.shape[0] * float(np.sum((mean_c - mean) ** 2))
+        intra += float(np.sum((members - mean_c) ** 2))
+    return _ch_ratio(extra, intra, x.shape[0], k)
+
+
+def _ch_ratio(extra: float, intra: float, n: int, k: int) -> float:
+    if not 1 < k < n:
+        raise ValueError(
+            f"Number of labels is {k}. Valid values are 2 to n_samples - 1 (inclusive)"
+        )
+    return float(1.0 if intra == 0.0 else extra * (n - k) / (intra * (k - 1.0)))
 
 
 def silhouette_k(
@@ -282,8 +333,6 @@ def silhouette_k(
 ) -> KChoice:
     """Mean silhouette (b - a) / max(a, b) of each Ward cut of all points, evaluated on a
     seeded subset of ``samples`` points (one distance matrix for every k)."""
-    from sklearn.metrics import silhouette_samples
-
     x = as_points(points, "transitions")
     ks = sorted(labels)
     idx = _subset(len(x), samples, np.random.default_rng(seed))
@@ -291,14 +340,90 @@ def silhouette_k(
     sq = (sub**2).sum(axis=1)
     dist = np.sqrt(np.clip(sq[:, None] + sq[None, :] - 2 * sub @ sub.T, 0.0, None))
     np.fill_diagonal(dist, 0.0)
+    # Sums of distances to the clusters of the finest cut, once: a coarser cut's are sums of
+    # its columns (Ward cuts are nested).
+    codes = {k: _codes(labels[k][idx]) for k in ks}
+    fine, g = max(codes.values(), key=lambda c: c[1])
+    to_fine = _onehot(fine, g)
+    per_fine = dist @ to_fine
     scores = []
     for k in ks:
-        lab = labels[k][idx]
-        if np.unique(lab).size < 2:  # the subset missed all but one cluster
+        lab, width = codes[k]
+        if width < 2:  # the subset missed all but one cluster
             scores.append(-1.0)
             continue
-        scores.append(float(silhouette_samples(dist, lab, metric="precomputed").mean()))
+        pairs = np.flatnonzero(np.bincount(fine * width + lab, minlength=g * width))
+        if pairs.size == g:
+            merge = np.zeros((g, width))
+            merge[pairs // width, pairs % width] = 1.0
+            sums = per_fine @ merge
+        else:
+            sums = dist @ _onehot(lab, width)
+        scores.append(float(silhouette_samples(dist, lab, sums).mean()))
     return choice_from_scores("silhouette", ks, scores, "higher", 0.02)
+
+
+def silhouette_samples(
+    dist: np.ndarray, labels: np.ndarray, sums: np.ndarray | None = None
+) -> np.ndarray:
+    """scikit-learn's ``silhouette_samples(dist, labels, metric="precomputed")`` (equal to
+    rounding: the sums of distances per cluster are a matrix product here, or ``sums``:
+    ``dist @ one-hot(labels)`` already computed)."""
+    lab = _codes(labels)[0]
+    m = lab.size
+    freqs = np.bincount(lab)
+    if not 1 < freqs.size < m:
+        raise ValueError(
+            f"Number of labels is {freqs.size}. Valid values are 2 to n_samples - 1 (inclusive)"
+        )
+    per_cluster = dist @ _onehot(lab, freqs.size) if sums is None else np.array(sums)
+    rows = np.arange(m)
+    intra = per_cluster[rows, lab].copy()
+    per_cluster[rows, lab] = np.inf
+    per_cluster /= freqs
+    inter = per_cluster.min(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        intra /= (freqs - 1)[lab]  # a cluster of one: 0 / 0, a silhouette of 0 below
+        sil = inter - intra
+        sil /= np.maximum(intra, inter)
+    return np.nan_to_num(sil)
+
+
+def _onehot(codes: np.ndarray, width: int) -> np.ndarray:
+    out = np.zeros((codes.size, width))
+    out[np.arange(codes.size), codes] = 1.0
+    return out
+
+
+def _codes(labels: np.ndarray) -> tuple[np.ndarray, int]:
+    """Labels renumbered 0..m-1 in sorted order (``np.unique``'s inverse) and m; by counting
+    for small non-negative integer labels (the cuts), by sorting otherwise."""
+    lab = np.asarray(labels).reshape(-1)
+    if lab.dtype.kind in "iub" and lab.size and lab.min() >= 0 and lab.max() < 4 * lab.size + 64:
+        present = np.bincount(lab) > 0
+        rank = np.cumsum(present) - 1
+        return rank[lab], int(present.sum())
+    uniq, inverse = np.unique(lab, return_inverse=True)
+    return inverse.reshape(-1), int(uniq.size)
+
+
+def adjusted_rand_index(a: np.ndarray, b: np.ndarray) -> float:
+    """scikit-learn's ``adjusted_rand_score(a, b)``, the same integer arithmetic (so the same
+    float): pair counts from the contingency table."""
+    ia, _ = _codes(a)
+    ib, width = _codes(b)
+    table = np.bincount(ia * width + ib).astype(np.int64)
+    n = int(ia.size)
+    sum_squares = int((table**2).sum())
+    rows = np.bincount(ia).astype(np.int64)
+    cols = np.bincount(ib).astype(np.int64)
+    fp = int((cols**2).sum()) - sum_squares
+    fn = int((rows**2).sum()) - sum_squares
+    tp = sum_squares - n
+    tn = n * n - fp - fn - sum_squares
+    if fn == 0 and fp == 0:
+        return 1.0
+    return 2.0 * (tp * tn - fn * fp) / ((tp + fn) * (fn + tn) + (tp + fp) * (fp + tn))
 
 
 def within_ss(tree: Dendrogram, k: int) -> float:

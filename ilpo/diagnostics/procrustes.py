@@ -121,6 +121,35 @@ class DistanceProducts:
         nuclear = _nuclear_norm(w)
         return float(1.0 - nuclear**2 / (norm_a * norm_b))
 
+    def disparities(self, index: int, mappings: Sequence[np.ndarray]) -> list[float]:
+        """``disparity(index, mapping)`` for every mapping, from one thin QR.
+
+        With ``A Y_c = Q R`` (n x g, R g x g) the matrix of a coarser partition is
+        ``(A Y_c) M diag(c M)^(1/2) = Q (R M diag(c M)^(1/2))`` (M: its g x k merge matrix),
+        so its singular values are those of the g x k matrix in brackets: one n x g
+        factorisation instead of an n x k SVD per partition (equal to rounding).
+        """
+        prod, counts = self.products[index], self.counts[index]
+        norm_a = self.centred_frob_sq
+        g = prod.shape[1]
+        centred = prod - np.outer(self.row_sums, counts / self.n)
+        r = np.linalg.qr(centred, mode="r")
+        out = []
+        for mapping in mappings:
+            mapping = np.asarray(mapping, dtype=np.int64)
+            if mapping.shape != (g,) or mapping.min(initial=0) < 0:
+                raise ValueError(f"mapping must hold {g} group indices >= 0")
+            merge = np.zeros((g, int(mapping.max()) + 1))
+            merge[np.arange(g), mapping] = 1.0
+            coarse = counts @ merge
+            keep = coarse > 0
+            norm_b = _label_frob_sq(coarse[keep], self.n)
+            if norm_a <= 0 or norm_b <= 0:
+                raise ValueError(_NO_SPREAD)
+            w = (r @ merge[:, keep]) * np.sqrt(coarse[keep])
+            out.append(float(1.0 - _nuclear_norm(w) ** 2 / (norm_a * norm_b)))
+        return out
+
 
 def distance_products(
     points: np.ndarray,
@@ -131,81 +160,145 @@ def distance_products(
     """One pass over the distance matrix of ``points``: A Y for every label set at once.
 
     Tiles (I, J) with J >= I of A are computed on the fly from the Gram identity on centred
-    float64 points and used twice (A_IJ and A_JI = A_IJ^T), so the pass costs
-    n^2/2 distances plus n^2 sum(g_i) multiply-adds, with O(n sum(g_i) + block^2) memory
-    per worker thread (numpy releases the GIL in the products and the square roots).
+    float64 points and used twice (A_IJ and A_JI = A_IJ^T). The points are taken in the
+    order of their joint group (the tuple of their labels in every set), so the columns of a
+    tile fall into one or a few runs of one group, and A_IJ Y_J is a row sum per run (a
+    matrix-vector product) instead of a product with every label column: the pass costs
+    n^2/2 distances (a small matmul and a square root each) plus about n^2 additions, with
+    O(n G + block^2) memory per worker thread (G joint groups; numpy releases the GIL).
+    The products of each label set are sums of group columns.
     """
     pts = _points(points)
     n = pts.shape[0]
     if block_size < 1 or workers < 1:
         raise ValueError(f"block_size and workers must be >= 1, got {block_size}, {workers}")
     sets = [_labels(lab, n) for lab in label_sets]
-    onehots, counts = [], []
-    for lab in sets:
-        width = int(lab.max()) + 1
-        onehot = np.zeros((n, width))
-        onehot[np.arange(n), lab] = 1.0
-        onehots.append(onehot)
-        counts.append(onehot.sum(axis=0))
-    # A ones column gives A 1 in the same products.
-    y = np.hstack([*onehots, np.ones((n, 1))])
+    if sets:
+        joint, group = np.unique(np.stack(sets, axis=1), axis=0, return_inverse=True)
+        group = group.reshape(-1)
+    else:
+        joint, group = np.zeros((1, 0), dtype=np.int64), np.zeros(n, dtype=np.int64)
+    n_groups = joint.shape[0]
+    # Identical points of one group are one row and column of weight w (their count): their
+    # distances are exact zeros, the others' sums the same.
+    keys, first, inverse, weight = np.unique(
+        np.column_stack([group.astype(np.float64), pts]),
+        axis=0, return_index=True, return_inverse=True, return_counts=True,
+    )  # fmt: skip
+    inverse = inverse.reshape(-1)
+    key_group = keys[:, 0].astype(np.int64)  # sorted: the keys' runs of one group
+    m = keys.shape[0]
 
     # Centring makes |x|^2 small where points are close, so the Gram identity loses little.
     pts = pts - pts.mean(axis=0)
     sq = np.einsum("ij,ij->i", pts, pts)
     # d2 = [x, |x|^2, 1] . [-2y, 1, |y|^2]: one matmul per tile, no elementwise adds.
-    left = np.hstack([pts, sq[:, None], np.ones((n, 1))])
-    right = np.hstack([-2.0 * pts, np.ones((n, 1)), sq[:, None]])
-    tiles = [(i0, j0) for i0 in range(0, n, block_size) for j0 in range(i0, n, block_size)]
+    left = np.hstack([pts, sq[:, None], np.ones((n, 1))])[first]
+    right = np.hstack([-2.0 * pts, np.ones((n, 1)), sq[:, None]])[first]
+    weight = weight.astype(np.float64)
+    runs = [_block_runs(key_group[b0 : b0 + block_size]) for b0 in range(0, m, block_size)]
+    tiles = [(i0, j0) for i0 in range(0, m, block_size) for j0 in range(i0, m, block_size)]
     # BLAS threads only fight over these small products (and stall badly on a busy machine):
     # one thread each, parallelism (if any) over tiles.
     with threadpool_limits(limits=1, user_api="blas"):
         if workers <= 1 or len(tiles) < 2:
-            out = _accumulate_tiles(tiles, left, right, y, block_size)
+            out = _accumulate_tiles(tiles, left, right, weight, runs, block_size, n_groups)
         else:
             chunks = [tiles[w::workers] for w in range(workers)]
             with ThreadPoolExecutor(max_workers=workers) as pool:
                 parts = list(
-                    pool.map(lambda c: _accumulate_tiles(c, left, right, y, block_size), chunks)
+                    pool.map(
+                        lambda c: _accumulate_tiles(
+                            c, left, right, weight, runs, block_size, n_groups
+                        ),
+                        chunks,
+                    )
                 )
             out = np.sum(parts, axis=0)
+    by_group = out.T[inverse]  # back to every point, in the points' order
 
     # sum_ij |x_i - x_j|^2 = 2 n sum_i |x_i|^2 - 2 |sum_i x_i|^2: exact, no pass needed.
     total = pts.sum(axis=0)
     frob_sq = float(2.0 * n * sq.sum() - 2.0 * total @ total)
-    products, start = [], 0
-    for onehot in onehots:
-        products.append(out[:, start : start + onehot.shape[1]])
-        start += onehot.shape[1]
+    products, counts = [], []
+    for s, lab in enumerate(sets):
+        width = int(lab.max()) + 1
+        to_label = np.zeros((n_groups, width))
+        to_label[np.arange(n_groups), joint[:, s]] = 1.0
+        products.append(by_group @ to_label)
+        counts.append(np.bincount(lab, minlength=width).astype(np.float64))
     return DistanceProducts(
         n=n,
         frob_sq=frob_sq,
-        row_sums=out[:, -1].copy(),
+        row_sums=by_group.sum(axis=1),
         products=tuple(products),
         counts=tuple(counts),
     )
+
+
+#: A block's runs of one group: (group, first row, one past the last row), rows relative to
+#: the block's start.
+_Runs = list[tuple[int, int, int]]
+
+
+def _block_runs(groups: np.ndarray) -> _Runs:
+    cuts = np.flatnonzero(np.diff(groups)) + 1
+    starts = np.concatenate([[0], cuts])
+    stops = np.concatenate([cuts, [groups.size]])
+    return [(int(groups[a]), int(a), int(b)) for a, b in zip(starts, stops, strict=True)]
 
 
 def _accumulate_tiles(
     tiles: Sequence[tuple[int, int]],
     left: np.ndarray,
     right: np.ndarray,
-    y: np.ndarray,
+    weight: np.ndarray,
+    runs: Sequence[_Runs],
     block_size: int,
+    n_groups: int,
 ) -> np.ndarray:
-    """Sum of A_IJ Y_J (and A_IJ^T Y_I) over the given upper-triangle tiles of A."""
-    n = y.shape[0]
-    out = np.zeros_like(y)
-    for i0, j0 in tiles:
-        i1, j1 = min(n, i0 + block_size), min(n, j0 + block_size)
-        tile = left[i0:i1] @ right[j0:j1].T
-        np.maximum(tile, 0.0, out=tile)  # rounding can make a tiny d2 negative
-        np.sqrt(tile, out=tile)
-        if i0 == j0:
-            np.fill_diagonal(tile, 0.0)  # exact zeros, not sqrt(rounding)
-        out[i0:i1] += tile @ y[j0:j1]
-        if i0 != j0:
-            out[j0:j1] += (y[i0:i1].T @ tile).T  # A_JI Y_I; this order is faster than tile.T @ y
+    """Sum of A_IJ W Y_J (and A_IJ^T W Y_I) over the given upper-triangle tiles of A, with
+    W the points' weights and Y the indicator of the (sorted) joint groups: weighted row
+    sums of the tile over each run of J's columns, column sums over each run of I's rows
+    (matrix-vector products). Returns (groups x points)."""
+    n = left.shape[0]
+    out = np.zeros((n_groups, n))
+    starts = range(0, n, block_size)
+    lefts = [left[b0 : b0 + block_size] for b0 in starts]
+    rights = [right[b0 : b0 + block_size].T for b0 in starts]
+    # (group, rows of the block, their weights) per run
+    block_runs = [
+        [(g, slice(a, b), weight[b0 + a : b0 + b]) for g, a, b in r]
+        for b0, r in zip(starts, runs, strict=True)
+    ]
+    buffer = np.empty((block_size, block_size))
+    # A negative rounding of a tiny d2 gives NaN in the square root: such a tile (rare, near
+    # coincident points) is redone with the clipping that diagonal tiles always get.
+    with np.errstate(invalid="ignore"):
+        for i0, j0 in tiles:
+            bi, bj = i0 // block_size, j0 // block_size
+            lb, rb = lefts[bi], rights[bj]
+            full = lb.shape[0] == block_size and rb.shape[1] == block_size
+            tile = np.matmul(lb, rb, out=buffer) if full else lb @ rb
+            diagonal = i0 == j0
+            if diagonal:
+                np.maximum(tile, 0.0, out=tile)
+            np.sqrt(tile, out=tile)
+            if diagonal:
+                np.fill_diagonal(tile, 0.0)  # exact zeros, not sqrt(rounding)
+            sums = [(g, tile[:, cols] @ w) for g, cols, w in block_runs[bj]]
+            if not diagonal and any(np.isnan(s).any() for _, s in sums):
+                tile = lb @ rb
+                np.maximum(tile, 0.0, out=tile)
+                np.sqrt(tile, out=tile)
+                sums = [(g, tile[:, cols] @ w) for g, cols, w in block_runs[bj]]
+            i1 = i0 + tile.shape[0]
+            for g, s in sums:
+                out[g, i0:i1] += s
+            if not diagonal:  # A_JI Y_I: column sums over the runs of I
+                j1 = j0 + tile.shape[1]
+                for g, rows, w in block_runs[bi]:
+                    out[g, j0:j1] += w @ tile[rows]
     return out
 
 

@@ -217,7 +217,7 @@ def sweep_disparities(
     timings["transitions_pass"] = time.perf_counter() - start
     if trans_prod.centred_frob_sq <= 0:
         raise ValueError("all transitions are equal: nothing to cluster")
-    trans_curve = [trans_prod.disparity(0, maps[k]) for k in ks]
+    trans_curve = trans_prod.disparities(0, [maps[k] for k in ks])
 
     state_curve: list[float] | None = None
     state_action: float | None = None
@@ -227,7 +227,7 @@ def sweep_disparities(
         state_prod = distance_products(states, label_sets, block_size, workers)
         timings["states_pass"] = time.perf_counter() - start
         if state_prod.centred_frob_sq > 0:
-            state_curve = [state_prod.disparity(0, maps[k]) for k in ks]
+            state_curve = state_prod.disparities(0, [maps[k] for k in ks])
             if action_spread:
                 state_action = state_prod.disparity(1)
 
