@@ -25,9 +25,11 @@ s_b)``), squared distances are summed in dimension order as it does, so both tak
 decisions wherever a decision is not a tie. *Exact* ties (float32 data can hold points at
 exactly equal distances) go to the cluster in the earlier row of fastcluster's table here
 (its last point's index), by its heap order in fastcluster, which mostly agree; either choice
-is a valid Ward hierarchy. Near ties that are not exact (relative gap below
-``TIE``), and merge heights among the top ``TOP_GUARD`` merges within ``TIE`` of each other
-(whose order fixes every cut at k <= ``TOP_GUARD``), make this give up and run fastcluster.
+is a valid Ward hierarchy. A near tie that is not exact (relative gap below ``TIE``) between
+original points (not merged, no copies: their values ``0.5 |x - y|^2`` are the very floats
+fastcluster compares) is decided by the same comparison; any other near tie, and merge
+heights among the top ``TOP_GUARD`` merges within ``TIE`` of each other (whose order fixes
+every cut at k <= ``TOP_GUARD``), make this give up and run fastcluster.
 Below ``FAST_MIN`` points fastcluster is faster and always used.
 """
 
@@ -157,6 +159,10 @@ class _Rounds:
         self.second = np.full(total, np.inf)
         # The _CACHE best candidates of the last search and a lower bound of every cluster
         # that descends from none of them (for _repoint).
+        self.second_id = np.full(total, -1, dtype=np.int64)
+        # Original points (not merged, no copies): their values are fastcluster's floats.
+        self.pristine = np.zeros(total, dtype=bool)
+        self.pristine[:m] = sizes == 1
         self.cand = np.full((total, _CACHE), -1, dtype=np.int64)
         self.cand_bound = np.full(total, np.inf)
         # Exact ties go to the cluster of the smallest priority, fastcluster's row: the last
@@ -180,14 +186,30 @@ class _Rounds:
         assert acc is not None
         return acc * (si * sj / (si + sj))
 
-    def _pick(self, vals: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _pick(
+        self, vals: np.ndarray, ids: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Per row: the id of the smallest value (ties: the smallest priority), that value,
-        and the smallest value among the other clusters."""
+        the smallest value among the other clusters and its id."""
+        rows = np.arange(ids.shape[0])
         b1 = vals.min(axis=1)
         col = np.where(vals == b1[:, None], self.priority[ids], _NONE).argmin(axis=1)
-        first = ids[np.arange(ids.shape[0]), col]
-        b2 = np.where(ids == first[:, None], np.inf, vals).min(axis=1)
-        return first, b1, b2
+        first = ids[rows, col]
+        col2 = np.where(ids == first[:, None], np.inf, vals).argmin(axis=1)
+        return first, b1, vals[rows, col2], ids[rows, col2]
+
+    def _set(
+        self,
+        rows: np.ndarray,
+        picked: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        bound: np.ndarray,
+    ) -> None:
+        """Stores a search: nearest, its value, the second nearest (or the bound of the
+        unseen clusters, below it: no id then)."""
+        first, b1, b2, second_id = picked
+        self.nn[rows], self.best[rows] = first, b1
+        self.second[rows] = np.minimum(b2, bound)
+        self.second_id[rows] = np.where(b2 <= bound, second_id, -1)
 
     # ------------------------------------------------------------------ nearest clusters
 
@@ -240,9 +262,7 @@ class _Rounds:
         every other cluster at least ``bound`` away; keeps the _CACHE best candidates."""
         if rows.size == 0:
             return
-        first, b1, b2 = self._pick(vals, ids)
-        self.nn[rows], self.best[rows] = first, b1
-        self.second[rows] = np.minimum(b2, bound)
+        self._set(rows, self._pick(vals, ids), bound)
         if vals.shape[1] > _CACHE:
             part = np.argpartition(vals, _CACHE, axis=1)
             # the (_CACHE + 1)-th best bounds the candidates not kept
@@ -272,10 +292,15 @@ class _Rounds:
             if a.size == 0:  # the smallest (value, ids) pair is always reciprocal
                 raise NearTie("no reciprocal pair: inconsistent dissimilarities")
             value = self.best[a]
+            both = self.pristine[a] & self.pristine[b]
             for end in (a, b):
                 near = self.second[end] <= value * (1.0 + TIE)
-                # Exact ties (and identical centroids) are broken by the smaller index.
-                if np.any(near & (self.second[end] != value) & (value > 0)):
+                # Exact ties (and identical centroids) go by priority. A near tie between
+                # original points is decided by values computed as fastcluster computes them
+                # (0.5 |x - y|^2, the same floats): by the same comparison.
+                rival = self.second_id[end]
+                same = both & (rival >= 0) & self.pristine[rival] & self.active[rival]
+                if np.any(near & (self.second[end] != value) & (value > 0) & ~same):
                     raise NearTie("candidate merges within the tie tolerance")
             new = np.arange(next_id, next_id + a.size)
             next_id += a.size
@@ -334,10 +359,9 @@ class _Rounds:
         safe = np.where(valid, cand, hit[:, None])
         vals = self._value(hit[:, None], safe)
         vals[~valid | (safe == hit[:, None])] = np.inf
-        first, b1, b2 = self._pick(vals, safe)
+        picked = self._pick(vals, safe)
         bound = self.cand_bound[hit]
-        ok = b1 < bound * (1.0 - TIE)
-        rows = hit[ok]
-        self.nn[rows], self.best[rows] = first[ok], b1[ok]
-        self.second[rows] = np.minimum(b2[ok], bound[ok])
+        ok = picked[1] < bound * (1.0 - TIE)
+        first, b1, b2, rival = picked
+        self._set(hit[ok], (first[ok], b1[ok], b2[ok], rival[ok]), bound[ok])
         return hit[~ok]

@@ -70,17 +70,34 @@ def test_rnn_ward_is_fastclusters_hierarchy(n: int, d: int, dups: int) -> None:
     assert np.array_equal(np.sort(ours[ours[:, 2] > 1e-12, 3]), np.sort(ref[ref[:, 2] > 1e-12, 3]))
 
 
-def test_near_ties_fall_back_to_fastcluster(monkeypatch: pytest.MonkeyPatch) -> None:
-    # Given a point whose two nearest neighbours differ in distance in the 13th digit (not
-    # an exact tie: the two algorithms' roundings could order them differently)
+def test_near_ties_of_merged_clusters_fall_back_to_fastcluster(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # Given a point whose nearest cluster (a pair merged first) and second nearest (a point)
+    # differ in value in the 12th digit: not an exact tie, and not between original points
+    # (the pair's centroid and value are this code's floats, not necessarily fastcluster's)
     x = modes(600, 3, seed=1)
-    x[:3] = [[100.0, 0, 0], [101.0, 0, 0], [100.0, 1.0 + 1e-13, 0]]
+    far = np.array([100.0, 0.0, 0.0])
+    x[0] = far
+    x[1] = far + np.array([1.0, 0.01, 0.0])
+    x[2] = far + np.array([1.0, -0.01, 0.0])
+    x[3] = far - np.array([np.sqrt(4 / 3 * (1 + 1e-12)), 0.0, 0.0])
     with pytest.raises(ward.NearTie):
         ward.rnn_linkage(x)
     # When ward_linkage meets it (the fast path on from 500 points here)
     monkeypatch.setattr(ward, "FAST_MIN", 500)
     # Then it returns fastcluster's own linkage
     assert np.array_equal(ward.ward_linkage(x), fastcluster.linkage_vector(x, method="ward"))
+
+
+def test_near_ties_of_original_points_are_fastclusters_decision() -> None:
+    # Given a point whose two nearest points differ in distance in the 13th digit (the kind
+    # of near tie standardised float32 data hold): both algorithms compare the same floats
+    x = modes(600, 3, seed=1)
+    x[:3] = [[100.0, 0, 0], [101.0, 0, 0], [100.0, 1.0 + 1e-13, 0]]
+    ours = ward.rnn_linkage(x)
+    ref = fastcluster.linkage_vector(x, method="ward")
+    assert all(np.array_equal(cut(ours, 600, k), cut(ref, 600, k)) for k in range(2, 300))
 
 
 def test_dendrogram_uses_the_fast_path_from_fast_min(monkeypatch: pytest.MonkeyPatch) -> None:
