@@ -1,6 +1,6 @@
 """The fast analysis (issue 27) equals straightforward reference computations.
 
-- Ward: ``ilpo.ward.rnn_linkage`` (reciprocal nearest neighbours on a k-d tree) gives
+- Ward: ``ilpo.priors.ward.rnn_linkage`` (reciprocal nearest neighbours on a k-d tree) gives
   fastcluster's hierarchy: the same cuts, heights to rounding; near ties fall back to it.
 - The passes: the grouped, deduplicated tiles of ``distance_products`` equal dense
   ``cdist(...) @ one-hot``; the curves and Table 1 equal ``scipy.spatial.procrustes`` on the
@@ -24,7 +24,7 @@ from scipy.spatial import procrustes
 from scipy.spatial.distance import cdist
 from sklearn.metrics import adjusted_rand_score, calinski_harabasz_score, silhouette_samples
 
-from ilpo import ward
+from ilpo.priors import ward
 from ilpo.data.datasets import Dataset, DatasetMetadata, Transitions
 from ilpo.diagnostics import kcriteria as kc
 from ilpo.diagnostics.procrustes import distance_products, inequality_matrix

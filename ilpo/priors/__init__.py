@@ -1,6 +1,6 @@
 """The ILPO-MP mode prior: agglomerative Ward clustering of transitions Delta = s' - s (Sec. 4.2).
 
-The dendrogram is built once (``ilpo.ward.ward_linkage``: exact Ward by reciprocal nearest
+The dendrogram is built once (``ilpo.priors.ward.ward_linkage``: exact Ward by reciprocal nearest
 neighbours on a k-d tree from 8,192 points on, ``fastcluster.linkage_vector`` below; O(n d)
 memory, no n x n matrix) and then cut at any number of clusters.
 A cut at k undoes the last k - 1 merges, so it has exactly k clusters even when merge heights
@@ -18,7 +18,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from ilpo.ward import ward_linkage
+from ilpo.priors.ward import ward_linkage
 
 
 def as_points(data: np.ndarray, name: str = "data") -> np.ndarray:
