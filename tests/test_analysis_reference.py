@@ -24,12 +24,11 @@ from scipy.spatial import procrustes
 from scipy.spatial.distance import cdist
 from sklearn.metrics import adjusted_rand_score, calinski_harabasz_score, silhouette_samples
 
-from ilpo.priors import ward
 from ilpo.data.datasets import Dataset, DatasetMetadata, Transitions
 from ilpo.diagnostics import kcriteria as kc
 from ilpo.diagnostics.procrustes import distance_products, inequality_matrix
 from ilpo.diagnostics.selection import AnalysisConfig, analyze_dataset, sweep_disparities
-from ilpo.priors import Dendrogram
+from ilpo.priors import Dendrogram, ward
 
 TOL = 1e-12
 
