@@ -36,6 +36,11 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   echo "$want" >"$stamp"
 fi
 
+# The project's own bytecode, written once: an editable install leaves none, and where
+# PYTHONDONTWRITEBYTECODE is set every process (a server, each training worker) would compile
+# ilpo/ and app/ again at import (about 0.6 s of CPU each). compileall skips what is current.
+.venv/bin/python -m compileall -q -j 0 ilpo app
+
 # The dashboard's JS tooling (biome, typescript: pinned in package-lock.json), when node is present.
 if command -v npm >/dev/null 2>&1 && { [ ! -x node_modules/.bin/biome ] || [ ! -x node_modules/.bin/tsc ]; }; then
   npm ci --no-audit --no-fund --loglevel=error

@@ -7,6 +7,9 @@ cd "$(dirname "$0")/.."
 scripts/setup.sh
 scripts/install-browser.sh
 scripts/install-postgres.sh
+# The suite starts some 150 Python processes (servers, workers, CLIs): let them keep the
+# bytecode of what they import (the tests' own modules too) instead of compiling it each time.
+unset PYTHONDONTWRITEBYTECODE
 # Ray and PostgreSQL are installed now: their tests fail, not skip, if either is missing.
 export ILPO_TEST_REQUIRE_SERVICES=1
 # One pytest worker per core, at most 4 (most tests wait on servers, browsers and workers);
