@@ -61,6 +61,19 @@ def test_tsc_type_checks_the_checked_modules() -> None:
     assert done.returncode == 0, f"tsc --noEmit -p .:\n{done.stdout}\n{done.stderr}"
 
 
+def test_every_dashboard_module_is_type_checked() -> None:
+    """tsconfig.json checks only the modules that opt in (`checkJs: false`): each of
+    static/js must start with `// @ts-check`, so a new module cannot slip past tsc."""
+    modules = sorted((REPO / "static" / "js").rglob("*.js"))
+    assert len(modules) > 50  # the glob found the dashboard
+    unchecked = [
+        str(m.relative_to(REPO))
+        for m in modules
+        if m.read_text(encoding="utf-8").splitlines()[:1] != ["// @ts-check"]
+    ]
+    assert not unchecked, f"modules without `// @ts-check` as their first line: {unchecked}"
+
+
 def test_pure_helpers_under_node_test() -> None:
     done = subprocess.run(
         [str(NODE), "--test", "tests/js/"],

@@ -1,3 +1,4 @@
+// @ts-check
 // The run page's charts: what each one selects, how it is styled and what its caption says
 // (the paper figure it mirrors), and `buildCharts()` which puts one card per spec on the page.
 import { COLORS, chartCard, hline, label, SeriesChart } from "./charts.js";
@@ -19,6 +20,50 @@ import {
   userPanelTitle,
 } from "./run-panels-data.js";
 
+/** @typedef {import("./api.js").Run} Run */
+/** @typedef {import("./charts.js").ChartSpec} ChartSpec */
+/** @typedef {import("./charts.js").TraceStyle} TraceStyle */
+/** @typedef {import("./run-panels-data.js").PanelRun} PanelRun */
+/** @typedef {import("./run-state.js").ChartContext} ChartContext */
+/** @typedef {import("./store.js").Added} Added */
+/** @typedef {import("./store.js").SeriesStore} SeriesStore */
+/**
+ * What the run charts draw with: chartContext's fields, merged in by `setContext` (a chart
+ * starts with `{}`, so each may be missing), and the usage chart's measure (run-controls.js).
+ * @typedef {Partial<ChartContext> & { usageKind?: string }} RunChartContext
+ */
+/**
+ * A run chart's spec: a SeriesChart's, its card's title and caption, the paper figure it
+ * mirrors, and (`generic`) whether it is a panel of any keys (genericSpec).
+ * @typedef {object} RunChartSpec
+ * @property {string} id
+ * @property {string} title
+ * @property {string} caption
+ * @property {string} [fig]
+ * @property {string} [figNote]
+ * @property {boolean} [generic]
+ * @property {(key: string, ctx: RunChartContext) => boolean} match
+ * @property {(a: string, b: string) => number} [order]
+ * @property {(key: string, i: number, ctx: RunChartContext) => TraceStyle} [style]
+ * @property {(keys: string[]) => void} [prepare]
+ * @property {boolean} [stack]
+ * @property {boolean} [bands]
+ * @property {boolean} [log]
+ * @property {boolean} [zoom]
+ * @property {string} [yTitle]
+ * @property {string} [xTitle]
+ * @property {(ctx: RunChartContext, keys: string[]) => PlotlyObject} [layout]
+ * @property {(ctx: RunChartContext) => object[]} [shapes]
+ * @property {(ctx: RunChartContext) => object[]} [annotations]
+ * @property {string | ((ctx: RunChartContext) => string)} [emptyText]
+ */
+/**
+ * A run chart: the SeriesChart of a RunChartSpec with its card.
+ * @typedef {import("./charts.js").SeriesChart & { spec: RunChartSpec, card: HTMLElement }} RunChart
+ */
+/** A user's panel: a run chart of the keys the user chose. @typedef {RunChart & { panelKeys: string[] }} UserChart */
+
+/** @type {Record<string, string>} */
 const LOSS_LABELS = {
   "latent/loss_min": "L_min (Eq. 5)",
   "latent/loss_exp": "L_exp (Eq. 6)",
@@ -34,6 +79,7 @@ const LOSS_LABELS = {
   "latent/policy_entropy": "policy entropy (nats)",
 };
 
+/** @type {Record<string, string>} */
 const LOSS_COLORS = {
   "latent/loss_min": "#2563eb",
   "latent/loss_exp": "#f97316",
@@ -49,8 +95,10 @@ const LOSS_COLORS = {
   "latent/policy_entropy": "#2563eb",
 };
 
+/** The latent action of a per-latent key (`latent/usage/3` -> 3). @param {string} key */
 const zOf = (key) => Number(key.split("/").pop());
 
+/** A right axis over the left one. @param {string} title @param {[number, number]} [range] */
 function y2(title, range) {
   return {
     overlaying: "y",
@@ -76,6 +124,7 @@ const SIGNALS_LEGEND = {
   bgcolor: "rgba(0,0,0,0)",
 };
 
+/** @type {Record<string, string>} */
 const SIGNAL_LABELS = {
   "latent/perplexity": "perplexity exp(H)/|Z|",
   "latent/agreement": "choice = L_min winner",
@@ -88,16 +137,24 @@ const SIGNAL_LABELS = {
 
 const DEAD = "latent/dead_latents";
 const SEP = "latent/mode_separation";
+/** @type {Record<string, string>} */
 let signalAxis = {}; // the signals chart's axes of its last draw (signalAxes)
 
 /** The collapse signals' layout (signalAxes): whole-number ticks from 0 for the dead latents,
- * never below 0 for the mode separation (issue 29 item 14). */
+ * never below 0 for the mode separation (issue 29 item 14).
+ * @param {RunChartContext} ctx
+ * @param {string[]} keys
+ * @returns {PlotlyObject}
+ */
 export function signalsLayout(ctx, keys) {
   const axes = signalAxes(keys);
+  /** @type {PlotlyObject} */
   const out = { legend: SIGNALS_LEGEND, yaxis: { rangemode: "tozero" } };
   const right = Object.values(axes).filter((a) => a !== "y");
   if (!axes[DEAD] && !axes[SEP]) return out;
+  /** @param {string} a  an axis ("y", "y2"...) */
   const name = (a) => (a === "y" ? "yaxis" : `yaxis${a.slice(1)}`);
+  /** @param {string} a @param {string} title @param {PlotlyObject} extra */
   const axis = (a, title, extra) =>
     a === "y"
       ? { title, ...extra }
@@ -108,6 +165,7 @@ export function signalsLayout(ctx, keys) {
   return out;
 }
 
+/** @returns {RunChartSpec[]} */
 export function chartSpecs() {
   return [
     {
@@ -347,7 +405,11 @@ export function chartSpecs() {
 }
 
 /** A panel of any keys: a namespace's keys that ILPO's panels do not draw, or the user's own.
- *  Keys far smaller than the others (a learning rate beside a loss) go on the right axis. */
+ *  Keys far smaller than the others (a learning rate beside a loss) go on the right axis.
+ * @param {{ id: string, title: string, caption: string, match: (key: string) => boolean, ns?: string | null, store: SeriesStore }} opts
+ *   `ns`: the namespace the keys' labels leave out (none: the user's panels)
+ * @returns {RunChartSpec}
+ */
 function genericSpec({ id, title, caption, match, ns = null, store }) {
   let right = new Set();
   return {
@@ -390,9 +452,9 @@ export class RunCharts {
   /**
    * Appends the cards to `grid`; the usage chart gets the kind select.
    * @param {HTMLElement} grid
-   * @param {import("./store.js").SeriesStore} store
+   * @param {SeriesStore} store
    * @param {HTMLElement} usageSel
-   * @param {{run?: () => import("./api.js").Run | object, panels?: string[][], onPanels?: (panels: string[][]) => void}} [opts]
+   * @param {{run?: () => Run | PanelRun, panels?: string[][], onPanels?: (panels: string[][]) => void}} [opts]
    *   the run now (which panels lead, whether it is ILPO's), the user's panels (from the URL)
    *   and what to do when they change (write the URL)
    */
@@ -404,7 +466,9 @@ export class RunCharts {
     this.ilpoList = chartSpecs().map((spec) => this._card(spec, spec.id === "usage" ? [usageSel] : []));
     this.list = [...this.ilpoList];
     this.byId = Object.fromEntries(this.list.map((c) => [c.spec.id, c]));
+    /** @type {UserChart[]} the user's panels */
     this.user = [];
+    /** @type {RunChart[]} the namespaces' panels */
     this.ns = [];
     this.userSeq = 0;
     this.order = "";
@@ -417,6 +481,12 @@ export class RunCharts {
     this.arrange();
   }
 
+  /**
+   * A card and its chart for `spec`, appended to the grid.
+   * @param {RunChartSpec} spec
+   * @param {HTMLElement[]} [controls]  in the card's head
+   * @returns {RunChart}
+   */
   _card(spec, controls = []) {
     const { card, plot, empty } = chartCard({
       id: spec.id,
@@ -428,8 +498,8 @@ export class RunCharts {
     });
     if (spec.generic) card.classList.add("chart-card-generic");
     this.grid.append(card);
-    const chart = new SeriesChart(plot, empty, this.store, spec);
-    chart.card = card;
+    // `spec` set again (the same object) types it as the RunChartSpec it is, not a ChartSpec
+    const chart = Object.assign(new SeriesChart(plot, empty, this.store, spec), { spec, card });
     // a chart made after the controls were set draws as the others do
     const first = this.ilpoList?.[0];
     if (first) {
@@ -440,7 +510,9 @@ export class RunCharts {
     return chart;
   }
 
-  /** Whether an ILPO panel draws `key` (under either usage measure of the usage chart). */
+  /** Whether an ILPO panel draws `key` (under either usage measure of the usage chart).
+   * @param {string} key
+   */
   drawnByIlpo(key) {
     return this.ilpoList.some((c) =>
       c.spec.id === "usage"
@@ -454,7 +526,10 @@ export class RunCharts {
     return this.user.map((c) => c.panelKeys);
   }
 
-  /** Adds a panel of `keys` (the user's choice), draws it and reports the panels. */
+  /** Adds a panel of `keys` (the user's choice), draws it and reports the panels.
+   * @param {string[]} keys
+   * @returns {UserChart | null}  its chart (the same keys': that one), null for no keys
+   */
   addUser(keys) {
     const chart = this._addUser(keys);
     if (!chart) return null;
@@ -464,6 +539,7 @@ export class RunCharts {
     return chart;
   }
 
+  /** @param {string[]} keys @returns {UserChart | null} */
   _addUser(keys) {
     keys = [...new Set(keys)].filter(Boolean);
     if (!keys.length) return null;
@@ -483,8 +559,7 @@ export class RunCharts {
       store: this.store,
     });
     spec.order = (a, b) => keys.indexOf(a) - keys.indexOf(b);
-    const chart = this._card(spec, [remove]);
-    chart.panelKeys = keys;
+    const chart = Object.assign(this._card(spec, [remove]), { panelKeys: keys });
     chart.card.dataset.user = "1";
     remove.addEventListener("click", () => this.removeUser(chart));
     this.user.push(chart);
@@ -493,6 +568,7 @@ export class RunCharts {
     return chart;
   }
 
+  /** @param {UserChart} chart */
   removeUser(chart) {
     this.user = this.user.filter((c) => c !== chart);
     // in place: the controls (run-controls.js) hold this very list
@@ -568,7 +644,7 @@ export class RunCharts {
       this.now.hidden = true;
       return;
     }
-    if (this.now.parentElement !== card) card.querySelector(".card-head").after(this.now);
+    if (this.now.parentElement !== card) card.querySelector(".card-head")?.after(this.now);
     this.now.hidden = false;
     this.now.textContent = text;
   }
@@ -579,13 +655,14 @@ export class RunCharts {
     return shown ? shown.el.clientWidth : this.grid.clientWidth / 2;
   }
 
+  /** @param {RunChartContext} ctx  merged into every chart's */
   setContext(ctx) {
     for (const c of this.list) c.ctx = { ...c.ctx, ...ctx };
   }
 
   /**
    * Draws the charts (every one, or those of `ids`) again from the store.
-   * @param {import("./run-state.js").ChartContext} ctx
+   * @param {ChartContext} ctx
    * @param {string[] | null} [ids]
    */
   render(ctx, ids = null) {
@@ -595,7 +672,11 @@ export class RunCharts {
     this.queue.add(ids ? this.list.filter((c) => ids.includes(c.spec.id)) : this.list);
   }
 
-  /** Adds a batch of new points; true when |Z| changed with it and every chart was redrawn. */
+  /** Adds a batch of new points; true when |Z| changed with it and every chart was redrawn.
+   * @param {Added} batch  the points just added to the store
+   * @param {ChartContext} ctx
+   * @returns {boolean}
+   */
   extend(batch, ctx) {
     const zBefore = this.list[0].ctx.Z; // |Z| known only from the usage keys: rescale when it appears
     const made = this.sync(); // a key of a namespace not drawn yet: its panel

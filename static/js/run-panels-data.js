@@ -116,12 +116,14 @@ export function keyLabel(key, ns = namespaceOf(key)) {
 /**
  * The keys to draw on a second (right) axis: those whose largest magnitude is below a
  * hundredth of the panel's largest (a learning rate beside a loss), when some stay left.
- * @param {Record<string, number[]>} values  each key's values
+ * @param {Record<string, (number | null)[]>} values  each key's values (null: not finite, as stored)
  * @returns {Set<string>}
  */
 export function rightAxisKeys(values, ratio = 100) {
+  /** @param {number | null} v @returns {v is number} */
+  const finite = (v) => Number.isFinite(v);
   /** @type {[string, number][]} */
-  const mag = Object.entries(values).map(([k, vs]) => [k, Math.max(0, ...vs.filter(Number.isFinite).map(Math.abs))]);
+  const mag = Object.entries(values).map(([k, vs]) => [k, Math.max(0, ...vs.filter(finite).map(Math.abs))]);
   const top = Math.max(0, ...mag.map(([, m]) => m));
   const small = mag.filter(([, m]) => m > 0 && m * ratio < top).map(([k]) => k);
   return new Set(small.length && small.length < mag.length ? small : []);
