@@ -12,6 +12,7 @@ Also prints, per page and width, how far the page is wider than the window (0: n
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -22,6 +23,8 @@ import httpx
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
+# the tests' Page.shot saves only when asked (the suite does not, by default)
+os.environ["ILPO_TEST_SCREENSHOTS"] = "1"
 
 SWEEP = {
     "env": "CartPole-v1", "methods": ["ilpo", "ilpo-mp"], "experts": ["deterministic"],
