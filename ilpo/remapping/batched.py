@@ -49,6 +49,7 @@ from ilpo.remapping.single import (
     vector_arn,
     window_point,
 )
+from ilpo.training.adam import Adam
 from ilpo.training.callbacks import Callback, TrainingStopped
 from ilpo.training.memory import retain_freed_memory
 from ilpo.training.sinks import MetricsSink, NullSink
@@ -355,7 +356,7 @@ def _explore(
 
 def _arn_update(
     arns: ArnStack,
-    optimizer: torch.optim.Optimizer,
+    optimizer: Adam,
     replay: _Replay,
     rngs: Sequence[np.random.Generator],
     batch_size: int,
@@ -394,7 +395,7 @@ def _remap_group(
     arn_list = _new_arns(run_seeds, obs_dim, n_latents, info.n_actions, config)
     arns = ArnStack(arn_list, device, trainable=True)
     fused = torch.device(device).type in ("cpu", "cuda")  # one kernel over the stacked tensors
-    optimizer = torch.optim.Adam(arns.parameters(), lr=config.lr, fused=fused)
+    optimizer = Adam(arns.parameters(), lr=config.lr, fused=fused)
     rngs = [np.random.default_rng(seed) for seed in run_seeds]
     replay = _Replay(runs, min(config.replay_size, max(config.steps, 1)), obs_dim, device)
 

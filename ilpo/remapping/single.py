@@ -33,6 +33,7 @@ from ilpo.networks.pixel import (
 )
 from ilpo.networks.vector import ActionRemapper, LatentModel
 from ilpo.remapping.evaluate import LatentAgent, obs_tensor, run_episodes
+from ilpo.training.adam import Adam
 from ilpo.training.callbacks import Callback, check_step
 from ilpo.training.sinks import MetricsSink
 
@@ -129,7 +130,7 @@ def remap_actions(
         arn = PixelActionRemapper(info.obs_shape, model.n_latents, info.n_actions)
     else:
         arn = vector_arn(obs_dim, model.n_latents, info.n_actions, config)
-    optimizer = torch.optim.Adam(arn.parameters(), lr=config.lr)
+    optimizer = Adam(arn.parameters(), lr=config.lr)
     agent = LatentAgent(model, arn)
     rng = np.random.default_rng(seed)
 

@@ -53,6 +53,7 @@ from ilpo.losses import (
 )
 from ilpo.networks.stacked import StackedWeights, member_state, stack_parameters
 from ilpo.networks.vector import NGF, LatentModel, seeded_latent_model
+from ilpo.training.adam import Adam
 from ilpo.training.callbacks import Callback, stop_message
 from ilpo.training.memory import retain_freed_memory
 from ilpo.training.single import (
@@ -269,9 +270,9 @@ def _check(ensemble: LatentEnsemble, *sequences: Sequence[object]) -> None:
             raise ValueError(f"expected one entry per member ({ensemble.size}), got {len(seq)}")
 
 
-def _adam(ensemble: LatentEnsemble, lr: float, beta1: float) -> torch.optim.Adam:
+def _adam(ensemble: LatentEnsemble, lr: float, beta1: float) -> Adam:
     # One fused Adam over the stacked tensors: its moments are per element, so per seed.
-    return torch.optim.Adam(ensemble.parameters(), lr=lr, betas=(beta1, 0.999), fused=True)
+    return Adam(ensemble.parameters(), lr=lr, betas=(beta1, 0.999), fused=True)
 
 
 def _not_run(ensemble: LatentEnsemble) -> list[PhaseOutcome]:

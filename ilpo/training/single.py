@@ -30,6 +30,7 @@ from ilpo.diagnostics.signals import LatentWindow
 from ilpo.losses import guidance_weight, latent_losses, pretrain_loss
 from ilpo.networks.pixel import PixelBatches, PixelLatentModel
 from ilpo.networks.vector import LatentModel
+from ilpo.training.adam import Adam
 from ilpo.training.callbacks import Callback, TrainingStopped, check_step
 from ilpo.training.sinks import MetricsSink
 
@@ -99,9 +100,9 @@ def steps_per_epoch(n: int, batch_size: int) -> int:
     return math.ceil(n / batch_size)
 
 
-def adam(model: torch.nn.Module, lr: float, beta1: float) -> torch.optim.Adam:
+def adam(model: torch.nn.Module, lr: float, beta1: float) -> Adam:
     # fused: one kernel for all parameters instead of a few ops per tensor (same arithmetic)
-    return torch.optim.Adam(model.parameters(), lr=lr, betas=(beta1, 0.999), fused=True)
+    return Adam(model.parameters(), lr=lr, betas=(beta1, 0.999), fused=True)
 
 
 class CollapseStop(TrainingStopped):
