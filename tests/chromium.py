@@ -107,3 +107,28 @@ return {
   api_read_twice: [...new Set(reads.filter((n, i) => reads.indexOf(n) !== i))],
 };
 """
+
+
+def goto(page: Any, hash_: str, ready: str, timeout: float = 20) -> None:
+    """The router's page change to ``hash_`` in the same document (what a click on a link
+    does), then a wait for ``ready`` on the new page: no fresh document, so every module and
+    plotly.js are not parsed again. Elements matching ``ready`` before the change are marked,
+    so an old page's match does not count; a test run alone (no studio page of this server
+    open yet) gets a fresh document. ``page`` is a test_browser.Page."""
+    here = "return location.origin === arguments[0] && !!window.__studio?.router"
+    if not page.js(here, page.url.rstrip("/")):
+        page.d.get(f"{page.url}/{hash_}")
+    else:
+        page.js(
+            "for (const e of document.querySelectorAll(arguments[1])) e.__stale = true;"
+            " window.__studio.router.go(arguments[0]);",
+            hash_,
+            ready,
+        )
+    page.wait(
+        lambda: page.js(
+            "const e = document.querySelector(arguments[0]); return !!e && !e.__stale", ready
+        ),
+        timeout,
+        f"{ready} on {hash_}",
+    )

@@ -20,7 +20,7 @@ from typing import Any
 
 import httpx
 import pytest
-from chromium import DRAW_TIMES, LOAD_FIGURES
+from chromium import DRAW_TIMES, LOAD_FIGURES, goto
 from test_browser import HEIGHT, SHOTS, TINY, WIDTH, Page, _serve
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(420)]
@@ -216,7 +216,9 @@ def page(studio: dict[str, Any], browser: Any) -> Iterator[Page]:
 
 
 def _open(p: Page, hash_: str, ready: str, timeout: float = 20) -> None:
-    """A fresh document at hash_ (a hash change alone would keep the old page's state)."""
+    """A fresh document at hash_, where the test needs one (a script installed for new
+    documents, what a load reads, a clean page's timers); elsewhere tests change page by the
+    router (``goto``), as a user's click does, without parsing every module again."""
     p.d.get("about:blank")
     p.d.get(f"{p.url}/{hash_}")
     p.wait(lambda: p.js(f"return !!document.querySelector({json.dumps(ready)})"), timeout, ready)
@@ -315,11 +317,11 @@ def test_random_level_run_is_never_green(page: Page, studio: dict[str, Any]) -> 
     """Item 3: return -500 on Acrobot is a failed imitation, whatever the latent phase did."""
     p = page
     rid = studio["ids"]["acrobot"]
-    _open(p, f"#/runs/{rid}", ".verdict-head")
+    goto(p, f"#/runs/{rid}", ".verdict-head")
     p.wait(lambda: p.row_text(".verdict-head").startswith("Imitation failed"), 10, "the verdict")
     assert p.js("return document.querySelector('.verdict').dataset.verdict") == "bad"
     assert "did not collapse" in p.row_text(".verdict-text")
-    _open(p, "#/runs", f'tr[data-run-id="{rid}"]')
+    goto(p, "#/runs", f'tr[data-run-id="{rid}"]')
     cell = f'tr[data-run-id="{rid}"] td[data-col="collapse"] .flag'
     assert "flag-ok" not in p.find(cell).get_attribute("class")
     assert "flag-bad" in p.find(
@@ -332,7 +334,7 @@ def test_run_header_clock_smoothing_toasts_and_compare(page: Page, studio: dict[
     in the URL, collapse toasts replace each other, Compare opens the picker with this run."""
     p = page
     rid = studio["ids"]["a"]
-    _open(p, f"#/runs/{rid}", ".created-ago")
+    goto(p, f"#/runs/{rid}", ".created-ago")
     # the page's own copy of the run, 10 min older: only a ticking clock shows "10 min ago"
     # (a re-render from the server's copy would show the real age)
     p.wait(
@@ -488,7 +490,7 @@ def test_form_shows_every_error_at_once(page: Page, studio: dict[str, Any]) -> N
     p = page
     api = studio["api"]
     before = api.get("/api/runs").json()["total"]
-    _open(p, "#/new", "#run-form [data-field='remap.steps']")
+    goto(p, "#/new", "#run-form [data-field='remap.steps']")
     p.set_input("f-seed", "x")
     p.select("f-latents-mode", "custom")
     p.set_input("f-latents-n", "1")
@@ -513,7 +515,7 @@ def test_compare_one_env_per_axis_seeds_diff_smoothing_x_export(
     p = page
     ids = studio["ids"]
     wanted = [ids["a"], ids["b"], ids["c"], ids["mc"]]
-    _open(p, f"#/compare?ids={','.join(map(str, wanted))}", ".compare-env")
+    goto(p, f"#/compare?ids={','.join(map(str, wanted))}", ".compare-env")
     p.wait(lambda: len(p.finds(".compare-env")) == 2, 15, "one section per environment")
     envs = p.js("return [...document.querySelectorAll('.compare-env')].map(e => e.dataset.env)")
     assert envs == ["CartPole-v1", "MountainCar-v0"], envs
@@ -582,7 +584,7 @@ def test_analysis_lane_form_link_and_table1_reasons(page: Page, studio: dict[str
         job = api.post(
             "/api/analyses", json={"recording": {"env": "CartPole-v1", "size": 600}}
         ).json()
-        _open(p, f"#/analyses/{job['id']}", ".analysis-page")
+        goto(p, f"#/analyses/{job['id']}", ".analysis-page")
         seen_running_while_queued = False
         ran_beside_queued_run = False
         deadline = time.monotonic() + 120
@@ -635,7 +637,7 @@ def test_phone_width_contrast(page: Page, studio: dict[str, Any]) -> None:
             ("#/new", "#run-form"),
             ("#/datasets", ".datasets-table"),
         ]:
-            _open(p, hash_, ready)
+            goto(p, hash_, ready)
             time.sleep(0.4)
             width = p.js("return [document.documentElement.scrollWidth, window.innerWidth]")
             assert width[0] <= width[1] + 1, (
@@ -657,7 +659,7 @@ def test_phone_width_contrast(page: Page, studio: dict[str, Any]) -> None:
         )
     finally:
         p.d.set_window_size(WIDTH, HEIGHT)
-    _open(p, "#/runs", "tbody tr[data-run-id]")
+    goto(p, "#/runs", "tbody tr[data-run-id]")
     ratios = p.js("""
         const lum = (c) => { const [r, g, b] = c.match(/\\d+/g).slice(0, 3).map(Number).map(v => {
             v /= 255; return v <= 0.03928 ? v / 12.92 : ((v + 0.055) / 1.055) ** 2.4; });
