@@ -25,6 +25,7 @@ from typing import Any
 
 import httpx
 import pytest
+from chromium import goto
 from test_browser import Page, _serve
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
@@ -139,16 +140,12 @@ def test_a_collapsed_run_offers_no_collapse_notification(
         stop,
         events=[{"kind": "collapse", "message": "mode collapse at step 60: flagged signals"}],
     )
-    p.d.get("about:blank")
-    p.d.get(f"{server}/#/runs/{healthy}")
-    p.wait(lambda: p.finds(".run-page"), 30, "the run page")
+    goto(p, f"#/runs/{healthy}", ".run-page", 30)
     # headless Chromium has the Notification API with the permission still to be asked
     permission = p.js("return window.Notification ? Notification.permission : 'none'")
     if permission == "default":
         p.wait(lambda: p.finds("[data-action='notify-permission']"), 10, "Notify me (healthy)")
-    p.d.get("about:blank")
-    p.d.get(f"{server}/#/runs/{collapsed}")
-    p.wait(lambda: p.finds(".collapse-alert:not([hidden])"), 30, "the collapse alert")
+    goto(p, f"#/runs/{collapsed}", ".collapse-alert:not([hidden])", 30)
     text = p.find(".collapse-alert").text
     assert text.startswith("Mode collapse at step 60"), text
     assert "mode collapse mode collapse" not in text.lower()
@@ -184,15 +181,13 @@ def test_pages_fit_the_screen_at_390_and_1400_px(server: str, browser: Any) -> N
         for i in range(3):
             _external(server, f"a-fairly-long-run-name-{i}", stop)
         browser.set_window_size(390, 900)
-        p.d.get("about:blank")
-        p.d.get(f"{server}/#/paper")
+        goto(p, "#/paper", ".page.paper", 30)
         _studio_page(p, "paper")
         time.sleep(1)
         wide = p.js("return document.documentElement.scrollWidth - window.innerWidth")
         assert wide <= 0, f"the Paper page is {wide} px wider than a 390 px screen"
         browser.set_window_size(1400, 900)
-        p.d.get("about:blank")
-        p.d.get(f"{server}/#/runs")
+        goto(p, "#/runs", ".runs-table", 30)
         p.wait(lambda: len(p.finds(".runs-table tbody tr")) >= 3, 30, "the runs table")
         hidden = p.js("""
             const t = document.querySelector('.runs-table');
@@ -213,8 +208,7 @@ def test_sweep_page_states_its_budgets(server: str, browser: Any) -> None:
             "run": {"dataset_size": 300, "latent": {"epochs": 2}}}  # fmt: skip
     sweep = httpx.post(f"{server}/api/sweeps", json=body, timeout=30).json()
     p = Page(browser, server)
-    p.d.get("about:blank")
-    p.d.get(f"{server}/#/sweeps/{sweep['id']}")
+    goto(p, f"#/sweeps/{sweep['id']}", "[data-budgets]", 30)
     _studio_page(p, "sweep")
     p.wait(lambda: "latent learning 2 epochs" in p.row_text("[data-budgets]"), 30, "budgets")
     text = p.row_text("[data-budgets]")
@@ -226,8 +220,7 @@ def test_sweep_page_states_its_budgets(server: str, browser: Any) -> None:
 def test_sweep_form_counts_runs_shows_defaults_and_asks_first(server: str, browser: Any) -> None:
     # issue 29 (8): the defaults queued 48 paper-budget runs in one click, budgets blank
     p = Page(browser, server)
-    p.d.get("about:blank")
-    p.d.get(f"{server}/#/sweeps/new")
+    goto(p, "#/sweeps/new", "#sw-run-count", 30)
     _studio_page(p, "new-sweep")
     p.wait(lambda: p.row_text("#sw-run-count") == "48 runs", 20, "the run count")
     assert p.js("return document.querySelector('#sw-latent-epochs').placeholder") == "default 50"
@@ -276,8 +269,7 @@ def test_run_page_draws_external_metrics_and_keeps_added_panels(server: str, bro
         {"name": "own-script", "env": "CartPole-v1", "method": "ppo", "config": {}},
         {"points": points},
     )
-    p.d.get("about:blank")
-    p.d.get(f"{server}/#/runs/{rid}")
+    goto(p, f"#/runs/{rid}", ".run-page", 30)
     p.wait(lambda: p.points("ns-train") >= 20, 30, "the train/ panel drawn")
     assert p.js("return document.querySelector('#plot-ns-train').data.map(t => t.name)") == [
         "loss", "lr"]  # fmt: skip
@@ -379,8 +371,7 @@ def test_forms_estimate_the_cost_live_and_ask_above_the_threshold(
     # worker-hours from measured throughput), and a confirmation above a threshold
     p = Page(browser, server)
     runs_before = httpx.get(f"{server}/api/runs", timeout=30).json()["total"]
-    p.d.get("about:blank")
-    p.d.get(f"{server}/#/new")
+    goto(p, "#/new", "#run-estimate", 30)
     _studio_page(p, "new")
     line = "#run-estimate .estimate-line"
     p.wait(lambda: p.row_text(line).startswith("Estimate: 1 run: about "), 20, "the estimate")
@@ -407,8 +398,7 @@ def test_forms_estimate_the_cost_live_and_ask_above_the_threshold(
     time.sleep(0.5)
     assert httpx.get(f"{server}/api/runs", timeout=30).json()["total"] == runs_before
     # the sweep form: its default is 48 paper-budget runs in 4 groups, hours of a worker
-    p.d.get("about:blank")
-    p.d.get(f"{server}/#/sweeps/new")
+    goto(p, "#/sweeps/new", "#sw-estimate", 30)
     _studio_page(p, "new-sweep")
     sweep_line = "#sw-estimate .estimate-line"
     p.wait(lambda: p.row_text(sweep_line).startswith("Estimate: 48 runs in 4 groups: about "),
@@ -451,8 +441,7 @@ def test_compare_groups_like_for_like_by_default(server: str, browser: Any) -> N
         _finished(server, "like-z", {**base, "latents": 4}, 100),
     ]
     p = Page(browser, server)
-    p.d.get("about:blank")
-    p.d.get(f"{server}/#/compare?ids={','.join(map(str, ids))}")
+    goto(p, f"#/compare?ids={','.join(map(str, ids))}", ".compare-envs", 30)
     _studio_page(p, "compare")
     groups = "return window.__studio.page.view?.envs[0].groups.map(g => [g.members.map(r => r.id), g.mixed.length, g.mean && g.mean.steps.at(-1)])"  # noqa: E501
     p.wait(lambda: p.js(groups) and len(p.js(groups)) == 3, 20, "the groups")
