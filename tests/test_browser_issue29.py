@@ -224,13 +224,24 @@ def test_sweep_form_counts_runs_shows_defaults_and_asks_first(server: str, brows
     _studio_page(p, "new-sweep")
     p.wait(lambda: p.row_text("#sw-run-count") == "48 runs", 20, "the run count")
     assert p.js("return document.querySelector('#sw-latent-epochs').placeholder") == "default 50"
+    # issue 29 (Also build): the sweep's cost estimate, 48 paper-budget runs in 4 groups,
+    # hours of a worker (checked here, on the one load of this form)
+    sweep_line = "#sw-estimate .estimate-line"
+    p.wait(lambda: p.row_text(sweep_line).startswith("Estimate: 48 runs in 4 groups: about "),
+           20, "the sweep's estimate")  # fmt: skip
+    assert "on 2 workers" in p.row_text(sweep_line)
     before = httpx.get(f"{server}/api/sweeps", timeout=30).json()["total"]
     p.js("window.__asked = []; window.confirm = (m) => { window.__asked.push(m); return false; }")
     p.click("#sw-submit")
     p.wait(lambda: p.js("return window.__asked.length"), 10, "the confirmation")
-    assert p.js("return window.__asked[0]").startswith("This sweep queues 48 runs")
+    asked = p.js("return window.__asked[0]")
+    assert asked.startswith("This sweep queues 48 runs (") and "worker-hours" in asked, asked
     time.sleep(1)
     assert httpx.get(f"{server}/api/sweeps", timeout=30).json()["total"] == before
+    p.set_input("sw-seeds", "2")
+    p.wait(lambda: p.row_text(sweep_line).startswith("Estimate: 8 runs in 4 groups"), 10,
+           "the estimate follows the sweep form")  # fmt: skip
+    assert p.row_text("#sw-run-count") == "8 runs"
     p.set_input("sw-seeds", "1")
     p.wait(lambda: p.row_text("#sw-run-count") == "4 runs", 10, "the count follows the form")
 
@@ -368,7 +379,8 @@ def test_forms_estimate_the_cost_live_and_ask_above_the_threshold(
     server: str, browser: Any
 ) -> None:
     # issue 29 (Also build): a cost estimate before a run or sweep starts (members,
-    # worker-hours from measured throughput), and a confirmation above a threshold
+    # worker-hours from measured throughput), and a confirmation above a threshold; the sweep
+    # form's are checked in test_sweep_form_counts_runs_shows_defaults_and_asks_first
     p = Page(browser, server)
     runs_before = httpx.get(f"{server}/api/runs", timeout=30).json()["total"]
     goto(p, "#/new", "#run-estimate", 30)
@@ -397,21 +409,6 @@ def test_forms_estimate_the_cost_live_and_ask_above_the_threshold(
     assert asked.startswith("This starts 1 run: about ") and "worker-hours" in asked, asked
     time.sleep(0.5)
     assert httpx.get(f"{server}/api/runs", timeout=30).json()["total"] == runs_before
-    # the sweep form: its default is 48 paper-budget runs in 4 groups, hours of a worker
-    goto(p, "#/sweeps/new", "#sw-estimate", 30)
-    _studio_page(p, "new-sweep")
-    sweep_line = "#sw-estimate .estimate-line"
-    p.wait(lambda: p.row_text(sweep_line).startswith("Estimate: 48 runs in 4 groups: about "),
-           20, "the sweep's estimate")  # fmt: skip
-    assert "on 2 workers" in p.row_text(sweep_line)
-    p.js("window.__asked = []; window.confirm = (m) => { window.__asked.push(m); return false; }")
-    p.click("#sw-submit")
-    p.wait(lambda: p.js("return window.__asked.length"), 10, "the sweep's confirmation")
-    asked = p.js("return window.__asked[0]")
-    assert asked.startswith("This sweep queues 48 runs (") and "worker-hours" in asked, asked
-    p.set_input("sw-seeds", "2")
-    p.wait(lambda: p.row_text(sweep_line).startswith("Estimate: 8 runs in 4 groups"), 10,
-           "the estimate follows the sweep form")  # fmt: skip
 
 
 def _finished(url: str, name: str, config: dict[str, Any], last: int) -> int:
