@@ -22,6 +22,15 @@ from ilpo.testing import TINY_BUDGETS, TINY_PIXEL_BUDGETS
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
+# The tiny pixel run, less its evaluation at the end of the remapping budget: a greedy episode
+# of pixel Pong costs as much as the rest of the run, and this test reads the predicted frames,
+# not the return curve (step 0's evaluation and the final episode still run).
+PIXEL_RUN = {
+    **TINY_PIXEL_BUDGETS,
+    "method": "ilpo",
+    "remap": {**TINY_PIXEL_BUDGETS["remap"], "eval_every": 1000},
+}
+
 
 @pytest.fixture(scope="module")
 def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path, int]]:
@@ -53,7 +62,7 @@ def test_pixel_run_page_shows_predicted_frames_per_latent(
     )
     assert bad.status_code == 422 and "not images" in bad.text, bad.text
 
-    resp = httpx.post(f"{url}/api/runs", json={**TINY_PIXEL_BUDGETS, "method": "ilpo"}, timeout=30)
+    resp = httpx.post(f"{url}/api/runs", json=PIXEL_RUN, timeout=30)
     assert resp.status_code in (200, 201), resp.text
     run_id = resp.json()["id"]
     deadline = time.monotonic() + 180
