@@ -490,11 +490,11 @@ def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: An
     assert f"k = {chosen}" in start.text
     p.shot("06-analysis")
 
-    analysis_hash = p.hash()
     dataset_path = p.js("return window.__studio.page.datasetPath")
     assert dataset_path and dataset_path.endswith(".npz"), dataset_path
 
     # the button opens the New-run form, prefilled (nothing starts before "Start run")
+    runs_before = api.get("/api/runs").json()["total"]
     p.click('[data-action="start-ilpo-mp"]')
     p.wait(lambda: p.hash().startswith("#/new") and p.finds("#f-latents-n"), 10, "the form")
     p.wait(
@@ -505,20 +505,10 @@ def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: An
     assert p.js("return document.querySelector('input[name=method]:checked').value") == "ilpo-mp"
     source = p.js("return document.querySelector('input[name=dataset-source]:checked').value")
     assert source == "file" and p.by_id("f-dataset").get_attribute("value") == dataset_path
+    assert api.get("/api/runs").json()["total"] == runs_before
 
-    # the button opens the same filled form; Start run there starts ILPO-MP with |Z| = k on
-    # the analysed data (then cancelled here)
-    browser.get(f"{server}/{analysis_hash}")
-    p.click('[data-action="start-ilpo-mp"]')
-    p.wait(
-        lambda: (
-            p.hash().startswith("#/new")
-            and p.finds("#f-latents-n")
-            and p.by_id("f-latents-n").get_attribute("value") == str(chosen)
-        ),
-        10,
-        "the form from the button",
-    )
+    # Start run in that form (no second load of the analysis page to open it again) starts
+    # ILPO-MP with |Z| = k on the analysed data (then cancelled here)
     p.click('[data-action="submit-run"]')
     started = p.wait(lambda: re.fullmatch(r"#/runs/(\d+)", p.hash()), 15, "the started run")
     mp_run = api.get(f"/api/runs/{started.group(1)}").json()
@@ -533,7 +523,7 @@ def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: An
         return status == "succeeded"
 
     p.wait(second_done, 90, f"run {second} to succeed")
-    browser.get(f"{server}/#/runs")
+    p.click('.mainnav a[data-nav="runs"]')  # the app's own route: no page load
     for rid in (run_id, second):
         # one atomic script: the table re-renders rows as statuses and progress arrive
         p.wait(
