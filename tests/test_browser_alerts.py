@@ -95,15 +95,9 @@ def test_collapse_alert_notification_mode_prior_form_and_stop(
 ) -> None:
     p = Page(browser, server)
     api = httpx.Client(base_url=server, timeout=10)
-    # the dataset's analysis: its cluster-count selection gives k for the mode prior
+    # the dataset's analysis: its cluster-count selection gives k for the mode prior. It
+    # computes (in the analyses' own lane) while the run's worker starts and the page opens.
     analysis = api.post("/api/analyses", json={"recording": RECORDING}).json()
-    p.wait(
-        lambda: api.get(f"/api/analyses/{analysis['id']}").json()["status"] == "succeeded",
-        180,
-        "the dataset analysis",
-        interval=0.5,
-    )
-    k = api.get(f"/api/analyses/{analysis['id']}").json()["summary"]["selection"]["chosen_k"]
 
     spy = p.d.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": NOTIFICATION_SPY})
     run = api.post("/api/runs", json=RUN).json()
@@ -118,6 +112,14 @@ def test_collapse_alert_notification_mode_prior_form_and_stop(
     p.wait(lambda: p.finds(".conn[data-conn=live]"), 20, "the run's stream connected")
     p.wait(lambda: p.js("return document.querySelector('pre.log').textContent"), 20, "the log")
     assert api.get(f"/api/runs/{run['id']}").json()["status"] in ("queued", "running")
+    # the page reads the analyses when the alert shows: this one is done before the run starts
+    p.wait(
+        lambda: api.get(f"/api/analyses/{analysis['id']}").json()["status"] == "succeeded",
+        180,
+        "the dataset analysis",
+        interval=0.2,
+    )
+    k = api.get(f"/api/analyses/{analysis['id']}").json()["summary"]["selection"]["chosen_k"]
     gate.touch()
     # the run's collapse event, stored by the server (and sent on the stream the page holds)
     event = collapse_event(api, run["id"], 180)
