@@ -1,10 +1,11 @@
 """The seed-level results of a sweep in a real headless Chromium against a real ``ilpo serve``.
 
-A CartPole sweep of two groups (ILPO and ILPO-MP, deterministic expert, two seeds each; ILPO-MP
-pre-trains, so its group finishes later): while ILPO-MP still trains, the per-seed strip plot
-and the performance profiles already show ILPO's two seeds; when the sweep is done they show
-all four, the IQM table its intervals and the probability-of-improvement matrix its cells, as
-``GET /api/sweeps/{id}`` computes them. Compare, opened from the sweep, draws the same seeds.
+A CartPole sweep of two groups (ILPO and ILPO-MP, deterministic expert, two seeds each; one
+worker, so the ILPO group trains first and ILPO-MP's after it): while ILPO-MP still trains, the
+per-seed strip plot and the performance profiles already show ILPO's two seeds; when the sweep
+is done they show all four, the IQM table its intervals and the probability-of-improvement
+matrix its cells, as ``GET /api/sweeps/{id}`` computes them. Compare, opened from the sweep,
+draws the same seeds.
 """
 
 from __future__ import annotations
@@ -26,13 +27,15 @@ SWEEP = {
     "experts": ["deterministic"],
     "seeds": 2,
     "remaps": 1,
-    # ILPO does not pre-train: the ILPO-MP group's 40 pre-training epochs keep it training
-    # after the ILPO group has finished
+    # One worker trains the groups in turn (the server fixture), so the ILPO-MP group's whole
+    # run (its worker's start included) is the time the first group's seeds show alone: no
+    # long pre-training needed for it. The strip plot and the statistics read final returns,
+    # not the eval curve: one evaluation mid-budget.
     "run": {
         "dataset_size": 600,
-        "pretrain": {"epochs": 40},
+        "pretrain": {"epochs": 2},
         "latent": {"epochs": 4},
-        "remap": {"steps": 120, "eval_every": 30, "final_episodes": 1},
+        "remap": {"steps": 120, "eval_every": 60, "final_episodes": 1},
         "log_every": 5,
     },
 }
@@ -95,9 +98,10 @@ def test_strip_plot_and_profile_gain_seeds_live(server: str, browser: Any) -> No
     assert ilpo["returns"]["iqm"]["ci95"] is not None
     (pair,) = api["comparisons"]
     assert (pair["a"], pair["b"]) == ("ilpo-deterministic", "ilpo-mp-deterministic")
-    cell = p.find("[data-poi='ilpo-deterministic|ilpo-mp-deterministic']").text
+    # read in one script each: the matrix re-renders as the sweep's last updates arrive
+    cell = p.row_text("[data-poi='ilpo-deterministic|ilpo-mp-deterministic']")
     assert cell.startswith(f"{pair['improvement']['value']:.2f}")
-    mirror = p.find("[data-poi='ilpo-mp-deterministic|ilpo-deterministic']").text
+    mirror = p.row_text("[data-poi='ilpo-mp-deterministic|ilpo-deterministic']")
     assert mirror.startswith(f"{1 - pair['improvement']['value']:.2f}")
     row = p.row_text(".seed-stats-table [data-group='ilpo-deterministic']")
     assert row.count("[") == 3, row  # mean, IQM and normalized IQM, each with its interval
