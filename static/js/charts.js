@@ -10,6 +10,7 @@
 // REPRODUCTION.md draw each method in the same colour as these charts.
 import SHARED_COLORS from "./colors.json" with { type: "json" };
 import { debounce, figLink, h } from "./dom.js";
+import { countTickStep } from "./format.js";
 import { ema } from "./series.js";
 import { plotExtend, plotPurge, plotReact } from "./plots.js";
 
@@ -204,7 +205,7 @@ export function label(x, y, text, color, opts = {}) {
 export function uniqueLatentsLayout(maxZ, yTitle) {
   return baseLayout({
     xaxis: { title: "latent learning step" },
-    yaxis: { title: yTitle, range: [0, maxZ + 0.6], dtick: 1 },
+    yaxis: { title: yTitle, range: [0, maxZ + 0.6], dtick: countTickStep(maxZ) },
     hovermode: "closest",
     shapes: [hline(1, "#dc2626", "dash", 2)],
     annotations: [label(1, 1, "collapse line", "#b91c1c")],

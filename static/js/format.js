@@ -252,3 +252,11 @@ export function connText(state, info) {
   if (state === "connecting") return "connecting…";
   return state;
 }
+
+/** The step of whole-number ticks for a count up to maxZ, about 5 of them or fewer (a |Z| of
+ * 20 with a tick per latent stacked its labels into one smear on the sweep page).
+ * @param {number} maxZ
+ */
+export function countTickStep(maxZ) {
+  return Math.max(1, Math.ceil(maxZ / 5));
+}

@@ -4,7 +4,7 @@
 import { COLORS, chartCard, hline, label, SeriesChart } from "./charts.js";
 import { h } from "./dom.js";
 import { DrawQueue } from "./draw-queue.js";
-import { fmtReturn } from "./format.js";
+import { countTickStep, fmtReturn } from "./format.js";
 import {
   chartOrder,
   countAxis,
@@ -181,7 +181,11 @@ export function chartSpecs() {
       yTitle: "unique z per batch",
       xTitle: "latent learning step",
       layout: (ctx) => ({
-        yaxis: { range: [0, (ctx.Z || 2) + 0.6], dtick: 1, rangemode: "tozero" },
+        yaxis: {
+          range: [0, (ctx.Z || 2) + 0.6],
+          dtick: countTickStep(ctx.Z || 2),
+          rangemode: "tozero",
+        },
         showlegend: false,
       }),
       shapes: (ctx) => [

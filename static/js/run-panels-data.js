@@ -9,7 +9,7 @@
 //   learning's diagnostics lead again once it starts.
 // - An external run that is not ILPO shows no ILPO placeholders and no phase checklist, and
 //   an external ILPO run ticks only the phases it reported.
-import { PHASE_LABEL, PHASES, TERMINAL, fmtNum } from "./format.js";
+import { countTickStep, PHASE_LABEL, PHASES, TERMINAL, fmtNum } from "./format.js";
 
 /** @typedef {import("./outcome.js").RunLike} RunLike */
 /** @typedef {RunLike & { external?: boolean, started_at?: number | null }} PanelRun */
@@ -327,7 +327,7 @@ function naturalOrder(a, b) {
 export function countAxis(Z) {
   const base = { rangemode: "nonnegative", tickmode: "linear", tick0: 0, tickformat: "d" };
   if (typeof Z !== "number" || !Number.isInteger(Z) || Z < 1) return { ...base, dtick: 1 };
-  return { ...base, range: [0, Z + 0.3], dtick: Math.max(1, Math.ceil(Z / 5)) };
+  return { ...base, range: [0, Z + 0.3], dtick: countTickStep(Z) };
 }
 
 /** The picker's keys grouped by namespace (ILPO's in phase order first, then by name).

@@ -19,7 +19,7 @@ import {
   reducedBudgets,
   seedsOf,
 } from "../../static/js/compare-data.js";
-import { fmtAgo, fmtElapsed, progressLabel, STATUS_TEXT, toCSV } from "../../static/js/format.js";
+import { countTickStep, fmtAgo, fmtElapsed, progressLabel, STATUS_TEXT, toCSV } from "../../static/js/format.js";
 import { collapseState, latentsOf, outcomeOf, runVerdict, scoreOf } from "../../static/js/outcome.js";
 import { aggregate, ema, pointsFor } from "../../static/js/series.js";
 
@@ -228,4 +228,14 @@ test("runVerdict: a live collapse under the red alert is not a second red box (i
   const under = runVerdict(run, { flagged: true, alerted: true });
   assert.notEqual(under.level, "bad");
   assert.doesNotMatch(under.head, /mode collapse/i);
+});
+
+test("unique-latent and count axes tick whole numbers, a handful of them for a large |Z|", () => {
+  assert.equal(countTickStep(2), 1);
+  assert.equal(countTickStep(5), 1);
+  assert.equal(countTickStep(20), 4); // 0, 4, ..., 20: six labels, not 21
+  for (const Z of [1, 3, 7, 12, 20, 64]) {
+    const step = countTickStep(Z);
+    assert.ok(Number.isInteger(step) && Z / step <= 5, `${Z}: ${step}`);
+  }
 });
