@@ -91,7 +91,9 @@ def fake_group(
     data_root: Path | None = None,
 ) -> list[dict[str, Any]]:
     """Stands in for ``ilpo.running.group.run_group``: every member steps together through
-    ``config.remap.steps`` steps of ``FAKE_STEP_SLEEP`` seconds, one point each per step."""
+    ``config.remap.steps`` steps of ``FAKE_STEP_SLEEP`` seconds, one point each per step; with
+    ``FAKE_HOLD=<dir>`` the group holds after its last step until ``<dir>/release-group``
+    exists (its members stay active, their sinks open, as long as the test needs)."""
     delay = float(os.environ.get("FAKE_STEP_SLEEP", "0.01"))
     steps = config.remap.steps
     for callback in callbacks:
@@ -103,6 +105,8 @@ def fake_group(
             sinks[i].write(step, {"latent/unique_latents": 2.0})
             if not callbacks[i].on_step("latent", step, steps):
                 active.remove(i)
+    if os.environ.get("FAKE_HOLD"):
+        _wait_until((Path(os.environ["FAKE_HOLD"]) / "release-group").exists)
     summaries = []
     for i, directory in enumerate(out_dirs):
         summary = {"status": "succeeded" if i in active else "stopped", "final_return": 42.0,

@@ -618,33 +618,42 @@ def worker_of(server: Server) -> int | None:
     return None
 
 
-def test_a_group_worker_has_one_sink_thread_for_all_its_members(servers: Any) -> None:
+def test_a_group_worker_has_one_sink_thread_for_all_its_members(
+    servers: Any, tmp_path: Path
+) -> None:
+    # the group holds after its last step (FAKE_HOLD): its 40 members' sinks are open while
+    # the test counts, however slowly a loaded machine got there
+    hold = tmp_path / "hold"
+    hold.mkdir()
+    steps = 10
     server: Server = servers(
         env={
             "ILPO_STUDIO_GROUP": "app_fake_pipeline:fake_group",
             "FAKE_STEP_SLEEP": "0.05",
+            "FAKE_HOLD": str(hold),
         }
     ).start(timeout=STARTUP_S)
     sweep = {
         "env": "CartPole-v1", "methods": ["ilpo"], "experts": ["deterministic"], "seeds": 40,
-        "remaps": 1, "run": {"remap": {"steps": 120}},
+        "remaps": 1, "run": {"remap": {"steps": steps}},
     }  # fmt: skip
     resp = server.http.post("/api/sweeps", json=sweep)
     assert resp.status_code == 201, resp.text
     sweep_id = resp.json()["id"]
     pid = wait_for(lambda: worker_of(server), timeout=30)
 
-    def members_reporting() -> bool:
+    def members_reported() -> bool:
         runs = server.http.get(f"/api/sweeps/{sweep_id}/runs").json()
-        return all(r["metric_points"] > 0 for r in runs)
+        return all(r["metric_points"] == steps for r in runs)
 
-    wait_for(members_reporting, timeout=30, interval=0.1)
+    wait_for(members_reported, timeout=60, interval=0.1)
     threads = len(list(Path(f"/proc/{pid}/task").iterdir()))
     sockets = sum(1 for fd in Path(f"/proc/{pid}/fd").iterdir() if "socket" in str(fd.readlink()))
     # 40 members: before, 40 sink threads (and connections) beside the group's own
     assert threads < 15, threads
     assert sockets < 8, sockets
     # and every member still gets all its points and its result
+    (hold / "release-group").touch()
     done = wait_for(
         lambda: (
             (b := server.http.get(f"/api/sweeps/{sweep_id}").json())["status"]
@@ -656,18 +665,24 @@ def test_a_group_worker_has_one_sink_thread_for_all_its_members(servers: Any) ->
     )
     assert done["status"] == "succeeded", done["counts"]
     runs = server.http.get(f"/api/sweeps/{sweep_id}/runs").json()
-    assert {r["metric_points"] for r in runs} == {120}
+    assert {r["metric_points"] for r in runs} == {steps}
 
 
 # ----------------------------------------------------------------------------- item 12
 
 
-def test_a_worker_that_cannot_report_exits_within_its_report_budget(servers: Any) -> None:
-    budget = 6.0
-    server: Server = servers(fake=True, env={"ILPO_STUDIO_REPORT_TIMEOUT": str(budget)}).start(
-        timeout=STARTUP_S
-    )
-    run = server.submit({**MINIMAL_RUN, "remap": {"steps": 300}})  # about 3 s of training
+def test_a_worker_that_cannot_report_exits_within_its_report_budget(
+    servers: Any, tmp_path: Path
+) -> None:
+    # a 3 s budget: before, close, final report and shutdown each had their own (3 x 3 s and
+    # more), over the bound below
+    budget = 3.0
+    hold = tmp_path / "hold"
+    hold.mkdir()
+    server: Server = servers(
+        fake=True, env={"ILPO_STUDIO_REPORT_TIMEOUT": str(budget), "FAKE_HOLD": str(hold)}
+    ).start(timeout=STARTUP_S)
+    run = server.submit({**MINIMAL_RUN, "remap": {"steps": 50}})
     running = wait_for(
         lambda: (r := server.run(run["id"]))["status"] == "running" and r["worker_ref"] and r,
         timeout=30,
@@ -675,6 +690,9 @@ def test_a_worker_that_cannot_report_exits_within_its_report_budget(servers: Any
     pid = int(running["worker_ref"].split(":")[1])
     server.stop(signal.SIGKILL)  # the server is gone for good: nothing can be reported
     journal = server.data_dir / "jobs" / str(run["id"]) / "out" / "metrics.jsonl"
+    # the worker is held at its training's end (FAKE_HOLD) until the server is gone: it ends
+    # its training (the journal's last point, the eval) only now
+    (hold / "release-0").touch()
 
     def gone() -> bool:
         try:
@@ -685,8 +703,9 @@ def test_a_worker_that_cannot_report_exits_within_its_report_budget(servers: Any
     wait_for(gone, timeout=120, interval=0.1)
     exited = time.time()
     # the journal's last point is the training's end; then the pipeline's close, the final
-    # report and the shutdown share one budget (before, each had its own: 3 x 6 s and more)
+    # report and the shutdown share one budget
     trained = journal.stat().st_mtime
+    assert json.loads(journal.read_text().splitlines()[-1]) == {"step": 50, "eval/return": 42.0}
     assert exited - trained < budget + 4.0, exited - trained
 
 
