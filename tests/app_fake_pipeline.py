@@ -33,7 +33,10 @@ def fake_pipeline(
     Orderings a test sets by event, not by timing: with ``FAKE_PEERS=n`` (and ``FAKE_MARKS``)
     a worker starts its steps only once n workers have started (it proves n run at once);
     with ``FAKE_HOLD=<dir>`` it holds after its last step until ``<dir>/release-<seed>``
-    exists (the run stays active as long as the test needs).
+    exists (the run stays active as long as the test needs); with ``FAKE_UNTIL=<dir>`` it
+    trains at least ``config.remap.steps`` steps and goes on stepping until
+    ``<dir>/release-<seed>`` exists (it trains through whatever the test does meanwhile; the
+    summary's ``steps`` and the journal say how many).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -52,7 +55,11 @@ def fake_pipeline(
     status = "succeeded"
     callback.on_phase_start("latent", steps)
     print(f"fake pipeline: {steps} steps", flush=True)
-    for step in range(1, steps + 1):
+    until = os.environ.get("FAKE_UNTIL")
+    release = Path(until) / f"release-{config.seed}" if until else None
+    step = 0
+    while step < steps or (release is not None and not release.exists()):
+        step += 1
         time.sleep(delay)
         sink.write(step, {"latent/loss_min": 1.0 / step, "latent/unique_latents": 2.0})
         if config.seed == 13 and step == steps // 2:
@@ -65,7 +72,7 @@ def fake_pipeline(
     callback.on_phase_end("latent")
     summary = {"status": status, "final_return": 42.0, "latents": 2, "steps": step}
     if status == "succeeded":
-        sink.write(steps, {"eval/return": 42.0})
+        sink.write(step, {"eval/return": 42.0})
     sink.close()
     (out_dir / "summary.json").write_text(json.dumps(summary))
     if marks:
@@ -99,7 +106,11 @@ def fake_group(
     for callback in callbacks:
         callback.on_phase_start("latent", steps)
     active = list(range(len(seeds)))
-    for step in range(1, steps + 1):
+    until = os.environ.get("FAKE_UNTIL")
+    release = Path(until) / f"release-{config.seed}" if until else None
+    step = 0
+    while step < steps or (release is not None and not release.exists()):
+        step += 1
         time.sleep(delay)
         for i in list(active):
             sinks[i].write(step, {"latent/unique_latents": 2.0})
