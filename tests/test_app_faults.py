@@ -12,12 +12,13 @@ import json
 import os
 import signal
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+import pytest
 from app_fixtures import *  # noqa: F403
-from app_fixtures import MINIMAL_RUN, Server, free_port, is_worker, wait_for
+from app_fixtures import MINIMAL_RUN, Server, free_port, is_worker, kill_pids, wait_for
 
 
 def long_run(steps: int = 300, seed: int = 0) -> dict[str, Any]:
@@ -35,6 +36,26 @@ def reporting(server: Server, run_id: int, points: int = 1) -> dict[str, Any]:
 
 def pid_of(run: dict[str, Any]) -> int:
     return int(run["worker_ref"].split(":")[1])
+
+
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """One server for the tests that need no setting of their own (a 1 s cancel grace: only
+    the forced-kill test waits it out); each leaves its runs finished and workers gone."""
+    server = Server(tmp_path_factory.mktemp("plain") / "data", fake=True,
+                    env={"ILPO_STUDIO_CANCEL_GRACE": "1"}).start()  # fmt: skip
+    yield server
+    pids = server.worker_pids()
+    server.stop(timeout=30)
+    server.http.close()
+    kill_pids(pids)
+
+
+def finished(server: Server, run: dict[str, Any]) -> dict[str, Any]:
+    """Waits for the run's end and its worker's exit (the next test on the server sees none)."""
+    done = server.wait(run["id"], ("cancelled", "crashed", "failed", "succeeded"))
+    wait_for(lambda: not is_worker(pid_of(run)), timeout=30)
+    return done
 
 
 def test_kill_9_worker_is_crashed_and_others_go_on(
@@ -66,11 +87,9 @@ def test_kill_9_worker_is_crashed_and_others_go_on(
     assert server.wait(other["id"], ("succeeded", "failed", "crashed"))["status"] == "succeeded"
 
 
-def test_workers_train_at_a_lower_cpu_priority_than_the_server(
-    servers: Callable[..., Server],
-) -> None:
+def test_workers_train_at_a_lower_cpu_priority_than_the_server(plain: Server) -> None:
     # issue 29 (1): trainings on every core must not starve the server the dashboard reads
-    server = servers(fake=True).start()
+    server = plain
     run = reporting(server, server.submit(long_run(2000))["id"])
     assert server.proc is not None
     server_nice = os.getpriority(os.PRIO_PROCESS, server.proc.pid)
@@ -78,10 +97,11 @@ def test_workers_train_at_a_lower_cpu_priority_than_the_server(
     assert worker_nice >= min(server_nice + 10, 19)  # 19: the lowest priority there is
     assert worker_nice > server_nice or server_nice == 19
     server.http.post(f"/api/runs/{run['id']}/cancel")
+    finished(server, run)
 
 
-def test_a_failing_pipeline_is_failed_with_its_traceback(servers: Callable[..., Server]) -> None:
-    server = servers(fake=True).start()
+def test_a_failing_pipeline_is_failed_with_its_traceback(plain: Server) -> None:
+    server = plain
     run = server.submit(long_run(20, seed=13))
     done = server.wait(run["id"], ("failed", "crashed", "succeeded"))
     assert done["status"] == "failed"
@@ -105,8 +125,8 @@ def test_cancel_stops_gracefully(servers: Callable[..., Server]) -> None:
     wait_for(lambda: not is_worker(pid_of(live)), timeout=30)
 
 
-def test_cancel_kills_a_worker_that_ignores_it(servers: Callable[..., Server]) -> None:
-    server = servers(fake=True, env={"ILPO_STUDIO_CANCEL_GRACE": "1"}).start()
+def test_cancel_kills_a_worker_that_ignores_it(plain: Server) -> None:
+    server = plain  # a 1 s cancel grace
     run = server.submit(long_run(50_000, seed=7))  # seed 7: ignores stop and SIGTERM
     live = reporting(server, run["id"], points=10)
     server.http.post(f"/api/runs/{run['id']}/cancel")
@@ -203,11 +223,11 @@ def test_eight_concurrent_submissions_all_finish_bounded(
     assert 2 <= max_overlap(worker_clock) <= 3  # parallel, and bounded
 
 
-def test_global_stream_reports_every_status_change(servers: Callable[..., Server]) -> None:
+def test_global_stream_reports_every_status_change(plain: Server) -> None:
     import httpx
     from test_app_e2e import sse_events
 
-    server = servers(fake=True).start()
+    server = plain  # the earlier tests' runs and workers are done: the stream has only this one
     seen: list[tuple[int, str]] = []
     others: list[tuple[str, int]] = []
     with httpx.stream("GET", f"{server.url}/api/stream", timeout=30) as resp:
