@@ -311,6 +311,20 @@ def kill_pids(pids: list[int]) -> None:
                 os.killpg(pid, signal.SIGKILL)
 
 
+@contextlib.contextmanager
+def serving(data_dir: Path, **kwargs: Any) -> Iterator[Server]:
+    """A started ``Server`` for a module fixture (several tests, one process start); stops it
+    and kills its workers at the end, as ``servers`` does."""
+    server = Server(data_dir, **kwargs).start()
+    try:
+        yield server
+    finally:
+        pids = server.worker_pids()
+        server.stop(signal.SIGTERM, timeout=30)
+        server.http.close()
+        kill_pids(pids)
+
+
 @pytest.fixture
 def servers(tmp_path: Path) -> Iterator[Callable[..., Server]]:
     """Factory of real servers; stops them and kills their workers at the end."""
@@ -349,6 +363,7 @@ __all__ = [
     "make_settings",
     "run_status",
     "servers",
+    "serving",
     "settings",
     "started",
     "wait_for",

@@ -18,7 +18,7 @@ from typing import Any
 
 import pytest
 from app_fixtures import *  # noqa: F403
-from app_fixtures import MINIMAL_RUN, Server, free_port, is_worker, kill_pids, wait_for
+from app_fixtures import MINIMAL_RUN, Server, free_port, is_worker, serving, wait_for
 
 
 def long_run(steps: int = 300, seed: int = 0) -> dict[str, Any]:
@@ -42,13 +42,9 @@ def pid_of(run: dict[str, Any]) -> int:
 def plain(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """One server for the tests that need no setting of their own (a 1 s cancel grace: only
     the forced-kill test waits it out); each leaves its runs finished and workers gone."""
-    server = Server(tmp_path_factory.mktemp("plain") / "data", fake=True,
-                    env={"ILPO_STUDIO_CANCEL_GRACE": "1"}).start()  # fmt: skip
-    yield server
-    pids = server.worker_pids()
-    server.stop(timeout=30)
-    server.http.close()
-    kill_pids(pids)
+    data = tmp_path_factory.mktemp("plain") / "data"
+    with serving(data, fake=True, env={"ILPO_STUDIO_CANCEL_GRACE": "1"}) as server:
+        yield server
 
 
 def finished(server: Server, run: dict[str, Any]) -> dict[str, Any]:

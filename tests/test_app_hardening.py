@@ -12,6 +12,7 @@ import stat
 import sys
 import threading
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,7 @@ import httpx
 import numpy as np
 import pytest
 from app_fixtures import *  # noqa: F403
-from app_fixtures import MINIMAL_RUN, FakeExecutor, Server, ingest, started, wait_for
+from app_fixtures import MINIMAL_RUN, FakeExecutor, Server, ingest, serving, started, wait_for
 from fastapi.testclient import TestClient
 from test_app_security import dataset_bytes, upload
 
@@ -99,8 +100,16 @@ def test_trusted_hosts_defaults_and_settings() -> None:
     assert named.trusted_hosts == {"studio.lab", "127.0.0.1"}
 
 
-def test_real_server_answers_loopback_names_only(servers: Any) -> None:
-    server: Server = servers(fake=True).start()
+@pytest.fixture(scope="module")
+def real_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """One real server for this module's tests that need the process (its Host guard, its
+    memory); none of them changes what another checks."""
+    with serving(tmp_path_factory.mktemp("real") / "data", fake=True) as server:
+        yield server
+
+
+def test_real_server_answers_loopback_names_only(real_server: Server) -> None:
+    server = real_server
     port = server.port
     with httpx.Client(timeout=10) as http:
         for host in (f"127.0.0.1:{port}", f"localhost:{port}"):
@@ -267,12 +276,14 @@ def peak_rss(pid: int) -> int:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_upload_memory_stays_bounded_by_a_chunk_not_the_dataset(servers: Any) -> None:
+def test_upload_memory_stays_bounded_by_a_chunk_not_the_dataset(real_server: Server) -> None:
     # given a compressible dataset that holds 2 x 128 MiB of states
     n = 8 << 20
     data = zeros_npz(n)
     assert len(data) < 2 << 20
-    server: Server = servers(fake=True).start()
+    # (the module's server: the loopback test before sent it a few tiny requests, far below
+    # the warm-up uploads' peak, so the peak measured after them is this upload's own)
+    server = real_server
     assert server.proc is not None
     for _ in range(2):  # warm up the upload path (imports, numpy)
         assert upload_raw(server, dataset_bytes()).status_code in (200, 201)
