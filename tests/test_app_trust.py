@@ -472,8 +472,10 @@ def test_an_external_run_created_behind_a_locked_database_is_not_crashed(
         env={"ILPO_STUDIO_HEARTBEAT_TIMEOUT": "1.5", "ILPO_STUDIO_SUPERVISOR_INTERVAL": "0.05"},
     ).start(timeout=STARTUP_S)
     ready = threading.Event()
+    # 3 s: twice the heartbeat timeout, so a liveness stamped before the commit is stale at
+    # the 201 already
     locker = threading.Thread(
-        target=hold_write_lock, args=(server.data_dir / "studio.db", 4.0, ready)
+        target=hold_write_lock, args=(server.data_dir / "studio.db", 3.0, ready)
     )
     locker.start()
     assert ready.wait(10)
