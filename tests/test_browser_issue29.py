@@ -186,6 +186,14 @@ def test_pages_fit_the_screen_at_390_and_1400_px(server: str, browser: Any) -> N
         time.sleep(1)
         wide = p.js("return document.documentElement.scrollWidth - window.innerWidth")
         assert wide <= 0, f"the Paper page is {wide} px wider than a 390 px screen"
+        # and every claim's verdict is on the screen, not behind the claims table's scrollbar
+        # (the 7-column table scrolled inside its card, its verdicts cut at the edge)
+        off = p.js("""
+            return [...document.querySelectorAll('.paper-claims .verdict-chip')]
+              .map((c) => c.getBoundingClientRect())
+              .filter((r) => r.width === 0 || r.left < 0 || r.right > window.innerWidth).length;""")
+        assert p.js("return document.querySelectorAll('.paper-claims .verdict-chip').length") > 0
+        assert off == 0, f"{off} claim verdicts off a 390 px screen"
         browser.set_window_size(1400, 900)
         goto(p, "#/runs", ".runs-table", 30)
         p.wait(lambda: len(p.finds(".runs-table tbody tr")) >= 3, 30, "the runs table")
