@@ -15,7 +15,6 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-import fastcluster
 import numpy as np
 
 
@@ -61,6 +60,10 @@ class Dendrogram:
         if points.shape[0] < 2:
             raise ValueError(f"clustering needs at least 2 samples, got {points.shape[0]}")
         self.n: int = int(points.shape[0])
+        # Imported here: fastcluster pulls in scipy.spatial (~0.5 s), and every training run
+        # imports this module though only a run with a mode prior ever clusters.
+        import fastcluster
+
         self.linkage: np.ndarray = fastcluster.linkage_vector(points, method="ward")
         # Children of merge i (node n + i) as Python ints: the top-down walk below is a loop.
         self._children: np.ndarray = self.linkage[:, :2].astype(np.int64)
