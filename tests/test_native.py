@@ -13,6 +13,7 @@ import shutil
 import subprocess
 import sys
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -174,34 +175,61 @@ def test_bad_input_is_refused_before_the_compiled_update_reads_it() -> None:
     assert all(not g.any() for g in grads.values())  # nothing was written
 
 
-def test_it_compiles_once_into_the_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+@dataclass(frozen=True)
+class BaselineBuild:
+    cache: Path
+    first: native.Loaded
+    """What the first library() call, on an empty cache, loaded."""
+
+
+@pytest.fixture(scope="module")
+def baseline_build(tmp_path_factory: pytest.TempPathFactory) -> Iterator[BaselineBuild]:
+    """The baseline variant (x86-64: SSE2, no FMA; what a CPU with no extension at all
+    runs) compiled once into an empty cache, for the two tests below: one compile, not two."""
     compiled()
-    no_prebuilt(monkeypatch, tmp_path)
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    native.library.cache_clear()
-    assert native.library() is not None
-    (built,) = (tmp_path / "ilpo-studio" / "native").glob("ilpo-native-*.so")
-    loaded = native.loaded()
-    assert loaded is not None and loaded.origin == "compiled" and loaded.path == built
+    cache = tmp_path_factory.mktemp("baseline-cache")
+    with pytest.MonkeyPatch.context() as patch:
+        baseline(patch, cache)
+        native.library.cache_clear()
+        assert native.library() is not None
+        first = native.loaded()
+        assert first is not None
+        native.library.cache_clear()
+    yield BaselineBuild(cache, first)
+
+
+def baseline(monkeypatch: pytest.MonkeyPatch, cache: Path) -> None:
+    """No prebuilt library, ``cache`` as the cache, and a CPU with no extension at all."""
+    no_prebuilt(monkeypatch, cache)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(cache))
+    monkeypatch.setattr(native, "cpu_flags", frozenset)
+
+
+def test_it_compiles_once_into_the_cache(
+    baseline_build: BaselineBuild, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (built,) = (baseline_build.cache / "ilpo-studio" / "native").glob("ilpo-native-*.so")
+    first = baseline_build.first
+    assert first.origin == "compiled" and first.path == built
+    baseline(monkeypatch, baseline_build.cache)
     stamp = built.stat().st_mtime_ns
     native.library.cache_clear()
     assert native.library() is not None
     assert built.stat().st_mtime_ns == stamp  # loaded, not compiled again
     assert native.loaded().origin == "prebuilt"  # type: ignore[union-attr]
+    assert native.loaded().path == built  # type: ignore[union-attr]
 
 
 def test_a_build_without_march_native_gives_the_same(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    baseline_build: BaselineBuild, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The baseline variant (x86-64: SSE2, no FMA), which any CPU of the architecture runs,
     builds loops that agree too: a CPU without AVX2 and FMA loads it."""
-    compiled()
-    no_prebuilt(monkeypatch, tmp_path)
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    monkeypatch.setattr(native, "cpu_flags", frozenset)  # a CPU with no extension at all
+    baseline(monkeypatch, baseline_build.cache)
     native.library.cache_clear()
     assert native.library() is not None
     assert native.loaded().variant == native.variants()[-1].name  # type: ignore[union-attr]
+    assert baseline_build.first.variant == native.variants()[-1].name
     arns = stack(4, 3, 9, 5)
     for p in arns.parameters():
         p.requires_grad_(True)
@@ -334,7 +362,9 @@ def load_without_compiler(tmp_path: Path, prebuilt: Path) -> dict[str, str]:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def test_a_prebuilt_library_loads_with_no_compiler_on_path(tmp_path: Path) -> None:
+def test_a_prebuilt_library_loads_with_no_compiler_on_path(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     compiled()
     built = native.loaded()
     assert built is not None
@@ -344,8 +374,18 @@ def test_a_prebuilt_library_loads_with_no_compiler_on_path(tmp_path: Path) -> No
     report = load_without_compiler(tmp_path, prebuilt)
     assert report["path"] == "native" and report["origin"] == "prebuilt"
     assert report["sha256"] == built.sha256 and report["variant"] == built.variant
-    # and without it, the same environment takes torch's path (nothing to compile with)
-    report = load_without_compiler(tmp_path, tmp_path / "nothing-here")
+    # and without it, the same environment takes torch's path (nothing to compile with);
+    # library() reads the environment on each (uncached) call, so this process serves
+    for name, value in without_compiler(tmp_path, tmp_path / "nothing-here").items():
+        monkeypatch.setenv(name, value)
+    native.library.cache_clear()
+    assert native.library() is None
+    arns = stack(5, 4, 3, 2)
+    states, latents = torch.randn(5, 1, 4), torch.randint(3, (5, 1))
+    with torch.no_grad():
+        expected = arns(states, latents).argmax(dim=-1)
+    assert torch.equal(arns.greedy_actions(states, latents), expected)
+    report = native.report().model_dump()
     assert report["path"] == "torch"
     assert report["reason"] == "no prebuilt library and no C compiler"
 
