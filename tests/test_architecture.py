@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 import sys
@@ -13,20 +14,61 @@ ILPO = Path(__file__).resolve().parents[1] / "ilpo"
 SERVICE_MODULES = ("fastapi", "sqlmodel", "starlette", "uvicorn", "sqlalchemy", "app")
 
 
-def test_importing_every_ilpo_module_loads_no_service_module() -> None:
+@pytest.fixture(scope="module")
+def fresh_imports() -> dict[str, object]:
+    """One fresh interpreter (importing torch & co. costs seconds of CPU each time) that, in
+    order: imports a training run's modules (noting scipy/fastcluster), imports each old module
+    path (noting any that did not warn or is not its moved module), imports every ilpo module
+    (noting the service modules loaded). Old paths come before the rest: nothing imports
+    them (test_the_project_imports_no_old_module_path), so they are first imported there."""
+    from ilpo._moved import MOVED
+
     modules = sorted(
         ".".join(p.relative_to(ILPO.parent).with_suffix("").parts)
         for p in ILPO.rglob("*.py")
         if p.name != "__main__.py"
     )
     code = (
-        "import importlib, sys\n"
+        "import importlib, json, sys, warnings\n"
+        "import ilpo.running.pipeline\n"
+        "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'fastcluster'))\n"
+        "moved_bad = []\n"
+        "warnings.simplefilter('error')\n"
+        f"moved = {MOVED!r}\n"
+        "for old, new in moved.items():\n"
+        "    try:\n"
+        "        importlib.import_module(old)\n"
+        "        moved_bad.append(old + ' did not warn')\n"
+        "    except DeprecationWarning:\n"
+        "        pass\n"
+        "warnings.simplefilter('ignore')\n"
+        "for old, new in moved.items():\n"
+        "    if importlib.import_module(old) is not importlib.import_module(new):\n"
+        "        moved_bad.append(old + ' is not ' + new)\n"
+        "from ilpo.data import Transitions\n"
+        "from ilpo.data.datasets import Transitions as T\n"
+        "from ilpo.paper import PAPER_TABLE1\n"
+        "from ilpo.paper.tables import PAPER_TABLE1 as P\n"
+        "if not (Transitions is T and PAPER_TABLE1 is P):\n"
+        "    moved_bad.append('re-exports differ')\n"
         f"for m in {modules!r}: importlib.import_module(m.removesuffix('.__init__'))\n"
         f"bad = sorted(m for m in sys.modules if m.split('.')[0] in {SERVICE_MODULES!r})\n"
-        "print(','.join(bad))\n"
+        "print(json.dumps({'heavy': heavy, 'moved': moved_bad, 'service': bad}))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == ""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_importing_every_ilpo_module_loads_no_service_module(
+    fresh_imports: dict[str, object],
+) -> None:
+    assert fresh_imports["service"] == []
+
+
+def test_a_training_run_imports_no_clustering_library(fresh_imports: dict[str, object]) -> None:
+    # Only a run with a mode prior clusters: the worker need not pay for scipy's import.
+    assert fresh_imports["heavy"] == []
 
 
 def test_no_ilpo_source_imports_the_service_layer() -> None:
@@ -51,33 +93,11 @@ def test_expert_catalog_imports_without_torch() -> None:
     assert out.stdout.strip() == "False"
 
 
-def test_old_module_paths_resolve_to_the_moved_modules() -> None:
+def test_old_module_paths_resolve_to_the_moved_modules(
+    fresh_imports: dict[str, object],
+) -> None:
     # For one release `import ilpo.models` etc. is the moved module itself, with a warning.
-    from ilpo._moved import MOVED
-
-    code = (
-        "import importlib, warnings\n"
-        "warnings.simplefilter('error')\n"
-        f"moved = {MOVED!r}\n"
-        "for old, new in moved.items():\n"
-        "    try:\n"
-        "        importlib.import_module(old)\n"
-        "        raise SystemExit(old + ' did not warn')\n"
-        "    except DeprecationWarning:\n"
-        "        pass\n"
-        "warnings.simplefilter('ignore')\n"
-        "for old, new in moved.items():\n"
-        "    assert importlib.import_module(old) is importlib.import_module(new), old\n"
-        "from ilpo.data import Transitions\n"
-        "from ilpo.data.datasets import Transitions as T\n"
-        "from ilpo.paper import PAPER_TABLE1\n"
-        "from ilpo.paper.tables import PAPER_TABLE1 as P\n"
-        "assert Transitions is T and PAPER_TABLE1 is P\n"
-        "print('ok')\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "ok"
+    assert fresh_imports["moved"] == []
 
 
 def test_the_project_imports_no_old_module_path() -> None:
