@@ -42,7 +42,9 @@ def test_ilpo_collapses_on_deterministic_mountaincar(tmp_path: Path) -> None:
     latent steps), the default detector (one latent for 500 batches in a row). Measured on
     seeds 0-5 with this budget: all six collapsed and stayed collapsed (first collapse at steps
     66-807 of 2,520), in groups of 6 and of 3 (whose float rounding differs); at 20 epochs one
-    seed of three had not."""
+    seed of three had not. Measured again (2026-12, groups 0-2 and 3-5): first collapses at
+    steps 193-1,369, seed 2 one latent only from step ~1,380 on, so 30 epochs (1,890 steps)
+    would leave its last 500 batches barely collapsed: 40 is the smallest safe budget."""
     # Given the deterministic MountainCar expert's state-only data
     config = tiny_run_config(
         env="MountainCar-v0",
