@@ -78,7 +78,9 @@ def test_batched_remapping_equals_single_under_each_protocol_and_map(
 
     obs_map = observation_map(space, env_id)
     net = model(obs_dim)
-    config = RemapConfig(steps=60, eval_every=20, batch_size=8, final_episodes=1, protocol=protocol)
+    # two evaluations (one mid-run, where "original" restarts the training env) and a final
+    # one: an untrained agent's Acrobot evaluation runs all 500 steps, so each one counts
+    config = RemapConfig(steps=60, eval_every=30, batch_size=8, final_episodes=1, protocol=protocol)
     (results,) = remap_batched([net], env_id, config, [[7, 8]], observation=obs_map)
     (finals,) = final_evaluation_batched(
         [net], [[r.arn for r in results]], env_id, 1, seeds=[[7, 8]], observation=obs_map
