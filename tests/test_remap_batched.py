@@ -25,7 +25,9 @@ from ilpo.remapping.single import RemapResult, final_evaluation, remap_actions
 from ilpo.training.callbacks import Callback, TrainingStopped
 from ilpo.training.sinks import MemorySink
 
-CONFIG = RemapConfig(steps=120, eval_every=40, batch_size=8, final_episodes=2)
+# two evaluations (mid-run and at the end) and two final episodes: the greedy episodes are
+# most of the cost here (MountainCar's run all 200 steps)
+CONFIG = RemapConfig(steps=120, eval_every=60, batch_size=8, final_episodes=2)
 
 
 @pytest.fixture(autouse=True)
