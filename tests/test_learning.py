@@ -25,8 +25,11 @@ def test_ilpo_imitates_the_cartpole_expert_from_10000_transitions(tmp_path: Path
         dataset_size=10_000,
         latent={"epochs": 5},
         # 300 remapping steps: seed 0 scores 491.4 as with 1,000, seed 1 462.0; the greedy
-        # evaluation episodes do not touch training (two curve points, the same returns)
-        remap={"steps": 300, "eval_every": 150, "final_episodes": 10},
+        # evaluation episodes do not touch training (two curve points, the same returns).
+        # 5 final episodes (each up to 500 greedy steps, a large share of this test's CPU):
+        # seeds 0-3 average 482.8, 491.6, 413.0, 469.0 over them (no episode of their 10
+        # below 320), far above the bar of 300; 150 remapping steps would save no CPU
+        remap={"steps": 300, "eval_every": 150, "final_episodes": 5},
         log_every=20,
     )
     # When ILPO learns a latent policy and remaps it with 300 environment steps
