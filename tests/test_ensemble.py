@@ -85,7 +85,16 @@ def test_members_start_bit_identical_to_the_single_runs_models() -> None:
     assert torch.equal(torch.rand(1), before)
 
 
-@pytest.mark.parametrize("method", ["ilpo", "ilpo-mp", "guided"])
+@pytest.mark.parametrize(
+    "method",
+    [
+        "ilpo",  # plain latent learning
+        # pre-training, then plain latent learning: each part is what one default case
+        # checks (the pre-training and its hand-over in "guided", the latent phase in "ilpo")
+        pytest.param("ilpo-mp", marks=pytest.mark.slow),
+        "guided",  # pre-training, then latent learning with Eq. 10's guidance term
+    ],
+)
 def test_each_member_trains_as_the_single_run_with_its_seed(data, method: str) -> None:
     transitions, labels = data
     # Given the single runs of each seed, pre-trained first for the mode-prior methods
