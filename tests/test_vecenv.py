@@ -37,7 +37,10 @@ def run_reference(env_id: str, seed: int, actions: np.ndarray) -> list[tuple]:
         ("ilpo/CartPoleStochastic-v1", 300, "random"),
         ("ilpo/MountainCarStochastic-v0", 450, "random"),
         ("ilpo/AcrobotStochastic-v1", 600, "random"),
-        ("ilpo/Pong-v0", 1500, "random"),  # a point ends an episode: many resets
+        # a point ends an episode: many resets. Slow only: deterministic Pong's resets are
+        # in the "track" case below (each case asserts it covers episode ends), random
+        # paddles in PongStochastic's
+        pytest.param("ilpo/Pong-v0", 1500, "random", marks=pytest.mark.slow),
         ("ilpo/Pong-v0", 2500, "track"),  # rallies: bounces off both paddles
         ("ilpo/PongStochastic-v0", 1500, "random"),
     ],
