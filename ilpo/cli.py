@@ -171,12 +171,14 @@ class TqdmCallback:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    # validated first: a bad flag is reported before seconds of importing torch
+    config = config_from_args(RunConfig, args)
+
     from ilpo.running.pipeline import format_summary, run_pipeline
     from ilpo.summary import SUMMARY_FILE
     from ilpo.training.callbacks import Callback
     from ilpo.training.sinks import MultiSink, make_sink
 
-    config = config_from_args(RunConfig, args)
     out = Path(args.out)
     callback: Any = Callback() if args.quiet else TqdmCallback()
     # beside out/metrics.jsonl, which every run writes
