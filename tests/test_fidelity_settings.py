@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 from app_fixtures import *  # noqa: F403
-from app_fixtures import MINIMAL_RUN
+from app_fixtures import MINIMAL_RUN, FakeExecutor, make_settings
 from fastapi.testclient import TestClient
 from pydantic import ValidationError
 
 import ilpo.experts.references as references
+from app.main import create_app
 from ilpo.cli import main
 from ilpo.config import RunConfig
 from ilpo.priors import binary_dimensions, prior_features
@@ -51,6 +53,15 @@ def test_settings_an_env_cannot_take_exit_2_with_one_line(
     assert len(err.strip().splitlines()) == 1
 
 
+@pytest.fixture(scope="module")
+def refusing_client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    """One service for the refused submissions below (a 422 stores nothing): starting an app
+    per case cost most of each case."""
+    settings = make_settings(tmp_path_factory.mktemp("refusing"))
+    with TestClient(create_app(settings, FakeExecutor())) as c:
+        yield c
+
+
 @pytest.mark.parametrize(
     ("changes", "field", "reason"),
     [
@@ -61,8 +72,8 @@ def test_settings_an_env_cannot_take_exit_2_with_one_line(
         ({"noise": "paper"}, "", "reports no noisy expert return"),
     ],
 )
-def test_bad_fidelity_settings_get_422(client: TestClient, changes, field, reason) -> None:
-    resp = client.post("/api/runs", json={**MINIMAL_RUN, **changes})  # CartPole
+def test_bad_fidelity_settings_get_422(refusing_client: TestClient, changes, field, reason) -> None:
+    resp = refusing_client.post("/api/runs", json={**MINIMAL_RUN, **changes})  # CartPole
     assert resp.status_code == 422, resp.text
     errors = resp.json()["detail"]
     # (a setting checked against the environment is the whole config's error: no field)
