@@ -30,7 +30,6 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.distance import cdist
 from threadpoolctl import threadpool_limits
 
 #: Rows/columns per tile of the distance matrix: 256^2 float64 (512 KiB) stays in cache.
@@ -47,7 +46,7 @@ _NO_SPREAD = "Input matrices must contain >1 unique points"  # scipy's message, 
 def distance_matrix(points: np.ndarray) -> np.ndarray:
     """Euclidean distances between the rows of ``points`` (trailing dims flattened)."""
     pts = _points(points)
-    return cdist(pts, pts)
+    return _cdist(pts, pts)
 
 
 def inequality_matrix(labels: np.ndarray) -> np.ndarray:
@@ -259,10 +258,17 @@ def disparity(
         raise ValueError(
             f"points vs points needs the dense O(n^3) path, limited to n <= {DENSE_LIMIT}"
         )
-    return procrustes_disparity(cdist(pa, pa), cdist(pb, pb))
+    return procrustes_disparity(_cdist(pa, pa), _cdist(pb, pb))
 
 
 # ------------------------------------------------------------------------------------ helpers
+
+
+def _cdist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # imported on use: scipy.spatial costs ~0.4 s, and the CLI's parser imports this module
+    from scipy.spatial.distance import cdist
+
+    return cdist(a, b)
 
 
 def _points(points: np.ndarray) -> np.ndarray:
