@@ -17,10 +17,11 @@ SERVICE_MODULES = ("fastapi", "sqlmodel", "starlette", "uvicorn", "sqlalchemy", 
 @pytest.fixture(scope="module")
 def fresh_imports() -> dict[str, object]:
     """One fresh interpreter (importing torch & co. costs seconds of CPU each time) that, in
-    order: imports a training run's modules (noting scipy/fastcluster), imports each old module
-    path (noting any that did not warn or is not its moved module), imports every ilpo module
-    (noting the service modules loaded). Old paths come before the rest: nothing imports
-    them (test_the_project_imports_no_old_module_path), so they are first imported there."""
+    order: imports a training run's modules and builds the CLI's parser (noting scipy and
+    fastcluster), imports each old module path (noting any that did not warn or is not its
+    moved module), imports every ilpo module (noting the service modules loaded). Old paths
+    come before the rest: nothing imports them (test_the_project_imports_no_old_module_path),
+    so they are first imported there."""
     from ilpo._moved import MOVED
 
     modules = sorted(
@@ -30,7 +31,8 @@ def fresh_imports() -> dict[str, object]:
     )
     code = (
         "import importlib, json, sys, warnings\n"
-        "import ilpo.running.pipeline\n"
+        "import ilpo.running.pipeline, ilpo.cli\n"
+        "ilpo.cli.build_parser()\n"
         "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'fastcluster'))\n"
         "moved_bad = []\n"
         "warnings.simplefilter('error')\n"
@@ -67,7 +69,8 @@ def test_importing_every_ilpo_module_loads_no_service_module(
 
 
 def test_a_training_run_imports_no_clustering_library(fresh_imports: dict[str, object]) -> None:
-    # Only a run with a mode prior clusters: the worker need not pay for scipy's import.
+    # Only a run with a mode prior clusters: the worker (and `ilpo run`) need not pay for
+    # scipy's import.
     assert fresh_imports["heavy"] == []
 
 
