@@ -18,8 +18,6 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from ilpo.priors.ward import ward_linkage
-
 
 def as_points(data: np.ndarray, name: str = "data") -> np.ndarray:
     """A float64 (n, d) copy of ``data`` (trailing dimensions flattened), checked for NaN/inf."""
@@ -63,6 +61,10 @@ class Dendrogram:
         if points.shape[0] < 2:
             raise ValueError(f"clustering needs at least 2 samples, got {points.shape[0]}")
         self.n: int = int(points.shape[0])
+        # Imported here: the linkage needs fastcluster and scipy.spatial (~0.5 s), and every
+        # training run imports this module though only a run with a mode prior ever clusters.
+        from ilpo.priors.ward import ward_linkage
+
         self.linkage: np.ndarray = ward_linkage(points)
         # Children of merge i (node n + i) as Python ints: the top-down walk below is a loop.
         self._children: np.ndarray = self.linkage[:, :2].astype(np.int64)
