@@ -67,33 +67,34 @@ def run_child(root: Path, dataset: Path, out: Path) -> dict[str, Any]:
 
 def compare(a: Any, b: Any, tol: float, path: str = "") -> tuple[list[str], float, str, int]:
     """(differences, largest float difference, where, floats compared) of two JSON trees."""
+    diffs: list[str] = []
+    pairs: list[tuple[Any, Any, str]] = []  # the children to compare, when a and b have any
     if isinstance(a, dict) and isinstance(b, dict):
-        diffs: list[str] = []
-        worst, where, count = 0.0, "", 0
         for key in sorted(set(a) | set(b)):
             sub = f"{path}.{key}" if path else key
             if sub in ("timings_s", "dataset.path"):
                 continue
             if key not in a or key not in b:
                 diffs.append(f"{sub}: only in one")
-                continue
-            d, w, at, c = compare(a[key], b[key], tol, sub)
-            diffs += d
-            count += c
-            if w > worst:
-                worst, where = w, at
-        return diffs, worst, where, count
-    if isinstance(a, list) and isinstance(b, list):
+            else:
+                pairs.append((a[key], b[key], sub))
+    elif isinstance(a, list) and isinstance(b, list):
         if len(a) != len(b):
             return [f"{path}: lengths {len(a)} and {len(b)}"], 0.0, "", 0
-        diffs, worst, where, count = [], 0.0, "", 0
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            d, w, at, c = compare(x, y, tol, f"{path}[{i}]")
-            diffs += d
-            count += c
-            if w > worst:
-                worst, where = w, at
-        return diffs, worst, where, count
+        pairs = [(x, y, f"{path}[{i}]") for i, (x, y) in enumerate(zip(a, b, strict=True))]
+    else:
+        return _compare_leaf(a, b, tol, path)
+    worst, where, count = 0.0, "", 0
+    for x, y, sub in pairs:
+        d, w, at, c = compare(x, y, tol, sub)
+        diffs += d
+        count += c
+        if w > worst:
+            worst, where = w, at
+    return diffs, worst, where, count
+
+
+def _compare_leaf(a: Any, b: Any, tol: float, path: str) -> tuple[list[str], float, str, int]:
     if isinstance(a, float) or isinstance(b, float):
         if isinstance(a, bool) or isinstance(b, bool) or a is None or b is None:
             return ([] if a == b else [f"{path}: {a!r} vs {b!r}"]), 0.0, "", 0
