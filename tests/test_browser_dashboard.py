@@ -291,6 +291,13 @@ def test_run_page_loads_fast_outcome_first_and_small(page: Page, studio: dict[st
     assert "% of the run" in p.row_text(".progress-text") or "finished after" in p.row_text(
         ".progress-text"
     )
+    # a finished run's empty chart says the run never logged it (this external run sent no
+    # collapse signals); "Appears when latent policy learning starts" promised what cannot come
+    empty = p.js(
+        "const e = document.querySelector('#plot-signals')?.closest('.card')"
+        "?.querySelector('.chart-empty'); return e && !e.hidden ? e.textContent : null"
+    )
+    assert empty == "Not logged by this run.", empty
     # charts: accessible names, legends below the plot (the toolbar never covers them),
     # whole hover names, no jargon
     info = p.js("""

@@ -63,6 +63,13 @@ import {
  */
 /** A user's panel: a run chart of the keys the user chose. @typedef {RunChart & { panelKeys: string[] }} UserChart */
 
+/** What an empty chart says: when its data will come, or, once the run has ended, that this
+ * run never logged it (a finished run's "Appears when ... starts" promised what cannot come).
+ * @param {string} pending
+ * @returns {(ctx: RunChartContext) => string}
+ */
+const until = (pending) => (ctx) => (ctx.finished ? "Not logged by this run." : pending);
+
 /** @type {Record<string, string>} */
 const LOSS_LABELS = {
   "latent/loss_min": "L_min (Eq. 5)",
@@ -209,9 +216,11 @@ export function chartSpecs() {
         ...(ctx.Z ? [label(1, ctx.Z, `all ${ctx.Z} latent actions`, "#64748b")] : []),
       ],
       emptyText: (ctx) =>
-        ctx.method === "ilpo" || !ctx.method
-          ? "Appears when latent policy learning starts."
-          : "Appears when latent policy learning starts (after clustering and pre-training).",
+        until(
+          ctx.method === "ilpo" || !ctx.method
+            ? "Appears when latent policy learning starts."
+            : "Appears when latent policy learning starts (after clustering and pre-training).",
+        )(ctx),
     },
     {
       id: "return",
@@ -265,7 +274,7 @@ export function chartSpecs() {
           ? [label(1, ctx.random, `random ${fmtReturn(ctx.random)}`, "#475569", { yanchor: "top" })]
           : []),
       ],
-      emptyText: "Appears when action remapping starts (after latent learning).",
+      emptyText: until("Appears when action remapping starts (after latent learning)."),
     },
     {
       id: "usage",
@@ -284,7 +293,7 @@ export function chartSpecs() {
       yTitle: "share of batch",
       xTitle: "latent learning step",
       layout: () => ({ yaxis: { range: [0, 1.0001] }, hovermode: "x unified" }),
-      emptyText: "Appears when latent policy learning starts.",
+      emptyText: until("Appears when latent policy learning starts."),
     },
     {
       id: "entropy",
@@ -303,7 +312,7 @@ export function chartSpecs() {
           ? [label(1, Math.log(ctx.Z), `all ${ctx.Z} used equally (${Math.log(ctx.Z).toFixed(2)})`, "#64748b")]
           : [],
       layout: () => ({ yaxis: { rangemode: "tozero" } }),
-      emptyText: "Appears when latent policy learning starts.",
+      emptyText: until("Appears when latent policy learning starts."),
     },
     {
       id: "signals",
@@ -327,7 +336,7 @@ export function chartSpecs() {
       yTitle: "fraction · nats",
       xTitle: "latent learning step",
       layout: (ctx, keys) => signalsLayout(ctx, keys),
-      emptyText: "Appears when latent policy learning starts.",
+      emptyText: until("Appears when latent policy learning starts."),
     },
     {
       id: "latent-loss",
@@ -349,7 +358,7 @@ export function chartSpecs() {
         keys.includes("latent/guidance_weight")
           ? { yaxis2: y2("weight", [0, 1.05]), margin: { l: 56, r: 56, t: 30, b: 44 } }
           : {},
-      emptyText: "Appears when latent policy learning starts.",
+      emptyText: until("Appears when latent policy learning starts."),
     },
     {
       id: "pretrain-loss",
@@ -373,7 +382,7 @@ export function chartSpecs() {
       emptyText: (ctx) =>
         ctx.method === "ilpo"
           ? "ILPO has no pre-training: the mode prior is what ILPO-MP adds."
-          : "Appears after clustering.",
+          : until("Appears after clustering.")(ctx),
     },
     {
       id: "remap-loss",
@@ -386,7 +395,7 @@ export function chartSpecs() {
       yTitle: "loss",
       xTitle: "environment steps of remapping",
       layout: () => ({ showlegend: false }),
-      emptyText: "Appears when action remapping starts.",
+      emptyText: until("Appears when action remapping starts."),
     },
     {
       id: "zstar",
@@ -403,7 +412,7 @@ export function chartSpecs() {
       yTitle: "share",
       xTitle: "environment steps of remapping",
       layout: () => ({ yaxis: { range: [0, 1.0001] } }),
-      emptyText: "Appears when action remapping starts.",
+      emptyText: until("Appears when action remapping starts."),
     },
   ];
 }

@@ -1,5 +1,6 @@
 // @ts-check
 // Pure: what the run page derives from a run and its series (no DOM, no fetch; unit-tested).
+import { TERMINAL } from "./format.js";
 import { latentsOf } from "./outcome.js";
 
 const USAGE_KEY = /^latent\/usage\/\d+$/;
@@ -18,6 +19,7 @@ const FLIPS = new Set(["collapse", "recovered"]);
  * @property {number | null} [expert]
  * @property {string} [expertNote]
  * @property {number | null} [random]
+ * @property {boolean} [finished]  the run has ended: an empty chart will stay empty
  */
 
 /**
@@ -44,6 +46,7 @@ export function chartContext(run, keys = [], shippedExpert = undefined) {
     method: run.method,
     threshold: cfg.collapse?.threshold ?? 1,
     finalEpisodes: cfg.remap?.final_episodes,
+    finished: TERMINAL.has(run.status),
   };
   if (s.expert_return !== undefined) {
     ctx.expert = s.expert_return;
