@@ -121,7 +121,7 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     app.state.settings = settings
     # Inside the guard: a refused request is not read at all; an admitted one is counted.
     app.add_middleware(BodyLimitMiddleware, limit=route_limit(settings))
-    app.add_middleware(MethodsMiddleware, openapi=lambda: app.openapi())  # OPTIONS, 405 + Allow
+    app.add_middleware(MethodsMiddleware, routes=lambda: app.routes)  # OPTIONS, 405 + Allow
     app.add_middleware(
         GuardMiddleware, token=settings.token_value, trusted_hosts=settings.trusted_hosts
     )

@@ -5,26 +5,48 @@ Starlette answers 405 only when every route matching a path refuses the method; 
 path that a parameter route also matches (``/api/runs/external`` and ``/api/runs/{run_id}``)
 then reaches the parameter route and its 422 for the id. A literal route's path is its own:
 its methods are the path's.
+
+The table comes from the app's routes (those in the OpenAPI document, the public API), not
+from the document itself: building that took 1.2 s of CPU on a server's first request.
 """
 
 from __future__ import annotations
 
 import json
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any
 
+from fastapi.routing import APIRoute
 from starlette.types import ASGIApp, Receive, Scope, Send
 
 _PARAM = re.compile(r"\{[^}]+\}")
 
 
-class MethodsMiddleware:
-    """``openapi``: the app's OpenAPI document (its paths are the routes, public API)."""
+def public_methods(routes: Iterable[Any]) -> dict[str, set[str]]:
+    """Path (as the OpenAPI document writes it) -> its methods, over the routes in the schema."""
+    try:  # FastAPI >= 0.16x keeps an included router whole: each route seen as included
+        from fastapi.routing import iter_route_contexts
+    except ImportError:  # older: the app's routes are the included ones already
+        included: Iterable[Any] = [r for r in routes if isinstance(r, APIRoute)]
+    else:
+        included = [
+            r for r in iter_route_contexts(list(routes)) if isinstance(r.original_route, APIRoute)
+        ]
+    table: dict[str, set[str]] = {}
+    for route in included:
+        if route.include_in_schema:
+            methods = {m.upper() for m in route.methods or ()}
+            table.setdefault(str(route.path_format), set()).update(methods)
+    return table
 
-    def __init__(self, app: ASGIApp, openapi: Callable[[], dict[str, Any]]) -> None:
+
+class MethodsMiddleware:
+    """``routes``: the app's routes, read when the first request comes (they are complete)."""
+
+    def __init__(self, app: ASGIApp, routes: Callable[[], Iterable[Any]]) -> None:
         self.app = app
-        self.openapi = openapi
+        self.routes = routes
         self._table: tuple[dict[str, set[str]], list[tuple[re.Pattern[str], set[str]]]] | None
         self._table = None
 
@@ -33,8 +55,7 @@ class MethodsMiddleware:
         if self._table is None:  # the routes are complete once the first request comes
             literal: dict[str, set[str]] = {}
             patterns: list[tuple[re.Pattern[str], set[str]]] = []
-            for path, operations in self.openapi().get("paths", {}).items():
-                methods = {m.upper() for m in operations if m != "parameters"}
+            for path, methods in public_methods(self.routes()).items():
                 if "{" in path:
                     parts = _PARAM.split(path)
                     regex = "[^/]+".join(re.escape(part) for part in parts)

@@ -4,7 +4,9 @@ A browser test that must see a *live* event (the collapse notification) has to h
 page subscribed before the run can produce it. The worker imports the real pipeline, then
 waits for the file named by ``ILPO_TEST_GATE`` before running it unchanged, so the order of
 "page subscribed" and "run collapses" is set by the test, not by the machine's load. Used
-through ``ILPO_STUDIO_PIPELINE=gated_pipeline:gated_pipeline``.
+through ``ILPO_STUDIO_PIPELINE=gated_pipeline:gated_pipeline``; a sweep's group of the method
+named by ``ILPO_TEST_GATED_METHOD`` waits the same way through
+``ILPO_STUDIO_GROUP=gated_pipeline:gated_group`` (the other methods' groups run at once).
 """
 
 from __future__ import annotations
@@ -38,3 +40,12 @@ def gated_pipeline(
 ) -> Any:
     _wait_for_the_gate()
     return run_pipeline(config, out_dir, sink=sink, callback=callback, data_root=data_root)
+
+
+def gated_group(config: Any, seeds: Any, out_dirs: Any, **kwargs: Any) -> Any:
+    from ilpo.running.group import run_group
+
+    method = getattr(config.method, "value", config.method)
+    if method == os.environ.get("ILPO_TEST_GATED_METHOD"):
+        _wait_for_the_gate()
+    return run_group(config, seeds, out_dirs, **kwargs)

@@ -730,6 +730,19 @@ def test_options_and_wrong_methods_answer_with_allow(client: TestClient) -> None
     assert client.options("/api/nothing").status_code == 404
 
 
+def test_the_method_table_is_the_openapi_documents(client: TestClient) -> None:
+    # read from the routes (the document costs a second of CPU to build): the same paths and
+    # methods as the public API the document describes
+    from app.methods import public_methods
+
+    paths = client.get("/openapi.json").json()["paths"]
+    documented = {
+        path: {m.upper() for m in operations if m != "parameters"}
+        for path, operations in paths.items()
+    }
+    assert public_methods(client.app.routes) == documented  # type: ignore[attr-defined]
+
+
 def test_openapi_documents_the_guard_and_limit_statuses(client: TestClient) -> None:
     paths = client.get("/openapi.json").json()["paths"]
     for path, operations in paths.items():

@@ -1,11 +1,11 @@
 """The seed-level results of a sweep in a real headless Chromium against a real ``ilpo serve``.
 
 A CartPole sweep of two groups (ILPO and ILPO-MP, deterministic expert, two seeds each; one
-worker, so the ILPO group trains first and ILPO-MP's after it): while ILPO-MP still trains, the
-per-seed strip plot and the performance profiles already show ILPO's two seeds; when the sweep
-is done they show all four, the IQM table its intervals and the probability-of-improvement
-matrix its cells, as ``GET /api/sweeps/{id}`` computes them. Compare, opened from the sweep,
-draws the same seeds.
+worker, so the ILPO group trains first and ILPO-MP's after it, held at a gate until the test
+has seen the first group's seeds): while ILPO-MP waits, the per-seed strip plot and the
+performance profiles already show ILPO's two seeds; when the sweep is done they show all
+four, the IQM table its intervals and the probability-of-improvement matrix its cells, as
+``GET /api/sweeps/{id}`` computes them. Compare, opened from the sweep, draws the same seeds.
 """
 
 from __future__ import annotations
@@ -27,9 +27,8 @@ SWEEP = {
     "experts": ["deterministic"],
     "seeds": 2,
     "remaps": 1,
-    # One worker trains the groups in turn (the server fixture), so the ILPO-MP group's whole
-    # run (its worker's start included) is the time the first group's seeds show alone: no
-    # long pre-training needed for it. The strip plot and the statistics read final returns,
+    # One worker trains the groups in turn (the server fixture); the ILPO-MP group waits at
+    # the gate until the test opens it. The strip plot and the statistics read final returns,
     # not the eval curve: one evaluation mid-budget.
     "run": {
         "dataset_size": 600,
@@ -42,14 +41,22 @@ SWEEP = {
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    # one worker: the groups train one after the other, so the first group's seeds are on
-    # the page for the whole of the second group's training (with two workers both groups
-    # ended within seconds of each other and a loaded browser missed the moment)
-    with _serve(Path(tmp_path_factory.mktemp("seed-stats")), max_workers=1) as url:
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path]]:
+    # One worker, the groups one after the other, and the second one held at a gate (tests/
+    # gated_pipeline.py) until the page has shown the first group's seeds: on a loaded machine
+    # the whole sweep once ended before the page had loaded, and a timing cannot show "live".
+    root = Path(tmp_path_factory.mktemp("seed-stats"))
+    gate = root / "gate"
+    env = {
+        "ILPO_STUDIO_GROUP": "gated_pipeline:gated_group",
+        "ILPO_TEST_GATE": str(gate),
+        "ILPO_TEST_GATED_METHOD": "ilpo-mp",
+    }
+    with _serve(root, env_extra=env, max_workers=1) as url:
         try:
-            yield url
+            yield url, gate
         finally:
+            gate.touch()  # a failed test must not leave the held group waiting
             # a failed test must not leave its sweep's group workers training (they outlive
             # the server by design, and _serve's cleanup stops runs, not groups)
             with contextlib.suppress(httpx.HTTPError, ValueError, KeyError):
@@ -68,31 +75,33 @@ def seeds(p: Page, chart: str) -> int:
     )
 
 
-def test_strip_plot_and_profile_gain_seeds_live(server: str, browser: Any) -> None:
-    created = httpx.post(f"{server}/api/sweeps", json=SWEEP, timeout=30)
+def test_strip_plot_and_profile_gain_seeds_live(server: tuple[str, Path], browser: Any) -> None:
+    url, gate = server
+    created = httpx.post(f"{url}/api/sweeps", json=SWEEP, timeout=30)
     assert created.status_code in (200, 201, 202), created.text
     sweep_id = created.json()["id"]
-    p = Page(browser, server)
-    p.d.get(f"{server}/#/sweeps/{sweep_id}")
+    p = Page(browser, url)
+    p.d.get(f"{url}/#/sweeps/{sweep_id}")
     p.wait(lambda: p.js("return window.__studio.page && window.__studio.page.name") == "sweep",
            20, "the sweep page")  # fmt: skip
     # none done yet, or the first group's two when the page loaded slowly (seen at load 17);
-    # the page must then gain the other group's seeds live
+    # the other group is held at the gate, so never all four
     assert seeds(p, "seed-strip") in (0, 2) and seeds(p, "seed-profile") in (0, 2)
 
     status = lambda: p.js("return window.__studio.page.sweep.status")  # noqa: E731
-    # the ILPO group done, ILPO-MP still training: its two seeds are drawn already
-    p.wait(lambda: seeds(p, "seed-strip") == 2 and status() == "running", 240,
-           "the strip plot to show the first group's seeds while the sweep runs")  # fmt: skip
-    assert seeds(p, "seed-profile") == 2
+    # the ILPO group done, ILPO-MP waiting: its two seeds are drawn already
+    p.wait(lambda: seeds(p, "seed-strip") == 2 and seeds(p, "seed-profile") == 2, 240,
+           "the strip plot and profiles to show the first group's seeds")  # fmt: skip
+    assert status() == "running"
     assert "2" in p.row_text(".seed-stats-table [data-group='ilpo-deterministic']")
     assert "Needs two groups" in p.find(".poi-matrix").text
     p.shot("seed-stats-running")
+    gate.touch()  # the page must now gain the other group's seeds live
     p.wait(lambda: status() == "succeeded", 240, "the sweep to succeed")
     p.wait(lambda: seeds(p, "seed-strip") == 4 and seeds(p, "seed-profile") == 4, 30,
            "every seed in the strip plot and the profiles")  # fmt: skip
 
-    api = httpx.get(f"{server}/api/sweeps/{sweep_id}").json()
+    api = httpx.get(f"{url}/api/sweeps/{sweep_id}").json()
     ilpo = next(g for g in api["groups"] if g["group"] == "ilpo-deterministic")
     assert ilpo["returns"]["n"] == 2 and len(ilpo["returns"]["values"]) == 2
     assert ilpo["returns"]["iqm"]["ci95"] is not None

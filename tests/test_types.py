@@ -16,7 +16,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 @pytest.mark.timeout(900)
 def test_mypy_reports_no_errors() -> None:
-    # The repository's (ignored) cache keeps a rerun incremental: about 60 s of CPU cold, a few
+    # The repository's (ignored) cache keeps a rerun incremental: about 25 s of CPU cold, a few
     # seconds once only the changed modules are checked again.
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     done = subprocess.run(
