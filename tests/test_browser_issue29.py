@@ -11,7 +11,9 @@
 - (5) an external run's own metrics are drawn, a panel per namespace, with no ILPO
   placeholder or ticked phase; a panel the user adds is kept in the address;
 - (6) ILPO-MP's pre-training leads the first screen, live, until latent learning starts;
-  (10) a collapsed run's page quotes one onset step; (14) blocked notifications get a hint.
+  (10) a collapsed run's page quotes one onset step; (14) blocked notifications get a hint;
+- (2) the analysis page's cluster-count chart keeps its right axis title (the deciding
+  Calinski-Harabasz scores) clear of the mode bar at 1,400 and 390 px.
 """
 
 from __future__ import annotations
@@ -460,3 +462,42 @@ def test_compare_groups_like_for_like_by_default(server: str, browser: Any) -> N
     assert len(p.finds(".groups-table .mixed-flag")) == 1 and p.find(".mixed-note").is_displayed()
     assert "latent.epochs 5 / 10, latents 3 / 4" in p.row_text(".mixed-note")
     assert p.js("return window.__studio.errors") == []
+
+
+# The right axis title's and the mode bar's boxes in the selection chart, measured with the
+# pointer on the chart (the bar shows on hover), in client pixels.
+_SELECTION_BOXES = """
+const el = document.querySelector('[data-chart=selection]');
+const box = (e) => { if (!e) return null; const r = e.getBoundingClientRect();
+  return {left: r.left, right: r.right, top: r.top, bottom: r.bottom, w: r.width, h: r.height}; };
+return {bar: box(el.querySelector('.modebar')), title: box(el.querySelector('.y2title')),
+        text: el.querySelector('.y2title')?.textContent || ''};"""
+
+
+def test_selection_charts_right_axis_title_clears_the_mode_bar(server: str, browser: Any) -> None:
+    # issue 29 (2) follow-up: the Calinski-Harabasz axis title (right, deciding k) ran up
+    # under Plotly's mode bar at the chart's top right, which covered it on hover
+    from selenium.webdriver.common.action_chains import ActionChains
+
+    recording = {"env": "CartPole-v1", "size": 600}
+    job = httpx.post(f"{server}/api/analyses", json={"recording": recording}, timeout=30).json()
+    p = Page(browser, server)
+    try:
+        for width in (1400, 390):
+            browser.set_window_size(width, 900)
+            goto(p, f"#/analyses/{job['id']}", ".analysis-page", 30)
+            p.wait(lambda: p.points("selection") >= 5, 120, "the selection chart")
+            chart = p.find("[data-chart=selection]")
+            p.js("arguments[0].scrollIntoView({block: 'center'})", chart)
+            ActionChains(browser).move_to_element(chart).perform()
+            p.wait(lambda: p.js(_SELECTION_BOXES)["bar"], 10, "the mode bar")
+            time.sleep(0.5)  # a resize redraw settles
+            boxes = p.js(_SELECTION_BOXES)
+            bar, title = boxes["bar"], boxes["title"]
+            assert title and title["h"] > 0 and "Calinski" in boxes["text"], boxes
+            assert bar["w"] > 0 and bar["h"] > 0, boxes
+            apart = (bar["right"] <= title["left"] or title["right"] <= bar["left"]
+                     or bar["bottom"] <= title["top"] or title["bottom"] <= bar["top"])  # fmt: skip
+            assert apart, f"at {width} px the mode bar {bar} covers the right axis title {title}"
+    finally:
+        browser.set_window_size(1280, 900)

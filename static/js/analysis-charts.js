@@ -56,7 +56,11 @@ export function drawSelection(el, sel, threshold, evidence) {
   const deciding = evidence?.scores?.length && evidence.criterion !== "argmin" ? evidence : null;
   if (deciding)
     traces.push({
-      ...line(deciding.scores, `${short(deciding.criterion)} (decides k, right axis)`, "#15803d"),
+      ...line(
+        deciding.scores,
+        `${short(deciding.criterion)}, ${deciding.better} is better (decides k, right axis)`,
+        "#15803d",
+      ),
       x: deciding.ks,
       yaxis: "y2",
     });
@@ -88,8 +92,11 @@ export function drawSelection(el, sel, threshold, evidence) {
       yaxis: { title: "Procrustes disparity", range: [-0.02, 1.05] },
       ...(deciding
         ? {
+            // Only the criterion's name: a vertical title longer than the plot is tall runs
+            // into the top margin, under the mode bar (issue 29); the legend says which way
+            // is better.
             yaxis2: axis({
-              title: `${short(deciding.criterion)} (${deciding.better} is better)`,
+              title: short(deciding.criterion),
               overlaying: "y",
               side: "right",
               showgrid: false,
