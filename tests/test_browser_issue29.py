@@ -470,8 +470,10 @@ _SELECTION_BOXES = """
 const el = document.querySelector('[data-chart=selection]');
 const box = (e) => { if (!e) return null; const r = e.getBoundingClientRect();
   return {left: r.left, right: r.right, top: r.top, bottom: r.bottom, w: r.width, h: r.height}; };
+const legend = [...el.querySelectorAll('.infolayer .legend .legendtext')];
 return {bar: box(el.querySelector('.modebar')), title: box(el.querySelector('.y2title')),
-        text: el.querySelector('.y2title')?.textContent || ''};"""
+        text: el.querySelector('.y2title')?.textContent || '', chart: box(el),
+        legend: legend.map((t) => box(t).right)};"""
 
 
 def test_selection_charts_right_axis_title_clears_the_mode_bar(server: str, browser: Any) -> None:
@@ -499,5 +501,8 @@ def test_selection_charts_right_axis_title_clears_the_mode_bar(server: str, brow
             apart = (bar["right"] <= title["left"] or title["right"] <= bar["left"]
                      or bar["bottom"] <= title["top"] or title["bottom"] <= bar["top"])  # fmt: skip
             assert apart, f"at {width} px the mode bar {bar} covers the right axis title {title}"
+            # and the longer legend entry (the title's "higher is better") stays on the chart
+            assert len(boxes["legend"]) == 4, boxes
+            assert max(boxes["legend"]) <= boxes["chart"]["right"], boxes
     finally:
         browser.set_window_size(1280, 900)

@@ -58,7 +58,8 @@ export function drawSelection(el, sel, threshold, evidence) {
     traces.push({
       ...line(
         deciding.scores,
-        `${short(deciding.criterion)}, ${deciding.better} is better (decides k, right axis)`,
+        // two lines: one is wider than a 390 px screen's legend
+        `${short(deciding.criterion)} (decides k, right axis)<br>${deciding.better} is better`,
         "#15803d",
       ),
       x: deciding.ks,
