@@ -33,9 +33,18 @@ from test_browser import Page, _serve
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
 
+# The selection chart's analysis (test_selection_charts_right_axis_title_clears_the_mode_bar),
+# started with the server: it records and clusters while the other tests run.
+SELECTION_ANALYSIS: dict[str, int] = {}
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     with _serve(tmp_path_factory.mktemp("issue29")) as url:
+        recording = {"env": "CartPole-v1", "size": 600}
+        job = httpx.post(f"{url}/api/analyses", json={"recording": recording}, timeout=30)
+        assert job.status_code in (200, 201, 202), job.text
+        SELECTION_ANALYSIS["id"] = int(job.json()["id"])
         yield url
 
 
@@ -481,13 +490,12 @@ def test_selection_charts_right_axis_title_clears_the_mode_bar(server: str, brow
     # under Plotly's mode bar at the chart's top right, which covered it on hover
     from selenium.webdriver.common.action_chains import ActionChains
 
-    recording = {"env": "CartPole-v1", "size": 600}
-    job = httpx.post(f"{server}/api/analyses", json={"recording": recording}, timeout=30).json()
+    analysis_id = SELECTION_ANALYSIS["id"]
     p = Page(browser, server)
     try:
         for width in (1400, 390):
             browser.set_window_size(width, 900)
-            goto(p, f"#/analyses/{job['id']}", ".analysis-page", 30)
+            goto(p, f"#/analyses/{analysis_id}", ".analysis-page", 30)
             p.wait(lambda: p.points("selection") >= 5, 120, "the selection chart")
             chart = p.find("[data-chart=selection]")
             p.js("arguments[0].scrollIntoView({block: 'center'})", chart)
