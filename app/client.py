@@ -416,7 +416,7 @@ class StudioSink:
                 print(f"[studio] the server refuses this job's data: {self.gone}", file=sys.stderr)
                 return False
             if not warned:
-                why = error if error is not None else f"HTTP {resp.status_code}"  # type: ignore[union-attr]
+                why = f"HTTP {resp.status_code}" if resp is not None else error  # one is set
                 print(f"[studio] ingest failed ({why}); retrying", file=sys.stderr)
                 warned = True
             if deadline is not None and time.monotonic() + delay > deadline:

@@ -14,7 +14,7 @@ downsampled read of a long series touches O(max_points) rows; see ``app.rollup``
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import Annotated, Any, Generic, Literal, TypeVar
+from typing import Annotated, Any, Generic, Literal, Protocol, TypeVar
 
 from pydantic import BaseModel, ConfigDict, computed_field
 from pydantic import Field as PField
@@ -54,6 +54,22 @@ ACTIVE = frozenset({JobStatus.queued, JobStatus.running})
 
 
 # ----------------------------------------------------------------------------- tables
+
+
+class Stored(Protocol):
+    """A table row with a surrogate key: ``Job``, ``Sweep``, ``MetricSeries``, ..."""
+
+    @property
+    def id(self) -> int | None: ...
+
+
+def row_id(row: Stored) -> int:
+    """``row``'s primary key as an ``int``. The tables declare ``id: int | None`` because a
+    new row has none until the database assigns it (on flush); every row read back or
+    flushed has one, and an unsaved row raises here instead of passing ``None`` on as an id."""
+    if row.id is None:
+        raise ValueError(f"this {type(row).__name__} has no id yet: it was never flushed")
+    return row.id
 
 
 class Job(SQLModel, table=True):

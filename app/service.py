@@ -41,6 +41,7 @@ from app.models import (
     JobStatus,
     MetricsResponse,
     RunPublic,
+    row_id,
 )
 from app.queries import datasets as dataset_queries
 from app.queries import jobs as job_queries
@@ -154,9 +155,9 @@ class Studio:
 
     def publish_status(self, job: Job) -> None:
         if job.status in TERMINAL:  # no throttled progress may follow the final status
-            self.all_progress.forget(job.id)  # type: ignore[arg-type]
+            self.all_progress.forget(row_id(job))
         message = sse.SseStatus(data=self.view(job)).published()
-        self.broker.publish(job.id, message)  # type: ignore[arg-type]
+        self.broker.publish(row_id(job), message)
 
     # ---------------------------------------------------------------- API views
 
@@ -170,14 +171,16 @@ class Studio:
         (the listings): a config over ``LIST_CONFIG_BYTES`` is named, not served, so a page
         of runs stays small whatever one external run stored."""
         for j in jobs:  # heartbeats are held in memory: show the newest one
-            heard = self.supervisor.last_heard(j.id)  # type: ignore[arg-type]
+            heard = self.supervisor.last_heard(row_id(j))
             if heard is not None and (j.last_heartbeat or 0) < heard:
                 j.last_heartbeat = heard
-        run_ids = [j.id for j in jobs if j.kind == JobKind.run.value]
-        live = metric_reads.live_of(self.db, run_ids) if run_ids else {}  # type: ignore[arg-type]
+        run_ids = [row_id(j) for j in jobs if j.kind == JobKind.run.value]
+        live = metric_reads.live_of(self.db, run_ids) if run_ids else {}
         out: list[JobPublic] = []
         for j in jobs:
-            view = RunPublic.of(j, live.get(j.id)) if j.kind == JobKind.run.value else public(j)  # type: ignore[arg-type]
+            view = (
+                RunPublic.of(j, live.get(row_id(j))) if j.kind == JobKind.run.value else public(j)
+            )
             update = {
                 field: self.relative(getattr(view, field))
                 for field in ("summary", "error", "log_tail")
@@ -312,7 +315,7 @@ class Studio:
             raise Invalid(f"config.{loc}" if loc else "config", first["msg"]) from None
 
     def analysis_result_path(self, job: Job) -> Path:
-        return job_dir(self.settings, job.id) / "result.json"  # type: ignore[arg-type]
+        return job_dir(self.settings, row_id(job)) / "result.json"
 
     # ---------------------------------------------------------------- job actions
 
@@ -320,11 +323,11 @@ class Studio:
         if job.status in TERMINAL:
             raise Conflict(f"job {job.id} is already {job.status}")
         if job.external:
-            done = job_queries.finish_job(self.db, job.id, JobStatus.cancelled)  # type: ignore[arg-type]
+            done = job_queries.finish_job(self.db, row_id(job), JobStatus.cancelled)
             assert done is not None
             self.publish_status(done)
             return done
-        updated = job_queries.request_cancel(self.db, job.id)  # type: ignore[arg-type]
+        updated = job_queries.request_cancel(self.db, row_id(job))
         assert updated is not None
         if updated.status == JobStatus.cancelled.value:
             self.publish_status(updated)
@@ -334,11 +337,11 @@ class Studio:
     def delete(self, job: Job) -> None:
         if job.status not in TERMINAL:
             raise Conflict(f"job {job.id} is {job.status}: cancel it first")
-        job_queries.delete_job(self.db, job.id)  # type: ignore[arg-type]
-        self.writer.forget(job.id)  # type: ignore[arg-type]
-        self.reads.forget_job(job.id)  # type: ignore[arg-type]
-        self.all_progress.forget(job.id)  # type: ignore[arg-type]
-        shutil.rmtree(job_dir(self.settings, job.id), ignore_errors=True)  # type: ignore[arg-type]
+        job_queries.delete_job(self.db, row_id(job))
+        self.writer.forget(row_id(job))
+        self.reads.forget_job(row_id(job))
+        self.all_progress.forget(row_id(job))
+        shutil.rmtree(job_dir(self.settings, row_id(job)), ignore_errors=True)
 
     # ---------------------------------------------------------------- metric reads
 
@@ -358,7 +361,7 @@ class Studio:
             series = {
                 s.key: metric_reads.read_series(
                     self.db,
-                    s.id,  # type: ignore[arg-type]
+                    row_id(s),
                     after=query.after,
                     before=query.before,
                     max_points=query.max_points,
@@ -386,7 +389,7 @@ class Studio:
         """Stores a batch of ``job``, whose token the route has checked (``authorised_job``).
         Files (the analysis result, shipped log lines) are written only after the batch is
         committed, so a refused batch leaves nothing behind."""
-        job_id: int = job.id  # type: ignore[assignment]
+        job_id = row_id(job)
         if batch.result is not None or batch.error is not None or batch.events:
             batch = batch.model_copy(
                 update={
@@ -470,7 +473,7 @@ class Studio:
     def _collapse_alert(self, job: Job, ev: dict[str, Any]) -> CollapseAlert:
         base = (self.settings.public_url or "").rstrip("/")
         return CollapseAlert(
-            run_id=job.id,  # type: ignore[arg-type]
+            run_id=row_id(job),
             name=job.name,
             env=job.env,
             method=job.method,
@@ -485,7 +488,7 @@ class Studio:
         here, with the first latent batch: a server that never gets one stays without it."""
         from ilpo.diagnostics.monitor import LatentMonitor
 
-        job_id: int = job.id  # type: ignore[assignment]
+        job_id = row_id(job)
         seq = batch.seq if batch.seq is not None else -1
         entry = self.monitors.get(job_id)
         if entry is not None and batch.seq is not None and seq <= entry[1]:

@@ -42,7 +42,7 @@ from pydantic import ValidationError
 from app.db import Database
 from app.executors.base import Executor, WorkerExit, WorkerSpec
 from app.journal import backfill
-from app.models import TERMINAL, Job, JobKind, JobStatus
+from app.models import TERMINAL, Job, JobKind, JobStatus, row_id
 from app.queries import jobs as job_queries
 from app.queries import sweeps as sweep_queries
 from app.queries.metric_writes import MetricWriter
@@ -211,10 +211,10 @@ class Supervisor:
         return time.time() if watch.in_flight > 0 else watch.heard
 
     def _watch_of(self, job: Job) -> Watch:
-        watch = self._watches.get(job.id)  # type: ignore[arg-type]
+        watch = self._watches.get(row_id(job))
         if watch is None:
             watch = Watch(token_hash=job.token_hash, ref=job.worker_ref, heard=job.last_heartbeat)
-            self._watches[job.id] = watch  # type: ignore[index]
+            self._watches[row_id(job)] = watch
         return watch
 
     def _silent_for(self, job: Job, watch: Watch, now: float) -> float | None:
@@ -231,10 +231,10 @@ class Supervisor:
             if job.group_id is not None:  # a sweep's member: adopted or settled with its group
                 continue
             ref = job.worker_ref
-            if ref and job.executor == self.executor.name and self.executor.adopt(ref, job.id):  # type: ignore[arg-type]
+            if ref and job.executor == self.executor.name and self.executor.adopt(ref, row_id(job)):
                 watch = self._watch_of(job)
                 watch.heard = time.time()  # a restart is no silence of the worker's
-                self._note(job.id, "info", "worker adopted after a server restart")  # type: ignore[arg-type]
+                self._note(row_id(job), "info", "worker adopted after a server restart")
                 log.info("job %s: adopted its running worker %s", job.id, ref)
                 continue
             summary = self._summary_on_disk(job)
@@ -246,7 +246,7 @@ class Supervisor:
     def _summary_on_disk(self, job: Job) -> RunSummary | None:
         if job.kind != JobKind.run.value:
             return None
-        return summary_on_disk(out_dir(self.settings, job.id))  # type: ignore[arg-type]
+        return summary_on_disk(out_dir(self.settings, row_id(job)))
 
     def _note(self, job_id: int, kind: str, message: str) -> None:
         """An event that only informs: a failed write must not stop the decision it reports."""
@@ -299,7 +299,7 @@ class Supervisor:
 
     def _watch(self, job: Job, now: float) -> bool:
         """Checks one running job; True once it has ended."""
-        job_id: int = job.id  # type: ignore[assignment]
+        job_id = row_id(job)
         watch = self._watch_of(job)
         ref = watch.ref = watch.ref or job.worker_ref
         if ref is None:
@@ -339,11 +339,11 @@ class Supervisor:
     def _dispatch(self, job: Job) -> None:
         token = secrets.token_urlsafe(32)
         token_hash = job_queries.hash_token(token)
-        claimed = job_queries.claim_job(self.db, job.id, token_hash, self.executor.name)  # type: ignore[arg-type]
+        claimed = job_queries.claim_job(self.db, row_id(job), token_hash, self.executor.name)
         if claimed is None:
             return
         self.publish_status(claimed)
-        job_id: int = claimed.id  # type: ignore[assignment]
+        job_id = row_id(claimed)
         watch = self._watches[job_id] = Watch(token_hash=token_hash)
         is_run = claimed.kind == JobKind.run.value
         config, entry = claimed.config, self.settings.pipeline if is_run else self.settings.analysis
@@ -408,7 +408,7 @@ class Supervisor:
     def _ended(self, job: Job, watch: Watch) -> None:
         ended = watch.exit
         assert ended is not None
-        fresh = job_queries.get_job(self.db, job.id) or job  # type: ignore[arg-type]
+        fresh = job_queries.get_job(self.db, row_id(job)) or job
         reported = fresh.result_status
         summary = None
         if reported is None and ended.returncode in (0, None):
@@ -439,7 +439,7 @@ class Supervisor:
         summary: RunSummary | None = None,
     ) -> None:
         """Writes the final status; only then does the supervisor forget the job."""
-        job_id: int = job.id  # type: ignore[assignment]
+        job_id = row_id(job)
         tail = None
         if status != JobStatus.succeeded:
             tail = read_tail(log_path(self.settings, job_id))
@@ -467,7 +467,7 @@ class Supervisor:
         first backfilled from its own journal, as a single run is (``missing_points``)."""
         done = []
         cancelled_group = group.cancel_requested_at is not None
-        for member in sweep_queries.members_of(self.db, group.id):  # type: ignore[arg-type]
+        for member in sweep_queries.members_of(self.db, row_id(group)):
             if member.status in TERMINAL:
                 continue
             summary = None
@@ -494,7 +494,7 @@ class Supervisor:
                 member_error = f"its group (job {group.id}) ended without a result for this run"
             missing = self._backfill(member)
             ended = job_queries.finish_job(
-                self.db, member.id, final, error=member_error,  # type: ignore[arg-type]
+                self.db, row_id(member), final, error=member_error,
                 summary=summary if final == JobStatus.succeeded else None,
                 missing_points=missing,
             )  # fmt: skip
@@ -505,7 +505,7 @@ class Supervisor:
     def _backfill(self, job: Job) -> int | None:
         """Stores what the worker's journal has and the database lacks; the points still
         missing after that (None: no journal to compare with)."""
-        job_id: int = job.id  # type: ignore[assignment]
+        job_id = row_id(job)
         result = backfill(self.db, self.writer, job_id, out_dir(self.settings, job_id))
         if result is None:
             return None

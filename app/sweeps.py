@@ -23,7 +23,7 @@ from pydantic import BaseModel
 from sqlalchemy import func
 from sqlmodel import Session, col, select
 
-from app.models import ACTIVE, Job, JobKind, JobStatus, Page, Sweep
+from app.models import ACTIVE, Job, JobKind, JobStatus, Page, Sweep, row_id
 from app.queries import jobs as job_queries
 from app.queries import metric_reads
 from app.queries.sweeps import jobs_of
@@ -107,7 +107,7 @@ def current_members(config: SweepConfig, jobs: Iterable[Job]) -> dict[tuple[str,
         if job.kind != JobKind.run.value or job.group_id not in groups:
             continue
         key = (str(groups[job.group_id]), int(job.config.get("seed", 0)))
-        if key not in out or job.id > out[key].id:  # type: ignore[operator]
+        if key not in out or row_id(job) > row_id(out[key]):
             out[key] = job
     return out
 
@@ -161,16 +161,16 @@ def list_sweeps(db: Any, limit: int, offset: int) -> Page[SweepListItem]:
 
 
 def _unique_points(db: Any, job: Job) -> list[tuple[int, float]]:
-    series = metric_reads.select_series(db, job.id, [UNIQUE_KEY])  # type: ignore[arg-type]
+    series = metric_reads.select_series(db, row_id(job), [UNIQUE_KEY])
     if not series:
         return []
-    data = metric_reads.read_series(db, series[0].id, max_points=CURVE_POINTS)  # type: ignore[arg-type]
+    data = metric_reads.read_series(db, row_id(series[0]), max_points=CURVE_POINTS)
     return [(s, v) for s, v in zip(data.steps, data.values, strict=True) if v is not None]
 
 
 def view(db: Any, row: Sweep) -> SweepPublic:
     config = SweepConfig.model_validate(row.config)
-    jobs = jobs_of(db, row.id)  # type: ignore[arg-type]
+    jobs = jobs_of(db, row_id(row))
     members = current_members(config, jobs)
     records = []
     for group in config.groups():
@@ -204,7 +204,7 @@ def view(db: Any, row: Sweep) -> SweepPublic:
         groups=aggregated.groups,
         comparisons=aggregated.comparisons,
         stats_version=aggregated.stats_version,
-        group_jobs=[j.id for j in jobs if j.kind == JobKind.group.value],  # type: ignore[misc]
+        group_jobs=[row_id(j) for j in jobs if j.kind == JobKind.group.value],
     )
 
 
@@ -250,7 +250,7 @@ def _add_groups(
         )  # fmt: skip
         s.add(gjob)
         s.flush()
-        job_queries._add_event(s, gjob.id, "status", "queued", t)  # type: ignore[arg-type]
+        job_queries._add_event(s, row_id(gjob), "status", "queued", t)
         ids = []
         for seed in seeds:
             member = Job(
@@ -261,7 +261,7 @@ def _add_groups(
             )  # fmt: skip
             s.add(member)
             s.flush()
-            job_queries._add_event(s, member.id, "status", "queued", t)  # type: ignore[arg-type]
+            job_queries._add_event(s, row_id(member), "status", "queued", t)
             ids.append(member.id)
             created.append(member)
         gjob.config = {**gjob.config, "members": ids}
@@ -272,7 +272,7 @@ def _add_groups(
 
 def _announce(studio: Studio, jobs: list[Job]) -> None:
     for job in jobs:
-        fresh = job_queries.get_job(studio.db, job.id)  # type: ignore[arg-type]
+        fresh = job_queries.get_job(studio.db, row_id(job))
         if fresh is not None:
             studio.publish_status(fresh)
     studio.supervisor.wake()
@@ -300,9 +300,9 @@ def create(studio: Studio, config: SweepConfig) -> Sweep:
 
 def cancel(studio: Studio, row: Sweep) -> int:
     """Cancels every queued and running group and member; returns how many were active."""
-    active = [j for j in jobs_of(studio.db, row.id) if j.status in ACTIVE]  # type: ignore[arg-type]
+    active = [j for j in jobs_of(studio.db, row_id(row)) if j.status in ACTIVE]
     for job in active:
-        updated = job_queries.request_cancel(studio.db, job.id)  # type: ignore[arg-type]
+        updated = job_queries.request_cancel(studio.db, row_id(job))
         if updated is not None and updated.status == JobStatus.cancelled.value:
             studio.publish_status(updated)
     _touch(studio, row)
@@ -349,7 +349,7 @@ def resume(studio: Studio, row: Sweep) -> list[Job]:
 def delete(studio: Studio, row: Sweep) -> None:
     from app.service import Conflict
 
-    jobs = jobs_of(studio.db, row.id)  # type: ignore[arg-type]
+    jobs = jobs_of(studio.db, row_id(row))
     if any(j.status in ACTIVE for j in jobs):
         raise Conflict(f"sweep {row.id} is still running: cancel it first")
     for job in jobs:

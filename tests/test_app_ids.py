@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
 from app_fixtures import *  # noqa: F403
 from app_fixtures import FakeExecutor
 from fastapi.testclient import TestClient
@@ -59,3 +60,15 @@ def test_every_job_id_resolves_and_a_wrong_kinds_404_says_what_it_is(
     detail = client.get(f"/api/analyses/{members[0]}").json()["detail"]
     assert f"a member of sweep {sweep['id']}" in detail
     assert client.get("/api/runs/99").json()["detail"] == "run 99 not found"
+
+
+def test_row_id_is_a_stored_rows_id_and_refuses_an_unsaved_one() -> None:
+    """``app.models.row_id``: the typed read of a table row's ``int | None`` primary key that
+    the service passes on as an ``int`` (issue 26): a new row's missing id raises, never
+    travels on as ``None``."""
+    from app.models import Job, Sweep, row_id
+
+    assert row_id(Job(id=7, kind="run", status="queued", created_at=0.0, updated_at=0.0)) == 7
+    assert row_id(Sweep(id=3, env="CartPole-v1", created_at=0.0, updated_at=0.0)) == 3
+    with pytest.raises(ValueError, match="Job has no id yet"):
+        row_id(Job(kind="run", status="queued", created_at=0.0, updated_at=0.0))

@@ -15,7 +15,7 @@ from starlette.concurrency import run_in_threadpool
 from app.deps import JobId, StudioDep
 from app.errors import ERRORS
 from app.library import UploadRejected, env_infos, shipped_experts, validate_dataset_file
-from app.models import DatasetPublic, EnvPublic
+from app.models import DatasetPublic, EnvPublic, row_id
 from app.queries import datasets as dataset_queries
 
 router = APIRouter(prefix="/api", tags=["catalog"])
@@ -154,7 +154,7 @@ async def upload_dataset(
             try:
                 tmp.replace(final)
             except OSError:
-                dataset_queries.delete_dataset(studio.db, record.id)  # type: ignore[arg-type]
+                dataset_queries.delete_dataset(studio.db, row_id(record))
                 raise
         return DatasetPublic.model_validate(record)
     finally:

@@ -14,7 +14,7 @@ from fastapi import APIRouter, HTTPException
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from app.deps import RunDep, StudioDep
-from app.models import PlainText, RunCreate, RunPublic
+from app.models import PlainText, RunCreate, RunPublic, row_id
 from app.queries import jobs as job_queries
 from ilpo.patterns import BLANK, NOT_BLANK
 
@@ -65,7 +65,7 @@ def validate_run(config: RunCreate, studio: StudioDep) -> Validated:
 
 @router.patch("/{run_id}", response_model=RunPublic, summary="Rename or tag a run")
 def label_run(run: RunDep, body: RunLabels, studio: StudioDep) -> RunPublic:
-    job = job_queries.set_labels(studio.db, run.id, name=body.name, tags=body.tags)  # type: ignore[arg-type]
+    job = job_queries.set_labels(studio.db, row_id(run), name=body.name, tags=body.tags)
     if job is None:
         raise HTTPException(404, f"run {run.id} not found")
     studio.publish_status(job)

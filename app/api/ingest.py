@@ -15,7 +15,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app.deps import JobId, StudioDep
 from app.errors import ERRORS, validation_error
-from app.models import Job, JobStatus
+from app.models import Job, JobStatus, row_id
 from app.queries import jobs as job_queries
 from app.queries.metric_writes import IngestRejected
 from app.security import bearer
@@ -79,7 +79,7 @@ async def ingest(job: IngestJob, request: Request, studio: StudioDep) -> IngestR
         raise validation_error(exc, "body") from None
     token = bearer({k.lower(): v for k, v in request.headers.items()})
     # Liveness in memory: a worker waiting on a slow database is not a silent one.
-    with studio.serving(job.id, token):  # type: ignore[arg-type]
+    with studio.serving(row_id(job), token):
         try:
             return await run_in_threadpool(studio.ingest, job, batch)
         except IngestRejected as exc:

@@ -14,7 +14,7 @@ from starlette.concurrency import run_in_threadpool
 
 from app.broker import ALL, Subscription
 from app.errors import dumps
-from app.models import TERMINAL, EventPublic, Job, JobStatus, LogsPublic
+from app.models import TERMINAL, EventPublic, Job, JobStatus, LogsPublic, row_id
 from app.queries import jobs as job_queries
 from app.queries import metric_reads
 from app.service import Studio
@@ -146,7 +146,7 @@ async def relay(
 def stream_job(studio: Studio, job: Job, request: Request) -> StreamingResponse:
     """SSE: ``hello`` (job + series summaries), then ``metrics``, ``progress``, ``event``,
     ``status``; ``end`` after the terminal status (then the server closes the stream)."""
-    job_id: int = job.id  # type: ignore[assignment]
+    job_id = row_id(job)
     sub = studio.broker.subscribe(job_id)  # before the snapshot: nothing falls in between
 
     async def events() -> AsyncIterator[str]:
@@ -209,7 +209,7 @@ def stream_all(
 
 
 def read_logs(studio: Studio, job: Job, offset: int | None, limit: int) -> LogsPublic:
-    path = log_path(studio.settings, job.id)  # type: ignore[arg-type]
+    path = log_path(studio.settings, row_id(job))
     try:
         size = path.stat().st_size
     except OSError:
@@ -222,9 +222,9 @@ def read_logs(studio: Studio, job: Job, offset: int | None, limit: int) -> LogsP
             raw = fh.read(limit)
     text = studio.relative(raw.decode("utf-8", errors="replace"))
     read = len(raw)
-    events = job_queries.list_events(studio.db, job.id, 0, 1000)  # type: ignore[arg-type]
+    events = job_queries.list_events(studio.db, row_id(job), 0, 1000)
     return LogsPublic(
-        job_id=job.id,  # type: ignore[arg-type]
+        job_id=row_id(job),
         text=text,
         offset=start,
         next_offset=min(size, start + read),

@@ -40,6 +40,7 @@ from app.models import (
     RunCreate,
     RunPublic,
     SeriesInfo,
+    row_id,
 )
 from app.queries import jobs as job_queries
 from app.queries import metric_reads
@@ -152,7 +153,7 @@ def delete_run(run: RunDep, studio: StudioDep) -> Response:
 
 @router.get("/{run_id}/metrics/keys", response_model=list[SeriesInfo], summary="Metric series")
 def metric_keys(run: RunDep, studio: StudioDep) -> list[SeriesInfo]:
-    return metric_reads.series_infos(studio.db, run.id)  # type: ignore[arg-type]
+    return metric_reads.series_infos(studio.db, row_id(run))
 
 
 @router.get(
@@ -298,13 +299,13 @@ def events(
 ) -> list[EventPublic]:
     return [
         EventPublic.model_validate(e)
-        for e in job_queries.list_events(studio.db, run.id, after, limit)  # type: ignore[arg-type]
+        for e in job_queries.list_events(studio.db, row_id(run), after, limit)
     ]
 
 
 @router.get("/{run_id}/artifacts", summary="Files the run wrote (weights, summary, metrics)")
 def artifacts(run: RunDep, studio: StudioDep) -> list[dict[str, int | str]]:
-    root = out_dir(studio.settings, run.id)  # type: ignore[arg-type]
+    root = out_dir(studio.settings, row_id(run))
     if not root.is_dir():
         return []
     return [
@@ -321,7 +322,7 @@ def artifacts(run: RunDep, studio: StudioDep) -> list[dict[str, int | str]]:
     responses=BINARY,
 )
 def artifact(run: RunDep, studio: StudioDep, name: str) -> FileResponse:
-    root = out_dir(studio.settings, run.id)  # type: ignore[arg-type]
+    root = out_dir(studio.settings, row_id(run))
     # Only names listed in the run's own directory: no separators, no links, no traversal.
     files = (
         {p.name: p for p in root.iterdir() if p.is_file() and not p.is_symlink()}

@@ -11,7 +11,7 @@ from app import sweeps
 from app.api.jobs import Offset
 from app.deps import StudioDep
 from app.errors import ERRORS
-from app.models import JobKind, Page, RunPublic, Sweep
+from app.models import JobKind, Page, RunPublic, Sweep, row_id
 from app.queries import sweeps as sweep_queries
 from app.service import Conflict, Studio
 from app.sweeps import SweepCreate, SweepListItem, SweepPublic
@@ -97,7 +97,7 @@ def resume_sweep(sweep_id: SweepId, studio: StudioDep) -> SweepPublic:
 def sweep_runs(sweep_id: SweepId, studio: StudioDep) -> list[RunPublic]:
     """Every run of the sweep, older attempts included, oldest first."""
     row = _get(studio, sweep_id)
-    jobs = sweep_queries.jobs_of(studio.db, row.id, JobKind.run)  # type: ignore[arg-type]
+    jobs = sweep_queries.jobs_of(studio.db, row_id(row), JobKind.run)
     return studio.views(jobs, brief=True)  # type: ignore[return-value]
 
 

@@ -29,6 +29,7 @@ from app.models import (
     MetricPoint,
     MetricRollup,
     MetricSeries,
+    row_id,
 )
 from ilpo.summary import RunSummary
 
@@ -84,7 +85,7 @@ def create_job(
             # Heard from now, not before the wait: a run created after a 40 s lock must
             # not be found silent (and crashed) the moment it is committed.
             job.started_at = job.last_heartbeat = now()
-        _add_event(s, job.id, "status", job.status, t)  # type: ignore[arg-type]
+        _add_event(s, row_id(job), "status", job.status, t)
     return job
 
 

@@ -27,6 +27,7 @@ from app.models import (
     MetricRollup,
     MetricSeries,
     live_flags,
+    row_id,
 )
 from app.queries.jobs import final_return, now
 from app.rollup import LEVELS, SeriesState, add_points
@@ -168,7 +169,7 @@ class MetricWriter:
 
     def _loaded(self, s: Session, row: MetricSeries) -> SeriesState:
         state = SeriesState(
-            id=row.id,  # type: ignore[arg-type]
+            id=row_id(row),
             n=row.n,
             first_step=row.first_step,
             last_step=row.last_step,
