@@ -98,6 +98,31 @@ def _database_busy(_: Request, exc: OperationalError) -> SafeJSONResponse:
     )
 
 
+class StudioAPI(FastAPI):
+    """The service's app: FastAPI's, with the OpenAPI document completed (``openapi``)."""
+
+    def openapi(self) -> dict[str, Any]:
+        if self.openapi_schema:
+            return self.openapi_schema
+        schema = get_openapi(
+            title=self.title, version=self.version, description=self.description, routes=self.routes
+        )
+        components = schema.setdefault("components", {}).setdefault("schemas", {})
+        # The ingest body is parsed by pydantic's JSON path, so FastAPI does not see the model;
+        # AnalysisCreate's 64-bit id bound would reach the document as a float (2**63, FastAPI's
+        # OpenAPI model holds bounds as floats): both come as pydantic writes them.
+        for model in (IngestBatch, AnalysisCreate):
+            exact = model.model_json_schema(ref_template="#/components/schemas/{model}")
+            components.update(exact.pop("$defs", {}))
+            components[model.__name__] = exact
+        components["ErrorMessage"] = ErrorMessage.model_json_schema()
+        for name, component in sse.openapi_components().items():  # the SSE messages
+            components.setdefault(name, component)
+        document_common_errors(schema)
+        self.openapi_schema = schema
+        return schema
+
+
 def create_app(settings: Settings | None = None, executor: Executor | None = None) -> FastAPI:
     settings = settings or Settings.from_env()
     studio = Studio(settings, executor)
@@ -110,7 +135,7 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
         finally:
             await run_in_threadpool(studio.shutdown)
 
-    app = FastAPI(
+    app = StudioAPI(
         title="ILPO Studio",
         version=__version__,
         description=DESCRIPTION,
@@ -127,38 +152,16 @@ def create_app(settings: Settings | None = None, executor: Executor | None = Non
     )
     compression.install(app)  # outermost: compresses what the guard lets through
     # The service's own errors, translated once for every route.
-    app.add_exception_handler(Conflict, _conflict)  # type: ignore[arg-type]
-    app.add_exception_handler(Invalid, _invalid)  # type: ignore[arg-type]
-    app.add_exception_handler(RequestValidationError, _request_invalid)  # type: ignore[arg-type]
-    app.add_exception_handler(UnicodeEncodeError, _not_utf8)  # type: ignore[arg-type]
-    app.add_exception_handler(OperationalError, _database_busy)  # type: ignore[arg-type]
+    # (FastAPI's decorator, as add_exception_handler's type takes only handlers of Exception)
+    app.exception_handler(Conflict)(_conflict)
+    app.exception_handler(Invalid)(_invalid)
+    app.exception_handler(RequestValidationError)(_request_invalid)
+    app.exception_handler(UnicodeEncodeError)(_not_utf8)
+    app.exception_handler(OperationalError)(_database_busy)
     for module in (
         dashboard, runs, sweeps, analyses, ingest, catalog, paper, system, estimate, ids,
     ):  # fmt: skip
         app.include_router(module.router)
-
-    def openapi() -> dict[str, Any]:
-        if app.openapi_schema:
-            return app.openapi_schema
-        schema = get_openapi(
-            title=app.title, version=app.version, description=app.description, routes=app.routes
-        )
-        components = schema.setdefault("components", {}).setdefault("schemas", {})
-        # The ingest body is parsed by pydantic's JSON path, so FastAPI does not see the model;
-        # AnalysisCreate's 64-bit id bound would reach the document as a float (2**63, FastAPI's
-        # OpenAPI model holds bounds as floats): both come as pydantic writes them.
-        for model in (IngestBatch, AnalysisCreate):
-            exact = model.model_json_schema(ref_template="#/components/schemas/{model}")
-            components.update(exact.pop("$defs", {}))
-            components[model.__name__] = exact
-        components["ErrorMessage"] = ErrorMessage.model_json_schema()
-        for name, component in sse.openapi_components().items():  # the SSE messages
-            components.setdefault(name, component)
-        document_common_errors(schema)
-        app.openapi_schema = schema
-        return schema
-
-    app.openapi = openapi  # type: ignore[method-assign]
 
     static = settings.static_dir
     if (static / "index.html").is_file():

@@ -52,6 +52,11 @@ def merge(a: Agg, b: Agg) -> Agg:
     ]
 
 
+def _row(series_id: int, level: int, block: int, a: Agg) -> RollupRow:
+    """A rollup row of an aggregate (a list of six, which its type cannot say)."""
+    return (series_id, level, block, a[0], a[1], a[2], a[3], a[4], a[5])
+
+
 @dataclass
 class SeriesState:
     """What the writer caches per series between batches."""
@@ -123,11 +128,11 @@ def add_points(
         for i, (block, agg) in enumerate(deltas):
             if i == 0 and tail is not None and tail[0] == block:
                 merged = merge(tail[1], agg)
-                updates.append((state.id, level, block, *merged))  # type: ignore[arg-type]
+                updates.append(_row(state.id, level, block, merged))
                 if len(deltas) == 1:
                     last_agg = merged
             else:
-                inserts.append((state.id, level, block, *agg))  # type: ignore[arg-type]
+                inserts.append(_row(state.id, level, block, agg))
         state.tails[level] = (last_block, list(last_agg))
 
     if state.n == 0:

@@ -13,7 +13,7 @@ import shutil
 import time
 from contextlib import AbstractContextManager
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from sqlalchemy.exc import IntegrityError
 
@@ -73,6 +73,10 @@ class Invalid(ValueError):
     def __init__(self, field: str, message: str) -> None:
         super().__init__(message)
         self.field = field
+
+
+View = TypeVar("View", bound=JobPublic)
+"""A kind's API view: ``RunPublic`` or ``AnalysisPublic``."""
 
 
 def public(job: Job) -> JobPublic:
@@ -164,6 +168,19 @@ class Studio:
     def view(self, job: Job) -> JobPublic:
         """The API view of a job; a run's with its live flags (one small query)."""
         return self.views([job])[0]
+
+    def view_as(self, kind: type[View], job: Job) -> View:
+        """``view`` of a job the route knows the kind of (``RunPublic`` for a run's)."""
+        return self.views_as(kind, [job])[0]
+
+    def views_as(self, kind: type[View], jobs: list[Job], brief: bool = False) -> list[View]:
+        """``views`` of jobs of one kind; a job of another kind is a bug of the caller's."""
+        out: list[View] = []
+        for view in self.views(jobs, brief):
+            if not isinstance(view, kind):
+                raise TypeError(f"job {view.id} is a {view.kind}, not a {kind.__name__}")
+            out.append(view)
+        return out
 
     def views(self, jobs: list[Job], brief: bool = False) -> list[JobPublic]:
         """API views of many jobs; the runs' live flags in one query for all of them. Paths

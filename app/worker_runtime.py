@@ -13,11 +13,7 @@ from collections.abc import Callable
 from typing import Any
 
 from app.client import StudioSink
-
-try:  # the library's Callback base, when importable (it always is in a worker)
-    from ilpo.training.callbacks import Callback as _CallbackBase
-except ImportError:  # pragma: no cover
-    _CallbackBase = object  # type: ignore[assignment,misc]
+from ilpo.training.callbacks import Callback  # plain Python: no torch comes with it
 
 
 def resolve_entry(entry: str) -> Callable[..., Any]:
@@ -31,7 +27,7 @@ def resolve_entry(entry: str) -> Callable[..., Any]:
     return fn
 
 
-class StudioCallback(_CallbackBase):
+class StudioCallback(Callback):
     """Progress and events to the sink; stops when the server or a signal asks."""
 
     def __init__(self, sink: StudioSink, stop: threading.Event) -> None:

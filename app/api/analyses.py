@@ -18,7 +18,7 @@ from ilpo.diagnostics.return_vs_k import ReturnVsKTable, load_return_vs_k
 router = APIRouter(prefix="/api/analyses", tags=["analyses"])
 
 #: Parts of analysis.json served one by one (``figures.*`` are the figure data).
-FIGURES = (
+Figure = Literal[
     "table1",
     "selection",
     "evidence",
@@ -26,14 +26,14 @@ FIGURES = (
     "clusterability",
     "pca",
     "distance_matrices",
-)
+]
 
 
 @router.post("", status_code=201, response_model=AnalysisPublic, summary="Analyse a dataset")
 def submit_analysis(body: AnalysisCreate, studio: StudioDep) -> AnalysisPublic:
     """Queues an analysis of a registered dataset (``dataset_id``, see ``/api/datasets``) or
     of a recording from a shipped expert (``recording``, recorded by the worker first)."""
-    return studio.view(studio.submit_analysis(body))  # type: ignore[return-value]
+    return studio.view_as(AnalysisPublic, studio.submit_analysis(body))
 
 
 @router.get("", response_model=Page[AnalysisPublic], summary="List analyses")
@@ -49,7 +49,8 @@ def list_analyses(
         studio.db, JobKind.analysis, statuses=parse_statuses(status), env=env, limit=limit,
         offset=offset, newest_first=order == "newest",
     )  # fmt: skip
-    return Page(items=studio.views(items, brief=True), total=total, limit=limit, offset=offset)  # type: ignore[arg-type]
+    views = studio.views_as(AnalysisPublic, items, brief=True)
+    return Page(items=views, total=total, limit=limit, offset=offset)
 
 
 # Before "/{analysis_id}": a literal segment must win over the id.
@@ -79,7 +80,7 @@ def return_vs_k(
 
 @router.get("/{analysis_id}", response_model=AnalysisPublic, summary="One analysis")
 def get_analysis(analysis: AnalysisDep, studio: StudioDep) -> AnalysisPublic:
-    return studio.view(analysis)  # type: ignore[return-value]
+    return studio.view_as(AnalysisPublic, analysis)
 
 
 @router.post(
@@ -89,7 +90,7 @@ def get_analysis(analysis: AnalysisDep, studio: StudioDep) -> AnalysisPublic:
     responses=ERRORS(409),
 )
 def cancel_analysis(analysis: AnalysisDep, studio: StudioDep) -> AnalysisPublic:
-    return studio.view(studio.cancel(analysis))  # type: ignore[return-value]
+    return studio.view_as(AnalysisPublic, studio.cancel(analysis))
 
 
 @router.delete("/{analysis_id}", status_code=204, responses=ERRORS(409))
@@ -119,7 +120,7 @@ def result(analysis: AnalysisDep, studio: StudioDep) -> FileResponse:
 
 
 @router.get("/{analysis_id}/figures/{name}", summary="Data of one figure or table")
-def figure(analysis: AnalysisDep, studio: StudioDep, name: Literal[FIGURES]) -> Any:  # type: ignore[valid-type]
+def figure(analysis: AnalysisDep, studio: StudioDep, name: Figure) -> Any:
     """``table1`` (Table 1), ``selection`` (Fig. 7 curves, chosen k), ``evidence`` (the
     configured cluster-count criterion's choice), ``criteria`` (every one), ``clusterability``
     (verdict), ``pca`` (Fig. 4 points), ``distance_matrices`` (Fig. 3 heatmaps)."""

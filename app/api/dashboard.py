@@ -69,4 +69,4 @@ def label_run(run: RunDep, body: RunLabels, studio: StudioDep) -> RunPublic:
     if job is None:
         raise HTTPException(404, f"run {run.id} not found")
     studio.publish_status(job)
-    return studio.view(job)  # type: ignore[return-value]
+    return studio.view_as(RunPublic, job)

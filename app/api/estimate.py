@@ -9,6 +9,8 @@ falls back to the default calibration where there are none.
 
 from __future__ import annotations
 
+from typing import Literal
+
 from fastapi import APIRouter
 
 from app.deps import StudioDep
@@ -52,6 +54,7 @@ def estimate_cost(body: EstimateRequest, studio: StudioDep) -> CostEstimate:
     method and engine where there are such runs); ``confirm`` is true above the forms'
     threshold. Nothing is created."""
     jobs: list[PlannedJob]
+    kind: Literal["run", "sweep"]
     if body.run is not None:
         run = body.run
         jobs = plan_run(
@@ -71,7 +74,7 @@ def estimate_cost(body: EstimateRequest, studio: StudioDep) -> CostEstimate:
         env, kind = sweep.env, "sweep"
     history = throughput.measured(studio.db, env)
     return estimate(
-        kind,  # type: ignore[arg-type]
+        kind,
         jobs,
         history,
         workers=studio.settings.max_workers,

@@ -62,7 +62,7 @@ def split_keys(keys: list[str] | None) -> list[str]:
 
 
 def run_view(studio: Studio, job: Job) -> RunPublic:
-    return studio.view(job)  # type: ignore[return-value]
+    return studio.view_as(RunPublic, job)
 
 
 @router.post("", status_code=201, response_model=RunPublic, summary="Submit a run")
@@ -124,7 +124,8 @@ def list_runs(
         offset=offset,
         newest_first=order == "newest",
     )
-    return Page(items=studio.views(items, brief=True), total=total, limit=limit, offset=offset)  # type: ignore[arg-type]
+    views = studio.views_as(RunPublic, items, brief=True)
+    return Page(items=views, total=total, limit=limit, offset=offset)
 
 
 @router.get("/{run_id}", response_model=RunPublic, summary="One run")

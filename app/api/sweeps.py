@@ -98,7 +98,7 @@ def sweep_runs(sweep_id: SweepId, studio: StudioDep) -> list[RunPublic]:
     """Every run of the sweep, older attempts included, oldest first."""
     row = _get(studio, sweep_id)
     jobs = sweep_queries.jobs_of(studio.db, row_id(row), JobKind.run)
-    return studio.views(jobs, brief=True)  # type: ignore[return-value]
+    return studio.views_as(RunPublic, jobs, brief=True)
 
 
 @router.delete(

@@ -17,6 +17,7 @@ from typing import Any
 
 from pydantic import ValidationError
 from sqlalchemy import delete, func, update
+from sqlalchemy.engine import CursorResult
 from sqlmodel import Session, col, select
 
 from app.db import Database, in_chunks
@@ -189,7 +190,9 @@ def start_in(
         .where(col(Job.id) == job_id, col(Job.status) == JobStatus.queued.value)
         .values(**values)
     )
-    if result.rowcount != 1:  # type: ignore[attr-defined]
+    # sqlmodel types Session.execute's result as a Result; an UPDATE's is a CursorResult
+    assert isinstance(result, CursorResult)
+    if result.rowcount != 1:
         return False
     _add_event(s, job_id, "status", JobStatus.running.value, t)
     return True

@@ -20,7 +20,15 @@ from sqlmodel import col, select
 
 from app.compression import Encoded
 from app.db import Database, in_chunks
-from app.models import LIVE_KEYS, LiveFlags, MetricSeries, SeriesData, SeriesInfo, live_flags
+from app.models import (
+    LIVE_KEYS,
+    LiveFlags,
+    MetricSeries,
+    SeriesData,
+    SeriesInfo,
+    live_flags,
+    row_id,
+)
 from app.rollup import LEVELS, Unit, bucketize, bucketize_points
 from app.wire import INT64_MAX, INT64_MIN
 
@@ -348,4 +356,4 @@ class ReadCache:
 
 def series_version(row: MetricSeries) -> tuple[int, int, int | None, int | None]:
     """What changes whenever a series does (ingest appends; a backfill rebuilds it longer)."""
-    return (row.id, row.n, row.first_step, row.last_step)  # type: ignore[return-value]
+    return (row_id(row), row.n, row.first_step, row.last_step)
