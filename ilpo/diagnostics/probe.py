@@ -10,12 +10,25 @@ the probe only reads the model (under ``torch.no_grad``).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import torch
 
 from ilpo.data.datasets import Dataset
+
+
+class LatentPolicy(Protocol):
+    """What a probe reads of a model: a ``LatentModel``, ``PixelLatentModel`` or
+    ``LatentEnsemble`` (its ``size`` seeds on a leading axis)."""
+
+    def parameters(self, recurse: bool = True) -> Iterator[torch.nn.Parameter]: ...
+
+    def encode(self, states: torch.Tensor) -> torch.Tensor: ...
+
+    def policy_logits(self, code: torch.Tensor) -> torch.Tensor: ...
 
 
 def contingency(latents: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -70,7 +83,7 @@ class ActionProbe:
     """(P, obs_dim) float32 flat states, or (P, H, W, C) uint8 frames for an image model."""
     actions: np.ndarray
 
-    def greedy_latents(self, model: torch.nn.Module) -> np.ndarray:
+    def greedy_latents(self, model: LatentPolicy) -> np.ndarray:
         """argmax_z pi(z|s) on the slice: (P,) for a LatentModel, (S, P) for an ensemble."""
         dtype = next(model.parameters()).dtype
         device = next(model.parameters()).device
@@ -84,9 +97,9 @@ class ActionProbe:
             size = getattr(model, "size", None)
             if isinstance(size, int):  # a LatentEnsemble: (S, P, obs)
                 x = states.expand(size, *states.shape)
-                logits = model.policy_logits(model.encode(x))  # type: ignore[operator]
+                logits = model.policy_logits(model.encode(x))
             else:
-                logits = model.policy_logits(model.encode(states))  # type: ignore[operator]
+                logits = model.policy_logits(model.encode(states))
         return logits.argmax(dim=-1).cpu().numpy()
 
     def scores(self, latents: np.ndarray) -> dict[str, float]:

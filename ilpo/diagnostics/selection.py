@@ -729,11 +729,12 @@ def _subset(n: int, size: int, seed: int) -> np.ndarray:
     return np.sort(rng.choice(n, size=size, replace=False))
 
 
-def _rounded(values: np.ndarray, digits: int = 5) -> list[Any]:
-    """Nested lists of floats with ``digits`` significant digits (keeps the JSON small)."""
+def _rounded(values: np.ndarray, digits: int = 5) -> float | list[Any]:
+    """Nested lists of floats with ``digits`` significant digits (keeps the JSON small); a
+    0-d array's float."""
     arr = np.asarray(values, dtype=np.float64)
     if arr.ndim == 0:
-        return float(f"{arr:.{digits}g}")  # type: ignore[return-value]
+        return float(f"{arr:.{digits}g}")
     return [_rounded(row, digits) if arr.ndim > 1 else float(f"{row:.{digits}g}") for row in arr]
 
 

@@ -70,7 +70,9 @@ def mean_interval(returns: list[float]) -> tuple[float, float]:
     return float(x.mean()), _t95(len(x)) * float(x.std(ddof=1)) / math.sqrt(len(x))
 
 
-def _play(env_id: str, policy: str, noise: float, episodes: int, seed: int) -> list[float]:
+def _play(
+    env_id: str, policy: ReferencePolicy, noise: float, episodes: int, seed: int
+) -> list[float]:
     from ilpo.remapping.evaluate import run_episodes
 
     n = env_info(env_id).n_actions
@@ -79,7 +81,7 @@ def _play(env_id: str, policy: str, noise: float, episodes: int, seed: int) -> l
         return run_episodes(vector_twin(env_id), lambda _: int(rng.integers(n)), episodes, seed)
     from ilpo.experts.policy import load_expert
 
-    act = load_expert(env_id).actor(policy, noise, rng, n)  # type: ignore[arg-type]
+    act = load_expert(env_id).actor(policy, noise, rng, n)
     # The expert acts on vector states: a pixel env's reference is its vector twin's.
     return run_episodes(vector_twin(env_id), act, episodes, seed)
 

@@ -16,6 +16,7 @@ evaluate S seeds in one pass. Every op below broadcasts over leading dimensions 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import cast
 
 import torch
 import torch.nn.functional as F
@@ -90,8 +91,11 @@ class ModuleWeights(Weights):
     def layer(self, name: str) -> Mapping[str, torch.Tensor]:
         module = self.module
         for atom in name.split(".") if name else ():
-            module = module._modules[atom]  # type: ignore[assignment]  # no __getattr__: hot
-        return module._parameters  # type: ignore[return-value]
+            child = module._modules[atom]  # no __getattr__: hot
+            assert child is not None
+            module = child
+        # torch types a registered parameter as optional; these layers register none as None
+        return cast(Mapping[str, torch.Tensor], module._parameters)
 
     def apply(
         self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None

@@ -179,11 +179,14 @@ def _one_seed(a: GroupAggregate, b: GroupAggregate | None = None) -> bool:
     return len(_values(a)) < 2 or (b is not None and len(_values(b)) < 2)
 
 
-def _pair(a: GroupAggregate, b: GroupAggregate) -> tuple[Comparison, Welch] | None:
+def _pair(
+    a: GroupAggregate, b: GroupAggregate
+) -> tuple[Comparison, Welch, tuple[float, float]] | None:
+    """a against b: the comparison, its Welch test and the difference's 95% interval."""
     c = compare(a.group, _values(a), b.group, _values(b))
     if c is None or c.welch is None or c.difference.ci95 is None:
         return None
-    return c, c.welch
+    return c, c.welch, c.difference.ci95
 
 
 def _pair_text(c: Comparison, w: Welch) -> str:
@@ -208,8 +211,7 @@ def better(a: GroupAggregate | None, b: GroupAggregate | None, what: str) -> Che
             "no interval, cannot tell",
             passed=False,
         )
-    c, w = pair
-    lo = c.difference.ci95[0]  # type: ignore[index]
+    c, w, (lo, _) = pair
     ok = lo > 0 and w.p < ALPHA
     how = (
         "the difference's interval excludes 0"
@@ -244,13 +246,9 @@ def similar(a: GroupAggregate | None, b: GroupAggregate | None, what: str) -> Ch
             "cannot tell",
             passed=False,
         )
-    c, w = pair
+    _, w, (lo, hi) = pair
     ok = eq.p < ALPHA
-    differ = (
-        w.p < ALPHA
-        and c.difference.ci95 is not None
-        and not (c.difference.ci95[0] <= 0 <= c.difference.ci95[1])
-    )
+    differ = w.p < ALPHA and not (lo <= 0 <= hi)
     how = "equivalent" if ok else ("they differ" if differ else "inconclusive")
     return Check(
         text=f"{head} within +-{_fmt(margin, 1)} ({EQUIVALENCE_MARGIN:g} of the expert-random "
@@ -369,8 +367,8 @@ def best_of(g: GroupAggregate | None, groups: Sequence[GroupAggregate], what: st
             parts.append(f"vs {_name(o)} {_fmt(_mean(o), 1)}: one seed, cannot tell")
             ok = False
             continue
-        c, w = pair
-        above = c.difference.ci95[0] > 0 and w.p < ALPHA  # type: ignore[index]
+        c, w, (lo, _) = pair
+        above = lo > 0 and w.p < ALPHA
         ok = ok and above
         ps.append(w.p)
         parts.append(
@@ -406,12 +404,12 @@ def above(g: GroupAggregate | None, reference: float | None, label: str, what: s
 def holm_checks(checks: Sequence[Check]) -> list[Check]:
     """Holm's correction across the checks that carry a p-value: each keeps its outcome only
     if its adjusted p is below ALPHA too; the sentence says the adjusted p."""
-    tested = [i for i, c in enumerate(checks) if c.p is not None and c.passed is not None]
+    tested = [(i, c.p) for i, c in enumerate(checks) if c.p is not None and c.passed is not None]
     if len(tested) < 2:
         return list(checks)
-    adjusted = holm([checks[i].p for i in tested])  # type: ignore[misc]
+    adjusted = holm([p for _, p in tested])
     out = list(checks)
-    for i, p_holm in zip(tested, adjusted, strict=True):
+    for (i, _), p_holm in zip(tested, adjusted, strict=True):
         c = checks[i]
         passed = bool(c.passed) and p_holm < ALPHA
         note = f" (Holm-adjusted p {_p(p_holm)} over {len(tested)} tests"

@@ -316,7 +316,7 @@ def env_sweep(env: str, protocol: Protocol) -> SweepConfig:
         raise ValueError(f"no claim needs a sweep of {env}")
     methods = [m for m in METHOD_ORDER if any(m in n.methods for n in needs)]
     experts = [e for e in EXPERT_ORDER if any(e in n.experts for n in needs)]
-    latents: dict[Method, Latents] = {}
+    latents: dict[Method, Latents | list[Latents]] = {}  # SweepConfig.latents' type
     for n in needs:
         for method, z in n.latents.items():
             if latents.get(method, z) != z:
@@ -331,7 +331,7 @@ def env_sweep(env: str, protocol: Protocol) -> SweepConfig:
         experts=[ExpertSpec(kind=e) for e in experts],
         seeds=protocol.seeds_of(env),
         remaps=protocol.remaps,
-        latents=latents,  # type: ignore[arg-type]
+        latents=latents,
         run=protocol.run_of(env),
     )
 

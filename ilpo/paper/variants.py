@@ -101,11 +101,16 @@ def _effects(base: TableVariant, rows: Sequence[TableVariant]) -> str:
     out = []
     for variant, name in _EFFECT_NAMES.items():
         r = by_id.get(variant)
-        if r is None or None in (r.state_action, r.transition_action, base.state_action,
-                                 base.transition_action):  # fmt: skip
+        if (
+            r is None
+            or r.state_action is None
+            or r.transition_action is None
+            or base.state_action is None
+            or base.transition_action is None
+        ):
             continue
-        d_sa = r.state_action - base.state_action  # type: ignore[operator]
-        d_ta = r.transition_action - base.transition_action  # type: ignore[operator]
+        d_sa = r.state_action - base.state_action
+        d_ta = r.transition_action - base.transition_action
         out.append(f"{name} {d_sa:+.2f} / {d_ta:+.2f}")
     subsets = [r.transition_action for r in rows if r.variant.startswith("subset-")]
     if subsets and base.transition_action is not None:

@@ -152,10 +152,12 @@ class ArnStack(Stack[ActionRemapper]):
         return losses.detach()
 
     def _grad_buffers(self) -> dict[str, torch.Tensor]:
-        for t in self.params.values():
+        grads: dict[str, torch.Tensor] = {}
+        for name, t in self.params.items():
             if t.grad is None:
                 t.grad = torch.empty_like(t)
-        return {name: t.grad for name, t in self.params.items()}  # type: ignore[misc]
+            grads[name] = t.grad
+        return grads
 
 
 GREEDY_CHUNK_BYTES = 48 * 2**20

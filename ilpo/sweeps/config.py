@@ -35,7 +35,7 @@ from ilpo.config import (
 )
 from ilpo.patterns import comma_list, decimal_upto, items
 
-DEFAULT_LATENTS: dict[str, Latents] = {"ilpo": None, "ilpo-mp": "auto", "guided": "auto"}
+DEFAULT_LATENTS: dict[Method, Latents] = {"ilpo": None, "ilpo-mp": "auto", "guided": "auto"}
 """|Z| per method as in the paper: the number of actions for ILPO, the selected k otherwise."""
 
 OWNED_FIELDS = ("env", "method", "expert", "noise", "seed", "latents")
@@ -241,8 +241,8 @@ class SweepConfig(FrozenConfig):
     def seed_list(self) -> list[int]:
         return list(range(self.seeds)) if isinstance(self.seeds, int) else list(self.seeds)
 
-    def latents_of(self, method: str) -> list[Latents]:
-        value = self.latents.get(method, DEFAULT_LATENTS[method])  # type: ignore[call-overload]
+    def latents_of(self, method: Method) -> list[Latents]:
+        value = self.latents.get(method, DEFAULT_LATENTS[method])
         return list(value) if isinstance(value, list) else [value]
 
     def groups(self) -> list[Group]:

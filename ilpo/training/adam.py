@@ -60,20 +60,22 @@ class Adam:
 
     @torch.no_grad()
     def step(self) -> None:
-        live = [(i, p) for i, p in enumerate(self.params) if p.grad is not None]
+        live = [(i, p, p.grad) for i, p in enumerate(self.params) if p.grad is not None]
         if not live:
             return
-        if any(p.grad is not None and p.grad.is_sparse for _, p in live):
+        if any(grad.is_sparse for _, _, grad in live):
             raise RuntimeError("Adam does not support sparse gradients")
-        states = [self._state_of(i, p) for i, p in live]
+        states = [self._state_of(i, p) for i, p, _ in live]
+        params, grads = [p for _, p, _ in live], [grad for _, _, grad in live]
         if self.fused:
-            self._fused([p for _, p in live], states)
+            self._fused(params, grads, states)
         else:
-            self._single([p for _, p in live], states)
+            self._single(params, grads, states)
 
     def _fused(
         self,
         params: list[torch.Tensor],
+        grads: list[torch.Tensor],
         states: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
     ) -> None:
         # one call per (device, dtype), in first-seen order, as torch groups them
@@ -85,7 +87,7 @@ class Adam:
             torch._foreach_add_(steps, 1)
             torch._fused_adam_(
                 [params[k] for k in ks],
-                [params[k].grad for k in ks],  # type: ignore[misc]
+                [grads[k] for k in ks],
                 [states[k][1] for k in ks],
                 [states[k][2] for k in ks],
                 [],
@@ -104,12 +106,11 @@ class Adam:
     def _single(
         self,
         params: list[torch.Tensor],
+        grads: list[torch.Tensor],
         states: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
     ) -> None:
         beta1, beta2 = self.beta1, self.beta2
-        for p, (step_t, m, v) in zip(params, states, strict=True):
-            grad = p.grad
-            assert grad is not None
+        for p, grad, (step_t, m, v) in zip(params, grads, states, strict=True):
             step_t += 1
             m.lerp_(grad, 1 - beta1)
             v.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
