@@ -466,7 +466,7 @@ class DatasetPublic(BaseModel):
     created_at: float
     meta: dict[str, Any]
 
-    @computed_field  # type: ignore[prop-decorator]  # mypy types no decorator over @property
+    @computed_field  # type: ignore[prop-decorator]  # mypy: no decorator over @property (pydantic says so)
     @property
     def origin(self) -> str:
         """Where the data came from: ``minari:<id>``, ``expert:<mode>`` or ``file``."""

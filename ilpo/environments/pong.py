@@ -16,8 +16,6 @@ the vector observation carries the previous ball position for the same reason.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
-
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -49,8 +47,8 @@ class PaddleEnv(gym.Env):
     and the pixel view's stack of frames. A subclass keeps the state and draws it
     (``_vector``, ``render_frame``)."""
 
-    # gymnasium annotates Env.metadata as an instance variable; it is the class's
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}  # type: ignore[misc]
+    # typed by gymnasium's Env.metadata (an instance variable there; it is the class's)
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}  # noqa: RUF012 (gymnasium's API)
 
     def __init__(
         self,
@@ -205,7 +203,7 @@ def register() -> None:
     if "ilpo/PongPixels-v0" not in gym.registry:
         gym.register(
             id="ilpo/PongPixels-v0",
-            entry_point=PongEnv,  # type: ignore[arg-type]
+            entry_point=PongEnv,  # type: ignore[arg-type]  # (as above)
             kwargs={"pixels": True},
             max_episode_steps=MAX_EPISODE_STEPS,
         )

@@ -422,7 +422,8 @@ def _remap_group(
     for cb in callbacks:
         cb.on_phase_start("remap", config.steps)
     env = make_vector_env(env_id, runs, observation)
-    obs, _ = env.reset(seed=run_seeds)  # type: ignore[arg-type]  # one seed per copy
+    # gymnasium types VectorEnv.reset's seed as one int; its vector envs take one per copy
+    obs, _ = env.reset(seed=run_seeds)  # type: ignore[arg-type]
     evaluate(0)
     try:
         for step in range(1, config.steps + 1):
@@ -467,7 +468,7 @@ def _remap_group(
                 evaluate(step)
                 if config.protocol == "original":  # as remap_actions: restart after evaluating
                     restarts = [restart_seed(s, step) for s in run_seeds]
-                    obs, _ = env.reset(seed=restarts)  # type: ignore[arg-type]  # one seed per copy
+                    obs, _ = env.reset(seed=restarts)  # type: ignore[arg-type]  # (as above)
                     episode_return[:] = 0.0
             _check_callbacks(callbacks, "remap", step, config.steps)
     finally:
