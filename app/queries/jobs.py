@@ -17,6 +17,7 @@ from typing import Any
 
 from pydantic import ValidationError
 from sqlalchemy import delete, func, update
+from sqlalchemy.engine import CursorResult
 from sqlmodel import Session, col, select
 
 from app.db import Database, in_chunks
@@ -29,6 +30,7 @@ from app.models import (
     MetricPoint,
     MetricRollup,
     MetricSeries,
+    row_id,
 )
 from ilpo.summary import RunSummary
 
@@ -84,7 +86,7 @@ def create_job(
             # Heard from now, not before the wait: a run created after a 40 s lock must
             # not be found silent (and crashed) the moment it is committed.
             job.started_at = job.last_heartbeat = now()
-        _add_event(s, job.id, "status", job.status, t)  # type: ignore[arg-type]
+        _add_event(s, row_id(job), "status", job.status, t)
     return job
 
 
@@ -188,7 +190,9 @@ def start_in(
         .where(col(Job.id) == job_id, col(Job.status) == JobStatus.queued.value)
         .values(**values)
     )
-    if result.rowcount != 1:  # type: ignore[attr-defined]
+    # sqlmodel types Session.execute's result as a Result; an UPDATE's is a CursorResult
+    assert isinstance(result, CursorResult)
+    if result.rowcount != 1:
         return False
     _add_event(s, job_id, "status", JobStatus.running.value, t)
     return True
