@@ -289,11 +289,14 @@ class Server:
         return wait_for(check, timeout, interval=0.05)
 
     def worker_pids(self) -> list[int]:
-        """Pids of every worker this server started that the test has seen or can list."""
+        """Pids of every worker this server started that the test has seen or can list, and
+        of every live worker whose spec lies in this server's data directory: a sweep's
+        group worker is no run the listing shows, and one started as the test ended was
+        seen by nobody (it then retried its report to a stopped server for two minutes)."""
         with contextlib.suppress(httpx.HTTPError, ValueError, KeyError):
             for run in self.http.get("/api/runs", params={"limit": 500}).json()["items"]:
                 self._remember(run)
-        return sorted(self.seen_pids)
+        return sorted(self.seen_pids | set(workers_of(self.data_dir)))
 
 
 def is_worker(pid: int) -> bool:
@@ -301,6 +304,23 @@ def is_worker(pid: int) -> bool:
         return b"app.worker" in Path(f"/proc/{pid}/cmdline").read_bytes()
     except OSError:
         return False
+
+
+def workers_of(data_dir: Path) -> list[int]:
+    """Live local workers whose spec file lies under ``data_dir`` (their command line names
+    it: ``python -m app.worker DATA_DIR/jobs/ID/spec.json``)."""
+    needles = {f"{d}{os.sep}jobs{os.sep}".encode() for d in (data_dir, data_dir.resolve())}
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"app.worker" in cmdline and any(n in cmdline for n in needles):
+            found.append(int(entry.name))
+    return found
 
 
 def kill_pids(pids: list[int]) -> None:
@@ -322,7 +342,7 @@ def serving(data_dir: Path, **kwargs: Any) -> Iterator[Server]:
         pids = server.worker_pids()
         server.stop(signal.SIGTERM, timeout=30)
         server.http.close()
-        kill_pids(pids)
+        kill_pids(pids + workers_of(server.data_dir))  # and any it started while stopping
 
 
 @pytest.fixture
@@ -345,6 +365,7 @@ def servers(tmp_path: Path) -> Iterator[Callable[..., Server]]:
     for server in made:
         server.stop(signal.SIGTERM, timeout=30)  # graceful: a Ray instance shuts down with it
         server.http.close()
+        workers.update(workers_of(server.data_dir))  # any it started while stopping
     kill_pids(sorted(workers))
 
 
@@ -368,6 +389,7 @@ __all__ = [
     "started",
     "wait_for",
     "wait_status",
+    "workers_of",
 ]
 
 

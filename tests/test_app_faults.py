@@ -11,6 +11,8 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -18,7 +20,16 @@ from typing import Any
 
 import pytest
 from app_fixtures import *  # noqa: F403
-from app_fixtures import MINIMAL_RUN, Server, free_port, is_worker, serving, wait_for
+from app_fixtures import (
+    MINIMAL_RUN,
+    Server,
+    free_port,
+    is_worker,
+    kill_pids,
+    serving,
+    wait_for,
+    workers_of,
+)
 
 
 def long_run(steps: int = 300, seed: int = 0) -> dict[str, Any]:
@@ -239,3 +250,23 @@ def test_global_stream_reports_every_status_change(plain: Server) -> None:
     assert [s for i, s in seen if i == run["id"]] == ["queued", "running", "succeeded"]
     assert {e for e, _ in others} == {"progress", "event"}
     assert {i for _, i in others} == {run["id"]}
+
+
+def test_the_fixtures_find_every_worker_of_a_data_dir_a_group_worker_too(tmp_path: Path) -> None:
+    # A sweep's group worker is no run in /api/runs, which is all the fixtures listed: the
+    # group that test_concurrent_resumes_create_the_missing_members_once resumed as it ended
+    # outlived it, retrying its report to the stopped server for two minutes.
+    spec = tmp_path / "data" / "jobs" / "7" / "spec.json"
+    worker = subprocess.Popen(
+        [sys.executable, "-c", "import time; time.sleep(120)", "app.worker", str(spec)],
+        start_new_session=True,  # as the local executor starts them
+    )
+    try:
+        wait_for(lambda: worker.pid in workers_of(tmp_path / "data"), timeout=30)
+        assert worker.pid not in workers_of(tmp_path / "dat")
+        assert worker.pid not in workers_of(tmp_path / "other")
+        kill_pids(workers_of(tmp_path / "data"))
+        assert worker.wait(30) == -signal.SIGKILL
+    finally:
+        if worker.poll() is None:
+            worker.kill()

@@ -31,6 +31,7 @@ from typing import Any
 
 import httpx
 import pytest
+from app_fixtures import kill_pids, workers_of
 from chromium import HEIGHT, WIDTH
 
 REPO = Path(__file__).resolve().parents[1]
@@ -114,6 +115,7 @@ def _serve(
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(5)
+        kill_pids(workers_of(data))  # a sweep's group workers too, which no listing shows
         if SHOTS.is_dir():  # kept with the screenshots: what the server said during the test
             shutil.copy(log_path, SHOTS / f"server{'-token' if token else ''}.log")
 
