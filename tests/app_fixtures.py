@@ -289,13 +289,9 @@ class Server:
         return wait_for(check, timeout, interval=0.05)
 
     def worker_pids(self) -> list[int]:
-        """Pids of every worker this server started that the test has seen or can list, and
-        of every live worker whose spec lies in this server's data directory: a sweep's
-        group worker is no run the listing shows, and one started as the test ended was
-        seen by nobody (it then retried its report to a stopped server for two minutes)."""
-        with contextlib.suppress(httpx.HTTPError, ValueError, KeyError):
-            for run in self.http.get("/api/runs", params={"limit": 500}).json()["items"]:
-                self._remember(run)
+        """Pids of every worker of this server the test has seen, and of every live worker
+        whose spec lies in its data directory: a sweep's group worker too, which no run
+        listing shows (one started as a test ended outlived it, retrying its report)."""
         return sorted(self.seen_pids | set(workers_of(self.data_dir)))
 
 
@@ -361,7 +357,6 @@ def servers(tmp_path: Path) -> Iterator[Callable[..., Server]]:
     yield make
     for server in made:
         workers.update(server.worker_pids())
-        workers.update(server.seen_pids)
     for server in made:
         server.stop(signal.SIGTERM, timeout=30)  # graceful: a Ray instance shuts down with it
         server.http.close()

@@ -106,7 +106,9 @@ def _serve(
             time.sleep(0.1)
         yield url
     finally:
-        _kill_workers(url)  # local workers outlive the server by design (adoption on restart)
+        # local workers outlive the server by design (adoption on restart): every one of its
+        # data directory goes, before the stop and again after (one started while stopping)
+        kill_pids(workers_of(data))
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
             try:
@@ -115,26 +117,9 @@ def _serve(
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(5)
-        kill_pids(workers_of(data))  # a sweep's group workers too, which no listing shows
+        kill_pids(workers_of(data))
         if SHOTS.is_dir():  # kept with the screenshots: what the server said during the test
             shutil.copy(log_path, SHOTS / f"server{'-token' if token else ''}.log")
-
-
-def _kill_workers(url: str) -> None:
-    """SIGKILLs the worker process groups of jobs still active (tests end with none)."""
-    with contextlib.suppress(httpx.HTTPError, ValueError, KeyError):
-        for kind in ("runs", "analyses"):
-            page = httpx.get(
-                f"{url}/api/{kind}", params={"status": "queued,running", "limit": 500}, timeout=5
-            ).json()
-            for job in page["items"]:
-                ref = job.get("worker_ref") or ""
-                if not ref.startswith("pid:"):
-                    continue
-                pid = int(ref.split(":")[1])
-                with contextlib.suppress(OSError):
-                    if b"app.worker" in Path(f"/proc/{pid}/cmdline").read_bytes():
-                        os.killpg(pid, signal.SIGKILL)
 
 
 @pytest.fixture(scope="module")
