@@ -179,13 +179,19 @@ def test_supervisor_state_changes_only_after_the_status_write(tmp_path: Path) ->
         # when the database refuses writes (read-only) while the silent worker is killed
         real_write = studio.db.write
 
+        refused = {"writes": 0}
+
         @contextlib.contextmanager
         def read_only() -> Iterator[Any]:
+            refused["writes"] += 1
             raise sqlite3.OperationalError("attempt to write a readonly database")
             yield
 
         studio.db.write = read_only  # type: ignore[method-assign]
-        wait_for(lambda: (tick(), not is_worker(pid))[1], timeout=30)
+        # The executor's own thread reaps the worker; until it has, poll() knows no exit (a
+        # loaded machine may deschedule it for seconds), so the test waits for the supervisor
+        # to have tried the final write, not merely for the process to be gone.
+        wait_for(lambda: (tick(), refused["writes"] > 0 and not is_worker(pid))[1], timeout=30)
         for _ in range(5):
             tick()  # the status write fails on every tick
         assert job_queries.get_job(studio.db, job.id).status == "running"  # type: ignore[arg-type,union-attr]
