@@ -19,13 +19,25 @@ pick_python() {
   return 1
 }
 
+# What importing writes bytecode for (the rest compiles on its first import, once).
+WARM_IMPORTS='
+import alembic.command, fastapi, fastcluster, gymnasium, httpx, hypothesis, minari, numpy
+import psycopg, pydantic, pydantic_settings, pytest, ray, schemathesis, scipy.optimize
+import scipy.spatial, scipy.stats, selenium.webdriver, sklearn.cluster, sklearn.metrics
+import sqlalchemy, sqlmodel, stable_baselines3, starlette, tensorboard, torch, tqdm, uvicorn
+import xdist
+'
+
 if [ ! -x .venv/bin/python ]; then
   "$(pick_python)" -m venv .venv
 fi
 stamp=.venv/.setup-stamp
 want=$(cat pyproject.toml scripts/setup.sh | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  pip_install() { .venv/bin/python -m pip install --disable-pip-version-check -q "$@"; }
+  # --no-compile: pip would write bytecode for every file of every package (torch alone has
+  # thousands nothing imports), about 50 s of a 2-core machine's setup; the import below
+  # compiles what the service, its workers and the tests load, in 6 s.
+  pip_install() { .venv/bin/python -m pip install --disable-pip-version-check --no-compile -q "$@"; }
   # TORCH_INDEX_URL (e.g. https://download.pytorch.org/whl/cpu) helps machines without a local wheel.
   if [ -n "${TORCH_INDEX_URL:-}" ]; then
     pip_install "$TORCH_SPEC" --index-url "$TORCH_INDEX_URL"
@@ -33,6 +45,7 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     pip_install "$TORCH_SPEC"
   fi
   pip_install -e ".[service,experts,dev,ray,minari,postgres]"
+  env -u PYTHONDONTWRITEBYTECODE .venv/bin/python -c "$WARM_IMPORTS"
   echo "$want" >"$stamp"
 fi
 
