@@ -3,6 +3,7 @@ Chromium session (tests/chromium.py). One torch thread per test process."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 from collections.abc import Iterator
@@ -49,11 +50,15 @@ def _chromium(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
 
 
 @pytest.fixture(scope="module")
-def browser(_chromium: Any) -> Any:
-    """The session's Chromium (Selenium driver), blank and at the default size for this module."""
+def browser(_chromium: Any) -> Iterator[Any]:
+    """The session's Chromium (Selenium driver), blank and at the default size for this module;
+    blank again after it, so the module's last page does not go on polling (its server gone)
+    and redrawing its clocks while the other modules of this pytest worker run."""
     from chromium import reset
 
-    return reset(_chromium)
+    yield reset(_chromium)
+    with contextlib.suppress(Exception):  # a driver that died: the session fixture reports it
+        _chromium.get("about:blank")
 
 
 # Modules whose tests share an expensive module fixture (a server that trains runs, a real

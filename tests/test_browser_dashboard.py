@@ -342,6 +342,10 @@ def test_run_header_clock_smoothing_toasts_and_compare(page: Page, studio: dict[
     p = page
     rid = studio["ids"]["a"]
     goto(p, f"#/runs/{rid}", ".created-ago")
+    # a trained vector run has no predicted-frames card (a pixel run's: test_browser_pixels.py)
+    summary = "return document.querySelector('.summary')?.textContent || ''"
+    p.wait(lambda: "Final return" in p.js(summary), 20, "the vector run's summary")
+    assert p.js("return document.querySelector('.frames-card').hidden") is True
     # the page's own copy of the run, 10 min older: only a ticking clock shows "10 min ago"
     # (a re-render from the server's copy would show the real age)
     p.wait(

@@ -89,6 +89,11 @@ def _studio_page(p: Page, name: str, timeout: float = 30) -> None:
            timeout, f"the {name} page")  # fmt: skip
 
 
+# -m slow: it repeats in Chromium what test_app_dashboard.py's
+# test_dashboard_files_are_versioned_and_cached_for_good asserts of every file the page and its
+# modules name (one version, immutable for a year), and bench/bench_run_page_load.py prints a
+# repeat visit's revalidated files; two cold loads of plotly.js cost 11-14 s of the suite.
+@pytest.mark.slow
 def test_repeat_visit_asks_for_no_dashboard_file(server: str, browser: Any) -> None:
     p = Page(browser, server)
     for _ in range(2):  # the first visit fills the cache, the second is the repeat visit

@@ -3,6 +3,7 @@
 A tiny ``ilpo/PongPixels-v0`` run submitted over REST trains in a real worker (the image
 model, rendered dataset, remapping on frames); its run page shows the predicted next frame of
 every latent action beside the real one. A vector dataset given to the pixel env is a 422.
+(That a vector run's page has no frames card is checked on test_browser_dashboard.py's runs.)
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from test_browser import SCREENSHOTS, SHOTS, Page, _serve
 
 from ilpo.config import DatasetConfig
 from ilpo.data.datasets import record_dataset, save_dataset
-from ilpo.testing import TINY_BUDGETS, TINY_PIXEL_BUDGETS
+from ilpo.testing import TINY_PIXEL_BUDGETS
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
@@ -33,21 +34,16 @@ PIXEL_RUN = {
 
 
 @pytest.fixture(scope="module")
-def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path, int]]:
+def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path]]:
     root = tmp_path_factory.mktemp("pixels")
     with _serve(root) as url:
-        # the vector run of the second test trains beside the pixel run (two worker slots)
-        resp = httpx.post(
-            f"{url}/api/runs", json={"env": "CartPole-v1", **TINY_BUDGETS}, timeout=30
-        )
-        assert resp.status_code in (200, 201), resp.text
-        yield url, root / "data", int(resp.json()["id"])
+        yield url, root / "data"
 
 
 def test_pixel_run_page_shows_predicted_frames_per_latent(
-    studio: tuple[str, Path, int], browser: Any
+    studio: tuple[str, Path], browser: Any
 ) -> None:
-    url, data_dir, _ = studio
+    url, data_dir = studio
     envs = {e["env_id"]: e for e in httpx.get(f"{url}/api/envs", timeout=10).json()}
     assert envs["ilpo/PongPixels-v0"]["pixels"] and envs["ilpo/PongPixels-v0"]["obs_shape"] == [
         64, 64, 2,
@@ -109,17 +105,3 @@ def test_pixel_run_page_shows_predicted_frames_per_latent(
     p.shot("pixel-run-frames")
     if SCREENSHOTS:
         assert (SHOTS / "pixel-run-frames.png").exists()
-
-
-def test_vector_run_pages_have_no_frames_card(studio: tuple[str, Path, int], browser: Any) -> None:
-    url, _, run_id = studio
-    deadline = time.monotonic() + 120
-    while httpx.get(f"{url}/api/runs/{run_id}", timeout=10).json()["status"] != "succeeded":
-        assert time.monotonic() < deadline, f"run {run_id} did not succeed"
-        time.sleep(0.5)
-    p = Page(browser, url)
-    p.d.get("about:blank")
-    p.d.get(f"{url}/#/runs/{run_id}")
-    summary = "return document.querySelector('.summary')?.textContent || ''"
-    p.wait(lambda: "Final return" in p.js(summary), 20, "the vector run's summary")
-    assert p.js("return document.querySelector('.frames-card').hidden") is True
