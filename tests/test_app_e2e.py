@@ -1,16 +1,24 @@
-"""End to end: the real server (uvicorn), a real worker process, the real pipeline."""
+"""End to end: the real server (uvicorn), a real worker process, the real pipeline. The
+module's tests share one server (two worker slots): each follows its own job to its end."""
 
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import httpx
+import pytest
 from app_fixtures import *  # noqa: F403
-from app_fixtures import TINY_RUN, Server
+from app_fixtures import TINY_RUN, Server, serving
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    with serving(tmp_path_factory.mktemp("e2e") / "data", max_workers=2) as started:
+        yield started
 
 
 def sse_events(lines: Iterator[str]) -> Iterator[tuple[str, Any]]:
@@ -42,9 +50,8 @@ def maps_mention_torch(pid: int) -> bool:
     return "libtorch" in Path(f"/proc/{pid}/maps").read_text()
 
 
-def test_tiny_cartpole_run_over_http(servers: Callable[..., Server]) -> None:
+def test_tiny_cartpole_run_over_http(server: Server) -> None:
     # given a real server with local workers
-    server = servers(max_workers=2).start()
     # its start-up time is a bench's figure (bench/bench_service.py), not a test's: a loaded
     # machine took 6.7 s
     assert server.startup_s is not None
@@ -86,9 +93,8 @@ def test_tiny_cartpole_run_over_http(servers: Callable[..., Server]) -> None:
     assert not maps_mention_torch(server.proc.pid)
 
 
-def test_dataset_analysis_over_http(servers: Callable[..., Server]) -> None:
+def test_dataset_analysis_over_http(server: Server) -> None:
     # given a real server, when an analysis of a fresh recording is submitted
-    server = servers().start()
     body = {
         "recording": {"env": "CartPole-v1", "expert": "deterministic", "size": 300, "seed": 0},
         "config": {"k_max": 5, "pca_samples": 100, "heatmap_samples": 20},
