@@ -185,15 +185,15 @@ def test_server_restart_after_the_worker_died_marks_it_crashed(
     assert done["metric_points"] >= 5
 
 
-def test_eight_concurrent_submissions_all_finish_bounded(
+def test_concurrent_submissions_all_finish_bounded(
     servers: Callable[..., Server], tmp_path: Path
 ) -> None:
-    # given a server running at most 3 workers (each starts its steps once 2 have started:
+    # given a server running at most 2 workers (each starts its steps once 2 have started:
     # a 0.3 s run overlaps another however slowly the machine starts workers)
     marks = tmp_path / "marks"
     env = {"FAKE_MARKS": str(marks), "FAKE_PEERS": "2"}
-    server = servers(max_workers=3, fake=True, env=env).start()
-    # when 8 runs are submitted at once (more than twice the limit: some must queue)
+    server = servers(max_workers=2, fake=True, env=env).start()
+    # when 5 runs are submitted at once (more than twice the limit: some must queue)
     ids: list[int] = []
     lock = threading.Lock()
 
@@ -202,19 +202,19 @@ def test_eight_concurrent_submissions_all_finish_bounded(
         with lock:
             ids.append(run["id"])
 
-    threads = [threading.Thread(target=submit, args=(i,)) for i in range(8)]
+    threads = [threading.Thread(target=submit, args=(i,)) for i in range(5)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    assert len(set(ids)) == 8
+    assert len(set(ids)) == 5
     # then all finish
     done = [
         server.wait(i, ("succeeded", "failed", "crashed", "cancelled"), timeout=90) for i in ids
     ]
-    assert [d["status"] for d in done] == ["succeeded"] * 8
+    assert [d["status"] for d in done] == ["succeeded"] * 5
 
-    # and at most 3 ever ran together: by the server's records and by the workers' own clocks
+    # and at most 2 ever ran together: by the server's records and by the workers' own clocks
     def max_overlap(intervals: list[tuple[float, float]]) -> int:
         edges = sorted([(a, 1) for a, _ in intervals] + [(b, -1) for _, b in intervals])
         best = cur = 0
@@ -223,11 +223,11 @@ def test_eight_concurrent_submissions_all_finish_bounded(
             best = max(best, cur)
         return best
 
-    assert max_overlap([(d["started_at"], d["finished_at"]) for d in done]) <= 3
-    assert len(list(marks.glob("*.start"))) == 8
+    assert max_overlap([(d["started_at"], d["finished_at"]) for d in done]) <= 2
+    assert len(list(marks.glob("*.start"))) == 5
     worker_clock = [tuple(json.loads(p.read_text())) for p in marks.glob("*.json")]
-    assert len(worker_clock) == 8
-    assert 2 <= max_overlap(worker_clock) <= 3  # parallel, and bounded
+    assert len(worker_clock) == 5
+    assert max_overlap(worker_clock) == 2  # parallel, and bounded
 
 
 def test_global_stream_reports_every_status_change(plain: Server) -> None:
