@@ -227,9 +227,11 @@ class Supervisor:
     # ---------------------------------------------------------------- start-up
 
     def reconcile_startup(self) -> None:
-        for job in job_queries.jobs_with_status(self.db, JobStatus.running, external=False):
-            if job.group_id is not None:  # a sweep's member: adopted or settled with its group
-                continue
+        # a sweep's members are adopted or settled with their group
+        running = job_queries.jobs_with_status(
+            self.db, JobStatus.running, external=False, members=False
+        )
+        for job in running:
             ref = job.worker_ref
             if ref and job.executor == self.executor.name and self.executor.adopt(ref, row_id(job)):
                 watch = self._watch_of(job)
@@ -259,11 +261,13 @@ class Supervisor:
 
     def tick(self) -> None:
         now = time.time()
-        running = job_queries.jobs_with_status(self.db, JobStatus.running, external=False)
+        # a sweep's members are left out: their group's worker runs them (300 members' rows,
+        # configs parsed, were most of an idle server's CPU)
+        running = job_queries.jobs_with_status(
+            self.db, JobStatus.running, external=False, members=False
+        )
         busy = {"training": 0, "analysis": 0}
         for job in running:
-            if job.group_id is not None:  # a sweep's member: its group's worker runs it
-                continue
             try:
                 ended = self._watch(job, now)
             except Exception:  # e.g. a failed status write: retried next tick, same facts

@@ -11,7 +11,15 @@ from typing import Any
 
 import pytest
 from app_fixtures import *  # noqa: F403
-from app_fixtures import FakeExecutor, Server, ingest, make_settings, started, wait_for
+from app_fixtures import (
+    FakeExecutor,
+    Server,
+    ingest,
+    make_settings,
+    run_status,
+    started,
+    wait_for,
+)
 from fastapi.testclient import TestClient
 
 from app.main import create_app
@@ -259,3 +267,33 @@ def test_health_counts_a_sweeps_runs_once(tmp_path: Path) -> None:
         assert runs["total"] == 6
         active = sum(r["status"] in ("running", "queued") for r in runs["items"])
         assert health["running"] + health["queued"] == active == 6
+
+
+def test_a_supervisor_tick_reads_no_row_of_a_running_groups_members(
+    client: TestClient, executor: FakeExecutor
+) -> None:
+    # issue 30: every tick (4 a second) read each running member's row and parsed its config
+    # only to skip it (its group's worker runs it): 12 % of a core for a 300-member group
+    from sqlalchemy import event
+
+    from app.models import Job
+
+    sweep = {**SWEEP, "methods": ["ilpo"], "seeds": 30, "remaps": 1}
+    created = client.post("/api/sweeps", json=sweep).json()
+    spec = started(executor, created["group_jobs"][0])
+    members = {m["job_id"] for m in spec.config["members"]}
+    assert len(members) == 30
+    wait_for(lambda: all(run_status(client, m) == "running" for m in members))
+    loaded: list[int] = []
+
+    def on_load(job: Job, _context: Any) -> None:
+        loaded.append(job.id or 0)
+
+    studio = client.app.state.studio  # type: ignore[attr-defined]  # Starlette's State is Any
+    event.listen(Job, "load", on_load)
+    try:
+        studio.supervisor.tick()
+    finally:
+        event.remove(Job, "load", on_load)
+    assert spec.job_id in loaded  # the group itself is supervised
+    assert not members & set(loaded), sorted(members & set(loaded))

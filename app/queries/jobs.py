@@ -126,10 +126,16 @@ def list_jobs(
     return list(items), int(total)
 
 
-def jobs_with_status(db: Database, status: JobStatus, *, external: bool | None = None) -> list[Job]:
+def jobs_with_status(
+    db: Database, status: JobStatus, *, external: bool | None = None, members: bool = True
+) -> list[Job]:
+    """Jobs of one status; ``members=False`` leaves out a sweep's members (their group's worker
+    runs them: the supervisor, reading this every tick, would load and skip each one's row)."""
     stmt = select(Job).where(col(Job.status) == status.value)
     if external is not None:
         stmt = stmt.where(col(Job.external) == external)
+    if not members:
+        stmt = stmt.where(col(Job.group_id).is_(None))
     with db.read() as s:
         return list(s.exec(stmt.order_by(col(Job.id))).all())
 
