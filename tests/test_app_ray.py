@@ -4,6 +4,7 @@ server: ``ray.init(num_cpus=1, include_dashboard=False)``). Deselect with ``-m "
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import os
 import shutil
 import signal
@@ -16,9 +17,13 @@ from app_fixtures import *  # noqa: F403
 from app_fixtures import TINY_RUN, Server, wait_for
 from test_app_e2e import follow
 
-pytest.importorskip("ray")
+# find_spec, not importorskip: every pytest worker collects this module, and importing ray
+# costs each of them half a second of CPU
+NO_RAY = pytest.mark.skipif(
+    importlib.util.find_spec("ray") is None, reason="Ray is not installed (the `ray` extra)"
+)
 
-pytestmark = pytest.mark.ray
+pytestmark = [pytest.mark.ray, NO_RAY]
 
 
 def descendants(root: int) -> list[int]:

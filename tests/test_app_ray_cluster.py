@@ -9,6 +9,7 @@ and reconciles the second from the report its worker held back: every point arri
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import os
 import shutil
 import signal
@@ -22,12 +23,16 @@ import pytest
 from app_fixtures import *  # noqa: F403
 from app_fixtures import MINIMAL_RUN, REPO, TESTS, Server, free_port, missing_service, wait_for
 
-pytest.importorskip("ray")
+# find_spec, not importorskip: every pytest worker collects this module, and importing ray
+# costs each of them half a second of CPU
+NO_RAY = pytest.mark.skipif(
+    importlib.util.find_spec("ray") is None, reason="Ray is not installed (the `ray` extra)"
+)
 
 # ~27 s on an idle 2-core machine, ~75 s on a loaded one (ray start alone ~25 s): over the
 # default suite's budget, so `-m slow` (docs/service.md); tests/test_app_ray.py keeps a real
 # Ray run in the default suite, tests/test_app_faults.py the adoption after a restart.
-pytestmark = [pytest.mark.ray, pytest.mark.slow]
+pytestmark = [pytest.mark.ray, pytest.mark.slow, NO_RAY]
 
 
 def _ray_cli() -> str | None:

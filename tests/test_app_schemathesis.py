@@ -29,7 +29,6 @@ from typing import Any
 import pytest
 from app_fixtures import *  # noqa: F403
 from app_fixtures import MINIMAL_RUN, TESTS, Server, wait_for
-from schemathesis_hooks import EXCUSED_LOG
 
 SCHEMATHESIS = Path(sys.executable).with_name("schemathesis")
 CHECKS = (
@@ -81,7 +80,10 @@ def fuzz(
         "--header", f"Authorization: Bearer {created['ingest_token']}",
         "--request-timeout", "30", "--report-json-path", str(report), *args,
     ]  # fmt: skip
-    # the run-time checks the document cannot state, excused by name (schemathesis_hooks.py)
+    # the run-time checks the document cannot state, excused by name (schemathesis_hooks.py;
+    # imported here: it imports schemathesis, seconds of CPU at every pytest worker's collection)
+    from schemathesis_hooks import EXCUSED_LOG
+
     excused = tmp_path / "excused.jsonl"
     hooks = {
         "SCHEMATHESIS_HOOKS": "schemathesis_hooks",
