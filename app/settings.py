@@ -109,6 +109,11 @@ class Settings(BaseSettings):
     worker_nice: int = Field(10, ge=0, le=19)
     """How much lower than the server's the training workers' CPU priority is (``os.nice`` in
     the worker): the dashboard stays quick while trainings use every core. 0: the same."""
+    fork_server: bool = True
+    """Local workers are forked by a fork server that imported the pipeline (torch) once: a
+    job starts in a fraction of a second (``app.executors.forkserver``). Off
+    (``ILPO_STUDIO_FORK_SERVER=0``): ``python -m app.worker`` per job, as it falls back to
+    when the fork server cannot start, refuses or dies."""
     max_analysis_workers: int = Field(1, ge=1, le=64)
     """Dataset analyses at once, in their own lane beside the runs' ``max_workers``."""
     public_url: str | None = None

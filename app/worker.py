@@ -1,8 +1,9 @@
 """The worker: runs one job (a training run or a dataset analysis) and reports over ingest.
 
 Local executor: ``python -m app.worker SPEC.json`` with the ingest token in
-``ILPO_STUDIO_INGEST_TOKEN``. Ray executor: ``run_job(spec)`` inside a Ray task. Either way the
-worker
+``ILPO_STUDIO_INGEST_TOKEN``, or ``main([SPEC.json])`` in a child of the executor's fork server
+with the same environment (``app.executors.forkserver``). Ray executor: ``run_job(spec)``
+inside a Ray task. Either way the worker
 
 - streams metrics, progress, events (and, remotely, its printed lines) through ``StudioSink``;
 - stops gracefully when the server's reply says ``stop`` or on SIGTERM: the callback returns
@@ -170,8 +171,16 @@ def _unreported(spec: WorkerSpec, sink: StudioSink) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--fork-server"] and len(argv) >= 2:
+        # the local executor's fork server (app.executors.forkserver): JOBS_DIR [ENTRY...]
+        from app.executors.forkserver import serve
+
+        return serve(argv[1], argv[2:])
     if len(argv) != 1:
-        print("usage: python -m app.worker SPEC.json", file=sys.stderr)
+        print(
+            "usage: python -m app.worker SPEC.json | --fork-server JOBS_DIR [ENTRY...]",
+            file=sys.stderr,
+        )
         return 2
     data = json.loads(Path(argv[0]).read_text())
     data["token"] = os.environ.get("ILPO_STUDIO_INGEST_TOKEN", "")

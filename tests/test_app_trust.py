@@ -604,8 +604,10 @@ def test_every_64_bit_step_that_is_stored_can_be_read(client: TestClient) -> Non
 
 
 def worker_of(server: Server) -> int | None:
-    """The pid of the server's (one) worker process, from /proc."""
+    """The pid of the server's (one) worker process, from /proc: a child of the server
+    (Popen), or of the server's fork server (``app.worker --fork-server``, not a worker)."""
     assert server.proc is not None
+    procs: dict[int, tuple[int, bytes]] = {}
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
@@ -614,9 +616,16 @@ def worker_of(server: Server) -> int | None:
             cmdline = (entry / "cmdline").read_bytes()
         except OSError:
             continue
-        ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        if ppid == server.proc.pid and b"app.worker" in cmdline:
-            return int(entry.name)
+        procs[int(entry.name)] = (int(stat.rsplit(")", 1)[1].split()[1]), cmdline)
+    fork_servers = {
+        pid
+        for pid, (ppid, cmdline) in procs.items()
+        if ppid == server.proc.pid and b"--fork-server" in cmdline
+    }
+    for pid, (ppid, cmdline) in procs.items():
+        ours = ppid == server.proc.pid or ppid in fork_servers
+        if ours and b"app.worker" in cmdline and pid not in fork_servers:
+            return pid
     return None
 
 

@@ -13,7 +13,11 @@ def make_executor(settings: Settings) -> Executor:
         return RayExecutor(settings.ray_address, settings.ray_num_cpus)
     from app.executors.local import LocalExecutor
 
-    return LocalExecutor()
+    # the fork server imports the run pipeline up front (most jobs are runs); the analysis and
+    # group entries on their first job
+    return LocalExecutor(
+        fork_server=settings.fork_server, data_dir=settings.data_dir, preload=(settings.pipeline,)
+    )
 
 
 __all__ = ["Executor", "WorkerExit", "WorkerSpec", "make_executor"]

@@ -1,8 +1,11 @@
-"""Local worker processes: ``python -m app.worker SPEC`` per job, in its own session.
+"""Local worker processes: one per job, in its own session.
 
-Workers run in their own session (process group), so a Ctrl-C in the server's terminal does
-not kill them and a restarted server can adopt them; they print to the job's log file. The
-reference ``pid:<pid>:<start time>`` guards adoption against pid reuse.
+A worker is a child forked by the executor's fork server (``app.executors.forkserver``: torch
+and the pipeline imported once), or else ``python -m app.worker SPEC`` (the setting
+``fork_server`` off, another interpreter, not Linux, or the fork server could not start,
+refused or died). Either way workers run in their own session (process group), so a Ctrl-C in
+the server's terminal does not kill them and a restarted server can adopt them; they print to
+the job's log file. The reference ``pid:<pid>:<start time>`` guards adoption against pid reuse.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import threading
 from pathlib import Path
 
 from app.executors.base import Executor, WorkerExit, WorkerSpec
+from app.executors.forkserver import ForkServer, StartRequest
 
 _APP_PARENT = str(Path(__file__).resolve().parents[2])  # the directory holding the app package
 
@@ -66,23 +70,108 @@ class LocalExecutor(Executor):
     name = "local"
     workers_outlive_server = True
 
-    def __init__(self, python: str | None = None) -> None:
+    def __init__(
+        self,
+        python: str | None = None,
+        *,
+        fork_server: bool = True,
+        data_dir: Path | str | None = None,
+        preload: tuple[str, ...] = (),
+    ) -> None:
         self.python = python or sys.executable
         self._procs: dict[str, subprocess.Popen[bytes]] = {}
         self._adopted: dict[str, int] = {}
+        # the fork server only forks this interpreter, on Linux (/proc: its thread check)
+        self.use_fork_server = (
+            fork_server and self.python == sys.executable and sys.platform == "linux"
+        )
+        self._data_dir = str(data_dir) if data_dir is not None else None
+        self._preload = preload
+        self._fork_server: ForkServer | None = None
+        self._fork_restarts = 0
+        self._forked: dict[str, tuple[ForkServer, int]] = {}
+
+    MAX_FORK_RESTARTS = 3
+    """Fork servers started after the first one died; then every job uses Popen."""
+
+    def warm_up(self) -> None:
+        # Starts the fork server's imports now; the first start waits for them (a Popen
+        # worker would spend that time importing the same).
+        if self.use_fork_server and self._data_dir is not None and self._fork_server is None:
+            self._start_fork_server(self._data_dir)
+
+    def _start_fork_server(self, data_dir: str) -> ForkServer | None:
+        env = self._base_env()
+        env.pop("ILPO_STUDIO_INGEST_TOKEN", None)
+        try:
+            self._fork_server = ForkServer(
+                self.python,
+                os.path.join(data_dir, "jobs") + os.sep,
+                self._preload,
+                env,
+                on_exit=self._exited,
+            )
+        except OSError as exc:
+            print(f"[local executor] no fork server ({exc}): Popen", file=sys.stderr)
+            self.use_fork_server = False
+            return None
+        return self._fork_server
+
+    def _exited(self) -> None:
+        if self.on_exit is not None:
+            self.on_exit()
+
+    def _usable_fork_server(self, spec: WorkerSpec) -> ForkServer | None:
+        if not self.use_fork_server:
+            return None
+        if self._data_dir is None:
+            self._data_dir = spec.data_dir
+        if spec.data_dir != self._data_dir:
+            return None  # its command line names another data directory's jobs/
+        server = self._fork_server
+        if server is None:
+            return self._start_fork_server(self._data_dir)
+        if server.dead:
+            # This job starts with Popen at once; a new fork server imports for later ones.
+            if self._fork_restarts < self.MAX_FORK_RESTARTS:
+                self._fork_restarts += 1
+                self._start_fork_server(self._data_dir)
+            else:
+                self._fork_server = None
+                self.use_fork_server = False
+            return None
+        return server
+
+    def _base_env(self) -> dict[str, str]:
+        env = dict(os.environ)
+        # a worker needs only its job's token: never the studio's (nor a way to forge others)
+        env.pop("ILPO_STUDIO_TOKEN", None)
+        env["PYTHONUNBUFFERED"] = "1"  # the log tail of a killed worker is then current
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (_APP_PARENT, env.get("PYTHONPATH")) if p)
+        return env
 
     def start(self, spec: WorkerSpec) -> str:
         log_path = Path(spec.log_path)
         log_path.parent.mkdir(parents=True, exist_ok=True)
         spec_path = log_path.parent / "spec.json"
         spec.save(spec_path)
-        env = dict(os.environ)
-        # a worker needs only its job's token: never the studio's (nor a way to forge others)
-        env.pop("ILPO_STUDIO_TOKEN", None)
+        env = self._base_env()
         env["ILPO_STUDIO_INGEST_TOKEN"] = spec.token
         env["ILPO_DATA_DIR"] = spec.data_dir
-        env["PYTHONUNBUFFERED"] = "1"  # the log tail of a killed worker is then current
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (_APP_PARENT, env.get("PYTHONPATH")) if p)
+        server = self._usable_fork_server(spec)
+        if server is not None:
+            request = StartRequest(
+                spec_path=str(spec_path),
+                log_path=str(log_path),
+                cwd=str(log_path.parent),
+                env=env,
+                entry=spec.entry,
+            )
+            pid = server.start(request)
+            if pid is not None:
+                ref = f"pid:{pid}:{_start_time(pid) or ''}"
+                self._forked[ref] = (server, pid)
+                return ref
         with open(log_path, "ab") as log:
             proc = subprocess.Popen(
                 [self.python, "-m", "app.worker", str(spec_path)],
@@ -115,6 +204,16 @@ class LocalExecutor(Executor):
                 return None
             del self._procs[ref]
             return WorkerExit(code, describe_returncode(code), crashed=code < 0)
+        forked = self._forked.get(ref)
+        if forked is not None:
+            known, code = forked[0].exit_of(forked[1])
+            if not known:
+                return None  # running, or exited and about to be reported: the server reaps it
+            del self._forked[ref]
+            if code is not None:
+                return WorkerExit(code, describe_returncode(code), crashed=code < 0)
+            # The fork server died before it reaped this child: its exit status is lost, the
+            # ref settles as an adopted worker's (alive or not, "exit status unknown").
         pid, started = _parse(ref)
         if _alive(pid) and (started is None or _start_time(pid) in (None, started)):
             return None
@@ -154,5 +253,10 @@ class LocalExecutor(Executor):
         return True
 
     def close(self) -> None:
-        # Workers keep running: the next server on this data directory adopts them.
+        # Workers keep running: the next server on this data directory adopts them (the fork
+        # server exits as its stdin closes; its children run on).
         self._procs.clear()
+        self._forked.clear()
+        if self._fork_server is not None:
+            self._fork_server.close()
+            self._fork_server = None
