@@ -168,3 +168,21 @@ def test_a_killed_fork_server_leaves_its_job_running_and_the_next_job_starts(
     assert exit_of(executor, executor.start(after)) == WorkerExit(0, describe_returncode(0))
     assert proc_of(after)["ppid"] == os.getpid()
     assert executor._fork_server is not server
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="OpenBLAS runs no pool on one core")
+def test_an_entry_that_imports_numpy_is_still_forked(
+    tmp_path: Path, worker_env: None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # numpy's OpenBLAS runs an idle thread pool from its import on (the suite's
+    # OMP_NUM_THREADS=1 hides it; a server has none): the fork server stops it as OpenBLAS's
+    # at-fork handler does, then forks. Before, it refused: every real training used Popen.
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+    executor = LocalExecutor(data_dir=tmp_path / "data", preload=("forkserver_numpy_entry:record",))
+    try:
+        spec = job_spec(tmp_path / "data", 1, seed=0, entry="forkserver_numpy_entry:record")
+        ref = executor.start(spec)
+        assert proc_of(spec)["ppid"] == fork_server_pid(executor)
+        assert exit_of(executor, ref) == WorkerExit(0, describe_returncode(0))
+    finally:
+        executor.close()

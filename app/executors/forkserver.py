@@ -15,8 +15,9 @@ reaps a child. EOF on stdin: the server exits and leaves its children running (a
 server adopts them, as it adopts Popen workers).
 
 Forking a process that runs threads is unsafe (a lock held by another thread stays locked in
-the child): before each fork the server checks it is single-threaded and refuses otherwise;
-the executor then starts that job with ``Popen``.
+the child): before each fork the server checks it is single-threaded (``_quiesce``: numpy's
+OpenBLAS pool is stopped first, as its own at-fork handler does) and refuses otherwise; the
+executor then starts that job with ``Popen``.
 """
 
 from __future__ import annotations
@@ -101,6 +102,24 @@ def _single_threaded() -> str | None:
     return None
 
 
+def _quiesce() -> str | None:
+    """``_single_threaded()``, after letting libraries stop their idle thread pools.
+
+    numpy's OpenBLAS starts a pool at import, and stops it in its ``pthread_atfork`` prepare
+    handler (its pool is fork-safe; it restarts on the next BLAS call, which this process never
+    makes): a probe fork whose child exits at once runs that handler, then the check
+    again. The probe's child does nothing that could need a lock another thread held.
+    """
+    why = _single_threaded()
+    if why is None:
+        return None
+    pid = os.fork()
+    if pid == 0:
+        os._exit(0)
+    os.waitpid(pid, 0)
+    return _single_threaded()
+
+
 def _pythonpath(env: Mapping[str, str]) -> list[str]:
     return [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
 
@@ -126,6 +145,7 @@ def serve(jobs_dir: str, entries: list[str]) -> int:
 
     for entry in entries:
         _preload(entry)
+    _quiesce()  # now, not on the first job (the first start waits for Ready)
     # sys.path as a fresh ``python -m app.worker`` in the job's cwd computes it: its cwd, then
     # PYTHONPATH, then the interpreter's own (this process's, less its cwd and PYTHONPATH)
     own = {sys.path[0], *_pythonpath(os.environ)} if sys.path else set()
@@ -189,7 +209,7 @@ def _handle(
         return
     if request.entry:
         _preload(request.entry)  # once per entry: later jobs of its kind fork at once
-    why = _single_threaded()  # checked after the import: an import may start a thread
+    why = _quiesce()  # checked after the import: an import may start a thread
     if why is not None:
         _write_line(proto_out, Refused(reason=f"the fork server runs {why}"))
         return
