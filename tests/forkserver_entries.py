@@ -27,7 +27,9 @@ def record(config: Any, out_dir: Path, **_: Any) -> dict[str, Any]:
         "sys_path": sys.path,
         "threads": threading.active_count(),
     }
-    (out_dir / "proc.json").write_text(json.dumps(proc))
+    # written whole, then renamed: the test polls for it
+    (out_dir / "proc.json.tmp").write_text(json.dumps(proc))
+    os.replace(out_dir / "proc.json.tmp", out_dir / "proc.json")
     print(f"hello from job seed {config.seed}", flush=True)
     if config.seed == 1:
         raise RuntimeError("the job failed on purpose")

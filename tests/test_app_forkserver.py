@@ -186,3 +186,23 @@ def test_an_entry_that_imports_numpy_is_still_forked(
         assert exit_of(executor, ref) == WorkerExit(0, describe_returncode(0))
     finally:
         executor.close()
+
+
+def test_closing_the_executor_ends_the_fork_server_and_not_its_workers(
+    executor: LocalExecutor, tmp_path: Path
+) -> None:
+    spec = job_spec(tmp_path / "data", 1, seed=2)
+    ref = executor.start(spec)
+    pid = proc_of(spec)["pid"]
+    server = executor._fork_server
+    assert server is not None
+    executor.close()  # the server's shutdown: the fork server's stdin closes
+    assert server.proc.returncode == 0
+    # the worker trains on, and the next server adopts it
+    assert is_worker(pid)
+    again = LocalExecutor(data_dir=tmp_path / "data")
+    assert again.adopt(ref, 1) and again.poll(ref) is None
+    again.kill(ref)
+    assert exit_of(again, ref) == WorkerExit(
+        None, "the adopted worker exited (exit status unknown)"
+    )
