@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
         # the local executor's fork server (app.executors.forkserver): JOBS_DIR [ENTRY...]
         from app.executors.forkserver import serve
 
-        return serve(argv[1], argv[2:])
+        return serve(argv[1], argv[2:], run=main)
     if len(argv) != 1:
         print(
             "usage: python -m app.worker SPEC.json | --fork-server JOBS_DIR [ENTRY...]",

@@ -133,16 +133,19 @@ def _preload(entry: str) -> None:
         print(f"[fork server] cannot import {entry}: {exc}", file=sys.stderr, flush=True)
 
 
-def serve(jobs_dir: str, entries: list[str]) -> int:
-    """The fork server's main loop; returns when its stdin closes (children keep running)."""
+def serve(jobs_dir: str, entries: list[str], run: Callable[[list[str]], int]) -> int:
+    """The fork server's main loop; returns when its stdin closes (children keep running).
+
+    ``run`` is ``app.worker.main``, which calls this (``python -m app.worker --fork-server``):
+    each child calls it as a fresh ``python -m app.worker SPEC`` would. ``jobs_dir`` is here
+    for the command line, which names the data directory's workers by it."""
+    del jobs_dir
     # The protocol keeps its own copies of the pipes; fds 0/1 become /dev/null and stderr, so
     # a stray print (an import's warning) cannot corrupt the protocol.
     proto_in, proto_out = os.dup(0), os.dup(1)
     devnull = os.open(os.devnull, os.O_RDWR)
     os.dup2(devnull, 0)
     os.dup2(2, 1)
-    import app.worker  # noqa: F401  (the module every child runs)
-
     for entry in entries:
         _preload(entry)
     _quiesce()  # now, not on the first job (the first start waits for Ready)
@@ -176,7 +179,7 @@ def serve(jobs_dir: str, entries: list[str]) -> int:
             *lines, buffer = buffer.split(b"\n")
             for line in lines:
                 if line.strip():
-                    _handle(line, proto_out, devnull, base_path, server_fds, jobs_dir)
+                    _handle(line, proto_out, devnull, base_path, server_fds, run)
     except BrokenPipeError:
         return 0  # the executor is gone
     finally:
@@ -200,7 +203,7 @@ def _handle(
     devnull: int,
     base_path: list[str],
     server_fds: tuple[int, ...],
-    jobs_dir: str,
+    run: Callable[[list[str]], int],
 ) -> None:
     try:
         request = StartRequest.model_validate_json(line)
@@ -217,12 +220,16 @@ def _handle(
     sys.stderr.flush()
     pid = os.fork()
     if pid == 0:
-        _child(request, devnull, base_path, server_fds)  # never returns
+        _child(request, devnull, base_path, server_fds, run)  # never returns
     _write_line(proto_out, Started(pid=pid))
 
 
 def _child(
-    request: StartRequest, devnull: int, base_path: list[str], server_fds: tuple[int, ...]
+    request: StartRequest,
+    devnull: int,
+    base_path: list[str],
+    server_fds: tuple[int, ...],
+    run: Callable[[list[str]], int],
 ) -> None:
     code = 1
     try:
@@ -242,12 +249,10 @@ def _child(
         os.environ.update(request.env)
         sys.path[:] = [request.cwd, *_pythonpath(request.env), *base_path]
         importlib.invalidate_caches()
-        import app.worker
-
-        sys.argv = [app.worker.__file__ or "app/worker.py", request.spec_path]
+        sys.argv = [sys.argv[0], request.spec_path]  # argv[0]: app/worker.py, as with -m
         if "numpy" in sys.modules:  # a fresh process seeds numpy's global RNG from the OS
             sys.modules["numpy"].random.seed()
-        code = app.worker.main([request.spec_path])
+        code = run([request.spec_path])
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except BaseException:
