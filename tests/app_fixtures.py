@@ -304,7 +304,9 @@ def is_worker(pid: int) -> bool:
 
 def workers_of(data_dir: Path) -> list[int]:
     """Live local workers whose spec file lies under ``data_dir`` (their command line names
-    it: ``python -m app.worker DATA_DIR/jobs/ID/spec.json``)."""
+    it: ``python -m app.worker DATA_DIR/jobs/ID/spec.json``, or a forked worker's, which is its
+    fork server's ``python -m app.worker --fork-server DATA_DIR/jobs/ ...``; the fork server
+    is listed too: killing it leaves its workers running, they are listed on their own)."""
     needles = {f"{d}{os.sep}jobs{os.sep}".encode() for d in (data_dir, data_dir.resolve())}
     found = []
     for entry in Path("/proc").iterdir():
