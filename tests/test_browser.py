@@ -123,9 +123,25 @@ def _serve(
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    with _serve(tmp_path_factory.mktemp("dashboard")) as url:
-        yield url
+def hold(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Created by the test once the page has drawn the live run's points: until then the
+    module's runs wait at the start of remapping (tests/gated_pipeline.py), so a fast run on
+    a busy machine cannot end before the page has shown it training."""
+    return tmp_path_factory.mktemp("hold") / "open"
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory, hold: Path) -> Iterator[str]:
+    env = {
+        "ILPO_STUDIO_PIPELINE": "gated_pipeline:gated_pipeline",
+        "ILPO_TEST_HOLD_PHASE": "remap",
+        "ILPO_TEST_HOLD": str(hold),
+    }
+    try:
+        with _serve(tmp_path_factory.mktemp("dashboard"), env_extra=env) as url:
+            yield url
+    finally:
+        hold.touch()  # a failed test must not leave a held worker waiting
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -259,7 +275,9 @@ def _severe(entries: list[dict[str, Any]]) -> list[str]:
 # ----------------------------------------------------------------------------- the test
 
 
-def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: Any) -> None:
+def test_dashboard_trains_watches_analyses_and_compares(
+    server: str, browser: Any, hold: Path
+) -> None:
     t_start = time.monotonic()
     p = Page(browser, server)
     api = httpx.Client(base_url=server, timeout=10)
@@ -347,6 +365,7 @@ def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: An
         }, 100);""")
     live_shot = False
     dropped = None
+    first_points: float | None = None
     deadline = time.monotonic() + 150
     while True:
         state = p.js("""
@@ -359,9 +378,17 @@ def test_dashboard_trains_watches_analyses_and_compares(server: str, browser: An
         if status == "running" and total > 0 and dropped is None:
             # a lost connection: the page must reconnect and resume after its last points
             dropped = bool(p.js("return window.__studio.page.stream.drop()"))
+            first_points = time.monotonic()
             if not live_shot:
                 p.shot("03-run-training", full=False)
                 live_shot = True
+        if not hold.exists() and first_points is not None:
+            # remapping may start once the charts grew while the run trained (or, if the page
+            # opened after the held run's last points, 2 s later: remapping's points grow them)
+            running = [t for _, s, t in samples if s == "running"]
+            grew = any(b > a for a, b in itertools.pairwise(running))
+            if grew or time.monotonic() - first_points > 2:
+                hold.touch()
         if status in ("failed", "crashed", "cancelled"):
             p.shot("failure")
             pytest.fail(

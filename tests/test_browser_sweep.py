@@ -38,16 +38,33 @@ def reproduction_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory, reproduction_file: Path) -> Iterator[str]:
+def hold(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Created by the test once the page shows the sweep's first points: until then its group
+    waits at latent step 20 (tests/gated_pipeline.py), so a fast group on a busy machine cannot
+    finish before the page has drawn it training."""
+    return tmp_path_factory.mktemp("hold") / "open"
+
+
+@pytest.fixture(scope="module")
+def server(
+    tmp_path_factory: pytest.TempPathFactory, reproduction_file: Path, hold: Path
+) -> Iterator[str]:
     os.environ["ILPO_STUDIO_REPRODUCTION_FILE"] = str(reproduction_file)  # read by _serve
+    env = {
+        "ILPO_STUDIO_GROUP": "gated_pipeline:gated_group",
+        "ILPO_TEST_HOLD_PHASE": "latent",
+        "ILPO_TEST_HOLD_STEP": "20",
+        "ILPO_TEST_HOLD": str(hold),
+    }
     try:
-        with _serve(tmp_path_factory.mktemp("sweep-dashboard")) as url:
+        with _serve(tmp_path_factory.mktemp("sweep-dashboard"), env_extra=env) as url:
             yield url
     finally:
+        hold.touch()  # a failed test must not leave a held group waiting
         os.environ.pop("ILPO_STUDIO_REPRODUCTION_FILE", None)
 
 
-def test_sweep_form_page_live_curves_and_compare(server: str, browser: Any) -> None:
+def test_sweep_form_page_live_curves_and_compare(server: str, browser: Any, hold: Path) -> None:
     p = Page(browser, server)
     p.d.get(f"{server}/#/sweeps/new")
     p.wait(lambda: p.js("return window.__studio.page && window.__studio.page.name") == "new-sweep",
@@ -77,6 +94,7 @@ def test_sweep_form_page_live_curves_and_compare(server: str, browser: Any) -> N
     status = lambda: p.js("return window.__studio.page.sweep.status")  # noqa: E731
     first = p.wait(lambda: status() == "running" and p.points("sweep-unique") > 0 and
                    p.points("sweep-unique"), 180, "unique-latent points while running")  # fmt: skip
+    hold.touch()  # the group trains on: its next points must reach the page live
     grown = p.wait(
         lambda: (n := p.points("sweep-unique")) > first and status() != "succeeded" and n,
         180, "the aggregated curve to gain points live",
