@@ -19,24 +19,15 @@ pick_python() {
   return 1
 }
 
-# What importing writes bytecode for (the rest compiles on its first import, once).
-WARM_IMPORTS='
-import alembic.command, fastapi, fastcluster, gymnasium, httpx, hypothesis, minari, numpy
-import psycopg, pydantic, pydantic_settings, pytest, ray, schemathesis, scipy.optimize
-import scipy.spatial, scipy.stats, selenium.webdriver, sklearn.cluster, sklearn.metrics
-import sqlalchemy, sqlmodel, stable_baselines3, starlette, tensorboard, torch, tqdm, uvicorn
-import xdist
-'
-
 if [ ! -x .venv/bin/python ]; then
   "$(pick_python)" -m venv .venv
 fi
 stamp=.venv/.setup-stamp
 want=$(cat pyproject.toml scripts/setup.sh | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  # --no-compile: pip would write bytecode for every file of every package (torch alone has
-  # thousands nothing imports), about 50 s of a 2-core machine's setup; the import below
-  # compiles what the service, its workers and the tests load, in 6 s.
+  # --no-compile: pip writes the bytecode of ~18,000 files one at a time (about 50 s);
+  # compileall below writes it on every core. (Leaving it to first imports moved ~20 s of
+  # compiling into the test run: sympy, ray, jax, schemathesis, torch's lazy modules.)
   pip_install() { .venv/bin/python -m pip install --disable-pip-version-check --no-compile -q "$@"; }
   # TORCH_INDEX_URL (e.g. https://download.pytorch.org/whl/cpu) helps machines without a local wheel.
   if [ -n "${TORCH_INDEX_URL:-}" ]; then
@@ -45,7 +36,10 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     pip_install "$TORCH_SPEC"
   fi
   pip_install -e ".[service,experts,dev,ray,minari,postgres]"
-  env -u PYTHONDONTWRITEBYTECODE .venv/bin/python -c "$WARM_IMPORTS"
+  # Some packages ship files for newer Pythons (torch's py312 test helpers): not compiling
+  # those is what pip does too, so compileall's failure status is not setup's.
+  site=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
+  .venv/bin/python -m compileall -q -j 0 "$site" >/dev/null 2>&1 || true
   echo "$want" >"$stamp"
 fi
 
