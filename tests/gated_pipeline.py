@@ -57,6 +57,16 @@ class _Hold(Callback):
         return True
 
 
+def hold_env(gate: Path, phase: str, step: int = 0) -> dict[str, str]:
+    """A server's environment that holds its runs at ``phase`` (its step ``step``; 0: the
+    phase's start) until the test creates ``gate``."""
+    return {
+        "ILPO_TEST_HOLD_PHASE": phase,
+        "ILPO_TEST_HOLD_STEP": str(step),
+        "ILPO_TEST_HOLD": str(gate),
+    }
+
+
 def _held(callback: Any) -> Any:
     """``callback`` behind the hold of ``ILPO_TEST_HOLD_PHASE``, when one is set."""
     phase = os.environ.get("ILPO_TEST_HOLD_PHASE")

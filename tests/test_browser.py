@@ -132,11 +132,9 @@ def hold(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory, hold: Path) -> Iterator[str]:
-    env = {
-        "ILPO_STUDIO_PIPELINE": "gated_pipeline:gated_pipeline",
-        "ILPO_TEST_HOLD_PHASE": "remap",
-        "ILPO_TEST_HOLD": str(hold),
-    }
+    from gated_pipeline import hold_env
+
+    env = {"ILPO_STUDIO_PIPELINE": "gated_pipeline:gated_pipeline", **hold_env(hold, "remap")}
     try:
         with _serve(tmp_path_factory.mktemp("dashboard"), env_extra=env) as url:
             yield url

@@ -50,12 +50,9 @@ def server(
     tmp_path_factory: pytest.TempPathFactory, reproduction_file: Path, hold: Path
 ) -> Iterator[str]:
     os.environ["ILPO_STUDIO_REPRODUCTION_FILE"] = str(reproduction_file)  # read by _serve
-    env = {
-        "ILPO_STUDIO_GROUP": "gated_pipeline:gated_group",
-        "ILPO_TEST_HOLD_PHASE": "latent",
-        "ILPO_TEST_HOLD_STEP": "20",
-        "ILPO_TEST_HOLD": str(hold),
-    }
+    from gated_pipeline import hold_env
+
+    env = {"ILPO_STUDIO_GROUP": "gated_pipeline:gated_group", **hold_env(hold, "latent", 20)}
     try:
         with _serve(tmp_path_factory.mktemp("sweep-dashboard"), env_extra=env) as url:
             yield url
