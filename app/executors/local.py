@@ -48,6 +48,16 @@ def _alive(pid: int) -> bool:
         return True
 
 
+def _worker_exit(code: int) -> WorkerExit:
+    """A worker's exit from its return code (negative: the signal that killed it)."""
+    return WorkerExit(code, describe_returncode(code), crashed=code < 0)
+
+
+def _ref(pid: int) -> str:
+    """A worker's reference: its pid and start time (adoption checks both: pids get reused)."""
+    return f"pid:{pid}:{_start_time(pid) or ''}"
+
+
 def _parse(ref: str) -> tuple[int, str | None]:
     parts = ref.split(":")
     if len(parts) < 2 or parts[0] != "pid":
@@ -89,7 +99,7 @@ class LocalExecutor(Executor):
         self._preload = preload
         self._fork_server: ForkServer | None = None
         self._fork_restarts = 0
-        self._forked: dict[str, tuple[ForkServer, int]] = {}
+        self._forked: dict[str, ForkServer] = {}  # a forked worker's ref -> its fork server
 
     MAX_FORK_RESTARTS = 3
     """Fork servers started after the first one died; then every job uses Popen."""
@@ -169,8 +179,8 @@ class LocalExecutor(Executor):
             )
             pid = server.start(request)
             if pid is not None:
-                ref = f"pid:{pid}:{_start_time(pid) or ''}"
-                self._forked[ref] = (server, pid)
+                ref = _ref(pid)
+                self._forked[ref] = server
                 return ref
         with open(log_path, "ab") as log:
             proc = subprocess.Popen(
@@ -182,7 +192,7 @@ class LocalExecutor(Executor):
                 env=env,
                 start_new_session=True,
             )
-        ref = f"pid:{proc.pid}:{_start_time(proc.pid) or ''}"
+        ref = _ref(proc.pid)
         self._procs[ref] = proc
         threading.Thread(
             target=self._wait, args=(proc,), name=f"wait-{proc.pid}", daemon=True
@@ -203,15 +213,15 @@ class LocalExecutor(Executor):
             if code is None:
                 return None
             del self._procs[ref]
-            return WorkerExit(code, describe_returncode(code), crashed=code < 0)
+            return _worker_exit(code)
         forked = self._forked.get(ref)
         if forked is not None:
-            known, code = forked[0].exit_of(forked[1])
+            known, code = forked.exit_of(_parse(ref)[0])
             if not known:
                 return None  # running, or exited and about to be reported: the server reaps it
             del self._forked[ref]
             if code is not None:
-                return WorkerExit(code, describe_returncode(code), crashed=code < 0)
+                return _worker_exit(code)
             # The fork server died before it reaped this child: its exit status is lost, the
             # ref settles as an adopted worker's (alive or not, "exit status unknown").
         pid, started = _parse(ref)
