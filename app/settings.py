@@ -108,7 +108,8 @@ class Settings(BaseSettings):
     """Training runs at once."""
     worker_nice: int = Field(10, ge=0, le=19)
     """How much lower than the server's the training workers' CPU priority is (``os.nice`` in
-    the worker): the dashboard stays quick while trainings use every core. 0: the same."""
+    the worker, and its session's autogroup on Linux): the dashboard, and a browser on the
+    same machine, stay quick while trainings use every core. 0: the same."""
     fork_server: bool = True
     """Local workers are forked by a fork server that imported the pipeline (torch) once: a
     job starts in a fraction of a second (``app.executors.forkserver``). Off

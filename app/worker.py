@@ -96,10 +96,19 @@ def _analysis(spec: WorkerSpec, sink: StudioSink, callback: StudioCallback) -> d
 
 def lower_priority(increment: int) -> None:
     """The calling thread's niceness raised by ``increment``, before torch starts its threads
-    (they inherit it): training yields the CPU to the server the dashboard talks to."""
-    if increment > 0 and hasattr(os, "nice"):
-        with contextlib.suppress(OSError):
-            os.nice(increment)
+    (they inherit it): training yields the CPU to the server the dashboard talks to.
+
+    A worker leads its own session, and Linux's autogroup scheduler shares the CPU between
+    sessions before niceness counts: a niceness alone yields only to the worker's own session
+    (nothing), so a browser on the same machine still got a third of the CPU beside two
+    trainings. A session leader lowers its autogroup's priority as well (``/proc/self/autogroup``
+    takes a niceness; raising it needs no privilege)."""
+    if increment <= 0 or not hasattr(os, "nice"):
+        return
+    with contextlib.suppress(OSError):
+        nice = os.nice(increment)
+        if os.getsid(0) == os.getpid():  # never the caller's session (a test, a notebook)
+            Path("/proc/self/autogroup").write_text(f"{nice}\n")
 
 
 def run_job(spec: WorkerSpec, install_signals: bool = True) -> int:

@@ -22,6 +22,7 @@ import pytest
 from app_fixtures import *  # noqa: F403
 from app_fixtures import (
     MINIMAL_RUN,
+    REPO,
     Server,
     free_port,
     is_worker,
@@ -103,8 +104,53 @@ def test_workers_train_at_a_lower_cpu_priority_than_the_server(plain: Server) ->
     worker_nice = os.getpriority(os.PRIO_PROCESS, pid_of(run))
     assert worker_nice >= min(server_nice + 10, 19)  # 19: the lowest priority there is
     assert worker_nice > server_nice or server_nice == 19
+    # and across sessions: under Linux's autogroup scheduler a worker (its own session) with
+    # only a niceness still took as much CPU as the browser beside it (issue 29 (1), again)
+    if autogroups():
+        worker_group = autogroup_nice(pid_of(run))
+        assert worker_group >= min(autogroup_nice(server.proc.pid) + 10, 19), worker_group
     server.http.post(f"/api/runs/{run['id']}/cancel")
     finished(server, run)
+
+
+def autogroups() -> bool:
+    """Whether this kernel shares the CPU between sessions first (CONFIG_SCHED_AUTOGROUP on)."""
+    flag = Path("/proc/sys/kernel/sched_autogroup_enabled")
+    on = flag.exists() and flag.read_text().strip() == "1"
+    return on and Path("/proc/self/autogroup").exists()
+
+
+def autogroup_nice(pid: int) -> int:
+    # "/autogroup-123 nice 10"
+    return int(Path(f"/proc/{pid}/autogroup").read_text().split()[-1])
+
+
+def test_lowering_a_workers_priority_leaves_the_callers_session_alone(tmp_path: Path) -> None:
+    """``lower_priority`` run by a process that does not lead its session (a notebook, a test
+    calling ``run_job``) lowers that process only, never its whole session's autogroup; a
+    session leader (every local worker) lowers its autogroup too."""
+    if not autogroups():
+        pytest.skip("this kernel has no autogroup scheduler")
+    probe = (
+        "import os, sys\n"
+        "if sys.argv[1] == 'leader': os.setsid()\n"
+        "from app.worker import lower_priority\n"
+        "lower_priority(7)\n"
+        "group = open('/proc/self/autogroup').read().split()[-1]\n"
+        "print(os.getpriority(os.PRIO_PROCESS, 0), group)\n"
+    )
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    group = autogroup_nice(os.getpid())
+    out = {}
+    for mode in ("leader", "member"):
+        cmd = [sys.executable, "-c", probe, mode]
+        done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0, done.stderr
+        out[mode] = [int(x) for x in done.stdout.split()]
+    want = min(base + 7, 19)
+    assert out["leader"] == [want, want]
+    assert out["member"] == [want, group]
+    assert autogroup_nice(os.getpid()) == group
 
 
 def test_a_failing_pipeline_is_failed_with_its_traceback(plain: Server) -> None:
