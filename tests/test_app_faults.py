@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -114,15 +115,39 @@ def test_workers_train_at_a_lower_cpu_priority_than_the_server(plain: Server) ->
 
 
 def autogroups() -> bool:
-    """Whether this kernel shares the CPU between sessions first (CONFIG_SCHED_AUTOGROUP on)."""
+    """Whether this kernel shares the CPU between sessions first (CONFIG_SCHED_AUTOGROUP on)
+    and says so: a sandboxed ``/proc`` (CI's) can list ``autogroup`` and read it empty."""
     flag = Path("/proc/sys/kernel/sched_autogroup_enabled")
     on = flag.exists() and flag.read_text().strip() == "1"
-    return on and Path("/proc/self/autogroup").exists()
+    return on and read_autogroup_nice(os.getpid()) is not None
+
+
+def read_autogroup_nice(pid: int) -> int | None:
+    # "/autogroup-123 nice 10"; None where the file is missing or says nothing
+    try:
+        return parse_autogroup(Path(f"/proc/{pid}/autogroup").read_text())
+    except OSError:
+        return None
+
+
+def parse_autogroup(text: str) -> int | None:
+    found = re.fullmatch(r"\S+ nice (-?\d+)\s*", text)
+    return int(found.group(1)) if found else None
+
+
+def test_an_autogroup_file_that_says_nothing_is_no_autogroup() -> None:
+    # CI's sandbox listed /proc/<pid>/autogroup and read it empty: an IndexError failed two
+    # tests there instead of skipping their autogroup checks
+    assert parse_autogroup("/autogroup-11451 nice 10\n") == 10
+    assert parse_autogroup("/autogroup-7 nice -3\n") == -3
+    assert parse_autogroup("") is None
+    assert parse_autogroup("\n") is None
 
 
 def autogroup_nice(pid: int) -> int:
-    # "/autogroup-123 nice 10"
-    return int(Path(f"/proc/{pid}/autogroup").read_text().split()[-1])
+    nice = read_autogroup_nice(pid)
+    assert nice is not None, f"/proc/{pid}/autogroup says no niceness"
+    return nice
 
 
 def test_lowering_a_workers_priority_leaves_the_callers_session_alone(tmp_path: Path) -> None:
