@@ -1,12 +1,16 @@
 """The factor ablation of issue 27: what each difference between our setup and the paper's
-most likely one does to the MountainCar claims (C2, C3), one factor at a time.
+most likely one does to the MountainCar claims (C2, C3), one factor at a time, then the setup
+the factors favour at the paper protocol.
 
 Each factor is one resumable ``ilpo sweep`` under ``experiments/results/fidelity/<factor>/``
 at the paper's budgets (50,000 transitions, 20 pre-training and 50 latent epochs, Table 2's
 |Z|) with fewer seeds and remaps for screening (4 x 5). The baseline is the committed paper
 protocol (``experiments/results/mountaincar-protocol-native``: 12 seeds x 25 remaps, the same
 budgets): a seed's value is the mean of its remaps either way, so the two estimate the same
-seed-level mean, the screening one with fewer seeds (its interval says how much less).
+seed-level mean, the screening one with fewer seeds (its interval says how much less). The
+last factor, ``favoured-paper-protocol``, is the favoured setup at the baseline's own protocol
+(12 x 25, every method and expert kind): like for like with the baseline, group by group, and
+C2 and C3 judged on it whole.
 
 For each factor's group: the change in mean final return against the baseline group of the
 same method and expert kind (a stratified bootstrap 95 % interval and Welch's test,
@@ -54,6 +58,13 @@ class Factor:
     experts: list[str]
     run: dict[str, Any] = field(default_factory=dict)
     """RunConfig fields beside the paper budgets (nested as in a run's config)."""
+    protocol: dict[str, int] = field(default_factory=lambda: dict(SCREEN))
+    """Seeds and remaps (the screening protocol unless stated)."""
+
+    def protocol_label(self) -> str | None:
+        if self.protocol == SCREEN:
+            return None
+        return f"{self.protocol['seeds']} seeds x {self.protocol['remaps']} remaps"
 
 
 FACTORS: tuple[Factor, ...] = (
@@ -84,6 +95,18 @@ FACTORS: tuple[Factor, ...] = (
         ["deterministic", "noisy"],
         {"remap": {"protocol": "original"}},
     ),
+    # The favoured setup, at the baseline's own protocol (12 x 25): the expert's observation
+    # space, the one factor with a large effect on its own, and the paper's noisy expert
+    # (-186, the return C3 is judged against). The standardised prior and the original
+    # remapping loop changed no return significantly alone and stay at their defaults.
+    Factor(
+        "favoured-paper-protocol",
+        "--observation expert --experts deterministic noisy:0.4531",
+        ["ilpo", "ilpo-mp", "guided"],
+        ["deterministic", "noisy:0.4531"],
+        {"observation": "expert"},
+        {"seeds": 12, "remaps": 25},
+    ),
 )
 
 
@@ -96,14 +119,20 @@ def sweep_config(factor: Factor) -> SweepConfig:
             "experts": factor.experts,
             "latents": {m: "paper" for m in factor.methods if m != "ilpo"},
             "run": {**factor.run, "reference_episodes": REFERENCE_EPISODES},
-            **SCREEN,
+            **factor.protocol,
         }
     )
 
 
 def ablation_now(baseline: SweepSummary) -> Ablation:
     runs = [
-        FactorRun(name=f.name, setting=f.what, sweep=read_sweep(ROOT / f.name)) for f in FACTORS
+        FactorRun(
+            name=f.name,
+            setting=f.what,
+            sweep=read_sweep(ROOT / f.name),
+            protocol=f.protocol_label(),
+        )
+        for f in FACTORS
     ]
     return ablation(
         ENV,

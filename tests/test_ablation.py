@@ -63,3 +63,46 @@ def test_a_factor_group_in_place_of_the_baselines_changes_the_verdict() -> None:
     rep = Reproduction(command="test", protocols={}, claims=[], ablation=result)
     assert "## Factor ablation" in render_markdown(rep)
     assert "## Factor ablation" not in render_markdown(rep.model_copy(update={"ablation": None}))
+
+
+def test_a_setup_of_several_groups_is_judged_with_all_of_them_in_place() -> None:
+    # issue 27: the favoured setup changes every group, so C2 must see its ILPO and its
+    # ILPO-MP together (one group at a time, a better ILPO alone makes C2 "not reproduced")
+    baseline = summary_of(MC, BASE, COLLAPSED)
+    both = SweepConfig(
+        env="MountainCar-v0", methods=["ilpo", "ilpo-mp"], experts=["deterministic"], seeds=6
+    )
+    ilpo = [-200.0] * 5 + [-195.0]
+    setup = summary_of(both, {"ilpo-deterministic": ilpo, "ilpo-mp-deterministic": BETTER},
+                       {"ilpo-deterministic": 6})  # fmt: skip
+    half = summary_of(both, {"ilpo-deterministic": ilpo})  # its ILPO-MP group not run yet
+    result = ablation(
+        "MountainCar-v0",
+        baseline,
+        "the baseline",
+        "screening",
+        ["C2"],
+        [
+            FactorRun(name="setup", setting="--observation expert", sweep=setup,
+                      protocol="12 x 25"),
+            FactorRun(name="half", setting="--observation expert", sweep=half),
+            FactorRun(name="one", setting="--prior-features standardized",
+                      sweep=summary_of(FACTOR, {"ilpo-mp-deterministic": BETTER})),
+        ],
+    )  # fmt: skip
+    whole = summary_of(MC, {**BASE, "ilpo-deterministic": ilpo, "ilpo-mp-deterministic": BETTER},
+                       {"ilpo-deterministic": 6})  # fmt: skip
+    by_name = {f.name: f for f in result.factors}
+    assert by_name["setup"].verdicts == {"C2": verdict("C2", {"MountainCar-v0": whole}).verdict}
+    assert by_name["setup"].verdicts["C2"] == "reproduced"
+    # the same groups judged one at a time give other verdicts than the setup as a whole
+    alone = [r.verdicts["C2"] for r in result.rows if r.factor == "setup"]
+    assert alone == ["partly", "reproduced"]
+    assert by_name["half"].verdicts == {}  # judged whole only once every group finished
+    assert by_name["one"].verdicts == {}  # one group: its row is the whole
+    lines = render_ablation(result)
+    (line,) = [x for x in lines if "| all 2 groups |" in x]
+    assert line.startswith("| `--observation expert` (12 x 25) |")
+    assert line.endswith("| partly → **reproduced** |")
+    header = next(x for x in lines if x.startswith("| factor |"))
+    assert line.count("|") == header.count("|")  # a full row

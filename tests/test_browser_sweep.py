@@ -168,7 +168,9 @@ def test_paper_page_links_claims_to_sweeps(
                       verdicts={"C2": "not reproduced"})  # fmt: skip
     ablation = Ablation(env="MountainCar-v0", baseline="the protocol", screening="4 x 5",
                         claims=["C2"], baseline_verdicts={"C2": "partly"},
-                        factors=[FactorRun(name="obs", setting="--observation expert"),
+                        factors=[FactorRun(name="obs", setting="--observation expert",
+                                           protocol="12 seeds x 25 remaps",
+                                           verdicts={"C2": "reproduced"}),
                                  FactorRun(name="later", setting="--remap.protocol original")],
                         rows=[row])  # fmt: skip
     rep = Reproduction(command="test", protocols={"quick": "test"}, claims=claims,
@@ -190,6 +192,9 @@ def test_paper_page_links_claims_to_sweeps(
     # the factor ablation (issue 27): each group's change and verdicts, the factors not run yet
     done = p.row_text(".paper-ablation [data-factor='obs']")
     assert "+62.9 [+30.2, +82.9]" in done and "partly → not reproduced" in done, done
+    assert "(12 seeds x 25 remaps)" in done
+    whole = p.row_text(".paper-ablation [data-factor='obs'][data-group='all']")  # the setup
+    assert "all 1 groups" in whole and "partly → reproduced" in whole, whole
     assert "not run yet" in p.row_text(".paper-ablation [data-factor='later']")
     assert "0.003" in p.row_text(".paper-table1 [data-env='CartPole-v1']")
     p.click("[data-claim='C2'] a.paper-sweep-link")  # a committed result: drawn on this page

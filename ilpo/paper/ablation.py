@@ -5,7 +5,8 @@ Each factor is a sweep over the groups it touches; the baseline is a sweep of th
 environment at the same budgets. A row compares one factor group with the baseline group of
 the same method and expert kind (``ilpo.stats.compare``: the difference of mean final returns
 over seeds, its stratified bootstrap interval and Welch's test) and judges the claims again
-with that one group in place of the baseline's. ``experiments/fidelity.py`` writes
+with that one group in place of the baseline's; a factor of several groups (a setup, not one
+setting) is judged once more with all of them in place. ``experiments/fidelity.py`` writes
 ``Ablation`` as JSON (computed by ``ilpo.paper.factors``); REPRODUCTION.md and the Paper page
 show it.
 """
@@ -25,6 +26,11 @@ class FactorRun(_Frozen):
     name: str
     setting: str
     sweep: SweepSummary | None = None
+    protocol: str | None = None
+    """Seeds and remaps where they differ from the ablation's screening protocol."""
+    verdicts: dict[str, Verdict] = Field(default_factory=dict)
+    """Claim id -> its verdict with every group of the factor in place of the baseline's (set
+    once they all finished, for a factor of more than one group)."""
 
 
 class AblationRow(_Frozen):
@@ -69,38 +75,52 @@ def render_ablation(a: Ablation) -> list[str]:
         "",
         f"Baseline: {a.baseline}. Each factor: {a.screening}. Change: mean(factor) - "
         "mean(baseline) over seeds with its 95 % stratified bootstrap interval and Welch's p; "
-        "the claims judged again with that one group in place of the baseline's. Baseline "
+        "the claims judged again with that one group in place of the baseline's (a setup "
+        "of several groups: once more with all of them in place). Baseline "
         "verdicts: " + ", ".join(f"{k} {v}" for k, v in a.baseline_verdicts.items()) + ".",
         "",
         "| factor | group | seeds done | final return | baseline | change [95 %] | Welch p "
         "| seeds collapsed | " + " | ".join(a.claims) + " |",
         "|---|---|---|---|---|---|---|---|" + "---|" * len(a.claims),
     ]
-    ran = {r.factor for r in a.rows}
     for f in a.factors:
-        if f.name not in ran:
-            out.append(f"| `{f.setting}` | not run yet |" + " |" * (6 + len(a.claims)))
-    for r in a.rows:
-        change = "–"
-        if r.change is not None:
-            ci = r.change.ci95
-            change = _signed(r.change.value) + (
-                "" if ci is None else f" [{ci[0]:+.1f}, {ci[1]:+.1f}]"
+        rows = [r for r in a.rows if r.factor == f.name]
+        if not rows:
+            out.append(f"| {_setting(f)} | not run yet |" + " |" * (6 + len(a.claims)))
+        out += [_row(a, f, r) for r in rows]
+        if f.verdicts:
+            cells = [_verdict(a.baseline_verdicts[k], f.verdicts.get(k)) for k in a.claims]
+            out.append(
+                f"| {_setting(f)} | all {len(rows)} groups |"
+                + " |" * 6
+                + "".join(f" {c} |" for c in cells)
             )
-        cells = []
-        for k in a.claims:
-            after, before = r.verdicts.get(k), a.baseline_verdicts[k]
-            cells.append(
-                "(unfinished)"
-                if after is None
-                else before
-                if after == before
-                else f"{before} → **{after}**"
-            )
-        p = "–" if r.welch_p is None else f"{r.welch_p:.3f}"
-        out.append(
-            f"| `{r.setting}` | {r.group} | {r.finished}/{r.seeds} | {_signed(r.final_return)} "
-            f"| {_signed(r.baseline_return)} | {change} | {p} "
-            f"| {r.seeds_collapsed} of {r.finished} | " + " | ".join(cells) + " |"
-        )
     return out
+
+
+def _setting(f: FactorRun) -> str:
+    return f"`{f.setting}`" + ("" if f.protocol is None else f" ({f.protocol})")
+
+
+def _verdict(before: Verdict, after: Verdict | None) -> str:
+    return (
+        "(unfinished)"
+        if after is None
+        else before
+        if after == before
+        else f"{before} → **{after}**"
+    )
+
+
+def _row(a: Ablation, f: FactorRun, r: AblationRow) -> str:
+    change = "–"
+    if r.change is not None:
+        ci = r.change.ci95
+        change = _signed(r.change.value) + ("" if ci is None else f" [{ci[0]:+.1f}, {ci[1]:+.1f}]")
+    cells = [_verdict(a.baseline_verdicts[k], r.verdicts.get(k)) for k in a.claims]
+    p = "–" if r.welch_p is None else f"{r.welch_p:.3f}"
+    return (
+        f"| {_setting(f)} | {r.group} | {r.finished}/{r.seeds} | {_signed(r.final_return)} "
+        f"| {_signed(r.baseline_return)} | {change} | {p} "
+        f"| {r.seeds_collapsed} of {r.finished} | " + " | ".join(cells) + " |"
+    )

@@ -17,13 +17,15 @@ def _values(g: GroupAggregate) -> list[float]:
 
 
 def verdicts(
-    env: str, baseline: SweepSummary, claims: Sequence[str], replace: GroupAggregate | None = None
+    env: str,
+    baseline: SweepSummary,
+    claims: Sequence[str],
+    replace: Sequence[GroupAggregate] = (),
 ) -> dict[str, Verdict]:
-    """The claims' verdicts on the baseline, with ``replace`` in place of its group."""
-    groups = list(baseline.groups)
-    if replace is not None:
-        key = (replace.method, replace.expert_kind)
-        groups = [replace if (g.method, g.expert_kind) == key else g for g in groups]
+    """The claims' verdicts on the baseline, with the groups of ``replace`` in place of its
+    groups of the same method and expert kind."""
+    new = {(g.method, g.expert_kind): g for g in replace}
+    groups = [new.get((g.method, g.expert_kind), g) for g in baseline.groups]
     evidence = Evidence({env: baseline.model_copy(update={"groups": groups})})
     return {c.id: judge(c, evidence).verdict for c in CLAIMS if c.id in claims}
 
@@ -37,8 +39,15 @@ def ablation(
     factors: Sequence[FactorRun],
 ) -> Ablation:
     rows = []
+    out = []
     for factor in factors:
-        for g in [] if factor.sweep is None else factor.sweep.groups:
+        groups = [] if factor.sweep is None else factor.sweep.groups
+        planned = [] if factor.sweep is None else [g.key for g in factor.sweep.config.groups()]
+        done = {g.group for g in groups if g.finished == g.seeds > 0}
+        whole = len(planned) > 1 and done.issuperset(planned)
+        judged = verdicts(env, baseline, claims, groups) if whole else {}
+        out.append(factor.model_copy(update={"sweep": None, "verdicts": judged}))
+        for g in groups:
             base = next(
                 (
                     b
@@ -48,7 +57,7 @@ def ablation(
                 None,
             )
             c = None if base is None else compare(g.group, _values(g), base.group, _values(base))
-            done = g.finished == g.seeds
+            done = g.finished == g.seeds > 0
             rows.append(
                 AblationRow(
                     factor=factor.name,
@@ -65,7 +74,7 @@ def ablation(
                     change=None if c is None else c.difference,
                     welch_p=None if c is None or c.welch is None else c.welch.p,
                     seeds_collapsed=g.seeds_collapsed,
-                    verdicts=verdicts(env, baseline, claims, g) if done else {},
+                    verdicts=verdicts(env, baseline, claims, [g]) if done else {},
                 )
             )
     return Ablation(
@@ -74,6 +83,6 @@ def ablation(
         screening=screening,
         claims=list(claims),
         baseline_verdicts=verdicts(env, baseline, claims),
-        factors=[f.model_copy(update={"sweep": None}) for f in factors],
+        factors=out,
         rows=rows,
     )

@@ -228,11 +228,49 @@ const signed = (v) => (v === null || v === undefined ? "–" : `${v >= 0 ? "+" :
  * @param {Ablation} a
  */
 function ablationCard(a) {
-  const ran = new Set(a.rows.map((r) => r.factor));
-  const pending = a.factors.filter((f) => !ran.has(f.name));
   /** @param {string} before @param {string | undefined} after */
   const verdict = (before, after) =>
     after === undefined ? "(unfinished)" : after === before ? before : `${before} → ${after}`;
+  /** @param {import("../types/api").FactorRun} f */
+  const setting = (f) => [h("code", f.setting), f.protocol ? ` (${f.protocol})` : null];
+  /** @param {import("../types/api").FactorRun} f */
+  const factorRows = (f) => {
+    const rows = a.rows.filter((r) => r.factor === f.name);
+    if (!rows.length) {
+      return [h("tr", { "data-factor": f.name }, h("td", setting(f)), h("td.muted", "not run yet"))];
+    }
+    const out = rows.map((r) => {
+      const ci = r.change?.ci95;
+      const change = `${signed(r.change?.value)}${ci ? ` [${signed(ci[0])}, ${signed(ci[1])}]` : ""}`;
+      return h(
+        "tr",
+        { "data-factor": r.factor, "data-group": r.group },
+        h("td", setting(f)),
+        h("td", r.group),
+        h("td.num", `${r.finished}/${r.seeds}`),
+        h("td.num", signed(r.final_return)),
+        h("td.num", signed(r.baseline_return)),
+        h("td.num", r.change ? change : "–"),
+        h("td.num", num(r.welch_p)),
+        a.claims.map((c) => h("td", verdict(a.baseline_verdicts[c], r.verdicts?.[c]))),
+      );
+    });
+    // a setup of several groups: the claims judged with all of them in place
+    const whole = f.verdicts ?? {};
+    if (Object.keys(whole).length) {
+      out.push(
+        h(
+          "tr.paper-ablation-whole",
+          { "data-factor": f.name, "data-group": "all" },
+          h("td", setting(f)),
+          h("td", `all ${rows.length} groups`),
+          h("td", { colspan: 5 }),
+          a.claims.map((c) => h("td", verdict(a.baseline_verdicts[c], whole[c]))),
+        ),
+      );
+    }
+    return out;
+  };
   return h(
     "section.card.paper-ablation",
     h("h2.card-title", `Factor ablation (${a.env})`),
@@ -240,7 +278,8 @@ function ablationCard(a) {
       "p.small.muted",
       `Baseline: ${a.baseline}. Each factor: ${a.screening}. Change: mean(factor) − mean(baseline) ` +
         "with its 95 % stratified bootstrap interval and Welch's p; the claims judged again with " +
-        "that one group in place of the baseline's. Baseline: " +
+        "that one group in place of the baseline's (a setup of several groups: once more with " +
+        "all of them in place). Baseline: " +
         Object.entries(a.baseline_verdicts)
           .map(([k, v]) => `${k} ${v}`)
           .join(", ") +
@@ -264,28 +303,7 @@ function ablationCard(a) {
             a.claims.map((c) => h("th", c)),
           ),
         ),
-        h(
-          "tbody",
-          a.rows.map((r) => {
-            const ci = r.change?.ci95;
-            const change = `${signed(r.change?.value)}${ci ? ` [${signed(ci[0])}, ${signed(ci[1])}]` : ""}`;
-            return h(
-              "tr",
-              { "data-factor": r.factor, "data-group": r.group },
-              h("td", h("code", r.setting)),
-              h("td", r.group),
-              h("td.num", `${r.finished}/${r.seeds}`),
-              h("td.num", signed(r.final_return)),
-              h("td.num", signed(r.baseline_return)),
-              h("td.num", r.change ? change : "–"),
-              h("td.num", num(r.welch_p)),
-              a.claims.map((c) => h("td", verdict(a.baseline_verdicts[c], r.verdicts?.[c]))),
-            );
-          }),
-          pending.map((f) =>
-            h("tr", { "data-factor": f.name }, h("td", h("code", f.setting)), h("td.muted", "not run yet")),
-          ),
-        ),
+        h("tbody", a.factors.map(factorRows)),
       ),
     ),
   );

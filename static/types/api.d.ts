@@ -357,6 +357,10 @@ export interface components {
       name: string;
       setting: string;
       sweep?: components["schemas"]["SweepSummary"] | null;
+      protocol?: string | null;
+      verdicts?: {
+        [key: string]: "reproduced" | "partly" | "not reproduced" | "not run";
+      };
     };
     /** Predicted next frames of a pixel run; all z alike is the picture of mode collapse. */
     FramePreview: {
