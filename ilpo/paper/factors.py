@@ -43,8 +43,8 @@ def ablation(
     for factor in factors:
         groups = [] if factor.sweep is None else factor.sweep.groups
         planned = [] if factor.sweep is None else [g.key for g in factor.sweep.config.groups()]
-        done = {g.group for g in groups if g.finished == g.seeds > 0}
-        whole = len(planned) > 1 and done.issuperset(planned)
+        complete = {g.group for g in groups if g.finished == g.seeds > 0}
+        whole = len(planned) > 1 and complete.issuperset(planned)
         judged = verdicts(env, baseline, claims, groups) if whole else {}
         out.append(factor.model_copy(update={"sweep": None, "verdicts": judged}))
         for g in groups:
