@@ -26,8 +26,9 @@ stamp=.venv/.setup-stamp
 want=$(cat pyproject.toml scripts/setup.sh | sha256sum | cut -d' ' -f1)
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   # --no-compile: pip writes the bytecode of ~18,000 files one at a time (about 50 s);
-  # compileall below writes it on every core. (Leaving it to first imports moved ~20 s of
-  # compiling into the test run: sympy, ray, jax, schemathesis, torch's lazy modules.)
+  # bytecode_dirs.py below writes it on every core, for the directories the suite imports
+  # from only (scripts/bytecode-dirs.txt: ~7,400 files; all of them cost ~60 s on 2 cores,
+  # none moved ~20 s of compiling into the test run). The rest compiles on first import.
   pip_install() { .venv/bin/python -m pip install --disable-pip-version-check --no-compile -q "$@"; }
   # TORCH_INDEX_URL (e.g. https://download.pytorch.org/whl/cpu) helps machines without a local wheel.
   if [ -n "${TORCH_INDEX_URL:-}" ]; then
@@ -36,10 +37,7 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     pip_install "$TORCH_SPEC"
   fi
   pip_install -e ".[service,experts,dev,ray,minari,postgres]"
-  # Some packages ship files for newer Pythons (torch's py312 test helpers): not compiling
-  # those is what pip does too, so compileall's failure status is not setup's.
-  site=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
-  .venv/bin/python -m compileall -q -j 0 "$site" >/dev/null 2>&1 || true
+  .venv/bin/python scripts/bytecode_dirs.py --compile
   echo "$want" >"$stamp"
 fi
 

@@ -310,3 +310,40 @@ def test_a_fresh_venv_with_the_core_install_runs_cartpole_and_refuses_serve(
     assert serve.returncode == 2
     (line,) = serve.stderr.strip().splitlines()
     assert line.startswith("ilpo serve: needs the [service] extra")
+
+
+# ---------------------------------------------------------------- setup's bytecode
+
+
+def test_setup_compiles_the_listed_directories_only(tmp_path: Path) -> None:
+    """scripts/setup.sh writes the bytecode of the directories the suite imports from
+    (scripts/bytecode-dirs.txt, read off a run under PYTHONPYCACHEPREFIX), not of all 18,000
+    installed modules: a listed directory's modules compiled, an unlisted one's left to first
+    import, a listed directory this install lacks skipped."""
+    import importlib.util
+
+    sys.path.insert(0, str(REPO / "scripts"))
+    try:
+        import bytecode_dirs
+    finally:
+        sys.path.remove(str(REPO / "scripts"))
+    site = tmp_path / "site"
+    for rel in ("pkg/a.py", "pkg/sub/b.py", "unused/c.py", "top.py"):
+        (site / rel).parent.mkdir(parents=True, exist_ok=True)
+        (site / rel).write_text("X = 1\n")
+    # what a run under PYTHONPYCACHEPREFIX leaves: bytecode under each source's own path
+    prefix = tmp_path / "prefix"
+    for rel in ("pkg/a.cpython-311.pyc", "pkg/sub/b.cpython-311.pyc", "top.cpython-311.pyc"):
+        pyc = prefix / site.relative_to(site.anchor) / rel
+        pyc.parent.mkdir(parents=True, exist_ok=True)
+        pyc.write_bytes(b"")
+    assert bytecode_dirs.imported_dirs(prefix, site) == [".", "pkg", "pkg/sub"]
+    listing = tmp_path / "dirs.txt"
+    listing.write_text("# a comment\npkg\nnot-installed\n\n.\n")
+    files = bytecode_dirs.listed_files(site, listing)
+    assert files == [site / "pkg" / "a.py", site / "top.py"]  # not pkg/sub: one level each
+    bytecode_dirs.compile_listed(site, listing)
+    compiled = {
+        p for p in site.rglob("*.py") if Path(importlib.util.cache_from_source(str(p))).exists()
+    }
+    assert compiled == set(files)
