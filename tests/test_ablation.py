@@ -6,10 +6,11 @@ from __future__ import annotations
 
 from test_claims import MC, verdict
 
-from ilpo.paper.ablation import FactorRun, render_ablation
+from ilpo.paper.ablation import Ablation, FactorRun, render_ablation
 from ilpo.paper.factors import ablation
 from ilpo.paper.report import Reproduction, render_markdown
 from ilpo.stats import compare
+from ilpo.sweeps.aggregation import SweepSummary
 from ilpo.sweeps.config import SweepConfig
 from ilpo.testing import summary_of
 
@@ -22,6 +23,10 @@ FACTOR = SweepConfig(env="MountainCar-v0", methods=["ilpo-mp"], experts=["determ
 BETTER = [-150.0, -140.0, -160.0, -145.0, -155.0, -150.0]
 
 
+def c2_ablation(baseline: SweepSummary, *factors: FactorRun) -> Ablation:
+    return ablation("MountainCar-v0", baseline, "the baseline", "screening", ["C2"], factors)
+
+
 def test_a_factor_group_in_place_of_the_baselines_changes_the_verdict() -> None:
     baseline = summary_of(MC, BASE, COLLAPSED)
     factor = summary_of(FACTOR, {"ilpo-mp-deterministic": BETTER})
@@ -29,17 +34,11 @@ def test_a_factor_group_in_place_of_the_baselines_changes_the_verdict() -> None:
     pending = two.model_copy(  # 2 of its 6 seeds done
         update={"groups": [g.model_copy(update={"seeds": 6}) for g in two.groups]}
     )
-    result = ablation(
-        "MountainCar-v0",
+    result = c2_ablation(
         baseline,
-        "the baseline",
-        "screening",
-        ["C2"],
-        [
-            FactorRun(name="std-prior", setting="--prior-features standardized", sweep=factor),
-            FactorRun(name="half", setting="--observation expert", sweep=pending),
-            FactorRun(name="later", setting="--remap.protocol original"),
-        ],
+        FactorRun(name="std-prior", setting="--prior-features standardized", sweep=factor),
+        FactorRun(name="half", setting="--observation expert", sweep=pending),
+        FactorRun(name="later", setting="--remap.protocol original"),
     )
     # the baseline's verdict is judge's on the baseline; the row's, judge's on the swap
     assert result.baseline_verdicts == {"C2": verdict("C2", {"MountainCar-v0": baseline}).verdict}
@@ -76,19 +75,12 @@ def test_a_setup_of_several_groups_is_judged_with_all_of_them_in_place() -> None
     setup = summary_of(both, {"ilpo-deterministic": ilpo, "ilpo-mp-deterministic": BETTER},
                        {"ilpo-deterministic": 6})  # fmt: skip
     half = summary_of(both, {"ilpo-deterministic": ilpo})  # its ILPO-MP group not run yet
-    result = ablation(
-        "MountainCar-v0",
+    result = c2_ablation(
         baseline,
-        "the baseline",
-        "screening",
-        ["C2"],
-        [
-            FactorRun(name="setup", setting="--observation expert", sweep=setup,
-                      protocol="12 x 25"),
-            FactorRun(name="half", setting="--observation expert", sweep=half),
-            FactorRun(name="one", setting="--prior-features standardized",
-                      sweep=summary_of(FACTOR, {"ilpo-mp-deterministic": BETTER})),
-        ],
+        FactorRun(name="setup", setting="--observation expert", sweep=setup, protocol="12 x 25"),
+        FactorRun(name="half", setting="--observation expert", sweep=half),
+        FactorRun(name="one", setting="--prior-features standardized",
+                  sweep=summary_of(FACTOR, {"ilpo-mp-deterministic": BETTER})),
     )  # fmt: skip
     whole = summary_of(MC, {**BASE, "ilpo-deterministic": ilpo, "ilpo-mp-deterministic": BETTER},
                        {"ilpo-deterministic": 6})  # fmt: skip
