@@ -14,9 +14,12 @@ import logging
 import queue
 import threading
 import time
+from typing import TYPE_CHECKING
 
-import httpx
 from pydantic import BaseModel, ConfigDict
+
+if TYPE_CHECKING:  # imported by a sender only: most servers have no webhook (about 0.1 s)
+    import httpx
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +55,8 @@ class WebhookSender:
         self.url = url
         self.retries = retries
         self.backoff = backoff
+        import httpx
+
         self._client = client or httpx.Client(timeout=timeout)
         self._queue: queue.Queue[CollapseAlert | None] = queue.Queue()
         self._alerted: set[int] = set()
@@ -94,6 +99,8 @@ class WebhookSender:
                 self._queue.task_done()
 
     def _deliver(self, alert: CollapseAlert) -> None:
+        import httpx  # imported by __init__ already
+
         body = alert.model_dump_json().encode()
         headers = {"Content-Type": "application/json", "User-Agent": "ilpo-studio"}
         for attempt in range(self.retries + 1):
