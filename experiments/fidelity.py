@@ -44,6 +44,8 @@ ENV = "MountainCar-v0"
 CLAIM_IDS = ("C2", "C3")
 SCREEN: dict[str, Any] = {"seeds": 4, "remaps": 5}
 REFERENCE_EPISODES = 100
+FAVOURED = "favoured-paper-protocol"
+"""The setup REPRODUCTION.md shows each claim under "as most likely run"."""
 
 
 @dataclass(frozen=True)
@@ -100,7 +102,7 @@ FACTORS: tuple[Factor, ...] = (
     # (-186, the return C3 is judged against). The standardised prior and the original
     # remapping loop changed no return significantly alone and stay at their defaults.
     Factor(
-        "favoured-paper-protocol",
+        FAVOURED,
         "--observation expert --experts deterministic noisy:0.4531",
         ["ilpo", "ilpo-mp", "guided"],
         ["deterministic", "noisy:0.4531"],
@@ -142,6 +144,7 @@ def ablation_now(baseline: SweepSummary) -> Ablation:
         f"(screening), references from {REFERENCE_EPISODES} episodes",
         CLAIM_IDS,
         runs,
+        favoured=FAVOURED,
     )
 
 

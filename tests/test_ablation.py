@@ -23,8 +23,12 @@ FACTOR = SweepConfig(env="MountainCar-v0", methods=["ilpo-mp"], experts=["determ
 BETTER = [-150.0, -140.0, -160.0, -145.0, -155.0, -150.0]
 
 
-def c2_ablation(baseline: SweepSummary, *factors: FactorRun) -> Ablation:
-    return ablation("MountainCar-v0", baseline, "the baseline", "screening", ["C2"], factors)
+def c2_ablation(
+    baseline: SweepSummary, *factors: FactorRun, favoured: str | None = None
+) -> Ablation:
+    return ablation(
+        "MountainCar-v0", baseline, "the baseline", "screening", ["C2"], factors, favoured
+    )
 
 
 def test_a_factor_group_in_place_of_the_baselines_changes_the_verdict() -> None:
@@ -98,3 +102,37 @@ def test_a_setup_of_several_groups_is_judged_with_all_of_them_in_place() -> None
     assert line.endswith("| partly → **reproduced** |")
     header = next(x for x in lines if x.startswith("| factor |"))
     assert line.count("|") == header.count("|")  # a full row
+
+
+def test_each_claim_as_most_likely_run_is_the_favoured_setups_verdict() -> None:
+    # issue 27: REPRODUCTION.md and the Paper page show each claim as written and as most
+    # likely run (the favoured setup at the paper protocol), and how far that run got
+    baseline = summary_of(MC, BASE, COLLAPSED)
+    both = SweepConfig(
+        env="MountainCar-v0", methods=["ilpo", "ilpo-mp"], experts=["deterministic"], seeds=6
+    )
+    ilpo = [-200.0] * 5 + [-195.0]
+    setup = summary_of(both, {"ilpo-deterministic": ilpo, "ilpo-mp-deterministic": BETTER},
+                       {"ilpo-deterministic": 6})  # fmt: skip
+    half = summary_of(both, {"ilpo-deterministic": ilpo})
+    half = half.model_copy(  # its ILPO-MP group planned, not started
+        update={"groups": [g.model_copy(update={"seeds": 6}) for g in half.groups]}
+    )
+    run = FactorRun(name="setup", setting="--observation expert", protocol="12 x 25")
+    done = c2_ablation(baseline, run.model_copy(update={"sweep": setup}), favoured="setup")
+    assert done.as_likely_run == {"C2": "reproduced"} == done.factors[0].verdicts
+    going = c2_ablation(baseline, run.model_copy(update={"sweep": half}), favoured="setup")
+    assert going.as_likely_run == {"C2": "running (1 of 2 groups)"}
+    assert c2_ablation(baseline, run, favoured="setup").as_likely_run == {"C2": "not run yet"}
+    assert c2_ablation(baseline, run.model_copy(update={"sweep": setup})).as_likely_run == {}
+    # REPRODUCTION.md: a column beside the verdict as written, "–" for a claim not touched
+    claims = [verdict(i, {"MountainCar-v0": baseline}) for i in ("C1", "C2")]
+    text = render_markdown(Reproduction(command="t", protocols={}, claims=claims, ablation=going))
+    header = next(x for x in text.splitlines() if x.startswith("| claim |"))
+    assert header.startswith("| claim | paper | where | verdict | as most likely run |")
+    (c1,) = [x for x in text.splitlines() if x.startswith("| C1 |")]
+    (c2,) = [x for x in text.splitlines() if x.startswith("| C2 |")]
+    assert "| **partly** | running (1 of 2 groups) |" in c2
+    assert c1.split(" | ")[4] == "–" and c1.count("|") == header.count("|")
+    plain = render_markdown(Reproduction(command="t", protocols={}, claims=claims))
+    assert "as most likely run" not in plain  # no ablation: the column is not there

@@ -172,7 +172,8 @@ def test_paper_page_links_claims_to_sweeps(
                                            protocol="12 seeds x 25 remaps",
                                            verdicts={"C2": "reproduced"}),
                                  FactorRun(name="later", setting="--remap.protocol original")],
-                        rows=[row])  # fmt: skip
+                        rows=[row], favoured="obs",
+                        as_likely_run={"C2": "reproduced"})  # fmt: skip
     rep = Reproduction(command="test", protocols={"quick": "test"}, claims=claims,
                        sweeps=[live, committed], ablation=ablation)  # fmt: skip
     reproduction_file.write_text(rep.model_dump_json())
@@ -193,6 +194,10 @@ def test_paper_page_links_claims_to_sweeps(
     done = p.row_text(".paper-ablation [data-factor='obs']")
     assert "+62.9 [+30.2, +82.9]" in done and "partly → not reproduced" in done, done
     assert "(12 seeds x 25 remaps)" in done
+    # each claim as written and as most likely run (the favoured setup), side by side
+    likely = p.find("[data-claim='C2'] .paper-likely .verdict-chip")
+    assert likely.text == "reproduced" and likely.get_attribute("data-verdict") != "none"
+    assert p.find("[data-claim='C1'] .paper-likely").text == "–"
     whole = p.row_text(".paper-ablation [data-factor='obs'][data-group='all']")  # the setup
     assert "all 1 groups" in whole and "partly → reproduced" in whole, whole
     assert "not run yet" in p.row_text(".paper-ablation [data-factor='later']")

@@ -61,6 +61,12 @@ class Ablation(_Frozen):
     baseline_verdicts: dict[str, Verdict]
     factors: list[FactorRun]
     rows: list[AblationRow]
+    favoured: str | None = None
+    """The factor that is the setup the evidence favours, at the baseline's protocol: the
+    claims' verdicts "as most likely run" beside "as written" (REPRODUCTION.md, Paper page)."""
+    as_likely_run: dict[str, str] = Field(default_factory=dict)
+    """Claim id -> the claim "as most likely run" (``ilpo.paper.factors.as_likely_run``): the
+    favoured setup's verdict once all its groups finished, or how far it got."""
 
 
 def _signed(x: float | None) -> str:

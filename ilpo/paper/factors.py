@@ -37,6 +37,7 @@ def ablation(
     screening: str,
     claims: Sequence[str],
     factors: Sequence[FactorRun],
+    favoured: str | None = None,
 ) -> Ablation:
     rows = []
     out = []
@@ -78,6 +79,7 @@ def ablation(
                 )
             )
     return Ablation(
+        as_likely_run=as_likely_run(claims, out, rows, favoured),
         env=env,
         baseline=baseline_label,
         screening=screening,
@@ -85,4 +87,22 @@ def ablation(
         baseline_verdicts=verdicts(env, baseline, claims),
         factors=out,
         rows=rows,
+        favoured=favoured,
     )
+
+
+def as_likely_run(
+    claims: Sequence[str],
+    factors: Sequence[FactorRun],
+    rows: Sequence[AblationRow],
+    favoured: str | None,
+) -> dict[str, str]:
+    """Each claim "as most likely run": the favoured setup's verdict once all its groups
+    finished, how far it got before (none: the ablation has no favoured setup)."""
+    factor = next((f for f in factors if f.name == favoured), None)
+    if factor is None:
+        return {}
+    mine = [r for r in rows if r.factor == factor.name]
+    done = sum(r.finished == r.seeds > 0 for r in mine)
+    waiting = f"running ({done} of {len(mine)} groups)" if mine else "not run yet"
+    return {c: factor.verdicts.get(c, waiting) for c in claims}

@@ -213,14 +213,27 @@ def render_markdown(rep: Reproduction) -> str:
     ]
     for name, text in rep.protocols.items():
         out.append(f"- **{name}**: {text}")
+    likely = rep.ablation is not None and rep.ablation.favoured is not None
+    if likely:
+        out += [
+            "",
+            "Verdict: each claim as written (our setup, the protocol named). As most likely "
+            "run: judged again on the setup the factor ablation favours, at the paper "
+            "protocol (its last section), for the claims the ablation touches.",
+        ]
     out += [
         "",
-        "| claim | paper | where | verdict | protocol | what was checked |",
-        "|---|---|---|---|---|---|",
+        "| claim | paper | where | verdict | "
+        + ("as most likely run | " if likely else "")
+        + "protocol | what was checked |",
+        "|---|---|---|---|---|---|" + ("---|" if likely else ""),
     ]
     for c in rep.claims:
+        cell = ""
+        if likely and rep.ablation is not None:
+            cell = f" {rep.ablation.as_likely_run.get(c.id, '–')} |"
         out.append(
-            f"| {c.id} | {c.title} | {c.where} | **{c.verdict}** | {c.protocol or '–'} "
+            f"| {c.id} | {c.title} | {c.where} | **{c.verdict}** |{cell} {c.protocol or '–'} "
             f"| {c.reason.replace('|', '/')} |"
         )
     for c in rep.claims:

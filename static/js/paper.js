@@ -64,6 +64,14 @@ function sweepLinks(claim, byKey) {
  * @param {SweepsByKey} byKey
  */
 function claimsTable(rep, byKey) {
+  const a = rep.ablation;
+  // "as most likely run": the claim judged on the setup the factor ablation favours
+  const likely = a?.favoured
+    ? (/** @type {string} */ id) => {
+        const v = a.as_likely_run?.[id];
+        return v === undefined ? "–" : v in VERDICT_CLASS ? verdictChip(v) : v;
+      }
+    : null;
   return h(
     "table.table.paper-claims",
     h(
@@ -74,6 +82,7 @@ function claimsTable(rep, byKey) {
         h("th", "The paper says"),
         h("th", "Where"),
         h("th", "Verdict"),
+        likely ? h("th", "As most likely run") : null,
         h("th", "Protocol"),
         h("th", "What was checked"),
         h("th", "Sweep"),
@@ -90,6 +99,7 @@ function claimsTable(rep, byKey) {
           h("td", { "data-label": "The paper says" }, h("div", c.title), h("div.small.muted", c.statement)),
           h("td.small", { "data-label": "Where" }, c.where),
           h("td", { "data-label": "Verdict" }, verdictChip(c.verdict)),
+          likely ? h("td.small.paper-likely", { "data-label": "As most likely run" }, likely(c.id)) : null,
           h("td.small", { "data-label": "Protocol" }, c.protocol || "–"),
           h("td.small", { "data-label": "What was checked" }, c.reason),
           h("td.small", { "data-label": "Sweep" }, sweepLinks(c, byKey)),

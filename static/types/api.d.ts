@@ -14,6 +14,10 @@ export interface components {
       };
       factors: components["schemas"]["FactorRun"][];
       rows: components["schemas"]["AblationRow"][];
+      favoured?: string | null;
+      as_likely_run?: {
+        [key: string]: string;
+      };
     };
     AblationRow: {
       factor: string;
