@@ -21,6 +21,11 @@ BASE = {
 COLLAPSED = {"ilpo-deterministic": 9}
 FACTOR = SweepConfig(env="MountainCar-v0", methods=["ilpo-mp"], experts=["deterministic"], seeds=6)
 BETTER = [-150.0, -140.0, -160.0, -145.0, -155.0, -150.0]
+# a setup that changes two groups: its ILPO collapses (as the paper's), its ILPO-MP is better
+BOTH = SweepConfig(
+    env="MountainCar-v0", methods=["ilpo", "ilpo-mp"], experts=["deterministic"], seeds=6
+)
+ILPO = [-200.0] * 5 + [-195.0]
 
 
 def c2_ablation(
@@ -72,13 +77,9 @@ def test_a_setup_of_several_groups_is_judged_with_all_of_them_in_place() -> None
     # issue 27: the favoured setup changes every group, so C2 must see its ILPO and its
     # ILPO-MP together (one group at a time, a better ILPO alone makes C2 "not reproduced")
     baseline = summary_of(MC, BASE, COLLAPSED)
-    both = SweepConfig(
-        env="MountainCar-v0", methods=["ilpo", "ilpo-mp"], experts=["deterministic"], seeds=6
-    )
-    ilpo = [-200.0] * 5 + [-195.0]
-    setup = summary_of(both, {"ilpo-deterministic": ilpo, "ilpo-mp-deterministic": BETTER},
+    setup = summary_of(BOTH, {"ilpo-deterministic": ILPO, "ilpo-mp-deterministic": BETTER},
                        {"ilpo-deterministic": 6})  # fmt: skip
-    half = summary_of(both, {"ilpo-deterministic": ilpo})  # its ILPO-MP group not run yet
+    half = summary_of(BOTH, {"ilpo-deterministic": ILPO})  # its ILPO-MP group not run yet
     result = c2_ablation(
         baseline,
         FactorRun(name="setup", setting="--observation expert", sweep=setup, protocol="12 x 25"),
@@ -86,7 +87,7 @@ def test_a_setup_of_several_groups_is_judged_with_all_of_them_in_place() -> None
         FactorRun(name="one", setting="--prior-features standardized",
                   sweep=summary_of(FACTOR, {"ilpo-mp-deterministic": BETTER})),
     )  # fmt: skip
-    whole = summary_of(MC, {**BASE, "ilpo-deterministic": ilpo, "ilpo-mp-deterministic": BETTER},
+    whole = summary_of(MC, {**BASE, "ilpo-deterministic": ILPO, "ilpo-mp-deterministic": BETTER},
                        {"ilpo-deterministic": 6})  # fmt: skip
     by_name = {f.name: f for f in result.factors}
     assert by_name["setup"].verdicts == {"C2": verdict("C2", {"MountainCar-v0": whole}).verdict}
@@ -108,13 +109,9 @@ def test_each_claim_as_most_likely_run_is_the_favoured_setups_verdict() -> None:
     # issue 27: REPRODUCTION.md and the Paper page show each claim as written and as most
     # likely run (the favoured setup at the paper protocol), and how far that run got
     baseline = summary_of(MC, BASE, COLLAPSED)
-    both = SweepConfig(
-        env="MountainCar-v0", methods=["ilpo", "ilpo-mp"], experts=["deterministic"], seeds=6
-    )
-    ilpo = [-200.0] * 5 + [-195.0]
-    setup = summary_of(both, {"ilpo-deterministic": ilpo, "ilpo-mp-deterministic": BETTER},
+    setup = summary_of(BOTH, {"ilpo-deterministic": ILPO, "ilpo-mp-deterministic": BETTER},
                        {"ilpo-deterministic": 6})  # fmt: skip
-    half = summary_of(both, {"ilpo-deterministic": ilpo})
+    half = summary_of(BOTH, {"ilpo-deterministic": ILPO})
     half = half.model_copy(  # its ILPO-MP group planned, not started
         update={"groups": [g.model_copy(update={"seeds": 6}) for g in half.groups]}
     )
