@@ -610,7 +610,15 @@ def test_token_is_asked_once_kept_and_sent(
 ) -> None:
     """With ILPO_STUDIO_TOKEN set, the first mutating request (401) asks for the token; the
     page keeps it in localStorage and sends it as a Bearer token on the next POSTs."""
-    with _serve(tmp_path_factory.mktemp("token"), token="s3cret-token") as url:
+    root = tmp_path_factory.mktemp("token")
+    # the token's round trips are what is tested: a stand-in pipeline that trains until the
+    # run is cancelled (tests/app_fake_pipeline.py), in a worker that never imports torch
+    env = {
+        "ILPO_STUDIO_PIPELINE": "app_fake_pipeline:fake_pipeline",
+        "FAKE_UNTIL": str(root / "never-released"),
+        "ILPO_STUDIO_FORK_SERVER": "0",
+    }
+    with _serve(root, token="s3cret-token", env_extra=env) as url:
         p = Page(browser, url)
         api = httpx.Client(base_url=url, timeout=10)
         browser.get(f"{url}/#/new")
