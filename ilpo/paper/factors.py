@@ -12,6 +12,11 @@ from ilpo.stats import compare
 from ilpo.sweeps.aggregation import GroupAggregate, SweepSummary
 
 
+def _complete(g: GroupAggregate | AblationRow) -> bool:
+    """Every planned seed of the group finished (a group of no seeds is not done)."""
+    return g.finished == g.seeds > 0
+
+
 def _values(g: GroupAggregate) -> list[float]:
     return [] if g.returns is None else list(g.returns.values)
 
@@ -44,7 +49,7 @@ def ablation(
     for factor in factors:
         groups = [] if factor.sweep is None else factor.sweep.groups
         planned = [] if factor.sweep is None else [g.key for g in factor.sweep.config.groups()]
-        complete = {g.group for g in groups if g.finished == g.seeds > 0}
+        complete = {g.group for g in groups if _complete(g)}
         whole = len(planned) > 1 and complete.issuperset(planned)
         judged = verdicts(env, baseline, claims, groups) if whole else {}
         out.append(factor.model_copy(update={"sweep": None, "verdicts": judged}))
@@ -58,7 +63,7 @@ def ablation(
                 None,
             )
             c = None if base is None else compare(g.group, _values(g), base.group, _values(base))
-            done = g.finished == g.seeds > 0
+            done = _complete(g)
             rows.append(
                 AblationRow(
                     factor=factor.name,
@@ -103,6 +108,6 @@ def as_likely_run(
     if factor is None:
         return {}
     mine = [r for r in rows if r.factor == factor.name]
-    done = sum(r.finished == r.seeds > 0 for r in mine)
+    done = sum(_complete(r) for r in mine)
     waiting = f"running ({done} of {len(mine)} groups)" if mine else "not run yet"
     return {c: factor.verdicts.get(c, waiting) for c in claims}
