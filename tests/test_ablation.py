@@ -133,3 +133,33 @@ def test_each_claim_as_most_likely_run_is_the_favoured_setups_verdict() -> None:
     assert c1.split(" | ")[4] == "–" and c1.count("|") == header.count("|")
     plain = render_markdown(Reproduction(command="t", protocols={}, claims=claims))
     assert "as most likely run" not in plain  # no ablation: the column is not there
+
+
+def test_the_claims_as_most_likely_run_say_what_their_checks_read() -> None:
+    # issue 27: "if no combination reproduces a claim, say so and why": each claim of the
+    # favoured setup with the reason its check gives on that setup's groups
+    baseline = summary_of(MC, BASE, COLLAPSED)
+    # a setup whose ILPO no longer collapses and whose ILPO-MP is no better
+    fine = summary_of(BOTH, {"ilpo-deterministic": BETTER, "ilpo-mp-deterministic": ILPO})
+    run = FactorRun(name="setup", setting="--observation expert", sweep=fine, protocol="12 x 25")
+    result = c2_ablation(baseline, run, favoured="setup")
+    whole = summary_of(MC, {**BASE, "ilpo-deterministic": BETTER, "ilpo-mp-deterministic": ILPO})
+    want = verdict("C2", {"MountainCar-v0": whole})
+    (f,) = result.factors
+    assert f.verdicts == {"C2": want.verdict} and f.reasons == {"C2": want.reason}
+    assert want.verdict == "not reproduced" and want.reason
+    lines = render_ablation(result)
+    at = lines.index("### The claims as most likely run: `--observation expert` (12 x 25)")
+    (c2,) = [x for x in lines[at:] if x.startswith("- **C2")]
+    # the baseline says "partly": no setup measured here reproduces C2
+    assert c2 == ("- **C2: not reproduced.** No setup measured here reproduces it. " + want.reason)
+    # a setup where some row reproduces it says no more than its reason
+    better = summary_of(FACTOR, {"ilpo-mp-deterministic": BETTER})
+    two = c2_ablation(baseline, run, FactorRun(name="b", setting="x", sweep=better),
+                      favoured="setup")  # fmt: skip
+    (c2,) = [x for x in render_ablation(two) if x.startswith("- **C2")]
+    assert c2 == "- **C2: not reproduced.** " + want.reason
+    # before the setup finished there is no such section
+    unfinished = c2_ablation(baseline, FactorRun(name="setup", setting="s"), favoured="setup")
+    assert not any(x.startswith("### The claims as most likely run") for x in
+                   render_ablation(unfinished))  # fmt: skip

@@ -170,7 +170,8 @@ def test_paper_page_links_claims_to_sweeps(
                         claims=["C2"], baseline_verdicts={"C2": "partly"},
                         factors=[FactorRun(name="obs", setting="--observation expert",
                                            protocol="12 seeds x 25 remaps",
-                                           verdicts={"C2": "reproduced"}),
+                                           verdicts={"C2": "reproduced"},
+                                           reasons={"C2": "ILPO-MP above a collapsed ILPO"}),
                                  FactorRun(name="later", setting="--remap.protocol original")],
                         rows=[row], favoured="obs",
                         as_likely_run={"C2": "reproduced"})  # fmt: skip
@@ -198,6 +199,9 @@ def test_paper_page_links_claims_to_sweeps(
     likely = p.find("[data-claim='C2'] .paper-likely .verdict-chip")
     assert likely.text == "reproduced" and likely.get_attribute("data-verdict") != "none"
     assert p.find("[data-claim='C1'] .paper-likely").text == "–"
+    # with what its check read on that setup
+    why = p.find("[data-claim='C2'] .paper-likely .paper-likely-why")
+    assert why.text == "ILPO-MP above a collapsed ILPO"
     whole = p.row_text(".paper-ablation [data-factor='obs'][data-group='all']")  # the setup
     assert "all 1 groups" in whole and "partly → reproduced" in whole, whole
     assert "not run yet" in p.row_text(".paper-ablation [data-factor='later']")

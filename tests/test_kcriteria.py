@@ -273,7 +273,7 @@ def test_k_selection_script_on_partial_results(tmp_path: Path) -> None:
 
     # Given one finished k-grid sweep (CartPole) and none for the other environments
     results = tmp_path / "results"
-    out = results / ks.slug("CartPole-v1", "deterministic")
+    out = results / ks.SETUPS["as-written"].dirname("CartPole-v1", "deterministic", "quick")
     out.mkdir(parents=True)
     summary = sweep_of({2: [480.0, 470.0], 3: [300.0, 320.0], 4: [100.0, 90.0]})
     (out / "sweep.json").write_text(summary.model_dump_json())  # type: ignore[attr-defined]
@@ -283,7 +283,7 @@ def test_k_selection_script_on_partial_results(tmp_path: Path) -> None:
     cached = {"CartPole-v1:deterministic": {
         "key": "", "k": ks_grid, "choices": {n: c.model_dump() for n, c in choices.items()},
     }}  # fmt: skip
-    name = ks.cached_dataset_path(ks.DatasetConfig(env="CartPole-v1", expert="deterministic"))
+    name = ks.cached_dataset_path(ks.dataset_config("CartPole-v1", "deterministic"))
     cached["CartPole-v1:deterministic"]["key"] = f"{name.name}:{ks.CODE}:2-20"
     docs = tmp_path / "analysis.md"
     docs.write_text("# Analysis\n\nintro\n")

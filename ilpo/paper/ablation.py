@@ -31,6 +31,9 @@ class FactorRun(_Frozen):
     verdicts: dict[str, Verdict] = Field(default_factory=dict)
     """Claim id -> its verdict with every group of the factor in place of the baseline's (set
     once they all finished, for a factor of more than one group)."""
+    reasons: dict[str, str] = Field(default_factory=dict)
+    """Claim id -> what its check read for that verdict (the claims table's "what was
+    checked", with the factor's groups in place)."""
 
 
 class AblationRow(_Frozen):
@@ -101,6 +104,22 @@ def render_ablation(a: Ablation) -> list[str]:
                 + " |" * 6
                 + "".join(f" {c} |" for c in cells)
             )
+    return out + _likely_section(a)
+
+
+def _likely_section(a: Ablation) -> list[str]:
+    """The favoured setup's claims with what their checks read; where no setup measured
+    reproduces a claim, says so."""
+    f = next((f for f in a.factors if f.name == a.favoured and f.verdicts), None)
+    if f is None:
+        return []
+    out = ["", f"### The claims as most likely run: {_setting(f)}", ""]
+    for claim in a.claims:
+        seen = [a.baseline_verdicts.get(claim), *(g.verdicts.get(claim) for g in a.factors)]
+        seen += [r.verdicts.get(claim) for r in a.rows]
+        none = "" if "reproduced" in seen else " No setup measured here reproduces it."
+        reason = f.reasons.get(claim, "")
+        out.append(f"- **{claim}: {f.verdicts.get(claim, '–')}.**{none} {reason}".rstrip())
     return out
 
 

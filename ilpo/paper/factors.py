@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from ilpo.paper.ablation import Ablation, AblationRow, FactorRun
 from ilpo.paper.checks import Verdict
 from ilpo.paper.claims import CLAIMS, Evidence, judge
+from ilpo.paper.report import ClaimResult
 from ilpo.stats import compare
 from ilpo.sweeps.aggregation import GroupAggregate, SweepSummary
 
@@ -21,18 +22,27 @@ def _values(g: GroupAggregate) -> list[float]:
     return [] if g.returns is None else list(g.returns.values)
 
 
+def judged(
+    env: str,
+    baseline: SweepSummary,
+    claims: Sequence[str],
+    replace: Sequence[GroupAggregate] = (),
+) -> dict[str, ClaimResult]:
+    """The claims judged on the baseline, with the groups of ``replace`` in place of its
+    groups of the same method and expert kind."""
+    new = {(g.method, g.expert_kind): g for g in replace}
+    groups = [new.get((g.method, g.expert_kind), g) for g in baseline.groups]
+    evidence = Evidence({env: baseline.model_copy(update={"groups": groups})})
+    return {c.id: judge(c, evidence) for c in CLAIMS if c.id in claims}
+
+
 def verdicts(
     env: str,
     baseline: SweepSummary,
     claims: Sequence[str],
     replace: Sequence[GroupAggregate] = (),
 ) -> dict[str, Verdict]:
-    """The claims' verdicts on the baseline, with the groups of ``replace`` in place of its
-    groups of the same method and expert kind."""
-    new = {(g.method, g.expert_kind): g for g in replace}
-    groups = [new.get((g.method, g.expert_kind), g) for g in baseline.groups]
-    evidence = Evidence({env: baseline.model_copy(update={"groups": groups})})
-    return {c.id: judge(c, evidence).verdict for c in CLAIMS if c.id in claims}
+    return {k: r.verdict for k, r in judged(env, baseline, claims, replace).items()}
 
 
 def ablation(
@@ -51,8 +61,16 @@ def ablation(
         planned = [] if factor.sweep is None else [g.key for g in factor.sweep.config.groups()]
         complete = {g.group for g in groups if _complete(g)}
         whole = len(planned) > 1 and complete.issuperset(planned)
-        judged = verdicts(env, baseline, claims, groups) if whole else {}
-        out.append(factor.model_copy(update={"sweep": None, "verdicts": judged}))
+        results = judged(env, baseline, claims, groups) if whole else {}
+        out.append(
+            factor.model_copy(
+                update={
+                    "sweep": None,
+                    "verdicts": {k: r.verdict for k, r in results.items()},
+                    "reasons": {k: r.reason for k, r in results.items()},
+                }
+            )
+        )
         for g in groups:
             base = next(
                 (

@@ -66,10 +66,15 @@ function sweepLinks(claim, byKey) {
 function claimsTable(rep, byKey) {
   const a = rep.ablation;
   // "as most likely run": the claim judged on the setup the factor ablation favours
+  // with what its check read on that setup (why it is not reproduced there)
+  const favoured = a?.factors.find((f) => f.name === a.favoured);
   const likely = a?.favoured
     ? (/** @type {string} */ id) => {
         const v = a.as_likely_run?.[id];
-        return v === undefined ? "–" : v in VERDICT_CLASS ? verdictChip(v) : v;
+        if (v === undefined) return "–";
+        if (!(v in VERDICT_CLASS)) return v;
+        const why = favoured?.reasons?.[id];
+        return why ? [verdictChip(v), h("div.small.muted.paper-likely-why", why)] : verdictChip(v);
       }
     : null;
   return h(

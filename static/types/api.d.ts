@@ -365,6 +365,9 @@ export interface components {
       verdicts?: {
         [key: string]: "reproduced" | "partly" | "not reproduced" | "not run";
       };
+      reasons?: {
+        [key: string]: string;
+      };
     };
     /** Predicted next frames of a pixel run; all z alike is the picture of mode collapse. */
     FramePreview: {
