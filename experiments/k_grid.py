@@ -143,7 +143,7 @@ def grid_for(env: str, expert: str, out: Path, setup: Setup) -> tuple[list[int],
     selected = select_latents(points_of(env, expert, setup.run.get("observation", "raw")))
     previous = read_sweep(out)
     if previous is not None:
-        return [int(k) for k in previous.config.latents["ilpo-mp"]], selected
+        return [k for k in previous.config.latents_of("ilpo-mp") if isinstance(k, int)], selected
     extra = {env_info(env).n_actions, selected}
     if (env, expert) in setup.targets:
         extra.add(setup.targets[(env, expert)])
@@ -153,15 +153,17 @@ def grid_for(env: str, expert: str, out: Path, setup: Setup) -> tuple[list[int],
 def sweep_config(env: str, expert: str, protocol: str, ks: list[int], setup: Setup) -> SweepConfig:
     spec = PROTOCOLS[protocol]
     label = protocol if setup.name == "as-written" else f"{setup.name}, {protocol}"
-    return SweepConfig(
-        name=f"ILPO-MP return vs k, {env} {expert} ({label})",
-        env=env,
-        methods=["ilpo-mp"],
-        experts=[expert],
-        seeds=spec["seeds"],
-        remaps=spec["remaps"],
-        latents={"ilpo-mp": ks},
-        run={**spec["run"], **setup.run},
+    return SweepConfig.model_validate(
+        {
+            "name": f"ILPO-MP return vs k, {env} {expert} ({label})",
+            "env": env,
+            "methods": ["ilpo-mp"],
+            "experts": [expert],
+            "seeds": spec["seeds"],
+            "remaps": spec["remaps"],
+            "latents": {"ilpo-mp": ks},
+            "run": {**spec["run"], **setup.run},
+        }
     )
 
 
@@ -176,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     protocol = setup.protocol or args.protocol
     targets = list(setup.targets)
     if args.only:
-        targets = [tuple(item.split(":", 1)) for item in args.only]  # type: ignore[misc]
+        targets = [(env, expert) for env, _, expert in (i.partition(":") for i in args.only)]
     for env, expert in targets:
         out = ROOT / setup.dirname(env, expert, protocol)
         ks, selected = grid_for(env, expert, out, setup)
