@@ -345,3 +345,18 @@ def test_the_analysis_module_imports_without_sklearn() -> None:
     code = "import sys, ilpo.diagnostics.selection; print('sklearn' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("setup", ["as-written", "favoured"])
+def test_the_docs_section_is_what_the_committed_evidence_renders(setup: str) -> None:
+    import experiments.k_selection as ks
+
+    # docs/analysis.md's generated section must be the committed json's tables (a rerun on a
+    # machine without the datasets once blanked the criteria columns while the json kept them)
+    repo = Path(__file__).resolve().parents[1]
+    name = "k-selection.json" if setup == "as-written" else f"k-selection-{setup}.json"
+    report = json.loads((repo / "experiments" / "results" / name).read_text())
+    assert report.get("setup", "as-written") == setup
+    assert ks.markdown(report, ks.SETUPS[setup]) in (repo / "docs" / "analysis.md").read_text()
+    if setup == "as-written":  # every environment's criteria are there
+        assert all((e.get("criteria") or {}).get("choices") for e in report["entries"])
