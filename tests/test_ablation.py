@@ -152,13 +152,19 @@ def test_the_claims_as_most_likely_run_say_what_their_checks_read() -> None:
     at = lines.index("### The claims as most likely run: `--observation expert` (12 x 25)")
     (c2,) = [x for x in lines[at:] if x.startswith("- **C2")]
     # the baseline says "partly": no setup measured here reproduces C2
-    assert c2 == ("- **C2: not reproduced.** No setup measured here reproduces it. " + want.reason)
-    # a setup where some row reproduces it says no more than its reason
+    # and its ILPO group alone makes the difference (its ILPO-MP alone leaves "partly")
+    moved = "`--observation expert` (12 x 25) ilpo-deterministic (→ not reproduced)"
+    assert c2 == (
+        "- **C2: not reproduced.** No setup measured here reproduces it. Alone, these groups "
+        f"change it from partly: {moved}. " + want.reason
+    )
+    # a setup where some row reproduces it does not say "no setup"
     better = summary_of(FACTOR, {"ilpo-mp-deterministic": BETTER})
     two = c2_ablation(baseline, run, FactorRun(name="b", setting="x", sweep=better),
                       favoured="setup")  # fmt: skip
     (c2,) = [x for x in render_ablation(two) if x.startswith("- **C2")]
-    assert c2 == "- **C2: not reproduced.** " + want.reason
+    assert c2.startswith("- **C2: not reproduced.** Alone, these groups change it from partly: ")
+    assert c2.endswith("; `x` ilpo-mp-deterministic (→ reproduced). " + want.reason)
     # before the setup finished there is no such section
     unfinished = c2_ablation(baseline, FactorRun(name="setup", setting="s"), favoured="setup")
     assert not any(x.startswith("### The claims as most likely run") for x in

@@ -108,18 +108,30 @@ def render_ablation(a: Ablation) -> list[str]:
 
 
 def _likely_section(a: Ablation) -> list[str]:
-    """The favoured setup's claims with what their checks read; where no setup measured
-    reproduces a claim, says so."""
+    """The favoured setup's claims with what their checks read, the factor groups that alone
+    change the verdict as written, and, where no setup measured reproduces a claim, says so."""
     f = next((f for f in a.factors if f.name == a.favoured and f.verdicts), None)
     if f is None:
         return []
     out = ["", f"### The claims as most likely run: {_setting(f)}", ""]
+    by_name = {g.name: g for g in a.factors}
     for claim in a.claims:
-        seen = [a.baseline_verdicts.get(claim), *(g.verdicts.get(claim) for g in a.factors)]
+        before = a.baseline_verdicts.get(claim)
+        seen = [before, *(g.verdicts.get(claim) for g in a.factors)]
         seen += [r.verdicts.get(claim) for r in a.rows]
         none = "" if "reproduced" in seen else " No setup measured here reproduces it."
+        moved = [
+            f"{_setting(by_name[r.factor])} {r.group} (→ {r.verdicts[claim]})"
+            for r in a.rows
+            if r.verdicts.get(claim, before) != before
+        ]
+        alone = (
+            f" Alone, these groups change it from {before}: {'; '.join(moved)}."
+            if moved
+            else f" No group alone changes it from {before}."
+        )
         reason = f.reasons.get(claim, "")
-        out.append(f"- **{claim}: {f.verdicts.get(claim, '–')}.**{none} {reason}".rstrip())
+        out.append(f"- **{claim}: {f.verdicts.get(claim, '–')}.**{none}{alone} {reason}".rstrip())
     return out
 
 
