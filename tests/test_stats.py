@@ -183,20 +183,24 @@ def test_detectable_difference() -> None:
 
 
 def test_every_committed_sweep_json_loads_with_seed_level_statistics() -> None:
-    """The committed results are version-1 files: read, they gain the seed-level statistics
-    from their members, and nothing else of them changes."""
+    """The committed version-1 results, read, gain the seed-level statistics from their
+    members, and nothing else of them changes; newer ones (version 2) read back as written."""
     from ilpo.sweeps.runner import SWEEP_VERSION, SweepSummary, read_sweep
 
     files = sorted(
         (Path(__file__).resolve().parents[1] / "experiments" / "results").glob("*/sweep.json")
     )
-    assert len(files) >= 10
+    old_files = [p for p in files if json.loads(p.read_text())["version"] == 1]
+    assert len(old_files) >= 10  # the upgrade path is what is tested here
     for path in files:
         raw = json.loads(path.read_text())
-        assert raw["version"] == 1, path  # the upgrade path is what is tested here
+        assert raw["version"] in (1, 2), path
         summary = read_sweep(path.parent)
         assert summary is not None, path
         assert summary.version == SWEEP_VERSION == 2
+        if raw["version"] == 2:
+            assert summary == SweepSummary.model_validate(raw), path
+            continue
         for g, old in zip(summary.groups, raw["groups"], strict=True):
             done = [m.final_return for m in summary.members
                     if m.group == g.group and m.status == "succeeded"
