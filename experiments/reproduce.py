@@ -52,6 +52,7 @@ from ilpo.paper.claims import (
     sweep_envs,
     table_reasons,
 )
+from ilpo.paper.factors import likely_claims
 from ilpo.summary import read_summary
 from ilpo.sweeps.runner import (
     Band,
@@ -211,6 +212,7 @@ def build(
     import table_variants
 
     tables = table_variants.read_rows(results / TABLES)
+    ablation = read_ablation()
     refs: dict[str, SweepRef] = {}
     read: dict[str, SweepRef] = {}
     used: dict[str, str] = {}
@@ -250,7 +252,7 @@ def build(
         sweeps=list(refs.values()),
         tables=tables,
         table_reasons=table_reasons(tables),
-        ablation=read_ablation(),
+        ablation=None if ablation is None else likely_claims(ablation, out, tables),
     )
 
 

@@ -12,7 +12,12 @@ chosen k) on the paper's setting and on one change at a time:
   caption says its LunarLander data came from a stochastic environment), and without the two
   leg-contact flags;
 - CartPole: experts of PPO seeds 1 and 2 (RL Zoo's budget, about 20 s each on an idle core:
-  the only expert cheap enough to retrain on this machine).
+  the only expert cheap enough to retrain on this machine);
+- the setup the paper most likely ran (issue 27), where the expert normalised what it saw
+  (MountainCar, Acrobot): the states in the expert's VecNormalize space (``expert``,
+  ``expert-50k``) and, for MountainCar, the noisy expert at the noise that scores the paper's
+  noisy return (``noisy-paper-expert-50k``); ``ilpo.paper.variants.as_likely_rows`` puts them
+  in the paper setting's place for the claims "as most likely run".
 
 Rows go to ``--out`` (``table_variants.json``: ``ilpo.paper.claims.TableVariant`` rows, and
 ``table_variants.md``); rows already there are kept (the script resumes).
@@ -36,7 +41,10 @@ from pydantic import TypeAdapter
 from ilpo.config import DatasetConfig, ExpertTrainConfig
 from ilpo.data.datasets import Dataset, Transitions, dataset_cache_dir, get_dataset, load_dataset
 from ilpo.diagnostics.selection import AnalysisConfig, analyze_dataset
+from ilpo.environments.observation import ObservationSpace
+from ilpo.experts.references import PAPER_NOISY_RETURNS, calibrated_noise
 from ilpo.paper.claims import PAPER_TABLE1, PAPER_TABLE2, TableVariant, table_reasons
+from ilpo.paper.variants import changed_envs
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_OUT = ROOT / "experiments" / "results" / "tables"
@@ -62,6 +70,8 @@ class Variant:
     standardized: bool = False
     dropped_dims: tuple[int, ...] = ()
     expert_seed: int = 0
+    observation: ObservationSpace = "raw"
+    noise: float | None = None
 
     @property
     def full(self) -> bool:
@@ -69,6 +79,7 @@ class Variant:
 
 
 def variants(envs: list[str]) -> Iterator[Variant]:
+    likely = changed_envs(envs)
     for env in envs:
         yield Variant(env, "paper", "paper setting (raw, random 5,000)")
         yield Variant(env, "first-5k", "first 5,000 transitions", subset="first")
@@ -92,6 +103,9 @@ def variants(envs: list[str]) -> Iterator[Variant]:
             for s in EXPERT_SEEDS:
                 yield Variant(env, f"expert-seed-{s}", f"PPO expert seed {s}, random 5,000",
                               expert_seed=s)  # fmt: skip
+        if env in likely:
+            yield Variant(env, "expert", "the expert's observation space, random 5,000",
+                          observation="expert")  # fmt: skip
     # the 50,000-sample rows last (each costs tens of seconds), Table 2's own first
     for env in envs:
         yield Variant(env, "samples-50k", "all 50,000 transitions", samples=None)
@@ -108,6 +122,16 @@ def variants(envs: list[str]) -> Iterator[Variant]:
             for s in EXPERT_SEEDS:
                 yield Variant(env, f"expert-seed-{s}-50k", f"PPO expert seed {s}, all 50,000",
                               expert_seed=s, samples=None)  # fmt: skip
+        if env in likely:
+            yield Variant(env, "expert-50k", "the expert's observation space, all 50,000",
+                          observation="expert", samples=None)  # fmt: skip
+        if env in likely and env in PAPER_NOISY_RETURNS:
+            noise = calibrated_noise(env).noise
+            yield Variant(env, "noisy-paper-expert-50k",
+                          f"noisy expert at noise {noise:.4g} (the paper's noisy return), the "
+                          "expert's observation space, all 50,000",
+                          expert="noisy", noise=noise, observation="expert",
+                          samples=None)  # fmt: skip
 
 
 def other_expert(env: str, seed: int, log: Callable[[str], None]) -> Path:
@@ -123,7 +147,8 @@ def other_expert(env: str, seed: int, log: Callable[[str], None]) -> Path:
 
 
 def load(v: Variant, log: Callable[[str], None]) -> Dataset:
-    config = DatasetConfig(env=v.data_env or v.env, expert=v.expert, size=SIZE, seed=0)  # type: ignore[arg-type]
+    noise = {} if v.noise is None else {"noise": v.noise}
+    config = DatasetConfig(env=v.data_env or v.env, expert=v.expert, size=SIZE, seed=0, **noise)  # type: ignore[arg-type]
     if v.expert_seed == 0:
         return get_dataset(config)[0]
     from ilpo.data.datasets import record_dataset, save_dataset
@@ -164,8 +189,10 @@ def analyse(v: Variant, log: Callable[[str], None]) -> TableVariant:
     sub = v.samples if v.subset == "random" and v.samples is not None else None
     result = analyze_dataset(
         data,
-        AnalysisConfig(heatmap_samples=0, pca_samples=0, max_samples=sub, seed=v.subset_seed),
-    )
+        # k by the paper's own rule (Sec. 6.3's argmin), whatever the analysis default
+        AnalysisConfig(heatmap_samples=0, pca_samples=0, max_samples=sub, seed=v.subset_seed,
+                       observation=v.observation, criterion="argmin"),
+    )  # fmt: skip
     t1 = result["table1"] or {}
     return TableVariant(
         env=v.env,
@@ -179,6 +206,8 @@ def analyse(v: Variant, log: Callable[[str], None]) -> TableVariant:
         subset="all" if v.full else v.subset,  # type: ignore[arg-type]
         standardized=v.standardized,
         dropped_dims=list(v.dropped_dims),
+        observation=v.observation,
+        noise=v.noise,
         state_action=t1.get("state_action"),
         transition_action=t1.get("transition_action"),
         chosen_k=int(result["selection"]["chosen_k"]),

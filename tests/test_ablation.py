@@ -169,3 +169,70 @@ def test_the_claims_as_most_likely_run_say_what_their_checks_read() -> None:
     unfinished = c2_ablation(baseline, FactorRun(name="setup", setting="s"), favoured="setup")
     assert not any(x.startswith("### The claims as most likely run") for x in
                    render_ablation(unfinished))  # fmt: skip
+
+
+def test_the_claims_outside_the_ablation_as_most_likely_run() -> None:
+    from test_claims import row
+
+    from ilpo.paper.claims import CLAIMS, Evidence, judge
+    from ilpo.paper.factors import likely_claims
+    from ilpo.paper.variants import as_likely_rows, changed_envs
+
+    # issue 27: the favoured setup changes MountainCar and Acrobot only (their experts saw
+    # VecNormalize's observations); every claim gets a column "as most likely run"
+    assert changed_envs(["CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3"]) == [
+        "MountainCar-v0",
+        "Acrobot-v1",
+    ]
+    baseline = summary_of(MC, BASE, COLLAPSED)
+    fine = summary_of(BOTH, {"ilpo-deterministic": BETTER, "ilpo-mp-deterministic": ILPO})
+    run = FactorRun(name="setup", setting="--observation expert", sweep=fine, protocol="12 x 25")
+    a = c2_ablation(baseline, run, favoured="setup")
+    assert a.as_likely_reasons == {"C2": a.factors[0].reasons["C2"]}
+    # Given Table 2 rows as written (MountainCar k = 3) and in the expert's space (k = 5)
+    tables = [
+        row("MountainCar-v0", "paper", 0.93, 0.47, 3),
+        row("MountainCar-v0", "samples-50k", 0.93, 0.47, 3, samples=50000, subset="all"),
+        row("MountainCar-v0", "expert", 0.70, 0.65, 6, observation="expert"),
+        row(
+            "MountainCar-v0",
+            "expert-50k",
+            0.70,
+            0.65,
+            5,
+            observation="expert",
+            samples=50000,
+            subset="all",
+        ),
+        row("MountainCar-v0", "noisy-50k", 0.99, 0.7, 3, expert="noisy"),
+        row("CartPole-v1", "paper", 0.63, 0.0, 2),
+    ]
+    likely = as_likely_rows(tables, ["MountainCar-v0", "Acrobot-v1"])
+    by_variant = {(r.env, r.variant): r for r in likely}
+    # the favoured rows stand in the paper setting's place, other environments as they are
+    assert by_variant[("MountainCar-v0", "samples-50k")].chosen_k == 5
+    assert by_variant[("MountainCar-v0", "paper")].observation == "expert"
+    assert by_variant[("CartPole-v1", "paper")] == tables[-1]
+    # and a favoured row not measured leaves its place empty, never the row as written
+    assert ("MountainCar-v0", "noisy-50k") not in by_variant
+    assert ("MountainCar-v0", "expert-50k") not in by_variant
+    written = [judge(c, Evidence({}, tables)) for c in CLAIMS]
+    done = likely_claims(a, written, tables)
+    v, why = done.as_likely_run, done.as_likely_reasons
+    assert list(v) == [c.id for c in CLAIMS]  # every claim, in the claims' order
+    assert v["C2"] == a.as_likely_run["C2"]  # the ablation's own claims are kept
+    # a claim on sweeps of environments the setup does not change is as written
+    c1 = next(r for r in written if r.id == "C1")
+    assert v["C1"] == c1.verdict and why["C1"].startswith("as written: the setup changes nothing")
+    # one on sweeps of a changed environment that was not run is "not run"
+    assert v["C7"] == "not run" and "Acrobot-v1" in why["C7"]
+    assert v["C10"] == "not run" and "ilpo/MountainCarStochastic-v0" in why["C10"]
+    # and an analysis claim is judged on the favoured rows
+    c9 = judge(next(c for c in CLAIMS if c.id == "C9"), Evidence({}, likely))
+    assert v["C9"] == c9.verdict and why["C9"].endswith(c9.reason)
+    assert "held: MountainCar-v0 deterministic: k = 5 (paper 5" in c9.reason
+    c9_written = next(r for r in written if r.id == "C9")
+    assert "MountainCar-v0 deterministic: k = 3 (paper 5" in c9_written.reason
+    # a markdown line per claim in the section
+    lines = render_ablation(done)
+    assert sum(x.startswith("- **C") for x in lines) == len(CLAIMS)

@@ -170,11 +170,11 @@ def test_paper_page_links_claims_to_sweeps(
                         claims=["C2"], baseline_verdicts={"C2": "partly"},
                         factors=[FactorRun(name="obs", setting="--observation expert",
                                            protocol="12 seeds x 25 remaps",
-                                           verdicts={"C2": "reproduced"},
-                                           reasons={"C2": "ILPO-MP above a collapsed ILPO"}),
+                                           verdicts={"C2": "reproduced"}),
                                  FactorRun(name="later", setting="--remap.protocol original")],
                         rows=[row], favoured="obs",
-                        as_likely_run={"C2": "reproduced"})  # fmt: skip
+                        as_likely_run={"C2": "reproduced"},
+                        as_likely_reasons={"C2": "ILPO-MP above a collapsed ILPO"})  # fmt: skip
     rep = Reproduction(command="test", protocols={"quick": "test"}, claims=claims,
                        sweeps=[live, committed], ablation=ablation)  # fmt: skip
     reproduction_file.write_text(rep.model_dump_json())

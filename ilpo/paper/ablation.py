@@ -69,7 +69,11 @@ class Ablation(_Frozen):
     claims' verdicts "as most likely run" beside "as written" (REPRODUCTION.md, Paper page)."""
     as_likely_run: dict[str, str] = Field(default_factory=dict)
     """Claim id -> the claim "as most likely run" (``ilpo.paper.factors.as_likely_run``): the
-    favoured setup's verdict once all its groups finished, or how far it got."""
+    favoured setup's verdict once all its groups finished, or how far it got; the claims
+    outside the ablation are added by ``ilpo.paper.factors.likely_claims``."""
+    as_likely_reasons: dict[str, str] = Field(default_factory=dict)
+    """Claim id -> what that verdict rests on (its check on the favoured setup's evidence, or
+    why the claim is as written or not run there)."""
 
 
 def _signed(x: float | None) -> str:
@@ -108,14 +112,19 @@ def render_ablation(a: Ablation) -> list[str]:
 
 
 def _likely_section(a: Ablation) -> list[str]:
-    """The favoured setup's claims with what their checks read, the factor groups that alone
-    change the verdict as written, and, where no setup measured reproduces a claim, says so."""
+    """Each claim as most likely run with what it rests on; for the ablation's claims also the
+    factor groups that alone change the verdict as written and, where no setup measured
+    reproduces it, says so."""
     f = next((f for f in a.factors if f.name == a.favoured and f.verdicts), None)
     if f is None:
         return []
     out = ["", f"### The claims as most likely run: {_setting(f)}", ""]
     by_name = {g.name: g for g in a.factors}
-    for claim in a.claims:
+    for claim, verdict in a.as_likely_run.items():
+        reason = a.as_likely_reasons.get(claim, "")
+        if claim not in a.claims:
+            out.append(f"- **{claim}: {verdict}.** {reason}".rstrip())
+            continue
         before = a.baseline_verdicts.get(claim)
         seen = [before, *(g.verdicts.get(claim) for g in a.factors)]
         seen += [r.verdicts.get(claim) for r in a.rows]
@@ -130,8 +139,7 @@ def _likely_section(a: Ablation) -> list[str]:
             if moved
             else f" No group alone changes it from {before}."
         )
-        reason = f.reasons.get(claim, "")
-        out.append(f"- **{claim}: {f.verdicts.get(claim, '–')}.**{none}{alone} {reason}".rstrip())
+        out.append(f"- **{claim}: {verdict}.**{none}{alone} {reason}".rstrip())
     return out
 
 

@@ -9,6 +9,7 @@ from ilpo.paper.ablation import Ablation, AblationRow, FactorRun
 from ilpo.paper.checks import Verdict
 from ilpo.paper.claims import CLAIMS, Evidence, judge
 from ilpo.paper.report import ClaimResult
+from ilpo.paper.variants import TABLE_ENVS, TableVariant, as_likely_rows, changed_envs
 from ilpo.stats import compare
 from ilpo.sweeps.aggregation import GroupAggregate, SweepSummary
 
@@ -103,6 +104,7 @@ def ablation(
             )
     return Ablation(
         as_likely_run=as_likely_run(claims, out, rows, favoured),
+        as_likely_reasons=next((f.reasons for f in out if f.name == favoured and f.verdicts), {}),
         env=env,
         baseline=baseline_label,
         screening=screening,
@@ -129,3 +131,52 @@ def as_likely_run(
     done = sum(_complete(r) for r in mine)
     waiting = f"running ({done} of {len(mine)} groups)" if mine else "not run yet"
     return {c: factor.verdicts.get(c, waiting) for c in claims}
+
+
+def likely_claims(
+    a: Ablation, written: Sequence[ClaimResult], tables: Sequence[TableVariant]
+) -> Ablation:
+    """``a`` with every other claim as most likely run. The favoured setup differs from the
+    paper as written only in the environments whose expert normalised what it saw
+    (``changed_envs``): an analysis claim is judged on the favoured setup's analysis rows
+    (``as_likely_rows``); a claim on sweeps of other environments is as written; one on
+    sweeps of a changed environment that the ablation did not run is "not run"."""
+    f = next((f for f in a.factors if f.name == a.favoured), None)
+    if f is None:
+        return a
+    envs = changed_envs(TABLE_ENVS)
+    likely_tables = as_likely_rows(tables, envs)
+    verdicts = dict(a.as_likely_run)
+    reasons = {c: r for c, r in f.reasons.items() if c in verdicts}
+    for result in written:
+        if result.id in verdicts:
+            continue
+        claim = next(c for c in CLAIMS if c.id == result.id)
+        needs = sorted({n.env for n in claim.needs})
+        changed = changed_envs(needs)
+        if changed:
+            verdicts[claim.id] = "not run"
+            reasons[claim.id] = (
+                f"needs sweeps of {', '.join(changed)} in the expert's observation space "
+                "(not run yet)"
+            )
+        elif claim.analysis:
+            judged_here = judge(claim, Evidence({}, likely_tables))
+            verdicts[claim.id] = judged_here.verdict
+            reasons[claim.id] = (
+                f"{', '.join(envs)} analysed in the expert's observation space (the noisy "
+                f"expert at the paper's noisy return): {judged_here.reason}"
+            )
+        else:
+            verdicts[claim.id] = result.verdict
+            reasons[claim.id] = (
+                f"as written: the setup changes nothing in {', '.join(needs)} (its expert saw "
+                "raw observations)"
+            )
+    order = [c.id for c in CLAIMS]
+    return a.model_copy(
+        update={
+            "as_likely_run": {c: verdicts[c] for c in order if c in verdicts},
+            "as_likely_reasons": {c: reasons[c] for c in order if c in reasons},
+        }
+    )

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from typing import Literal
 
 from ilpo.config import ExpertKind
+from ilpo.environments.observation import ObservationSpace
 from ilpo.paper.checks import EXPERT_ORDER, _fmt, _Frozen
 from ilpo.paper.tables import PAPER_TABLE1, PAPER_TABLE2
 
@@ -20,6 +21,42 @@ TABLE1_TOLERANCE = 0.1
 """|ours - paper| of a Table 1 disparity that counts as the same value."""
 
 TABLE_ENVS: tuple[str, ...] = tuple(PAPER_TABLE1)
+
+LIKELY_VARIANTS: dict[str, str] = {
+    "paper": "expert",
+    "samples-50k": "expert-50k",
+    "noisy-50k": "noisy-paper-expert-50k",
+}
+"""The paper setting's rows the claims read -> the rows of the setup the paper most likely ran
+(issue 27's favoured setup): the states in the expert's own observation space, the noisy
+expert at the noise that scores the paper's noisy return."""
+
+
+def changed_envs(envs: Sequence[str]) -> list[str]:
+    """Those of ``envs`` where the setup the paper most likely ran differs from the paper as
+    written: their experts were trained on normalised observations (the RL Zoo's
+    VecNormalize; MountainCar, Acrobot, and the stochastic MountainCar that shares its
+    expert)."""
+    from ilpo.experts.normalization import expert_statistics
+
+    return [env for env in envs if expert_statistics(env) is not None]
+
+
+def as_likely_rows(rows: Sequence[TableVariant], envs: Sequence[str]) -> list[TableVariant]:
+    """``rows`` with, for each of ``envs`` (those whose expert normalised what it saw), the
+    favoured setup's rows under the paper setting's variant ids, so that the claims read them
+    as they read the paper setting's. A favoured row not measured yet leaves its place empty
+    (the claim says the row is missing), never the row as written."""
+    by_key = {(r.env, r.variant): r for r in rows}
+    out = []
+    for r in rows:
+        if r.env not in envs:
+            out.append(r)
+        elif r.variant in LIKELY_VARIANTS:
+            swap = by_key.get((r.env, LIKELY_VARIANTS[r.variant]))
+            if swap is not None:
+                out.append(swap.model_copy(update={"variant": r.variant}))
+    return out
 
 
 class TableVariant(_Frozen):
@@ -43,6 +80,10 @@ class TableVariant(_Frozen):
     subset: Literal["random", "first", "all"]
     standardized: bool = False
     dropped_dims: list[int] = []
+    observation: ObservationSpace = "raw"
+    """The space the states are analysed in, as a run's ``observation`` (issue 27)."""
+    noise: float | None = None
+    """The noisy expert's probability of a random action (None: the default, 0.2)."""
     state_action: float | None = None
     transition_action: float | None = None
     chosen_k: int

@@ -66,14 +66,13 @@ function sweepLinks(claim, byKey) {
 function claimsTable(rep, byKey) {
   const a = rep.ablation;
   // "as most likely run": the claim judged on the setup the factor ablation favours
-  // with what its check read on that setup (why it is not reproduced there)
-  const favoured = a?.factors.find((f) => f.name === a.favoured);
+  // with what it rests on there (its check on that setup, or why it is as written)
   const likely = a?.favoured
     ? (/** @type {string} */ id) => {
         const v = a.as_likely_run?.[id];
         if (v === undefined) return "–";
         if (!(v in VERDICT_CLASS)) return v;
-        const why = favoured?.reasons?.[id];
+        const why = a.as_likely_reasons?.[id];
         return why ? [verdictChip(v), h("div.small.muted.paper-likely-why", why)] : verdictChip(v);
       }
     : null;

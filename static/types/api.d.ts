@@ -18,6 +18,9 @@ export interface components {
       as_likely_run?: {
         [key: string]: string;
       };
+      as_likely_reasons?: {
+        [key: string]: string;
+      };
     };
     AblationRow: {
       factor: string;
@@ -1012,6 +1015,8 @@ export interface components {
       subset: "random" | "first" | "all";
       standardized: boolean;
       dropped_dims: number[];
+      observation: "raw" | "expert" | "standardized";
+      noise?: number | null;
       state_action?: number | null;
       transition_action?: number | null;
       chosen_k: number;
