@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from ilpo.config import DatasetConfig
-from ilpo.data.datasets import get_dataset, observe_transitions
+from ilpo.data.datasets import Transitions, get_dataset, observe_transitions
 from ilpo.data.pixels import prior_points
 from ilpo.diagnostics.selection import select_latents
 from ilpo.environments.registry import env_info
@@ -130,11 +130,16 @@ def slug(env: str, expert: str) -> str:
     return f"k-grid-{env.replace('/', '_')}-{expert.replace(':', '')}"
 
 
+def observed_points(transitions: Transitions, env: str, observation: str = "raw") -> np.ndarray:
+    """What the mode prior clusters, in the run's observation space (as the pipeline maps it)."""
+    obs_map = observation_map(observation, env, transitions.states)
+    return prior_points(observe_transitions(transitions, obs_map))
+
+
 def points_of(env: str, expert: str, observation: str = "raw") -> np.ndarray:
-    """What the mode prior clusters on the run's own dataset, in the run's observation space."""
+    """``observed_points`` of the run's own dataset (recorded if missing)."""
     dataset, _, _ = get_dataset(dataset_config(env, expert))
-    obs_map = observation_map(observation, env, dataset.transitions.states)
-    return prior_points(observe_transitions(dataset.transitions, obs_map))
+    return observed_points(dataset.transitions, env, observation)
 
 
 def grid_for(env: str, expert: str, out: Path, setup: Setup) -> tuple[list[int], int]:

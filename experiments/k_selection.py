@@ -41,10 +41,9 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from k_grid import PROTOCOLS, SETUPS, Setup, dataset_config  # noqa: E402
+from k_grid import PROTOCOLS, SETUPS, Setup, dataset_config, observed_points  # noqa: E402
 
-from ilpo.data.datasets import cached_dataset_path, load_dataset, observe_transitions  # noqa: E402
-from ilpo.data.pixels import prior_points  # noqa: E402
+from ilpo.data.datasets import cached_dataset_path, load_dataset  # noqa: E402
 from ilpo.diagnostics import kcriteria  # noqa: E402
 from ilpo.diagnostics.kcriteria import (  # noqa: E402
     CRITERIA,
@@ -55,7 +54,6 @@ from ilpo.diagnostics.kempirical import EmpiricalKConfig  # noqa: E402
 from ilpo.diagnostics.return_vs_k import ReturnAtK, ReturnVsK, ReturnVsKTable  # noqa: E402
 from ilpo.diagnostics.selection import sweep_disparities  # noqa: E402
 from ilpo.environments.registry import env_info  # noqa: E402
-from ilpo.experts.normalization import observation_map  # noqa: E402
 from ilpo.sweeps.runner import SweepSummary, read_sweep  # noqa: E402
 
 REPO = HERE.parent
@@ -194,8 +192,7 @@ def criteria_on_dataset(
         return None
     t0 = time.perf_counter()
     dataset = load_dataset(path, env_id=env)
-    obs_map = observation_map(observation, env, dataset.transitions.states)
-    points = prior_points(observe_transitions(dataset.transitions, obs_map))
+    points = observed_points(dataset.transitions, env, observation)
     sweep = sweep_disparities(points, K_MIN, K_MAX)
     choices = all_choices(points, sweep.ks, sweep.transitions_vs_clusters, sweep.all_labels())
     print(f"[k-selection] {env} {expert}: criteria in {time.perf_counter() - t0:.0f} s", flush=True)

@@ -37,13 +37,8 @@ def judged(
     return {c.id: judge(c, evidence) for c in CLAIMS if c.id in claims}
 
 
-def verdicts(
-    env: str,
-    baseline: SweepSummary,
-    claims: Sequence[str],
-    replace: Sequence[GroupAggregate] = (),
-) -> dict[str, Verdict]:
-    return {k: r.verdict for k, r in judged(env, baseline, claims, replace).items()}
+def _verdicts(results: dict[str, ClaimResult]) -> dict[str, Verdict]:
+    return {k: r.verdict for k, r in results.items()}
 
 
 def ablation(
@@ -67,7 +62,7 @@ def ablation(
             factor.model_copy(
                 update={
                     "sweep": None,
-                    "verdicts": {k: r.verdict for k, r in results.items()},
+                    "verdicts": _verdicts(results),
                     "reasons": {k: r.reason for k, r in results.items()},
                 }
             )
@@ -99,7 +94,7 @@ def ablation(
                     change=None if c is None else c.difference,
                     welch_p=None if c is None or c.welch is None else c.welch.p,
                     seeds_collapsed=g.seeds_collapsed,
-                    verdicts=verdicts(env, baseline, claims, [g]) if done else {},
+                    verdicts=_verdicts(judged(env, baseline, claims, [g])) if done else {},
                 )
             )
     return Ablation(
@@ -109,7 +104,7 @@ def ablation(
         baseline=baseline_label,
         screening=screening,
         claims=list(claims),
-        baseline_verdicts=verdicts(env, baseline, claims),
+        baseline_verdicts=_verdicts(judged(env, baseline, claims)),
         factors=out,
         rows=rows,
         favoured=favoured,
@@ -147,6 +142,8 @@ def likely_claims(
     envs = changed_envs(TABLE_ENVS)
     likely_tables = as_likely_rows(tables, envs)
     verdicts = dict(a.as_likely_run)
+    # from the favoured factor itself: an ablation.json written before the field existed
+    # has no as_likely_reasons
     reasons = {c: r for c, r in f.reasons.items() if c in verdicts}
     for result in written:
         if result.id in verdicts:

@@ -219,7 +219,7 @@ def render_markdown(rep: Reproduction) -> str:
             "",
             "Verdict: each claim as written (our setup, the protocol named). As most likely "
             "run: judged again on the setup the factor ablation favours, at the paper "
-            "protocol (its last section), for the claims the ablation touches.",
+            "protocol (its last section says what each verdict rests on).",
         ]
     out += [
         "",
