@@ -507,7 +507,7 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--ship", action="store_true", help="write it to the shipped calibrations")
     cal.set_defaults(func=cmd_expert_calibrate)
     refs = expert.add_parser(
-        "references", help="expert, noisy expert and random returns with 95 % intervals (cached)"
+        "references", help="expert, noisy expert and random returns with 95 %% intervals (cached)"
     )
     refs.add_argument("--env", required=True)
     refs.add_argument("--episodes", type=int, default=100)

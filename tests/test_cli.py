@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import subprocess
@@ -86,3 +87,22 @@ def test_dataset_record_and_list(tmp_path: Path, capsys) -> None:
 def test_expert_eval_prints_the_solved_return(capsys) -> None:
     assert main(["expert", "eval", "--env", "CartPole-v1", "--episodes", "2"]) == 0
     assert "CartPole-v1 deterministic: 500.0" in capsys.readouterr().out
+
+
+def _parsers(parser: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+    out = [parser]
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                out.extend(_parsers(sub))
+    return out
+
+
+def test_every_command_s_help_renders() -> None:
+    """`ilpo expert --help` once raised TypeError: a help text's bare '%' is a format directive."""
+    from app.cli import full_parser
+
+    parsers = _parsers(full_parser())
+    assert len(parsers) > 5
+    for p in parsers:
+        assert p.format_help()
