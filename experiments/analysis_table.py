@@ -24,7 +24,7 @@ from ilpo.environments.registry import expert_key
 from ilpo.experts import expert_paths
 from ilpo.paper.claims import PAPER_TABLE1, PAPER_TABLE2
 
-DEFAULT_ENVS = ("CartPole-v1", "MountainCar-v0", "Acrobot-v1", "LunarLander-v3", "ilpo/Pong-v0")
+DEFAULT_ENVS = tuple(PAPER_TABLE1)  # the paper's environments (its Pong: Wimblepong)
 
 
 def expert_available(env: str) -> bool:

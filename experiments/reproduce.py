@@ -53,6 +53,7 @@ from ilpo.paper.claims import (
     table_reasons,
 )
 from ilpo.paper.factors import likely_claims
+from ilpo.paper.report import FIGURES
 from ilpo.summary import read_summary
 from ilpo.sweeps.runner import (
     Band,
@@ -259,10 +260,16 @@ def build(
 def write_report(rep: Reproduction, report: Path = REPORT, data: Path = REPRODUCTION_JSON) -> None:
     data.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(data, rep.model_dump_json(indent=None) + "\n")
-    for name, svg in render_figures(rep).items():  # beside the report, as its links expect
+    figures = render_figures(rep)
+    for name, svg in figures.items():  # beside the report, as its links expect
         path = report.parent / name
         path.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(path, svg)
+    # a sweep the report no longer reads (a better protocol judged its claim, the claim moved
+    # to another environment) leaves no figure behind
+    for old in sorted((report.parent / FIGURES).glob("*.svg")):
+        if f"{FIGURES}/{old.name}" not in figures:
+            old.unlink()
     write_atomic(report, render_markdown(rep))
 
 

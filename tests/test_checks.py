@@ -208,8 +208,8 @@ COMMITTED = {
     "C2": "partly",
     "C3": "not reproduced",
     "C4": "partly",
-    "C5": "partly",
-    "C6": "not reproduced",
+    "C5": "not reproduced",
+    "C6": "not run",
     "C7": "partly",
     "C8": "partly",
     "C9": "partly",
@@ -229,6 +229,9 @@ def test_the_committed_sweeps_rejudged_give_the_committed_verdicts() -> None:
     tables = table_variants.read_rows(RESULTS / reproduce.TABLES)
     for claim in CLAIMS:
         protocol = by_id[claim.id]["protocol"]
+        if protocol is None:  # not run: no protocol has results to judge again
+            assert COMMITTED[claim.id] == "not run"
+            continue
         sweeps = {}
         if claim.needs:
             for need in claim.needs:

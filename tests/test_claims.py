@@ -31,6 +31,7 @@ from ilpo.paper.claims import (
     render_markdown,
     table_reasons,
 )
+from ilpo.paper.tables import OUR_PONG, PAPER_PONG, PIXEL_PONG, paper_latents
 from ilpo.sweeps.runner import (
     Curve,
     SweepSummary,
@@ -65,7 +66,14 @@ def test_claims_that_read_one_environment_share_its_sweep() -> None:
     # claims test the paper's setting: ILPO-MP and guided with Table 2's |Z|, ILPO with |A|
     assert sweeps["MountainCar-v0"].latents == {"ilpo-mp": "paper", "guided": "paper"}
     assert sweeps["ilpo/MountainCarStochastic-v0"].latents == {}
-    assert PROTOCOLS["paper"].run_of("ilpo/Pong-v0") == {"pretrain": {"epochs": 30}}  # A.1
+    assert PROTOCOLS["paper"].run_of(PAPER_PONG) == {"pretrain": {"epochs": 30}}  # A.1
+    # C5 and C6 are the paper's Pong (Wimblepong), not our variant
+    assert sweeps[PAPER_PONG].methods == ["ilpo", "ilpo-mp", "guided"]
+    assert PIXEL_PONG in sweeps and OUR_PONG not in sweeps
+    assert PROTOCOLS["quick"].seeds_of(PIXEL_PONG) == 2
+    # Table 2's Pong |Z| for the paper's Pong; our variant's recorded sweeps keep the same
+    assert [paper_latents(e, "noisy") for e in (PAPER_PONG, PIXEL_PONG, OUR_PONG)] == [8, 8, 8]
+    assert paper_latents(PAPER_PONG, "deterministic") == 6
     with pytest.raises(ValueError, match="unknown claim C11"):
         get_claims(["C11"])
 
@@ -287,6 +295,7 @@ def test_reproduce_runs_a_claim_and_writes_the_report(tmp_path: Path) -> None:
     only = Reproduction.model_validate_json(data.read_text())
     assert {c.verdict for c in only.claims} == {"not run"}
     assert "python experiments/reproduce.py --report-only" in report.read_text()
+    assert not figure.exists()  # the report no longer links the tiny sweep: its figure is gone
 
 
 def test_an_unfinished_better_protocol_does_not_hide_a_decided_verdict() -> None:
@@ -336,3 +345,16 @@ def test_a_report_reads_the_finished_members_only() -> None:
         report["ilpo-deterministic"].unique_latents == by_group["ilpo-deterministic"].unique_latents
     )
     assert report["ilpo-noisy"].seeds == 1 and report["ilpo-noisy"].finished == 0
+
+
+def test_the_analysis_page_shows_the_papers_table_1() -> None:
+    """static/js/analysis-data.js repeats Table 1 for the browser: it must stay the paper's."""
+    import json
+    import re
+
+    text = (ROOT / "static" / "js" / "analysis-data.js").read_text()
+    body = re.search(r"export const PAPER_TABLE1 = (\{.*?\});", text, re.S)
+    assert body is not None
+    js = json.loads(re.sub(r",\s*}", "}", body.group(1)))
+    assert {k: tuple(v) for k, v in js.items()} == PAPER_TABLE1
+    assert PAPER_PONG in js and OUR_PONG not in js

@@ -67,7 +67,7 @@ from ilpo.paper.report import (  # noqa: F401
     render_figures,
     render_markdown,
 )
-from ilpo.paper.tables import PAPER_TABLE1, PAPER_TABLE2, PIXEL_PONG
+from ilpo.paper.tables import PAPER_PONG, PAPER_TABLE1, PAPER_TABLE2, PIXEL_PONG
 from ilpo.paper.variants import (  # noqa: F401
     SETUP_NOTES,
     TABLE1_TOLERANCE,
@@ -148,7 +148,7 @@ PROTOCOLS: dict[str, Protocol] = {
         "and guided from Table 2",
         seeds=12,
         remaps=25,
-        per_env={"ilpo/Pong-v0": _PONG_PRETRAIN, "ilpo/PongPixels-v0": _PONG_PRETRAIN},
+        per_env={PAPER_PONG: _PONG_PRETRAIN, PIXEL_PONG: _PONG_PRETRAIN},
     ),
     "quick": Protocol(
         name="quick",
@@ -159,7 +159,7 @@ PROTOCOLS: dict[str, Protocol] = {
         remaps=5,
         run={"latent": {"epochs": 10}, "pretrain": {"epochs": 5}},
         per_env={
-            "ilpo/PongPixels-v0": {
+            PIXEL_PONG: {
                 "seeds": 2,
                 "dataset_size": 10_000,
                 "latent": {"epochs": 3},
@@ -234,7 +234,7 @@ CLAIMS: tuple[Claim, ...] = (
         "baseline ILPO and ILPO-MP; ILPO-MP with noisy demonstrations equals the deterministic "
         "expert.",
         where="Sec. 5.1, Fig. 5b",
-        needs=[_need("ilpo/Pong-v0", _ALL_METHODS, _BOTH)],
+        needs=[_need(PAPER_PONG, _ALL_METHODS, _BOTH)],
     ),
     Claim(
         id="C6",
@@ -418,7 +418,7 @@ def _c4(ev: Evidence) -> list[Check]:
 
 
 def _c5(ev: Evidence) -> list[Check]:
-    env = "ilpo/Pong-v0"
+    env = PAPER_PONG
     ilpo = ev.group(env, "ilpo", "deterministic")
     mp = ev.group(env, "ilpo-mp", "deterministic")
     guided = ev.group(env, "guided", "deterministic")

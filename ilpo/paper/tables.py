@@ -6,7 +6,15 @@ config)."""
 
 from __future__ import annotations
 
-PIXEL_PONG = "ilpo/PongPixels-v0"
+PAPER_PONG = "ilpo/Wimblepong-v0"
+"""The paper's Pong ("a custom environment ... available on github", A.1): its authors' lab's
+two-player Wimblepong, written here from its rules (``ilpo.environments.wimblepong``)."""
+PIXEL_PONG = "ilpo/WimblepongPixels-v0"
+"""The paper's Pong from pixels: the same state drawn as frames."""
+OUR_PONG = "ilpo/Pong-v0"
+"""Our own two-player Pong (a taller paddle, a slower opponent, a constant ball speed): a
+variant, not the paper's; it keeps the paper's Pong |Z| for ``latents='paper'``."""
+OUR_PIXEL_PONG = "ilpo/PongPixels-v0"
 
 #: Paper Table 1 (state-action, transition-action disparity; 5,000 states, deterministic expert).
 PAPER_TABLE1: dict[str, tuple[float, float]] = {
@@ -14,7 +22,7 @@ PAPER_TABLE1: dict[str, tuple[float, float]] = {
     "CartPole-v1": (0.93, 0.003),
     "MountainCar-v0": (0.66, 0.61),
     "LunarLander-v3": (0.90, 0.42),
-    "ilpo/Pong-v0": (0.99, 0.64),
+    PAPER_PONG: (0.99, 0.64),
 }
 #: Paper Table 2 (latent actions used for ILPO-MP), by (env, expert kind), vector environments:
 #: the rows the expert-data analysis (C9) is compared with.
@@ -24,14 +32,19 @@ PAPER_TABLE2: dict[tuple[str, str], int] = {
     ("MountainCar-v0", "deterministic"): 5,
     ("MountainCar-v0", "noisy"): 3,
     ("LunarLander-v3", "deterministic"): 12,
-    ("ilpo/Pong-v0", "deterministic"): 6,
-    ("ilpo/Pong-v0", "noisy"): 8,
+    (PAPER_PONG, "deterministic"): 6,
+    (PAPER_PONG, "noisy"): 8,
 }
 #: All of Table 2, the pixel Pong rows included (the paper lists 6 and 8 there too).
 PAPER_LATENTS: dict[tuple[str, str], int] = {
     **PAPER_TABLE2,
     (PIXEL_PONG, "deterministic"): 6,
     (PIXEL_PONG, "noisy"): 8,
+    # our Pong variant with the paper's Pong |Z| (the sweeps recorded on it used these)
+    (OUR_PONG, "deterministic"): 6,
+    (OUR_PONG, "noisy"): 8,
+    (OUR_PIXEL_PONG, "deterministic"): 6,
+    (OUR_PIXEL_PONG, "noisy"): 8,
 }
 
 

@@ -15,7 +15,7 @@ from typing import Literal
 from ilpo.config import ExpertKind
 from ilpo.environments.observation import ObservationSpace
 from ilpo.paper.checks import EXPERT_ORDER, _fmt, _Frozen
-from ilpo.paper.tables import PAPER_TABLE1, PAPER_TABLE2
+from ilpo.paper.tables import OUR_PONG, PAPER_PONG, PAPER_TABLE1, PAPER_TABLE2
 
 TABLE1_TOLERANCE = 0.1
 """|ours - paper| of a Table 1 disparity that counts as the same value."""
@@ -118,8 +118,10 @@ SETUP_NOTES: dict[str, str] = {
     "toggle in about 0.4% of transitions and dominate raw transition distances; the paper's "
     "version (v2) and expert are unknown, and its Fig. 7 data came from a stochastic "
     "environment",
-    "ilpo/Pong-v0": "our two-player Pong is a re-implementation of the paper's custom "
-    "environment (scripted opponent, 6-value state), with our own PPO expert",
+    PAPER_PONG: "the paper's Pong is most likely its authors' lab's two-player Wimblepong; "
+    "ours is written from its rules (scripted opponent, 6-value state) with our own PPO expert",
+    OUR_PONG: "our own two-player Pong, not the paper's: a paddle twice as tall, an opponent "
+    "slower than the ball and a constant ball speed make ball tracking win 96% of points",
 }
 
 

@@ -30,14 +30,15 @@ import { fmtDuration, fmtNum } from "./format.js";
  * @property {Record<string, number>} [timings_s]
  */
 
-/** Table 1 of the paper (5,000 states), for reference next to the dataset's own values. */
+/** Table 1 of the paper (5,000 states), for reference next to the dataset's own values
+ * (ilpo.paper.tables.PAPER_TABLE1; a test keeps the two equal). */
 /** @type {Record<string, [number, number]>} */
 export const PAPER_TABLE1 = {
   "Acrobot-v1": [0.99, 0.94],
   "CartPole-v1": [0.93, 0.003],
   "MountainCar-v0": [0.66, 0.61],
   "LunarLander-v3": [0.9, 0.42],
-  "ilpo/Pong-v0": [0.99, 0.64],
+  "ilpo/Wimblepong-v0": [0.99, 0.64],
 };
 
 /**
