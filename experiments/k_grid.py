@@ -44,7 +44,7 @@ from ilpo.data.pixels import prior_points
 from ilpo.diagnostics.selection import select_latents
 from ilpo.environments.registry import env_info
 from ilpo.experts.normalization import observation_map
-from ilpo.paper.claims import PAPER_TABLE2
+from ilpo.paper.tables import OUR_PONG, PAPER_LATENTS
 from ilpo.sweeps.runner import SweepConfig, finalize_sweep, read_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parent / "results"
@@ -52,12 +52,13 @@ GRID = (2, 3, 4, 6, 8, 12, 20)
 """The spread over 2..20 (LunarLander and CartPole, the first ones run, also have k = 16: a
 sweep keeps the k list it started with, read back from its sweep.json)."""
 #: The (env, expert) pairs of Table 2 that the grid covers, in run order (Pong noisy is left
-#: out: one Pong is enough at this cost); their k come from the paper's Table 2 (ilpo.paper.claims).
+#: out: one Pong is enough at this cost; it is our variant, run before the paper's Pong was
+#: here); their k come from the paper's Table 2 (ilpo.paper.tables).
 PAPER_K: dict[tuple[str, str], int] = {
-    key: PAPER_TABLE2[key]
+    key: PAPER_LATENTS[key]
     for key in (
         ("LunarLander-v3", "deterministic"),
-        ("ilpo/Pong-v0", "deterministic"),
+        (OUR_PONG, "deterministic"),
         ("Acrobot-v1", "deterministic"),
         ("MountainCar-v0", "deterministic"),
         ("MountainCar-v0", "noisy"),

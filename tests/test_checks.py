@@ -209,7 +209,7 @@ COMMITTED = {
     "C3": "not reproduced",
     "C4": "partly",
     "C5": "not reproduced",
-    "C6": "not run",
+    "C6": "partly",
     "C7": "partly",
     "C8": "partly",
     "C9": "partly",
