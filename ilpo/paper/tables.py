@@ -41,10 +41,11 @@ PAPER_LATENTS: dict[tuple[str, str], int] = {
     (PIXEL_PONG, "deterministic"): 6,
     (PIXEL_PONG, "noisy"): 8,
     # our Pong variant with the paper's Pong |Z| (the sweeps recorded on it used these)
-    (OUR_PONG, "deterministic"): 6,
-    (OUR_PONG, "noisy"): 8,
-    (OUR_PIXEL_PONG, "deterministic"): 6,
-    (OUR_PIXEL_PONG, "noisy"): 8,
+    **{
+        (ours, kind): PAPER_TABLE2[(PAPER_PONG, kind)]
+        for ours in (OUR_PONG, OUR_PIXEL_PONG)
+        for kind in ("deterministic", "noisy")
+    },
 }
 
 
