@@ -25,14 +25,19 @@ read by the oracle, is the expert's action (is the latent policy right?) and how
 agrees with the oracle (is the remapping right?); then both policies play. Output:
 ``experiments/results/wimblepong-failure/runs.json``.
 
+``--prior`` asks whether the mode prior's clusters follow the action at all
+(``results/wimblepong-failure/prior.json``).
+
     PYTHONPATH=. .venv/bin/python experiments/wimblepong_failure.py [--seeds 3] [--episodes 200]
     PYTHONPATH=. .venv/bin/python experiments/wimblepong_failure.py --run DIR [DIR ...]
+    PYTHONPATH=. .venv/bin/python experiments/wimblepong_failure.py --prior
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -53,6 +58,7 @@ from ilpo.stats import seed_stats
 from ilpo.training.callbacks import Callback
 from ilpo.training.sinks import NullSink
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # action_clusters, beside this script
 OUT = Path(__file__).resolve().parent / "results" / "wimblepong-failure"
 EXPERTS = (("deterministic", 0.0), ("noisy", 0.2))
 HIDDEN = 64
@@ -301,6 +307,60 @@ def diagnose_run(directory: Path, episodes: int, budgets: Sequence[int] = (), lo
     return row
 
 
+# ----------------------------------------------------------------------------- the mode prior
+
+
+def _mutual_information(x: np.ndarray, y: np.ndarray) -> float:
+    joint = np.zeros((x.max() + 1, y.max() + 1))
+    np.add.at(joint, (x, y), 1.0)
+    joint /= joint.sum()
+    outer = joint.sum(1, keepdims=True) @ joint.sum(0, keepdims=True)
+    nz = joint > 0
+    return float((joint[nz] * np.log(joint[nz] / outer[nz])).sum())
+
+
+def prior_rows(size: int, env_id: str = PAPER_PONG, log=print) -> list[dict]:
+    """Does the mode prior's clustering follow the action? For each dataset (|Z| from Table 2)
+    and prior features: the share of states whose nearest Ward cluster depends on the action
+    (``action_clusters.action_moves_cluster``; s' under each action is the recorded one with
+    the paddle moved by that action, the rest of the step does not depend on it) and
+    I(cluster; action) / H(action) over the recorded pairs."""
+    from action_clusters import action_moves_cluster, featuriser
+
+    from ilpo.data.pixels import prior_points
+    from ilpo.paper.tables import PAPER_LATENTS
+    from ilpo.priors import Dendrogram, prior_features
+
+    rows = []
+    for kind, noise in EXPERTS:
+        config = DatasetConfig(env=env_id, expert=kind, noise=noise or 0.2, size=size, seed=0)
+        dataset, _, _ = get_dataset(config)
+        t, actions = dataset.transitions, dataset.actions
+        assert actions is not None
+        k = PAPER_LATENTS[(env_id, kind)]
+        base = np.asarray(prior_points(t), dtype=np.float64)
+        states = t.states.astype(np.float64)
+        nexts = np.repeat(t.next_states.astype(np.float64)[None], len(PADDLE_MOVES), axis=0)
+        nexts[:, :, 0] = np.clip(states[None, :, 0] + PADDLE_MOVES[:, None], -1.0, 1.0)
+        for features in ("raw", "standardized"):
+            points = prior_features(base, features, t.states)
+            labels = Dendrogram(points).cut(k)
+
+            row = {
+                "expert": kind,
+                "k": k,
+                "features": features,
+                "action_moves_cluster": action_moves_cluster(
+                    states, nexts, labels, points, featuriser(None, features, base)
+                ),
+                "label_action_information": _mutual_information(labels, actions)
+                / _mutual_information(actions, actions),
+            }
+            rows.append(row)
+            log(json.dumps(row))
+    return rows
+
+
 def _write(path: Path, result: dict | list) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=1) + "\n")
@@ -316,9 +376,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--budgets", type=int, nargs="*", default=[], help="remap again with these step budgets"
     )
+    parser.add_argument("--prior", action="store_true", help="the mode prior's clusters")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
-    if args.run:
+    if args.prior:
+        _write(args.out / "prior.json", prior_rows(args.size))
+    elif args.run:
         rows = [diagnose_run(d, args.episodes, args.budgets) for d in args.run]
         _write(args.out / "runs.json", rows)
     else:
