@@ -382,7 +382,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.prior:
         _write(args.out / "prior.json", prior_rows(args.size))
     elif args.run:
-        rows = [diagnose_run(d, args.episodes, args.budgets) for d in args.run]
+        done = [d for d in args.run if (d / "arn.pt").exists() and (d / "summary.json").exists()]
+        for d in sorted(set(args.run) - set(done)):
+            print(f"{d}: not finished, skipped")
+        rows = [diagnose_run(d, args.episodes, args.budgets) for d in done]
         _write(args.out / "runs.json", rows)
     else:
         _write(args.out / "clone.json", run(args.seeds, args.episodes, args.size))

@@ -144,6 +144,23 @@ def test_on_par_is_an_equivalence_test_never_overlap() -> None:
     assert similar(one[A], one[B], "x").passed is False
 
 
+def test_on_par_at_a_shared_floor_cannot_tell() -> None:
+    # every seed of both groups at the task's bottom (below random): TOST's p would be 0 at
+    # zero spread, but no method learned, so equivalence is a floor effect, not evidence
+    floor = groups({A: [-210.0] * 3, B: [-210.0] * 3})
+    c = similar(floor[A], floor[B], "x")
+    assert c.passed is False and "floor effect" in c.text and "cannot tell" in c.text
+    at_random = groups({A: [-200.0] * 2, B: [-200.0] * 3})
+    assert similar(at_random[A], at_random[B], "x").passed is False
+    # the same zero spread above random is measured: both at one value, equivalent
+    solved = groups({A: [-100.0] * 3, B: [-100.0] * 3})
+    c = similar(solved[A], solved[B], "x")
+    assert c.passed is True and "equivalent" in c.text
+    # stuck apart is a difference, not a floor
+    apart = groups({A: [-210.0] * 3, B: [-150.0] * 3})
+    assert "they differ" in similar(apart[A], apart[B], "x").text
+
+
 def test_thresholds_read_the_normalized_scores_interval() -> None:
     # every seed at random: about random
     g = groups({B: [-200.0] * 6})[B]
@@ -209,7 +226,7 @@ COMMITTED = {
     "C3": "not reproduced",
     "C4": "partly",
     "C5": "not reproduced",
-    "C6": "partly",
+    "C6": "not reproduced",
     "C7": "partly",
     "C8": "partly",
     "C9": "partly",

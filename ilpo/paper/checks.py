@@ -11,7 +11,8 @@ The statistical checks read the seed-level values (``ilpo.stats``):
 - *above* (``better``): the 95% stratified bootstrap interval of the difference of means
   excludes 0 and Welch's two-sided p is below ``ALPHA``;
 - *on par* (``similar``): an equivalence test (TOST) within ``EQUIVALENCE_MARGIN`` of the
-  expert-random range, else 'inconclusive' (or 'they differ'), never overlap alone;
+  expert-random range, else 'inconclusive' (or 'they differ'), never overlap alone; two
+  groups whose every seed scored one value at or below random are a floor effect, 'cannot tell';
 - *about random*, *good*, *near*, *above a reference*: the mean's bootstrap interval on the
   right side of the threshold, with a one-sided t-test;
 - ``holm_checks``: Holm's correction across a claim's tests, so a claim of several
@@ -230,7 +231,8 @@ def similar(a: GroupAggregate | None, b: GroupAggregate | None, what: str) -> Ch
     """a on par with b: an equivalence test (TOST, two one-sided Welch tests) of
     |mean(a) - mean(b)| < EQUIVALENCE_MARGIN of the expert-random range. Overlapping intervals
     are no evidence of equality: without equivalence the check fails, as 'inconclusive' or,
-    where the difference is significant, 'they differ'."""
+    where the difference is significant, 'they differ'. Two groups stuck together at or below
+    random (no spread at all) are a floor effect: 'cannot tell', failed."""
     if not _ready(a) or not _ready(b):
         return _missing(what)
     assert a is not None and b is not None
@@ -246,6 +248,14 @@ def similar(a: GroupAggregate | None, b: GroupAggregate | None, what: str) -> Ch
             "cannot tell",
             passed=False,
         )
+    if _stuck_together(a, b):
+        # Zero spread makes TOST's p exactly 0, but two groups that lose every seed alike
+        # are censored at the task's bottom: no method learned, so nothing is measured.
+        return Check(
+            text=f"{head}: every seed of both scored {_fmt(_mean(a), 1)}, at or below random "
+            f"({_fmt(a.random_return, 1)}): a floor effect, no spread to test, cannot tell",
+            passed=False,
+        )
     _, w, (lo, hi) = pair
     ok = eq.p < ALPHA
     differ = w.p < ALPHA and not (lo <= 0 <= hi)
@@ -257,6 +267,16 @@ def similar(a: GroupAggregate | None, b: GroupAggregate | None, what: str) -> Ch
         passed=ok,
         p=eq.p,
         detectable=_detect_two(_values(a), _values(b), "return", f"{_name(a)} vs {_name(b)}"),
+    )
+
+
+def _stuck_together(a: GroupAggregate, b: GroupAggregate) -> bool:
+    """Every seed of both groups at one value, no better than random: a shared floor."""
+    values = _values(a) + _values(b)
+    if a.random_return is None or not values:
+        return False
+    return max(values) - min(values) <= 1e-9 * max(1.0, abs(values[0])) and (
+        values[0] <= a.random_return
     )
 
 

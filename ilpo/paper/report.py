@@ -203,7 +203,9 @@ def render_markdown(rep: Reproduction) -> str:
         "How the checks decide (`ilpo/stats.py`, after Agarwal et al. 2021): *above* = the 95% "
         "stratified bootstrap interval of the difference of mean final returns excludes 0 and "
         "Welch's p < 0.05; *on par* = an equivalence test (TOST, two one-sided Welch tests) "
-        "within 0.1 of the expert-random range, else *inconclusive*; *about random*, *good*, "
+        "within 0.1 of the expert-random range, else *inconclusive* (two groups whose every "
+        "seed scored one value at or below random are a floor effect: *cannot tell*); *about "
+        "random*, *good*, "
         "*near* and *above a reference* = the mean's bootstrap interval on the right side of "
         "the threshold, with a one-sided t-test; p-values Holm-adjusted across each claim's "
         "tests. Bootstrap: 2,000 seeded replicates over seeds.",
