@@ -20,6 +20,10 @@ after every finished sweep, with ``ablation.json`` (``ilpo.paper.ablation``), wh
 ``experiments/reproduce.py`` puts in REPRODUCTION.md; a stopped run resumes where it stopped.
 
     .venv/bin/python experiments/fidelity.py [--only observation-expert] [--report-only]
+
+``--likely C7 C10`` runs, instead, the sweeps of those claims' other changed environments
+(Acrobot, the stochastic MountainCar) in the expert's observation space at the paper protocol,
+under ``experiments/results/fidelity/favoured-<env>/`` (``ilpo.paper.factors.likely_sweep``).
 """
 
 from __future__ import annotations
@@ -33,9 +37,17 @@ from typing import Any
 
 from ilpo.atomic import write_atomic
 from ilpo.paper.ablation import Ablation, FactorRun, render_ablation
-from ilpo.paper.factors import ablation
+from ilpo.paper.claims import CLAIMS, sweep_envs
+from ilpo.paper.factors import ablation, likely_dir, likely_sweep
+from ilpo.paper.variants import changed_envs
 from ilpo.sweeps.aggregation import SweepSummary
-from ilpo.sweeps.runner import SweepConfig, read_sweep, run_sweep
+from ilpo.sweeps.runner import (
+    SweepConfig,
+    finalize_sweep,
+    format_sweep,
+    read_sweep,
+    run_sweep,
+)
 
 RESULTS = Path(__file__).resolve().parent / "results"
 ROOT = RESULTS / "fidelity"
@@ -157,11 +169,40 @@ def write(baseline: SweepSummary) -> str:
     return text
 
 
+def run_likely(claim_ids: list[str], workers: int) -> int:
+    """The claims' likely sweeps (``ilpo.paper.factors.likely_sweep``), resumable; then
+    ``experiments/reproduce.py --report-only`` shows them as most likely run."""
+    by_id = {c.id: c for c in CLAIMS}
+    unknown = sorted(set(claim_ids) - set(by_id))
+    if unknown:
+        print(f"unknown claim(s) {unknown}; known: {sorted(by_id)}", file=sys.stderr)
+        return 2
+    envs = [e for e in changed_envs(sweep_envs([by_id[c] for c in claim_ids])) if e != ENV]
+    if not envs:  # MountainCar's claims are the ablation's own (its favoured factor)
+        print(f"{claim_ids} need no likely sweep beyond the ablation's", file=sys.stderr)
+        return 2
+    for env in envs:
+        config, directory = likely_sweep(env), likely_dir(RESULTS, env)
+        start = time.monotonic()
+        print(f"== {env}: {config.n_members} members in {directory}", flush=True)
+        run_sweep(config, directory, workers=workers)
+        print(format_sweep(finalize_sweep(config, directory)))
+        print(f"== {env} done in {time.monotonic() - start:.0f} s", flush=True)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*", default=None, help="factor names to run")
     parser.add_argument("--report-only", action="store_true")
     parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument(
+        "--likely",
+        nargs="+",
+        metavar="CLAIM",
+        help="run these claims' sweeps of the other changed environments (C7: Acrobot, C10: "
+        "stochastic MountainCar) in the expert's observation space, at the paper protocol",
+    )
     args = parser.parse_args(argv)
     baseline = read_sweep(BASELINE)
     if baseline is None:
@@ -173,6 +214,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"unknown factor(s) {sorted(unknown)}; known: {sorted(known)}", file=sys.stderr)
         return 2
     ROOT.mkdir(parents=True, exist_ok=True)
+    if args.likely:
+        return run_likely(args.likely, args.workers)
     if not args.report_only:
         for factor in FACTORS:
             if args.only is not None and factor.name not in args.only:

@@ -52,8 +52,9 @@ from ilpo.paper.claims import (
     sweep_envs,
     table_reasons,
 )
-from ilpo.paper.factors import likely_claims
+from ilpo.paper.factors import likely_claims, likely_dir, likely_sweep
 from ilpo.paper.report import FIGURES
+from ilpo.paper.variants import changed_envs
 from ilpo.summary import read_summary
 from ilpo.sweeps.runner import (
     Band,
@@ -202,6 +203,18 @@ def sweep_ref(directory: Path, protocol: str, summary: SweepSummary) -> SweepRef
     )
 
 
+def likely_sweeps(results: Path) -> dict[str, SweepSummary]:
+    """The likely sweeps on disk (``likely_sweep``: C7's and C10's environments in the expert's
+    observation space, run by ``experiments/fidelity.py --likely``), finished members only."""
+    out = {}
+    for env in changed_envs(sweep_envs(CLAIMS)):
+        config, directory = likely_sweep(env), likely_dir(results, env)
+        previous = read_sweep(directory)
+        if previous is not None and previous.config == config:
+            out[env] = finished_only(summarize_dir(config, directory))
+    return out
+
+
 def build(
     results: Path = RESULTS,
     order: Sequence[Protocol] = tuple(PROTOCOLS[p] for p in REPORT_ORDER),
@@ -253,7 +266,9 @@ def build(
         sweeps=list(refs.values()),
         tables=tables,
         table_reasons=table_reasons(tables),
-        ablation=None if ablation is None else likely_claims(ablation, out, tables),
+        ablation=None
+        if ablation is None
+        else likely_claims(ablation, out, tables, likely_sweeps(results)),
     )
 
 

@@ -236,3 +236,40 @@ def test_the_claims_outside_the_ablation_as_most_likely_run() -> None:
     # a markdown line per claim in the section
     lines = render_ablation(done)
     assert sum(x.startswith("- **C") for x in lines) == len(CLAIMS)
+
+
+def test_claims_of_other_changed_environments_read_their_likely_sweeps() -> None:
+    from ilpo.paper.claims import CLAIMS, Evidence, judge
+    from ilpo.paper.factors import likely_claims, likely_sweep
+
+    # the likely sweep is the paper protocol's, in the expert's observation space
+    config = likely_sweep("ilpo/MountainCarStochastic-v0")
+    assert config.run["observation"] == "expert" and (config.seeds, config.remaps) == (12, 25)
+    assert config.methods == ["ilpo"] and [e.kind for e in config.experts] == ["deterministic"]
+    baseline = summary_of(MC, BASE, COLLAPSED)
+    fine = summary_of(BOTH, {"ilpo-deterministic": BETTER, "ilpo-mp-deterministic": ILPO})
+    run = FactorRun(name="setup", setting="--observation expert", sweep=fine, protocol="12 x 25")
+    a = c2_ablation(baseline, run, favoured="setup")
+    written = [judge(c, Evidence({})) for c in CLAIMS]
+    # Given C10's likely sweep finished: ILPO at random and collapsed in 10 of 12 seeds
+    stochastic = summary_of(
+        config, {"ilpo-deterministic": [-200.0] * 10 + [-190.0, -195.0]}, {"ilpo-deterministic": 10}
+    )
+    done = likely_claims(a, written, [], {"ilpo/MountainCarStochastic-v0": stochastic})
+    # Then C10 as most likely run is judge's verdict on it, and says where it comes from
+    c10 = judge(next(c for c in CLAIMS if c.id == "C10"), Evidence({config.env: stochastic}))
+    assert done.as_likely_run["C10"] == c10.verdict == "reproduced"
+    why = done.as_likely_reasons["C10"]
+    assert why.startswith("ilpo/MountainCarStochastic-v0 in the expert's observation space")
+    assert why.endswith(c10.reason)
+    # C7, whose sweep is missing, stays "not run" and names the command that runs it
+    assert done.as_likely_run["C7"] == "not run"
+    assert "fidelity.py --likely C7" in done.as_likely_reasons["C7"]
+    # a likely sweep still running is not judged: it says how far it got
+    part = summary_of(config, {"ilpo-deterministic": [-200.0] * 5})
+    running = part.model_copy(
+        update={"groups": [g.model_copy(update={"seeds": 12}) for g in part.groups]}
+    )
+    later = likely_claims(a, written, [], {"ilpo/MountainCarStochastic-v0": running})
+    assert later.as_likely_run["C10"] == "not run"
+    assert "5 of 12 members finished" in later.as_likely_reasons["C10"]

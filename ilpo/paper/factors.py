@@ -3,15 +3,17 @@ and its Markdown; this module judges the claims, which the report must not impor
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 from ilpo.paper.ablation import Ablation, AblationRow, FactorRun
 from ilpo.paper.checks import Verdict
-from ilpo.paper.claims import CLAIMS, Evidence, judge
+from ilpo.paper.claims import CLAIMS, PROTOCOLS, Evidence, env_sweep, judge
 from ilpo.paper.report import ClaimResult
 from ilpo.paper.variants import TABLE_ENVS, TableVariant, as_likely_rows, changed_envs
 from ilpo.stats import compare
 from ilpo.sweeps.aggregation import GroupAggregate, SweepSummary
+from ilpo.sweeps.config import SweepConfig
 
 
 def _complete(g: GroupAggregate | AblationRow) -> bool:
@@ -128,14 +130,42 @@ def as_likely_run(
     return {c: factor.verdicts.get(c, waiting) for c in claims}
 
 
+LIKELY_DIR = "fidelity"
+"""Where, under the results root, the likely sweeps (``likely_sweep``) live."""
+
+
+def likely_sweep(env: str) -> SweepConfig:
+    """``env``'s paper-protocol sweep in the expert's observation space: the favoured setup
+    for a changed environment (``changed_envs``) that the MountainCar ablation does not run
+    (C7's Acrobot, C10's stochastic MountainCar). Only the observation space differs from
+    the sweep as written; the noisy expert's level does not apply (both claims read the
+    deterministic expert's data)."""
+    config = env_sweep(env, PROTOCOLS["paper"])
+    return config.model_copy(
+        update={
+            "name": f"as most likely run: {env}",
+            "run": {**config.run, "observation": "expert"},
+        }
+    )
+
+
+def likely_dir(results: Path, env: str) -> Path:
+    return results / LIKELY_DIR / f"favoured-{env.split('/')[-1].lower()}"
+
+
 def likely_claims(
-    a: Ablation, written: Sequence[ClaimResult], tables: Sequence[TableVariant]
+    a: Ablation,
+    written: Sequence[ClaimResult],
+    tables: Sequence[TableVariant],
+    sweeps: Mapping[str, SweepSummary] | None = None,
 ) -> Ablation:
     """``a`` with every other claim as most likely run. The favoured setup differs from the
     paper as written only in the environments whose expert normalised what it saw
     (``changed_envs``): an analysis claim is judged on the favoured setup's analysis rows
     (``as_likely_rows``); a claim on sweeps of other environments is as written; one on
-    sweeps of a changed environment that the ablation did not run is "not run"."""
+    sweeps of a changed environment is judged on ``sweeps`` (``likely_sweep`` of each such
+    environment, by environment) once every member finished, and is "not run" before."""
+    sweeps = sweeps or {}
     f = next((f for f in a.factors if f.name == a.favoured), None)
     if f is None:
         return a
@@ -152,11 +182,23 @@ def likely_claims(
         needs = sorted({n.env for n in claim.needs})
         changed = changed_envs(needs)
         if changed:
-            verdicts[claim.id] = "not run"
-            reasons[claim.id] = (
-                f"needs sweeps of {', '.join(changed)} in the expert's observation space "
-                "(not run yet)"
-            )
+            have = [sweeps[e] for e in changed if e in sweeps]
+            done = sum(g.finished for s in have for g in s.groups)
+            planned = sum(g.seeds for s in have for g in s.groups)
+            if len(have) == len(changed) and done == planned > 0:
+                here = judge(claim, Evidence({e: sweeps[e] for e in changed}, likely_tables))
+                verdicts[claim.id] = here.verdict
+                reasons[claim.id] = (
+                    f"{', '.join(changed)} in the expert's observation space (paper protocol"
+                    f"{'; its analysis too' if claim.analysis else ''}): {here.reason}"
+                )
+            else:
+                verdicts[claim.id] = "not run"
+                ran = f", {done} of {planned} members finished" if planned else " (not run yet)"
+                reasons[claim.id] = (
+                    f"needs sweeps of {', '.join(changed)} in the expert's observation space"
+                    f"{ran}: `python experiments/fidelity.py --likely {claim.id}`"
+                )
         elif claim.analysis:
             judged_here = judge(claim, Evidence({}, likely_tables))
             verdicts[claim.id] = judged_here.verdict
