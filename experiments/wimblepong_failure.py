@@ -46,8 +46,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from ilpo.config import DatasetConfig, RunConfig
-from ilpo.data.datasets import get_dataset
+from ilpo.config import DatasetConfig, ExpertKind, RunConfig
+from ilpo.data.datasets import Dataset, get_dataset
 from ilpo.environments.registry import env_info
 from ilpo.environments.vector import make_vector_env
 from ilpo.experts.policy import load_expert
@@ -60,12 +60,18 @@ from ilpo.training.sinks import NullSink
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # action_clusters, beside this script
 OUT = Path(__file__).resolve().parent / "results" / "wimblepong-failure"
-EXPERTS = (("deterministic", 0.0), ("noisy", 0.2))
+EXPERTS: tuple[tuple[ExpertKind, float], ...] = (("deterministic", 0.0), ("noisy", 0.2))
 HIDDEN = 64
 EPOCHS = 30
 BATCH = 256
 UNSEEN_QUANTILE = 0.95
 BUDGET_REPEATS = 2
+
+
+def recorded(env_id: str, kind: ExpertKind, noise: float, size: int) -> Dataset:
+    """The sweeps' recording of this expert (dataset seed 0)."""
+    config = DatasetConfig(env=env_id, expert=kind, noise=noise or 0.2, size=size, seed=0)
+    return get_dataset(config)[0]
 
 
 def fit_clone(states: np.ndarray, actions: np.ndarray, n_actions: int, seed: int) -> nn.Module:
@@ -152,8 +158,7 @@ def run(seeds: int, episodes: int, size: int, env_id: str = PAPER_PONG, log=prin
     result["expert"] = {"return": float(returns.mean()), "points_won": float(np.mean(returns > 0))}
     log(f"expert: {json.dumps(result['expert'])}")
     for kind, noise in EXPERTS:
-        config = DatasetConfig(env=env_id, expert=kind, noise=noise or 0.2, size=size, seed=0)
-        dataset, _, _ = get_dataset(config)
+        dataset = recorded(env_id, kind, noise, size)
         states, actions = dataset.transitions.states, dataset.actions
         assert actions is not None and dataset.metadata.n_actions is not None
         expert_labels = greedy(expert.policy, states)  # the expert's mode, not the noisy action
@@ -333,8 +338,7 @@ def prior_rows(size: int, env_id: str = PAPER_PONG, log=print) -> list[dict]:
 
     rows = []
     for kind, noise in EXPERTS:
-        config = DatasetConfig(env=env_id, expert=kind, noise=noise or 0.2, size=size, seed=0)
-        dataset, _, _ = get_dataset(config)
+        dataset = recorded(env_id, kind, noise, size)
         t, actions = dataset.transitions, dataset.actions
         assert actions is not None
         k = PAPER_LATENTS[(env_id, kind)]
