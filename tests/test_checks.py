@@ -225,7 +225,7 @@ COMMITTED = {
     "C2": "partly",
     "C3": "not reproduced",
     "C4": "partly",
-    "C5": "not reproduced",
+    "C5": "partly",
     "C6": "not reproduced",
     "C7": "partly",
     "C8": "partly",
