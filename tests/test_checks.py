@@ -259,3 +259,40 @@ def test_the_committed_sweeps_rejudged_give_the_committed_verdicts() -> None:
         result = judge(claim, Evidence(sweeps, tables), protocol)
         assert result.verdict == COMMITTED[claim.id], (claim.id, result.reason)
         assert [c.text for c in result.checks] == [c["text"] for c in by_id[claim.id]["checks"]]
+
+
+COMMITTED_LIKELY = {"C7": "not run", "C10": "not reproduced"}
+"""C7's and C10's verdicts as most likely run (``experiments/fidelity.py --likely``)."""
+
+
+def test_the_committed_likely_sweeps_rejudged_give_the_committed_verdicts() -> None:
+    """C7 and C10 as most likely run, judged again from the committed sweep.json of their
+    likely sweeps (the expert's observation space, paper protocol): the verdicts of
+    ilpo/assets/reproduction.json's ablation and REPRODUCTION.md."""
+    import table_variants  # beside experiments/reproduce.py, on its path
+
+    from ilpo.paper.factors import likely_dir, likely_sweep
+    from ilpo.paper.variants import as_likely_rows, changed_envs
+
+    committed = json.loads(Path(REPRODUCTION_JSON).read_text())["ablation"]["as_likely_run"]
+    assert {c: committed[c] for c in COMMITTED_LIKELY} == COMMITTED_LIKELY
+    tables = table_variants.read_rows(RESULTS / reproduce.TABLES)
+    likely_tables = as_likely_rows(tables, changed_envs(reproduce.TABLE_ENVS))
+    for claim in CLAIMS:
+        if claim.id not in COMMITTED_LIKELY:
+            continue
+        envs = changed_envs(sorted({n.env for n in claim.needs}))
+        sweeps = {e: read_sweep(likely_dir(RESULTS, e)) for e in envs}
+        complete = {
+            e: s
+            for e, s in sweeps.items()
+            if s is not None
+            and s.config == likely_sweep(e)
+            and all(g.finished == g.seeds for g in s.groups)
+        }
+        if COMMITTED_LIKELY[claim.id] == "not run":
+            assert len(complete) < len(envs), claim.id
+            continue
+        assert len(complete) == len(envs), claim.id
+        evidence = Evidence({e: finished_only(s) for e, s in complete.items()}, likely_tables)
+        assert judge(claim, evidence).verdict == COMMITTED_LIKELY[claim.id], claim.id
