@@ -44,6 +44,7 @@ from ilpo.paper.claims import (
     Reproduction,
     SweepRef,
     choose_result,
+    env_slug,
     env_sweep,
     get_claims,
     judge,
@@ -98,17 +99,13 @@ def _log(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
-def slug(env: str) -> str:
-    return env.split("/")[-1].lower()
-
-
 def sweep_dir(results: Path, protocol: str, env: str, config: SweepConfig) -> Path:
     legacy = LEGACY_DIRS.get((protocol, env))
     if legacy is not None:
         previous = read_sweep(results / legacy)
         if previous is not None and previous.config == config:
             return results / legacy
-    return results / f"{protocol}-{slug(env)}"
+    return results / f"{protocol}-{env_slug(env)}"
 
 
 def run_claims(

@@ -48,8 +48,10 @@ from torch import nn
 
 from ilpo.config import DatasetConfig, ExpertKind, RunConfig
 from ilpo.data.datasets import Dataset, get_dataset
+from ilpo.diagnostics.probe import discrete_mutual_information
 from ilpo.environments.registry import env_info
 from ilpo.environments.vector import make_vector_env
+from ilpo.environments.wimblepong import FRAME_SKIP, HEIGHT, PADDLE_SPEED
 from ilpo.experts.policy import load_expert
 from ilpo.networks.vector import ActionRemapper, LatentModel
 from ilpo.paper.tables import PAPER_PONG
@@ -193,8 +195,9 @@ def run(seeds: int, episodes: int, size: int, env_id: str = PAPER_PONG, log=prin
 
 # ----------------------------------------------------------------------------- trained runs
 
-PADDLE_MOVES = np.array([0.0, -0.09, 0.09])
-"""The paddle's observed move under stay, up, down (3 px x 3 frames, mapped by 2 v / 200)."""
+_STEP = 2 * PADDLE_SPEED * FRAME_SKIP / HEIGHT  # px per frame x frames, mapped by 2 v / H
+PADDLE_MOVES = np.array([0.0, -_STEP, _STEP])
+"""The paddle's observed move under stay, up, down (0.09 of the observation)."""
 
 
 class Composed(nn.Module):
@@ -315,15 +318,6 @@ def diagnose_run(directory: Path, episodes: int, budgets: Sequence[int] = (), lo
 # ----------------------------------------------------------------------------- the mode prior
 
 
-def _mutual_information(x: np.ndarray, y: np.ndarray) -> float:
-    joint = np.zeros((x.max() + 1, y.max() + 1))
-    np.add.at(joint, (x, y), 1.0)
-    joint /= joint.sum()
-    outer = joint.sum(1, keepdims=True) @ joint.sum(0, keepdims=True)
-    nz = joint > 0
-    return float((joint[nz] * np.log(joint[nz] / outer[nz])).sum())
-
-
 def prior_rows(size: int, env_id: str = PAPER_PONG, log=print) -> list[dict]:
     """Does the mode prior's clustering follow the action? For each dataset (|Z| from Table 2)
     and prior features: the share of states whose nearest Ward cluster depends on the action
@@ -357,8 +351,8 @@ def prior_rows(size: int, env_id: str = PAPER_PONG, log=print) -> list[dict]:
                 "action_moves_cluster": action_moves_cluster(
                     states, nexts, labels, points, featuriser(None, features, base)
                 ),
-                "label_action_information": _mutual_information(labels, actions)
-                / _mutual_information(actions, actions),
+                "label_action_information": discrete_mutual_information(labels, actions)
+                / discrete_mutual_information(actions, actions),
             }
             rows.append(row)
             log(json.dumps(row))

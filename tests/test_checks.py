@@ -271,7 +271,7 @@ def test_the_committed_likely_sweeps_rejudged_give_the_committed_verdicts() -> N
     ilpo/assets/reproduction.json's ablation and REPRODUCTION.md."""
     import table_variants  # beside experiments/reproduce.py, on its path
 
-    from ilpo.paper.factors import likely_dir, likely_sweep
+    from ilpo.paper.factors import likely_dir, likely_sweep, sweep_complete
     from ilpo.paper.variants import as_likely_rows, changed_envs
 
     committed = json.loads(Path(REPRODUCTION_JSON).read_text())["ablation"]["as_likely_run"]
@@ -286,9 +286,7 @@ def test_the_committed_likely_sweeps_rejudged_give_the_committed_verdicts() -> N
         complete = {
             e: s
             for e, s in sweeps.items()
-            if s is not None
-            and s.config == likely_sweep(e)
-            and all(g.finished == g.seeds for g in s.groups)
+            if s is not None and s.config == likely_sweep(e) and sweep_complete(s)
         }
         if COMMITTED_LIKELY[claim.id] == "not run":
             assert len(complete) < len(envs), claim.id

@@ -117,3 +117,12 @@ def test_latent_window_accumulates_a_window_by_hand() -> None:
     # the window restarts, the idle steps carry over
     out = window.flush(4, pred, torch.tensor([[1.0, 0.0]]))
     assert float(out["idle/1"]) == 2.0 and float(out["dead_latents"]) == 2.0
+
+
+def test_discrete_mutual_information_of_labels_and_actions() -> None:
+    from ilpo.diagnostics.probe import discrete_mutual_information
+
+    actions = np.array([0, 1, 2, 0, 1, 2])
+    # a label that is the action carries all of its entropy; one independent of it none
+    assert np.isclose(discrete_mutual_information(actions, actions), np.log(3))
+    assert np.isclose(discrete_mutual_information(np.array([0, 0, 0, 1, 1, 1]), actions), 0.0)

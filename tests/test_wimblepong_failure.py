@@ -49,12 +49,3 @@ def test_nearest_distances_are_to_the_nearest_other_point() -> None:
     np.testing.assert_allclose(
         wf.nearest_distances(points, points, skip_self=True), [5.0, 5.0, np.hypot(7.0, 4.0)]
     )
-
-
-def test_mutual_information_of_labels_and_actions() -> None:
-    import experiments.wimblepong_failure as wf
-
-    actions = np.array([0, 1, 2, 0, 1, 2])
-    # a label that is the action carries all of its entropy; one independent of it none
-    assert np.isclose(wf._mutual_information(actions, actions), np.log(3))
-    assert np.isclose(wf._mutual_information(np.array([0, 0, 0, 1, 1, 1]), actions), 0.0)

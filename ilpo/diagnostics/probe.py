@@ -46,6 +46,20 @@ def _entropy(counts: np.ndarray) -> float:
     return float(-(p * np.log(p)).sum())
 
 
+def _table_information(table: np.ndarray) -> float:
+    """I(row; column) in nats of a contingency table with at least one count."""
+    joint = table / table.sum()
+    outer = np.outer(joint.sum(axis=1), joint.sum(axis=0))
+    nz = joint > 0
+    return float((joint[nz] * np.log(joint[nz] / outer[nz])).sum())
+
+
+def discrete_mutual_information(latents: np.ndarray, actions: np.ndarray) -> float:
+    """I(latent; action) in nats of two integer label arrays (0 when empty)."""
+    table = contingency(latents, actions)
+    return _table_information(table) if table.sum() else 0.0
+
+
 def normalized_mutual_information(latents: np.ndarray, actions: np.ndarray) -> float:
     """I(latent; action) / mean(H(latent), H(action)); 0 when either is constant."""
     table = contingency(latents, actions)
@@ -55,11 +69,7 @@ def normalized_mutual_information(latents: np.ndarray, actions: np.ndarray) -> f
     h_l, h_a = _entropy(table.sum(axis=1)), _entropy(table.sum(axis=0))
     if h_l == 0.0 or h_a == 0.0:
         return 0.0
-    joint = table / n
-    outer = np.outer(joint.sum(axis=1), joint.sum(axis=0))
-    nz = joint > 0
-    mi = float((joint[nz] * np.log(joint[nz] / outer[nz])).sum())
-    return max(0.0, mi / ((h_l + h_a) / 2))
+    return max(0.0, _table_information(table) / ((h_l + h_a) / 2))
 
 
 def purity(latents: np.ndarray, actions: np.ndarray) -> float:

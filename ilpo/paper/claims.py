@@ -336,6 +336,11 @@ def env_sweep(env: str, protocol: Protocol) -> SweepConfig:
     )
 
 
+def env_slug(env: str) -> str:
+    """How a sweep directory names ``env``: 'ilpo/Wimblepong-v0' -> 'wimblepong-v0'."""
+    return env.split("/")[-1].lower()
+
+
 def env_sweeps(protocol: Protocol, claims: Sequence[Claim] = CLAIMS) -> dict[str, SweepConfig]:
     return {env: env_sweep(env, protocol) for env in sweep_envs(claims)}
 

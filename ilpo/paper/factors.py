@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ilpo.paper.ablation import Ablation, AblationRow, FactorRun
 from ilpo.paper.checks import Verdict
-from ilpo.paper.claims import CLAIMS, PROTOCOLS, Evidence, env_sweep, judge
+from ilpo.paper.claims import CLAIMS, PROTOCOLS, Evidence, env_slug, env_sweep, judge
 from ilpo.paper.report import ClaimResult
 from ilpo.paper.variants import TABLE_ENVS, TableVariant, as_likely_rows, changed_envs
 from ilpo.stats import compare
@@ -19,6 +19,11 @@ from ilpo.sweeps.config import SweepConfig
 def _complete(g: GroupAggregate | AblationRow) -> bool:
     """Every planned seed of the group finished (a group of no seeds is not done)."""
     return g.finished == g.seeds > 0
+
+
+def sweep_complete(s: SweepSummary) -> bool:
+    """Every group of the sweep finished all its planned seeds."""
+    return bool(s.groups) and all(_complete(g) for g in s.groups)
 
 
 def _values(g: GroupAggregate) -> list[float]:
@@ -150,7 +155,7 @@ def likely_sweep(env: str) -> SweepConfig:
 
 
 def likely_dir(results: Path, env: str) -> Path:
-    return results / LIKELY_DIR / f"favoured-{env.split('/')[-1].lower()}"
+    return results / LIKELY_DIR / f"favoured-{env_slug(env)}"
 
 
 def likely_claims(
@@ -185,7 +190,7 @@ def likely_claims(
             have = [sweeps[e] for e in changed if e in sweeps]
             done = sum(g.finished for s in have for g in s.groups)
             planned = sum(g.seeds for s in have for g in s.groups)
-            if len(have) == len(changed) and done == planned > 0:
+            if len(have) == len(changed) and all(sweep_complete(s) for s in have):
                 here = judge(claim, Evidence({e: sweeps[e] for e in changed}, likely_tables))
                 verdicts[claim.id] = here.verdict
                 reasons[claim.id] = (
